@@ -1,0 +1,38 @@
+# Status of one drone as reported by its relay (fpr_mavlink_bridge) at a fixed rate.
+#
+# header.stamp: time the status was assembled on the relay's computer
+
+std_msgs/Header header
+
+uint8 drone_index
+string drone_name
+
+# Autopilot state from its HEARTBEAT.
+bool armed
+string flight_mode            # human-readable PX4 mode, e.g. "OFFBOARD", "POSCTL", "LAND"
+uint32 px4_custom_mode        # raw HEARTBEAT.custom_mode
+bool offboard_active          # PX4 main mode 6 (OFFBOARD)
+
+# Measured attitude: unit quaternion (x, y, z, w) of the drone body (FLU) in the world (ENU).
+geometry_msgs/Quaternion attitude
+
+# Battery from SYS_STATUS: voltage [V] (NaN when unknown), remaining fraction [0, 1] (-1 unknown).
+float32 battery_voltage_v
+float32 battery_remaining
+
+# Link health (see constants), time since the last autopilot HEARTBEAT [s], MAVLink packet loss
+# estimated from sequence numbers [%], and packets dropped for a bad signature.
+uint8 link
+uint8 LINK_OK = 0
+uint8 LINK_DEGRADED = 1
+uint8 LINK_LOST = 2
+float64 heartbeat_age_s
+float32 packet_loss_percent
+uint32 signature_rejected_count
+
+# Commands: age of the last accepted command [s] (inf when none), whether set-points are being
+# streamed (false after the watchdog fired), last thrust sent as PX4 normalized thrust [0, 1].
+float64 last_command_age_s
+bool streaming
+float32 last_thrust_normalized
+uint32 rejected_command_count

@@ -1,0 +1,1 @@
+"""Helpers shared by the cross-package tests (process spawning, environment)."""
