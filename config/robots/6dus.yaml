@@ -1,0 +1,47 @@
+# A robot whose legs have more than one passive joint: 6 drones, each leg a universal joint at
+# the platform (swing about the platform normal, then elevation about the swung tangent), one
+# link, a spherical joint at the drone: n_q = 6 + 6 x 2 = 18 = 3n.
+# With every leg in its radial plane the platform's yaw is not controllable (the legs' axial
+# forces all meet the platform axis): the nominal pose swings the legs +-30 deg alternately,
+# like the legs of a Gough-Stewart platform, where rank(J) = 18.
+# Parts: a larger platform (0.3 kg disk, radius 0.2 m), 0.8 m legs of 0.11 kg, the 3-DSR's
+# drones; inertias assumed from the geometry as in 3dsr.yaml.
+name: 6dus
+gravity_m_s2: 9.81
+
+platform:
+  mass_kg: 0.3
+  inertia_kg_m2: {ixx: 3.0025e-3, iyy: 3.0025e-3, izz: 6.0e-3}
+
+defaults:
+  leg:
+    mount: {radius_m: 0.2}
+    chain:
+      - joint: {name: "{leg}_u", type: universal, axes: [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]}
+        body:
+          name: "{leg}_link"
+          mass_kg: 0.11
+          length_m: 0.8
+          inertia_kg_m2: {ixx: 5.5e-6, iyy: 5.8667e-3, izz: 5.8667e-3}
+    drone:
+      name: "drone_{leg}"
+      mass_kg: 1.05
+      inertia_kg_m2: {ixx: 1.0e-2, iyy: 1.0e-2, izz: 1.8e-2}
+      max_thrust_n: 18.0
+      min_thrust_n: 0.5
+      arm_length_m: 0.17
+      rotor_diameter_m: 0.2032
+
+legs:
+  - {name: leg1, mount: {azimuth_deg: 0.0}, drone: {name: drone1}}
+  - {name: leg2, mount: {azimuth_deg: 60.0}, drone: {name: drone2}}
+  - {name: leg3, mount: {azimuth_deg: 120.0}, drone: {name: drone3}}
+  - {name: leg4, mount: {azimuth_deg: 180.0}, drone: {name: drone4}}
+  - {name: leg5, mount: {azimuth_deg: 240.0}, drone: {name: drone5}}
+  - {name: leg6, mount: {azimuth_deg: 300.0}, drone: {name: drone6}}
+
+# per leg: swing (about z), elevation (about the swung tangent; negative = drone above)
+nominal:
+  platform_position_m: [0.0, 0.0, 1.0]
+  platform_rpy_deg: [0.0, 0.0, 0.0]
+  joint_positions_deg: [30, -50, -30, -50, 30, -50, -30, -50, 30, -50, -30, -50]
