@@ -15,6 +15,8 @@
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <!-- also needs pymavlink (pip): no rosdep key; installed by tools/bootstrap from requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
