@@ -358,6 +358,11 @@ def parse_description(data: Any, source: str = "<memory>") -> RobotDescription:
         legs.append(leg)
 
     n_joints = sum(len(leg.coordinate_names) for leg in legs)
+    if 3 * len(legs) < 6 + n_joints:
+        raise DescriptionError(
+            f"robot {name!r}: under-actuated, 3n = {3 * len(legs)} < n_q = {6 + n_joints} "
+            "(the paper's model needs rank(J) = n_q)"
+        )
     nom = _get(data, "nominal", "robot", {}) or {}
     nom_pos = _vec(_get(nom, "platform_position_m", "nominal", [0, 0, 1]), 3, "nominal.position")
     nom_rpy = np.radians(_vec(_get(nom, "platform_rpy_deg", "nominal", [0, 0, 0]), 3, "nominal"))
@@ -374,11 +379,6 @@ def parse_description(data: Any, source: str = "<memory>") -> RobotDescription:
         source=source,
         raw=data,
     )
-    if 3 * desc.n_drones < desc.n_q:
-        raise DescriptionError(
-            f"robot {name!r}: under-actuated, 3n = {3 * desc.n_drones} < n_q = {desc.n_q} "
-            "(the paper's model needs rank(J) = n_q)"
-        )
     return desc
 
 
