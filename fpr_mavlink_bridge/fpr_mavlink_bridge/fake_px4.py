@@ -1,0 +1,237 @@
+"""A minimal PX4 stand-in on a loopback UDP socket, for the relay's tests and benchmark.
+
+Not the simulator's emulated autopilot (fpr_sim owns that): this peer only does what the tests
+need to observe the relay from the outside, following PX4's offboard rules where they matter:
+- records every message it receives with its arrival time (time.monotonic);
+- sends HEARTBEAT (1 Hz), SYS_STATUS and ATTITUDE_QUATERNION (10 Hz) once it knows its peer;
+- answers COMMAND_LONG arm/disarm and DO_SET_MODE with COMMAND_ACK (or never, or with a chosen
+  result), refuses OFFBOARD without a live set-point stream, and leaves OFFBOARD for AUTO.LAND
+  when set-points stop for `offboard_loss_timeout_s` (PX4's COM_OF_LOSS_T failsafe);
+- optionally signs what it sends with its own key.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from fpr_mavlink_bridge import px4  # noqa: E402
+
+mavlink = mavutil.mavlink
+
+
+@dataclass
+class Received:
+    """One message the fake autopilot received: arrival time [s, monotonic] and the message."""
+
+    t: float
+    msg: object
+
+
+class _Writer:
+    def __init__(self, owner: FakePx4) -> None:
+        self.owner = owner
+
+    def write(self, buf: bytes) -> None:
+        addr = self.owner.peer_addr
+        if addr is not None:
+            self.owner.sock.sendto(bytes(buf), addr)
+
+
+class FakePx4:
+    """Fake PX4 on 127.0.0.1:<port> (port 0 = pick a free one). Use as a context manager."""
+
+    def __init__(
+        self,
+        port: int = 0,
+        ack_policy: str = "accept",
+        signing_key: bytes | None = None,
+        peer_addr: tuple[str, int] | None = None,
+        offboard_loss_timeout_s: float = 0.5,
+        system: int = 1,
+        component: int = 1,
+        send_telemetry: bool = True,
+    ) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.005)
+        self.port = self.sock.getsockname()[1]
+        self.peer_addr = peer_addr  # learnt from the first packet unless given
+        self.ack_policy = ack_policy  # "accept" | "none" | "deny" | "temporarily_rejected"
+        self.offboard_loss_timeout_s = offboard_loss_timeout_s
+        self.send_telemetry = send_telemetry
+        self.mav = mavlink.MAVLink(_Writer(self), srcSystem=system, srcComponent=component)
+        self.mav.robust_parsing = True
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 1
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+        self.received: list[Received] = []
+        self.bad_data: list[Received] = []
+        self.commands: list[Received] = []
+        self.armed = False
+        self.custom_mode = px4.custom_mode(px4.MAIN_MODE_POSCTL)
+        self.q_ned_frd_wxyz = (1.0, 0.0, 0.0, 0.0)
+        self.battery_voltage_mv = 12300
+        self._last_setpoint_t = -1e9
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="fake_px4", daemon=True)
+        self._t0 = time.monotonic()
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def __enter__(self) -> FakePx4:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self.sock.close()
+
+    @property
+    def address(self) -> str:
+        return f"127.0.0.1:{self.port}"
+
+    # --- queries (thread-safe copies) -------------------------------------------------------
+    def messages(self, kind: str | None = None) -> list[Received]:
+        with self._lock:
+            return [r for r in self.received if kind is None or r.msg.get_type() == kind]
+
+    def wait_for(self, predicate, timeout_s: float) -> bool:
+        """Poll predicate() until true or timeout; returns its last value."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.01)
+        return bool(predicate())
+
+    @property
+    def offboard(self) -> bool:
+        return px4.main_mode(self.custom_mode) == px4.MAIN_MODE_OFFBOARD
+
+    # --- the loop -------------------------------------------------------------------------------
+    def _run(self) -> None:
+        next_hb = next_tlm = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except TimeoutError:
+                data, addr = b"", None
+            except OSError:
+                break
+            now = time.monotonic()
+            if data:
+                if self.peer_addr is None:
+                    self.peer_addr = addr
+                self._parse(data, now)
+            if self.peer_addr is None:
+                continue
+            if self.offboard and now - self._last_setpoint_t > self.offboard_loss_timeout_s:
+                self.custom_mode = px4.custom_mode(px4.MAIN_MODE_AUTO, 6)  # AUTO.LAND
+            if now >= next_hb:
+                next_hb = now + 1.0
+                self._send_heartbeat()
+            if self.send_telemetry and now >= next_tlm:
+                next_tlm = now + 0.1
+                self._send(
+                    self.mav.attitude_quaternion_encode(
+                        self._boot_ms(), *self.q_ned_frd_wxyz, 0.0, 0.0, 0.0
+                    )
+                )
+                self._send(
+                    self.mav.sys_status_encode(
+                        0, 0, 0, 0, self.battery_voltage_mv, -1, 76, 0, 0, 0, 0, 0, 0
+                    )
+                )
+
+    def _boot_ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000)
+
+    def _send(self, msg) -> None:
+        try:
+            self.mav.send(msg)
+        except OSError:
+            pass
+
+    def _send_heartbeat(self) -> None:
+        base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            px4.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+        )
+        self._send(
+            self.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_QUADROTOR,
+                mavlink.MAV_AUTOPILOT_PX4,
+                base,
+                self.custom_mode,
+                mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY,
+            )
+        )
+
+    def send_heartbeat_now(self) -> None:
+        """Send one HEARTBEAT at once (tests that need the state quickly)."""
+        self._send_heartbeat()
+
+    def _parse(self, data: bytes, now: float) -> None:
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:
+            msgs = []
+        # One datagram = whole frames; drop a truncated tail like the relay does.
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        for m in msgs:
+            rec = Received(now, m)
+            with self._lock:
+                if m.get_type() == "BAD_DATA":
+                    self.bad_data.append(rec)
+                    continue
+                self.received.append(rec)
+            kind = m.get_type()
+            if kind == "SET_ATTITUDE_TARGET":
+                self._last_setpoint_t = now
+            elif kind == "COMMAND_LONG":
+                with self._lock:
+                    self.commands.append(rec)
+                self._on_command(m, now)
+
+    def _on_command(self, m, now: float) -> None:
+        if self.ack_policy == "none":
+            return
+        result = mavlink.MAV_RESULT_ACCEPTED
+        if self.ack_policy == "deny":
+            result = mavlink.MAV_RESULT_DENIED
+        elif self.ack_policy == "temporarily_rejected":
+            result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        elif m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = m.param1 > 0.5
+        elif m.command == mavlink.MAV_CMD_DO_SET_MODE:
+            main = int(m.param2)
+            if main == px4.MAIN_MODE_OFFBOARD and now - self._last_setpoint_t > 0.5:
+                result = mavlink.MAV_RESULT_DENIED  # PX4: no offboard signal
+            elif int(m.param1) & px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                self.custom_mode = px4.custom_mode(main, int(m.param3))
+            else:
+                result = mavlink.MAV_RESULT_UNSUPPORTED
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        self._send(
+            self.mav.command_ack_encode(
+                m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
+            )
+        )
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            self._send_heartbeat()

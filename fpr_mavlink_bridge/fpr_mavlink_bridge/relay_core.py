@@ -1,0 +1,843 @@
+"""The relay's core, without ROS: MAVLink link, PX4 offboard protocol, watchdog, validation.
+
+Everything here is driven by explicit calls with an explicit monotonic time `now` [s], from one
+thread (the node's executor): `on_command` when a command arrives, `tick` from a timer. There is
+no receive thread; the link is polled without blocking.
+
+Set-point policy (what reaches PX4):
+- a valid command is converted and sent at once (latency), and re-sent by `tick` at
+  setpoint_rate_hz while it is younger than command_timeout_s, so PX4 sees a steady stream;
+- a command older than command_timeout_s is never sent again: the stream stops, PX4's own
+  offboard-loss failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) takes over, and the watchdog reports it;
+- invalid commands (NaN, out of range, non-unit quaternion, other drone) are rejected with a
+  reason and do not refresh the watchdog; a final guard refuses to encode any non-finite value.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+# pymavlink picks MAVLink 1 or 2 when first imported; this relay speaks MAVLink 2 only.
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from fpr_mavlink_bridge import frames, px4  # noqa: E402
+from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
+
+mavlink = mavutil.mavlink
+
+# SET_ATTITUDE_TARGET: fly attitude + thrust, ignore the three body rates.
+ATTITUDE_THRUST_TYPE_MASK = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+)
+
+LINK_OK = 0
+LINK_DEGRADED = 1
+LINK_LOST = 2
+LINK_NAMES = {LINK_OK: "OK", LINK_DEGRADED: "DEGRADED", LINK_LOST: "LOST"}
+
+_RESULT_NAMES = {
+    getattr(mavlink, n): n[len("MAV_RESULT_") :]
+    for n in dir(mavlink)
+    if n.startswith("MAV_RESULT_") and n != "MAV_RESULT_ENUM_END"
+}
+
+
+class ConfigError(ValueError):
+    """A relay parameter is invalid; the message starts with the parameter's name."""
+
+
+class CommandRejected(ValueError):
+    """A command was not flown; the message says why."""
+
+
+def _require_mavlink2() -> None:
+    if mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+        raise ConfigError(
+            "pymavlink was imported before MAVLINK20=1 was set and speaks MAVLink "
+            f"{mavlink.WIRE_PROTOCOL_VERSION}; set MAVLINK20=1 in the environment"
+        )
+
+
+# --- configuration ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RelayConfig:
+    """Relay settings (names = the node's parameter names). Times [s], rates [Hz], thrust [N]."""
+
+    drone_index: int = 0
+    drone_name: str = "drone1"
+    target_system: int = 1
+    target_component: int = 1
+    command_timeout_s: float = 0.1
+    setpoint_rate_hz: float = 50.0
+    heartbeat_rate_hz: float = 2.0
+    ack_timeout_s: float = 0.5
+    max_retries: int = 3
+    link_degraded_after_s: float = 1.5
+    link_lost_after_s: float = 3.0
+    offboard_min_stream_s: float = 1.0
+    max_command_thrust_n: float = 40.0
+    quaternion_norm_tolerance: float = 0.01
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the first bad parameter (cross-checks included)."""
+
+        def need(ok: bool, name: str, why: str) -> None:
+            if not ok:
+                raise ConfigError(f"{name} = {getattr(self, name)!r}: {why}")
+
+        def finite_pos(name: str) -> None:
+            v = getattr(self, name)
+            need(isinstance(v, int | float) and math.isfinite(v) and v > 0, name, "must be > 0")
+
+        need(0 <= self.drone_index <= 254, "drone_index", "must be in [0, 254]")
+        need(bool(self.drone_name), "drone_name", "must not be empty")
+        need(1 <= self.target_system <= 255, "target_system", "must be in [1, 255]")
+        need(0 <= self.target_component <= 255, "target_component", "must be in [0, 255]")
+        for name in (
+            "command_timeout_s",
+            "setpoint_rate_hz",
+            "heartbeat_rate_hz",
+            "ack_timeout_s",
+            "link_degraded_after_s",
+            "link_lost_after_s",
+            "max_command_thrust_n",
+            "quaternion_norm_tolerance",
+        ):
+            finite_pos(name)
+        need(self.heartbeat_rate_hz >= 2.0, "heartbeat_rate_hz", "PX4 wants >= 2 Hz")
+        # PX4 leaves OFFBOARD when set-points arrive at < 2 Hz.
+        need(self.setpoint_rate_hz > 2.0, "setpoint_rate_hz", "PX4 needs > 2 Hz")
+        need(
+            self.command_timeout_s >= 1.0 / self.setpoint_rate_hz,
+            "command_timeout_s",
+            f"shorter than one set-point period (1/{self.setpoint_rate_hz} s)",
+        )
+        need(0 <= self.max_retries <= 20, "max_retries", "must be in [0, 20]")
+        need(
+            self.link_lost_after_s > self.link_degraded_after_s,
+            "link_lost_after_s",
+            "must be larger than link_degraded_after_s",
+        )
+        need(
+            math.isfinite(self.offboard_min_stream_s) and self.offboard_min_stream_s >= 0,
+            "offboard_min_stream_s",
+            "must be >= 0",
+        )
+        need(self.quaternion_norm_tolerance < 0.5, "quaternion_norm_tolerance", "must be < 0.5")
+
+
+def read_signing_key(path: str | Path) -> bytes:
+    """32-byte MAVLink 2 signing key from a file: 32 raw bytes, or 64 hex digits (text)."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"signing_key_file = {str(p)!r}: cannot read: {exc}") from None
+    if len(raw) == 32:
+        return raw
+    text = raw.decode("ascii", errors="replace").strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    raise ConfigError(
+        f"signing_key_file = {str(p)!r}: expected 32 raw bytes or 64 hex digits, "
+        f"got {len(raw)} bytes"
+    )
+
+
+def parse_connection(connection: str) -> tuple[str, int | None]:
+    """Connection string -> (pymavlink device, serial baud or None).
+
+    "/dev/ttyAMA0:921600" -> ("/dev/ttyAMA0", 921600); "udpin:0.0.0.0:14540",
+    "udpout:127.0.0.1:14580", "tcp:host:port" pass through to pymavlink unchanged.
+    """
+    c = connection.strip()
+    if not c:
+        raise ConfigError(
+            "connection = '': empty (e.g. 'udpin:0.0.0.0:14540', '/dev/ttyAMA0:921600')"
+        )
+    for prefix in ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:"):
+        if c.startswith(prefix):
+            host_port = c[len(prefix) :]
+            host, _, port = host_port.rpartition(":")
+            if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+                raise ConfigError(f"connection = {c!r}: expected {prefix}<host>:<port>")
+            return c, None
+    if c.startswith("/dev/") or c.upper().startswith("COM"):
+        dev, sep, baud = c.rpartition(":")
+        if sep and baud.isdigit():
+            return dev, int(baud)
+        raise ConfigError(f"connection = {c!r}: serial ports need a baud rate, e.g. {c}:921600")
+    raise ConfigError(
+        f"connection = {c!r}: not understood; use udpin:/udpout:<host>:<port> or <device>:<baud>"
+    )
+
+
+# --- commands -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Command:
+    """A DroneCommand as plain numbers: thrust [N] along body +z, attitude ENU/FLU (x, y, z, w)."""
+
+    drone_index: int
+    drone_name: str
+    thrust_n: float
+    q_enu_flu_xyzw: tuple[float, float, float, float]
+    mode: int = 0
+
+
+def validate_command(cmd: Command, cfg: RelayConfig) -> tuple[float, float, float, float]:
+    """Check a command for this drone; returns the attitude normalized. Raises CommandRejected."""
+    if cmd.drone_index != cfg.drone_index:
+        raise CommandRejected(
+            f"command is for drone_index {cmd.drone_index}, this relay flies {cfg.drone_index}"
+        )
+    if cmd.drone_name and cmd.drone_name != cfg.drone_name:
+        raise CommandRejected(
+            f"command is for drone_name {cmd.drone_name!r}, this relay flies {cfg.drone_name!r}"
+        )
+    t = cmd.thrust_n
+    if not math.isfinite(t):
+        raise CommandRejected(f"thrust_n is {t} (not finite)")
+    if t < 0.0:
+        raise CommandRejected(f"thrust_n = {t:.3f} N is negative")
+    if t > cfg.max_command_thrust_n:
+        raise CommandRejected(
+            f"thrust_n = {t:.3f} N exceeds max_command_thrust_n = {cfg.max_command_thrust_n} N"
+        )
+    q = cmd.q_enu_flu_xyzw
+    if len(q) != 4 or not all(math.isfinite(v) for v in q):
+        raise CommandRejected(f"attitude {tuple(q)} has a non-finite component")
+    norm = math.sqrt(sum(v * v for v in q))
+    if abs(norm - 1.0) > cfg.quaternion_norm_tolerance:
+        raise CommandRejected(
+            f"attitude is not a unit quaternion: |q| = {norm:.4f} "
+            f"(tolerance {cfg.quaternion_norm_tolerance})"
+        )
+    return (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """What goes into SET_ATTITUDE_TARGET: NED/FRD attitude (w, x, y, z), normalized thrust."""
+
+    q_ned_frd_wxyz: tuple[float, float, float, float]
+    thrust_normalized: float
+    saturated: bool
+
+
+def command_to_setpoint(
+    q_enu_flu_xyzw: Sequence[float],
+    thrust_n: float,
+    curve: ThrustCurve,
+    battery_voltage_v: float = math.nan,
+) -> Setpoint:
+    """Convert a validated command to PX4's frames and normalized thrust (clamped to [0, 1])."""
+    u, saturated = curve.normalized_from_newtons(thrust_n, battery_voltage_v)
+    return Setpoint(frames.q_enu_flu_xyzw_to_ned_frd_wxyz(q_enu_flu_xyzw), u, saturated)
+
+
+# --- the MAVLink link -------------------------------------------------------------------------
+class MavlinkLink:
+    """A pymavlink connection polled without blocking, with counters for what went wrong.
+
+    Robust parsing is on, so garbage becomes BAD_DATA (counted) instead of an exception. On UDP a
+    datagram holds whole frames, so bytes left over after parsing one datagram are a truncated
+    frame: they are dropped instead of being glued to the next datagram (which would corrupt
+    valid packets behind it).
+    """
+
+    def __init__(
+        self,
+        connection: str,
+        source_system: int,
+        source_component: int,
+        signing_key: bytes | None = None,
+    ) -> None:
+        _require_mavlink2()
+        device, baud = parse_connection(connection)
+        kwargs = {"baud": baud} if baud is not None else {}
+        try:
+            self.conn = mavutil.mavlink_connection(
+                device,
+                source_system=source_system,
+                source_component=source_component,
+                robust_parsing=True,
+                **kwargs,
+            )
+        except Exception as exc:  # pymavlink raises OSError, SerialException, ValueError...
+            raise ConfigError(f"connection = {connection!r}: cannot open: {exc}") from None
+        self.conn.mav.robust_parsing = True
+        self.connection = connection
+        self.is_udp = isinstance(self.conn, mavutil.mavudp)
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ConfigError("signing_key_file: key must be 32 bytes")
+            # A callback that refuses everything makes pymavlink count unsigned and badly signed
+            # packets in signing.reject_count instead of dropping them silently.
+            self.conn.setup_signing(
+                signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _mav, _id: False
+            )
+        self.bad_data_count = 0
+        self.last_bad_data_reason = ""
+        self.truncated_frame_count = 0
+        self.io_error_count = 0
+        self.last_io_error = ""
+        self.messages_received = 0
+        self.messages_sent = 0
+
+    @property
+    def signature_rejected_count(self) -> int:
+        """Packets dropped for a missing or wrong signature (0 when signing is off)."""
+        return int(self.conn.mav.signing.reject_count) if self.signing else 0
+
+    @property
+    def mav_count(self) -> int:
+        return int(self.conn.mav_count)
+
+    @property
+    def mav_loss(self) -> int:
+        return int(self.conn.mav_loss)
+
+    def poll(self, max_datagrams: int = 256) -> list:
+        """Read what is waiting (bounded), return the valid messages."""
+        out = []
+        mav = self.conn.mav
+        for _ in range(max_datagrams):
+            try:
+                data = self.conn.recv(4096)
+            except OSError as exc:
+                self.io_error_count += 1
+                self.last_io_error = f"receive failed: {exc}"
+                break
+            if not data:
+                break
+            try:
+                msgs = mav.parse_buffer(data) or []
+            except Exception as exc:  # robust parsing should prevent this; never crash on input
+                msgs = []
+                self.bad_data_count += 1
+                self.last_bad_data_reason = f"parser error: {exc}"
+                self._reset_parser()
+            if self.is_udp and mav.buf_len() > 0:
+                self.truncated_frame_count += 1
+                self._reset_parser()
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    self.bad_data_count += 1
+                    self.last_bad_data_reason = str(getattr(m, "reason", "bad data"))
+                    continue
+                self.conn.post_message(m)
+                self.messages_received += 1
+                out.append(m)
+        return out
+
+    def _reset_parser(self) -> None:
+        mav = self.conn.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2
+
+    def send(self, msg) -> bool:
+        """Encode and write one message; False (and counted) if the OS refused it."""
+        try:
+            self.conn.mav.send(msg)
+        except OSError as exc:
+            self.io_error_count += 1
+            self.last_io_error = f"send failed: {exc}"
+            return False
+        self.messages_sent += 1
+        return True
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:
+            pass
+
+
+# --- command transactions (COMMAND_LONG / COMMAND_ACK) -----------------------------------------
+@dataclass
+class CommandRequest:
+    """One COMMAND_LONG exchange with bounded retries; `done`, `success`, `message`: the result."""
+
+    name: str
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    attempts: int = 0
+    last_sent_s: float = -math.inf
+    done: bool = False
+    success: bool = False
+    message: str = ""
+    result: int | None = None
+    callbacks: list[Callable[[CommandRequest], None]] = field(default_factory=list)
+
+    def add_done_callback(self, cb: Callable[[CommandRequest], None]) -> None:
+        """Call cb(request) when done (at once if it already is)."""
+        if self.done:
+            cb(self)
+        else:
+            self.callbacks.append(cb)
+
+    def finish(self, success: bool, message: str, result: int | None = None) -> None:
+        if self.done:
+            return
+        self.done, self.success, self.message, self.result = True, success, message, result
+        for cb in self.callbacks:
+            cb(self)
+        self.callbacks.clear()
+
+
+# --- status -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RelayStatus:
+    """Snapshot for DroneStatus. Attitude ENU/FLU (x, y, z, w), zeros when not yet received."""
+
+    armed: bool
+    flight_mode: str
+    px4_custom_mode: int
+    offboard_active: bool
+    q_enu_flu_xyzw: tuple[float, float, float, float]
+    battery_voltage_v: float
+    battery_remaining: float
+    link: int
+    heartbeat_age_s: float
+    packet_loss_percent: float
+    signature_rejected_count: int
+    last_command_age_s: float
+    streaming: bool
+    last_thrust_normalized: float
+    rejected_command_count: int
+    # for diagnostics
+    bad_data_count: int
+    truncated_frame_count: int
+    io_error_count: int
+    last_bad_data_reason: str
+    last_rejection: str
+    watchdog_trip_count: int
+    setpoints_sent: int
+    last_command_result: str
+    pending_commands: tuple[str, ...]
+    streaming_enabled: bool
+
+
+class RelayCore:
+    """PX4 offboard protocol for one drone over one MavlinkLink. Single-threaded; see module doc."""
+
+    def __init__(self, cfg: RelayConfig, curve: ThrustCurve, link: MavlinkLink, now: float) -> None:
+        cfg.validate()
+        self.cfg = cfg
+        self.curve = curve
+        self.link = link
+        self._t0 = now
+        self._events: list[tuple[str, str]] = []
+        # streaming
+        self._streaming_enabled = False
+        self._latest: Setpoint | None = None
+        self._latest_received_s = -math.inf
+        self._last_sent_s = -math.inf
+        self._streaming = False
+        self._stream_started_s = math.inf
+        self.watchdog_trip_count = 0
+        self.setpoints_sent = 0
+        self._last_thrust_normalized = math.nan
+        # commands
+        self.rejected_command_count = 0
+        self.last_rejection = ""
+        self._pending: dict[int, CommandRequest] = {}
+        self.last_command_result = ""
+        # autopilot state
+        self._hb_received_s = -math.inf
+        self._base_mode = 0
+        self._custom_mode = 0
+        self._q_enu_flu_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._battery_voltage_v = math.nan
+        self._battery_remaining = -1.0
+        self._link_state = LINK_LOST
+        self._next_heartbeat_s = now
+        self._loss_samples: deque[tuple[float, int, int]] = deque()
+
+    # --- events (the node logs them) --------------------------------------------------------
+    def _event(self, level: str, text: str) -> None:
+        self._events.append((level, text))
+
+    def drain_events(self) -> list[tuple[str, str]]:
+        """(level, text) pairs since the last call; level in {"info", "warn", "error"}."""
+        ev, self._events = self._events, []
+        return ev
+
+    # --- streaming ----------------------------------------------------------------------------
+    def set_streaming_enabled(self, enabled: bool, now: float) -> None:
+        """Allow/forbid set-points (the node's active state). Disabling drops the latest command."""
+        self._streaming_enabled = enabled
+        if not enabled:
+            self._latest = None
+            self._latest_received_s = -math.inf
+        self._update_streaming(now)
+
+    def on_command(self, cmd: Command, now: float) -> bool:
+        """Validate and cache a command; send it at once when streaming is enabled."""
+        try:
+            q = validate_command(cmd, self.cfg)
+            sp = command_to_setpoint(q, cmd.thrust_n, self.curve, self._compensation_voltage())
+        except (CommandRejected, ValueError) as exc:
+            self.rejected_command_count += 1
+            self.last_rejection = str(exc)
+            self._event("warn", f"command rejected: {exc}")
+            return False
+        self._latest = sp
+        self._latest_received_s = now
+        self._update_streaming(now)
+        if self._streaming:
+            self._send_setpoint(sp, now)
+        return True
+
+    def _compensation_voltage(self) -> float:
+        return self._battery_voltage_v if self.curve.battery_compensation else math.nan
+
+    def _fresh(self, now: float) -> bool:
+        return (
+            self._streaming_enabled
+            and self._latest is not None
+            and now - self._latest_received_s <= self.cfg.command_timeout_s
+        )
+
+    def _update_streaming(self, now: float) -> None:
+        fresh = self._fresh(now)
+        if fresh and not self._streaming:
+            self._streaming = True
+            self._stream_started_s = now
+            self._event("info", "streaming set-points to PX4")
+        elif not fresh and self._streaming:
+            self._streaming = False
+            self._stream_started_s = math.inf
+            if self._streaming_enabled:
+                self.watchdog_trip_count += 1
+                age = now - self._latest_received_s
+                self._event(
+                    "error",
+                    f"watchdog: no fresh command for {age:.3f} s (> command_timeout_s = "
+                    f"{self.cfg.command_timeout_s} s); stopped streaming, PX4's offboard-loss "
+                    "failsafe takes over",
+                )
+            else:
+                self._event("info", "stopped streaming set-points (relay not active)")
+
+    def _send_setpoint(self, sp: Setpoint, now: float) -> None:
+        values = (*sp.q_ned_frd_wxyz, sp.thrust_normalized)
+        # Last line of defence: nothing non-finite or out of range is ever encoded.
+        if not all(math.isfinite(v) for v in values) or not 0.0 <= sp.thrust_normalized <= 1.0:
+            self._event("error", f"refused to send a non-finite/out-of-range set-point {values}")
+            return
+        msg = self.link.conn.mav.set_attitude_target_encode(
+            self._time_boot_ms(now),
+            self.cfg.target_system,
+            self.cfg.target_component,
+            ATTITUDE_THRUST_TYPE_MASK,
+            list(sp.q_ned_frd_wxyz),
+            0.0,
+            0.0,
+            0.0,
+            sp.thrust_normalized,
+        )
+        if self.link.send(msg):
+            self._last_sent_s = now
+            self.setpoints_sent += 1
+            self._last_thrust_normalized = sp.thrust_normalized
+
+    def _time_boot_ms(self, now: float) -> int:
+        return int((now - self._t0) * 1000.0) & 0xFFFFFFFF
+
+    # --- periodic work ------------------------------------------------------------------------
+    def tick(self, now: float) -> None:
+        """Poll the link, send heartbeat / set-point when due, run watchdog and retries."""
+        for msg in self.link.poll():
+            try:
+                self._handle(msg, now)
+            except Exception as exc:  # a malformed-but-valid-CRC packet must not stop the relay
+                self._event("warn", f"ignored {msg.get_type()}: {exc!r}")
+        if now >= self._next_heartbeat_s:
+            self._send_heartbeat()
+            period = 1.0 / self.cfg.heartbeat_rate_hz
+            self._next_heartbeat_s += period
+            if self._next_heartbeat_s < now:  # fell behind (suspended process): no burst
+                self._next_heartbeat_s = now + period
+        self._update_streaming(now)
+        if self._streaming and self._latest is not None:
+            # 1 ms slack so that a timer firing a hair early does not skip a period.
+            if now - self._last_sent_s >= 1.0 / self.cfg.setpoint_rate_hz - 1e-3:
+                self._send_setpoint(self._latest, now)
+        self._run_transactions(now)
+        self._update_link(now)
+
+    def _send_heartbeat(self) -> None:
+        self.link.send(
+            self.link.conn.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                mavlink.MAV_AUTOPILOT_INVALID,
+                0,
+                0,
+                mavlink.MAV_STATE_ACTIVE,
+            )
+        )
+
+    def _from_autopilot(self, msg) -> bool:
+        return (
+            msg.get_srcSystem() == self.cfg.target_system
+            and msg.get_srcComponent() == self.cfg.target_component
+        )
+
+    def _handle(self, msg, now: float) -> None:
+        kind = msg.get_type()
+        if not self._from_autopilot(msg):
+            return
+        if kind == "HEARTBEAT":
+            if msg.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+                return
+            was_armed, was_mode = px4.is_armed(self._base_mode), self._mode_name()
+            first = self._hb_received_s == -math.inf
+            self._hb_received_s = now
+            self._base_mode, self._custom_mode = int(msg.base_mode), int(msg.custom_mode)
+            if first:
+                self._event("info", f"autopilot heartbeat: mode {self._mode_name()}")
+            elif self._mode_name() != was_mode:
+                self._event("info", f"PX4 mode {was_mode} -> {self._mode_name()}")
+            if px4.is_armed(self._base_mode) != was_armed:
+                self._event("info", "PX4 armed" if not was_armed else "PX4 disarmed")
+        elif kind == "COMMAND_ACK":
+            self._handle_ack(msg, now)
+        elif kind == "ATTITUDE_QUATERNION":
+            q_wxyz = (msg.q1, msg.q2, msg.q3, msg.q4)
+            norm = math.sqrt(sum(v * v for v in q_wxyz))
+            if all(math.isfinite(v) for v in q_wxyz) and abs(norm - 1.0) < 0.05:
+                q_wxyz = tuple(v / norm for v in q_wxyz)
+                self._q_enu_flu_xyzw = frames.q_ned_frd_wxyz_to_enu_flu_xyzw(q_wxyz)
+        elif kind == "SYS_STATUS":
+            mv = int(msg.voltage_battery)
+            self._battery_voltage_v = math.nan if mv in (0, 0xFFFF) else mv / 1000.0
+            rem = int(msg.battery_remaining)
+            self._battery_remaining = -1.0 if rem < 0 else min(rem, 100) / 100.0
+        elif kind == "STATUSTEXT":
+            level = "error" if msg.severity <= 3 else "warn" if msg.severity == 4 else "info"
+            text = msg.text if isinstance(msg.text, str) else str(msg.text)
+            self._event(level, f"PX4: {text.rstrip(chr(0))}")
+
+    def _mode_name(self) -> str:
+        if self._hb_received_s == -math.inf:
+            return "NO_HEARTBEAT"
+        return px4.mode_name(self._base_mode, self._custom_mode)
+
+    # --- link health --------------------------------------------------------------------------
+    def heartbeat_age_s(self, now: float) -> float:
+        return now - self._hb_received_s
+
+    def packet_loss_percent(self, now: float) -> float:
+        """Loss from sequence numbers over the last ~5 s [%]."""
+        samples = self._loss_samples
+        if not samples or now - samples[-1][0] >= 0.25:
+            samples.append((now, self.link.mav_count, self.link.mav_loss))
+        while len(samples) > 2 and now - samples[1][0] > 5.0:
+            samples.popleft()
+        _, c0, l0 = samples[0]
+        dc, dl = self.link.mav_count - c0, self.link.mav_loss - l0
+        return 100.0 * dl / (dc + dl) if dc + dl > 0 else 0.0
+
+    def _update_link(self, now: float) -> None:
+        age = self.heartbeat_age_s(now)
+        if age > self.cfg.link_lost_after_s:
+            state = LINK_LOST
+        elif age > self.cfg.link_degraded_after_s or self.packet_loss_percent(now) > 10.0:
+            state = LINK_DEGRADED
+        else:
+            state = LINK_OK
+        if state != self._link_state:
+            level = "info" if state == LINK_OK else "warn" if state == LINK_DEGRADED else "error"
+            why = (
+                "never heard from the autopilot"
+                if self._hb_received_s == -math.inf
+                else f"last autopilot heartbeat {age:.2f} s ago"
+            )
+            self._event(
+                level,
+                f"link {LINK_NAMES[self._link_state]} -> {LINK_NAMES[state]} ({why}, "
+                f"sys {self.cfg.target_system} comp {self.cfg.target_component} on "
+                f"{self.link.connection})",
+            )
+            self._link_state = state
+
+    # --- arming and mode ----------------------------------------------------------------------
+    def request_arm(self, arm: bool, now: float) -> CommandRequest:
+        """MAV_CMD_COMPONENT_ARM_DISARM with ACK check and bounded retries."""
+        name = "arm" if arm else "disarm"
+        req = CommandRequest(
+            name,
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+            (1.0 if arm else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        )
+        # Disarming is always attempted; arming needs an autopilot that is there.
+        if arm and self._link_state == LINK_LOST:
+            req.finish(False, f"arm refused: {self._no_link_reason(now)}")
+            self._record(req)
+            return req
+        return self._start(req, now)
+
+    def request_offboard(self, now: float) -> CommandRequest:
+        """MAV_CMD_DO_SET_MODE to PX4 OFFBOARD (main mode 6), once set-points are streaming."""
+        req = CommandRequest(
+            "offboard",
+            mavlink.MAV_CMD_DO_SET_MODE,
+            (
+                float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                float(px4.MAIN_MODE_OFFBOARD),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ),
+        )
+        self._update_streaming(now)
+        streamed_s = now - self._stream_started_s if self._streaming else 0.0
+        if self._link_state == LINK_LOST:
+            req.finish(False, f"offboard refused: {self._no_link_reason(now)}")
+        elif not self._streaming:
+            req.finish(
+                False,
+                "offboard refused: no fresh command, so no set-point stream (PX4 rejects "
+                "OFFBOARD without one); publish commands first",
+            )
+        elif streamed_s < self.cfg.offboard_min_stream_s:
+            req.finish(
+                False,
+                f"offboard refused: set-points streamed for {streamed_s:.2f} s only, PX4 "
+                f"needs > {self.cfg.offboard_min_stream_s} s (offboard_min_stream_s)",
+            )
+        if req.done:
+            self._record(req)
+            return req
+        return self._start(req, now)
+
+    def _no_link_reason(self, now: float) -> str:
+        if self._hb_received_s == -math.inf:
+            return "no HEARTBEAT ever received from the autopilot"
+        return f"no autopilot HEARTBEAT for {self.heartbeat_age_s(now):.1f} s (link lost)"
+
+    def _start(self, req: CommandRequest, now: float) -> CommandRequest:
+        old = self._pending.pop(req.command, None)
+        if old is not None:
+            old.finish(False, f"{old.name}: superseded by a new {req.name} request")
+            self._record(old)
+        self._pending[req.command] = req
+        self._send_command(req, now)
+        return req
+
+    def _send_command(self, req: CommandRequest, now: float) -> None:
+        msg = self.link.conn.mav.command_long_encode(
+            self.cfg.target_system,
+            self.cfg.target_component,
+            req.command,
+            min(req.attempts, 255),  # confirmation: 0 first, +1 per retransmission
+            *req.params,
+        )
+        req.attempts += 1
+        req.last_sent_s = now
+        self.link.send(msg)
+
+    def _run_transactions(self, now: float) -> None:
+        for command, req in list(self._pending.items()):
+            if now - req.last_sent_s < self.cfg.ack_timeout_s:
+                continue
+            if req.attempts <= self.cfg.max_retries:
+                self._event(
+                    "warn",
+                    f"{req.name}: no COMMAND_ACK after {self.cfg.ack_timeout_s} s, retry "
+                    f"{req.attempts}/{self.cfg.max_retries}",
+                )
+                self._send_command(req, now)
+            else:
+                del self._pending[command]
+                req.finish(
+                    False,
+                    f"{req.name}: autopilot never answered ({req.attempts} attempts, "
+                    f"ack_timeout_s = {self.cfg.ack_timeout_s} s)",
+                )
+                self._record(req)
+
+    def _handle_ack(self, msg, now: float) -> None:
+        req = self._pending.get(int(msg.command))
+        if req is None:
+            return
+        result = int(msg.result)
+        name = _RESULT_NAMES.get(result, str(result))
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            del self._pending[req.command]
+            req.finish(True, f"{req.name}: accepted by PX4", result)
+        elif result == mavlink.MAV_RESULT_IN_PROGRESS:
+            req.last_sent_s = now  # PX4 is working on it: wait another ack_timeout_s
+            return
+        elif result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and (
+            req.attempts <= self.cfg.max_retries
+        ):
+            self._event("warn", f"{req.name}: PX4 answered TEMPORARILY_REJECTED, will retry")
+            req.last_sent_s = now
+            return
+        else:
+            del self._pending[req.command]
+            req.finish(False, f"{req.name}: PX4 answered {name}", result)
+        self._record(req)
+
+    def _record(self, req: CommandRequest) -> None:
+        self.last_command_result = req.message
+        self._event("info" if req.success else "error", req.message)
+
+    # --- status -------------------------------------------------------------------------------
+    def status(self, now: float) -> RelayStatus:
+        """Everything DroneStatus and the diagnostics report."""
+        self._update_streaming(now)
+        return RelayStatus(
+            armed=px4.is_armed(self._base_mode),
+            flight_mode=self._mode_name(),
+            px4_custom_mode=self._custom_mode,
+            offboard_active=self._hb_received_s > -math.inf
+            and px4.is_offboard(self._base_mode, self._custom_mode),
+            q_enu_flu_xyzw=self._q_enu_flu_xyzw,
+            battery_voltage_v=self._battery_voltage_v,
+            battery_remaining=self._battery_remaining,
+            link=self._link_state,
+            heartbeat_age_s=self.heartbeat_age_s(now),
+            packet_loss_percent=self.packet_loss_percent(now),
+            signature_rejected_count=self.link.signature_rejected_count,
+            last_command_age_s=now - self._latest_received_s
+            if self._latest is not None
+            else math.inf,
+            streaming=self._streaming,
+            last_thrust_normalized=self._last_thrust_normalized,
+            rejected_command_count=self.rejected_command_count,
+            bad_data_count=self.link.bad_data_count,
+            truncated_frame_count=self.link.truncated_frame_count,
+            io_error_count=self.link.io_error_count,
+            last_bad_data_reason=self.link.last_bad_data_reason,
+            last_rejection=self.last_rejection,
+            watchdog_trip_count=self.watchdog_trip_count,
+            setpoints_sent=self.setpoints_sent,
+            last_command_result=self.last_command_result,
+            pending_commands=tuple(r.name for r in self._pending.values()),
+            streaming_enabled=self._streaming_enabled,
+        )
+
+    def close(self) -> None:
+        """Fail pending requests and close the link."""
+        for req in list(self._pending.values()):
+            req.finish(False, f"{req.name}: relay shutting down")
+        self._pending.clear()
+        self.link.close()

@@ -1,0 +1,393 @@
+"""The relay core against a pymavlink fake PX4 on loopback UDP (no ROS, no simulator)."""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import socket
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from fpr_mavlink_bridge.fake_px4 import FakePx4  # noqa: E402
+from fpr_mavlink_bridge.relay_core import (  # noqa: E402
+    ATTITUDE_THRUST_TYPE_MASK,
+    LINK_LOST,
+    LINK_OK,
+    Command,
+    CommandRejected,
+    ConfigError,
+    MavlinkLink,
+    RelayConfig,
+    RelayCore,
+    mavlink,
+    parse_connection,
+    read_signing_key,
+    validate_command,
+)
+from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
+
+from fpr_mavlink_bridge import frames  # noqa: E402
+
+CURVE = ThrustCurve(hover_thrust_n=10.297, hover_thrust_normalized=0.5961, mdl_fac=0.1)
+CFG = RelayConfig(offboard_min_stream_s=0.3, ack_timeout_s=0.1, max_retries=2)
+P_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+P_FLU_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+def q_xyzw_from_rpy(roll, pitch, yaw):
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+Q_TILTED = q_xyzw_from_rpy(math.radians(10), math.radians(-5), math.radians(30))
+CMD = Command(0, "drone1", 10.297, Q_TILTED)
+
+
+def make_core(connection, cfg=CFG, key=None, enabled=True):
+    link = MavlinkLink(connection, 1, 191, signing_key=key)
+    core = RelayCore(cfg, CURVE, link, time.monotonic())
+    core.set_streaming_enabled(enabled, time.monotonic())
+    return core
+
+
+def drive(core, duration_s, cmd=None, cmd_rate_hz=100.0, until=None):
+    """Run the core's timer loop (and a command source) for at most duration_s."""
+    t_end = time.monotonic() + duration_s
+    next_cmd = time.monotonic()
+    while time.monotonic() < t_end:
+        now = time.monotonic()
+        if cmd is not None and now >= next_cmd:
+            core.on_command(cmd, now)
+            next_cmd += 1.0 / cmd_rate_hz
+        core.tick(now)
+        if until is not None and until():
+            return True
+        time.sleep(0.002)
+    return until() if until is not None else True
+
+
+def free_udp_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+# --- pure checks --------------------------------------------------------------------------------
+def test_validate_command_accepts_and_normalizes():
+    q = validate_command(replace(CMD, q_enu_flu_xyzw=tuple(1.004 * v for v in Q_TILTED)), CFG)
+    assert math.sqrt(sum(v * v for v in q)) == pytest.approx(1.0)
+    assert q == pytest.approx(Q_TILTED)
+
+
+@pytest.mark.parametrize(
+    ("change", "reason"),
+    [
+        ({"thrust_n": math.nan}, "not finite"),
+        ({"thrust_n": math.inf}, "not finite"),
+        ({"thrust_n": -0.5}, "negative"),
+        ({"thrust_n": 1e4}, "max_command_thrust_n"),
+        ({"q_enu_flu_xyzw": (0.0, 0.0, 0.0, 0.0)}, "unit quaternion"),
+        ({"q_enu_flu_xyzw": (0.0, 0.0, 0.5, 0.5)}, "unit quaternion"),
+        ({"q_enu_flu_xyzw": (0.0, math.nan, 0.0, 1.0)}, "non-finite"),
+        ({"drone_index": 2}, "drone_index"),
+        ({"drone_name": "drone3"}, "drone_name"),
+    ],
+)
+def test_validate_command_rejects_with_reason(change, reason):
+    with pytest.raises(CommandRejected, match=reason):
+        validate_command(replace(CMD, **change), CFG)
+
+
+def test_parse_connection():
+    assert parse_connection("/dev/ttyAMA0:921600") == ("/dev/ttyAMA0", 921600)
+    assert parse_connection("udpin:0.0.0.0:14540") == ("udpin:0.0.0.0:14540", None)
+    assert parse_connection("udpout:127.0.0.1:14580") == ("udpout:127.0.0.1:14580", None)
+    for bad in ["", "/dev/ttyAMA0", "udpout:127.0.0.1", "carrier-pigeon"]:
+        with pytest.raises(ConfigError, match="connection"):
+            parse_connection(bad)
+
+
+def test_config_errors_name_the_parameter():
+    for change, name in [
+        ({"heartbeat_rate_hz": 1.0}, "heartbeat_rate_hz"),
+        ({"command_timeout_s": 0.001}, "command_timeout_s"),
+        ({"link_lost_after_s": 1.0}, "link_lost_after_s"),
+        ({"setpoint_rate_hz": 1.0}, "setpoint_rate_hz"),
+        ({"drone_name": ""}, "drone_name"),
+    ]:
+        with pytest.raises(ConfigError, match=name):
+            replace(CFG, **change).validate()
+
+
+def test_read_signing_key(tmp_path):
+    key = bytes(range(32))
+    (tmp_path / "raw.key").write_bytes(key)
+    (tmp_path / "hex.key").write_text(key.hex() + "\n")
+    (tmp_path / "short.key").write_bytes(b"123")
+    assert read_signing_key(tmp_path / "raw.key") == key
+    assert read_signing_key(tmp_path / "hex.key") == key
+    with pytest.raises(ConfigError, match="signing_key_file"):
+        read_signing_key(tmp_path / "short.key")
+    with pytest.raises(ConfigError, match="cannot read"):
+        read_signing_key(tmp_path / "absent.key")
+
+
+# --- on the wire --------------------------------------------------------------------------------
+def test_heartbeat_rate_type_mask_quaternion_and_thrust_on_the_wire():
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}")
+        drive(core, 2.6, cmd=CMD)
+        core.close()
+        hbs = [r for r in fake.messages("HEARTBEAT")]
+        sps = fake.messages("SET_ATTITUDE_TARGET")
+    assert hbs and sps
+    # heartbeat >= 2 Hz, from an onboard controller, MAVLink 2
+    span = hbs[-1].t - hbs[0].t
+    rate = (len(hbs) - 1) / span
+    assert 1.8 <= rate <= 2.4, f"heartbeat rate {rate:.2f} Hz ({len(hbs)} in {span:.2f} s)"
+    hb = hbs[0].msg
+    assert hb.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 191
+    assert hb.get_msgbuf()[0] == 0xFD  # MAVLink 2 frame marker
+    # set-points: attitude + thrust, body rates ignored, addressed to the autopilot
+    sp = sps[-1].msg
+    assert sp.type_mask == ATTITUDE_THRUST_TYPE_MASK == 0b0000_0111
+    assert (sp.target_system, sp.target_component) == (1, 1)
+    assert sp.get_msgbuf()[0] == 0xFD
+    # attitude: independently, R_ned_frd = P_ned_enu R_enu_flu P_flu_frd
+    q_wire_xyzw = frames.wxyz_to_xyzw(sp.q)
+    r_wire = frames.rotation_matrix_xyzw(q_wire_xyzw)
+    r_expected = P_NED_ENU @ frames.rotation_matrix_xyzw(Q_TILTED) @ P_FLU_FRD
+    np.testing.assert_allclose(r_wire, r_expected, atol=1e-6)  # float32 on the wire
+    assert sp.q[0] >= 0.0 and abs(sp.q[3]) > 0.1  # not identity, w first
+    # thrust: hover thrust maps to the hover calibration point
+    assert sp.thrust == pytest.approx(0.5961, abs=1e-5)
+    assert all(math.isfinite(r.msg.thrust) and all(map(math.isfinite, r.msg.q)) for r in sps)
+    # streamed at >= the command rate (100 Hz here), not just once
+    assert len(sps) > 150
+
+
+def test_watchdog_stops_stream_and_never_replays_a_stale_setpoint():
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}")
+        drive(core, 0.5, cmd=CMD)
+        t_last_cmd = time.monotonic()
+        core.on_command(CMD, t_last_cmd)
+        drive(core, 0.6)  # command source silent
+        st = core.status(time.monotonic())
+        events = core.drain_events()
+        sps = fake.messages("SET_ATTITUDE_TARGET")
+        # a fresh command resumes the stream
+        drive(core, 0.2, cmd=CMD)
+        resumed = core.status(time.monotonic()).streaming
+        core.close()
+    last_sp = max(r.t for r in sps)
+    assert last_sp <= t_last_cmd + CFG.command_timeout_s + 0.02
+    assert not st.streaming and st.watchdog_trip_count == 1
+    assert st.last_command_age_s > 0.5
+    assert any(level == "error" and "watchdog" in text for level, text in events)
+    assert resumed
+
+
+def test_arms_and_enters_offboard_against_fake_px4():
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}")
+        assert drive(core, 3.0, until=lambda: core.status(time.monotonic()).link == LINK_OK)
+        # no stream yet -> refused without asking PX4 (it would deny anyway)
+        req = core.request_offboard(time.monotonic())
+        assert req.done and not req.success and "no fresh command" in req.message
+        drive(core, 0.1, cmd=CMD)
+        early = core.request_offboard(time.monotonic())
+        assert early.done and not early.success and "offboard_min_stream_s" in early.message
+        drive(core, CFG.offboard_min_stream_s, cmd=CMD)
+        req = core.request_offboard(time.monotonic())
+        assert drive(core, 2.0, cmd=CMD, until=lambda: req.done)
+        assert req.success, req.message
+        arm = core.request_arm(True, time.monotonic())
+        assert drive(core, 2.0, cmd=CMD, until=lambda: arm.done)
+        assert arm.success, arm.message
+        assert fake.armed and fake.offboard
+        assert drive(core, 2.0, cmd=CMD, until=lambda: core.status(time.monotonic()).armed)
+        st = core.status(time.monotonic())
+        assert st.offboard_active and st.flight_mode == "OFFBOARD"
+        # DO_SET_MODE as PX4 expects it
+        set_mode = [r.msg for r in fake.commands if r.msg.command == mavlink.MAV_CMD_DO_SET_MODE]
+        assert set_mode[-1].param1 == mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert set_mode[-1].param2 == 6
+        # the command source goes silent: stream stops, PX4's failsafe leaves OFFBOARD
+        drive(core, 1.5, until=lambda: not fake.offboard)
+        assert not fake.offboard
+        fake.send_heartbeat_now()
+        drive(core, 0.3)
+        st = core.status(time.monotonic())
+        assert not st.streaming and not st.offboard_active and st.flight_mode == "AUTO.LAND"
+        core.close()
+
+
+def test_inactive_relay_sends_heartbeats_but_no_setpoints():
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}", enabled=False)
+        drive(core, 0.8, cmd=CMD)
+        st = core.status(time.monotonic())
+        core.close()
+        assert fake.messages("HEARTBEAT") and not fake.messages("SET_ATTITUDE_TARGET")
+    assert not st.streaming and st.watchdog_trip_count == 0
+
+
+def test_ack_less_autopilot_gets_bounded_retries():
+    with FakePx4(ack_policy="none") as fake:
+        core = make_core(f"udpout:{fake.address}")
+        assert drive(core, 3.0, until=lambda: core.status(time.monotonic()).link == LINK_OK)
+        t0 = time.monotonic()
+        req = core.request_arm(True, t0)
+        assert drive(core, 3.0, until=lambda: req.done)
+        elapsed = time.monotonic() - t0
+        drive(core, 0.4)  # nothing more after giving up
+        core.close()
+        cmds = [r.msg for r in fake.commands]
+    assert not req.success and "never answered" in req.message
+    assert len(cmds) == 1 + CFG.max_retries
+    assert [c.confirmation for c in cmds] == list(range(1 + CFG.max_retries))
+    assert all(c.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and c.param1 == 1 for c in cmds)
+    assert elapsed == pytest.approx((1 + CFG.max_retries) * CFG.ack_timeout_s, abs=0.1)
+
+
+def test_denied_command_fails_at_once_with_the_result_name():
+    with FakePx4(ack_policy="deny") as fake:
+        core = make_core(f"udpout:{fake.address}")
+        assert drive(core, 3.0, until=lambda: core.status(time.monotonic()).link == LINK_OK)
+        req = core.request_arm(True, time.monotonic())
+        assert drive(core, 1.0, until=lambda: req.done)
+        core.close()
+        assert not req.success and "DENIED" in req.message
+        assert len(fake.commands) == 1
+
+
+def test_arm_refused_while_autopilot_unheard():
+    port = free_udp_port()  # nobody listens there
+    core = make_core(f"udpout:127.0.0.1:{port}")
+    drive(core, 0.2, cmd=CMD)
+    req = core.request_arm(True, time.monotonic())
+    st = core.status(time.monotonic())
+    core.close()
+    assert req.done and not req.success and "HEARTBEAT" in req.message
+    assert st.link == LINK_LOST and st.flight_mode == "NO_HEARTBEAT"
+    assert math.isinf(st.heartbeat_age_s)
+
+
+def _heartbeat_frame(seq=0):
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.seq = seq
+    msg = mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 1, 3 << 16, 3)
+    return bytes(msg.pack(mav))
+
+
+def test_garbage_and_truncated_frames_do_not_crash_the_relay():
+    rng = random.Random(1234)
+    with FakePx4(send_telemetry=False) as fake:
+        core = make_core(f"udpout:{fake.address}")
+        assert drive(core, 3.0, cmd=CMD, until=lambda: fake.peer_addr is not None)
+        relay_addr = fake.peer_addr
+        attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        frame = _heartbeat_frame()
+        payloads = []
+        for i in range(300):
+            kind = i % 4
+            if kind == 0:
+                payloads.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 300))))
+            elif kind == 1:
+                payloads.append(frame[: rng.randint(1, len(frame) - 1)])  # truncated frame
+            elif kind == 2:
+                # valid prefix and a huge length, then noise: looks like the start of a frame
+                payloads.append(
+                    bytes([0xFD, 0xFF, 0, 0]) + bytes(rng.getrandbits(8) for _ in range(20))
+                )
+            else:
+                bad = bytearray(frame)
+                bad[rng.randrange(len(bad))] ^= 0xFF  # bit flip: bad CRC
+                payloads.append(bytes(bad))
+        for p in payloads:
+            attacker.sendto(p, relay_addr)
+        drive(core, 0.3, cmd=CMD)
+        before = core.link.messages_received
+        # a truncated frame followed by a valid heartbeat: the heartbeat must still get through
+        attacker.sendto(frame[:7], relay_addr)
+        attacker.sendto(_heartbeat_frame(seq=200), relay_addr)
+        drive(core, 0.3, cmd=CMD)
+        attacker.close()
+        st = core.status(time.monotonic())
+        n_sp = len(fake.messages("SET_ATTITUDE_TARGET"))
+        core.close()
+    assert st.bad_data_count > 50, st
+    assert st.truncated_frame_count > 50, st
+    assert core.link.messages_received > before
+    assert st.streaming and n_sp > 50
+    assert st.flight_mode == "POSCTL"  # learnt from the valid heartbeat behind the garbage
+
+
+def test_wrong_signing_key_is_rejected_and_counted():
+    key, wrong = bytes(range(32)), bytes(range(1, 33))
+    with FakePx4(signing_key=wrong) as fake:
+        core = make_core(f"udpout:{fake.address}", key=key)
+        drive(core, 1.8, cmd=CMD)
+        st = core.status(time.monotonic())
+        core.close()
+    assert st.signature_rejected_count >= 3
+    assert st.link == LINK_LOST and st.flight_mode == "NO_HEARTBEAT"
+
+    with FakePx4(signing_key=None) as fake:  # unsigned autopilot: rejected too
+        core = make_core(f"udpout:{fake.address}", key=key)
+        drive(core, 1.2, cmd=CMD)
+        st = core.status(time.monotonic())
+        core.close()
+    assert st.signature_rejected_count >= 3 and st.link == LINK_LOST
+
+
+def test_right_signing_key_links_and_signs_outgoing():
+    key = bytes(range(32))
+    with FakePx4(signing_key=key) as fake:
+        core = make_core(f"udpout:{fake.address}", key=key)
+        assert drive(
+            core, 3.0, cmd=CMD, until=lambda: core.status(time.monotonic()).link == LINK_OK
+        )
+        st = core.status(time.monotonic())
+        sps = fake.messages("SET_ATTITUDE_TARGET")
+        core.close()
+    assert st.signature_rejected_count == 0
+    assert sps and all(r.msg.get_signed() for r in sps)
+
+
+def test_udpin_relay_talks_once_the_autopilot_speaks_first():
+    # PX4 SITL style: the autopilot sends to the relay's port (udpin side).
+    port = free_udp_port()
+    core = make_core(f"udpin:127.0.0.1:{port}")
+    with FakePx4(peer_addr=("127.0.0.1", port)) as fake:
+        fake.q_ned_frd_wxyz = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(Q_TILTED)
+        ok = drive(core, 3.0, cmd=CMD, until=lambda: len(fake.messages("SET_ATTITUDE_TARGET")) > 20)
+        drive(core, 0.3, cmd=CMD)
+        st = core.status(time.monotonic())
+        core.close()
+    assert ok
+    assert st.link == LINK_OK and st.battery_voltage_v == pytest.approx(12.3)
+    assert st.battery_remaining == pytest.approx(0.76)
+    np.testing.assert_allclose(
+        frames.quat_canonical_xyzw(st.q_enu_flu_xyzw),
+        frames.quat_canonical_xyzw(Q_TILTED),
+        atol=1e-6,
+    )
+    assert st.packet_loss_percent == pytest.approx(0.0, abs=1.0)
