@@ -113,6 +113,10 @@ class FprModel:
         self._tip_local = [self.model.frames[f].placement.translation for f in self.tip_frames]
         self._Md = np.repeat(self.drone_masses_kg, 3)
         self._gn = np.tile(self.gravity, self.n)
+        self._T = np.eye(self.n_q)  # v_pin = T v_q, refilled by evaluate()
+        self._b = np.zeros(self.n_q)
+        self._il = np.tril_indices(self.n_q, -1)
+        self._J = np.empty((3 * self.n, self.n_q))
         if check_rank:
             cnd = self.conditioning(self.nominal_configuration())
             if cnd.rank < self.n_q:
@@ -293,32 +297,37 @@ class FprModel:
 
     # ---------------------------------------------------------------------------------- dynamics
     def evaluate(self, q: np.ndarray, v: np.ndarray) -> Evaluation:
-        """Kinematics and dynamics at (q, v_q): xi, xi_dot, J, Jdot v_q, M, c (eq. 2-23)."""
+        """Kinematics and dynamics at (q, v_q): xi, xi_dot, J, Jdot v_q, M, c (eq. 2-23).
+
+        Written for speed (the controller calls it every step): preallocated T, few numpy calls.
+        """
         m, d = self.model, self.data
-        _, v_pin, b = self._to_pin(q, v)
-        Rt = _ROT_T(q)
-        pin.crba(m, d, q)
-        Mp = d.M
-        Mp = np.triu(Mp) + np.triu(Mp, 1).T
-        tau = pin.rnea(m, d, q, v_pin, b).copy()  # = c_pin + M_pin b (gravity included)
+        T = self._T
+        Rt = pin.Quaternion(q[3:7]).toRotationMatrix().T
+        T[0:3, 0:3] = Rt
+        T[3:6, 3:6] = Rt
+        v_pin = T @ v
+        # b = d(R^T xi_dot)/dt - R^T xi_ddot = -omega_b x v_b (see the module docstring)
+        u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
+        b = self._b
+        b[0] = -(w1 * u2 - w2 * u1)
+        b[1] = -(w2 * u0 - w0 * u2)
+        b[2] = -(w0 * u1 - w1 * u0)
+        Mp = pin.crba(m, d, q)  # upper triangle only
+        Mp[self._il] = Mp.T[self._il]
+        c = T.T @ pin.rnea(m, d, q, v_pin, b)  # rnea = c_pin + M_pin b, gravity included
         # rnea leaves the gravity offset in data.a: recompute v, a of every joint without it
         pin.forwardKinematics(m, d, q, v_pin, b)
-        pin.computeJointJacobians(m, d, q)
-        n = self.n
-        J = np.empty((3 * n, self.n_q))
-        jdv = np.empty(3 * n)
-        xi = np.empty((n, 3))
+        pin.computeJointJacobians(m, d)
+        J = self._J
+        jdv = np.empty(3 * self.n)
+        xi = np.empty((self.n, 3))
         for i, f in enumerate(self.tip_frames):
             J[3 * i : 3 * i + 3] = pin.getFrameJacobian(m, d, f, LWA)[:3]
             jdv[3 * i : 3 * i + 3] = pin.getFrameClassicalAcceleration(m, d, f, LWA).linear
             xi[i] = d.oMi[self._tip_parent[i]].act(self._tip_local[i])
-        T = np.eye(self.n_q)
-        T[0:3, 0:3] = Rt
-        T[3:6, 3:6] = Rt
         Jp = J @ T
-        M = T.T @ Mp @ T
-        c = T.T @ tau
-        return Evaluation(xi=xi, xi_dot=Jp @ v, J=Jp, jdot_v=jdv, M=M, c=c)
+        return Evaluation(xi=xi, xi_dot=Jp @ v, J=Jp, jdot_v=jdv, M=T.T @ Mp @ T, c=c)
 
     def passive_dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """M_e and c_e of eq. 11 (passive architecture without the drones), paper coordinates."""
@@ -342,12 +351,19 @@ class FprModel:
         return Me + JtMd @ ev.J, ce + JtMd @ (ev.jdot_v - self._gn)
 
     def inverse_dynamics(
-        self, ev: Evaluation, dv: np.ndarray, *, max_cond: float | None = None
+        self,
+        ev: Evaluation,
+        dv: np.ndarray,
+        *,
+        max_cond: float | None = None,
+        check: bool = True,
     ) -> np.ndarray:
         """Drone forces alpha_f (3n, world, N) that produce dv_q: eq. 29, J^-T (M dv + c), or for
         3n > n_q the minimum-norm solution of eq. 30, (J^T)^+ (M dv + c).
-        Raises SingularConfigurationError near a singularity."""
-        self.check_jacobian(ev.J, max_cond)
+        Raises SingularConfigurationError near a singularity (cond(J) > max_cond). `check=False`
+        skips that test (an SVD) for callers that already checked J at this configuration."""
+        if check:
+            self.check_jacobian(ev.J, max_cond)
         tau = ev.M @ dv + ev.c
         if ev.J.shape[0] == ev.J.shape[1]:
             return np.linalg.solve(ev.J.T, tau)
