@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 os.environ["MAVLINK20"] = "1"
+from fpr_mavlink_bridge import frames  # noqa: E402
 from fpr_mavlink_bridge.fake_px4 import FakePx4  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     ATTITUDE_THRUST_TYPE_MASK,
@@ -30,8 +31,6 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     validate_command,
 )
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
-
-from fpr_mavlink_bridge import frames  # noqa: E402
 
 CURVE = ThrustCurve(hover_thrust_n=10.297, hover_thrust_normalized=0.5961, mdl_fac=0.1)
 CFG = RelayConfig(offboard_min_stream_s=0.3, ack_timeout_s=0.1, max_retries=2)

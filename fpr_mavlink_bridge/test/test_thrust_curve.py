@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
+
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve
 
 YAML = Path(__file__).resolve().parents[2] / "config" / "params" / "thrust_curve.yaml"
