@@ -21,10 +21,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from fpr_model.description import RobotDescription, rpy_to_matrix
-from fpr_model.model import FprModel
 
 from fpr_model import quaternion as quat
+from fpr_model.description import RobotDescription, rpy_to_matrix
+from fpr_model.model import FprModel
 
 # Same values as fpr_msgs/Configuration (checked by a test); the core does not import messages.
 FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL = 1

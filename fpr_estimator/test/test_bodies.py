@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from fpr_estimator.bodies import BodyMap, BodyPose, ConfigurationSolver, check_pose
-from fpr_estimator.sample_filter import SampleGate
-from fpr_model.description import load_description
-from fpr_model.model import FprModel
 
 from fpr_estimator import bodies
+from fpr_estimator.bodies import BodyMap, BodyPose, ConfigurationSolver, check_pose
+from fpr_estimator.sample_filter import SampleGate
 from fpr_model import quaternion as quat
+from fpr_model.description import load_description
+from fpr_model.model import FprModel
 
 
 @pytest.fixture(scope="module", params=["3dsr", "6dus"])

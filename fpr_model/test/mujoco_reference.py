@@ -5,9 +5,9 @@ has its own generator (fpr_sim), with full drone bodies."""
 from __future__ import annotations
 
 import numpy as np
-from fpr_model.description import RobotDescription, rpy_to_matrix
 
 from fpr_model import quaternion as quat
+from fpr_model.description import RobotDescription, rpy_to_matrix
 
 
 def _f(v) -> str:

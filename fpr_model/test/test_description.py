@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 
 import pytest
+
 from fpr_model.description import DescriptionError, load_description, parse_description
 from fpr_model.model import FprModel
 

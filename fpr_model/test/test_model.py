@@ -9,10 +9,10 @@ import math
 import mujoco
 import numpy as np
 import pytest
-from fpr_model.description import load_description, parse_description
-from fpr_model.model import FprModel, SingularConfigurationError, load_model
 
 from fpr_model import quaternion as quat
+from fpr_model.description import load_description, parse_description
+from fpr_model.model import FprModel, SingularConfigurationError, load_model
 
 from .mujoco_reference import build_mjcf
 

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+
+from fpr_model import quaternion as quat
 from fpr_model.description import load_description
 from fpr_model.trajectory import (
     Trajectory,
@@ -16,8 +18,6 @@ from fpr_model.trajectory import (
     load_trajectory,
     parse_trajectory,
 )
-
-from fpr_model import quaternion as quat
 
 JOINTS = load_description("3dsr").joint_names
 
