@@ -7,7 +7,9 @@ from setuptools import find_packages, setup
 PACKAGE = "fpr_mavlink_bridge"
 
 # One console script per node, so that `ros2 run <package> <name>` finds lib/<package>/<name>.
-ENTRY_POINTS: list[str] = []
+ENTRY_POINTS: list[str] = [
+    "relay = fpr_mavlink_bridge.relay_node:main",
+]
 
 setup(
     name=PACKAGE,

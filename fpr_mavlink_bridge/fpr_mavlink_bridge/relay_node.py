@@ -1,0 +1,555 @@
+"""ROS 2 lifecycle node around RelayCore: one per drone, on that drone's onboard computer.
+
+Lifecycle: configure opens the MAVLink link (heartbeats start, telemetry flows, status is
+published); activate allows set-points to stream; deactivate stops them (PX4's offboard-loss
+failsafe then acts). Arming and OFFBOARD are explicit service calls, never implied by commands.
+
+Topics (k = drone_index + 1; remap as usual):
+  sub  /fpr/drone<k>/command  fpr_msgs/DroneCommand     (qos.COMMAND_QOS)
+  pub  /fpr/drone<k>/status   fpr_msgs/DroneStatus      (qos.STATUS_QOS, status_rate_hz)
+  pub  /diagnostics           diagnostic_msgs/DiagnosticArray (1 Hz)
+Services (node-private): ~/arm (std_srvs/SetBool: true arm, false disarm), ~/set_offboard
+(std_srvs/Trigger). Each answers after PX4's COMMAND_ACK, a refusal, or the last retry.
+
+All callbacks run on one executor thread; the core is not thread-safe and needs no locks here.
+A valid command is sent to PX4 straight from its callback (latency); the tick timer re-sends it at
+setpoint_rate_hz while it is fresh and never after command_timeout_s (see relay_core).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink is imported (by relay_core)
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from rcl_interfaces.msg import (  # noqa: E402
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
+from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: E402
+from rclpy.clock import Clock, ClockType  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.lifecycle import Node as LifecycleNode  # noqa: E402
+from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
+from rclpy.task import Future  # noqa: E402
+from std_srvs.srv import SetBool, Trigger  # noqa: E402
+
+from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
+from fpr_mavlink_bridge.relay_core import (  # noqa: E402
+    LINK_DEGRADED,
+    LINK_LOST,
+    LINK_NAMES,
+    Command,
+    CommandRequest,
+    ConfigError,
+    MavlinkLink,
+    RelayConfig,
+    RelayCore,
+    RelayStatus,
+    read_signing_key,
+)
+from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
+from fpr_msgs.msg import DroneCommand, DroneStatus  # noqa: E402
+
+NODE_NAME = "mavlink_relay"
+
+_F = ParameterType.PARAMETER_DOUBLE
+_I = ParameterType.PARAMETER_INTEGER
+_S = ParameterType.PARAMETER_STRING
+_B = ParameterType.PARAMETER_BOOL
+
+# name: (default, type, description, (min, max) or None)
+PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
+    "drone_index": (
+        0,
+        _I,
+        "0-based drone index in the robot description; topics use k = +1",
+        (0, 254),
+    ),
+    "drone_name": ("", _S, "drone name in the robot description; empty = drone<k>", None),
+    "connection": (
+        "udpin:0.0.0.0:14540",
+        _S,
+        "MAVLink link: '/dev/ttyAMA0:921600' (serial:baud), 'udpin:<host>:<port>' "
+        "(listen; PX4 SITL sends to 14540), 'udpout:<host>:<port>' (send first)",
+        None,
+    ),
+    "source_system": (1, _I, "our MAVLink system id (same vehicle as the autopilot)", (1, 255)),
+    "source_component": (
+        191,
+        _I,
+        "our MAVLink component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER)",
+        (1, 255),
+    ),
+    "target_system": (1, _I, "the autopilot's MAVLink system id (PX4 MAV_SYS_ID)", (1, 255)),
+    "target_component": (1, _I, "the autopilot's MAVLink component id", (0, 255)),
+    "command_timeout_s": (
+        0.1,
+        _F,
+        "watchdog: stop streaming when the newest command is older than this [s]",
+        (0.01, 1.0),
+    ),
+    "setpoint_rate_hz": (
+        50.0,
+        _F,
+        "re-send rate of the fresh set-point, and tick rate [Hz]",
+        (5.0, 500.0),
+    ),
+    "heartbeat_rate_hz": (2.0, _F, "companion HEARTBEAT rate [Hz] (PX4 wants >= 2)", (2.0, 50.0)),
+    "status_rate_hz": (10.0, _F, "DroneStatus publication rate [Hz]", (0.5, 100.0)),
+    "ack_timeout_s": (0.5, _F, "wait this long for COMMAND_ACK before a retry [s]", (0.05, 5.0)),
+    "max_retries": (3, _I, "COMMAND_LONG retransmissions after the first attempt", (0, 20)),
+    "link_degraded_after_s": (
+        1.5,
+        _F,
+        "link DEGRADED when no autopilot HEARTBEAT for this [s]",
+        (0.2, 30.0),
+    ),
+    "link_lost_after_s": (
+        3.0,
+        _F,
+        "link LOST when no autopilot HEARTBEAT for this [s]",
+        (0.5, 60.0),
+    ),
+    "offboard_min_stream_s": (
+        1.0,
+        _F,
+        "set-points must have streamed this long before "
+        "~/set_offboard asks PX4 (PX4 needs > 1 s) [s]",
+        (0.0, 10.0),
+    ),
+    "max_command_thrust_n": (
+        40.0,
+        _F,
+        "commands above this thrust are rejected as out of range "
+        "(below it, thrust beyond the curve's maximum is clamped) [N]",
+        (1.0, 1000.0),
+    ),
+    "quaternion_norm_tolerance": (
+        0.01,
+        _F,
+        "reject attitudes with | |q| - 1 | above this",
+        (1e-6, 0.49),
+    ),
+    "signing_key_file": (
+        "",
+        _S,
+        "file with the 32-byte MAVLink 2 signing key (raw or 64 hex digits); empty = signing off",
+        None,
+    ),
+    "thrust_curve_file": (
+        "",
+        _S,
+        "thrust curve YAML; empty = fpr_config's params/thrust_curve.yaml",
+        None,
+    ),
+    "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
+}
+
+
+def default_thrust_curve_file() -> Path | None:
+    """share/fpr_config/params/thrust_curve.yaml if fpr_config is installed."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        p = Path(get_package_share_directory("fpr_config")) / "params" / "thrust_curve.yaml"
+    except Exception:
+        return None
+    return p if p.is_file() else None
+
+
+class RelayNode(LifecycleNode):
+    """Lifecycle relay node; see the module docstring for topics, services and behaviour."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._param_errors: list[str] = []
+        for name, (default, ptype, text, rng) in PARAMETERS.items():
+            self._declare(name, default, ptype, text, rng)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._core: RelayCore | None = None
+        self._cfg: RelayConfig | None = None
+        self._active = False
+        self._entities: list[Any] = []
+        self._status_pub = None
+        self._diag_pub = None
+        self._rejection_logged: dict[str, float] = {}
+        self.last_error = ""
+
+    def _declare(self, name: str, default: Any, ptype: int, text: str, rng) -> None:
+        desc = ParameterDescriptor(name=name, type=ptype, description=text)
+        if rng is not None and ptype == _F:
+            desc.floating_point_range = [
+                FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]), step=0.0)
+            ]
+        elif rng is not None and ptype == _I:
+            desc.integer_range = [
+                IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)
+            ]
+        try:
+            self.declare_parameter(name, default, desc)
+        except Exception as exc:  # out-of-range or wrongly typed override: fail at configure
+            self._param_errors.append(f"parameter {name}: {exc}")
+            self.declare_parameter(name, default, desc, ignore_override=True)
+
+    def _p(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except (ConfigError, ValueError) as exc:
+            return self._fail(f"configure failed: {exc}")
+        except Exception as exc:  # rclpy would swallow it: say what happened
+            return self._fail(f"configure failed unexpectedly: {exc!r}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _fail(self, text: str) -> TransitionCallbackReturn:
+        self.last_error = text
+        self.get_logger().error(text)
+        self._teardown()
+        return TransitionCallbackReturn.FAILURE
+
+    def _configure(self) -> None:
+        if self._param_errors:
+            raise ConfigError("; ".join(self._param_errors))
+        index = int(self._p("drone_index"))
+        name = str(self._p("drone_name")) or f"drone{index + 1}"
+        cfg = RelayConfig(
+            drone_index=index,
+            drone_name=name,
+            target_system=int(self._p("target_system")),
+            target_component=int(self._p("target_component")),
+            command_timeout_s=float(self._p("command_timeout_s")),
+            setpoint_rate_hz=float(self._p("setpoint_rate_hz")),
+            heartbeat_rate_hz=float(self._p("heartbeat_rate_hz")),
+            ack_timeout_s=float(self._p("ack_timeout_s")),
+            max_retries=int(self._p("max_retries")),
+            link_degraded_after_s=float(self._p("link_degraded_after_s")),
+            link_lost_after_s=float(self._p("link_lost_after_s")),
+            offboard_min_stream_s=float(self._p("offboard_min_stream_s")),
+            max_command_thrust_n=float(self._p("max_command_thrust_n")),
+            quaternion_norm_tolerance=float(self._p("quaternion_norm_tolerance")),
+        )
+        cfg.validate()
+        curve = self._load_curve()
+        key_file = str(self._p("signing_key_file"))
+        key = read_signing_key(key_file) if key_file else None
+        link = MavlinkLink(
+            str(self._p("connection")),
+            int(self._p("source_system")),
+            int(self._p("source_component")),
+            signing_key=key,
+        )
+        self._cfg = cfg
+        self._core = RelayCore(cfg, curve, link, self._now())
+        # The service callbacks await the COMMAND_ACK; in the default (mutually exclusive) group
+        # they would block the tick timer that receives it. Still one thread: no locking needed.
+        services = ReentrantCallbackGroup()
+        k = index + 1
+        self._command_topic = f"/fpr/drone{k}/command"
+        self._status_topic = f"/fpr/drone{k}/status"
+        self._entities = [
+            self.create_subscription(
+                DroneCommand, self._command_topic, self._on_command, COMMAND_QOS
+            ),
+            self.create_timer(1.0 / cfg.setpoint_rate_hz, self._on_tick, clock=self._steady),
+            self.create_timer(
+                1.0 / float(self._p("status_rate_hz")), self._on_status, clock=self._steady
+            ),
+            self.create_timer(1.0, self._on_diagnostics, clock=self._steady),
+            self.create_service(SetBool, "~/arm", self._on_arm, callback_group=services),
+            self.create_service(
+                Trigger, "~/set_offboard", self._on_set_offboard, callback_group=services
+            ),
+        ]
+        self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.get_logger().info(
+            f"configured {name} (index {index}): {link.connection}, "
+            f"signing {'on' if key else 'off'}, thrust curve max {curve.max_thrust_n:.2f} N "
+            f"(hover {curve.hover_thrust_n:.2f} N at {curve.hover_thrust_normalized:.3f}), "
+            f"commands on {self._command_topic}, status on {self._status_topic}"
+        )
+
+    def _load_curve(self) -> ThrustCurve:
+        path = str(self._p("thrust_curve_file"))
+        if path:
+            try:
+                return load_thrust_curve(path)
+            except ValueError as exc:
+                raise ConfigError(f"thrust_curve_file = {path!r}: {exc}") from None
+        found = default_thrust_curve_file()
+        if found is None:
+            raise ConfigError(
+                "thrust_curve_file = '': fpr_config's params/thrust_curve.yaml is not installed; "
+                "give the path of a thrust curve YAML"
+            )
+        return load_thrust_curve(found)
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        try:
+            self._active = True
+            self._core.set_streaming_enabled(True, self._now())
+            self._log_events()
+            self.get_logger().info("active: fresh commands are streamed to PX4")
+        except Exception as exc:
+            return self._fail(f"activate failed: {exc!r}")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        try:
+            self._active = False
+            self._core.set_streaming_enabled(False, self._now())
+            self._log_events()
+        except Exception as exc:
+            self.get_logger().error(f"deactivate failed: {exc!r}")
+            return TransitionCallbackReturn.ERROR
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        self.get_logger().error("error processing: closing the MAVLink link")
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _teardown(self) -> None:
+        self._active = False
+        for e in self._entities:
+            try:
+                if hasattr(e, "cancel"):
+                    e.cancel()
+                    self.destroy_timer(e)
+                elif hasattr(e, "srv_type"):
+                    self.destroy_service(e)
+                else:
+                    self.destroy_subscription(e)
+            except Exception as exc:
+                self.get_logger().warn(f"cleanup: {exc!r}")
+        self._entities = []
+        for attr in ("_status_pub", "_diag_pub"):
+            pub = getattr(self, attr, None)
+            if pub is not None:
+                self.destroy_publisher(pub)
+                setattr(self, attr, None)
+        if self._core is not None:
+            self._core.close()
+            self._core = None
+
+    # --- callbacks ------------------------------------------------------------------------------
+    def _now(self) -> float:
+        return time.monotonic()
+
+    def _on_command(self, msg: DroneCommand) -> None:
+        core = self._core
+        if core is None:
+            return
+        q = msg.attitude
+        cmd = Command(
+            int(msg.drone_index),
+            str(msg.drone_name),
+            float(msg.thrust_n),
+            (float(q.x), float(q.y), float(q.z), float(q.w)),
+            int(msg.mode),
+        )
+        core.on_command(cmd, self._now())
+        # Log from here too, or a stream of rejects would wait a tick to be seen.
+        self._log_events()
+
+    def _on_tick(self) -> None:
+        if self._core is None:
+            return
+        try:
+            self._core.tick(self._now())
+        except Exception as exc:  # never let the stream's timer die silently
+            self.get_logger().error(f"tick failed: {exc!r}", throttle_duration_sec=1.0)
+        self._log_events()
+
+    def _log_events(self) -> None:
+        if self._core is None:
+            return
+        log = self.get_logger()
+        for level, text in self._core.drain_events():
+            if text.startswith("command rejected"):
+                # A controller gone bad may send hundreds a second: each distinct reason at most
+                # once a second (all are counted in status and diagnostics).
+                now = self._now()
+                if now - self._rejection_logged.get(text, -math.inf) >= 1.0:
+                    if len(self._rejection_logged) > 100:
+                        self._rejection_logged.clear()
+                    self._rejection_logged[text] = now
+                    log.warn(text)
+            elif level == "error":
+                log.error(text)
+            elif level == "warn":
+                log.warn(text)
+            else:
+                log.info(text)
+
+    def _on_status(self) -> None:
+        if self._core is None or self._status_pub is None:
+            return
+        st = self._core.status(self._now())
+        self._status_pub.publish(self._status_msg(st))
+
+    def _status_msg(self, st: RelayStatus) -> DroneStatus:
+        m = DroneStatus()
+        m.header.stamp = self.get_clock().now().to_msg()
+        m.header.frame_id = "world"
+        m.drone_index = self._cfg.drone_index
+        m.drone_name = self._cfg.drone_name
+        m.armed = st.armed
+        m.flight_mode = st.flight_mode
+        m.px4_custom_mode = st.px4_custom_mode
+        m.offboard_active = st.offboard_active
+        m.attitude.x, m.attitude.y, m.attitude.z, m.attitude.w = st.q_enu_flu_xyzw
+        m.battery_voltage_v = st.battery_voltage_v
+        m.battery_remaining = st.battery_remaining
+        m.link = st.link
+        m.heartbeat_age_s = st.heartbeat_age_s
+        m.packet_loss_percent = st.packet_loss_percent
+        m.signature_rejected_count = st.signature_rejected_count
+        m.last_command_age_s = st.last_command_age_s
+        m.streaming = st.streaming
+        m.last_thrust_normalized = st.last_thrust_normalized
+        m.rejected_command_count = st.rejected_command_count
+        return m
+
+    def _on_diagnostics(self) -> None:
+        if self._core is None or self._diag_pub is None:
+            return
+        st = self._core.status(self._now())
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status.append(self._diagnostic(st))
+        self._diag_pub.publish(arr)
+
+    def _diagnostic(self, st: RelayStatus) -> DiagnosticStatus:
+        problems_error, problems_warn = [], []
+        if st.link == LINK_LOST:
+            problems_error.append("autopilot link lost")
+        elif st.link == LINK_DEGRADED:
+            problems_warn.append("autopilot link degraded")
+        if self._active and not st.streaming and st.watchdog_trip_count > 0:
+            problems_error.append("watchdog: no fresh command, set-points stopped")
+        elif self._active and not st.streaming:
+            problems_warn.append("waiting for commands")
+        if st.rejected_command_count:
+            problems_warn.append(f"{st.rejected_command_count} commands rejected")
+        if st.signature_rejected_count:
+            problems_warn.append(f"{st.signature_rejected_count} packets with bad signature")
+        d = DiagnosticStatus()
+        d.name = f"fpr_mavlink_bridge: {self._cfg.drone_name} relay"
+        d.hardware_id = self._core.link.connection
+        if problems_error:
+            d.level = DiagnosticStatus.ERROR
+        elif problems_warn:
+            d.level = DiagnosticStatus.WARN
+        else:
+            d.level = DiagnosticStatus.OK
+        d.message = "; ".join(problems_error + problems_warn) or (
+            "streaming" if st.streaming else "idle (not active)"
+        )
+
+        def fmt(v: Any) -> str:
+            return f"{v:.3f}" if isinstance(v, float) and math.isfinite(v) else str(v)
+
+        values = {
+            "active": self._active,
+            "link": LINK_NAMES[st.link],
+            "heartbeat_age_s": st.heartbeat_age_s,
+            "flight_mode": st.flight_mode,
+            "armed": st.armed,
+            "offboard_active": st.offboard_active,
+            "streaming": st.streaming,
+            "last_command_age_s": st.last_command_age_s,
+            "last_thrust_normalized": st.last_thrust_normalized,
+            "setpoints_sent": st.setpoints_sent,
+            "watchdog_trips": st.watchdog_trip_count,
+            "rejected_commands": st.rejected_command_count,
+            "last_rejection": st.last_rejection,
+            "packet_loss_percent": st.packet_loss_percent,
+            "bad_data_packets": st.bad_data_count,
+            "last_bad_data": st.last_bad_data_reason,
+            "truncated_frames": st.truncated_frame_count,
+            "signature_rejected": st.signature_rejected_count,
+            "io_errors": st.io_error_count,
+            "pending_commands": ",".join(st.pending_commands),
+            "last_command_result": st.last_command_result,
+            "battery_voltage_v": st.battery_voltage_v,
+        }
+        d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
+        return d
+
+    # --- services -------------------------------------------------------------------------------
+    async def _await_request(self, req: CommandRequest) -> CommandRequest:
+        if not req.done:
+            fut = Future(executor=self.executor)
+            req.add_done_callback(lambda r: fut.set_result(r))
+            await fut
+        self._log_events()
+        return req
+
+    async def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
+        if not self._active or self._core is None:
+            response.success, response.message = False, "relay not active: activate it first"
+            return response
+        self.get_logger().info("arm requested" if request.data else "disarm requested")
+        req = await self._await_request(self._core.request_arm(bool(request.data), self._now()))
+        response.success, response.message = req.success, req.message
+        return response
+
+    async def _on_set_offboard(self, request: Trigger.Request, response: Trigger.Response):
+        if not self._active or self._core is None:
+            response.success, response.message = False, "relay not active: activate it first"
+            return response
+        self.get_logger().info("OFFBOARD requested")
+        req = await self._await_request(self._core.request_offboard(self._now()))
+        response.success, response.message = req.success, req.message
+        return response
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: `ros2 run fpr_mavlink_bridge relay --ros-args -p drone_index:=0 ...`."""
+    rclpy.init(args=args)
+    node = RelayNode()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    code = 0
+    try:
+        if node.get_parameter("autostart").value:
+            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                code = 1
+            elif node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                code = 1
+        if code == 0:
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node._teardown()
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,233 @@
+"""The relay node in-process: lifecycle, parameters, topics, services, watchdog, diagnostics,
+against the fake PX4 peer on loopback UDP."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from std_srvs.srv import SetBool, Trigger
+
+from fpr_mavlink_bridge.fake_px4 import FakePx4
+from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS
+from fpr_mavlink_bridge.relay_core import LINK_OK
+from fpr_mavlink_bridge.relay_node import RelayNode
+from fpr_msgs.msg import DroneCommand, DroneStatus
+
+REPO = Path(__file__).resolve().parents[2]
+CURVE_FILE = str(REPO / "config" / "params" / "thrust_curve.yaml")
+Q_TILTED = (0.0871557, 0.0, 0.0, 0.9961947)  # 10 deg roll
+
+
+@pytest.fixture()
+def ros():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+class Harness:
+    """The relay node plus a helper node (command publisher, status/diagnostics, service
+    clients), spun by one executor in a background thread."""
+
+    def __init__(self, node_name: str, **params):
+        params.setdefault("thrust_curve_file", CURVE_FILE)
+        self.node_name = node_name
+        self.relay = RelayNode(
+            node_name, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
+        )
+        self.helper = rclpy.create_node(f"{node_name}_test_helper")
+        self.pub = self.helper.create_publisher(DroneCommand, "/fpr/drone1/command", COMMAND_QOS)
+        self.statuses: list[DroneStatus] = []
+        self.diags: list[DiagnosticStatus] = []
+        self.helper.create_subscription(
+            DroneStatus, "/fpr/drone1/status", self.statuses.append, STATUS_QOS
+        )
+        self.helper.create_subscription(
+            DiagnosticArray,
+            "/diagnostics",
+            lambda m: self.diags.extend(
+                s for s in m.status if node_name in s.hardware_id or "drone1" in s.name
+            ),
+            DIAGNOSTICS_QOS,
+        )
+        self.arm_cli = self.helper.create_client(SetBool, f"/{node_name}/arm")
+        self.offboard_cli = self.helper.create_client(Trigger, f"/{node_name}/set_offboard")
+        self.command = DroneCommand(drone_index=0, drone_name="drone1", thrust_n=10.297)
+        self.command.attitude.x, self.command.attitude.y = Q_TILTED[0], Q_TILTED[1]
+        self.command.attitude.z, self.command.attitude.w = Q_TILTED[2], Q_TILTED[3]
+        self.publishing = False
+        self.helper.create_timer(0.02, self._publish)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.relay)
+        self.executor.add_node(self.helper)
+        self._thread = None
+
+    def _publish(self):
+        if self.publishing:
+            self.command.header.stamp = self.helper.get_clock().now().to_msg()
+            self.pub.publish(self.command)
+
+    def spin(self):
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def call(self, client, request, timeout_s=5.0):
+        assert client.wait_for_service(timeout_sec=5.0), "service not available"
+        fut = client.call_async(request)
+        deadline = time.monotonic() + timeout_s
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert fut.done(), "service call did not return"
+        return fut.result()
+
+    def wait(self, predicate, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.02)
+        return bool(predicate())
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.relay._teardown()
+        self.relay.destroy_node()
+        self.helper.destroy_node()
+
+
+def test_node_arms_enters_offboard_and_watchdog_stops_stream(ros):
+    with FakePx4() as fake:
+        h = Harness(
+            "relay_e2e",
+            connection=f"udpout:{fake.address}",
+            offboard_min_stream_s=0.3,
+            ack_timeout_s=0.2,
+        )
+        try:
+            assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert h.relay.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            h.spin()
+            assert h.wait(lambda: h.statuses and h.statuses[-1].link == LINK_OK, 5.0)
+            # not streaming yet: OFFBOARD refused by the relay itself
+            r = h.call(h.offboard_cli, Trigger.Request())
+            assert not r.success and "no fresh command" in r.message
+            # commands flowing; nothing implicit: PX4 is neither armed nor in OFFBOARD
+            h.publishing = True
+            assert h.wait(lambda: len(fake.messages("SET_ATTITUDE_TARGET")) > 25, 5.0)
+            assert not fake.armed and not fake.offboard
+            r = h.call(h.offboard_cli, Trigger.Request())
+            assert r.success, r.message
+            r = h.call(h.arm_cli, SetBool.Request(data=True))
+            assert r.success, r.message
+            assert fake.armed and fake.offboard
+            assert h.wait(lambda: h.statuses[-1].armed and h.statuses[-1].offboard_active, 3.0)
+            st = h.statuses[-1]
+            assert st.streaming and st.flight_mode == "OFFBOARD" and st.drone_name == "drone1"
+            assert st.last_thrust_normalized == pytest.approx(0.5961, abs=1e-3)
+            assert 0.0 <= st.last_command_age_s < 0.1
+            # the command source goes silent: stream stops within command_timeout_s
+            h.publishing = False
+            t_silent = time.monotonic()
+            assert h.wait(lambda: not h.statuses[-1].streaming, 2.0)
+            time.sleep(0.3)
+            last_sp = max(r.t for r in fake.messages("SET_ATTITUDE_TARGET"))
+            assert last_sp <= t_silent + 0.1 + 0.03
+            assert h.wait(lambda: not fake.offboard, 2.0)  # PX4's failsafe took over
+            assert h.wait(
+                lambda: any(
+                    d.level == DiagnosticStatus.ERROR and "watchdog" in d.message for d in h.diags
+                ),
+                3.0,
+            )
+            assert h.statuses[-1].last_command_age_s > 0.1
+            # disarm works while not streaming
+            r = h.call(h.arm_cli, SetBool.Request(data=False))
+            assert r.success and not fake.armed
+        finally:
+            h.close()
+
+
+def test_bad_commands_rejected_and_services_refused_while_inactive(ros):
+    with FakePx4() as fake:
+        h = Harness("relay_bad_input", connection=f"udpout:{fake.address}")
+        try:
+            assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            h.spin()
+            r = h.call(h.arm_cli, SetBool.Request(data=True))
+            assert not r.success and "not active" in r.message
+            assert h.wait(lambda: fake.messages("HEARTBEAT"), 3.0)  # configured = heartbeats
+            h.relay.trigger_activate()
+            bad = [
+                DroneCommand(drone_index=0, thrust_n=math.nan),  # identity attitude, NaN thrust
+                DroneCommand(drone_index=0, thrust_n=5.0),
+                DroneCommand(drone_index=0, thrust_n=-3.0),
+                DroneCommand(drone_index=0, thrust_n=1e9),
+                DroneCommand(drone_index=1, thrust_n=5.0),
+            ]
+            bad[1].attitude.w = 0.5  # non-unit quaternion
+            bad[0].attitude.w = 1.0
+            for m in bad:
+                h.pub.publish(m)
+                time.sleep(0.05)
+            assert h.wait(lambda: h.statuses and h.statuses[-1].rejected_command_count == 5, 3.0)
+            time.sleep(0.2)
+            assert not fake.messages("SET_ATTITUDE_TARGET")
+            assert not h.statuses[-1].streaming
+            assert h.wait(lambda: any("commands rejected" in d.message for d in h.diags), 3.0)
+            # and the relay still works afterwards
+            h.publishing = True
+            assert h.wait(lambda: len(fake.messages("SET_ATTITUDE_TARGET")) > 5, 3.0)
+        finally:
+            h.close()
+
+
+@pytest.mark.parametrize(
+    ("params", "name"),
+    [
+        ({"command_timeout_s": 5.0}, "command_timeout_s"),  # outside the declared range
+        ({"heartbeat_rate_hz": 1.0}, "heartbeat_rate_hz"),
+        ({"connection": "bogus"}, "connection"),
+        ({"connection": "/dev/does_not_exist:921600"}, "connection"),
+        ({"thrust_curve_file": "/nonexistent/tc.yaml"}, "thrust_curve_file"),
+        ({"link_lost_after_s": 1.0}, "link_lost_after_s"),  # not above the degraded threshold
+        ({"signing_key_file": "/nonexistent/key"}, "signing_key_file"),
+    ],
+)
+def test_bad_parameters_fail_configure_naming_the_parameter(ros, params, name):
+    params.setdefault("connection", "udpout:127.0.0.1:9")
+    params.setdefault("thrust_curve_file", CURVE_FILE)
+    node = RelayNode(
+        f"relay_bad_{name}", parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
+    )
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert name in node.last_error, node.last_error
+        # a failed configure leaves the node unconfigured, and a good one then works
+        node.set_parameters([Parameter("connection", value="udpout:127.0.0.1:9")])
+    finally:
+        node._teardown()
+        node.destroy_node()
+
+
+def test_default_thrust_curve_comes_from_installed_fpr_config(ros):
+    node = RelayNode(
+        "relay_default_curve",
+        parameter_overrides=[Parameter("connection", value="udpout:127.0.0.1:9")],
+    )
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
+        assert node._core.curve.max_thrust_n == pytest.approx(18.0, rel=2e-3)
+    finally:
+        node._teardown()
+        node.destroy_node()
