@@ -1,0 +1,574 @@
+"""Cascade controller core (paper section 4, Fig. 3 blocks 1-3, and section 5.3). No rclpy.
+
+Block 1, outer loop: error e_q (eq. 27, orientation part from eq. 25) and the PID law
+    alpha_dv = dv_d + K_d (v_d - v) + K_p e_q + K_i int(e_q)          (eq. 28 + section 5.3)
+Block 2: alpha_f = J^-T (M alpha_dv + c) (eq. 29), or the pseudo-inverse form (eq. 30) when
+3n > n_q, both via :meth:`fpr_model.model.FprModel.inverse_dynamics`.
+Block 3: per drone z_i = alpha_f,i / |alpha_f,i| (eq. 31), R_i = [x_i, z_i x x_i, z_i] (eq. 32,
+with x_i the desired heading projected orthogonal to z_i), alpha_h,i from R_i (eq. 33, with the
+robust branches of :func:`fpr_model.quaternion.from_matrix`), thrust |alpha_f,i| (eq. 34).
+
+Sign of the orientation error: eq. 25 is linear in h, so delta_epsilon(h_d, -h) =
+-delta_epsilon(h_d, h) although h and -h are the same rotation. We use the vector part of
+delta_h = h_d o h_bar taken with a non-negative scalar part, which equals eq. 25 whenever the
+error is below 180 deg on the paper's side and makes h and -h give the same command.
+
+Anti-windup (documented policy): the integral state is clamped per coordinate to
++-integral_limit, and it is not accumulated on a step that follows a step where any drone's thrust
+was saturated (conditional integration), so saturation never charges it.
+
+Saturation: each drone's thrust is clamped to [min_thrust_n, max_thrust_n] of the robot
+description keeping the direction of alpha_f,i; the clamp is flagged per drone (diagnostics).
+
+Safety state machine (states = fpr_msgs/ControllerDiagnostics STATE_*):
+  IDLE      before start: attitude of the hover force at the trajectory's first sample, minimum
+            thrust (or hover thrust with idle_output="hover"); armed on the ground, ready to go.
+  TRACKING  the law above along the trajectory (clock started by :meth:`start`).
+  FINISHED  after the last waypoint or after :meth:`stop`: the law, holding the reference sample.
+  HOLD      no fresh valid state for hold_after_s (or estimator says stale, or J singular):
+            each drone keeps its last commanded attitude at its hover thrust of the last valid
+            configuration. A fresh valid state returns to TRACKING/FINISHED.
+  DESCEND   HOLD for longer than descend_after_s: open-loop controlled descent, latched until
+            :meth:`reset`. Attitudes of the hover forces at the last valid configuration; all
+            hover thrusts scaled by (1 - a/g) for v/a seconds (accelerate down to
+            descent_speed_m_s), then hover thrust (constant-speed descent) until the estimated
+            touchdown at ground_z_m (+1 s), then minimum thrust.
+Invalid input (wrong size, NaN/Inf, quaternion norm off by > 1e-3) is rejected in
+:meth:`set_state` with a message, never used; it therefore ages the last valid state like a
+missing one. Outputs are checked finite before they leave :meth:`step`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fpr_model import quaternion as quat
+from fpr_model.model import FprModel, InvalidStateError, SingularConfigurationError
+from fpr_model.trajectory import Trajectory, TrajectorySample
+
+# ControllerDiagnostics.STATE_* and DroneCommand.MODE_* (kept numeric so the core needs no msgs)
+STATE_IDLE, STATE_TRACKING, STATE_HOLD, STATE_DESCEND, STATE_FINISHED = 0, 1, 2, 3, 4
+MODE_TRACKING, MODE_HOLD, MODE_DESCEND, MODE_IDLE = 0, 1, 2, 3
+STATE_NAMES = {0: "IDLE", 1: "TRACKING", 2: "HOLD", 3: "DESCEND", 4: "FINISHED"}
+_MODE_OF_STATE = {
+    STATE_IDLE: MODE_IDLE,
+    STATE_TRACKING: MODE_TRACKING,
+    STATE_FINISHED: MODE_TRACKING,
+    STATE_HOLD: MODE_HOLD,
+    STATE_DESCEND: MODE_DESCEND,
+}
+
+#: below this |alpha_f,i| [N] the direction of eq. 31 is undefined: keep the previous z_i
+FORCE_EPS_N = 1e-3
+#: below this norm of the projected heading, x_i is (nearly) parallel to z_i
+HEADING_EPS = 1e-3
+WORLD_Z = np.array([0.0, 0.0, 1.0])
+
+
+class ConfigurationError(ValueError):
+    """A controller setting is invalid; the message names it."""
+
+
+# ---------------------------------------------------------------------------------- gains
+@dataclass(frozen=True)
+class Gains:
+    """Diagonal gains (n_q each): K_p [1/s^2], K_d [1/s], K_i [1/s^3] (eq. 28, section 5.3)."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+    ki: np.ndarray
+
+
+def _vector(name: str, value, n: int) -> np.ndarray:
+    a = np.atleast_1d(np.asarray(value, dtype=float))
+    if a.shape == (1,):
+        a = np.full(n, float(a[0]))
+    if a.shape != (n,):
+        raise ConfigurationError(f"{name}: expected 1 or {n} values, got {a.size}")
+    if not np.all(np.isfinite(a)):
+        raise ConfigurationError(f"{name}: values must be finite, got {a.tolist()}")
+    return a
+
+
+def make_gains(n_q: int, kp=7.0, kd=5.0, ki=1.75) -> Gains:
+    """Validated gains; scalars are broadcast. K_p, K_d > 0, K_i >= 0 and K_i < K_p K_d
+    elementwise (the PID computed-torque convergence condition of section 5.3)."""
+    kp_, kd_, ki_ = _vector("kp", kp, n_q), _vector("kd", kd, n_q), _vector("ki", ki, n_q)
+    for name, a in (("kp", kp_), ("kd", kd_)):
+        bad = np.flatnonzero(a <= 0.0)
+        if bad.size:
+            raise ConfigurationError(f"{name}[{bad[0]}] = {a[bad[0]]}: gains must be > 0")
+    bad = np.flatnonzero(ki_ < 0.0)
+    if bad.size:
+        raise ConfigurationError(f"ki[{bad[0]}] = {ki_[bad[0]]}: must be >= 0")
+    bad = np.flatnonzero(ki_ >= kp_ * kd_)
+    if bad.size:
+        k = int(bad[0])
+        raise ConfigurationError(
+            f"ki[{k}] = {ki_[k]} violates K_i < K_p K_d (kp[{k}] * kd[{k}] = "
+            f"{kp_[k] * kd_[k]}): the PID computed-torque loop would not converge"
+        )
+    return Gains(kp_, kd_, ki_)
+
+
+@dataclass
+class ControllerConfig:
+    """Controller settings (node parameters map 1:1). Times [s], speeds [m/s]."""
+
+    gains: Gains
+    integral_limit: np.ndarray  # clamp of each integral state (units of e_q times s)
+    hold_after_s: float = 0.1
+    descend_after_s: float = 1.0
+    descent_speed_m_s: float = 0.3
+    descent_accel_m_s2: float = 0.5
+    ground_z_m: float | None = None  # platform z on the ground; None: the trajectory's start z
+    max_cond: float = 1.0e4
+    heading_offset_rad: float = math.pi / 4.0
+    idle_output: str = "min_thrust"
+
+    def validate(self, n_q: int) -> None:
+        self.integral_limit = _vector("integral_limit", self.integral_limit, n_q)
+        if np.any(self.integral_limit < 0.0):
+            raise ConfigurationError("integral_limit: must be >= 0")
+        for name in ("hold_after_s", "descend_after_s", "descent_speed_m_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ConfigurationError(f"{name}: must be finite and > 0, got {v}")
+        if not (math.isfinite(self.descent_accel_m_s2) and 0.0 < self.descent_accel_m_s2 < 5.0):
+            raise ConfigurationError(
+                f"descent_accel_m_s2: must be in (0, 5) m/s^2, got {self.descent_accel_m_s2}"
+            )
+        if not (self.max_cond > 1.0):
+            raise ConfigurationError(f"max_cond: must be > 1, got {self.max_cond}")
+        if self.idle_output not in ("min_thrust", "hover"):
+            raise ConfigurationError(
+                f"idle_output: {self.idle_output!r} is not one of 'min_thrust', 'hover'"
+            )
+
+
+def default_config(n_q: int, **over) -> ControllerConfig:
+    """The paper's gains (P 7.0, D 5.0, I 1.75 on every coordinate) and our safety defaults."""
+    cfg = ControllerConfig(gains=make_gains(n_q), integral_limit=np.full(n_q, 0.3))
+    for k, v in over.items():
+        setattr(cfg, k, v)
+    cfg.validate(n_q)
+    return cfg
+
+
+# ------------------------------------------------------------------------ block 1: error
+def orientation_error(h_desired_xyzw: np.ndarray, h_xyzw: np.ndarray) -> np.ndarray:
+    """delta_epsilon(h_d, h) of eq. 25, taken on the side where delta_eta >= 0 so that h and -h
+    (the same rotation) give the same error."""
+    de = quat.delta_epsilon(h_desired_xyzw, h_xyzw)
+    deta = h_desired_xyzw[3] * h_xyzw[3] + h_desired_xyzw[:3] @ h_xyzw[:3]
+    return de if deta >= 0.0 else -de
+
+
+def error_vector(q_desired: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """e_q of eq. 27 (n_q): [d xi_p - xi_p (world, m), delta_epsilon (-), d q_i - q_i]."""
+    e = np.empty(q.shape[0] - 1)
+    e[0:3] = q_desired[0:3] - q[0:3]
+    e[3:6] = orientation_error(q_desired[3:7], q[3:7])
+    e[6:] = q_desired[7:] - q[7:]
+    return e
+
+
+# ------------------------------------------------------------------ block 3: set-points
+@dataclass
+class DroneSetpoints:
+    """Per-drone outputs of block 3: thrust [N] (n), attitude (n, 4) xyzw world<-body (FLU),
+    z axes (n, 3), saturation and degeneracy flags."""
+
+    thrust_n: np.ndarray
+    attitude_xyzw: np.ndarray
+    z_world: np.ndarray
+    saturated: np.ndarray
+    degenerate: np.ndarray
+
+
+def drone_setpoints(
+    alpha_f: np.ndarray,
+    x_desired: np.ndarray,
+    min_thrust_n: np.ndarray,
+    max_thrust_n: np.ndarray,
+    z_fallback: np.ndarray | None = None,
+) -> DroneSetpoints:
+    """Eq. 31-34 for every drone, robust: |alpha_f,i| < FORCE_EPS_N keeps z_fallback[i] (or the
+    world z), a heading parallel to z_i is replaced by the world axis least aligned with z_i.
+    Thrust is clamped to [min, max] keeping the direction (flagged in `saturated`)."""
+    n = len(min_thrust_n)
+    f = np.asarray(alpha_f, dtype=float).reshape(n, 3)
+    thrust = np.empty(n)
+    att = np.empty((n, 4))
+    zs = np.empty((n, 3))
+    sat = np.zeros(n, dtype=bool)
+    deg = np.zeros(n, dtype=bool)
+    for i in range(n):
+        fi = f[i]
+        mag = math.sqrt(fi[0] * fi[0] + fi[1] * fi[1] + fi[2] * fi[2])
+        if mag > FORCE_EPS_N and math.isfinite(mag):
+            z = fi / mag  # eq. 31
+        else:
+            z = WORLD_Z if z_fallback is None else z_fallback[i]
+            deg[i] = True
+            mag = 0.0 if not math.isfinite(mag) else mag
+        xd = x_desired[i]
+        x = xd - (xd @ z) * z  # eq. 32 needs x_i orthogonal to z_i: project
+        nx = math.sqrt(x @ x)
+        if nx < HEADING_EPS:
+            alt = np.zeros(3)
+            alt[int(np.argmin(np.abs(z)))] = 1.0
+            x = alt - (alt @ z) * z
+            nx = math.sqrt(x @ x)
+            deg[i] = True
+        x = x / nx
+        y = np.cross(z, x)
+        R = np.column_stack((x, y, z))  # eq. 32, orthonormal by construction
+        att[i] = quat.from_matrix(R)  # eq. 33 (robust branches near 180 deg)
+        zs[i] = z
+        t = min(max(mag, min_thrust_n[i]), max_thrust_n[i])  # eq. 34 + limits
+        sat[i] = t != mag
+        thrust[i] = t
+    return DroneSetpoints(thrust, att, zs, sat, deg)
+
+
+def heading_vectors(
+    xi_drones: np.ndarray, platform_position_m: np.ndarray, offset_rad: float
+) -> np.ndarray:
+    """Default desired x_i (n, 3), world: the horizontal direction from the platform centre to
+    drone i, turned by `offset_rad` about world z. With 45 deg, an X-quadrotor (arms at
+    +-45/+-135 deg from its x axis) has one arm pair along and one across the leg's horizontal
+    projection's bisectors, so no arm points along the leg."""
+    d = xi_drones - platform_position_m
+    d[:, 2] = 0.0
+    out = np.empty_like(d)
+    c, s = math.cos(offset_rad), math.sin(offset_rad)
+    for i in range(d.shape[0]):
+        nrm = math.hypot(d[i, 0], d[i, 1])
+        u = d[i] / nrm if nrm > 1e-6 else np.array([1.0, 0.0, 0.0])
+        out[i] = (c * u[0] - s * u[1], s * u[0] + c * u[1], 0.0)
+    return out
+
+
+# ---------------------------------------------------------------------------- controller
+@dataclass
+class ControllerOutput:
+    """One step: everything the node publishes (commands, reference, diagnostics)."""
+
+    state: int
+    mode: int
+    thrust_n: np.ndarray
+    attitude_xyzw: np.ndarray
+    trajectory_time_s: float
+    reference: TrajectorySample
+    stamp_s: float  # stamp of the state the step used (NaN when none)
+    error: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    velocity_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    integral: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    alpha_f: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    saturated: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    cond_j: float = math.nan
+    compute_time_us: float = 0.0
+    message: str = ""
+
+
+class CascadeController:
+    """The cascade controller of one robot along one trajectory. Times are on one clock (the
+    node's, sim time in simulation) in seconds. Not thread-safe."""
+
+    def __init__(self, model: FprModel, trajectory: Trajectory, config: ControllerConfig):
+        if trajectory.n_q != model.n_q:
+            raise ConfigurationError(
+                f"trajectory has n_q = {trajectory.n_q}, robot {model.description.name!r} has "
+                f"{model.n_q}"
+            )
+        config.validate(model.n_q)
+        self.model = model
+        self.trajectory = trajectory
+        self.config = config
+        self.n = model.n
+        self._min = model.min_thrust_n.astype(float)
+        self._max = model.max_thrust_n.astype(float)
+        ref0 = trajectory.sample(trajectory.start_s)
+        self._ref0 = ref0
+        # IDLE output: attitudes (and thrusts) of the hover forces at the first sample
+        hover0 = model.hover_forces(ref0.q)
+        self._last_z: np.ndarray | None = None
+        sp = self._setpoints(hover0, ref0.q, None)
+        self._idle_att = sp.attitude_xyzw
+        self._idle_thrust = self._min.copy() if config.idle_output == "min_thrust" else sp.thrust_n
+        self._ground_z = ref0.q[2] if config.ground_z_m is None else float(config.ground_z_m)
+        self.reset()
+
+    # ------------------------------------------------------------------------- commands
+    def reset(self) -> None:
+        """Back to IDLE (e.g. on the ground, node deactivated): clears the integral and the
+        latched DESCEND."""
+        self.state = STATE_IDLE
+        self._t_start: float | None = None
+        self._t_frozen: float | None = None
+        self._integral = np.zeros(self.model.n_q)
+        self._last_step_s: float | None = None
+        self._last_saturated = False
+        self._last_att = self._idle_att.copy()
+        self._last_thrust = self._idle_thrust.copy()
+        self._last_z = None
+        self._hold_since: float | None = None
+        self._hold_thrust: np.ndarray | None = None
+        self._descent: tuple[float, np.ndarray, np.ndarray, float] | None = None
+        self._pending: list[str] = []
+        self._q: np.ndarray | None = None
+        self._v: np.ndarray | None = None
+        self._stamp = math.nan
+        self._received_s = -math.inf
+        self._q_good: np.ndarray | None = None
+
+    def start(self, now_s: float) -> tuple[bool, str]:
+        """Start the trajectory clock at now_s. Only from IDLE."""
+        if self.state != STATE_IDLE:
+            return False, f"cannot start: controller is {STATE_NAMES[self.state]}, not IDLE"
+        self.state = STATE_TRACKING
+        self._t_start = float(now_s)
+        self._t_frozen = None
+        self._integral[:] = 0.0
+        self._last_step_s = None
+        return True, f"trajectory {self.trajectory.name!r} started"
+
+    def stop(self, now_s: float) -> tuple[bool, str]:
+        """Freeze the reference at its current sample (the robot holds there, FINISHED)."""
+        if self.state in (STATE_TRACKING, STATE_HOLD):
+            self._t_frozen = self.trajectory_time(now_s)
+            if self.state == STATE_TRACKING:
+                self.state = STATE_FINISHED
+            return True, f"trajectory stopped at t = {self._t_frozen:.2f} s, holding there"
+        return False, f"nothing to stop: controller is {STATE_NAMES[self.state]}"
+
+    def trajectory_time(self, now_s: float) -> float:
+        if self._t_start is None:
+            return 0.0
+        if self._t_frozen is not None:
+            return self._t_frozen
+        return min(max(now_s - self._t_start, 0.0), self.trajectory.duration_s)
+
+    # --------------------------------------------------------------------------- input
+    def set_state(
+        self,
+        received_s: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        *,
+        stamp_s: float | None = None,
+        stale: bool = False,
+    ) -> str | None:
+        """Cache an estimated state (q, v_q) received at received_s. Returns None when accepted,
+        else the rejection message (the state is then ignored, the previous one keeps ageing)."""
+        q = np.asarray(q, dtype=float)
+        v = np.asarray(v, dtype=float)
+        try:
+            self.model.validate_state(q, v)
+        except InvalidStateError as exc:
+            msg = f"state rejected: {exc}"
+            self._pending.append(msg)
+            return msg
+        if stale:
+            msg = "state rejected: the estimator flags it stale"
+            self._pending.append(msg)
+            return msg
+        q = q.copy()
+        q[3:7] = q[3:7] / np.linalg.norm(q[3:7])
+        self._q, self._v = q, v.copy()
+        self._received_s = float(received_s)
+        self._stamp = float(received_s if stamp_s is None else stamp_s)
+        return None
+
+    # ---------------------------------------------------------------------------- step
+    def step(self, now_s: float) -> ControllerOutput:
+        """Compute all drone commands at now_s from the latest valid state."""
+        t0 = time.perf_counter()
+        msgs, self._pending = self._pending, []
+        out = self._step(float(now_s), msgs)
+        if not (np.all(np.isfinite(out.thrust_n)) and np.all(np.isfinite(out.attitude_xyzw))):
+            # last line of defence: never let a NaN reach a drone
+            out.thrust_n = self._safe_thrust()
+            out.attitude_xyzw = self._last_att.copy()
+            out.message = (out.message + "; " if out.message else "") + "non-finite output blocked"
+        self._last_att = out.attitude_xyzw
+        self._last_thrust = out.thrust_n
+        out.compute_time_us = (time.perf_counter() - t0) * 1e6
+        return out
+
+    def _safe_thrust(self) -> np.ndarray:
+        t = self._hold_thrust if self._hold_thrust is not None else self._last_thrust
+        return np.clip(np.nan_to_num(t, nan=0.0), self._min, self._max)
+
+    def _step(self, now: float, msgs: list[str]) -> ControllerOutput:
+        if self.state == STATE_IDLE:
+            return ControllerOutput(
+                STATE_IDLE,
+                MODE_IDLE,
+                self._idle_thrust.copy(),
+                self._idle_att.copy(),
+                0.0,
+                self._ref0,
+                self._stamp,
+                message="; ".join(msgs),
+            )
+        if self.state == STATE_DESCEND:
+            return self._descend(now, msgs)
+        t_traj = self.trajectory_time(now)
+        ref = self.trajectory.sample(self.trajectory.start_s + t_traj)
+        fresh = self._q is not None and (now - self._received_s) <= self.config.hold_after_s
+        if fresh:
+            try:
+                out = self._track(now, t_traj, ref, msgs)
+            except SingularConfigurationError as exc:
+                return self._hold(now, t_traj, ref, msgs + [f"singular J: {exc}"], exc.cond)
+            if self.state == STATE_HOLD:
+                msgs.append("fresh state again: tracking resumed")
+            done = self._t_frozen is not None or t_traj >= self.trajectory.duration_s
+            self.state = STATE_FINISHED if done else STATE_TRACKING
+            self._hold_since = None
+            self._hold_thrust = None
+            out.state = self.state
+            out.message = "; ".join(msgs + ([out.message] if out.message else []))
+            return out
+        age = now - self._received_s
+        why = "no state received" if self._q is None else f"state {age:.3f} s old"
+        return self._hold(now, t_traj, ref, msgs + [f"stale state: {why}"], math.nan)
+
+    def _setpoints(self, alpha_f: np.ndarray, q: np.ndarray, xi: np.ndarray | None):
+        if xi is None:
+            xi = self.model.tip_positions(q)
+        x_des = heading_vectors(xi, q[0:3], self.config.heading_offset_rad)
+        return drone_setpoints(alpha_f, x_des, self._min, self._max, self._last_z)
+
+    def _track(
+        self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str]
+    ) -> ControllerOutput:
+        q, v, cfg, g = self._q, self._v, self.config, self.config.gains
+        ev = self.model.evaluate(q, v)
+        cnd = self.model.check_jacobian(ev.J, cfg.max_cond)
+        e = error_vector(ref.q, q)
+        ve = ref.v - v
+        dt = 0.0 if self._last_step_s is None else min(max(now - self._last_step_s, 0.0), 0.05)
+        self._last_step_s = now
+        if not self._last_saturated:  # conditional integration (anti-windup)
+            self._integral += e * dt
+            np.clip(self._integral, -cfg.integral_limit, cfg.integral_limit, out=self._integral)
+        a = ref.dv + g.kd * ve + g.kp * e + g.ki * self._integral  # eq. 28 + I
+        alpha_f = self.model.inverse_dynamics(ev, a, max_cond=cfg.max_cond)  # eq. 29/30
+        sp = self._setpoints(alpha_f, q, ev.xi)
+        self._last_saturated = bool(sp.saturated.any())
+        self._last_z = sp.z_world
+        self._q_good = q
+        message = ""
+        if sp.saturated.any():
+            drones = [self.model.description.drones[i].name for i in np.flatnonzero(sp.saturated)]
+            mags = np.linalg.norm(alpha_f.reshape(self.n, 3), axis=1)
+            message = "thrust saturated: " + ", ".join(
+                f"{d} needs {mags[i]:.2f} N"
+                for d, i in zip(drones, np.flatnonzero(sp.saturated), strict=True)
+            )
+        if sp.degenerate.any():
+            message += ("; " if message else "") + "degenerate force/heading handled"
+        return ControllerOutput(
+            self.state,
+            MODE_TRACKING,
+            sp.thrust_n,
+            sp.attitude_xyzw,
+            t_traj,
+            ref,
+            self._stamp,
+            error=e,
+            velocity_error=ve,
+            integral=self._integral.copy(),
+            alpha_f=alpha_f,
+            saturated=sp.saturated,
+            cond_j=cnd.cond,
+            message=message,
+        )
+
+    def _hover_thrust_at_last_good(self) -> np.ndarray:
+        if self._q_good is not None:
+            try:
+                f = self.model.hover_forces(self._q_good)
+                return np.clip(np.linalg.norm(f.reshape(self.n, 3), axis=1), self._min, self._max)
+            except SingularConfigurationError:
+                pass
+        return np.clip(self._last_thrust, self._min, self._max)
+
+    def _hold(
+        self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str], cond: float
+    ) -> ControllerOutput:
+        if self.state != STATE_HOLD:
+            self.state = STATE_HOLD
+            self._hold_since = now
+            self._hold_thrust = self._hover_thrust_at_last_good()
+            self._hold_att = self._last_att.copy()
+        if now - self._hold_since > self.config.descend_after_s:
+            self._enter_descend(now)
+            return self._descend(now, msgs + ["held too long: controlled descent"])
+        return ControllerOutput(
+            STATE_HOLD,
+            MODE_HOLD,
+            self._hold_thrust.copy(),
+            self._hold_att.copy(),
+            t_traj,
+            ref,
+            self._stamp,
+            saturated=np.zeros(self.n, dtype=bool),
+            cond_j=cond,
+            message="; ".join(msgs + ["HOLD: last attitude at hover thrust"]),
+        )
+
+    def _enter_descend(self, now: float) -> None:
+        self.state = STATE_DESCEND
+        q = self._q_good
+        att = self._last_att.copy()
+        thrust = self._hold_thrust if self._hold_thrust is not None else self._safe_thrust()
+        height = 1.0
+        if q is not None:
+            height = max(float(q[2]) - self._ground_z, 0.0)
+            try:
+                sp = self._setpoints(self.model.hover_forces(q), q, None)
+                att, thrust = sp.attitude_xyzw, sp.thrust_n
+            except SingularConfigurationError:
+                pass
+        self._descent = (now, att, np.asarray(thrust, dtype=float), height)
+
+    def _descend(self, now: float, msgs: list[str]) -> ControllerOutput:
+        t0, att, hover, height = self._descent
+        cfg = self.config
+        g = self.model.description.gravity_m_s2
+        a, vdes = cfg.descent_accel_m_s2, cfg.descent_speed_m_s
+        t_acc = vdes / a
+        d_acc = 0.5 * a * t_acc * t_acc
+        t_touch = t_acc + max(height - d_acc, 0.0) / vdes
+        tau = now - t0
+        if tau < t_acc:
+            thrust, phase = hover * (1.0 - a / g), "accelerating down"
+        elif tau < t_touch + 1.0:
+            thrust, phase = hover.copy(), f"descending at {vdes:.2f} m/s"
+        else:
+            thrust, phase = self._min.copy(), "landed (open-loop estimate): minimum thrust"
+        thrust = np.clip(thrust, self._min, self._max)
+        ref = (
+            self._ref0
+            if self._t_start is None
+            else self.trajectory.sample(self.trajectory.start_s + self.trajectory_time(now))
+        )
+        return ControllerOutput(
+            STATE_DESCEND,
+            MODE_DESCEND,
+            thrust,
+            att.copy(),
+            self.trajectory_time(now),
+            ref,
+            self._stamp,
+            saturated=np.zeros(self.n, dtype=bool),
+            message="; ".join(msgs + [f"DESCEND: {phase}"]),
+        )
