@@ -1,0 +1,339 @@
+"""rosbag2 bags with MCAP storage, written and read through the `rosbags` library (no rclpy).
+
+Writing: :class:`BagWriter` stores already-serialized CDR bytes (what a raw rclpy subscription
+delivers, or `rclpy.serialization.serialize_message`) under a topic and a timestamp [ns]. Every
+topic's full message definition (ros2msg text, with its dependencies) and its RIHS01 type hash are
+embedded in the bag, so `ros2 bag info/play`, Foxglove and `mcap-ros2-support` decode fpr_msgs from
+the bag alone. Definitions come from a ROS 2 Jazzy typestore plus the `.msg` files of any other
+package found in the ament index (share/<pkg>/msg/<Type>.msg) or, for fpr_msgs, in the source tree.
+
+Reading: :class:`BagReader` yields :class:`BagMessage` (topic, msgtype, timestamp_ns, data) in
+time order, and decodes data into plain Python objects (rosbags dataclasses) using the
+definitions embedded in the bag itself, so a bag recorded elsewhere (`ros2 bag record -s mcap`)
+is read the same way.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import threading
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
+from rosbags.interfaces import QosTime as _QosTime
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+# rosbag2 format version written (Jazzy's rosbag2 reads 9; it adds type hashes to metadata).
+BAG_VERSION = 9
+TYPESTORE = Stores.ROS2_JAZZY
+
+_MSGTYPE_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*/msg/[A-Za-z][A-Za-z0-9_]*$")
+_REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+class BagError(RuntimeError):
+    """A bag cannot be written or read as asked (the message says why)."""
+
+
+class UnknownMessageTypeError(BagError):
+    """No message definition was found for a type (not in the Jazzy store, no .msg file)."""
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One recorded message: raw CDR bytes of type `msgtype` ("pkg/msg/Type") on `topic`,
+    recorded at `timestamp_ns` (receive time for our recorder and `ros2 bag record`)."""
+
+    topic: str
+    msgtype: str
+    timestamp_ns: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class TopicQos:
+    """The QoS a topic was offered with, written to the bag's metadata so that `ros2 bag play`
+    re-offers it. reliability: "reliable" | "best_effort"; durability: "volatile" |
+    "transient_local"."""
+
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    depth: int = 10
+
+    def to_rosbags(self) -> Qos:
+        if self.reliability not in ("reliable", "best_effort"):
+            raise ValueError(f"reliability must be reliable|best_effort, not {self.reliability!r}")
+        if self.durability not in ("volatile", "transient_local"):
+            raise ValueError(f"durability must be volatile|transient_local: {self.durability!r}")
+        zero = _QosTime(sec=0, nsec=0)
+        return Qos(
+            history=QosHistory.KEEP_LAST,
+            depth=int(self.depth),
+            reliability=QosReliability[self.reliability.upper()],
+            durability=QosDurability[self.durability.upper()],
+            deadline=zero,
+            lifespan=zero,
+            liveliness=QosLiveliness.AUTOMATIC,
+            liveliness_lease_duration=zero,
+            avoid_ros_namespace_conventions=False,
+        )
+
+
+def _ament_prefixes() -> list[Path]:
+    try:
+        from ament_index_python.packages import get_packages_with_prefixes
+
+        return [Path(p) for p in dict.fromkeys(get_packages_with_prefixes().values())]
+    except Exception:  # ament_index_python missing: fall back to the environment
+        return [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+
+
+def find_msg_file(msgtype: str) -> Path | None:
+    """The .msg file of "pkg/msg/Type": share/pkg/msg/Type.msg under an ament prefix, else (for
+    packages of this repository, e.g. fpr_msgs) <repo>/pkg/msg/Type.msg. None when not found."""
+    if not _MSGTYPE_RE.match(msgtype):
+        raise UnknownMessageTypeError(f"not a message type name 'pkg/msg/Type': {msgtype!r}")
+    pkg, _, name = msgtype.split("/")
+    for prefix in _ament_prefixes():
+        cand = prefix / "share" / pkg / "msg" / f"{name}.msg"
+        if cand.is_file():
+            return cand
+    cand = _REPO_ROOT / pkg / "msg" / f"{name}.msg"
+    return cand if cand.is_file() else None
+
+
+def _referenced_types(typestore: Any, msgtype: str) -> set[str]:
+    """Message types named by the fields of `msgtype` (one level)."""
+    out: set[str] = set()
+
+    def walk(desc: Any) -> None:
+        _kind, rest = desc
+        # rosbags field descriptors: (NAME, "pkg/msg/T"), (BASE, ("float64", 0)) or
+        # (ARRAY | SEQUENCE, (element descriptor, length))
+        if isinstance(rest, str):
+            if "/" in rest:
+                out.add(rest)
+        elif isinstance(rest, tuple) and rest and isinstance(rest[0], tuple):
+            walk(rest[0])
+
+    for _fname, desc in typestore.fielddefs[msgtype][1]:
+        walk(desc)
+    return out
+
+
+def ensure_type(typestore: Any, msgtype: str) -> None:
+    """Register `msgtype` and every type it uses in `typestore`, from .msg files, unless known.
+
+    Raises UnknownMessageTypeError naming the missing type."""
+    pending = [msgtype]
+    while pending:
+        t = pending.pop()
+        if t not in typestore.fielddefs:
+            path = find_msg_file(t)
+            if path is None:
+                raise UnknownMessageTypeError(
+                    f"no definition for message type {t!r}: not in the {TYPESTORE.value} "
+                    "typestore and no share/<pkg>/msg/<Type>.msg in the ament index"
+                )
+            typestore.register(get_types_from_msg(path.read_text(), t))
+        pending.extend(r for r in _referenced_types(typestore, t) if r not in typestore.fielddefs)
+
+
+def make_typestore(msgtypes: Iterable[str] = ()) -> Any:
+    """A ROS 2 Jazzy typestore with every fpr_msgs message and `msgtypes` registered."""
+    ts = get_typestore(TYPESTORE)
+    fpr_dir = None
+    probe = find_msg_file("fpr_msgs/msg/State")
+    if probe is not None:
+        fpr_dir = probe.parent
+    if fpr_dir is None:
+        raise UnknownMessageTypeError("cannot find fpr_msgs/msg/*.msg (ament index or source)")
+    for f in sorted(fpr_dir.glob("*.msg")):
+        ensure_type(ts, f"fpr_msgs/msg/{f.stem}")
+    for t in msgtypes:
+        ensure_type(ts, t)
+    return ts
+
+
+class BagWriter:
+    """Writes a rosbag2 (format 9) bag with MCAP storage at `path` (a directory that must not
+    exist yet). Thread-safe; use as a context manager or call :meth:`close` — a bag that was
+    not closed has no metadata.yaml and `ros2 bag` cannot open it."""
+
+    def __init__(self, path: str | Path, typestore: Any | None = None) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"bag output {self.path} already exists; choose a new directory")
+        if not self.path.parent.is_dir():
+            raise BagError(f"parent directory of the bag output {self.path} does not exist")
+        self._ts = typestore if typestore is not None else make_typestore()
+        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._connections: dict[str, Any] = {}
+        self._counts: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._closed = False
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """topic -> msgtype of every topic added so far."""
+        return {t: c.msgtype for t, c in self._connections.items()}
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        return dict(self._counts)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def add_topic(self, topic: str, msgtype: str, qos: TopicQos | None = None) -> None:
+        """Declare `topic` of type `msgtype` ("pkg/msg/Type"); its definition is embedded.
+        Adding the same topic again with the same type is a no-op."""
+        with self._lock:
+            if self._closed:
+                raise BagError(f"bag {self.path} is closed")
+            old = self._connections.get(topic)
+            if old is not None:
+                if old.msgtype != msgtype:
+                    raise BagError(
+                        f"topic {topic} already recorded as {old.msgtype}, not {msgtype}"
+                    )
+                return
+            ensure_type(self._ts, msgtype)
+            profiles = [qos.to_rosbags()] if qos is not None else []
+            self._connections[topic] = self._writer.add_connection(
+                topic, msgtype, typestore=self._ts, offered_qos_profiles=profiles
+            )
+            self._counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:
+        """Store serialized CDR `data` of a declared topic at `timestamp_ns` [ns]."""
+        if timestamp_ns < 0:
+            raise BagError(f"negative timestamp {timestamp_ns} ns on {topic}")
+        with self._lock:
+            if self._closed:
+                raise BagError(f"bag {self.path} is closed")
+            conn = self._connections.get(topic)
+            if conn is None:
+                raise BagError(f"topic {topic} was not added to the bag (add_topic first)")
+            self._writer.write(conn, int(timestamp_ns), bytes(data))
+            self._counts[topic] += 1
+
+    def serialize(self, msg: Any, msgtype: str) -> bytes:
+        """CDR bytes of a rosbags message object (see :meth:`BagReader.decode`)."""
+        return bytes(self._ts.serialize_cdr(msg, msgtype))
+
+    @property
+    def typestore(self) -> Any:
+        return self._ts
+
+    def close(self) -> None:
+        """Write the MCAP summary and metadata.yaml. Idempotent."""
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._writer.close()
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class BagReader:
+    """Reads a rosbag2 bag (MCAP or SQLite3 storage) at `path`: topics, time range, messages in
+    time order, and decoding with the definitions embedded in the bag."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not (self.path / "metadata.yaml").is_file():
+            raise BagError(
+                f"{self.path} is not a rosbag2 bag directory (no metadata.yaml; was the recorder "
+                "stopped cleanly?)"
+            )
+        self._reader = Reader(self.path)
+        self._reader.open()
+        self._ts = get_typestore(Stores.EMPTY)
+        self._fallback: Any | None = None
+        for conn in self._reader.connections:
+            if conn.msgdef is not None and conn.msgdef.data and conn.msgtype not in self._ts.types:
+                try:
+                    types = get_types_from_msg(conn.msgdef.data, conn.msgtype)
+                except Exception:  # e.g. an IDL definition: fall back on our own typestore
+                    continue
+                self._ts.register({k: v for k, v in types.items() if k not in self._ts.fielddefs})
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """topic -> msgtype."""
+        return {c.topic: c.msgtype for c in self._reader.connections}
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for c in self._reader.connections:
+            out[c.topic] = out.get(c.topic, 0) + c.msgcount
+        return out
+
+    def offered_qos(self, topic: str) -> list[Qos]:
+        """The QoS profiles recorded for `topic` (may be empty)."""
+        out: list[Qos] = []
+        for c in self._reader.connections:
+            if c.topic == topic:
+                out.extend(getattr(c.ext, "offered_qos_profiles", []) or [])
+        return out
+
+    @property
+    def start_time_ns(self) -> int:
+        return int(self._reader.start_time)
+
+    @property
+    def end_time_ns(self) -> int:
+        return int(self._reader.end_time)
+
+    def messages(
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None
+    ) -> Iterator[BagMessage]:
+        """Messages of `topics` (all when None) with timestamp >= start_ns, in time order (the
+        storage's merge order for equal timestamps, the same on every read)."""
+        conns = self._reader.connections
+        if topics is not None:
+            wanted = set(topics)
+            unknown = wanted - set(self.topics)
+            if unknown:
+                raise BagError(f"topics not in bag {self.path}: {sorted(unknown)}")
+            conns = [c for c in conns if c.topic in wanted]
+            if not conns:
+                return
+        for conn, ts, raw in self._reader.messages(connections=conns, start=start_ns):
+            yield BagMessage(conn.topic, conn.msgtype, int(ts), bytes(raw))
+
+    def decode(self, msg: BagMessage) -> Any:
+        """Plain Python object (a rosbags dataclass with the message's fields) of `msg`."""
+        if msg.msgtype in self._ts.fielddefs:
+            return self._ts.deserialize_cdr(msg.data, msg.msgtype)
+        if self._fallback is None:
+            self._fallback = make_typestore()
+        ensure_type(self._fallback, msg.msgtype)
+        return self._fallback.deserialize_cdr(msg.data, msg.msgtype)
+
+    def close(self) -> None:
+        self._reader.close()
+
+    def __enter__(self) -> BagReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def stamp_ns(stamp: Any) -> int:
+    """builtin_interfaces/Time (rosbags or rclpy object) -> [ns]."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)

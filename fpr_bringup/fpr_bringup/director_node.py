@@ -1,0 +1,255 @@
+"""Flight director (`fpr_director`): brings a graph up in a defined order and flies one trajectory.
+
+Sequence (each step bounded by a wall-clock timeout; any failure lands first, then exits 1):
+  1. configure, then activate, every managed (lifecycle) node of the graph in its startup_order
+     (simulator/autopilots, MOCAP, estimator, relays, controller);
+  2. wait until every part reports healthy: a fresh, non-stale state estimate and every relay
+     linked to its autopilot;
+  3. with set-points already streaming (controller active, relays active), switch every
+     autopilot to OFFBOARD, then arm them;
+  4. start the trajectory; print progress (simulated time, current errors) every few seconds;
+  5. when the controller reports the trajectory finished: disarm, then deactivate the managed
+     nodes in reverse order (controller first, so the relays' watchdogs stop the set-points).
+The director reads the same graph description as the runner and the launch file.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+
+import rclpy
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_srvs.srv import SetBool, Trigger
+
+from fpr_bringup.graph import load_graph
+from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
+
+
+class FlightError(RuntimeError):
+    pass
+
+
+class Director(Node):
+    def __init__(self) -> None:
+        super().__init__("fpr_director")
+        d = ParameterDescriptor
+        self.declare_parameter("graph", "flight", d(description="graph description name/path"))
+        self.declare_parameter("robot", "3dsr", d(description="robot description (graph var)"))
+        self.declare_parameter("controller_node", "fpr_controller", d(description="node name"))
+        self.declare_parameter("relay_node_prefix", "relay", d(description="relay k: <prefix><k>"))
+        self.declare_parameter("step_timeout_s", 60.0, d(description="wall-clock timeout [s]"))
+        self.declare_parameter("flight_timeout_s", 900.0, d(description="wall-clock limit [s]"))
+        self.declare_parameter("progress_period_s", 5.0, d(description="sim time between prints"))
+        self.declare_parameter("arm", True, d(description="arm and fly (false: bring-up only)"))
+        self.graph = load_graph(
+            self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
+        )
+        self.timeout = float(self.get_parameter("step_timeout_s").value)
+        self.lock = threading.Lock()
+        self.state: State | None = None
+        self.diag: ControllerDiagnostics | None = None
+        self.status: dict[int, DroneStatus] = {}
+        self.relays = [n for n in self.graph.nodes if n.drone_index is not None]
+        rel = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.create_subscription(State, "/fpr/state", self._on_state, rel)
+        self.create_subscription(
+            ControllerDiagnostics, "/fpr/controller/diagnostics", self._on_diag, rel
+        )
+        for r in self.relays:
+            self.create_subscription(
+                DroneStatus,
+                f"/fpr/drone{r.drone_index + 1}/status",
+                lambda m, i=r.drone_index: self._on_status(i, m),
+                rel,
+            )
+
+    # ----------------------------------------------------------------------------- callbacks
+    def _on_state(self, m: State) -> None:
+        with self.lock:
+            self.state = m
+
+    def _on_diag(self, m: ControllerDiagnostics) -> None:
+        with self.lock:
+            self.diag = m
+
+    def _on_status(self, i: int, m: DroneStatus) -> None:
+        with self.lock:
+            self.status[i] = m
+
+    # ------------------------------------------------------------------------------- helpers
+    def say(self, text: str) -> None:
+        print(f"[director] {text}", flush=True)
+
+    def call(self, srv_type, name: str, request, timeout: float | None = None):
+        cli = self.create_client(srv_type, name)
+        t = self.timeout if timeout is None else timeout
+        if not cli.wait_for_service(timeout_sec=t):
+            raise FlightError(f"service {name} not available after {t:.0f} s")
+        fut = cli.call_async(request)
+        end = time.monotonic() + t
+        while not fut.done():
+            if time.monotonic() > end:
+                raise FlightError(f"service {name} did not answer within {t:.0f} s")
+            time.sleep(0.01)
+        self.destroy_client(cli)
+        return fut.result()
+
+    def wait_for(self, what: str, pred, timeout: float | None = None) -> None:
+        t = self.timeout if timeout is None else timeout
+        end = time.monotonic() + t
+        while not pred():
+            if time.monotonic() > end:
+                raise FlightError(f"timed out after {t:.0f} s waiting for {what}")
+            time.sleep(0.02)
+
+    def transition(self, node: str, tid: int, label: str) -> None:
+        req = ChangeState.Request()
+        req.transition = Transition(id=tid)
+        res = self.call(ChangeState, f"/{node}/change_state", req)
+        if not res.success:
+            raise FlightError(f"{node}: transition {label} refused (see that node's log)")
+        self.say(f"{node}: {label} ok")
+
+    def lifecycle_state(self, node: str) -> str:
+        return self.call(GetState, f"/{node}/get_state", GetState.Request()).current_state.label
+
+    def sim_time(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # --------------------------------------------------------------------------------- flight
+    def bring_up(self) -> None:
+        for n in self.graph.lifecycle_nodes():
+            label = self.lifecycle_state(n.name)
+            if label == "unconfigured":
+                self.transition(n.name, Transition.TRANSITION_CONFIGURE, "configure")
+            self.transition(n.name, Transition.TRANSITION_ACTIVATE, "activate")
+
+    def healthy(self) -> None:
+        def state_ok():
+            with self.lock:
+                return self.state is not None and not self.state.stale
+
+        self.wait_for("a fresh state estimate on /fpr/state", state_ok)
+        for r in self.relays:
+            i = r.drone_index
+
+            def linked(i=i):
+                with self.lock:
+                    s = self.status.get(i)
+                    return s is not None and s.link == DroneStatus.LINK_OK
+
+            self.wait_for(f"drone {i + 1} linked to its autopilot", linked)
+        self.say("all parts healthy")
+
+    def arm_all(self) -> None:
+        for r in self.relays:
+            res = self.call(Trigger, f"/{r.name}/set_offboard", Trigger.Request())
+            if not res.success:
+                raise FlightError(f"{r.name}: OFFBOARD refused: {res.message}")
+        for r in self.relays:
+            res = self.call(SetBool, f"/{r.name}/arm", SetBool.Request(data=True))
+            if not res.success:
+                raise FlightError(f"{r.name}: arming refused: {res.message}")
+
+        def all_armed():
+            with self.lock:
+                return all(
+                    (s := self.status.get(r.drone_index)) is not None
+                    and s.armed
+                    and s.offboard_active
+                    for r in self.relays
+                )
+
+        self.wait_for("every drone armed in OFFBOARD", all_armed)
+        self.say("all drones armed in OFFBOARD")
+
+    def fly(self) -> None:
+        ctrl = self.get_parameter("controller_node").value
+        res = self.call(Trigger, f"/{ctrl}/start_trajectory", Trigger.Request())
+        if not res.success:
+            raise FlightError(f"trajectory refused: {res.message}")
+        self.say(f"trajectory started: {res.message}")
+        period = float(self.get_parameter("progress_period_s").value)
+        limit = time.monotonic() + float(self.get_parameter("flight_timeout_s").value)
+        next_print = -math.inf
+        wall0 = time.monotonic()
+        while True:
+            with self.lock:
+                diag = self.diag
+            if diag is not None and diag.trajectory_time_s >= next_print:
+                next_print = diag.trajectory_time_s + period
+                e = list(diag.error)
+                pos_mm = [1000 * x for x in e[:3]] if len(e) >= 3 else []
+                thr = ", ".join(f"{t:.1f}" for t in diag.thrust_n)
+                self.say(
+                    f"t = {diag.trajectory_time_s:6.2f} s (wall {time.monotonic() - wall0:5.1f} s)"
+                    f" | e_xyz = {', '.join(f'{x:+.1f}' for x in pos_mm)} mm | thrust = {thr} N"
+                )
+            if diag is not None and diag.state == ControllerDiagnostics.STATE_FINISHED:
+                self.say("trajectory finished")
+                return
+            if diag is not None and diag.state in (
+                ControllerDiagnostics.STATE_HOLD,
+                ControllerDiagnostics.STATE_DESCEND,
+            ):
+                raise FlightError(f"controller left tracking: {diag.message}")
+            if time.monotonic() > limit:
+                raise FlightError("flight did not finish within flight_timeout_s")
+            time.sleep(0.05)
+
+    def land_and_shutdown(self) -> None:
+        for r in self.relays:
+            try:
+                self.call(SetBool, f"/{r.name}/arm", SetBool.Request(data=False), timeout=10.0)
+            except FlightError as exc:
+                self.say(f"warning: {exc}")
+        for n in reversed(self.graph.lifecycle_nodes()):
+            try:
+                if self.lifecycle_state(n.name) == "active":
+                    self.transition(n.name, Transition.TRANSITION_DEACTIVATE, "deactivate")
+            except FlightError as exc:
+                self.say(f"warning: {exc}")
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = Director()
+    ex = MultiThreadedExecutor(num_threads=2)
+    ex.add_node(node)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    code = 0
+    try:
+        node.bring_up()
+        node.healthy()
+        if node.get_parameter("arm").value:
+            node.arm_all()
+            node.fly()
+        node.say("flight complete")
+    except FlightError as exc:
+        node.say(f"FLIGHT ABORTED: {exc}")
+        code = 1
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        try:
+            node.land_and_shutdown()
+        except Exception as exc:  # shutdown must not hide the original error
+            node.say(f"warning during shutdown: {exc!r}")
+        ex.shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,197 @@
+"""The node-graph description (config/graph/*.yaml): one file that both the ROS 2 launch file
+(config/launch/flight.launch.py, for `ros2 launch`) and our runner (`fpr_fly`) read, so the two
+can never drift apart. Pure Python, no rclpy.
+
+Format::
+
+    name: paper_flight
+    variables: {robot: 3dsr, profile: paper, ...}     # defaults, overridable by the caller
+    nodes:
+      - name: fpr_sim                 # ROS node name (also the process label)
+        package: fpr_sim
+        executable: fpr_sim
+        params_files: [sim.yaml]      # under config/params (or absolute)
+        parameters: {robot_description: "${robot}"}
+        remappings: {from: to}
+        lifecycle: false              # managed node: the flight director configures it
+        host: central                 # which computer runs it (central, drone1, ...)
+        per_drone: false              # true: one instance per drone of the robot
+        startup_order: 0              # lifecycle bring-up order (lower first)
+
+``${var}`` is replaced from the variables; per-drone nodes also get ``${index}`` (0-based),
+``${k}`` (1-based), ``${drone}`` (the drone's name in the robot description) and ``${port}``
+(``mavlink_base_port`` + index: the UDP port of that drone's autopilot link). A value that is
+exactly one ``${var}`` keeps the variable's type (so integers stay integers).
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+_VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
+
+
+class GraphError(ValueError):
+    """The graph description is invalid; the message names the field."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One process of the graph, fully resolved."""
+
+    name: str
+    package: str
+    executable: str
+    namespace: str = ""
+    params_files: tuple[str, ...] = ()
+    parameters: dict[str, Any] = field(default_factory=dict)
+    remappings: dict[str, str] = field(default_factory=dict)
+    lifecycle: bool = False
+    host: str = "central"
+    startup_order: int = 0
+    drone_index: int | None = None
+
+    def ros_args(self) -> list[str]:
+        """The `--ros-args ...` part of the command line, as `ros2 run`/`ros2 launch` build it."""
+        args = ["--ros-args", "-r", f"__node:={self.name}"]
+        if self.namespace:
+            args += ["-r", f"__ns:={self.namespace}"]
+        for f in self.params_files:
+            args += ["--params-file", f]
+        for k, v in self.parameters.items():
+            args += ["-p", f"{k}:={_param_literal(v)}"]
+        for src, dst in self.remappings.items():
+            args += ["-r", f"{src}:={dst}"]
+        return args
+
+
+@dataclass(frozen=True)
+class Graph:
+    name: str
+    variables: dict[str, Any]
+    nodes: tuple[NodeSpec, ...]
+
+    def node(self, name: str) -> NodeSpec:
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(name)
+
+    def lifecycle_nodes(self) -> list[NodeSpec]:
+        """Managed nodes in bring-up order (shutdown runs it backwards)."""
+        return sorted((n for n in self.nodes if n.lifecycle), key=lambda n: n.startup_order)
+
+
+def _param_literal(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return v
+    return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+def _subst(value: Any, env: dict[str, Any], path: str) -> Any:
+    if isinstance(value, str):
+        m = _VAR.fullmatch(value)
+        if m:
+            if m.group(1) not in env:
+                raise GraphError(f"{path}: unknown variable ${{{m.group(1)}}}")
+            return env[m.group(1)]
+
+        def rep(mm: re.Match) -> str:
+            if mm.group(1) not in env:
+                raise GraphError(f"{path}: unknown variable ${{{mm.group(1)}}}")
+            return str(env[mm.group(1)])
+
+        return _VAR.sub(rep, value)
+    if isinstance(value, list):
+        return [_subst(v, env, f"{path}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        return {k: _subst(v, env, f"{path}.{k}") for k, v in value.items()}
+    return value
+
+
+def parse_graph(
+    data: Any,
+    *,
+    drone_names: list[str],
+    config_dir: Path,
+    overrides: dict[str, Any] | None = None,
+) -> Graph:
+    """Resolve a graph description for a robot whose drones are `drone_names`."""
+    if not isinstance(data, dict):
+        raise GraphError("graph: the description must be a YAML mapping")
+    variables = dict(data.get("variables") or {})
+    variables.update(overrides or {})
+    raw_nodes = data.get("nodes")
+    if not isinstance(raw_nodes, list) or not raw_nodes:
+        raise GraphError("nodes: expected a non-empty list")
+    nodes: list[NodeSpec] = []
+    for i, raw in enumerate(raw_nodes):
+        path = f"nodes[{i}]"
+        if not isinstance(raw, dict):
+            raise GraphError(f"{path}: expected a mapping")
+        for key in ("name", "package", "executable"):
+            if key not in raw:
+                raise GraphError(f"{path}.{key}: missing required field")
+        instances: list[dict[str, Any]]
+        if raw.get("per_drone", False):
+            base = int(variables.get("mavlink_base_port", 14600))
+            instances = [
+                {"index": j, "k": j + 1, "drone": d, "port": base + j, "drone_index": j}
+                for j, d in enumerate(drone_names)
+            ]
+        else:
+            instances = [{"drone_index": None}]
+        for inst in instances:
+            env = dict(variables)
+            env.update({k: v for k, v in inst.items() if k != "drone_index"})
+            r = _subst(copy.deepcopy(raw), env, path)
+            files = []
+            for f in r.get("params_files") or []:
+                p = Path(f)
+                files.append(str(p if p.is_absolute() else config_dir / "params" / p))
+            nodes.append(
+                NodeSpec(
+                    name=str(r["name"]),
+                    package=str(r["package"]),
+                    executable=str(r["executable"]),
+                    namespace=str(r.get("namespace", "")),
+                    params_files=tuple(files),
+                    parameters=dict(r.get("parameters") or {}),
+                    remappings={str(k): str(v) for k, v in (r.get("remappings") or {}).items()},
+                    lifecycle=bool(r.get("lifecycle", False)),
+                    host=str(r.get("host", "central")),
+                    startup_order=int(r.get("startup_order", 0)),
+                    drone_index=inst["drone_index"],
+                )
+            )
+    names = [n.name for n in nodes]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise GraphError(f"nodes: names used twice: {sorted(dup)}")
+    return Graph(name=str(data.get("name", "graph")), variables=variables, nodes=tuple(nodes))
+
+
+def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Graph:
+    """Load config/graph/<name>.yaml (or a path) for the robot named by its `robot` variable."""
+    from fpr_model.description import config_dir, load_description, resolve_config_path
+
+    p = resolve_config_path(path, "graph")
+    data = yaml.safe_load(p.read_text())
+    variables = dict((data or {}).get("variables") or {})
+    variables.update(overrides or {})
+    robot = variables.get("robot", "3dsr")
+    desc = load_description(robot)
+    return parse_graph(
+        data,
+        drone_names=[d.name for d in desc.drones],
+        config_dir=config_dir(),
+        overrides=overrides,
+    )

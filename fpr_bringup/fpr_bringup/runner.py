@@ -1,0 +1,176 @@
+"""Our runner for a node graph (what `ros2 launch` does, for machines without launch_ros): one
+process per node of a graph description, started as `ros2 run` would start it
+(<prefix>/lib/<package>/<executable> --ros-args ...), logs to files, clean shutdown in reverse
+order. Pure Python, no rclpy; the flight itself is sequenced by the flight director node.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fpr_bringup.graph import Graph, NodeSpec
+
+
+class RunnerError(RuntimeError):
+    pass
+
+
+def executable_path(package: str, executable: str) -> Path:
+    """Where `ros2 run <package> <executable>` finds the program (ament index + lib/<pkg>)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = Path(get_package_prefix(package))
+    except PackageNotFoundError as exc:
+        raise RunnerError(f"package {package!r} is not in the ament index (built?)") from exc
+    path = prefix / "lib" / package / executable
+    if not os.access(path, os.X_OK):
+        raise RunnerError(f"no executable {path} (ros2 run {package} {executable} would fail)")
+    return path
+
+
+def command_line(node: NodeSpec) -> list[str]:
+    return [str(executable_path(node.package, node.executable)), *node.ros_args()]
+
+
+@dataclass
+class Proc:
+    node: NodeSpec
+    popen: subprocess.Popen
+    log_path: Path
+    started_s: float
+    returncode: int | None = None
+
+
+@dataclass
+class GraphRun:
+    """Processes of one graph run. Use as a context manager: stop() runs on exit."""
+
+    graph: Graph
+    log_dir: Path
+    env: dict[str, str] = field(default_factory=lambda: dict(os.environ))
+    stream: set[str] = field(default_factory=set)  # node names whose output goes to stdout too
+    host_prefix: dict[str, list[str]] = field(default_factory=dict)  # host -> argv prefix
+    procs: list[Proc] = field(default_factory=list)
+
+    def start(self, names: list[str] | None = None) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for node in self.graph.nodes:
+            if names is not None and node.name not in names:
+                continue
+            self.start_node(node)
+
+    def start_node(self, node: NodeSpec) -> Proc:
+        argv = self.host_prefix.get(node.host, []) + command_line(node)
+        log_path = self.log_dir / f"{node.name}.log"
+        log = open(log_path, "w")  # noqa: SIM115 - owned by the process record
+        log.write(" ".join(argv) + "\n")
+        log.flush()
+        out = subprocess.PIPE if node.name in self.stream else log
+        p = subprocess.Popen(
+            argv,
+            env=self.env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,  # our signals only, not the terminal's
+        )
+        proc = Proc(node, p, log_path, time.monotonic())
+        proc._log = log  # type: ignore[attr-defined]
+        self.procs.append(proc)
+        return proc
+
+    def proc(self, name: str) -> Proc:
+        for p in self.procs:
+            if p.node.name == name:
+                return p
+        raise KeyError(name)
+
+    def poll(self) -> list[Proc]:
+        """Processes that have exited (returncode set)."""
+        done = []
+        for p in self.procs:
+            if p.returncode is None:
+                p.returncode = p.popen.poll()
+            if p.returncode is not None:
+                done.append(p)
+        return done
+
+    def stop_node(self, p: Proc, grace_s: float = 10.0) -> int:
+        """SIGINT (rclpy shuts down cleanly), then SIGTERM, then SIGKILL."""
+        if p.popen.poll() is None:
+            for sig, wait in (
+                (signal.SIGINT, grace_s),
+                (signal.SIGTERM, 3.0),
+                (signal.SIGKILL, 3.0),
+            ):
+                try:
+                    os.killpg(p.popen.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    p.popen.wait(timeout=wait)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        p.returncode = p.popen.wait()
+        log = getattr(p, "_log", None)
+        if log is not None:
+            log.close()
+        return p.returncode
+
+    def stop(self, order: list[str] | None = None) -> dict[str, int]:
+        """Stop every process, in `order` first, then the rest in reverse start order."""
+        codes: dict[str, int] = {}
+        ordered = [self.proc(n) for n in (order or []) if any(q.node.name == n for q in self.procs)]
+        rest = [p for p in reversed(self.procs) if p not in ordered]
+        for p in ordered + rest:
+            codes[p.node.name] = self.stop_node(p)
+        return codes
+
+    def __enter__(self) -> GraphRun:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def clean_exit(code: int) -> bool:
+    """rclpy nodes stopped by SIGINT exit 0 (or -2/130 if they did not catch it cleanly)."""
+    return code == 0
+
+
+def tail(path: Path, n: int = 30) -> str:
+    try:
+        return "".join(path.read_text(errors="replace").splitlines(keepends=True)[-n:])
+    except OSError:
+        return ""
+
+
+def stream_lines(p: Proc, prefix: str = "") -> list[str]:
+    """Non-blocking read of whatever a streamed process printed (copied into its log too)."""
+    import select
+
+    lines = []
+    if p.popen.stdout is None:
+        return lines
+    while True:
+        r, _, _ = select.select([p.popen.stdout], [], [], 0)
+        if not r:
+            break
+        line = p.popen.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        log = getattr(p, "_log", None)
+        if log is not None:
+            log.write(line)
+        sys.stdout.write(prefix + line)
+    sys.stdout.flush()
+    return lines

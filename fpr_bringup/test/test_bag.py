@@ -1,0 +1,146 @@
+"""BagWriter writes rosbag2 MCAP bags that an independent reader (mcap + mcap-ros2-support)
+decodes from the embedded schemas alone; BagReader reads them back in time order (issue 8)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from ament_index_python.packages import get_package_share_directory
+from fpr_bringup.bag import (
+    BagError,
+    BagReader,
+    BagWriter,
+    TopicQos,
+    UnknownMessageTypeError,
+    make_typestore,
+)
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import serialize_message
+
+from tests.helpers.msg_samples import samples
+
+
+def _msgtype(msg: object) -> str:
+    return f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}"
+
+
+def _write_samples(path: Path) -> dict[str, object]:
+    msgs = samples()
+    with BagWriter(path) as w:
+        for i, (topic, m) in enumerate(msgs.items()):
+            w.add_topic(topic, _msgtype(m), TopicQos("best_effort", depth=7))
+            w.write(topic, 1_000_000_000 + i * 1000, serialize_message(m))
+            w.write(topic, 2_000_000_000 + i * 1000, serialize_message(m))
+        assert w.message_counts == {t: 2 for t in msgs}
+    return msgs
+
+
+def test_mcap_reader_decodes_fpr_msgs_from_embedded_schemas(tmp_path, fields_equal):
+    bag = tmp_path / "bag"
+    msgs = _write_samples(bag)
+    files = list(bag.glob("*.mcap"))
+    assert len(files) == 1 and (bag / "metadata.yaml").is_file()
+    decoded: dict[str, list] = {}
+    with files[0].open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        schemas = {s.name: s for s in summary.schemas.values()}
+        for schema, channel, message, obj in reader.iter_decoded_messages():
+            assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
+            decoded.setdefault(channel.topic, []).append((message.log_time, obj))
+    assert set(decoded) == set(msgs)
+    for topic, m in msgs.items():
+        assert len(decoded[topic]) == 2
+        assert (
+            schemas[_msgtype(m)]
+            .data.decode()
+            .startswith(next(line for line in schemas[_msgtype(m)].data.decode().splitlines()))
+        )
+        for _t, obj in decoded[topic]:
+            fields_equal(m, obj, topic)
+    # spot checks that the comparison is not vacuous
+    diag = decoded["/fpr_test/controller_diagnostics"][0][1]
+    assert list(diag.thrust_n) == [10.0, 11.0, 18.0]
+    assert diag.message == "drone3 thrust clamped to 18 N"
+    assert decoded["/fpr_test/drone_command"][1][0] == 2_000_000_000 + 3 * 1000
+
+
+def test_schema_is_the_msg_definition_and_type_hash_matches_rosidl(tmp_path):
+    bag = tmp_path / "bag"
+    _write_samples(bag)
+    share = Path(get_package_share_directory("fpr_msgs")) / "msg"
+    with next(bag.glob("*.mcap")).open("rb") as f:
+        schemas = {s.name: s.data.decode() for s in make_reader(f).get_summary().schemas.values()}
+    state = schemas["fpr_msgs/msg/State"]
+    # the fields of State.msg, then its dependencies in the ros2msg concatenated format
+    assert "float64[] joint_positions" in state and "bool stale" in state
+    assert "MSG: geometry_msgs/Twist" in state and "MSG: std_msgs/Header" in state
+    meta = (bag / "metadata.yaml").read_text()
+    for name in ("State", "Configuration", "ControllerDiagnostics"):
+        rosidl = json.loads((share / f"{name}.json").read_text())["type_hashes"][0]
+        assert rosidl["type_name"] == f"fpr_msgs/msg/{name}"
+        # `ros2 bag play` on Jazzy compares this hash with the installed type's
+        assert rosidl["hash_string"] in meta
+
+
+def test_bag_reader_time_order_decode_and_qos(tmp_path, fields_equal):
+    bag = tmp_path / "bag"
+    msgs = _write_samples(bag)
+    with BagReader(bag) as r:
+        assert r.topics == {t: _msgtype(m) for t, m in msgs.items()}
+        assert r.message_counts == {t: 2 for t in msgs}
+        stamps = [m.timestamp_ns for m in r.messages()]
+        assert stamps == sorted(stamps) and len(stamps) == 2 * len(msgs)
+        assert r.start_time_ns == 1_000_000_000
+        got = list(r.messages(["/fpr_test/state"], start_ns=1_500_000_000))
+        assert len(got) == 1 and got[0].timestamp_ns == 2_000_000_000 + 1000
+        fields_equal(msgs["/fpr_test/state"], r.decode(got[0]))
+        qos = r.offered_qos("/fpr_test/state")
+        assert len(qos) == 1 and qos[0].depth == 7 and qos[0].reliability.name == "BEST_EFFORT"
+        with pytest.raises(BagError, match="not in bag"):
+            list(r.messages(["/nope"]))
+
+
+def test_out_of_order_writes_are_read_in_time_order(tmp_path):
+    from std_msgs.msg import String
+
+    with BagWriter(tmp_path / "b") as w:
+        w.add_topic("/a", "std_msgs/msg/String")
+        for t in (50, 10, 40, 20, 30):
+            w.write("/a", t, serialize_message(String(data=str(t))))
+    with BagReader(tmp_path / "b") as r:
+        assert [(m.timestamp_ns, r.decode(m).data) for m in r.messages()] == [
+            (t, str(t)) for t in (10, 20, 30, 40, 50)
+        ]
+
+
+def test_writer_errors_name_the_problem(tmp_path):
+    (tmp_path / "exists").mkdir()
+    with pytest.raises(BagError, match="already exists"):
+        BagWriter(tmp_path / "exists")
+    with pytest.raises(BagError, match="parent directory"):
+        BagWriter(tmp_path / "no" / "such" / "bag")
+    w = BagWriter(tmp_path / "b", typestore=make_typestore())
+    with pytest.raises(UnknownMessageTypeError, match="nopkg/msg/Nothing"):
+        w.add_topic("/x", "nopkg/msg/Nothing")
+    with pytest.raises(UnknownMessageTypeError, match="not a message type"):
+        w.add_topic("/x", "geometry_msgs/PoseStamped")
+    with pytest.raises(BagError, match="add_topic first"):
+        w.write("/y", 1, b"\x00\x01\x00\x00")
+    w.add_topic("/s", "fpr_msgs/msg/State")
+    with pytest.raises(BagError, match="already recorded as"):
+        w.add_topic("/s", "fpr_msgs/msg/Configuration")
+    w.close()
+    w.close()  # idempotent
+    with pytest.raises(BagError, match="closed"):
+        w.write("/s", 1, b"")
+
+
+def test_unclosed_bag_is_reported(tmp_path):
+    (tmp_path / "half").mkdir()
+    (tmp_path / "half" / "half.mcap").write_bytes(b"\x89MCAP0\r\n")
+    with pytest.raises(BagError, match="no metadata.yaml"):
+        BagReader(tmp_path / "half")
