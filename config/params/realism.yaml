@@ -1,0 +1,49 @@
+# Realism profiles of fpr_sim (fpr_sim.realism.load_realism). Each effect is a block that can be
+# switched off with `enabled: false`; every random draw comes from the node's `seed`.
+# `ideal`: none of the effects (perfect MOCAP, nominal masses, instantaneous motors).
+# `paper`: what the real prototype suffered (Six et al. 2021, sections 5.2 and 5.5); the numbers
+# are fixed here so that results stay comparable between runs and between people.
+profiles:
+  ideal: {}
+
+  paper:
+    mocap:
+      # Qualisys with 8 cameras (section 5.2): sub-millimetre in a good lab; 1 mm / 0.5 deg (1 sigma)
+      # is our conservative choice for a 6 x 4 x 5 m volume. Rotation noise is per axis of a small
+      # rotation vector applied on the world side.
+      position_noise_m: 0.001
+      rotation_noise_deg: 0.5
+      latency_s: 0.005             # one 200 Hz frame of capture-to-publish delay (our choice)
+      drop_fraction: 0.01          # 1 % of samples lost (occlusions, WiFi; our choice)
+    mass_perturbation:
+      # The controller's model uses the nominal description; the simulated bodies are 10 % off
+      # (section 5.2: 3D-printed platform, construction-kit legs, assumed inertias). One draw per
+      # body; "sign": exactly +10 % or -10 %, sign drawn; inertia scaled like the mass.
+      fraction: 0.10
+      distribution: sign
+    drone_com_offset:
+      # Section 5.2: the drone CoM could not be aligned with the spherical-joint centre, which
+      # adds coupling moments. The paper gives no number: 2 cm below the joint (drone FLU) is ours.
+      offset_m: [0.0, 0.0, -0.02]
+    gusts:
+      # Unmodelled aerodynamics (section 5.5): an Ornstein-Uhlenbeck force on each drone, world
+      # frame, stationary 0.5 N (1 sigma, ~5 % of hover thrust) per axis, 1 s correlation time.
+      std_n: 0.5
+      correlation_time_s: 1.0
+    prop_wash:
+      # Section 5.5 / Fig. 11: drone 3 was pushed by the other drones' propeller wash. A drone inside
+      # the cylinder under another's rotor disc (radius arm + rotor radius) is pushed along that
+      # drone's -thrust axis by fraction * T_upper * (1 - rho/radius) * exp(-depth/decay).
+      # fraction and decay are our assumptions (no measurement in the paper).
+      fraction: 0.3
+      decay_m: 1.0
+    ground_effect:
+      # Section 5.5: ground effect disturbed take-off and landing. Cheeseman-Bennett
+      # T_IGE / T_OGE = 1 / (1 - (R / 4z)^2) below one rotor diameter (8045 props, 0.2032 m),
+      # capped at max_factor where the formula diverges.
+      max_factor: 1.5
+    thrust_limit:
+      thrust_n: 18.0               # section 5.5: 18 N per drone at full battery
+    motor:
+      # Inner-loop motor + ESC + propeller spin-up, first order (our choice for MT2208 / 8045).
+      time_constant_s: 0.03

@@ -1,0 +1,56 @@
+# fpr_sim node parameters (ROS 2 parameter file) and the emulated PX4 inner loops.
+# fpr_sim.core.load_sim_config() reads the same file for headless runs, so there is one source.
+# Units SI; angles in degrees only in fields named _deg / _deg_s.
+fpr_sim:
+  ros__parameters:
+    robot: 3dsr                      # robot description: a name under config/robots or a path
+    realism_file: realism.yaml       # profiles file (config/params name or path)
+    realism_profile: ideal           # ideal | paper (see realism.yaml)
+    seed: 0                          # seeds every random effect of the profile (reproducible runs)
+    thrust_curve_file: thrust_curve.yaml   # shared with fpr_mavlink_bridge (normalized <-> N)
+    # Physics step 1 ms: the brief's 1 kHz; MuJoCo's semi-implicit Euler is stable here.
+    physics_rate_hz: 1000.0
+    # Control period: commands are taken (and, in lockstep, awaited) once per period. 5 ms =
+    # the paper's 200 Hz MOCAP/controller rate (section 5.2).
+    control_period_s: 0.005
+    # Inner-loop rate: PX4 v1.7.3 on a Pixhawk 2.4 (the paper's autopilot, section 5.2) ran the
+    # attitude and rate controllers on each 250 Hz attitude estimate.
+    inner_loop_rate_hz: 250.0
+    mocap_rate_hz: 200.0             # Qualisys at 200 Hz in the paper (section 5.2); 100-200 Hz
+    clock_mode: lockstep             # lockstep | realtime (docs/sim.md)
+    command_source: direct           # direct (fpr_msgs/DroneCommand topics) | mavlink
+    mavlink_base_port: 14600         # drone k (0-based) listens on UDP base_port + k
+    mavlink_bind_address: 127.0.0.1
+    mavlink_signing_key_file: ""     # 32 raw bytes or 64 hex digits; empty = signing off
+    telemetry_rate_hz: 50.0          # ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
+    lockstep_wait_warn_s: 2.0        # wall time without all commands before a warning is logged
+    lockstep_max_wait_s: 0.0         # > 0: give up waiting after this wall time (tests only)
+    ground_truth_rate_hz: 100.0      # /fpr/ground_truth/* publication rate (sim time)
+    initial_configuration: []        # q (n_q + 1); empty = the description's nominal
+    battery_voltage_v: 12.6          # reported in SYS_STATUS (3S full); sag is not modelled
+    autopilot:
+      # Attitude P on the quaternion error, PX4 MC_*_P defaults [1/s]. The attitude response is
+      # close to first order with time constant 1 / roll_p (0.15 s) when the rate loop is fast.
+      roll_p: 6.5
+      pitch_p: 6.5
+      yaw_p: 2.8
+      # Body-rate PID, PX4 MC_*RATE_{P,I,D} defaults, normalized torque per rad/s.
+      rollrate_p: 0.15
+      rollrate_i: 0.2
+      rollrate_d: 0.003
+      pitchrate_p: 0.15
+      pitchrate_i: 0.2
+      pitchrate_d: 0.003
+      yawrate_p: 0.2
+      yawrate_i: 0.1
+      yawrate_d: 0.0
+      rate_integrator_limit: 0.3     # MC_RR_INT_LIM
+      max_roll_rate_deg_s: 220.0     # MC_ROLLRATE_MAX
+      max_pitch_rate_deg_s: 220.0    # MC_PITCHRATE_MAX
+      max_yaw_rate_deg_s: 200.0      # MC_YAWRATE_MAX
+      idle_thrust_normalized: 0.05   # armed motors spin at idle (PX4 PWM_MIN / MPC_THR_MIN-ish)
+      # Offboard behaviour (PX4 commander)
+      com_of_loss_t_s: 1.0           # COM_OF_LOSS_T, PX4 default 1 s
+      failsafe_action: land          # COM_OBL_ACT: land | hold
+      offboard_min_stream_s: 0.5     # set-points must stream this long before OFFBOARD is accepted
+      land_thrust_fraction: 0.9      # land failsafe without a position estimate: level, 90 % thrust

@@ -1,0 +1,347 @@
+"""Emulated PX4 multicopter (pure Python, no rclpy, no MuJoCo): the inner attitude/rate loop and
+the offboard state machine, as PX4 runs them on each drone's Pixhawk (paper section 5.2).
+
+Inner loop (PX4 mc_att_control + mc_rate_control + quad-X mixer), frames ENU world / FLU body:
+  attitude P on the quaternion error  q_e = q^-1 o q_sp,  rate_sp = 2 sign(w_e) K_att eps_e
+  body-rate PID (integral clamped, D on the measured rate) -> normalized torques [-1, 1]
+  mixer: motor_i = thrust + roll c_r,i + pitch c_p,i + yaw c_y,i, roll/pitch kept first when a
+  motor saturates (PX4 "airmode off" desaturation: collective thrust gives way) -> [0, 1]
+  motor thrust [N] = (max_thrust_n / 4) * rel(motor_i), with rel() the shared thrust curve of
+  fpr_mavlink_bridge.thrust_curve, so a level drone with equal motors gives exactly
+  ThrustCurve.newtons_from_normalized(thrust).
+The motors' first-order lag and saturation are MuJoCo actuator dynamics (see mjcf.py).
+
+Offboard state machine (PX4 commander, the subset the relay uses): arming, main/sub modes in
+HEARTBEAT.custom_mode, OFFBOARD only after set-points streamed for `offboard_min_stream_s`, and the
+offboard-loss failsafe after COM_OF_LOSS_T with action land or hold. All times are simulated
+seconds, so lockstep runs are deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+from fpr_mavlink_bridge import px4
+from fpr_mavlink_bridge.thrust_curve import ThrustCurve
+from fpr_sim.mjcf import ROTOR_AZIMUTHS_RAD, ROTOR_SPIN
+
+# MAV_RESULT values (restated: this module needs no pymavlink)
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+
+
+class ConfigError(ValueError):
+    """A simulator parameter is out of range; the message names it."""
+
+
+@dataclass(frozen=True)
+class InnerLoopGains:
+    """PX4 multicopter gains (parameter names in comments; PX4 defaults unless noted).
+
+    Rate gains act on normalized torque per rad/s, as PX4's. Angles/rates in rad, rad/s.
+    """
+
+    roll_p: float = 6.5  # MC_ROLL_P [1/s]
+    pitch_p: float = 6.5  # MC_PITCH_P
+    yaw_p: float = 2.8  # MC_YAW_P
+    rollrate_p: float = 0.15  # MC_ROLLRATE_P
+    rollrate_i: float = 0.2  # MC_ROLLRATE_I
+    rollrate_d: float = 0.003  # MC_ROLLRATE_D
+    pitchrate_p: float = 0.15  # MC_PITCHRATE_P
+    pitchrate_i: float = 0.2  # MC_PITCHRATE_I
+    pitchrate_d: float = 0.003  # MC_PITCHRATE_D
+    yawrate_p: float = 0.2  # MC_YAWRATE_P
+    yawrate_i: float = 0.1  # MC_YAWRATE_I
+    yawrate_d: float = 0.0  # MC_YAWRATE_D
+    rate_integrator_limit: float = 0.3  # MC_RR_INT_LIM (normalized torque)
+    max_roll_rate_rad_s: float = math.radians(220.0)  # MC_ROLLRATE_MAX
+    max_pitch_rate_rad_s: float = math.radians(220.0)  # MC_PITCHRATE_MAX
+    max_yaw_rate_rad_s: float = math.radians(200.0)  # MC_YAWRATE_MAX
+    idle_thrust_normalized: float = 0.05  # armed, not flying (PX4 spins motors at idle)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ConfigError(f"autopilot.{f.name} = {v!r}: must be a finite number >= 0")
+        if self.idle_thrust_normalized >= 1.0:
+            raise ConfigError("autopilot.idle_thrust_normalized: must be < 1")
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any]) -> InnerLoopGains:
+        known = {f.name for f in fields(cls)}
+        kw = {}
+        for k, v in values.items():
+            key = k
+            if k.endswith("_deg_s"):
+                key = k[: -len("_deg_s")] + "_rad_s"
+                v = math.radians(float(v))
+            if key not in known:
+                raise ConfigError(f"autopilot.{k}: unknown inner-loop parameter")
+            kw[key] = float(v)
+        return cls(**kw)
+
+
+@dataclass
+class Setpoint:
+    """What the inner loop tracks. Attitude (x y z w) of body FLU in world ENU, body rates FLU
+    [rad/s] (used when `attitude` is None) and PX4 normalized thrust [0, 1]."""
+
+    thrust_normalized: float
+    attitude_xyzw: tuple[float, float, float, float] | None = (0.0, 0.0, 0.0, 1.0)
+    body_rates_flu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def _qmul(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+class InnerLoop:
+    """PX4-like attitude + rate controller and quad-X mixer of one drone (pure floats: it runs at
+    the inner-loop rate for every drone, so it is written for speed)."""
+
+    def __init__(
+        self,
+        gains: InnerLoopGains,
+        curve: ThrustCurve,
+        arm_length_m: float,
+    ) -> None:
+        self.g = gains
+        self.curve = curve
+        self.motor_max_n = curve.max_thrust_n / 4.0
+        # Mixer columns: +roll (about +x FLU) lifts the +y rotors, +pitch (about +y) the -x
+        # rotors, +yaw (about +z) speeds up the rotors whose drag moment points +z (spin -1).
+        s = math.sqrt(0.5)
+        self.mix = [
+            (math.sin(az) / s, -math.cos(az) / s, -spin)
+            for az, spin in zip(ROTOR_AZIMUTHS_RAD, ROTOR_SPIN, strict=True)
+        ]
+        self.arm_length_m = arm_length_m
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = [0.0, 0.0, 0.0]
+        self.prev_rates: tuple[float, float, float] | None = None
+        self.rate_sp = (0.0, 0.0, 0.0)
+        self.torque_normalized = (0.0, 0.0, 0.0)
+
+    def rate_setpoint(self, q_xyzw, q_sp_xyzw) -> tuple[float, float, float]:
+        """PX4 quaternion attitude P law: body rates [rad/s] towards q_sp (both body->world)."""
+        g = self.g
+        x, y, z, w = q_xyzw
+        ex, ey, ez, ew = _qmul((-x, -y, -z, w), q_sp_xyzw)
+        sgn = 2.0 if ew >= 0.0 else -2.0
+        rx = max(-g.max_roll_rate_rad_s, min(g.max_roll_rate_rad_s, sgn * g.roll_p * ex))
+        ry = max(-g.max_pitch_rate_rad_s, min(g.max_pitch_rate_rad_s, sgn * g.pitch_p * ey))
+        rz = max(-g.max_yaw_rate_rad_s, min(g.max_yaw_rate_rad_s, sgn * g.yaw_p * ez))
+        return rx, ry, rz
+
+    def update(
+        self, sp: Setpoint, q_xyzw, omega_body_flu, dt_s: float
+    ) -> tuple[float, float, float, float]:
+        """One inner-loop tick: motor thrust commands [N] (4) from the set-point and the drone's
+        attitude (x y z w, body FLU -> world ENU) and body rates (FLU, rad/s)."""
+        g = self.g
+        if sp.attitude_xyzw is not None:
+            rsp = self.rate_setpoint(q_xyzw, sp.attitude_xyzw)
+        else:
+            rsp = sp.body_rates_flu
+        self.rate_sp = rsp
+        wx, wy, wz = omega_body_flu
+        ex, ey, ez = rsp[0] - wx, rsp[1] - wy, rsp[2] - wz
+        prev = self.prev_rates
+        if prev is None or dt_s <= 0.0:
+            dx = dy = dz = 0.0
+        else:
+            dx, dy, dz = (wx - prev[0]) / dt_s, (wy - prev[1]) / dt_s, (wz - prev[2]) / dt_s
+        self.prev_rates = (wx, wy, wz)
+        lim = g.rate_integrator_limit
+        it = self.integral
+        it[0] = max(-lim, min(lim, it[0] + g.rollrate_i * ex * dt_s))
+        it[1] = max(-lim, min(lim, it[1] + g.pitchrate_i * ey * dt_s))
+        it[2] = max(-lim, min(lim, it[2] + g.yawrate_i * ez * dt_s))
+        tr = g.rollrate_p * ex + it[0] - g.rollrate_d * dx
+        tp = g.pitchrate_p * ey + it[1] - g.pitchrate_d * dy
+        ty = g.yawrate_p * ez + it[2] - g.yawrate_d * dz
+        tr = max(-1.0, min(1.0, tr))
+        tp = max(-1.0, min(1.0, tp))
+        ty = max(-1.0, min(1.0, ty))
+        self.torque_normalized = (tr, tp, ty)
+        return self.mix_motors(sp.thrust_normalized, tr, tp, ty)
+
+    def mix_motors(self, thrust: float, tr: float, tp: float, ty: float):
+        """Quad-X mixer with PX4-like desaturation -> four motor thrusts [N]."""
+        thrust = max(0.0, min(1.0, thrust))
+        rp = [c[0] * tr + c[1] * tp for c in self.mix]
+        hi = max(rp)
+        lo = min(rp)
+        # collective thrust gives way first so that roll/pitch authority is kept
+        t = thrust
+        if t + hi > 1.0:
+            t = max(1.0 - hi, 0.0)
+        if t + lo < 0.0:
+            t = min(-lo, 1.0)
+        rel = self.curve.relative_thrust
+        fmax = self.motor_max_n
+        out = []
+        for c, r in zip(self.mix, rp, strict=True):
+            u = t + r + c[2] * ty
+            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+            out.append(fmax * rel(u))
+        return out[0], out[1], out[2], out[3]
+
+
+# --------------------------------------------------------------------------------------------
+# offboard state machine
+
+
+@dataclass(frozen=True)
+class OffboardConfig:
+    """PX4 commander behaviour for offboard flight (times in seconds)."""
+
+    com_of_loss_t_s: float = 1.0  # COM_OF_LOSS_T: set-point silence before the failsafe
+    failsafe_action: str = "land"  # COM_OBL_ACT: "land" or "hold"
+    offboard_min_stream_s: float = 0.5  # set-points must have streamed this long for OFFBOARD
+    land_thrust_fraction: float = 0.9  # land failsafe: this fraction of the last thrust, level
+    initial_main_mode: int = px4.MAIN_MODE_POSCTL
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.com_of_loss_t_s) and self.com_of_loss_t_s > 0):
+            raise ConfigError(f"com_of_loss_t_s = {self.com_of_loss_t_s!r}: must be > 0")
+        if self.failsafe_action not in ("land", "hold"):
+            raise ConfigError(
+                f"failsafe_action = {self.failsafe_action!r}: must be 'land' or 'hold'"
+            )
+        if not (0.0 <= self.offboard_min_stream_s < 60.0):
+            raise ConfigError("offboard_min_stream_s: must be in [0, 60) s")
+        if not (0.0 <= self.land_thrust_fraction <= 1.0):
+            raise ConfigError("land_thrust_fraction: must be in [0, 1]")
+
+
+class Px4StateMachine:
+    """Arming, modes and the offboard failsafe of one emulated PX4, driven by simulated time."""
+
+    def __init__(self, config: OffboardConfig) -> None:
+        self.cfg = config
+        self.armed = False
+        self.main_mode = config.initial_main_mode
+        self.sub_mode = 0
+        self.last_setpoint: Setpoint | None = None
+        self.last_setpoint_t = -math.inf
+        self.stream_start_t = math.inf
+        self.failsafe_t: float | None = None
+        self.failsafe_setpoint: Setpoint | None = None
+        self.rejected_setpoints = 0
+
+    # -- inputs ---------------------------------------------------------------------------
+    def stream_alive(self, t: float) -> bool:
+        return t - self.last_setpoint_t <= self.cfg.com_of_loss_t_s
+
+    def on_setpoint(self, t: float, sp: Setpoint) -> bool:
+        """A set-point arrived (SET_ATTITUDE_TARGET or, in direct mode, a DroneCommand)."""
+        vals = [sp.thrust_normalized, *sp.body_rates_flu]
+        if sp.attitude_xyzw is not None:
+            vals += list(sp.attitude_xyzw)
+            n = math.sqrt(sum(c * c for c in sp.attitude_xyzw))
+            if not math.isfinite(n) or abs(n - 1.0) > 1e-3:
+                self.rejected_setpoints += 1
+                return False
+        if not all(math.isfinite(v) for v in vals):
+            self.rejected_setpoints += 1
+            return False
+        if not self.stream_alive(t):
+            self.stream_start_t = t
+        self.last_setpoint = sp
+        self.last_setpoint_t = t
+        return True
+
+    def command_arm(self, t: float, arm: bool) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM: arming needs a live offboard set-point stream."""
+        if not arm:
+            self.armed = False
+            return MAV_RESULT_ACCEPTED
+        if self.armed:
+            return MAV_RESULT_ACCEPTED
+        if not self.stream_alive(t):
+            return MAV_RESULT_DENIED
+        self.armed = True
+        return MAV_RESULT_ACCEPTED
+
+    def command_set_mode(self, t: float, main_mode: int, sub_mode: int = 0) -> int:
+        """MAV_CMD_DO_SET_MODE with PX4 custom main/sub mode."""
+        if main_mode == px4.MAIN_MODE_OFFBOARD:
+            streamed = t - self.stream_start_t
+            if not self.stream_alive(t) or streamed < self.cfg.offboard_min_stream_s - 1e-9:
+                return MAV_RESULT_TEMPORARILY_REJECTED
+        elif main_mode not in (
+            px4.MAIN_MODE_MANUAL,
+            px4.MAIN_MODE_ALTCTL,
+            px4.MAIN_MODE_POSCTL,
+            px4.MAIN_MODE_AUTO,
+            px4.MAIN_MODE_STABILIZED,
+        ):
+            return MAV_RESULT_UNSUPPORTED
+        self.main_mode = main_mode
+        self.sub_mode = sub_mode if main_mode == px4.MAIN_MODE_AUTO else 0
+        self.failsafe_t = None
+        return MAV_RESULT_ACCEPTED
+
+    def force_offboard(self, t: float) -> None:
+        """Direct (ROS-topic) mode: the first command arms and enters OFFBOARD at once."""
+        self.armed = True
+        if self.main_mode != px4.MAIN_MODE_OFFBOARD and self.failsafe_t is None:
+            self.main_mode = px4.MAIN_MODE_OFFBOARD
+            self.sub_mode = 0
+
+    # -- outputs ----------------------------------------------------------------------------
+    @property
+    def custom_mode(self) -> int:
+        return px4.custom_mode(self.main_mode, self.sub_mode)
+
+    @property
+    def mode_name(self) -> str:
+        return px4.mode_name(px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.custom_mode)
+
+    @property
+    def offboard(self) -> bool:
+        return self.main_mode == px4.MAIN_MODE_OFFBOARD
+
+    def update(self, t: float) -> Setpoint | None:
+        """Active set-point at time t (None: motors stopped). Fires the offboard failsafe."""
+        if self.offboard and not self.stream_alive(t):
+            self.failsafe_t = t
+            last = self.last_setpoint or Setpoint(0.0)
+            if self.cfg.failsafe_action == "land":
+                self.main_mode, self.sub_mode = px4.MAIN_MODE_AUTO, 6  # AUTO.LAND
+                q = last.attitude_xyzw or (0.0, 0.0, 0.0, 1.0)
+                # level, keeping the heading: the yaw-only part of the last attitude
+                x, y, z, w = q
+                yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+                lvl = (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+                self.failsafe_setpoint = Setpoint(
+                    last.thrust_normalized * self.cfg.land_thrust_fraction, lvl
+                )
+            else:
+                self.main_mode, self.sub_mode = px4.MAIN_MODE_AUTO, 3  # AUTO.LOITER
+                self.failsafe_setpoint = Setpoint(
+                    last.thrust_normalized, last.attitude_xyzw, last.body_rates_flu
+                )
+        if not self.armed:
+            return None
+        if self.offboard:
+            return self.last_setpoint
+        if self.failsafe_t is not None and self.failsafe_setpoint is not None:
+            return self.failsafe_setpoint
+        # armed in a mode we do not emulate (no position controller): idle, level
+        return Setpoint(0.0)

@@ -1,0 +1,493 @@
+"""Headless simulator of a flying parallel robot (no rclpy): MuJoCo physics of the whole robot
+generated from the robot description, one emulated PX4 per drone, realism effects, MOCAP samples.
+
+Time is an integer count of physics steps (t = k * timestep), so runs are bit-reproducible.
+One control period = several physics steps; the inner loops run every `inner_loop_decimation`
+physics steps, MOCAP is sampled at `mocap_rate_hz` (at the first physics step at or after each
+sample time). Before each such event, `mj_step1` gives fresh kinematics for that instant; the
+steps in between are batched in C (`mj_step(nstep=...)`). After every batch the MuJoCo warning
+counters are checked: any new warning raises SimulationError (MuJoCo would otherwise reset the
+state silently and keep going).
+
+Coordinates out are fpr_model's: q = [xi_p, h_p (x y z w), joints], v_q with the platform's
+angular velocity in the WORLD frame (MuJoCo's free joint gives it in the body frame).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import yaml
+
+from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve
+from fpr_model import quaternion as quat
+from fpr_model.description import RobotDescription, resolve_config_path
+from fpr_model.model import FprModel
+from fpr_sim import realism as rl
+from fpr_sim.autopilot import (
+    ConfigError,
+    InnerLoop,
+    InnerLoopGains,
+    OffboardConfig,
+    Px4StateMachine,
+    Setpoint,
+)
+from fpr_sim.mjcf import build_model, set_configuration
+
+
+class SimulationError(RuntimeError):
+    """MuJoCo raised a warning (instability, bad qacc, ...) or the state became non-finite."""
+
+
+_WARNING_NAMES = {int(v): k for k, v in mujoco.mjtWarning.__members__.items() if k != "mjNWARNING"}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulator timing and the emulated autopilots (config/params/sim.yaml)."""
+
+    physics_rate_hz: float = 1000.0
+    control_period_s: float = 0.005
+    inner_loop_rate_hz: float = 250.0
+    mocap_rate_hz: float = 200.0
+    gains: InnerLoopGains = field(default_factory=InnerLoopGains)
+    offboard: OffboardConfig = field(default_factory=OffboardConfig)
+    thrust_curve: ThrustCurve = field(
+        default_factory=lambda: ThrustCurve(
+            hover_thrust_n=10.297, hover_thrust_normalized=0.5961, mdl_fac=0.1
+        )
+    )
+    battery_voltage_v: float = 12.6
+
+    def __post_init__(self) -> None:
+        if not (100.0 <= self.physics_rate_hz <= 20000.0):
+            raise ConfigError(f"physics_rate_hz = {self.physics_rate_hz}: must be in [100, 20000]")
+        dt = 1.0 / self.physics_rate_hz
+        n = self.control_period_s / dt
+        if not (self.control_period_s > 0 and abs(n - round(n)) < 1e-6 and round(n) >= 1):
+            raise ConfigError(
+                f"control_period_s = {self.control_period_s}: must be a positive multiple of the "
+                f"physics step {dt} s"
+            )
+        k = self.physics_rate_hz / self.inner_loop_rate_hz
+        if not (abs(k - round(k)) < 1e-6 and round(k) >= 1):
+            raise ConfigError(
+                f"inner_loop_rate_hz = {self.inner_loop_rate_hz}: must divide physics_rate_hz"
+            )
+        if not (1.0 <= self.mocap_rate_hz <= self.physics_rate_hz):
+            raise ConfigError(f"mocap_rate_hz = {self.mocap_rate_hz}: must be in [1, physics]")
+
+    @property
+    def timestep_s(self) -> float:
+        return 1.0 / self.physics_rate_hz
+
+    @property
+    def steps_per_period(self) -> int:
+        return round(self.control_period_s * self.physics_rate_hz)
+
+    @property
+    def inner_loop_decimation(self) -> int:
+        return round(self.physics_rate_hz / self.inner_loop_rate_hz)
+
+
+def sim_parameters(path: str | Path = "sim.yaml") -> dict[str, Any]:
+    """The `ros__parameters` of the fpr_sim node in a parameter file (a path or a name under
+    config/params)."""
+    p = resolve_config_path(path, "params")
+    data = yaml.safe_load(p.read_text()) or {}
+    try:
+        return dict(data["fpr_sim"]["ros__parameters"])
+    except (KeyError, TypeError):
+        raise ConfigError(f"{p}: expected fpr_sim: ros__parameters: ...") from None
+
+
+def sim_config_from_parameters(params: dict[str, Any]) -> SimConfig:
+    """SimConfig from the flat/nested parameter dict of sim.yaml (or the node's parameters)."""
+    ap = dict(params.get("autopilot", {}) or {})
+    ob_keys = {f for f in OffboardConfig.__dataclass_fields__}
+    ob = {k: ap.pop(k) for k in list(ap) if k in ob_keys}
+    curve_file = params.get("thrust_curve_file", "thrust_curve.yaml")
+    curve = load_thrust_curve(resolve_config_path(curve_file, "params"))
+    try:
+        return SimConfig(
+            physics_rate_hz=float(params.get("physics_rate_hz", 1000.0)),
+            control_period_s=float(params.get("control_period_s", 0.005)),
+            inner_loop_rate_hz=float(params.get("inner_loop_rate_hz", 250.0)),
+            mocap_rate_hz=float(params.get("mocap_rate_hz", 200.0)),
+            gains=InnerLoopGains.from_mapping(ap),
+            offboard=OffboardConfig(**ob),
+            thrust_curve=curve,
+            battery_voltage_v=float(params.get("battery_voltage_v", 12.6)),
+        )
+    except TypeError as exc:
+        raise ConfigError(f"sim config: {exc}") from None
+
+
+def load_sim_config(path: str | Path = "sim.yaml") -> SimConfig:
+    return sim_config_from_parameters(sim_parameters(path))
+
+
+@dataclass
+class DroneTruth:
+    """Ground truth of one drone: CoM position [m] and velocity [m/s] (world), attitude (x y z w,
+    body FLU in world ENU), body rates (FLU) [rad/s], actual thrust [N] and body moments [N m]
+    about the CoM (FLU), and the autopilot's state."""
+
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    quat_xyzw: np.ndarray
+    omega_body_rad_s: np.ndarray
+    thrust_n: float
+    moment_body_n_m: np.ndarray
+    armed: bool
+    mode: str
+
+
+class LockstepGate:
+    """Lockstep rule: the period starting at t_k runs only when every drone's latest command is
+    stamped >= t_k (stamps in seconds of simulated time). Engaged once every drone has sent one."""
+
+    def __init__(self, n: int) -> None:
+        self.stamps = [-math.inf] * n
+
+    def on_command(self, index: int, stamp_s: float) -> None:
+        self.stamps[index] = max(self.stamps[index], float(stamp_s))
+
+    @property
+    def engaged(self) -> bool:
+        return all(math.isfinite(s) for s in self.stamps)
+
+    def ready(self, t_k: float, tolerance_s: float = 1e-6) -> bool:
+        return all(s >= t_k - tolerance_s for s in self.stamps)
+
+    def missing(self, t_k: float, tolerance_s: float = 1e-6) -> list[int]:
+        return [i for i, s in enumerate(self.stamps) if s < t_k - tolerance_s]
+
+
+class Simulator:
+    """The whole robot, its emulated autopilots and the realism effects.
+
+    Typical use: ``sim = Simulator(load_description("3dsr")); sim.reset();
+    sim.set_command(i, thrust_n, q_xyzw) for each drone; sim.step_control_period()``.
+    """
+
+    def __init__(
+        self,
+        description: RobotDescription,
+        config: SimConfig | None = None,
+        profile: rl.RealismProfile | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.desc = description
+        self.cfg = config or SimConfig()
+        self.profile = profile or rl.RealismProfile(name="ideal")
+        self.seed = int(seed)
+        self.n = description.n_drones
+        self.fpr = FprModel(description)
+        self._rngs = rl.rngs(self.seed, self.profile)
+        self.mjcf_options = rl.mjcf_options(
+            description, self.profile, self._rngs["mass"], self.cfg.timestep_s
+        )
+        self.model, self.layout, self.mjcf = build_model(description, self.mjcf_options)
+        self.data = mujoco.MjData(self.model)
+        self._body_names = list(self.layout.mocap_bodies)
+        self._body_ids = [self.layout.mocap_bodies[b] for b in self._body_names]
+        self.reset()
+
+    # ------------------------------------------------------------------------------- state
+    def reset(
+        self,
+        q0: np.ndarray | None = None,
+        drone_attitudes_xyzw: list[np.ndarray] | None = None,
+        *,
+        on_stand: bool = True,
+    ) -> None:
+        """Start at configuration q0 (default: the description's nominal), at rest, the drones at
+        the given attitudes (default level), motors off, autopilots disarmed in their initial
+        mode. With `on_stand`, the robot is held still until every drone is armed in OFFBOARD
+        (or :meth:`release_stand`)."""
+        m, d, lay = self.model, self.data, self.layout
+        mujoco.mj_resetData(m, d)
+        q = self.fpr.nominal_configuration() if q0 is None else np.asarray(q0, dtype=float)
+        self.fpr.validate_state(q)
+        set_configuration(m, d, lay, q)
+        for a in lay.drone_ball_qpos_adr:
+            d.qpos[a : a + 4] = (1.0, 0.0, 0.0, 0.0)
+        mujoco.mj_kinematics(m, d)
+        for i, (b, a) in enumerate(zip(lay.drone_bodies, lay.drone_ball_qpos_adr, strict=True)):
+            want = (
+                quat.IDENTITY_XYZW
+                if drone_attitudes_xyzw is None
+                else quat.normalized(np.asarray(drone_attitudes_xyzw[i], dtype=float))
+            )
+            x = quat.wxyz_to_xyzw(d.xquat[b])
+            ball = quat.hamilton(quat.conjugate(x), want)
+            d.qpos[a : a + 4] = quat.xyzw_to_wxyz(ball)
+        mujoco.mj_forward(m, d)
+        self.step_count = 0
+        self.on_stand = on_stand
+        self.autopilots = [
+            InnerLoop(self.cfg.gains, self.cfg.thrust_curve, dr.arm_length_m)
+            for dr in self.desc.drones
+        ]
+        self.px4 = [Px4StateMachine(self.cfg.offboard) for _ in range(self.n)]
+        self.active: list[Setpoint | None] = [None] * self.n
+        self._rngs = rl.rngs(self.seed, self.profile)
+        p = self.profile
+        self.gusts = rl.GustProcess(
+            self.n, p.gust_std_n, p.gust_correlation_time_s, self._rngs["gusts"]
+        )
+        self.mocap = rl.MocapChannel(
+            p.mocap_position_noise_m,
+            math.radians(p.mocap_rotation_noise_deg),
+            p.mocap_latency_s,
+            p.mocap_drop_fraction,
+            self._rngs["mocap"],
+        )
+        self._mocap_k = 0
+        self._warnings = self._warning_total()
+        self._rotor_r = np.array([dr.rotor_diameter_m / 2 for dr in self.desc.drones])
+        self._footprint = np.array(
+            [dr.arm_length_m + dr.rotor_diameter_m / 2 for dr in self.desc.drones]
+        )
+        self._sample_mocap()
+
+    @property
+    def time_s(self) -> float:
+        return self.step_count * self.cfg.timestep_s
+
+    def release_stand(self) -> None:
+        self.on_stand = False
+
+    # ---------------------------------------------------------------------------- commands
+    def set_setpoint(self, index: int, sp: Setpoint) -> bool:
+        """A PX4 set-point (normalized thrust, ENU/FLU attitude) as MAVLink delivers it."""
+        return self.px4[index].on_setpoint(self.time_s, sp)
+
+    def set_command(self, index: int, thrust_n: float, attitude_xyzw) -> bool:
+        """Direct mode (ROS topic DroneCommand): thrust [N] along body +z and attitude (x y z w,
+        body FLU in world ENU). The thrust becomes PX4 normalized thrust through the shared
+        thrust curve; the drone is armed in OFFBOARD by its first command. False (and nothing
+        applied) for a non-finite or non-unit command."""
+        if not (math.isfinite(thrust_n) and thrust_n >= 0.0):
+            self.px4[index].rejected_setpoints += 1
+            return False
+        u, _ = self.cfg.thrust_curve.normalized_from_newtons(float(thrust_n))
+        q = tuple(float(c) for c in attitude_xyzw)
+        ok = self.px4[index].on_setpoint(self.time_s, Setpoint(u, q))
+        if ok:
+            self.px4[index].force_offboard(self.time_s)
+        return ok
+
+    # -------------------------------------------------------------------------------- step
+    def _warning_total(self) -> int:
+        return int(self.data.warning.number.sum())
+
+    def _check(self) -> None:
+        total = self._warning_total()
+        if total != self._warnings:
+            counts = self.data.warning.number
+            which = [_WARNING_NAMES.get(i, str(i)) for i, c in enumerate(counts) if c > 0]
+            self._warnings = total
+            raise SimulationError(
+                f"MuJoCo warning at t = {self.time_s:.4f} s: {', '.join(which)} (the state "
+                "diverged; MuJoCo would reset it silently)"
+            )
+
+    def _inner_tick(self) -> None:
+        d, lay = self.data, self.layout
+        dt = self.cfg.inner_loop_decimation * self.cfg.timestep_s
+        t = self.time_s
+        idle = self.cfg.gains.idle_thrust_normalized
+        ctrl = d.ctrl
+        p = self.profile
+        extra = p.gust_std_n > 0 or p.prop_wash or p.ground_effect
+        for i in range(self.n):
+            sp = self.px4[i].update(t)
+            self.active[i] = sp
+            acts = lay.motor_actuators[i]
+            if sp is None:
+                for a in acts:
+                    ctrl[a] = 0.0
+                self.autopilots[i].reset()
+                continue
+            if sp.thrust_normalized < idle:
+                sp = Setpoint(idle, sp.attitude_xyzw, sp.body_rates_flu)
+            b = lay.drone_bodies[i]
+            qw = d.xquat[b]
+            q = (qw[1], qw[2], qw[3], qw[0])
+            r = d.xmat[b]
+            w = d.cvel[b]  # [angular (world), linear] at the CoM
+            om = (
+                r[0] * w[0] + r[3] * w[1] + r[6] * w[2],
+                r[1] * w[0] + r[4] * w[1] + r[7] * w[2],
+                r[2] * w[0] + r[5] * w[1] + r[8] * w[2],
+            )
+            f = self.autopilots[i].update(sp, q, om, dt)
+            for a, fa in zip(acts, f, strict=True):
+                ctrl[a] = fa
+        if extra:
+            forces = self.gusts.step(dt).copy()
+            bodies = lay.drone_bodies
+            zaxes = d.xmat[bodies].reshape(-1, 3, 3)[:, :, 2]
+            thrusts = np.array([d.actuator_force[a].sum() for a in lay.motor_actuators])
+            pos = d.xipos[bodies]
+            if p.prop_wash:
+                forces += rl.prop_wash_forces(
+                    pos, zaxes, thrusts, self._footprint, p.prop_wash_fraction, p.prop_wash_decay_m
+                )
+            if p.ground_effect:
+                for i in range(self.n):
+                    k = rl.ground_effect_factor(
+                        float(pos[i, 2]), float(self._rotor_r[i]), p.ground_effect_max_factor
+                    )
+                    forces[i] += (k - 1.0) * thrusts[i] * zaxes[i]
+            d.xfrc_applied[bodies, 0:3] = forces
+
+    def _sample_mocap(self) -> None:
+        d = self.data
+        t = self.time_s
+        for name, b in zip(self._body_names, self._body_ids, strict=True):
+            qw = d.xquat[b]
+            self.mocap.push(t, name, d.xpos[b].copy(), np.array([qw[1], qw[2], qw[3], qw[0]]))
+
+    def _next_mocap_step(self) -> int:
+        k = self._mocap_k + 1
+        return math.ceil(k / self.cfg.mocap_rate_hz * self.cfg.physics_rate_hz - 1e-6)
+
+    def step_control_period(self) -> None:
+        """Advance one control period (physics, inner loops, MOCAP sampling)."""
+        m, d = self.model, self.data
+        end = self.step_count + self.cfg.steps_per_period
+        dec = self.cfg.inner_loop_decimation
+        if self.on_stand:
+            if all(s.armed and s.offboard for s in self.px4):
+                self.on_stand = False
+        if self.on_stand:
+            # held on the stand: time, autopilot state machines and MOCAP go on, physics waits
+            while self.step_count < end:
+                nxt = min(end, self._next_mocap_step())
+                if self.step_count % dec == 0:
+                    for i in range(self.n):
+                        self.active[i] = self.px4[i].update(self.time_s)
+                self.step_count = min(nxt, (self.step_count // dec + 1) * dec)
+                if self.step_count == self._next_mocap_step():
+                    self._mocap_k += 1
+                    self._sample_mocap()
+            return
+        while self.step_count < end:
+            s = self.step_count
+            inner_due = s % dec == 0
+            mocap_step = self._next_mocap_step()
+            mocap_due = s == mocap_step
+            mujoco.mj_step1(m, d)
+            if mocap_due:
+                self._mocap_k += 1
+                self._sample_mocap()
+            if inner_due:
+                self._inner_tick()
+            mujoco.mj_step2(m, d)
+            s += 1
+            nxt = min(end, (s // dec + 1) * dec if s % dec else s, self._next_mocap_step())
+            if nxt > s:
+                mujoco.mj_step(m, d, nxt - s)
+                s = nxt
+            self.step_count = s
+            self._check()
+        if not np.all(np.isfinite(d.qpos)):
+            raise SimulationError(f"non-finite state at t = {self.time_s:.4f} s")
+
+    def run(self, duration_s: float) -> None:
+        for _ in range(round(duration_s / self.cfg.control_period_s)):
+            self.step_control_period()
+
+    # ------------------------------------------------------------------------ ground truth
+    def configuration(self) -> np.ndarray:
+        """q of fpr_model: [xi_p, h_p (x y z w), joints]."""
+        d = self.data
+        q = np.empty(self.fpr.nq_config)
+        q[0:3] = d.qpos[0:3]
+        q[3:7] = quat.wxyz_to_xyzw(d.qpos[3:7])
+        q[7:] = d.qpos[self.layout.joint_qpos_adr]
+        return q
+
+    def velocity(self) -> np.ndarray:
+        """v_q of fpr_model: platform linear (world), angular (WORLD frame), joint rates."""
+        d = self.data
+        v = np.empty(self.fpr.n_q)
+        v[0:3] = d.qvel[0:3]
+        v[3:6] = quat.to_matrix(quat.wxyz_to_xyzw(d.qpos[3:7])) @ d.qvel[3:6]
+        v[6:] = d.qvel[self.layout.joint_dof_adr]
+        return v
+
+    def drone_states(self) -> list[DroneTruth]:
+        m, d, lay = self.model, self.data, self.layout
+        mujoco.mj_forward(m, d)
+        out = []
+        res = np.zeros(6)
+        for i, b in enumerate(lay.drone_bodies):
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, b, res, 1)
+            r = d.xmat[b].reshape(3, 3)
+            # objectVelocity (local) is at the body frame origin O_i: move it to the CoM
+            v_com = r @ (res[3:6] + np.cross(res[0:3], r.T @ (d.xipos[b] - d.xpos[b])))
+            forces = d.actuator_force[lay.motor_actuators[i]]
+            thrust = float(forces.sum())
+            sites = lay.motor_sites[i]
+            moment = np.zeros(3)
+            com_local = r.T @ (d.xipos[b] - d.xpos[b])
+            for a, s_, f in zip(lay.motor_actuators[i], sites, forces, strict=True):
+                arm = self.model.site_pos[s_] - com_local
+                moment += np.cross(arm, [0.0, 0.0, f]) + np.array(
+                    [0.0, 0.0, self.model.actuator_gear[a][5] * f]
+                )
+            sm = self.px4[i]
+            out.append(
+                DroneTruth(
+                    position_m=d.xipos[b].copy(),
+                    velocity_m_s=v_com,
+                    quat_xyzw=quat.wxyz_to_xyzw(d.xquat[b]),
+                    omega_body_rad_s=res[0:3].copy(),
+                    thrust_n=thrust,
+                    moment_body_n_m=moment,
+                    armed=sm.armed,
+                    mode=sm.mode_name,
+                )
+            )
+        return out
+
+    def pop_mocap(self) -> list[rl.MocapSample]:
+        """MOCAP samples delivered by now (after noise, drop-outs and latency), oldest first."""
+        return self.mocap.pop_due(self.time_s)
+
+    @property
+    def mocap_body_names(self) -> list[str]:
+        return list(self._body_names)
+
+
+def shortest_arc_attitude(force_world: np.ndarray) -> np.ndarray:
+    """Attitude (x y z w) whose body +z points along `force_world`, reached from level by the
+    smallest rotation (no yaw about the force). For hover commands in tests and benchmarks."""
+    f = np.asarray(force_world, dtype=float)
+    nrm = float(np.linalg.norm(f))
+    if not nrm > 0:
+        raise ValueError("force_world must be non-zero")
+    u = f / nrm
+    axis = np.cross([0.0, 0.0, 1.0], u)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        if u[2] > 0:
+            return quat.IDENTITY_XYZW.copy()
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    return quat.exp_map(axis / s * math.atan2(s, float(u[2])))
+
+
+def hover_commands(fpr: FprModel, q: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """(thrust [N], attitude x y z w) per drone holding the robot still at q: fpr_model's static
+    hover forces (eq. 29 with dv_q = 0, v_q = 0), thrust along each force."""
+    f = fpr.hover_forces(q).reshape(-1, 3)
+    return [(float(np.linalg.norm(fi)), shortest_arc_attitude(fi)) for fi in f]

@@ -1,0 +1,311 @@
+"""Realism profiles (config/params/realism.yaml): what the real prototype suffered (paper sections
+5.2 and 5.5), each effect switchable, every random draw from a seeded numpy Generator so that a run
+is reproducible. Pure numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from fpr_model import quaternion as quat
+from fpr_model.description import RobotDescription, resolve_config_path
+from fpr_sim.autopilot import ConfigError
+from fpr_sim.mjcf import BodyInertia, MjcfOptions
+
+
+@dataclass(frozen=True)
+class RealismProfile:
+    """One profile; every field documented in realism.yaml. Disabled effects are zero/None."""
+
+    name: str
+    mocap_position_noise_m: float = 0.0
+    mocap_rotation_noise_deg: float = 0.0
+    mocap_latency_s: float = 0.0
+    mocap_drop_fraction: float = 0.0
+    mass_error_fraction: float = 0.0
+    mass_error_distribution: str = "sign"  # "sign": exactly +-fraction; "uniform": in [-f, f]
+    drone_com_offset_m: tuple[float, float, float] | None = None
+    gust_std_n: float = 0.0
+    gust_correlation_time_s: float = 1.0
+    prop_wash: bool = False
+    prop_wash_fraction: float = 0.0
+    prop_wash_decay_m: float = 1.0
+    ground_effect: bool = False
+    ground_effect_max_factor: float = 1.5
+    thrust_limit_n: float | None = None
+    motor_time_constant_s: float = 0.0
+    seed_offset: int = 0
+
+    def __post_init__(self) -> None:
+        nonneg = (
+            "mocap_position_noise_m",
+            "mocap_rotation_noise_deg",
+            "mocap_latency_s",
+            "mass_error_fraction",
+            "gust_std_n",
+            "prop_wash_fraction",
+            "motor_time_constant_s",
+        )
+        for k in nonneg:
+            v = getattr(self, k)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"realism {self.name}.{k} = {v!r}: must be a finite number >= 0")
+        if not (0.0 <= self.mocap_drop_fraction < 1.0):
+            raise ConfigError(f"realism {self.name}.mocap_drop_fraction: must be in [0, 1)")
+        if self.mass_error_fraction >= 0.9:
+            raise ConfigError(f"realism {self.name}.mass_error_fraction: must be < 0.9")
+        if self.mass_error_distribution not in ("sign", "uniform"):
+            raise ConfigError(
+                f"realism {self.name}.mass_error_distribution: 'sign' or 'uniform', got "
+                f"{self.mass_error_distribution!r}"
+            )
+        if self.gust_correlation_time_s <= 0:
+            raise ConfigError(f"realism {self.name}.gust_correlation_time_s: must be > 0")
+        if self.prop_wash_decay_m <= 0:
+            raise ConfigError(f"realism {self.name}.prop_wash_decay_m: must be > 0")
+        if self.ground_effect_max_factor < 1.0:
+            raise ConfigError(f"realism {self.name}.ground_effect_max_factor: must be >= 1")
+        if self.thrust_limit_n is not None and not self.thrust_limit_n > 0:
+            raise ConfigError(f"realism {self.name}.thrust_limit_n: must be > 0 (or null)")
+
+
+def _profile_from_mapping(name: str, raw: dict[str, Any]) -> RealismProfile:
+    """Flatten the documented YAML blocks (each with `enabled`) into a RealismProfile."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"realism profile {name!r}: expected a mapping")
+    kw: dict[str, Any] = {"name": name}
+    allowed = {
+        "mocap",
+        "mass_perturbation",
+        "drone_com_offset",
+        "gusts",
+        "prop_wash",
+        "ground_effect",
+        "thrust_limit",
+        "motor",
+        "seed_offset",
+    }
+    unknown = set(raw) - allowed
+    if unknown:
+        raise ConfigError(f"realism profile {name!r}: unknown block(s) {sorted(unknown)}")
+
+    def block(key: str) -> dict[str, Any] | None:
+        b = raw.get(key)
+        if b is None:
+            return None
+        if not isinstance(b, dict):
+            raise ConfigError(f"realism {name}.{key}: expected a mapping")
+        return b if b.get("enabled", True) else None
+
+    if (b := block("mocap")) is not None:
+        kw["mocap_position_noise_m"] = float(b.get("position_noise_m", 0.0))
+        kw["mocap_rotation_noise_deg"] = float(b.get("rotation_noise_deg", 0.0))
+        kw["mocap_latency_s"] = float(b.get("latency_s", 0.0))
+        kw["mocap_drop_fraction"] = float(b.get("drop_fraction", 0.0))
+    if (b := block("mass_perturbation")) is not None:
+        kw["mass_error_fraction"] = float(b.get("fraction", 0.0))
+        kw["mass_error_distribution"] = str(b.get("distribution", "sign"))
+    if (b := block("drone_com_offset")) is not None:
+        off = b.get("offset_m", [0.0, 0.0, 0.0])
+        if not (isinstance(off, list) and len(off) == 3):
+            raise ConfigError(f"realism {name}.drone_com_offset.offset_m: expected 3 numbers")
+        kw["drone_com_offset_m"] = tuple(float(x) for x in off)
+    if (b := block("gusts")) is not None:
+        kw["gust_std_n"] = float(b.get("std_n", 0.0))
+        kw["gust_correlation_time_s"] = float(b.get("correlation_time_s", 1.0))
+    if (b := block("prop_wash")) is not None:
+        kw["prop_wash"] = True
+        kw["prop_wash_fraction"] = float(b.get("fraction", 0.0))
+        kw["prop_wash_decay_m"] = float(b.get("decay_m", 1.0))
+    if (b := block("ground_effect")) is not None:
+        kw["ground_effect"] = True
+        kw["ground_effect_max_factor"] = float(b.get("max_factor", 1.5))
+    if (b := block("thrust_limit")) is not None:
+        kw["thrust_limit_n"] = float(b["thrust_n"])
+    if (b := block("motor")) is not None:
+        kw["motor_time_constant_s"] = float(b.get("time_constant_s", 0.0))
+    kw["seed_offset"] = int(raw.get("seed_offset", 0))
+    try:
+        return RealismProfile(**kw)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"realism profile {name!r}: {exc}") from None
+
+
+def load_realism(profile: str, path: str | Path = "realism.yaml") -> RealismProfile:
+    """Profile `profile` from a realism YAML (a path, or a name under config/params)."""
+    p = resolve_config_path(path, "params")
+    data = yaml.safe_load(p.read_text())
+    profiles = (data or {}).get("profiles")
+    if not isinstance(profiles, dict):
+        raise ConfigError(f"{p}: expected a top-level mapping `profiles:`")
+    if profile not in profiles:
+        raise ConfigError(
+            f"realism_profile = {profile!r}: not in {p} (profiles: {sorted(profiles)})"
+        )
+    return _profile_from_mapping(profile, profiles[profile])
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def rngs(seed: int, profile: RealismProfile) -> dict[str, np.random.Generator]:
+    """Independent generators per effect, all derived from one seed (adding an effect or drawing
+    more from one never changes the others' streams)."""
+    names = ("mass", "mocap", "gusts")
+    seqs = np.random.SeedSequence([int(seed), int(profile.seed_offset)]).spawn(len(names))
+    return {n: np.random.default_rng(s) for n, s in zip(names, seqs, strict=True)}
+
+
+def mjcf_options(
+    desc: RobotDescription, profile: RealismProfile, rng: np.random.Generator, timestep_s: float
+) -> MjcfOptions:
+    """MuJoCo model options of a profile: perturbed masses/inertias (per body, one draw each,
+    inertia scaled with its mass), the drones' CoM offset, motor lag, thrust limit."""
+    o = MjcfOptions(
+        timestep_s=timestep_s,
+        motor_time_constant_s=profile.motor_time_constant_s,
+        thrust_limit_n=profile.thrust_limit_n,
+    )
+    f = profile.mass_error_fraction
+    if f > 0:
+        bodies = [
+            ("platform", desc.platform.mass_kg, desc.platform.com_m, desc.platform.inertia_kg_m2)
+        ]
+        for leg in desc.legs:
+            for el in leg.chain:
+                b = el.body
+                bodies.append((b.name, b.mass_kg, b.com_m, b.inertia_kg_m2))
+            d = leg.drone
+            bodies.append((d.name, d.mass_kg, None, d.inertia_kg_m2))
+        for name, mass, com, inertia in bodies:
+            if profile.mass_error_distribution == "sign":
+                k = 1.0 + f * (1.0 if rng.random() < 0.5 else -1.0)
+            else:
+                k = 1.0 + f * rng.uniform(-1.0, 1.0)
+            com_v = None if com is None else np.asarray(com)
+            o.inertia_overrides[name] = BodyInertia(mass * k, com_v, np.asarray(inertia) * k)
+    for i, leg in enumerate(desc.legs):
+        off = (
+            leg.drone.com_offset_m
+            if profile.drone_com_offset_m is None
+            else np.array(profile.drone_com_offset_m)
+        )
+        o.drone_com_offsets_m[i] = np.asarray(off, dtype=float)
+        ov = o.inertia_overrides.get(leg.drone.name)
+        if ov is not None:
+            o.inertia_overrides[leg.drone.name] = BodyInertia(
+                ov.mass_kg, o.drone_com_offsets_m[i], ov.inertia_kg_m2
+            )
+    return o
+
+
+class GustProcess:
+    """3-D Ornstein-Uhlenbeck force per drone [N], world frame: stationary std `std_n`,
+    correlation time `tau_s`, exact discretisation over any step."""
+
+    def __init__(self, n: int, std_n: float, tau_s: float, rng: np.random.Generator) -> None:
+        self.std = std_n
+        self.tau = tau_s
+        self.rng = rng
+        self.force = rng.normal(0.0, std_n, (n, 3)) if std_n > 0 else np.zeros((n, 3))
+
+    def step(self, dt_s: float) -> np.ndarray:
+        if self.std > 0:
+            a = math.exp(-dt_s / self.tau)
+            self.force = a * self.force + self.std * math.sqrt(1 - a * a) * self.rng.normal(
+                0.0, 1.0, self.force.shape
+            )
+        return self.force
+
+
+def ground_effect_factor(height_m: float, rotor_radius_m: float, max_factor: float) -> float:
+    """Cheeseman-Bennett in-ground-effect thrust ratio 1 / (1 - (R / 4z)^2) below one rotor
+    diameter of height (1 above it), capped at `max_factor` (the formula diverges at z = R/4)."""
+    if height_m >= 2.0 * rotor_radius_m:
+        return 1.0
+    if height_m <= 0.0:
+        return max_factor
+    r = rotor_radius_m / (4.0 * height_m)
+    if r >= 1.0:
+        return max_factor
+    return min(max_factor, 1.0 / (1.0 - r * r))
+
+
+def prop_wash_forces(
+    positions_m: np.ndarray,
+    thrust_axes: np.ndarray,
+    thrusts_n: np.ndarray,
+    footprint_radius_m: np.ndarray,
+    fraction: float,
+    decay_m: float,
+) -> np.ndarray:
+    """Downwash of each drone on the others (n, 3) world [N]: a drone whose centre lies in the
+    cylinder below drone i's rotor disc (along -thrust axis, radius = arm + rotor radius) is pushed
+    along -axis_i by fraction * T_i * (1 - rho / radius) * exp(-h / decay) (h: depth below i)."""
+    n = positions_m.shape[0]
+    out = np.zeros((n, 3))
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            r = positions_m[j] - positions_m[i]
+            h = -float(r @ thrust_axes[i])
+            if h <= 0.0:
+                continue
+            rho = float(np.linalg.norm(r + h * thrust_axes[i]))
+            rad = float(footprint_radius_m[i])
+            if rho >= rad:
+                continue
+            out[j] -= (
+                thrust_axes[i] * fraction * thrusts_n[i] * (1 - rho / rad) * math.exp(-h / decay_m)
+            )
+    return out
+
+
+@dataclass
+class MocapSample:
+    """One rigid-body pose as a motion-capture driver publishes it (world ENU)."""
+
+    stamp_s: float  # exposure time
+    body: str
+    position_m: np.ndarray
+    quat_xyzw: np.ndarray
+
+
+@dataclass
+class MocapChannel:
+    """White noise, latency and drop-outs between the true poses and the published samples."""
+
+    position_noise_m: float
+    rotation_noise_rad: float
+    latency_s: float
+    drop_fraction: float
+    rng: np.random.Generator
+    queue: deque = field(default_factory=deque)
+
+    def push(self, stamp_s: float, body: str, pos: np.ndarray, q_xyzw: np.ndarray) -> None:
+        # draw every random number whether or not the sample is kept: the stream stays aligned
+        drop = self.rng.random() < self.drop_fraction if self.drop_fraction > 0 else False
+        p = np.array(pos, dtype=float)
+        q = np.array(q_xyzw, dtype=float)
+        if self.position_noise_m > 0:
+            p = p + self.rng.normal(0.0, self.position_noise_m, 3)
+        if self.rotation_noise_rad > 0:
+            dq = quat.exp_map(self.rng.normal(0.0, self.rotation_noise_rad, 3))
+            q = quat.normalized(quat.hamilton(dq, q))
+        if not drop:
+            self.queue.append((stamp_s + self.latency_s, MocapSample(stamp_s, body, p, q)))
+
+    def pop_due(self, t_s: float) -> list[MocapSample]:
+        """Samples whose delivery time (stamp + latency) is <= t_s, oldest first."""
+        out = []
+        while self.queue and self.queue[0][0] <= t_s + 1e-12:
+            out.append(self.queue.popleft()[1])
+        return out
