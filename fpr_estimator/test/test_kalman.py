@@ -1,0 +1,199 @@
+"""The dynamic-model Kalman filter on simulated noisy MOCAP, with fpr_model's forward dynamics as
+the plant (model_plant.py): 1 mm / 0.5 deg noise at 100 and 200 Hz, ideal and paper-like
+(5 ms latency, 1 % drops, plant masses 10 % above the filter's), dropout, outliers, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fpr_estimator import model_plant as mp
+from fpr_estimator.kalman import FilterConfig, FprKalmanFilter, drone_forces_from_commands
+from fpr_model import quaternion as quat
+from fpr_model.description import load_description
+from fpr_model.model import FprModel
+
+DESC = load_description("3dsr")
+MODEL = FprModel(DESC)
+HEAVY = FprModel(mp.perturbed_description(DESC, 1.1))
+
+# RMS limits: below the measurement's own error for the configuration (position: the rms norm of
+# 1 mm per axis is sqrt(3) mm; rotation and joints: stricter, 0.5 deg for the rotation's norm and
+# per joint, whose measurement noise is 0.7 deg); for the velocity, small next to what the D term
+# (K_d = 5) acts on: 2 cm/s gives 0.1 m/s^2 of acceleration command.
+LIMITS = {
+    "position_m": math.sqrt(3.0) * 1e-3,
+    "rotation_rad": math.radians(0.5),
+    "joint_rad": math.radians(0.5),
+    "linear_velocity_m_s": 0.02,
+    "angular_velocity_rad_s": 0.08,
+    "joint_velocity_rad_s": 0.06,
+}
+
+
+def _flight(profile, rate_hz, *, heavy, duration=6.0, seed=1, cfg=None, **kw):
+    plant = mp.ModelPlant(HEAVY if heavy else MODEL, MODEL, mp.sinusoid_reference(MODEL), seed=seed)
+    kf = FprKalmanFilter(MODEL, cfg or FilterConfig())
+    tr = mp.fly(plant, {"kf": kf}, dataclasses.replace(profile, rate_hz=rate_hz), duration, **kw)
+    return kf, tr["kf"]
+
+
+def test_perturbed_description_scales_masses():
+    assert HEAVY.description.platform.mass_kg == pytest.approx(1.1 * DESC.platform.mass_kg)
+    assert HEAVY.drone_masses_kg == pytest.approx(1.1 * MODEL.drone_masses_kg)
+    # the hover forces differ: the filter's model is wrong for the plant by 10 %
+    q = MODEL.nominal_configuration()
+    assert np.linalg.norm(HEAVY.hover_forces(q)) == pytest.approx(
+        1.1 * np.linalg.norm(MODEL.hover_forces(q)), rel=1e-6
+    )
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 200.0])
+@pytest.mark.parametrize("profile", ["ideal", "paper"])
+def test_tracking_accuracy(rate_hz, profile):
+    prof = mp.IDEAL if profile == "ideal" else mp.PAPER_LIKE
+    kf, tr = _flight(prof, rate_hz, heavy=profile == "paper")
+    rms = tr.rms(t0=1.0)
+    for k, lim in LIMITS.items():
+        assert rms[k] < lim, (k, rms[k], lim)
+    assert not tr.stale[tr.t > 0.5].any()
+    assert kf.stats.counts["outlier"] <= 2
+    # with the heavier plant, the disturbance state has taken up the missing weight (-z)
+    if profile == "paper":
+        assert kf.disturbance[2] < -0.5
+
+
+def test_model_beats_constant_velocity_on_velocity():
+    """Same data, two filters: the model-based velocity error is well below the CV filter's."""
+    plant = mp.ModelPlant(HEAVY, MODEL, mp.sinusoid_reference(MODEL), seed=2)
+    filters = {
+        "model": FprKalmanFilter(MODEL, FilterConfig()),
+        "cv": FprKalmanFilter(MODEL, FilterConfig(model_based=False)),
+    }
+    tr = mp.fly(plant, filters, mp.PAPER_LIKE, 5.0)
+    m, c = tr["model"].rms(), tr["cv"].rms()
+    assert m["linear_velocity_m_s"] < 0.5 * c["linear_velocity_m_s"]
+    assert m["angular_velocity_rad_s"] < 0.5 * c["angular_velocity_rad_s"]
+
+
+def test_dropout_is_bridged_and_recovered():
+    prof = dataclasses.replace(mp.PAPER_LIKE, dropout=(3.0, 3.5))
+    kf, tr = _flight(prof, 200.0, heavy=True, duration=4.5)
+    t = tr.t
+    during = (t > 3.0 + 0.1 + 0.01) & (t < 3.5)
+    assert tr.stale[during].all(), "stale flag after stale_after_s without measurements"
+    assert not tr.stale[(t > 1.0) & (t < 3.0)].any()
+    var = tr.pos_var[(t >= 3.0) & (t < 3.5)]
+    assert np.all(np.diff(var) > 0), "covariance grows while predicting through the dropout"
+    pos_err = np.linalg.norm(tr.q_err[:, 0:3], axis=1)
+    # the model carries it over 0.5 s (the 10 % mass error not fully taken up by b: ~2 cm)
+    assert pos_err[(t >= 3.0) & (t < 3.505)].max() < 0.04
+    after = t > 3.7
+    assert not tr.stale[after].any()
+    assert pos_err[after].max() < 3e-3
+    assert np.sqrt(np.mean(np.sum(tr.v_err[after, 0:3] ** 2, axis=1))) < 0.03
+
+
+def test_outliers_are_rejected():
+    prof = dataclasses.replace(mp.PAPER_LIKE, outlier_probability=0.03, outlier_m=0.05)
+    verdicts = {"outlier_rejected": 0, "outlier_accepted": 0, "good_rejected": 0, "good": 0}
+
+    def record(_name, m, res):
+        if m.outlier:
+            verdicts["outlier_accepted" if res.accepted else "outlier_rejected"] += 1
+        else:
+            verdicts["good"] += 1
+            verdicts["good_rejected"] += 0 if res.accepted else 1
+
+    kf, tr = _flight(prof, 200.0, heavy=True, on_measurement=record)
+    assert verdicts["outlier_rejected"] >= 20
+    assert verdicts["outlier_accepted"] == 0
+    assert verdicts["good_rejected"] <= 0.01 * verdicts["good"]
+    assert kf.stats.counts["outlier"] == verdicts["outlier_rejected"] + verdicts["good_rejected"]
+    rms = tr.rms(t0=1.0)
+    assert rms["position_m"] < LIMITS["position_m"]
+    assert rms["linear_velocity_m_s"] < LIMITS["linear_velocity_m_s"]
+
+
+def _running_filter() -> FprKalmanFilter:
+    kf = FprKalmanFilter(MODEL)
+    q = MODEL.nominal_configuration()
+    f = MODEL.hover_forces(q)
+    for k in range(50):
+        t = 0.005 * k
+        kf.set_input(t, f)
+        kf.predict_to(t)
+        assert kf.update(t, q).accepted
+    return kf
+
+
+def _finite(kf: FprKalmanFilter) -> bool:
+    e = kf.estimate()
+    return bool(
+        np.all(np.isfinite(e.q)) and np.all(np.isfinite(e.v)) and np.all(np.isfinite(e.covariance))
+    )
+
+
+def test_bad_input_leaves_state_finite_and_flags_it():
+    kf = _running_filter()
+    t = kf.t
+    q = MODEL.nominal_configuration()
+    bad = q.copy()
+    bad[0] = math.nan
+    assert kf.update(t + 0.005, bad).reason == "nan"
+    bad = q.copy()
+    bad[3:7] = [0.0, 0.0, 0.3, 0.5]
+    assert kf.update(t + 0.005, bad).reason == "non_unit_quaternion"
+    assert kf.update(t - 0.5, q).reason == "out_of_order"
+    assert kf.update(t, q).reason == "duplicate"
+    assert not kf.predict_to(t - 0.1)
+    assert not kf.set_input(t, np.full(9, math.nan))
+    assert kf.update(t + 0.005, q, R=np.full((9, 9), math.nan)).reason == "bad_covariance"
+    assert _finite(kf)
+    c = kf.stats.counts
+    assert c["nan"] == 1 and c["non_unit_quaternion"] == 1 and c["out_of_order"] == 1
+    assert c["duplicate"] == 1 and c["time_backwards"] == 1 and c["bad_input"] == 1
+    # the filter carries on
+    assert kf.predict_to(t + 0.01)
+    assert kf.update(t + 0.01, q).accepted
+    assert _finite(kf)
+    # and goes stale when nothing good arrives
+    kf.predict_to(t + 0.01 + kf.cfg.stale_after_s + 0.01)
+    assert kf.estimate().stale and _finite(kf)
+
+
+def test_late_measurement_is_fused_at_its_stamp():
+    """A measurement that arrives 20 ms late moves the estimate as if it had come on time."""
+    q0 = MODEL.nominal_configuration()
+    f = MODEL.hover_forces(q0)
+    a, b = FprKalmanFilter(MODEL), FprKalmanFilter(MODEL)
+    for kf in (a, b):
+        kf.set_input(0.0, f)
+        kf.update(0.0, q0)
+    q1 = MODEL.integrate(q0, np.r_[0.002, 0, 0, np.zeros(6)], 1.0)
+    a.predict_to(0.01)
+    a.update(0.01, q1)
+    a.predict_to(0.03)
+    b.predict_to(0.03)
+    b.update(0.01, q1)
+    assert b.t == pytest.approx(0.03)
+    np.testing.assert_allclose(a.q, b.q, atol=1e-12)
+    np.testing.assert_allclose(a.v, b.v, atol=1e-10)
+    assert b.update(0.01 - b.cfg.history_s - 0.5, q1).reason == "out_of_order"
+
+
+def test_forces_from_commands():
+    h = quat.rpy_to_quat(0.3, 0.0, 0.0)
+    f = drone_forces_from_commands(np.array([10.0, 5.0]), np.array([quat.IDENTITY_XYZW, h]))
+    np.testing.assert_allclose(f[0:3], [0, 0, 10.0])
+    np.testing.assert_allclose(f[3:6], 5.0 * np.array([0.0, -math.sin(0.3), math.cos(0.3)]))
+
+
+def test_config_validation_names_the_parameter():
+    with pytest.raises(ValueError, match="stale_after_s"):
+        FilterConfig(stale_after_s=0.0).validate()
+    with pytest.raises(ValueError, match="accel_density_linear"):
+        FilterConfig(accel_density_linear=math.nan).validate()
