@@ -1,0 +1,168 @@
+"""Emulated PX4: attitude step response, thrust saturation, motor lag, offboard state machine,
+and reproducibility of seeded realism."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fpr_mavlink_bridge import px4
+from fpr_model import quaternion as quat
+from fpr_model.description import load_description
+from fpr_sim.autopilot import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    OffboardConfig,
+    Px4StateMachine,
+    Setpoint,
+)
+from fpr_sim.core import SimConfig, Simulator, hover_commands
+from fpr_sim.realism import RealismProfile, load_realism
+
+DESC = load_description("3dsr")
+
+
+def _hovering(sim: Simulator, settle_s: float = 0.25):
+    q0 = sim.fpr.nominal_configuration()
+    cmds = hover_commands(sim.fpr, q0)
+    sim.reset(q0, [a for _, a in cmds], on_stand=False)
+    _fly(sim, cmds, settle_s)
+    return cmds
+
+
+def _fly(sim, cmds, duration_s, override=None):
+    for _ in range(round(duration_s / sim.cfg.control_period_s)):
+        for i, (t, a) in enumerate(cmds):
+            if override is not None and i in override:
+                t, a = override[i]
+            sim.set_command(i, t, a)
+        sim.step_control_period()
+
+
+@pytest.mark.parametrize("roll_p", [6.5, 4.0])
+def test_attitude_step_settles_with_the_configured_time_constant(roll_p):
+    cfg = SimConfig()
+    cfg = replace(cfg, gains=replace(cfg.gains, roll_p=roll_p))
+    sim = Simulator(DESC, cfg)
+    cmds = _hovering(sim)
+    tau = 1.0 / roll_p
+    e0 = math.radians(10.0)
+    target = quat.hamilton(cmds[0][1], quat.exp_map([e0, 0.0, 0.0]))  # 10 deg about body x
+    t0 = sim.time_s
+    err = []
+    for _ in range(round(6 * tau / cfg.control_period_s)):
+        _fly(sim, cmds, cfg.control_period_s, {0: (cmds[0][0], target)})
+        q = sim.drone_states()[0].quat_xyzw
+        e = float(np.linalg.norm(quat.log_map(quat.hamilton(quat.conjugate(q), target))))
+        err.append((sim.time_s - t0, e))
+    t = np.array([x for x, _ in err])
+    e = np.array([y for _, y in err]) / e0
+    # 63 % of the step reached within +-25 % of the configured time constant
+    t63 = t[np.argmax(e <= math.exp(-1.0))]
+    assert 0.75 * tau <= t63 <= 1.25 * tau, (t63, tau)
+    # settled: within 2 % of the step from 4 tau on, no overshoot beyond 2 %
+    assert np.all(e[t >= 4 * tau] < 0.02)
+    assert e.min() > -1e-9
+
+
+def test_thrust_saturates_at_the_limit_with_motor_lag():
+    prof = RealismProfile(name="t", thrust_limit_n=15.0, motor_time_constant_s=0.03)
+    sim = Simulator(DESC, profile=prof)
+    cmds = _hovering(sim, 0.3)
+    hover = cmds[0][0]
+    assert sim.drone_states()[0].thrust_n == pytest.approx(hover, rel=1e-3)
+    # step to 30 N (the curve's 18 N max, then the 15 N motor limit): lag, then the limit
+    thrusts = []
+    for _ in range(40):
+        _fly(sim, cmds, 0.005, {0: (30.0, cmds[0][1])})
+        thrusts.append(sim.drone_states()[0].thrust_n)
+    tau_m = 0.03
+    k = round(tau_m / 0.005) - 1  # sample at t = tau_m
+    expected = 15.0 - (15.0 - hover) * math.exp(-1.0)
+    # the 250 Hz inner loop latches the new command up to one tick (4 ms) late
+    assert thrusts[k] == pytest.approx(expected, abs=0.35 * (15.0 - hover))
+    assert max(thrusts) <= 15.0 + 1e-9
+    assert thrusts[-1] == pytest.approx(15.0, abs=0.05)
+
+
+def test_thrust_saturates_at_the_curve_maximum_in_the_ideal_profile():
+    sim = Simulator(DESC)
+    cmds = _hovering(sim, 0.05)
+    _fly(sim, cmds, 0.05, {1: (100.0, cmds[1][1])})
+    t = sim.drone_states()[1].thrust_n
+    # the lower of the curve's u = 1 thrust and the description's max_thrust_n (motor limit)
+    limit = min(sim.cfg.thrust_curve.max_thrust_n, DESC.drones[1].max_thrust_n)
+    assert t == pytest.approx(limit, rel=1e-9)
+    assert t == pytest.approx(18.0, abs=0.01)
+
+
+def test_nan_command_never_reaches_the_drone():
+    sim = Simulator(DESC)
+    cmds = _hovering(sim, 0.05)
+    assert not sim.set_command(0, math.nan, cmds[0][1])
+    assert not sim.set_command(0, 10.0, (0.0, 0.0, 0.0, 2.0))
+    assert sim.px4[0].rejected_setpoints == 2
+    assert sim.px4[0].last_setpoint.thrust_normalized == pytest.approx(
+        sim.cfg.thrust_curve.normalized_from_newtons(cmds[0][0])[0]
+    )
+
+
+def test_offboard_state_machine():
+    sm = Px4StateMachine(OffboardConfig(com_of_loss_t_s=1.0, offboard_min_stream_s=0.5))
+    assert sm.command_arm(0.0, True) == MAV_RESULT_DENIED  # no set-points yet
+    assert sm.command_set_mode(0.0, px4.MAIN_MODE_OFFBOARD) == MAV_RESULT_TEMPORARILY_REJECTED
+    sp = Setpoint(0.6, (0.0, 0.0, 0.0, 1.0))
+    for k in range(5):
+        sm.on_setpoint(k * 0.1, sp)
+    assert sm.command_set_mode(0.4, px4.MAIN_MODE_OFFBOARD) == MAV_RESULT_TEMPORARILY_REJECTED
+    sm.on_setpoint(0.5, sp)
+    assert sm.command_arm(0.5, True) == MAV_RESULT_ACCEPTED
+    assert sm.command_set_mode(0.5, px4.MAIN_MODE_OFFBOARD) == MAV_RESULT_ACCEPTED
+    assert sm.update(1.4) is sp and sm.offboard
+    assert sm.update(1.5) is sp  # exactly COM_OF_LOSS_T of silence: not yet
+    out = sm.update(1.51)
+    assert sm.mode_name == "AUTO.LAND" and not sm.offboard
+    assert out.thrust_normalized == pytest.approx(0.54)
+    # set-points alone do not bring OFFBOARD back (PX4 needs a new mode switch)
+    sm.on_setpoint(1.6, sp)
+    assert sm.update(1.6) is not sp and sm.mode_name == "AUTO.LAND"
+    hold = Px4StateMachine(OffboardConfig(failsafe_action="hold"))
+    for k in range(10):
+        hold.on_setpoint(k * 0.1, sp)
+    hold.command_arm(0.9, True)
+    hold.command_set_mode(0.9, px4.MAIN_MODE_OFFBOARD)
+    assert hold.update(3.0).thrust_normalized == pytest.approx(0.6)
+    assert hold.mode_name == "AUTO.LOITER"
+
+
+def _paper_run(seed: int) -> np.ndarray:
+    sim = Simulator(DESC, profile=load_realism("paper"), seed=seed)
+    q0 = sim.fpr.nominal_configuration()
+    cmds = hover_commands(sim.fpr, q0)
+    sim.reset(q0, [a for _, a in cmds], on_stand=False)
+    traj = []
+    for _ in range(60):
+        _fly(sim, cmds, 0.005)
+        traj.append(np.concatenate([sim.configuration(), sim.velocity()]))
+        traj.extend(
+            np.concatenate([[s.stamp_s], s.position_m, s.quat_xyzw]) for s in sim.pop_mocap()
+        )
+    return np.array([np.pad(x, (0, 20 - len(x))) for x in traj])
+
+
+def test_seeded_realism_is_reproducible():
+    a, b, c = _paper_run(7), _paper_run(7), _paper_run(8)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape != c.shape or np.abs(a - c).max() > 1e-6
+
+
+def test_paper_profile_perturbs_masses_and_com():
+    sim = Simulator(DESC, profile=load_realism("paper"), seed=1)
+    nominal = Simulator(DESC)
+    ratio = sim.model.body_mass[1:] / nominal.model.body_mass[1:]
+    np.testing.assert_allclose(np.abs(ratio - 1.0), 0.10, atol=1e-12)
+    b = sim.layout.drone_bodies[0]
+    # CoM 2 cm below the spherical-joint centre, in the drone's frame
+    np.testing.assert_allclose(np.linalg.norm(sim.model.body_ipos[b]), 0.02, atol=1e-12)
