@@ -8,7 +8,9 @@ PACKAGE = "fpr_bringup"
 
 # One console script per executable, so that `ros2 run <package> <name>` finds
 # lib/<package>/<name>. Append new ones here.
-ENTRY_POINTS: list[str] = []
+ENTRY_POINTS: list[str] = [
+    "fpr_record = fpr_bringup.recorder_node:main",
+]
 
 setup(
     name=PACKAGE,

@@ -337,3 +337,94 @@ class BagReader:
 def stamp_ns(stamp: Any) -> int:
     """builtin_interfaces/Time (rosbags or rclpy object) -> [ns]."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+# --------------------------------------------------------------------------------------------
+# Recording policy (docs/interfaces.md): which topics, with which types and QoS.
+
+SENSOR = TopicQos("best_effort", "volatile", 10)
+RELIABLE_10 = TopicQos("reliable", "volatile", 10)
+RELIABLE_1 = TopicQos("reliable", "volatile", 1)
+
+# Topics of docs/interfaces.md with fixed names: topic -> (msgtype, QoS their publisher offers).
+INTERFACE_TOPICS: dict[str, tuple[str, TopicQos]] = {
+    "/fpr/mocap/configuration": ("fpr_msgs/msg/Configuration", SENSOR),
+    "/fpr/state": ("fpr_msgs/msg/State", RELIABLE_1),
+    "/fpr/reference": ("fpr_msgs/msg/Reference", RELIABLE_10),
+    "/fpr/controller/diagnostics": ("fpr_msgs/msg/ControllerDiagnostics", RELIABLE_10),
+    "/fpr/ground_truth/state": ("fpr_msgs/msg/State", RELIABLE_10),
+    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", RELIABLE_10),
+    "/clock": ("rosgraph_msgs/msg/Clock", RELIABLE_1),
+}
+# Topics of docs/interfaces.md named per body or drone, as glob patterns; types from the graph.
+INTERFACE_PATTERNS: dict[str, tuple[str, TopicQos]] = {
+    "/mocap/*/pose": ("geometry_msgs/msg/PoseStamped", SENSOR),
+    "/fpr/drone*/command": ("fpr_msgs/msg/DroneCommand", RELIABLE_1),
+    "/fpr/drone*/status": ("fpr_msgs/msg/DroneStatus", SENSOR),
+}
+DEFAULT_RECORD_TOPICS: list[str] = [*INTERFACE_TOPICS, *INTERFACE_PATTERNS]
+# Never recorded unless named exactly: the ROS graph's own chatter.
+DEFAULT_EXCLUDE: list[str] = ["/rosout", "/parameter_events"]
+
+
+def is_pattern(topic: str) -> bool:
+    return any(c in topic for c in "*?[")
+
+
+def contract_for(topic: str) -> tuple[str, TopicQos] | None:
+    """(msgtype, offered QoS) of `topic` in docs/interfaces.md, None for other topics."""
+    from fnmatch import fnmatchcase
+
+    if topic in INTERFACE_TOPICS:
+        return INTERFACE_TOPICS[topic]
+    for pat, val in INTERFACE_PATTERNS.items():
+        if fnmatchcase(topic, pat):
+            return val
+    return None
+
+
+def select_topics(
+    discovered: dict[str, list[str]],
+    wanted: Iterable[str],
+    record_all: bool,
+    exclude: Iterable[str] = DEFAULT_EXCLUDE,
+) -> dict[str, str]:
+    """Topics to record among the graph's `discovered` {topic: [msgtypes]}: those named in
+    `wanted` (exact names or glob patterns), or every topic when `record_all`, minus `exclude`
+    (patterns; an exact name in `wanted` wins over them). Topics with several types are skipped
+    (a bag connection has one type). Returns {topic: msgtype}."""
+    from fnmatch import fnmatchcase
+
+    wanted = list(wanted)
+    exact = {w for w in wanted if not is_pattern(w)}
+    pats = [w for w in wanted if is_pattern(w)]
+    excl = list(exclude)
+    out: dict[str, str] = {}
+    for topic, types in sorted(discovered.items()):
+        if len(types) != 1:
+            continue
+        if topic in exact:
+            out[topic] = types[0]
+        elif record_all or any(fnmatchcase(topic, p) for p in pats):
+            if not any(fnmatchcase(topic, e) for e in excl):
+                out[topic] = types[0]
+    return out
+
+
+def recording_qos(contract: TopicQos | None, offered: list[TopicQos], depth: int) -> TopicQos:
+    """Subscription QoS that matches every publisher of a topic (DDS request/offer rules):
+    reliable only when every known publisher offers reliable (a reliable reader does not match a
+    best-effort writer), transient-local only when every publisher offers it (so latched samples
+    are recorded); with no publisher seen yet, the interface contract, else best effort (it
+    receives from any publisher). `depth` is the reader's queue, deep enough for bursts."""
+    if offered:
+        rel = "reliable" if all(q.reliability == "reliable" for q in offered) else "best_effort"
+        dur = (
+            "transient_local"
+            if all(q.durability == "transient_local" for q in offered)
+            else "volatile"
+        )
+        return TopicQos(rel, dur, depth)
+    if contract is not None:
+        return TopicQos(contract.reliability, contract.durability, depth)
+    return TopicQos("best_effort", "volatile", depth)

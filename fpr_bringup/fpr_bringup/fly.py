@@ -1,0 +1,132 @@
+"""`fpr_fly`: fly a graph description end to end — start every node as its own process, let the
+flight director fly, record a bag, stop everything in order, write the report.
+
+    fpr_fly [--graph flight] [--robot 3dsr] [--profile paper|ideal] [--trajectory table2]
+            [--controller cascade|baseline] [--output out/flight] [--timeout 1200]
+
+Exit code 0 only when the director finished the flight and every node exited cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from fpr_bringup.graph import load_graph
+from fpr_bringup.runner import GraphRun, executable_path, stream_lines, tail
+
+DIRECTOR = "fpr_director"
+RECORDER = "fpr_record"
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="fpr_fly", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--graph", default="flight", help="config/graph/<name>.yaml or a path")
+    ap.add_argument("--robot", help="robot description (graph variable)")
+    ap.add_argument("--profile", help="simulator realism profile: ideal | paper")
+    ap.add_argument("--trajectory", help="config/trajectories/<name>.yaml")
+    ap.add_argument("--controller", help="cascade | baseline")
+    ap.add_argument("--output", help="directory for the bag, logs and report")
+    ap.add_argument("--mavlink-base-port", type=int, dest="mavlink_base_port")
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--set", action="append", default=[], metavar="VAR=VALUE", help="graph var")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="wall-clock limit [s]")
+    ap.add_argument("--no-report", action="store_true")
+    return ap.parse_args(argv)
+
+
+def overrides_from(args: argparse.Namespace) -> dict:
+    import yaml
+
+    out = {}
+    for key in ("robot", "profile", "trajectory", "controller", "output", "mavlink_base_port"):
+        if getattr(args, key) is not None:
+            out[key] = getattr(args, key)
+    if args.seed is not None:
+        out["seed"] = args.seed
+    for item in args.set:
+        k, _, v = item.partition("=")
+        out[k] = yaml.safe_load(v)
+    return out
+
+
+def fly(args: argparse.Namespace) -> int:
+    overrides = overrides_from(args)
+    graph = load_graph(args.graph, overrides)
+    out = Path(str(graph.variables.get("output", "out/flight")))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "graph.json").write_text(
+        json.dumps(
+            {
+                "name": graph.name,
+                "variables": graph.variables,
+                "nodes": [n.name for n in graph.nodes],
+            },
+            indent=2,
+        )
+    )
+    print(f"[fpr_fly] graph {graph.name!r}: {len(graph.nodes)} processes; output in {out}/")
+    for key, value in sorted(graph.variables.items()):
+        print(f"[fpr_fly]   {key} = {value}")
+    t0 = time.monotonic()
+    run = GraphRun(graph, out / "logs", stream={DIRECTOR})
+    code = 1
+    try:
+        # everything but the director first, so its services exist when it starts asking
+        run.start([n.name for n in graph.nodes if n.name != DIRECTOR])
+        time.sleep(1.0)
+        run.start([DIRECTOR])
+        director = run.proc(DIRECTOR)
+        while True:
+            stream_lines(director)
+            exited = run.poll()
+            crashed = [p for p in exited if p.node.name != DIRECTOR]
+            if crashed:
+                for p in crashed:
+                    print(f"[fpr_fly] {p.node.name} exited early with code {p.returncode}:")
+                    print(tail(p.log_path))
+                break
+            if director in exited:
+                stream_lines(director)
+                code = director.returncode or 0
+                break
+            if time.monotonic() - t0 > args.timeout:
+                print(f"[fpr_fly] wall-clock limit {args.timeout:.0f} s reached, stopping")
+                break
+            time.sleep(0.05)
+    finally:
+        # the recorder goes last so the bag holds the whole shutdown
+        order = [n.name for n in graph.nodes if n.name not in (RECORDER,)]
+        order = [DIRECTOR, *reversed([n for n in order if n != DIRECTOR])]
+        codes = run.stop(order + [RECORDER])
+    wall = time.monotonic() - t0
+    bad = {n: c for n, c in codes.items() if c != 0}
+    print(f"[fpr_fly] stopped {len(codes)} processes in order; wall time {wall:.1f} s")
+    if bad:
+        print(f"[fpr_fly] not clean: {bad} (logs in {out / 'logs'})")
+        code = code or 1
+    (out / "exit_codes.json").write_text(json.dumps({"codes": codes, "wall_s": wall}, indent=2))
+    if not args.no_report and (out / "bag").exists():
+        exe = executable_path("fpr_bringup", "fpr_report")
+        robot = str(graph.variables.get("robot", "3dsr"))
+        rep = subprocess.run(
+            [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot],
+            env=dict(os.environ),
+        )
+        if rep.returncode != 0:
+            print("[fpr_fly] report failed")
+            code = code or 1
+    return code
+
+
+def main(argv: list[str] | None = None) -> None:
+    sys.exit(fly(parse_args(argv)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,267 @@
+"""`fpr_record`: records topics into a rosbag2 bag with MCAP storage (what `ros2 bag record -s mcap`
+does, for machines without rosbag2).
+
+Subscribes raw (serialized CDR, never deserialized) to the topics of docs/interfaces.md by default,
+or to the names/glob patterns in `topics`, or to every topic (`all: true`, minus `exclude`); the
+graph is polled every `discovery_period_s` for new topics. Each message is stored with its
+receive time on the node's clock (wall time; sim time with use_sim_time, as `ros2 bag record
+--use-sim-time`). On SIGINT/SIGTERM, or after `duration_s`, the bag is closed cleanly (MCAP
+summary + metadata.yaml), so `ros2 bag info` opens it.
+
+Parameters: output (bag directory, must not exist; default fpr_bag_<date>_<time>), topics
+(string[]), all (bool), exclude (string[]), depth (int, reader queue), discovery_period_s (float),
+duration_s (float, 0 = until stopped).
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from fpr_bringup.bag import (
+    DEFAULT_EXCLUDE,
+    DEFAULT_RECORD_TOPICS,
+    INTERFACE_TOPICS,
+    BagError,
+    BagWriter,
+    TopicQos,
+    contract_for,
+    is_pattern,
+    make_typestore,
+    recording_qos,
+    select_topics,
+)
+
+
+def message_class(msgtype: str) -> type:
+    """The rclpy message class of "pkg/msg/Type" (raises ImportError naming the type)."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError) as exc:
+        raise ImportError(f"cannot import message type {msgtype!r}: {exc}") from exc
+
+
+def to_rclpy_qos(q: TopicQos) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=q.depth,
+        reliability=ReliabilityPolicy.RELIABLE
+        if q.reliability == "reliable"
+        else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL
+        if q.durability == "transient_local"
+        else DurabilityPolicy.VOLATILE,
+    )
+
+
+def from_rclpy_qos(q: QoSProfile) -> TopicQos:
+    return TopicQos(
+        "reliable" if q.reliability == ReliabilityPolicy.RELIABLE else "best_effort",
+        "transient_local" if q.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile",
+        max(1, int(q.depth)),
+    )
+
+
+class RecorderNode(Node):
+    """Thin node around :class:`fpr_bringup.bag.BagWriter`; raises ValueError naming the
+    parameter when one is bad."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("fpr_recorder", **kwargs)
+        s, sa = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_STRING_ARRAY
+        self.declare_parameter(
+            "output",
+            "",
+            ParameterDescriptor(
+                type=s, description="bag directory to create (must not exist); '' = dated name"
+            ),
+        )
+        self.declare_parameter(
+            "topics",
+            DEFAULT_RECORD_TOPICS,
+            ParameterDescriptor(
+                type=sa,
+                description="topic names or glob patterns to record (default: docs/interfaces.md)",
+            ),
+        )
+        self.declare_parameter(
+            "all",
+            False,
+            ParameterDescriptor(
+                type=ParameterType.PARAMETER_BOOL,
+                description="record every topic of the graph (minus `exclude`)",
+            ),
+        )
+        self.declare_parameter(
+            "exclude",
+            DEFAULT_EXCLUDE,
+            ParameterDescriptor(type=sa, description="glob patterns never recorded by `all`"),
+        )
+        self.declare_parameter(
+            "depth",
+            100,
+            ParameterDescriptor(
+                type=ParameterType.PARAMETER_INTEGER,
+                description="subscription queue depth per topic [messages]",
+                integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
+            ),
+        )
+        self.declare_parameter(
+            "discovery_period_s",
+            1.0,
+            ParameterDescriptor(
+                type=ParameterType.PARAMETER_DOUBLE,
+                description="period of the graph polling for new topics [s]",
+                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)],
+            ),
+        )
+        self.declare_parameter(
+            "duration_s",
+            0.0,
+            ParameterDescriptor(
+                type=ParameterType.PARAMETER_DOUBLE,
+                description="stop recording after this wall time [s]; 0 = until SIGINT/SIGTERM",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)],
+            ),
+        )
+        out = str(self.get_parameter("output").value)
+        if not out:
+            out = time.strftime("fpr_bag_%Y_%m_%d-%H_%M_%S")
+        self._topics = [str(t) for t in self.get_parameter("topics").value]
+        self._all = bool(self.get_parameter("all").value)
+        self._exclude = [str(t) for t in self.get_parameter("exclude").value]
+        self._depth = int(self.get_parameter("depth").value)
+        self.duration_s = float(self.get_parameter("duration_s").value)
+        bad = [t for t in self._topics if not t.startswith("/") and not is_pattern(t)]
+        if bad:
+            raise ValueError(f"parameter 'topics': names must be absolute ('/...'): {bad}")
+        if not self._topics and not self._all:
+            raise ValueError("parameter 'topics' is empty and 'all' is false: nothing to record")
+        try:
+            self.writer = BagWriter(out, typestore=make_typestore())
+        except BagError as exc:
+            raise ValueError(f"parameter 'output': {exc}") from exc
+        self.get_logger().info(f"recording into {self.writer.path}")
+        # topic -> (subscription, qos, qos decided from seen publishers)
+        self._subs: dict[str, tuple[Any, TopicQos, bool]] = {}
+        self._failed: set[str] = set()
+        self._poll()
+        self._timer = self.create_timer(
+            float(self.get_parameter("discovery_period_s").value), self._poll
+        )
+
+    # -- discovery ---------------------------------------------------------------------------
+    def _offered(self, topic: str) -> list[TopicQos]:
+        return [
+            from_rclpy_qos(i.qos_profile)
+            for i in self.get_publishers_info_by_topic(topic)
+            if i.node_name != self.get_name()
+        ]
+
+    def _poll(self) -> None:
+        discovered = {n: list(t) for n, t in self.get_topic_names_and_types()}
+        # exact names of the contract are subscribed at once, before any publisher exists
+        for name in self._topics:
+            if name in INTERFACE_TOPICS and name not in discovered:
+                discovered[name] = [INTERFACE_TOPICS[name][0]]
+        for topic, msgtype in select_topics(
+            discovered, self._topics, self._all, self._exclude
+        ).items():
+            if topic in self._failed:
+                continue
+            offered = self._offered(topic)
+            have = self._subs.get(topic)
+            if have is not None and (have[2] or not offered):
+                continue
+            contract = contract_for(topic)
+            qos = recording_qos(contract[1] if contract else None, offered, self._depth)
+            if have is not None:
+                if have[1] == qos:
+                    self._subs[topic] = (have[0], qos, True)
+                    continue
+                # first publishers offer something the early subscription would not match
+                self.destroy_subscription(have[0])
+                self.get_logger().info(f"{topic}: resubscribing with {qos}")
+            self._subscribe(topic, msgtype, qos, bool(offered))
+
+    def _subscribe(self, topic: str, msgtype: str, qos: TopicQos, decided: bool) -> None:
+        try:
+            cls = message_class(msgtype)
+            self.writer.add_topic(topic, msgtype, qos)
+        except (ImportError, BagError) as exc:
+            self._failed.add(topic)
+            self.get_logger().error(f"not recording {topic}: {exc}")
+            return
+        sub = self.create_subscription(
+            cls,
+            topic,
+            lambda data, t=topic: self._on_message(t, data),
+            to_rclpy_qos(qos),
+            raw=True,
+        )
+        self._subs[topic] = (sub, qos, decided)
+        self.get_logger().info(f"recording {topic} [{msgtype}] {qos.reliability}")
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if not self.writer.closed:
+            self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+
+    @property
+    def recorded_topics(self) -> list[str]:
+        return sorted(self._subs)
+
+    def close(self) -> None:
+        """Close the bag (idempotent) and log what was recorded."""
+        if not self.writer.closed:
+            self.writer.close()
+            counts = self.writer.message_counts
+            self.get_logger().info(
+                f"closed {self.writer.path}: {sum(counts.values())} messages "
+                + ", ".join(f"{t} {n}" for t, n in sorted(counts.items()))
+            )
+
+
+def main(args: list[str] | None = None) -> None:
+    # Our own SIGINT/SIGTERM handling: stop spinning, then close the bag with the context alive.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        node = RecorderNode()
+    except ValueError as exc:
+        print(f"fpr_record: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        sys.exit(2)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    end = time.monotonic() + node.duration_s if node.duration_s > 0 else float("inf")
+    try:
+        while not stop.is_set() and time.monotonic() < end and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        node.close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
