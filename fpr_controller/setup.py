@@ -7,7 +7,10 @@ from setuptools import find_packages, setup
 PACKAGE = "fpr_controller"
 
 # One console script per node, so that `ros2 run <package> <name>` finds lib/<package>/<name>.
-ENTRY_POINTS: list[str] = []
+ENTRY_POINTS: list[str] = [
+    "fpr_controller = fpr_controller.controller_node:main",
+    "fpr_feasibility = fpr_controller.feasibility:main",
+]
 
 setup(
     name=PACKAGE,

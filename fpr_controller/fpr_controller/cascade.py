@@ -385,6 +385,11 @@ class CascadeController:
         self._stamp = float(received_s if stamp_s is None else stamp_s)
         return None
 
+    def note_rejection(self, message: str) -> None:
+        """Report an input rejected before set_state (e.g. a malformed message) in the next
+        step's diagnostics."""
+        self._pending.append(message)
+
     # ---------------------------------------------------------------------------- step
     def step(self, now_s: float) -> ControllerOutput:
         """Compute all drone commands at now_s from the latest valid state."""

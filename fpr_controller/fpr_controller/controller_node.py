@@ -1,0 +1,405 @@
+"""Controller node `fpr_controller` (lifecycle): the cascade controller of fpr_controller.cascade
+between the estimator and the drones' relays.
+
+Subscribes  /fpr/state (fpr_msgs/State).
+Publishes   /fpr/drone<k>/command (fpr_msgs/DroneCommand, k = drone index + 1), /fpr/reference,
+            /fpr/controller/diagnostics (fpr_msgs/ControllerDiagnostics), /diagnostics.
+Services    ~/start_trajectory, ~/stop_trajectory (std_srvs/Trigger): the trajectory clock starts
+            at the start call (refused when the pre-flight feasibility check failed, or when not
+            IDLE); stop freezes the reference where it is (the robot holds there).
+Trigger     `trigger = timer`: one step every 1/rate_hz from the latest state; `trigger = state`:
+            one step per received state (lockstep simulation, deterministic). Commands and
+            diagnostics are stamped with the stamp of the state they were computed from.
+Lifecycle   configure: parameters validated (errors name the parameter), model + trajectory
+            loaded, feasibility checked; activate: streaming (IDLE output until started);
+            deactivate: back to IDLE. `autostart` (default true) configures and activates at
+            start-up, for runners without a lifecycle manager.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import Node as LifecycleNode
+from rclpy.lifecycle import State, TransitionCallbackReturn
+from std_srvs.srv import Trigger
+
+from fpr_controller import cascade
+from fpr_controller.feasibility import FeasibilityReport, check_trajectory
+from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
+from fpr_model.description import load_description
+from fpr_model.model import FprModel
+from fpr_model.trajectory import load_trajectory
+from fpr_msgs.msg import ControllerDiagnostics, DroneCommand, Reference
+from fpr_msgs.msg import State as StateMsg
+
+NODE_NAME = "fpr_controller"
+_F, _S, _B, _FA = (
+    ParameterType.PARAMETER_DOUBLE,
+    ParameterType.PARAMETER_STRING,
+    ParameterType.PARAMETER_BOOL,
+    ParameterType.PARAMETER_DOUBLE_ARRAY,
+)
+
+# name: (default, type, description, range or None)
+PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
+    "robot": ("3dsr", _S, "robot description: name under config/robots or a path", None),
+    "trajectory": ("table2", _S, "trajectory: name under config/trajectories or a path", None),
+    "rate_hz": (200.0, _F, "control rate with trigger=timer [Hz]", (1.0, 2000.0)),
+    "trigger": ("timer", _S, "'timer' (rate_hz) or 'state' (one step per received state)", None),
+    "kp": ([7.0], _FA, "K_p diagonal [1/s^2], 1 or n_q values (eq. 28)", None),
+    "kd": ([5.0], _FA, "K_d diagonal [1/s], 1 or n_q values (eq. 28)", None),
+    "ki": ([1.75], _FA, "K_i diagonal [1/s^3], 1 or n_q values, K_i < K_p K_d", None),
+    "integral_limit": ([0.3], _FA, "clamp of each integral state (e_q units x s)", None),
+    "hold_after_s": (0.1, _F, "no fresh valid state for this long -> HOLD [s]", (0.005, 10.0)),
+    "descend_after_s": (1.0, _F, "HOLD for this long -> controlled DESCEND [s]", (0.01, 60.0)),
+    "descent_speed_m_s": (0.3, _F, "open-loop descent speed [m/s]", (0.05, 2.0)),
+    "descent_accel_m_s2": (0.5, _F, "open-loop descent acceleration [m/s^2]", (0.05, 4.9)),
+    "ground_z_m": (math.nan, _F, "platform z on the ground [m]; NaN: trajectory start", None),
+    "max_cond": (1.0e4, _F, "cond(J) above this is treated as singular", (2.0, 1.0e12)),
+    "heading_offset_deg": (45.0, _F, "drone x axis vs leg direction [deg]", (-180.0, 180.0)),
+    "idle_output": ("min_thrust", _S, "IDLE thrust: 'min_thrust' or 'hover'", None),
+    "feasibility_margin_n": (0.0, _F, "thrust margin the check requires [N]", (0.0, 100.0)),
+    "frame_id": ("world", _S, "frame_id of published headers", None),
+    "autostart": (True, _B, "configure and activate at start-up", None),
+}
+
+
+def _time_msg(t_s: float) -> Time:
+    sec = math.floor(t_s)
+    return Time(sec=int(sec), nanosec=min(int(round((t_s - sec) * 1e9)), 999_999_999))
+
+
+def _stamp_s(t: Time) -> float:
+    return t.sec + 1e-9 * t.nanosec
+
+
+class ControllerNode(LifecycleNode):
+    """Lifecycle controller node; see the module docstring."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._param_errors: list[str] = []
+        for name, (default, ptype, text, rng) in PARAMETERS.items():
+            desc = ParameterDescriptor(name=name, type=ptype, description=text)
+            if rng is not None:
+                desc.floating_point_range = [
+                    FloatingPointRange(from_value=rng[0], to_value=rng[1], step=0.0)
+                ]
+            try:
+                self.declare_parameter(name, default, desc)
+            except Exception as exc:  # out-of-range / wrong type: reported at configure
+                self._param_errors.append(f"parameter {name}: {exc}")
+                self.declare_parameter(name, default, desc, ignore_override=True)
+        self.controller: cascade.CascadeController | None = None
+        self.feasibility: FeasibilityReport | None = None
+        self._entities: list[Any] = []
+        self._timer = None
+        self._active = False
+        self._last_diag_state = -1
+        self._diag_count = 0
+        self.last_error = ""
+
+    def _p(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ---------------------------------------------------------------------------- lifecycle
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except (ValueError, FileNotFoundError) as exc:
+            return self._fail(f"configure failed: {exc}")
+        except Exception as exc:  # rclpy would swallow it: say what happened
+            return self._fail(f"configure failed unexpectedly: {exc!r}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _fail(self, text: str) -> TransitionCallbackReturn:
+        self.last_error = text
+        self.get_logger().error(text)
+        self._teardown()
+        return TransitionCallbackReturn.FAILURE
+
+    def _configure(self) -> None:
+        if self._param_errors:
+            raise ValueError("; ".join(self._param_errors))
+        trigger = str(self._p("trigger"))
+        if trigger not in ("timer", "state"):
+            raise ValueError(f"parameter trigger: {trigger!r} is not 'timer' or 'state'")
+        try:
+            model = FprModel(load_description(str(self._p("robot"))))
+        except (ValueError, FileNotFoundError) as exc:
+            raise ValueError(f"parameter robot: {exc}") from exc
+        try:
+            traj = load_trajectory(str(self._p("trajectory")), joint_names=model.joint_names)
+        except (ValueError, FileNotFoundError) as exc:
+            raise ValueError(f"parameter trajectory: {exc}") from exc
+        n_q = model.n_q
+        try:
+            gains = cascade.make_gains(n_q, self._p("kp"), self._p("kd"), self._p("ki"))
+        except cascade.ConfigurationError as exc:
+            raise ValueError(f"parameter {exc}") from exc
+        gz = float(self._p("ground_z_m"))
+        cfg = cascade.ControllerConfig(
+            gains=gains,
+            integral_limit=np.asarray(self._p("integral_limit"), dtype=float),
+            hold_after_s=float(self._p("hold_after_s")),
+            descend_after_s=float(self._p("descend_after_s")),
+            descent_speed_m_s=float(self._p("descent_speed_m_s")),
+            descent_accel_m_s2=float(self._p("descent_accel_m_s2")),
+            ground_z_m=None if math.isnan(gz) else gz,
+            max_cond=float(self._p("max_cond")),
+            heading_offset_rad=math.radians(float(self._p("heading_offset_deg"))),
+            idle_output=str(self._p("idle_output")),
+        )
+        try:
+            self.controller = cascade.CascadeController(model, traj, cfg)
+        except cascade.ConfigurationError as exc:
+            raise ValueError(f"parameter {exc}") from exc
+        self.model = model
+        self.feasibility = check_trajectory(
+            model, traj, dt_s=0.05, required_margin_n=float(self._p("feasibility_margin_n"))
+        )
+        log = self.get_logger()
+        (log.info if self.feasibility.feasible else log.error)(self.feasibility.message())
+        self._trigger = trigger
+        self._frame = str(self._p("frame_id"))
+        self._names = [d.name for d in model.description.drones]
+        self._cmd_pubs = [
+            self.create_lifecycle_publisher(DroneCommand, f"/fpr/drone{k + 1}/command", COMMAND_QOS)
+            for k in range(model.n)
+        ]
+        self._ref_pub = self.create_lifecycle_publisher(Reference, "/fpr/reference", LOG_QOS)
+        self._cdiag_pub = self.create_lifecycle_publisher(
+            ControllerDiagnostics, "/fpr/controller/diagnostics", LOG_QOS
+        )
+        self._diag_pub = self.create_lifecycle_publisher(DiagnosticArray, "/diagnostics", LOG_QOS)
+        self._entities = [*self._cmd_pubs, self._ref_pub, self._cdiag_pub, self._diag_pub]
+        self._entities.append(
+            self.create_subscription(StateMsg, "/fpr/state", self._on_state, STATE_QOS)
+        )
+        self._entities.append(self.create_service(Trigger, "~/start_trajectory", self._on_start))
+        self._entities.append(self.create_service(Trigger, "~/stop_trajectory", self._on_stop))
+        log.info(
+            f"configured: robot {model.description.name!r}, trajectory {traj.name!r} "
+            f"({traj.duration_s:.1f} s), trigger {trigger}, {model.n} drones"
+        )
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        try:
+            self.controller.reset()
+            if self._trigger == "timer":
+                self._timer = self.create_timer(1.0 / float(self._p("rate_hz")), self._on_timer)
+            self._active = True
+        except Exception as exc:
+            self.get_logger().error(f"activate failed: {exc!r}")
+            return TransitionCallbackReturn.ERROR
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self._active = False
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+        if self.controller is not None:
+            self.controller.reset()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _teardown(self) -> None:
+        self._active = False
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+        for e in self._entities:
+            try:  # lifecycle publishers, the subscription and the services
+                if hasattr(e, "publish"):
+                    self.destroy_lifecycle_publisher(e)
+                elif hasattr(e, "srv_type"):
+                    self.destroy_service(e)
+                else:
+                    self.destroy_subscription(e)
+            except Exception:  # already gone at shutdown
+                pass
+        self._entities = []
+
+    # ---------------------------------------------------------------------------- callbacks
+    def _on_state(self, msg: StateMsg) -> None:
+        if self.controller is None:
+            return
+        m = self.model
+        q = np.empty(m.nq_config)
+        p, o = msg.platform.position, msg.platform.orientation
+        q[0:7] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+        v = np.empty(m.n_q)
+        lv, av = msg.platform_velocity.linear, msg.platform_velocity.angular
+        v[0:6] = (lv.x, lv.y, lv.z, av.x, av.y, av.z)
+        if len(msg.joint_positions) != m.n_q - 6 or len(msg.joint_velocities) != m.n_q - 6:
+            self.controller.note_rejection(
+                f"state rejected: {len(msg.joint_positions)} joint positions / "
+                f"{len(msg.joint_velocities)} velocities, robot has {m.n_q - 6} joints"
+            )
+        else:
+            q[7:] = msg.joint_positions
+            v[6:] = msg.joint_velocities
+            now = self._now()
+            self.controller.set_state(
+                now, q, v, stamp_s=_stamp_s(msg.header.stamp), stale=bool(msg.stale)
+            )
+        if self._active and self._trigger == "state":
+            self._compute_and_publish(self._now(), msg.header.stamp)
+
+    def _on_timer(self) -> None:
+        if self._active:
+            self._compute_and_publish(self._now(), None)
+
+    def _on_start(self, request: Trigger.Request, response: Trigger.Response):
+        if not self._active or self.controller is None:
+            response.success, response.message = False, "controller is not active"
+        elif self.feasibility is not None and not self.feasibility.feasible:
+            response.success = False
+            response.message = "refused: " + self.feasibility.message()
+        else:
+            response.success, response.message = self.controller.start(self._now())
+        (self.get_logger().info if response.success else self.get_logger().warn)(
+            f"start_trajectory: {response.message}"
+        )
+        return response
+
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response):
+        if self.controller is None:
+            response.success, response.message = False, "controller is not configured"
+        else:
+            response.success, response.message = self.controller.stop(self._now())
+        self.get_logger().info(f"stop_trajectory: {response.message}")
+        return response
+
+    # ---------------------------------------------------------------------------- publishing
+    def _compute_and_publish(self, now: float, stamp: Time | None) -> None:
+        out = self.controller.step(now)
+        if stamp is None:
+            stamp = _time_msg(out.stamp_s if math.isfinite(out.stamp_s) else now)
+        for i, pub in enumerate(self._cmd_pubs):
+            c = DroneCommand()
+            c.header.stamp = stamp
+            c.header.frame_id = self._frame
+            c.drone_index = i
+            c.drone_name = self._names[i]
+            c.thrust_n = float(out.thrust_n[i])
+            h = out.attitude_xyzw[i]
+            c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w = (float(x) for x in h)
+            c.mode = out.mode
+            pub.publish(c)
+        self._ref_pub.publish(self._reference_msg(out, stamp))
+        d = ControllerDiagnostics()
+        d.header.stamp = stamp
+        d.header.frame_id = self._frame
+        d.state = out.state
+        d.trajectory_time_s = float(out.trajectory_time_s)
+        d.error = out.error.tolist()
+        d.velocity_error = out.velocity_error.tolist()
+        d.integral = out.integral.tolist()
+        d.alpha_f = out.alpha_f.tolist()
+        d.thrust_n = out.thrust_n.tolist()
+        d.thrust_saturated = [bool(x) for x in out.saturated] or [False] * len(out.thrust_n)
+        d.cond_j = float(out.cond_j)
+        d.compute_time_us = float(out.compute_time_us)
+        d.message = out.message
+        self._cdiag_pub.publish(d)
+        self._diag_count += 1
+        if out.state != self._last_diag_state or out.message or self._diag_count % 100 == 0:
+            self._diag_pub.publish(self._diagnostic_array(out, stamp))
+            self._last_diag_state = out.state
+
+    def _reference_msg(self, out: cascade.ControllerOutput, stamp: Time) -> Reference:
+        r = Reference()
+        r.header.stamp = stamp
+        r.header.frame_id = self._frame
+        r.trajectory_time_s = float(out.trajectory_time_s)
+        s = out.reference
+        p, o = r.platform.position, r.platform.orientation
+        p.x, p.y, p.z = (float(x) for x in s.q[0:3])
+        o.x, o.y, o.z, o.w = (float(x) for x in s.q[3:7])
+        r.joint_positions = s.q[7:].tolist()
+        lv, av = r.platform_velocity.linear, r.platform_velocity.angular
+        lv.x, lv.y, lv.z = (float(x) for x in s.v[0:3])
+        av.x, av.y, av.z = (float(x) for x in s.v[3:6])
+        r.joint_velocities = s.v[6:].tolist()
+        la, aa = r.platform_acceleration.linear, r.platform_acceleration.angular
+        la.x, la.y, la.z = (float(x) for x in s.dv[0:3])
+        aa.x, aa.y, aa.z = (float(x) for x in s.dv[3:6])
+        r.joint_accelerations = s.dv[6:].tolist()
+        return r
+
+    def _diagnostic_array(self, out: cascade.ControllerOutput, stamp: Time) -> DiagnosticArray:
+        st = DiagnosticStatus()
+        st.name = f"{self.get_name()}: cascade controller"
+        st.hardware_id = self.model.description.name
+        if out.state == cascade.STATE_DESCEND:
+            st.level = DiagnosticStatus.ERROR
+        elif out.state == cascade.STATE_HOLD or out.saturated.any() or "rejected" in out.message:
+            st.level = DiagnosticStatus.WARN
+        else:
+            st.level = DiagnosticStatus.OK
+        st.message = f"{cascade.STATE_NAMES[out.state]}" + (
+            f": {out.message}" if out.message else ""
+        )
+        st.values = [
+            KeyValue(key="state", value=cascade.STATE_NAMES[out.state]),
+            KeyValue(key="trajectory_time_s", value=f"{out.trajectory_time_s:.3f}"),
+            KeyValue(key="thrust_n", value=" ".join(f"{t:.2f}" for t in out.thrust_n)),
+            KeyValue(key="cond_j", value=f"{out.cond_j:.3g}"),
+            KeyValue(key="compute_time_us", value=f"{out.compute_time_us:.1f}"),
+        ]
+        if self.feasibility is not None:
+            st.values.append(KeyValue(key="feasibility", value=self.feasibility.message()))
+        a = DiagnosticArray()
+        a.header.stamp = stamp
+        a.status = [st]
+        return a
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: `ros2 run fpr_controller fpr_controller --ros-args --params-file ...`."""
+    rclpy.init(args=args)
+    node = ControllerNode()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    code = 0
+    try:
+        if node.get_parameter("autostart").value:
+            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                code = 1
+            elif node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                code = 1
+        if code == 0:
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node._teardown()
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

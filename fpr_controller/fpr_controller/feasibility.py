@@ -1,0 +1,218 @@
+"""Pre-flight feasibility check (the thrust analysis the paper leaves to future work, section 5.5).
+
+Along the whole reference, the nominal model gives the drone forces that realise it exactly:
+alpha_f = J^-T (M dv_d + c(q_d, v_d)) (eq. 29/30 with dv_q = the reference acceleration). Each
+drone's required thrust |alpha_f,i| is compared with its limits from the robot description; the
+margin to the maximum over time, its minimum (when, which drone) and every violation are reported.
+The controller refuses to start a trajectory that is not feasible.
+
+CLI: ``fpr_feasibility --robot 3dsr --trajectory table2 [--dt 0.02] [--margin 0] [--json out]``
+(also ``python -m fpr_controller.feasibility``); exit code 0 feasible, 1 not feasible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from fpr_model.model import FprModel, SingularConfigurationError
+from fpr_model.trajectory import Trajectory
+
+
+@dataclass
+class FeasibilityReport:
+    """times_s (m,) on the trajectory's clock; thrust_n (m, n) required; margin_n (m, n) =
+    max_thrust - thrust (negative = beyond the limit); low_margin_n (m, n) = thrust - min."""
+
+    robot: str
+    trajectory: str
+    drone_names: list[str]
+    times_s: np.ndarray
+    thrust_n: np.ndarray
+    margin_n: np.ndarray
+    low_margin_n: np.ndarray
+    max_thrust_n: np.ndarray
+    required_margin_n: float
+    cond_j: np.ndarray
+    singular_at_s: float | None = None
+
+    @property
+    def worst_index(self) -> tuple[int, int]:
+        k, i = np.unravel_index(int(np.argmin(self.margin_n)), self.margin_n.shape)
+        return int(k), int(i)
+
+    @property
+    def feasible(self) -> bool:
+        return (
+            self.singular_at_s is None
+            and bool(np.all(self.margin_n >= self.required_margin_n))
+            and bool(np.all(self.low_margin_n >= 0.0))
+        )
+
+    def violations(self) -> list[tuple[str, float, float, float]]:
+        """(drone, first time [s], last time [s], worst required thrust [N]) per drone whose
+        margin falls below the required one."""
+        out = []
+        for i, name in enumerate(self.drone_names):
+            bad = np.flatnonzero(self.margin_n[:, i] < self.required_margin_n)
+            if bad.size:
+                out.append(
+                    (
+                        name,
+                        float(self.times_s[bad[0]]),
+                        float(self.times_s[bad[-1]]),
+                        float(self.thrust_n[bad, i].max()),
+                    )
+                )
+        return out
+
+    def summary(self) -> dict:
+        k, i = self.worst_index
+        per_drone = {}
+        for j, name in enumerate(self.drone_names):
+            kk = int(np.argmin(self.margin_n[:, j]))
+            per_drone[name] = {
+                "max_thrust_required_n": float(self.thrust_n[kk, j]),
+                "at_time_s": float(self.times_s[kk]),
+                "min_margin_n": float(self.margin_n[kk, j]),
+                "min_thrust_required_n": float(self.thrust_n[:, j].min()),
+                "limit_n": float(self.max_thrust_n[j]),
+            }
+        return {
+            "robot": self.robot,
+            "trajectory": self.trajectory,
+            "feasible": self.feasible,
+            "required_margin_n": self.required_margin_n,
+            "worst": {
+                "drone": self.drone_names[i],
+                "time_s": float(self.times_s[k]),
+                "thrust_n": float(self.thrust_n[k, i]),
+                "margin_n": float(self.margin_n[k, i]),
+                "margin_fraction": float(self.margin_n[k, i] / self.max_thrust_n[i]),
+            },
+            "per_drone": per_drone,
+            "violations": [
+                {"drone": d, "from_s": a, "to_s": b, "worst_thrust_n": w}
+                for d, a, b, w in self.violations()
+            ],
+            "max_cond_j": float(np.max(self.cond_j)),
+            "singular_at_s": self.singular_at_s,
+        }
+
+    def message(self) -> str:
+        s = self.summary()
+        w = s["worst"]
+        head = (
+            f"{self.trajectory} on {self.robot}: smallest thrust margin {w['margin_n']:.2f} N "
+            f"({100 * w['margin_fraction']:.1f} % of the limit) on {w['drone']} at "
+            f"t = {w['time_s']:.2f} s (needs {w['thrust_n']:.2f} N)"
+        )
+        if self.singular_at_s is not None:
+            return f"NOT FEASIBLE: J singular at t = {self.singular_at_s:.2f} s; " + head
+        if self.feasible:
+            return "feasible: " + head
+        parts = [
+            f"{d} needs up to {wt:.2f} N between t = {a:.2f} and {b:.2f} s"
+            for d, a, b, wt in self.violations()
+        ]
+        if np.any(self.low_margin_n < 0.0):
+            k, i = np.unravel_index(int(np.argmin(self.low_margin_n)), self.low_margin_n.shape)
+            parts.append(
+                f"{self.drone_names[i]} needs less than its minimum thrust at "
+                f"t = {self.times_s[k]:.2f} s"
+            )
+        return "NOT FEASIBLE: " + "; ".join(parts) + "; " + head
+
+
+def check_trajectory(
+    model: FprModel,
+    trajectory: Trajectory,
+    *,
+    dt_s: float = 0.02,
+    required_margin_n: float = 0.0,
+    max_cond: float = 1.0e4,
+) -> FeasibilityReport:
+    """Run the inverse dynamics along the reference every dt_s (and at every waypoint)."""
+    if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    t0 = trajectory.start_s
+    times = np.unique(
+        np.concatenate(
+            [
+                np.arange(0.0, trajectory.duration_s, dt_s),
+                [trajectory.duration_s],
+                trajectory.waypoint_times_s - t0,
+            ]
+        )
+    )
+    n = model.n
+    thrust = np.empty((len(times), n))
+    cond = np.empty(len(times))
+    singular_at = None
+    for k, t in enumerate(times):
+        s = trajectory.sample(t0 + t)
+        ev = model.evaluate(s.q, s.v)
+        try:
+            cond[k] = model.check_jacobian(ev.J, max_cond).cond
+            f = model.inverse_dynamics(ev, s.dv, max_cond=max_cond)
+        except SingularConfigurationError as exc:
+            cond[k] = exc.cond
+            thrust[k] = np.inf
+            singular_at = float(t) if singular_at is None else singular_at
+            continue
+        thrust[k] = np.linalg.norm(f.reshape(n, 3), axis=1)
+    return FeasibilityReport(
+        robot=model.description.name,
+        trajectory=trajectory.name,
+        drone_names=[d.name for d in model.description.drones],
+        times_s=times,
+        thrust_n=thrust,
+        margin_n=model.max_thrust_n[None, :] - thrust,
+        low_margin_n=thrust - model.min_thrust_n[None, :],
+        max_thrust_n=model.max_thrust_n.copy(),
+        required_margin_n=float(required_margin_n),
+        cond_j=cond,
+        singular_at_s=singular_at,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    from fpr_model.description import load_description
+    from fpr_model.trajectory import load_trajectory
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", default="3dsr", help="robot description (name or path)")
+    ap.add_argument("--trajectory", default="table2", help="trajectory (name or path)")
+    ap.add_argument("--dt", type=float, default=0.02, help="sampling step [s]")
+    ap.add_argument("--margin", type=float, default=0.0, help="required thrust margin [N]")
+    ap.add_argument("--json", default=None, help="write the summary (and time series) here")
+    args = ap.parse_args(argv)
+    model = FprModel(load_description(args.robot))
+    traj = load_trajectory(args.trajectory, joint_names=model.joint_names)
+    rep = check_trajectory(model, traj, dt_s=args.dt, required_margin_n=args.margin)
+    s = rep.summary()
+    print(rep.message())
+    print(
+        f"{'drone':>10} {'max req. [N]':>13} {'at t [s]':>9} {'min margin [N]':>15} "
+        f"{'min req. [N]':>13} {'limit [N]':>10}"
+    )
+    for name, d in s["per_drone"].items():
+        print(
+            f"{name:>10} {d['max_thrust_required_n']:13.2f} {d['at_time_s']:9.2f} "
+            f"{d['min_margin_n']:15.2f} {d['min_thrust_required_n']:13.2f} {d['limit_n']:10.1f}"
+        )
+    if args.json:
+        out = dict(s)
+        out["series"] = {"times_s": rep.times_s.tolist(), "thrust_n": rep.thrust_n.tolist()}
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0 if rep.feasible else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

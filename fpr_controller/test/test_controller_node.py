@@ -1,0 +1,154 @@
+"""In-process test of the controller node: State in -> one DroneCommand per drone out (stamped
+with the state's stamp), diagnostics, start service, NaN state rejected, bad parameters refused."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+
+from fpr_controller.controller_node import ControllerNode
+from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
+from fpr_model.description import load_description
+from fpr_model.model import FprModel
+from fpr_model.trajectory import load_trajectory
+from fpr_msgs.msg import ControllerDiagnostics, DroneCommand, State
+
+
+@pytest.fixture
+def ctx():
+    c = rclpy.Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.try_shutdown(context=c)
+
+
+def _spin_until(ex, pred, timeout=20.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+        if pred():
+            return True
+    return False
+
+
+def _state_msg(q, v, sec, nanosec=0):
+    m = State()
+    m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+    m.header.frame_id = "world"
+    p, o = m.platform.position, m.platform.orientation
+    p.x, p.y, p.z = (float(x) for x in q[0:3])
+    o.x, o.y, o.z, o.w = (float(x) for x in q[3:7])
+    m.joint_positions = [float(x) for x in q[7:]]
+    m.joint_velocities = [float(x) for x in v[6:]]
+    return m
+
+
+def test_node_state_in_commands_out(ctx):
+    node = ControllerNode(context=ctx, parameter_overrides=[Parameter("trigger", value="state")])
+    peer = rclpy.create_node("fpr_controller_test_peer", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(peer)
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        cmds: dict[int, list[DroneCommand]] = {1: [], 2: [], 3: []}
+        diags: list[ControllerDiagnostics] = []
+        arrays: list[DiagnosticArray] = []
+        for k in cmds:
+            peer.create_subscription(
+                DroneCommand, f"/fpr/drone{k}/command", cmds[k].append, COMMAND_QOS
+            )
+        peer.create_subscription(
+            ControllerDiagnostics, "/fpr/controller/diagnostics", diags.append, LOG_QOS
+        )
+        peer.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, LOG_QOS)
+        pub = peer.create_publisher(State, "/fpr/state", STATE_QOS)
+        start = peer.create_client(Trigger, "/fpr_controller/start_trajectory")
+        assert _spin_until(
+            ex,
+            lambda: (
+                pub.get_subscription_count() > 0
+                and all(peer.count_publishers(f"/fpr/drone{k}/command") for k in cmds)
+            ),
+        )
+        model = FprModel(load_description("3dsr"))
+        q0 = load_trajectory("table2", model.joint_names).sample(0.0).q
+        v0 = np.zeros(model.n_q)
+
+        def got(sec):
+            return lambda: (
+                all(any(c.header.stamp.sec == sec for c in cmds[k]) for k in cmds)
+                and any(d.header.stamp.sec == sec for d in diags)
+            )
+
+        # IDLE: minimum thrust, stamped with the state's stamp
+        pub.publish(_state_msg(q0, v0, 5, 123))
+        assert _spin_until(ex, got(5))
+        for k in cmds:
+            c = [c for c in cmds[k] if c.header.stamp.sec == 5][-1]
+            assert c.header.stamp.nanosec == 123
+            assert c.drone_index == k - 1 and c.drone_name == f"drone{k}"
+            assert c.mode == DroneCommand.MODE_IDLE
+            assert c.thrust_n == pytest.approx(model.min_thrust_n[k - 1])
+            h = np.array([c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w])
+            assert abs(np.linalg.norm(h) - 1.0) < 1e-9
+        assert diags[-1].state == ControllerDiagnostics.STATE_IDLE
+        assert _spin_until(ex, lambda: len(arrays) > 0)
+
+        # start: tracking, hover share of the weight at the first waypoint
+        assert _spin_until(ex, lambda: start.service_is_ready())
+        fut = start.call_async(Trigger.Request())
+        assert _spin_until(ex, fut.done)
+        assert fut.result().success, fut.result().message
+        pub.publish(_state_msg(q0, v0, 6))
+        assert _spin_until(ex, got(6))
+        thrusts = [[c for c in cmds[k] if c.header.stamp.sec == 6][-1].thrust_n for k in cmds]
+        hover = np.linalg.norm(model.hover_forces(q0).reshape(3, 3), axis=1)
+        np.testing.assert_allclose(thrusts, hover, rtol=0.05)
+        d6 = [d for d in diags if d.header.stamp.sec == 6][-1]
+        assert d6.state == ControllerDiagnostics.STATE_TRACKING
+        assert len(d6.error) == 9 and len(d6.alpha_f) == 9 and len(d6.thrust_saturated) == 3
+        assert 5.0 < d6.cond_j < 8.0
+
+        # NaN state: rejected with a diagnostic, the drones get finite commands
+        bad = q0.copy()
+        bad[1] = math.nan
+        pub.publish(_state_msg(bad, v0, 7))
+        assert _spin_until(ex, got(7))
+        d7 = [d for d in diags if d.header.stamp.sec == 7][-1]
+        assert "rejected" in d7.message and "NaN" in d7.message
+        for k in cmds:
+            c = [c for c in cmds[k] if c.header.stamp.sec == 7][-1]
+            assert math.isfinite(c.thrust_n) and math.isfinite(c.attitude.w)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+
+
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        (Parameter("ki", value=[40.0]), "ki[0]"),
+        (Parameter("trigger", value="sometimes"), "parameter trigger"),
+        (Parameter("rate_hz", value=0.0), "rate_hz"),
+        (Parameter("trajectory", value="no_such_trajectory"), "parameter trajectory"),
+    ],
+)
+def test_bad_parameters_are_refused_at_configure(ctx, override, match):
+    node = ControllerNode(context=ctx, parameter_overrides=[override])
+    try:
+        assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
+        assert match in node.last_error
+    finally:
+        node.destroy_node()
