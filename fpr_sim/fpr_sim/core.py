@@ -250,6 +250,7 @@ class Simulator:
             self._rngs["mocap"],
         )
         self._mocap_k = 0
+        self._forward_step = -1
         self._warnings = self._warning_total()
         self._rotor_r = np.array([dr.rotor_diameter_m / 2 for dr in self.desc.drones])
         self._footprint = np.array(
@@ -426,39 +427,39 @@ class Simulator:
         return v
 
     def drone_states(self) -> list[DroneTruth]:
+        """Ground truth of every drone at the current time."""
+        return [self.drone_state(i) for i in range(self.n)]
+
+    def drone_state(self, i: int) -> DroneTruth:
+        """Ground truth of drone i at the current time (see :class:`DroneTruth`)."""
         m, d, lay = self.model, self.data, self.layout
-        mujoco.mj_forward(m, d)
-        out = []
+        if self._forward_step != self.step_count:
+            mujoco.mj_forward(m, d)  # fresh kinematics/actuator forces for this instant
+            self._forward_step = self.step_count
         res = np.zeros(6)
-        for i, b in enumerate(lay.drone_bodies):
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, b, res, 1)
-            r = d.xmat[b].reshape(3, 3)
-            # objectVelocity (local) is at the body frame origin O_i: move it to the CoM
-            v_com = r @ (res[3:6] + np.cross(res[0:3], r.T @ (d.xipos[b] - d.xpos[b])))
-            forces = d.actuator_force[lay.motor_actuators[i]]
-            thrust = float(forces.sum())
-            sites = lay.motor_sites[i]
-            moment = np.zeros(3)
-            com_local = r.T @ (d.xipos[b] - d.xpos[b])
-            for a, s_, f in zip(lay.motor_actuators[i], sites, forces, strict=True):
-                arm = self.model.site_pos[s_] - com_local
-                moment += np.cross(arm, [0.0, 0.0, f]) + np.array(
-                    [0.0, 0.0, self.model.actuator_gear[a][5] * f]
-                )
-            sm = self.px4[i]
-            out.append(
-                DroneTruth(
-                    position_m=d.xipos[b].copy(),
-                    velocity_m_s=v_com,
-                    quat_xyzw=quat.wxyz_to_xyzw(d.xquat[b]),
-                    omega_body_rad_s=res[0:3].copy(),
-                    thrust_n=thrust,
-                    moment_body_n_m=moment,
-                    armed=sm.armed,
-                    mode=sm.mode_name,
-                )
-            )
-        return out
+        b = lay.drone_bodies[i]
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, b, res, 1)
+        r = d.xmat[b].reshape(3, 3)
+        com_local = r.T @ (d.xipos[b] - d.xpos[b])
+        # objectVelocity (local) is at the body frame origin O_i: move it to the CoM
+        v_com = r @ (res[3:6] + np.cross(res[0:3], com_local))
+        forces = d.actuator_force[lay.motor_actuators[i]]
+        moment = np.zeros(3)
+        for a, s_, f in zip(lay.motor_actuators[i], lay.motor_sites[i], forces, strict=True):
+            arm = m.site_pos[s_] - com_local
+            moment += np.cross(arm, [0.0, 0.0, f])
+            moment[2] += m.actuator_gear[a][5] * f
+        sm = self.px4[i]
+        return DroneTruth(
+            position_m=d.xipos[b].copy(),
+            velocity_m_s=v_com,
+            quat_xyzw=quat.wxyz_to_xyzw(d.xquat[b]),
+            omega_body_rad_s=res[0:3].copy(),
+            thrust_n=float(forces.sum()),
+            moment_body_n_m=moment,
+            armed=sm.armed,
+            mode=sm.mode_name,
+        )
 
     def pop_mocap(self) -> list[rl.MocapSample]:
         """MOCAP samples delivered by now (after noise, drop-outs and latency), oldest first."""

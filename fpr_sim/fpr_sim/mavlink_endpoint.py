@@ -1,0 +1,229 @@
+"""One emulated PX4 per drone on its own UDP port (MAVLink 2, pymavlink), poll-based, no rclpy.
+
+It behaves like PX4 for the offboard subset the relay uses (fpr_mavlink_bridge):
+- HEARTBEAT (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, PX4 custom main/sub mode, armed flag);
+- COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM and MAV_CMD_DO_SET_MODE (PX4 main mode 6 = OFFBOARD)
+  answered by COMMAND_ACK; arming is refused without a live set-point stream, OFFBOARD until
+  set-points have streamed for offboard_min_stream_s; any other command: MAV_RESULT_UNSUPPORTED;
+- SET_ATTITUDE_TARGET: quaternion NED/FRD (w x y z), body rates FRD, normalized thrust, type_mask
+  honoured (attitude-ignore -> body-rate set-point, throttle-ignore keeps the last thrust);
+- the offboard-loss failsafe (COM_OF_LOSS_T) of the state machine in autopilot.py;
+- telemetry ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS (battery);
+- optional MAVLink 2 signing: with a key, unsigned or wrongly signed packets are dropped and
+  counted (signature_rejected_count).
+The endpoint listens (udpin) on its port; like any udpin side it can send only after it has heard
+from its peer, so the relay connects with udpout:<host>:<port>. All times are simulated time:
+time_boot_ms is the simulated time in ms, which the lockstep gate compares against t_k.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported, or it speaks MAVLink 1
+
+from pymavlink import mavutil  # noqa: E402
+
+from fpr_mavlink_bridge import frames, px4  # noqa: E402
+from fpr_sim.autopilot import MAV_RESULT_UNSUPPORTED, Setpoint  # noqa: E402
+from fpr_sim.core import Simulator  # noqa: E402
+
+ml = mavutil.mavlink
+MASK_ROLL_RATE_IGNORE = 1
+MASK_PITCH_RATE_IGNORE = 2
+MASK_YAW_RATE_IGNORE = 4
+MASK_THROTTLE_IGNORE = 64
+MASK_ATTITUDE_IGNORE = 128
+
+
+def read_signing_key(path: str | Path) -> bytes:
+    """32-byte MAVLink 2 signing key: a file of 32 raw bytes or 64 hex digits."""
+    raw = Path(path).read_bytes()
+    if len(raw) == 32:
+        return raw
+    text = raw.decode("ascii", errors="replace").strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"signing key file {path}: expected 32 raw bytes or 64 hex digits")
+    return key
+
+
+class MavlinkEndpoint:
+    """The MAVLink side of drone `index`'s emulated PX4 (system id index + 1, component 1)."""
+
+    def __init__(
+        self,
+        sim: Simulator,
+        index: int,
+        *,
+        bind_address: str = "127.0.0.1",
+        port: int = 0,
+        signing_key: bytes | None = None,
+        telemetry_rate_hz: float = 50.0,
+        heartbeat_rate_hz: float = 1.0,
+        sys_status_rate_hz: float = 2.0,
+    ) -> None:
+        if not (0 <= port <= 65535):
+            raise ValueError(f"mavlink port {port}: must be in [0, 65535]")
+        self.sim = sim
+        self.index = index
+        self.sysid = index + 1
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:{bind_address}:{port}",
+            source_system=self.sysid,
+            source_component=ml.MAV_COMP_ID_AUTOPILOT1,
+        )
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("signing key must be 32 bytes")
+            self.conn.setup_signing(
+                signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _m, _id: False
+            )
+        self.port = int(self.conn.port.getsockname()[1])
+        self.periods = {
+            "heartbeat": 1.0 / heartbeat_rate_hz,
+            "telemetry": 1.0 / telemetry_rate_hz,
+            "sys_status": 1.0 / sys_status_rate_hz,
+        }
+        self._next = dict.fromkeys(self.periods, 0.0)
+        self.last_setpoint_stamp_s = -math.inf
+        self.setpoints_received = 0
+        self.bad_data_count = 0
+
+    # ------------------------------------------------------------------------------ receive
+    @property
+    def peer_known(self) -> bool:
+        # pymavlink's udpin side remembers every address it heard from (and sends to them all)
+        return bool(getattr(self.conn, "clients", None)) or self.conn.last_address is not None
+
+    @property
+    def signature_rejected_count(self) -> int:
+        return int(self.conn.mav.signing.reject_count) if self.signing else 0
+
+    def poll(self, max_messages: int = 1000) -> int:
+        """Handle every message waiting on the socket (at the simulator's current time)."""
+        n = 0
+        while n < max_messages:
+            msg = self.conn.recv_match(blocking=False)
+            if msg is None:
+                break
+            n += 1
+            self._handle(msg)
+        return n
+
+    def _handle(self, msg) -> None:
+        t = msg.get_type()
+        if t == "BAD_DATA":
+            self.bad_data_count += 1
+        elif t == "SET_ATTITUDE_TARGET":
+            if msg.target_system in (0, self.sysid):
+                self._on_attitude_target(msg)
+        elif t == "COMMAND_LONG":
+            if msg.target_system in (0, self.sysid):
+                self._on_command(msg)
+
+    def _on_attitude_target(self, msg) -> None:
+        sm = self.sim.px4[self.index]
+        last = sm.last_setpoint
+        mask = int(msg.type_mask)
+        thrust = float(msg.thrust)
+        if mask & MASK_THROTTLE_IGNORE:
+            thrust = last.thrust_normalized if last is not None else 0.0
+        elif math.isfinite(thrust):
+            thrust = min(max(thrust, 0.0), 1.0)  # PX4 clamps the normalized thrust
+        rates_frd = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+        ignore = (MASK_ROLL_RATE_IGNORE, MASK_PITCH_RATE_IGNORE, MASK_YAW_RATE_IGNORE)
+        rates_frd = tuple(
+            0.0 if mask & b else float(r) for r, b in zip(rates_frd, ignore, strict=True)
+        )
+        rates_flu = (rates_frd[0], -rates_frd[1], -rates_frd[2])
+        if mask & MASK_ATTITUDE_IGNORE:
+            if all(mask & b for b in ignore):
+                att = last.attitude_xyzw if last is not None else None
+                if att is None and last is None:
+                    return  # nothing to hold: thrust alone without any attitude is ignored
+            else:
+                att = None  # body-rate set-point
+        else:
+            q = tuple(float(c) for c in msg.q)
+            if not all(math.isfinite(c) for c in q):
+                sm.rejected_setpoints += 1
+                return
+            nrm = math.sqrt(sum(c * c for c in q))
+            if abs(nrm - 1.0) > 1e-3:
+                sm.rejected_setpoints += 1
+                return
+            att = frames.q_ned_frd_wxyz_to_enu_flu_xyzw(q)
+        if self.sim.set_setpoint(self.index, Setpoint(thrust, att, rates_flu)):
+            self.setpoints_received += 1
+            self.last_setpoint_stamp_s = max(self.last_setpoint_stamp_s, msg.time_boot_ms / 1000.0)
+
+    def _on_command(self, msg) -> None:
+        sm = self.sim.px4[self.index]
+        now = self.sim.time_s
+        cmd = int(msg.command)
+        if cmd == ml.MAV_CMD_COMPONENT_ARM_DISARM:
+            result = sm.command_arm(now, msg.param1 > 0.5)
+        elif cmd == ml.MAV_CMD_DO_SET_MODE:
+            if int(msg.param1) & px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                result = sm.command_set_mode(now, int(msg.param2), int(msg.param3))
+            else:
+                result = MAV_RESULT_UNSUPPORTED
+        else:
+            result = MAV_RESULT_UNSUPPORTED
+        self.conn.mav.command_ack_send(
+            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+
+    # ------------------------------------------------------------------------------ send
+    def send_due(self) -> None:
+        """Send the telemetry due at the simulator's current time (only once a peer spoke)."""
+        if not self.peer_known:
+            return
+        now = self.sim.time_s
+        for k, period in self.periods.items():
+            if now + 1e-9 >= self._next[k]:
+                self._next[k] = (math.floor(now / period + 1e-9) + 1) * period
+                getattr(self, "_send_" + k)()
+
+    def _send_heartbeat(self) -> None:
+        sm = self.sim.px4[self.index]
+        base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | ml.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if sm.armed:
+            base |= px4.MAV_MODE_FLAG_SAFETY_ARMED
+        state = ml.MAV_STATE_ACTIVE if sm.armed else ml.MAV_STATE_STANDBY
+        self.conn.mav.heartbeat_send(
+            ml.MAV_TYPE_QUADROTOR, ml.MAV_AUTOPILOT_PX4, base, sm.custom_mode, state
+        )
+
+    def _time_boot_ms(self) -> int:
+        return round(self.sim.time_s * 1000.0)
+
+    def _send_telemetry(self) -> None:
+        s = self.sim.drone_state(self.index)
+        q_ned = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(s.quat_xyzw)
+        w, x, y, z = q_ned
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        p, q, r = s.omega_body_rad_s[0], -s.omega_body_rad_s[1], -s.omega_body_rad_s[2]
+        tb = self._time_boot_ms()
+        mav = self.conn.mav
+        mav.attitude_send(tb, roll, pitch, yaw, p, q, r)
+        mav.attitude_quaternion_send(tb, w, x, y, z, p, q, r)
+        pe, ve = s.position_m, s.velocity_m_s
+        mav.local_position_ned_send(tb, pe[1], pe[0], -pe[2], ve[1], ve[0], -ve[2])
+
+    def _send_sys_status(self) -> None:
+        v_mv = round(self.sim.cfg.battery_voltage_v * 1000.0)
+        sensors = 0
+        self.conn.mav.sys_status_send(sensors, sensors, sensors, 0, v_mv, -1, 100, 0, 0, 0, 0, 0, 0)
+
+    def close(self) -> None:
+        self.conn.close()

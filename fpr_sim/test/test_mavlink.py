@@ -1,0 +1,241 @@
+"""MAVLink conformance of the emulated PX4 against a client written here with pymavlink."""
+
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from fpr_model import quaternion as quat  # noqa: E402
+from fpr_model.description import load_description  # noqa: E402
+from fpr_sim.core import Simulator, hover_commands  # noqa: E402
+from fpr_sim.mavlink_endpoint import MavlinkEndpoint  # noqa: E402
+
+ml = mavutil.mavlink
+DESC = load_description("3dsr")
+# NED <- ENU and FLU -> FRD as matrices, written out here independently of fpr_mavlink_bridge
+T_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+T_FLU_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+def ned_frd_wxyz(q_enu_flu_xyzw):
+    r = T_NED_ENU @ quat.to_matrix(q_enu_flu_xyzw) @ T_FLU_FRD
+    return quat.xyzw_to_wxyz(quat.from_matrix(r))
+
+
+class Rig:
+    """The simulator, one endpoint per drone and one pymavlink client per endpoint."""
+
+    def __init__(self, key=None, client_key=None):
+        self.sim = Simulator(DESC)
+        self.eps = [MavlinkEndpoint(self.sim, i, signing_key=key) for i in range(self.sim.n)]
+        self.clients = []
+        for ep in self.eps:
+            c = mavutil.mavlink_connection(
+                f"udpout:127.0.0.1:{ep.port}", source_system=255, source_component=190
+            )
+            if client_key is not None:
+                c.setup_signing(client_key, sign_outgoing=True)
+            self.clients.append(c)
+        self.inbox = [[] for _ in self.eps]
+
+    def close(self):
+        for c in self.clients:
+            c.close()
+        for ep in self.eps:
+            ep.close()
+
+    def pump(self, wall_s=0.02):
+        """Exchange messages without advancing simulated time (bounded wall time)."""
+        end = time.monotonic() + wall_s
+        while True:
+            for ep in self.eps:
+                ep.poll()
+                ep.send_due()
+            for i, c in enumerate(self.clients):
+                while (m := c.recv_match(blocking=False)) is not None:
+                    self.inbox[i].append(m)
+            if time.monotonic() >= end:
+                return
+            time.sleep(0.001)
+
+    def wait(self, i, mtype, pred=lambda m: True, timeout_s=5.0):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            for k, m in enumerate(self.inbox[i]):
+                if m.get_type() == mtype and pred(m):
+                    del self.inbox[i][: k + 1]
+                    return m
+            self.pump(0.005)
+        return None
+
+    def hello(self):
+        for c in self.clients:
+            c.mav.heartbeat_send(ml.MAV_TYPE_GCS, ml.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        for i in range(len(self.eps)):
+            assert self.wait(i, "HEARTBEAT") is not None
+
+    def command(self, i, cmd, p1=0.0, p2=0.0, p3=0.0):
+        self.clients[i].mav.command_long_send(i + 1, 1, cmd, 0, p1, p2, p3, 0, 0, 0, 0)
+        ack = self.wait(i, "COMMAND_ACK", lambda m: m.command == cmd)
+        assert ack is not None, "no COMMAND_ACK"
+        return ack.result
+
+    def send_setpoint(self, i, q_wxyz, thrust, mask=0, rates=(0.0, 0.0, 0.0)):
+        tb = round(self.sim.time_s * 1000)
+        self.clients[i].mav.set_attitude_target_send(
+            tb, i + 1, 1, mask, [float(c) for c in q_wxyz], *rates, thrust
+        )
+
+    def fly(self, duration_s, setpoints):
+        """Stream set-points (one per drone per control period) while stepping the sim."""
+        for _ in range(round(duration_s / self.sim.cfg.control_period_s)):
+            for i, sp in setpoints.items():
+                self.send_setpoint(i, *sp)
+            self.pump(0.0)
+            self.sim.step_control_period()
+
+
+@pytest.fixture
+def rig():
+    r = Rig()
+    r.hello()
+    yield r
+    r.close()
+
+
+def _hover_setpoints(sim, yaw0_rad=0.0):
+    q0 = sim.fpr.nominal_configuration()
+    sps = {}
+    atts = []
+    for i, (t, a) in enumerate(hover_commands(sim.fpr, q0)):
+        if i == 0:  # yaw about the thrust axis: same force, clearly non-identity attitude
+            a = quat.hamilton(a, quat.exp_map([0.0, 0.0, yaw0_rad]))
+        atts.append(a)
+        u, _ = sim.cfg.thrust_curve.normalized_from_newtons(t)
+        sps[i] = (ned_frd_wxyz(a), u)
+    return sps, atts
+
+
+def test_heartbeat_is_px4(rig):
+    rig.pump(0.01)
+    rig.sim.run(1.0)
+    hb = rig.wait(0, "HEARTBEAT")
+    assert hb.autopilot == ml.MAV_AUTOPILOT_PX4 and hb.type == ml.MAV_TYPE_QUADROTOR
+    assert hb.base_mode & ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
+    assert (hb.custom_mode >> 16) & 0xFF == 3  # POSCTL before the relay takes over
+    assert hb.get_srcSystem() == 1
+
+
+def test_arming_and_offboard_need_a_setpoint_stream(rig):
+    arm = ml.MAV_CMD_COMPONENT_ARM_DISARM
+    mode = ml.MAV_CMD_DO_SET_MODE
+    custom = ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert rig.command(0, arm, 1.0) == ml.MAV_RESULT_DENIED
+    assert rig.command(0, mode, custom, 6) == ml.MAV_RESULT_TEMPORARILY_REJECTED
+    assert rig.command(0, 12345) == ml.MAV_RESULT_UNSUPPORTED
+    sps, _ = _hover_setpoints(rig.sim)
+    rig.fly(0.3, sps)
+    assert rig.command(0, mode, custom, 6) == ml.MAV_RESULT_TEMPORARILY_REJECTED  # < 0.5 s
+    rig.fly(0.3, sps)
+    assert rig.command(0, arm, 1.0) == ml.MAV_RESULT_ACCEPTED
+    assert rig.command(0, mode, custom, 6) == ml.MAV_RESULT_ACCEPTED
+    rig.fly(1.0, sps)
+    hb = rig.wait(0, "HEARTBEAT", lambda m: m.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb is not None and (hb.custom_mode >> 16) & 0xFF == 6
+
+
+def _take_off(rig, sps):
+    rig.fly(0.6, sps)
+    for i in range(rig.sim.n):
+        assert rig.command(i, ml.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == ml.MAV_RESULT_ACCEPTED
+        r = rig.command(i, ml.MAV_CMD_DO_SET_MODE, ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+        assert r == ml.MAV_RESULT_ACCEPTED
+    rig.fly(0.01, sps)
+    assert not rig.sim.on_stand  # all armed in OFFBOARD: the stand lets go
+
+
+def test_setpoints_applied_in_ned_frd(rig):
+    sps, atts = _hover_setpoints(rig.sim, yaw0_rad=math.radians(40.0))
+    _take_off(rig, sps)
+    rig.fly(3.0, sps)  # PX4's default yaw loop is slow: a 40 deg yaw step takes seconds
+    s = rig.sim.drone_state(0)
+    # the drone's true attitude (ENU/FLU) is the set-point sent in NED/FRD
+    err = quat.log_map(quat.hamilton(quat.conjugate(s.quat_xyzw), atts[0]))
+    assert np.linalg.norm(err) < math.radians(1.0), np.degrees(err)
+    z_err = np.cross(quat.to_matrix(s.quat_xyzw)[:, 2], quat.to_matrix(atts[0])[:, 2])
+    assert np.linalg.norm(z_err) < math.radians(0.2)  # thrust axis
+    assert abs(quat.quat_to_rpy(s.quat_xyzw)[2] - math.radians(40.0)) < math.radians(1.5)
+    # thrust: PX4 normalized thrust through the shared curve
+    u = sps[0][1]
+    assert s.thrust_n == pytest.approx(
+        rig.sim.cfg.thrust_curve.newtons_from_normalized(u), rel=1e-3
+    )
+    # telemetry comes back in NED/FRD
+    rig.pump(0.0)
+    assert rig.wait(0, "SYS_STATUS").voltage_battery == 12600
+    rig.inbox[0].clear()
+    rig.sim.run(0.05)
+    aq = rig.wait(0, "ATTITUDE_QUATERNION")
+    got = np.array([aq.q1, aq.q2, aq.q3, aq.q4])
+    want = ned_frd_wxyz(rig.sim.drone_state(0).quat_xyzw)
+    assert min(np.abs(got - want).max(), np.abs(got + want).max()) < 0.02
+    lp = rig.wait(0, "LOCAL_POSITION_NED")
+    p = rig.sim.drone_state(0).position_m
+    assert lp.x == pytest.approx(p[1], abs=0.01) and lp.y == pytest.approx(p[0], abs=0.01)
+    assert lp.z == pytest.approx(-p[2], abs=0.01)
+
+
+def test_type_mask_attitude_ignored_flies_body_rates(rig):
+    sps, _ = _hover_setpoints(rig.sim)
+    _take_off(rig, sps)
+    mask = 128  # ATTITUDE_IGNORE: body rates (FRD) are the set-point
+    rates = dict(sps)
+    rates[0] = (sps[0][0], sps[0][1], mask, (0.0, 0.0, 0.5))  # yaw rate +0.5 FRD = -0.5 FLU
+    rig.fly(0.6, rates)
+    w = rig.sim.drone_state(0).omega_body_rad_s
+    assert w[2] == pytest.approx(-0.5, abs=0.05)
+    assert abs(w[0]) < 0.05 and abs(w[1]) < 0.05
+
+
+def test_offboard_loss_failsafe_after_com_of_loss_t(rig):
+    sps, _ = _hover_setpoints(rig.sim)
+    _take_off(rig, sps)
+    sm = rig.sim.px4[0]
+    others = {k: v for k, v in sps.items() if k != 0}
+    rig.fly(0.9, others)  # drone 1 silent for 0.9 s < COM_OF_LOSS_T = 1 s
+    assert sm.mode_name == "OFFBOARD"
+    rig.fly(0.2, others)
+    assert sm.mode_name == "AUTO.LAND"
+    assert rig.sim.px4[1].mode_name == "OFFBOARD"
+    rig.inbox[0].clear()
+    rig.sim.run(1.0)
+    hb = rig.wait(0, "HEARTBEAT")
+    assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 6
+
+
+def test_wrongly_signed_message_is_rejected():
+    key = bytes(range(32))
+    good = Rig(key=key, client_key=key)
+    bad = Rig(key=key, client_key=bytes(32 * [7]))
+    try:
+        good.hello()
+        assert good.command(0, ml.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == ml.MAV_RESULT_DENIED
+        for c in bad.clients:
+            c.mav.heartbeat_send(ml.MAV_TYPE_GCS, ml.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        bad.send_setpoint(0, (1.0, 0.0, 0.0, 0.0), 0.5)
+        bad.pump(0.2)
+        assert bad.eps[0].signature_rejected_count >= 2
+        assert bad.eps[0].setpoints_received == 0
+        assert bad.sim.px4[0].last_setpoint is None
+        # the impostor cannot read anything either: our replies are signed with our key
+        assert all(m.get_type() == "BAD_DATA" for m in bad.inbox[0])
+        assert good.eps[0].signature_rejected_count == 0
+    finally:
+        good.close()
+        bad.close()
