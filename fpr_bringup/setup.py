@@ -10,6 +10,7 @@ PACKAGE = "fpr_bringup"
 # lib/<package>/<name>. Append new ones here.
 ENTRY_POINTS: list[str] = [
     "fpr_record = fpr_bringup.recorder_node:main",
+    "fpr_replay = fpr_bringup.replay_node:main",
 ]
 
 setup(

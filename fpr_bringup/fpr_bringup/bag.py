@@ -428,3 +428,21 @@ def recording_qos(contract: TopicQos | None, offered: list[TopicQos], depth: int
     if contract is not None:
         return TopicQos(contract.reliability, contract.durability, depth)
     return TopicQos("best_effort", "volatile", depth)
+
+
+# --------------------------------------------------------------------------------------------
+# Playback schedule (pure part of fpr_replay)
+
+
+def playback_schedule(
+    messages: Iterable[BagMessage], rate: float, first_ns: int | None = None
+) -> Iterator[tuple[float, BagMessage]]:
+    """(due time [s] after the start of playback, message) for time-ordered `messages`, played at
+    `rate` times the recorded speed: due = (timestamp - first_ns) / rate, first_ns defaulting to
+    the first message's timestamp."""
+    if not (rate > 0.0) or rate == float("inf"):
+        raise ValueError(f"playback rate must be a finite number > 0, not {rate}")
+    for m in messages:
+        if first_ns is None:
+            first_ns = m.timestamp_ns
+        yield (m.timestamp_ns - first_ns) / 1e9 / rate, m

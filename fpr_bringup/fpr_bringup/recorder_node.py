@@ -29,6 +29,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -246,7 +247,8 @@ def main(args: list[str] | None = None) -> None:
         signal.signal(sig, lambda *_: stop.set())
     try:
         node = RecorderNode()
-    except ValueError as exc:
+    except (ValueError, ParameterException) as exc:
+        # out-of-range or mistyped parameters come as ParameterException, naming the parameter
         print(f"fpr_record: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)

@@ -116,6 +116,7 @@ def test_bad_parameters_are_rejected_with_their_name(tmp_path):
     cases = [
         ([f"output:={tmp_path / 'exists'}"], "parameter 'output'"),
         ([f"output:={tmp_path / 'x'}", "topics:=['fpr/state']"], "parameter 'topics'"),
+        ([f"output:={tmp_path / 'x'}", "depth:=0"], "Parameter depth out of range"),
     ]
     for params, msg in cases:
         log = tmp_path / "bad.log"
