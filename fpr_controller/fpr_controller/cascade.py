@@ -162,10 +162,17 @@ def default_config(n_q: int, **over) -> ControllerConfig:
 # ------------------------------------------------------------------------ block 1: error
 def orientation_error(h_desired_xyzw: np.ndarray, h_xyzw: np.ndarray) -> np.ndarray:
     """delta_epsilon(h_d, h) of eq. 25, taken on the side where delta_eta >= 0 so that h and -h
-    (the same rotation) give the same error."""
-    de = quat.delta_epsilon(h_desired_xyzw, h_xyzw)
-    deta = h_desired_xyzw[3] * h_xyzw[3] + h_desired_xyzw[:3] @ h_xyzw[:3]
-    return de if deta >= 0.0 else -de
+    (the same rotation) give the same error. Written out in floats: it is on the 1 kHz path and
+    np.cross costs ~10 us per call (equality with quaternion.delta_epsilon is tested)."""
+    x1, y1, z1, w1 = h_desired_xyzw.tolist()
+    x2, y2, z2, w2 = h_xyzw.tolist()
+    # eq. 25: -eta1 eps2 + eta2 eps1 - eps1 x eps2
+    ex = -w1 * x2 + w2 * x1 - (y1 * z2 - z1 * y2)
+    ey = -w1 * y2 + w2 * y1 - (z1 * x2 - x1 * z2)
+    ez = -w1 * z2 + w2 * z1 - (x1 * y2 - y1 * x2)
+    if w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2 < 0.0:  # delta_eta < 0: the other sign of delta_h
+        return np.array([-ex, -ey, -ez])
+    return np.array([ex, ey, ez])
 
 
 def error_vector(q_desired: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -207,29 +214,35 @@ def drone_setpoints(
     zs = np.empty((n, 3))
     sat = np.zeros(n, dtype=bool)
     deg = np.zeros(n, dtype=bool)
+    fl = f.tolist()
+    xl = np.asarray(x_desired, dtype=float).tolist()
+    # plain floats per drone: this runs n times per step on the 1 kHz path
     for i in range(n):
-        fi = f[i]
-        mag = math.sqrt(fi[0] * fi[0] + fi[1] * fi[1] + fi[2] * fi[2])
+        fx, fy, fz = fl[i]
+        mag = math.sqrt(fx * fx + fy * fy + fz * fz)
         if mag > FORCE_EPS_N and math.isfinite(mag):
-            z = fi / mag  # eq. 31
+            zx, zy, zz = fx / mag, fy / mag, fz / mag  # eq. 31
         else:
-            z = WORLD_Z if z_fallback is None else z_fallback[i]
+            zx, zy, zz = (WORLD_Z if z_fallback is None else z_fallback[i]).tolist()
             deg[i] = True
             mag = 0.0 if not math.isfinite(mag) else mag
-        xd = x_desired[i]
-        x = xd - (xd @ z) * z  # eq. 32 needs x_i orthogonal to z_i: project
-        nx = math.sqrt(x @ x)
-        if nx < HEADING_EPS:
-            alt = np.zeros(3)
-            alt[int(np.argmin(np.abs(z)))] = 1.0
-            x = alt - (alt @ z) * z
-            nx = math.sqrt(x @ x)
+        dx, dy, dz = xl[i]
+        p = dx * zx + dy * zy + dz * zz
+        x0, x1, x2 = dx - p * zx, dy - p * zy, dz - p * zz  # eq. 32 needs x_i _|_ z_i: project
+        nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if nx < HEADING_EPS:  # heading parallel to z_i: world axis least aligned with z_i
+            k = int(np.argmin(np.abs([zx, zy, zz])))
+            alt = [0.0, 0.0, 0.0]
+            alt[k] = 1.0
+            p = alt[0] * zx + alt[1] * zy + alt[2] * zz
+            x0, x1, x2 = alt[0] - p * zx, alt[1] - p * zy, alt[2] - p * zz
+            nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
             deg[i] = True
-        x = x / nx
-        y = np.cross(z, x)
-        R = np.column_stack((x, y, z))  # eq. 32, orthonormal by construction
+        x0, x1, x2 = x0 / nx, x1 / nx, x2 / nx
+        y0, y1, y2 = zy * x2 - zz * x1, zz * x0 - zx * x2, zx * x1 - zy * x0  # z_i x x_i
+        R = np.array([[x0, y0, zx], [x1, y1, zy], [x2, y2, zz]])  # eq. 32, orthonormal
         att[i] = quat.from_matrix(R)  # eq. 33 (robust branches near 180 deg)
-        zs[i] = z
+        zs[i] = (zx, zy, zz)
         t = min(max(mag, min_thrust_n[i]), max_thrust_n[i])  # eq. 34 + limits
         sat[i] = t != mag
         thrust[i] = t
@@ -465,7 +478,14 @@ class CascadeController:
             self._integral += e * dt
             np.clip(self._integral, -cfg.integral_limit, cfg.integral_limit, out=self._integral)
         a = ref.dv + g.kd * ve + g.kp * e + g.ki * self._integral  # eq. 28 + I
-        alpha_f = self.model.inverse_dynamics(ev, a, max_cond=cfg.max_cond)  # eq. 29/30
+        # eq. 29/30 as FprModel.inverse_dynamics, whose J check (one SVD) was just done above:
+        # not repeating it saves ~15 us per step (equality with inverse_dynamics is tested)
+        tau = ev.M @ a + ev.c
+        J = ev.J
+        if J.shape[0] == J.shape[1]:
+            alpha_f = np.linalg.solve(J.T, tau)
+        else:
+            alpha_f = J @ np.linalg.solve(J.T @ J, tau)
         sp = self._setpoints(alpha_f, q, ev.xi)
         self._last_saturated = bool(sp.saturated.any())
         self._last_z = sp.z_world

@@ -384,3 +384,24 @@ def test_stop_holds_the_current_reference(model, table2):
     out = c.step(30.0)
     assert out.state == STATE_FINISHED and out.trajectory_time_s == pytest.approx(17.0)
     np.testing.assert_allclose(out.reference.q, table2.sample(17.0).q)
+
+
+def test_inlined_formulas_equal_fpr_model(model, table2):
+    """The float-inlined eq. 25 and eq. 29 on the fast path equal fpr_model's functions."""
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        h1, h2 = quat.exp_map(rng.normal(0, 1, 3)), quat.exp_map(rng.normal(0, 1, 3))
+        de = quat.delta_epsilon(h1, h2)
+        sign = 1.0 if h1 @ h2 >= 0.0 else -1.0
+        np.testing.assert_allclose(orientation_error(h1, h2), sign * de, atol=1e-15)
+    c = CascadeController(model, table2, default_config(model.n_q))
+    q = model.integrate(table2.sample(20.0).q, rng.normal(0, 0.05, model.n_q), 1.0)
+    v = rng.normal(0, 0.1, model.n_q)
+    c.start(-20.0)
+    c.set_state(0.0, q, v)
+    out = c.step(0.0)
+    ev = model.evaluate(q, v)
+    g = c.config.gains
+    ref = table2.sample(20.0)
+    a = ref.dv + g.kd * (ref.v - v) + g.kp * out.error  # integral is 0 on the first step
+    np.testing.assert_allclose(out.alpha_f, model.inverse_dynamics(ev, a), rtol=1e-10)

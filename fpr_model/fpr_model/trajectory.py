@@ -57,6 +57,9 @@ _BLEND_COEFFS = {
 }
 
 
+_BLEND_LISTS = {k: v.tolist() for k, v in _BLEND_COEFFS.items()}
+
+
 class TrajectoryError(ValueError):
     """A trajectory file or table is invalid; the message names the offending field."""
 
@@ -82,17 +85,13 @@ class Waypoint:
 
 def blend(tau: float, degree: int = 9) -> tuple[float, float, float]:
     """s, ds/dtau, d2s/dtau2 of the rest-to-rest polynomial at tau in [0, 1]."""
-    c = _BLEND_COEFFS[degree]
+    c = _BLEND_LISTS[degree]
     tau = min(max(tau, 0.0), 1.0)
     s = ds = dds = 0.0
-    p = 1.0  # tau^k
-    pm1 = 0.0  # tau^(k-1)
-    pm2 = 0.0  # tau^(k-2)
-    for k in range(len(c)):
-        s += c[k] * p
-        ds += k * c[k] * pm1
-        dds += k * (k - 1) * c[k] * pm2
-        pm2, pm1, p = pm1, p, p * tau
+    for k in range(len(c) - 1, -1, -1):  # Horner on s, s' and s''
+        dds = dds * tau + 2.0 * ds
+        ds = ds * tau + s
+        s = s * tau + c[k]
     return s, ds, dds
 
 
@@ -119,6 +118,8 @@ class _Segment:
     phi: np.ndarray
     j0: np.ndarray
     dj: np.ndarray
+    axis: tuple[float, float, float] = (0.0, 0.0, 1.0)  # unit phi (any when angle = 0)
+    angle: float = 0.0  # |phi| [rad]
 
 
 @dataclass
@@ -156,6 +157,8 @@ class Trajectory:
         for a, b in zip(self.waypoints[:-1], self.waypoints[1:], strict=True):
             hb = quat.rpy_to_quat(*b.rpy_rad)
             phi = self._rotation_vector(h, hb, a.rpy_rad, b.rpy_rad)
+            angle = float(np.linalg.norm(phi))
+            axis = tuple((phi / angle).tolist()) if angle > 0.0 else (0.0, 0.0, 1.0)
             self._segments.append(
                 _Segment(
                     a.t_s,
@@ -166,6 +169,8 @@ class Trajectory:
                     phi,
                     a.joints,
                     b.joints - a.joints,
+                    axis,
+                    angle,
                 )
             )
             # chain from where this segment ends (not from the table) so the sign never flips
@@ -215,7 +220,7 @@ class Trajectory:
         v = np.empty(self.n_q)
         dv = np.empty(self.n_q)
         q[0:3] = seg.p0 + s * seg.dp
-        q[3:7] = quat.hamilton(quat.exp_map(s * seg.phi), seg.h0)
+        q[3:7] = _rotate_left(seg.axis, s * seg.angle, seg.h0)
         q[7:] = seg.j0 + s * seg.dj
         v[0:3] = ds * seg.dp
         v[3:6] = ds * seg.phi
@@ -229,6 +234,22 @@ class Trajectory:
         """q of waypoint i as the table gives it (quaternion sign as rpy_to_quat makes it)."""
         w = self.waypoints[i]
         return np.concatenate([w.position_m, quat.rpy_to_quat(*w.rpy_rad), w.joints])
+
+
+def _rotate_left(axis: tuple, angle: float, h: np.ndarray) -> np.ndarray:
+    """exp(angle * axis) o h in floats (= quaternion.hamilton(quaternion.exp_map(...), h), which
+    costs ~25 us with np.cross; this is on the controller's 1 kHz path; equality is tested)."""
+    c, s = math.cos(0.5 * angle), math.sin(0.5 * angle)
+    ax, ay, az = s * axis[0], s * axis[1], s * axis[2]
+    x, y, z, w = h.tolist()
+    return np.array(
+        [
+            c * x + w * ax + (ay * z - az * y),
+            c * y + w * ay + (az * x - ax * z),
+            c * z + w * az + (ax * y - ay * x),
+            c * w - (ax * x + ay * y + az * z),
+        ]
+    )
 
 
 # ------------------------------------------------------------------------------------ loading

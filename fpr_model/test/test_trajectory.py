@@ -187,3 +187,16 @@ def test_bad_times_and_values():
         TrajectoryError, match=r"waypoints\[0\].joint_positions_deg: expected a list of 3"
     ):
         parse_trajectory(d, joint_names=["a", "b", "c"])
+
+
+def test_fast_rotation_equals_quaternion_module():
+    from fpr_model.trajectory import _rotate_left
+
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        axis = rng.normal(0, 1, 3)
+        axis /= np.linalg.norm(axis)
+        angle = rng.uniform(-4, 4)
+        h = quat.exp_map(rng.normal(0, 1, 3))
+        want = quat.hamilton(quat.exp_map(axis * angle), h)
+        np.testing.assert_allclose(_rotate_left(tuple(axis), angle, h), want, atol=1e-14)
