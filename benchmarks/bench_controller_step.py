@@ -41,7 +41,7 @@ def naive_step(model, traj, gains, q, v, t, integral, dt):
     integral += e * dt
     a = ref.dv + gains.kd * (ref.v - v) + gains.kp * e + gains.ki * integral
     f = np.linalg.pinv(ev.J.T) @ (ev.M @ a + ev.c)
-    x_des = heading_vectors(ev.xi, q[0:3], math.pi / 4)
+    x_des = heading_vectors(ev.xi, q[0:3], 0.0)
     out = []
     for i in range(model.n):
         fi = f[3 * i : 3 * i + 3]
@@ -113,7 +113,7 @@ def main() -> None:
         return traj.sample(times[kn[0] % m])
 
     f0 = model.hover_forces(states[0][0])
-    xd = heading_vectors(model.tip_positions(states[0][0]), states[0][0][0:3], math.pi / 4)
+    xd = heading_vectors(model.tip_positions(states[0][0]), states[0][0][0:3], 0.0)
 
     def block3_only():
         return drone_setpoints(f0, xd, model.min_thrust_n, model.max_thrust_n)

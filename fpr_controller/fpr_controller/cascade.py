@@ -127,7 +127,7 @@ class ControllerConfig:
     descent_accel_m_s2: float = 0.5
     ground_z_m: float | None = None  # platform z on the ground; None: the trajectory's start z
     max_cond: float = 1.0e4
-    heading_offset_rad: float = math.pi / 4.0
+    heading_offset_rad: float = 0.0  # X-quad: arms at +-45/+-135 deg of the leg
     idle_output: str = "min_thrust"
 
     def validate(self, n_q: int) -> None:
@@ -253,9 +253,10 @@ def heading_vectors(
     xi_drones: np.ndarray, platform_position_m: np.ndarray, offset_rad: float
 ) -> np.ndarray:
     """Default desired x_i (n, 3), world: the horizontal direction from the platform centre to
-    drone i, turned by `offset_rad` about world z. With 45 deg, an X-quadrotor (arms at
-    +-45/+-135 deg from its x axis) has one arm pair along and one across the leg's horizontal
-    projection's bisectors, so no arm points along the leg."""
+    drone i, turned by `offset_rad` about world z. The leg leaves the drone's centre towards the
+    platform, i.e. along -x_i's horizontal projection with offset 0; an X-quadrotor's arms are at
+    +-45 and +-135 deg from its x axis, so offset 0 keeps every arm 45 deg away from the leg
+    (offset 45 deg would put an arm right over it; that value suits a "+" frame)."""
     d = xi_drones - platform_position_m
     d[:, 2] = 0.0
     out = np.empty_like(d)

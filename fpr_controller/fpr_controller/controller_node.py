@@ -65,7 +65,7 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "descent_accel_m_s2": (0.5, _F, "open-loop descent acceleration [m/s^2]", (0.05, 4.9)),
     "ground_z_m": (math.nan, _F, "platform z on the ground [m]; NaN: trajectory start", None),
     "max_cond": (1.0e4, _F, "cond(J) above this is treated as singular", (2.0, 1.0e12)),
-    "heading_offset_deg": (45.0, _F, "drone x axis vs leg direction [deg]", (-180.0, 180.0)),
+    "heading_offset_deg": (0.0, _F, "drone x vs leg direction [deg]; 0: X-quad", (-180.0, 180.0)),
     "idle_output": ("min_thrust", _S, "IDLE thrust: 'min_thrust' or 'hover'", None),
     "feasibility_margin_n": (0.0, _F, "thrust margin the check requires [N]", (0.0, 100.0)),
     "frame_id": ("world", _S, "frame_id of published headers", None),

@@ -178,8 +178,10 @@ def test_block3_degenerate_inputs_never_nan():
     assert np.all(np.isfinite(sp3.attitude_xyzw)) and np.all(np.isfinite(sp3.thrust_n))
 
 
-def test_heading_keeps_drone_x_at_45_deg_to_the_leg(model, table2):
-    c = CascadeController(model, table2, default_config(model.n_q))
+@pytest.mark.parametrize("offset_deg", [0.0, 45.0])
+def test_heading_offset_from_the_leg(model, table2, offset_deg):
+    cfg = default_config(model.n_q, heading_offset_rad=math.radians(offset_deg))
+    c = CascadeController(model, table2, cfg)
     q = table2.sample(20.0).q
     c.start(-20.0)  # trajectory time 20 s at now = 0: the robot is on its reference
     c.set_state(0.0, q, np.zeros(model.n_q))
@@ -192,7 +194,14 @@ def test_heading_keeps_drone_x_at_45_deg_to_the_leg(model, table2):
         x = quat.to_matrix(out.attitude_xyzw[i])[:, 0]
         x[2] = 0.0
         cosang = leg @ x / np.linalg.norm(leg) / np.linalg.norm(x)
-        assert math.degrees(math.acos(cosang)) == pytest.approx(45.0, abs=1.0)
+        assert math.degrees(math.acos(min(cosang, 1.0))) == pytest.approx(offset_deg, abs=1.0)
+        # X-quad arms at x +- 45, +- 135 deg: with the default none is within 40 deg of the leg
+        if offset_deg == 0.0:
+            ang_x = math.atan2(x[1], x[0])
+            ang_leg = math.atan2(-leg[1], -leg[0])  # the leg runs from the drone to the platform
+            for arm in (45, 135, -45, -135):
+                d = (math.degrees(ang_x) + arm - math.degrees(ang_leg) + 180) % 360 - 180
+                assert abs(d) >= 40.0
 
 
 # ----------------------------------------------------------------------------- closed loop
