@@ -7,7 +7,7 @@ from setuptools import find_packages, setup
 PACKAGE = "fpr_sim"
 
 # One console script per node, so that `ros2 run <package> <name>` finds lib/<package>/<name>.
-ENTRY_POINTS: list[str] = []
+ENTRY_POINTS: list[str] = ["sim_node = fpr_sim.sim_node:main"]
 
 setup(
     name=PACKAGE,

@@ -26,7 +26,7 @@ fpr_sim:
     lockstep_wait_warn_s: 2.0        # wall time without all commands before a warning is logged
     lockstep_max_wait_s: 0.0         # > 0: give up waiting after this wall time (tests only)
     ground_truth_rate_hz: 100.0      # /fpr/ground_truth/* publication rate (sim time)
-    initial_configuration: []        # q (n_q + 1); empty = the description's nominal
+    # initial_configuration: [...]   # q (n_q + 1); unset = the description's nominal
     battery_voltage_v: 12.6          # reported in SYS_STATUS (3S full); sag is not modelled
     autopilot:
       # Attitude P on the quaternion error, PX4 MC_*_P defaults [1/s]. The attitude response is

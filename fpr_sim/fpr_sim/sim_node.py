@@ -1,0 +1,423 @@
+"""fpr_sim node: the simulator in the ROS graph (thin: parameters, messages, the stepping loop).
+
+Publishes /clock, MOCAP-like /mocap/<body>/pose (PoseStamped per rigid body), ground truth
+/fpr/ground_truth/state (fpr_msgs/State, v_q with world-frame angular velocity),
+/fpr/ground_truth/drone<k>/pose (CoM pose) and /fpr/ground_truth/drone<k>/wrench (actual thrust
+and body moments, drone FLU frame). Takes drone commands from /fpr/drone<k>/command
+(command_source = direct) or serves one emulated PX4 per drone on UDP port mavlink_base_port + k
+(command_source = mavlink). Clock modes and the stand are described in docs/sim.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+from fpr_model.description import load_description
+from fpr_msgs.msg import DroneCommand, State
+from fpr_sim.autopilot import ConfigError, InnerLoopGains, OffboardConfig
+from fpr_sim.core import LockstepGate, SimulationError, Simulator, sim_config_from_parameters
+from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
+from fpr_sim.realism import load_realism
+
+
+def _time_msg(t_s: float) -> Time:
+    ns = round(t_s * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _stamp_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _fr(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+
+
+# name -> (default, description, range or None)
+_PARAMS: dict[str, tuple] = {
+    "robot": ("3dsr", "robot description: name under config/robots or a path", None),
+    "realism_file": ("realism.yaml", "realism profiles file (config/params name or path)", None),
+    "realism_profile": ("ideal", "realism profile name in realism_file (ideal | paper)", None),
+    "seed": (0, "seed of every random effect (reproducible runs)", (0, 2**31 - 1)),
+    "thrust_curve_file": ("thrust_curve.yaml", "shared thrust curve (normalized <-> N)", None),
+    "physics_rate_hz": (1000.0, "MuJoCo physics rate [Hz]", (100.0, 20000.0)),
+    "control_period_s": (0.005, "control period [s], a multiple of the physics step", (1e-4, 1.0)),
+    "inner_loop_rate_hz": (250.0, "emulated PX4 attitude/rate loop rate [Hz]", (10.0, 20000.0)),
+    "mocap_rate_hz": (200.0, "MOCAP sample rate [Hz] (100-200 typical)", (10.0, 1000.0)),
+    "clock_mode": ("lockstep", "lockstep | realtime", None),
+    "command_source": ("direct", "direct (DroneCommand topics) | mavlink (UDP per drone)", None),
+    "mavlink_base_port": (14600, "drone k listens on UDP base_port + k", (1, 65000)),
+    "mavlink_bind_address": ("127.0.0.1", "address the MAVLink endpoints bind", None),
+    "mavlink_signing_key_file": ("", "MAVLink 2 signing key file; empty = signing off", None),
+    "telemetry_rate_hz": (
+        50.0,
+        "ATTITUDE/ATTITUDE_QUATERNION/LOCAL_POSITION_NED rate [Hz]",
+        (1.0, 500.0),
+    ),
+    "lockstep_wait_warn_s": (
+        2.0,
+        "wall time waiting for commands before a warning [s]",
+        (0.01, 3600.0),
+    ),
+    "lockstep_max_wait_s": (
+        0.0,
+        "> 0: stop waiting after this wall time and step with the last commands (tests only) [s]",
+        (0.0, 3600.0),
+    ),
+    "ground_truth_rate_hz": (
+        100.0,
+        "ground-truth publication rate, simulated time [Hz]",
+        (1.0, 1000.0),
+    ),
+    "battery_voltage_v": (12.6, "battery voltage reported in SYS_STATUS [V]", (1.0, 60.0)),
+}
+
+
+class SimNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("fpr_sim", **kwargs)
+        self._declare()
+        try:
+            self._configure()
+        except (ConfigError, ValueError, FileNotFoundError) as exc:
+            self.get_logger().fatal(f"configuration rejected: {exc}")
+            raise
+
+    # ------------------------------------------------------------------------- parameters
+    def _declare(self) -> None:
+        for name, (default, desc, rng) in _PARAMS.items():
+            d = ParameterDescriptor(description=desc)
+            if rng is not None and isinstance(default, float):
+                d.floating_point_range = _fr(*rng)
+            elif rng is not None and isinstance(default, int):
+                d.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
+            self.declare_parameter(name, default, d)
+        self.declare_parameter(
+            "initial_configuration",
+            Parameter.Type.DOUBLE_ARRAY,
+            ParameterDescriptor(
+                description="q (n_q + 1) = [xi_p, h_p x y z w, joints] at start; unset = the "
+                "description's nominal configuration"
+            ),
+        )
+        g = InnerLoopGains()
+        for f in g.__dataclass_fields__:
+            key = f[: -len("_rad_s")] + "_deg_s" if f.endswith("_rad_s") else f
+            val = getattr(g, f)
+            val = math.degrees(val) if f.endswith("_rad_s") else float(val)
+            self.declare_parameter(
+                f"autopilot.{key}",
+                val,
+                ParameterDescriptor(
+                    description=f"emulated PX4 inner loop: {key} (config/params/sim.yaml)",
+                    floating_point_range=_fr(0.0, 1e4),
+                ),
+            )
+        ob = OffboardConfig()
+        for f in ob.__dataclass_fields__:
+            if f == "initial_main_mode":
+                continue
+            val = getattr(ob, f)
+            self.declare_parameter(
+                f"autopilot.{f}",
+                val,
+                ParameterDescriptor(description=f"emulated PX4 commander: {f} (sim.yaml)"),
+            )
+
+    def _p(self, name: str):
+        return self.get_parameter(name).value
+
+    def _configure(self) -> None:
+        params = {k: self._p(k) for k in _PARAMS}
+        params["autopilot"] = {
+            n: p.value for n, p in self.get_parameters_by_prefix("autopilot").items()
+        }
+        for k in ("clock_mode", "command_source"):
+            allowed = {
+                "clock_mode": ("lockstep", "realtime"),
+                "command_source": ("direct", "mavlink"),
+            }[k]
+            if params[k] not in allowed:
+                raise ConfigError(f"parameter {k} = {params[k]!r}: must be one of {allowed}")
+        self.cfg = sim_config_from_parameters(params)
+        self.desc = load_description(params["robot"])
+        profile = load_realism(params["realism_profile"], params["realism_file"])
+        self.sim = Simulator(self.desc, self.cfg, profile, seed=int(params["seed"]))
+        try:
+            q0 = [float(x) for x in self._p("initial_configuration")]
+        except ParameterUninitializedException:
+            q0 = []
+        if q0:
+            if len(q0) != self.sim.fpr.nq_config:
+                raise ConfigError(
+                    f"parameter initial_configuration: {len(q0)} values, expected "
+                    f"{self.sim.fpr.nq_config} (q = [xi_p, h_p xyzw, joints]) or []"
+                )
+            self.sim.reset(np.array(q0))
+        self.lockstep = params["clock_mode"] == "lockstep"
+        self.direct = params["command_source"] == "direct"
+        self.max_wait_s = float(params["lockstep_max_wait_s"])
+        self.warn_wait_s = float(params["lockstep_wait_warn_s"])
+        self.truth_period_s = 1.0 / float(params["ground_truth_rate_hz"])
+        n = self.sim.n
+        self.gate = LockstepGate(n)
+        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.mocap_pubs = {
+            b: self.create_publisher(PoseStamped, f"/mocap/{b}/pose", SENSOR_QOS)
+            for b in self.sim.mocap_body_names
+        }
+        self.state_pub = self.create_publisher(State, "/fpr/ground_truth/state", TRUTH_QOS)
+        self.drone_pose_pubs = [
+            self.create_publisher(PoseStamped, f"/fpr/ground_truth/drone{k + 1}/pose", TRUTH_QOS)
+            for k in range(n)
+        ]
+        self.drone_wrench_pubs = [
+            self.create_publisher(
+                WrenchStamped, f"/fpr/ground_truth/drone{k + 1}/wrench", TRUTH_QOS
+            )
+            for k in range(n)
+        ]
+        self.pending: list[DroneCommand | None] = [None] * n
+        self.endpoints = []
+        if self.direct:
+            for k in range(n):
+                self.create_subscription(
+                    DroneCommand,
+                    f"/fpr/drone{k + 1}/command",
+                    lambda msg, k=k: self._on_command(k, msg),
+                    COMMAND_QOS,
+                )
+        else:
+            from fpr_sim.mavlink_endpoint import MavlinkEndpoint, read_signing_key
+
+            keyfile = params["mavlink_signing_key_file"]
+            key = read_signing_key(keyfile) if keyfile else None
+            for k in range(n):
+                self.endpoints.append(
+                    MavlinkEndpoint(
+                        self.sim,
+                        k,
+                        bind_address=params["mavlink_bind_address"],
+                        port=int(params["mavlink_base_port"]) + k,
+                        signing_key=key,
+                        telemetry_rate_hz=float(params["telemetry_rate_hz"]),
+                    )
+                )
+        self.rejected = 0
+        self.failed: str | None = None
+        self._next_truth_s = 0.0
+        self._wall0 = time.monotonic()
+        self._sim0 = 0.0
+        self._wait_since: float | None = None
+        self._last_hold_pub = -math.inf
+        self.get_logger().info(
+            f"fpr_sim: {self.desc.name}, {n} drones, profile {profile.name}, seed "
+            f"{params['seed']}, {params['clock_mode']}, commands via {params['command_source']}"
+            + (f" (UDP {[e.port for e in self.endpoints]})" if self.endpoints else "")
+        )
+        self._publish_outputs(force_truth=True)
+
+    # -------------------------------------------------------------------------- inputs
+    def _on_command(self, k: int, msg: DroneCommand) -> None:
+        self.pending[k] = msg  # applied at the current simulated time by tick()
+
+    def _apply_inputs(self) -> None:
+        for k, msg in enumerate(self.pending):
+            if msg is None:
+                continue
+            self.pending[k] = None
+            a = msg.attitude
+            if self.sim.set_command(k, msg.thrust_n, (a.x, a.y, a.z, a.w)):
+                self.gate.on_command(k, _stamp_s(msg.header.stamp))
+            else:
+                self.rejected += 1
+                self.get_logger().warning(
+                    f"drone{k + 1}: command rejected (thrust {msg.thrust_n}, attitude "
+                    f"{(a.x, a.y, a.z, a.w)}): non-finite or not a unit quaternion",
+                    throttle_duration_sec=1.0,
+                )
+        for k, ep in enumerate(self.endpoints):
+            ep.poll()
+            if math.isfinite(ep.last_setpoint_stamp_s):
+                self.gate.on_command(k, ep.last_setpoint_stamp_s)
+
+    # ---------------------------------------------------------------------------- outputs
+    def _publish_outputs(self, force_truth: bool = False) -> None:
+        t = self.sim.time_s
+        stamp = _time_msg(t)
+        self.clock_pub.publish(Clock(clock=stamp))
+        for s in self.sim.pop_mocap():
+            self._publish_mocap(s.body, s.stamp_s, s.position_m, s.quat_xyzw)
+        for ep in self.endpoints:
+            ep.send_due()
+        if force_truth or t + 1e-9 >= self._next_truth_s:
+            self._next_truth_s = (
+                math.floor(t / self.truth_period_s + 1e-9) + 1
+            ) * self.truth_period_s
+            self._publish_truth(stamp)
+
+    def _publish_mocap(self, body, stamp_s, p, q) -> None:
+        m = PoseStamped()
+        m.header.stamp = _time_msg(stamp_s)
+        m.header.frame_id = "world"
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(x) for x in p)
+        o = m.pose.orientation
+        o.x, o.y, o.z, o.w = (float(x) for x in q)
+        self.mocap_pubs[body].publish(m)
+
+    def _publish_truth(self, stamp: Time) -> None:
+        q = self.sim.configuration()
+        v = self.sim.velocity()
+        s = State()
+        s.header.stamp = stamp
+        s.header.frame_id = "world"
+        s.platform.position.x, s.platform.position.y, s.platform.position.z = map(float, q[0:3])
+        o = s.platform.orientation
+        o.x, o.y, o.z, o.w = map(float, q[3:7])
+        s.joint_positions = [float(x) for x in q[7:]]
+        tw = s.platform_velocity
+        tw.linear.x, tw.linear.y, tw.linear.z = map(float, v[0:3])
+        tw.angular.x, tw.angular.y, tw.angular.z = map(float, v[3:6])
+        s.joint_velocities = [float(x) for x in v[6:]]
+        s.measurement_age_s = 0.0
+        s.stale = False
+        self.state_pub.publish(s)
+        for k, d in enumerate(self.sim.drone_states()):
+            p = PoseStamped()
+            p.header.stamp = stamp
+            p.header.frame_id = "world"
+            p.pose.position.x, p.pose.position.y, p.pose.position.z = map(float, d.position_m)
+            po = p.pose.orientation
+            po.x, po.y, po.z, po.w = map(float, d.quat_xyzw)
+            self.drone_pose_pubs[k].publish(p)
+            w = WrenchStamped()
+            w.header.stamp = stamp
+            w.header.frame_id = self.desc.drones[k].name
+            w.wrench.force.z = float(d.thrust_n)
+            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = map(float, d.moment_body_n_m)
+            self.drone_wrench_pubs[k].publish(w)
+
+    # ------------------------------------------------------------------------------ loop
+    def _step(self) -> None:
+        try:
+            self.sim.step_control_period()
+        except SimulationError as exc:
+            self.failed = str(exc)
+            self.get_logger().fatal(f"simulation failed: {exc}")
+            raise
+        self._publish_outputs()
+
+    def tick(self) -> bool:
+        """Advance as far as the clock mode allows right now; True when a period was stepped."""
+        if self.failed:
+            return False
+        self._apply_inputs()
+        now = time.monotonic()
+        if self.lockstep:
+            t_k = self.sim.time_s
+            if not self.gate.engaged:
+                # before every drone's first command: hold t = 0 and keep /clock and the MOCAP
+                # poses of t = 0 coming (late subscribers, and the graph needs them to start)
+                if now - self._last_hold_pub > 0.1:
+                    self._last_hold_pub = now
+                    self.clock_pub.publish(Clock(clock=_time_msg(t_k)))
+                    self._republish_current_poses()
+                    for ep in self.endpoints:
+                        ep.send_due()
+                return False
+            if self.gate.ready(t_k):
+                self._wait_since = None
+                self._step()
+                return True
+            if self._wait_since is None:
+                self._wait_since = now
+            waited = now - self._wait_since
+            if waited > self.warn_wait_s:
+                self.get_logger().warning(
+                    f"lockstep: t = {t_k:.3f} s, still waiting for commands stamped >= t from "
+                    f"drone(s) {[k + 1 for k in self.gate.missing(t_k)]} ({waited:.1f} s)",
+                    throttle_duration_sec=self.warn_wait_s,
+                )
+            if self.max_wait_s > 0 and waited > self.max_wait_s:
+                self.get_logger().error(
+                    f"lockstep: gave up waiting after {waited:.2f} s at t = {t_k:.3f} s "
+                    "(lockstep_max_wait_s): stepping with the last commands",
+                    throttle_duration_sec=1.0,
+                )
+                self._wait_since = None
+                self._step()
+                return True
+            return False
+        # real time: simulated time follows the wall clock (catch up at most 10 periods)
+        target = self._sim0 + (now - self._wall0)
+        stepped = 0
+        while self.sim.time_s + self.cfg.control_period_s <= target + 1e-9 and stepped < 10:
+            self._apply_inputs()
+            self._step()
+            stepped += 1
+        if stepped == 10:
+            self.get_logger().warning(
+                "realtime: the simulation cannot keep up with the wall clock",
+                throttle_duration_sec=5.0,
+            )
+            self._wall0 = now
+            self._sim0 = self.sim.time_s
+        return stepped > 0
+
+    def _republish_current_poses(self) -> None:
+        d = self.sim.data
+        t = self.sim.time_s
+        for name, b in self.sim.layout.mocap_bodies.items():
+            qw = d.xquat[b]
+            self._publish_mocap(name, t, d.xpos[b], (qw[1], qw[2], qw[3], qw[0]))
+
+    def destroy_node(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        super().destroy_node()
+
+
+def spin(node: SimNode, executor, duration_wall_s: float | None = None) -> None:
+    """The stepping loop: handle callbacks, then advance the simulation."""
+    end = None if duration_wall_s is None else time.monotonic() + duration_wall_s
+    while rclpy.ok(context=executor.context) and (end is None or time.monotonic() < end):
+        for _ in range(4):  # the callbacks that are ready (commands), without blocking
+            executor.spin_once(timeout_sec=0.0)
+        if not node.tick():
+            executor.spin_once(timeout_sec=0.0005)
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        from rclpy.executors import SingleThreadedExecutor
+
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        spin(node, ex)
+    except KeyboardInterrupt:
+        pass
+    except SimulationError:
+        raise SystemExit(1) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,127 @@
+"""The sim node in a ROS graph: lockstep through topics is deterministic; parameters validated."""
+
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+from fpr_model.description import load_description
+from fpr_msgs.msg import DroneCommand, State
+from fpr_sim.core import Simulator, hover_commands, load_sim_config
+from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
+from fpr_sim.realism import load_realism
+from fpr_sim.sim_node import SimNode
+
+
+def _run_graph(seed: int, sim_duration_s: float, profile: str = "paper"):
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        sim = SimNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("realism_profile", value=profile),
+                Parameter("seed", value=seed),
+                Parameter("clock_mode", value="lockstep"),
+            ],
+        )
+        pilot = Node("pilot", context=ctx)
+        n = sim.sim.n
+        cmds = hover_commands(sim.sim.fpr, sim.sim.fpr.nominal_configuration())
+        pubs = [
+            pilot.create_publisher(DroneCommand, f"/fpr/drone{k + 1}/command", COMMAND_QOS)
+            for k in range(n)
+        ]
+        clocks, truth, mocap = [], {}, []
+
+        def on_clock(msg):
+            clocks.append(msg.clock.sec + msg.clock.nanosec * 1e-9)
+            for k, (thrust, att) in enumerate(cmds):
+                c = DroneCommand()
+                c.header.stamp = msg.clock
+                c.drone_index = k
+                c.thrust_n = thrust
+                c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w = map(float, att)
+                pubs[k].publish(c)
+
+        def on_truth(msg):
+            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            p = msg.platform.position
+            truth[round(t * 1000)] = (p.x, p.y, p.z, *msg.joint_positions)
+
+        pilot.create_subscription(Clock, "/clock", on_clock, CLOCK_QOS)
+        pilot.create_subscription(State, "/fpr/ground_truth/state", on_truth, TRUTH_QOS)
+        pilot.create_subscription(
+            PoseStamped, "/mocap/platform/pose", lambda m: mocap.append(m), SENSOR_QOS
+        )
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(sim)
+        ex.add_node(pilot)
+        end = time.monotonic() + 60.0
+        while sim.sim.time_s < sim_duration_s - 1e-9 and time.monotonic() < end:
+            for _ in range(8):  # let every subscriber's callbacks run, not only the sim's
+                ex.spin_once(timeout_sec=0.0)
+            if not sim.tick():
+                ex.spin_once(timeout_sec=0.001)
+        for _ in range(50):  # drain what is in flight
+            ex.spin_once(timeout_sec=0.002)
+        t_end = sim.sim.time_s
+        final = sim.sim.configuration()
+        sim.destroy_node()
+        pilot.destroy_node()
+        return t_end, final, truth, clocks, mocap
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_lockstep_through_topics_is_deterministic():
+    a = _run_graph(5, 0.5)
+    b = _run_graph(5, 0.5)
+    assert a[0] == pytest.approx(0.5) and b[0] == pytest.approx(0.5)
+    np.testing.assert_array_equal(a[1], b[1])  # identical trajectories, bit for bit
+    common = sorted(set(a[2]) & set(b[2]))
+    assert len(common) >= 40
+    for k in common:
+        assert a[2][k] == b[2][k]
+    # /clock advanced in control periods
+    steps = np.diff(sorted(set(a[3])))
+    np.testing.assert_allclose(steps, 0.005, atol=1e-9)
+    assert len(a[4]) > 50  # MOCAP samples published (paper profile: noisy, 1 % dropped)
+    c = _run_graph(6, 0.5)
+    assert np.abs(c[1] - a[1]).max() > 1e-6  # another seed, another run
+
+
+def test_bad_parameter_is_rejected_with_its_name():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        with pytest.raises(Exception, match="clock_mode"):
+            SimNode(context=ctx, parameter_overrides=[Parameter("clock_mode", value="warp")])
+        with pytest.raises(Exception, match="initial_configuration"):
+            SimNode(
+                context=ctx,
+                parameter_overrides=[Parameter("initial_configuration", value=[0.0, 1.0])],
+            )
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_graph_run_equals_the_headless_run():
+    t_end, q, *_ = _run_graph(3, 0.5, profile="paper")
+    assert t_end == pytest.approx(0.5)
+    # the same commands through the headless API, one per drone per period from t = 0
+    sim = Simulator(load_description("3dsr"), load_sim_config(), load_realism("paper"), seed=3)
+    cmds = hover_commands(sim.fpr, sim.fpr.nominal_configuration())
+    while sim.time_s < 0.5 - 1e-9:
+        for k, (thrust, att) in enumerate(cmds):
+            sim.set_command(k, thrust, att)
+        sim.step_control_period()
+    np.testing.assert_array_equal(q, sim.configuration())
+    assert np.all(np.isfinite(q))
