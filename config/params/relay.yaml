@@ -1,0 +1,30 @@
+# Default parameters of the MAVLink relay (fpr_mavlink_bridge, executable `relay`), one relay per
+# drone on its onboard computer. Per drone, override at least drone_index (and the node name):
+#   ros2 run fpr_mavlink_bridge relay --ros-args -r __node:=relay_drone2 \
+#     --params-file share/fpr_config/params/relay.yaml -p drone_index:=1
+# The thrust curve lives in thrust_curve.yaml (shared with fpr_sim), not here.
+/**:
+  ros__parameters:
+    drone_index: 0                  # 0-based; topics /fpr/drone<index+1>/command and /status
+    drone_name: ""                  # empty = drone<index+1>
+    # MAVLink link to PX4. On the Pi: "/dev/ttyAMA0:921600" (TELEM2, PX4 MAV_1_CONFIG = TELEM2,
+    # SER_TEL2_BAUD = 921600, MAV_1_MODE = Onboard). PX4 SITL: "udpin:0.0.0.0:14540".
+    connection: "udpin:0.0.0.0:14540"
+    source_system: 1                # our system id: the same vehicle as the autopilot
+    source_component: 191           # MAV_COMP_ID_ONBOARD_COMPUTER
+    target_system: 1                # PX4 MAV_SYS_ID
+    target_component: 1             # MAV_COMP_ID_AUTOPILOT1
+    command_timeout_s: 0.1          # [s] watchdog: stop streaming when the newest command is older
+    setpoint_rate_hz: 50.0          # [Hz] re-send rate of the fresh set-point (PX4 needs > 2 Hz)
+    heartbeat_rate_hz: 2.0          # [Hz] companion HEARTBEAT (>= 2)
+    status_rate_hz: 10.0            # [Hz] DroneStatus
+    ack_timeout_s: 0.5              # [s] wait for COMMAND_ACK before re-sending
+    max_retries: 3                  # re-sends after the first COMMAND_LONG
+    link_degraded_after_s: 1.5      # [s] without autopilot HEARTBEAT (PX4 sends 1 Hz)
+    link_lost_after_s: 3.0          # [s]
+    offboard_min_stream_s: 1.0      # [s] PX4 needs > 1 s of set-points before OFFBOARD
+    max_command_thrust_n: 40.0      # [N] reject above (between curve max and this: clamped to 1)
+    quaternion_norm_tolerance: 0.01 # reject attitudes with ||q| - 1| above this
+    signing_key_file: ""            # 32-byte MAVLink 2 key (raw or 64 hex digits); "" = off
+    thrust_curve_file: ""           # "" = share/fpr_config/params/thrust_curve.yaml
+    autostart: true                 # configure + activate at start (no lifecycle manager here)
