@@ -17,6 +17,17 @@ import pinocchio as pin
 IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
+def _floats(v) -> list[float]:
+    return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors; np.cross costs ~10x more on such small arrays (hot control loop)."""
+    a0, a1, a2 = _floats(a)
+    b0, b1, b2 = _floats(b)
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def eta(h_xyzw: np.ndarray) -> float:
     """Scalar part eta (w)."""
     return float(h_xyzw[3])
@@ -61,12 +72,18 @@ def conjugate(h_xyzw: np.ndarray) -> np.ndarray:
 
 
 def hamilton(h1_xyzw: np.ndarray, h2_xyzw: np.ndarray) -> np.ndarray:
-    """Hamilton product h1 o h2 (eq. A.3): rotation h1 followed, in h1's frame, by h2."""
-    e1, e2 = h1_xyzw[:3], h2_xyzw[:3]
-    n1, n2 = h1_xyzw[3], h2_xyzw[3]
-    w = n1 * n2 - e1 @ e2
-    v = n1 * e2 + n2 * e1 + np.cross(e1, e2)
-    return np.array([v[0], v[1], v[2], w])
+    """Hamilton product h1 o h2 (eq. A.3): [eta1 eta2 - eps1.eps2, eta1 eps2 + eta2 eps1 +
+    eps1 x eps2]; rotation h1 followed, in h1's frame, by h2. Scalar code: it runs every step."""
+    x1, y1, z1, w1 = _floats(h1_xyzw)
+    x2, y2, z2, w2 = _floats(h2_xyzw)
+    return np.array(
+        [
+            w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2,
+            w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2,
+            w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        ]
+    )
 
 
 def delta_epsilon(h1_xyzw: np.ndarray, h2_xyzw: np.ndarray) -> np.ndarray:
@@ -76,15 +93,22 @@ def delta_epsilon(h1_xyzw: np.ndarray, h2_xyzw: np.ndarray) -> np.ndarray:
     delta_epsilon(h_desired, h): it is then about half the world-frame rotation vector from h to
     h_desired, for small errors.
     """
-    e1, e2 = h1_xyzw[:3], h2_xyzw[:3]
-    return -h1_xyzw[3] * e2 + h2_xyzw[3] * e1 - np.cross(e1, e2)
+    x1, y1, z1, w1 = _floats(h1_xyzw)
+    x2, y2, z2, w2 = _floats(h2_xyzw)
+    return np.array(
+        [
+            -w1 * x2 + w2 * x1 - (y1 * z2 - z1 * y2),
+            -w1 * y2 + w2 * y1 - (z1 * x2 - x1 * z2),
+            -w1 * z2 + w2 * z1 - (x1 * y2 - y1 * x2),
+        ]
+    )
 
 
 def rotate(h_xyzw: np.ndarray, p: np.ndarray) -> np.ndarray:
     """h o [0, p] o h_bar (eq. A.4), computed without building quaternions."""
     e, w = h_xyzw[:3], h_xyzw[3]
-    t = 2.0 * np.cross(e, p)
-    return p + w * t + np.cross(e, t)
+    t = 2.0 * cross3(e, p)
+    return p + w * t + cross3(e, t)
 
 
 def to_matrix(h_xyzw: np.ndarray) -> np.ndarray:
@@ -140,7 +164,7 @@ def hdot_from_omega(h_xyzw: np.ndarray, omega_world: np.ndarray) -> np.ndarray:
     """dh/dt from the world-frame angular velocity (eq. A.6, first line): 1/2 [0, omega] o h."""
     e, n = h_xyzw[:3], h_xyzw[3]
     w_dot = -0.5 * (e @ omega_world)
-    v_dot = 0.5 * (n * omega_world - np.cross(e, omega_world))
+    v_dot = 0.5 * (n * omega_world - cross3(e, omega_world))
     return np.array([v_dot[0], v_dot[1], v_dot[2], w_dot])
 
 
@@ -148,7 +172,7 @@ def omega_from_hdot(h_xyzw: np.ndarray, hdot_xyzw: np.ndarray) -> np.ndarray:
     """World-frame angular velocity from dh/dt (eq. A.6, second line):
     omega = 2 [-eps, eta 1 + eps^x] hdot."""
     e, n = h_xyzw[:3], h_xyzw[3]
-    return 2.0 * (-e * hdot_xyzw[3] + n * hdot_xyzw[:3] + np.cross(e, hdot_xyzw[:3]))
+    return 2.0 * (-e * hdot_xyzw[3] + n * hdot_xyzw[:3] + cross3(e, hdot_xyzw[:3]))
 
 
 def exp_map(rotvec: np.ndarray) -> np.ndarray:
