@@ -11,6 +11,7 @@ PACKAGE = "fpr_bringup"
 ENTRY_POINTS: list[str] = [
     "fpr_record = fpr_bringup.recorder_node:main",
     "fpr_replay = fpr_bringup.replay_node:main",
+    "fpr_report = fpr_bringup.report:main",
 ]
 
 setup(

@@ -26,6 +26,7 @@ from typing import Any
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 from rosbags.interfaces import QosTime as _QosTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 # rosbag2 format version written (Jazzy's rosbag2 reads 9; it adds type hashes to metadata).
@@ -317,12 +318,13 @@ class BagReader:
 
     def decode(self, msg: BagMessage) -> Any:
         """Plain Python object (a rosbags dataclass with the message's fields) of `msg`."""
-        if msg.msgtype in self._ts.fielddefs:
-            return self._ts.deserialize_cdr(msg.data, msg.msgtype)
-        if self._fallback is None:
-            self._fallback = make_typestore()
-        ensure_type(self._fallback, msg.msgtype)
-        return self._fallback.deserialize_cdr(msg.data, msg.msgtype)
+        ts = self._ts
+        if msg.msgtype not in ts.fielddefs:
+            if self._fallback is None:
+                self._fallback = make_typestore()
+            ensure_type(self._fallback, msg.msgtype)
+            ts = self._fallback
+        return deserialize_cdr(ts, msg.data, msg.msgtype)
 
     def close(self) -> None:
         self._reader.close()
@@ -332,6 +334,29 @@ class BagReader:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def deserialize_cdr(typestore: Any, data: bytes, msgtype: str) -> Any:
+    """rosbags deserialization that accepts trailing bytes after the message.
+
+    rclpy's serialize_message (rmw_fastrtps) sizes its buffer with Fast-CDR's serialized-size
+    estimate, which counts alignment padding for empty sequences (e.g. an empty float64[]), so
+    a message with empty sequences carries up to a few uninitialised bytes after its end; rosbags'
+    size check (it allows 3) rejects those while ros2 bag, Foxglove and mcap-ros2-support ignore
+    them. On that one error we parse with the type's own deserializer (what
+    Typestore.deserialize_cdr calls) and check that the message ended inside the data."""
+    try:
+        return typestore.deserialize_cdr(data, msgtype)
+    except SerdeError as exc:
+        if "size mismatch" not in str(exc):
+            raise
+    msgdef = typestore.get_msgdef(msgtype)
+    little_endian = bool(data[1])
+    func = msgdef.deserialize_cdr_le if little_endian else msgdef.deserialize_cdr_be
+    message, pos = func(memoryview(data)[4:], 0, msgdef.cls, typestore)
+    if pos + 4 > len(data):
+        raise SerdeError(f"CDR message of {msgtype!r} is truncated")
+    return message
 
 
 def stamp_ns(stamp: Any) -> int:

@@ -144,3 +144,38 @@ def test_unclosed_bag_is_reported(tmp_path):
     (tmp_path / "half" / "half.mcap").write_bytes(b"\x89MCAP0\r\n")
     with pytest.raises(BagError, match="no metadata.yaml"):
         BagReader(tmp_path / "half")
+
+
+def test_messages_with_empty_sequences_are_decoded(tmp_path, fields_equal):
+    # rclpy's serialized buffer is sized with Fast-CDR's estimate, which counts alignment for
+    # empty sequences: a few trailing bytes that rosbags alone would reject
+    from fpr_msgs.msg import Reference, State
+
+    msgs = [Reference(trajectory_time_s=1.5), Reference(joint_accelerations=[2.0])]
+    st = State(joint_positions=[0.5, 0.25, 0.125], measurement_age_s=0.75, stale=True)
+    with BagWriter(tmp_path / "b") as w:
+        w.add_topic("/r", "fpr_msgs/msg/Reference")
+        w.add_topic("/s", "fpr_msgs/msg/State")
+        for i, m in enumerate(msgs):
+            w.write("/r", i, serialize_message(m))
+        w.write("/s", 5, serialize_message(st))
+        assert len(serialize_message(st)) > len(
+            w.serialize(_decoded_state(w, st), "fpr_msgs/msg/State")
+        )
+    with BagReader(tmp_path / "b") as r:
+        got = [r.decode(m) for m in r.messages()]
+    assert got[0].trajectory_time_s == 1.5 and len(got[0].joint_accelerations) == 0
+    assert list(got[1].joint_accelerations) == [2.0]
+    fields_equal(st, got[2])
+    # truncated data still fails
+    from fpr_bringup.bag import deserialize_cdr
+    from rosbags.serde import SerdeError
+
+    with pytest.raises(SerdeError):
+        deserialize_cdr(make_typestore(), serialize_message(st)[:40], "fpr_msgs/msg/State")
+
+
+def _decoded_state(w: BagWriter, st: object) -> object:
+    from fpr_bringup.bag import deserialize_cdr
+
+    return deserialize_cdr(w.typestore, serialize_message(st), "fpr_msgs/msg/State")

@@ -1,0 +1,477 @@
+"""Flight report from a bag: the paper's Fig. 8 (reference vs tracked), Fig. 9 (errors), Fig. 10
+(drone thrusts with the thrust limit) as PNG, and the Table 3 metrics (mean and max absolute
+tracking error per coordinate) as Markdown and JSON beside the paper's Table 3.
+
+Works on any rosbag2 bag holding the topics of docs/interfaces.md (a simulated flight recorded by
+fpr_record, or a real one recorded with `ros2 bag record`), for any robot description (n legs,
+any joints):
+- reference: /fpr/reference (fpr_msgs/Reference);
+- tracked:   /fpr/ground_truth/state (simulation) or /fpr/state (the estimate), fpr_msgs/State;
+  `--tracked auto` (default) takes the ground truth when the bag has it, else the estimate;
+- thrusts:   /fpr/controller/diagnostics thrust_n, else each /fpr/drone<k>/command thrust_n.
+
+Time is the messages' header stamps. The reference is interpolated at the tracked stamps inside
+the reference's time span (linearly; orientation by slerp), so both series need not share a rate.
+
+Errors (tracked minus reference):
+- position x, y, z [m]: xi_p - xi_p_ref, world frame;
+- orientation roll, pitch, yaw [deg]: the roll/pitch/yaw angles (R = Rz(yaw) Ry(pitch) Rx(roll),
+  fpr_model.quaternion.quat_to_rpy) of the error rotation h_err = h_ref^-1 o h_p, i.e. the
+  tracked platform attitude expressed in the reference platform frame. It is zero iff the
+  attitudes agree, has no wrap-around at ±180°, and for small errors equals the rotation-vector
+  error about the reference platform's axes (not the difference of the two rpy triples, which is
+  ill-defined near pitch ±90° and wraps);
+- joints [deg] (revolute/universal/spherical coordinates) or [m] (prismatic): q - q_ref.
+Table 3: mean |e| and max |e| over the samples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fpr_bringup.bag import BagError, BagReader, stamp_ns
+from fpr_model import quaternion as quat
+from fpr_model.description import RobotDescription, load_description
+
+REFERENCE_TOPIC = "/fpr/reference"
+ESTIMATE_TOPIC = "/fpr/state"
+GROUND_TRUTH_TOPIC = "/fpr/ground_truth/state"
+DIAGNOSTICS_TOPIC = "/fpr/controller/diagnostics"
+
+# Six et al. 2021, Table 3 (real flight of the 3-DSR): coordinate -> (mean |e|, max |e|), in m
+# for positions and degrees for angles.
+PAPER_TABLE3: dict[str, tuple[float, float]] = {
+    "x": (0.021, 0.17),
+    "y": (0.0227, 0.16),
+    "z": (0.039, 0.28),
+    "roll": (7.25, 42.73),
+    "pitch": (5.08, 21.56),
+    "yaw": (7.99, 60.54),
+    "q1": (4.79, 18.99),
+    "q2": (4.04, 18.96),
+    "q3": (4.04, 15.77),
+}
+ORIENTATION_ERROR_DEFINITION = (
+    "roll/pitch/yaw (R = Rz(yaw) Ry(pitch) Rx(roll)) of the error rotation h_ref^-1 o h "
+    "(tracked attitude in the reference platform frame)"
+)
+
+
+class ReportError(ValueError):
+    """The bag cannot give a report (the message says what is missing)."""
+
+
+@dataclass
+class PoseSeries:
+    """Platform pose and joints over time: t_s (N,) [s], position_m (N, 3) world,
+    quat_xyzw (N, 4), joints (N, n_joint_coordinates) [rad or m]."""
+
+    t_s: np.ndarray
+    position_m: np.ndarray
+    quat_xyzw: np.ndarray
+    joints: np.ndarray
+
+
+@dataclass
+class Coordinate:
+    name: str  # "x", "roll", or the joint coordinate's name in the description
+    unit: str  # "m" | "deg"
+    paper_key: str | None  # key of PAPER_TABLE3, None when the paper has no such coordinate
+
+
+@dataclass
+class FlightReport:
+    robot: str
+    tracked_topic: str
+    t0_ns: int  # time origin of the figures: first reference stamp
+    coordinates: list[Coordinate]
+    t_s: np.ndarray  # tracked stamps used, relative to t0 [s]
+    reference: np.ndarray  # (N, n_coords) in display units (m, deg)
+    tracked: np.ndarray  # (N, n_coords)
+    error: np.ndarray  # (N, n_coords)
+    thrust_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    thrust_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    thrust_source: str = ""
+    max_thrust_n: list[float] = field(default_factory=list)
+    drone_names: list[str] = field(default_factory=list)
+
+    def table3(self) -> list[dict[str, Any]]:
+        rows = []
+        for i, c in enumerate(self.coordinates):
+            e = np.abs(self.error[:, i])
+            paper = PAPER_TABLE3.get(c.paper_key) if c.paper_key else None
+            rows.append(
+                {
+                    "coordinate": c.name,
+                    "unit": c.unit,
+                    "mean_abs_error": float(np.mean(e)),
+                    "max_abs_error": float(np.max(e)),
+                    "paper_mean_abs_error": paper[0] if paper else None,
+                    "paper_max_abs_error": paper[1] if paper else None,
+                }
+            )
+        return rows
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "robot": self.robot,
+            "tracked_topic": self.tracked_topic,
+            "reference_topic": REFERENCE_TOPIC,
+            "orientation_error": ORIENTATION_ERROR_DEFINITION,
+            "samples": int(len(self.t_s)),
+            "time_span_s": [float(self.t_s[0]), float(self.t_s[-1])],
+            "table3": self.table3(),
+            "paper": "Six et al. 2021, Table 3 (real flight of the 3-DSR)",
+        }
+        if self.thrust_n.size:
+            out["thrust"] = {
+                "source": self.thrust_source,
+                "drones": self.drone_names,
+                "max_thrust_limit_n": self.max_thrust_n,
+                "max_commanded_n": [float(v) for v in np.max(self.thrust_n, axis=0)],
+                "min_commanded_n": [float(v) for v in np.min(self.thrust_n, axis=0)],
+                "fraction_at_limit": [
+                    float(np.mean(self.thrust_n[:, k] >= lim - 1e-6))
+                    for k, lim in enumerate(self.max_thrust_n)
+                ],
+            }
+        return out
+
+    def to_markdown(self) -> str:
+        def fmt(v: float | None, unit: str) -> str:
+            if v is None:
+                return "—"
+            return f"{v:.4f}" if unit == "m" else f"{v:.2f}"
+
+        src = "ground truth" if self.tracked_topic == GROUND_TRUTH_TOPIC else "estimate"
+        lines = [
+            f"# Table 3 — tracking errors ({self.robot}, {src} `{self.tracked_topic}` vs "
+            f"`{REFERENCE_TOPIC}`)",
+            "",
+            f"{len(self.t_s)} samples over {self.t_s[-1] - self.t_s[0]:.2f} s. Orientation error: "
+            f"{ORIENTATION_ERROR_DEFINITION}. Paper: Six et al. 2021, Table 3 (real flight).",
+            "",
+            "| coordinate | unit | mean abs error | max abs error | paper mean | paper max |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in self.table3():
+            u = r["unit"]
+            lines.append(
+                f"| {r['coordinate']} | {u} | {fmt(r['mean_abs_error'], u)} | "
+                f"{fmt(r['max_abs_error'], u)} | {fmt(r['paper_mean_abs_error'], u)} | "
+                f"{fmt(r['paper_max_abs_error'], u)} |"
+            )
+        return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# reading the bag
+
+
+def _pose_series(reader: BagReader, topic: str, n_joints: int) -> PoseSeries:
+    t, p, h, j = [], [], [], []
+    for m in reader.messages([topic]):
+        msg = reader.decode(m)
+        joints = np.asarray(msg.joint_positions, dtype=float)
+        if joints.shape != (n_joints,):
+            raise ReportError(
+                f"{topic}: message with {joints.size} joint positions, the robot description "
+                f"has {n_joints} joint coordinates (wrong --robot?)"
+            )
+        pos, ori = msg.platform.position, msg.platform.orientation
+        t.append(stamp_ns(msg.header.stamp))
+        p.append((pos.x, pos.y, pos.z))
+        h.append((ori.x, ori.y, ori.z, ori.w))
+        j.append(joints)
+    if len(t) < 2:
+        raise ReportError(f"{topic}: {len(t)} message(s) in the bag, need at least 2")
+    order = np.argsort(np.asarray(t), kind="stable")
+    hq = np.asarray(h, dtype=float)[order]
+    norms = np.linalg.norm(hq, axis=1)
+    if np.any(~np.isfinite(norms)) or np.any(np.abs(norms - 1.0) > 1e-3):
+        raise ReportError(f"{topic}: platform orientation is not a unit quaternion in some samples")
+    return PoseSeries(
+        t_s=np.asarray(t, dtype=np.int64)[order],  # ns for now; made relative later
+        position_m=np.asarray(p, dtype=float)[order],
+        quat_xyzw=hq / norms[:, None],
+        joints=np.asarray(j, dtype=float).reshape(len(t), n_joints)[order],
+    )
+
+
+def _thrusts(reader: BagReader, n_drones: int) -> tuple[np.ndarray, np.ndarray, str]:
+    """(stamps [ns] (M,), thrust_n (M, n_drones), source topic(s)); empty when none."""
+    topics = reader.topics
+    if DIAGNOSTICS_TOPIC in topics:
+        t, f = [], []
+        for m in reader.messages([DIAGNOSTICS_TOPIC]):
+            d = reader.decode(m)
+            thr = np.asarray(d.thrust_n, dtype=float)
+            if thr.shape == (n_drones,):
+                t.append(stamp_ns(d.header.stamp))
+                f.append(thr)
+        if t:
+            return np.asarray(t), np.asarray(f), DIAGNOSTICS_TOPIC
+    cmd_topics = [f"/fpr/drone{k + 1}/command" for k in range(n_drones)]
+    if all(c in topics for c in cmd_topics):
+        # one series per drone, sampled at drone 1's stamps (zero-order hold of the others)
+        series = []
+        for c in cmd_topics:
+            pts = sorted(
+                (stamp_ns(d.header.stamp), float(d.thrust_n))
+                for d in (reader.decode(m) for m in reader.messages([c]))
+            )
+            series.append(np.asarray(pts, dtype=float).reshape(-1, 2))
+        base = series[0][:, 0]
+        cols = []
+        for s in series:
+            idx = np.clip(np.searchsorted(s[:, 0], base, side="right") - 1, 0, len(s) - 1)
+            cols.append(s[idx, 1])
+        return base.astype(np.int64), np.stack(cols, axis=1), ", ".join(cmd_topics)
+    return np.zeros(0, dtype=np.int64), np.zeros((0, n_drones)), ""
+
+
+def slerp_at(t_ref: np.ndarray, h_ref: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Unit quaternions (x, y, z, w) of the series (t_ref, h_ref) at times t (inside t_ref's
+    span), by slerp between neighbouring samples on the short way."""
+    idx = np.clip(np.searchsorted(t_ref, t, side="right") - 1, 0, len(t_ref) - 2)
+    out = np.empty((len(t), 4))
+    for n, (i, tt) in enumerate(zip(idx, t, strict=True)):
+        dt = t_ref[i + 1] - t_ref[i]
+        s = 0.0 if dt <= 0 else (tt - t_ref[i]) / dt
+        h0 = h_ref[i]
+        rel = quat.hamilton(quat.conjugate(h0), h_ref[i + 1])
+        out[n] = quat.normalized(quat.hamilton(h0, quat.exp_map(s * quat.log_map(rel))))
+    return out
+
+
+def orientation_error_rpy(h_ref: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """(N, 3) roll/pitch/yaw [rad] of h_ref^-1 o h for (N, 4) quaternion arrays (module doc)."""
+    return np.array(
+        [
+            quat.quat_to_rpy(quat.hamilton(quat.conjugate(a), b))
+            for a, b in zip(h_ref, h, strict=True)
+        ]
+    ).reshape(-1, 3)
+
+
+def _coordinates(desc: RobotDescription) -> list[Coordinate]:
+    coords = [
+        Coordinate("x", "m", "x"),
+        Coordinate("y", "m", "y"),
+        Coordinate("z", "m", "z"),
+        Coordinate("roll", "deg", "roll"),
+        Coordinate("pitch", "deg", "pitch"),
+        Coordinate("yaw", "deg", "yaw"),
+    ]
+    units = []
+    for leg in desc.legs:
+        for el in leg.chain:
+            units += ["m" if el.joint.type == "prismatic" else "deg"] * el.joint.dofs
+    names = desc.joint_names
+    # the paper's q1..q3 are the 3-DSR's leg angles: matched only for one revolute joint per leg
+    paper_legs = len(names) == 3 and units == ["deg"] * 3
+    for i, (n, u) in enumerate(zip(names, units, strict=True)):
+        coords.append(Coordinate(n, u, f"q{i + 1}" if paper_legs else None))
+    return coords
+
+
+def build_report(
+    bag: str | Path,
+    robot: str | Path = "3dsr",
+    tracked: str = "auto",
+) -> FlightReport:
+    """Read a bag and compute the report's series and metrics (see the module docstring).
+    tracked: "auto" | "ground_truth" | "estimate"."""
+    desc = load_description(robot)
+    nj = desc.n_joint_coordinates
+    try:
+        reader = BagReader(bag)
+    except BagError as exc:
+        raise ReportError(str(exc)) from exc
+    with reader:
+        topics = reader.topics
+        if REFERENCE_TOPIC not in topics:
+            raise ReportError(f"{bag}: no {REFERENCE_TOPIC} in the bag (topics: {sorted(topics)})")
+        if tracked == "auto":
+            tracked_topic = GROUND_TRUTH_TOPIC if GROUND_TRUTH_TOPIC in topics else ESTIMATE_TOPIC
+        elif tracked == "ground_truth":
+            tracked_topic = GROUND_TRUTH_TOPIC
+        elif tracked == "estimate":
+            tracked_topic = ESTIMATE_TOPIC
+        else:
+            raise ReportError(f"--tracked must be auto|ground_truth|estimate, not {tracked!r}")
+        if tracked_topic not in topics:
+            raise ReportError(f"{bag}: no {tracked_topic} in the bag (topics: {sorted(topics)})")
+        ref = _pose_series(reader, REFERENCE_TOPIC, nj)
+        trk = _pose_series(reader, tracked_topic, nj)
+        thr_t, thr, thr_src = _thrusts(reader, desc.n_drones)
+
+    t0 = int(ref.t_s[0])
+    tr = (ref.t_s - t0) / 1e9
+    tt = (trk.t_s - t0) / 1e9
+    keep = (tt >= tr[0]) & (tt <= tr[-1])
+    if keep.sum() < 2:
+        raise ReportError(
+            f"{tracked_topic} and {REFERENCE_TOPIC} do not overlap in time "
+            f"(reference {tr[0]:.3f}..{tr[-1]:.3f} s, tracked {tt[0]:.3f}..{tt[-1]:.3f} s)"
+        )
+    tt = tt[keep]
+    pos = trk.position_m[keep]
+    h = trk.quat_xyzw[keep]
+    q = trk.joints[keep]
+    ref_pos = np.stack([np.interp(tt, tr, ref.position_m[:, k]) for k in range(3)], axis=1)
+    ref_q = np.stack([np.interp(tt, tr, ref.joints[:, k]) for k in range(nj)], axis=1).reshape(
+        len(tt), nj
+    )
+    ref_h = slerp_at(tr, ref.quat_xyzw, tt)
+
+    coords = _coordinates(desc)
+    scale_j = np.array([1.0 if c.unit == "m" else 180.0 / math.pi for c in coords[6:]])
+    rpy_ref = np.array([quat.quat_to_rpy(x) for x in ref_h])
+    rpy_trk = np.array([quat.quat_to_rpy(x) for x in h])
+    reference = np.hstack([ref_pos, np.degrees(rpy_ref), ref_q * scale_j])
+    tracked_v = np.hstack([pos, np.degrees(rpy_trk), q * scale_j])
+    error = np.hstack(
+        [pos - ref_pos, np.degrees(orientation_error_rpy(ref_h, h)), (q - ref_q) * scale_j]
+    )
+    return FlightReport(
+        robot=desc.name,
+        tracked_topic=tracked_topic,
+        t0_ns=t0,
+        coordinates=coords,
+        t_s=tt,
+        reference=reference,
+        tracked=tracked_v,
+        error=error,
+        thrust_t_s=(thr_t - t0) / 1e9 if thr_t.size else np.zeros(0),
+        thrust_n=thr,
+        thrust_source=thr_src,
+        max_thrust_n=[float(d.max_thrust_n) for d in desc.drones],
+        drone_names=[d.name for d in desc.drones],
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# figures
+
+
+def _grid(n: int) -> tuple[int, int]:
+    cols = 3
+    return math.ceil(n / cols), cols
+
+
+def _label(c: Coordinate, what: str = "") -> str:
+    return f"{what}{c.name} [{c.unit}]"
+
+
+def write_figures(rep: FlightReport, out: Path) -> list[Path]:
+    """fig8_tracking.png, fig9_errors.png, fig10_thrusts.png (when thrusts exist) in `out`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    n = len(rep.coordinates)
+    rows, cols = _grid(n)
+    for name, title, draw in (
+        ("fig8_tracking.png", "reference (dashed) and tracked (solid)", "track"),
+        ("fig9_errors.png", "tracking errors (tracked - reference)", "error"),
+    ):
+        fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.6 * rows), sharex=True)
+        axes = np.atleast_1d(axes).ravel()
+        for i, c in enumerate(rep.coordinates):
+            ax = axes[i]
+            if draw == "track":
+                ax.plot(rep.t_s, rep.reference[:, i], "--", color="tab:red", lw=1.2, label="ref")
+                ax.plot(rep.t_s, rep.tracked[:, i], "-", color="tab:blue", lw=1.0, label="tracked")
+                ax.set_ylabel(_label(c))
+            else:
+                ax.plot(rep.t_s, rep.error[:, i], "-", color="tab:blue", lw=1.0)
+                ax.axhline(0.0, color="k", lw=0.5)
+                ax.set_ylabel(_label(c, "e_"))
+            ax.grid(True, alpha=0.3)
+        for ax in axes[n:]:
+            ax.set_visible(False)
+        for ax in axes[max(0, n - cols) : n]:
+            ax.set_xlabel("t [s]")
+        axes[0].legend(loc="best", fontsize=8) if draw == "track" else None
+        src = rep.tracked_topic
+        fig.suptitle(f"{rep.robot}: {title}; tracked = {src}")
+        fig.tight_layout()
+        p = out / name
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    if rep.thrust_n.size:
+        fig, ax = plt.subplots(figsize=(9, 4))
+        for k, dname in enumerate(rep.drone_names):
+            ax.plot(rep.thrust_t_s, rep.thrust_n[:, k], lw=1.0, label=dname)
+        for lim in sorted(set(rep.max_thrust_n)):
+            ax.axhline(lim, color="k", ls="--", lw=1.0, label=f"max thrust {lim:g} N")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("thrust [N]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        ax.set_title(f"{rep.robot}: drone thrusts ({rep.thrust_source})")
+        fig.tight_layout()
+        p = out / "fig10_thrusts.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def write_report(rep: FlightReport, out: str | Path) -> dict[str, Path]:
+    """Write figures, table3.md and table3.json into `out` (created); returns name -> path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {p.name: p for p in write_figures(rep, out)}
+    (out / "table3.md").write_text(rep.to_markdown())
+    (out / "table3.json").write_text(json.dumps(rep.to_json(), indent=2) + "\n")
+    files["table3.md"] = out / "table3.md"
+    files["table3.json"] = out / "table3.json"
+    return files
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="fpr_report",
+        description="Fig. 8-10 and Table 3 of Six et al. 2021 from a rosbag2 bag of a flight.",
+    )
+    ap.add_argument("bag", help="rosbag2 bag directory (MCAP or SQLite3 storage)")
+    ap.add_argument("--out", default="report", help="output directory (default: ./report)")
+    ap.add_argument("--robot", default="3dsr", help="robot description name or YAML path")
+    ap.add_argument(
+        "--tracked",
+        default="auto",
+        choices=["auto", "ground_truth", "estimate"],
+        help="compare the reference with the ground truth (simulation) or the estimate; "
+        "auto = ground truth when the bag has it",
+    )
+    # rclpy-style launchers append --ros-args; accept and ignore them
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--ros-args" in argv:
+        argv = argv[: argv.index("--ros-args")]
+    args = ap.parse_args(argv)
+    try:
+        rep = build_report(args.bag, args.robot, args.tracked)
+    except (ReportError, FileNotFoundError, ValueError) as exc:
+        print(f"fpr_report: {exc}", file=sys.stderr)
+        return 2
+    files = write_report(rep, args.out)
+    print(rep.to_markdown())
+    print("wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,248 @@
+"""fpr_report on a synthesized flight bag: Table 3 numbers equal an independent recomputation from
+the bag (mcap reader, own interpolation and rotation maths) and the known injected errors; the
+figures exist and are not empty (issue 8)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ament_index_python.packages import get_package_prefix
+from fpr_bringup.bag import BagWriter
+from fpr_bringup.report import PAPER_TABLE3, ReportError, build_report, main
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import serialize_message
+
+from fpr_model.quaternion import hamilton, rpy_to_quat
+from fpr_msgs.msg import ControllerDiagnostics, Reference, State
+from tests.helpers.procs import REPO_ROOT, child_env
+
+T0_NS = 5_000 * 1_000_000_000
+X_ERR_M, Y_EST_ERR_M, YAW_ERR_DEG, Q3_ERR_DEG = 0.01, 0.03, 2.0, 0.5
+JOINTS = ["leg1_rev", "leg2_rev", "leg3_rev"]
+
+
+def _ref(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    pos = np.array([0.3 * math.sin(0.5 * t), 0.2 * math.cos(0.4 * t), 1.0 + 0.1 * t])
+    h = rpy_to_quat(0.1 * math.sin(t), 0.05 * math.cos(t), 0.5 * math.sin(0.2 * t))
+    q = np.array([-0.95 + 0.1 * math.sin(0.3 * t + i) for i in range(3)])
+    return pos, h, q
+
+
+def _fill(msg, t: float, pos, h, q) -> None:
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(T0_NS + round(t * 1e9), 1_000_000_000)
+    msg.header.frame_id = "world"
+    p = msg.platform
+    p.position.x, p.position.y, p.position.z = (float(v) for v in pos)
+    p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = (float(v) for v in h)
+    msg.joint_positions = [float(v) for v in q]
+
+
+def _write_flight(path: Path, with_ground_truth: bool = True) -> None:
+    """10 s: reference at 100 Hz; ground truth at 200 Hz from -0.5 s to 10.5 s on stamps off the
+    reference grid, with x + 1 cm, yaw +2 deg (about the platform axis), joint 1 + sin(t) deg,
+    joint 3 + 0.5 deg; estimate at 100 Hz with y + 3 cm; thrusts at 50 Hz."""
+    msgs = []
+    for i in range(1001):
+        t = i * 0.01
+        r = Reference(trajectory_time_s=t)
+        _fill(r, t, *_ref(t))
+        msgs.append(("/fpr/reference", t, r))
+    dyaw = rpy_to_quat(0.0, 0.0, math.radians(YAW_ERR_DEG))
+    for i in range(2200):
+        t = -0.5 + i * 0.005 + 0.0025
+        pos, h, q = _ref(t)
+        q = q + np.radians([math.sin(t), 0.0, Q3_ERR_DEG])
+        s = State()
+        _fill(s, t, pos + [X_ERR_M, 0.0, 0.0], hamilton(h, dyaw), q)
+        msgs.append(("/fpr/ground_truth/state", t, s))
+    for i in range(1000):
+        t = i * 0.01 + 0.004
+        pos, h, q = _ref(t)
+        s = State()
+        _fill(s, t, pos + [0.0, Y_EST_ERR_M, 0.0], h, q)
+        msgs.append(("/fpr/state", t, s))
+    for i in range(500):
+        t = i * 0.02
+        d = ControllerDiagnostics(thrust_n=[10.0 + 2.0 * math.sin(t), 11.0, min(18.0, 15 + t)])
+        d.header.stamp.sec, d.header.stamp.nanosec = divmod(T0_NS + round(t * 1e9), 10**9)
+        msgs.append(("/fpr/controller/diagnostics", t, d))
+    msgs.sort(key=lambda m: m[1])
+    with BagWriter(path) as w:
+        for topic, t, m in msgs:
+            if topic == "/fpr/ground_truth/state" and not with_ground_truth:
+                continue
+            w.add_topic(topic, f"fpr_msgs/msg/{type(m).__name__}")
+            w.write(topic, T0_NS + round(max(t, 0.0) * 1e9), serialize_message(m))
+
+
+# ---- independent recomputation: mcap decoding, numpy interpolation, hand-written rotations ----
+
+
+def _read(bag: Path, topic: str) -> list:
+    with next(bag.glob("*.mcap")).open("rb") as f:
+        r = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [obj for _s, _c, _m, obj in r.iter_decoded_messages(topics=[topic])]
+
+
+def _series(msgs: list) -> tuple[np.ndarray, ...]:
+    t = np.array(
+        [(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec - T0_NS) / 1e9 for m in msgs]
+    )
+    p = np.array(
+        [[m.platform.position.x, m.platform.position.y, m.platform.position.z] for m in msgs]
+    )
+    o = msgs[0].platform.orientation
+    h = np.array(
+        [
+            [
+                m.platform.orientation.x,
+                m.platform.orientation.y,
+                m.platform.orientation.z,
+                m.platform.orientation.w,
+            ]
+            for m in msgs
+        ]
+    )
+    del o
+    q = np.array([list(m.joint_positions) for m in msgs])
+    return t, p, h, q
+
+
+def _matrix(h: np.ndarray) -> np.ndarray:
+    x, y, z, w = h / np.linalg.norm(h)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _rpy(r: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return np.array(
+        [
+            math.atan2(r[2, 1], r[2, 2]),
+            math.atan2(-r[2, 0], math.hypot(r[2, 1], r[2, 2])),
+            math.atan2(r[1, 0], r[0, 0]),
+        ]
+    )
+
+
+def _recompute(bag: Path, tracked_topic: str) -> dict[str, tuple[float, float]]:
+    tr, pr, hr, qr = _series(_read(bag, "/fpr/reference"))
+    tt, pt, ht, qt = _series(_read(bag, tracked_topic))
+    keep = (tt >= tr[0]) & (tt <= tr[-1])
+    tt, pt, ht, qt = tt[keep], pt[keep], ht[keep], qt[keep]
+    errs: dict[str, list[float]] = {k: [] for k in ["x", "y", "z", "roll", "pitch", "yaw", *JOINTS]}
+    for k, t in enumerate(tt):
+        i = min(int(np.searchsorted(tr, t, side="right")) - 1, len(tr) - 2)
+        s = (t - tr[i]) / (tr[i + 1] - tr[i])
+        h0, h1 = hr[i], hr[i + 1] * (1.0 if hr[i] @ hr[i + 1] >= 0 else -1.0)
+        h_ref = (1 - s) * h0 + s * h1  # nlerp: within 1e-9 rad of slerp over 10 ms
+        p_ref = (1 - s) * pr[i] + s * pr[i + 1]
+        q_ref = (1 - s) * qr[i] + s * qr[i + 1]
+        e_rpy = np.degrees(_rpy(_matrix(h_ref).T @ _matrix(ht[k])))
+        for name, v in zip(["x", "y", "z"], pt[k] - p_ref, strict=True):
+            errs[name].append(v)
+        for name, v in zip(["roll", "pitch", "yaw"], e_rpy, strict=True):
+            errs[name].append(v)
+        for name, v in zip(JOINTS, np.degrees(qt[k] - q_ref), strict=True):
+            errs[name].append(v)
+    return {k: (float(np.mean(np.abs(v))), float(np.max(np.abs(v)))) for k, v in errs.items()}
+
+
+@pytest.fixture(scope="module")
+def flight_bag(tmp_path_factory) -> Path:
+    bag = tmp_path_factory.mktemp("flight") / "bag"
+    _write_flight(bag)
+    return bag
+
+
+def test_report_executable_matches_recomputation_and_injected_errors(flight_bag, tmp_path):
+    exe = Path(get_package_prefix("fpr_bringup")) / "lib" / "fpr_bringup" / "fpr_report"
+    out = tmp_path / "report"
+    proc = subprocess.run(
+        [str(exe), str(flight_bag), "--out", str(out)],
+        env=child_env(),
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "| coordinate | unit | mean abs error" in proc.stdout
+    table = json.loads((out / "table3.json").read_text())
+    assert table["tracked_topic"] == "/fpr/ground_truth/state"
+    rows = {r["coordinate"]: r for r in table["table3"]}
+    assert list(rows) == ["x", "y", "z", "roll", "pitch", "yaw", *JOINTS]
+    # the tracked samples inside the reference's span only: 10 s at 200 Hz
+    assert table["samples"] == 2000
+    expected = _recompute(flight_bag, "/fpr/ground_truth/state")
+    for name, (mean, mx) in expected.items():
+        tol = 1e-7 if rows[name]["unit"] == "m" else 1e-5
+        assert rows[name]["mean_abs_error"] == pytest.approx(mean, abs=tol), name
+        assert rows[name]["max_abs_error"] == pytest.approx(mx, abs=tol), name
+    # and the injected errors (the reference is interpolated, so up to ~1e-5 m / 1e-3 deg)
+    assert rows["x"]["mean_abs_error"] == pytest.approx(X_ERR_M, abs=1e-5)
+    assert rows["x"]["max_abs_error"] == pytest.approx(X_ERR_M, abs=1e-5)
+    assert rows["y"]["max_abs_error"] < 1e-5 and rows["z"]["max_abs_error"] < 1e-5
+    assert rows["yaw"]["mean_abs_error"] == pytest.approx(YAW_ERR_DEG, abs=1e-3)
+    assert rows["roll"]["max_abs_error"] < 1e-3 and rows["pitch"]["max_abs_error"] < 1e-3
+    assert rows["leg1_rev"]["max_abs_error"] == pytest.approx(1.0, abs=1e-3)  # max |sin t| deg
+    assert rows["leg1_rev"]["mean_abs_error"] == pytest.approx(2 / math.pi, abs=0.05)
+    assert rows["leg2_rev"]["max_abs_error"] < 1e-3
+    assert rows["leg3_rev"]["mean_abs_error"] == pytest.approx(Q3_ERR_DEG, abs=1e-3)
+    # the paper's Table 3 beside ours
+    assert rows["x"]["paper_mean_abs_error"] == PAPER_TABLE3["x"][0] == 0.021
+    assert rows["leg3_rev"]["paper_max_abs_error"] == PAPER_TABLE3["q3"][1] == 15.77
+    md = (out / "table3.md").read_text()
+    assert "| x | m | 0.0100 | 0.0100 | 0.0210 | 0.1700 |" in md
+    assert "| yaw | deg | 2.00 | 2.00 | 7.99 | 60.54 |" in md
+    assert "h_ref^-1 o h" in md
+    # thrusts: the commanded maxima and the limit from the description (3-DSR: 18 N)
+    thr = table["thrust"]
+    assert thr["max_thrust_limit_n"] == [18.0, 18.0, 18.0]
+    assert thr["max_commanded_n"] == pytest.approx([12.0, 11.0, 18.0], abs=1e-3)
+    assert thr["fraction_at_limit"][2] == pytest.approx(0.7, abs=0.01)  # t >= 3 s of 10 s
+    for name in ("fig8_tracking.png", "fig9_errors.png", "fig10_thrusts.png"):
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 30_000, (name, len(data))
+
+
+def test_report_on_estimate_and_without_ground_truth(flight_bag, tmp_path):
+    rep = build_report(flight_bag, "3dsr", "estimate")
+    rows = {r["coordinate"]: r for r in rep.table3()}
+    assert rep.tracked_topic == "/fpr/state"
+    assert rows["y"]["mean_abs_error"] == pytest.approx(Y_EST_ERR_M, abs=1e-5)
+    assert rows["x"]["max_abs_error"] < 1e-5 and rows["yaw"]["max_abs_error"] < 1e-3
+    expected = _recompute(flight_bag, "/fpr/state")
+    for name, (mean, mx) in expected.items():
+        assert rows[name]["mean_abs_error"] == pytest.approx(mean, abs=1e-5), name
+        assert rows[name]["max_abs_error"] == pytest.approx(mx, abs=1e-5), name
+    real = tmp_path / "real"
+    _write_flight(real, with_ground_truth=False)
+    assert build_report(real).tracked_topic == "/fpr/state"  # auto: estimate when no truth
+    with pytest.raises(ReportError, match="no /fpr/ground_truth/state"):
+        build_report(real, "3dsr", "ground_truth")
+
+
+def test_report_errors_name_the_problem(flight_bag, tmp_path, capsys):
+    with pytest.raises(ReportError, match="joint coordinates"):
+        build_report(flight_bag, "4dsr")  # 4 legs: the bag's 3 joints do not fit
+    empty = tmp_path / "empty"
+    with BagWriter(empty) as w:
+        w.add_topic("/fpr/state", "fpr_msgs/msg/State")
+    assert main([str(empty), "--out", str(tmp_path / "o")]) == 2
+    assert "no /fpr/reference" in capsys.readouterr().err
+    assert main([str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
+    assert "metadata.yaml" in capsys.readouterr().err
+    assert sys.modules["fpr_bringup.report"].main is main
