@@ -7,7 +7,10 @@ from setuptools import find_packages, setup
 PACKAGE = "fpr_estimator"
 
 # One console script per node, so that `ros2 run <package> <name>` finds lib/<package>/<name>.
-ENTRY_POINTS: list[str] = []
+ENTRY_POINTS: list[str] = [
+    "fpr_mocap = fpr_estimator.mocap_node:main",
+    "fpr_estimator = fpr_estimator.estimator_node:main",
+]
 
 setup(
     name=PACKAGE,

@@ -1,0 +1,27 @@
+# fpr_estimator (fpr_estimator/estimator_node.py): dynamic-model Kalman filter -> /fpr/state.
+# Noise defaults tuned on fpr_model's forward dynamics as plant (1 mm / 0.5 deg MOCAP at 200 Hz,
+# 5 ms latency, plant masses +10 %); re-tune on fpr_sim's paper profile (benchmarks/bench_estimator.py).
+fpr_estimator:
+  ros__parameters:
+    robot: 3dsr
+    rate_hz: 200.0
+    publish_on_measurement: true
+    model_based: true
+    accel_density_linear: 0.05     # unmodelled acceleration, [m/s^2/sqrt(Hz)]
+    accel_density_angular: 0.15    # [rad/s^2/sqrt(Hz)]
+    accel_density_joint: 0.15      # [rad/s^2/sqrt(Hz)]
+    disturbance_density: 0.3       # random walk of the disturbance acceleration (0: off)
+    cv_accel_density_linear: 0.5   # used while no drone command is known
+    cv_accel_density_angular: 1.5
+    cv_accel_density_joint: 1.5
+    sigma_position_m: 0.001        # used when a configuration carries no covariance
+    sigma_rotation_deg: 0.5
+    sigma_joint_deg: 0.7
+    max_dt_s: 0.005
+    history_s: 0.25                # measurements up to this late are fused at their stamp
+    input_timeout_s: 0.1
+    gate_probability: 0.9999       # Mahalanobis gate, chi-square(n_q)
+    gate_max_consecutive: 40
+    stale_after_s: 0.1
+    transition: kinematic          # kinematic | numerical (see docs/estimator.md)
+    diagnostics_period_s: 1.0

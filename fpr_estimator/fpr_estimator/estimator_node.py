@@ -1,0 +1,304 @@
+"""`fpr_estimator`: /fpr/mocap/configuration + /fpr/drone<k>/command -> /fpr/state.
+
+The dynamic-model Kalman filter (kalman.py) predicts with the commanded drone forces
+(f_i = thrust_n * body z of the commanded attitude) and fuses each MOCAP configuration at its
+stamp. /fpr/state is published at rate_hz, and (publish_on_measurement) right after each
+measurement update, so that a lockstep simulation is deterministic. Stamps = the time the
+estimate is for.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from fpr_estimator import params as P
+from fpr_estimator import qos
+from fpr_estimator.kalman import FilterConfig, FprKalmanFilter, drone_forces_from_commands
+from fpr_estimator.mocap_node import s_to_stamp, stamp_to_s
+from fpr_model.description import load_description
+from fpr_model.model import FprModel
+from fpr_msgs.msg import Configuration, DroneCommand, State
+
+
+class EstimatorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("fpr_estimator", **kwargs)
+        robot = P.declare_str(self, "robot", "3dsr", "robot description name or path")
+        self.rate_hz = P.declare_float(self, "rate_hz", 200.0, 1.0, 2000.0, "publish rate [Hz]")
+        self.publish_on_measurement = P.declare_bool(
+            self, "publish_on_measurement", True, "also publish right after each update"
+        )
+        d = FilterConfig()
+        cfg = FilterConfig(
+            model_based=P.declare_bool(self, "model_based", True, "dynamic-model prediction"),
+            accel_density_linear=P.declare_float(
+                self,
+                "accel_density_linear",
+                d.accel_density_linear,
+                0.0,
+                100.0,
+                "white acceleration on the platform velocity [m/s^2/sqrt(Hz)]",
+            ),
+            accel_density_angular=P.declare_float(
+                self,
+                "accel_density_angular",
+                d.accel_density_angular,
+                0.0,
+                1000.0,
+                "white acceleration on omega_p [rad/s^2/sqrt(Hz)]",
+            ),
+            accel_density_joint=P.declare_float(
+                self,
+                "accel_density_joint",
+                d.accel_density_joint,
+                0.0,
+                1000.0,
+                "white acceleration on the joint rates [rad/s^2/sqrt(Hz)]",
+            ),
+            disturbance_density=P.declare_float(
+                self,
+                "disturbance_density",
+                d.disturbance_density,
+                0.0,
+                1000.0,
+                "random walk of the disturbance acceleration (0: no disturbance state)",
+            ),
+            cv_accel_density_linear=P.declare_float(
+                self,
+                "cv_accel_density_linear",
+                d.cv_accel_density_linear,
+                0.0,
+                1000.0,
+                "acceleration noise without force input [m/s^2/sqrt(Hz)]",
+            ),
+            cv_accel_density_angular=P.declare_float(
+                self,
+                "cv_accel_density_angular",
+                d.cv_accel_density_angular,
+                0.0,
+                1000.0,
+                "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
+            ),
+            cv_accel_density_joint=P.declare_float(
+                self,
+                "cv_accel_density_joint",
+                d.cv_accel_density_joint,
+                0.0,
+                1000.0,
+                "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
+            ),
+            sigma_position_m=P.declare_float(
+                self,
+                "sigma_position_m",
+                d.sigma_position_m,
+                1e-6,
+                1.0,
+                "measurement sigma when the configuration has no covariance [m]",
+            ),
+            sigma_rotation_rad=math.radians(
+                P.declare_float(self, "sigma_rotation_deg", 0.5, 1e-4, 30.0, "idem [deg]")
+            ),
+            sigma_joint_rad=math.radians(
+                P.declare_float(self, "sigma_joint_deg", 0.7, 1e-4, 30.0, "idem [deg]")
+            ),
+            max_dt_s=P.declare_float(self, "max_dt_s", d.max_dt_s, 1e-4, 0.1, "sub-step [s]"),
+            history_s=P.declare_float(
+                self, "history_s", d.history_s, 0.01, 5.0, "kept for late measurements [s]"
+            ),
+            input_timeout_s=P.declare_float(
+                self,
+                "input_timeout_s",
+                d.input_timeout_s,
+                1e-3,
+                10.0,
+                "forces older than this are not used [s]",
+            ),
+            gate_probability=P.declare_float(
+                self,
+                "gate_probability",
+                d.gate_probability,
+                0.6,
+                0.9999999,
+                "Mahalanobis gate (chi-square probability)",
+            ),
+            gate_max_consecutive=P.declare_int(
+                self,
+                "gate_max_consecutive",
+                d.gate_max_consecutive,
+                1,
+                100000,
+                "re-initialise after this many consecutive rejections",
+            ),
+            stale_after_s=P.declare_float(
+                self,
+                "stale_after_s",
+                d.stale_after_s,
+                1e-3,
+                10.0,
+                "flag the state stale after this long without measurement [s]",
+            ),
+            transition=P.declare_str(
+                self,
+                "transition",
+                "kinematic",
+                "kinematic | numerical",
+                choices=("kinematic", "numerical"),
+            ),
+        )
+        self.diag_period = P.declare_float(
+            self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
+        )
+        try:
+            cfg.validate()
+        except ValueError as exc:
+            raise P.ParameterError(f"parameter {exc}") from exc
+        self.model = FprModel(load_description(robot))
+        self.kf = FprKalmanFilter(self.model, cfg)
+        n = self.model.n
+        self._thrust = np.full(n, math.nan)
+        self._att = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        self.state_pub = self.create_publisher(State, "/fpr/state", qos.STATE)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.create_subscription(
+            Configuration, "/fpr/mocap/configuration", self._on_configuration, qos.SENSOR
+        )
+        for k, drone in enumerate(self.model.description.drones):
+            self.create_subscription(
+                DroneCommand,
+                f"/fpr/drone{k + 1}/command",
+                lambda msg, k=k: self._on_command(k, msg),
+                qos.COMMAND,
+            )
+            del drone
+        self._last_update_wall = math.nan
+        self._latency_s = math.nan
+        self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        self.create_timer(self.diag_period, self._publish_diagnostics)
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # --------------------------------------------------------------------------- inputs
+    def _on_command(self, k: int, msg: DroneCommand) -> None:
+        a = msg.attitude
+        self._thrust[k] = msg.thrust_n
+        self._att[k] = [a.x, a.y, a.z, a.w]
+        if np.all(np.isfinite(self._thrust)):
+            try:
+                f = drone_forces_from_commands(self._thrust, self._att)
+            except ValueError:
+                self.kf.stats.counts["bad_input"] += 1
+                return
+            # the force acts from when the command is received (the command's stamp is the
+            # state it was computed from, earlier)
+            self.kf.set_input(self._now_s(), f)
+
+    def _on_configuration(self, msg: Configuration) -> None:
+        n_q = self.model.n_q
+        p, o = msg.platform.position, msg.platform.orientation
+        q = np.concatenate([[p.x, p.y, p.z, o.x, o.y, o.z, o.w], np.asarray(msg.joint_positions)])
+        if q.shape != (n_q + 1,):
+            self.kf.stats.counts["bad_size"] += 1
+            return
+        R = None
+        if len(msg.covariance) == n_q * n_q:
+            R = np.asarray(msg.covariance, dtype=float).reshape(n_q, n_q)
+        t_m = stamp_to_s(msg.header.stamp)
+        now = self._now_s()
+        self._latency_s = now - t_m
+        if self.kf.initialized and now < self.kf.t - 1.0:
+            # the clock went back (simulation restarted): start again
+            self.get_logger().warn("clock jumped back: re-initialising the filter")
+            self.kf = FprKalmanFilter(self.model, self.kf.cfg)
+        res = self.kf.update(t_m, q, R)
+        if res.accepted and self.publish_on_measurement:
+            self._publish(max(now, self.kf.t))
+
+    def _on_timer(self) -> None:
+        if self.kf.initialized:
+            self._publish(self._now_s())
+
+    # --------------------------------------------------------------------------- output
+    def _publish(self, t: float) -> None:
+        kf = self.kf
+        kf.predict_to(max(t, kf.t))
+        e = kf.estimate()
+        m = State()
+        m.header.stamp = s_to_stamp(e.t_s)
+        m.header.frame_id = "world"
+        q, v = e.q, e.v
+        m.platform.position.x, m.platform.position.y, m.platform.position.z = (
+            float(x) for x in q[0:3]
+        )
+        o = m.platform.orientation
+        o.x, o.y, o.z, o.w = (float(x) for x in q[3:7])
+        m.joint_positions = [float(x) for x in q[7:]]
+        lin, ang = m.platform_velocity.linear, m.platform_velocity.angular
+        lin.x, lin.y, lin.z = (float(x) for x in v[0:3])
+        ang.x, ang.y, ang.z = (float(x) for x in v[3:6])
+        m.joint_velocities = [float(x) for x in v[6:]]
+        m.covariance = [float(x) for x in e.covariance.reshape(-1)]
+        m.measurement_age_s = float(e.measurement_age_s)
+        m.stale = bool(e.stale)
+        self.state_pub.publish(m)
+
+    def _publish_diagnostics(self) -> None:
+        kf = self.kf
+        st = DiagnosticStatus(name="fpr_estimator", hardware_id=self.model.description.name)
+        e = kf.estimate()
+        if not kf.initialized:
+            st.level, st.message = DiagnosticStatus.WARN, "no measurement yet"
+        elif e.stale:
+            st.level, st.message = DiagnosticStatus.ERROR, "stale: no recent MOCAP measurement"
+        elif not e.input_fresh and kf.cfg.model_based:
+            st.level, st.message = DiagnosticStatus.WARN, "no drone commands: constant velocity"
+        else:
+            st.level, st.message = DiagnosticStatus.OK, "ok"
+        s = kf.stats
+        kv = {
+            "accepted": str(s.accepted),
+            "measurement_age_s": f"{e.measurement_age_s:.4f}",
+            "measurement_latency_ms": f"{self._latency_s * 1e3:.2f}",
+            "nis_last": f"{s.last_nis:.2f}",
+            "nis_mean": f"{s.nis_mean:.2f}",
+            "nis_expected": str(self.model.n_q),
+            "gate_d2": f"{kf.gate_d2:.2f}",
+        }
+        if s.innovation_rms is not None:
+            kv["innovation_rms_position_mm"] = f"{np.linalg.norm(s.innovation_rms[0:3]) * 1e3:.3f}"
+            kv["innovation_rms_rotation_deg"] = (
+                f"{math.degrees(np.linalg.norm(s.innovation_rms[3:6])):.3f}"
+            )
+        kv.update({f"count_{k}": str(v) for k, v in sorted(s.counts.items())})
+        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = EstimatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    except P.ParameterError as exc:
+        print(f"fpr_estimator: {exc}")
+        raise SystemExit(2) from exc
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,235 @@
+"""`fpr_mocap`: MOCAP rigid bodies -> /fpr/mocap/configuration (fpr_msgs/Configuration).
+
+Sources (parameter `source`): "pose_topics" - geometry_msgs/PoseStamped on /mocap/<body>/pose per
+body (standard ROS 2 MOCAP drivers, fpr_sim), grouped into one frame per stamp; "qtm" - Qualisys
+QTM over its real-time protocol (qtm-rt) with QTM's frame timestamps. Thin node: the work is in
+mocap_core / bodies / sample_filter.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rclpy.time import Time
+
+from fpr_estimator import params as P
+from fpr_estimator import qos
+from fpr_estimator.bodies import BodyMap, ConfigurationSolver, check_pose
+from fpr_estimator.mocap_core import FrameAssembler, MocapCore, MocapOutput, QtmClock, QtmSource
+from fpr_estimator.sample_filter import SampleGate
+from fpr_model.description import load_description
+from fpr_model.model import FprModel
+from fpr_msgs.msg import Configuration
+
+
+def stamp_to_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def s_to_stamp(t: float):
+    return Time(nanoseconds=round(t * 1e9)).to_msg()
+
+
+class MocapNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("fpr_mocap", **kwargs)
+        robot = P.declare_str(self, "robot", "3dsr", "robot description name or path")
+        self.source = P.declare_str(
+            self, "source", "pose_topics", "pose_topics | qtm", choices=("pose_topics", "qtm")
+        )
+        mapping = P.parse_mapping(
+            "body_names",
+            P.declare_str_list(
+                self,
+                "body_names",
+                [],
+                "robot part -> MOCAP body name overrides, 'part=body' (empty body: not tracked)",
+            ),
+        )
+        self.topic_format = P.declare_str(
+            self, "topic_format", "/mocap/{body}/pose", "PoseStamped topic per body"
+        )
+        frame_timeout = P.declare_float(
+            self, "frame_timeout_s", 0.003, 1e-4, 0.1, "wait for a frame's late bodies [s]"
+        )
+        sp = P.declare_float(self, "sigma_position_m", 1e-3, 1e-6, 0.1, "MOCAP position sigma")
+        sr = P.declare_float(self, "sigma_rotation_deg", 0.5, 1e-4, 10.0, "MOCAP rotation sigma")
+        gate = SampleGate(
+            quat_norm_tol=P.declare_float(
+                self, "quat_norm_tol", 0.01, 1e-6, 0.5, "accepted |norm(quaternion) - 1|"
+            ),
+            jump_m=P.declare_float(self, "jump_m", 0.05, 0.0, 10.0, "jump flag: distance [m]"),
+            max_speed_m_s=P.declare_float(
+                self, "max_speed_m_s", 10.0, 0.0, 100.0, "jump flag: plausible speed [m/s]"
+            ),
+            jump_rad=math.radians(
+                P.declare_float(self, "jump_deg", 10.0, 0.0, 180.0, "jump flag: angle [deg]")
+            ),
+            max_rate_rad_s=math.radians(
+                P.declare_float(
+                    self, "max_rate_deg_s", 1150.0, 0.0, 1e5, "jump flag: plausible rate [deg/s]"
+                )
+            ),
+        )
+        self.diag_period = P.declare_float(
+            self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
+        )
+        self.qtm_host = P.declare_str(self, "qtm_host", "127.0.0.1", "QTM computer")
+        self.qtm_port = P.declare_int(self, "qtm_port", 22223, 1, 65535, "QTM RT port (LE)")
+        self.qtm_version = P.declare_str(self, "qtm_version", "1.25", "QTM RT protocol version")
+
+        desc = load_description(robot)
+        self.model = FprModel(desc)
+        try:
+            body_map = BodyMap.from_description(desc, mapping)
+        except ValueError as exc:
+            raise P.ParameterError(str(exc)) from exc
+        solver = ConfigurationSolver(
+            self.model, body_map, sigma_position_m=sp, sigma_rotation_rad=math.radians(sr)
+        )
+        self.core = MocapCore(solver, gate)
+        self.assembler = FrameAssembler(timeout_s=frame_timeout)
+        self.quat_tol = gate.quat_norm_tol
+        self.joint_names = list(desc.joint_names)
+        self._lock = threading.Lock()
+        self.pub = self.create_publisher(Configuration, "/fpr/mocap/configuration", qos.SENSOR)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.qtm: QtmSource | None = None
+        if self.source == "pose_topics":
+            self._subs = [
+                self.create_subscription(
+                    PoseStamped,
+                    self.topic_format.format(body=b),
+                    lambda msg, b=b: self._on_pose(b, msg),
+                    qos.SENSOR,
+                )
+                for b in body_map.all_bodies()
+            ]
+            self._poll_timer = self.create_timer(max(frame_timeout / 2, 5e-4), self._poll)
+        else:
+            self.qtm_clock = QtmClock()
+            self.qtm = QtmSource(
+                self.qtm_host,
+                self.qtm_port,
+                self._on_qtm_frame,
+                version=self.qtm_version,
+                clock=self._now_s,
+                quat_norm_tol=self.quat_tol,
+            )
+            self.qtm.start()
+        self._diag_timer = self.create_timer(self.diag_period, self._publish_diagnostics)
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------------ pose topics
+    def _on_pose(self, body: str, msg: PoseStamped) -> None:
+        p, o = msg.pose.position, msg.pose.orientation
+        pose, reason = check_pose(
+            np.array([p.x, p.y, p.z]), np.array([o.x, o.y, o.z, o.w]), self.quat_tol
+        )
+        now = self._now_s()
+        with self._lock:
+            if reason:
+                self.core.counts[reason] += 1
+            frames = self.assembler.add(body, stamp_to_s(msg.header.stamp), pose, now)
+            self._emit(frames, now)
+
+    def _poll(self) -> None:
+        now = self._now_s()
+        with self._lock:
+            self._emit(self.assembler.poll(now), now)
+
+    def _emit(self, frames, now: float) -> None:
+        for stamp, poses in frames:
+            out = self.core.process(stamp, poses, arrival_s=now)
+            if out is not None:
+                self._publish(out)
+
+    # -------------------------------------------------------------------------------- QTM
+    def _on_qtm_frame(self, frame) -> None:  # from the qtm_rt thread
+        with self._lock:
+            stamp = self.qtm_clock.to_local(frame.qtm_timestamp_us, frame.arrival_s)
+            out = self.core.process(stamp, frame.poses, frame.arrival_s, frame.rejected)
+            if out is not None:
+                self._publish(out)
+
+    # ---------------------------------------------------------------------------- publish
+    def _publish(self, out: MocapOutput) -> None:
+        m = Configuration()
+        m.header.stamp = s_to_stamp(out.stamp_s)
+        m.header.frame_id = "world"
+        q = out.q
+        m.platform.position.x, m.platform.position.y, m.platform.position.z = (
+            float(x) for x in q[0:3]
+        )
+        o = m.platform.orientation
+        o.x, o.y, o.z, o.w = (float(x) for x in q[3:7])
+        m.joint_positions = [float(x) for x in q[7:]]
+        m.joint_names = self.joint_names
+        m.covariance = [float(x) for x in out.covariance.reshape(-1)]
+        m.flags = int(out.flags)
+        self.pub.publish(m)
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            rate = self.core.rate_hz()
+            lat_med, lat_max = self.core.latency_s()
+            counts = dict(self.core.counts)
+            counts.update(self.assembler.counts)
+            published = self.core.published
+            msg_txt = self.core.last_message
+        st = DiagnosticStatus(name="fpr_mocap", hardware_id=self.source)
+        level, text = DiagnosticStatus.OK, "ok"
+        if self.qtm is not None and self.qtm.errors:
+            level, text = DiagnosticStatus.ERROR, self.qtm.errors[-1]
+        elif published == 0:
+            level, text = DiagnosticStatus.WARN, msg_txt or "no MOCAP frame yet"
+        elif counts.get("unsolvable", 0) or counts.get("body_missing", 0):
+            level, text = DiagnosticStatus.WARN, msg_txt or "bodies missing"
+        st.level, st.message = level, text
+        kv = {
+            "rate_hz": f"{rate:.1f}",
+            "latency_median_ms": f"{lat_med * 1e3:.2f}",
+            "latency_max_ms": f"{lat_max * 1e3:.2f}",
+            "published": str(published),
+        }
+        kv.update({f"count_{k}": str(v) for k, v in sorted(counts.items())})
+        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+    def destroy_node(self):
+        if self.qtm is not None:
+            self.qtm.stop()
+        return super().destroy_node()
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = MocapNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    except P.ParameterError as exc:
+        print(f"fpr_mocap: {exc}")
+        raise SystemExit(2) from exc
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

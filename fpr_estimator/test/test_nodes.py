@@ -1,0 +1,353 @@
+"""The two nodes in-process: fpr_mocap against a small QTM RT server speaking the documented
+protocol (version, getparameters 6d, streamframes 6d), and fpr_mocap (PoseStamped topics) +
+fpr_estimator end to end."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from fpr_estimator import qos
+from fpr_estimator.bodies import (
+    FLAG_BODY_MISSING,
+    FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL,
+    ConfigurationSolver,
+)
+from fpr_estimator.mocap_core import parse_6d_body_names, poses_from_6d
+from fpr_model.description import load_description
+from fpr_model.model import FprModel
+from fpr_msgs.msg import Configuration, DroneCommand, State
+
+MODEL = FprModel(load_description("3dsr"))
+SOLVER = ConfigurationSolver(MODEL)
+BODIES = ["platform", "leg1_link", "leg2_link", "leg3_link", "drone1", "drone2", "drone3"]
+HDR = struct.Struct("<II")
+
+
+def _packet(ptype: int, payload: bytes) -> bytes:
+    return HDR.pack(HDR.size + len(payload), ptype) + payload
+
+
+def _text(ptype: int, s: str) -> bytes:
+    return _packet(ptype, s.encode() + b"\0")
+
+
+def _params_xml(names) -> str:
+    bodies = "".join(f"<Body><Name>{n}</Name><Color R='0' G='0' B='0'/></Body>" for n in names)
+    return (
+        "<QTM_Parameters_Ver_1.25><The_6D>"
+        f"<Bodies>{len(names)}</Bodies>{bodies}</The_6D></QTM_Parameters_Ver_1.25>"
+    )
+
+
+def _frame_6d(ts_us: int, frame: int, poses) -> bytes:
+    """Data packet with one 6D component: per body position [mm] + rotation matrix
+    (column-major), NaN for an untracked body."""
+    body = struct.pack("<ihh", len(poses), 0, 0)
+    for pos_m, rot in poses:
+        body += struct.pack("<3f", *(np.asarray(pos_m) * 1e3))
+        body += struct.pack("<9f", *np.asarray(rot).T.reshape(-1))
+    comp = struct.pack("<II", 8 + len(body), 5) + body
+    return _packet(3, struct.pack("<qII", ts_us, frame, 1) + comp)
+
+
+class FakeQtm:
+    """Minimal QTM RT server (little endian): answers version/qtmversion/byteorder/getparameters
+    6d, streams the given frames at 200 Hz on `streamframes ... 6d`, stops on `streamframes
+    stop`. Runs its own asyncio loop in a thread; bounded: it stops by itself."""
+
+    def __init__(self, frames: list[bytes], names: list[str]):
+        self.frames, self.names = frames, names
+        self.commands: list[str] = []
+        self.port = 0
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        assert self._ready.wait(5.0)
+        return self
+
+    def __exit__(self, *exc):
+        self._stop_flag = True
+        self._thread.join(5.0)
+
+    async def _main(self):
+        self._stop_flag = False
+        server = await asyncio.start_server(self._client, "127.0.0.1", 0)
+        self.port = server.sockets[0].getsockname()[1]
+        self._ready.set()
+        t_end = time.monotonic() + 25.0
+        while not self._stop_flag and time.monotonic() < t_end:
+            await asyncio.sleep(0.02)
+        server.close()
+
+    async def _client(self, reader, writer):
+        writer.write(_text(1, "QTM RT Interface connected"))
+        streaming = None
+        try:
+            while not self._stop_flag:
+                head = await asyncio.wait_for(reader.readexactly(HDR.size), 30.0)
+                size, ptype = HDR.unpack(head)
+                cmd = (await reader.readexactly(size - HDR.size)).rstrip(b"\0").decode()
+                self.commands.append(cmd)
+                c = cmd.lower()
+                if c.startswith("version"):
+                    writer.write(_text(1, f"Version set to {cmd.split()[1]}"))
+                elif c == "qtmversion":
+                    writer.write(_text(1, "QTM Version is 2024.1 (fake)"))
+                elif c == "byteorder":
+                    writer.write(_text(1, "Byte order is little endian"))
+                elif c.startswith("getparameters"):
+                    writer.write(_text(2, _params_xml(self.names)))
+                elif c.startswith("streamframes stop"):
+                    if streaming:
+                        streaming.cancel()
+                elif c.startswith("streamframes"):
+                    streaming = asyncio.ensure_future(self._stream(writer))
+                else:
+                    writer.write(_text(0, "Parse error"))
+                await writer.drain()
+        except (TimeoutError, asyncio.IncompleteReadError, ConnectionError):
+            pass
+        finally:
+            if streaming:
+                streaming.cancel()
+            writer.close()
+
+    async def _stream(self, writer):
+        for f in self.frames:
+            writer.write(f)
+            await writer.drain()
+            await asyncio.sleep(0.005)
+
+
+def _truth_frames(n_frames: int, nan_body=None, nan_frames=()):
+    rng = np.random.default_rng(5)
+    qs, frames = [], []
+    for k in range(n_frames):
+        q = MODEL.random_configuration(rng, spread_rad=0.05, spread_m=0.02)
+        poses = SOLVER.body_poses(q)
+        rows = []
+        for name in BODIES:
+            p = poses[name]
+            from fpr_model import quaternion as quat
+
+            pos, rot = p.position_m, quat.to_matrix(p.quat_xyzw)
+            if name == nan_body and k in nan_frames:
+                pos, rot = np.full(3, np.nan), np.full((3, 3), np.nan)
+            rows.append((pos, rot))
+        qs.append(q)
+        frames.append(_frame_6d(1_000_000 + 5000 * k, k, rows))
+    return qs, frames
+
+
+def test_poses_from_6d_seam_with_qtm_rt_packets():
+    """The seam alone: qtm_rt's own packet parser on a synthesized 6D packet."""
+    from qtm_rt.packet import QRTPacket
+
+    qs, frames = _truth_frames(2, nan_body="drone2", nan_frames=(1,))
+    assert parse_6d_body_names(_params_xml(BODIES)) == BODIES
+    for k, f in enumerate(frames):
+        pkt = QRTPacket(f[HDR.size :])
+        assert pkt.timestamp == 1_000_000 + 5000 * k
+        poses, bad = poses_from_6d(pkt.get_6d()[1], BODIES)
+        ref = SOLVER.body_poses(qs[k])
+        for name, p in poses.items():
+            np.testing.assert_allclose(p.position_m, ref[name].position_m, atol=1e-6)
+        assert bad == ({"drone2": "nan"} if k == 1 else {})
+
+
+def _spin_until(executor, cond, timeout_s=15.0):
+    t_end = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < t_end:
+        executor.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+@pytest.fixture
+def ctx():
+    c = rclpy.Context()
+    rclpy.init(context=c)
+    yield c
+    c.try_shutdown()
+
+
+def test_mocap_node_qtm_source(ctx):
+    from fpr_estimator.mocap_node import MocapNode
+
+    n_frames = 30
+    nan_frames = set(range(10, 20))
+    qs, frames = _truth_frames(n_frames, nan_body="leg2_link", nan_frames=nan_frames)
+    # two frames where the platform and a drone are missing: not solvable, skipped
+    for k in (25, 26):
+        rows = []
+        poses = SOLVER.body_poses(qs[k])
+        from fpr_model import quaternion as quat
+
+        for name in BODIES:
+            pos, rot = poses[name].position_m, quat.to_matrix(poses[name].quat_xyzw)
+            if name in ("platform", "drone1"):
+                pos, rot = np.full(3, np.nan), np.full((3, 3), np.nan)
+            rows.append((pos, rot))
+        frames[k] = _frame_6d(1_000_000 + 5000 * k, k, rows)
+    got: list[Configuration] = []
+    with FakeQtm(frames, BODIES) as srv:
+        node = MocapNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("source", value="qtm"),
+                Parameter("qtm_port", value=srv.port),
+            ],
+        )
+        sub_node = rclpy.create_node("qtm_test_sub", context=ctx)
+        sub_node.create_subscription(
+            Configuration, "/fpr/mocap/configuration", got.append, qos.SENSOR
+        )
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ex.add_node(sub_node)
+        try:
+            ok = _spin_until(ex, lambda: len(got) >= n_frames - 2 - 2, 20.0)
+            _spin_until(ex, lambda: False, 0.2)
+            assert ok, (len(got), node.qtm.errors, srv.commands)
+        finally:
+            node.destroy_node()
+            sub_node.destroy_node()
+            ex.shutdown()
+    assert any(c.lower().startswith("version") for c in srv.commands)
+    assert any(c.lower().startswith("getparameters 6d") for c in srv.commands)
+    assert node.qtm.body_names == BODIES
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in got]
+    # QTM's own 5 ms frame spacing survives the clock mapping (the offset only ever shrinks, by
+    # the arrival jitter, when a frame arrives faster than all before it)
+    d = np.diff(stamps)
+    assert np.all(d > 0) and np.median(d[d < 0.007]) == pytest.approx(0.005, abs=1e-6)
+    by_frame = {round((s - stamps[0]) / 0.005): m for s, m in zip(stamps, got, strict=True)}
+    assert 25 not in by_frame and 26 not in by_frame
+    assert node.core.counts["unsolvable"] == 2
+    for k, m in by_frame.items():
+        q = np.array(
+            [m.platform.position.x, m.platform.position.y, m.platform.position.z]
+            + [m.platform.orientation.x, m.platform.orientation.y]
+            + [m.platform.orientation.z, m.platform.orientation.w]
+            + list(m.joint_positions)
+        )
+        # float32 on the wire: ~1e-7 relative
+        assert np.max(np.abs(MODEL.difference(qs[k], q))) < 2e-5, k
+        if k in nan_frames:
+            assert m.flags & FLAG_BODY_MISSING and m.flags & FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL
+        else:
+            assert m.flags == 0
+        assert len(m.covariance) == 81
+
+
+def test_qtm_connect_failure_is_reported_not_raised(ctx):
+    import socket
+
+    from fpr_estimator.mocap_node import MocapNode
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # nothing listens there
+    node = MocapNode(
+        context=ctx,
+        parameter_overrides=[Parameter("source", value="qtm"), Parameter("qtm_port", value=port)],
+    )
+    try:
+        t_end = time.monotonic() + 10
+        while not node.qtm.errors and time.monotonic() < t_end:
+            time.sleep(0.02)
+        assert node.qtm.errors and "returned None" in node.qtm.errors[0]
+    finally:
+        node.destroy_node()
+
+
+def test_bad_parameter_is_rejected_with_its_name(ctx):
+    from fpr_estimator.mocap_node import MocapNode
+    from fpr_estimator.params import ParameterError
+
+    with pytest.raises(ParameterError, match="source"):
+        MocapNode(context=ctx, parameter_overrides=[Parameter("source", value="vicon")])
+    with pytest.raises(ParameterError, match="body_names"):
+        MocapNode(context=ctx, parameter_overrides=[Parameter("body_names", value=["dron=x"])])
+
+
+def test_pose_topics_to_state_end_to_end(ctx):
+    """PoseStamped per body -> fpr_mocap -> fpr_estimator -> /fpr/state, with hover commands."""
+    from fpr_estimator.estimator_node import EstimatorNode
+    from fpr_estimator.mocap_node import MocapNode, s_to_stamp
+
+    mocap = MocapNode(context=ctx)
+    est = EstimatorNode(context=ctx)
+    drv = rclpy.create_node("pose_driver", context=ctx)
+    pubs = {b: drv.create_publisher(PoseStamped, f"/mocap/{b}/pose", qos.SENSOR) for b in BODIES}
+    cmd_pubs = [
+        drv.create_publisher(DroneCommand, f"/fpr/drone{k + 1}/command", qos.COMMAND)
+        for k in range(3)
+    ]
+    states: list[State] = []
+    drv.create_subscription(State, "/fpr/state", states.append, qos.STATE)
+    ex = SingleThreadedExecutor(context=ctx)
+    for n in (mocap, est, drv):
+        ex.add_node(n)
+    q = MODEL.nominal_configuration()
+    poses = SOLVER.body_poses(q)
+    f = MODEL.hover_forces(q).reshape(3, 3)
+    try:
+        assert _spin_until(
+            ex, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 10.0
+        )
+        assert _spin_until(ex, lambda: est.state_pub.get_subscription_count() > 0, 10.0)
+        for _ in range(600):  # bounded: until enough went through, ~3 s at most unloaded
+            if sum(not m.stale for m in states) > 20 and mocap.core.published >= 50:
+                break
+            stamp = s_to_stamp(drv.get_clock().now().nanoseconds * 1e-9)
+            for i, cp in enumerate(cmd_pubs):
+                c = DroneCommand(drone_index=i, drone_name=f"drone{i + 1}")
+                c.thrust_n = float(np.linalg.norm(f[i]))
+                from fpr_model import quaternion as quat
+
+                z = f[i] / np.linalg.norm(f[i])
+                axis = np.cross([0, 0, 1.0], z)
+                ang = math.asin(min(1.0, np.linalg.norm(axis)))
+                h = quat.exp_map(axis / max(np.linalg.norm(axis), 1e-12) * ang)
+                c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w = (float(x) for x in h)
+                cp.publish(c)
+            for b, p in poses.items():
+                m = PoseStamped()
+                m.header.stamp = stamp
+                m.header.frame_id = "world"
+                m.pose.position.x, m.pose.position.y, m.pose.position.z = (
+                    float(x) for x in p.position_m
+                )
+                o = m.pose.orientation
+                o.x, o.y, o.z, o.w = (float(x) for x in p.quat_xyzw)
+                pubs[b].publish(m)
+            _spin_until(ex, lambda: False, 0.005)
+    finally:
+        for n in (mocap, est, drv):
+            n.destroy_node()
+        ex.shutdown()
+    s = states[-1]
+    assert not s.stale or s.measurement_age_s > est.kf.cfg.stale_after_s
+    fresh = [m for m in states if not m.stale]
+    assert len(fresh) > 10
+    m = fresh[-1]
+    assert abs(m.platform.position.z - q[2]) < 1e-3
+    np.testing.assert_allclose(m.joint_positions, q[7:], atol=2e-3)
+    assert abs(m.platform_velocity.linear.z) < 0.05
+    assert len(m.covariance) == (2 * 9) ** 2
+    assert mocap.core.published >= 50
+    assert est.kf.stats.accepted >= 40  # best effort: the last few may still be in flight
