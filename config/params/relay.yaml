@@ -25,6 +25,7 @@
     offboard_min_stream_s: 1.0      # [s] PX4 needs > 1 s of set-points before OFFBOARD
     max_command_thrust_n: 40.0      # [N] reject above (between curve max and this: clamped to 1)
     quaternion_norm_tolerance: 0.01 # reject attitudes with ||q| - 1| above this
+    setpoint_time_source: relay     # time_boot_ms: "relay" (ms since start) | "command_stamp" (lockstep sim)
     signing_key_file: ""            # 32-byte MAVLink 2 key (raw or 64 hex digits); "" = off
     thrust_curve_file: ""           # "" = share/fpr_config/params/thrust_curve.yaml
     autostart: true                 # configure + activate at start (no lifecycle manager here)

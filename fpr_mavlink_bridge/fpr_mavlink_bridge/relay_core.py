@@ -19,7 +19,7 @@ import math
 import os
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 # pymavlink picks MAVLink 1 or 2 when first imported; this relay speaks MAVLink 2 only.
@@ -85,6 +85,10 @@ class RelayConfig:
     offboard_min_stream_s: float = 1.0
     max_command_thrust_n: float = 40.0
     quaternion_norm_tolerance: float = 0.01
+    # SET_ATTITUDE_TARGET.time_boot_ms: "relay" = ms since the relay started (PX4 ignores it);
+    # "command_stamp" = the command's header stamp in ms, which a lockstep simulation uses to
+    # know which control period a set-point belongs to (sim time starts at 0 = "boot").
+    setpoint_time_source: str = "relay"
 
     def validate(self) -> None:
         """Raise ConfigError naming the first bad parameter (cross-checks included)."""
@@ -132,6 +136,11 @@ class RelayConfig:
             "must be >= 0",
         )
         need(self.quaternion_norm_tolerance < 0.5, "quaternion_norm_tolerance", "must be < 0.5")
+        need(
+            self.setpoint_time_source in ("relay", "command_stamp"),
+            "setpoint_time_source",
+            'must be "relay" or "command_stamp"',
+        )
 
 
 def read_signing_key(path: str | Path) -> bytes:
@@ -193,6 +202,7 @@ class Command:
     thrust_n: float
     q_enu_flu_xyzw: tuple[float, float, float, float]
     mode: int = 0
+    stamp_s: float = math.nan  # header stamp of the command [s] (the state it was computed for)
 
 
 def validate_command(cmd: Command, cfg: RelayConfig) -> tuple[float, float, float, float]:
@@ -233,6 +243,7 @@ class Setpoint:
     q_ned_frd_wxyz: tuple[float, float, float, float]
     thrust_normalized: float
     saturated: bool
+    stamp_s: float = math.nan  # the command's stamp [s], for setpoint_time_source=command_stamp
 
 
 def command_to_setpoint(
@@ -490,6 +501,7 @@ class RelayCore:
         try:
             q = validate_command(cmd, self.cfg)
             sp = command_to_setpoint(q, cmd.thrust_n, self.curve, self._compensation_voltage())
+            sp = replace(sp, stamp_s=cmd.stamp_s)
         except (CommandRejected, ValueError) as exc:
             self.rejected_command_count += 1
             self.last_rejection = str(exc)
@@ -539,8 +551,12 @@ class RelayCore:
         if not all(math.isfinite(v) for v in values) or not 0.0 <= sp.thrust_normalized <= 1.0:
             self._event("error", f"refused to send a non-finite/out-of-range set-point {values}")
             return
+        if self.cfg.setpoint_time_source == "command_stamp" and math.isfinite(sp.stamp_s):
+            time_boot_ms = int(round(sp.stamp_s * 1000.0)) & 0xFFFFFFFF
+        else:
+            time_boot_ms = self._time_boot_ms(now)
         msg = self.link.conn.mav.set_attitude_target_encode(
-            self._time_boot_ms(now),
+            time_boot_ms,
             self.cfg.target_system,
             self.cfg.target_component,
             ATTITUDE_THRUST_TYPE_MASK,

@@ -140,6 +140,13 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "reject attitudes with | |q| - 1 | above this",
         (1e-6, 0.49),
     ),
+    "setpoint_time_source": (
+        "relay",
+        _S,
+        'SET_ATTITUDE_TARGET.time_boot_ms: "relay" (ms since relay start) or "command_stamp" '
+        "(the command's stamp, for a lockstep simulation)",
+        None,
+    ),
     "signing_key_file": (
         "",
         _S,
@@ -240,6 +247,7 @@ class RelayNode(LifecycleNode):
             offboard_min_stream_s=float(self._p("offboard_min_stream_s")),
             max_command_thrust_n=float(self._p("max_command_thrust_n")),
             quaternion_norm_tolerance=float(self._p("quaternion_norm_tolerance")),
+            setpoint_time_source=str(self._p("setpoint_time_source")),
         )
         cfg.validate()
         curve = self._load_curve()
@@ -368,6 +376,7 @@ class RelayNode(LifecycleNode):
             float(msg.thrust_n),
             (float(q.x), float(q.y), float(q.z), float(q.w)),
             int(msg.mode),
+            msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
         )
         core.on_command(cmd, self._now())
         # Log from here too, or a stream of rejects would wait a tick to be seen.

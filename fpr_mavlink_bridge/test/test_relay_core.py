@@ -390,3 +390,25 @@ def test_udpin_relay_talks_once_the_autopilot_speaks_first():
         atol=1e-6,
     )
     assert st.packet_loss_percent == pytest.approx(0.0, abs=1.0)
+
+
+def test_setpoint_time_source_command_stamp_puts_the_stamp_on_the_wire():
+    """For the lockstep simulation: time_boot_ms carries the command's stamp (sim time), so the
+    emulated autopilot knows which control period a set-point answers; re-sends keep it."""
+    cfg = replace(CFG, setpoint_time_source="command_stamp")
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}", cfg=cfg)
+        for k in range(20):
+            now = time.monotonic()
+            core.on_command(replace(CMD, stamp_s=12.345 + 0.005 * k), now)
+            core.tick(now)
+            time.sleep(0.004)
+        drive(core, 0.05)  # re-sends of the last command only
+        core.close()
+        stamps = [r.msg.time_boot_ms for r in fake.messages("SET_ATTITUDE_TARGET")]
+    assert stamps, "no set-point reached the autopilot"
+    assert stamps[0] == 12345
+    assert max(stamps) == 12345 + 5 * 19
+    assert stamps == sorted(stamps)  # never an older stamp after a newer one
+    with pytest.raises(ConfigError, match="setpoint_time_source"):
+        replace(CFG, setpoint_time_source="gps").validate()
