@@ -10,6 +10,8 @@ PACKAGE = "fpr_bringup"
 # lib/<package>/<name>. Append new ones here.
 ENTRY_POINTS: list[str] = [
     "fpr_record = fpr_bringup.recorder_node:main",
+    "fpr_director = fpr_bringup.director_node:main",
+    "fpr_fly = fpr_bringup.fly:main",
     "fpr_replay = fpr_bringup.replay_node:main",
     "fpr_report = fpr_bringup.report:main",
 ]

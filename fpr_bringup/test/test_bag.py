@@ -8,6 +8,10 @@ from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_share_directory
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import serialize_message
+
 from fpr_bringup.bag import (
     BagError,
     BagReader,
@@ -16,10 +20,6 @@ from fpr_bringup.bag import (
     UnknownMessageTypeError,
     make_typestore,
 )
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
-from rclpy.serialization import serialize_message
-
 from tests.helpers.msg_samples import samples
 
 
@@ -168,8 +168,9 @@ def test_messages_with_empty_sequences_are_decoded(tmp_path, fields_equal):
     assert list(got[1].joint_accelerations) == [2.0]
     fields_equal(st, got[2])
     # truncated data still fails
-    from fpr_bringup.bag import deserialize_cdr
     from rosbags.serde import SerdeError
+
+    from fpr_bringup.bag import deserialize_cdr
 
     with pytest.raises(SerdeError):
         deserialize_cdr(make_typestore(), serialize_message(st)[:40], "fpr_msgs/msg/State")

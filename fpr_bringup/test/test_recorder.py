@@ -10,6 +10,9 @@ import time
 from pathlib import Path
 
 from ament_index_python.packages import get_package_prefix
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
 from fpr_bringup.bag import (
     SENSOR,
     TopicQos,
@@ -17,9 +20,6 @@ from fpr_bringup.bag import (
     recording_qos,
     select_topics,
 )
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
-
 from tests.helpers.msg_samples import samples
 from tests.helpers.procs import REPO_ROOT, child_env, spawn_python
 

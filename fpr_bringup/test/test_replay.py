@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 import rclpy
 from ament_index_python.packages import get_package_prefix
-from fpr_bringup.bag import BagMessage, BagWriter, TopicQos, playback_schedule
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
+from fpr_bringup.bag import BagMessage, BagWriter, TopicQos, playback_schedule
 from fpr_msgs.msg import Configuration, State
 from tests.helpers.procs import REPO_ROOT, child_env
 

@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_prefix
-from fpr_bringup.bag import BagWriter
-from fpr_bringup.report import PAPER_TABLE3, ReportError, build_report, main
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 
+from fpr_bringup.bag import BagWriter
+from fpr_bringup.report import PAPER_TABLE3, ReportError, build_report, main
 from fpr_model.quaternion import hamilton, rpy_to_quat
 from fpr_msgs.msg import ControllerDiagnostics, Reference, State
 from tests.helpers.procs import REPO_ROOT, child_env

@@ -1,0 +1,75 @@
+# The paper's experiment in simulation (issue 8): one description of the node graph, read by
+# `ros2 launch fpr_config flight.launch.py` and by our runner `fpr_fly` alike.
+# host: the computer a node runs on in the real system (central computer, one per drone).
+name: flight
+variables:
+  robot: 3dsr                 # config/robots/<robot>.yaml
+  profile: paper              # simulator realism profile: ideal | paper
+  trajectory: table2          # config/trajectories/<trajectory>.yaml
+  controller: cascade         # cascade (this project) | baseline (per-drone position control)
+  output: out/flight          # bag and report directory
+  mavlink_base_port: 14600    # drone k's emulated PX4 listens on base + k - 1
+  seed: 1
+nodes:
+  - name: fpr_sim
+    package: fpr_sim
+    executable: fpr_sim
+    params_files: [sim.yaml]
+    parameters:
+      use_sim_time: false     # the simulator owns /clock
+      robot: "${robot}"
+      realism_profile: "${profile}"
+      seed: "${seed}"
+      clock_mode: lockstep
+      command_source: mavlink
+      mavlink_base_port: "${mavlink_base_port}"
+    host: central
+
+  - name: fpr_mocap
+    package: fpr_estimator
+    executable: fpr_mocap
+    params_files: [mocap.yaml]
+    parameters: {use_sim_time: true, robot: "${robot}"}
+    host: central
+
+  - name: fpr_estimator
+    package: fpr_estimator
+    executable: fpr_estimator
+    params_files: [estimator.yaml]
+    parameters: {use_sim_time: true, robot: "${robot}"}
+    host: central
+
+  - name: relay${k}
+    per_drone: true
+    package: fpr_mavlink_bridge
+    executable: relay
+    params_files: [relay.yaml]
+    parameters:
+      use_sim_time: true
+      drone_index: "${index}"
+      drone_name: "${drone}"
+      connection: udpout:127.0.0.1:${port}
+    lifecycle: true
+    startup_order: 10
+    host: drone${k}
+
+  - name: fpr_controller
+    package: fpr_controller
+    executable: fpr_controller
+    params_files: [controller.yaml]
+    parameters: {use_sim_time: true, robot: "${robot}", trajectory: "${trajectory}", trigger: state}
+    lifecycle: true
+    startup_order: 20
+    host: central
+
+  - name: fpr_record
+    package: fpr_bringup
+    executable: fpr_record
+    parameters: {use_sim_time: true, output: "${output}/bag"}
+    host: central
+
+  - name: fpr_director
+    package: fpr_bringup
+    executable: fpr_director
+    parameters: {use_sim_time: true, graph: flight, robot: "${robot}"}
+    host: central

@@ -1,0 +1,45 @@
+"""ros2 launch fpr_config flight.launch.py [graph:=flight] [robot:=3dsr] [profile:=paper] ...
+
+Starts the node graph described by config/graph/<graph>.yaml: the same description our runner
+(`fpr_fly`) reads, so launch and runner start the same nodes with the same parameters and
+remappings. Any launch argument named like a graph variable overrides it.
+"""
+
+import yaml
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import LifecycleNode, Node
+
+from fpr_bringup.graph import load_graph
+
+# launch arguments forwarded as graph variables (strings typed through YAML: "14600" -> 14600)
+VARIABLES = ("robot", "profile", "trajectory", "controller", "output", "mavlink_base_port")
+
+
+def _nodes(context, *args, **kwargs):
+    overrides = {}
+    for name in VARIABLES:
+        value = LaunchConfiguration(name).perform(context)
+        if value != "":
+            overrides[name] = yaml.safe_load(value)
+    graph = load_graph(LaunchConfiguration("graph").perform(context), overrides)
+    actions = []
+    for n in graph.nodes:
+        kw = {
+            "package": n.package,
+            "executable": n.executable,
+            "name": n.name,
+            "namespace": n.namespace,
+            "parameters": [*n.params_files, n.parameters],
+            "remappings": list(n.remappings.items()),
+            "output": "screen",
+        }
+        actions.append(LifecycleNode(**kw) if n.lifecycle else Node(**kw))
+    return actions
+
+
+def generate_launch_description():
+    args = [DeclareLaunchArgument("graph", default_value="flight")]
+    args += [DeclareLaunchArgument(name, default_value="") for name in VARIABLES]
+    return LaunchDescription([*args, OpaqueFunction(function=_nodes)])

@@ -1,0 +1,124 @@
+"""One graph description feeds both the launch file and our runner (issue 8): the launch file,
+run against stand-ins for `launch`/`launch_ros` (not installable here), asks for exactly the
+nodes, parameters and remappings the runner starts."""
+
+from __future__ import annotations
+
+import runpy
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+from fpr_bringup.graph import GraphError, load_graph, parse_graph
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_flight_graph_resolves_one_relay_per_drone():
+    g = load_graph("flight", {"robot": "3dsr", "mavlink_base_port": 15000})
+    relays = [n for n in g.nodes if n.drone_index is not None]
+    assert [r.name for r in relays] == ["relay1", "relay2", "relay3"]
+    assert [r.parameters["connection"] for r in relays] == [
+        "udpout:127.0.0.1:15000",
+        "udpout:127.0.0.1:15001",
+        "udpout:127.0.0.1:15002",
+    ]
+    assert [r.parameters["drone_index"] for r in relays] == [0, 1, 2]  # typed, not "0"
+    assert [r.host for r in relays] == ["drone1", "drone2", "drone3"]
+    # bring-up order: relays before the controller
+    names = [n.name for n in g.lifecycle_nodes()]
+    assert names.index("relay1") < names.index("fpr_controller")
+    g4 = load_graph("flight", {"robot": "4dsr"})
+    assert sum(n.drone_index is not None for n in g4.nodes) == 4
+
+
+def test_ros_args_are_what_ros2_run_passes():
+    g = load_graph("flight")
+    r1 = g.node("relay1")
+    args = r1.ros_args()
+    assert args[:3] == ["--ros-args", "-r", "__node:=relay1"]
+    assert "--params-file" in args
+    assert "drone_index:=0" in args
+    assert "use_sim_time:=true" in args
+
+
+def test_graph_errors_name_the_field():
+    with pytest.raises(GraphError, match=r"nodes\[0\].executable: missing"):
+        parse_graph({"nodes": [{"name": "a", "package": "p"}]}, drone_names=[], config_dir=REPO)
+    with pytest.raises(GraphError, match="unknown variable"):
+        parse_graph(
+            {
+                "nodes": [
+                    {"name": "a", "package": "p", "executable": "e", "parameters": {"x": "${nope}"}}
+                ]
+            },
+            drone_names=[],
+            config_dir=REPO,
+        )
+    with pytest.raises(GraphError, match="used twice"):
+        parse_graph(
+            {"nodes": [{"name": "a", "package": "p", "executable": "e"}] * 2},
+            drone_names=[],
+            config_dir=REPO,
+        )
+
+
+class _Captured:
+    def __init__(self, kind, **kw):
+        self.kind = kind
+        self.kw = kw
+
+
+def _fake_launch_modules(captured: list):
+    launch = types.ModuleType("launch")
+    actions = types.ModuleType("launch.actions")
+    subst = types.ModuleType("launch.substitutions")
+    lros = types.ModuleType("launch_ros")
+    lros_actions = types.ModuleType("launch_ros.actions")
+    launch.LaunchDescription = lambda items: items
+    actions.DeclareLaunchArgument = lambda name, default_value="": ("arg", name, default_value)
+    actions.OpaqueFunction = lambda function: ("opaque", function)
+
+    class LaunchConfiguration:
+        values: dict = {}
+
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context.get(self.name, "")
+
+    subst.LaunchConfiguration = LaunchConfiguration
+    lros_actions.Node = lambda **kw: captured.append(_Captured("node", **kw)) or kw
+    lros_actions.LifecycleNode = lambda **kw: captured.append(_Captured("lifecycle", **kw)) or kw
+    return {
+        "launch": launch,
+        "launch.actions": actions,
+        "launch.substitutions": subst,
+        "launch_ros": lros,
+        "launch_ros.actions": lros_actions,
+    }
+
+
+def test_launch_file_starts_what_the_runner_starts(monkeypatch):
+    captured: list = []
+    for name, mod in _fake_launch_modules(captured).items():
+        monkeypatch.setitem(sys.modules, name, mod)
+    ns = runpy.run_path(str(REPO / "config" / "launch" / "flight.launch.py"))
+    items = ns["generate_launch_description"]()
+    opaque = [i for i in items if isinstance(i, tuple) and i[0] == "opaque"][0][1]
+    context = {"graph": "flight", "robot": "3dsr", "profile": "ideal", "mavlink_base_port": "15100"}
+    opaque(context)
+    graph = load_graph("flight", {"robot": "3dsr", "profile": "ideal", "mavlink_base_port": 15100})
+    assert len(captured) == len(graph.nodes)
+    for cap, spec in zip(captured, graph.nodes, strict=True):
+        assert cap.kind == ("lifecycle" if spec.lifecycle else "node")
+        assert cap.kw["package"] == spec.package
+        assert cap.kw["executable"] == spec.executable
+        assert cap.kw["name"] == spec.name
+        assert cap.kw["parameters"] == [*spec.params_files, spec.parameters]
+        assert cap.kw["remappings"] == list(spec.remappings.items())
+    sim = [c for c in captured if c.kw["name"] == "fpr_sim"][0]
+    assert sim.kw["parameters"][-1]["realism_profile"] == "ideal"
