@@ -176,6 +176,9 @@ class Simulator:
     sim.set_command(i, thrust_n, q_xyzw) for each drone; sim.step_control_period()``.
     """
 
+    #: contacts are computed when a geom may come this close to the ground within a period [m]
+    CONTACT_MARGIN_M = 0.05
+
     def __init__(
         self,
         description: RobotDescription,
@@ -195,6 +198,14 @@ class Simulator:
         )
         self.model, self.layout, self.mjcf = build_model(description, self.mjcf_options)
         self.data = mujoco.MjData(self.model)
+        ground = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "ground")
+        geoms = [g for g in range(self.model.ngeom) if g != ground]
+        self._robot_geoms = (
+            slice(geoms[0], geoms[-1] + 1)
+            if geoms == list(range(geoms[0], geoms[-1] + 1))
+            else np.array(geoms)
+        )
+        self._rbound = self.model.geom_rbound[self._robot_geoms].copy()
         self._body_names = list(self.layout.mocap_bodies)
         self._body_ids = [self.layout.mocap_bodies[b] for b in self._body_names]
         self.reset()
@@ -352,10 +363,26 @@ class Simulator:
 
     def _sample_mocap(self) -> None:
         d = self.data
-        t = self.time_s
-        for name, b in zip(self._body_names, self._body_ids, strict=True):
-            qw = d.xquat[b]
-            self.mocap.push(t, name, d.xpos[b].copy(), np.array([qw[1], qw[2], qw[3], qw[0]]))
+        qw = d.xquat[self._body_ids]
+        self.mocap.push_frame(
+            self.time_s, self._body_names, d.xpos[self._body_ids], qw[:, [1, 2, 3, 0]]
+        )
+
+    def _gate_contacts(self) -> None:
+        """Collision detection costs a third of a physics step: skip it for a control period in
+        which no geom can reach the ground (every geom's bounding sphere well above z = 0)."""
+        if not self.mjcf_options.ground:
+            return
+        d = self.data
+        low = float((d.geom_xpos[self._robot_geoms, 2] - self._rbound).min())
+        speed = float(np.abs(d.qvel[0:3]).max()) + 10.0  # generous bound on any point's speed
+        far = low > self.CONTACT_MARGIN_M + speed * self.cfg.control_period_s
+        flag = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        m = self.model
+        if far:
+            m.opt.disableflags |= flag
+        else:
+            m.opt.disableflags &= ~flag
 
     def _next_mocap_step(self) -> int:
         k = self._mocap_k + 1
@@ -381,6 +408,7 @@ class Simulator:
                     self._mocap_k += 1
                     self._sample_mocap()
             return
+        self._gate_contacts()
         while self.step_count < end:
             s = self.step_count
             inner_due = s % dec == 0

@@ -281,7 +281,8 @@ class MocapSample:
 
 @dataclass
 class MocapChannel:
-    """White noise, latency and drop-outs between the true poses and the published samples."""
+    """White noise, latency and drop-outs between the true poses and the published samples.
+    A frame (every rigid body at one instant) is processed at once, vectorised."""
 
     position_noise_m: float
     rotation_noise_rad: float
@@ -290,22 +291,30 @@ class MocapChannel:
     rng: np.random.Generator
     queue: deque = field(default_factory=deque)
 
-    def push(self, stamp_s: float, body: str, pos: np.ndarray, q_xyzw: np.ndarray) -> None:
-        # draw every random number whether or not the sample is kept: the stream stays aligned
-        drop = self.rng.random() < self.drop_fraction if self.drop_fraction > 0 else False
-        p = np.array(pos, dtype=float)
-        q = np.array(q_xyzw, dtype=float)
+    def push_frame(
+        self, stamp_s: float, bodies: list[str], pos: np.ndarray, q_xyzw: np.ndarray
+    ) -> None:
+        """pos (m, 3) [m] and q_xyzw (m, 4) of `bodies` at exposure time stamp_s."""
+        n = len(bodies)
+        keep = self.rng.random(n) >= self.drop_fraction if self.drop_fraction > 0 else None
         if self.position_noise_m > 0:
-            p = p + self.rng.normal(0.0, self.position_noise_m, 3)
+            pos = pos + self.rng.normal(0.0, self.position_noise_m, (n, 3))
         if self.rotation_noise_rad > 0:
-            dq = quat.exp_map(self.rng.normal(0.0, self.rotation_noise_rad, 3))
-            q = quat.normalized(quat.hamilton(dq, q))
-        if not drop:
-            self.queue.append((stamp_s + self.latency_s, MocapSample(stamp_s, body, p, q)))
+            rv = self.rng.normal(0.0, self.rotation_noise_rad, (n, 3))
+            q_xyzw = np.array(
+                [
+                    quat.normalized(quat.hamilton(quat.exp_map(r), q))
+                    for r, q in zip(rv, q_xyzw, strict=True)
+                ]
+            )
+        self.queue.append((stamp_s + self.latency_s, stamp_s, bodies, pos, q_xyzw, keep))
 
     def pop_due(self, t_s: float) -> list[MocapSample]:
         """Samples whose delivery time (stamp + latency) is <= t_s, oldest first."""
         out = []
         while self.queue and self.queue[0][0] <= t_s + 1e-12:
-            out.append(self.queue.popleft()[1])
+            _, stamp, bodies, pos, q, keep = self.queue.popleft()
+            for k, b in enumerate(bodies):
+                if keep is None or keep[k]:
+                    out.append(MocapSample(stamp, b, pos[k], q[k]))
         return out

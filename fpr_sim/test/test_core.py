@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -111,3 +112,17 @@ def test_stand_holds_until_armed_in_offboard():
         sim.set_command(i, t, a)
     sim.step_control_period()
     assert not sim.on_stand
+
+
+def test_the_ground_stops_a_falling_robot():
+    sim = Simulator(load_description("3dsr"))
+    sim.reset(on_stand=False)
+    sim.run(0.2)
+    # high above the ground, collision detection is skipped (a pure speed-up)
+    assert sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    sim.run(1.8)  # lands (contacts back on near the ground) and comes to rest
+    q = sim.configuration()
+    low = float(np.min(sim.data.geom_xpos[1:, 2]))
+    assert -0.02 < low < 0.1, low
+    assert abs(sim.velocity()[2]) < 0.05
+    assert q[2] < 0.5
