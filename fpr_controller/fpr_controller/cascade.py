@@ -46,7 +46,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fpr_model import quaternion as quat
 from fpr_model.model import FprModel, InvalidStateError, SingularConfigurationError
 from fpr_model.trajectory import Trajectory, TrajectorySample
 
@@ -66,7 +65,6 @@ _MODE_OF_STATE = {
 FORCE_EPS_N = 1e-3
 #: below this norm of the projected heading, x_i is (nearly) parallel to z_i
 HEADING_EPS = 1e-3
-WORLD_Z = np.array([0.0, 0.0, 1.0])
 
 
 class ConfigurationError(ValueError):
@@ -129,6 +127,7 @@ class ControllerConfig:
     max_cond: float = 1.0e4
     heading_offset_rad: float = 0.0  # X-quad: arms at +-45/+-135 deg of the leg
     idle_output: str = "min_thrust"
+    cond_refresh_steps: int = 200  # exact cond(J) (SVD) for diagnostics every this many steps
 
     def validate(self, n_q: int) -> None:
         self.integral_limit = _vector("integral_limit", self.integral_limit, n_q)
@@ -144,6 +143,13 @@ class ControllerConfig:
             )
         if not (self.max_cond > 1.0):
             raise ConfigurationError(f"max_cond: must be > 1, got {self.max_cond}")
+        if isinstance(self.cond_refresh_steps, bool) or not (
+            isinstance(self.cond_refresh_steps, int) and 1 <= self.cond_refresh_steps <= 100000
+        ):
+            raise ConfigurationError(
+                f"cond_refresh_steps: must be an integer in [1, 100000], "
+                f"got {self.cond_refresh_steps!r}"
+            )
         if self.idle_output not in ("min_thrust", "hover"):
             raise ConfigurationError(
                 f"idle_output: {self.idle_output!r} is not one of 'min_thrust', 'hover'"
@@ -160,28 +166,38 @@ def default_config(n_q: int, **over) -> ControllerConfig:
 
 
 # ------------------------------------------------------------------------ block 1: error
-def orientation_error(h_desired_xyzw: np.ndarray, h_xyzw: np.ndarray) -> np.ndarray:
-    """delta_epsilon(h_d, h) of eq. 25, taken on the side where delta_eta >= 0 so that h and -h
-    (the same rotation) give the same error. Written out in floats: it is on the 1 kHz path and
-    np.cross costs ~10 us per call (equality with quaternion.delta_epsilon is tested)."""
-    x1, y1, z1, w1 = h_desired_xyzw.tolist()
-    x2, y2, z2, w2 = h_xyzw.tolist()
+def _orientation_error_floats(
+    x1: float, y1: float, z1: float, w1: float, x2: float, y2: float, z2: float, w2: float
+) -> tuple[float, float, float]:
     # eq. 25: -eta1 eps2 + eta2 eps1 - eps1 x eps2
     ex = -w1 * x2 + w2 * x1 - (y1 * z2 - z1 * y2)
     ey = -w1 * y2 + w2 * y1 - (z1 * x2 - x1 * z2)
     ez = -w1 * z2 + w2 * z1 - (x1 * y2 - y1 * x2)
     if w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2 < 0.0:  # delta_eta < 0: the other sign of delta_h
-        return np.array([-ex, -ey, -ez])
-    return np.array([ex, ey, ez])
+        return -ex, -ey, -ez
+    return ex, ey, ez
+
+
+def orientation_error(h_desired_xyzw: np.ndarray, h_xyzw: np.ndarray) -> np.ndarray:
+    """delta_epsilon(h_d, h) of eq. 25, taken on the side where delta_eta >= 0 so that h and -h
+    (the same rotation) give the same error. Written out in floats: it is on the 1 kHz path and
+    np.cross costs ~10 us per call (equality with quaternion.delta_epsilon is tested)."""
+    return np.array(_orientation_error_floats(*h_desired_xyzw.tolist(), *h_xyzw.tolist()))
+
+
+def _error_floats(d: list[float], c: list[float]) -> list[float]:
+    return [
+        d[0] - c[0],
+        d[1] - c[1],
+        d[2] - c[2],
+        *_orientation_error_floats(*d[3:7], *c[3:7]),
+        *[a - b for a, b in zip(d[7:], c[7:], strict=True)],
+    ]
 
 
 def error_vector(q_desired: np.ndarray, q: np.ndarray) -> np.ndarray:
     """e_q of eq. 27 (n_q): [d xi_p - xi_p (world, m), delta_epsilon (-), d q_i - q_i]."""
-    e = np.empty(q.shape[0] - 1)
-    e[0:3] = q_desired[0:3] - q[0:3]
-    e[3:6] = orientation_error(q_desired[3:7], q[3:7])
-    e[6:] = q_desired[7:] - q[7:]
-    return e
+    return np.array(_error_floats(q_desired.tolist(), q.tolist()))
 
 
 # ------------------------------------------------------------------ block 3: set-points
@@ -197,6 +213,93 @@ class DroneSetpoints:
     degenerate: np.ndarray
 
 
+def quat_from_axes(
+    x0: float,
+    x1: float,
+    x2: float,
+    y0: float,
+    y1: float,
+    y2: float,
+    z0: float,
+    z1: float,
+    z2: float,
+) -> list[float]:
+    """(x, y, z, w) of R = [x | y | z] (columns, world), eta >= 0: the branches of
+    :func:`fpr_model.quaternion.from_matrix` (eq. 33 when trace > 0) in plain floats, because
+    building R as an array and indexing it cost ~8 us per drone (equality is tested)."""
+    tr = x0 + y1 + z2
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)  # eq. 33
+        w = 0.25 * s
+        x = (y2 - z1) / s
+        y = (z0 - x2) / s
+        z = (x1 - y0) / s
+    elif x0 >= y1 and x0 >= z2:
+        s = 2.0 * math.sqrt(max(1.0 + x0 - y1 - z2, 0.0))
+        x = 0.25 * s
+        w = (y2 - z1) / s
+        y = (y0 + x1) / s
+        z = (z0 + x2) / s
+    elif y1 >= z2:
+        s = 2.0 * math.sqrt(max(1.0 + y1 - x0 - z2, 0.0))
+        y = 0.25 * s
+        w = (z0 - x2) / s
+        x = (y0 + x1) / s
+        z = (z1 + y2) / s
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + z2 - x0 - y1, 0.0))
+        z = 0.25 * s
+        w = (x1 - y0) / s
+        x = (z0 + x2) / s
+        y = (z1 + y2) / s
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return [x / n, y / n, z / n, w / n]
+
+
+def _block3(
+    forces: list[list[float]],
+    headings: list,
+    min_thrust_n: list[float],
+    max_thrust_n: list[float],
+    z_fallback: list | None,
+) -> tuple[list[float], list[list[float]], list[tuple], list[bool], list[bool]]:
+    """Eq. 31-34 on plain floats (n drones): thrusts, attitudes, z axes, saturated, degenerate."""
+    thrust, att, zs, sat, deg = [], [], [], [], []
+    for i, (fx, fy, fz) in enumerate(forces):
+        mag = math.sqrt(fx * fx + fy * fy + fz * fz)
+        degenerate = False
+        if mag > FORCE_EPS_N and math.isfinite(mag):
+            zx, zy, zz = fx / mag, fy / mag, fz / mag  # eq. 31
+        else:
+            zx, zy, zz = (0.0, 0.0, 1.0) if z_fallback is None else z_fallback[i]
+            degenerate = True
+            mag = 0.0 if not math.isfinite(mag) else mag
+        dx, dy, dz = headings[i]
+        p = dx * zx + dy * zy + dz * zz
+        x0, x1, x2 = dx - p * zx, dy - p * zy, dz - p * zz  # eq. 32 needs x_i _|_ z_i: project
+        nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if nx < HEADING_EPS:  # heading parallel to z_i: world axis least aligned with z_i
+            a = [abs(zx), abs(zy), abs(zz)]
+            k = a.index(min(a))
+            alt = [0.0, 0.0, 0.0]
+            alt[k] = 1.0
+            p = alt[0] * zx + alt[1] * zy + alt[2] * zz
+            x0, x1, x2 = alt[0] - p * zx, alt[1] - p * zy, alt[2] - p * zz
+            nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+            degenerate = True
+        x0, x1, x2 = x0 / nx, x1 / nx, x2 / nx
+        y0, y1, y2 = zy * x2 - zz * x1, zz * x0 - zx * x2, zx * x1 - zy * x0  # z_i x x_i
+        att.append(quat_from_axes(x0, x1, x2, y0, y1, y2, zx, zy, zz))  # eq. 32-33
+        zs.append((zx, zy, zz))
+        t = min(max(mag, min_thrust_n[i]), max_thrust_n[i])  # eq. 34 + limits
+        thrust.append(t)
+        sat.append(t != mag)
+        deg.append(degenerate)
+    return thrust, att, zs, sat, deg
+
+
 def drone_setpoints(
     alpha_f: np.ndarray,
     x_desired: np.ndarray,
@@ -208,45 +311,27 @@ def drone_setpoints(
     world z), a heading parallel to z_i is replaced by the world axis least aligned with z_i.
     Thrust is clamped to [min, max] keeping the direction (flagged in `saturated`)."""
     n = len(min_thrust_n)
-    f = np.asarray(alpha_f, dtype=float).reshape(n, 3)
-    thrust = np.empty(n)
-    att = np.empty((n, 4))
-    zs = np.empty((n, 3))
-    sat = np.zeros(n, dtype=bool)
-    deg = np.zeros(n, dtype=bool)
-    fl = f.tolist()
-    xl = np.asarray(x_desired, dtype=float).tolist()
-    # plain floats per drone: this runs n times per step on the 1 kHz path
-    for i in range(n):
-        fx, fy, fz = fl[i]
-        mag = math.sqrt(fx * fx + fy * fy + fz * fz)
-        if mag > FORCE_EPS_N and math.isfinite(mag):
-            zx, zy, zz = fx / mag, fy / mag, fz / mag  # eq. 31
-        else:
-            zx, zy, zz = (WORLD_Z if z_fallback is None else z_fallback[i]).tolist()
-            deg[i] = True
-            mag = 0.0 if not math.isfinite(mag) else mag
-        dx, dy, dz = xl[i]
-        p = dx * zx + dy * zy + dz * zz
-        x0, x1, x2 = dx - p * zx, dy - p * zy, dz - p * zz  # eq. 32 needs x_i _|_ z_i: project
-        nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-        if nx < HEADING_EPS:  # heading parallel to z_i: world axis least aligned with z_i
-            k = int(np.argmin(np.abs([zx, zy, zz])))
-            alt = [0.0, 0.0, 0.0]
-            alt[k] = 1.0
-            p = alt[0] * zx + alt[1] * zy + alt[2] * zz
-            x0, x1, x2 = alt[0] - p * zx, alt[1] - p * zy, alt[2] - p * zz
-            nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-            deg[i] = True
-        x0, x1, x2 = x0 / nx, x1 / nx, x2 / nx
-        y0, y1, y2 = zy * x2 - zz * x1, zz * x0 - zx * x2, zx * x1 - zy * x0  # z_i x x_i
-        R = np.array([[x0, y0, zx], [x1, y1, zy], [x2, y2, zz]])  # eq. 32, orthonormal
-        att[i] = quat.from_matrix(R)  # eq. 33 (robust branches near 180 deg)
-        zs[i] = (zx, zy, zz)
-        t = min(max(mag, min_thrust_n[i]), max_thrust_n[i])  # eq. 34 + limits
-        sat[i] = t != mag
-        thrust[i] = t
-    return DroneSetpoints(thrust, att, zs, sat, deg)
+    f = np.asarray(alpha_f, dtype=float).reshape(n, 3).tolist()
+    xl = np.asarray(x_desired, dtype=float).reshape(n, 3).tolist()
+    zf = None if z_fallback is None else np.asarray(z_fallback, dtype=float).tolist()
+    lo = np.asarray(min_thrust_n, dtype=float).tolist()
+    hi = np.asarray(max_thrust_n, dtype=float).tolist()
+    thrust, att, zs, sat, deg = _block3(f, xl, lo, hi, zf)
+    return DroneSetpoints(
+        np.array(thrust), np.array(att), np.array(zs), np.array(sat), np.array(deg)
+    )
+
+
+def _headings(
+    xi: list[list[float]], px: float, py: float, c: float, s: float
+) -> list[tuple[float, float, float]]:
+    out = []
+    for x, y, _ in xi:
+        dx, dy = x - px, y - py
+        nrm = math.hypot(dx, dy)
+        ux, uy = (dx / nrm, dy / nrm) if nrm > 1e-6 else (1.0, 0.0)
+        out.append((c * ux - s * uy, s * ux + c * uy, 0.0))
+    return out
 
 
 def heading_vectors(
@@ -257,15 +342,9 @@ def heading_vectors(
     platform, i.e. along -x_i's horizontal projection with offset 0; an X-quadrotor's arms are at
     +-45 and +-135 deg from its x axis, so offset 0 keeps every arm 45 deg away from the leg
     (offset 45 deg would put an arm right over it; that value suits a "+" frame)."""
-    d = xi_drones - platform_position_m
-    d[:, 2] = 0.0
-    out = np.empty_like(d)
-    c, s = math.cos(offset_rad), math.sin(offset_rad)
-    for i in range(d.shape[0]):
-        nrm = math.hypot(d[i, 0], d[i, 1])
-        u = d[i] / nrm if nrm > 1e-6 else np.array([1.0, 0.0, 0.0])
-        out[i] = (c * u[0] - s * u[1], s * u[0] + c * u[1], 0.0)
-    return out
+    px, py = float(platform_position_m[0]), float(platform_position_m[1])
+    xi = np.asarray(xi_drones, dtype=float).tolist()
+    return np.array(_headings(xi, px, py, math.cos(offset_rad), math.sin(offset_rad)))
 
 
 # ---------------------------------------------------------------------------- controller
@@ -307,11 +386,20 @@ class CascadeController:
         self.n = model.n
         self._min = model.min_thrust_n.astype(float)
         self._max = model.max_thrust_n.astype(float)
+        self._min_l, self._max_l = self._min.tolist(), self._max.tolist()
+        self._nqc, self._nq = model.nq_config, model.n_q
+        self._square = 3 * self.n == model.n_q
+        self._gains_key: tuple | None = None
+        self._heading_cs = (
+            math.cos(config.heading_offset_rad),
+            math.sin(config.heading_offset_rad),
+        )
         ref0 = trajectory.sample(trajectory.start_s)
         self._ref0 = ref0
+        self._traj_t0, self._traj_duration = trajectory.start_s, trajectory.duration_s
         # IDLE output: attitudes (and thrusts) of the hover forces at the first sample
         hover0 = model.hover_forces(ref0.q)
-        self._last_z: np.ndarray | None = None
+        self._last_z: list | None = None
         sp = self._setpoints(hover0, ref0.q, None)
         self._idle_att = sp.attitude_xyzw
         self._idle_thrust = self._min.copy() if config.idle_output == "min_thrust" else sp.thrust_n
@@ -325,12 +413,14 @@ class CascadeController:
         self.state = STATE_IDLE
         self._t_start: float | None = None
         self._t_frozen: float | None = None
-        self._integral = np.zeros(self.model.n_q)
+        self._integral = [0.0] * self.model.n_q
         self._last_step_s: float | None = None
         self._last_saturated = False
         self._last_att = self._idle_att.copy()
         self._last_thrust = self._idle_thrust.copy()
         self._last_z = None
+        self._cond_exact = math.nan
+        self._steps_since_cond = 0
         self._hold_since: float | None = None
         self._hold_thrust: np.ndarray | None = None
         self._descent: tuple[float, np.ndarray, np.ndarray, float] | None = None
@@ -348,7 +438,7 @@ class CascadeController:
         self.state = STATE_TRACKING
         self._t_start = float(now_s)
         self._t_frozen = None
-        self._integral[:] = 0.0
+        self._integral = [0.0] * self.model.n_q
         self._last_step_s = None
         return True, f"trajectory {self.trajectory.name!r} started"
 
@@ -366,7 +456,7 @@ class CascadeController:
             return 0.0
         if self._t_frozen is not None:
             return self._t_frozen
-        return min(max(now_s - self._t_start, 0.0), self.trajectory.duration_s)
+        return min(max(now_s - self._t_start, 0.0), self._traj_duration)
 
     # --------------------------------------------------------------------------- input
     def set_state(
@@ -382,18 +472,28 @@ class CascadeController:
         else the rejection message (the state is then ignored, the previous one keeps ageing)."""
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
-        try:
-            self.model.validate_state(q, v)
-        except InvalidStateError as exc:
-            msg = f"state rejected: {exc}"
-            self._pending.append(msg)
-            return msg
+        # fast acceptance (~2 us): shapes, every value finite (one sum of squares is NaN/Inf iff
+        # one is, or on overflow), quaternion norm as validate_state's tolerance. Anything
+        # else goes through validate_state, which names the problem.
+        ok = q.shape == (self._nqc,) and v.shape == (self._nq,)
+        if ok:
+            h = q[3:7]
+            n2 = float(h @ h)
+            ok = math.isfinite(float(q @ q) + float(v @ v)) and abs(n2 - 1.0) <= 2e-3
+        if not ok:
+            try:
+                self.model.validate_state(q, v)
+            except InvalidStateError as exc:
+                msg = f"state rejected: {exc}"
+                self._pending.append(msg)
+                return msg
+            n2 = float(q[3:7] @ q[3:7])
         if stale:
             msg = "state rejected: the estimator flags it stale"
             self._pending.append(msg)
             return msg
         q = q.copy()
-        q[3:7] = q[3:7] / np.linalg.norm(q[3:7])
+        q[3:7] /= math.sqrt(n2)
         self._q, self._v = q, v.copy()
         self._received_s = float(received_s)
         self._stamp = float(received_s if stamp_s is None else stamp_s)
@@ -410,7 +510,10 @@ class CascadeController:
         t0 = time.perf_counter()
         msgs, self._pending = self._pending, []
         out = self._step(float(now_s), msgs)
-        if not (np.all(np.isfinite(out.thrust_n)) and np.all(np.isfinite(out.attitude_xyzw))):
+        t, h = out.thrust_n, out.attitude_xyzw.ravel()
+        # a sum of squares is NaN/Inf iff an entry is (thrusts and unit quaternions cannot
+        # overflow it); ~1 us instead of ~3 us for two isfinite().all()
+        if not math.isfinite(float(t @ t) + float(h @ h)):
             # last line of defence: never let a NaN reach a drone
             out.thrust_n = self._safe_thrust()
             out.attitude_xyzw = self._last_att.copy()
@@ -439,7 +542,7 @@ class CascadeController:
         if self.state == STATE_DESCEND:
             return self._descend(now, msgs)
         t_traj = self.trajectory_time(now)
-        ref = self.trajectory.sample(self.trajectory.start_s + t_traj)
+        ref = self.trajectory.sample(self._traj_t0 + t_traj)
         fresh = self._q is not None and (now - self._received_s) <= self.config.hold_after_s
         if fresh:
             try:
@@ -448,7 +551,7 @@ class CascadeController:
                 return self._hold(now, t_traj, ref, msgs + [f"singular J: {exc}"], exc.cond)
             if self.state == STATE_HOLD:
                 msgs.append("fresh state again: tracking resumed")
-            done = self._t_frozen is not None or t_traj >= self.trajectory.duration_s
+            done = self._t_frozen is not None or t_traj >= self._traj_duration
             self.state = STATE_FINISHED if done else STATE_TRACKING
             self._hold_since = None
             self._hold_thrust = None
@@ -462,59 +565,132 @@ class CascadeController:
     def _setpoints(self, alpha_f: np.ndarray, q: np.ndarray, xi: np.ndarray | None):
         if xi is None:
             xi = self.model.tip_positions(q)
-        x_des = heading_vectors(xi, q[0:3], self.config.heading_offset_rad)
-        return drone_setpoints(alpha_f, x_des, self._min, self._max, self._last_z)
+        c, s = self._heading_cs
+        x_des = _headings(xi.tolist(), float(q[0]), float(q[1]), c, s)
+        thrust, att, zs, sat, deg = _block3(
+            alpha_f.reshape(self.n, 3).tolist(), x_des, self._min_l, self._max_l, self._last_z
+        )
+        return DroneSetpoints(
+            np.array(thrust), np.array(att), np.array(zs), np.array(sat), np.array(deg)
+        )
+
+    def _gain_lists(self) -> tuple[list[float], list[float], list[float], list[float]]:
+        """K_p, K_d, K_i and the integral limit as float lists, rebuilt if the config changes."""
+        g, lim = self.config.gains, self.config.integral_limit
+        key = self._gains_key
+        if key is None or key[0] is not g or key[1] is not lim:
+            self._gains_key = (g, lim)  # the objects themselves: identity, not equality
+            self._gains_l = (
+                g.kp.tolist(),
+                g.kd.tolist(),
+                g.ki.tolist(),
+                np.asarray(lim, dtype=float).tolist(),
+            )
+        return self._gains_l
+
+    def _solve_forces(self, J: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, float]:
+        """alpha_f = J^-T tau (eq. 29) or the eq. 30 form, behind the singular-J guard. Returns
+        alpha_f and the exact 2-norm cond(J) when it was computed this step (else NaN).
+
+        Square J: one LU inverse X = J^-1, and the Frobenius bound
+        cond_2(J) <= ||J||_F ||X||_F <= n_q cond_2(J). When the bound is <= max_cond, J is
+        certainly acceptable and no SVD is needed (a few us instead of ~14 us). Otherwise the
+        exact SVD check decides (raises SingularConfigurationError above max_cond), so the guard
+        triggers exactly where the SVD check did. An exactly singular J (LU failure) or a
+        non-finite bound goes to the SVD check too: no NaN or absurd force is ever returned."""
+        cfg = self.config
+        if not self._square:  # eq. 30: the SVD check every step (not the 3-DSR's case)
+            cnd = self.model.check_jacobian(J, cfg.max_cond)
+            return J @ np.linalg.solve(J.T @ J, tau), cnd.cond
+        try:
+            X = np.linalg.inv(J)
+        except np.linalg.LinAlgError:
+            X = None
+        bound = math.inf
+        if X is not None:
+            jf, xf = J.ravel(), X.ravel()
+            bound = math.sqrt(float(jf @ jf) * float(xf @ xf))
+        cond = math.nan
+        if not bound <= cfg.max_cond or self._steps_since_cond <= 0:
+            cnd = self.model.check_jacobian(J, cfg.max_cond)  # raises when singular
+            cond = cnd.cond
+            self._steps_since_cond = cfg.cond_refresh_steps
+            if X is None:  # unreachable in practice: LU failed but the SVD accepts J
+                raise SingularConfigurationError(
+                    "J is singular: LU factorisation failed", cond=math.inf, sigma_min=0.0
+                )
+        self._steps_since_cond -= 1
+        alpha_f = X.T @ tau
+        if not math.isfinite(float(alpha_f @ alpha_f)):  # NaN/Inf anywhere (or > 1e154 N)
+            raise SingularConfigurationError(
+                "J^-T (M alpha_dv + c) is not finite", cond=math.inf, sigma_min=0.0
+            )
+        return alpha_f, cond
 
     def _track(
         self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str]
     ) -> ControllerOutput:
-        q, v, cfg, g = self._q, self._v, self.config, self.config.gains
+        q, v = self._q, self._v
+        kp, kd, ki, lim = self._gain_lists()
         ev = self.model.evaluate(q, v)
-        cnd = self.model.check_jacobian(ev.J, cfg.max_cond)
-        e = error_vector(ref.q, q)
-        ve = ref.v - v
+        # eq. 27-28 on plain floats (n_q values; a dozen tiny array operations cost more)
+        e = _error_floats(ref.q.tolist(), q.tolist())
+        ve = [a - b for a, b in zip(ref.v.tolist(), v.tolist(), strict=True)]
         dt = 0.0 if self._last_step_s is None else min(max(now - self._last_step_s, 0.0), 0.05)
+        integral = self._integral
+        if not self._last_saturated:  # conditional integration (anti-windup), clamped
+            integral = [
+                max(min(i + x * dt, m), -m) for i, x, m in zip(integral, e, lim, strict=True)
+            ]
+        a = [  # eq. 28 + I
+            d + gd * w + gp * x + gi * y
+            for d, gd, w, gp, x, gi, y in zip(
+                ref.dv.tolist(), kd, ve, kp, e, ki, integral, strict=True
+            )
+        ]
+        # eq. 29/30 with the J check as FprModel.inverse_dynamics (equality is tested); on a
+        # singular J nothing above has been committed (integral, step time)
+        alpha_f, cond = self._solve_forces(ev.J, ev.M @ np.array(a) + ev.c)
+        if math.isnan(cond):
+            cond = self._cond_exact
+        self._cond_exact = cond
+        self._integral = integral
         self._last_step_s = now
-        if not self._last_saturated:  # conditional integration (anti-windup)
-            self._integral += e * dt
-            np.clip(self._integral, -cfg.integral_limit, cfg.integral_limit, out=self._integral)
-        a = ref.dv + g.kd * ve + g.kp * e + g.ki * self._integral  # eq. 28 + I
-        # eq. 29/30 as FprModel.inverse_dynamics, whose J check (one SVD) was just done above:
-        # not repeating it saves ~15 us per step (equality with inverse_dynamics is tested)
-        tau = ev.M @ a + ev.c
-        J = ev.J
-        if J.shape[0] == J.shape[1]:
-            alpha_f = np.linalg.solve(J.T, tau)
-        else:
-            alpha_f = J @ np.linalg.solve(J.T @ J, tau)
-        sp = self._setpoints(alpha_f, q, ev.xi)
-        self._last_saturated = bool(sp.saturated.any())
-        self._last_z = sp.z_world
+        c, s = self._heading_cs
+        thrust, att, zs, sat, deg = _block3(
+            alpha_f.reshape(self.n, 3).tolist(),
+            _headings(ev.xi.tolist(), float(q[0]), float(q[1]), c, s),
+            self._min_l,
+            self._max_l,
+            self._last_z,
+        )
+        self._last_saturated = any(sat)
+        self._last_z = zs
         self._q_good = q
         message = ""
-        if sp.saturated.any():
-            drones = [self.model.description.drones[i].name for i in np.flatnonzero(sp.saturated)]
+        if self._last_saturated:
             mags = np.linalg.norm(alpha_f.reshape(self.n, 3), axis=1)
             message = "thrust saturated: " + ", ".join(
-                f"{d} needs {mags[i]:.2f} N"
-                for d, i in zip(drones, np.flatnonzero(sp.saturated), strict=True)
+                f"{self.model.description.drones[i].name} needs {mags[i]:.2f} N"
+                for i in range(self.n)
+                if sat[i]
             )
-        if sp.degenerate.any():
+        if any(deg):
             message += ("; " if message else "") + "degenerate force/heading handled"
         return ControllerOutput(
             self.state,
             MODE_TRACKING,
-            sp.thrust_n,
-            sp.attitude_xyzw,
+            np.array(thrust),
+            np.array(att),
             t_traj,
             ref,
             self._stamp,
-            error=e,
-            velocity_error=ve,
-            integral=self._integral.copy(),
+            error=np.array(e),
+            velocity_error=np.array(ve),
+            integral=np.array(integral),
             alpha_f=alpha_f,
-            saturated=sp.saturated,
-            cond_j=cnd.cond,
+            saturated=np.array(sat),
+            cond_j=cond,
             message=message,
         )
 

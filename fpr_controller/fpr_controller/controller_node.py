@@ -26,7 +26,12 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
@@ -42,11 +47,12 @@ from fpr_msgs.msg import ControllerDiagnostics, DroneCommand, Reference
 from fpr_msgs.msg import State as StateMsg
 
 NODE_NAME = "fpr_controller"
-_F, _S, _B, _FA = (
+_F, _S, _B, _FA, _I = (
     ParameterType.PARAMETER_DOUBLE,
     ParameterType.PARAMETER_STRING,
     ParameterType.PARAMETER_BOOL,
     ParameterType.PARAMETER_DOUBLE_ARRAY,
+    ParameterType.PARAMETER_INTEGER,
 )
 
 # name: (default, type, description, range or None)
@@ -65,6 +71,13 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "descent_accel_m_s2": (0.5, _F, "open-loop descent acceleration [m/s^2]", (0.05, 4.9)),
     "ground_z_m": (math.nan, _F, "platform z on the ground [m]; NaN: trajectory start", None),
     "max_cond": (1.0e4, _F, "cond(J) above this is treated as singular", (2.0, 1.0e12)),
+    "cond_refresh_steps": (
+        200,
+        _I,
+        "exact cond(J) (SVD) for diagnostics every this many steps; the singular-J guard "
+        "itself runs every step",
+        (1, 100000),
+    ),
     "heading_offset_deg": (0.0, _F, "drone x vs leg direction [deg]; 0: X-quad", (-180.0, 180.0)),
     "idle_output": ("min_thrust", _S, "IDLE thrust: 'min_thrust' or 'hover'", None),
     "feasibility_margin_n": (0.0, _F, "thrust margin the check requires [N]", (0.0, 100.0)),
@@ -90,7 +103,9 @@ class ControllerNode(LifecycleNode):
         self._param_errors: list[str] = []
         for name, (default, ptype, text, rng) in PARAMETERS.items():
             desc = ParameterDescriptor(name=name, type=ptype, description=text)
-            if rng is not None:
+            if rng is not None and ptype == _I:
+                desc.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
+            elif rng is not None:
                 desc.floating_point_range = [
                     FloatingPointRange(from_value=rng[0], to_value=rng[1], step=0.0)
                 ]
@@ -159,6 +174,7 @@ class ControllerNode(LifecycleNode):
             descent_accel_m_s2=float(self._p("descent_accel_m_s2")),
             ground_z_m=None if math.isnan(gz) else gz,
             max_cond=float(self._p("max_cond")),
+            cond_refresh_steps=int(self._p("cond_refresh_steps")),
             heading_offset_rad=math.radians(float(self._p("heading_offset_deg"))),
             idle_output=str(self._p("idle_output")),
         )

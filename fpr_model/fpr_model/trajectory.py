@@ -35,6 +35,7 @@ YAML format (angles in degrees, as the paper's Table 2; see config/trajectories/
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -176,6 +177,22 @@ class Trajectory:
             # chain from where this segment ends (not from the table) so the sign never flips
             h = quat.normalized(quat.hamilton(quat.exp_map(phi), h))
         self._times = np.array([w.t_s for w in self.waypoints])
+        # plain-float copies for sample(), which runs every controller step: the last segment
+        # found is tried first, then a bisection (np.searchsorted and ~15 small array ops cost
+        # ~6 us per sample; values are bit-identical, the same IEEE operations on the same data)
+        self._times_l = self._times.tolist()
+        self._seg_floats = [
+            (
+                sg.p0.tolist(),
+                sg.dp.tolist(),
+                sg.h0.tolist(),
+                sg.j0.tolist(),
+                sg.dj.tolist(),
+                [*sg.dp.tolist(), *sg.phi.tolist(), *sg.dj.tolist()],
+            )
+            for sg in self._segments
+        ]
+        self._last_k = 0
 
     @staticmethod
     def _rotation_vector(
@@ -209,25 +226,28 @@ class Trajectory:
         t = float(t_s)
         if not math.isfinite(t):
             raise TrajectoryError(f"sample time must be finite, got {t_s!r}")
-        k = int(np.searchsorted(self._times, t, side="right")) - 1
-        k = min(max(k, 0), len(self._segments) - 1)
+        k = self._last_k
         seg = self._segments[k]
+        if not seg.t0 <= t < seg.t1:  # same segment as the searchsorted(side="right") lookup
+            k = min(max(bisect.bisect_right(self._times_l, t) - 1, 0), len(self._segments) - 1)
+            self._last_k = k
+            seg = self._segments[k]
         T = seg.t1 - seg.t0
         s, ds, dds = blend((t - seg.t0) / T, self.degree)
         ds /= T
         dds /= T * T
-        q = np.empty(self.n_q + 1)
-        v = np.empty(self.n_q)
-        dv = np.empty(self.n_q)
-        q[0:3] = seg.p0 + s * seg.dp
-        q[3:7] = _rotate_left(seg.axis, s * seg.angle, seg.h0)
-        q[7:] = seg.j0 + s * seg.dj
-        v[0:3] = ds * seg.dp
-        v[3:6] = ds * seg.phi
-        v[6:] = ds * seg.dj
-        dv[0:3] = dds * seg.dp
-        dv[3:6] = dds * seg.phi
-        dv[6:] = dds * seg.dj
+        p0, dp, h0, j0, dj, rate = self._seg_floats[k]
+        q = np.array(
+            [
+                p0[0] + s * dp[0],
+                p0[1] + s * dp[1],
+                p0[2] + s * dp[2],
+                *_rotate_left_floats(seg.axis, s * seg.angle, *h0),
+                *[a + s * b for a, b in zip(j0, dj, strict=True)],
+            ]
+        )
+        v = np.array([ds * r for r in rate])
+        dv = np.array([dds * r for r in rate])
         return TrajectorySample(t, q, v, dv)
 
     def waypoint_configuration(self, i: int) -> np.ndarray:
@@ -239,16 +259,19 @@ class Trajectory:
 def _rotate_left(axis: tuple, angle: float, h: np.ndarray) -> np.ndarray:
     """exp(angle * axis) o h in floats (= quaternion.hamilton(quaternion.exp_map(...), h), which
     costs ~25 us with np.cross; this is on the controller's 1 kHz path; equality is tested)."""
+    return np.array(_rotate_left_floats(axis, angle, *h.tolist()))
+
+
+def _rotate_left_floats(
+    axis: tuple, angle: float, x: float, y: float, z: float, w: float
+) -> tuple[float, float, float, float]:
     c, s = math.cos(0.5 * angle), math.sin(0.5 * angle)
     ax, ay, az = s * axis[0], s * axis[1], s * axis[2]
-    x, y, z, w = h.tolist()
-    return np.array(
-        [
-            c * x + w * ax + (ay * z - az * y),
-            c * y + w * ay + (az * x - ax * z),
-            c * z + w * az + (ax * y - ay * x),
-            c * w - (ax * x + ay * y + az * z),
-        ]
+    return (
+        c * x + w * ax + (ay * z - az * y),
+        c * y + w * ay + (az * x - ax * z),
+        c * z + w * az + (ax * y - ay * x),
+        c * w - (ax * x + ay * y + az * z),
     )
 
 
