@@ -4,6 +4,8 @@
 # K_i < K_p K_d is checked elementwise at configure time.
 fpr_controller:
   ros__parameters:
+    law: cascade                # cascade (the paper's, eq. 27-34) | baseline (issue 8: per-drone
+                                # position PID to f_i(q_d), no FPR model; docs/controller.md)
     robot: 3dsr                 # config/robots/<name>.yaml or a path
     trajectory: table2          # config/trajectories/<name>.yaml or a path
     rate_hz: 200.0              # with trigger: timer
@@ -12,6 +14,12 @@ fpr_controller:
     kd: [5.0]
     ki: [1.75]
     integral_limit: [0.3]       # anti-windup clamp of each integral state (e_q units x s)
+    # baseline law only: per world axis (1 or 3 values [x, y, z]), a standard position controller
+    # for a ~1 kg quadrotor; the integral clamp lets K_i * int reach 2 m/s^2 (the legs' share)
+    baseline_kp: [6.0]          # [1/s^2]
+    baseline_kd: [4.5]          # [1/s]
+    baseline_ki: [0.5]          # [1/s^3], K_i < K_p K_d
+    baseline_integral_limit: [4.0]  # [m s]
     hold_after_s: 0.1           # no fresh valid state for 0.1 s (20 MOCAP samples) -> HOLD
     descend_after_s: 1.0        # HOLD for 1 s -> open-loop controlled descent
     descent_speed_m_s: 0.3

@@ -413,7 +413,7 @@ class CascadeController:
         self.state = STATE_IDLE
         self._t_start: float | None = None
         self._t_frozen: float | None = None
-        self._integral = [0.0] * self.model.n_q
+        self._integral = self._zero_integral()
         self._last_step_s: float | None = None
         self._last_saturated = False
         self._last_att = self._idle_att.copy()
@@ -438,7 +438,7 @@ class CascadeController:
         self.state = STATE_TRACKING
         self._t_start = float(now_s)
         self._t_frozen = None
-        self._integral = [0.0] * self.model.n_q
+        self._integral = self._zero_integral()
         self._last_step_s = None
         return True, f"trajectory {self.trajectory.name!r} started"
 
@@ -627,16 +627,24 @@ class CascadeController:
             )
         return alpha_f, cond
 
-    def _track(
-        self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str]
-    ) -> ControllerOutput:
-        q, v = self._q, self._v
+    # ------------------------------------------------------------------------ the law
+    #: name of the control law (diagnostics); subclasses replace _law and _zero_integral
+    LAW = "cascade"
+
+    def _zero_integral(self) -> list[float]:
+        return [0.0] * self.model.n_q
+
+    def _law(
+        self, dt: float, ref: TrajectorySample, q: np.ndarray, v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, list[float], list[float], list[float], float]:
+        """Blocks 1-2: (alpha_f (3n, world, N), drone positions xi (n, 3), e_q, v_d - v, new
+        integral state, cond(J)). Commits nothing: on SingularConfigurationError the step is
+        not taken (integral and step time unchanged)."""
         kp, kd, ki, lim = self._gain_lists()
         ev = self.model.evaluate(q, v)
         # eq. 27-28 on plain floats (n_q values; a dozen tiny array operations cost more)
         e = _error_floats(ref.q.tolist(), q.tolist())
         ve = [a - b for a, b in zip(ref.v.tolist(), v.tolist(), strict=True)]
-        dt = 0.0 if self._last_step_s is None else min(max(now - self._last_step_s, 0.0), 0.05)
         integral = self._integral
         if not self._last_saturated:  # conditional integration (anti-windup), clamped
             integral = [
@@ -648,18 +656,25 @@ class CascadeController:
                 ref.dv.tolist(), kd, ve, kp, e, ki, integral, strict=True
             )
         ]
-        # eq. 29/30 with the J check as FprModel.inverse_dynamics (equality is tested); on a
-        # singular J nothing above has been committed (integral, step time)
+        # eq. 29/30 with the J check as FprModel.inverse_dynamics (equality is tested)
         alpha_f, cond = self._solve_forces(ev.J, ev.M @ np.array(a) + ev.c)
         if math.isnan(cond):
             cond = self._cond_exact
         self._cond_exact = cond
+        return alpha_f, ev.xi, e, ve, integral, cond
+
+    def _track(
+        self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str]
+    ) -> ControllerOutput:
+        q = self._q
+        dt = 0.0 if self._last_step_s is None else min(max(now - self._last_step_s, 0.0), 0.05)
+        alpha_f, xi, e, ve, integral, cond = self._law(dt, ref, q, self._v)
         self._integral = integral
         self._last_step_s = now
         c, s = self._heading_cs
-        thrust, att, zs, sat, deg = _block3(
+        thrust, att, zs, sat, deg = _block3(  # block 3, eq. 31-34, shared by every law
             alpha_f.reshape(self.n, 3).tolist(),
-            _headings(ev.xi.tolist(), float(q[0]), float(q[1]), c, s),
+            _headings(xi.tolist(), float(q[0]), float(q[1]), c, s),
             self._min_l,
             self._max_l,
             self._last_z,

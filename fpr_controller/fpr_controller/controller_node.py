@@ -1,5 +1,6 @@
 """Controller node `fpr_controller` (lifecycle): the cascade controller of fpr_controller.cascade
-between the estimator and the drones' relays.
+(or, with `law = baseline`, the per-drone position-control baseline of fpr_controller.baseline)
+between the estimator and the drones' relays. Both laws share everything else here.
 
 Subscribes  /fpr/state (fpr_msgs/State).
 Publishes   /fpr/drone<k>/command (fpr_msgs/DroneCommand, k = drone index + 1), /fpr/reference,
@@ -37,7 +38,7 @@ from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
 from std_srvs.srv import Trigger
 
-from fpr_controller import cascade
+from fpr_controller import baseline, cascade
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
 from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_model.description import load_description
@@ -56,7 +57,16 @@ _F, _S, _B, _FA, _I = (
 )
 
 # name: (default, type, description, range or None)
+LAWS = ("cascade", "baseline")
+
 PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
+    "law": (
+        "cascade",
+        _S,
+        "control law: 'cascade' (the paper's, eq. 27-34) or 'baseline' "
+        "(per-drone position PID to f_i(q_d), no FPR model)",
+        None,
+    ),
     "robot": ("3dsr", _S, "robot description: name under config/robots or a path", None),
     "trajectory": ("table2", _S, "trajectory: name under config/trajectories or a path", None),
     "rate_hz": (200.0, _F, "control rate with trigger=timer [Hz]", (1.0, 2000.0)),
@@ -65,6 +75,15 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "kd": ([5.0], _FA, "K_d diagonal [1/s], 1 or n_q values (eq. 28)", None),
     "ki": ([1.75], _FA, "K_i diagonal [1/s^3], 1 or n_q values, K_i < K_p K_d", None),
     "integral_limit": ([0.3], _FA, "clamp of each integral state (e_q units x s)", None),
+    "baseline_kp": ([6.0], _FA, "baseline K_p per world axis [1/s^2], 1 or 3 values", None),
+    "baseline_kd": ([4.5], _FA, "baseline K_d per world axis [1/s], 1 or 3 values", None),
+    "baseline_ki": ([0.5], _FA, "baseline K_i per world axis [1/s^3], 1 or 3 values", None),
+    "baseline_integral_limit": (
+        [4.0],
+        _FA,
+        "baseline clamp of each drone position integral [m s], 1 or 3 values",
+        None,
+    ),
     "hold_after_s": (0.1, _F, "no fresh valid state for this long -> HOLD [s]", (0.005, 10.0)),
     "descend_after_s": (1.0, _F, "HOLD for this long -> controlled DESCEND [s]", (0.01, 60.0)),
     "descent_speed_m_s": (0.3, _F, "open-loop descent speed [m/s]", (0.05, 2.0)),
@@ -151,6 +170,9 @@ class ControllerNode(LifecycleNode):
         trigger = str(self._p("trigger"))
         if trigger not in ("timer", "state"):
             raise ValueError(f"parameter trigger: {trigger!r} is not 'timer' or 'state'")
+        law = str(self._p("law"))
+        if law not in LAWS:
+            raise ValueError(f"parameter law: {law!r} is not one of {', '.join(LAWS)}")
         try:
             model = FprModel(load_description(str(self._p("robot"))))
         except (ValueError, FileNotFoundError) as exc:
@@ -179,7 +201,16 @@ class ControllerNode(LifecycleNode):
             idle_output=str(self._p("idle_output")),
         )
         try:
-            self.controller = cascade.CascadeController(model, traj, cfg)
+            if law == "baseline":
+                bcfg = baseline.make_baseline_config(
+                    self._p("baseline_kp"),
+                    self._p("baseline_kd"),
+                    self._p("baseline_ki"),
+                    self._p("baseline_integral_limit"),
+                )
+                self.controller = baseline.BaselineController(model, traj, cfg, bcfg)
+            else:
+                self.controller = cascade.CascadeController(model, traj, cfg)
         except cascade.ConfigurationError as exc:
             raise ValueError(f"parameter {exc}") from exc
         self.model = model
@@ -207,8 +238,8 @@ class ControllerNode(LifecycleNode):
         self._entities.append(self.create_service(Trigger, "~/start_trajectory", self._on_start))
         self._entities.append(self.create_service(Trigger, "~/stop_trajectory", self._on_stop))
         log.info(
-            f"configured: robot {model.description.name!r}, trajectory {traj.name!r} "
-            f"({traj.duration_s:.1f} s), trigger {trigger}, {model.n} drones"
+            f"configured: law {law}, robot {model.description.name!r}, trajectory "
+            f"{traj.name!r} ({traj.duration_s:.1f} s), trigger {trigger}, {model.n} drones"
         )
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
@@ -366,7 +397,7 @@ class ControllerNode(LifecycleNode):
 
     def _diagnostic_array(self, out: cascade.ControllerOutput, stamp: Time) -> DiagnosticArray:
         st = DiagnosticStatus()
-        st.name = f"{self.get_name()}: cascade controller"
+        st.name = f"{self.get_name()}: {self.controller.LAW} controller"
         st.hardware_id = self.model.description.name
         if out.state == cascade.STATE_DESCEND:
             st.level = DiagnosticStatus.ERROR
@@ -378,6 +409,7 @@ class ControllerNode(LifecycleNode):
             f": {out.message}" if out.message else ""
         )
         st.values = [
+            KeyValue(key="law", value=self.controller.LAW),
             KeyValue(key="state", value=cascade.STATE_NAMES[out.state]),
             KeyValue(key="trajectory_time_s", value=f"{out.trajectory_time_s:.3f}"),
             KeyValue(key="thrust_n", value=" ".join(f"{t:.2f}" for t in out.thrust_n)),
