@@ -41,7 +41,7 @@ def test_ros_args_are_what_ros2_run_passes():
     assert args[:3] == ["--ros-args", "-r", "__node:=relay1"]
     assert "--params-file" in args
     assert "drone_index:=0" in args
-    assert "use_sim_time:=true" in args
+    assert "use_sim_time:=false" in args  # an onboard computer: wall-clock watchdog
 
 
 def test_graph_errors_name_the_field():

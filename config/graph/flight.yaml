@@ -13,7 +13,7 @@ variables:
 nodes:
   - name: fpr_sim
     package: fpr_sim
-    executable: fpr_sim
+    executable: sim_node
     params_files: [sim.yaml]
     parameters:
       use_sim_time: false     # the simulator owns /clock
@@ -21,6 +21,10 @@ nodes:
       realism_profile: "${profile}"
       seed: "${seed}"
       clock_mode: lockstep
+      before_first_commands: realtime   # the graph's nodes run on /clock: let it tick until then
+      lockstep_gate: mocap    # each period's commands answer its MOCAP sample (deterministic)
+      mocap_dropped_as_nan: true
+      lockstep_max_wait_s: 1.0  # a MOCAP frame nobody answers (rejected) costs 1 s, logged
       command_source: mavlink
       mavlink_base_port: "${mavlink_base_port}"
     host: central
@@ -36,7 +40,8 @@ nodes:
     package: fpr_estimator
     executable: fpr_estimator
     params_files: [estimator.yaml]
-    parameters: {use_sim_time: true, robot: "${robot}"}
+    # rate_hz 0: one estimate per MOCAP sample only, so every command answers exactly one sample
+    parameters: {use_sim_time: true, robot: "${robot}", rate_hz: 0.0}
     host: central
 
   - name: relay${k}
@@ -45,10 +50,14 @@ nodes:
     executable: relay
     params_files: [relay.yaml]
     parameters:
-      use_sim_time: true
+      use_sim_time: false     # an onboard computer: its watchdog runs on wall-clock time
+      autostart: false        # the flight director configures it (bring-up order)
+      setpoint_time_source: command_stamp   # lets the lockstep sim match set-points to periods
       drone_index: "${index}"
       drone_name: "${drone}"
       connection: udpout:127.0.0.1:${port}
+      target_system: "${k}"   # each emulated PX4 has MAV_SYS_ID = k, as on a real fleet
+      source_system: "${k}"   # the companion computer shares its vehicle's system id
     lifecycle: true
     startup_order: 10
     host: drone${k}
@@ -57,7 +66,13 @@ nodes:
     package: fpr_controller
     executable: fpr_controller
     params_files: [controller.yaml]
-    parameters: {use_sim_time: true, robot: "${robot}", trajectory: "${trajectory}", trigger: state}
+    parameters:
+      use_sim_time: true
+      autostart: false
+      robot: "${robot}"
+      trajectory: "${trajectory}"
+      trigger: state          # one step per state estimate: deterministic in lockstep
+      idle_output: hover      # on the stand, before the start: hover forces (what the filter expects)
     lifecycle: true
     startup_order: 20
     host: central

@@ -24,6 +24,9 @@ fpr_sim:
     mavlink_signing_key_file: ""     # 32 raw bytes or 64 hex digits; empty = signing off
     telemetry_rate_hz: 50.0          # ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
     lockstep_wait_warn_s: 2.0        # wall time without all commands before a warning is logged
+    before_first_commands: hold      # hold t = 0 | realtime (on the stand) until the first commands
+    lockstep_gate: clock             # clock: commands stamped >= t_k | mocap: >= newest MOCAP stamp
+    mocap_dropped_as_nan: false      # true: a dropped body comes as a NaN pose (QTM-like)
     lockstep_max_wait_s: 0.0         # > 0: give up waiting after this wall time (tests only)
     ground_truth_rate_hz: 100.0      # /fpr/ground_truth/* publication rate (sim time)
     # initial_configuration: [...]   # q (n_q + 1); unset = the description's nominal

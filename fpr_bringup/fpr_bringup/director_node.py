@@ -130,7 +130,11 @@ class Director(Node):
             label = self.lifecycle_state(n.name)
             if label == "unconfigured":
                 self.transition(n.name, Transition.TRANSITION_CONFIGURE, "configure")
-            self.transition(n.name, Transition.TRANSITION_ACTIVATE, "activate")
+                label = "inactive"
+            if label == "inactive":
+                self.transition(n.name, Transition.TRANSITION_ACTIVATE, "activate")
+            elif label != "active":
+                raise FlightError(f"{n.name} is {label!r}, cannot bring it up")
 
     def healthy(self) -> None:
         def state_ok():
@@ -150,10 +154,25 @@ class Director(Node):
         self.say("all parts healthy")
 
     def arm_all(self) -> None:
+        def streaming():
+            with self.lock:
+                return all(
+                    (s := self.status.get(r.drone_index)) is not None and s.streaming
+                    for r in self.relays
+                )
+
+        self.wait_for("every relay streaming set-points", streaming)
         for r in self.relays:
-            res = self.call(Trigger, f"/{r.name}/set_offboard", Trigger.Request())
-            if not res.success:
-                raise FlightError(f"{r.name}: OFFBOARD refused: {res.message}")
+            # PX4 takes OFFBOARD only after set-points have streamed for a while: retry until
+            # the relay (which knows PX4's rule) accepts, within the step timeout
+            end = time.monotonic() + self.timeout
+            while True:
+                res = self.call(Trigger, f"/{r.name}/set_offboard", Trigger.Request())
+                if res.success:
+                    break
+                if time.monotonic() > end:
+                    raise FlightError(f"{r.name}: OFFBOARD refused: {res.message}")
+                time.sleep(0.5)
         for r in self.relays:
             res = self.call(SetBool, f"/{r.name}/arm", SetBool.Request(data=True))
             if not res.success:

@@ -29,7 +29,14 @@ class EstimatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("fpr_estimator", **kwargs)
         robot = P.declare_str(self, "robot", "3dsr", "robot description name or path")
-        self.rate_hz = P.declare_float(self, "rate_hz", 200.0, 1.0, 2000.0, "publish rate [Hz]")
+        self.rate_hz = P.declare_float(
+            self,
+            "rate_hz",
+            200.0,
+            0.0,
+            2000.0,
+            "publish rate [Hz]; 0: only after each measurement (lockstep simulation)",
+        )
         self.publish_on_measurement = P.declare_bool(
             self, "publish_on_measurement", True, "also publish right after each update"
         )
@@ -177,7 +184,8 @@ class EstimatorNode(Node):
             del drone
         self._last_update_wall = math.nan
         self._latency_s = math.nan
-        self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        if self.rate_hz > 0.0:
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
         self.create_timer(self.diag_period, self._publish_diagnostics)
 
     def _now_s(self) -> float:
@@ -216,7 +224,13 @@ class EstimatorNode(Node):
             self.get_logger().warn("clock jumped back: re-initialising the filter")
             self.kf = FprKalmanFilter(self.model, self.kf.cfg)
         res = self.kf.update(t_m, q, R)
-        if res.accepted and self.publish_on_measurement:
+        # without the timer (rate_hz 0, lockstep simulation) every measurement gets an answer,
+        # a rejected one too (the prediction), or the loop would wait for a state forever
+        if (
+            self.publish_on_measurement
+            and self.kf.initialized
+            and (res.accepted or self.rate_hz == 0.0)
+        ):
             self._publish(max(now, self.kf.t))
 
     def _on_timer(self) -> None:

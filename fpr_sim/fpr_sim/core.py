@@ -489,9 +489,10 @@ class Simulator:
             mode=sm.mode_name,
         )
 
-    def pop_mocap(self) -> list[rl.MocapSample]:
-        """MOCAP samples delivered by now (after noise, drop-outs and latency), oldest first."""
-        return self.mocap.pop_due(self.time_s)
+    def pop_mocap(self, dropped_as_nan: bool = False) -> list[rl.MocapSample]:
+        """MOCAP samples delivered by now (after noise, drop-outs and latency), oldest first;
+        dropped bodies left out, or as NaN poses with `dropped_as_nan`."""
+        return self.mocap.pop_due(self.time_s, dropped_as_nan)
 
     @property
     def mocap_body_names(self) -> list[str]:

@@ -309,12 +309,16 @@ class MocapChannel:
             )
         self.queue.append((stamp_s + self.latency_s, stamp_s, bodies, pos, q_xyzw, keep))
 
-    def pop_due(self, t_s: float) -> list[MocapSample]:
-        """Samples whose delivery time (stamp + latency) is <= t_s, oldest first."""
+    def pop_due(self, t_s: float, dropped_as_nan: bool = False) -> list[MocapSample]:
+        """Samples whose delivery time (stamp + latency) is <= t_s, oldest first. A dropped body
+        is left out, or with `dropped_as_nan` delivered with NaN pose (as QTM reports an
+        untracked body), so that a receiver knows the frame is complete without waiting."""
         out = []
         while self.queue and self.queue[0][0] <= t_s + 1e-12:
             _, stamp, bodies, pos, q, keep = self.queue.popleft()
             for k, b in enumerate(bodies):
                 if keep is None or keep[k]:
                     out.append(MocapSample(stamp, b, pos[k], q[k]))
+                elif dropped_as_nan:
+                    out.append(MocapSample(stamp, b, np.full(3, np.nan), np.full(4, np.nan)))
         return out

@@ -75,6 +75,24 @@ _PARAMS: dict[str, tuple] = {
         "> 0: stop waiting after this wall time and step with the last commands (tests only) [s]",
         (0.0, 3600.0),
     ),
+    "lockstep_gate": (
+        "clock",
+        "lockstep waits for commands stamped >= the period start (clock) or >= the newest MOCAP "
+        "sample delivered in it (mocap: the graph's commands answer MOCAP; none due: no wait)",
+        None,
+    ),
+    "before_first_commands": (
+        "hold",
+        "lockstep, before every drone's first command: hold t = 0 (reproducible from t = 0) or "
+        "run at real time on the stand (nodes on simulated time can start)",
+        None,
+    ),
+    "mocap_dropped_as_nan": (
+        False,
+        "publish a dropped body as a NaN pose (as QTM reports untracked bodies) instead of "
+        "leaving it out, so a receiver knows the frame is complete",
+        None,
+    ),
     "ground_truth_rate_hz": (
         100.0,
         "ground-truth publication rate, simulated time [Hz]",
@@ -168,6 +186,20 @@ class SimNode(Node):
         self.lockstep = params["clock_mode"] == "lockstep"
         self.direct = params["command_source"] == "direct"
         self.max_wait_s = float(params["lockstep_max_wait_s"])
+        if params["lockstep_gate"] not in ("clock", "mocap"):
+            raise ConfigError(
+                f"lockstep_gate = {params['lockstep_gate']!r}: must be 'clock' or 'mocap'"
+            )
+        self.gate_on_mocap = params["lockstep_gate"] == "mocap"
+        self.dropped_as_nan = bool(params["mocap_dropped_as_nan"])
+        self._mocap_await_s: float | None = None
+        if params["before_first_commands"] not in ("hold", "realtime"):
+            raise ConfigError(
+                f"before_first_commands = {params['before_first_commands']!r}: "
+                "must be 'hold' or 'realtime'"
+            )
+        self.before_first_commands = params["before_first_commands"]
+        self._last_hold_pub = -math.inf
         self.warn_wait_s = float(params["lockstep_wait_warn_s"])
         self.truth_period_s = 1.0 / float(params["ground_truth_rate_hz"])
         n = self.sim.n
@@ -220,7 +252,6 @@ class SimNode(Node):
         self._wall0 = time.monotonic()
         self._sim0 = 0.0
         self._wait_since: float | None = None
-        self._last_hold_pub = -math.inf
         self.get_logger().info(
             f"fpr_sim: {self.desc.name}, {n} drones, profile {profile.name}, seed "
             f"{params['seed']}, {params['clock_mode']}, commands via {params['command_source']}"
@@ -257,8 +288,11 @@ class SimNode(Node):
         t = self.sim.time_s
         stamp = _time_msg(t)
         self.clock_pub.publish(Clock(clock=stamp))
-        for s in self.sim.pop_mocap():
+        newest = None
+        for s in self.sim.pop_mocap(self.dropped_as_nan):
             self._publish_mocap(s.body, s.stamp_s, s.position_m, s.quat_xyzw)
+            newest = s.stamp_s if newest is None else max(newest, s.stamp_s)
+        self._mocap_await_s = newest
         for ep in self.endpoints:
             ep.send_due()
         if force_truth or t + 1e-9 >= self._next_truth_s:
@@ -327,8 +361,15 @@ class SimNode(Node):
         if self.lockstep:
             t_k = self.sim.time_s
             if not self.gate.engaged:
-                # before every drone's first command: hold t = 0 and keep /clock and the MOCAP
-                # poses of t = 0 coming (late subscribers, and the graph needs them to start)
+                if self.before_first_commands == "realtime":
+                    # time runs at the wall clock's pace while the robot sits on its stand,
+                    # disarmed: /clock, MOCAP and the autopilots' heartbeats keep coming, so a
+                    # graph whose nodes run on simulated time can start; lockstep engages with
+                    # every drone's first command
+                    self._realtime_steps(now)
+                    return False
+                # hold t = 0 and keep /clock and the MOCAP poses of t = 0 coming (late
+                # subscribers), so that a run is reproducible from t = 0
                 if now - self._last_hold_pub > 0.1:
                     self._last_hold_pub = now
                     self.clock_pub.publish(Clock(clock=_time_msg(t_k)))
@@ -336,7 +377,16 @@ class SimNode(Node):
                     for ep in self.endpoints:
                         ep.send_due()
                 return False
-            if self.gate.ready(t_k):
+            self._wall0, self._sim0 = now, self.sim.time_s
+            if self.gate_on_mocap:
+                # the commands of this period answer the MOCAP sample just delivered (stamped
+                # earlier by the MOCAP latency); without one there is nothing to wait for
+                t_wait = self._mocap_await_s
+                ready = t_wait is None or self.gate.ready(t_wait)
+            else:
+                t_wait = t_k
+                ready = self.gate.ready(t_k)
+            if ready:
                 self._wait_since = None
                 self._step()
                 return True
@@ -345,8 +395,9 @@ class SimNode(Node):
             waited = now - self._wait_since
             if waited > self.warn_wait_s:
                 self.get_logger().warning(
-                    f"lockstep: t = {t_k:.3f} s, still waiting for commands stamped >= t from "
-                    f"drone(s) {[k + 1 for k in self.gate.missing(t_k)]} ({waited:.1f} s)",
+                    f"lockstep: t = {t_k:.3f} s, waiting for commands stamped >= {t_wait:.3f} s "
+                    "from "
+                    f"drone(s) {[k + 1 for k in self.gate.missing(t_wait)]} ({waited:.1f} s)",
                     throttle_duration_sec=self.warn_wait_s,
                 )
             if self.max_wait_s > 0 and waited > self.max_wait_s:
@@ -359,7 +410,10 @@ class SimNode(Node):
                 self._step()
                 return True
             return False
-        # real time: simulated time follows the wall clock (catch up at most 10 periods)
+        return self._realtime_steps(now)
+
+    def _realtime_steps(self, now: float) -> bool:
+        """Simulated time follows the wall clock (catching up at most 10 periods at once)."""
         target = self._sim0 + (now - self._wall0)
         stepped = 0
         while self.sim.time_s + self.cfg.control_period_s <= target + 1e-9 and stepped < 10:
