@@ -21,6 +21,7 @@ nodes:
       realism_profile: "${profile}"
       seed: "${seed}"
       clock_mode: lockstep
+      initial_drone_yaw: along_leg      # placed on the stand facing along their legs
       before_first_commands: realtime   # the graph's nodes run on /clock: let it tick until then
       lockstep_gate: mocap    # each period's commands answer its MOCAP sample (deterministic)
       mocap_dropped_as_nan: true
@@ -71,6 +72,7 @@ nodes:
       autostart: false
       robot: "${robot}"
       trajectory: "${trajectory}"
+      law: "${controller}"    # cascade (the paper's) | baseline (per-drone position control)
       trigger: state          # one step per state estimate: deterministic in lockstep
       idle_output: hover      # on the stand, before the start: hover forces (what the filter expects)
     lifecycle: true

@@ -24,6 +24,7 @@ fpr_sim:
     mavlink_signing_key_file: ""     # 32 raw bytes or 64 hex digits; empty = signing off
     telemetry_rate_hz: 50.0          # ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
     lockstep_wait_warn_s: 2.0        # wall time without all commands before a warning is logged
+    initial_drone_yaw: zero          # zero | along_leg (drones face away from the platform)
     before_first_commands: hold      # hold t = 0 | realtime (on the stand) until the first commands
     lockstep_gate: clock             # clock: commands stamped >= t_k | mocap: >= newest MOCAP stamp
     mocap_dropped_as_nan: false      # true: a dropped body comes as a NaN pose (QTM-like)

@@ -49,6 +49,9 @@ class Director(Node):
         self.declare_parameter("flight_timeout_s", 900.0, d(description="wall-clock limit [s]"))
         self.declare_parameter("progress_period_s", 5.0, d(description="sim time between prints"))
         self.declare_parameter("arm", True, d(description="arm and fly (false: bring-up only)"))
+        self.declare_parameter(
+            "settle_s", 2.0, d(description="simulated time between arming and the start [s]")
+        )
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
         )
@@ -192,6 +195,10 @@ class Director(Node):
 
     def fly(self) -> None:
         ctrl = self.get_parameter("controller_node").value
+        # let the drones settle on their hover attitude after the release (simulated time)
+        t_arm = self.sim_time()
+        settle = float(self.get_parameter("settle_s").value)
+        self.wait_for(f"{settle} s of settling", lambda: self.sim_time() >= t_arm + settle)
         res = self.call(Trigger, f"/{ctrl}/start_trajectory", Trigger.Request())
         if not res.success:
             raise FlightError(f"trajectory refused: {res.message}")

@@ -177,9 +177,10 @@ class FlightReport:
 
 
 def _pose_series(reader: BagReader, topic: str, n_joints: int) -> PoseSeries:
-    t, p, h, j = [], [], [], []
+    t, p, h, j, traj = [], [], [], [], []
     for m in reader.messages([topic]):
         msg = reader.decode(m)
+        traj.append(float(getattr(msg, "trajectory_time_s", 0.0)))
         joints = np.asarray(msg.joint_positions, dtype=float)
         if joints.shape != (n_joints,):
             raise ReportError(
@@ -194,6 +195,12 @@ def _pose_series(reader: BagReader, topic: str, n_joints: int) -> PoseSeries:
     if len(t) < 2:
         raise ReportError(f"{topic}: {len(t)} message(s) in the bag, need at least 2")
     order = np.argsort(np.asarray(t), kind="stable")
+    # a Reference stream starts while the controller waits for its start (trajectory time 0):
+    # the flight is measured from the last sample before the trajectory clock runs
+    tt = np.asarray(traj)[order]
+    started = np.flatnonzero(tt > 0.0)
+    if started.size and started[0] > 0:
+        order = order[started[0] - 1 :]
     hq = np.asarray(h, dtype=float)[order]
     norms = np.linalg.norm(hq, axis=1)
     if np.any(~np.isfinite(norms)) or np.any(np.abs(norms - 1.0) > 1e-3):

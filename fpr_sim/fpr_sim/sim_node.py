@@ -81,6 +81,12 @@ _PARAMS: dict[str, tuple] = {
         "sample delivered in it (mocap: the graph's commands answer MOCAP; none due: no wait)",
         None,
     ),
+    "initial_drone_yaw": (
+        "zero",
+        "drones start level facing world x (zero) or facing away from the platform along their "
+        "leg (along_leg: as they sit on a stand, and as the controller's default heading)",
+        None,
+    ),
     "before_first_commands": (
         "hold",
         "lockstep, before every drone's first command: hold t = 0 (reproducible from t = 0) or "
@@ -100,6 +106,16 @@ _PARAMS: dict[str, tuple] = {
     ),
     "battery_voltage_v": (12.6, "battery voltage reported in SYS_STATUS [V]", (1.0, 60.0)),
 }
+
+
+def along_leg_attitudes(fpr, q: np.ndarray) -> list[np.ndarray]:
+    """Level attitudes (x, y, z, w), each drone's x axis along the horizontal direction from the
+    platform centre to the drone."""
+    out = []
+    for xi in fpr.tip_positions(q):
+        yaw = math.atan2(xi[1] - q[1], xi[0] - q[0])
+        out.append(np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]))
+    return out
 
 
 class SimNode(Node):
@@ -183,6 +199,14 @@ class SimNode(Node):
                     f"{self.sim.fpr.nq_config} (q = [xi_p, h_p xyzw, joints]) or []"
                 )
             self.sim.reset(np.array(q0))
+        if params["initial_drone_yaw"] not in ("zero", "along_leg"):
+            raise ConfigError(
+                f"initial_drone_yaw = {params['initial_drone_yaw']!r}: must be 'zero' or "
+                "'along_leg'"
+            )
+        if params["initial_drone_yaw"] == "along_leg":
+            q_start = np.array(q0) if q0 else self.sim.fpr.nominal_configuration()
+            self.sim.reset(q_start, drone_attitudes_xyzw=along_leg_attitudes(self.sim.fpr, q_start))
         self.lockstep = params["clock_mode"] == "lockstep"
         self.direct = params["command_source"] == "direct"
         self.max_wait_s = float(params["lockstep_max_wait_s"])
