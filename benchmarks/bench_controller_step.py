@@ -2,11 +2,13 @@
 
     python benchmarks/bench_controller_step.py [--steps 10000]
 
-Measures CascadeController.set_state + step (validation, trajectory sample, evaluate, J check,
-PID, eq. 29, block 3 with limits) on the 3-DSR along Table 2 (a different state each step), and
-side by side in the same run: a straightforward version of the same step (inverse dynamics via
-np.linalg.pinv(J^T), eq. 33 written out per drone, no checks), plus the parts (evaluate,
-trajectory sample, block 3). Writes benchmarks/results/bench_controller_step.json and .md.
+Measures CascadeController.set_state + step (validation, trajectory sample, PID, the model terms
+M alpha_dv + c, J, xi (fpr_model.control_terms), singular-J guard, eq. 29, block 3 with limits)
+on the 3-DSR along Table 2 (a different state each step), also as thread CPU time, and side by
+side in the same run: a straightforward version of the same step (FprModel.evaluate, inverse
+dynamics via np.linalg.pinv(J^T), eq. 33 written out per drone, no checks), plus the parts
+(evaluate, control_terms, trajectory sample, block 3). Writes
+benchmarks/results/bench_controller_step.json and .md.
 Target: p99 <= 150 us (headroom for >= 1 kHz; the paper's outer loop ran at 50 Hz).
 """
 
@@ -14,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +32,7 @@ from fpr_controller.cascade import (  # noqa: E402
     error_vector,
     heading_vectors,
 )
+from fpr_model.control_terms import control_terms  # noqa: E402
 from fpr_model.description import load_description  # noqa: E402
 from fpr_model.model import FprModel  # noqa: E402
 from fpr_model.trajectory import load_trajectory  # noqa: E402
@@ -54,6 +59,20 @@ def naive_step(model, traj, gains, q, v, t, integral, dt):
         h = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], tr + 1.0]) / s
         out.append((min(np.linalg.norm(fi), 18.0), h))
     return out
+
+
+def cpu_time_calls(fn, n: int, warmup: int = 200) -> np.ndarray:
+    """CPU time of this thread per call [us] (CLOCK_THREAD_CPUTIME_ID): the step's own cost,
+    without the time the scheduler gives other processes on this shared machine."""
+    for _ in range(warmup):
+        fn()
+    out = np.empty(n)
+    clock = time.thread_time_ns
+    for k in range(n):
+        t0 = clock()
+        fn()
+        out[k] = clock() - t0
+    return out / 1000.0
 
 
 def main() -> None:
@@ -108,6 +127,13 @@ def main() -> None:
         kn[0] += 1
         return model.evaluate(q, v)
 
+    dv0 = np.zeros(model.n_q)
+
+    def control_terms_only():
+        q, v = states[kn[0] % m]
+        kn[0] += 1
+        return control_terms(model, q, v, dv0)
+
     def sample_only():
         kn[0] += 1
         return traj.sample(times[kn[0] % m])
@@ -118,10 +144,13 @@ def main() -> None:
     def block3_only():
         return drone_setpoints(f0, xd, model.min_thrust_n, model.max_thrust_n)
 
+    load_before = os.getloadavg()[0]
     res = {
         "controller_step": stats_us(time_calls(ours, n)),
+        "controller_step_thread_cpu": stats_us(cpu_time_calls(ours, n)),
         "naive_step_pinv_eq33": stats_us(time_calls(naive, n)),
         "model_evaluate": stats_us(time_calls(evaluate_only, n)),
+        "model_control_terms": stats_us(time_calls(control_terms_only, n)),
         "trajectory_sample": stats_us(time_calls(sample_only, n)),
         "block3_setpoints": stats_us(time_calls(block3_only, n)),
     }
@@ -136,14 +165,17 @@ def main() -> None:
         "machine": machine(),
         "results": res,
         "ratio_ours_over_naive": {"median": ratio_med, "p99": ratio_p99},
+        "load_avg_1min_before": load_before,
         "target_p99_us": 150.0,
         "meets_target": res["controller_step"]["p99_us"] <= 150.0,
     }
     lines = [
         "# Controller step (3-DSR, Table 2): state in -> 3 drone commands out",
         "",
-        f"{n} calls each, same run; load avg {data['machine']['load_avg_1min']:.2f} on "
-        f"{data['machine']['cpus']} CPUs.",
+        f"{n} calls each, same run; load avg {load_before:.2f} before, "
+        f"{data['machine']['load_avg_1min']:.2f} after, on {data['machine']['cpus']} CPUs.",
+        "controller_step is wall time per call (the target); controller_step_thread_cpu is the "
+        "same calls' thread CPU time (excludes time the scheduler gave other processes).",
         "",
         "| what | median [us] | p99 [us] |",
         "|---|---|---|",
@@ -154,7 +186,7 @@ def main() -> None:
         "",
         f"Ratio controller_step / naive (pinv + printed eq. 33, no guards): median "
         f"{ratio_med:.2f}, p99 {ratio_p99:.2f}.",
-        f"Target p99 <= 150 us: {'met' if data['meets_target'] else 'NOT met'}.",
+        f"Target p99 <= 150 us (wall time): {'met' if data['meets_target'] else 'NOT met'}.",
         "",
     ]
     write_results("bench_controller_step", data, "\n".join(lines))

@@ -128,6 +128,6 @@ class BaselineController(CascadeController):
             integral.append(s)
             acc = ad[k] + kp[ax] * ep + kd[ax] * ev_ + ki[ax] * s
             f.append(self._mass_l[i] * (acc - self._gravity_l[ax]))  # m_i (...) - m_i g
-        e = _error_floats(ref.q.tolist(), q.tolist())
-        ve = [a - b for a, b in zip(ref.v.tolist(), v.tolist(), strict=True)]
+        e = _error_floats(ref.q.tolist(), self._ql)
+        ve = [a - b for a, b in zip(ref.v.tolist(), self._vl, strict=True)]
         return np.array(f), ev.xi, e, ve, integral, math.nan

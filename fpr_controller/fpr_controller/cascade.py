@@ -3,7 +3,8 @@
 Block 1, outer loop: error e_q (eq. 27, orientation part from eq. 25) and the PID law
     alpha_dv = dv_d + K_d (v_d - v) + K_p e_q + K_i int(e_q)          (eq. 28 + section 5.3)
 Block 2: alpha_f = J^-T (M alpha_dv + c) (eq. 29), or the pseudo-inverse form (eq. 30) when
-3n > n_q, both via :meth:`fpr_model.model.FprModel.inverse_dynamics`.
+3n > n_q, as :meth:`fpr_model.model.FprModel.inverse_dynamics` computes them (tested equal), with
+M alpha_dv + c from one RNEA pass (:func:`fpr_model.control_terms.control_terms`).
 Block 3: per drone z_i = alpha_f,i / |alpha_f,i| (eq. 31), R_i = [x_i, z_i x x_i, z_i] (eq. 32,
 with x_i the desired heading projected orthogonal to z_i), alpha_h,i from R_i (eq. 33, with the
 robust branches of :func:`fpr_model.quaternion.from_matrix`), thrust |alpha_f,i| (eq. 34).
@@ -44,8 +45,10 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import eigenpy  # Eigen's decompositions, as Pinocchio ships them
 import numpy as np
 
+from fpr_model.control_terms import control_terms
 from fpr_model.model import FprModel, InvalidStateError, SingularConfigurationError
 from fpr_model.trajectory import Trajectory, TrajectorySample
 
@@ -291,7 +294,14 @@ def _block3(
             degenerate = True
         x0, x1, x2 = x0 / nx, x1 / nx, x2 / nx
         y0, y1, y2 = zy * x2 - zz * x1, zz * x0 - zx * x2, zx * x1 - zy * x0  # z_i x x_i
-        att.append(quat_from_axes(x0, x1, x2, y0, y1, y2, zx, zy, zz))  # eq. 32-33
+        tr = x0 + y1 + zz
+        if tr > 0.0:  # eq. 33 inline (the usual case; quat_from_axes has every branch)
+            sq = 2.0 * math.sqrt(tr + 1.0)
+            hw, hx, hy, hz = 0.25 * sq, (y2 - zy) / sq, (zx - x2) / sq, (x1 - y0) / sq
+            nh = math.sqrt(hx * hx + hy * hy + hz * hz + hw * hw)
+            att.append([hx / nh, hy / nh, hz / nh, hw / nh])
+        else:
+            att.append(quat_from_axes(x0, x1, x2, y0, y1, y2, zx, zy, zz))  # eq. 32-33
         zs.append((zx, zy, zz))
         t = min(max(mag, min_thrust_n[i]), max_thrust_n[i])  # eq. 34 + limits
         thrust.append(t)
@@ -348,7 +358,7 @@ def heading_vectors(
 
 
 # ---------------------------------------------------------------------------- controller
-@dataclass
+@dataclass(slots=True)
 class ControllerOutput:
     """One step: everything the node publishes (commands, reference, diagnostics)."""
 
@@ -477,9 +487,10 @@ class CascadeController:
         # else goes through validate_state, which names the problem.
         ok = q.shape == (self._nqc,) and v.shape == (self._nq,)
         if ok:
-            h = q[3:7]
-            n2 = float(h @ h)
-            ok = math.isfinite(float(q @ q) + float(v @ v)) and abs(n2 - 1.0) <= 2e-3
+            ql, vl = q.tolist(), v.tolist()
+            x, y, z, w = ql[3:7]
+            n2 = x * x + y * y + z * z + w * w
+            ok = math.isfinite(sum(ql) + sum(vl)) and abs(n2 - 1.0) <= 2e-3
         if not ok:
             try:
                 self.model.validate_state(q, v)
@@ -487,14 +498,16 @@ class CascadeController:
                 msg = f"state rejected: {exc}"
                 self._pending.append(msg)
                 return msg
-            n2 = float(q[3:7] @ q[3:7])
+            ql, vl = q.tolist(), v.tolist()
+            n2 = sum(c * c for c in ql[3:7])
         if stale:
             msg = "state rejected: the estimator flags it stale"
             self._pending.append(msg)
             return msg
-        q = q.copy()
-        q[3:7] /= math.sqrt(n2)
-        self._q, self._v = q, v.copy()
+        n = math.sqrt(n2)
+        ql[3:7] = [c / n for c in ql[3:7]]
+        # arrays for the model, float lists for the float-written parts of the law
+        self._q, self._v, self._ql, self._vl = np.array(ql), np.array(vl), ql, vl
         self._received_s = float(received_s)
         self._stamp = float(received_s if stamp_s is None else stamp_s)
         return None
@@ -592,33 +605,26 @@ class CascadeController:
         """alpha_f = J^-T tau (eq. 29) or the eq. 30 form, behind the singular-J guard. Returns
         alpha_f and the exact 2-norm cond(J) when it was computed this step (else NaN).
 
-        Square J: one LU inverse X = J^-1, and the Frobenius bound
+        Square J: one LU inverse X = J^-1 (Eigen's PartialPivLU through eigenpy, ~2 us where
+        np.linalg.inv costs ~6 us in wrapper overhead on a 9 x 9), and the Frobenius bound
         cond_2(J) <= ||J||_F ||X||_F <= n_q cond_2(J). When the bound is <= max_cond, J is
         certainly acceptable and no SVD is needed (a few us instead of ~14 us). Otherwise the
         exact SVD check decides (raises SingularConfigurationError above max_cond), so the guard
         triggers exactly where the SVD check did. An exactly singular J (LU failure) or a
-        non-finite bound goes to the SVD check too: no NaN or absurd force is ever returned."""
+        non-finite bound (Eigen's LU does not fail on a singular J: it returns Inf/NaN) goes to
+        the SVD check too: no NaN or absurd force is ever returned."""
         cfg = self.config
         if not self._square:  # eq. 30: the SVD check every step (not the 3-DSR's case)
             cnd = self.model.check_jacobian(J, cfg.max_cond)
             return J @ np.linalg.solve(J.T @ J, tau), cnd.cond
-        try:
-            X = np.linalg.inv(J)
-        except np.linalg.LinAlgError:
-            X = None
-        bound = math.inf
-        if X is not None:
-            jf, xf = J.ravel(), X.ravel()
-            bound = math.sqrt(float(jf @ jf) * float(xf @ xf))
+        X = eigenpy.PartialPivLU(J).inverse()
+        jf, xf = J.ravel(), X.ravel()
+        bound = math.sqrt(float(jf @ jf) * float(xf @ xf))  # NaN/Inf when J is singular
         cond = math.nan
         if not bound <= cfg.max_cond or self._steps_since_cond <= 0:
             cnd = self.model.check_jacobian(J, cfg.max_cond)  # raises when singular
             cond = cnd.cond
             self._steps_since_cond = cfg.cond_refresh_steps
-            if X is None:  # unreachable in practice: LU failed but the SVD accepts J
-                raise SingularConfigurationError(
-                    "J is singular: LU factorisation failed", cond=math.inf, sigma_min=0.0
-                )
         self._steps_since_cond -= 1
         alpha_f = X.T @ tau
         if not math.isfinite(float(alpha_f @ alpha_f)):  # NaN/Inf anywhere (or > 1e154 N)
@@ -641,10 +647,9 @@ class CascadeController:
         integral state, cond(J)). Commits nothing: on SingularConfigurationError the step is
         not taken (integral and step time unchanged)."""
         kp, kd, ki, lim = self._gain_lists()
-        ev = self.model.evaluate(q, v)
         # eq. 27-28 on plain floats (n_q values; a dozen tiny array operations cost more)
-        e = _error_floats(ref.q.tolist(), q.tolist())
-        ve = [a - b for a, b in zip(ref.v.tolist(), v.tolist(), strict=True)]
+        e = _error_floats(ref.q.tolist(), self._ql)
+        ve = [a - b for a, b in zip(ref.v.tolist(), self._vl, strict=True)]
         integral = self._integral
         if not self._last_saturated:  # conditional integration (anti-windup), clamped
             integral = [
@@ -656,12 +661,15 @@ class CascadeController:
                 ref.dv.tolist(), kd, ve, kp, e, ki, integral, strict=True
             )
         ]
-        # eq. 29/30 with the J check as FprModel.inverse_dynamics (equality is tested)
-        alpha_f, cond = self._solve_forces(ev.J, ev.M @ np.array(a) + ev.c)
+        # M alpha_dv + c, J and xi in one RNEA pass (fpr_model.control_terms: half the cost
+        # of evaluate() + M a + c, equal to it), then eq. 29/30 behind the J check, as
+        # FprModel.inverse_dynamics (equality is tested)
+        ct = control_terms(self.model, q, v, np.array(a))
+        alpha_f, cond = self._solve_forces(ct.J, ct.tau)
         if math.isnan(cond):
             cond = self._cond_exact
         self._cond_exact = cond
-        return alpha_f, ev.xi, e, ve, integral, cond
+        return alpha_f, ct.xi, e, ve, integral, cond
 
     def _track(
         self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str]

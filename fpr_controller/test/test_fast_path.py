@@ -61,9 +61,15 @@ def test_error_vector_and_headings_match_array_formulas(model, table2):
         c, s = math.cos(0.3), math.sin(0.3)
         want = np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], 0 * d[:, 0]])
         np.testing.assert_allclose(x, want, atol=1e-15)
-        f = model.hover_forces(q)
+        f = model.hover_forces(q) + rng.normal(0.0, 2.0, 9)
         sp = drone_setpoints(f, x, model.min_thrust_n, model.max_thrust_n)
         np.testing.assert_allclose(sp.thrust_n, np.linalg.norm(f.reshape(3, 3), axis=1))
+        for i in range(3):  # eq. 31-33 written with arrays and quaternion.from_matrix
+            z = f[3 * i : 3 * i + 3] / np.linalg.norm(f[3 * i : 3 * i + 3])
+            xi_ = x[i] - (x[i] @ z) * z
+            xi_ /= np.linalg.norm(xi_)
+            R = np.column_stack([xi_, np.cross(z, xi_), z])
+            np.testing.assert_allclose(sp.attitude_xyzw[i], quat.from_matrix(R), atol=1e-15)
 
 
 def _controller_at(model, table2, t, **over):
