@@ -42,7 +42,12 @@ nodes:
     executable: fpr_estimator
     params_files: [estimator.yaml]
     # rate_hz 0: one estimate per MOCAP sample only, so every command answers exactly one sample
-    parameters: {use_sim_time: true, robot: "${robot}", rate_hz: 0.0}
+    parameters:
+      use_sim_time: true
+      robot: "${robot}"
+      rate_hz: 0.0
+      gate_max_consecutive: 10   # re-initialise before the state turns stale (20 samples)
+      disturbance_density: 2.0   # gusts, mass errors, CoM offsets of the paper profile
     host: central
 
   - name: relay${k}
