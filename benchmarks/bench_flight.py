@@ -1,0 +1,130 @@
+"""Benchmark (issue 8): the paper's Table 2 flight through the whole node graph, for this
+project's cascade controller and for the baseline (per-drone position control to f_i(q_d)), under
+the `ideal` and `paper` realism profiles, beside the paper's Table 3; and the wall time of each
+lockstep flight on this machine.
+
+    python benchmarks/bench_flight.py [--trajectory table2] [--runs cascade:ideal,cascade:paper,...]
+
+Each run is `python -m fpr_bringup.fly` (separate processes, MAVLink relays, bag, report), one
+after the other. Writes benchmarks/results/bench_flight.json and .md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine, write_results  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_RUNS = "cascade:ideal,cascade:paper,baseline:ideal,baseline:paper"
+COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
+
+
+def fly(controller: str, profile: str, trajectory: str, out: Path, port: int) -> dict:
+    cmd = [
+        sys.executable,
+        "-m",
+        "fpr_bringup.fly",
+        "--controller",
+        controller,
+        "--profile",
+        profile,
+        "--trajectory",
+        trajectory,
+        "--output",
+        str(out),
+        "--mavlink-base-port",
+        str(port),
+        "--timeout",
+        "1500",
+    ]
+    t0 = time.monotonic()
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    (out / "fly_stdout.txt").write_text(res.stdout + "\n--- stderr ---\n" + res.stderr)
+    table_path = out / "report" / "table3.json"
+    rows = {}
+    if table_path.exists():
+        table = json.loads(table_path.read_text())
+        rows = {r["coordinate"]: r for r in table["table3"]}
+    finished = "[director] trajectory finished" in res.stdout
+    return {
+        "controller": controller,
+        "profile": profile,
+        "exit_code": res.returncode,
+        "finished": finished,
+        "wall_s": wall,
+        "table3": rows,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--trajectory", default="table2")
+    ap.add_argument("--runs", default=DEFAULT_RUNS)
+    ap.add_argument("--out", default=str(REPO / "out" / "bench_flight"))
+    args = ap.parse_args()
+    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
+    results = []
+    for k, item in enumerate(args.runs.split(",")):
+        controller, profile = item.split(":")
+        out = Path(args.out) / f"{controller}_{profile}"
+        out.mkdir(parents=True, exist_ok=True)
+        print(f"[bench_flight] {controller} / {profile} -> {out}", flush=True)
+        r = fly(controller, profile, args.trajectory, out, 18000 + 10 * k)
+        print(f"[bench_flight]   exit {r['exit_code']}, wall {r['wall_s']:.0f} s", flush=True)
+        results.append(r)
+    paper = {}
+    for r in results:
+        for c, row in r["table3"].items():
+            paper[c] = (row.get("paper_mean_abs_error"), row.get("paper_max_abs_error"))
+    data = {
+        "benchmark": "bench_flight",
+        "trajectory": args.trajectory,
+        "runs": results,
+        "machine": machine(),
+    }
+    md = [
+        f"# Full-graph flight of `{args.trajectory}` (issue 8)",
+        "",
+        "`python benchmarks/bench_flight.py` — each run: every node in its own process, "
+        "MAVLink relays to the emulated PX4s, lockstep. Mean absolute error (max in brackets); "
+        "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",
+        "",
+        "| coordinate | "
+        + " | ".join(f"{r['controller']} / {r['profile']}" for r in results)
+        + " | paper (real flight) |",
+        "|---|" + "---|" * (len(results) + 1),
+    ]
+    for c in COORDS:
+        cells = []
+        for r in results:
+            row = r["table3"].get(c)
+            cells.append(
+                "—" if row is None else f"{row['mean_abs_error']:.4g} ({row['max_abs_error']:.3g})"
+            )
+        pm, px = paper.get(c, (None, None))
+        md.append(f"| {c} | " + " | ".join(cells) + f" | {pm} ({px}) |")
+    md += [
+        "",
+        "| run | finished | exit code | wall time [s] |",
+        "|---|---|---|---|",
+    ]
+    for r in results:
+        md.append(
+            f"| {r['controller']} / {r['profile']} | {r['finished']} | {r['exit_code']} | "
+            f"{r['wall_s']:.0f} |"
+        )
+    md += ["", f"Load average at the end: {data['machine']['load_avg_1min']:.2f}.", ""]
+    write_results("bench_flight", data, "\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
