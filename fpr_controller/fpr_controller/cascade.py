@@ -682,7 +682,7 @@ class CascadeController:
         c, s = self._heading_cs
         thrust, att, zs, sat, deg = _block3(  # block 3, eq. 31-34, shared by every law
             alpha_f.reshape(self.n, 3).tolist(),
-            _headings(xi.tolist(), float(q[0]), float(q[1]), c, s),
+            _headings(xi.tolist(), self._ql[0], self._ql[1], c, s),
             self._min_l,
             self._max_l,
             self._last_z,
