@@ -58,3 +58,8 @@ fpr_sim:
       failsafe_action: land          # COM_OBL_ACT: land | hold
       offboard_min_stream_s: 0.5     # set-points must stream this long before OFFBOARD is accepted
       land_thrust_fraction: 0.9      # land failsafe without a position estimate: level, 90 % thrust
+    # Fault injection (tests, docs/operations.md): unset here = no fault. Times are flight time,
+    # simulated seconds since the stand let go (the director starts the trajectory ~2 s later).
+    # mocap_dropout_windows: [4.0, 0.3]       # [start_s, duration_s, ...]: every body missing
+    # mavlink_blackout: [2.0, 12.0, 0.5]      # [drone_index, start_s, duration_s, ...]: link lost
+    # thrust_limit_n: [12.0, 0.0, 0.0]        # per drone: what its motors really give [N], 0 = off

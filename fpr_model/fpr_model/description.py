@@ -311,7 +311,20 @@ def _mount(d: Any, path: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def parse_description(data: Any, source: str = "<memory>") -> RobotDescription:
-    """Validate a description already loaded from YAML; raise DescriptionError naming the field."""
+    """Validate a description already loaded from YAML; raise DescriptionError naming the field.
+    Nothing else escapes: a structure the field checks did not foresee (a list where a mapping
+    belongs, a bad name template, ...) is reported as DescriptionError too."""
+    try:
+        return _parse_description(data, source)
+    except DescriptionError:
+        raise
+    except (KeyError, TypeError, IndexError, AttributeError, ValueError) as exc:
+        raise DescriptionError(
+            f"{source}: malformed description ({type(exc).__name__}: {exc})"
+        ) from exc
+
+
+def _parse_description(data: Any, source: str) -> RobotDescription:
     if not isinstance(data, dict):
         raise DescriptionError(f"{source}: the description must be a YAML mapping")
     name = str(_get(data, "name", "robot"))
@@ -418,6 +431,6 @@ def load_description(path: str | Path) -> RobotDescription:
     p = resolve_config_path(path, "robots")
     try:
         data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise DescriptionError(f"{p}: not valid YAML: {exc}") from exc
     return parse_description(data, source=str(p))

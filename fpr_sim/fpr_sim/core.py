@@ -185,8 +185,10 @@ class Simulator:
         config: SimConfig | None = None,
         profile: rl.RealismProfile | None = None,
         seed: int = 0,
+        faults: rl.FaultSchedule | None = None,
     ) -> None:
         self.desc = description
+        self.faults = faults or rl.FaultSchedule()
         self.cfg = config or SimConfig()
         self.profile = profile or rl.RealismProfile(name="ideal")
         self.seed = int(seed)
@@ -208,7 +210,22 @@ class Simulator:
         self._rbound = self.model.geom_rbound[self._robot_geoms].copy()
         self._body_names = list(self.layout.mocap_bodies)
         self._body_ids = [self.layout.mocap_bodies[b] for b in self._body_names]
+        for i, lim in enumerate(self.faults.thrust_limit_n):
+            if lim > 0:
+                self.set_thrust_limit(i, lim)
         self.reset()
+
+    def set_thrust_limit(self, index: int, thrust_n: float) -> None:
+        """Cap what drone `index`'s four motors really give to `thrust_n` in total [N] (fault
+        injection: a weak battery or motor; the autopilot and the controller are not told)."""
+        if not (math.isfinite(thrust_n) and thrust_n > 0):
+            raise ConfigError(f"thrust limit of drone {index + 1}: {thrust_n} must be > 0")
+        name = self.desc.drones[index].name
+        for r in range(4):
+            a = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{name}_rotor{r}")
+            if a < 0:
+                raise ConfigError(f"no actuator {name}_rotor{r} in the MuJoCo model")
+            self.model.actuator_ctrlrange[a, 1] = thrust_n / 4.0
 
     # ------------------------------------------------------------------------------- state
     def reset(
@@ -242,6 +259,7 @@ class Simulator:
         mujoco.mj_forward(m, d)
         self.step_count = 0
         self.on_stand = on_stand
+        self.release_time_s: float | None = None if on_stand else 0.0
         self.autopilots = [
             InnerLoop(self.cfg.gains, self.cfg.thrust_curve, dr.arm_length_m)
             for dr in self.desc.drones
@@ -274,7 +292,15 @@ class Simulator:
         return self.step_count * self.cfg.timestep_s
 
     def release_stand(self) -> None:
+        if self.on_stand:
+            self.release_time_s = self.time_s
         self.on_stand = False
+
+    @property
+    def flight_time_s(self) -> float | None:
+        """Simulated time since the stand let go (None while on it): the time base of the
+        FaultSchedule."""
+        return None if self.release_time_s is None else self.time_s - self.release_time_s
 
     # ---------------------------------------------------------------------------- commands
     def set_setpoint(self, index: int, sp: Setpoint) -> bool:
@@ -365,7 +391,11 @@ class Simulator:
         d = self.data
         qw = d.xquat[self._body_ids]
         self.mocap.push_frame(
-            self.time_s, self._body_names, d.xpos[self._body_ids], qw[:, [1, 2, 3, 0]]
+            self.time_s,
+            self._body_names,
+            d.xpos[self._body_ids],
+            qw[:, [1, 2, 3, 0]],
+            drop_all=self.faults.mocap_dropped(self.flight_time_s),
         )
 
     def _gate_contacts(self) -> None:
@@ -395,7 +425,7 @@ class Simulator:
         dec = self.cfg.inner_loop_decimation
         if self.on_stand:
             if all(s.armed and s.offboard for s in self.px4):
-                self.on_stand = False
+                self.release_stand()
         if self.on_stand:
             # held on the stand: time, autopilot state machines and MOCAP go on, physics waits
             while self.step_count < end:

@@ -95,6 +95,7 @@ class MavlinkEndpoint:
         self.last_setpoint_stamp_s = -math.inf
         self.setpoints_received = 0
         self.bad_data_count = 0
+        self.blackout_dropped = 0  # messages discarded during a scripted link blackout
 
     # ------------------------------------------------------------------------------ receive
     @property
@@ -106,14 +107,30 @@ class MavlinkEndpoint:
     def signature_rejected_count(self) -> int:
         return int(self.conn.mav.signing.reject_count) if self.signing else 0
 
+    @property
+    def blacked_out(self) -> bool:
+        """Inside a scripted link blackout (FaultSchedule.mavlink_blackouts): the radio is gone,
+        nothing is received or sent."""
+        return self.sim.faults.link_blacked_out(self.index, self.sim.flight_time_s)
+
     def poll(self, max_messages: int = 1000) -> int:
-        """Handle every message waiting on the socket (at the simulator's current time)."""
+        """Handle every message waiting on the socket (at the simulator's current time). Garbage
+        and truncated frames become BAD_DATA (counted); a frame pymavlink cannot even unpack is
+        counted and dropped, never raised."""
         n = 0
         while n < max_messages:
-            msg = self.conn.recv_match(blocking=False)
+            try:
+                msg = self.conn.recv_match(blocking=False)
+            except Exception:  # noqa: BLE001 - a malformed datagram must not stop the sim
+                self.bad_data_count += 1
+                n += 1
+                continue
             if msg is None:
                 break
             n += 1
+            if self.blacked_out:
+                self.blackout_dropped += 1
+                continue
             self._handle(msg)
         return n
 
@@ -184,7 +201,7 @@ class MavlinkEndpoint:
     # ------------------------------------------------------------------------------ send
     def send_due(self) -> None:
         """Send the telemetry due at the simulator's current time (only once a peer spoke)."""
-        if not self.peer_known:
+        if not self.peer_known or self.blacked_out:
             return
         now = self.sim.time_s
         for k, period in self.periods.items():

@@ -292,11 +292,20 @@ class MocapChannel:
     queue: deque = field(default_factory=deque)
 
     def push_frame(
-        self, stamp_s: float, bodies: list[str], pos: np.ndarray, q_xyzw: np.ndarray
+        self,
+        stamp_s: float,
+        bodies: list[str],
+        pos: np.ndarray,
+        q_xyzw: np.ndarray,
+        drop_all: bool = False,
     ) -> None:
-        """pos (m, 3) [m] and q_xyzw (m, 4) of `bodies` at exposure time stamp_s."""
+        """pos (m, 3) [m] and q_xyzw (m, 4) of `bodies` at exposure time stamp_s; `drop_all`: a
+        scripted dropout (FaultSchedule), every body missing (the random draws still happen,
+        so the noise streams after the dropout are those of a run without it)."""
         n = len(bodies)
         keep = self.rng.random(n) >= self.drop_fraction if self.drop_fraction > 0 else None
+        if drop_all:
+            keep = np.zeros(n, dtype=bool)
         if self.position_noise_m > 0:
             pos = pos + self.rng.normal(0.0, self.position_noise_m, (n, 3))
         if self.rotation_noise_rad > 0:
@@ -322,3 +331,68 @@ class MocapChannel:
                 elif dropped_as_nan:
                     out.append(MocapSample(stamp, b, np.full(3, np.nan), np.full(4, np.nan)))
         return out
+
+
+@dataclass(frozen=True)
+class FaultSchedule:
+    """Scripted faults for fault-injection tests (docs/operations.md), in *flight time*: simulated
+    seconds since the stand let go (the trajectory starts about `settle_s` = 2 s later).
+
+    - `mocap_dropout_windows`: [(start_s, duration_s)]: every rigid body missing from the MOCAP
+      frames exposed in the window (dropped, or NaN poses with the node's mocap_dropped_as_nan);
+    - `mavlink_blackouts`: [(drone_index, start_s, duration_s)]: that drone's MAVLink endpoint
+      reads and discards everything and sends nothing (a lost radio link);
+    - `thrust_limit_n`: per drone, the collective thrust the motors can really give [N]
+      (0 = the description's / profile's limit): a weak battery or motor the controller does
+      not know about.
+    """
+
+    mocap_dropout_windows: tuple[tuple[float, float], ...] = ()
+    mavlink_blackouts: tuple[tuple[int, float, float], ...] = ()
+    thrust_limit_n: tuple[float, ...] = ()
+
+    @staticmethod
+    def from_flat(
+        mocap_dropout_windows: list[float] | tuple[float, ...] = (),
+        mavlink_blackout: list[float] | tuple[float, ...] = (),
+        thrust_limit_n: list[float] | tuple[float, ...] = (),
+        n_drones: int | None = None,
+    ) -> FaultSchedule:
+        """From ROS parameter arrays (flat: [start, duration, ...] and [drone, start, duration,
+        ...]); a bad value raises ConfigError naming the parameter."""
+        w = [float(x) for x in mocap_dropout_windows]
+        if len(w) % 2:
+            raise ConfigError(
+                f"mocap_dropout_windows: {len(w)} values, expected pairs [start_s, duration_s, ...]"
+            )
+        if not all(math.isfinite(x) and x >= 0 for x in w):
+            raise ConfigError("mocap_dropout_windows: values must be finite and >= 0")
+        b = [float(x) for x in mavlink_blackout]
+        if len(b) % 3:
+            raise ConfigError(
+                f"mavlink_blackout: {len(b)} values, expected triples "
+                "[drone_index, start_s, duration_s, ...]"
+            )
+        if not all(math.isfinite(x) and x >= 0 for x in b):
+            raise ConfigError("mavlink_blackout: values must be finite and >= 0")
+        blk = tuple((int(b[i]), b[i + 1], b[i + 2]) for i in range(0, len(b), 3))
+        lim = tuple(float(x) for x in thrust_limit_n)
+        if not all(math.isfinite(x) and x >= 0 for x in lim):
+            raise ConfigError("thrust_limit_n: values must be finite and >= 0 (0: no override)")
+        if n_drones is not None:
+            for d, _, _ in blk:
+                if not 0 <= d < n_drones:
+                    raise ConfigError(f"mavlink_blackout: drone index {d} not in [0, {n_drones})")
+            if len(lim) > n_drones:
+                raise ConfigError(f"thrust_limit_n: {len(lim)} values for {n_drones} drones")
+        return FaultSchedule(tuple((w[i], w[i + 1]) for i in range(0, len(w), 2)), blk, lim)
+
+    def mocap_dropped(self, flight_t_s: float | None) -> bool:
+        if flight_t_s is None:
+            return False
+        return any(s <= flight_t_s < s + d for s, d in self.mocap_dropout_windows)
+
+    def link_blacked_out(self, index: int, flight_t_s: float | None) -> bool:
+        if flight_t_s is None:
+            return False
+        return any(i == index and s <= flight_t_s < s + d for i, s, d in self.mavlink_blackouts)

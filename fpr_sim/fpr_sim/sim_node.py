@@ -28,7 +28,7 @@ from fpr_msgs.msg import DroneCommand, State
 from fpr_sim.autopilot import ConfigError, InnerLoopGains, OffboardConfig
 from fpr_sim.core import LockstepGate, SimulationError, Simulator, sim_config_from_parameters
 from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
-from fpr_sim.realism import load_realism
+from fpr_sim.realism import FaultSchedule, load_realism
 
 
 def _time_msg(t_s: float) -> Time:
@@ -145,6 +145,26 @@ class SimNode(Node):
                 "description's nominal configuration"
             ),
         )
+        for name, desc in (
+            (
+                "mocap_dropout_windows",
+                "fault injection: [start_s, duration_s, ...] in flight time (simulated s since the "
+                "stand let go): every MOCAP body missing in each window; unset = none",
+            ),
+            (
+                "mavlink_blackout",
+                "fault injection: [drone_index, start_s, duration_s, ...] in flight time: that "
+                "drone's MAVLink endpoint ignores everything and sends nothing; unset = none",
+            ),
+            (
+                "thrust_limit_n",
+                "fault injection: per drone, the collective thrust its motors really give [N] "
+                "(0 = the description's); the autopilot and controller are not told; unset = none",
+            ),
+        ):
+            self.declare_parameter(
+                name, Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(description=desc)
+            )
         g = InnerLoopGains()
         for f in g.__dataclass_fields__:
             key = f[: -len("_rad_s")] + "_deg_s" if f.endswith("_rad_s") else f
@@ -172,6 +192,27 @@ class SimNode(Node):
     def _p(self, name: str):
         return self.get_parameter(name).value
 
+    def _array(self, name: str) -> list[float]:
+        try:
+            v = self._p(name)
+        except ParameterUninitializedException:
+            return []
+        return [] if v is None else [float(x) for x in v]
+
+    def _log_faults(self) -> None:
+        """One log line when each scripted fault starts and ends (the test reads them)."""
+        t = self.sim.flight_time_s
+        now = {"mocap dropout": self.faults.mocap_dropped(t)}
+        for k in range(self.sim.n):
+            now[f"drone{k + 1} MAVLink blackout"] = self.faults.link_blacked_out(k, t)
+        for what, on in now.items():
+            if on != self._fault_state.get(what, False):
+                self.get_logger().warning(
+                    f"fault injection: {what} {'starts' if on else 'ends'} at flight time "
+                    f"{t:.3f} s (sim time {self.sim.time_s:.3f} s)"
+                )
+            self._fault_state[what] = on
+
     def _configure(self) -> None:
         params = {k: self._p(k) for k in _PARAMS}
         params["autopilot"] = {
@@ -187,7 +228,18 @@ class SimNode(Node):
         self.cfg = sim_config_from_parameters(params)
         self.desc = load_description(params["robot"])
         profile = load_realism(params["realism_profile"], params["realism_file"])
-        self.sim = Simulator(self.desc, self.cfg, profile, seed=int(params["seed"]))
+        self.faults = FaultSchedule.from_flat(
+            self._array("mocap_dropout_windows"),
+            self._array("mavlink_blackout"),
+            self._array("thrust_limit_n"),
+            n_drones=self.desc.n_drones,
+        )
+        self.sim = Simulator(
+            self.desc, self.cfg, profile, seed=int(params["seed"]), faults=self.faults
+        )
+        if self.faults != FaultSchedule():
+            self.get_logger().warning(f"FAULT INJECTION active: {self.faults}")
+        self._fault_state: dict[str, bool] = {}
         try:
             q0 = [float(x) for x in self._p("initial_configuration")]
         except ParameterUninitializedException:
@@ -374,6 +426,8 @@ class SimNode(Node):
             self.failed = str(exc)
             self.get_logger().fatal(f"simulation failed: {exc}")
             raise
+        if self._fault_state or self.faults != FaultSchedule():
+            self._log_faults()
         self._publish_outputs()
 
     def tick(self) -> bool:
@@ -402,6 +456,11 @@ class SimNode(Node):
                         ep.send_due()
                 return False
             self._wall0, self._sim0 = now, self.sim.time_s
+            for k, ep in enumerate(self.endpoints):
+                if ep.blacked_out:
+                    # nothing can arrive over a lost link: the gate does not wait for that drone
+                    # (its autopilot flies on its last set-point, then its failsafe)
+                    self.gate.on_command(k, max(t_k, self._mocap_await_s or t_k))
             if self.gate_on_mocap:
                 # the commands of this period answer the MOCAP sample just delivered (stamped
                 # earlier by the MOCAP latency); without one there is nothing to wait for
