@@ -79,7 +79,8 @@ nodes:
       trajectory: "${trajectory}"
       law: "${controller}"    # cascade (the paper's) | baseline (per-drone position control)
       trigger: state          # one step per state estimate: deterministic in lockstep
-      idle_output: hover      # on the stand, before the start: hover forces (what the filter expects)
+      integral_limit: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
+      idle_output: hold       # before the start: closed loop on the first sample (released stand)
     lifecycle: true
     startup_order: 20
     host: central

@@ -153,9 +153,9 @@ class ControllerConfig:
                 f"cond_refresh_steps: must be an integer in [1, 100000], "
                 f"got {self.cond_refresh_steps!r}"
             )
-        if self.idle_output not in ("min_thrust", "hover"):
+        if self.idle_output not in ("min_thrust", "hover", "hold"):
             raise ConfigurationError(
-                f"idle_output: {self.idle_output!r} is not one of 'min_thrust', 'hover'"
+                f"idle_output: {self.idle_output!r} is not one of 'min_thrust', 'hover', 'hold'"
             )
 
 
@@ -344,6 +344,54 @@ def _headings(
     return out
 
 
+def _mount_headings(
+    h: list[float],
+    mounts: list[tuple[float, float, float]],
+    xi: list[list[float]],
+    px: float,
+    py: float,
+    c: float,
+    s: float,
+) -> list[tuple[float, float, float]]:
+    """Desired x_i from each leg's mount: the horizontal direction of R(h_p) A_i (the leg's
+    radial direction), turned by the offset. Unlike the drone's direction from the platform
+    centre, it does not flip when a leg swings past the vertical (Table 2 at 65-70 s: platform
+    pitched -30 deg, leg 1 at -71.6 deg). A leg mounted at the centre falls back to the drone's
+    direction."""
+    x, y, z, w = h
+    r00, r01, r02 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)
+    r10, r11, r12 = 2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)
+    out = []
+    for k, (ax, ay, az) in enumerate(mounts):
+        dx, dy = r00 * ax + r01 * ay + r02 * az, r10 * ax + r11 * ay + r12 * az
+        nrm = math.hypot(dx, dy)
+        if nrm < 1e-6:
+            dx, dy = xi[k][0] - px, xi[k][1] - py
+            nrm = math.hypot(dx, dy)
+        ux, uy = (dx / nrm, dy / nrm) if nrm > 1e-6 else (1.0, 0.0)
+        out.append((c * ux - s * uy, s * ux + c * uy, 0.0))
+    return out
+
+
+def mount_heading_vectors(
+    model: FprModel, q: np.ndarray, xi_drones: np.ndarray, offset_rad: float
+) -> np.ndarray:
+    """The controller's default desired x_i (n, 3), world (see _mount_headings)."""
+    mounts = [tuple(map(float, leg.mount_position_m)) for leg in model.description.legs]
+    xi = np.asarray(xi_drones, dtype=float).tolist()
+    return np.array(
+        _mount_headings(
+            [float(v) for v in q[3:7]],
+            mounts,
+            xi,
+            float(q[0]),
+            float(q[1]),
+            math.cos(offset_rad),
+            math.sin(offset_rad),
+        )
+    )
+
+
 def heading_vectors(
     xi_drones: np.ndarray, platform_position_m: np.ndarray, offset_rad: float
 ) -> np.ndarray:
@@ -404,6 +452,7 @@ class CascadeController:
             math.cos(config.heading_offset_rad),
             math.sin(config.heading_offset_rad),
         )
+        self._mounts = [tuple(map(float, leg.mount_position_m)) for leg in model.description.legs]
         ref0 = trajectory.sample(trajectory.start_s)
         self._ref0 = ref0
         self._traj_t0, self._traj_duration = trajectory.start_s, trajectory.duration_s
@@ -541,6 +590,17 @@ class CascadeController:
         return np.clip(np.nan_to_num(t, nan=0.0), self._min, self._max)
 
     def _step(self, now: float, msgs: list[str]) -> ControllerOutput:
+        if self.state == STATE_IDLE and self.config.idle_output == "hold":
+            # closed loop on the trajectory's first sample, so that the robot released from
+            # its stand is held there until the start (not open-loop hover forces)
+            fresh = self._q is not None and (now - self._received_s) <= self.config.hold_after_s
+            if fresh:
+                try:
+                    out = self._track(now, 0.0, self._ref0, msgs)
+                    out.state, out.mode = STATE_IDLE, MODE_IDLE
+                    return out
+                except SingularConfigurationError:
+                    pass  # fall back to the hover output below
         if self.state == STATE_IDLE:
             return ControllerOutput(
                 STATE_IDLE,
@@ -579,7 +639,9 @@ class CascadeController:
         if xi is None:
             xi = self.model.tip_positions(q)
         c, s = self._heading_cs
-        x_des = _headings(xi.tolist(), float(q[0]), float(q[1]), c, s)
+        x_des = _mount_headings(
+            [float(v) for v in q[3:7]], self._mounts, xi.tolist(), float(q[0]), float(q[1]), c, s
+        )
         thrust, att, zs, sat, deg = _block3(
             alpha_f.reshape(self.n, 3).tolist(), x_des, self._min_l, self._max_l, self._last_z
         )
@@ -682,7 +744,9 @@ class CascadeController:
         c, s = self._heading_cs
         thrust, att, zs, sat, deg = _block3(  # block 3, eq. 31-34, shared by every law
             alpha_f.reshape(self.n, 3).tolist(),
-            _headings(xi.tolist(), self._ql[0], self._ql[1], c, s),
+            _mount_headings(
+                self._ql[3:7], self._mounts, xi.tolist(), self._ql[0], self._ql[1], c, s
+            ),
             self._min_l,
             self._max_l,
             self._last_z,

@@ -98,7 +98,12 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         (1, 100000),
     ),
     "heading_offset_deg": (0.0, _F, "drone x vs leg direction [deg]; 0: X-quad", (-180.0, 180.0)),
-    "idle_output": ("min_thrust", _S, "IDLE thrust: 'min_thrust' or 'hover'", None),
+    "idle_output": (
+        "min_thrust",
+        _S,
+        "IDLE output: 'min_thrust', 'hover' (open loop) or 'hold' (closed loop, first sample)",
+        None,
+    ),
     "feasibility_margin_n": (0.0, _F, "thrust margin the check requires [N]", (0.0, 100.0)),
     "frame_id": ("world", _S, "frame_id of published headers", None),
     "autostart": (True, _B, "configure and activate at start-up", None),
