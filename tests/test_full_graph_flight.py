@@ -247,3 +247,50 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
     )
     assert np.median(dp) < 0.5e-3 and np.percentile(dp, 95) < 3e-3, (np.median(dp), dp.max())
     assert np.degrees(np.percentile(dj, 95)) < 0.5, np.degrees(dj.max())
+
+
+@pytest.fixture(scope="module")
+def paper_flight(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper_flight")
+    port = 17000 + (os.getpid() % 400) * 8 + 4
+    cmd = [
+        sys.executable,
+        "-m",
+        "fpr_bringup.fly",
+        "--profile",
+        "paper",
+        "--trajectory",
+        TRAJECTORY,
+        "--output",
+        str(out),
+        "--mavlink-base-port",
+        str(port),
+        "--timeout",
+        "600",
+    ]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
+    print(res.stdout[-6000:])
+    return {"out": out, "res": res}
+
+
+def test_paper_profile_flight_completes_with_bounded_errors(paper_flight):
+    """The `paper` profile (MOCAP noise, latency and drops, 10 % mass errors, 2 cm CoM offsets,
+    gusts, prop wash, ground effect, 30 ms motors): the flight finishes cleanly, with errors of
+    the order of the paper's real flight (Table 3: 2-4 cm, 5-8 deg mean; 16-28 cm, 16-61 deg max).
+    Measured here: ~4 cm and 2.5-11 deg mean."""
+    res = paper_flight["res"]
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
+    assert "[director] trajectory finished" in res.stdout
+    codes = json.loads((paper_flight["out"] / "exit_codes.json").read_text())["codes"]
+    assert all(c == 0 for c in codes.values()), codes
+    table = json.loads((paper_flight["out"] / "report" / "table3.json").read_text())
+    rows = {r["coordinate"]: r for r in table["table3"]}
+    for name in ("x", "y", "z"):
+        assert rows[name]["mean_abs_error"] < 0.10, rows[name]
+        assert rows[name]["max_abs_error"] < 0.40, rows[name]
+    for name in ("roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"):
+        assert rows[name]["mean_abs_error"] < 20.0, rows[name]
+        assert rows[name]["max_abs_error"] < 45.0, rows[name]
+    thrust = table["thrust"]
+    for got, limit in zip(thrust["max_commanded_n"], thrust["max_thrust_limit_n"], strict=True):
+        assert got <= limit + 1e-9
