@@ -19,6 +19,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -545,8 +546,8 @@ def main(args=None) -> None:
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         spin(node, ex)
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # SIGINT/SIGTERM: a clean stop (rclpy turns the signal into either)
     except SimulationError:
         raise SystemExit(1) from None
     finally:
