@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -55,7 +56,13 @@ def overrides_from(args: argparse.Namespace) -> dict:
     return out
 
 
+def _terminate(signum, frame) -> None:
+    # SIGTERM must stop the graph too (the finally below), not orphan its processes
+    raise KeyboardInterrupt
+
+
 def fly(args: argparse.Namespace) -> int:
+    signal.signal(signal.SIGTERM, _terminate)
     overrides = overrides_from(args)
     graph = load_graph(args.graph, overrides)
     out = Path(str(graph.variables.get("output", "out/flight")))
@@ -99,6 +106,8 @@ def fly(args: argparse.Namespace) -> int:
                 print(f"[fpr_fly] wall-clock limit {args.timeout:.0f} s reached, stopping")
                 break
             time.sleep(0.05)
+    except KeyboardInterrupt:
+        print("[fpr_fly] interrupted: stopping the graph")
     finally:
         # the recorder goes last so the bag holds the whole shutdown
         order = [n.name for n in graph.nodes if n.name not in (RECORDER,)]
