@@ -526,10 +526,15 @@ class SimNode(Node):
         super().destroy_node()
 
 
-def spin(node: SimNode, executor, duration_wall_s: float | None = None) -> None:
-    """The stepping loop: handle callbacks, then advance the simulation."""
+def spin(node: SimNode, executor, duration_wall_s: float | None = None, stop=None) -> None:
+    """The stepping loop: handle callbacks, then advance the simulation (until `stop` is set,
+    a threading.Event, when given)."""
     end = None if duration_wall_s is None else time.monotonic() + duration_wall_s
-    while rclpy.ok(context=executor.context) and (end is None or time.monotonic() < end):
+    while (
+        rclpy.ok(context=executor.context)
+        and (end is None or time.monotonic() < end)
+        and (stop is None or not stop.is_set())
+    ):
         for _ in range(4):  # the callbacks that are ready (commands), without blocking
             executor.spin_once(timeout_sec=0.0)
         if not node.tick():
@@ -537,7 +542,17 @@ def spin(node: SimNode, executor, duration_wall_s: float | None = None) -> None:
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    import signal
+    import threading
+
+    from rclpy.signals import SignalHandlerOptions
+
+    # our own SIGINT/SIGTERM handling: the loop finishes its step and leaves, instead of rclpy
+    # invalidating the context under a running spin_once (which raised RCLError at exit)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = None
     try:
         node = SimNode()
@@ -545,7 +560,7 @@ def main(args=None) -> None:
 
         ex = SingleThreadedExecutor()
         ex.add_node(node)
-        spin(node, ex)
+        spin(node, ex, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # SIGINT/SIGTERM: a clean stop (rclpy turns the signal into either)
     except SimulationError:
