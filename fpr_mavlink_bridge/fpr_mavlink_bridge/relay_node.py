@@ -35,6 +35,7 @@ from rcl_interfaces.msg import (  # noqa: E402
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy._rclpy_pybind11 import RCLError  # noqa: E402
 from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
@@ -552,6 +553,10 @@ def main(args: list[str] | None = None) -> int:
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # SIGINT shut the context down under a running callback (a publish): a clean stop
     finally:
         node._teardown()
         executor.remove_node(node)
