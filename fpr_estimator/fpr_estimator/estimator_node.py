@@ -14,6 +14,7 @@ import math
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 
 from fpr_estimator import params as P
@@ -304,6 +305,10 @@ def main(args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # SIGINT shut the context down under a running callback (a publish): a clean stop
     except P.ParameterError as exc:
         print(f"fpr_estimator: {exc}")
         raise SystemExit(2) from exc
