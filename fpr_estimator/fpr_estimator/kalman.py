@@ -18,12 +18,23 @@ out of the covariance propagation; `transition="numerical"` adds the finite-diff
 of the model's acceleration (2 n_q model evaluations per step) - the benchmark measures both.
 Process noise: continuous white acceleration on v (unmodelled forces) and a random walk on b.
 
-The linear algebra of predict/update is filterpy's (filterpy.kalman.predict / update); gating is
-on the Mahalanobis distance of the innovation against a chi-square quantile.
+The covariance algebra is filterpy's predict/update (P <- F P F^T + Q; Joseph-form update)
+written out for this filter's structure, since it runs every 5 ms step on the critical path of the
+lockstep flight: H = [I 0 0] makes H P H^T, P H^T and (I - K H) slices of P, and the gain comes
+from one np.linalg.solve (no inverse) that also gives the Mahalanobis distance y^T S^-1 y of the
+innovation, gated against a chi-square quantile. filterpy's generic functions cost more than the
+arithmetic here (identity matrices built per call, inv(S), dense products with H); they stay
+the reference the tests compare with (test_kalman_fast.py). The acceleration of eq. 23 comes
+from one articulated-body pass (fpr_model.forward_terms), equal to evaluate() +
+forward_dynamics() to rounding.
 
 Latency: every step stores a snapshot (t, q, v, b, P); a measurement stamped in the past rewinds
 to the last snapshot before its stamp, predicts to the stamp with the inputs that were active
-then, updates, and re-predicts to the present.
+then, updates, and re-predicts to the present. predict_to() itself is lazy: it records the target
+and the prediction runs when the state is read (q, v, P, estimate()) or a measurement arrives, so
+a measurement one step late (the MOCAP latency in the lockstep flight) does not pay for a
+prediction it would throw away; the snapshots, sub-steps and inputs used are those of an eager
+prediction, the results the same.
 """
 
 from __future__ import annotations
@@ -34,12 +45,15 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
 from scipy.stats import chi2
 
 from fpr_model import quaternion as quat
+from fpr_model.forward_terms import forward_acceleration
 from fpr_model.model import FprModel, InvalidStateError
+
+#: stamps this close [s] to a state's time are that time: float seconds from nanosecond stamps
+#: (and clocks) differ by rounding; fusing "1e-16 s earlier" would rewind a whole step
+_SAME_TIME_S = 5e-10
 
 
 @dataclass
@@ -174,13 +188,19 @@ class FprKalmanFilter:
         self.gate_d2 = float(chi2.ppf(self.cfg.gate_probability, n))
         self.stats = FilterStats()
         self.initialized = False
-        self.t = math.nan
-        self.q = model.nominal_configuration()
-        self.v = np.zeros(n)
-        self.b = np.zeros(n)
-        self.P = np.eye(self.dim)
+        # the computed state (time _t) and the prediction targets not computed yet (> _t)
+        self._t = math.nan
+        self._pending: list[float] = []
+        self._q = model.nominal_configuration()
+        self._v = np.zeros(n)
+        self._b = np.zeros(n)
+        self._P = np.eye(self.dim)
         self.t_last_measurement = -math.inf
         self._history: deque[_Snapshot] = deque()
+        self._zeros = np.zeros(n)
+        # F and Q per (dt, force input known): dt is the same every step in a steady flight
+        self._F_cache: dict[tuple[float, bool], np.ndarray] = {}
+        self._Q_cache: dict[tuple[float, bool], np.ndarray] = {}
         self._input_t: list[float] = []
         self._input_f: list[np.ndarray] = []
         self._input_fresh = False
@@ -201,6 +221,37 @@ class FprKalmanFilter:
             + [c.cv_accel_density_joint**2] * (n - 6)
         )
 
+    # ------------------------------------------------------------------------------ state
+    @property
+    def t(self) -> float:
+        """Time of the estimate [s] (predictions requested by predict_to included)."""
+        return self._pending[-1] if self._pending else self._t
+
+    @property
+    def q(self) -> np.ndarray:
+        self._materialize()
+        return self._q
+
+    @property
+    def v(self) -> np.ndarray:
+        self._materialize()
+        return self._v
+
+    @property
+    def b(self) -> np.ndarray:
+        self._materialize()
+        return self._b
+
+    @property
+    def P(self) -> np.ndarray:  # noqa: N802 - the covariance's usual name
+        self._materialize()
+        return self._P
+
+    def _materialize(self) -> None:
+        """Run the pending predictions, each to its target with its snapshot (as eagerly)."""
+        while self._pending:
+            self._advance(self._pending.pop(0))
+
     # ------------------------------------------------------------------------------ inputs
     def set_input(self, t_s: float, forces_world_n: np.ndarray) -> bool:
         """Drone forces f (3n, world, N) applied from time t_s on. Returns False (and counts
@@ -209,6 +260,8 @@ class FprKalmanFilter:
         if f.shape != (3 * self.model.n,) or not np.all(np.isfinite(f)) or not math.isfinite(t_s):
             self.stats.counts["bad_input"] += 1
             return False
+        # the pending predictions use the inputs known when they were requested
+        self._materialize()
         i = bisect.bisect_right(self._input_t, t_s)
         self._input_t.insert(i, t_s)
         self._input_f.insert(i, f)
@@ -228,46 +281,71 @@ class FprKalmanFilter:
 
     # ------------------------------------------------------------------------- prediction
     def _accel(self, q: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
-        ev = self.model.evaluate(q, v)
-        return self.model.forward_dynamics(ev, f)
+        return forward_acceleration(self.model, q, v, f)
+
+    def _transition(self, dt: float, forced: bool) -> np.ndarray:
+        """The kinematic F for dt (cached; the rotation block is refilled by _step)."""
+        key = (dt, forced)
+        F = self._F_cache.get(key)
+        if F is None:
+            if len(self._F_cache) > 32:
+                self._F_cache.clear()
+            n = self.n_q
+            F = np.eye(self.dim)
+            F[0:n, n : 2 * n] = dt * np.eye(n)
+            if self.with_b and forced:
+                F[0:n, 2 * n : 3 * n] = 0.5 * dt * dt * np.eye(n)
+                F[n : 2 * n, 2 * n : 3 * n] = dt * np.eye(n)
+            self._F_cache[key] = F
+        return F
+
+    def _process_noise(self, dt: float, forced: bool) -> np.ndarray:
+        """Continuous white acceleration: Q = qa [[dt^3/3, dt^2/2], [dt^2/2, dt]] per component,
+        plus the random walk of b (cached per dt)."""
+        key = (dt, forced)
+        Q = self._Q_cache.get(key)
+        if Q is None:
+            if len(self._Q_cache) > 32:
+                self._Q_cache.clear()
+            n = self.n_q
+            qa = self._qa_model if forced else self._qa_cv
+            Q = np.zeros((self.dim, self.dim))
+            idx = np.arange(n)
+            Q[idx, idx] = qa * dt**3 / 3.0
+            Q[idx, idx + n] = Q[idx + n, idx] = qa * dt**2 / 2.0
+            Q[idx + n, idx + n] = qa * dt
+            if self.with_b:
+                Q[idx + 2 * n, idx + 2 * n] = self.cfg.disturbance_density**2 * dt
+            self._Q_cache[key] = Q
+        return Q
 
     def _step(self, dt: float) -> None:
         """One prediction step of the nominal state and of P over dt [s]."""
         n = self.n_q
-        f = self._input_at(self.t) if self.cfg.model_based else None
-        self._input_fresh = f is not None
-        if f is not None:
-            a = self._accel(self.q, self.v, f)
+        f = self._input_at(self._t) if self.cfg.model_based else None
+        forced = f is not None
+        self._input_fresh = forced
+        if forced:
+            a = self._accel(self._q, self._v, f)
             if self.with_b:
-                a = a + self.b
-            qa = self._qa_model
+                a = a + self._b
         else:
-            a = np.zeros(n)
-            qa = self._qa_cv
-        F = np.eye(self.dim)
-        F[0:n, n : 2 * n] = dt * np.eye(n)
+            a = self._zeros
+        F = self._transition(dt, forced)
         # world-frame rotation error: d(dtheta)/dt = d(omega) + omega x dtheta
-        w = self.v[3:6]
-        F[3:6, 3:6] += dt * np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-        if self.with_b and f is not None:
-            F[0:n, 2 * n : 3 * n] = 0.5 * dt * dt * np.eye(n)
-            F[n : 2 * n, 2 * n : 3 * n] = dt * np.eye(n)
-        if f is not None and self.cfg.transition == "numerical":
-            A = self._accel_jacobian(f, a - (self.b if self.with_b else 0.0))
+        w0, w1, w2 = self._v[3:6].tolist()
+        F[3, 4], F[3, 5] = dt * -w2, dt * w1
+        F[4, 3], F[4, 5] = dt * w2, dt * -w0
+        F[5, 3], F[5, 4] = dt * -w1, dt * w0
+        if forced and self.cfg.transition == "numerical":
+            A = self._accel_jacobian(f, a - (self._b if self.with_b else 0.0))
+            F = F.copy()
             F[n : 2 * n, 0 : 2 * n] += dt * A
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
-        # continuous white acceleration: Q = qa [[dt^3/3, dt^2/2], [dt^2/2, dt]] per component
-        Q = np.zeros((self.dim, self.dim))
-        idx = np.arange(n)
-        Q[idx, idx] = qa * dt**3 / 3.0
-        Q[idx, idx + n] = Q[idx + n, idx] = qa * dt**2 / 2.0
-        Q[idx + n, idx + n] = qa * dt
-        if self.with_b:
-            Q[idx + 2 * n, idx + 2 * n] = self.cfg.disturbance_density**2 * dt
-        _, self.P = kf_predict(np.zeros(self.dim), self.P, F, Q)
-        self.q = self.model.integrate(self.q, self.v + 0.5 * dt * a, dt)
-        self.v = self.v + dt * a
-        self.t += dt
+        self._P = (F @ self._P) @ F.T + self._process_noise(dt, forced)
+        self._q = self.model.integrate(self._q, self._v + 0.5 * dt * a, dt)
+        self._v = self._v + dt * a
+        self._t += dt
 
     def _accel_jacobian(self, f: np.ndarray, a0: np.ndarray) -> np.ndarray:
         """d(accel)/d(dq, dv) by forward differences on the manifold (n_q x 2 n_q)."""
@@ -277,27 +355,36 @@ class FprKalmanFilter:
         for k in range(n):
             e = np.zeros(n)
             e[k] = eps
-            A[:, k] = (self._accel(self.model.integrate(self.q, e, 1.0), self.v, f) - a0) / eps
-            A[:, n + k] = (self._accel(self.q, self.v + e, f) - a0) / eps
+            A[:, k] = (self._accel(self.model.integrate(self._q, e, 1.0), self._v, f) - a0) / eps
+            A[:, n + k] = (self._accel(self._q, self._v + e, f) - a0) / eps
         return A
 
     def _snapshot(self) -> None:
-        self._history.append(_Snapshot(self.t, self.q.copy(), self.v.copy(), self.b.copy(), self.P))
-        horizon = self.t - self.cfg.history_s
+        self._history.append(
+            _Snapshot(self._t, self._q.copy(), self._v.copy(), self._b.copy(), self._P)
+        )
+        horizon = self._t - self.cfg.history_s
         while len(self._history) > 1 and self._history[1].t <= horizon:
             self._history.popleft()
 
     def predict_to(self, t_s: float) -> bool:
-        """Advance the estimate to t_s in sub-steps of at most max_dt_s. A time before the
-        current one changes nothing and is counted ("time_backwards"); returns False then."""
+        """Advance the estimate to t_s in sub-steps of at most max_dt_s (computed when the state
+        is next read or updated). A time before the current one changes nothing and is counted
+        ("time_backwards"); returns False then."""
         if not self.initialized:
             return False
         if not math.isfinite(t_s) or t_s < self.t - 1e-12:
             self.stats.counts["time_backwards"] += 1
             return False
-        span = t_s - self.t
+        if t_s - self.t > 1e-12:
+            self._pending.append(t_s)
+        return True
+
+    def _advance(self, t_s: float) -> None:
+        """Predict the computed state from _t to t_s now (t_s >= _t), snapshot at t_s."""
+        span = t_s - self._t
         if span <= 1e-12:
-            return True
+            return
         n_steps = max(1, math.ceil(span / self.cfg.max_dt_s - 1e-9))
         dt = span / n_steps
         for _ in range(n_steps):
@@ -307,11 +394,10 @@ class FprKalmanFilter:
                 # never leave NaN behind: drop the model for this step (constant velocity)
                 self.stats.counts["model_error"] += 1
                 self._last_error = str(exc)
-                self.q = self.model.integrate(self.q, self.v, dt)
-                self.t += dt
-        self.t = t_s
+                self._q = self.model.integrate(self._q, self._v, dt)
+                self._t += dt
+        self._t = t_s
         self._snapshot()
-        return True
 
     # ----------------------------------------------------------------------------- update
     def _reject(self, reason: str) -> UpdateResult:
@@ -321,17 +407,19 @@ class FprKalmanFilter:
     def initialize(self, t_s: float, q_meas: np.ndarray, R: np.ndarray | None = None) -> None:
         c = self.cfg
         n = self.n_q
-        self.t = t_s
-        self.q = np.array(q_meas, dtype=float)
-        self.q[3:7] = quat.normalized(self.q[3:7])
-        self.v = np.zeros(n)
-        self.b = np.zeros(n)
+        self._t = t_s
+        self._pending.clear()
+        q = np.array(q_meas, dtype=float)
+        q[3:7] = quat.normalized(q[3:7])
+        self._q = q
+        self._v = np.zeros(n)
+        self._b = np.zeros(n)
         P = np.zeros((self.dim, self.dim))
         P[:n, :n] = self._R_default if R is None else R
         P[n : 2 * n, n : 2 * n] = c.sigma_velocity0**2 * np.eye(n)
         if self.with_b:
             P[2 * n :, 2 * n :] = c.sigma_disturbance0**2 * np.eye(n)
-        self.P = P
+        self._P = P
         self.t_last_measurement = t_s
         self.initialized = True
         self._history.clear()
@@ -368,40 +456,88 @@ class FprKalmanFilter:
         if t_s < self.t_last_measurement:
             return self._reject("out_of_order")
         t_now = self.t
-        if t_s < t_now:
+        t_fuse = t_s  # the state time the measurement is fused at
+        if abs(t_s - self._t) <= _SAME_TIME_S:
+            t_fuse = self._t
+        else:
+            for tp in self._pending:
+                if abs(t_s - tp) <= _SAME_TIME_S:
+                    t_fuse = tp
+                    break
+        saved = None
+        if t_fuse < self._t:
             # late measurement: rewind to the last snapshot at or before its stamp
             k = None
             for i in range(len(self._history) - 1, -1, -1):
-                if self._history[i].t <= t_s:
+                if self._history[i].t <= t_fuse + _SAME_TIME_S:
                     k = i
                     break
             if k is None:
                 return self._reject("too_old")
-            saved = (self.t, self.q, self.v, self.b, self.P, list(self._history))
+            if abs(self._history[k].t - t_fuse) <= _SAME_TIME_S:
+                t_fuse = self._history[k].t
+            saved = self._save()
             s = self._history[k]
             while len(self._history) > k + 1:
                 self._history.pop()
-            self.t, self.q, self.v, self.b, self.P = s.t, s.q.copy(), s.v.copy(), s.b.copy(), s.P
+            self._t, self._q, self._v, self._b, self._P = (
+                s.t,
+                s.q.copy(),
+                s.v.copy(),
+                s.b.copy(),
+                s.P,
+            )
+            self._pending.clear()
+        elif t_fuse < t_now:
+            # stamped within the pending predictions (typically: one step late): compute those
+            # up to the stamp, the later ones are redone after the update
+            while self._pending and self._pending[0] <= t_fuse:
+                self._advance(self._pending.pop(0))
+            saved = self._save()
+            self._pending.clear()
         else:
-            saved = None
-        self.predict_to(t_s)
-        res = self._correct(t_s, q_meas, self._R_default if R is None else R)
+            self._materialize()
+        self._advance(t_fuse)
+        res = self._correct(t_fuse, t_s, q_meas, self._R_default if R is None else R)
         if not res.accepted and saved is not None:
-            self.t, self.q, self.v, self.b, self.P, hist = saved
-            self._history = deque(hist)
+            self._restore(saved)
             return res
-        if t_now > self.t:
-            self.predict_to(t_now)
+        if t_now > self._t:
+            self._advance(t_now)
         return res
 
-    def _correct(self, t_s: float, q_meas: np.ndarray, R: np.ndarray) -> UpdateResult:
+    def _save(self) -> tuple:
+        return (
+            self._t,
+            self._q,
+            self._v,
+            self._b,
+            self._P,
+            list(self._history),
+            list(self._pending),
+        )
+
+    def _restore(self, saved: tuple) -> None:
+        self._t, self._q, self._v, self._b, self._P, hist, pending = saved
+        self._history = deque(hist)
+        self._pending = pending
+
+    def _correct(
+        self, t_fuse: float, t_stamp: float, q_meas: np.ndarray, R: np.ndarray
+    ) -> UpdateResult:
         n = self.n_q
-        y = self.model.difference(self.q, q_meas)
-        S = self.P[:n, :n] + R
+        P = self._P
+        y = self.model.difference(self._q, q_meas)
+        S = P[:n, :n] + R  # H P H^T + R, H = [I 0 0]
+        # one solve for S^-T [y, (P H^T)^T]: the Mahalanobis distance and the gain K = P H^T S^-1
+        rhs = np.empty((n, self.dim + 1))
+        rhs[:, 0] = y
+        rhs[:, 1:] = P[:, :n].T
         try:
-            d2 = float(y @ np.linalg.solve(S, y))
+            X = np.linalg.solve(S.T, rhs)
         except np.linalg.LinAlgError:
             return self._reject("numerical")
+        d2 = float(y @ X[:, 0])
         st = self.stats
         st.last_nis = d2
         if not d2 <= self.gate_d2:
@@ -409,22 +545,27 @@ class FprKalmanFilter:
             if st.consecutive_rejections >= self.cfg.gate_max_consecutive:
                 st.counts["reinitialized"] += 1
                 st.consecutive_rejections = 0
-                self.initialize(t_s, q_meas, R)
+                self.initialize(t_fuse, q_meas, R)
+                self.t_last_measurement = t_stamp
                 return UpdateResult(True, "reinitialized", d2, y)
             res = self._reject("outlier")
             res.nis, res.innovation = d2, y
             return res
-        dx, P = kf_update(np.zeros(self.dim), self.P, y, R, self.H)
-        q_new = self.model.integrate(self.q, dx[:n], 1.0)
-        v_new = self.v + dx[n : 2 * n]
-        b_new = self.b + dx[2 * n :] if self.with_b else self.b
+        K = X[:, 1:].T
+        dx = K @ y
+        # Joseph form (I - K H) P (I - K H)^T + K R K^T, with K H = [K 0 0]
+        AP = P - K @ P[:n, :]
+        P = AP - AP[:, :n] @ K.T + (K @ R) @ K.T
+        q_new = self.model.integrate(self._q, dx[:n], 1.0)
+        v_new = self._v + dx[n : 2 * n]
+        b_new = self._b + dx[2 * n :] if self.with_b else self._b
         if not (
             np.all(np.isfinite(q_new)) and np.all(np.isfinite(v_new)) and np.all(np.isfinite(P))
         ):
             return self._reject("numerical")
-        self.q, self.v, self.b = q_new, v_new, b_new
-        self.P = 0.5 * (P + P.T)
-        self.t_last_measurement = t_s
+        self._q, self._v, self._b = q_new, v_new, b_new
+        self._P = 0.5 * (P + P.T)
+        self.t_last_measurement = t_stamp
         st.consecutive_rejections = 0
         st.accepted += 1
         a = 0.01
@@ -435,13 +576,16 @@ class FprKalmanFilter:
             if st.innovation_rms is None
             else np.sqrt((1 - a) * st.innovation_rms**2 + a * y2)
         )
-        self._history[-1] = _Snapshot(self.t, self.q.copy(), self.v.copy(), self.b.copy(), self.P)
+        self._history[-1] = _Snapshot(
+            self._t, self._q.copy(), self._v.copy(), self._b.copy(), self._P
+        )
         return UpdateResult(True, "", d2, y)
 
     # ----------------------------------------------------------------------------- output
     def estimate(self) -> Estimate:
         """The current estimate (call predict_to first for a given time)."""
         n = self.n_q
+        self._materialize()
         age = self.t - self.t_last_measurement if self.initialized else math.inf
         return Estimate(
             t_s=self.t,

@@ -214,8 +214,11 @@ def fly(
     for _ in range(n_ticks):
         t = plant.t
         while next_meas <= t + 1e-9:
-            # sample the truth at its exposure time (the tick grid contains it at 100/200 Hz)
-            m = plant.measure(profile, next_meas)
+            # sample the truth at its exposure time (the tick grid contains it at 100/200 Hz);
+            # stamped with the tick's own time, not a sum of 1/rate that differs from it by
+            # rounding (a stamp 1e-16 s before the filter's state time is an earlier stamp)
+            stamp = t if abs(next_meas - t) <= 1e-9 else next_meas
+            m = plant.measure(profile, stamp)
             if m is not None:
                 pending.append(m)
             next_meas += 1.0 / profile.rate_hz

@@ -1,0 +1,47 @@
+"""The forward dynamics dv_q = M^-1 (J^T f - c) (eq. 23) in one articulated-body pass, for the
+estimator's prediction (it runs every 5 ms step).
+
+:meth:`FprModel.forward_dynamics` needs :meth:`FprModel.evaluate` (crba for M, rnea for c, Jdot v
+and xi_dot it does not use) and a dense solve. In Pinocchio's coordinates (v_pin = T v_q,
+a_pin = T dv_q + b with b = -omega_b x v_b, see fpr_model.model), eq. 23 reads
+M_pin a_pin + nle_pin = J_pin^T f, so
+    dv_q = T^T (aba(q, v_pin, J_pin^T f) - b)        (T orthogonal: T^-1 = T^T).
+About a third of evaluate() + forward_dynamics() on the 3-DSR; equality is tested.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from fpr_model.model import LWA, FprModel
+
+
+def forward_acceleration(
+    model: FprModel, q: np.ndarray, v: np.ndarray, f: np.ndarray
+) -> np.ndarray:
+    """dv_q (n_q) of eq. 23 at (q, v_q) for the drone forces f (3n, world, N), paper
+    coordinates (world-frame linear and angular platform acceleration, joint accelerations).
+    Uses the model's Pinocchio data like evaluate() (not thread-safe). q must be valid
+    (validate_state); raises ValueError when the result is not finite."""
+    m, d = model.model, model.data
+    R = pin.Quaternion(q[3:7]).toRotationMatrix()
+    Rt = R.T
+    v_pin = np.array(v, dtype=float)
+    v_pin[0:3] = Rt @ v[0:3]
+    v_pin[3:6] = Rt @ v[3:6]
+    u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
+    pin.computeJointJacobians(m, d, q)
+    tau = np.zeros(model.n_q)
+    for i, fr in enumerate(model.tip_frames):
+        tau += pin.getFrameJacobian(m, d, fr, LWA)[:3].T @ f[3 * i : 3 * i + 3]
+    a = pin.aba(m, d, q, v_pin, tau)
+    # a_pin - b, b = -omega_b x v_b
+    a[0] += w1 * u2 - w2 * u1
+    a[1] += w2 * u0 - w0 * u2
+    a[2] += w0 * u1 - w1 * u0
+    a[0:3] = R @ a[0:3]
+    a[3:6] = R @ a[3:6]
+    if not np.all(np.isfinite(a)):
+        raise ValueError("forward dynamics produced a non-finite acceleration")
+    return a

@@ -1,0 +1,39 @@
+"""forward_acceleration (one ABA pass) equals forward_dynamics(evaluate()) (eq. 23) at random
+configurations, velocities and forces, for every robot description (any platform attitude)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fpr_model.description import load_description
+from fpr_model.forward_terms import forward_acceleration
+from fpr_model.model import FprModel
+
+ROBOTS = sorted(
+    p.stem for p in (Path(__file__).resolve().parents[2] / "config" / "robots").glob("*.yaml")
+)
+
+
+@pytest.mark.parametrize("robot", ROBOTS or ["3dsr"])
+def test_forward_acceleration_equals_evaluate(robot):
+    model = FprModel(load_description(robot))
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        q = model.random_configuration(rng, spread_rad=1.0, spread_m=1.0)
+        v = rng.normal(0.0, 1.0, model.n_q)
+        f = model.hover_forces(q) + rng.normal(0.0, 5.0, 3 * model.n)
+        want = model.forward_dynamics(model.evaluate(q, v), f)
+        got = forward_acceleration(model, q, v, f)
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
+
+
+def test_forward_acceleration_rejects_non_finite_forces():
+    model = FprModel(load_description("3dsr"))
+    q = model.nominal_configuration()
+    f = model.hover_forces(q)
+    f[0] = np.inf
+    with np.errstate(all="ignore"), pytest.raises(ValueError, match="non-finite"):
+        forward_acceleration(model, q, np.zeros(model.n_q), f)
