@@ -56,6 +56,10 @@ from fpr_model.model import FprModel, InvalidStateError
 _SAME_TIME_S = 5e-10
 
 
+#: longest prediction integrated step by step [s]; beyond it the time jumps (see _advance)
+MAX_PREDICTION_S = 2.0
+
+
 @dataclass
 class FilterConfig:
     """Noise and behaviour parameters (SI units; *_density are continuous spectral densities,
@@ -384,6 +388,15 @@ class FprKalmanFilter:
         """Predict the computed state from _t to t_s now (t_s >= _t), snapshot at t_s."""
         span = t_s - self._t
         if span <= 1e-12:
+            return
+        if span > MAX_PREDICTION_S:
+            # a clock jump or a stamp from the far past/future (e.g. a simulation-time stamp on a
+            # wall-clock node): predicting 1e9 s in max_dt_s steps would hang the node. The
+            # estimate is long stale by then; predict MAX_PREDICTION_S and jump the rest.
+            self.stats.counts["prediction_capped"] += 1
+            self._advance(self._t + MAX_PREDICTION_S)
+            self._t = t_s
+            self._snapshot()
             return
         n_steps = max(1, math.ceil(span / self.cfg.max_dt_s - 1e-9))
         dt = span / n_steps
