@@ -7,7 +7,10 @@ flown closed-loop along fpr_model.trajectory's Table 2 reference by a computed-t
 controller of fpr_controller, and no drone attitude dynamics: the commanded forces are applied).
 MOCAP: 200 Hz, 1 mm / 0.5 deg, 5 ms latency, 1 % drops. The CV filter is tuned on the same run
 (a grid of its acceleration noise, best velocity RMSE reported). Also the filter step time
-(predict + update, one measurement) median and p99.
+(predict + update, one measurement: wall time, and the thread's CPU time that leaves out the
+waits for a CPU on a shared machine) median and p99, for the filter and, in the same run on the
+same data, for the filter as first written ("model_reference": fpr_estimator/test/
+kalman_reference.py, filterpy predict/update, evaluate() per step, eager prediction).
 
     python benchmarks/bench_estimator.py [--duration 80]
 writes benchmarks/results/bench_estimator.{json,md}.
@@ -16,8 +19,11 @@ writes benchmarks/results/bench_estimator.{json,md}.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -30,6 +36,16 @@ from fpr_model.model import FprModel
 from fpr_model.trajectory import load_trajectory
 
 RESULTS = Path(__file__).resolve().parent / "results"
+REFERENCE = Path(__file__).resolve().parents[1] / "fpr_estimator" / "test" / "kalman_reference.py"
+
+
+def load_reference():
+    """The filter as first written, kept as the tests' oracle."""
+    spec = importlib.util.spec_from_file_location("fpr_estimator_kalman_reference", REFERENCE)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def lag_ms(tr: mp.Trace, v_true: np.ndarray) -> float:
@@ -48,7 +64,9 @@ def main() -> None:
     plant_model = FprModel(mp.perturbed_description(desc, 1.1))
     traj = load_trajectory("table2", joint_names=desc.joint_names)
     plant = mp.ModelPlant(plant_model, model, lambda t: traj.sample(t).q, seed=7)
+    ref = load_reference()
     filters = {"model": FprKalmanFilter(model, FilterConfig())}
+    filters["model_reference"] = ref.FprKalmanFilter(model, ref.FilterConfig())
     filters["model_numerical_F"] = FprKalmanFilter(model, FilterConfig(transition="numerical"))
     cv_grid = [0.05, 0.1, 0.2, 0.5, 1.0]
     for s in cv_grid:
@@ -70,6 +88,7 @@ def main() -> None:
         orig_advance(dt)
 
     plant.advance = advance
+    load0 = list(os.getloadavg())
     t0 = time.perf_counter()
     traces = mp.fly(plant, filters, mp.PAPER_LIKE, args.duration)
     wall = time.perf_counter() - t0
@@ -81,6 +100,8 @@ def main() -> None:
         r["lag_ms"] = lag_ms(tr, vt[-k:])
         r["step_us_median"] = float(np.median(tr.step_us))
         r["step_us_p99"] = float(np.percentile(tr.step_us, 99))
+        r["step_cpu_us_median"] = float(np.median(tr.step_cpu_us))
+        r["step_cpu_us_p99"] = float(np.percentile(tr.step_cpu_us, 99))
         r["outliers_rejected"] = int(filters[name].stats.counts["outlier"])
         rows[name] = r
     best_cv = min(
@@ -93,6 +114,11 @@ def main() -> None:
         / c["angular_velocity_rad_s"],
         "joint_velocity_rmse_model_over_cv": m["joint_velocity_rad_s"] / c["joint_velocity_rad_s"],
         "position_rmse_model_over_cv": m["position_m"] / c["position_m"],
+        "step_median_reference_over_model": rows["model_reference"]["step_us_median"]
+        / m["step_us_median"],
+        "step_p99_reference_over_model": rows["model_reference"]["step_us_p99"] / m["step_us_p99"],
+        "step_cpu_median_reference_over_model": rows["model_reference"]["step_cpu_us_median"]
+        / m["step_cpu_us_median"],
     }
     out = {
         "benchmark": "bench_estimator",
@@ -110,6 +136,9 @@ def main() -> None:
         },
         "wall_s": wall,
         "machine": platform.platform(),
+        "cpus": os.cpu_count(),
+        "load_average_1_5_15_at_start": load0,
+        "load_average_1_5_15_at_end": list(os.getloadavg()),
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "bench_estimator.json").write_text(json.dumps(out, indent=2))
@@ -121,8 +150,8 @@ def main() -> None:
         "",
         "| filter | pos RMSE [mm] | rot RMSE [deg] | joint RMSE [deg] | lin vel RMSE [mm/s] | "
         "ang vel RMSE [deg/s] | joint vel RMSE [deg/s] | lag [ms] | step median [us] | "
-        "step p99 [us] |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "step p99 [us] | step CPU median [us] | step CPU p99 [us] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in rows.items():
         lines.append(
@@ -130,9 +159,17 @@ def main() -> None:
             f"{np.degrees(r['joint_rad']):.3f} | {r['linear_velocity_m_s'] * 1e3:.2f} | "
             f"{np.degrees(r['angular_velocity_rad_s']):.2f} | "
             f"{np.degrees(r['joint_velocity_rad_s']):.2f} | {r['lag_ms']:.2f} | "
-            f"{r['step_us_median']:.0f} | {r['step_us_p99']:.0f} |"
+            f"{r['step_us_median']:.0f} | {r['step_us_p99']:.0f} | "
+            f"{r['step_cpu_us_median']:.0f} | {r['step_cpu_us_p99']:.0f} |"
         )
-    lines += ["", "Ratios model / best CV (same run):", ""]
+    la0, la1 = out["load_average_1_5_15_at_start"], out["load_average_1_5_15_at_end"]
+    lines += [
+        "",
+        f"Machine: {out['machine']}, {out['cpus']} CPUs, load average (1/5/15 min) "
+        f"{la0[0]:.1f}/{la0[1]:.1f}/{la0[2]:.1f} at the start, "
+        f"{la1[0]:.1f}/{la1[1]:.1f}/{la1[2]:.1f} at the end; wall {wall:.0f} s.",
+    ]
+    lines += ["", "Ratios model / best CV and reference / model (same run):", ""]
     lines += [f"- {k}: {v:.3f}" for k, v in ratios.items()]
     lines += ["", f"Targets: {json.dumps(out['targets'])}", ""]
     (RESULTS / "bench_estimator.md").write_text("\n".join(lines))

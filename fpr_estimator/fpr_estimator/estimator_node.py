@@ -10,6 +10,7 @@ estimate is for.
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 import rclpy
@@ -210,7 +211,11 @@ class EstimatorNode(Node):
     def _on_configuration(self, msg: Configuration) -> None:
         n_q = self.model.n_q
         p, o = msg.platform.position, msg.platform.orientation
-        q = np.concatenate([[p.x, p.y, p.z, o.x, o.y, o.z, o.w], np.asarray(msg.joint_positions)])
+        joints = msg.joint_positions
+        if len(joints) != n_q - 6:
+            self.kf.stats.counts["bad_size"] += 1
+            return
+        q = np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w, *joints])
         if q.shape != (n_q + 1,):
             self.kf.stats.counts["bad_size"] += 1
             return
@@ -246,18 +251,21 @@ class EstimatorNode(Node):
         m = State()
         m.header.stamp = s_to_stamp(e.t_s)
         m.header.frame_id = "world"
-        q, v = e.q, e.v
-        m.platform.position.x, m.platform.position.y, m.platform.position.z = (
-            float(x) for x in q[0:3]
-        )
+        # float64[] fields take an array.array('d') as is; a list gets a per-element type and
+        # range check in the generated setter (324 covariance entries on every 5 ms state)
+        q, v = e.q.tolist(), e.v.tolist()
+        p = m.platform.position
+        p.x, p.y, p.z = q[0:3]
         o = m.platform.orientation
-        o.x, o.y, o.z, o.w = (float(x) for x in q[3:7])
-        m.joint_positions = [float(x) for x in q[7:]]
+        o.x, o.y, o.z, o.w = q[3:7]
+        m.joint_positions = array("d", q[7:])
         lin, ang = m.platform_velocity.linear, m.platform_velocity.angular
-        lin.x, lin.y, lin.z = (float(x) for x in v[0:3])
-        ang.x, ang.y, ang.z = (float(x) for x in v[3:6])
-        m.joint_velocities = [float(x) for x in v[6:]]
-        m.covariance = [float(x) for x in e.covariance.reshape(-1)]
+        lin.x, lin.y, lin.z = v[0:3]
+        ang.x, ang.y, ang.z = v[3:6]
+        m.joint_velocities = array("d", v[6:])
+        cov = array("d")
+        cov.frombytes(np.ascontiguousarray(e.covariance, dtype=np.float64).tobytes())
+        m.covariance = cov
         m.measurement_age_s = float(e.measurement_age_s)
         m.stale = bool(e.stale)
         self.state_pub.publish(m)

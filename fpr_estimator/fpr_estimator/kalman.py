@@ -45,6 +45,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
 from fpr_model import quaternion as quat
@@ -202,6 +203,7 @@ class FprKalmanFilter:
         self.t_last_measurement = -math.inf
         self._history: deque[_Snapshot] = deque()
         self._zeros = np.zeros(n)
+        self._rhs = np.empty((n, self.dim + 1), order="F")
         # F and Q per (dt, force input known): dt is the same every step in a steady flight
         self._F_cache: dict[tuple[float, bool], np.ndarray] = {}
         self._Q_cache: dict[tuple[float, bool], np.ndarray] = {}
@@ -447,7 +449,9 @@ class FprKalmanFilter:
         n = self.n_q
         if q_meas.shape != (n + 1,) or not np.all(np.isfinite(q_meas)) or not math.isfinite(t_s):
             return self._reject("nan")
-        if abs(float(np.linalg.norm(q_meas[3:7])) - 1.0) > 0.01:
+        h = q_meas[3:7]
+        h_norm = math.sqrt(float(h @ h))
+        if abs(h_norm - 1.0) > 0.01:
             return self._reject("non_unit_quaternion")
         if R is not None:
             R = np.asarray(R, dtype=float)
@@ -459,7 +463,7 @@ class FprKalmanFilter:
             except np.linalg.LinAlgError:
                 return self._reject("bad_covariance")
         q_meas = q_meas.copy()
-        q_meas[3:7] /= np.linalg.norm(q_meas[3:7])
+        q_meas[3:7] /= h_norm
         if not self.initialized:
             self.initialize(t_s, q_meas, R)
             self.stats.accepted += 1
@@ -542,13 +546,13 @@ class FprKalmanFilter:
         P = self._P
         y = self.model.difference(self._q, q_meas)
         S = P[:n, :n] + R  # H P H^T + R, H = [I 0 0]
-        # one solve for S^-T [y, (P H^T)^T]: the Mahalanobis distance and the gain K = P H^T S^-1
-        rhs = np.empty((n, self.dim + 1))
+        # one Cholesky solve (LAPACK dposv: numpy's solve costs 3x more in call overhead here)
+        # for S^-1 [y, H P]: the Mahalanobis distance and the gain K = P H^T S^-1 = (S^-1 H P)^T
+        rhs = self._rhs
         rhs[:, 0] = y
-        rhs[:, 1:] = P[:, :n].T
-        try:
-            X = np.linalg.solve(S.T, rhs)
-        except np.linalg.LinAlgError:
+        rhs[:, 1:] = P[:n, :]
+        _, X, info = dposv(S, rhs)
+        if info != 0:  # S not positive definite: the covariance has gone wrong
             return self._reject("numerical")
         d2 = float(y @ X[:, 0])
         st = self.stats
@@ -572,9 +576,8 @@ class FprKalmanFilter:
         q_new = self.model.integrate(self._q, dx[:n], 1.0)
         v_new = self._v + dx[n : 2 * n]
         b_new = self._b + dx[2 * n :] if self.with_b else self._b
-        if not (
-            np.all(np.isfinite(q_new)) and np.all(np.isfinite(v_new)) and np.all(np.isfinite(P))
-        ):
+        # one reduction: a NaN or Inf anywhere makes the sum non-finite
+        if not math.isfinite(float(q_new.sum() + v_new.sum() + P.sum())):
             return self._reject("numerical")
         self._q, self._v, self._b = q_new, v_new, b_new
         self._P = 0.5 * (P + P.T)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -172,6 +172,8 @@ class Trace:
     stale: np.ndarray
     pos_var: np.ndarray
     step_us: np.ndarray  # wall time of each measurement's predict + update [us]
+    #: the same steps' CPU time of the calling thread [us] (without the waits for a CPU)
+    step_cpu_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def rms(self, t0: float = 1.0, t1: float = math.inf) -> dict[str, float]:
         """RMS errors over t in [t0, t1): position [m] (norm), rotation [rad] (norm), joints
@@ -210,7 +212,7 @@ def fly(
     n_ticks = round(duration_s / dt)
     next_meas = 0.0
     pending: list[Measurement] = []
-    rec = {k: {"t": [], "e": [], "v": [], "s": [], "p": [], "us": []} for k in filters}
+    rec = {k: {"t": [], "e": [], "v": [], "s": [], "p": [], "us": [], "cpu": []} for k in filters}
     for _ in range(n_ticks):
         t = plant.t
         while next_meas <= t + 1e-9:
@@ -228,10 +230,12 @@ def fly(
         for name, kf in filters.items():
             r = rec[name]
             for m in arrived:
+                c0 = time.thread_time()
                 t0 = time.perf_counter()
                 kf.predict_to(t)
                 res = kf.update(m.stamp_s, m.q)
                 r["us"].append((time.perf_counter() - t0) * 1e6)
+                r["cpu"].append((time.thread_time() - c0) * 1e6)
                 if on_measurement:
                     on_measurement(name, m, res)
             kf.predict_to(t)
@@ -252,6 +256,7 @@ def fly(
             np.array(r["s"], dtype=bool),
             np.array(r["p"]),
             np.array(r["us"]),
+            np.array(r["cpu"]),
         )
         for k, r in rec.items()
     }

@@ -11,6 +11,8 @@ About a third of evaluate() + forward_dynamics() on the 3-DSR; equality is teste
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -42,6 +44,6 @@ def forward_acceleration(
     a[2] += w0 * u1 - w1 * u0
     a[0:3] = R @ a[0:3]
     a[3:6] = R @ a[3:6]
-    if not np.all(np.isfinite(a)):
+    if not math.isfinite(float(a.sum())):  # one reduction: NaN or Inf anywhere
         raise ValueError("forward dynamics produced a non-finite acceleration")
     return a
