@@ -11,6 +11,19 @@ Sequence (each step bounded by a wall-clock timeout; any failure lands first, th
   5. when the controller reports the trajectory finished: disarm, then deactivate the managed
      nodes in reverse order (controller first, so the relays' watchdogs stop the set-points).
 The director reads the same graph description as the runner and the launch file.
+
+In flight it tolerates the controller's HOLD (a short MOCAP gap is bridged; logged on entry and
+exit) and aborts on: the controller's DESCEND, no controller diagnostics for
+`part_timeout_s`, a drone that leaves OFFBOARD or disarms (its failsafe fired), or a drone
+whose status stops for `part_timeout_s` (its relay or link is gone). Abort = land first:
+  a. controller in DESCEND (still alive): wait until its controlled descent has reached minimum
+     thrust (touchdown), at most `landing_timeout_s` of simulated time;
+  b. otherwise: deactivate the controller, so every relay's watchdog stops streaming and every
+     autopilot runs its offboard-loss failsafe (COM_OF_LOSS_T, then AUTO.LAND): all drones land
+     together; wait until none is in OFFBOARD and `landing_wait_s` more (simulated time);
+  c. any relay found unconfigured (restarted) is configured and activated again first (it
+     streams nothing without fresh commands), then every drone is disarmed and the managed nodes
+     deactivated in reverse order. Exit code 1. See docs/operations.md.
 """
 
 from __future__ import annotations
@@ -52,6 +65,21 @@ class Director(Node):
         self.declare_parameter(
             "settle_s", 2.0, d(description="simulated time between arming and the start [s]")
         )
+        self.declare_parameter(
+            "part_timeout_s",
+            2.0,
+            d(description="wall time without a drone's status or controller output -> abort [s]"),
+        )
+        self.declare_parameter(
+            "landing_timeout_s",
+            20.0,
+            d(description="abort: simulated time allowed for the controller's descent [s]"),
+        )
+        self.declare_parameter(
+            "landing_wait_s",
+            4.0,
+            d(description="abort: simulated time after the failsafes fired before disarming [s]"),
+        )
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
         )
@@ -60,6 +88,14 @@ class Director(Node):
         self.state: State | None = None
         self.diag: ControllerDiagnostics | None = None
         self.status: dict[int, DroneStatus] = {}
+        self.status_wall: dict[int, float] = {}
+        self.diag_wall = -math.inf
+        self.aborted = False
+        from fpr_model.description import load_description
+
+        self.min_thrust_n = max(
+            dr.min_thrust_n for dr in load_description(self.get_parameter("robot").value).drones
+        )
         self.relays = [n for n in self.graph.nodes if n.drone_index is not None]
         rel = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.create_subscription(State, "/fpr/state", self._on_state, rel)
@@ -82,10 +118,12 @@ class Director(Node):
     def _on_diag(self, m: ControllerDiagnostics) -> None:
         with self.lock:
             self.diag = m
+            self.diag_wall = time.monotonic()
 
     def _on_status(self, i: int, m: DroneStatus) -> None:
         with self.lock:
             self.status[i] = m
+            self.status_wall[i] = time.monotonic()
 
     # ------------------------------------------------------------------------------- helpers
     def say(self, text: str) -> None:
@@ -121,8 +159,21 @@ class Director(Node):
             raise FlightError(f"{node}: transition {label} refused (see that node's log)")
         self.say(f"{node}: {label} ok")
 
-    def lifecycle_state(self, node: str) -> str:
-        return self.call(GetState, f"/{node}/get_state", GetState.Request()).current_state.label
+    def lifecycle_state(self, node: str, timeout: float | None = None) -> str:
+        req = GetState.Request()
+        return self.call(GetState, f"/{node}/get_state", req, timeout).current_state.label
+
+    def lifecycle_state_retry(self, node: str, total_s: float) -> str:
+        """get_state, retried: after a node was killed and restarted, DDS keeps the dead
+        server's endpoints until their lease expires and a first request can go to it and be
+        lost; a new request a moment later reaches the restarted node."""
+        end = time.monotonic() + total_s
+        while True:
+            try:
+                return self.lifecycle_state(node, timeout=2.0)
+            except FlightError:
+                if time.monotonic() > end:
+                    raise
 
     def sim_time(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -207,6 +258,7 @@ class Director(Node):
         limit = time.monotonic() + float(self.get_parameter("flight_timeout_s").value)
         next_print = -math.inf
         wall0 = time.monotonic()
+        holding = False
         while True:
             with self.lock:
                 diag = self.diag
@@ -222,24 +274,141 @@ class Director(Node):
             if diag is not None and diag.state == ControllerDiagnostics.STATE_FINISHED:
                 self.say("trajectory finished")
                 return
-            if diag is not None and diag.state in (
-                ControllerDiagnostics.STATE_HOLD,
-                ControllerDiagnostics.STATE_DESCEND,
-            ):
-                raise FlightError(f"controller left tracking: {diag.message}")
+            in_hold = diag is not None and diag.state == ControllerDiagnostics.STATE_HOLD
+            if in_hold and not holding:
+                self.say(
+                    f"controller in HOLD at t = {diag.trajectory_time_s:.2f} s: {diag.message}"
+                )
+            elif holding and not in_hold and diag.state == ControllerDiagnostics.STATE_TRACKING:
+                self.say(f"controller back to tracking at t = {diag.trajectory_time_s:.2f} s")
+            holding = in_hold
+            if diag is not None and diag.state == ControllerDiagnostics.STATE_DESCEND:
+                raise FlightError(f"controller in DESCEND (controlled descent): {diag.message}")
+            self.check_parts()
             if time.monotonic() > limit:
                 raise FlightError("flight did not finish within flight_timeout_s")
             time.sleep(0.05)
 
-    def land_and_shutdown(self) -> None:
+    def check_parts(self) -> None:
+        """Abort when a part of the flight is gone: see the module docstring."""
+        now = time.monotonic()
+        t_out = float(self.get_parameter("part_timeout_s").value)
+        with self.lock:
+            diag_age = now - self.diag_wall
+            status = dict(self.status)
+            ages = {i: now - self.status_wall.get(i, -math.inf) for i in status}
+        if diag_age > t_out:
+            raise FlightError(f"no controller output for {diag_age:.1f} s (controller lost)")
         for r in self.relays:
+            i = r.drone_index
+            s = status.get(i)
+            if s is None or ages[i] > t_out:
+                raise FlightError(
+                    f"drone {i + 1}: no status for {ages.get(i, math.inf):.1f} s "
+                    f"({r.name} or its link lost)"
+                )
+            if not s.armed or not s.offboard_active:
+                raise FlightError(
+                    f"drone {i + 1}: autopilot left OFFBOARD (mode {s.flight_mode}, "
+                    f"armed {s.armed}): its failsafe fired"
+                )
+
+    def _wait_sim(self, what: str, pred, sim_s: float, wall_s: float) -> bool:
+        """Wait for `pred` at most sim_s of simulated time and wall_s of wall time."""
+        t0 = self.sim_time()
+        end = time.monotonic() + wall_s
+        while not pred():
+            if self.sim_time() > t0 + sim_s or time.monotonic() > end:
+                self.say(f"warning: {what}: not reached, going on")
+                return False
+            time.sleep(0.02)
+        return True
+
+    def land(self) -> None:
+        """Abort path, before disarming: land first (module docstring, steps a and b)."""
+        ctrl = self.get_parameter("controller_node").value
+        with self.lock:
+            diag = self.diag
+            alive = time.monotonic() - self.diag_wall < float(
+                self.get_parameter("part_timeout_s").value
+            )
+        if alive and diag is not None and diag.state == ControllerDiagnostics.STATE_DESCEND:
+            self.say("landing: controller's controlled descent in progress, waiting for touchdown")
+
+            def touched_down():
+                with self.lock:
+                    d = self.diag
+                return d is not None and max(d.thrust_n, default=0.0) <= self.min_thrust_n + 1e-6
+
+            if self._wait_sim(
+                "touchdown", touched_down, float(self.get_parameter("landing_timeout_s").value), 120
+            ):
+                self.say("landing: touchdown (controller at minimum thrust)")
+            return
+        self.say(
+            "landing: deactivating the controller; every relay stops streaming and every "
+            "autopilot lands on its offboard-loss failsafe"
+        )
+        try:
+            # short timeout: a crashed controller does not answer (and then streams nothing)
+            if self.lifecycle_state(ctrl, timeout=5.0) == "active":
+                self.transition(ctrl, Transition.TRANSITION_DEACTIVATE, "deactivate")
+        except FlightError as exc:
+            self.say(f"warning: {exc} (controller gone: nothing to stop)")
+
+        t_out = float(self.get_parameter("part_timeout_s").value)
+
+        def none_offboard():
+            # only fresh statuses count: a drone whose relay is gone cannot be confirmed, its
+            # autopilot's failsafe acts alone (it gets no set-points either)
+            now = time.monotonic()
+            with self.lock:
+                return all(
+                    now - self.status_wall.get(r.drone_index, -math.inf) > t_out
+                    or not self.status[r.drone_index].offboard_active
+                    for r in self.relays
+                )
+
+        if self._wait_sim("every autopilot in its failsafe", none_offboard, 10.0, 120):
+            self.say("landing: every autopilot left OFFBOARD (failsafe landing)")
+        wait = float(self.get_parameter("landing_wait_s").value)
+        t0, end = self.sim_time(), time.monotonic() + 60.0
+        while self.sim_time() < t0 + wait and time.monotonic() < end:
+            time.sleep(0.02)
+        self.say(f"landing: waited {self.sim_time() - t0:.1f} s (simulated) for the touchdown")
+
+    def land_and_shutdown(self) -> None:
+        if self.aborted:
+            for r in self.relays:
+                # a relay restarted during the flight comes back unconfigured: configure and
+                # activate it, so that its status and its disarm get through (the relay accepts
+                # arm/disarm only when active; it streams nothing without fresh commands)
+                try:
+                    if self.lifecycle_state_retry(r.name, 20.0) == "unconfigured":
+                        self.transition(r.name, Transition.TRANSITION_CONFIGURE, "configure")
+                        self.transition(r.name, Transition.TRANSITION_ACTIVATE, "activate")
+                except FlightError as exc:
+                    self.say(f"warning: {exc}")
             try:
-                self.call(SetBool, f"/{r.name}/arm", SetBool.Request(data=False), timeout=10.0)
+                self.land()
             except FlightError as exc:
                 self.say(f"warning: {exc}")
+        for r in self.relays:
+            for attempt in range(3):
+                try:
+                    res = self.call(
+                        SetBool, f"/{r.name}/arm", SetBool.Request(data=False), timeout=10.0
+                    )
+                except FlightError as exc:
+                    self.say(f"warning: {r.name}: disarm: {exc}")
+                    continue
+                if res.success:
+                    self.say(f"{r.name}: disarmed")
+                    break
+                self.say(f"warning: {r.name}: disarm attempt {attempt + 1} failed: {res.message}")
         for n in reversed(self.graph.lifecycle_nodes()):
             try:
-                if self.lifecycle_state(n.name) == "active":
+                if self.lifecycle_state(n.name, timeout=5.0) == "active":
                     self.transition(n.name, Transition.TRANSITION_DEACTIVATE, "deactivate")
             except FlightError as exc:
                 self.say(f"warning: {exc}")
@@ -262,6 +431,7 @@ def main(args: list[str] | None = None) -> None:
         node.say("flight complete")
     except FlightError as exc:
         node.say(f"FLIGHT ABORTED: {exc}")
+        node.aborted = True
         code = 1
     except KeyboardInterrupt:
         code = 130
