@@ -1,0 +1,363 @@
+"""More than one machine (issue 9, part 3).
+
+1. The central nodes and each relay on separate "hosts": Linux network namespaces made by this
+   test (central, drone1..3, and a bridge namespace holding a Linux bridge), joined by veth
+   pairs on a private /24 chosen per run; only interfaces this test creates are addressed.
+   DDS discovery crosses them by FastDDS's default multicast (the bridge forwards it), data by
+   UDPv4 only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4: shared memory would otherwise bypass the links),
+   MAVLink UDP from each relay to the simulator's address in the central namespace. A segment
+   is flown, and the command latency across the links is measured: the same DroneCommand is
+   received by a probe in the central namespace and by one in drone1's namespace, both stamping
+   the wall clock (same kernel clock), matched by their header stamp (the difference is what the
+   link adds over a same-host subscriber), and a ping-pong between the central namespace and
+   drone1's gives the one-way latency (half the round trip) during the flight. Skipped, with the
+   reason, where the machine forbids network namespaces (no root, no CAP_NET_ADMIN, no iproute2).
+2. Two flights at the same time on one machine with different ROS_DOMAIN_IDs and MAVLink ports
+   never interfere: different trajectories, each bag holds only its own reference values and
+   one publisher per topic.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+GRAPH = REPO / "config" / "graph" / "flight.yaml"
+DIRECTOR = "fpr_director"
+RECORDER = "fpr_record"
+
+
+def _stamp(st) -> float:
+    return st.sec + st.nanosec * 1e-9
+
+
+def _fly(args: list[str], env: dict[str, str], out: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--output", str(out), "--no-report", *args]
+    log = open(out.parent / f"{out.name}.stdout", "w")  # noqa: SIM115
+    return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+# ------------------------------------------------------------------------- two ROS domains
+def test_two_flights_with_different_domain_ids_never_interfere(tmp_path):
+    from fpr_bringup.bag import BagReader
+
+    base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    dom_b = (base + 97) % 200 + 1
+    if dom_b == base:
+        dom_b = (dom_b + 1) % 200 + 1
+    port = 24000 + (os.getpid() % 200) * 16
+    runs = {}
+    overlap = False
+    for name, dom, traj, p in (
+        ("a", base, "ci_segment", port),  # 20 s: still flying while b comes up
+        ("b", dom_b, "hover_short_b", port + 8),
+    ):
+        env = dict(os.environ, ROS_DOMAIN_ID=str(dom))
+        out = tmp_path / name
+        out.mkdir()
+        args = ["--profile", "ideal", "--trajectory", traj, "--mavlink-base-port", str(p)]
+        args += ["--timeout", "500"]
+        runs[name] = (_fly(args, env, out), out)
+        if name == "a":
+            # b starts once a is up and flying: both graphs run at once (discovery, bring-up
+            # and flight of b inside a's), without the two bring-ups (18 interpreters starting
+            # together) starving a 2-core machine
+            a_log = tmp_path / "a.stdout"
+            end = time.monotonic() + 300
+            while "all drones armed in OFFBOARD" not in a_log.read_text():
+                assert runs["a"][0].poll() is None, a_log.read_text()[-3000:]
+                assert time.monotonic() < end, "flight a did not arm"
+                time.sleep(0.2)
+    b_log = tmp_path / "b.stdout"
+    end = time.monotonic() + 600
+    while runs["b"][0].poll() is None and time.monotonic() < end:
+        if "all drones armed in OFFBOARD" in b_log.read_text():
+            overlap = runs["a"][0].poll() is None
+            break
+        time.sleep(0.2)
+    assert overlap, "flight a ended before flight b was up: they did not run at the same time"
+    for name, (proc, out) in runs.items():
+        rc = proc.wait(timeout=700)
+        text = (out.parent / f"{out.name}.stdout").read_text()
+        assert rc == 0, f"flight {name} failed:\n{text[-4000:]}"
+        assert "[director] trajectory finished" in text
+    bags = {n: BagReader(out / "bag") for n, (_, out) in runs.items()}
+
+    def refs(n):
+        r = bags[n]
+        return [r.decode(m) for m in r.messages(["/fpr/reference"])]
+
+    ra, rb = refs("a"), refs("b")
+    xa = np.array(
+        [(m.platform.position.x, m.platform.position.y, m.platform.position.z) for m in ra]
+    )
+    xb = np.array(
+        [(m.platform.position.x, m.platform.position.y, m.platform.position.z) for m in rb]
+    )
+    # a (ci_segment): y always 0, z up to 1.6; b: x always 0, y down to -0.1, z up to 1.1
+    assert np.max(np.abs(xa[:, 1])) < 1e-9
+    assert abs(np.max(xa[:, 2]) - 1.6) < 1e-6
+    assert np.max(np.abs(xb[:, 0])) < 1e-9 and np.min(xb[:, 1]) < -0.09
+    assert abs(np.max(xb[:, 2]) - 1.1) < 1e-6
+    # one publisher per topic in each flight (a second flight's nodes would double them)
+    for n, r in bags.items():
+        for topic in ("/fpr/reference", "/fpr/state", "/fpr/drone1/command", "/clock"):
+            assert len(r.offered_qos(topic)) == 1, (n, topic, r.offered_qos(topic))
+
+
+# ----------------------------------------------------------------------- network namespaces
+class Netns:
+    """Namespaces central/drone1..3 + a bridge namespace, veth pairs, a private /24."""
+
+    def __init__(self, hosts: list[str]) -> None:
+        self.tag = f"{os.getpid() % 1000:03d}{random.randrange(100):02d}"
+        self.subnet = f"10.{random.randrange(200, 250)}.{random.randrange(1, 250)}"
+        self.bridge = f"fprbr{self.tag}"
+        self.ns = {h: f"fpr{h[:2]}{h[-1]}{self.tag}" for h in hosts}
+        self.ip = {h: f"{self.subnet}.{i + 1}" for i, h in enumerate(hosts)}
+        self.created: list[str] = []
+
+    @staticmethod
+    def run(*argv: str) -> None:
+        res = subprocess.run(argv, capture_output=True, text=True, timeout=20)
+        if res.returncode != 0:
+            raise RuntimeError(f"{' '.join(argv)}: {res.stderr.strip()}")
+
+    def up(self) -> None:
+        r = self.run
+        r("ip", "netns", "add", self.bridge)
+        self.created.append(self.bridge)
+        r("ip", "-n", self.bridge, "link", "add", "br0", "type", "bridge")
+        r("ip", "-n", self.bridge, "link", "set", "br0", "up")
+        for i, (h, ns) in enumerate(self.ns.items()):
+            r("ip", "netns", "add", ns)
+            self.created.append(ns)
+            a, b = f"fa{self.tag}{i}", f"fb{self.tag}{i}"
+            r("ip", "link", "add", a, "type", "veth", "peer", "name", b)
+            r("ip", "link", "set", a, "netns", ns)
+            r("ip", "link", "set", b, "netns", self.bridge)
+            r("ip", "-n", self.bridge, "link", "set", b, "master", "br0")
+            r("ip", "-n", self.bridge, "link", "set", b, "up")
+            r("ip", "-n", ns, "addr", "add", f"{self.ip[h]}/24", "dev", a)
+            r("ip", "-n", ns, "link", "set", a, "up")
+            r("ip", "-n", ns, "link", "set", "lo", "up")
+            # DDS discovery is multicast (239.255.0.1): route it onto the link
+            r("ip", "-n", ns, "route", "add", "224.0.0.0/4", "dev", a)
+
+    def down(self) -> None:
+        for ns in reversed(self.created):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=20)
+        self.created = []
+
+    def prefix(self, host: str) -> list[str]:
+        return ["ip", "netns", "exec", self.ns[host]]
+
+
+def _namespaces_allowed() -> str | None:
+    """None when this machine lets us create network namespaces, else the reason."""
+    if shutil.which("ip") is None:
+        return "iproute2 ('ip') is not installed"
+    name = f"fprprobe{os.getpid() % 100000}"
+    res = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
+    if res.returncode != 0:
+        return f"'ip netns add' is not permitted here: {res.stderr.strip()}"
+    subprocess.run(["ip", "netns", "del", name], capture_output=True)
+    return None
+
+
+PROBE = r"""
+import json, sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from fpr_msgs.msg import DroneCommand
+out, seconds = sys.argv[1], float(sys.argv[2])
+rclpy.init()
+n = rclpy.create_node("latency_probe_" + sys.argv[3])
+got = []
+n.create_subscription(DroneCommand, "/fpr/drone1/command",
+    lambda m: got.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, time.time())),
+    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+end = time.monotonic() + seconds
+while time.monotonic() < end:
+    rclpy.spin_once(n, timeout_sec=0.05)
+    if got and len(got) % 500 == 0:
+        json.dump(got, open(out, "w"))
+json.dump(got, open(out, "w"))
+"""
+
+
+PING = r"""
+import json, sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+mode, out, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+rclpy.init()
+n = rclpy.create_node("latency_" + mode)
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+rtt = []
+if mode == "pong":  # echo every ping back (drone namespace)
+    pub = n.create_publisher(Header, "/fpr/latency/pong", qos)
+    n.create_subscription(Header, "/fpr/latency/ping", pub.publish, qos)
+else:  # ping at 50 Hz (central namespace), round trip from the echoed wall-clock stamp
+    pub = n.create_publisher(Header, "/fpr/latency/ping", qos)
+    n.create_subscription(Header, "/fpr/latency/pong",
+        lambda m: rtt.append(time.time() - (m.stamp.sec + m.stamp.nanosec * 1e-9)), qos)
+    def ping():
+        t = time.time()
+        h = Header(frame_id="ping")
+        h.stamp.sec, h.stamp.nanosec = int(t), int((t % 1) * 1e9)
+        pub.publish(h)
+    n.create_timer(0.02, ping)
+end = time.monotonic() + seconds
+while time.monotonic() < end:
+    rclpy.spin_once(n, timeout_sec=0.01)
+    if mode == "ping" and rtt and len(rtt) % 250 == 0:
+        json.dump(rtt, open(out, "w"))
+if mode == "ping":
+    json.dump(rtt, open(out, "w"))
+"""
+
+
+def test_graph_flies_across_network_namespaces_and_command_latency_is_measured(tmp_path):
+    reason = _namespaces_allowed()
+    if reason is not None:
+        pytest.skip(f"network namespaces unavailable, multi-host test not run: {reason}")
+    from fpr_bringup.graph import load_graph
+    from fpr_bringup.runner import GraphRun, stream_lines, tail
+
+    hosts = ["central", "drone1", "drone2", "drone3"]
+    net = Netns(hosts)
+    data = yaml.safe_load(GRAPH.read_text())
+    data["variables"].update({"profile": "ideal", "trajectory": "fault_hover"})
+    path = tmp_path / "graph.yaml"
+    for node in data["nodes"]:
+        p = node.setdefault("parameters", {})
+        if node["name"] == "fpr_sim":
+            p["mavlink_bind_address"] = net.ip["central"]
+        elif node["name"].startswith("relay"):
+            p["connection"] = f"udpout:{net.ip['central']}:${{port}}"
+        elif node["name"] == DIRECTOR:
+            p["graph"] = str(path)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    out = tmp_path / "out"
+    port = 25000 + (os.getpid() % 200) * 8
+    graph = load_graph(path, {"output": str(out), "mavlink_base_port": port})
+    assert {n.host for n in graph.nodes} == set(hosts)
+    env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    probes = []
+    text: list[str] = []
+    try:
+        net.up()
+        run = GraphRun(
+            graph,
+            out / "logs",
+            env=env,
+            stream={DIRECTOR},
+            host_prefix={h: net.prefix(h) for h in hosts},
+        )
+        try:
+            run.start([n.name for n in graph.nodes if n.name != DIRECTOR])
+            for h in ("central", "drone1"):
+                probes.append(
+                    subprocess.Popen(
+                        [
+                            *net.prefix(h),
+                            sys.executable,
+                            "-c",
+                            PROBE,
+                            str(tmp_path / f"{h}.json"),
+                            "240",
+                            h,
+                        ],
+                        env=env,
+                        stdout=subprocess.DEVNULL,
+                        stderr=subprocess.STDOUT,
+                    )
+                )
+            for h, mode in (("drone1", "pong"), ("central", "ping")):
+                probes.append(
+                    subprocess.Popen(
+                        [
+                            *net.prefix(h),
+                            sys.executable,
+                            "-c",
+                            PING,
+                            mode,
+                            str(tmp_path / "rtt.json"),
+                            "240",
+                        ],
+                        env=env,
+                        stdout=subprocess.DEVNULL,
+                        stderr=subprocess.STDOUT,
+                    )
+                )
+            time.sleep(2.0)
+            run.start([DIRECTOR])
+            director = run.proc(DIRECTOR)
+            t0 = time.monotonic()
+            while True:
+                text += stream_lines(director)
+                exited = run.poll()
+                if director in exited:
+                    text += stream_lines(director)
+                    break
+                crashed = [p for p in exited if p is not director]
+                assert not crashed, "\n".join(f"{p.node.name}: {tail(p.log_path)}" for p in crashed)
+                assert time.monotonic() - t0 < 500, "".join(text)[-3000:]
+                time.sleep(0.05)
+        finally:
+            order = [n.name for n in graph.nodes if n.name not in (RECORDER, DIRECTOR)]
+            codes = run.stop([DIRECTOR, *reversed(order), RECORDER])
+            for p in probes:
+                p.terminate()
+            for p in probes:
+                try:
+                    p.wait(15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    finally:
+        net.down()
+    joined = "".join(text)
+    assert director.returncode == 0, joined[-4000:]
+    assert "[director] trajectory finished" in joined
+    assert all(c == 0 for c in codes.values()), codes
+    # the relays really ran in the drone namespaces and talked to the sim across the links
+    for k in (1, 2, 3):
+        log = (out / "logs" / f"relay{k}.log").read_text()
+        assert log.startswith(f"ip netns exec {net.ns[f'drone{k}']} "), log[:200]
+        assert f"udpout:{net.ip['central']}:{port + k - 1}" in log
+    # latency of the same command: drone1's namespace minus the central namespace
+    central = dict(json.loads((tmp_path / "central.json").read_text()))
+    remote = dict(json.loads((tmp_path / "drone1.json").read_text()))
+    common = sorted(set(central) & set(remote))
+    assert len(common) > 200, (len(central), len(remote), len(common))
+    extra = np.array([remote[s] - central[s] for s in common]) * 1e3
+    rtt = np.array(json.loads((tmp_path / "rtt.json").read_text())) * 1e3
+    assert len(rtt) > 100, len(rtt)
+    res = {
+        "commands_matched": len(common),
+        "command_latency_ms_vs_central_median": float(np.median(extra)),
+        "command_latency_ms_vs_central_p99": float(np.percentile(extra, 99)),
+        "ping_pong_samples": len(rtt),
+        "one_way_ms_median": float(np.median(rtt) / 2),
+        "one_way_ms_p99": float(np.percentile(rtt, 99) / 2),
+        "subnet": f"{net.subnet}.0/24",
+    }
+    (tmp_path / "latency.json").write_text(json.dumps(res, indent=2))
+    print(f"command latency across the namespace link (vs the central namespace): {res}")
+    # loose bounds (shared 2-core machine under a flight): the link works and is not the bottleneck
+    assert abs(res["command_latency_ms_vs_central_median"]) < 50.0, res
+    assert 0.0 < res["one_way_ms_median"] < 50.0, res
