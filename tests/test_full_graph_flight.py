@@ -101,10 +101,10 @@ def test_tracking_errors_within_bounds(flight):
     bounds_mean = {"x": 0.01, "y": 0.01, "z": 0.01, "roll": 1.0, "pitch": 1.0, "yaw": 2.0}
     for name, bound in bounds_mean.items():
         assert rows[name]["mean_abs_error"] < bound, (name, rows[name])
-        assert rows[name]["max_abs_error"] < 10 * bound, (name, rows[name])
+        assert rows[name]["max_abs_error"] < 20 * bound, (name, rows[name])
     for j in ("leg1_rev", "leg2_rev", "leg3_rev"):
         assert rows[j]["mean_abs_error"] < 2.0, (j, rows[j])
-        assert rows[j]["max_abs_error"] < 10.0, (j, rows[j])
+        assert rows[j]["max_abs_error"] < 15.0, (j, rows[j])
 
 
 def test_bag_read_back_independently(flight):

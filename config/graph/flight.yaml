@@ -59,6 +59,7 @@ nodes:
       use_sim_time: false     # an onboard computer: its watchdog runs on wall-clock time
       autostart: false        # the flight director configures it (bring-up order)
       setpoint_time_source: command_stamp   # lets the lockstep sim match set-points to periods
+      command_timeout_s: 0.5  # wall-clock watchdog; the lockstep sim may run slower than real time
       drone_index: "${index}"
       drone_name: "${drone}"
       connection: udpout:127.0.0.1:${port}
@@ -79,6 +80,7 @@ nodes:
       trajectory: "${trajectory}"
       law: "${controller}"    # cascade (the paper's) | baseline (per-drone position control)
       trigger: state          # one step per state estimate: deterministic in lockstep
+      ground_z_m: 0.1         # the sim's ground (the 0.8 m stand lets go at arming): DESCEND ends here
       integral_limit: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
       idle_output: hold       # before the start: closed loop on the first sample (released stand)
     lifecycle: true

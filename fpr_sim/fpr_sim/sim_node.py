@@ -277,6 +277,7 @@ class SimNode(Node):
             )
         self.before_first_commands = params["before_first_commands"]
         self._last_hold_pub = -math.inf
+        self._reject_logged: dict[int, float] = {}
         self.warn_wait_s = float(params["lockstep_wait_warn_s"])
         self.truth_period_s = 1.0 / float(params["ground_truth_rate_hz"])
         n = self.sim.n
@@ -350,11 +351,15 @@ class SimNode(Node):
                 self.gate.on_command(k, _stamp_s(msg.header.stamp))
             else:
                 self.rejected += 1
-                self.get_logger().warning(
-                    f"drone{k + 1}: command rejected (thrust {msg.thrust_n}, attitude "
-                    f"{(a.x, a.y, a.z, a.w)}): non-finite or not a unit quaternion",
-                    throttle_duration_sec=1.0,
-                )
+                # throttled per drone (rclpy throttles per call site: it would hide drone 2's
+                # rejection behind drone 1's)
+                now_w = time.monotonic()
+                if now_w - self._reject_logged.get(k, -math.inf) >= 1.0:
+                    self._reject_logged[k] = now_w
+                    self.get_logger().warning(
+                        f"drone{k + 1}: command rejected (thrust {msg.thrust_n}, attitude "
+                        f"{(a.x, a.y, a.z, a.w)}): non-finite or not a unit quaternion"
+                    )
         for k, ep in enumerate(self.endpoints):
             ep.poll()
             if math.isfinite(ep.last_setpoint_stamp_s):
