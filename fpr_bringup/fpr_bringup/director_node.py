@@ -441,6 +441,9 @@ def main(args: list[str] | None = None) -> None:
         except Exception as exc:  # shutdown must not hide the original error
             node.say(f"warning during shutdown: {exc!r}")
         ex.shutdown()
+        # the spinning thread must be gone before the interpreter exits, or the C++ side aborts
+        # ("terminate called without an active exception", exit -6)
+        spin.join(timeout=10.0)
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
