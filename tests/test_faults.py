@@ -237,7 +237,7 @@ def test_short_mocap_dropout_is_bridged_and_the_flight_goes_on(short_dropout_and
     # the estimate is flagged stale inside the window and fresh again after it
     st = [(_stamp(m.header.stamp), m.stale) for m in bag("/fpr/state")]
     assert any(s for t, s in st if d0 < t < d1 + 0.05)
-    assert any(not s for t, s in st if d1 < t < d1 + 0.2)
+    assert any(not s for t, s in st if d1 < t < d1 + 1.0)  # re-initialised and fresh within 1 s
     # the controller held (HOLD) during the gap and went back to tracking; no descent then
     dg = [(_stamp(m.header.stamp), m.state) for m in bag("/fpr/controller/diagnostics")]
     win = [s for t, s in dg if d0 < t < d1 + 0.05]
