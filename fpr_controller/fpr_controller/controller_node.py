@@ -20,7 +20,9 @@ Lifecycle   configure: parameters validated (errors name the parameter), model +
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 from typing import Any
 
 import numpy as np
@@ -33,10 +35,10 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
+from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from fpr_controller import baseline, cascade
@@ -432,7 +434,13 @@ class ControllerNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: `ros2 run fpr_controller fpr_controller --ros-args --params-file ...`."""
-    rclpy.init(args=args)
+    # Our own SIGINT/SIGTERM handling: the loop finishes its callback and leaves. rclpy's handler
+    # shuts the context down under a running take/publish, which raised RuntimeError/RCLError
+    # at exit (seen: 3 of 20 stops of fpr_mocap under load) and made a clean stop exit 1.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = ControllerNode()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -443,14 +451,8 @@ def main(args: list[str] | None = None) -> int:
                 code = 1
             elif node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
                 code = 1
-        if code == 0:
-            executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():
-            raise
-        # SIGINT shut the context down under a running callback (a publish): a clean stop
+        while code == 0 and not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     finally:
         node._teardown()
         executor.remove_node(node)

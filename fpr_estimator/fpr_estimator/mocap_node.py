@@ -9,14 +9,16 @@ mocap_core / bodies / sample_filter.
 from __future__ import annotations
 
 import math
+import signal
 import threading
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 
 from fpr_estimator import params as P
@@ -214,26 +216,28 @@ class MocapNode(Node):
         return super().destroy_node()
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args)
+def main(args: list[str] | None = None) -> None:
+    # Our own SIGINT/SIGTERM handling: the loop finishes its callback and leaves. rclpy's handler
+    # shuts the context down under a running take/publish, which raised RuntimeError/RCLError
+    # at exit (seen: 3 of 20 stops of fpr_mocap under load) and made a clean stop exit 1.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = None
     try:
         node = MocapNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():
-            raise
-        # SIGINT shut the context down under a running callback (a publish): a clean stop
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except P.ParameterError as exc:
         print(f"fpr_mocap: {exc}")
         raise SystemExit(2) from exc
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

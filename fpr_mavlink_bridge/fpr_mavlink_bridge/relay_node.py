@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -35,12 +37,12 @@ from rcl_interfaces.msg import (  # noqa: E402
     ParameterDescriptor,
     ParameterType,
 )
-from rclpy._rclpy_pybind11 import RCLError  # noqa: E402
 from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.lifecycle import Node as LifecycleNode  # noqa: E402
 from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from rclpy.task import Future  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
@@ -538,7 +540,13 @@ class RelayNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: `ros2 run fpr_mavlink_bridge relay --ros-args -p drone_index:=0 ...`."""
-    rclpy.init(args=args)
+    # Our own SIGINT/SIGTERM handling: the loop finishes its callback and leaves. rclpy's handler
+    # shuts the context down under a running take/publish, which raised RuntimeError/RCLError
+    # at exit (seen: 3 of 20 stops of fpr_mocap under load) and made a clean stop exit 1.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = RelayNode()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -549,14 +557,8 @@ def main(args: list[str] | None = None) -> int:
                 code = 1
             elif node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
                 code = 1
-        if code == 0:
-            executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():
-            raise
-        # SIGINT shut the context down under a running callback (a publish): a clean stop
+        while code == 0 and not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     finally:
         node._teardown()
         executor.remove_node(node)
