@@ -128,6 +128,8 @@ class InnerLoop:
             for az, spin in zip(ROTOR_AZIMUTHS_RAD, ROTOR_SPIN, strict=True)
         ]
         self.arm_length_m = arm_length_m
+        # rel(u) = a u^2 + b u of the shared thrust curve, for the inlined mixer in update()
+        self._rel_a, self._rel_b = curve.mdl_fac, 1.0 - curve.mdl_fac
         self.reset()
 
     def reset(self) -> None:
@@ -151,15 +153,33 @@ class InnerLoop:
         self, sp: Setpoint, q_xyzw, omega_body_flu, dt_s: float
     ) -> tuple[float, float, float, float]:
         """One inner-loop tick: motor thrust commands [N] (4) from the set-point and the drone's
-        attitude (x y z w, body FLU -> world ENU) and body rates (FLU, rad/s)."""
+        attitude (x y z w, body FLU -> world ENU) and body rates (FLU, rad/s).
+
+        The same law as `rate_setpoint` followed by the rate PID and `mix_motors`, inlined on
+        Python floats: it runs for every drone at the inner-loop rate and is most of the
+        simulator's Python time (bench_sim_rtf). test_autopilot checks it against the two."""
         g = self.g
         if sp.attitude_xyzw is not None:
-            rsp = self.rate_setpoint(q_xyzw, sp.attitude_xyzw)
+            x, y, z, w = q_xyzw
+            bx, by, bz, bw = sp.attitude_xyzw
+            # q_e = conj(q) o q_sp
+            ex = w * bx - x * bw - y * bz + z * by
+            ey = w * by + x * bz - y * bw - z * bx
+            ez = w * bz - x * by + y * bx - z * bw
+            ew = w * bw + x * bx + y * by + z * bz
+            sgn = 2.0 if ew >= 0.0 else -2.0
+            lr, lp, ly = g.max_roll_rate_rad_s, g.max_pitch_rate_rad_s, g.max_yaw_rate_rad_s
+            rx = sgn * g.roll_p * ex
+            rx = lr if rx > lr else (-lr if rx < -lr else rx)
+            ry = sgn * g.pitch_p * ey
+            ry = lp if ry > lp else (-lp if ry < -lp else ry)
+            rz = sgn * g.yaw_p * ez
+            rz = ly if rz > ly else (-ly if rz < -ly else rz)
         else:
-            rsp = sp.body_rates_flu
-        self.rate_sp = rsp
+            rx, ry, rz = sp.body_rates_flu
+        self.rate_sp = (rx, ry, rz)
         wx, wy, wz = omega_body_flu
-        ex, ey, ez = rsp[0] - wx, rsp[1] - wy, rsp[2] - wz
+        ex, ey, ez = rx - wx, ry - wy, rz - wz
         prev = self.prev_rates
         if prev is None or dt_s <= 0.0:
             dx = dy = dz = 0.0
@@ -168,17 +188,48 @@ class InnerLoop:
         self.prev_rates = (wx, wy, wz)
         lim = g.rate_integrator_limit
         it = self.integral
-        it[0] = max(-lim, min(lim, it[0] + g.rollrate_i * ex * dt_s))
-        it[1] = max(-lim, min(lim, it[1] + g.pitchrate_i * ey * dt_s))
-        it[2] = max(-lim, min(lim, it[2] + g.yawrate_i * ez * dt_s))
-        tr = g.rollrate_p * ex + it[0] - g.rollrate_d * dx
-        tp = g.pitchrate_p * ey + it[1] - g.pitchrate_d * dy
-        ty = g.yawrate_p * ez + it[2] - g.yawrate_d * dz
-        tr = max(-1.0, min(1.0, tr))
-        tp = max(-1.0, min(1.0, tp))
-        ty = max(-1.0, min(1.0, ty))
+        i0 = it[0] + g.rollrate_i * ex * dt_s
+        i1 = it[1] + g.pitchrate_i * ey * dt_s
+        i2 = it[2] + g.yawrate_i * ez * dt_s
+        i0 = lim if i0 > lim else (-lim if i0 < -lim else i0)
+        i1 = lim if i1 > lim else (-lim if i1 < -lim else i1)
+        i2 = lim if i2 > lim else (-lim if i2 < -lim else i2)
+        it[0], it[1], it[2] = i0, i1, i2
+        tr = g.rollrate_p * ex + i0 - g.rollrate_d * dx
+        tp = g.pitchrate_p * ey + i1 - g.pitchrate_d * dy
+        ty = g.yawrate_p * ez + i2 - g.yawrate_d * dz
+        tr = 1.0 if tr > 1.0 else (-1.0 if tr < -1.0 else tr)
+        tp = 1.0 if tp > 1.0 else (-1.0 if tp < -1.0 else tp)
+        ty = 1.0 if ty > 1.0 else (-1.0 if ty < -1.0 else ty)
         self.torque_normalized = (tr, tp, ty)
-        return self.mix_motors(sp.thrust_normalized, tr, tp, ty)
+        # mixer (as mix_motors)
+        (c0r, c0p, c0y), (c1r, c1p, c1y), (c2r, c2p, c2y), (c3r, c3p, c3y) = self.mix
+        r0, r1, r2, r3 = (
+            c0r * tr + c0p * tp,
+            c1r * tr + c1p * tp,
+            c2r * tr + c2p * tp,
+            (c3r * tr + c3p * tp),
+        )
+        hi = max(r0, r1, r2, r3)
+        lo = min(r0, r1, r2, r3)
+        t = sp.thrust_normalized
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        if t + hi > 1.0:
+            t = 1.0 - hi if hi < 1.0 else 0.0
+        if t + lo < 0.0:
+            t = -lo if lo > -1.0 else 1.0
+        fa, fb, fmax = self._rel_a, self._rel_b, self.motor_max_n
+        u0, u1, u2, u3 = t + r0 + c0y * ty, t + r1 + c1y * ty, t + r2 + c2y * ty, t + r3 + c3y * ty
+        u0 = 0.0 if u0 < 0.0 else (1.0 if u0 > 1.0 else u0)
+        u1 = 0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1)
+        u2 = 0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2)
+        u3 = 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)
+        return (
+            fmax * (fa * u0 * u0 + fb * u0),
+            fmax * (fa * u1 * u1 + fb * u1),
+            fmax * (fa * u2 * u2 + fb * u2),
+            fmax * (fa * u3 * u3 + fb * u3),
+        )
 
     def mix_motors(self, thrust: float, tr: float, tp: float, ty: float):
         """Quad-X mixer with PX4-like desaturation -> four motor thrusts [N]."""
@@ -250,14 +301,16 @@ class Px4StateMachine:
 
     def on_setpoint(self, t: float, sp: Setpoint) -> bool:
         """A set-point arrived (SET_ATTITUDE_TARGET or, in direct mode, a DroneCommand)."""
-        vals = [sp.thrust_normalized, *sp.body_rates_flu]
-        if sp.attitude_xyzw is not None:
-            vals += list(sp.attitude_xyzw)
-            n = math.sqrt(sum(c * c for c in sp.attitude_xyzw))
-            if not math.isfinite(n) or abs(n - 1.0) > 1e-3:
+        a = sp.attitude_xyzw
+        if a is not None:
+            x, y, z, w = a
+            # NaN and inf fail the comparison too
+            if not abs(math.sqrt(x * x + y * y + z * z + w * w) - 1.0) <= 1e-3:
                 self.rejected_setpoints += 1
                 return False
-        if not all(math.isfinite(v) for v in vals):
+        r0, r1, r2 = sp.body_rates_flu
+        # a NaN or an infinity in any of them makes the sum non-finite
+        if not math.isfinite(sp.thrust_normalized + r0 + r1 + r2):
             self.rejected_setpoints += 1
             return False
         if not self.stream_alive(t):

@@ -316,7 +316,7 @@ class Simulator:
             self.px4[index].rejected_setpoints += 1
             return False
         u, _ = self.cfg.thrust_curve.normalized_from_newtons(float(thrust_n))
-        q = tuple(float(c) for c in attitude_xyzw)
+        q = tuple(map(float, attitude_xyzw))
         ok = self.px4[index].on_setpoint(self.time_s, Setpoint(u, q))
         if ok:
             self.px4[index].force_offboard(self.time_s)
@@ -345,6 +345,8 @@ class Simulator:
         ctrl = d.ctrl
         p = self.profile
         extra = p.gust_std_n > 0 or p.prop_wash or p.ground_effect
+        # Python floats from here: arithmetic on numpy scalars is several times slower
+        xq, xm, cv = d.xquat.tolist(), d.xmat.tolist(), d.cvel.tolist()
         for i in range(self.n):
             sp = self.px4[i].update(t)
             self.active[i] = sp
@@ -357,24 +359,23 @@ class Simulator:
             if sp.thrust_normalized < idle:
                 sp = Setpoint(idle, sp.attitude_xyzw, sp.body_rates_flu)
             b = lay.drone_bodies[i]
-            qw = d.xquat[b]
-            q = (qw[1], qw[2], qw[3], qw[0])
-            r = d.xmat[b]
-            w = d.cvel[b]  # [angular (world), linear] at the CoM
+            qw, qx, qy, qz = xq[b]
+            r = xm[b]
+            w0, w1, w2 = cv[b][0:3]  # angular velocity (world) at the CoM
             om = (
-                r[0] * w[0] + r[3] * w[1] + r[6] * w[2],
-                r[1] * w[0] + r[4] * w[1] + r[7] * w[2],
-                r[2] * w[0] + r[5] * w[1] + r[8] * w[2],
+                r[0] * w0 + r[3] * w1 + r[6] * w2,
+                r[1] * w0 + r[4] * w1 + r[7] * w2,
+                r[2] * w0 + r[5] * w1 + r[8] * w2,
             )
-            f = self.autopilots[i].update(sp, q, om, dt)
-            for a, fa in zip(acts, f, strict=True):
-                ctrl[a] = fa
+            ctrl[acts] = self.autopilots[i].update(sp, (qx, qy, qz, qw), om, dt)
         if extra:
             forces = self.gusts.step(dt).copy()
             bodies = lay.drone_bodies
-            zaxes = d.xmat[bodies].reshape(-1, 3, 3)[:, :, 2]
-            thrusts = np.array([d.actuator_force[a].sum() for a in lay.motor_actuators])
-            pos = d.xipos[bodies]
+            zaxes = [(xm[b][2], xm[b][5], xm[b][8]) for b in bodies]
+            af = d.actuator_force.tolist()  # of the previous step (actuation runs in mj_step2)
+            thrusts = [af[a0] + af[a1] + af[a2] + af[a3] for a0, a1, a2, a3 in lay.motor_actuators]
+            xi = d.xipos.tolist()
+            pos = [xi[b] for b in bodies]
             if p.prop_wash:
                 forces += rl.prop_wash_forces(
                     pos, zaxes, thrusts, self._footprint, p.prop_wash_fraction, p.prop_wash_decay_m
@@ -382,9 +383,10 @@ class Simulator:
             if p.ground_effect:
                 for i in range(self.n):
                     k = rl.ground_effect_factor(
-                        float(pos[i, 2]), float(self._rotor_r[i]), p.ground_effect_max_factor
+                        pos[i][2], float(self._rotor_r[i]), p.ground_effect_max_factor
                     )
-                    forces[i] += (k - 1.0) * thrusts[i] * zaxes[i]
+                    if k != 1.0:
+                        forces[i] += (k - 1.0) * thrusts[i] * np.array(zaxes[i])
             d.xfrc_applied[bodies, 0:3] = forces
 
     def _sample_mocap(self) -> None:

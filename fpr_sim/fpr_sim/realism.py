@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fpr_model import quaternion as quat
 from fpr_model.description import RobotDescription, resolve_config_path
 from fpr_sim.autopilot import ConfigError
 from fpr_sim.mjcf import BodyInertia, MjcfOptions
@@ -249,24 +248,55 @@ def prop_wash_forces(
     """Downwash of each drone on the others (n, 3) world [N]: a drone whose centre lies in the
     cylinder below drone i's rotor disc (along -thrust axis, radius = arm + rotor radius) is pushed
     along -axis_i by fraction * T_i * (1 - rho / radius) * exp(-h / decay) (h: depth below i)."""
-    n = positions_m.shape[0]
+    # Python floats: n is small and this runs at the inner-loop rate
+    pos = np.asarray(positions_m, dtype=float).tolist()
+    axes = np.asarray(thrust_axes, dtype=float).tolist()
+    thr = np.asarray(thrusts_n, dtype=float).tolist()
+    rads = np.asarray(footprint_radius_m, dtype=float).tolist()
+    n = len(pos)
     out = np.zeros((n, 3))
     for i in range(n):
+        px, py, pz = pos[i]
+        ax, ay, az = axes[i]
+        rad = rads[i]
         for j in range(n):
             if i == j:
                 continue
-            r = positions_m[j] - positions_m[i]
-            h = -float(r @ thrust_axes[i])
+            rx, ry, rz = pos[j][0] - px, pos[j][1] - py, pos[j][2] - pz
+            h = -(rx * ax + ry * ay + rz * az)
             if h <= 0.0:
                 continue
-            rho = float(np.linalg.norm(r + h * thrust_axes[i]))
-            rad = float(footprint_radius_m[i])
+            ox, oy, oz = rx + h * ax, ry + h * ay, rz + h * az
+            rho = math.sqrt(ox * ox + oy * oy + oz * oz)
             if rho >= rad:
                 continue
-            out[j] -= (
-                thrust_axes[i] * fraction * thrusts_n[i] * (1 - rho / rad) * math.exp(-h / decay_m)
-            )
+            k = fraction * thr[i] * (1.0 - rho / rad) * math.exp(-h / decay_m)
+            out[j, 0] -= k * ax
+            out[j, 1] -= k * ay
+            out[j, 2] -= k * az
     return out
+
+
+def noisy_attitudes(rotvec_world: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
+    """exp(rotvec_i) o q_i for each row (m, 3) x (m, 4), normalized: each true attitude turned
+    by a small world-frame rotation vector [rad]. Vectorised form of quaternion.exp_map and
+    quaternion.hamilton (it runs for every MOCAP body at the MOCAP rate)."""
+    rv = np.asarray(rotvec_world, dtype=float)
+    q = np.asarray(q_xyzw, dtype=float)
+    half = 0.5 * np.sqrt(np.einsum("ij,ij->i", rv, rv))
+    s = 0.5 * np.sinc(half / np.pi)  # sin(|r|/2) / |r|, finite at r = 0
+    x1, y1, z1 = (rv * s[:, None]).T
+    w1 = np.cos(half)
+    x2, y2, z2, w2 = q.T
+    out = np.column_stack(
+        (
+            w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2,
+            w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2,
+            w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        )
+    )
+    return out / np.sqrt(np.einsum("ij,ij->i", out, out))[:, None]
 
 
 @dataclass
@@ -310,12 +340,7 @@ class MocapChannel:
             pos = pos + self.rng.normal(0.0, self.position_noise_m, (n, 3))
         if self.rotation_noise_rad > 0:
             rv = self.rng.normal(0.0, self.rotation_noise_rad, (n, 3))
-            q_xyzw = np.array(
-                [
-                    quat.normalized(quat.hamilton(quat.exp_map(r), q))
-                    for r, q in zip(rv, q_xyzw, strict=True)
-                ]
-            )
+            q_xyzw = noisy_attitudes(rv, q_xyzw)
         self.queue.append((stamp_s + self.latency_s, stamp_s, bodies, pos, q_xyzw, keep))
 
     def pop_due(self, t_s: float, dropped_as_nan: bool = False) -> list[MocapSample]:

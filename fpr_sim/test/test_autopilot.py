@@ -166,3 +166,59 @@ def test_paper_profile_perturbs_masses_and_com():
     b = sim.layout.drone_bodies[0]
     # CoM 2 cm below the spherical-joint centre, in the drone's frame
     np.testing.assert_allclose(np.linalg.norm(sim.model.body_ipos[b]), 0.02, atol=1e-12)
+
+
+def test_inlined_update_matches_the_attitude_law_and_the_mixer():
+    """InnerLoop.update inlines rate_setpoint and mix_motors for speed: on random non-identity
+    attitudes, rates and saturating thrusts it must give exactly what the two give."""
+    from fpr_mavlink_bridge.thrust_curve import ThrustCurve
+    from fpr_sim.autopilot import InnerLoop, InnerLoopGains
+
+    curve = ThrustCurve(hover_thrust_n=10.3, hover_thrust_normalized=0.6, mdl_fac=0.3)
+    loop = InnerLoop(InnerLoopGains(), curve, 0.17)
+    rng = np.random.default_rng(4)
+    saturated = 0
+    for k in range(300):
+        q = quat.normalized(rng.normal(size=4))
+        q_sp = quat.normalized(rng.normal(size=4))
+        om = tuple(float(x) for x in rng.normal(scale=3.0, size=3))
+        thrust = float(rng.uniform(-0.2, 1.2))
+        sp = Setpoint(thrust, tuple(float(x) for x in q_sp))
+        want_rates = loop.rate_setpoint(tuple(q), sp.attitude_xyzw)
+        motors = loop.update(sp, tuple(float(x) for x in q), om, 0.004)
+        assert loop.rate_sp == pytest.approx(want_rates, abs=1e-12)
+        want = loop.mix_motors(thrust, *loop.torque_normalized)
+        assert motors == pytest.approx(want, abs=1e-12)
+        saturated += any(m in (0.0, loop.motor_max_n) for m in motors)
+        if k % 50 == 0:
+            loop.reset()
+    assert saturated > 10  # the desaturation branches were exercised
+
+
+def test_vectorised_mocap_rotation_noise_matches_the_scalar_quaternion_algebra():
+    """MocapChannel turns each true attitude by a small world-frame rotation vector with
+    noisy_attitudes; the reference is quaternion.exp_map (Pinocchio's exp3) and hamilton."""
+    from fpr_sim.realism import noisy_attitudes
+
+    rng = np.random.default_rng(8)
+    q = np.array([quat.normalized(rng.normal(size=4)) for _ in range(7)])
+    rv = rng.normal(scale=0.3, size=(7, 3))
+    rv[0] = 0.0  # the zero rotation is exact
+    got = noisy_attitudes(rv, q)
+    for k in range(7):
+        want = quat.normalized(quat.hamilton(quat.exp_map(rv[k]), q[k]))
+        np.testing.assert_allclose(got[k], want, atol=1e-12)
+    np.testing.assert_allclose(got[0], q[0], atol=1e-15)
+
+
+def test_prop_wash_pushes_only_the_drone_under_the_rotor_disc():
+    from fpr_sim.realism import prop_wash_forces
+
+    axis = np.array([0.0, np.sin(0.2), np.cos(0.2)])  # drone 0 tilted about x
+    pos = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [2.0, 0.0, 0.0]])
+    pos[1] -= 0.3 * axis  # straight below drone 0's disc, 0.3 m along its axis
+    f = prop_wash_forces(pos, np.array([axis, axis, axis]), np.array([10.0, 10.0, 10.0]),
+                         np.array([0.3, 0.3, 0.3]), 0.2, 0.5)  # fmt: skip
+    np.testing.assert_allclose(f[1], -axis * 0.2 * 10.0 * np.exp(-0.3 / 0.5), atol=1e-12)
+    np.testing.assert_allclose(f[0], 0.0)  # drone 1 is below drone 0, not above
+    np.testing.assert_allclose(f[2], 0.0)  # outside every disc
