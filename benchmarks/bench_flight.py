@@ -14,10 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_results  # noqa: E402
@@ -55,7 +58,26 @@ def fly(controller: str, profile: str, trajectory: str, out: Path, port: int) ->
         table = json.loads(table_path.read_text())
         rows = {r["coordinate"]: r for r in table["table3"]}
     finished = "[director] trajectory finished" in res.stdout
+    m = re.search(r"trajectory finished: ([0-9.]+) s of trajectory in ([0-9.]+) s wall", res.stdout)
+    latency = {}
+    lat_path = out / "latency.json"
+    if lat_path.exists():
+        per_drone = json.loads(lat_path.read_text())
+        pooled = np.concatenate(
+            [np.asarray(d["samples_ms"], dtype=float) for d in per_drone.values()]
+        )
+        latency = {
+            "median_ms": float(np.median(pooled)) if len(pooled) else None,
+            "p99_ms": float(np.percentile(pooled, 99)) if len(pooled) else None,
+            "per_drone": {
+                k: {"count": d["count"], "median_ms": d["median_ms"], "p99_ms": d["p99_ms"]}
+                for k, d in per_drone.items()
+            },
+        }
     return {
+        "trajectory_s": float(m.group(1)) if m else None,
+        "trajectory_wall_s": float(m.group(2)) if m else None,
+        "latency_mocap_to_setpoint": latency,
         "controller": controller,
         "profile": profile,
         "exit_code": res.returncode,
@@ -114,13 +136,28 @@ def main() -> None:
         md.append(f"| {c} | " + " | ".join(cells) + f" | {pm} ({px}) |")
     md += [
         "",
-        "| run | finished | exit code | wall time [s] |",
-        "|---|---|---|---|",
+        "Wall time: of the trajectory alone (director, trajectory start to finish; target: no "
+        "more than the trajectory's own duration) and of the whole run (bring-up, settle, "
+        "landing, report). Latency: wall time from a MOCAP frame's publication by fpr_sim to the "
+        "first SET_ATTITUDE_TARGET stamped with its time reaching that drone's emulated PX4 "
+        "(through fpr_mocap, fpr_estimator, fpr_controller and the relay; all drones pooled; "
+        "target median <= 2.5 ms, p99 <= 6 ms).",
+        "",
+        "| run | finished | exit code | trajectory [s] | its wall time [s] | run wall time [s] "
+        "| latency median [ms] | latency p99 [ms] |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+
+    def num(x, fmt):
+        return "—" if x is None else format(x, fmt)
+
     for r in results:
+        lat = r["latency_mocap_to_setpoint"]
         md.append(
             f"| {r['controller']} / {r['profile']} | {r['finished']} | {r['exit_code']} | "
-            f"{r['wall_s']:.0f} |"
+            f"{num(r['trajectory_s'], '.1f')} | {num(r['trajectory_wall_s'], '.1f')} | "
+            f"{r['wall_s']:.0f} | {num(lat.get('median_ms'), '.2f')} | "
+            f"{num(lat.get('p99_ms'), '.2f')} |"
         )
     md += ["", f"Load average at the end: {data['machine']['load_avg_1min']:.2f}.", ""]
     write_results("bench_flight", data, "\n".join(md))

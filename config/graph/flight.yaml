@@ -28,6 +28,7 @@ nodes:
       lockstep_max_wait_s: 1.0  # a MOCAP frame nobody answers (rejected) costs 1 s, logged
       command_source: mavlink
       mavlink_base_port: "${mavlink_base_port}"
+      latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
     host: central
 
   - name: fpr_mocap

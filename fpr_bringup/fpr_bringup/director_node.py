@@ -272,7 +272,10 @@ class Director(Node):
                     f" | e_xyz = {', '.join(f'{x:+.1f}' for x in pos_mm)} mm | thrust = {thr} N"
                 )
             if diag is not None and diag.state == ControllerDiagnostics.STATE_FINISHED:
-                self.say("trajectory finished")
+                self.say(
+                    f"trajectory finished: {diag.trajectory_time_s:.2f} s of trajectory in "
+                    f"{time.monotonic() - wall0:.1f} s wall time"
+                )
                 return
             in_hold = diag is not None and diag.state == ControllerDiagnostics.STATE_HOLD
             if in_hold and not holding:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -106,6 +107,13 @@ _PARAMS: dict[str, tuple] = {
         (1.0, 1000.0),
     ),
     "battery_voltage_v": (12.6, "battery voltage reported in SYS_STATUS [V]", (1.0, 60.0)),
+    "latency_file": (
+        "",
+        "MAVLink mode: write each drone's end-to-end latencies (wall time from the MOCAP frame's "
+        "publication to the first SET_ATTITUDE_TARGET stamped with its time) to this JSON file "
+        "at exit; empty = off",
+        None,
+    ),
 }
 
 
@@ -326,6 +334,12 @@ class SimNode(Node):
                 )
         self.rejected = 0
         self.failed: str | None = None
+        # end-to-end latency: wall time [s, monotonic] each MOCAP frame went out, by its
+        # simulated time [ms], and per drone the latencies [s] of the set-points answering them
+        self.latency_file = str(params["latency_file"])
+        self._frame_wall: dict[int, float] = {}
+        self._answered_ms = [-1] * n
+        self.latencies_s: list[list[float]] = [[] for _ in range(n)]
         self._next_truth_s = 0.0
         self._wall0 = time.monotonic()
         self._sim0 = 0.0
@@ -364,6 +378,17 @@ class SimNode(Node):
             ep.poll()
             if math.isfinite(ep.last_setpoint_stamp_s):
                 self.gate.on_command(k, ep.last_setpoint_stamp_s)
+                self._record_latency(k, ep.last_setpoint_stamp_s)
+
+    def _record_latency(self, k: int, stamp_s: float) -> None:
+        """The first set-point of drone k stamped with a published frame's time answers it."""
+        ms = round(stamp_s * 1000.0)
+        if ms <= self._answered_ms[k]:
+            return
+        self._answered_ms[k] = ms
+        wall = self._frame_wall.get(ms)
+        if wall is not None:
+            self.latencies_s[k].append(time.monotonic() - wall)
 
     # ---------------------------------------------------------------------------- outputs
     def _publish_outputs(self, force_truth: bool = False) -> None:
@@ -375,6 +400,11 @@ class SimNode(Node):
             self._publish_mocap(s.body, s.stamp_s, s.position_m, s.quat_xyzw)
             newest = s.stamp_s if newest is None else max(newest, s.stamp_s)
         self._mocap_await_s = newest
+        if newest is not None and self.endpoints:
+            self._frame_wall[round(t * 1000.0)] = time.monotonic()
+            if len(self._frame_wall) > 400:  # keep the last second or two
+                for key in sorted(self._frame_wall)[:200]:
+                    del self._frame_wall[key]
         for ep in self.endpoints:
             ep.send_due()
         if force_truth or t + 1e-9 >= self._next_truth_s:
@@ -501,6 +531,17 @@ class SimNode(Node):
             return False
         return self._realtime_steps(now)
 
+    #: longest sleep of the stepping loop when nothing is due [s] (services, parameter calls)
+    IDLE_WAIT_S = 0.002
+
+    def idle_wait_s(self) -> float:
+        """How long the stepping loop may sleep [s]: until the next real-time period is due, at
+        most IDLE_WAIT_S (in lockstep an arriving command wakes it earlier)."""
+        if self.lockstep and (self.gate.engaged or self.before_first_commands != "realtime"):
+            return self.IDLE_WAIT_S
+        due = self._wall0 + (self.sim.time_s + self.cfg.control_period_s - self._sim0)
+        return min(self.IDLE_WAIT_S, max(0.0, due - time.monotonic()))
+
     def _realtime_steps(self, now: float) -> bool:
         """Simulated time follows the wall clock (catching up at most 10 periods at once)."""
         target = self._sim0 + (now - self._wall0)
@@ -525,7 +566,32 @@ class SimNode(Node):
             qw = d.xquat[b]
             self._publish_mocap(name, t, d.xpos[b], (qw[1], qw[2], qw[3], qw[0]))
 
+    def latency_summary(self) -> dict:
+        """Per drone: count, median and p99 [ms] of the end-to-end latencies, and the samples."""
+        out = {}
+        for k, lat in enumerate(self.latencies_s):
+            a = np.asarray(lat) * 1e3
+            out[f"drone{k + 1}"] = {
+                "count": len(lat),
+                "median_ms": float(np.median(a)) if len(a) else None,
+                "p99_ms": float(np.percentile(a, 99)) if len(a) else None,
+                "samples_ms": [round(float(x), 4) for x in a],
+            }
+        return out
+
     def destroy_node(self) -> None:
+        if self.latency_file and self.endpoints:
+            import json
+
+            summary = self.latency_summary()
+            Path(self.latency_file).parent.mkdir(parents=True, exist_ok=True)
+            Path(self.latency_file).write_text(json.dumps(summary))
+            for name, r in summary.items():
+                if r["count"]:
+                    self.get_logger().info(
+                        f"{name}: MOCAP -> SET_ATTITUDE_TARGET latency median "
+                        f"{r['median_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms ({r['count']} frames)"
+                    )
         for ep in self.endpoints:
             ep.close()
         super().destroy_node()
@@ -533,17 +599,31 @@ class SimNode(Node):
 
 def spin(node: SimNode, executor, duration_wall_s: float | None = None, stop=None) -> None:
     """The stepping loop: handle callbacks, then advance the simulation (until `stop` is set,
-    a threading.Event, when given)."""
+    a threading.Event, when given).
+
+    It sleeps while nothing can happen instead of polling: with MAVLink commands it blocks in
+    select() on the drones' UDP sockets (at most `IDLE_WAIT_S`, so ROS services still run), with
+    ROS commands in the executor's wait. A polling simulator took most of a CPU from the nodes
+    whose answers it was waiting for (2-core machine, 9 processes)."""
+    import select
+
     end = None if duration_wall_s is None else time.monotonic() + duration_wall_s
+    socks = [ep.conn.port for ep in node.endpoints]
+    drain = 1 if socks else 4  # ROS commands (direct mode) arrive as callbacks: take them all
     while (
         rclpy.ok(context=executor.context)
         and (end is None or time.monotonic() < end)
         and (stop is None or not stop.is_set())
     ):
-        for _ in range(4):  # the callbacks that are ready (commands), without blocking
+        for _ in range(drain):
             executor.spin_once(timeout_sec=0.0)
-        if not node.tick():
-            executor.spin_once(timeout_sec=0.0005)
+        if node.tick():
+            continue
+        wait = node.idle_wait_s()
+        if socks:
+            select.select(socks, [], [], wait)
+        else:
+            executor.spin_once(timeout_sec=wait)
 
 
 def main(args=None) -> None:
