@@ -283,19 +283,18 @@ def noisy_attitudes(rotvec_world: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
     quaternion.hamilton (it runs for every MOCAP body at the MOCAP rate)."""
     rv = np.asarray(rotvec_world, dtype=float)
     q = np.asarray(q_xyzw, dtype=float)
-    half = 0.5 * np.sqrt(np.einsum("ij,ij->i", rv, rv))
-    s = 0.5 * np.sinc(half / np.pi)  # sin(|r|/2) / |r|, finite at r = 0
-    x1, y1, z1 = (rv * s[:, None]).T
+    a = np.sqrt(np.einsum("ij,ij->i", rv, rv))
+    half = 0.5 * a
+    # sin(|r|/2) / |r|, its limit 1/2 at r = 0
+    s = np.divide(np.sin(half), a, out=np.full_like(a, 0.5), where=a > 1e-12)
+    x1, y1, z1 = rv.T * s
     w1 = np.cos(half)
     x2, y2, z2, w2 = q.T
-    out = np.column_stack(
-        (
-            w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2,
-            w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2,
-            w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2,
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        )
-    )
+    out = np.empty((len(a), 4))
+    out[:, 0] = w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2
+    out[:, 1] = w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2
+    out[:, 2] = w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2
+    out[:, 3] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
     return out / np.sqrt(np.einsum("ij,ij->i", out, out))[:, None]
 
 
