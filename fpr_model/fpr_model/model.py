@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesdd, dgesv, dposv
 
 from fpr_model import quaternion as quat
 from fpr_model.description import RobotDescription, rpy_to_matrix
@@ -281,7 +282,10 @@ class FprModel:
 
     def check_jacobian(self, J: np.ndarray, max_cond: float | None = None) -> Conditioning:
         """Raise SingularConfigurationError when J is rank deficient or cond(J) > max_cond."""
-        s = np.linalg.svd(J, compute_uv=False)
+        # LAPACK directly: numpy.linalg.svd costs ~4x more in call overhead for a 9 x 9 matrix
+        _, s, _, info = dgesdd(J, compute_uv=0)
+        if info != 0 or not np.all(np.isfinite(s)):
+            s = np.linalg.svd(J, compute_uv=False)  # raises LinAlgError on a non-finite J
         cond = float(s[0] / s[-1]) if s[-1] > 0 else math.inf
         limit = self.MAX_COND if max_cond is None else max_cond
         if not cond <= limit:
@@ -365,13 +369,26 @@ class FprModel:
         if check:
             self.check_jacobian(ev.J, max_cond)
         tau = ev.M @ dv + ev.c
+        # LAPACK directly (dgesv / dposv): numpy.linalg.solve's overhead is 4 us of a 9 x 9 solve
         if ev.J.shape[0] == ev.J.shape[1]:
-            return np.linalg.solve(ev.J.T, tau)
-        return ev.J @ np.linalg.solve(ev.J.T @ ev.J, tau)
+            _, _, x, info = dgesv(ev.J.T, tau)
+        else:
+            _, y, info = dposv(ev.J.T @ ev.J, tau)
+            x = ev.J @ y
+        if info != 0:
+            raise SingularConfigurationError(
+                "J is singular: the drone forces of eq. 29/30 are undefined",
+                cond=math.inf,
+                sigma_min=0.0,
+            )
+        return x
 
     def forward_dynamics(self, ev: Evaluation, f: np.ndarray) -> np.ndarray:
         """dv_q = M^-1 (J^T f - c) (eq. 23) for drone forces f (3n, world, N)."""
-        return np.linalg.solve(ev.M, ev.J.T @ f - ev.c)
+        _, x, info = dposv(ev.M, ev.J.T @ f - ev.c)
+        if info != 0:
+            return np.linalg.solve(ev.M, ev.J.T @ f - ev.c)  # raises LinAlgError if singular
+        return x
 
     def hover_forces(self, q: np.ndarray) -> np.ndarray:
         """alpha_f (3n) holding the robot still at q (v_q = 0, dv_q = 0)."""
