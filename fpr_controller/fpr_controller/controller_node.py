@@ -35,7 +35,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
@@ -442,7 +442,7 @@ def main(args: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node = ControllerNode()
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()  # ~30 % less overhead per callback (DESIGN.md)
     executor.add_node(node)
     code = 0
     try:

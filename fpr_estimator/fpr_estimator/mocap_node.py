@@ -16,7 +16,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
@@ -227,7 +227,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = MocapNode()
-        executor = SingleThreadedExecutor()
+        executor = EventsExecutor()  # ~30 % less overhead per callback (DESIGN.md)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
