@@ -79,8 +79,9 @@ _PARAMS: dict[str, tuple] = {
     ),
     "lockstep_gate": (
         "clock",
-        "lockstep waits for commands stamped >= the period start (clock) or >= the newest MOCAP "
-        "sample delivered in it (mocap: the graph's commands answer MOCAP; none due: no wait)",
+        "lockstep waits for commands stamped >= the period start (clock) or, when MOCAP samples "
+        "were delivered at the period start, for commands stamped >= that delivery time (mocap: "
+        "the graph's commands answer each MOCAP frame; none delivered: no wait)",
         None,
     ),
     "initial_drone_yaw": (
@@ -399,7 +400,11 @@ class SimNode(Node):
         for s in self.sim.pop_mocap(self.dropped_as_nan):
             self._publish_mocap(s.body, s.stamp_s, s.position_m, s.quat_xyzw)
             newest = s.stamp_s if newest is None else max(newest, s.stamp_s)
-        self._mocap_await_s = newest
+        # The answer to a frame is stamped when it was delivered (now, t): the estimator's state
+        # is predicted to its clock's time of arrival, the controller and relay keep that stamp.
+        # Waiting for >= the frame's exposure stamp instead (t minus the MOCAP latency) let the
+        # previous frame's answer through, so which answer a period used depended on CPU load.
+        self._mocap_await_s = None if newest is None else t
         if newest is not None and self.endpoints:
             self._frame_wall[round(t * 1000.0)] = time.monotonic()
             if len(self._frame_wall) > 400:  # keep the last second or two
