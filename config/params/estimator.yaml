@@ -1,16 +1,16 @@
 # fpr_estimator (fpr_estimator/estimator_node.py): dynamic-model Kalman filter -> /fpr/state.
-# Noise defaults tuned on fpr_model's forward dynamics as plant (1 mm / 0.5 deg MOCAP at 200 Hz,
-# 5 ms latency, plant masses +10 %); re-tune on fpr_sim's paper profile (benchmarks/bench_estimator.py).
+# Noise defaults (= FilterConfig's) chosen on fpr_sim's paper profile (1 mm / 0.5 deg MOCAP at 200 Hz,
+# 5 ms latency, gusts, +-10 % masses, drone CoM offsets): benchmarks/bench_estimator.py --plant sim.
 fpr_estimator:
   ros__parameters:
     robot: 3dsr
     rate_hz: 200.0
     publish_on_measurement: true
     model_based: true
-    accel_density_linear: 0.05     # unmodelled acceleration, [m/s^2/sqrt(Hz)]
+    accel_density_linear: 0.02     # unmodelled acceleration, [m/s^2/sqrt(Hz)]
     accel_density_angular: 0.15    # [rad/s^2/sqrt(Hz)]
     accel_density_joint: 0.15      # [rad/s^2/sqrt(Hz)]
-    disturbance_density: 0.3       # random walk of the disturbance acceleration (0: off)
+    disturbance_density: 0.7       # random walk of the disturbance acceleration (0: off)
     cv_accel_density_linear: 0.5   # used while no drone command is known
     cv_accel_density_angular: 1.5
     cv_accel_density_joint: 1.5

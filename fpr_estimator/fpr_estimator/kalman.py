@@ -61,6 +61,54 @@ _SAME_TIME_S = 5e-10
 MAX_PREDICTION_S = 2.0
 
 
+def _integrate(q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
+    """FprModel.integrate (q (+) v dt, h <- exp(omega dt) o h, omega world-frame) on Python floats:
+    the filter calls it twice per measurement and numpy's per-call cost on 3- and 4-vectors is most
+    of FprModel.integrate's time. Equal to it to rounding (tested)."""
+    out = q.copy()
+    out[0:3] += v[0:3] * dt
+    out[7:] += v[6:] * dt
+    r0, r1, r2 = (v[3:6] * dt).tolist()
+    th2 = r0 * r0 + r1 * r1 + r2 * r2
+    if th2 < 1e-12:  # Taylor: cos(th/2) and sin(th/2)/th to O(th^4), below rounding here
+        c, k = 1.0 - th2 / 8.0, 0.5 - th2 / 48.0
+    else:
+        th = math.sqrt(th2)
+        c, k = math.cos(0.5 * th), math.sin(0.5 * th) / th
+    x1, y1, z1, w1 = r0 * k, r1 * k, r2 * k, c
+    x2, y2, z2, w2 = q[3:7].tolist()
+    x = w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2
+    y = w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2
+    z = w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2
+    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    nrm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (math.isfinite(nrm) and nrm > 1e-12):
+        raise ValueError("cannot normalise the integrated quaternion")
+    out[3:7] = (x / nrm, y / nrm, z / nrm, w / nrm)
+    return out
+
+
+def _difference(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """FprModel.difference (q1 (-) q0: world-frame rotation vector of h1 o conj(h0)) on floats;
+    equal to it to rounding (tested)."""
+    d = np.empty(q0.size - 1)
+    d[0:3] = q1[0:3] - q0[0:3]
+    d[6:] = q1[7:] - q0[7:]
+    x1, y1, z1, w1 = q1[3:7].tolist()
+    x2, y2, z2, w2 = q0[3:7].tolist()
+    x2, y2, z2 = -x2, -y2, -z2
+    x = w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2
+    y = w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2
+    z = w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2
+    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    if w < 0.0:  # the short way (angle in [0, pi])
+        x, y, z, w = -x, -y, -z, -w
+    sn = math.sqrt(x * x + y * y + z * z)
+    k = 2.0 if sn < 1e-12 else 2.0 * math.atan2(sn, w) / sn
+    d[3:6] = (x * k, y * k, z * k)
+    return d
+
+
 @dataclass
 class FilterConfig:
     """Noise and behaviour parameters (SI units; *_density are continuous spectral densities,
@@ -68,12 +116,15 @@ class FilterConfig:
 
     model_based: bool = True
     #: white acceleration on v_q: linear [m/s^2/sqrt(Hz)], angular and joints [rad/s^2/sqrt(Hz)]
-    #: (defaults tuned on the model plant with 10 % mass error, 1 mm / 0.5 deg at 200 Hz)
-    accel_density_linear: float = 0.05
+    #: Defaults chosen on fpr_sim's paper profile (gusts 0.5 N, +-10 % masses, CoM offsets, motor
+    #: lag; benchmarks/bench_estimator.py --plant sim), where the unmodelled acceleration is
+    #: ~0.4 m/s^2 and ~0.8 rad/s^2 rms and moves fast: it needs the large disturbance density.
+    #: The model plant (a near-constant mass error only) prefers ~100x smaller densities.
+    accel_density_linear: float = 0.02
     accel_density_angular: float = 0.15
     accel_density_joint: float = 0.15
     #: random walk of the disturbance acceleration b [(m|rad)/s^3/sqrt(Hz)], 0 disables b
-    disturbance_density: float = 0.3
+    disturbance_density: float = 0.7
     #: acceleration noise when no (fresh) force input is known: constant-velocity behaviour
     cv_accel_density_linear: float = 0.5
     cv_accel_density_angular: float = 1.5
@@ -349,7 +400,7 @@ class FprKalmanFilter:
             F[n : 2 * n, 0 : 2 * n] += dt * A
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
         self._P = (F @ self._P) @ F.T + self._process_noise(dt, forced)
-        self._q = self.model.integrate(self._q, self._v + 0.5 * dt * a, dt)
+        self._q = _integrate(self._q, self._v + 0.5 * dt * a, dt)
         self._v = self._v + dt * a
         self._t += dt
 
@@ -544,7 +595,7 @@ class FprKalmanFilter:
     ) -> UpdateResult:
         n = self.n_q
         P = self._P
-        y = self.model.difference(self._q, q_meas)
+        y = _difference(self._q, q_meas)
         S = P[:n, :n] + R  # H P H^T + R, H = [I 0 0]
         # one Cholesky solve (LAPACK dposv: numpy's solve costs 3x more in call overhead here)
         # for S^-1 [y, H P]: the Mahalanobis distance and the gain K = P H^T S^-1 = (S^-1 H P)^T
@@ -573,7 +624,7 @@ class FprKalmanFilter:
         # Joseph form (I - K H) P (I - K H)^T + K R K^T, with K H = [K 0 0]
         AP = P - K @ P[:n, :]
         P = AP - AP[:, :n] @ K.T + (K @ R) @ K.T
-        q_new = self.model.integrate(self._q, dx[:n], 1.0)
+        q_new = _integrate(self._q, dx[:n], 1.0)
         v_new = self._v + dx[n : 2 * n]
         b_new = self._b + dx[2 * n :] if self.with_b else self._b
         # one reduction: a NaN or Inf anywhere makes the sum non-finite

@@ -197,3 +197,55 @@ def test_config_validation_names_the_parameter():
         FilterConfig(stale_after_s=0.0).validate()
     with pytest.raises(ValueError, match="accel_density_linear"):
         FilterConfig(accel_density_linear=math.nan).validate()
+
+
+def test_yaml_defaults_are_the_filter_defaults():
+    """One source of defaults: config/params/estimator.yaml repeats FilterConfig()'s noise values
+    (the node declares FilterConfig()'s and the yaml overrides them)."""
+    import yaml
+
+    from fpr_model.description import config_dir
+
+    p = yaml.safe_load((config_dir() / "params" / "estimator.yaml").read_text())
+    y = p["fpr_estimator"]["ros__parameters"]
+    d = FilterConfig()
+    for k in (
+        "accel_density_linear",
+        "accel_density_angular",
+        "accel_density_joint",
+        "disturbance_density",
+        "cv_accel_density_linear",
+        "cv_accel_density_angular",
+        "cv_accel_density_joint",
+        "sigma_position_m",
+        "max_dt_s",
+        "history_s",
+        "input_timeout_s",
+        "gate_probability",
+        "gate_max_consecutive",
+        "stale_after_s",
+        "transition",
+    ):
+        assert y[k] == getattr(d, k), k
+    assert math.radians(y["sigma_rotation_deg"]) == pytest.approx(d.sigma_rotation_rad)
+    assert math.radians(y["sigma_joint_deg"]) == pytest.approx(d.sigma_joint_rad)
+
+
+def test_float_integrate_and_difference_equal_the_model_s():
+    """kalman._integrate / _difference (hot path, floats) against FprModel.integrate / difference
+    (numpy + Pinocchio's exp3_quat) on random states, tiny and large rotations, h and -h."""
+    from fpr_estimator.kalman import _difference, _integrate
+
+    rng = np.random.default_rng(5)
+    for k in range(300):
+        q = MODEL.random_configuration(rng, 1.0, 0.5)
+        if k % 2:
+            q[3:7] = -q[3:7]  # the same rotation; difference must take the short way
+        scale = [1e-9, 1e-5, 1e-2, 1.0, 2.5][k % 5]
+        v = rng.normal(0.0, scale, MODEL.n_q)
+        dt = [0.005, 1.0][k % 2]
+        np.testing.assert_allclose(_integrate(q, v, dt), MODEL.integrate(q, v, dt), atol=1e-15)
+        q1 = MODEL.integrate(q, v, dt)
+        np.testing.assert_allclose(_difference(q, q1), MODEL.difference(q, q1), atol=1e-12)
+        if scale * dt < 1.0:  # inside the injectivity radius: difference inverts integrate
+            np.testing.assert_allclose(_difference(q, q1), v * dt, atol=1e-12)

@@ -32,11 +32,17 @@ MODEL = FprModel(DESC)
 HEAVY = FprModel(mp.perturbed_description(DESC, 1.1))
 
 
+def _ref_config(cfg: FilterConfig):
+    """The reference's config with every parameter of `cfg` (the defaults moved on since)."""
+    names = {f.name for f in dataclasses.fields(ref.FilterConfig)}
+    return ref.FilterConfig(**{k: v for k, v in dataclasses.asdict(cfg).items() if k in names})
+
+
 def _compare(profile, duration, cfg_kw=None, *, rate_hz=200.0):
     cfg_kw = cfg_kw or {}
     plant = mp.ModelPlant(HEAVY, MODEL, mp.sinusoid_reference(MODEL), seed=3)
     fast = FprKalmanFilter(MODEL, FilterConfig(**cfg_kw))
-    slow = ref.FprKalmanFilter(MODEL, ref.FilterConfig(**cfg_kw))
+    slow = ref.FprKalmanFilter(MODEL, _ref_config(fast.cfg))
     verdicts = {"fast": [], "ref": []}
 
     def record(name, m, res):
@@ -93,7 +99,7 @@ def test_prediction_is_lazy_but_reads_are_current():
     q0 = MODEL.nominal_configuration()
     f = MODEL.hover_forces(q0) * 1.02  # climbs
     a = FprKalmanFilter(MODEL)
-    b = ref.FprKalmanFilter(MODEL)
+    b = ref.FprKalmanFilter(MODEL, _ref_config(a.cfg))
     for kf in (a, b):
         kf.set_input(0.0, f)
         kf.update(0.0, q0)
