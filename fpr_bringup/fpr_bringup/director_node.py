@@ -37,7 +37,7 @@ import rclpy
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
@@ -98,7 +98,7 @@ class Director(Node):
         )
         self.relays = [n for n in self.graph.nodes if n.drone_index is not None]
         rel = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(State, "/fpr/state", self._on_state, rel)
+        self._state_sub = self.create_subscription(State, "/fpr/state", self._on_state, rel)
         self.create_subscription(
             ControllerDiagnostics, "/fpr/controller/diagnostics", self._on_diag, rel
         )
@@ -196,6 +196,9 @@ class Director(Node):
                 return self.state is not None and not self.state.stale
 
         self.wait_for("a fresh state estimate on /fpr/state", state_ok)
+        # only the bring-up needs the state: at 200 Hz, with its covariance, it cost the director
+        # a tenth of a CPU for the whole flight, on a machine the lockstep chain shares
+        self.destroy_subscription(self._state_sub)
         for r in self.relays:
             i = r.drone_index
 
@@ -420,7 +423,7 @@ class Director(Node):
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = Director()
-    ex = MultiThreadedExecutor(num_threads=2)
+    ex = SingleThreadedExecutor()  # cheaper than the multi-threaded one; the main thread only polls
     ex.add_node(node)
     spin = threading.Thread(target=ex.spin, daemon=True)
     spin.start()

@@ -30,7 +30,7 @@ from rcl_interfaces.msg import (
     ParameterType,
 )
 from rclpy.exceptions import ParameterException
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -252,7 +252,9 @@ def main(args: list[str] | None = None) -> None:
         print(f"fpr_record: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)
-    executor = EventsExecutor()  # the recorder takes every message: ~30 % less per callback
+    # SingleThreadedExecutor takes /clock (created first) before the messages that were waiting
+    # with it, so receive times on sim time are not a period stale (EventsExecutor: arrival order)
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     end = time.monotonic() + node.duration_s if node.duration_s > 0 else float("inf")
     try:

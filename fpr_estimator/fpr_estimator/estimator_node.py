@@ -17,7 +17,7 @@ from array import array
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -319,7 +319,10 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = EstimatorNode()
-        executor = EventsExecutor()  # ~30 % less overhead per callback (DESIGN.md)
+        # not the EventsExecutor: it runs callbacks in arrival order, so a measurement could be
+        # handled before the /clock message published just before it and be stamped a period
+        # early (seen replaying a bag); this executor takes /clock (created first) first
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

@@ -233,7 +233,11 @@ def test_mocap_node_qtm_source(ctx):
     # the arrival jitter, when a frame arrives faster than all before it)
     d = np.diff(stamps)
     assert np.all(d > 0) and np.median(d[d < 0.007]) == pytest.approx(0.005, abs=1e-6)
-    by_frame = {round((s - stamps[0]) / 0.005): m for s, m in zip(stamps, got, strict=True)}
+    # frame numbers from the spacing of consecutive stamps: the clock mapping's offset shrinks
+    # during the run (by a few ms when the first frames arrived late on a loaded machine), so
+    # the distance to the first stamp alone can round to the wrong frame
+    idx = np.concatenate(([0], np.cumsum(np.round(d / 0.005).astype(int))))
+    by_frame = {int(i): m for i, m in zip(idx, got, strict=True)}
     assert 25 not in by_frame and 26 not in by_frame
     assert node.core.counts["unsolvable"] == 2
     for k, m in by_frame.items():
