@@ -327,7 +327,12 @@ def test_sim_direct_mode_rejects_nan_commands(graph):
 
     node = graph["node"]
     pub = node.create_publisher(DroneCommand, "/fpr/drone2/command", 1)
-    graph["spin"](0.5)
+    # on a loaded machine discovery can take longer than a fixed wait: until the sim subscribes
+    end = time.monotonic() + 15.0
+    while pub.get_subscription_count() < 1 and time.monotonic() < end:
+        graph["spin"](0.1)
+    assert pub.get_subscription_count() >= 1, "fpr_sim never subscribed to /fpr/drone2/command"
+    graph["spin"](0.3)
     for t, w in ((math.nan, 1.0), (10.0, 5.0), (math.inf, 1.0)):
         c = DroneCommand()
         c.thrust_n, c.attitude.w = t, w

@@ -16,6 +16,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from fpr_estimator import qos
 from fpr_estimator.bodies import (
@@ -211,9 +212,9 @@ def test_mocap_node_qtm_source(ctx):
             ],
         )
         sub_node = rclpy.create_node("qtm_test_sub", context=ctx)
-        sub_node.create_subscription(
-            Configuration, "/fpr/mocap/configuration", got.append, qos.SENSOR
-        )
+        # a deep queue: on a loaded machine the test's own subscriber must not be what drops
+        deep = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, depth=200)
+        sub_node.create_subscription(Configuration, "/fpr/mocap/configuration", got.append, deep)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         ex.add_node(sub_node)
@@ -314,9 +315,11 @@ def test_pose_topics_to_state_end_to_end(ctx):
             ex, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 10.0
         )
         assert _spin_until(ex, lambda: est.state_pub.get_subscription_count() > 0, 10.0)
-        for _ in range(600):  # bounded: until enough went through, ~3 s at most unloaded
+        end = time.monotonic() + 60.0  # bounded: until enough went through, ~3 s unloaded
+        while time.monotonic() < end:
             if sum(not m.stale for m in states) > 20 and mocap.core.published >= 50:
                 break
+            n_published = mocap.core.published
             stamp = s_to_stamp(drv.get_clock().now().nanoseconds * 1e-9)
             for i, cp in enumerate(cmd_pubs):
                 c = DroneCommand(drone_index=i, drone_name=f"drone{i + 1}")
@@ -339,6 +342,9 @@ def test_pose_topics_to_state_end_to_end(ctx):
                 o = m.pose.orientation
                 o.x, o.y, o.z, o.w = (float(x) for x in p.quat_xyzw)
                 pubs[b].publish(m)
+            # paced by the consumer: a frame is handled before the next goes out, so a slow
+            # (loaded) executor never builds a backlog that makes every estimate arrive stale
+            _spin_until(ex, lambda n=n_published: mocap.core.published > n, 0.5)
             _spin_until(ex, lambda: False, 0.005)
     finally:
         for n in (mocap, est, drv):
