@@ -445,12 +445,11 @@ class FprKalmanFilter:
         if span > MAX_PREDICTION_S:
             # a clock jump or a stamp from the far past/future (e.g. a simulation-time stamp on a
             # wall-clock node): predicting 1e9 s in max_dt_s steps would hang the node. The
-            # estimate is long stale by then; predict MAX_PREDICTION_S and jump the rest.
+            # estimate is long stale by then; predict MAX_PREDICTION_S and jump the rest. (Not by
+            # recursing on _t + MAX_PREDICTION_S: at wall-clock times ~1.8e9 s that sum minus _t
+            # rounds to more than MAX_PREDICTION_S again, and the recursion never ended.)
             self.stats.counts["prediction_capped"] += 1
-            self._advance(self._t + MAX_PREDICTION_S)
-            self._t = t_s
-            self._snapshot()
-            return
+            span = MAX_PREDICTION_S
         n_steps = max(1, math.ceil(span / self.cfg.max_dt_s - 1e-9))
         dt = span / n_steps
         for _ in range(n_steps):

@@ -37,3 +37,20 @@ def test_prediction_below_the_cap_is_unchanged():
     kf.predict_to(MAX_PREDICTION_S * 0.5)
     kf.estimate()
     assert kf.stats.counts["prediction_capped"] == 0
+
+
+def test_capped_prediction_at_huge_times_does_not_recurse():
+    """Where the float spacing exceeds MAX_PREDICTION_S (a garbage stamp ~1.8e16 s), t + cap rounds
+    to more than the cap past t: the capped branch once recursed on that until RecursionError
+    (seen killing fpr_estimator in the bad-input graph test)."""
+    model = FprModel(load_description("3dsr"))
+    kf = FprKalmanFilter(model, FilterConfig())
+    t0 = 2.0**54 + 4.0  # float spacing 4 s: t0 + 2 rounds (to even) to t0 + 4
+    assert ((t0 + MAX_PREDICTION_S) - t0) > MAX_PREDICTION_S  # the rounding this is about
+    assert kf.update(t0, model.nominal_configuration()).accepted
+    for jump in (100.0, 1e6, 1e9):
+        t = kf.t + jump
+        assert kf.predict_to(t)
+        e = kf.estimate()
+        assert e.t_s == t and np.all(np.isfinite(e.q)) and np.all(np.isfinite(e.covariance))
+    assert kf.stats.counts["prediction_capped"] == 3
