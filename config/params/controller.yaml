@@ -1,7 +1,15 @@
 # Parameters of the controller node (fpr_controller/controller_node.py; docs/controller.md).
-# Gains are the paper's (section 5.3): P 7.0, D 5.0, I 1.75 on every coordinate; give 1 value
-# (broadcast) or n_q values ([x, y, z, rot x, rot y, rot z, q1, q2, q3] for the 3-DSR).
-# K_i < K_p K_d is checked elementwise at configure time.
+# Gains (eq. 28 + section 5.3), n_q values [x, y, z, rot x, rot y, rot z, q1, q2, q3] for the
+# 3-DSR (1 value is broadcast). K_i < K_p K_d is checked elementwise at configure time.
+# The paper's are P 7.0, D 5.0, I 1.75 on every coordinate. Ours (docs/controller.md, "Gain
+# tuning"): every coordinate's error loop s^3 + K_d s^2 + K_p s + K_i = (s + 2)^3, i.e. K_d 6,
+# K_p 12, K_i 8 on positions and joints; the orientation error of eq. 25 is half the rotation
+# vector, so its K_p and K_i are doubled (24, 16) to give the same poles. Why -2 rad/s: the
+# integral pole at -0.32 of the paper's gains left the +-10 % mass errors and the 1 s
+# correlated gusts of the `paper` profile uncorrected for seconds; faster poles did not hold
+# with the estimator in the loop (-2.5: 1 Hz oscillation of the legs, thrust saturating, in the
+# headless loop benchmarks/bench_tracking.py; -2.2 works but leaves no margin), so -2 keeps a
+# factor 1.56 on K_p to that limit. K_i 8 < K_p K_d 72 (16 < 144).
 fpr_controller:
   ros__parameters:
     law: cascade                # cascade (the paper's, eq. 27-34) | baseline (issue 8: per-drone
@@ -10,10 +18,16 @@ fpr_controller:
     trajectory: table2          # config/trajectories/<name>.yaml or a path
     rate_hz: 200.0              # with trigger: timer
     trigger: timer              # timer | state (one step per received state: lockstep sim)
-    kp: [7.0]
-    kd: [5.0]
-    ki: [1.75]
+    kp: [12.0, 12.0, 12.0, 24.0, 24.0, 24.0, 12.0, 12.0, 12.0]   # [1/s^2]
+    kd: [6.0]                                                    # [1/s]
+    ki: [8.0, 8.0, 8.0, 16.0, 16.0, 16.0, 8.0, 8.0, 8.0]         # [1/s^3]
     integral_limit: [0.3]       # anti-windup clamp of each integral state (e_q units x s)
+    # Block 3 lead on the force direction (cascade._lead_forces): the emulated PX4's attitude
+    # loop follows its set-point like a first-order lag of 1 / MC_ROLL_P = 0.15 s; commanding
+    # z_i + 0.15 s dz_i/dt undoes it (ideal profile, ci_segment, headless: z 0.38 -> 0.09 cm,
+    # legs 0.6 -> 0.2 deg). The rate is low-passed at 20 ms against the estimate's noise.
+    attitude_lead_s: 0.15       # [s], 0: off; set to 1 / MC_ROLL_P of the real drones
+    attitude_lead_filter_s: 0.02  # [s]
     # baseline law only: per world axis (1 or 3 values [x, y, z]), a standard position controller
     # for a ~1 kg quadrotor; the integral clamp lets K_i * int reach 2 m/s^2 (the legs' share)
     baseline_kp: [6.0]          # [1/s^2]

@@ -131,6 +131,10 @@ class ControllerConfig:
     heading_offset_rad: float = 0.0  # X-quad: arms at +-45/+-135 deg of the leg
     idle_output: str = "min_thrust"
     cond_refresh_steps: int = 200  # exact cond(J) (SVD) for diagnostics every this many steps
+    # block 3 lead on the force direction z_i [s] (0: off) and its derivative filter [s]: see
+    # _lead_forces; 1 / MC_ROLL_P (0.15 s) undoes PX4's first-order attitude lag
+    attitude_lead_s: float = 0.0
+    attitude_lead_filter_s: float = 0.02
 
     def validate(self, n_q: int) -> None:
         self.integral_limit = _vector("integral_limit", self.integral_limit, n_q)
@@ -153,6 +157,10 @@ class ControllerConfig:
                 f"cond_refresh_steps: must be an integer in [1, 100000], "
                 f"got {self.cond_refresh_steps!r}"
             )
+        for name in ("attitude_lead_s", "attitude_lead_filter_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ConfigurationError(f"{name}: must be in [0, 1] s, got {v}")
         if self.idle_output not in ("min_thrust", "hover", "hold"):
             raise ConfigurationError(
                 f"idle_output: {self.idle_output!r} is not one of 'min_thrust', 'hover', 'hold'"
@@ -478,6 +486,8 @@ class CascadeController:
         self._last_att = self._idle_att.copy()
         self._last_thrust = self._idle_thrust.copy()
         self._last_z = None
+        self._lead_z: list | None = None  # last unit alpha_f,i (n x 3) and its filtered rate
+        self._lead_dz: list | None = None
         self._cond_exact = math.nan
         self._steps_since_cond = 0
         self._hold_since: float | None = None
@@ -742,8 +752,11 @@ class CascadeController:
         self._integral = integral
         self._last_step_s = now
         c, s = self._heading_cs
+        forces = alpha_f.reshape(self.n, 3).tolist()
+        if self.config.attitude_lead_s > 0.0:
+            forces = self._lead_forces(forces, dt)
         thrust, att, zs, sat, deg = _block3(  # block 3, eq. 31-34, shared by every law
-            alpha_f.reshape(self.n, 3).tolist(),
+            forces,
             _mount_headings(
                 self._ql[3:7], self._mounts, xi.tolist(), self._ql[0], self._ql[1], c, s
             ),
@@ -781,6 +794,45 @@ class CascadeController:
             message=message,
         )
 
+    def _lead_forces(self, forces: list[list[float]], dt: float) -> list[list[float]]:
+        """Phase lead on each drone's force direction for block 3: z_cmd = unit(z + T_l dz/dt),
+        |alpha_f,i| kept. Why: PX4's attitude P loop follows its set-point about like
+        dz/dt = K_att (z_sp - z) (K_att = MC_ROLL_P = 6.5 1/s), so without the lead the
+        drones' forces point where alpha_f pointed ~0.15 s earlier; with T_l = 1 / K_att the
+        lagged response is z_sp - T_l dz_sp/dt ~ z. dz/dt of the unit alpha_f,i is a finite
+        difference, low-passed (first order, attitude_lead_filter_s) against the estimate's
+        noise. Not in the paper (its eq. 31-33 assume the attitude is reached at once)."""
+        cfg = self.config
+        z = []
+        for fx, fy, fz in forces:
+            m = math.sqrt(fx * fx + fy * fy + fz * fz)
+            z.append((fx / m, fy / m, fz / m) if m > FORCE_EPS_N and math.isfinite(m) else None)
+        prev, dz = self._lead_z, self._lead_dz
+        if prev is None or dz is None or dt <= 0.0:
+            dz = [(0.0, 0.0, 0.0)] * self.n
+        else:
+            a = dt / (cfg.attitude_lead_filter_s + dt)
+            dz = [
+                d
+                if zi is None or pi is None
+                else tuple(
+                    dk + a * ((zk - pk) / dt - dk) for dk, zk, pk in zip(d, zi, pi, strict=True)
+                )
+                for d, zi, pi in zip(dz, z, prev, strict=True)
+            ]
+        self._lead_z, self._lead_dz = z, dz
+        tl = cfg.attitude_lead_s
+        out = []
+        for f, zi, d in zip(forces, z, dz, strict=True):
+            if zi is None:
+                out.append(f)
+                continue
+            m = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+            lx, ly, lz = zi[0] + tl * d[0], zi[1] + tl * d[1], zi[2] + tl * d[2]
+            nl = math.sqrt(lx * lx + ly * ly + lz * lz)
+            out.append([m * lx / nl, m * ly / nl, m * lz / nl])
+        return out
+
     def _hover_thrust_at_last_good(self) -> np.ndarray:
         if self._q_good is not None:
             try:
@@ -793,6 +845,7 @@ class CascadeController:
     def _hold(
         self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str], cond: float
     ) -> ControllerOutput:
+        self._lead_z = self._lead_dz = None  # no rate across a gap: the lead restarts at 0
         if self.state != STATE_HOLD:
             self.state = STATE_HOLD
             self._hold_since = now

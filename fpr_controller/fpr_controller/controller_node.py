@@ -100,6 +100,19 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "itself runs every step",
         (1, 100000),
     ),
+    "attitude_lead_s": (
+        0.0,
+        _F,
+        "block 3 lead on each drone's force direction [s] (0: off); 1 / MC_ROLL_P undoes PX4's "
+        "attitude lag",
+        (0.0, 1.0),
+    ),
+    "attitude_lead_filter_s": (
+        0.02,
+        _F,
+        "low-pass time constant of the force-direction rate the lead uses [s]",
+        (0.0, 1.0),
+    ),
     "heading_offset_deg": (0.0, _F, "drone x vs leg direction [deg]; 0: X-quad", (-180.0, 180.0)),
     "idle_output": (
         "min_thrust",
@@ -206,6 +219,8 @@ class ControllerNode(LifecycleNode):
             max_cond=float(self._p("max_cond")),
             cond_refresh_steps=int(self._p("cond_refresh_steps")),
             heading_offset_rad=math.radians(float(self._p("heading_offset_deg"))),
+            attitude_lead_s=float(self._p("attitude_lead_s")),
+            attitude_lead_filter_s=float(self._p("attitude_lead_filter_s")),
             idle_output=str(self._p("idle_output")),
         )
         try:

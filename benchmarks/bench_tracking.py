@@ -1,0 +1,263 @@
+"""Headless closed loop of the flight graph (no ROS): fpr_sim + MOCAP solver + Kalman filter +
+cascade (or baseline) controller, lockstep at 200 Hz, Table 3 errors of the ground truth.
+
+The loop mirrors config/graph/flight.yaml: the robot starts on the stand with its drones facing
+along the legs, the controller holds the trajectory's first sample (idle_output hold) until
+`settle_s` after the release, then flies the trajectory. Every control period t_k: the MOCAP
+samples delivered by t_k (noise, 5 ms latency, drops of the profile) -> ConfigurationSolver and
+SampleGate (fpr_mocap) -> FprKalmanFilter.update at the exposure stamp, predicted to t_k
+(fpr_estimator, the graph's parameters) -> controller step -> commands applied for the period
+[t_k, t_k + 5 ms) (the lockstep 'mocap' gate). `--estimator truth` feeds the true state instead.
+
+Errors as fpr_bringup.report: ground truth minus reference, orientation as roll/pitch/yaw of
+h_ref^-1 o h [deg], joints [deg], mean |e| over the trajectory (start to end, as the report's
+span of /fpr/reference; sampled every 5 ms where the bag has 100 Hz).
+
+    python benchmarks/bench_tracking.py [--profile paper] [--trajectory ci_segment] [--seed 1]
+        [--controller cascade|baseline] [--off gusts,mocap,...] [--kp 7] [--kd 5] [--ki 1.75]
+        [--integral-limit 2] [--lead 0.15] [--estimator kalman|truth] [--json out.json]
+
+`--off` switches realism effects off one at a time (names: mocap_noise, mocap_latency,
+mocap_drops, mass, com, gusts, prop_wash, ground_effect, motor, thrust_limit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from fpr_controller import baseline, cascade
+from fpr_estimator.bodies import BodyMap, BodyPose, ConfigurationSolver, check_pose
+from fpr_estimator.kalman import FilterConfig, FprKalmanFilter, drone_forces_from_commands
+from fpr_estimator.mocap_core import MocapCore
+from fpr_estimator.sample_filter import SampleGate
+from fpr_model import quaternion as quat
+from fpr_model.description import load_description
+from fpr_model.model import FprModel
+from fpr_model.trajectory import load_trajectory
+from fpr_sim.core import Simulator, load_sim_config
+from fpr_sim.realism import load_realism
+
+#: Table 3 of Six et al. 2021, mean |e|: x y z [cm], roll pitch yaw [deg], legs [deg]
+PAPER = [2.10, 2.27, 3.90, 7.25, 5.08, 7.99, 4.79, 4.04, 4.04]
+NAMES = ["x", "y", "z", "roll", "pitch", "yaw", "q1", "q2", "q3"]
+
+#: --off names -> RealismProfile fields set to their "off" value
+EFFECTS = {
+    "mocap_noise": {"mocap_position_noise_m": 0.0, "mocap_rotation_noise_deg": 0.0},
+    "mocap_latency": {"mocap_latency_s": 0.0},
+    "mocap_drops": {"mocap_drop_fraction": 0.0},
+    "mass": {"mass_error_fraction": 0.0},
+    "com": {"drone_com_offset_m": None},
+    "gusts": {"gust_std_n": 0.0},
+    "prop_wash": {"prop_wash": False, "prop_wash_fraction": 0.0},
+    "ground_effect": {"ground_effect": False},
+    "motor": {"motor_time_constant_s": 0.0},
+    "thrust_limit": {"thrust_limit_n": None},
+}
+
+
+def along_leg_attitudes(model: FprModel, q: np.ndarray) -> list[np.ndarray]:
+    """Level attitudes facing platform centre -> drone (sim_node's initial_drone_yaw along_leg)."""
+    out = []
+    for xi in model.tip_positions(q):
+        yaw = math.atan2(xi[1] - q[1], xi[0] - q[0])
+        out.append(np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]))
+    return out
+
+
+def fly(args: argparse.Namespace) -> dict:
+    desc = load_description(args.robot)
+    model = FprModel(desc)
+    traj = load_trajectory(args.trajectory, joint_names=model.joint_names)
+    prof = load_realism(args.profile)
+    for name in filter(None, args.off.split(",")):
+        prof = dataclasses.replace(prof, **EFFECTS[name])
+    sim = Simulator(desc, load_sim_config(), profile=prof, seed=args.seed)
+    q0 = traj.sample(traj.start_s).q
+    sim.reset(q0, along_leg_attitudes(model, q0), on_stand=True)
+
+    n_q = model.n_q
+    cfg = cascade.ControllerConfig(
+        gains=cascade.make_gains(n_q, args.kp, args.kd, args.ki),
+        integral_limit=np.asarray(args.integral_limit, dtype=float),
+        ground_z_m=0.1,
+        idle_output="hold",
+        attitude_lead_s=args.lead,
+        attitude_lead_filter_s=args.lead_filter,
+    )
+    cfg.validate(n_q)
+    if args.controller == "baseline":
+        ctrl = baseline.BaselineController(model, traj, cfg, baseline.make_baseline_config())
+    else:
+        ctrl = cascade.CascadeController(model, traj, cfg)
+
+    solver = ConfigurationSolver(model, BodyMap.from_description(desc))
+    mocap = MocapCore(solver, SampleGate())
+    kf = FprKalmanFilter(
+        model,
+        FilterConfig(
+            gate_max_consecutive=10,
+            disturbance_density=args.disturbance_density,
+            model_based=args.estimator == "kalman",
+        ),
+    )
+
+    t_release = None
+    started = False
+    rows_t, rows_e, thrusts, est_err = [], [], [], []
+    frames: dict[float, dict[str, BodyPose]] = {}
+    t_wall = time.perf_counter()
+    t_end_traj = None
+    while True:
+        t = sim.time_s
+        # MOCAP -> configuration (one frame per exposure stamp; dropped bodies come as NaN)
+        for s in sim.pop_mocap(dropped_as_nan=True):
+            pose, _ = check_pose(s.position_m, s.quat_xyzw)
+            fr = frames.setdefault(s.stamp_s, {})
+            if pose is not None:
+                fr[s.body] = pose
+            else:
+                fr.setdefault("__missing__", None)
+        fresh = False
+        for stamp in sorted(frames):
+            poses = {k: v for k, v in frames.pop(stamp).items() if k != "__missing__"}
+            out = mocap.process(stamp, poses, arrival_s=t)
+            if out is None:
+                continue
+            if args.estimator == "truth":
+                fresh = True
+                continue
+            kf.update(out.stamp_s, out.q, out.covariance)
+            fresh = kf.initialized
+        if args.estimator == "truth":
+            ctrl.set_state(t, sim.configuration(), sim.velocity(), stamp_s=t)
+        elif fresh:
+            kf.predict_to(max(t, kf.t))
+            e = kf.estimate()
+            ctrl.set_state(t, e.q, e.v, stamp_s=e.t_s, stale=e.stale)
+            if started:  # estimate error (cm | deg) and velocity error against the truth now
+                qt, vt = sim.configuration(), sim.velocity()
+                rel = quat.hamilton(quat.conjugate(qt[3:7]), e.q[3:7])
+                est_err.append(
+                    np.concatenate(
+                        [
+                            (e.q[0:3] - qt[0:3]) * 100.0,
+                            np.degrees(quat.log_map(rel)),
+                            np.degrees(e.q[7:] - qt[7:]),
+                            e.v - vt,
+                        ]
+                    )
+                )
+        if not sim.on_stand and t_release is None:
+            t_release = t
+        if t_release is not None and not started and t >= t_release + args.settle_s - 1e-9:
+            ctrl.start(t)
+            started = True
+            t_end_traj = t + traj.duration_s
+        o = ctrl.step(t)
+        for i in range(model.n):
+            sim.set_command(i, float(o.thrust_n[i]), o.attitude_xyzw[i])
+        if args.estimator != "truth" and args.kf_input == "command":
+            kf.set_input(t, drone_forces_from_commands(o.thrust_n, o.attitude_xyzw))
+        elif args.estimator != "truth" and args.kf_input == "alpha" and o.alpha_f.size:
+            kf.set_input(t, o.alpha_f)  # experiment: the force before the attitude lead
+        elif args.estimator != "truth" and args.kf_input == "alpha":
+            kf.set_input(t, drone_forces_from_commands(o.thrust_n, o.attitude_xyzw))
+        elif args.estimator != "truth":  # experiment: the drones' true thrust vectors
+            ds = sim.drone_states()
+            f = np.concatenate([d.thrust_n * quat.to_matrix(d.quat_xyzw)[:, 2] for d in ds])
+            kf.set_input(t, f)
+        sim.step_control_period()
+        if started:
+            # error of the truth at the end of the period against the reference sampled there
+            tn = sim.time_s
+            ref = traj.sample(
+                traj.start_s + min(tn - (t_end_traj - traj.duration_s), traj.duration_s)
+            )
+            q = sim.configuration()
+            rel = quat.hamilton(quat.conjugate(ref.q[3:7]), q[3:7])
+            e = np.concatenate(
+                [
+                    (q[0:3] - ref.q[0:3]) * 100.0,
+                    np.degrees(quat.quat_to_rpy(rel)),
+                    np.degrees(q[7:] - ref.q[7:]),
+                ]
+            )
+            rows_t.append(tn - t_release - args.settle_s)
+            rows_e.append(e)
+            thrusts.append(o.thrust_n.copy())
+            if tn >= t_end_traj + args.tail_s:
+                break
+        if t > 600.0:
+            raise RuntimeError("never released from the stand")
+    err = np.abs(np.array(rows_e))
+    mean = err.mean(axis=0)
+    res = {
+        "args": vars(args),
+        "mean_abs": dict(zip(NAMES, mean.round(3).tolist(), strict=True)),
+        "max_abs": dict(zip(NAMES, err.max(axis=0).round(3).tolist(), strict=True)),
+        "ratio_to_paper": dict(zip(NAMES, (mean / np.array(PAPER)).round(3).tolist(), strict=True)),
+        "max_thrust_n": float(np.max(thrusts)),
+        "wall_s": time.perf_counter() - t_wall,
+        "kf_counts": dict(kf.stats.counts),
+        # estimate - truth: mean |.| of q (cm | deg) and rms of v_q (m/s | rad/s)
+        "estimate_mean_abs": np.abs(np.array(est_err)[:, :9]).mean(axis=0).round(3).tolist()
+        if est_err
+        else [],
+        "estimate_v_rms": np.sqrt((np.array(est_err)[:, 9:] ** 2).mean(axis=0)).round(3).tolist()
+        if est_err
+        else [],
+        "mocap_counts": dict(mocap.counts),
+    }
+    if args.series:
+        np.savez(args.series, t=np.array(rows_t), e=np.array(rows_e), thrust=np.array(thrusts))
+    return res
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robot", default="3dsr")
+    ap.add_argument("--profile", default="paper")
+    ap.add_argument("--trajectory", default="ci_segment")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--controller", default="cascade", choices=("cascade", "baseline"))
+    ap.add_argument("--off", default="", help="comma-separated realism effects to switch off")
+    ap.add_argument("--kp", type=float, nargs="+", default=[7.0])
+    ap.add_argument("--kd", type=float, nargs="+", default=[5.0])
+    ap.add_argument("--ki", type=float, nargs="+", default=[1.75])
+    ap.add_argument("--integral-limit", type=float, nargs="+", default=[2.0])
+    ap.add_argument("--lead", type=float, default=0.0, help="attitude_lead_s [s]")
+    ap.add_argument("--lead-filter", type=float, default=0.02, help="attitude_lead_filter_s [s]")
+    ap.add_argument("--estimator", default="kalman", choices=("kalman", "cv", "truth"))
+    ap.add_argument("--kf-input", default="command", choices=("command", "true", "alpha"))
+    ap.add_argument("--disturbance-density", type=float, default=2.0)
+    ap.add_argument("--settle-s", type=float, default=2.0)
+    ap.add_argument("--tail-s", type=float, default=0.0)
+    ap.add_argument("--json", help="write the result here")
+    ap.add_argument("--series", help="write t, errors, thrusts (npz) here")
+    return ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    res = fly(args)
+    line = " ".join(f"{k} {v:.2f}" for k, v in res["mean_abs"].items())
+    print(f"{args.controller} {args.profile} off=[{args.off}] seed {args.seed}: {line}")
+    print(f"  max thrust {res['max_thrust_n']:.2f} N, wall {res['wall_s']:.1f} s")
+    if res["estimate_mean_abs"]:
+        print(f"  estimate mean |q err| {res['estimate_mean_abs']}, v rms {res['estimate_v_rms']}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
