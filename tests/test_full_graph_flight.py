@@ -97,7 +97,8 @@ def test_tracking_errors_within_bounds(flight):
     table = json.loads((flight["out"] / "report" / "table3.json").read_text())
     rows = {r["coordinate"]: r for r in table["table3"]}
     # ideal profile: what is left is the emulated PX4's attitude lag (the paper's real flight:
-    # 2-4 cm, 5-8 deg, 4-5 deg mean, Table 3); measured here ~1-4 mm, <= 0.7 deg
+    # 2-4 cm, 5-8 deg, 4-5 deg mean, Table 3); measured here with the tuned gains and the
+    # attitude lead (config/params/controller.yaml): <= 0.8 mm, <= 0.11 deg, legs ~0.2 deg
     bounds_mean = {"x": 0.01, "y": 0.01, "z": 0.01, "roll": 1.0, "pitch": 1.0, "yaw": 2.0}
     for name, bound in bounds_mean.items():
         assert rows[name]["mean_abs_error"] < bound, (name, rows[name])
@@ -277,7 +278,7 @@ def test_paper_profile_flight_completes_with_bounded_errors(paper_flight):
     """The `paper` profile (MOCAP noise, latency and drops, 10 % mass errors, 2 cm CoM offsets,
     gusts, prop wash, ground effect, 30 ms motors): the flight finishes cleanly, with errors of
     the order of the paper's real flight (Table 3: 2-4 cm, 5-8 deg mean; 16-28 cm, 16-61 deg max).
-    Measured here: ~4 cm and 2.5-11 deg mean."""
+    Measured here (tuned gains, attitude lead): 2-3 cm and 0.9-3.3 deg mean, legs 2.4-3.5 deg."""
     res = paper_flight["res"]
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     assert "[director] trajectory finished" in res.stdout
