@@ -184,10 +184,17 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
     rclpy.init()
     node = rclpy.create_node("replay_check")
     got: dict[float, object] = {}
+    answered: set[float] = set()  # the measurement each estimate answers: stamp - its age
+
+    def on_state(m) -> None:
+        t = _stamp_s(m.header.stamp)
+        got.setdefault(round(t, 6), m)
+        answered.add(round(t - m.measurement_age_s, 4))
+
     node.create_subscription(
         State,
         "/replay/state",
-        lambda m: got.setdefault(round(_stamp_s(m.header.stamp), 6), m),
+        on_state,
         QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
     )
     topics = (
@@ -235,8 +242,12 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
         j = i if abs(rec_t[i] - t) < abs(rec_t[i - 1] - t) else i - 1
         if abs(rec_t[j] - t) <= 1e-3:
             pairs.append((got[t], recorded[float(rec_t[j])]))
-    # the estimator must answer (nearly) every replayed measurement
-    assert len(pairs) > 0.6 * len(recorded), (len(pairs), len(recorded), len(got))
+    # the estimator must answer (nearly) every replayed measurement ...
+    assert len(answered) > 0.9 * len(recorded), (len(answered), len(recorded))
+    # ... and where its estimate has the flight's stamp, equal it. The replayed /clock is the
+    # recorder's receive time, which lags the flight's now and then: an estimate then answers its
+    # measurement at a later clock (measurement_age_s > 5 ms) and shares its stamp with the next
+    assert len(pairs) > 0.3 * len(recorded), (len(pairs), len(recorded), len(got))
 
     def pos(m):
         p = m.platform.position

@@ -10,7 +10,8 @@ recorded time; the bag's own /clock topic is then not replayed.
 
 Parameters: bag (path), rate (> 0), start_offset_s (skip the first seconds of the bag), topics
 (string[], empty = all), publish_clock (bool), loop (bool), wait_for_subscribers (int: before
-starting, wait until every played topic has that many subscribers), wait_timeout_s, start_delay_s.
+starting, wait until every played topic has that many subscribers), wait_timeout_s, start_delay_s,
+clock_lead_s (publish each new /clock this long before its messages, default 2 ms).
 Publisher QoS: the QoS recorded in the bag when present (depth at least 100 so bursts at high
 rates are not dropped), else docs/interfaces.md's, else reliable (a reliable writer matches
 every reader); /clock reliable, keep last 10.
@@ -113,6 +114,16 @@ class ReplayNode(Node):
             ),
         )
         self.declare_parameter(
+            "clock_lead_s",
+            0.002,
+            ParameterDescriptor(
+                type=d,
+                description="publish_clock: send each new /clock this much wall time before the "
+                "messages it times, so subscribers take the clock first [s]",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)],
+            ),
+        )
+        self.declare_parameter(
             "start_delay_s",
             0.0,
             ParameterDescriptor(
@@ -138,6 +149,7 @@ class ReplayNode(Node):
         self.wait_for_subscribers = int(gp("wait_for_subscribers").value)
         self.wait_timeout_s = float(gp("wait_timeout_s").value)
         self.start_delay_s = float(gp("start_delay_s").value)
+        self.clock_lead_s = float(gp("clock_lead_s").value)
         wanted = [t for t in gp("topics").value if t]
         in_bag = self.reader.topics
         missing = sorted(set(wanted) - set(in_bag))
@@ -225,17 +237,23 @@ class ReplayNode(Node):
         last_clock_ns = -1
         msgs = self.reader.messages(self.topics, start_ns=start_ns)
         for due_s, m in playback_schedule(msgs, self.rate):
+            if self._clock_pub is not None and m.timestamp_ns > last_clock_ns:
+                # the clock goes out clock_lead_s ahead: a node that gets the clock and the data
+                # together may take the data first and stamp its answer with the previous time
+                # (seen: a third of a replayed estimator's states a period early)
+                wait = t0 + due_s - self.clock_lead_s - time.monotonic()
+                if wait > 0.0 and stop.wait(wait):
+                    return
+                clock = Clock()
+                clock.clock.sec, clock.clock.nanosec = divmod(m.timestamp_ns, 1_000_000_000)
+                self._clock_pub.publish(clock)
+                last_clock_ns = m.timestamp_ns
             wait = t0 + due_s - time.monotonic()
             if wait > 0.0 and stop.wait(wait):
                 return
             if stop.is_set():
                 return
             self.max_lateness_s = max(self.max_lateness_s, time.monotonic() - t0 - due_s)
-            if self._clock_pub is not None and m.timestamp_ns > last_clock_ns:
-                clock = Clock()
-                clock.clock.sec, clock.clock.nanosec = divmod(m.timestamp_ns, 1_000_000_000)
-                self._clock_pub.publish(clock)
-                last_clock_ns = m.timestamp_ns
             self._pubs[m.topic].publish(m.data)
             self.published[m.topic] += 1
 
