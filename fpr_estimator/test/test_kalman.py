@@ -209,23 +209,10 @@ def test_yaml_defaults_are_the_filter_defaults():
     p = yaml.safe_load((config_dir() / "params" / "estimator.yaml").read_text())
     y = p["fpr_estimator"]["ros__parameters"]
     d = FilterConfig()
-    for k in (
-        "accel_density_linear",
-        "accel_density_angular",
-        "accel_density_joint",
-        "disturbance_density",
-        "cv_accel_density_linear",
-        "cv_accel_density_angular",
-        "cv_accel_density_joint",
-        "sigma_position_m",
-        "max_dt_s",
-        "history_s",
-        "input_timeout_s",
-        "gate_probability",
-        "gate_max_consecutive",
-        "stale_after_s",
-        "transition",
-    ):
+    # every FilterConfig field the yaml sets (derived, so a new field cannot be forgotten here)
+    shared = [f.name for f in dataclasses.fields(FilterConfig) if f.name in y]
+    assert {"accel_density_linear", "disturbance_density", "transition"} <= set(shared)
+    for k in shared:
         assert y[k] == getattr(d, k), k
     assert math.radians(y["sigma_rotation_deg"]) == pytest.approx(d.sigma_rotation_rad)
     assert math.radians(y["sigma_joint_deg"]) == pytest.approx(d.sigma_joint_rad)

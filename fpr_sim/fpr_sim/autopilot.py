@@ -128,7 +128,7 @@ class InnerLoop:
             for az, spin in zip(ROTOR_AZIMUTHS_RAD, ROTOR_SPIN, strict=True)
         ]
         self.arm_length_m = arm_length_m
-        # rel(u) = a u^2 + b u of the shared thrust curve, for the inlined mixer in update()
+        # rel(u) = a u^2 + b u of the shared thrust curve (ThrustCurve.relative_thrust), as floats
         self._rel_a, self._rel_b = curve.mdl_fac, 1.0 - curve.mdl_fac
         self.reset()
 
@@ -144,37 +144,26 @@ class InnerLoop:
         x, y, z, w = q_xyzw
         ex, ey, ez, ew = _qmul((-x, -y, -z, w), q_sp_xyzw)
         sgn = 2.0 if ew >= 0.0 else -2.0
-        rx = max(-g.max_roll_rate_rad_s, min(g.max_roll_rate_rad_s, sgn * g.roll_p * ex))
-        ry = max(-g.max_pitch_rate_rad_s, min(g.max_pitch_rate_rad_s, sgn * g.pitch_p * ey))
-        rz = max(-g.max_yaw_rate_rad_s, min(g.max_yaw_rate_rad_s, sgn * g.yaw_p * ez))
+        lr, lp, ly = g.max_roll_rate_rad_s, g.max_pitch_rate_rad_s, g.max_yaw_rate_rad_s
+        # conditional expressions, not min/max: this runs for every drone at the inner-loop rate
+        rx = sgn * g.roll_p * ex
+        rx = lr if rx > lr else (-lr if rx < -lr else rx)
+        ry = sgn * g.pitch_p * ey
+        ry = lp if ry > lp else (-lp if ry < -lp else ry)
+        rz = sgn * g.yaw_p * ez
+        rz = ly if rz > ly else (-ly if rz < -ly else rz)
         return rx, ry, rz
 
     def update(
         self, sp: Setpoint, q_xyzw, omega_body_flu, dt_s: float
     ) -> tuple[float, float, float, float]:
         """One inner-loop tick: motor thrust commands [N] (4) from the set-point and the drone's
-        attitude (x y z w, body FLU -> world ENU) and body rates (FLU, rad/s).
-
-        The same law as `rate_setpoint` followed by the rate PID and `mix_motors`, inlined on
-        Python floats: it runs for every drone at the inner-loop rate and is most of the
-        simulator's Python time (bench_sim_rtf). test_autopilot checks it against the two."""
+        attitude (x y z w, body FLU -> world ENU) and body rates (FLU, rad/s): `rate_setpoint`,
+        the rate PID, then `mix_motors`. Written on Python floats: it runs for every drone at the
+        inner-loop rate and is most of the simulator's Python time (bench_sim_rtf)."""
         g = self.g
         if sp.attitude_xyzw is not None:
-            x, y, z, w = q_xyzw
-            bx, by, bz, bw = sp.attitude_xyzw
-            # q_e = conj(q) o q_sp
-            ex = w * bx - x * bw - y * bz + z * by
-            ey = w * by + x * bz - y * bw - z * bx
-            ez = w * bz - x * by + y * bx - z * bw
-            ew = w * bw + x * bx + y * by + z * bz
-            sgn = 2.0 if ew >= 0.0 else -2.0
-            lr, lp, ly = g.max_roll_rate_rad_s, g.max_pitch_rate_rad_s, g.max_yaw_rate_rad_s
-            rx = sgn * g.roll_p * ex
-            rx = lr if rx > lr else (-lr if rx < -lr else rx)
-            ry = sgn * g.pitch_p * ey
-            ry = lp if ry > lp else (-lp if ry < -lp else ry)
-            rz = sgn * g.yaw_p * ez
-            rz = ly if rz > ly else (-ly if rz < -ly else rz)
+            rx, ry, rz = self.rate_setpoint(q_xyzw, sp.attitude_xyzw)
         else:
             rx, ry, rz = sp.body_rates_flu
         self.rate_sp = (rx, ry, rz)
@@ -202,18 +191,20 @@ class InnerLoop:
         tp = 1.0 if tp > 1.0 else (-1.0 if tp < -1.0 else tp)
         ty = 1.0 if ty > 1.0 else (-1.0 if ty < -1.0 else ty)
         self.torque_normalized = (tr, tp, ty)
-        # mixer (as mix_motors)
+        return self.mix_motors(sp.thrust_normalized, tr, tp, ty)
+
+    def mix_motors(
+        self, thrust: float, tr: float, tp: float, ty: float
+    ) -> tuple[float, float, float, float]:
+        """Quad-X mixer with PX4-like desaturation -> four motor thrusts [N]; thrust and the
+        torques normalized ([0, 1], [-1, 1]). Collective thrust gives way first, so that
+        roll/pitch authority is kept; motor thrust = (max/4) rel(u) of the shared curve."""
         (c0r, c0p, c0y), (c1r, c1p, c1y), (c2r, c2p, c2y), (c3r, c3p, c3y) = self.mix
-        r0, r1, r2, r3 = (
-            c0r * tr + c0p * tp,
-            c1r * tr + c1p * tp,
-            c2r * tr + c2p * tp,
-            (c3r * tr + c3p * tp),
-        )
+        r0, r1 = c0r * tr + c0p * tp, c1r * tr + c1p * tp
+        r2, r3 = c2r * tr + c2p * tp, c3r * tr + c3p * tp
         hi = max(r0, r1, r2, r3)
         lo = min(r0, r1, r2, r3)
-        t = sp.thrust_normalized
-        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        t = 0.0 if thrust < 0.0 else (1.0 if thrust > 1.0 else thrust)
         if t + hi > 1.0:
             t = 1.0 - hi if hi < 1.0 else 0.0
         if t + lo < 0.0:
@@ -230,27 +221,6 @@ class InnerLoop:
             fmax * (fa * u2 * u2 + fb * u2),
             fmax * (fa * u3 * u3 + fb * u3),
         )
-
-    def mix_motors(self, thrust: float, tr: float, tp: float, ty: float):
-        """Quad-X mixer with PX4-like desaturation -> four motor thrusts [N]."""
-        thrust = max(0.0, min(1.0, thrust))
-        rp = [c[0] * tr + c[1] * tp for c in self.mix]
-        hi = max(rp)
-        lo = min(rp)
-        # collective thrust gives way first so that roll/pitch authority is kept
-        t = thrust
-        if t + hi > 1.0:
-            t = max(1.0 - hi, 0.0)
-        if t + lo < 0.0:
-            t = min(-lo, 1.0)
-        rel = self.curve.relative_thrust
-        fmax = self.motor_max_n
-        out = []
-        for c, r in zip(self.mix, rp, strict=True):
-            u = t + r + c[2] * ty
-            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-            out.append(fmax * rel(u))
-        return out[0], out[1], out[2], out[3]
 
 
 # --------------------------------------------------------------------------------------------

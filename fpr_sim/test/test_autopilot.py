@@ -169,8 +169,8 @@ def test_paper_profile_perturbs_masses_and_com():
 
 
 def test_inlined_update_matches_the_attitude_law_and_the_mixer():
-    """InnerLoop.update inlines rate_setpoint and mix_motors for speed: on random non-identity
-    attitudes, rates and saturating thrusts it must give exactly what the two give."""
+    """InnerLoop.update (rate_setpoint, the rate PID, mix_motors on floats): on random
+    non-identity attitudes, rates and saturating thrusts it gives exactly what the two give."""
     from fpr_mavlink_bridge.thrust_curve import ThrustCurve
     from fpr_sim.autopilot import InnerLoop, InnerLoopGains
 
