@@ -60,7 +60,7 @@ def test_two_flights_with_different_domain_ids_never_interfere(tmp_path):
     runs = {}
     overlap = False
     for name, dom, traj, p in (
-        ("a", base, "ci_segment", port),  # 20 s: still flying while b comes up
+        ("a", base, "hover_long_a", port),  # 40 s: still flying while b comes up
         ("b", dom_b, "hover_short_b", port + 8),
     ):
         env = dict(os.environ, ROS_DOMAIN_ID=str(dom))
@@ -80,13 +80,17 @@ def test_two_flights_with_different_domain_ids_never_interfere(tmp_path):
                 assert time.monotonic() < end, "flight a did not arm"
                 time.sleep(0.2)
     b_log = tmp_path / "b.stdout"
-    end = time.monotonic() + 600
+    t_b = time.monotonic()
+    end = t_b + 600
     while runs["b"][0].poll() is None and time.monotonic() < end:
         if "all drones armed in OFFBOARD" in b_log.read_text():
             overlap = runs["a"][0].poll() is None
             break
         time.sleep(0.2)
-    assert overlap, "flight a ended before flight b was up: they did not run at the same time"
+    assert overlap, (
+        f"flight a ended before flight b was up ({time.monotonic() - t_b:.0f} s after b started): "
+        "they did not run at the same time"
+    )
     for name, (proc, out) in runs.items():
         rc = proc.wait(timeout=700)
         text = (out.parent / f"{out.name}.stdout").read_text()
@@ -105,7 +109,7 @@ def test_two_flights_with_different_domain_ids_never_interfere(tmp_path):
     xb = np.array(
         [(m.platform.position.x, m.platform.position.y, m.platform.position.z) for m in rb]
     )
-    # a (ci_segment): y always 0, z up to 1.6; b: x always 0, y down to -0.1, z up to 1.1
+    # a (hover_long_a): y always 0, z up to 1.6; b: x always 0, y down to -0.1, z up to 1.1
     assert np.max(np.abs(xa[:, 1])) < 1e-9
     assert abs(np.max(xa[:, 2]) - 1.6) < 1e-6
     assert np.max(np.abs(xb[:, 0])) < 1e-9 and np.min(xb[:, 1]) < -0.09

@@ -98,6 +98,8 @@ class Director(Node):
         )
         self.relays = [n for n in self.graph.nodes if n.drone_index is not None]
         rel = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._state_needed = True
+        self.spin_thread: threading.Thread | None = None  # set by main()
         self._state_sub = self.create_subscription(State, "/fpr/state", self._on_state, rel)
         self.create_subscription(
             ControllerDiagnostics, "/fpr/controller/diagnostics", self._on_diag, rel
@@ -112,6 +114,14 @@ class Director(Node):
 
     # ----------------------------------------------------------------------------- callbacks
     def _on_state(self, m: State) -> None:
+        if not self._state_needed:
+            # destroyed here, in the executor's thread: destroyed from the main thread, its QoS
+            # event handlers could vanish while the executor builds its wait set, and rclpy's
+            # executor then dies with InvalidHandle ("destruction was requested")
+            if self._state_sub is not None:
+                self.destroy_subscription(self._state_sub)
+                self._state_sub = None
+            return
         with self.lock:
             self.state = m
 
@@ -137,16 +147,23 @@ class Director(Node):
         fut = cli.call_async(request)
         end = time.monotonic() + t
         while not fut.done():
+            self.check_executor()
             if time.monotonic() > end:
                 raise FlightError(f"service {name} did not answer within {t:.0f} s")
             time.sleep(0.01)
         self.destroy_client(cli)
         return fut.result()
 
+    def check_executor(self) -> None:
+        """Fail at once, not on a timeout, when the spinning thread has died."""
+        if self.spin_thread is not None and not self.spin_thread.is_alive():
+            raise FlightError("the director's executor thread died (its traceback is above)")
+
     def wait_for(self, what: str, pred, timeout: float | None = None) -> None:
         t = self.timeout if timeout is None else timeout
         end = time.monotonic() + t
         while not pred():
+            self.check_executor()
             if time.monotonic() > end:
                 raise FlightError(f"timed out after {t:.0f} s waiting for {what}")
             time.sleep(0.02)
@@ -198,7 +215,7 @@ class Director(Node):
         self.wait_for("a fresh state estimate on /fpr/state", state_ok)
         # only the bring-up needs the state: at 200 Hz, with its covariance, it cost the director
         # a tenth of a CPU for the whole flight, on a machine the lockstep chain shares
-        self.destroy_subscription(self._state_sub)
+        self._state_needed = False
         for r in self.relays:
             i = r.drone_index
 
@@ -297,6 +314,7 @@ class Director(Node):
 
     def check_parts(self) -> None:
         """Abort when a part of the flight is gone: see the module docstring."""
+        self.check_executor()
         now = time.monotonic()
         t_out = float(self.get_parameter("part_timeout_s").value)
         with self.lock:
@@ -426,6 +444,7 @@ def main(args: list[str] | None = None) -> None:
     ex = SingleThreadedExecutor()  # cheaper than the multi-threaded one; the main thread only polls
     ex.add_node(node)
     spin = threading.Thread(target=ex.spin, daemon=True)
+    node.spin_thread = spin
     spin.start()
     code = 0
     try:

@@ -436,6 +436,7 @@ class RelayStatus:
     last_bad_data_reason: str
     last_rejection: str
     watchdog_trip_count: int
+    stall_count: int  # times the relay found it had not been running (see _update_streaming)
     setpoints_sent: int
     last_command_result: str
     pending_commands: tuple[str, ...]
@@ -460,6 +461,12 @@ class RelayCore:
         self._streaming = False
         self._stream_started_s = math.inf
         self.watchdog_trip_count = 0
+        # a gap this long between two calls means the relay itself was not running (suspended,
+        # starved of CPU): commands may be waiting in its queue, unread (see _update_streaming)
+        self._stall_s = max(cfg.command_timeout_s / 2.0, 3.0 / cfg.setpoint_rate_hz)
+        self._last_update_s = now
+        self._grace_until_s = -math.inf
+        self.stall_count = 0
         self.setpoints_sent = 0
         self._last_thrust_normalized = math.nan
         # commands
@@ -525,12 +532,28 @@ class RelayCore:
         )
 
     def _update_streaming(self, now: float) -> None:
+        gap = now - self._last_update_s
+        self._last_update_s = now
+        if gap > self._stall_s and self._streaming:
+            # The relay was not running for `gap`: the executor runs its timers before the
+            # command subscription, so judging now would trip the watchdog on commands that
+            # are queued, unread. Hold the decision one set-point period (nothing is sent
+            # meanwhile: tick sends fresh set-points only); a controller really gone trips it then.
+            self.stall_count += 1
+            self._grace_until_s = now + 1.0 / self.cfg.setpoint_rate_hz
+            self._event(
+                "warn",
+                f"relay not running for {gap:.3f} s (process suspended or starved of CPU): "
+                "queued commands are read before the watchdog decides",
+            )
         fresh = self._fresh(now)
         if fresh and not self._streaming:
             self._streaming = True
             self._stream_started_s = now
             self._event("info", "streaming set-points to PX4")
         elif not fresh and self._streaming:
+            if now < self._grace_until_s and self._streaming_enabled:
+                return
             self._streaming = False
             self._stream_started_s = math.inf
             if self._streaming_enabled:
@@ -589,7 +612,7 @@ class RelayCore:
             if self._next_heartbeat_s < now:  # fell behind (suspended process): no burst
                 self._next_heartbeat_s = now + period
         self._update_streaming(now)
-        if self._streaming and self._latest is not None:
+        if self._streaming and self._latest is not None and self._fresh(now):
             # 1 ms slack so that a timer firing a hair early does not skip a period.
             if now - self._last_sent_s >= 1.0 / self.cfg.setpoint_rate_hz - 1e-3:
                 self._send_setpoint(self._latest, now)
@@ -845,6 +868,7 @@ class RelayCore:
             last_bad_data_reason=self.link.last_bad_data_reason,
             last_rejection=self.last_rejection,
             watchdog_trip_count=self.watchdog_trip_count,
+            stall_count=self.stall_count,
             setpoints_sent=self.setpoints_sent,
             last_command_result=self.last_command_result,
             pending_commands=tuple(r.name for r in self._pending.values()),

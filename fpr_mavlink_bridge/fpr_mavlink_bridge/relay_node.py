@@ -495,6 +495,7 @@ class RelayNode(LifecycleNode):
             "last_thrust_normalized": st.last_thrust_normalized,
             "setpoints_sent": st.setpoints_sent,
             "watchdog_trips": st.watchdog_trip_count,
+            "relay_stalls": st.stall_count,
             "rejected_commands": st.rejected_command_count,
             "last_rejection": st.last_rejection,
             "packet_loss_percent": st.packet_loss_percent,

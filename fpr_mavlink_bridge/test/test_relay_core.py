@@ -203,6 +203,41 @@ def test_watchdog_stops_stream_and_never_replays_a_stale_setpoint():
     assert resumed
 
 
+def test_a_suspended_relay_reads_its_queued_commands_before_the_watchdog_decides():
+    # On waking, the executor runs the relay's timers before its command subscription: a
+    # relay that was not running itself must not call the commands waiting in its queue stale.
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}")
+        drive(core, 0.3, cmd=CMD)
+        sent = []
+        orig = core._send_setpoint
+        core._send_setpoint = lambda sp, now: (sent.append(now), orig(sp, now))
+        time.sleep(0.4)  # suspended; the controller's next command waits in the queue
+        wake = time.monotonic()
+        core.tick(wake)
+        held = core.status(wake)
+        core.on_command(CMD, wake + 0.001)  # the queued command, read after the timers
+        after = core.status(wake + 0.002)
+        # suspended again, and this time no command is queued: it trips one period later
+        time.sleep(0.4)
+        wake2 = time.monotonic()
+        core.tick(wake2)
+        held2 = core.status(wake2).streaming
+        late = wake2 + 1.0 / CFG.setpoint_rate_hz + 1e-3
+        core.tick(late)
+        tripped = core.status(late)
+        events = core.drain_events()
+        core.close()
+    assert held.streaming and held.watchdog_trip_count == 0
+    assert wake not in sent  # the stale set-point was not sent while the decision was held
+    assert sent and sent[0] == wake + 0.001  # the queued command went out as soon as read
+    assert after.streaming and after.watchdog_trip_count == 0
+    assert held2 and wake2 not in sent
+    assert not tripped.streaming and tripped.watchdog_trip_count == 1
+    assert core.stall_count == 2
+    assert sum("relay not running" in text for _, text in events) == 2
+
+
 def test_arms_and_enters_offboard_against_fake_px4():
     with FakePx4() as fake:
         core = make_core(f"udpout:{fake.address}")

@@ -1,0 +1,23 @@
+# A 40 s flight for tests/test_distributed.py (issue 9): flight a of the two flights that run at
+# once on one machine. It must outlast flight b's bring-up, which on a 2-core machine shares the
+# CPU with a's running graph (CI once needed more than the 20 s ci_segment's ~45 s wall). Take-off
+# 0.8 -> 1.6 m, a 60 deg yaw and back, a 10 cm move along +x and back; y stays 0 so that a's
+# references differ from hover_short_b's in every value. Same conventions as table2.yaml.
+name: hover_long_a
+polynomial_degree: 9
+joint_names: [leg1_rev, leg2_rev, leg3_rev]
+waypoints:
+  - {t_s: 0.0, platform_position_m: [0.0, 0.0, 0.8], platform_rpy_deg: [0.0, 0.0, 0.0],
+     joint_positions_deg: [-54.4, -54.4, -54.4]}
+  - {t_s: 6.0, platform_position_m: [0.0, 0.0, 1.6], platform_rpy_deg: [0.0, 0.0, 0.0],
+     joint_positions_deg: [-54.4, -54.4, -54.4]}
+  - {t_s: 14.0, platform_position_m: [0.0, 0.0, 1.6], platform_rpy_deg: [0.0, 0.0, 60.0],
+     joint_positions_deg: [-54.4, -54.4, -54.4]}
+  - {t_s: 22.0, platform_position_m: [0.0, 0.0, 1.6], platform_rpy_deg: [0.0, 0.0, 0.0],
+     joint_positions_deg: [-54.4, -54.4, -54.4]}
+  - {t_s: 28.0, platform_position_m: [0.1, 0.0, 1.6], platform_rpy_deg: [0.0, 0.0, 0.0],
+     joint_positions_deg: [-54.4, -54.4, -54.4]}
+  - {t_s: 34.0, platform_position_m: [0.0, 0.0, 1.6], platform_rpy_deg: [0.0, 0.0, 0.0],
+     joint_positions_deg: [-54.4, -54.4, -54.4]}
+  - {t_s: 40.0, platform_position_m: [0.0, 0.0, 1.0], platform_rpy_deg: [0.0, 0.0, 0.0],
+     joint_positions_deg: [-54.4, -54.4, -54.4]}
