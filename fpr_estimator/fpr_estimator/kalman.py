@@ -223,8 +223,14 @@ class FilterStats:
     accepted: int = 0
     last_nis: float = math.nan
     nis_mean: float = math.nan  # exponential mean over ~100 updates
-    innovation_rms: np.ndarray | None = None  # exponential rms per component
+    #: exponential mean of the squared innovation per component (its root: innovation_rms)
+    innovation_ms: np.ndarray | None = None
     consecutive_rejections: int = 0
+
+    @property
+    def innovation_rms(self) -> np.ndarray | None:
+        """Exponential rms of the innovation per component (tangent space: m, rad)."""
+        return None if self.innovation_ms is None else np.sqrt(self.innovation_ms)
 
 
 class FprKalmanFilter:
@@ -620,15 +626,20 @@ class FprKalmanFilter:
             return res
         K = X[:, 1:].T
         dx = K @ y
-        # Joseph form (I - K H) P (I - K H)^T + K R K^T, with K H = [K 0 0]
+        # Joseph form (I - K H) P (I - K H)^T + K R K^T with K H = [K 0 0]: with A = (I - K H) P,
+        # A - A H^T K^T + K R K^T = A - (A[:, :n] - K R) K^T (one product fewer)
         AP = P - K @ P[:n, :]
-        P = AP - AP[:, :n] @ K.T + (K @ R) @ K.T
-        q_new = _integrate(self._q, dx[:n], 1.0)
+        P = AP - (AP[:, :n] - K @ R) @ K.T
+        # one reduction: a NaN or Inf anywhere makes the sum non-finite (the state was finite,
+        # so a finite correction dx keeps it so; _integrate raises on a bad quaternion)
+        if not math.isfinite(float(dx.sum() + P.sum())):
+            return self._reject("numerical")
+        try:
+            q_new = _integrate(self._q, dx[:n], 1.0)
+        except ValueError:  # a finite but absurd rotation correction (overflow)
+            return self._reject("numerical")
         v_new = self._v + dx[n : 2 * n]
         b_new = self._b + dx[2 * n :] if self.with_b else self._b
-        # one reduction: a NaN or Inf anywhere makes the sum non-finite
-        if not math.isfinite(float(q_new.sum() + v_new.sum() + P.sum())):
-            return self._reject("numerical")
         self._q, self._v, self._b = q_new, v_new, b_new
         self._P = 0.5 * (P + P.T)
         self.t_last_measurement = t_stamp
@@ -637,11 +648,7 @@ class FprKalmanFilter:
         a = 0.01
         st.nis_mean = d2 if math.isnan(st.nis_mean) else (1 - a) * st.nis_mean + a * d2
         y2 = y * y
-        st.innovation_rms = (
-            np.sqrt(y2)
-            if st.innovation_rms is None
-            else np.sqrt((1 - a) * st.innovation_rms**2 + a * y2)
-        )
+        st.innovation_ms = y2 if st.innovation_ms is None else (1 - a) * st.innovation_ms + a * y2
         self._history[-1] = _Snapshot(
             self._t, self._q.copy(), self._v.copy(), self._b.copy(), self._P
         )
