@@ -16,13 +16,15 @@ MOCAP noise do not depend on the filters): the CV filter's acceleration density 
 model filter's white-acceleration density (one value for all groups) and disturbance density,
 both on a grid whose winner is reported with whether it is bracketed (not at an edge of the
 grid). The CV filter gets the better deal: each group's best, where the model filter gets one
-pair chosen by linear velocity RMSE. Flight 2 compares the tuned filters, the defaults
-(FilterConfig() = config/params/estimator.yaml, chosen on fpr_sim's paper profile, not on this
-plant) and the reference implementation, and times the filter step (predict + update, one
-measurement: wall time, and the thread's CPU time that leaves out the waits for a CPU on a
-shared machine) median and p99; "model_reference" is fpr_estimator/test/kalman_reference.py
-(the filter as first written: filterpy predict/update, evaluate() per step, eager prediction)
-with the same noise parameters as the defaults.
+pair chosen by linear velocity RMSE among the pairs with no more position lag than the CV
+filter's (+ 0.1 ms: the issue's "at no more latency"). Flight 2 compares the tuned filters, the
+defaults (FilterConfig() = config/params/estimator.yaml, chosen on fpr_sim's paper profile, not
+on this plant) and the reference implementation, and times the filter step (predict + update,
+one measurement: wall time, and the thread's CPU time that leaves out the waits for a CPU on a
+shared machine) median and p99, in the loop and with the flight's calls replayed into a fresh
+filter back to back (the filter's own cost, warm caches); "model_reference" is
+fpr_estimator/test/kalman_reference.py (the filter as first written: filterpy predict/update,
+evaluate() per step, eager prediction) with the same noise parameters as the defaults.
 
     python benchmarks/bench_estimator.py [--duration 80] [--plant model|sim] [--seed 7]
         [--mass-scale 1.1] [--realism paper] [--tag NAME]
@@ -77,6 +79,9 @@ CV_BASE = 0.06
 #: model filter: white acceleration density (all groups) x disturbance random walk density
 MODEL_ACCEL_GRID = [0.001, 0.004, 0.016, 0.064]
 MODEL_DIST_GRID = [0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0]
+#: the model filter's position lag may exceed the tuned CV filter's by this much [ms] (the
+#: flight-2 check "latency_met" uses the same slack)
+LAG_SLACK_MS = 0.1
 GROUPS = {
     "linear": "linear_velocity_m_s",
     "angular": "angular_velocity_rad_s",
@@ -164,6 +169,64 @@ def flight(args, desc, model, traj, filters: dict) -> tuple[dict, np.ndarray, fl
     return traces, np.array(v_true), time.perf_counter() - t0
 
 
+class CallLog:
+    """Records the calls model_plant.fly makes on one filter (inputs, predictions, updates,
+    reads), so that they can be replayed into a fresh filter with nothing else in between."""
+
+    def __init__(self, kf: FprKalmanFilter) -> None:
+        self.calls: list[tuple] = []
+        for name in ("set_input", "predict_to", "update", "estimate"):
+            orig = getattr(kf, name)
+
+            def rec(*a, _name=name, _orig=orig):
+                # by reference: fly() hands every call fresh arrays (and must stay cheap: the
+                # in-loop timing includes this wrapper)
+                self.calls.append((_name, *a))
+                return _orig(*a)
+
+            setattr(kf, name, rec)
+
+
+def isolated_step_times(
+    model: FprModel, cfg: FilterConfig, log: CallLog, repeats: int, flown: FprKalmanFilter
+) -> dict:
+    """The filter step (predict_to + update, one measurement: what fly() times) when the recorded
+    calls are replayed back to back into a fresh filter, `repeats` times: the filter's own cost,
+    without the plant and controller that run between its calls in the closed loop (which leave
+    it cold caches: the in-loop numbers). Wall and thread CPU time [us]."""
+    wall, cpu = [], []
+    for _ in range(repeats):
+        kf = FprKalmanFilter(model, cfg)
+        calls = log.calls
+        i = 0
+        while i < len(calls):
+            c = calls[i]
+            if c[0] == "predict_to" and i + 1 < len(calls) and calls[i + 1][0] == "update":
+                u = calls[i + 1]
+                c0 = time.thread_time()
+                t0 = time.perf_counter()
+                kf.predict_to(c[1])
+                kf.update(*u[1:])
+                wall.append((time.perf_counter() - t0) * 1e6)
+                cpu.append((time.thread_time() - c0) * 1e6)
+                i += 2
+                continue
+            getattr(kf, c[0])(*c[1:])
+            i += 1
+        # the same work as in the flight: the replayed filter ends where the flown one did
+        if not (np.array_equal(kf.q, flown.q) and np.array_equal(kf.P, flown.P)):
+            raise RuntimeError("the replayed filter diverged from the flown one")
+    w, c = np.array(wall), np.array(cpu)
+    return {
+        "repeats": repeats,
+        "steps": int(w.size),
+        "step_us_median": float(np.median(w)),
+        "step_us_p99": float(np.percentile(w, 99)),
+        "step_cpu_us_median": float(np.median(c)),
+        "step_cpu_us_p99": float(np.percentile(c, 99)),
+    }
+
+
 def rms_rows(traces: dict, filters: dict, vt: np.ndarray) -> dict:
     rows = {}
     for name, tr in traces.items():
@@ -209,11 +272,32 @@ def tune(args, desc, model, traj) -> tuple[dict, dict, dict]:
             "rmse_per_grid_value": dict(zip(map(str, CV_GRID), vals, strict=True)),
         }
         del i
-    best = min(
-        ((a, b) for a in MODEL_ACCEL_GRID for b in MODEL_DIST_GRID),
-        key=lambda ab: rows[f"model_{ab[0]:g}_{ab[1]:g}"]["linear_velocity_m_s"],
-    )
+    # the issue's target is two-sided (velocity RMSE ratio "at no more latency"): the best
+    # linear velocity RMSE among the pairs whose position lag is no more than the CV filter's
+    # (its linear winner's, the others at the base value, on this flight), + LAG_SLACK_MS
+    cv_lin = dict.fromkeys(GROUPS, CV_BASE) | {"linear": cv["linear"]}
+    cv_lag = rows["cv_" + "_".join(f"{cv_lin[k]:g}" for k in GROUPS)]["lag_ms"]
+    pairs = [(a, b) for a in MODEL_ACCEL_GRID for b in MODEL_DIST_GRID]
+
+    def row(ab):
+        return rows[f"model_{ab[0]:g}_{ab[1]:g}"]
+
+    unconstrained = min(pairs, key=lambda ab: row(ab)["linear_velocity_m_s"])
+    allowed = [ab for ab in pairs if row(ab)["lag_ms"] <= cv_lag + LAG_SLACK_MS]
+    best = min(allowed or pairs, key=lambda ab: row(ab)["linear_velocity_m_s"])
     summary["model"] = {
+        "selection": "best linear velocity RMSE with lag <= the CV filter's + "
+        f"{LAG_SLACK_MS} ms ({cv_lag:.3f} ms)"
+        if allowed
+        else "no pair within the CV filter's lag: best linear velocity RMSE",
+        "cv_lag_ms": cv_lag,
+        "unconstrained_best": {
+            "accel_density": unconstrained[0],
+            "disturbance_density": unconstrained[1],
+            "lag_ms": row(unconstrained)["lag_ms"],
+            "linear_velocity_m_s": row(unconstrained)["linear_velocity_m_s"],
+        },
+        "lag_ms_grid": {f"{a:g}_{b:g}": row((a, b))["lag_ms"] for a, b in pairs},
         "accel_density": best[0],
         "disturbance_density": best[1],
         "accel_bracketed": MODEL_ACCEL_GRID[0] < best[0] < MODEL_ACCEL_GRID[-1],
@@ -258,9 +342,11 @@ def main() -> None:
         ),
         "cv_tuned": FprKalmanFilter(model, cv_config(cv["linear"], cv["angular"], cv["joint"])),
     }
+    log = CallLog(filters["model"])
     traces, vt, wall = flight(args, desc, model, traj, filters)
     rows = rms_rows(traces, filters, vt)
     c = rows["cv_tuned"]
+    isolated = isolated_step_times(model, defaults, log, repeats=3, flown=filters["model"])
 
     def vel_ratios(m: dict) -> dict:
         return {
@@ -311,10 +397,13 @@ def main() -> None:
                 "linear_velocity_rmse_over_cv"
             ]
             <= 0.5,
-            "latency_met": mt["lag_ms"] <= c["lag_ms"] + 0.1,
+            "latency_met": mt["lag_ms"] <= c["lag_ms"] + LAG_SLACK_MS,
             "step_p99_met_wall": m["step_us_p99"] <= 200.0,
             "step_p99_met_cpu": m["step_cpu_us_p99"] <= 200.0,
+            "step_p99_met_isolated_wall": isolated["step_us_p99"] <= 200.0,
+            "step_p99_met_isolated_cpu": isolated["step_cpu_us_p99"] <= 200.0,
         },
+        "model_step_isolated": isolated,
         "wall_s": {"tuning_flight": tuning["wall_s"], "comparison_flight": wall},
         "machine": platform.platform(),
         "cpus": os.cpu_count(),
@@ -338,11 +427,14 @@ def main() -> None:
         "",
         f"Tuned on the same data (flight 1): CV acceleration densities per group from "
         f"{CV_GRID} (others at {CV_BASE}): {cv_txt}. Model filter, white acceleration "
-        f"{MODEL_ACCEL_GRID} x disturbance {MODEL_DIST_GRID}, best linear velocity RMSE: "
+        f"{MODEL_ACCEL_GRID} x disturbance {MODEL_DIST_GRID}, {tm['selection']}: "
         f"accel {tm['accel_density']:g} "
         f"({'bracketed' if tm['accel_bracketed'] else 'at an edge'}), disturbance "
         f"{tm['disturbance_density']:g} "
         f"({'bracketed' if tm['disturbance_bracketed'] else 'at an edge'}). "
+        f"(Unconstrained best: accel {tm['unconstrained_best']['accel_density']:g}, "
+        f"disturbance {tm['unconstrained_best']['disturbance_density']:g}, lag "
+        f"{tm['unconstrained_best']['lag_ms']:.2f} ms.) "
         f"`model` = the defaults (FilterConfig() = config/params/estimator.yaml: "
         f"{out['defaults']}), chosen on fpr_sim's paper profile, not on this data.",
         "",
@@ -377,6 +469,14 @@ def main() -> None:
             lines.append(f"- {k}: " + ", ".join(f"{kk} {vv:.3f}" for kk, vv in v.items()))
         else:
             lines.append(f"- {k}: {v:.3f}")
+    lines += [
+        "",
+        f"`model` filter step replayed in isolation (the flight's calls to it, back to back into "
+        f"a fresh filter, {isolated['repeats']} times, {isolated['steps']} steps; in the loop "
+        "above the plant and controller run between its calls): median "
+        f"{isolated['step_us_median']:.0f} us, p99 {isolated['step_us_p99']:.0f} us (CPU "
+        f"{isolated['step_cpu_us_median']:.0f} / {isolated['step_cpu_us_p99']:.0f} us).",
+    ]
     lines += ["", f"Targets: {json.dumps(out['targets'])}", ""]
     (RESULTS / f"{stem}.md").write_text("\n".join(lines))
     print("\n".join(lines))

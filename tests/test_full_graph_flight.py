@@ -1,11 +1,13 @@
 """The paper's experiment through the whole node graph (issue 8), as separate processes: the
 simulator with its emulated PX4s over MAVLink, MOCAP node, estimator, controller, one relay per
 drone, recorder and flight director, flying the CI segment of Table 2 (take-off, a leg motion, a
-platform rotation, descent) in lockstep with the `paper` realism profile.
+platform rotation, descent) in lockstep.
 
-One flight (module fixture) feeds every test: clean exits, tracking bounds, the bag read back by
-an independent reader, the report's Table 3 recomputed from the bag, and the recorded MOCAP
-stream replayed into a fresh estimator.
+Two flights (module fixtures). The `ideal` realism profile's flight, deterministic up to the
+stand phase, feeds the tight checks: clean exits, tracking bounds, the bag read back by an
+independent reader, the report's Table 3 recomputed from the bag, and the recorded MOCAP stream
+replayed into a fresh estimator. The `paper` profile's flight (the main command's default) must
+finish cleanly with errors of the order of the paper's real flight.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-PROFILE = "ideal"  # TODO(paper): the estimator gates too much under the paper profile
+PROFILE = "ideal"  # the tight checks; the paper profile flies in paper_flight below
 TRAJECTORY = "ci_segment"
 
 
