@@ -131,8 +131,18 @@ class SimPlant:
     measure = mp.ModelPlant.measure
 
 
+#: FilterConfig's input_lag_s models the drones' attitude loop behind a command; the model plant
+#: applies the commanded forces at once (set in main(): 0 for --plant model, the default for sim)
+INPUT_LAG_S = FilterConfig().input_lag_s
+
+
+def base_config(**kw) -> FilterConfig:
+    """FilterConfig() for this run's plant (its input lag), with kw."""
+    return FilterConfig(input_lag_s=INPUT_LAG_S, **kw)
+
+
 def cv_config(lin: float, ang: float, joint: float) -> FilterConfig:
-    return FilterConfig(
+    return base_config(
         model_based=False,
         cv_accel_density_linear=lin,
         cv_accel_density_angular=ang,
@@ -141,7 +151,7 @@ def cv_config(lin: float, ang: float, joint: float) -> FilterConfig:
 
 
 def model_config(accel: float, dist: float) -> FilterConfig:
-    return FilterConfig(
+    return base_config(
         accel_density_linear=accel,
         accel_density_angular=accel,
         accel_density_joint=accel,
@@ -326,13 +336,16 @@ def main() -> None:
     ap.add_argument("--realism", default="paper")
     ap.add_argument("--tag", default="", help="results file suffix (default: none)")
     args = ap.parse_args()
+    global INPUT_LAG_S
+    if args.plant == "model":
+        INPUT_LAG_S = 0.0
     desc = load_description("3dsr")
     model = FprModel(desc)
     traj = load_trajectory("table2", joint_names=desc.joint_names)
     load0 = list(os.getloadavg())
     cv, mb, tuning = tune(args, desc, model, traj)
     ref = load_reference()
-    defaults = FilterConfig()
+    defaults = base_config()
     filters = {
         "model": FprKalmanFilter(model, defaults),
         "model_tuned": FprKalmanFilter(model, model_config(mb["accel"], mb["dist"])),
@@ -435,7 +448,8 @@ def main() -> None:
         f"(Unconstrained best: accel {tm['unconstrained_best']['accel_density']:g}, "
         f"disturbance {tm['unconstrained_best']['disturbance_density']:g}, lag "
         f"{tm['unconstrained_best']['lag_ms']:.2f} ms.) "
-        f"`model` = the defaults (FilterConfig() = config/params/estimator.yaml: "
+        f"`model` = the defaults (FilterConfig() = config/params/estimator.yaml, input_lag_s "
+        f"{INPUT_LAG_S:g} for this plant: "
         f"{out['defaults']}), chosen on fpr_sim's paper profile, not on this data.",
         "",
         "| filter | pos RMSE [mm] | rot RMSE [deg] | joint RMSE [deg] | lin vel RMSE [mm/s] | "

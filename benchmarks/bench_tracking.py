@@ -63,6 +63,20 @@ EFFECTS = {
 }
 
 
+def graph_filter_config() -> FilterConfig:
+    """The flight graph's estimator: FilterConfig() (= config/params/estimator.yaml, tested)
+    with config/graph/flight.yaml's overrides of its fields."""
+    import yaml
+
+    from fpr_model.description import config_dir
+
+    graph = yaml.safe_load((config_dir() / "graph" / "flight.yaml").read_text())
+    node = next(n for n in graph["nodes"] if n["name"] == "fpr_estimator")
+    names = {f.name for f in dataclasses.fields(FilterConfig)}
+    over = {k: v for k, v in (node.get("parameters") or {}).items() if k in names}
+    return dataclasses.replace(FilterConfig(), **over)
+
+
 def along_leg_attitudes(model: FprModel, q: np.ndarray) -> list[np.ndarray]:
     """Level attitudes facing platform centre -> drone (sim_node's initial_drone_yaw along_leg)."""
     out = []
@@ -102,9 +116,14 @@ def fly(args: argparse.Namespace) -> dict:
     mocap = MocapCore(solver, SampleGate())
     kf = FprKalmanFilter(
         model,
-        FilterConfig(
-            gate_max_consecutive=10,
-            disturbance_density=args.disturbance_density,
+        dataclasses.replace(
+            graph_filter_config(),
+            **(
+                {}
+                if args.disturbance_density is None
+                else {"disturbance_density": args.disturbance_density}
+            ),
+            **({} if args.kf_lag_s is None else {"input_lag_s": args.kf_lag_s}),
             model_based=args.estimator == "kalman",
         ),
     )
@@ -237,7 +256,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--lead-filter", type=float, default=0.02, help="attitude_lead_filter_s [s]")
     ap.add_argument("--estimator", default="kalman", choices=("kalman", "cv", "truth"))
     ap.add_argument("--kf-input", default="command", choices=("command", "true", "alpha"))
-    ap.add_argument("--disturbance-density", type=float, default=2.0)
+    ap.add_argument("--kf-lag-s", type=float, help="the filter's input_lag_s (default: its own)")
+    ap.add_argument("--disturbance-density", type=float, help="default: the graph's")
     ap.add_argument("--settle-s", type=float, default=2.0)
     ap.add_argument("--tail-s", type=float, default=0.0)
     ap.add_argument("--json", help="write the result here")

@@ -48,7 +48,6 @@ nodes:
       robot: "${robot}"
       rate_hz: 0.0
       gate_max_consecutive: 10   # re-initialise before the state turns stale (20 samples)
-      disturbance_density: 2.0   # gusts, mass errors, CoM offsets of the paper profile
     host: central
 
   - name: relay${k}

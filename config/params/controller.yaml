@@ -2,14 +2,15 @@
 # Gains (eq. 28 + section 5.3), n_q values [x, y, z, rot x, rot y, rot z, q1, q2, q3] for the
 # 3-DSR (1 value is broadcast). K_i < K_p K_d is checked elementwise at configure time.
 # The paper's are P 7.0, D 5.0, I 1.75 on every coordinate. Ours (docs/controller.md, "Gain
-# tuning"): every coordinate's error loop s^3 + K_d s^2 + K_p s + K_i = (s + 2)^3, i.e. K_d 6,
-# K_p 12, K_i 8 on positions and joints; the orientation error of eq. 25 is half the rotation
-# vector, so its K_p and K_i are doubled (24, 16) to give the same poles. Why -2 rad/s: the
-# integral pole at -0.32 of the paper's gains left the +-10 % mass errors and the 1 s
-# correlated gusts of the `paper` profile uncorrected for seconds; faster poles did not hold
-# with the estimator in the loop (-2.5: 1 Hz oscillation of the legs, thrust saturating, in the
-# headless loop benchmarks/bench_tracking.py; -2.2 works but leaves no margin), so -2 keeps a
-# factor 1.56 on K_p to that limit. K_i 8 < K_p K_d 72 (16 < 144).
+# tuning"): every coordinate's error loop s^3 + K_d s^2 + K_p s + K_i = (s + 2.5)^3, i.e. K_d 7.5,
+# K_p 18.75, K_i 15.625 on positions and joints; the orientation error of eq. 25 is half the
+# rotation vector, so its K_p and K_i are doubled (37.5, 31.25) to give the same poles. Why
+# -2.5 rad/s: the integral pole at -0.32 of the paper's gains left the +-10 % mass errors and the
+# 1 s correlated gusts of the `paper` profile uncorrected for seconds. Poles this fast need the
+# estimator to predict with the force the drones apply, not the commanded one (fpr_estimator's
+# input_lag_s 0.15 s): with commanded forces -2.5 oscillated at 1 Hz even in the ideal profile
+# (-2 was the limit then). -3 saturates the 18 N thrust in the paper profile's gusts more often.
+# K_i 15.6 < K_p K_d 141 (31.3 < 281).
 fpr_controller:
   ros__parameters:
     law: cascade                # cascade (the paper's, eq. 27-34) | baseline (issue 8: per-drone
@@ -18,9 +19,9 @@ fpr_controller:
     trajectory: table2          # config/trajectories/<name>.yaml or a path
     rate_hz: 200.0              # with trigger: timer
     trigger: timer              # timer | state (one step per received state: lockstep sim)
-    kp: [12.0, 12.0, 12.0, 24.0, 24.0, 24.0, 12.0, 12.0, 12.0]   # [1/s^2]
-    kd: [6.0]                                                    # [1/s]
-    ki: [8.0, 8.0, 8.0, 16.0, 16.0, 16.0, 8.0, 8.0, 8.0]         # [1/s^3]
+    kp: [18.75, 18.75, 18.75, 37.5, 37.5, 37.5, 18.75, 18.75, 18.75]   # [1/s^2]
+    kd: [7.5]                                                          # [1/s]
+    ki: [15.625, 15.625, 15.625, 31.25, 31.25, 31.25, 15.625, 15.625, 15.625]  # [1/s^3]
     integral_limit: [0.3]       # anti-windup clamp of each integral state (e_q units x s)
     # Block 3 lead on the force direction (cascade._lead_forces): the emulated PX4's attitude
     # loop follows its set-point like a first-order lag of 1 / MC_ROLL_P = 0.15 s; commanding

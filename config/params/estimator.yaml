@@ -20,6 +20,7 @@ fpr_estimator:
     max_dt_s: 0.005
     history_s: 0.25                # measurements up to this late are fused at their stamp
     input_timeout_s: 0.1
+    input_lag_s: 0.15              # drones' force lag behind the command: ~1 / MC_ROLL_P [s]
     gate_probability: 0.9999       # Mahalanobis gate, chi-square(n_q)
     gate_max_consecutive: 40
     stale_after_s: 0.1

@@ -130,6 +130,15 @@ class EstimatorNode(Node):
                 10.0,
                 "forces older than this are not used [s]",
             ),
+            input_lag_s=P.declare_float(
+                self,
+                "input_lag_s",
+                d.input_lag_s,
+                0.0,
+                5.0,
+                "first-order lag of the drones' applied force behind the command [s] "
+                "(~1 / MC_ROLL_P; 0: as commanded)",
+            ),
             gate_probability=P.declare_float(
                 self,
                 "gate_probability",

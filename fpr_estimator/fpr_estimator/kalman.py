@@ -141,6 +141,9 @@ class FilterConfig:
     history_s: float = 0.25
     #: forces older than this [s] are not used (the filter falls back to constant velocity)
     input_timeout_s: float = 0.1
+    #: first-order lag [s] between a commanded drone force and the one the drone applies (its
+    #: autopilot turns the thrust vector with ~1/MC_ROLL_P); 0: applied as commanded
+    input_lag_s: float = 0.15
     #: innovation gate: chi-square probability; after this many consecutive rejections the
     #: filter re-initialises from the measurement (it was the filter that was wrong)
     gate_probability: float = 0.9999
@@ -177,6 +180,8 @@ class FilterConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name}: must be finite and > 0, got {v}")
+        if not (math.isfinite(self.input_lag_s) and self.input_lag_s >= 0.0):
+            raise ValueError(f"input_lag_s: must be finite and >= 0, got {self.input_lag_s}")
         if not 0.5 < self.gate_probability < 1.0:
             raise ValueError(f"gate_probability: must be in (0.5, 1), got {self.gate_probability}")
         if self.gate_max_consecutive < 1:
@@ -264,7 +269,11 @@ class FprKalmanFilter:
         # F and Q per (dt, force input known): dt is the same every step in a steady flight
         self._F_cache: dict[tuple[float, bool], np.ndarray] = {}
         self._Q_cache: dict[tuple[float, bool], np.ndarray] = {}
+        # inputs by time: the commanded forces, the lag's state at that time (the force the
+        # drones apply then) and the force the prediction uses until the next input
         self._input_t: list[float] = []
+        self._input_cmd: list[np.ndarray] = []
+        self._input_x: list[np.ndarray] = []
         self._input_f: list[np.ndarray] = []
         self._input_fresh = False
         c = self.cfg
@@ -326,15 +335,47 @@ class FprKalmanFilter:
         # the pending predictions use the inputs known when they were requested
         self._materialize()
         i = bisect.bisect_right(self._input_t, t_s)
-        self._input_t.insert(i, t_s)
-        self._input_f.insert(i, f)
+        if i > 0 and t_s - self._input_t[i - 1] <= _SAME_TIME_S:
+            # a newer command for the same time supersedes the earlier one (the node sends the
+            # whole force vector on each drone's command: in lockstep, n at one stamp)
+            i -= 1
+            self._input_cmd[i] = self._input_x[i] = self._input_f[i] = f
+        else:
+            self._input_t.insert(i, t_s)
+            self._input_cmd.insert(i, f)
+            self._input_x.insert(i, f)
+            self._input_f.insert(i, f)
+        if self.cfg.input_lag_s > 0.0:
+            for k in range(i, len(self._input_t)):  # usually just the new last one
+                self._lag(k)
         # prune inputs older than the history (keep the one active at its start)
         horizon = (self.t if math.isfinite(self.t) else t_s) - self.cfg.history_s
         k = bisect.bisect_right(self._input_t, horizon) - 1
         if k > 0:
             del self._input_t[:k]
+            del self._input_cmd[:k]
+            del self._input_x[:k]
             del self._input_f[:k]
         return True
+
+    def _lag(self, k: int) -> None:
+        """The drones' applied force at input k: x' = (u - x) / tau, u the commanded force held
+        since input k - 1. The prediction uses x's mean over each input's interval: exact for
+        interval k - 1 (now closed by t_k), for interval k as long as the last one (the commands'
+        period) until input k + 1 closes it. Without a recent predecessor x = u."""
+        tau = self.cfg.input_lag_s
+        u = self._input_cmd[k]
+        h = self._input_t[k] - self._input_t[k - 1] if k > 0 else math.inf
+        if not 0.0 < h <= self.cfg.input_timeout_s:
+            self._input_x[k] = self._input_f[k] = u
+            return
+        e = math.exp(-h / tau)
+        m = tau / h * (1.0 - e)  # mean of e^(-s/tau) over s in [0, h]
+        u_prev, x_prev = self._input_cmd[k - 1], self._input_x[k - 1]
+        x = u_prev + (x_prev - u_prev) * e
+        self._input_x[k] = x
+        self._input_f[k - 1] = u_prev + (x_prev - u_prev) * m
+        self._input_f[k] = u + (x - u) * m
 
     def _input_at(self, t: float) -> np.ndarray | None:
         i = bisect.bisect_right(self._input_t, t) - 1

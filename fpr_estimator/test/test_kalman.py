@@ -34,9 +34,15 @@ LIMITS = {
 }
 
 
+def plant_config(**kw) -> FilterConfig:
+    """The defaults for the model plant, which applies the commanded forces at once (no drone
+    attitude loop behind them): input_lag_s 0."""
+    return FilterConfig(input_lag_s=0.0, **kw)
+
+
 def _flight(profile, rate_hz, *, heavy, duration=6.0, seed=1, cfg=None, **kw):
     plant = mp.ModelPlant(HEAVY if heavy else MODEL, MODEL, mp.sinusoid_reference(MODEL), seed=seed)
-    kf = FprKalmanFilter(MODEL, cfg or FilterConfig())
+    kf = FprKalmanFilter(MODEL, cfg or plant_config())
     tr = mp.fly(plant, {"kf": kf}, dataclasses.replace(profile, rate_hz=rate_hz), duration, **kw)
     return kf, tr["kf"]
 
@@ -70,8 +76,8 @@ def test_model_beats_constant_velocity_on_velocity():
     """Same data, two filters: the model-based velocity error is well below the CV filter's."""
     plant = mp.ModelPlant(HEAVY, MODEL, mp.sinusoid_reference(MODEL), seed=2)
     filters = {
-        "model": FprKalmanFilter(MODEL, FilterConfig()),
-        "cv": FprKalmanFilter(MODEL, FilterConfig(model_based=False)),
+        "model": FprKalmanFilter(MODEL, plant_config()),
+        "cv": FprKalmanFilter(MODEL, plant_config(model_based=False)),
     }
     tr = mp.fly(plant, filters, mp.PAPER_LIKE, 5.0)
     m, c = tr["model"].rms(), tr["cv"].rms()
@@ -236,3 +242,47 @@ def test_float_integrate_and_difference_equal_the_model_s():
         np.testing.assert_allclose(_difference(q, q1), MODEL.difference(q, q1), atol=1e-12)
         if scale * dt < 1.0:  # inside the injectivity radius: difference inverts integrate
             np.testing.assert_allclose(_difference(q, q1), v * dt, atol=1e-12)
+
+
+def test_input_lag_follows_a_first_order_response_to_a_force_step():
+    """input_lag_s: after a step of the commanded forces at t = 0 (from hover forces f0 to f1),
+    the force each prediction interval uses is the mean over it of f1 + (f0 - f1) e^(-t/tau),
+    exactly, with 5 ms command spacing; an input inserted out of order re-lags the later ones."""
+    tau, h = 0.15, 0.005
+    kf = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau))
+    q = MODEL.nominal_configuration()
+    f0 = MODEL.hover_forces(q)
+    f1 = f0 + np.tile([0.3, -0.2, 1.0], MODEL.n)
+    kf.set_input(-h, f0)
+    n = 40
+    for k in range(n):
+        kf.set_input(k * h, f1)
+    for k in range(1, n):
+        t0 = k * h  # interval [t0, t0 + h]: f1 + (f0 - f1) tau/h (e^(-t0/tau) - e^(-(t0+h)/tau))
+        mean = f1 + (f0 - f1) * tau / h * (math.exp(-t0 / tau) - math.exp(-(t0 + h) / tau))
+        np.testing.assert_allclose(kf._input_at(t0 + 0.5 * h), mean, rtol=0, atol=1e-12)
+    # the first interval after the step: the lag starts from f0 (mean of the response over it)
+    m0 = f1 + (f0 - f1) * tau / h * (1.0 - math.exp(-h / tau))
+    np.testing.assert_allclose(kf._input_at(0.001), m0, atol=1e-12)
+    # a late command (at 0.0725 s, inserted between two others) changes every later interval
+    before = kf._input_at(0.1)
+    kf.set_input(0.0725, f0)
+    assert not np.allclose(kf._input_at(0.1), before)
+    # a second command at the same time supersedes the first (one input, the lag goes on)
+    kf2 = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau))
+    kf2.set_input(-h, f0)
+    kf2.set_input(0.0, f0 + 5.0)
+    kf2.set_input(0.0, f1)
+    assert len(kf2._input_t) == 2
+    np.testing.assert_allclose(kf2._input_at(0.001), m0, atol=1e-12)
+    # unequal spacing: an interval closed by the next command gets its exact mean
+    kf2.set_input(0.002, f1)
+    exact = f1 + (f0 - f1) * tau / 0.002 * (1.0 - math.exp(-0.002 / tau))
+    np.testing.assert_allclose(kf2._input_at(0.001), exact, atol=1e-12)
+    # no lag: the commanded force itself
+    kf0 = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=0.0))
+    kf0.set_input(0.0, f0)
+    kf0.set_input(h, f1)
+    assert kf0._input_at(h) is not None and np.array_equal(kf0._input_at(h), f1)
+    with pytest.raises(ValueError, match="input_lag_s"):
+        FilterConfig(input_lag_s=-0.1).validate()

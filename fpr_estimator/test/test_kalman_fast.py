@@ -41,7 +41,8 @@ def _ref_config(cfg: FilterConfig):
 def _compare(profile, duration, cfg_kw=None, *, rate_hz=200.0):
     cfg_kw = cfg_kw or {}
     plant = mp.ModelPlant(HEAVY, MODEL, mp.sinusoid_reference(MODEL), seed=3)
-    fast = FprKalmanFilter(MODEL, FilterConfig(**cfg_kw))
+    # the reference has no input lag: the forces are applied as commanded in both
+    fast = FprKalmanFilter(MODEL, FilterConfig(**{"input_lag_s": 0.0, **cfg_kw}))
     slow = ref.FprKalmanFilter(MODEL, _ref_config(fast.cfg))
     verdicts = {"fast": [], "ref": []}
 
