@@ -98,16 +98,16 @@ def test_flight_completes_and_every_node_exits_cleanly(flight):
 def test_tracking_errors_within_bounds(flight):
     table = json.loads((flight["out"] / "report" / "table3.json").read_text())
     rows = {r["coordinate"]: r for r in table["table3"]}
-    # ideal profile: what is left is the emulated PX4's attitude lag (the paper's real flight:
-    # 2-4 cm, 5-8 deg, 4-5 deg mean, Table 3); measured here with the tuned gains and the
-    # attitude lead (config/params/controller.yaml): <= 0.8 mm, <= 0.11 deg, legs ~0.2 deg
-    bounds_mean = {"x": 0.01, "y": 0.01, "z": 0.01, "roll": 1.0, "pitch": 1.0, "yaw": 2.0}
+    # ideal profile: issue 8's target is the bound (mean <= 1 mm and <= 0.1 deg; the paper's
+    # real flight: 2-4 cm, 5-8 deg, 4-5 deg mean, Table 3). Measured with the (s + 2.5)^3 gains,
+    # the attitude lead and the estimator's input lag: <= 0.4 mm, <= 0.05 deg, legs 0.05 deg
+    # (with the filter's input lag broken the legs oscillated at 0.8 deg mean: caught here)
+    bounds_mean = {"x": 0.001, "y": 0.001, "z": 0.001, "roll": 0.1, "pitch": 0.1, "yaw": 0.1}
+    bounds_mean |= dict.fromkeys(("leg1_rev", "leg2_rev", "leg3_rev"), 0.1)
     for name, bound in bounds_mean.items():
         assert rows[name]["mean_abs_error"] < bound, (name, rows[name])
-        assert rows[name]["max_abs_error"] < 20 * bound, (name, rows[name])
-    for j in ("leg1_rev", "leg2_rev", "leg3_rev"):
-        assert rows[j]["mean_abs_error"] < 2.0, (j, rows[j])
-        assert rows[j]["max_abs_error"] < 15.0, (j, rows[j])
+        # the max: take-off from the stand and the end of the descent (z 2.6 cm, pitch 0.9 deg)
+        assert rows[name]["max_abs_error"] < (0.05 if name in "xyz" else 2.0), (name, rows[name])
 
 
 def test_bag_read_back_independently(flight):
