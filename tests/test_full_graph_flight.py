@@ -106,8 +106,8 @@ def test_tracking_errors_within_bounds(flight):
     bounds_mean |= dict.fromkeys(("leg1_rev", "leg2_rev", "leg3_rev"), 0.1)
     for name, bound in bounds_mean.items():
         assert rows[name]["mean_abs_error"] < bound, (name, rows[name])
-        # the max comes from the transients at the start and the end of the report's window
-        # (measured 2.6-5.5 cm in z, 0.1-2.1 deg in roll over three flights): loose bounds
+        # the max: loose bounds (before the report's window stopped at the trajectory's end,
+        # the landing's first samples set it: 2.6-5.5 cm in z, 0.1-2.1 deg in roll)
         assert rows[name]["max_abs_error"] < (0.2 if name in "xyz" else 15.0), (name, rows[name])
 
 
@@ -127,12 +127,14 @@ def test_bag_read_back_independently(flight):
 
 def test_report_table3_matches_a_recomputation_from_the_bag(flight):
     """Mean |x error| and mean |joint 1 error| from ground truth vs the reference interpolated
-    at the ground-truth stamps, over the trajectory (from its start), computed here."""
+    at the ground-truth stamps, over the trajectory (from its start to its end, not the landing
+    after it), computed here."""
     msgs = _decode_bag(flight["out"] / "bag", {"/fpr/reference", "/fpr/ground_truth/state"})
     ref = sorted(msgs["/fpr/reference"], key=lambda m: _stamp_s(m.header.stamp))
     tt = np.array([m.trajectory_time_s for m in ref])
     first = max(int(np.flatnonzero(tt > 0)[0]) - 1, 0)
-    ref = ref[first:]
+    last = int(np.flatnonzero(tt >= tt.max())[0])  # the trajectory's end (then the landing)
+    ref = ref[first : last + 1]
     tr = np.array([_stamp_s(m.header.stamp) for m in ref])
     xr = np.array([m.platform.position.x for m in ref])
     jr = np.array([m.joint_positions[0] for m in ref])

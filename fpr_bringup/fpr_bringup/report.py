@@ -12,6 +12,8 @@ any joints):
 
 Time is the messages' header stamps. The reference is interpolated at the tracked stamps inside
 the reference's time span (linearly; orientation by slerp), so both series need not share a rate.
+That span is the trajectory's: from the last reference sample before its clock runs to the first
+one at its final time (a controller publishes the final sample on while the flight lands).
 
 Errors (tracked minus reference):
 - position x, y, z [m]: xi_p - xi_p_ref, world frame;
@@ -201,6 +203,11 @@ def _pose_series(reader: BagReader, topic: str, n_joints: int) -> PoseSeries:
     started = np.flatnonzero(tt > 0.0)
     if started.size and started[0] > 0:
         order = order[started[0] - 1 :]
+        tt = tt[started[0] - 1 :]
+    # ... and it goes on holding the final sample after the trajectory ends, while the flight
+    # lands: the flight is measured up to the first sample at the trajectory's final time
+    if tt.size and tt.max() > 0.0:
+        order = order[: int(np.flatnonzero(tt >= tt.max())[0]) + 1]
     hq = np.asarray(h, dtype=float)[order]
     norms = np.linalg.norm(hq, axis=1)
     if np.any(~np.isfinite(norms)) or np.any(np.abs(norms - 1.0) > 1e-3):

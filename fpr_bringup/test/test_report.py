@@ -246,3 +246,29 @@ def test_report_errors_name_the_problem(flight_bag, tmp_path, capsys):
     assert main([str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
     assert "metadata.yaml" in capsys.readouterr().err
     assert sys.modules["fpr_bringup.report"].main is main
+
+
+def test_the_landing_after_the_trajectory_is_not_measured(tmp_path):
+    """The reference holds its final sample (trajectory time 10 s) for 1 s after the end while the
+    ground truth drops 30 cm (the landing): Table 3 covers the trajectory only."""
+    path = tmp_path / "land"
+    msgs = []
+    for i in range(1101):
+        t = i * 0.01
+        r = Reference(trajectory_time_s=min(t, 10.0))
+        _fill(r, t, *_ref(min(t, 10.0)))
+        msgs.append(("/fpr/reference", t, r))
+    for i in range(2200):
+        t = i * 0.005 + 0.0025
+        pos, h, q = _ref(min(t, 10.0))
+        s = State()
+        _fill(s, t, pos + [X_ERR_M, 0.0, -0.3 if t > 10.0 else 0.0], h, q)
+        msgs.append(("/fpr/ground_truth/state", t, s))
+    msgs.sort(key=lambda m: m[1])
+    with BagWriter(path) as w:
+        for topic, t, m in msgs:
+            w.add_topic(topic, f"fpr_msgs/msg/{type(m).__name__}")
+            w.write(topic, T0_NS + round(t * 1e9), serialize_message(m))
+    rows = {r["coordinate"]: r for r in build_report(path).table3()}
+    assert rows["z"]["max_abs_error"] < 1e-6, rows["z"]
+    assert rows["x"]["mean_abs_error"] == pytest.approx(X_ERR_M, rel=1e-4)  # interpolation
