@@ -60,7 +60,9 @@ def write_graph(
     extra = {
         "fpr_sim": {"lockstep_max_wait_s": 0.02, **(sim or {})},
         "fpr_estimator": {"rate_hz": 200.0, **(estimator or {})},
-        "fpr_director": {"graph": str(path), "landing_wait_s": 2.0, **(director or {})},
+        # landing_wait_s: the director's default (4 s simulated); 2 s once disarmed drones still
+        # ~0.7 m up after the link-loss abort (the robot fell at 3.7 m/s, in a clean-clone run)
+        "fpr_director": {"graph": str(path), **(director or {})},
         # the platform's height on the simulator's ground (the default, the trajectory's start z,
         # is the stand's 0.8 m: a DESCEND would end 0.8 m above the ground)
         "fpr_controller": {"ground_z_m": 0.1, **(controller or {})},
@@ -271,8 +273,12 @@ def test_link_loss_fires_that_autopilots_failsafe_and_the_director_lands_everyon
     assert "landing: every autopilot left OFFBOARD" in out, out[-3000:]
     # drone 3's relay saw its link degrade during the blackout, and the link came back
     s3 = statuses(bag, 3)
-    assert any(s.link != 0 for s in s3), "relay3 never reported its link degraded"
-    assert s3[-1].link == 0, "drone 3's link did not come back"
+    bad = [i for i, s in enumerate(s3) if s.link != 0]
+    assert bad, "relay3 never reported its link degraded"
+    # came back: OK again after the blackout. (Not "OK at the end": in the landing's slow
+    # lockstep periods the emulated PX4's 1 Hz of simulated time is seconds of wall time between
+    # heartbeats, and the relay's wall-clock link monitor calls that DEGRADED.)
+    assert any(s.link == 0 for s in s3[bad[0] + 1 :]), "drone 3's link did not come back"
     # after the restored link drone 3 reports the failsafe mode (not OFFBOARD); everyone ends
     # disarmed (the disarm went over the restored link)
     assert any("LAND" in s.flight_mode for s in s3), {s.flight_mode for s in s3}
