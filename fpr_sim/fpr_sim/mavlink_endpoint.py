@@ -13,13 +13,16 @@ It behaves like PX4 for the offboard subset the relay uses (fpr_mavlink_bridge):
   counted (signature_rejected_count).
 The endpoint listens (udpin) on its port; like any udpin side it can send only after it has heard
 from its peer, so the relay connects with udpout:<host>:<port>. All times are simulated time:
-time_boot_ms is the simulated time in ms, which the lockstep gate compares against t_k.
+time_boot_ms is the simulated time in ms, which the lockstep gate compares against t_k. (Except
+that HEARTBEAT also comes at least once per wall-clock heartbeat period: the relay's link monitor
+runs on the wall clock, and a lockstep sim slower than real time would look like a lost link.)
 """
 
 from __future__ import annotations
 
 import math
 import os
+import time
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported, or it speaks MAVLink 1
@@ -92,6 +95,7 @@ class MavlinkEndpoint:
             "sys_status": 1.0 / sys_status_rate_hz,
         }
         self._next = dict.fromkeys(self.periods, 0.0)
+        self._heartbeat_wall_s = -math.inf
         self.last_setpoint_stamp_s = -math.inf
         self.setpoints_received = 0
         self.bad_data_count = 0
@@ -204,10 +208,20 @@ class MavlinkEndpoint:
         if not self.peer_known or self.blacked_out:
             return
         now = self.sim.time_s
+        wall = time.monotonic()
         for k, period in self.periods.items():
             if now + 1e-9 >= self._next[k]:
                 self._next[k] = (math.floor(now / period + 1e-9) + 1) * period
                 getattr(self, "_send_" + k)()
+                if k == "heartbeat":
+                    self._heartbeat_wall_s = wall
+        # The relay watches the heartbeat on its (wall) clock, as it must on a real drone. When the
+        # lockstep sim runs slower than real time, 1 Hz of simulated time is seconds of wall time
+        # and the relay would call a healthy link lost: heartbeats also come at least at the
+        # heartbeat rate of the wall clock.
+        if wall - self._heartbeat_wall_s >= self.periods["heartbeat"]:
+            self._heartbeat_wall_s = wall
+            self._send_heartbeat()
 
     def _send_heartbeat(self) -> None:
         sm = self.sim.px4[self.index]
