@@ -66,15 +66,13 @@ EFFECTS = {
 def graph_filter_config() -> FilterConfig:
     """The flight graph's estimator: FilterConfig() (= config/params/estimator.yaml, tested)
     with config/graph/flight.yaml's overrides of its fields."""
-    import yaml
+    from fpr_bringup.graph import load_graph
 
-    from fpr_model.description import config_dir
-
-    graph = yaml.safe_load((config_dir() / "graph" / "flight.yaml").read_text())
-    node = next(n for n in graph["nodes"] if n["name"] == "fpr_estimator")
+    node = next(n for n in load_graph("flight").nodes if n.name == "fpr_estimator")
     names = {f.name for f in dataclasses.fields(FilterConfig)}
-    over = {k: v for k, v in (node.get("parameters") or {}).items() if k in names}
-    return dataclasses.replace(FilterConfig(), **over)
+    return dataclasses.replace(
+        FilterConfig(), **{k: v for k, v in node.parameters.items() if k in names}
+    )
 
 
 def along_leg_attitudes(model: FprModel, q: np.ndarray) -> list[np.ndarray]:
