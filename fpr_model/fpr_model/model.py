@@ -29,6 +29,14 @@ from fpr_model import quaternion as quat
 from fpr_model.description import RobotDescription, rpy_to_matrix
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+# bound once: evaluate() runs every control step and each module attribute lookup costs
+_WORLD = pin.Convention.WORLD
+_quaternion = pin.Quaternion
+_crba = pin.crba
+_rnea = pin.rnea
+_forward_kinematics = pin.forwardKinematics
+_frame_jacobian = pin.getFrameJacobian
+_frame_classical_acceleration = pin.getFrameClassicalAcceleration
 
 
 class SingularConfigurationError(ValueError):
@@ -44,7 +52,7 @@ class InvalidStateError(ValueError):
     """A configuration or velocity is malformed: wrong size, NaN/Inf, non-unit quaternion."""
 
 
-@dataclass
+@dataclass(slots=True)
 class Evaluation:
     """Everything the controller and estimator need at one (q, v_q), paper coordinates.
 
@@ -115,9 +123,37 @@ class FprModel:
         self._Md = np.repeat(self.drone_masses_kg, 3)
         self._gn = np.tile(self.gravity, self.n)
         self._T = np.eye(self.n_q)  # v_pin = T v_q, refilled by evaluate()
+        # its two R^T blocks as one (2, 3, 3) view, so that one assignment refills both
+        st0, st1 = self._T.strides
+        self._T_blocks = np.lib.stride_tricks.as_strided(
+            self._T, shape=(2, 3, 3), strides=(3 * (st0 + st1), st0, st1), writeable=True
+        )
         self._b = np.zeros(self.n_q)
-        self._il = np.tril_indices(self.n_q, -1)
-        self._J = np.empty((3 * self.n, self.n_q))
+        lower = np.tril_indices(self.n_q, -1)
+        # flat indices of M's strict lower triangle and of its mirror (crba fills the upper)
+        self._M_lower = np.ravel_multi_index(lower, (self.n_q, self.n_q))
+        self._M_upper = np.ravel_multi_index(lower[::-1], (self.n_q, self.n_q))
+        # J_pin and M_pin stacked, so that one product with T converts both
+        self._JM = np.empty((3 * self.n + self.n_q, self.n_q))
+        self._tip_rows = [(f, slice(3 * i, 3 * i + 3)) for i, f in enumerate(self.tip_frames)]
+        # xi_i - xi_p read from J's platform-rotation columns, -[xi_i - xi_p]x (eq. 9): flat
+        # indices of the (1, 2), (2, 0), (0, 1) entries of each tip's 3 x 3 block
+        rows = np.arange(self.n)[:, None] * 3 + np.array([1, 2, 0])
+        self._r_index = (rows * self.n_q + np.array([5, 3, 4])).ravel()
+        self._eval_consts = (
+            self.model,
+            self.data,
+            self._T,
+            self._T_blocks,
+            self._b,
+            self._JM,
+            3 * self.n,
+            self._M_lower,
+            self._M_upper,
+            self._tip_rows,
+            self._r_index,
+            self.n,
+        )
         if check_rank:
             cnd = self.conditioning(self.nominal_configuration())
             if cnd.rank < self.n_q:
@@ -303,35 +339,36 @@ class FprModel:
     def evaluate(self, q: np.ndarray, v: np.ndarray) -> Evaluation:
         """Kinematics and dynamics at (q, v_q): xi, xi_dot, J, Jdot v_q, M, c (eq. 2-23).
 
-        Written for speed (the controller calls it every step): preallocated T, few numpy calls.
+        Written for speed (the controller calls it every step): preallocated buffers, few numpy
+        calls, Pinocchio functions bound once; each Python-level operation costs 0.1-1 us against
+        ~4 us of Pinocchio work in all.
         """
-        m, d = self.model, self.data
-        T = self._T
-        Rt = pin.Quaternion(q[3:7]).toRotationMatrix().T
-        T[0:3, 0:3] = Rt
-        T[3:6, 3:6] = Rt
-        v_pin = T @ v
+        m, d, T, T_blocks, b, JM, n3, M_lower, M_upper, tip_rows, r_index, n = self._eval_consts
+        T_blocks[:] = _quaternion(q[3:7]).toRotationMatrix().T
+        v_pin = T.dot(v)  # ndarray.dot: ~0.3 us less call overhead than @ at this size
         # b = d(R^T xi_dot)/dt - R^T xi_ddot = -omega_b x v_b (see the module docstring)
         u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
-        b = self._b
-        b[0] = -(w1 * u2 - w2 * u1)
-        b[1] = -(w2 * u0 - w0 * u2)
-        b[2] = -(w0 * u1 - w1 * u0)
-        Mp = pin.crba(m, d, q)  # upper triangle only
-        Mp[self._il] = Mp.T[self._il]
-        c = T.T @ pin.rnea(m, d, q, v_pin, b)  # rnea = c_pin + M_pin b, gravity included
-        # rnea leaves the gravity offset in data.a: recompute v, a of every joint without it
-        pin.forwardKinematics(m, d, q, v_pin, b)
-        pin.computeJointJacobians(m, d)
-        J = self._J
-        jdv = np.empty(3 * self.n)
-        xi = np.empty((self.n, 3))
-        for i, f in enumerate(self.tip_frames):
-            J[3 * i : 3 * i + 3] = pin.getFrameJacobian(m, d, f, LWA)[:3]
-            jdv[3 * i : 3 * i + 3] = pin.getFrameClassicalAcceleration(m, d, f, LWA).linear
-            xi[i] = d.oMi[self._tip_parent[i]].act(self._tip_local[i])
-        Jp = J @ T
-        return Evaluation(xi=xi, xi_dot=Jp @ v, J=Jp, jdot_v=jdv, M=T.T @ Mp @ T, c=c)
+        b[0] = w2 * u1 - w1 * u2
+        b[1] = w0 * u2 - w2 * u0
+        b[2] = w1 * u0 - w0 * u1
+        # the WORLD convention also leaves the joint Jacobians in data.J; upper triangle only
+        JM[n3:] = _crba(m, d, q, _WORLD)
+        Mf = JM[n3:].reshape(-1)
+        Mf[M_lower] = Mf[M_upper]
+        c = _rnea(m, d, q, v_pin, b).dot(T)  # T^T (c_pin + M_pin b), gravity included
+        # rnea keeps its accelerations (gravity included) in data.a_gf and leaves data.a as it
+        # was: a kinematics pass at a_pin = b gives the tips' Jdot v_q
+        _forward_kinematics(m, d, q, v_pin, b)
+        jdv = np.empty(n3)
+        for f, rows in tip_rows:
+            JM[rows] = _frame_jacobian(m, d, f, LWA)[:3]
+            jdv[rows] = _frame_classical_acceleration(m, d, f, LWA).linear
+        JMp = JM.dot(T)
+        Jp = JMp[:n3]
+        # eq. 9: J's platform-rotation columns are -[xi_i - xi_p]x, which gives xi exactly
+        xi = Jp.take(r_index).reshape(n, 3)
+        xi += q[0:3]
+        return Evaluation(xi=xi, xi_dot=Jp.dot(v), J=Jp, jdot_v=jdv, M=T.T.dot(JMp[n3:]), c=c)
 
     def passive_dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """M_e and c_e of eq. 11 (passive architecture without the drones), paper coordinates."""
@@ -368,7 +405,7 @@ class FprModel:
         skips that test (an SVD) for callers that already checked J at this configuration."""
         if check:
             self.check_jacobian(ev.J, max_cond)
-        tau = ev.M @ dv + ev.c
+        tau = ev.M.dot(dv) + ev.c
         # LAPACK directly (dgesv / dposv): numpy.linalg.solve's overhead is 4 us of a 9 x 9 solve
         if ev.J.shape[0] == ev.J.shape[1]:
             _, _, x, info = dgesv(ev.J.T, tau)
