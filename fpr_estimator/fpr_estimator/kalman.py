@@ -446,7 +446,8 @@ class FprKalmanFilter:
             F = F.copy()
             F[n : 2 * n, 0 : 2 * n] += dt * A
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
-        self._P = (F @ self._P) @ F.T + self._process_noise(dt, forced)
+        # ndarray.dot rather than @: less call overhead at these sizes (the step runs at 200 Hz)
+        self._P = F.dot(self._P).dot(F.T) + self._process_noise(dt, forced)
         self._q = _integrate(self._q, self._v + 0.5 * dt * a, dt)
         self._v = self._v + dt * a
         self._t += dt
@@ -544,10 +545,15 @@ class FprKalmanFilter:
         too_old (older than the history), outlier (Mahalanobis gate)."""
         q_meas = np.asarray(q_meas, dtype=float)
         n = self.n_q
-        if q_meas.shape != (n + 1,) or not np.all(np.isfinite(q_meas)) or not math.isfinite(t_s):
+        # one reduction: a NaN or Inf anywhere makes the sum non-finite
+        if (
+            q_meas.shape != (n + 1,)
+            or not math.isfinite(float(q_meas.sum()))
+            or not math.isfinite(t_s)
+        ):
             return self._reject("nan")
         h = q_meas[3:7]
-        h_norm = math.sqrt(float(h @ h))
+        h_norm = math.sqrt(float(h.dot(h)))
         if abs(h_norm - 1.0) > 0.01:
             return self._reject("non_unit_quaternion")
         if R is not None:
@@ -651,7 +657,7 @@ class FprKalmanFilter:
         _, X, info = dposv(S, rhs)
         if info != 0:  # S not positive definite: the covariance has gone wrong
             return self._reject("numerical")
-        d2 = float(y @ X[:, 0])
+        d2 = float(y.dot(X[:, 0]))
         st = self.stats
         st.last_nis = d2
         if not d2 <= self.gate_d2:
@@ -666,11 +672,11 @@ class FprKalmanFilter:
             res.nis, res.innovation = d2, y
             return res
         K = X[:, 1:].T
-        dx = K @ y
+        dx = K.dot(y)
         # Joseph form (I - K H) P (I - K H)^T + K R K^T with K H = [K 0 0]: with A = (I - K H) P,
         # A - A H^T K^T + K R K^T = A - (A[:, :n] - K R) K^T (one product fewer)
-        AP = P - K @ P[:n, :]
-        P = AP - (AP[:, :n] - K @ R) @ K.T
+        AP = P - K.dot(P[:n, :])
+        P = AP - (AP[:, :n] - K.dot(R)).dot(K.T)
         # one reduction: a NaN or Inf anywhere makes the sum non-finite (the state was finite,
         # so a finite correction dx keeps it so; _integrate raises on a bad quaternion)
         if not math.isfinite(float(dx.sum() + P.sum())):

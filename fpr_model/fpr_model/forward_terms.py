@@ -18,32 +18,32 @@ import pinocchio as pin
 
 from fpr_model.model import LWA, FprModel
 
+_quaternion = pin.Quaternion
+_joint_jacobians = pin.computeJointJacobians
+_frame_jacobian = pin.getFrameJacobian
+_aba = pin.aba
+
 
 def forward_acceleration(
     model: FprModel, q: np.ndarray, v: np.ndarray, f: np.ndarray
 ) -> np.ndarray:
     """dv_q (n_q) of eq. 23 at (q, v_q) for the drone forces f (3n, world, N), paper
     coordinates (world-frame linear and angular platform acceleration, joint accelerations).
-    Uses the model's Pinocchio data like evaluate() (not thread-safe). q must be valid
-    (validate_state); raises ValueError when the result is not finite."""
-    m, d = model.model, model.data
-    R = pin.Quaternion(q[3:7]).toRotationMatrix()
-    Rt = R.T
-    v_pin = np.array(v, dtype=float)
-    v_pin[0:3] = Rt @ v[0:3]
-    v_pin[3:6] = Rt @ v[3:6]
+    Uses the model's Pinocchio data and buffers like evaluate() (not thread-safe). q must be
+    valid (validate_state); raises ValueError when the result is not finite."""
+    m, d, T, T_blocks, _, JM, _, _, _, tip_rows, _, _ = model._eval_consts
+    T_blocks[:] = _quaternion(q[3:7]).toRotationMatrix().T
+    v_pin = T.dot(v)  # ndarray.dot: less call overhead than @ at this size
     u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
-    pin.computeJointJacobians(m, d, q)
-    tau = np.zeros(model.n_q)
-    for i, fr in enumerate(model.tip_frames):
-        tau += pin.getFrameJacobian(m, d, fr, LWA)[:3].T @ f[3 * i : 3 * i + 3]
-    a = pin.aba(m, d, q, v_pin, tau)
+    _joint_jacobians(m, d, q)
+    for fr, rows in tip_rows:
+        JM[rows] = _frame_jacobian(m, d, fr, LWA)[:3]
+    a = _aba(m, d, q, v_pin, f.dot(JM[: f.shape[0]]))  # tau = J_pin^T f
     # a_pin - b, b = -omega_b x v_b
     a[0] += w1 * u2 - w2 * u1
     a[1] += w2 * u0 - w0 * u2
     a[2] += w0 * u1 - w1 * u0
-    a[0:3] = R @ a[0:3]
-    a[3:6] = R @ a[3:6]
+    a = a.dot(T)  # T^T (a_pin - b)
     if not math.isfinite(float(a.sum())):  # one reduction: NaN or Inf anywhere
         raise ValueError("forward dynamics produced a non-finite acceleration")
     return a
