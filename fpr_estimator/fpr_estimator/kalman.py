@@ -61,14 +61,30 @@ _SAME_TIME_S = 5e-10
 MAX_PREDICTION_S = 2.0
 
 
+_ADDITIVE: dict[int, np.ndarray] = {}
+
+
+def _additive(n_q: int) -> np.ndarray:
+    """(n_q + 1, n_q) 0/1 matrix placing v_q's position and joint parts on q's slots (rows 3-6,
+    the quaternion, are zero): one product instead of four slice operations."""
+    E = _ADDITIVE.get(n_q)
+    if E is None:
+        E = np.zeros((n_q + 1, n_q))
+        E[0:3, 0:3] = np.eye(3)
+        E[7:, 6:] = np.eye(n_q - 6)
+        _ADDITIVE[n_q] = E
+    return E
+
+
 def _integrate(q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
     """FprModel.integrate (q (+) v dt, h <- exp(omega dt) o h, omega world-frame) on Python floats:
     the filter calls it twice per measurement and numpy's per-call cost on 3- and 4-vectors is most
     of FprModel.integrate's time. Equal to it to rounding (tested)."""
-    out = q.copy()
-    out[0:3] += v[0:3] * dt
-    out[7:] += v[6:] * dt
-    r0, r1, r2 = (v[3:6] * dt).tolist()
+    out = _additive(v.size).dot(v)  # v on q's additive slots, 0 on the quaternion's
+    out *= dt
+    out += q
+    r0, r1, r2 = v[3:6].tolist()
+    r0, r1, r2 = r0 * dt, r1 * dt, r2 * dt
     th2 = r0 * r0 + r1 * r1 + r2 * r2
     if th2 < 1e-12:  # Taylor: cos(th/2) and sin(th/2)/th to O(th^4), below rounding here
         c, k = 1.0 - th2 / 8.0, 0.5 - th2 / 48.0
@@ -91,9 +107,7 @@ def _integrate(q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
 def _difference(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     """FprModel.difference (q1 (-) q0: world-frame rotation vector of h1 o conj(h0)) on floats;
     equal to it to rounding (tested)."""
-    d = np.empty(q0.size - 1)
-    d[0:3] = q1[0:3] - q0[0:3]
-    d[6:] = q1[7:] - q0[7:]
+    d = (q1 - q0).dot(_additive(q0.size - 1))  # the quaternion slots are overwritten below
     x1, y1, z1, w1 = q1[3:7].tolist()
     x2, y2, z2, w2 = q0[3:7].tolist()
     x2, y2, z2 = -x2, -y2, -z2
