@@ -402,14 +402,19 @@ def main() -> None:
         "targets": {
             "velocity_rmse_ratio_max": 0.5,
             "step_p99_us_max": 200.0,
-            "velocity_ratio_met_tuned": ratios["model_tuned_over_cv_tuned"][
-                "linear_velocity_rmse_over_cv"
-            ]
-            <= 0.5,
-            "velocity_ratio_met_defaults": ratios["model_defaults_over_cv_tuned"][
-                "linear_velocity_rmse_over_cv"
-            ]
-            <= 0.5,
+            # per velocity group (linear, angular, joint) and all of them together
+            "velocity_ratio_met_tuned": {
+                g: ratios["model_tuned_over_cv_tuned"][f"{g}_velocity_rmse_over_cv"] <= 0.5
+                for g in GROUPS
+            },
+            "velocity_ratio_met_defaults": {
+                g: ratios["model_defaults_over_cv_tuned"][f"{g}_velocity_rmse_over_cv"] <= 0.5
+                for g in GROUPS
+            },
+            "velocity_ratio_met_tuned_all_groups": all(
+                ratios["model_tuned_over_cv_tuned"][f"{g}_velocity_rmse_over_cv"] <= 0.5
+                for g in GROUPS
+            ),
             "latency_met": mt["lag_ms"] <= c["lag_ms"] + LAG_SLACK_MS,
             "step_p99_met_wall": m["step_us_p99"] <= 200.0,
             "step_p99_met_cpu": m["step_cpu_us_p99"] <= 200.0,

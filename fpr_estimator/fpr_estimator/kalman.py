@@ -278,7 +278,9 @@ class FprKalmanFilter:
         self._P = np.eye(self.dim)
         self.t_last_measurement = -math.inf
         self._history: deque[_Snapshot] = deque()
-        self._zeros = np.zeros(n)
+        self._rot_index = np.ravel_multi_index(
+            ([3, 3, 4, 4, 5, 5], [4, 5, 3, 5, 3, 4]), (self.dim, self.dim)
+        )
         self._rhs = np.empty((n, self.dim + 1), order="F")
         # F and Q per (dt, force input known): dt is the same every step in a steady flight
         self._F_cache: dict[tuple[float, bool], np.ndarray] = {}
@@ -444,17 +446,16 @@ class FprKalmanFilter:
         forced = f is not None
         self._input_fresh = forced
         if forced:
-            a = self._accel(self._q, self._v, f)
+            a = self._accel(self._q, self._v, f)  # a new array
             if self.with_b:
-                a = a + self._b
+                a += self._b
         else:
-            a = self._zeros
+            a = np.zeros(n)
         F = self._transition(dt, forced)
         # world-frame rotation error: d(dtheta)/dt = d(omega) + omega x dtheta
         w0, w1, w2 = self._v[3:6].tolist()
-        F[3, 4], F[3, 5] = dt * -w2, dt * w1
-        F[4, 3], F[4, 5] = dt * w2, dt * -w0
-        F[5, 3], F[5, 4] = dt * -w1, dt * w0
+        # F[3, 4], F[3, 5], F[4, 3], F[4, 5], F[5, 3], F[5, 4] in one assignment
+        F.flat[self._rot_index] = (-dt * w2, dt * w1, dt * w2, -dt * w0, -dt * w1, dt * w0)
         if forced and self.cfg.transition == "numerical":
             A = self._accel_jacobian(f, a - (self._b if self.with_b else 0.0))
             F = F.copy()
@@ -462,8 +463,10 @@ class FprKalmanFilter:
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
         # ndarray.dot rather than @: less call overhead at these sizes (the step runs at 200 Hz)
         self._P = F.dot(self._P).dot(F.T) + self._process_noise(dt, forced)
-        self._q = _integrate(self._q, self._v + 0.5 * dt * a, dt)
-        self._v = self._v + dt * a
+        a *= dt  # the velocity increment from here on
+        v0 = self._v
+        self._v = v0 + a
+        self._q = _integrate(self._q, 0.5 * (v0 + self._v), dt)
         self._t += dt
 
     def _accel_jacobian(self, f: np.ndarray, a0: np.ndarray) -> np.ndarray:
@@ -479,9 +482,8 @@ class FprKalmanFilter:
         return A
 
     def _snapshot(self) -> None:
-        self._history.append(
-            _Snapshot(self._t, self._q.copy(), self._v.copy(), self._b.copy(), self._P)
-        )
+        # by reference: the filter replaces q, v, b and P, it never writes into them
+        self._history.append(_Snapshot(self._t, self._q, self._v, self._b, self._P))
         horizon = self._t - self.cfg.history_s
         while len(self._history) > 1 and self._history[1].t <= horizon:
             self._history.popleft()
@@ -710,9 +712,7 @@ class FprKalmanFilter:
         st.nis_mean = d2 if math.isnan(st.nis_mean) else (1 - a) * st.nis_mean + a * d2
         y2 = y * y
         st.innovation_ms = y2 if st.innovation_ms is None else (1 - a) * st.innovation_ms + a * y2
-        self._history[-1] = _Snapshot(
-            self._t, self._q.copy(), self._v.copy(), self._b.copy(), self._P
-        )
+        self._history[-1] = _Snapshot(self._t, self._q, self._v, self._b, self._P)
         return UpdateResult(True, "", d2, y)
 
     # ----------------------------------------------------------------------------- output
