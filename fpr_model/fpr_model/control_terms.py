@@ -19,7 +19,10 @@ import pinocchio as pin
 
 from fpr_model.model import LWA, FprModel
 
-_EYE: dict[int, np.ndarray] = {}  # identity per n_q: copying it is cheaper than np.eye
+_quaternion = pin.Quaternion
+_rnea = pin.rnea
+_joint_jacobians = pin.computeJointJacobians
+_frame_jacobian = pin.getFrameJacobian
 
 
 @dataclass
@@ -33,27 +36,23 @@ class ControlTerms:
 
 def control_terms(model: FprModel, q: np.ndarray, v: np.ndarray, dv: np.ndarray) -> ControlTerms:
     """xi, J and M(q) dv + c(q, v) (eq. 2, 9, 23) at (q, v_q) for the acceleration dv_q. Uses the
-    model's Pinocchio data like evaluate() (not thread-safe). q must be valid (validate_state)."""
-    m, d = model.model, model.data
-    n, n_q = model.n, model.n_q
-    Rt = pin.Quaternion(q[3:7]).toRotationMatrix().T
-    eye = _EYE.get(n_q)
-    if eye is None:
-        eye = _EYE[n_q] = np.eye(n_q)
-    T = eye.copy()  # v_pin = T v_q
-    T[0:3, 0:3] = Rt
-    T[3:6, 3:6] = Rt
-    v_pin = T @ v
+    model's Pinocchio data and buffers like evaluate() (not thread-safe). q must be valid
+    (validate_state)."""
+    m, d, T, T_blocks, _, JM, _, _, _, tip_rows, r_index, n = model._eval_consts
+    T_blocks[:] = _quaternion(q[3:7]).toRotationMatrix().T  # T: v_pin = T v_q
+    v_pin = T.dot(v)  # ndarray.dot: less call overhead than @ at this size
     u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
-    a_pin = T @ dv
+    a_pin = T.dot(dv)
     a_pin[0] -= w1 * u2 - w2 * u1  # + b = -omega_b x v_b
     a_pin[1] -= w2 * u0 - w0 * u2
     a_pin[2] -= w0 * u1 - w1 * u0
-    tau = T.T @ pin.rnea(m, d, q, v_pin, a_pin)
-    pin.computeJointJacobians(m, d, q)  # placements and joint Jacobians at q
-    J = np.empty((3 * n, n_q))
-    xi = np.empty((n, 3))
-    for i, f in enumerate(model.tip_frames):
-        J[3 * i : 3 * i + 3] = pin.getFrameJacobian(m, d, f, LWA)[:3]
-        xi[i] = pin.updateFramePlacement(m, d, f).translation
-    return ControlTerms(xi=xi, J=J @ T, tau=tau)
+    tau = _rnea(m, d, q, v_pin, a_pin).dot(T)  # T^T rnea
+    _joint_jacobians(m, d, q)  # placements and joint Jacobians at q (rnea leaves data.oMi)
+    n3 = 3 * n
+    for f, rows in tip_rows:
+        JM[rows] = _frame_jacobian(m, d, f, LWA)[:3]
+    J = JM[:n3].dot(T)
+    # eq. 9: J's platform-rotation columns are -[xi_i - xi_p]x (as in evaluate())
+    xi = J.take(r_index).reshape(n, 3)
+    xi += q[0:3]
+    return ControlTerms(xi=xi, J=J, tau=tau)
