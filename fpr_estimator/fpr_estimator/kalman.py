@@ -50,7 +50,12 @@ from scipy.stats import chi2
 
 from fpr_model import quaternion as quat
 from fpr_model.forward_terms import forward_acceleration
-from fpr_model.model import FprModel, InvalidStateError
+from fpr_model.model import (
+    FprModel,
+    InvalidStateError,
+    difference_configuration,
+    integrate_configuration,
+)
 
 #: stamps this close [s] to a state's time are that time: float seconds from nanosecond stamps
 #: (and clocks) differ by rounding; fusing "1e-16 s earlier" would rewind a whole step
@@ -59,68 +64,6 @@ _SAME_TIME_S = 5e-10
 
 #: longest prediction integrated step by step [s]; beyond it the time jumps (see _advance)
 MAX_PREDICTION_S = 2.0
-
-
-_ADDITIVE: dict[int, np.ndarray] = {}
-
-
-def _additive(n_q: int) -> np.ndarray:
-    """(n_q + 1, n_q) 0/1 matrix placing v_q's position and joint parts on q's slots (rows 3-6,
-    the quaternion, are zero): one product instead of four slice operations."""
-    E = _ADDITIVE.get(n_q)
-    if E is None:
-        E = np.zeros((n_q + 1, n_q))
-        E[0:3, 0:3] = np.eye(3)
-        E[7:, 6:] = np.eye(n_q - 6)
-        _ADDITIVE[n_q] = E
-    return E
-
-
-def _integrate(q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
-    """FprModel.integrate (q (+) v dt, h <- exp(omega dt) o h, omega world-frame) on Python floats:
-    the filter calls it twice per measurement and numpy's per-call cost on 3- and 4-vectors is most
-    of FprModel.integrate's time. Equal to it to rounding (tested)."""
-    out = _additive(v.size).dot(v)  # v on q's additive slots, 0 on the quaternion's
-    out *= dt
-    out += q
-    r0, r1, r2 = v[3:6].tolist()
-    r0, r1, r2 = r0 * dt, r1 * dt, r2 * dt
-    th2 = r0 * r0 + r1 * r1 + r2 * r2
-    if th2 < 1e-12:  # Taylor: cos(th/2) and sin(th/2)/th to O(th^4), below rounding here
-        c, k = 1.0 - th2 / 8.0, 0.5 - th2 / 48.0
-    else:
-        th = math.sqrt(th2)
-        c, k = math.cos(0.5 * th), math.sin(0.5 * th) / th
-    x1, y1, z1, w1 = r0 * k, r1 * k, r2 * k, c
-    x2, y2, z2, w2 = q[3:7].tolist()
-    x = w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2
-    y = w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2
-    z = w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2
-    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    nrm = math.sqrt(x * x + y * y + z * z + w * w)
-    if not (math.isfinite(nrm) and nrm > 1e-12):
-        raise ValueError("cannot normalise the integrated quaternion")
-    out[3:7] = (x / nrm, y / nrm, z / nrm, w / nrm)
-    return out
-
-
-def _difference(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """FprModel.difference (q1 (-) q0: world-frame rotation vector of h1 o conj(h0)) on floats;
-    equal to it to rounding (tested)."""
-    d = (q1 - q0).dot(_additive(q0.size - 1))  # the quaternion slots are overwritten below
-    x1, y1, z1, w1 = q1[3:7].tolist()
-    x2, y2, z2, w2 = q0[3:7].tolist()
-    x2, y2, z2 = -x2, -y2, -z2
-    x = w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2
-    y = w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2
-    z = w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2
-    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    if w < 0.0:  # the short way (angle in [0, pi])
-        x, y, z, w = -x, -y, -z, -w
-    sn = math.sqrt(x * x + y * y + z * z)
-    k = 2.0 if sn < 1e-12 else 2.0 * math.atan2(sn, w) / sn
-    d[3:6] = (x * k, y * k, z * k)
-    return d
 
 
 @dataclass
@@ -466,7 +409,7 @@ class FprKalmanFilter:
         a *= dt  # the velocity increment from here on
         v0 = self._v
         self._v = v0 + a
-        self._q = _integrate(self._q, 0.5 * (v0 + self._v), dt)
+        self._q = integrate_configuration(self._q, 0.5 * (v0 + self._v), dt)
         self._t += dt
 
     def _accel_jacobian(self, f: np.ndarray, a0: np.ndarray) -> np.ndarray:
@@ -663,7 +606,7 @@ class FprKalmanFilter:
     ) -> UpdateResult:
         n = self.n_q
         P = self._P
-        y = _difference(self._q, q_meas)
+        y = difference_configuration(self._q, q_meas)
         S = P[:n, :n] + R  # H P H^T + R, H = [I 0 0]
         # one Cholesky solve (LAPACK dposv: numpy's solve costs 3x more in call overhead here)
         # for S^-1 [y, H P]: the Mahalanobis distance and the gain K = P H^T S^-1 = (S^-1 H P)^T
@@ -694,11 +637,11 @@ class FprKalmanFilter:
         AP = P - K.dot(P[:n, :])
         P = AP - (AP[:, :n] - K.dot(R)).dot(K.T)
         # one reduction: a NaN or Inf anywhere makes the sum non-finite (the state was finite,
-        # so a finite correction dx keeps it so; _integrate raises on a bad quaternion)
+        # so a finite correction dx keeps it so; integrate_configuration raises on a bad quaternion)
         if not math.isfinite(float(dx.sum() + P.sum())):
             return self._reject("numerical")
         try:
-            q_new = _integrate(self._q, dx[:n], 1.0)
+            q_new = integrate_configuration(self._q, dx[:n], 1.0)
         except ValueError:  # a finite but absurd rotation correction (overflow)
             return self._reject("numerical")
         v_new = self._v + dx[n : 2 * n]

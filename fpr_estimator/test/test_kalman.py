@@ -224,26 +224,6 @@ def test_yaml_defaults_are_the_filter_defaults():
     assert math.radians(y["sigma_joint_deg"]) == pytest.approx(d.sigma_joint_rad)
 
 
-def test_float_integrate_and_difference_equal_the_model_s():
-    """kalman._integrate / _difference (hot path, floats) against FprModel.integrate / difference
-    (numpy + Pinocchio's exp3_quat) on random states, tiny and large rotations, h and -h."""
-    from fpr_estimator.kalman import _difference, _integrate
-
-    rng = np.random.default_rng(5)
-    for k in range(300):
-        q = MODEL.random_configuration(rng, 1.0, 0.5)
-        if k % 2:
-            q[3:7] = -q[3:7]  # the same rotation; difference must take the short way
-        scale = [1e-9, 1e-5, 1e-2, 1.0, 2.5][k % 5]
-        v = rng.normal(0.0, scale, MODEL.n_q)
-        dt = [0.005, 1.0][k % 2]
-        np.testing.assert_allclose(_integrate(q, v, dt), MODEL.integrate(q, v, dt), atol=1e-15)
-        q1 = MODEL.integrate(q, v, dt)
-        np.testing.assert_allclose(_difference(q, q1), MODEL.difference(q, q1), atol=1e-12)
-        if scale * dt < 1.0:  # inside the injectivity radius: difference inverts integrate
-            np.testing.assert_allclose(_difference(q, q1), v * dt, atol=1e-12)
-
-
 def test_input_lag_follows_a_first_order_response_to_a_force_step():
     """input_lag_s: after a step of the commanded forces at t = 0 (from hover forces f0 to f1),
     the force each prediction interval uses is the mean over it of f1 + (f0 - f1) e^(-t/tau),

@@ -253,3 +253,47 @@ def test_integrate_and_difference_are_inverse_on_the_manifold(model):
     np.testing.assert_allclose(q1b[:3], q1[:3], atol=1e-12)
     assert abs(abs(q1b[3:7] @ q1[3:7]) - 1.0) < 1e-12
     np.testing.assert_allclose(q1b[7:], q1[7:], atol=1e-12)
+
+
+def test_configuration_integrate_and_difference_against_quaternion_primitives():
+    """integrate / difference (on floats, the estimator's hot path) against the same operation
+    composed from the quaternion module (exp_map, Hamilton product, log_map on numpy arrays) on
+    random states: tiny and large rotations, h and -h (difference must take the short way)."""
+    from fpr_model.model import difference_configuration, integrate_configuration
+
+    model = load_model("3dsr")
+
+    def integrate_ref(q, v, dt):
+        out = np.array(q, dtype=float)
+        out[0:3] += v[0:3] * dt
+        out[3:7] = quat.normalized(quat.hamilton(quat.exp_map(v[3:6] * dt), q[3:7]))
+        out[7:] += v[6:] * dt
+        return out
+
+    def difference_ref(q0, q1):
+        d = np.empty(model.n_q)
+        d[0:3] = q1[0:3] - q0[0:3]
+        d[3:6] = quat.log_map(quat.hamilton(q1[3:7], quat.conjugate(q0[3:7])))
+        d[6:] = q1[7:] - q0[7:]
+        return d
+
+    rng = np.random.default_rng(5)
+    for k in range(300):
+        q = model.random_configuration(rng, 1.0, 0.5)
+        if k % 2:
+            q[3:7] = -q[3:7]
+        scale = [1e-9, 1e-5, 1e-2, 1.0, 2.5][k % 5]
+        v = rng.normal(0.0, scale, model.n_q)
+        dt = [0.005, 1.0][k % 2]
+        q1 = integrate_configuration(q, v, dt)
+        np.testing.assert_allclose(q1, integrate_ref(q, v, dt), atol=1e-15)
+        np.testing.assert_allclose(model.integrate(q, v, dt), q1, rtol=0, atol=0)
+        d = difference_configuration(q, q1)
+        np.testing.assert_allclose(d, difference_ref(q, q1), atol=1e-12)
+        np.testing.assert_allclose(model.difference(q, q1), d, rtol=0, atol=0)
+        if scale * dt < 1.0:  # inside the injectivity radius: difference inverts integrate
+            np.testing.assert_allclose(d, v * dt, atol=1e-12)
+    bad = model.nominal_configuration()
+    bad[3:7] = 0.0
+    with pytest.raises(ValueError, match="normalise"):
+        integrate_configuration(bad, np.zeros(model.n_q), 0.005)
