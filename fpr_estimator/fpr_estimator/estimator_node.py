@@ -12,7 +12,9 @@ from __future__ import annotations
 import math
 import signal
 import threading
+import time
 from array import array
+from collections import deque
 
 import numpy as np
 import rclpy
@@ -198,6 +200,9 @@ class EstimatorNode(Node):
             del drone
         self._last_update_wall = math.nan
         self._latency_s = math.nan
+        # filter time per measurement [s] (update + the prediction to the published time), the
+        # last 1000: /diagnostics filter_step_us_median / _p99 (issue 5's step time, in the node)
+        self._step_s: deque[float] = deque(maxlen=1000)
         if self.rate_hz > 0.0:
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         self.create_timer(self.diag_period, self._publish_diagnostics)
@@ -241,7 +246,9 @@ class EstimatorNode(Node):
             # the clock went back (simulation restarted): start again
             self.get_logger().warn("clock jumped back: re-initialising the filter")
             self.kf = FprKalmanFilter(self.model, self.kf.cfg)
+        t0 = time.perf_counter()
         res = self.kf.update(t_m, q, R)
+        step_s = time.perf_counter() - t0
         # without the timer (rate_hz 0, lockstep simulation) every measurement gets an answer,
         # a rejected one too (the prediction), or the loop would wait for a state forever
         if (
@@ -249,17 +256,21 @@ class EstimatorNode(Node):
             and self.kf.initialized
             and (res.accepted or self.rate_hz == 0.0)
         ):
-            self._publish(max(now, self.kf.t))
+            step_s += self._publish(max(now, self.kf.t))
+        self._step_s.append(step_s)
 
     def _on_timer(self) -> None:
         if self.kf.initialized:
             self._publish(self._now_s())
 
     # --------------------------------------------------------------------------- output
-    def _publish(self, t: float) -> None:
+    def _publish(self, t: float) -> float:
+        """Publish the estimate at t; returns the filter's time for it [s] (the prediction)."""
         kf = self.kf
+        t0 = time.perf_counter()
         kf.predict_to(max(t, kf.t))
         e = kf.estimate()
+        filter_s = time.perf_counter() - t0
         m = State()
         m.header.stamp = s_to_stamp(e.t_s)
         m.header.frame_id = "world"
@@ -281,6 +292,7 @@ class EstimatorNode(Node):
         m.measurement_age_s = float(e.measurement_age_s)
         m.stale = bool(e.stale)
         self.state_pub.publish(m)
+        return filter_s
 
     def _publish_diagnostics(self) -> None:
         kf = self.kf
@@ -309,6 +321,10 @@ class EstimatorNode(Node):
             kv["innovation_rms_rotation_deg"] = (
                 f"{math.degrees(np.linalg.norm(s.innovation_rms[3:6])):.3f}"
             )
+        if self._step_s:
+            steps_us = np.array(self._step_s) * 1e6
+            kv["filter_step_us_median"] = f"{np.median(steps_us):.1f}"
+            kv["filter_step_us_p99"] = f"{np.percentile(steps_us, 99):.1f}"
         kv.update({f"count_{k}": str(v) for k, v in sorted(s.counts.items())})
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         arr = DiagnosticArray()

@@ -9,10 +9,12 @@ import math
 import struct
 import threading
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -346,6 +348,16 @@ def test_pose_topics_to_state_end_to_end(ctx):
             # (loaded) executor never builds a backlog that makes every estimate arrive stale
             _spin_until(ex, lambda n=n_published: mocap.core.published > n, 0.5)
             _spin_until(ex, lambda: False, 0.005)
+        # /diagnostics reports the filter's time per measurement (issue 5's step time, in the
+        # node): update + the prediction to the published time
+        sent: list[DiagnosticArray] = []
+        diag_pub = est.diag_pub
+        est.diag_pub = SimpleNamespace(publish=sent.append)
+        est._publish_diagnostics()
+        est.diag_pub = diag_pub
+        kv = {v.key: v.value for v in sent[-1].status[0].values}
+        median, p99 = float(kv["filter_step_us_median"]), float(kv["filter_step_us_p99"])
+        assert 0.0 < median <= p99 < 1e6
     finally:
         for n in (mocap, est, drv):
             n.destroy_node()
