@@ -197,13 +197,24 @@ class CallLog:
             setattr(kf, name, rec)
 
 
+#: evicts the CPU caches between replayed steps (larger than this machine's last-level cache)
+_CACHE_FLUSH = np.ones(4_000_000)  # 32 MB
+
+
 def isolated_step_times(
-    model: FprModel, cfg: FilterConfig, log: CallLog, repeats: int, flown: FprKalmanFilter
+    model: FprModel,
+    cfg: FilterConfig,
+    log: CallLog,
+    repeats: int,
+    flown: FprKalmanFilter,
+    cold: bool = False,
 ) -> dict:
     """The filter step (predict_to + update, one measurement: what fly() times) when the recorded
     calls are replayed back to back into a fresh filter, `repeats` times: the filter's own cost,
     without the plant and controller that run between its calls in the closed loop (which leave
-    it cold caches: the in-loop numbers). Wall and thread CPU time [us]."""
+    it cold caches: the in-loop numbers). Wall and thread CPU time [us]. `cold`: a 32 MB array is
+    read before each step, so that every step starts with cold caches, as in a node process
+    that shares the CPUs with the rest of the graph."""
     wall, cpu = [], []
     for _ in range(repeats):
         kf = FprKalmanFilter(model, cfg)
@@ -213,6 +224,8 @@ def isolated_step_times(
             c = calls[i]
             if c[0] == "predict_to" and i + 1 < len(calls) and calls[i + 1][0] == "update":
                 u = calls[i + 1]
+                if cold:
+                    _CACHE_FLUSH.sum()
                 c0 = time.thread_time()
                 t0 = time.perf_counter()
                 kf.predict_to(c[1])
@@ -360,6 +373,9 @@ def main() -> None:
     rows = rms_rows(traces, filters, vt)
     c = rows["cv_tuned"]
     isolated = isolated_step_times(model, defaults, log, repeats=3, flown=filters["model"])
+    isolated_cold = isolated_step_times(
+        model, defaults, log, repeats=1, flown=filters["model"], cold=True
+    )
 
     def vel_ratios(m: dict) -> dict:
         return {
@@ -422,6 +438,7 @@ def main() -> None:
             "step_p99_met_isolated_cpu": isolated["step_cpu_us_p99"] <= 200.0,
         },
         "model_step_isolated": isolated,
+        "model_step_isolated_cold_caches": isolated_cold,
         "wall_s": {"tuning_flight": tuning["wall_s"], "comparison_flight": wall},
         "machine": platform.platform(),
         "cpus": os.cpu_count(),
@@ -494,7 +511,11 @@ def main() -> None:
         f"a fresh filter, {isolated['repeats']} times, {isolated['steps']} steps; in the loop "
         "above the plant and controller run between its calls): median "
         f"{isolated['step_us_median']:.0f} us, p99 {isolated['step_us_p99']:.0f} us (CPU "
-        f"{isolated['step_cpu_us_median']:.0f} / {isolated['step_cpu_us_p99']:.0f} us).",
+        f"{isolated['step_cpu_us_median']:.0f} / {isolated['step_cpu_us_p99']:.0f} us). "
+        "The same with a 32 MB read before each step (cold caches, as in a node that shares the "
+        f"CPUs with the graph): median {isolated_cold['step_us_median']:.0f} us, p99 "
+        f"{isolated_cold['step_us_p99']:.0f} us (CPU {isolated_cold['step_cpu_us_median']:.0f} / "
+        f"{isolated_cold['step_cpu_us_p99']:.0f} us).",
     ]
     lines += ["", f"Targets: {json.dumps(out['targets'])}", ""]
     (RESULTS / f"{stem}.md").write_text("\n".join(lines))

@@ -201,8 +201,10 @@ class EstimatorNode(Node):
         self._last_update_wall = math.nan
         self._latency_s = math.nan
         # filter time per measurement [s] (update + the prediction to the published time), the
-        # last 1000: /diagnostics filter_step_us_median / _p99 (issue 5's step time, in the node)
+        # last 1000, wall and thread CPU time (without the time the scheduler gave other
+        # processes): /diagnostics filter_step_us_* (issue 5's step time, in the node)
         self._step_s: deque[float] = deque(maxlen=1000)
+        self._step_cpu_s: deque[float] = deque(maxlen=1000)
         if self.rate_hz > 0.0:
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         self.create_timer(self.diag_period, self._publish_diagnostics)
@@ -246,9 +248,9 @@ class EstimatorNode(Node):
             # the clock went back (simulation restarted): start again
             self.get_logger().warn("clock jumped back: re-initialising the filter")
             self.kf = FprKalmanFilter(self.model, self.kf.cfg)
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         res = self.kf.update(t_m, q, R)
-        step_s = time.perf_counter() - t0
+        step_s, step_cpu_s = time.perf_counter() - t0, time.thread_time() - c0
         # without the timer (rate_hz 0, lockstep simulation) every measurement gets an answer,
         # a rejected one too (the prediction), or the loop would wait for a state forever
         if (
@@ -256,21 +258,23 @@ class EstimatorNode(Node):
             and self.kf.initialized
             and (res.accepted or self.rate_hz == 0.0)
         ):
-            step_s += self._publish(max(now, self.kf.t))
+            wall_s, cpu_s = self._publish(max(now, self.kf.t))
+            step_s, step_cpu_s = step_s + wall_s, step_cpu_s + cpu_s
         self._step_s.append(step_s)
+        self._step_cpu_s.append(step_cpu_s)
 
     def _on_timer(self) -> None:
         if self.kf.initialized:
             self._publish(self._now_s())
 
     # --------------------------------------------------------------------------- output
-    def _publish(self, t: float) -> float:
-        """Publish the estimate at t; returns the filter's time for it [s] (the prediction)."""
+    def _publish(self, t: float) -> tuple[float, float]:
+        """Publish the estimate at t; returns the filter's wall and CPU time for it [s]."""
         kf = self.kf
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         kf.predict_to(max(t, kf.t))
         e = kf.estimate()
-        filter_s = time.perf_counter() - t0
+        filter_s = (time.perf_counter() - t0, time.thread_time() - c0)
         m = State()
         m.header.stamp = s_to_stamp(e.t_s)
         m.header.frame_id = "world"
@@ -315,6 +319,8 @@ class EstimatorNode(Node):
             "nis_mean": f"{s.nis_mean:.2f}",
             "nis_expected": str(self.model.n_q),
             "gate_d2": f"{kf.gate_d2:.2f}",
+            "prediction_steps": str(s.prediction_steps),
+            "rewinds": str(s.rewinds),
         }
         if s.innovation_rms is not None:
             kv["innovation_rms_position_mm"] = f"{np.linalg.norm(s.innovation_rms[0:3]) * 1e3:.3f}"
@@ -322,9 +328,13 @@ class EstimatorNode(Node):
                 f"{math.degrees(np.linalg.norm(s.innovation_rms[3:6])):.3f}"
             )
         if self._step_s:
-            steps_us = np.array(self._step_s) * 1e6
-            kv["filter_step_us_median"] = f"{np.median(steps_us):.1f}"
-            kv["filter_step_us_p99"] = f"{np.percentile(steps_us, 99):.1f}"
+            for key, samples in (
+                ("filter_step_us", self._step_s),
+                ("filter_step_cpu_us", self._step_cpu_s),
+            ):
+                us = np.array(samples) * 1e6
+                kv[f"{key}_median"] = f"{np.median(us):.1f}"
+                kv[f"{key}_p99"] = f"{np.percentile(us, 99):.1f}"
         kv.update({f"count_{k}": str(v) for k, v in sorted(s.counts.items())})
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         arr = DiagnosticArray()

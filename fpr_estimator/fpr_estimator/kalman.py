@@ -188,6 +188,10 @@ class FilterStats:
     #: exponential mean of the squared innovation per component (its root: innovation_rms)
     innovation_ms: np.ndarray | None = None
     consecutive_rejections: int = 0
+    #: prediction sub-steps computed (re-predictions after a late measurement included)
+    prediction_steps: int = 0
+    #: rewinds to a snapshot for a late measurement
+    rewinds: int = 0
 
     @property
     def innovation_rms(self) -> np.ndarray | None:
@@ -385,6 +389,7 @@ class FprKalmanFilter:
     def _step(self, dt: float) -> None:
         """One prediction step of the nominal state and of P over dt [s]."""
         n = self.n_q
+        self.stats.prediction_steps += 1
         f = self._input_at(self._t) if self.cfg.model_based else None
         forced = f is not None
         self._input_fresh = forced
@@ -556,6 +561,7 @@ class FprKalmanFilter:
             if abs(self._history[k].t - t_fuse) <= _SAME_TIME_S:
                 t_fuse = self._history[k].t
             saved = self._save()
+            self.stats.rewinds += 1
             s = self._history[k]
             while len(self._history) > k + 1:
                 self._history.pop()

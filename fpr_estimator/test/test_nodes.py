@@ -356,8 +356,9 @@ def test_pose_topics_to_state_end_to_end(ctx):
         est._publish_diagnostics()
         est.diag_pub = diag_pub
         kv = {v.key: v.value for v in sent[-1].status[0].values}
-        median, p99 = float(kv["filter_step_us_median"]), float(kv["filter_step_us_p99"])
-        assert 0.0 < median <= p99 < 1e6
+        for key in ("filter_step_us", "filter_step_cpu_us"):
+            median, p99 = float(kv[f"{key}_median"]), float(kv[f"{key}_p99"])
+            assert 0.0 < median <= p99 < 1e6, key
     finally:
         for n in (mocap, est, drv):
             n.destroy_node()
