@@ -37,7 +37,12 @@ import rclpy
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    ShutdownException,
+    SingleThreadedExecutor,
+    TimeoutException,
+)
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
@@ -98,11 +103,14 @@ class Director(Node):
         )
         self.relays = [n for n in self.graph.nodes if n.drone_index is not None]
         rel = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # the 200 Hz streams: only the newest sample matters to a 20 Hz watcher, and with the
+        # paced spin (spin_paced) the older ones are dropped by DDS, never deserialised here
+        newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._state_needed = True
         self.spin_thread: threading.Thread | None = None  # set by main()
-        self._state_sub = self.create_subscription(State, "/fpr/state", self._on_state, rel)
+        self._state_sub = self.create_subscription(State, "/fpr/state", self._on_state, newest)
         self.create_subscription(
-            ControllerDiagnostics, "/fpr/controller/diagnostics", self._on_diag, rel
+            ControllerDiagnostics, "/fpr/controller/diagnostics", self._on_diag, newest
         )
         for r in self.relays:
             self.create_subscription(
@@ -438,12 +446,35 @@ class Director(Node):
                 self.say(f"warning: {exc}")
 
 
+#: the spin thread's pause once nothing is ready [s] (the main thread polls every 50 ms)
+SPIN_PERIOD_S = 0.02
+
+
+def spin_paced(ex: SingleThreadedExecutor, period_s: float = SPIN_PERIOD_S) -> None:
+    """ex.spin(), but sleeping period_s whenever no callback is ready: the director watches 200 Hz
+    streams it needs at 20 Hz, and waking the executor for each sample cost it ~14 % of a core
+    (py-spy: 90 % of that in rclpy's wait set) of a 2-core machine the graph already saturates.
+    Service responses wait up to period_s longer. Returns when the executor or the context is
+    shut down; a callback's exception ends the thread (check_executor notices)."""
+    while True:
+        try:
+            handler, _, _ = ex.wait_for_ready_callbacks(timeout_sec=0.0)
+        except TimeoutException:
+            time.sleep(period_s)
+            continue
+        except (ShutdownException, ExternalShutdownException):
+            return
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+
+
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = Director()
     ex = SingleThreadedExecutor()  # cheaper than the multi-threaded one; the main thread only polls
     ex.add_node(node)
-    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin = threading.Thread(target=spin_paced, args=(ex,), daemon=True)
     node.spin_thread = spin
     spin.start()
     code = 0

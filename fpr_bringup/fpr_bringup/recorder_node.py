@@ -29,6 +29,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -216,6 +217,10 @@ class RecorderNode(Node):
             lambda data, t=topic: self._on_message(t, data),
             to_rclpy_qos(qos),
             raw=True,
+            # no QoS event handlers: rclpy's default two per subscription (incompatible QoS and
+            # type warnings) are waitables the executor walks on every wake-up, ~60 for the
+            # graph's topics; the QoS here is chosen from what the publishers offer
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
         )
         self._subs[topic] = (sub, qos, decided)
         self.get_logger().info(f"recording {topic} [{msgtype}] {qos.reliability}")
