@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -98,7 +99,10 @@ def main() -> None:
     for k, item in enumerate(args.runs.split(",")):
         controller, profile = item.split(":")
         out = Path(args.out) / f"{controller}_{profile}"
-        out.mkdir(parents=True, exist_ok=True)
+        # this benchmark's own directory: an earlier run's bag and report must not be read as
+        # this one's (fpr_fly refuses a directory that holds a flight)
+        shutil.rmtree(out, ignore_errors=True)
+        out.mkdir(parents=True)
         print(f"[bench_flight] {controller} / {profile} -> {out}", flush=True)
         r = fly(controller, profile, args.trajectory, out, 18000 + 10 * k)
         print(f"[bench_flight]   exit {r['exit_code']}, wall {r['wall_s']:.0f} s", flush=True)

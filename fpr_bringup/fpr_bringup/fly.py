@@ -66,6 +66,16 @@ def fly(args: argparse.Namespace) -> int:
     overrides = overrides_from(args)
     graph = load_graph(args.graph, overrides)
     out = Path(str(graph.variables.get("output", "out/flight")))
+    earlier = [d for d in ("bag", "report") if (out / d).exists()]
+    if earlier:
+        # the recorder never overwrites a bag; flying anyway would end with the report of the
+        # earlier flight presented as this one's
+        print(
+            f"[fpr_fly] output {out}/ already holds a flight ({', '.join(earlier)}); choose a new "
+            "--output or remove it",
+            file=sys.stderr,
+        )
+        return 2
     out.mkdir(parents=True, exist_ok=True)
     (out / "graph.json").write_text(
         json.dumps(
