@@ -197,10 +197,6 @@ class CallLog:
             setattr(kf, name, rec)
 
 
-#: evicts the CPU caches between replayed steps (larger than this machine's last-level cache)
-_CACHE_FLUSH = np.ones(4_000_000)  # 32 MB
-
-
 def isolated_step_times(
     model: FprModel,
     cfg: FilterConfig,
@@ -216,6 +212,8 @@ def isolated_step_times(
     read before each step, so that every step starts with cold caches, as in a node process
     that shares the CPUs with the rest of the graph."""
     wall, cpu = [], []
+    # read before each step when cold: larger than this machine's last-level cache
+    flush = np.ones(4_000_000) if cold else None  # 32 MB
     for _ in range(repeats):
         kf = FprKalmanFilter(model, cfg)
         calls = log.calls
@@ -225,7 +223,7 @@ def isolated_step_times(
             if c[0] == "predict_to" and i + 1 < len(calls) and calls[i + 1][0] == "update":
                 u = calls[i + 1]
                 if cold:
-                    _CACHE_FLUSH.sum()
+                    flush.sum()
                 c0 = time.thread_time()
                 t0 = time.perf_counter()
                 kf.predict_to(c[1])

@@ -565,13 +565,7 @@ class FprKalmanFilter:
             s = self._history[k]
             while len(self._history) > k + 1:
                 self._history.pop()
-            self._t, self._q, self._v, self._b, self._P = (
-                s.t,
-                s.q.copy(),
-                s.v.copy(),
-                s.b.copy(),
-                s.P,
-            )
+            self._t, self._q, self._v, self._b, self._P = s.t, s.q, s.v, s.b, s.P
             self._pending.clear()
         elif t_fuse < t_now:
             # stamped within the pending predictions (typically: one step late): compute those

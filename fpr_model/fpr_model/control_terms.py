@@ -19,11 +19,6 @@ import pinocchio as pin
 
 from fpr_model.model import LWA, FprModel
 
-_quaternion = pin.Quaternion
-_rnea = pin.rnea
-_joint_jacobians = pin.computeJointJacobians
-_frame_jacobian = pin.getFrameJacobian
-
 
 @dataclass
 class ControlTerms:
@@ -38,21 +33,21 @@ def control_terms(model: FprModel, q: np.ndarray, v: np.ndarray, dv: np.ndarray)
     """xi, J and M(q) dv + c(q, v) (eq. 2, 9, 23) at (q, v_q) for the acceleration dv_q. Uses the
     model's Pinocchio data and buffers like evaluate() (not thread-safe). q must be valid
     (validate_state)."""
-    m, d, T, T_blocks, _, JM, _, _, _, tip_rows, r_index, n = model._eval_consts
-    T_blocks[:] = _quaternion(q[3:7]).toRotationMatrix().T  # T: v_pin = T v_q
+    buf = model._buf
+    m, d, T, JM, n = buf.model, buf.data, buf.T, buf.JM, buf.n
+    buf.T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T  # T: v_pin = T v_q
     v_pin = T.dot(v)  # ndarray.dot: less call overhead than @ at this size
     u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
     a_pin = T.dot(dv)
     a_pin[0] -= w1 * u2 - w2 * u1  # + b = -omega_b x v_b
     a_pin[1] -= w2 * u0 - w0 * u2
     a_pin[2] -= w0 * u1 - w1 * u0
-    tau = _rnea(m, d, q, v_pin, a_pin).dot(T)  # T^T rnea
-    _joint_jacobians(m, d, q)  # placements and joint Jacobians at q (rnea leaves data.oMi)
-    n3 = 3 * n
-    for f, rows in tip_rows:
-        JM[rows] = _frame_jacobian(m, d, f, LWA)[:3]
-    J = JM[:n3].dot(T)
+    tau = pin.rnea(m, d, q, v_pin, a_pin).dot(T)  # T^T rnea
+    pin.computeJointJacobians(m, d, q)  # placements and joint Jacobians (rnea skips data.oMi)
+    for f, rows in buf.tip_rows:
+        JM[rows] = pin.getFrameJacobian(m, d, f, LWA)[:3]
+    J = JM[: buf.n3].dot(T)
     # eq. 9: J's platform-rotation columns are -[xi_i - xi_p]x (as in evaluate())
-    xi = J.take(r_index).reshape(n, 3)
+    xi = J.take(buf.r_index).reshape(n, 3)
     xi += q[0:3]
     return ControlTerms(xi=xi, J=J, tau=tau)

@@ -18,11 +18,6 @@ import pinocchio as pin
 
 from fpr_model.model import LWA, FprModel
 
-_quaternion = pin.Quaternion
-_joint_jacobians = pin.computeJointJacobians
-_frame_jacobian = pin.getFrameJacobian
-_aba = pin.aba
-
 
 def forward_acceleration(
     model: FprModel, q: np.ndarray, v: np.ndarray, f: np.ndarray
@@ -31,14 +26,15 @@ def forward_acceleration(
     coordinates (world-frame linear and angular platform acceleration, joint accelerations).
     Uses the model's Pinocchio data and buffers like evaluate() (not thread-safe). q must be
     valid (validate_state); raises ValueError when the result is not finite."""
-    m, d, T, T_blocks, _, JM, _, _, _, tip_rows, _, _ = model._eval_consts
-    T_blocks[:] = _quaternion(q[3:7]).toRotationMatrix().T
+    buf = model._buf
+    m, d, T, JM = buf.model, buf.data, buf.T, buf.JM
+    buf.T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T
     v_pin = T.dot(v)  # ndarray.dot: less call overhead than @ at this size
     u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
-    _joint_jacobians(m, d, q)
-    for fr, rows in tip_rows:
-        JM[rows] = _frame_jacobian(m, d, fr, LWA)[:3]
-    a = _aba(m, d, q, v_pin, f.dot(JM[: f.shape[0]]))  # tau = J_pin^T f
+    pin.computeJointJacobians(m, d, q)
+    for fr, rows in buf.tip_rows:
+        JM[rows] = pin.getFrameJacobian(m, d, fr, LWA)[:3]
+    a = pin.aba(m, d, q, v_pin, f.dot(JM[: f.shape[0]]))  # tau = J_pin^T f
     # a_pin - b, b = -omega_b x v_b
     a[0] += w1 * u2 - w2 * u1
     a[1] += w2 * u0 - w0 * u2

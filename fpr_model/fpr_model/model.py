@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -29,14 +30,6 @@ from fpr_model import quaternion as quat
 from fpr_model.description import RobotDescription, rpy_to_matrix
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-# bound once: evaluate() runs every control step and each module attribute lookup costs
-_WORLD = pin.Convention.WORLD
-_quaternion = pin.Quaternion
-_crba = pin.crba
-_rnea = pin.rnea
-_forward_kinematics = pin.forwardKinematics
-_frame_jacobian = pin.getFrameJacobian
-_frame_classical_acceleration = pin.getFrameClassicalAcceleration
 
 
 class SingularConfigurationError(ValueError):
@@ -154,6 +147,52 @@ def difference_configuration(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     return d
 
 
+class _EvalBuffers(NamedTuple):
+    """What evaluate(), control_terms() and forward_acceleration() reuse on every call (one
+    model's Pinocchio data and preallocated arrays; not thread-safe, like the data)."""
+
+    model: pin.Model
+    data: pin.Data
+    T: np.ndarray  #: v_pin = T v_q, T = blockdiag(R^T, R^T, 1), refilled per call
+    T_blocks: np.ndarray  #: T's two R^T blocks as one (2, 3, 3) view: one assignment fills both
+    b: np.ndarray  #: [-omega_b x v_b, 0...] (module docstring)
+    JM: np.ndarray  #: J_pin (3n rows) stacked on M_pin: one product with T converts both
+    n3: int  #: 3n, J's rows
+    M_lower: np.ndarray  #: flat indices of M's strict lower triangle
+    M_upper: np.ndarray  #: ... and of their mirrors (crba fills the upper triangle)
+    tip_rows: list  #: (tip frame id, J's row slice) per drone
+    r_index: np.ndarray  #: flat indices in J of xi_i - xi_p: -[xi_i - xi_p]x is J's columns 3-5
+    n: int  #: drones
+
+    @classmethod
+    def for_model(
+        cls, model: pin.Model, data: pin.Data, tip_frames: list[int], n_q: int
+    ) -> _EvalBuffers:
+        n = len(tip_frames)
+        T = np.eye(n_q)
+        st0, st1 = T.strides
+        T_blocks = np.lib.stride_tricks.as_strided(
+            T, shape=(2, 3, 3), strides=(3 * (st0 + st1), st0, st1), writeable=True
+        )
+        lower = np.tril_indices(n_q, -1)
+        # entries (1, 2), (2, 0), (0, 1) of each tip's 3 x 3 block -[r]x: r0, r1, r2
+        rows = np.arange(n)[:, None] * 3 + np.array([1, 2, 0])
+        return cls(
+            model=model,
+            data=data,
+            T=T,
+            T_blocks=T_blocks,
+            b=np.zeros(n_q),
+            JM=np.empty((3 * n + n_q, n_q)),
+            n3=3 * n,
+            M_lower=np.ravel_multi_index(lower, (n_q, n_q)),
+            M_upper=np.ravel_multi_index(lower[::-1], (n_q, n_q)),
+            tip_rows=[(f, slice(3 * i, 3 * i + 3)) for i, f in enumerate(tip_frames)],
+            r_index=(rows * n_q + np.array([5, 3, 4])).ravel(),
+            n=n,
+        )
+
+
 def _add_chain_joint(
     model: pin.Model, parent: int, jtype: str, axis: np.ndarray, placement: pin.SE3, name: str
 ) -> int:
@@ -189,38 +228,7 @@ class FprModel:
         self._tip_local = [self.model.frames[f].placement.translation for f in self.tip_frames]
         self._Md = np.repeat(self.drone_masses_kg, 3)
         self._gn = np.tile(self.gravity, self.n)
-        self._T = np.eye(self.n_q)  # v_pin = T v_q, refilled by evaluate()
-        # its two R^T blocks as one (2, 3, 3) view, so that one assignment refills both
-        st0, st1 = self._T.strides
-        self._T_blocks = np.lib.stride_tricks.as_strided(
-            self._T, shape=(2, 3, 3), strides=(3 * (st0 + st1), st0, st1), writeable=True
-        )
-        self._b = np.zeros(self.n_q)
-        lower = np.tril_indices(self.n_q, -1)
-        # flat indices of M's strict lower triangle and of its mirror (crba fills the upper)
-        self._M_lower = np.ravel_multi_index(lower, (self.n_q, self.n_q))
-        self._M_upper = np.ravel_multi_index(lower[::-1], (self.n_q, self.n_q))
-        # J_pin and M_pin stacked, so that one product with T converts both
-        self._JM = np.empty((3 * self.n + self.n_q, self.n_q))
-        self._tip_rows = [(f, slice(3 * i, 3 * i + 3)) for i, f in enumerate(self.tip_frames)]
-        # xi_i - xi_p read from J's platform-rotation columns, -[xi_i - xi_p]x (eq. 9): flat
-        # indices of the (1, 2), (2, 0), (0, 1) entries of each tip's 3 x 3 block
-        rows = np.arange(self.n)[:, None] * 3 + np.array([1, 2, 0])
-        self._r_index = (rows * self.n_q + np.array([5, 3, 4])).ravel()
-        self._eval_consts = (
-            self.model,
-            self.data,
-            self._T,
-            self._T_blocks,
-            self._b,
-            self._JM,
-            3 * self.n,
-            self._M_lower,
-            self._M_upper,
-            self._tip_rows,
-            self._r_index,
-            self.n,
-        )
+        self._buf = _EvalBuffers.for_model(self.model, self.data, self.tip_frames, self.n_q)
         if check_rank:
             cnd = self.conditioning(self.nominal_configuration())
             if cnd.rank < self.n_q:
@@ -401,11 +409,10 @@ class FprModel:
         """Kinematics and dynamics at (q, v_q): xi, xi_dot, J, Jdot v_q, M, c (eq. 2-23).
 
         Written for speed (the controller calls it every step): preallocated buffers, few numpy
-        calls, Pinocchio functions bound once; each Python-level operation costs 0.1-1 us against
-        ~4 us of Pinocchio work in all.
+        calls; each Python-level operation costs 0.1-1 us against ~4 us of Pinocchio work.
         """
-        m, d, T, T_blocks, b, JM, n3, M_lower, M_upper, tip_rows, r_index, n = self._eval_consts
-        T_blocks[:] = _quaternion(q[3:7]).toRotationMatrix().T
+        m, d, T, T_blocks, b, JM, n3, M_lower, M_upper, tip_rows, r_index, n = self._buf
+        T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T
         v_pin = T.dot(v)  # ndarray.dot: ~0.3 us less call overhead than @ at this size
         # b = d(R^T xi_dot)/dt - R^T xi_ddot = -omega_b x v_b (see the module docstring)
         u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
@@ -413,17 +420,17 @@ class FprModel:
         b[1] = w0 * u2 - w2 * u0
         b[2] = w1 * u0 - w0 * u1
         # the WORLD convention also leaves the joint Jacobians in data.J; upper triangle only
-        JM[n3:] = _crba(m, d, q, _WORLD)
+        JM[n3:] = pin.crba(m, d, q, pin.Convention.WORLD)
         Mf = JM[n3:].reshape(-1)
         Mf[M_lower] = Mf[M_upper]
-        c = _rnea(m, d, q, v_pin, b).dot(T)  # T^T (c_pin + M_pin b), gravity included
+        c = pin.rnea(m, d, q, v_pin, b).dot(T)  # T^T (c_pin + M_pin b), gravity included
         # rnea keeps its accelerations (gravity included) in data.a_gf and leaves data.a as it
         # was: a kinematics pass at a_pin = b gives the tips' Jdot v_q
-        _forward_kinematics(m, d, q, v_pin, b)
+        pin.forwardKinematics(m, d, q, v_pin, b)
         jdv = np.empty(n3)
         for f, rows in tip_rows:
-            JM[rows] = _frame_jacobian(m, d, f, LWA)[:3]
-            jdv[rows] = _frame_classical_acceleration(m, d, f, LWA).linear
+            JM[rows] = pin.getFrameJacobian(m, d, f, LWA)[:3]
+            jdv[rows] = pin.getFrameClassicalAcceleration(m, d, f, LWA).linear
         JMp = JM.dot(T)
         Jp = JMp[:n3]
         # eq. 9: J's platform-rotation columns are -[xi_i - xi_p]x, which gives xi exactly
