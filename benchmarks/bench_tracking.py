@@ -15,7 +15,8 @@ span of /fpr/reference; sampled every 5 ms where the bag has 100 Hz).
 
     python benchmarks/bench_tracking.py [--profile paper] [--trajectory ci_segment] [--seed 1]
         [--controller cascade|baseline] [--off gusts,mocap,...] [--kp 7] [--kd 5] [--ki 1.75]
-        [--integral-limit 2] [--lead 0.15] [--estimator kalman|truth] [--json out.json]
+        [--integral-limit 2] [--lead 0.15] [--estimator kalman|truth]
+        [--disturbance-compensation 1 1 1 0 0 0 0 0 0] [--json out.json]
 
 `--off` switches realism effects off one at a time (names: mocap_noise, mocap_latency,
 mocap_drops, mass, com, gusts, prop_wash, ground_effect, motor, thrust_limit).
@@ -103,6 +104,7 @@ def fly(args: argparse.Namespace) -> dict:
         idle_output="hold",
         attitude_lead_s=args.lead,
         attitude_lead_filter_s=args.lead_filter,
+        disturbance_compensation=np.asarray(args.disturbance_compensation, dtype=float),
     )
     cfg.validate(n_q)
     if args.controller == "baseline":
@@ -158,7 +160,7 @@ def fly(args: argparse.Namespace) -> dict:
         elif fresh:
             kf.predict_to(max(t, kf.t))
             e = kf.estimate()
-            ctrl.set_state(t, e.q, e.v, stamp_s=e.t_s, stale=e.stale)
+            ctrl.set_state(t, e.q, e.v, stamp_s=e.t_s, stale=e.stale, disturbance=e.disturbance)
             if started:  # estimate error (cm | deg) and velocity error against the truth now
                 qt, vt = sim.configuration(), sim.velocity()
                 rel = quat.hamilton(quat.conjugate(qt[3:7]), e.q[3:7])
@@ -256,6 +258,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--kf-input", default="command", choices=("command", "true", "alpha"))
     ap.add_argument("--kf-lag-s", type=float, help="the filter's input_lag_s (default: its own)")
     ap.add_argument("--disturbance-density", type=float, help="default: the graph's")
+    ap.add_argument(
+        "--disturbance-compensation",
+        type=float,
+        nargs="+",
+        default=[0.0],
+        help="controller's disturbance_compensation (1 or n_q weights; 0: off)",
+    )
     ap.add_argument("--settle-s", type=float, default=2.0)
     ap.add_argument("--tail-s", type=float, default=0.0)
     ap.add_argument("--json", help="write the result here")

@@ -23,6 +23,14 @@ fpr_controller:
     kd: [7.5]                                                          # [1/s]
     ki: [15.625, 15.625, 15.625, 31.25, 31.25, 31.25, 15.625, 15.625, 15.625]  # [1/s^3]
     integral_limit: [0.3]       # anti-windup clamp of each integral state (e_q units x s)
+    # Cancel the estimator's disturbance acceleration b (State.disturbance_acceleration):
+    # alpha_dv - W b, W per coordinate in [0, 1], each W b component clamped to
+    # disturbance_limit [m/s^2 | rad/s^2]. Off here: on the platform position (W = 1 1 1 0 ...,
+    # estimator disturbance_density 0.2-0.25) it halves x, y, z in the paper profile but puts the
+    # ideal profile's z above 1 mm and, with the gains that keep the legs within target, makes
+    # the long-MOCAP-dropout descent too fast (docs/controller.md, "Disturbance compensation").
+    disturbance_compensation: [0.0]
+    disturbance_limit: 5.0
     # Block 3 lead on the force direction (cascade._lead_forces): the emulated PX4's attitude
     # loop follows its set-point like a first-order lag of 1 / MC_ROLL_P = 0.15 s; commanding
     # z_i + 0.15 s dz_i/dt undoes it (ideal profile, ci_segment, headless: z 0.38 -> 0.09 cm,

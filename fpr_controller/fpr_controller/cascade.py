@@ -34,6 +34,11 @@ Safety state machine (states = fpr_msgs/ControllerDiagnostics STATE_*):
             hover thrusts scaled by (1 - a/g) for v/a seconds (accelerate down to
             descent_speed_m_s), then hover thrust (constant-speed descent) until the estimated
             touchdown at ground_z_m (+1 s), then minimum thrust.
+Disturbance compensation (beyond the paper): the model-based estimator's disturbance acceleration
+b (dv_q = M^-1 (J^T f - c) + b) is cancelled by alpha_dv - W b in block 2, W = diag(
+disturbance_compensation) (0: off, the paper's law), each component of W b clamped to
++-disturbance_limit. A disturbance that is missing, of the wrong size or not finite is not used
+(flagged once per state); the PID law then runs alone.
 Invalid input (wrong size, NaN/Inf, quaternion norm off by > 1e-3) is rejected in
 :meth:`set_state` with a message, never used; it therefore ages the last valid state like a
 missing one. Outputs are checked finite before they leave :meth:`step`.
@@ -135,9 +140,26 @@ class ControllerConfig:
     # _lead_forces; 1 / MC_ROLL_P (0.15 s) undoes PX4's first-order attitude lag
     attitude_lead_s: float = 0.0
     attitude_lead_filter_s: float = 0.02
+    # weight W of the estimator's disturbance acceleration b subtracted from alpha_dv (one per
+    # coordinate of v_q, in [0, 1]; None or zeros: off) and the clamp of each W b component
+    # [m/s^2 | rad/s^2]
+    disturbance_compensation: np.ndarray | None = None
+    disturbance_limit: float = 5.0
 
     def validate(self, n_q: int) -> None:
         self.integral_limit = _vector("integral_limit", self.integral_limit, n_q)
+        if self.disturbance_compensation is None:
+            self.disturbance_compensation = np.zeros(n_q)
+        self.disturbance_compensation = _vector(
+            "disturbance_compensation", self.disturbance_compensation, n_q
+        )
+        w = self.disturbance_compensation
+        if not (np.all(np.isfinite(w)) and np.all(w >= 0.0) and np.all(w <= 1.0)):
+            raise ConfigurationError(f"disturbance_compensation: must be in [0, 1], got {w}")
+        if not (math.isfinite(self.disturbance_limit) and self.disturbance_limit >= 0.0):
+            raise ConfigurationError(
+                f"disturbance_limit: must be finite and >= 0, got {self.disturbance_limit}"
+            )
         if np.any(self.integral_limit < 0.0):
             raise ConfigurationError("integral_limit: must be >= 0")
         for name in ("hold_after_s", "descend_after_s", "descent_speed_m_s"):
@@ -461,6 +483,8 @@ class CascadeController:
             math.sin(config.heading_offset_rad),
         )
         self._mounts = [tuple(map(float, leg.mount_position_m)) for leg in model.description.legs]
+        self._w_l = config.disturbance_compensation.tolist()
+        self._compensating = any(w > 0.0 for w in self._w_l)
         ref0 = trajectory.sample(trajectory.start_s)
         self._ref0 = ref0
         self._traj_t0, self._traj_duration = trajectory.start_s, trajectory.duration_s
@@ -496,6 +520,7 @@ class CascadeController:
         self._pending: list[str] = []
         self._q: np.ndarray | None = None
         self._v: np.ndarray | None = None
+        self._wb: list[float] | None = None  # W b of the cached state (None: not compensated)
         self._stamp = math.nan
         self._received_s = -math.inf
         self._q_good: np.ndarray | None = None
@@ -536,9 +561,12 @@ class CascadeController:
         *,
         stamp_s: float | None = None,
         stale: bool = False,
+        disturbance: np.ndarray | None = None,
     ) -> str | None:
-        """Cache an estimated state (q, v_q) received at received_s. Returns None when accepted,
-        else the rejection message (the state is then ignored, the previous one keeps ageing)."""
+        """Cache an estimated state (q, v_q) received at received_s, with the estimator's
+        disturbance acceleration b (n_q, optional). Returns None when accepted, else the
+        rejection message (the state is then ignored, the previous one keeps ageing). A bad
+        disturbance does not reject the state: it is not used, and said in the diagnostics."""
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         # fast acceptance (~2 us): shapes, every value finite (one sum of squares is NaN/Inf iff
@@ -569,7 +597,25 @@ class CascadeController:
         self._q, self._v, self._ql, self._vl = np.array(ql), np.array(vl), ql, vl
         self._received_s = float(received_s)
         self._stamp = float(received_s if stamp_s is None else stamp_s)
+        self._wb = self._compensation(disturbance)
         return None
+
+    def _compensation(self, disturbance: np.ndarray | None) -> list[float] | None:
+        """W b clamped to +-disturbance_limit as floats, or None (off, missing or bad b)."""
+        if not self._compensating:
+            return None
+        if disturbance is None or len(disturbance) == 0:
+            return None  # an estimator without the disturbance state: nothing to cancel
+        b = np.asarray(disturbance, dtype=float)
+        if b.shape != (self._nq,) or not math.isfinite(float(b @ b)):
+            self._pending.append(
+                f"disturbance not used: {b.size} values (robot n_q {self._nq})"
+                if b.shape != (self._nq,)
+                else "disturbance not used: not finite"
+            )
+            return None
+        lim = self.config.disturbance_limit
+        return [max(min(w * x, lim), -lim) for w, x in zip(self._w_l, b.tolist(), strict=True)]
 
     def note_rejection(self, message: str) -> None:
         """Report an input rejected before set_state (e.g. a malformed message) in the next
@@ -733,6 +779,8 @@ class CascadeController:
                 ref.dv.tolist(), kd, ve, kp, e, ki, integral, strict=True
             )
         ]
+        if self._wb is not None:  # the estimated disturbance cancelled (module docstring)
+            a = [x - y for x, y in zip(a, self._wb, strict=True)]
         # M alpha_dv + c, J and xi in one RNEA pass (fpr_model.control_terms: half the cost
         # of evaluate() + M a + c, equal to it), then eq. 29/30 behind the J check, as
         # FprModel.inverse_dynamics (equality is tested)

@@ -113,6 +113,20 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "low-pass time constant of the force-direction rate the lead uses [s]",
         (0.0, 1.0),
     ),
+    "disturbance_compensation": (
+        [0.0],
+        _FA,
+        "weight in [0, 1] of the estimator's disturbance acceleration subtracted from the law's "
+        "alpha_dv (State.disturbance_acceleration), 1 or n_q values; 0: off (the paper's law). "
+        "The baseline law ignores it",
+        None,
+    ),
+    "disturbance_limit": (
+        5.0,
+        _F,
+        "clamp of each compensated disturbance component [m/s^2 | rad/s^2]",
+        (0.0, 100.0),
+    ),
     "heading_offset_deg": (0.0, _F, "drone x vs leg direction [deg]; 0: X-quad", (-180.0, 180.0)),
     "idle_output": (
         "min_thrust",
@@ -222,6 +236,8 @@ class ControllerNode(LifecycleNode):
             attitude_lead_s=float(self._p("attitude_lead_s")),
             attitude_lead_filter_s=float(self._p("attitude_lead_filter_s")),
             idle_output=str(self._p("idle_output")),
+            disturbance_compensation=np.asarray(self._p("disturbance_compensation"), dtype=float),
+            disturbance_limit=float(self._p("disturbance_limit")),
         )
         try:
             if law == "baseline":
@@ -331,7 +347,12 @@ class ControllerNode(LifecycleNode):
             v[6:] = msg.joint_velocities
             now = self._now()
             self.controller.set_state(
-                now, q, v, stamp_s=_stamp_s(msg.header.stamp), stale=bool(msg.stale)
+                now,
+                q,
+                v,
+                stamp_s=_stamp_s(msg.header.stamp),
+                stale=bool(msg.stale),
+                disturbance=msg.disturbance_acceleration,
             )
         if self._active and self._trigger == "state":
             self._compute_and_publish(self._now(), msg.header.stamp)

@@ -293,6 +293,7 @@ class EstimatorNode(Node):
         cov = array("d")
         cov.frombytes(np.ascontiguousarray(e.covariance, dtype=np.float64).tobytes())
         m.covariance = cov
+        m.disturbance_acceleration = array("d", e.disturbance.tolist())
         m.measurement_age_s = float(e.measurement_age_s)
         m.stale = bool(e.stale)
         self.state_pub.publish(m)

@@ -75,7 +75,8 @@ class FilterConfig:
     #: white acceleration on v_q: linear [m/s^2/sqrt(Hz)], angular and joints [rad/s^2/sqrt(Hz)]
     #: Defaults chosen on fpr_sim's paper profile (gusts 0.5 N, +-10 % masses, CoM offsets, motor
     #: lag; benchmarks/bench_estimator.py --plant sim), where the unmodelled acceleration is
-    #: ~0.4 m/s^2 and ~0.8 rad/s^2 rms and moves fast: it needs the large disturbance density.
+    #: ~0.4 m/s^2 and ~0.8 rad/s^2 rms and moves fast: it needs the large disturbance density
+    #: (with the controller's disturbance compensation 0.2-0.25 is better: docs/controller.md).
     #: The model plant (a near-constant mass error only) prefers ~100x smaller densities.
     accel_density_linear: float = 0.02
     accel_density_angular: float = 0.15
@@ -159,7 +160,8 @@ class UpdateResult:
 @dataclass
 class Estimate:
     """State at time t_s: q, v_q, covariance (2 n_q) of (dq, dv), seconds since the last accepted
-    measurement, stale flag, and whether a fresh force input drove the prediction."""
+    measurement, stale flag, whether a fresh force input drove the prediction, and the
+    disturbance acceleration b (n_q; empty without the disturbance state)."""
 
     t_s: float
     q: np.ndarray
@@ -168,6 +170,7 @@ class Estimate:
     measurement_age_s: float
     stale: bool
     input_fresh: bool
+    disturbance: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -672,6 +675,7 @@ class FprKalmanFilter:
             measurement_age_s=age,
             stale=(not self.initialized) or age > self.cfg.stale_after_s,
             input_fresh=self._input_fresh,
+            disturbance=self.b.copy() if self.with_b else np.zeros(0),
         )
 
     @property

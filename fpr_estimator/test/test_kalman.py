@@ -70,6 +70,18 @@ def test_tracking_accuracy(rate_hz, profile):
     # with the heavier plant, the disturbance state has taken up the missing weight (-z)
     if profile == "paper":
         assert kf.disturbance[2] < -0.5
+    # the estimate carries b (the controller may cancel it), a copy
+    e = kf.estimate()
+    np.testing.assert_array_equal(e.disturbance, kf.disturbance)
+    e.disturbance[:] = 99.0
+    assert not np.any(kf.disturbance == 99.0)
+
+
+def test_estimate_without_disturbance_state_has_empty_b():
+    kf = FprKalmanFilter(MODEL, plant_config(model_based=False))
+    assert kf.estimate().disturbance.shape == (0,)
+    kf = FprKalmanFilter(MODEL, plant_config(disturbance_density=0.0))
+    assert kf.estimate().disturbance.shape == (0,)
 
 
 def test_model_beats_constant_velocity_on_velocity():

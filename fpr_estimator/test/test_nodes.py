@@ -372,5 +372,8 @@ def test_pose_topics_to_state_end_to_end(ctx):
     np.testing.assert_allclose(m.joint_positions, q[7:], atol=2e-3)
     assert abs(m.platform_velocity.linear.z) < 0.05
     assert len(m.covariance) == (2 * 9) ** 2
+    # the disturbance state b, n_q finite values, for the controller's compensation
+    assert len(m.disturbance_acceleration) == 9
+    assert np.all(np.isfinite(m.disturbance_acceleration))
     assert mocap.core.published >= 50
     assert est.kf.stats.accepted >= 40  # best effort: the last few may still be in flight

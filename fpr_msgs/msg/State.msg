@@ -23,6 +23,12 @@ float64[] joint_velocities
 # Configuration.covariance followed by the n_q velocity components. Empty when unknown.
 float64[] covariance
 
+# Estimated unmodelled generalized acceleration b (the model-based filter's disturbance state):
+# the robot moves as dv_q = M^-1 (J^T f - c) + b (eq. 23 plus b), f the drones' forces the filter
+# knows. Same order and units as v_q: [m/s^2] platform linear, [rad/s^2] platform angular (world
+# frame) and revolute joints. Empty when the estimator has no disturbance state.
+float64[] disturbance_acceleration
+
 # Seconds since the last accepted measurement [s]. The estimate is predicted over this span.
 float64 measurement_age_s
 
