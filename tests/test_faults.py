@@ -418,13 +418,18 @@ def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(control
     assert "FLIGHT ABORTED: no controller output" in out, out[-2000:]
     t_kill = res["kill_wall_s"]
     assert res["events"] == ["killed fpr_controller"] and t_kill is not None
+    # the relays' wall-clock watchdog of the flight graph (command_timeout_s), plus 0.3 s for a
+    # command still in flight at the kill and the status period under load (the window started
+    # at exactly kill + timeout and once caught a last "streaming" status in a full test run)
+    relay = next(n for n in yaml.safe_load(GRAPH.read_text())["nodes"] if n["name"] == "relay${k}")
+    stop_by = float(relay["parameters"]["command_timeout_s"]) + 0.3
     for k in (1, 2, 3):
         s = statuses(bag, k)
         before = [x.streaming for x in s if t_kill - 1.0 < _stamp(x.header.stamp) < t_kill]
-        after = [x for x in s if _stamp(x.header.stamp) > t_kill + 0.5]
-        assert any(before), k  # streaming up to the kill (the 0.1 s wall watchdog may flicker
+        after = [x for x in s if _stamp(x.header.stamp) > t_kill + stop_by]
+        assert any(before), k  # streaming up to the kill (the wall watchdog may flicker
         # under CPU load in the slower-than-real-time lockstep flight)
-        # the watchdog (0.1 s) stopped the stream and it never restarted (no controller)
+        # the watchdog stopped the stream and it never restarted (no controller)
         assert after and not any(x.streaming for x in after), k
         assert "watchdog: no fresh command" in log_text(res, f"relay{k}"), k
         modes = [x.flight_mode for x in after]

@@ -2,15 +2,17 @@
 # Gains (eq. 28 + section 5.3), n_q values [x, y, z, rot x, rot y, rot z, q1, q2, q3] for the
 # 3-DSR (1 value is broadcast). K_i < K_p K_d is checked elementwise at configure time.
 # The paper's are P 7.0, D 5.0, I 1.75 on every coordinate. Ours (docs/controller.md, "Gain
-# tuning"): every coordinate's error loop s^3 + K_d s^2 + K_p s + K_i = (s + 2.5)^3, i.e. K_d 7.5,
-# K_p 18.75, K_i 15.625 on positions and joints; the orientation error of eq. 25 is half the
-# rotation vector, so its K_p and K_i are doubled (37.5, 31.25) to give the same poles. Why
-# -2.5 rad/s: the integral pole at -0.32 of the paper's gains left the +-10 % mass errors and the
-# 1 s correlated gusts of the `paper` profile uncorrected for seconds. Poles this fast need the
-# estimator to predict with the force the drones apply, not the commanded one (fpr_estimator's
-# input_lag_s 0.15 s): with commanded forces -2.5 oscillated at 1 Hz even in the ideal profile
-# (-2 was the limit then). -3 saturates the 18 N thrust in the paper profile's gusts more often.
-# K_i 15.6 < K_p K_d 141 (31.3 < 281).
+# tuning" and "Disturbance compensation"): first every error loop s^3 + K_d s^2 + K_p s + K_i =
+# (s + 2.5)^3 (K_d 7.5, K_p 18.75, K_i 15.625; the orientation error of eq. 25 is half the
+# rotation vector, so its K_p and K_i are doubled to 37.5, 31.25 for the same poles); then, with
+# the estimator's disturbance cancelled on x and y, a search on Table 2 in the paper profile
+# (seed 1, checked on seeds 2-4 and the ideal profile) moved the positions to K_p 23.5, K_i 10;
+# the joints' K_p 18.75 -> 23 only. The search's joint values (K_p 25.5, K_d 7.1, K_i 19.5, or
+# K_d 4.6) made the robot rise during a MOCAP-dropout HOLD (the last attitudes are held) and the
+# open-loop descent too fast (tests/test_faults.py): joint K_d and K_i stay at (s + 2.5)^3's.
+# Poles this fast need the estimator to predict with the force the drones apply, not the
+# commanded one (fpr_estimator's input_lag_s 0.15 s): with commanded forces (s + 2.5)^3
+# oscillated at 1 Hz even in the ideal profile. K_i < K_p K_d holds everywhere.
 fpr_controller:
   ros__parameters:
     law: cascade                # cascade (the paper's, eq. 27-34) | baseline (issue 8: per-drone
@@ -19,17 +21,17 @@ fpr_controller:
     trajectory: table2          # config/trajectories/<name>.yaml or a path
     rate_hz: 200.0              # with trigger: timer
     trigger: timer              # timer | state (one step per received state: lockstep sim)
-    kp: [18.75, 18.75, 18.75, 37.5, 37.5, 37.5, 18.75, 18.75, 18.75]   # [1/s^2]
-    kd: [7.5]                                                          # [1/s]
-    ki: [15.625, 15.625, 15.625, 31.25, 31.25, 31.25, 15.625, 15.625, 15.625]  # [1/s^3]
+    kp: [23.5, 23.5, 23.5, 37.5, 37.5, 37.5, 23.0, 23.0, 23.0]        # [1/s^2]
+    kd: [7.5]                                                         # [1/s]
+    ki: [10.0, 10.0, 10.0, 31.25, 31.25, 31.25, 15.625, 15.625, 15.625]  # [1/s^3]
     integral_limit: [0.3]       # anti-windup clamp of each integral state (e_q units x s)
     # Cancel the estimator's disturbance acceleration b (State.disturbance_acceleration):
     # alpha_dv - W b, W per coordinate in [0, 1], each W b component clamped to
-    # disturbance_limit [m/s^2 | rad/s^2]. Off here: on the platform position (W = 1 1 1 0 ...,
-    # estimator disturbance_density 0.2-0.25) it halves x, y, z in the paper profile but puts the
-    # ideal profile's z above 1 mm and, with the gains that keep the legs within target, makes
-    # the long-MOCAP-dropout descent too fast (docs/controller.md, "Disturbance compensation").
-    disturbance_compensation: [0.0]
+    # disturbance_limit [m/s^2 | rad/s^2]. On x and y only: on z it cost the ideal profile's
+    # 1 mm (b there is the filter's own input-model error), on the orientation and the joints
+    # it made the legs worse. Needs fpr_estimator's disturbance_density 0.25 (estimator.yaml).
+    # 0 everywhere: the paper's law (docs/controller.md, "Disturbance compensation").
+    disturbance_compensation: [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     disturbance_limit: 5.0
     # Block 3 lead on the force direction (cascade._lead_forces): the emulated PX4's attitude
     # loop follows its set-point like a first-order lag of 1 / MC_ROLL_P = 0.15 s; commanding

@@ -75,14 +75,15 @@ class FilterConfig:
     #: white acceleration on v_q: linear [m/s^2/sqrt(Hz)], angular and joints [rad/s^2/sqrt(Hz)]
     #: Defaults chosen on fpr_sim's paper profile (gusts 0.5 N, +-10 % masses, CoM offsets, motor
     #: lag; benchmarks/bench_estimator.py --plant sim), where the unmodelled acceleration is
-    #: ~0.4 m/s^2 and ~0.8 rad/s^2 rms and moves fast: it needs the large disturbance density
-    #: (with the controller's disturbance compensation 0.2-0.25 is better: docs/controller.md).
+    #: ~0.4 m/s^2 and ~0.8 rad/s^2 rms and moves fast. The disturbance density is the closed
+    #: loop's choice with the controller's compensation (0.7 followed b faster but noisier, and
+    #: the cancelled noise became position error: docs/controller.md).
     #: The model plant (a near-constant mass error only) prefers ~100x smaller densities.
     accel_density_linear: float = 0.02
     accel_density_angular: float = 0.15
     accel_density_joint: float = 0.15
     #: random walk of the disturbance acceleration b [(m|rad)/s^3/sqrt(Hz)], 0 disables b
-    disturbance_density: float = 0.7
+    disturbance_density: float = 0.25
     #: acceleration noise when no (fresh) force input is known: constant-velocity behaviour
     cv_accel_density_linear: float = 0.5
     cv_accel_density_angular: float = 1.5
