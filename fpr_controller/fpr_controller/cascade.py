@@ -607,12 +607,11 @@ class CascadeController:
         if disturbance is None or len(disturbance) == 0:
             return None  # an estimator without the disturbance state: nothing to cancel
         b = np.asarray(disturbance, dtype=float)
-        if b.shape != (self._nq,) or not math.isfinite(float(b @ b)):
-            self._pending.append(
-                f"disturbance not used: {b.size} values (robot n_q {self._nq})"
-                if b.shape != (self._nq,)
-                else "disturbance not used: not finite"
-            )
+        if b.shape != (self._nq,):
+            self._pending.append(f"disturbance not used: {b.size} values (robot n_q {self._nq})")
+            return None
+        if not math.isfinite(float(b @ b)):  # NaN/Inf anywhere (sum of squares, as set_state)
+            self._pending.append("disturbance not used: not finite")
             return None
         lim = self.config.disturbance_limit
         return [max(min(w * x, lim), -lim) for w, x in zip(self._w_l, b.tolist(), strict=True)]

@@ -11,6 +11,8 @@ import os
 import sys
 from pathlib import Path
 
+import pytest
+
 _PKG_ROOT = Path(__file__).resolve().parents[1]
 _SRC_PKG = _PKG_ROOT / "fpr_controller"
 
@@ -27,3 +29,22 @@ if _mod is None or getattr(_mod, "__file__", None) is None:
     os.environ["PYTHONPATH"] = os.pathsep.join(
         p for p in (str(_PKG_ROOT), os.environ.get("PYTHONPATH", "")) if p
     )
+
+
+# ------------------------------------------------------------------ shared fixtures
+# (imports inside: the package must be the source tree's, set up above, before they run)
+@pytest.fixture(scope="module")
+def model():
+    """The paper's 3-DSR (config/robots/3dsr.yaml)."""
+    from fpr_model.description import load_description
+    from fpr_model.model import FprModel
+
+    return FprModel(load_description("3dsr"))
+
+
+@pytest.fixture(scope="module")
+def table2(model):
+    """The paper's Table 2 trajectory for that robot's joints."""
+    from fpr_model.trajectory import load_trajectory
+
+    return load_trajectory("table2", joint_names=model.joint_names)

@@ -9,14 +9,7 @@ import numpy as np
 import pytest
 
 from fpr_controller.cascade import CascadeController, ConfigurationError, default_config
-from fpr_model.description import load_description
-from fpr_model.model import FprModel
 from fpr_model.trajectory import load_trajectory
-
-
-@pytest.fixture(scope="module")
-def model() -> FprModel:
-    return FprModel(load_description("3dsr"))
 
 
 @pytest.fixture(scope="module")

@@ -18,19 +18,6 @@ from fpr_controller.cascade import (
     default_config,
 )
 from fpr_model import quaternion as quat
-from fpr_model.description import load_description
-from fpr_model.model import FprModel
-from fpr_model.trajectory import Trajectory, load_trajectory
-
-
-@pytest.fixture(scope="module")
-def model() -> FprModel:
-    return FprModel(load_description("3dsr"))
-
-
-@pytest.fixture(scope="module")
-def table2(model) -> Trajectory:
-    return load_trajectory("table2", joint_names=model.joint_names)
 
 
 def _forces(out) -> np.ndarray:

@@ -28,19 +28,7 @@ from fpr_controller.cascade import (
     orientation_error,
 )
 from fpr_model import quaternion as quat
-from fpr_model.description import load_description
-from fpr_model.model import FprModel
-from fpr_model.trajectory import Trajectory, Waypoint, load_trajectory
-
-
-@pytest.fixture(scope="module")
-def model() -> FprModel:
-    return FprModel(load_description("3dsr"))
-
-
-@pytest.fixture(scope="module")
-def table2(model) -> Trajectory:
-    return load_trajectory("table2", joint_names=model.joint_names)
+from fpr_model.trajectory import Trajectory, Waypoint
 
 
 def _hover_trajectory(z: float = 2.5, duration: float = 60.0) -> Trajectory:

@@ -14,20 +14,6 @@ from fpr_controller.cascade import (
     make_gains,
 )
 from fpr_controller.test.test_cascade import _forces, _hover_trajectory
-from fpr_model.description import load_description
-from fpr_model.model import FprModel
-from fpr_model.trajectory import Trajectory, load_trajectory
-
-
-@pytest.fixture(scope="module")
-def model() -> FprModel:
-    return FprModel(load_description("3dsr"))
-
-
-@pytest.fixture(scope="module")
-def table2(model) -> Trajectory:
-    return load_trajectory("table2", joint_names=model.joint_names)
-
 
 W = np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 0.0, 0.25, 1.0])
 

@@ -19,19 +19,6 @@ from fpr_controller.cascade import (
     quat_from_axes,
 )
 from fpr_model import quaternion as quat
-from fpr_model.description import load_description
-from fpr_model.model import FprModel
-from fpr_model.trajectory import load_trajectory
-
-
-@pytest.fixture(scope="module")
-def model() -> FprModel:
-    return FprModel(load_description("3dsr"))
-
-
-@pytest.fixture(scope="module")
-def table2(model):
-    return load_trajectory("table2", joint_names=model.joint_names)
 
 
 def test_quat_from_axes_equals_from_matrix_on_every_branch():

@@ -6,23 +6,12 @@ import copy
 import json
 
 import numpy as np
-import pytest
 
 from fpr_controller import feasibility
 from fpr_controller.feasibility import check_trajectory
 from fpr_model.description import load_description, parse_description
 from fpr_model.model import FprModel
-from fpr_model.trajectory import Trajectory, Waypoint, load_trajectory
-
-
-@pytest.fixture(scope="module")
-def model() -> FprModel:
-    return FprModel(load_description("3dsr"))
-
-
-@pytest.fixture(scope="module")
-def table2(model) -> Trajectory:
-    return load_trajectory("table2", joint_names=model.joint_names)
+from fpr_model.trajectory import Trajectory, Waypoint
 
 
 def test_nominal_table2_is_feasible_and_reports_where_the_margin_is_smallest(model, table2):

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from fpr_controller.cascade import (
     STATE_IDLE,
@@ -16,14 +15,7 @@ from fpr_controller.cascade import (
     mount_heading_vectors,
 )
 from fpr_model import quaternion as quat
-from fpr_model.description import load_description
-from fpr_model.model import FprModel
 from fpr_model.trajectory import load_trajectory
-
-
-@pytest.fixture(scope="module")
-def model() -> FprModel:
-    return FprModel(load_description("3dsr"))
 
 
 def _pitched(model, leg1_deg: float) -> np.ndarray:

@@ -676,7 +676,7 @@ class FprKalmanFilter:
             measurement_age_s=age,
             stale=(not self.initialized) or age > self.cfg.stale_after_s,
             input_fresh=self._input_fresh,
-            disturbance=self.b.copy() if self.with_b else np.zeros(0),
+            disturbance=self.disturbance if self.with_b else np.zeros(0),
         )
 
     @property
