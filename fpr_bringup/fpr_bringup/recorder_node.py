@@ -31,7 +31,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -257,9 +257,11 @@ def main(args: list[str] | None = None) -> None:
         print(f"fpr_record: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)
-    # SingleThreadedExecutor takes /clock (created first) before the messages that were waiting
-    # with it, so receive times on sim time are not a period stale (EventsExecutor: arrival order)
-    executor = SingleThreadedExecutor()
+    # the EventsExecutor: ~1/4 of the SingleThreadedExecutor's cost per message, which rebuilds
+    # and walks a wait set of every subscription on each wake-up (~200 us a message, 16 messages
+    # a 5 ms period in a flight). It runs callbacks in arrival order, so a message's receive
+    # time on sim time is the last /clock that arrived before it.
+    executor = EventsExecutor()
     executor.add_node(node)
     end = time.monotonic() + node.duration_s if node.duration_s > 0 else float("inf")
     try:

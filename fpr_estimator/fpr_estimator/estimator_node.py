@@ -19,7 +19,7 @@ from collections import deque
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -355,10 +355,12 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = EstimatorNode()
-        # not the EventsExecutor: it runs callbacks in arrival order, so a measurement could be
-        # handled before the /clock message published just before it and be stamped a period
-        # early (seen replaying a bag); this executor takes /clock (created first) first
-        executor = SingleThreadedExecutor()
+        # the EventsExecutor (~1/4 of the SingleThreadedExecutor's overhead a callback, on the
+        # MOCAP -> command path) runs callbacks in arrival order: a measurement is stamped with
+        # the last /clock that arrived before it. The simulator's clock reaches this node before
+        # the configuration derived from the same frame (which crosses fpr_mocap first), and
+        # fpr_replay sends each new clock clock_lead_s ahead of its messages.
+        executor = EventsExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

@@ -444,6 +444,12 @@ class SimNode(Node):
         s.measurement_age_s = 0.0
         s.stale = False
         self.state_pub.publish(s)
+        # the drones' poses and wrenches only when someone listens: nothing in a flight does,
+        # and each publish costs the lockstep loop ~50-100 us (6 every truth period)
+        if not any(
+            pub.get_subscription_count() for pub in (*self.drone_pose_pubs, *self.drone_wrench_pubs)
+        ):
+            return
         for k, d in enumerate(self.sim.drone_states()):
             p = PoseStamped()
             p.header.stamp = stamp
@@ -602,6 +608,10 @@ class SimNode(Node):
         super().destroy_node()
 
 
+#: with MAVLink commands, how often the stepping loop serves ROS callbacks [s] (parameter services)
+ROS_SPIN_PERIOD_S = 0.02
+
+
 def spin(node: SimNode, executor, duration_wall_s: float | None = None, stop=None) -> None:
     """The stepping loop: handle callbacks, then advance the simulation (until `stop` is set,
     a threading.Event, when given).
@@ -615,13 +625,20 @@ def spin(node: SimNode, executor, duration_wall_s: float | None = None, stop=Non
     end = None if duration_wall_s is None else time.monotonic() + duration_wall_s
     socks = [ep.conn.port for ep in node.endpoints]
     drain = 1 if socks else 4  # ROS commands (direct mode) arrive as callbacks: take them all
+    next_spin = -math.inf
     while (
         rclpy.ok(context=executor.context)
         and (end is None or time.monotonic() < end)
         and (stop is None or not stop.is_set())
     ):
-        for _ in range(drain):
-            executor.spin_once(timeout_sec=0.0)
+        now = time.monotonic()
+        if not socks or now >= next_spin:
+            # with MAVLink commands, ROS brings only parameter requests: serving them every
+            # ROS_SPIN_PERIOD_S keeps the executor (~0.1-0.3 ms a call, even idle) off the
+            # path from a set-point's arrival to the step it releases
+            next_spin = now + ROS_SPIN_PERIOD_S
+            for _ in range(drain):
+                executor.spin_once(timeout_sec=0.0)
         if node.tick():
             continue
         wait = node.idle_wait_s()
@@ -646,9 +663,9 @@ def main(args=None) -> None:
     node = None
     try:
         node = SimNode()
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
 
-        ex = SingleThreadedExecutor()
+        ex = EventsExecutor()  # spin_once(0) ~4x cheaper than the SingleThreadedExecutor's
         ex.add_node(node)
         spin(node, ex, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
