@@ -79,6 +79,10 @@ CV_BASE = 0.06
 #: model filter: white acceleration density (all groups) x disturbance random walk density
 MODEL_ACCEL_GRID = [0.001, 0.004, 0.016, 0.064]
 MODEL_DIST_GRID = [0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0]
+#: second tuning flight: the force effectiveness kappa's random walk x the disturbance density
+#: (one value lower than the first flight's grid), at the first flight's white acceleration
+KAPPA_GRID = [0.0003, 0.001, 0.003, 0.01, 0.03, 0.1]
+KAPPA_DIST_GRID = [0.001, *MODEL_DIST_GRID]
 #: the model filter's position lag may exceed the tuned CV filter's by this much [ms] (the
 #: flight-2 check "latency_met" uses the same slack)
 LAG_SLACK_MS = 0.1
@@ -150,12 +154,13 @@ def cv_config(lin: float, ang: float, joint: float) -> FilterConfig:
     )
 
 
-def model_config(accel: float, dist: float) -> FilterConfig:
+def model_config(accel: float, dist: float, kappa: float = 0.0) -> FilterConfig:
     return base_config(
         accel_density_linear=accel,
         accel_density_angular=accel,
         accel_density_joint=accel,
         disturbance_density=dist,
+        force_scale_density=kappa,
     )
 
 
@@ -329,7 +334,49 @@ def tune(args, desc, model, traj) -> tuple[dict, dict, dict]:
             for b in MODEL_DIST_GRID
         },
     }
+    summary["cv_lag_ms"] = cv_lag
+    summary["cv_best_rmse"] = {
+        g: summary["cv"][g]["rmse_per_grid_value"][str(cv[g])] for g in GROUPS
+    }
     return cv, {"accel": best[0], "dist": best[1]}, summary
+
+
+def tune_force_scale(args, desc, model, traj, accel: float, tuning: dict) -> tuple[dict, dict]:
+    """Flight 1b: kappa x disturbance at the tuned white acceleration. Chosen by the worst
+    group's velocity RMSE over the CV filter's best for that group (the target holds per group),
+    among the pairs whose lag is within the CV filter's + LAG_SLACK_MS."""
+    filters = {
+        f"k_{k:g}_{b:g}": FprKalmanFilter(model, model_config(accel, b, k))
+        for k in KAPPA_GRID
+        for b in KAPPA_DIST_GRID
+    }
+    traces, vt, wall = flight(args, desc, model, traj, filters)
+    rows = rms_rows(traces, filters, vt)
+    cv_best = tuning["cv_best_rmse"]
+
+    def worst(name: str) -> float:
+        return max(rows[name][metric] / cv_best[g] for g, metric in GROUPS.items())
+
+    pairs = [(k, b) for k in KAPPA_GRID for b in KAPPA_DIST_GRID]
+    allowed = [
+        kb
+        for kb in pairs
+        if rows[f"k_{kb[0]:g}_{kb[1]:g}"]["lag_ms"] <= tuning["cv_lag_ms"] + LAG_SLACK_MS
+    ]
+    best = min(allowed or pairs, key=lambda kb: worst(f"k_{kb[0]:g}_{kb[1]:g}"))
+    summary = {
+        "wall_s": wall,
+        "accel_density": accel,
+        "force_scale_density": best[0],
+        "disturbance_density": best[1],
+        "kappa_bracketed": KAPPA_GRID[0] < best[0] < KAPPA_GRID[-1],
+        "disturbance_bracketed": KAPPA_DIST_GRID[0] < best[1] < KAPPA_DIST_GRID[-1],
+        "selection": "lowest worst-group velocity RMSE / CV best, lag <= the CV filter's + "
+        f"{LAG_SLACK_MS} ms" + ("" if allowed else " (no pair within: unconstrained)"),
+        "worst_group_ratio_grid": {f"{k:g}_{b:g}": worst(f"k_{k:g}_{b:g}") for k, b in pairs},
+        "final_force_scale": {name: float(kf.force_scale) for name, kf in filters.items()},
+    }
+    return {"accel": accel, "dist": best[1], "kappa": best[0]}, summary
 
 
 def reference_config(ref, cfg: FilterConfig):
@@ -355,11 +402,15 @@ def main() -> None:
     traj = load_trajectory("table2", joint_names=desc.joint_names)
     load0 = list(os.getloadavg())
     cv, mb, tuning = tune(args, desc, model, traj)
+    mk, tuning_k = tune_force_scale(args, desc, model, traj, mb["accel"], tuning)
     ref = load_reference()
     defaults = base_config()
     filters = {
         "model": FprKalmanFilter(model, defaults),
         "model_tuned": FprKalmanFilter(model, model_config(mb["accel"], mb["dist"])),
+        "model_tuned_kappa": FprKalmanFilter(
+            model, model_config(mk["accel"], mk["dist"], mk["kappa"])
+        ),
         "model_reference": ref.FprKalmanFilter(model, reference_config(ref, defaults)),
         "model_numerical_F": FprKalmanFilter(
             model, dataclasses.replace(defaults, transition="numerical")
@@ -381,8 +432,10 @@ def main() -> None:
         } | {"position_rmse_over_cv": m["position_m"] / c["position_m"]}
 
     m, mt, r = rows["model"], rows["model_tuned"], rows["model_reference"]
+    mtk = rows["model_tuned_kappa"]
     ratios = {
         "model_tuned_over_cv_tuned": vel_ratios(mt),
+        "model_tuned_kappa_over_cv_tuned": vel_ratios(mtk),
         "model_defaults_over_cv_tuned": vel_ratios(m),
         "step_cpu_median_reference_over_model": r["step_cpu_us_median"] / m["step_cpu_us_median"],
         "step_median_reference_over_model": r["step_us_median"] / m["step_us_median"],
@@ -400,8 +453,11 @@ def main() -> None:
         "flight": f"{flight_txt}, seed {args.seed}",
         "mocap": "200 Hz, 1 mm / 0.5 deg, 5 ms latency, 1 % drops",
         "tuning": tuning,
+        "tuning_force_scale": tuning_k,
         "cv_tuned_densities": cv,
         "model_tuned_densities": mb,
+        "model_tuned_kappa_densities": mk,
+        "model_tuned_kappa_final_force_scale": float(filters["model_tuned_kappa"].force_scale),
         "defaults": {
             k: getattr(defaults, k)
             for k in (
@@ -429,7 +485,12 @@ def main() -> None:
                 ratios["model_tuned_over_cv_tuned"][f"{g}_velocity_rmse_over_cv"] <= 0.5
                 for g in GROUPS
             ),
+            "velocity_ratio_met_tuned_kappa": {
+                g: ratios["model_tuned_kappa_over_cv_tuned"][f"{g}_velocity_rmse_over_cv"] <= 0.5
+                for g in GROUPS
+            },
             "latency_met": mt["lag_ms"] <= c["lag_ms"] + LAG_SLACK_MS,
+            "latency_met_kappa": mtk["lag_ms"] <= c["lag_ms"] + LAG_SLACK_MS,
             "step_p99_met_wall": m["step_us_p99"] <= 200.0,
             "step_p99_met_cpu": m["step_cpu_us_p99"] <= 200.0,
             "step_p99_met_isolated_wall": isolated["step_us_p99"] <= 200.0,
@@ -437,7 +498,11 @@ def main() -> None:
         },
         "model_step_isolated": isolated,
         "model_step_isolated_cold_caches": isolated_cold,
-        "wall_s": {"tuning_flight": tuning["wall_s"], "comparison_flight": wall},
+        "wall_s": {
+            "tuning_flight": tuning["wall_s"],
+            "tuning_flight_force_scale": tuning_k["wall_s"],
+            "comparison_flight": wall,
+        },
         "machine": platform.platform(),
         "cpus": os.cpu_count(),
         "load_average_1_5_15_at_start": load0,
@@ -468,6 +533,13 @@ def main() -> None:
         f"(Unconstrained best: accel {tm['unconstrained_best']['accel_density']:g}, "
         f"disturbance {tm['unconstrained_best']['disturbance_density']:g}, lag "
         f"{tm['unconstrained_best']['lag_ms']:.2f} ms.) "
+        f"`model_tuned_kappa`: with the force effectiveness state (a second tuning flight, "
+        f"kappa {KAPPA_GRID} x disturbance {KAPPA_DIST_GRID} at accel "
+        f"{mk['accel']:g}, {tuning_k['selection']}): kappa {mk['kappa']:g} "
+        f"({'bracketed' if tuning_k['kappa_bracketed'] else 'at an edge'}), disturbance "
+        f"{mk['dist']:g} ({'bracketed' if tuning_k['disturbance_bracketed'] else 'at an edge'})"
+        f"; its kappa at the end of the flight "
+        f"{out['model_tuned_kappa_final_force_scale']:.4f} (plant masses x{args.mass_scale:g}). "
         f"`model` = the defaults (FilterConfig() = config/params/estimator.yaml, input_lag_s "
         f"{INPUT_LAG_S:g} for this plant: "
         f"{out['defaults']}), chosen on fpr_sim's paper profile, not on this data.",
@@ -493,7 +565,8 @@ def main() -> None:
         f"Machine: {out['machine']}, {out['cpus']} CPUs, load average (1/5/15 min) "
         f"{la0[0]:.1f}/{la0[1]:.1f}/{la0[2]:.1f} at the start, "
         f"{la1[0]:.1f}/{la1[1]:.1f}/{la1[2]:.1f} at the end; wall "
-        f"{tuning['wall_s']:.0f} s (tuning) + {wall:.0f} s (comparison).",
+        f"{tuning['wall_s']:.0f} + {tuning_k['wall_s']:.0f} s (tuning) + {wall:.0f} s "
+        "(comparison).",
         "",
         "Ratios (same run):",
         "",

@@ -124,6 +124,11 @@ def fly(args: argparse.Namespace) -> dict:
                 else {"disturbance_density": args.disturbance_density}
             ),
             **({} if args.kf_lag_s is None else {"input_lag_s": args.kf_lag_s}),
+            **(
+                {}
+                if args.force_scale_density is None
+                else {"force_scale_density": args.force_scale_density}
+            ),
             model_based=args.estimator == "kalman",
         ),
     )
@@ -258,6 +263,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--kf-input", default="command", choices=("command", "true", "alpha"))
     ap.add_argument("--kf-lag-s", type=float, help="the filter's input_lag_s (default: its own)")
     ap.add_argument("--disturbance-density", type=float, help="default: the graph's")
+    ap.add_argument(
+        "--force-scale-density", type=float, help="the filter's kappa random walk (default: off)"
+    )
     ap.add_argument(
         "--disturbance-compensation",
         type=float,

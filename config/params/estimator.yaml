@@ -12,6 +12,8 @@ fpr_estimator:
     accel_density_joint: 0.15      # [rad/s^2/sqrt(Hz)]
     disturbance_density: 0.25      # random walk of the disturbance acceleration (0: off); 0.25
                                    # for the controller's compensation (0.7 before it)
+    force_scale_density: 0.0       # random walk of the force effectiveness kappa [1/s/sqrt(Hz)]
+                                   # (0: off, kappa = 1; docs/estimator.md)
     cv_accel_density_linear: 0.5   # used while no drone command is known
     cv_accel_density_angular: 1.5
     cv_accel_density_joint: 1.5

@@ -82,6 +82,14 @@ class EstimatorNode(Node):
                 1000.0,
                 "random walk of the disturbance acceleration (0: no disturbance state)",
             ),
+            force_scale_density=P.declare_float(
+                self,
+                "force_scale_density",
+                d.force_scale_density,
+                0.0,
+                10.0,
+                "random walk of the force effectiveness kappa (0: off, kappa = 1) [1/s/sqrt(Hz)]",
+            ),
             cv_accel_density_linear=P.declare_float(
                 self,
                 "cv_accel_density_linear",
@@ -323,6 +331,9 @@ class EstimatorNode(Node):
             "prediction_steps": str(s.prediction_steps),
             "rewinds": str(s.rewinds),
         }
+        if kf.with_k:
+            kv["force_scale"] = f"{e.force_scale:.4f}"
+            kv["force_scale_sigma"] = f"{e.force_scale_sigma:.4f}"
         if s.innovation_rms is not None:
             kv["innovation_rms_position_mm"] = f"{np.linalg.norm(s.innovation_rms[0:3]) * 1e3:.3f}"
             kv["innovation_rms_rotation_deg"] = (

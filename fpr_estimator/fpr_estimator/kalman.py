@@ -4,10 +4,13 @@ Pure core: no rclpy.
 
 Nominal state: q (n_q + 1, quaternion on the manifold), v_q (n_q, paper coordinates: world-frame
 linear and angular velocity), and (model-based filter) a disturbance acceleration b (n_q) that
-absorbs the unmodelled forces (mass errors, drag, the drones' CoM offsets).
+absorbs the unmodelled forces (mass errors, drag, the drones' CoM offsets), and optionally
+(force_scale_density > 0) a force effectiveness kappa: the drones apply kappa times the commanded
+forces (battery sag, thrust curve, payload mass; PX4 estimates its hover thrust for the same
+reason), dv_q = M^-1 (kappa J^T f - c) + b.
 Error state dx = [dq (n_q: dp world, dtheta world small rotation with h = exp(dtheta) o h_nom,
-djoints), dv (n_q), db (n_q)]; after each update the error is injected into the nominal state with
-FprModel.integrate and reset to zero (multiplicative form for the orientation).
+djoints), dv (n_q), db (n_q), dkappa]; after each update the error is injected into the nominal
+state with FprModel.integrate and reset to zero (multiplicative form for the orientation).
 
 Prediction over dt: dv_q = M^-1 (J^T f - c) + b (eq. 23) with the latest drone forces f (3n,
 world) - the commanded thrust vectors - then v <- v + a dt, q <- q (+) (v + a dt / 2) dt.
@@ -49,7 +52,7 @@ from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
 from fpr_model import quaternion as quat
-from fpr_model.forward_terms import forward_acceleration
+from fpr_model.forward_terms import forward_acceleration, forward_acceleration_force_gain
 from fpr_model.model import (
     FprModel,
     InvalidStateError,
@@ -84,6 +87,12 @@ class FilterConfig:
     accel_density_joint: float = 0.15
     #: random walk of the disturbance acceleration b [(m|rad)/s^3/sqrt(Hz)], 0 disables b
     disturbance_density: float = 0.25
+    #: random walk of the force effectiveness kappa [1/s/sqrt(Hz)], 0 disables kappa (= 1)
+    force_scale_density: float = 0.0
+    #: initial kappa uncertainty (1 sigma) and the interval kappa is kept in
+    sigma_force_scale0: float = 0.1
+    force_scale_min: float = 0.5
+    force_scale_max: float = 1.5
     #: acceleration noise when no (fresh) force input is known: constant-velocity behaviour
     cv_accel_density_linear: float = 0.5
     cv_accel_density_angular: float = 1.5
@@ -118,6 +127,7 @@ class FilterConfig:
             "accel_density_angular",
             "accel_density_joint",
             "disturbance_density",
+            "force_scale_density",
             "cv_accel_density_linear",
             "cv_accel_density_angular",
             "cv_accel_density_joint",
@@ -131,6 +141,7 @@ class FilterConfig:
             "sigma_joint_rad",
             "sigma_velocity0",
             "sigma_disturbance0",
+            "sigma_force_scale0",
             "max_dt_s",
             "history_s",
             "input_timeout_s",
@@ -141,6 +152,11 @@ class FilterConfig:
                 raise ValueError(f"{name}: must be finite and > 0, got {v}")
         if not (math.isfinite(self.input_lag_s) and self.input_lag_s >= 0.0):
             raise ValueError(f"input_lag_s: must be finite and >= 0, got {self.input_lag_s}")
+        if not 0.0 < self.force_scale_min < 1.0 < self.force_scale_max < 10.0:
+            raise ValueError(
+                "force_scale_min/max: need 0 < min < 1 < max < 10, got "
+                f"{self.force_scale_min}, {self.force_scale_max}"
+            )
         if not 0.5 < self.gate_probability < 1.0:
             raise ValueError(f"gate_probability: must be in (0.5, 1), got {self.gate_probability}")
         if self.gate_max_consecutive < 1:
@@ -162,7 +178,8 @@ class UpdateResult:
 class Estimate:
     """State at time t_s: q, v_q, covariance (2 n_q) of (dq, dv), seconds since the last accepted
     measurement, stale flag, whether a fresh force input drove the prediction, and the
-    disturbance acceleration b (n_q; empty without the disturbance state)."""
+    disturbance acceleration b (n_q; empty without the disturbance state) and the force
+    effectiveness kappa (1 without its state) with its standard deviation (0 without)."""
 
     t_s: float
     q: np.ndarray
@@ -172,6 +189,8 @@ class Estimate:
     stale: bool
     input_fresh: bool
     disturbance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    force_scale: float = 1.0
+    force_scale_sigma: float = 0.0
 
 
 @dataclass
@@ -181,6 +200,7 @@ class _Snapshot:
     v: np.ndarray
     b: np.ndarray
     P: np.ndarray
+    k: float = 1.0
 
 
 @dataclass
@@ -214,7 +234,9 @@ class FprKalmanFilter:
         n = model.n_q
         self.n_q = n
         self.with_b = self.cfg.model_based and self.cfg.disturbance_density > 0.0
-        self.dim = 3 * n if self.with_b else 2 * n
+        self.with_k = self.cfg.model_based and self.cfg.force_scale_density > 0.0
+        self.dim = (3 * n if self.with_b else 2 * n) + (1 if self.with_k else 0)
+        self._ik = self.dim - 1  # kappa's index in the error state (with_k)
         self.H = np.zeros((n, self.dim))
         self.H[:, :n] = np.eye(n)
         self.gate_d2 = float(chi2.ppf(self.cfg.gate_probability, n))
@@ -226,6 +248,7 @@ class FprKalmanFilter:
         self._q = model.nominal_configuration()
         self._v = np.zeros(n)
         self._b = np.zeros(n)
+        self._k = 1.0
         self._P = np.eye(self.dim)
         self.t_last_measurement = -math.inf
         self._history: deque[_Snapshot] = deque()
@@ -280,6 +303,12 @@ class FprKalmanFilter:
     def b(self) -> np.ndarray:
         self._materialize()
         return self._b
+
+    @property
+    def force_scale(self) -> float:
+        """Force effectiveness kappa (1 without its state)."""
+        self._materialize()
+        return self._k
 
     @property
     def P(self) -> np.ndarray:  # noqa: N802 - the covariance's usual name
@@ -367,6 +396,7 @@ class FprKalmanFilter:
             if self.with_b and forced:
                 F[0:n, 2 * n : 3 * n] = 0.5 * dt * dt * np.eye(n)
                 F[n : 2 * n, 2 * n : 3 * n] = dt * np.eye(n)
+            # with kappa, its column (0.5 dt^2 g, dt g) is written by _step (g changes)
             self._F_cache[key] = F
         return F
 
@@ -387,6 +417,8 @@ class FprKalmanFilter:
             Q[idx + n, idx + n] = qa * dt
             if self.with_b:
                 Q[idx + 2 * n, idx + 2 * n] = self.cfg.disturbance_density**2 * dt
+            if self.with_k:
+                Q[self._ik, self._ik] = self.cfg.force_scale_density**2 * dt
             self._Q_cache[key] = Q
         return Q
 
@@ -397,19 +429,32 @@ class FprKalmanFilter:
         f = self._input_at(self._t) if self.cfg.model_based else None
         forced = f is not None
         self._input_fresh = forced
+        g = None
         if forced:
-            a = self._accel(self._q, self._v, f)  # a new array
+            if self.with_k:
+                a, g = forward_acceleration_force_gain(self.model, self._q, self._v, f, self._k)
+            else:
+                a = self._accel(self._q, self._v, f)  # a new array
             if self.with_b:
                 a += self._b
         else:
             a = np.zeros(n)
         F = self._transition(dt, forced)
+        if self.with_k:
+            # kappa's column: d(dv)/d(kappa) = g (zero without a force input)
+            ik = self._ik
+            if g is None:
+                F[0 : 2 * n, ik] = 0.0
+            else:
+                F[n : 2 * n, ik] = dt * g
+                F[0:n, ik] = (0.5 * dt * dt) * g
         # world-frame rotation error: d(dtheta)/dt = d(omega) + omega x dtheta
         w0, w1, w2 = self._v[3:6].tolist()
         # F[3, 4], F[3, 5], F[4, 3], F[4, 5], F[5, 3], F[5, 4] in one assignment
         F.flat[self._rot_index] = (-dt * w2, dt * w1, dt * w2, -dt * w0, -dt * w1, dt * w0)
         if forced and self.cfg.transition == "numerical":
-            A = self._accel_jacobian(f, a - (self._b if self.with_b else 0.0))
+            fk = f * self._k if self.with_k else f
+            A = self._accel_jacobian(fk, a - (self._b if self.with_b else 0.0))
             F = F.copy()
             F[n : 2 * n, 0 : 2 * n] += dt * A
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
@@ -435,7 +480,7 @@ class FprKalmanFilter:
 
     def _snapshot(self) -> None:
         # by reference: the filter replaces q, v, b and P, it never writes into them
-        self._history.append(_Snapshot(self._t, self._q, self._v, self._b, self._P))
+        self._history.append(_Snapshot(self._t, self._q, self._v, self._b, self._P, self._k))
         horizon = self._t - self.cfg.history_s
         while len(self._history) > 1 and self._history[1].t <= horizon:
             self._history.popleft()
@@ -495,11 +540,14 @@ class FprKalmanFilter:
         self._q = q
         self._v = np.zeros(n)
         self._b = np.zeros(n)
+        self._k = 1.0
         P = np.zeros((self.dim, self.dim))
         P[:n, :n] = self._R_default if R is None else R
         P[n : 2 * n, n : 2 * n] = c.sigma_velocity0**2 * np.eye(n)
         if self.with_b:
-            P[2 * n :, 2 * n :] = c.sigma_disturbance0**2 * np.eye(n)
+            P[2 * n : 3 * n, 2 * n : 3 * n] = c.sigma_disturbance0**2 * np.eye(n)
+        if self.with_k:
+            P[self._ik, self._ik] = c.sigma_force_scale0**2
         self._P = P
         self.t_last_measurement = t_s
         self.initialized = True
@@ -569,7 +617,7 @@ class FprKalmanFilter:
             s = self._history[k]
             while len(self._history) > k + 1:
                 self._history.pop()
-            self._t, self._q, self._v, self._b, self._P = s.t, s.q, s.v, s.b, s.P
+            self._t, self._q, self._v, self._b, self._P, self._k = s.t, s.q, s.v, s.b, s.P, s.k
             self._pending.clear()
         elif t_fuse < t_now:
             # stamped within the pending predictions (typically: one step late): compute those
@@ -596,12 +644,13 @@ class FprKalmanFilter:
             self._v,
             self._b,
             self._P,
+            self._k,
             list(self._history),
             list(self._pending),
         )
 
     def _restore(self, saved: tuple) -> None:
-        self._t, self._q, self._v, self._b, self._P, hist, pending = saved
+        self._t, self._q, self._v, self._b, self._P, self._k, hist, pending = saved
         self._history = deque(hist)
         self._pending = pending
 
@@ -649,7 +698,10 @@ class FprKalmanFilter:
         except ValueError:  # a finite but absurd rotation correction (overflow)
             return self._reject("numerical")
         v_new = self._v + dx[n : 2 * n]
-        b_new = self._b + dx[2 * n :] if self.with_b else self._b
+        b_new = self._b + dx[2 * n : 3 * n] if self.with_b else self._b
+        if self.with_k:
+            c = self.cfg
+            self._k = min(max(self._k + float(dx[self._ik]), c.force_scale_min), c.force_scale_max)
         self._q, self._v, self._b = q_new, v_new, b_new
         self._P = 0.5 * (P + P.T)
         self.t_last_measurement = t_stamp
@@ -659,7 +711,7 @@ class FprKalmanFilter:
         st.nis_mean = d2 if math.isnan(st.nis_mean) else (1 - a) * st.nis_mean + a * d2
         y2 = y * y
         st.innovation_ms = y2 if st.innovation_ms is None else (1 - a) * st.innovation_ms + a * y2
-        self._history[-1] = _Snapshot(self._t, self._q, self._v, self._b, self._P)
+        self._history[-1] = _Snapshot(self._t, self._q, self._v, self._b, self._P, self._k)
         return UpdateResult(True, "", d2, y)
 
     # ----------------------------------------------------------------------------- output
@@ -677,6 +729,8 @@ class FprKalmanFilter:
             stale=(not self.initialized) or age > self.cfg.stale_after_s,
             input_fresh=self._input_fresh,
             disturbance=self.disturbance if self.with_b else np.zeros(0),
+            force_scale=self._k,
+            force_scale_sigma=math.sqrt(float(self._P[self._ik, self._ik])) if self.with_k else 0.0,
         )
 
     @property

@@ -43,3 +43,31 @@ def forward_acceleration(
     if not math.isfinite(float(a.sum())):  # one reduction: NaN or Inf anywhere
         raise ValueError("forward dynamics produced a non-finite acceleration")
     return a
+
+
+def forward_acceleration_force_gain(
+    model: FprModel, q: np.ndarray, v: np.ndarray, f: np.ndarray, scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """dv_q of eq. 23 for the forces scale * f, and its derivative with respect to the scale,
+    g = M^-1 J^T f (n_q each, paper coordinates): the estimator's force-effectiveness state
+    (a thrust that is a fraction of the commanded one: battery sag, thrust curve, payload).
+    ABA is affine in the joint torque, so g is the difference of a second pass at zero torque.
+    Same buffers and conditions as forward_acceleration."""
+    buf = model._buf
+    m, d, T, JM = buf.model, buf.data, buf.T, buf.JM
+    buf.T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T
+    v_pin = T.dot(v)
+    u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
+    pin.computeJointJacobians(m, d, q)
+    for fr, rows in buf.tip_rows:
+        JM[rows] = pin.getFrameJacobian(m, d, fr, LWA)[:3]
+    tau = f.dot(JM[: f.shape[0]])
+    a_free = pin.aba(m, d, q, v_pin, np.zeros_like(tau))
+    g = (pin.aba(m, d, q, v_pin, tau) - a_free).dot(T)
+    a_free[0] += w1 * u2 - w2 * u1
+    a_free[1] += w2 * u0 - w0 * u2
+    a_free[2] += w0 * u1 - w1 * u0
+    a = a_free.dot(T) + scale * g
+    if not math.isfinite(float(a.sum() + g.sum())):
+        raise ValueError("forward dynamics produced a non-finite acceleration")
+    return a, g

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fpr_model.description import load_description
-from fpr_model.forward_terms import forward_acceleration
+from fpr_model.forward_terms import forward_acceleration, forward_acceleration_force_gain
 from fpr_model.model import FprModel
 
 ROBOTS = sorted(
@@ -37,3 +37,25 @@ def test_forward_acceleration_rejects_non_finite_forces():
     f[0] = np.inf
     with np.errstate(all="ignore"), pytest.raises(ValueError, match="non-finite"):
         forward_acceleration(model, q, np.zeros(model.n_q), f)
+
+
+@pytest.mark.parametrize("robot", ROBOTS or ["3dsr"])
+def test_force_gain_is_the_derivative_in_the_force_scale(robot):
+    """(a, g) at scale s: a = forward_dynamics of s f, and g = d a / d s by central differences
+    of forward_dynamics (independent path: crba + rnea + a dense solve)."""
+    model = FprModel(load_description(robot))
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        q = model.random_configuration(rng, spread_rad=1.0, spread_m=1.0)
+        v = rng.normal(0.0, 1.0, model.n_q)
+        f = model.hover_forces(q) + rng.normal(0.0, 5.0, 3 * model.n)
+        s = float(rng.uniform(0.7, 1.3))
+        a, g = forward_acceleration_force_gain(model, q, v, f, s)
+        ev = model.evaluate(q, v)
+        want = model.forward_dynamics(ev, s * f)
+        np.testing.assert_allclose(a, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+        h = 1e-4
+        fd = model.forward_dynamics(ev, (s + h) * f) - model.forward_dynamics(ev, (s - h) * f)
+        fd /= 2 * h
+        np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+        assert np.abs(g).max() > 1e-3  # not trivially zero
