@@ -418,12 +418,20 @@ def main() -> None:
         "cv_tuned": FprKalmanFilter(model, cv_config(cv["linear"], cv["angular"], cv["joint"])),
     }
     log = CallLog(filters["model"])
+    log_k = CallLog(filters["model_tuned_kappa"])
     traces, vt, wall = flight(args, desc, model, traj, filters)
     rows = rms_rows(traces, filters, vt)
     c = rows["cv_tuned"]
     isolated = isolated_step_times(model, defaults, log, repeats=3, flown=filters["model"])
     isolated_cold = isolated_step_times(
         model, defaults, log, repeats=1, flown=filters["model"], cold=True
+    )
+    isolated_k = isolated_step_times(
+        model,
+        model_config(mk["accel"], mk["dist"], mk["kappa"]),
+        log_k,
+        repeats=3,
+        flown=filters["model_tuned_kappa"],
     )
 
     def vel_ratios(m: dict) -> dict:
@@ -495,9 +503,11 @@ def main() -> None:
             "step_p99_met_cpu": m["step_cpu_us_p99"] <= 200.0,
             "step_p99_met_isolated_wall": isolated["step_us_p99"] <= 200.0,
             "step_p99_met_isolated_cpu": isolated["step_cpu_us_p99"] <= 200.0,
+            "step_p99_met_isolated_kappa_wall": isolated_k["step_us_p99"] <= 200.0,
         },
         "model_step_isolated": isolated,
         "model_step_isolated_cold_caches": isolated_cold,
+        "model_tuned_kappa_step_isolated": isolated_k,
         "wall_s": {
             "tuning_flight": tuning["wall_s"],
             "tuning_flight_force_scale": tuning_k["wall_s"],
@@ -586,7 +596,9 @@ def main() -> None:
         "The same with a 32 MB read before each step (cold caches, as in a node that shares the "
         f"CPUs with the graph): median {isolated_cold['step_us_median']:.0f} us, p99 "
         f"{isolated_cold['step_us_p99']:.0f} us (CPU {isolated_cold['step_cpu_us_median']:.0f} / "
-        f"{isolated_cold['step_cpu_us_p99']:.0f} us).",
+        f"{isolated_cold['step_cpu_us_p99']:.0f} us). `model_tuned_kappa` replayed the same way: "
+        f"median {isolated_k['step_us_median']:.0f} us, p99 {isolated_k['step_us_p99']:.0f} us "
+        f"(CPU {isolated_k['step_cpu_us_median']:.0f} / {isolated_k['step_cpu_us_p99']:.0f} us).",
     ]
     lines += ["", f"Targets: {json.dumps(out['targets'])}", ""]
     (RESULTS / f"{stem}.md").write_text("\n".join(lines))
