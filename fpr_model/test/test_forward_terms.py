@@ -17,14 +17,19 @@ ROBOTS = sorted(
 )
 
 
+def random_states(model: FprModel, seed: int, count: int):
+    """count (q, v, f, rng): any platform attitude, velocities ~1, forces around hover."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q = model.random_configuration(rng, spread_rad=1.0, spread_m=1.0)
+        v = rng.normal(0.0, 1.0, model.n_q)
+        yield q, v, model.hover_forces(q) + rng.normal(0.0, 5.0, 3 * model.n), rng
+
+
 @pytest.mark.parametrize("robot", ROBOTS or ["3dsr"])
 def test_forward_acceleration_equals_evaluate(robot):
     model = FprModel(load_description(robot))
-    rng = np.random.default_rng(5)
-    for _ in range(30):
-        q = model.random_configuration(rng, spread_rad=1.0, spread_m=1.0)
-        v = rng.normal(0.0, 1.0, model.n_q)
-        f = model.hover_forces(q) + rng.normal(0.0, 5.0, 3 * model.n)
+    for q, v, f, _ in random_states(model, 5, 30):
         want = model.forward_dynamics(model.evaluate(q, v), f)
         got = forward_acceleration(model, q, v, f)
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
@@ -44,11 +49,7 @@ def test_force_gain_is_the_derivative_in_the_force_scale(robot):
     """(a, g) at scale s: a = forward_dynamics of s f, and g = d a / d s by central differences
     of forward_dynamics (independent path: crba + rnea + a dense solve)."""
     model = FprModel(load_description(robot))
-    rng = np.random.default_rng(11)
-    for _ in range(20):
-        q = model.random_configuration(rng, spread_rad=1.0, spread_m=1.0)
-        v = rng.normal(0.0, 1.0, model.n_q)
-        f = model.hover_forces(q) + rng.normal(0.0, 5.0, 3 * model.n)
+    for q, v, f, rng in random_states(model, 11, 20):
         s = float(rng.uniform(0.7, 1.3))
         a, g = forward_acceleration_force_gain(model, q, v, f, s)
         ev = model.evaluate(q, v)
