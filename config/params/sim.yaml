@@ -57,7 +57,9 @@ fpr_sim:
       com_of_loss_t_s: 1.0           # COM_OF_LOSS_T, PX4 default 1 s
       failsafe_action: land          # COM_OBL_ACT: land | hold
       offboard_min_stream_s: 0.5     # set-points must stream this long before OFFBOARD is accepted
-      land_thrust_fraction: 0.9      # land failsafe without a position estimate: level, 90 % thrust
+      land_thrust_fraction: 0.9      # land failsafe: level, 90 % of the last thrust, corrected by
+      land_speed_m_s: 0.7            # the drone's vertical speed towards MPC_LAND_SPEED (0.7 m/s)
+      land_speed_gain_s_m: 1.0       # relative thrust change per m/s of speed error
     # Fault injection (tests, docs/operations.md): unset here = no fault. Times are flight time,
     # simulated seconds since the stand let go (the director starts the trajectory ~2 s later).
     # mocap_dropout_windows: [4.0, 0.3]       # [start_s, duration_s, ...]: every body missing

@@ -235,6 +235,10 @@ class OffboardConfig:
     failsafe_action: str = "land"  # COM_OBL_ACT: "land" or "hold"
     offboard_min_stream_s: float = 0.5  # set-points must have streamed this long for OFFBOARD
     land_thrust_fraction: float = 0.9  # land failsafe: this fraction of the last thrust, level
+    land_speed_m_s: float = 0.7  # MPC_LAND_SPEED: the land failsafe's descent rate
+    #: land failsafe: relative thrust change per m/s of vertical speed error (PX4 lands on its
+    #: velocity controller; a fixed fraction of the last thrust climbed after a transient peak)
+    land_speed_gain_s_m: float = 1.0
     initial_main_mode: int = px4.MAIN_MODE_POSCTL
 
     def __post_init__(self) -> None:
@@ -248,6 +252,8 @@ class OffboardConfig:
             raise ConfigError("offboard_min_stream_s: must be in [0, 60) s")
         if not (0.0 <= self.land_thrust_fraction <= 1.0):
             raise ConfigError("land_thrust_fraction: must be in [0, 1]")
+        if not (0.0 < self.land_speed_m_s <= 5.0 and 0.0 <= self.land_speed_gain_s_m <= 10.0):
+            raise ConfigError("land_speed_m_s must be in (0, 5], land_speed_gain_s_m in [0, 10]")
 
 
 class Px4StateMachine:
@@ -339,6 +345,21 @@ class Px4StateMachine:
     @property
     def offboard(self) -> bool:
         return self.main_mode == px4.MAIN_MODE_OFFBOARD
+
+    @property
+    def landing(self) -> bool:
+        """In the land failsafe (AUTO.LAND after an offboard loss)."""
+        return self.failsafe_t is not None and (self.main_mode, self.sub_mode) == (
+            px4.MAIN_MODE_AUTO,
+            6,
+        )
+
+    def land_thrust(self, thrust_normalized: float, vz_m_s: float) -> float:
+        """The land failsafe's thrust for a vertical speed vz [m/s, up +]: the held fraction of
+        the last thrust, corrected towards a descent at land_speed_m_s, in [0, 1]."""
+        c = self.cfg
+        k = 1.0 + c.land_speed_gain_s_m * (-c.land_speed_m_s - vz_m_s)
+        return min(1.0, max(0.0, thrust_normalized * k))
 
     def update(self, t: float) -> Setpoint | None:
         """Active set-point at time t (None: motors stopped). Fires the offboard failsafe."""

@@ -265,6 +265,7 @@ class Simulator:
             for dr in self.desc.drones
         ]
         self.px4 = [Px4StateMachine(self.cfg.offboard) for _ in range(self.n)]
+        self._land_z: dict[int, float] = {}  # drone -> CoM height at the last inner tick, landing
         self.active: list[Setpoint | None] = [None] * self.n
         self._rngs = rl.rngs(self.seed, self.profile)
         p = self.profile
@@ -348,7 +349,8 @@ class Simulator:
         # Python floats from here: arithmetic on numpy scalars is several times slower
         xq, xm, cv = d.xquat.tolist(), d.xmat.tolist(), d.cvel.tolist()
         for i in range(self.n):
-            sp = self.px4[i].update(t)
+            px = self.px4[i]
+            sp = px.update(t)
             self.active[i] = sp
             acts = lay.motor_actuators[i]
             if sp is None:
@@ -356,6 +358,16 @@ class Simulator:
                     ctrl[a] = 0.0
                 self.autopilots[i].reset()
                 continue
+            if px.landing:
+                # the land failsafe descends on the drone's vertical speed (its EKF's, here the
+                # CoM's height differenced over the inner-loop period)
+                z = float(d.xipos[lay.drone_bodies[i], 2])
+                z0 = self._land_z.get(i)
+                self._land_z[i] = z
+                if z0 is not None:
+                    sp = Setpoint(
+                        px.land_thrust(sp.thrust_normalized, (z - z0) / dt), sp.attitude_xyzw
+                    )
             if sp.thrust_normalized < idle:
                 sp = Setpoint(idle, sp.attitude_xyzw, sp.body_rates_flu)
             b = lay.drone_bodies[i]

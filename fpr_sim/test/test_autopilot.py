@@ -14,6 +14,7 @@ from fpr_sim.autopilot import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
     MAV_RESULT_TEMPORARILY_REJECTED,
+    ConfigError,
     OffboardConfig,
     Px4StateMachine,
     Setpoint,
@@ -222,3 +223,41 @@ def test_prop_wash_pushes_only_the_drone_under_the_rotor_disc():
     np.testing.assert_allclose(f[1], -axis * 0.2 * 10.0 * np.exp(-0.3 / 0.5), atol=1e-12)
     np.testing.assert_allclose(f[0], 0.0)  # drone 1 is below drone 0, not above
     np.testing.assert_allclose(f[2], 0.0)  # outside every disc
+
+
+def test_land_thrust_follows_the_descent_rate():
+    sm = Px4StateMachine(OffboardConfig(land_speed_m_s=0.7, land_speed_gain_s_m=1.0))
+    assert sm.land_thrust(0.5, -0.7) == pytest.approx(0.5)  # at the descent rate: as held
+    assert sm.land_thrust(0.5, 0.0) == pytest.approx(0.5 * 0.3)  # hovering: less
+    assert sm.land_thrust(0.5, -1.7) == pytest.approx(1.0)  # too fast: more, clamped
+    assert sm.land_thrust(0.5, 1.0) == 0.0  # climbing: cut
+    with pytest.raises(ConfigError, match="land_speed"):
+        OffboardConfig(land_speed_m_s=0.0)
+
+
+def test_land_failsafe_descends_after_a_thrust_peak():
+    """The offboard stream stops right after the drones were commanded 15 % above hover (a
+    controller's transient, or its reaction to another drone's failsafe): the land failsafe must
+    still bring the robot down (0.9 x that last thrust alone is 1.035 x hover: it climbed, seen in
+    a CI flight of tests/test_faults.py)."""
+    sim = Simulator(DESC)
+    cmds = _hovering(sim, 0.2)
+    _fly(sim, [(1.15 * t, a) for t, a in cmds], 0.005)
+    z, vz = [], []
+    t_fs = None
+    for _ in range(round(5.0 / sim.cfg.control_period_s)):
+        z0 = sim.configuration()[2]
+        sim.step_control_period()
+        z.append(sim.configuration()[2])
+        vz.append((z[-1] - z0) / sim.cfg.control_period_s)
+        if t_fs is None and all(p.landing for p in sim.px4):
+            t_fs = len(z)
+    assert t_fs is not None, "the land failsafe did not fire"
+    z, vz = np.array(z), np.array(vz)
+    k2 = t_fs + round(1.5 / sim.cfg.control_period_s)
+    # from 1.5 s after the failsafe, while still in the air: descending at about the land rate
+    air = vz[k2:][z[k2:] > z.min() + 0.02]
+    assert air.size > 20 and np.all(air < 0.0), air.max()
+    assert -1.0 < float(np.median(air)) < -0.4, np.median(air)
+    assert z.max() < z[t_fs] + 0.5 and z[-1] < z[t_fs] - 0.3
+    assert vz.min() > -2.5
