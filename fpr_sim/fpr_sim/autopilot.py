@@ -359,7 +359,9 @@ class Px4StateMachine:
         the last thrust, corrected towards a descent at land_speed_m_s, in [0, 1]."""
         c = self.cfg
         k = 1.0 + c.land_speed_gain_s_m * (-c.land_speed_m_s - vz_m_s)
-        return min(1.0, max(0.0, thrust_normalized * k))
+        # between half and 1.5 x the held thrust: a cut to zero after a climb fell freely, to
+        # -3 m/s in a flight, before the motors caught it
+        return min(1.0, max(0.0, thrust_normalized * min(1.5, max(0.5, k))))
 
     def update(self, t: float) -> Setpoint | None:
         """Active set-point at time t (None: motors stopped). Fires the offboard failsafe."""

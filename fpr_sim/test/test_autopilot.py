@@ -228,9 +228,10 @@ def test_prop_wash_pushes_only_the_drone_under_the_rotor_disc():
 def test_land_thrust_follows_the_descent_rate():
     sm = Px4StateMachine(OffboardConfig(land_speed_m_s=0.7, land_speed_gain_s_m=1.0))
     assert sm.land_thrust(0.5, -0.7) == pytest.approx(0.5)  # at the descent rate: as held
-    assert sm.land_thrust(0.5, 0.0) == pytest.approx(0.5 * 0.3)  # hovering: less
-    assert sm.land_thrust(0.5, -1.7) == pytest.approx(1.0)  # too fast: more, clamped
-    assert sm.land_thrust(0.5, 1.0) == 0.0  # climbing: cut
+    assert sm.land_thrust(0.5, 0.0) == pytest.approx(0.5 * 0.5)  # hovering: less (at most half)
+    assert sm.land_thrust(0.5, -1.0) == pytest.approx(0.5 * 1.3)  # too fast: more
+    assert sm.land_thrust(0.8, -1.7) == pytest.approx(1.0)  # clamped to full thrust
+    assert sm.land_thrust(0.5, 1.0) == pytest.approx(0.25)  # climbing: at most halved
     with pytest.raises(ConfigError, match="land_speed"):
         OffboardConfig(land_speed_m_s=0.0)
 
