@@ -19,13 +19,12 @@ import pinocchio as pin
 from fpr_model.model import LWA, FprModel
 
 
-def forward_acceleration(
-    model: FprModel, q: np.ndarray, v: np.ndarray, f: np.ndarray
-) -> np.ndarray:
-    """dv_q (n_q) of eq. 23 at (q, v_q) for the drone forces f (3n, world, N), paper
-    coordinates (world-frame linear and angular platform acceleration, joint accelerations).
-    Uses the model's Pinocchio data and buffers like evaluate() (not thread-safe). q must be
-    valid (validate_state); raises ValueError when the result is not finite."""
+def _prepare(
+    model: FprModel, q: np.ndarray, v: np.ndarray
+) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """Fill the model's T (paper -> Pinocchio velocity coordinates) and tip Jacobians JM at q;
+    return v_pin = T v_q and omega_b x v_b, to add to a_pin's linear part (a_pin - b with
+    b = -omega_b x v_b)."""
     buf = model._buf
     m, d, T, JM = buf.model, buf.data, buf.T, buf.JM
     buf.T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T
@@ -34,12 +33,21 @@ def forward_acceleration(
     pin.computeJointJacobians(m, d, q)
     for fr, rows in buf.tip_rows:
         JM[rows] = pin.getFrameJacobian(m, d, fr, LWA)[:3]
-    a = pin.aba(m, d, q, v_pin, f.dot(JM[: f.shape[0]]))  # tau = J_pin^T f
-    # a_pin - b, b = -omega_b x v_b
-    a[0] += w1 * u2 - w2 * u1
-    a[1] += w2 * u0 - w0 * u2
-    a[2] += w0 * u1 - w1 * u0
-    a = a.dot(T)  # T^T (a_pin - b)
+    return v_pin, (w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0)
+
+
+def forward_acceleration(
+    model: FprModel, q: np.ndarray, v: np.ndarray, f: np.ndarray
+) -> np.ndarray:
+    """dv_q (n_q) of eq. 23 at (q, v_q) for the drone forces f (3n, world, N), paper
+    coordinates (world-frame linear and angular platform acceleration, joint accelerations).
+    Uses the model's Pinocchio data and buffers like evaluate() (not thread-safe). q must be
+    valid (validate_state); raises ValueError when the result is not finite."""
+    buf = model._buf
+    v_pin, bias = _prepare(model, q, v)
+    a = pin.aba(buf.model, buf.data, q, v_pin, f.dot(buf.JM[: f.shape[0]]))  # tau = J_pin^T f
+    a[0:3] += bias
+    a = a.dot(buf.T)  # T^T (a_pin - b)
     if not math.isfinite(float(a.sum())):  # one reduction: NaN or Inf anywhere
         raise ValueError("forward dynamics produced a non-finite acceleration")
     return a
@@ -54,19 +62,12 @@ def forward_acceleration_force_gain(
     ABA is affine in the joint torque, so g is the difference of a second pass at zero torque.
     Same buffers and conditions as forward_acceleration."""
     buf = model._buf
-    m, d, T, JM = buf.model, buf.data, buf.T, buf.JM
-    buf.T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T
-    v_pin = T.dot(v)
-    u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
-    pin.computeJointJacobians(m, d, q)
-    for fr, rows in buf.tip_rows:
-        JM[rows] = pin.getFrameJacobian(m, d, fr, LWA)[:3]
-    tau = f.dot(JM[: f.shape[0]])
+    m, d, T = buf.model, buf.data, buf.T
+    v_pin, bias = _prepare(model, q, v)
+    tau = f.dot(buf.JM[: f.shape[0]])
     a_free = pin.aba(m, d, q, v_pin, np.zeros_like(tau))
     g = (pin.aba(m, d, q, v_pin, tau) - a_free).dot(T)
-    a_free[0] += w1 * u2 - w2 * u1
-    a_free[1] += w2 * u0 - w0 * u2
-    a_free[2] += w0 * u1 - w1 * u0
+    a_free[0:3] += bias
     a = a_free.dot(T) + scale * g
     if not math.isfinite(float(a.sum() + g.sum())):
         raise ValueError("forward dynamics produced a non-finite acceleration")
