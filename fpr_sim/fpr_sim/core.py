@@ -357,6 +357,7 @@ class Simulator:
                 for a in acts:
                     ctrl[a] = 0.0
                 self.autopilots[i].reset()
+                self._land_z.pop(i, None)  # disarmed: a later landing starts its speed afresh
                 continue
             if px.landing:
                 # the land failsafe descends on the drone's vertical speed (its EKF's, here the
