@@ -19,7 +19,7 @@ from collections import deque
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -366,12 +366,11 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = EstimatorNode()
-        # the EventsExecutor (~1/4 of the SingleThreadedExecutor's overhead a callback, on the
-        # MOCAP -> command path) runs callbacks in arrival order: a measurement is stamped with
-        # the last /clock that arrived before it. The simulator's clock reaches this node before
-        # the configuration derived from the same frame (which crosses fpr_mocap first), and
-        # fpr_replay sends each new clock clock_lead_s ahead of its messages.
-        executor = EventsExecutor()
+        # not the EventsExecutor (tried 2026-12-15: ~1/4 of the overhead a callback, but it runs
+        # callbacks in arrival order, and replaying a bag into it under load answered 10 % of
+        # the measurements at a period-early clock in one CI run); this executor takes /clock
+        # (created first) first
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
