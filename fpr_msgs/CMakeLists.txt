@@ -9,6 +9,7 @@ find_package(geometry_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Configuration.msg"
+  "msg/MocapFrame.msg"
   "msg/State.msg"
   "msg/Reference.msg"
   "msg/DroneCommand.msg"

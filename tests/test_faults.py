@@ -233,7 +233,12 @@ def test_short_mocap_dropout_is_bridged_and_the_flight_goes_on(short_dropout_and
     t_rel = flight_to_sim(res)
     d0, d1 = t_rel + DROP_SHORT[0], t_rel + sum(DROP_SHORT)
     # the MOCAP frames in the window came as NaN poses (QTM-like), none valid
-    poses = [(_stamp(m.header.stamp), m.pose.position.x) for m in bag("/mocap/platform/pose")]
+    poses = [
+        (_stamp(m.header.stamp), p.position.x)
+        for m in bag("/mocap/frame")
+        for name, p in zip(m.body_names, m.poses, strict=True)
+        if name == "platform"
+    ]
     inside = [x for t, x in poses if d0 + 1e-3 < t < d1 - 1e-3]
     assert inside and all(math.isnan(x) for x in inside)
     # the estimate is flagged stale inside the window and fresh again after it

@@ -25,6 +25,7 @@ nodes:
       before_first_commands: realtime   # the graph's nodes run on /clock: let it tick until then
       lockstep_gate: mocap    # each period's commands answer its MOCAP sample (deterministic)
       mocap_dropped_as_nan: true
+      mocap_output: frame     # one MocapFrame per frame: 1 message on the path instead of 7
       lockstep_max_wait_s: 1.0  # a MOCAP frame nobody answers (rejected) costs 1 s, logged
       command_source: mavlink
       mavlink_base_port: "${mavlink_base_port}"
@@ -35,7 +36,7 @@ nodes:
     package: fpr_estimator
     executable: fpr_mocap
     params_files: [mocap.yaml]
-    parameters: {use_sim_time: true, robot: "${robot}"}
+    parameters: {use_sim_time: true, robot: "${robot}", source: frame_topic}
     host: central
 
   - name: fpr_estimator

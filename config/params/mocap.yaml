@@ -2,8 +2,10 @@
 fpr_mocap:
   ros__parameters:
     robot: 3dsr
-    source: pose_topics          # pose_topics (/mocap/<body>/pose PoseStamped) | qtm (Qualisys RT)
+    # pose_topics (/mocap/<body>/pose PoseStamped) | frame_topic (fpr_msgs/MocapFrame) | qtm (Qualisys RT)
+    source: pose_topics
     topic_format: /mocap/{body}/pose
+    frame_topic: /mocap/frame
     # robot part -> MOCAP body name overrides ("part=body"; "part=" = not tracked). Defaults are
     # the description's names: platform, leg1_link.., drone1..
     body_names: [""]

@@ -27,6 +27,7 @@ fpr_sim:
     initial_drone_yaw: zero          # zero | along_leg (drones face away from the platform)
     before_first_commands: hold      # hold t = 0 | realtime (on the stand) until the first commands
     lockstep_gate: clock             # clock: commands stamped >= t_k | mocap: the same, when a MOCAP frame was delivered at t_k (else no wait)
+    mocap_output: pose_topics        # pose_topics: /mocap/<body>/pose | frame: /mocap/frame (MocapFrame)
     mocap_dropped_as_nan: false      # true: a dropped body comes as a NaN pose (QTM-like)
     lockstep_max_wait_s: 0.0         # > 0: give up waiting after this wall time (tests only)
     ground_truth_rate_hz: 100.0      # /fpr/ground_truth/* publication rate (sim time)

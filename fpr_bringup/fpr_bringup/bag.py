@@ -374,6 +374,7 @@ RELIABLE_1 = TopicQos("reliable", "volatile", 1)
 # Topics of docs/interfaces.md with fixed names: topic -> (msgtype, QoS their publisher offers).
 INTERFACE_TOPICS: dict[str, tuple[str, TopicQos]] = {
     "/fpr/mocap/configuration": ("fpr_msgs/msg/Configuration", SENSOR),
+    "/mocap/frame": ("fpr_msgs/msg/MocapFrame", SENSOR),
     "/fpr/state": ("fpr_msgs/msg/State", RELIABLE_1),
     "/fpr/reference": ("fpr_msgs/msg/Reference", RELIABLE_10),
     "/fpr/controller/diagnostics": ("fpr_msgs/msg/ControllerDiagnostics", RELIABLE_10),

@@ -1,7 +1,8 @@
 """`fpr_mocap`: MOCAP rigid bodies -> /fpr/mocap/configuration (fpr_msgs/Configuration).
 
 Sources (parameter `source`): "pose_topics" - geometry_msgs/PoseStamped on /mocap/<body>/pose per
-body (standard ROS 2 MOCAP drivers, fpr_sim), grouped into one frame per stamp; "qtm" - Qualisys
+body (standard ROS 2 MOCAP drivers, fpr_sim), grouped into one frame per stamp; "frame_topic" -
+one fpr_msgs/MocapFrame per frame on `frame_topic` (fpr_sim's mocap_output: frame); "qtm" - Qualisys
 QTM over its real-time protocol (qtm-rt) with QTM's frame timestamps. Thin node: the work is in
 mocap_core / bodies / sample_filter.
 """
@@ -28,7 +29,7 @@ from fpr_estimator.mocap_core import FrameAssembler, MocapCore, MocapOutput, Qtm
 from fpr_estimator.sample_filter import SampleGate
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
-from fpr_msgs.msg import Configuration
+from fpr_msgs.msg import Configuration, MocapFrame
 
 
 def stamp_to_s(stamp) -> float:
@@ -44,7 +45,11 @@ class MocapNode(Node):
         super().__init__("fpr_mocap", **kwargs)
         robot = P.declare_str(self, "robot", "3dsr", "robot description name or path")
         self.source = P.declare_str(
-            self, "source", "pose_topics", "pose_topics | qtm", choices=("pose_topics", "qtm")
+            self,
+            "source",
+            "pose_topics",
+            "pose_topics | frame_topic | qtm",
+            choices=("pose_topics", "frame_topic", "qtm"),
         )
         mapping = P.parse_mapping(
             "body_names",
@@ -57,6 +62,9 @@ class MocapNode(Node):
         )
         self.topic_format = P.declare_str(
             self, "topic_format", "/mocap/{body}/pose", "PoseStamped topic per body"
+        )
+        self.frame_topic = P.declare_str(
+            self, "frame_topic", "/mocap/frame", "MocapFrame topic (source: frame_topic)"
         )
         frame_timeout = P.declare_float(
             self, "frame_timeout_s", 0.003, 1e-4, 0.1, "wait for a frame's late bodies [s]"
@@ -115,6 +123,10 @@ class MocapNode(Node):
                 for b in body_map.all_bodies()
             ]
             self._poll_timer = self.create_timer(max(frame_timeout / 2, 5e-4), self._poll)
+        elif self.source == "frame_topic":
+            self._subs = [
+                self.create_subscription(MocapFrame, self.frame_topic, self._on_frame, qos.SENSOR)
+            ]
         else:
             self.qtm_clock = QtmClock()
             self.qtm = QtmSource(
@@ -143,6 +155,32 @@ class MocapNode(Node):
                 self.core.counts[reason] += 1
             frames = self.assembler.add(body, stamp_to_s(msg.header.stamp), pose, now)
             self._emit(frames, now)
+
+    # ------------------------------------------------------------------------ frame topic
+    def _on_frame(self, msg: MocapFrame) -> None:
+        """A whole frame at once: no grouping and no waiting for late bodies."""
+        poses, rejected = {}, {}
+        if len(msg.body_names) != len(msg.poses):
+            with self._lock:
+                self.core.counts["malformed_frame"] += 1
+                self.core.last_message = (
+                    f"MocapFrame with {len(msg.body_names)} names but {len(msg.poses)} poses"
+                )
+            return
+        for name, pose_msg in zip(msg.body_names, msg.poses, strict=True):
+            p, o = pose_msg.position, pose_msg.orientation
+            pose, reason = check_pose(
+                np.array([p.x, p.y, p.z]), np.array([o.x, o.y, o.z, o.w]), self.quat_tol
+            )
+            if reason:
+                rejected[name] = reason
+            else:
+                poses[name] = pose
+        now = self._now_s()
+        with self._lock:
+            out = self.core.process(stamp_to_s(msg.header.stamp), poses, now, rejected)
+            if out is not None:
+                self._publish(out)
 
     def _poll(self) -> None:
         now = self._now_s()

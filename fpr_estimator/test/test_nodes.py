@@ -259,6 +259,66 @@ def test_mocap_node_qtm_source(ctx):
         assert len(m.covariance) == 81
 
 
+def test_mocap_node_frame_topic_source(ctx):
+    """source frame_topic: one MocapFrame per frame -> one Configuration at its stamp; a NaN
+    body, a non-unit quaternion and a frame whose lists disagree are counted, never published
+    as NaN."""
+    from geometry_msgs.msg import Pose
+
+    from fpr_estimator.mocap_node import MocapNode, s_to_stamp
+    from fpr_msgs.msg import MocapFrame
+
+    rng = np.random.default_rng(11)
+    qs = [MODEL.random_configuration(rng, spread_rad=0.05, spread_m=0.02) for _ in range(12)]
+    node = MocapNode(context=ctx, parameter_overrides=[Parameter("source", value="frame_topic")])
+    drv = rclpy.create_node("frame_test_driver", context=ctx)
+    pub = drv.create_publisher(MocapFrame, "/mocap/frame", qos.SENSOR)
+    got: list[Configuration] = []
+    deep = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, depth=200)
+    drv.create_subscription(Configuration, "/fpr/mocap/configuration", got.append, deep)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(drv)
+    try:
+        assert _spin_until(ex, lambda: pub.get_subscription_count() > 0, 10.0)
+        for k, q in enumerate(qs):
+            m = MocapFrame()
+            m.header.stamp = s_to_stamp(10.0 + 0.005 * k)
+            m.header.frame_id = "world"
+            for name, bp in SOLVER.body_poses(q).items():
+                pose = Pose()
+                pose.position.x, pose.position.y, pose.position.z = map(float, bp.position_m)
+                o = pose.orientation
+                o.x, o.y, o.z, o.w = map(float, bp.quat_xyzw)
+                if k == 4 and name == "leg2_link":
+                    pose.position.x = math.nan  # untracked: legs from the drones (eq. 4)
+                if k == 6 and name == "drone3":
+                    o.w *= 1.5  # not a unit quaternion
+                m.body_names.append(name)
+                m.poses.append(pose)
+            if k == 8:
+                m.body_names.pop()  # names and poses disagree: dropped whole
+            pub.publish(m)
+            _spin_until(ex, lambda k=k: len(got) >= k + (0 if k >= 8 else 1), 2.0)
+        _spin_until(ex, lambda: len(got) >= len(qs) - 1, 5.0)
+    finally:
+        node.destroy_node()
+        drv.destroy_node()
+        ex.shutdown()
+    stamps = [
+        round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - 10.0) / 0.005) for m in got
+    ]
+    assert 8 not in stamps and len(got) == len(qs) - 1
+    assert node.core.counts["malformed_frame"] == 1
+    assert node.core.counts["nan"] == 1 and node.core.counts["non_unit_quaternion"] == 1
+    for k, m in zip(stamps, got, strict=True):
+        p, o = m.platform.position, m.platform.orientation
+        q = np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w, *m.joint_positions])
+        assert np.all(np.isfinite(q))
+        assert np.max(np.abs(MODEL.difference(qs[k], q))) < 1e-6, k
+        assert bool(m.flags & FLAG_BODY_MISSING) == (k in (4, 6)), k
+
+
 def test_qtm_connect_failure_is_reported_not_raised(ctx):
     import socket
 

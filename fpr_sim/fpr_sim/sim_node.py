@@ -1,6 +1,7 @@
 """fpr_sim node: the simulator in the ROS graph (thin: parameters, messages, the stepping loop).
 
-Publishes /clock, MOCAP-like /mocap/<body>/pose (PoseStamped per rigid body), ground truth
+Publishes /clock, MOCAP-like /mocap/<body>/pose (PoseStamped per rigid body) or /mocap/frame (one
+fpr_msgs/MocapFrame per frame, parameter mocap_output), ground truth
 /fpr/ground_truth/state (fpr_msgs/State, v_q with world-frame angular velocity),
 /fpr/ground_truth/drone<k>/pose (CoM pose) and /fpr/ground_truth/drone<k>/wrench (actual thrust
 and body moments, drone FLU frame). Takes drone commands from /fpr/drone<k>/command
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import Pose, PoseStamped, WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
@@ -26,11 +27,11 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from fpr_model.description import load_description
-from fpr_msgs.msg import DroneCommand, State
+from fpr_msgs.msg import DroneCommand, MocapFrame, State
 from fpr_sim.autopilot import ConfigError, InnerLoopGains, OffboardConfig
 from fpr_sim.core import LockstepGate, SimulationError, Simulator, sim_config_from_parameters
 from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
-from fpr_sim.realism import FaultSchedule, load_realism
+from fpr_sim.realism import FaultSchedule, MocapSample, load_realism
 
 
 def _time_msg(t_s: float) -> Time:
@@ -94,6 +95,12 @@ _PARAMS: dict[str, tuple] = {
         "hold",
         "lockstep, before every drone's first command: hold t = 0 (reproducible from t = 0) or "
         "run at real time on the stand (nodes on simulated time can start)",
+        None,
+    ),
+    "mocap_output": (
+        "pose_topics",
+        "MOCAP output: pose_topics (geometry_msgs/PoseStamped on /mocap/<body>/pose, as VRPN-like "
+        "drivers) | frame (one fpr_msgs/MocapFrame per frame on /mocap/frame, as QTM delivers it)",
         None,
     ),
     "mocap_dropped_as_nan": (
@@ -278,6 +285,11 @@ class SimNode(Node):
             )
         self.gate_on_mocap = params["lockstep_gate"] == "mocap"
         self.dropped_as_nan = bool(params["mocap_dropped_as_nan"])
+        if params["mocap_output"] not in ("pose_topics", "frame"):
+            raise ConfigError(
+                f"mocap_output = {params['mocap_output']!r}: must be 'pose_topics' or 'frame'"
+            )
+        self.mocap_as_frame = params["mocap_output"] == "frame"
         self._mocap_await_s: float | None = None
         if params["before_first_commands"] not in ("hold", "realtime"):
             raise ConfigError(
@@ -292,10 +304,19 @@ class SimNode(Node):
         n = self.sim.n
         self.gate = LockstepGate(n)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.mocap_pubs = {
-            b: self.create_publisher(PoseStamped, f"/mocap/{b}/pose", SENSOR_QOS)
-            for b in self.sim.mocap_body_names
-        }
+        self.mocap_pubs = (
+            {}
+            if self.mocap_as_frame
+            else {
+                b: self.create_publisher(PoseStamped, f"/mocap/{b}/pose", SENSOR_QOS)
+                for b in self.sim.mocap_body_names
+            }
+        )
+        self.frame_pub = (
+            self.create_publisher(MocapFrame, "/mocap/frame", SENSOR_QOS)
+            if self.mocap_as_frame
+            else None
+        )
         self.state_pub = self.create_publisher(State, "/fpr/ground_truth/state", TRUTH_QOS)
         self.drone_pose_pubs = [
             self.create_publisher(PoseStamped, f"/fpr/ground_truth/drone{k + 1}/pose", TRUTH_QOS)
@@ -397,8 +418,9 @@ class SimNode(Node):
         stamp = _time_msg(t)
         self.clock_pub.publish(Clock(clock=stamp))
         newest = None
-        for s in self.sim.pop_mocap(self.dropped_as_nan):
-            self._publish_mocap(s.body, s.stamp_s, s.position_m, s.quat_xyzw)
+        samples = self.sim.pop_mocap(self.dropped_as_nan)
+        self._publish_samples(samples)
+        for s in samples:
             newest = s.stamp_s if newest is None else max(newest, s.stamp_s)
         # The answer to a frame is stamped when it was delivered (now, t): the estimator's state
         # is predicted to its clock's time of arrival, the controller and relay keep that stamp.
@@ -426,6 +448,31 @@ class SimNode(Node):
         o = m.pose.orientation
         o.x, o.y, o.z, o.w = (float(x) for x in q)
         self.mocap_pubs[body].publish(m)
+
+    def _publish_samples(self, samples: list[MocapSample]) -> None:
+        if self.frame_pub is not None:
+            self._publish_frames(samples)
+        else:
+            for s in samples:
+                self._publish_mocap(s.body, s.stamp_s, s.position_m, s.quat_xyzw)
+
+    def _publish_frames(self, samples: list[MocapSample]) -> None:
+        """One MocapFrame per exposure time among `samples` (oldest first, as delivered)."""
+        frames: dict[float, MocapFrame] = {}
+        for s in samples:
+            m = frames.get(s.stamp_s)
+            if m is None:
+                m = frames[s.stamp_s] = MocapFrame()
+                m.header.stamp = _time_msg(s.stamp_s)
+                m.header.frame_id = "world"
+            pose = Pose()
+            pose.position.x, pose.position.y, pose.position.z = (float(x) for x in s.position_m)
+            o = pose.orientation
+            o.x, o.y, o.z, o.w = (float(x) for x in s.quat_xyzw)
+            m.body_names.append(s.body)
+            m.poses.append(pose)
+        for stamp_s in sorted(frames):
+            self.frame_pub.publish(frames[stamp_s])
 
     def _publish_truth(self, stamp: Time) -> None:
         q = self.sim.configuration()
@@ -573,9 +620,14 @@ class SimNode(Node):
     def _republish_current_poses(self) -> None:
         d = self.sim.data
         t = self.sim.time_s
-        for name, b in self.sim.layout.mocap_bodies.items():
-            qw = d.xquat[b]
-            self._publish_mocap(name, t, d.xpos[b], (qw[1], qw[2], qw[3], qw[0]))
+        self._publish_samples(
+            [
+                MocapSample(
+                    t, name, d.xpos[b], (d.xquat[b][1], d.xquat[b][2], d.xquat[b][3], d.xquat[b][0])
+                )
+                for name, b in self.sim.layout.mocap_bodies.items()
+            ]
+        )
 
     def latency_summary(self) -> dict:
         """Per drone: count, median and p99 [ms] of the end-to-end latencies, and the samples."""

@@ -13,14 +13,25 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from fpr_model.description import load_description
-from fpr_msgs.msg import DroneCommand, State
+from fpr_msgs.msg import DroneCommand, MocapFrame, State
 from fpr_sim.core import Simulator, hover_commands, load_sim_config
 from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_sim.realism import load_realism
 from fpr_sim.sim_node import SimNode
 
 
-def _run_graph(seed: int, sim_duration_s: float, profile: str = "paper"):
+def _pose_tuple(pose) -> tuple[float, ...]:
+    p, o = pose.position, pose.orientation
+    return (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+
+
+def _stamp_ms(stamp) -> int:
+    return round((stamp.sec + stamp.nanosec * 1e-9) * 1000)
+
+
+def _run_graph(
+    seed: int, sim_duration_s: float, profile: str = "paper", mocap_output: str = "pose_topics"
+):
     ctx = Context()
     rclpy.init(context=ctx)
     try:
@@ -30,6 +41,7 @@ def _run_graph(seed: int, sim_duration_s: float, profile: str = "paper"):
                 Parameter("realism_profile", value=profile),
                 Parameter("seed", value=seed),
                 Parameter("clock_mode", value="lockstep"),
+                Parameter("mocap_output", value=mocap_output),
             ],
         )
         pilot = Node("pilot", context=ctx)
@@ -58,9 +70,21 @@ def _run_graph(seed: int, sim_duration_s: float, profile: str = "paper"):
 
         pilot.create_subscription(Clock, "/clock", on_clock, CLOCK_QOS)
         pilot.create_subscription(State, "/fpr/ground_truth/state", on_truth, TRUTH_QOS)
-        pilot.create_subscription(
-            PoseStamped, "/mocap/platform/pose", lambda m: mocap.append(m), SENSOR_QOS
-        )
+        # mocap: (stamp [ms], body, pose) of every body, from either output
+        for b in sim.sim.mocap_body_names:
+            pilot.create_subscription(
+                PoseStamped,
+                f"/mocap/{b}/pose",
+                lambda m, b=b: mocap.append((_stamp_ms(m.header.stamp), b, _pose_tuple(m.pose))),
+                SENSOR_QOS,
+            )
+
+        def on_frame(m: MocapFrame) -> None:
+            assert len(m.body_names) == len(m.poses)
+            for b, pose in zip(m.body_names, m.poses, strict=True):
+                mocap.append((_stamp_ms(m.header.stamp), b, _pose_tuple(pose)))
+
+        pilot.create_subscription(MocapFrame, "/mocap/frame", on_frame, SENSOR_QOS)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(sim)
         ex.add_node(pilot)
@@ -93,7 +117,8 @@ def test_lockstep_through_topics_is_deterministic():
     # /clock advanced in control periods
     steps = np.diff(sorted(set(a[3])))
     np.testing.assert_allclose(steps, 0.005, atol=1e-9)
-    assert len(a[4]) > 50  # MOCAP samples published (paper profile: noisy, 1 % dropped)
+    platform = [m for m in a[4] if m[1] == "platform"]
+    assert len(platform) > 50  # MOCAP samples published (paper profile: noisy, 1 % dropped)
     c = _run_graph(6, 0.5)
     assert np.abs(c[1] - a[1]).max() > 1e-6  # another seed, another run
 
@@ -125,3 +150,34 @@ def test_graph_run_equals_the_headless_run():
         sim.step_control_period()
     np.testing.assert_array_equal(q, sim.configuration())
     assert np.all(np.isfinite(q))
+
+
+def test_mocap_frame_output_carries_the_same_poses_as_the_pose_topics():
+    """mocap_output frame: one MocapFrame per exposure time with every body of that frame, the
+    same poses (noise, drops and latency included) as the per-body PoseStamped topics."""
+    *_, per_body = _run_graph(7, 0.3, mocap_output="pose_topics")
+    *_, framed = _run_graph(7, 0.3, mocap_output="frame")
+    assert len(per_body) > 6 * 40
+    # the pose topics are best effort: compare what both received (on one host: nearly all)
+    a = {(t, b): pose for t, b, pose in per_body}
+    b = {(t, body): pose for t, body, pose in framed}
+    common = set(a) & set(b)
+    assert len(common) >= 0.95 * min(len(a), len(b))
+    for key in common:
+        assert a[key] == b[key]
+    bodies_per_stamp: dict[int, set[str]] = {}
+    for t, body, _ in framed:
+        bodies_per_stamp.setdefault(t, set()).add(body)
+    # paper profile: 1 % of samples dropped, so nearly every frame holds all seven bodies
+    full = sum(len(v) == 7 for v in bodies_per_stamp.values())
+    assert full >= 0.8 * len(bodies_per_stamp)
+
+
+def test_bad_mocap_output_is_rejected_with_its_name():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        with pytest.raises(Exception, match="mocap_output"):
+            SimNode(context=ctx, parameter_overrides=[Parameter("mocap_output", value="vrpn")])
+    finally:
+        rclpy.shutdown(context=ctx)
