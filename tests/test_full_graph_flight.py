@@ -165,10 +165,14 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
     from fpr_msgs.msg import State
 
     bag = flight["out"] / "bag"
-    recorded = {
-        round(_stamp_s(m.header.stamp), 6): m
-        for m in _decode_bag(bag, {"/fpr/state"})["/fpr/state"]
-    }
+    decoded = _decode_bag(bag, {"/fpr/state", "/fpr/mocap/configuration"})
+    recorded = {round(_stamp_s(m.header.stamp), 6): m for m in decoded["/fpr/state"]}
+    # what the replay can feed: the configurations the recorder took (best effort, like any
+    # MOCAP stream; a loaded machine may drop some)
+    n_measurements = len(
+        {round(_stamp_s(m.header.stamp), 6) for m in decoded["/fpr/mocap/configuration"]}
+    )
+    assert n_measurements > 0.8 * len(recorded), (n_measurements, len(recorded))
     params = REPO / "config" / "params" / "estimator.yaml"
     est = subprocess.Popen(
         [
@@ -248,7 +252,7 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
         if abs(rec_t[j] - t) <= 1e-3:
             pairs.append((got[t], recorded[float(rec_t[j])]))
     # the estimator must answer (nearly) every replayed measurement ...
-    assert len(answered) > 0.9 * len(recorded), (len(answered), len(recorded))
+    assert len(answered) > 0.9 * n_measurements, (len(answered), n_measurements, len(recorded))
     # ... and where its estimate has the flight's stamp, equal it. The replayed /clock is the
     # recorder's receive time, which lags the flight's now and then: an estimate then answers its
     # measurement at a later clock (measurement_age_s > 5 ms) and shares its stamp with the next

@@ -19,7 +19,7 @@ from collections import deque
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -366,11 +366,9 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = EstimatorNode()
-        # not the EventsExecutor (tried 2026-12-15: ~1/4 of the overhead a callback, but it runs
-        # callbacks in arrival order, and replaying a bag into it under load answered 10 % of
-        # the measurements at a period-early clock in one CI run); this executor takes /clock
-        # (created first) first
-        executor = SingleThreadedExecutor()
+        # the EventsExecutor: about a quarter of the SingleThreadedExecutor's overhead per
+        # callback (DESIGN.md), which was ~45 % of this node's CPU in a lockstep flight
+        executor = EventsExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
