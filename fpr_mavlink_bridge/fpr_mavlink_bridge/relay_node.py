@@ -8,10 +8,14 @@ Topics (k = drone_index + 1; remap as usual):
   sub  /fpr/drone<k>/command  fpr_msgs/DroneCommand     (qos.COMMAND_QOS)
   pub  /fpr/drone<k>/status   fpr_msgs/DroneStatus      (qos.STATUS_QOS, status_rate_hz)
   pub  /diagnostics           diagnostic_msgs/DiagnosticArray (1 Hz)
-Services (node-private): ~/arm (std_srvs/SetBool: true arm, false disarm), ~/set_offboard
+Services: <node>/arm (std_srvs/SetBool: true arm, false disarm), <node>/set_offboard
 (std_srvs/Trigger). Each answers after PX4's COMMAND_ACK, a refusal, or the last retry.
 
-All callbacks run on one executor thread; the core is not thread-safe and needs no locks here.
+Threads: commands, timers and the lifecycle run on the executor main() spins (rclpy's
+EventsExecutor: a quarter of the SingleThreadedExecutor's overhead a callback, and the relay is on
+every set-point's path). The two services block until PX4 answers, so they live on a companion
+node (`<node>_services`, same names as before for clients) spun by a thread of the relay's own;
+commands keep streaming while a service waits. The core is shared under one lock.
 A valid command is sent to PX4 straight from its callback (latency); the tick timer re-sends it at
 setpoint_rate_hz while it is fresh and never after command_timeout_s (see relay_core).
 """
@@ -37,13 +41,16 @@ from rcl_interfaces.msg import (  # noqa: E402
     ParameterDescriptor,
     ParameterType,
 )
-from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.executors import (  # noqa: E402
+    ExternalShutdownException,
+    ShutdownException,
+    SingleThreadedExecutor,
+)
+from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.lifecycle import Node as LifecycleNode  # noqa: E402
 from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from rclpy.task import Future  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
@@ -194,6 +201,44 @@ class RelayNode(LifecycleNode):
         self._diag_pub = None
         self._rejection_logged: dict[str, float] = {}
         self.last_error = ""
+        # the core is used by the executor's thread and by the services' thread
+        self._lock = threading.RLock()
+        self._px4_services: list[Any] = []
+        # a node of its own (not the process's --ros-args: its name must not be remapped to ours)
+        self._service_node = rclpy.create_node(
+            f"{self.get_name()}_services",
+            namespace=self.get_namespace(),
+            context=self.context,
+            use_global_arguments=False,
+            start_parameter_services=False,
+        )
+        self._service_executor = SingleThreadedExecutor(context=self.context)
+        self._service_executor.add_node(self._service_node)
+        self._service_stop = threading.Event()
+        self._service_thread = threading.Thread(
+            target=self._spin_services, name=f"{self.get_name()}_services", daemon=True
+        )
+        self._service_thread.start()
+
+    def _spin_services(self) -> None:
+        while not self._service_stop.is_set() and self.context.ok():
+            try:
+                self._service_executor.spin_once(timeout_sec=0.1)
+            except (ExternalShutdownException, ShutdownException):
+                return
+            except Exception as exc:  # keep serving: one bad call must not end the services
+                self.get_logger().error(f"service thread: {exc!r}", throttle_duration_sec=1.0)
+
+    def destroy_node(self) -> None:
+        self._service_stop.set()
+        if (
+            self._service_thread.is_alive()
+            and self._service_thread is not threading.current_thread()
+        ):
+            self._service_thread.join(timeout=2.0)
+        self._service_executor.shutdown(timeout_sec=1.0)
+        self._service_node.destroy_node()
+        super().destroy_node()
 
     def _declare(self, name: str, default: Any, ptype: int, text: str, rng) -> None:
         desc = ParameterDescriptor(name=name, type=ptype, description=text)
@@ -263,10 +308,10 @@ class RelayNode(LifecycleNode):
             signing_key=key,
         )
         self._cfg = cfg
-        self._core = RelayCore(cfg, curve, link, self._now())
-        # The service callbacks await the COMMAND_ACK; in the default (mutually exclusive) group
-        # they would block the tick timer that receives it. Still one thread: no locking needed.
-        services = ReentrantCallbackGroup()
+        with self._lock:
+            self._core = RelayCore(cfg, curve, link, self._now())
+        # a service waits at most for every retry's ACK timeout, and a little more
+        self._request_timeout_s = (cfg.max_retries + 1) * cfg.ack_timeout_s + 1.0
         k = index + 1
         self._command_topic = f"/fpr/drone{k}/command"
         self._status_topic = f"/fpr/drone{k}/status"
@@ -279,9 +324,12 @@ class RelayNode(LifecycleNode):
                 1.0 / float(self._p("status_rate_hz")), self._on_status, clock=self._steady
             ),
             self.create_timer(1.0, self._on_diagnostics, clock=self._steady),
-            self.create_service(SetBool, "~/arm", self._on_arm, callback_group=services),
-            self.create_service(
-                Trigger, "~/set_offboard", self._on_set_offboard, callback_group=services
+        ]
+        base = self.get_fully_qualified_name()
+        self._px4_services = [
+            self._service_node.create_service(SetBool, f"{base}/arm", self._on_arm),
+            self._service_node.create_service(
+                Trigger, f"{base}/set_offboard", self._on_set_offboard
             ),
         ]
         self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
@@ -310,9 +358,10 @@ class RelayNode(LifecycleNode):
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         try:
-            self._active = True
-            self._core.set_streaming_enabled(True, self._now())
-            self._log_events()
+            with self._lock:
+                self._active = True
+                self._core.set_streaming_enabled(True, self._now())
+                self._log_events()
             self.get_logger().info("active: fresh commands are streamed to PX4")
         except Exception as exc:
             return self._fail(f"activate failed: {exc!r}")
@@ -320,9 +369,10 @@ class RelayNode(LifecycleNode):
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
         try:
-            self._active = False
-            self._core.set_streaming_enabled(False, self._now())
-            self._log_events()
+            with self._lock:
+                self._active = False
+                self._core.set_streaming_enabled(False, self._now())
+                self._log_events()
         except Exception as exc:
             self.get_logger().error(f"deactivate failed: {exc!r}")
             return TransitionCallbackReturn.ERROR
@@ -342,7 +392,17 @@ class RelayNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _teardown(self) -> None:
+        with self._lock:
+            self._teardown_locked()
+
+    def _teardown_locked(self) -> None:
         self._active = False
+        for srv in self._px4_services:
+            try:
+                self._service_node.destroy_service(srv)
+            except Exception as exc:
+                self.get_logger().warn(f"cleanup: {exc!r}")
+        self._px4_services = []
         for e in self._entities:
             try:
                 if hasattr(e, "cancel"):
@@ -369,6 +429,10 @@ class RelayNode(LifecycleNode):
         return time.monotonic()
 
     def _on_command(self, msg: DroneCommand) -> None:
+        with self._lock:
+            self._on_command_locked(msg)
+
+    def _on_command_locked(self, msg: DroneCommand) -> None:
         core = self._core
         if core is None:
             return
@@ -386,13 +450,14 @@ class RelayNode(LifecycleNode):
         self._log_events()
 
     def _on_tick(self) -> None:
-        if self._core is None:
-            return
-        try:
-            self._core.tick(self._now())
-        except Exception as exc:  # never let the stream's timer die silently
-            self.get_logger().error(f"tick failed: {exc!r}", throttle_duration_sec=1.0)
-        self._log_events()
+        with self._lock:
+            if self._core is None:
+                return
+            try:
+                self._core.tick(self._now())
+            except Exception as exc:  # never let the stream's timer die silently
+                self.get_logger().error(f"tick failed: {exc!r}", throttle_duration_sec=1.0)
+            self._log_events()
 
     def _log_events(self) -> None:
         if self._core is None:
@@ -416,9 +481,10 @@ class RelayNode(LifecycleNode):
                 log.info(text)
 
     def _on_status(self) -> None:
-        if self._core is None or self._status_pub is None:
-            return
-        st = self._core.status(self._now())
+        with self._lock:
+            if self._core is None or self._status_pub is None:
+                return
+            st = self._core.status(self._now())
         self._status_pub.publish(self._status_msg(st))
 
     def _status_msg(self, st: RelayStatus) -> DroneStatus:
@@ -445,13 +511,14 @@ class RelayNode(LifecycleNode):
         return m
 
     def _on_diagnostics(self) -> None:
-        if self._core is None or self._diag_pub is None:
-            return
-        st = self._core.status(self._now())
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status.append(self._diagnostic(st))
-        self._diag_pub.publish(arr)
+        with self._lock:
+            if self._core is None or self._diag_pub is None:
+                return
+            st = self._core.status(self._now())
+            arr = DiagnosticArray()
+            arr.header.stamp = self.get_clock().now().to_msg()
+            arr.status.append(self._diagnostic(st))
+            self._diag_pub.publish(arr)
 
     def _diagnostic(self, st: RelayStatus) -> DiagnosticStatus:
         problems_error, problems_warn = [], []
@@ -511,31 +578,38 @@ class RelayNode(LifecycleNode):
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
         return d
 
-    # --- services -------------------------------------------------------------------------------
-    async def _await_request(self, req: CommandRequest) -> CommandRequest:
-        if not req.done:
-            fut = Future(executor=self.executor)
-            req.add_done_callback(lambda r: fut.set_result(r))
-            await fut
-        self._log_events()
-        return req
+    # --- services (on the service thread) ------------------------------------------------------
+    def _answer(self, req: CommandRequest | None) -> tuple[bool, str]:
+        """Wait (outside the lock: commands keep flowing) until PX4 answered `req`."""
+        if req is None:
+            return False, "relay not active: activate it first"
+        done = threading.Event()
+        with self._lock:
+            req.add_done_callback(lambda _r: done.set())
+        if not done.wait(self._request_timeout_s):
+            return False, f"no answer from the autopilot within {self._request_timeout_s:.1f} s"
+        with self._lock:
+            self._log_events()
+        return req.success, req.message
 
-    async def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
-        if not self._active or self._core is None:
-            response.success, response.message = False, "relay not active: activate it first"
-            return response
-        self.get_logger().info("arm requested" if request.data else "disarm requested")
-        req = await self._await_request(self._core.request_arm(bool(request.data), self._now()))
-        response.success, response.message = req.success, req.message
+    def _on_arm(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        req = None
+        with self._lock:
+            if self._active and self._core is not None:
+                self.get_logger().info("arm requested" if request.data else "disarm requested")
+                req = self._core.request_arm(bool(request.data), self._now())
+        response.success, response.message = self._answer(req)
         return response
 
-    async def _on_set_offboard(self, request: Trigger.Request, response: Trigger.Response):
-        if not self._active or self._core is None:
-            response.success, response.message = False, "relay not active: activate it first"
-            return response
-        self.get_logger().info("OFFBOARD requested")
-        req = await self._await_request(self._core.request_offboard(self._now()))
-        response.success, response.message = req.success, req.message
+    def _on_set_offboard(
+        self, request: Trigger.Request, response: Trigger.Response
+    ) -> Trigger.Response:
+        req = None
+        with self._lock:
+            if self._active and self._core is not None:
+                self.get_logger().info("OFFBOARD requested")
+                req = self._core.request_offboard(self._now())
+        response.success, response.message = self._answer(req)
         return response
 
 
@@ -549,7 +623,7 @@ def main(args: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node = RelayNode()
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()  # spin_once in a loop: its spin() busy-waits in rclpy 7.1.6
     executor.add_node(node)
     code = 0
     try:
