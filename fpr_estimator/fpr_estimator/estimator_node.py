@@ -25,7 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from fpr_estimator import params as P
 from fpr_estimator import qos
-from fpr_estimator.kalman import FilterConfig, FprKalmanFilter, drone_forces_from_commands
+from fpr_estimator.kalman import FilterConfig, FprKalmanFilter, drone_force_from_command
 from fpr_estimator.mocap_node import s_to_stamp, stamp_to_s
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
@@ -191,8 +191,9 @@ class EstimatorNode(Node):
         self.model = FprModel(load_description(robot))
         self.kf = FprKalmanFilter(self.model, cfg)
         n = self.model.n
-        self._thrust = np.full(n, math.nan)
-        self._att = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        # the drones' force vector f (3n, world, N) from their latest valid commands
+        self._forces = np.zeros(3 * n)
+        self._heard = [False] * n
         self.state_pub = self.create_publisher(State, "/fpr/state", qos.STATE)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.create_subscription(
@@ -223,17 +224,22 @@ class EstimatorNode(Node):
     # --------------------------------------------------------------------------- inputs
     def _on_command(self, k: int, msg: DroneCommand) -> None:
         a = msg.attitude
-        self._thrust[k] = msg.thrust_n
-        self._att[k] = [a.x, a.y, a.z, a.w]
-        if np.all(np.isfinite(self._thrust)):
-            try:
-                f = drone_forces_from_commands(self._thrust, self._att)
-            except ValueError:
-                self.kf.stats.counts["bad_input"] += 1
-                return
+        thrust = msg.thrust_n
+        if not math.isfinite(thrust):
+            self.kf.stats.counts["bad_input"] += 1
+            return
+        try:
+            fk = drone_force_from_command(thrust, (a.x, a.y, a.z, a.w))
+        except ValueError:
+            self.kf.stats.counts["bad_input"] += 1
+            return
+        # only drone k's block changes; the vector is complete once every drone has spoken
+        self._forces[3 * k : 3 * k + 3] = fk
+        self._heard[k] = True
+        if all(self._heard):
             # the force acts from when the command is received (the command's stamp is the
             # state it was computed from, earlier)
-            self.kf.set_input(self._now_s(), f)
+            self.kf.set_input(self._now_s(), self._forces.copy())
 
     def _on_configuration(self, msg: Configuration) -> None:
         n_q = self.model.n_q

@@ -210,6 +210,22 @@ def test_forces_from_commands():
     np.testing.assert_allclose(f[3:6], 5.0 * np.array([0.0, -math.sin(0.3), math.cos(0.3)]))
 
 
+def test_force_from_one_command_matches_the_rotation_of_body_z():
+    """The closed form (third column of R(q / |q|)) against quat.rotate on non-unit, non-identity
+    quaternions; a zero or NaN quaternion is refused."""
+    from fpr_estimator.kalman import drone_force_from_command
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        h = rng.normal(size=4) * rng.uniform(0.2, 3.0)
+        t = rng.uniform(0.0, 20.0)
+        want = t * quat.rotate(quat.normalized(h), np.array([0.0, 0.0, 1.0]))
+        np.testing.assert_allclose(drone_force_from_command(t, h), want, rtol=1e-12, atol=1e-12)
+    for bad in ((0.0, 0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0), (0.0, math.inf, 0.0, 1.0)):
+        with pytest.raises(ValueError, match="quaternion"):
+            drone_force_from_command(10.0, bad)
+
+
 def test_config_validation_names_the_parameter():
     with pytest.raises(ValueError, match="stale_after_s"):
         FilterConfig(stale_after_s=0.0).validate()
