@@ -315,3 +315,32 @@ def test_paper_profile_flight_completes_with_bounded_errors(paper_flight):
     thrust = table["thrust"]
     for got, limit in zip(thrust["max_commanded_n"], thrust["max_thrust_limit_n"], strict=True):
         assert got <= limit + 1e-9
+
+
+def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
+    """`--set command_delay_periods=1`: the sim steps while the graph computes, each set-point
+    acting one control period after the frame it answers. The flight finishes cleanly, never
+    gives up waiting for an answer, and tracks nearly as well as the plain lockstep (ideal,
+    measured: <= 1.4 mm and <= 0.25 deg mean; the plain lockstep's bounds are 1 mm and 0.1 deg)."""
+    out = tmp_path / "pipelined"
+    port = 17000 + (os.getpid() % 400) * 8 + 6
+    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--profile", "ideal"]
+    cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
+    cmd += ["--set", "command_delay_periods=1", "--timeout", "600"]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
+    print(res.stdout[-4000:])
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
+    assert "[director] trajectory finished" in res.stdout
+    codes = json.loads((out / "exit_codes.json").read_text())["codes"]
+    assert len(codes) == 9 and all(c == 0 for c in codes.values()), codes
+    sim_log = "\n".join(p.read_text() for p in (out / "logs").glob("fpr_sim*"))
+    assert "lockstep_command_delay_periods" not in sim_log or "rejected" not in sim_log
+    assert "gave up waiting" not in sim_log
+    rows = {
+        r["coordinate"]: r
+        for r in json.loads((out / "report" / "table3.json").read_text())["table3"]
+    }
+    for name in ("x", "y", "z"):
+        assert rows[name]["mean_abs_error"] < 0.003, rows[name]
+    for name in ("roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"):
+        assert rows[name]["mean_abs_error"] < 0.6, rows[name]

@@ -10,6 +10,7 @@ variables:
   output: out/flight          # bag and report directory
   mavlink_base_port: 14600    # drone k's emulated PX4 listens on base + k - 1
   seed: 1
+  command_delay_periods: 0   # 1: pipelined lockstep (set-points act one period later; docs/sim.md)
 nodes:
   - name: fpr_sim
     package: fpr_sim
@@ -27,6 +28,7 @@ nodes:
       mocap_dropped_as_nan: true
       mocap_output: frame     # one MocapFrame per frame: 1 message on the path instead of 7
       lockstep_max_wait_s: 1.0  # a MOCAP frame nobody answers (rejected) costs 1 s, logged
+      lockstep_command_delay_periods: "${command_delay_periods}"
       command_source: mavlink
       mavlink_base_port: "${mavlink_base_port}"
       latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
@@ -36,7 +38,9 @@ nodes:
     package: fpr_estimator
     executable: fpr_mocap
     params_files: [mocap.yaml]
-    parameters: {use_sim_time: true, robot: "${robot}", source: frame_topic}
+    # publish_unsolved: an unsolvable frame (platform and a drone dropped) is answered too,
+    # or the lockstep sim would wait lockstep_max_wait_s (1 s) for it
+    parameters: {use_sim_time: true, robot: "${robot}", source: frame_topic, publish_unsolved: true}
     host: central
 
   - name: fpr_estimator

@@ -9,6 +9,9 @@ fpr_mocap:
     # robot part -> MOCAP body name overrides ("part=body"; "part=" = not tracked). Defaults are
     # the description's names: platform, leg1_link.., drone1..
     body_names: [""]
+    # true: a frame that gives no configuration is answered by one with all of q NaN and
+    # FLAG_UNSOLVED (the flight graph's lockstep waits for an answer to every frame)
+    publish_unsolved: false
     frame_timeout_s: 0.003       # wait this long for a frame's late bodies [s]
     sigma_position_m: 0.001      # per body, 1 sigma (Qualisys, 8 cameras)
     sigma_rotation_deg: 0.5

@@ -30,6 +30,9 @@ fpr_sim:
     mocap_output: pose_topics        # pose_topics: /mocap/<body>/pose | frame: /mocap/frame (MocapFrame)
     mocap_dropped_as_nan: false      # true: a dropped body comes as a NaN pose (QTM-like)
     lockstep_max_wait_s: 0.0         # > 0: give up waiting after this wall time (tests only)
+    # 1: set-points take effect one control period after the frame they answer (MAVLink only):
+    # the sim steps while the graph computes (docs/sim.md, "Pipelined lockstep")
+    lockstep_command_delay_periods: 0
     ground_truth_rate_hz: 100.0      # /fpr/ground_truth/* publication rate (sim time)
     # initial_configuration: [...]   # q (n_q + 1); unset = the description's nominal
     battery_voltage_v: 12.6          # reported in SYS_STATUS (3S full); sag is not modelled

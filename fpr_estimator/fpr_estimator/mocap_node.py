@@ -88,6 +88,13 @@ class MocapNode(Node):
                 )
             ),
         )
+        self.publish_unsolved = P.declare_bool(
+            self,
+            "publish_unsolved",
+            False,
+            "for a frame that gives no configuration, publish one with all of q NaN and "
+            "FLAG_UNSOLVED (the lockstep simulation waits for an answer to every frame)",
+        )
         self.diag_period = P.declare_float(
             self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
         )
@@ -178,9 +185,8 @@ class MocapNode(Node):
                 poses[name] = pose
         now = self._now_s()
         with self._lock:
-            out = self.core.process(stamp_to_s(msg.header.stamp), poses, now, rejected)
-            if out is not None:
-                self._publish(out)
+            stamp = stamp_to_s(msg.header.stamp)
+            self._publish_result(stamp, self.core.process(stamp, poses, now, rejected))
 
     def _poll(self) -> None:
         now = self._now_s()
@@ -189,19 +195,33 @@ class MocapNode(Node):
 
     def _emit(self, frames, now: float) -> None:
         for stamp, poses in frames:
-            out = self.core.process(stamp, poses, arrival_s=now)
-            if out is not None:
-                self._publish(out)
+            self._publish_result(stamp, self.core.process(stamp, poses, arrival_s=now))
 
     # -------------------------------------------------------------------------------- QTM
     def _on_qtm_frame(self, frame) -> None:  # from the qtm_rt thread
         with self._lock:
             stamp = self.qtm_clock.to_local(frame.qtm_timestamp_us, frame.arrival_s)
             out = self.core.process(stamp, frame.poses, frame.arrival_s, frame.rejected)
-            if out is not None:
-                self._publish(out)
+            self._publish_result(stamp, out)
 
     # ---------------------------------------------------------------------------- publish
+    def _publish_result(self, stamp_s: float, out: MocapOutput | None) -> None:
+        if out is not None:
+            self._publish(out)
+        elif self.publish_unsolved:
+            m = Configuration()
+            m.header.stamp = s_to_stamp(stamp_s)
+            m.header.frame_id = "world"
+            nan = math.nan
+            m.platform.position.x = m.platform.position.y = m.platform.position.z = nan
+            o = m.platform.orientation
+            o.x = o.y = o.z = o.w = nan
+            m.joint_positions = [nan] * len(self.joint_names)
+            m.joint_names = self.joint_names
+            m.flags = Configuration.FLAG_UNSOLVED | Configuration.FLAG_BODY_MISSING
+            self.core.counts["unsolved_published"] += 1
+            self.pub.publish(m)
+
     def _publish(self, out: MocapOutput) -> None:
         m = Configuration()
         m.header.stamp = s_to_stamp(out.stamp_s)

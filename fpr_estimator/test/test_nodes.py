@@ -319,6 +319,58 @@ def test_mocap_node_frame_topic_source(ctx):
         assert bool(m.flags & FLAG_BODY_MISSING) == (k in (4, 6)), k
 
 
+def test_mocap_node_answers_an_unsolvable_frame_when_asked(ctx):
+    """publish_unsolved: a frame without the platform and a drone gives no configuration, and is
+    answered by one with all of q NaN and FLAG_UNSOLVED; a solvable frame as usual."""
+    from geometry_msgs.msg import Pose
+
+    from fpr_estimator.mocap_node import MocapNode, s_to_stamp
+    from fpr_msgs.msg import MocapFrame
+
+    q = MODEL.random_configuration(np.random.default_rng(3), spread_rad=0.05, spread_m=0.02)
+    node = MocapNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("source", value="frame_topic"),
+            Parameter("publish_unsolved", value=True),
+        ],
+    )
+    drv = rclpy.create_node("unsolved_test_driver", context=ctx)
+    pub = drv.create_publisher(MocapFrame, "/mocap/frame", qos.SENSOR)
+    got: list[Configuration] = []
+    deep = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, depth=50)
+    drv.create_subscription(Configuration, "/fpr/mocap/configuration", got.append, deep)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(drv)
+    try:
+        assert _spin_until(ex, lambda: pub.get_subscription_count() > 0, 10.0)
+        for k, missing in enumerate((("platform", "drone2"), ())):
+            m = MocapFrame()
+            m.header.stamp = s_to_stamp(3.0 + 0.005 * k)
+            for name, bp in SOLVER.body_poses(q).items():
+                pose = Pose()
+                pose.position.x, pose.position.y, pose.position.z = map(float, bp.position_m)
+                o = pose.orientation
+                o.x, o.y, o.z, o.w = map(float, bp.quat_xyzw)
+                if name in missing:
+                    pose.position.x = pose.position.y = pose.position.z = math.nan
+                m.body_names.append(name)
+                m.poses.append(pose)
+            pub.publish(m)
+            assert _spin_until(ex, lambda k=k: len(got) > k, 5.0)
+    finally:
+        node.destroy_node()
+        drv.destroy_node()
+        ex.shutdown()
+    bad, good = got
+    assert bad.flags & Configuration.FLAG_UNSOLVED
+    assert math.isnan(bad.platform.position.x) and all(math.isnan(x) for x in bad.joint_positions)
+    assert len(bad.joint_positions) == MODEL.n_q - 6 and len(bad.covariance) == 0
+    assert not good.flags & Configuration.FLAG_UNSOLVED
+    assert node.core.counts["unsolvable"] == 1 and node.core.counts["unsolved_published"] == 1
+
+
 def test_qtm_connect_failure_is_reported_not_raised(ctx):
     import socket
 

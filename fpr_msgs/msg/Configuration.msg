@@ -29,3 +29,8 @@ uint32 flags
 uint32 FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL = 1   # joints solved from drone positions (eq. 4)
 uint32 FLAG_BODY_MISSING = 2                       # at least one configured body was not tracked
 uint32 FLAG_JUMP = 4                               # far from the previous sample (kept but flagged)
+# A MOCAP frame arrived but gave no configuration (bodies missing, or rejected as a jump):
+# platform, joint_positions all NaN, covariance empty. Sent only by request (fpr_mocap's
+# publish_unsolved), so that a receiver knows the frame was missed (the lockstep simulation waits
+# for an answer to every frame it delivers); a receiver must treat it as "no measurement".
+uint32 FLAG_UNSOLVED = 8

@@ -70,6 +70,7 @@ class MavlinkEndpoint:
         telemetry_rate_hz: float = 50.0,
         heartbeat_rate_hz: float = 1.0,
         sys_status_rate_hz: float = 2.0,
+        hold_setpoints: bool = False,
     ) -> None:
         if not (0 <= port <= 65535):
             raise ValueError(f"mavlink port {port}: must be in [0, 65535]")
@@ -97,6 +98,10 @@ class MavlinkEndpoint:
         self._next = dict.fromkeys(self.periods, 0.0)
         self._heartbeat_wall_s = -math.inf
         self.last_setpoint_stamp_s = -math.inf
+        # hold_setpoints: a set-point is kept until release() lets through the ones stamped up
+        # to a time (the sim's pipelined lockstep applies each answer one period late)
+        self.hold_setpoints = bool(hold_setpoints)
+        self._held: list[tuple[float, Setpoint]] = []
         self.setpoints_received = 0
         self.bad_data_count = 0
         self.blackout_dropped = 0  # messages discarded during a scripted link blackout
@@ -181,9 +186,31 @@ class MavlinkEndpoint:
                 sm.rejected_setpoints += 1
                 return
             att = frames.q_ned_frd_wxyz_to_enu_flu_xyzw(q)
-        if self.sim.set_setpoint(self.index, Setpoint(thrust, att, rates_flu)):
+        stamp_s = msg.time_boot_ms / 1000.0
+        sp = Setpoint(thrust, att, rates_flu)
+        if self.hold_setpoints:
+            self._held.append((stamp_s, sp))
+            self.last_setpoint_stamp_s = max(self.last_setpoint_stamp_s, stamp_s)
+        elif self.sim.set_setpoint(self.index, sp):
             self.setpoints_received += 1
-            self.last_setpoint_stamp_s = max(self.last_setpoint_stamp_s, msg.time_boot_ms / 1000.0)
+            self.last_setpoint_stamp_s = max(self.last_setpoint_stamp_s, stamp_s)
+
+    def release(self, up_to_stamp_s: float) -> int:
+        """hold_setpoints: hand the autopilot every held set-point stamped <= up_to_stamp_s, in
+        the order received (the newest of them is the one in force); later ones stay held.
+        Returns how many were released."""
+        if not self._held:
+            return 0
+        keep, n = [], 0
+        for stamp_s, sp in self._held:
+            if stamp_s <= up_to_stamp_s + 1e-9:
+                n += 1
+                if self.sim.set_setpoint(self.index, sp):
+                    self.setpoints_received += 1
+            else:
+                keep.append((stamp_s, sp))
+        self._held = keep
+        return n
 
     def _on_command(self, msg) -> None:
         sm = self.sim.px4[self.index]

@@ -85,6 +85,14 @@ _PARAMS: dict[str, tuple] = {
         "the graph's commands answer each MOCAP frame; none delivered: no wait)",
         None,
     ),
+    "lockstep_command_delay_periods": (
+        0,
+        "lockstep with MAVLink commands: 0 = each period's set-points answer that period's MOCAP "
+        "frame (the sim waits for them before stepping); 1 = they answer the previous frame and "
+        "take effect one control period later (a period of computing and link delay), so the "
+        "sim steps while the graph computes (pipelined)",
+        (0, 1),
+    ),
     "initial_drone_yaw": (
         "zero",
         "drones start level facing world x (zero) or facing away from the platform along their "
@@ -284,6 +292,14 @@ class SimNode(Node):
                 f"lockstep_gate = {params['lockstep_gate']!r}: must be 'clock' or 'mocap'"
             )
         self.gate_on_mocap = params["lockstep_gate"] == "mocap"
+        self.command_delay = int(params["lockstep_command_delay_periods"])
+        if self.command_delay and params["command_source"] != "mavlink":
+            raise ConfigError(
+                "lockstep_command_delay_periods = 1 needs command_source = mavlink (the emulated "
+                "autopilots hold the set-points for a period)"
+            )
+        # the MOCAP delivery times the lockstep waits on, newest last (delay + 1 of them)
+        self._await_history: list[float | None] = [None] * (self.command_delay + 1)
         self.dropped_as_nan = bool(params["mocap_dropped_as_nan"])
         if params["mocap_output"] not in ("pose_topics", "frame"):
             raise ConfigError(
@@ -352,6 +368,7 @@ class SimNode(Node):
                         port=int(params["mavlink_base_port"]) + k,
                         signing_key=key,
                         telemetry_rate_hz=float(params["telemetry_rate_hz"]),
+                        hold_setpoints=self.command_delay > 0,
                     )
                 )
         self.rejected = 0
@@ -427,6 +444,7 @@ class SimNode(Node):
         # Waiting for >= the frame's exposure stamp instead (t minus the MOCAP latency) let the
         # previous frame's answer through, so which answer a period used depended on CPU load.
         self._mocap_await_s = None if newest is None else t
+        self._await_history = [*self._await_history[1:], self._mocap_await_s]
         if newest is not None and self.endpoints:
             self._frame_wall[round(t * 1000.0)] = time.monotonic()
             if len(self._frame_wall) > 400:  # keep the last second or two
@@ -514,6 +532,12 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------------------ loop
     def _step(self) -> None:
+        if self.command_delay:
+            # the set-points answering frames up to `delay` periods ago take effect now (stamps
+            # are whole milliseconds: half a millisecond of slack)
+            up_to = self.sim.time_s - self.command_delay * self.cfg.control_period_s + 5e-4
+            for ep in self.endpoints:
+                ep.release(up_to)
         try:
             self.sim.step_control_period()
         except SimulationError as exc:
@@ -557,12 +581,13 @@ class SimNode(Node):
                     self.gate.on_command(k, max(t_k, self._mocap_await_s or t_k))
             if self.gate_on_mocap:
                 # the commands of this period answer the MOCAP sample just delivered (stamped
-                # earlier by the MOCAP latency); without one there is nothing to wait for
-                t_wait = self._mocap_await_s
+                # earlier by the MOCAP latency), or with lockstep_command_delay_periods the one
+                # delivered that many periods ago; without one there is nothing to wait for
+                t_wait = self._await_history[0]
                 ready = t_wait is None or self.gate.ready(t_wait)
             else:
-                t_wait = t_k
-                ready = self.gate.ready(t_k)
+                t_wait = t_k - self.command_delay * self.cfg.control_period_s
+                ready = self.gate.ready(t_wait)
             if ready:
                 self._wait_since = None
                 self._step()

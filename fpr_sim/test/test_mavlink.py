@@ -239,3 +239,39 @@ def test_wrongly_signed_message_is_rejected():
     finally:
         good.close()
         bad.close()
+
+
+def test_held_setpoints_take_effect_only_when_released():
+    """hold_setpoints (the pipelined lockstep): a set-point reaches the autopilot when release()
+    passes its stamp, the newest released one in force; later-stamped ones stay held, while the
+    gate already sees their stamp."""
+    sim = Simulator(DESC)
+    ep = MavlinkEndpoint(sim, 0, hold_setpoints=True)
+    client = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{ep.port}", source_system=255, source_component=190
+    )
+    try:
+        tilt = quat.rpy_to_quat(math.radians(10.0), math.radians(-5.0), math.radians(30.0))
+        level = quat.rpy_to_quat(0.0, 0.0, math.radians(30.0))
+        for stamp_ms, att, thrust in ((100, tilt, 0.4), (105, level, 0.6)):
+            client.mav.set_attitude_target_send(
+                stamp_ms, 1, 1, 0, [float(c) for c in ned_frd_wxyz(att)], 0.0, 0.0, 0.0, thrust
+            )
+        end = time.monotonic() + 5.0
+        while ep.last_setpoint_stamp_s < 0.105 and time.monotonic() < end:
+            ep.poll()
+            time.sleep(0.001)
+        assert ep.last_setpoint_stamp_s == pytest.approx(0.105)  # the gate knows both
+        assert sim.px4[0].last_setpoint is None  # the autopilot has neither yet
+        assert ep.release(0.099) == 0 and sim.px4[0].last_setpoint is None
+        assert ep.release(0.1005) == 1
+        sp = sim.px4[0].last_setpoint
+        assert sp.thrust_normalized == pytest.approx(0.4)
+        err = quat.log_map(quat.hamilton(quat.conjugate(sp.attitude_xyzw), tilt))
+        assert np.linalg.norm(err) < 1e-5
+        assert ep.release(0.1055) == 1
+        assert sim.px4[0].last_setpoint.thrust_normalized == pytest.approx(0.6)
+        assert ep.release(1.0) == 0 and ep.setpoints_received == 2
+    finally:
+        client.close()
+        ep.close()

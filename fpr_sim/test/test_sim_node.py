@@ -179,5 +179,10 @@ def test_bad_mocap_output_is_rejected_with_its_name():
     try:
         with pytest.raises(Exception, match="mocap_output"):
             SimNode(context=ctx, parameter_overrides=[Parameter("mocap_output", value="vrpn")])
+        with pytest.raises(Exception, match="lockstep_command_delay_periods"):
+            SimNode(
+                context=ctx,
+                parameter_overrides=[Parameter("lockstep_command_delay_periods", value=1)],
+            )
     finally:
         rclpy.shutdown(context=ctx)
