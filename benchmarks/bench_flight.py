@@ -27,11 +27,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-DEFAULT_RUNS = "cascade:ideal,cascade:paper,baseline:ideal,baseline:paper"
+DEFAULT_RUNS = "cascade:ideal,cascade:paper,baseline:ideal,baseline:paper,cascade:paper:pipelined"
 COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
 
 
-def fly(controller: str, profile: str, trajectory: str, out: Path, port: int) -> dict:
+def label(r: dict) -> str:
+    mode = "" if r.get("mode", "lockstep") == "lockstep" else f" / {r['mode']}"
+    return f"{r['controller']} / {r['profile']}{mode}"
+
+
+def fly(
+    controller: str, profile: str, trajectory: str, out: Path, port: int, mode: str = "lockstep"
+) -> dict:
     cmd = [
         sys.executable,
         "-m",
@@ -49,6 +56,10 @@ def fly(controller: str, profile: str, trajectory: str, out: Path, port: int) ->
         "--timeout",
         "1500",
     ]
+    if mode == "pipelined":  # set-points act one period after their frame (docs/sim.md)
+        cmd += ["--set", "command_delay_periods=1"]
+    elif mode != "lockstep":
+        raise SystemExit(f"run mode {mode!r}: lockstep | pipelined")
     t0 = time.monotonic()
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.monotonic() - t0
@@ -81,6 +92,7 @@ def fly(controller: str, profile: str, trajectory: str, out: Path, port: int) ->
         "latency_mocap_to_setpoint": latency,
         "controller": controller,
         "profile": profile,
+        "mode": mode,
         "exit_code": res.returncode,
         "finished": finished,
         "wall_s": wall,
@@ -97,14 +109,16 @@ def main() -> None:
     os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
     results = []
     for k, item in enumerate(args.runs.split(",")):
-        controller, profile = item.split(":")
-        out = Path(args.out) / f"{controller}_{profile}"
+        controller, profile, *rest = item.split(":")
+        mode = rest[0] if rest else "lockstep"
+        suffix = "" if mode == "lockstep" else f"_{mode}"
+        out = Path(args.out) / f"{controller}_{profile}{suffix}"
         # this benchmark's own directory: an earlier run's bag and report must not be read as
         # this one's (fpr_fly refuses a directory that holds a flight)
         shutil.rmtree(out, ignore_errors=True)
         out.mkdir(parents=True)
-        print(f"[bench_flight] {controller} / {profile} -> {out}", flush=True)
-        r = fly(controller, profile, args.trajectory, out, 18000 + 10 * k)
+        print(f"[bench_flight] {controller} / {profile} / {mode} -> {out}", flush=True)
+        r = fly(controller, profile, args.trajectory, out, 18000 + 10 * k, mode)
         print(f"[bench_flight]   exit {r['exit_code']}, wall {r['wall_s']:.0f} s", flush=True)
         results.append(r)
     paper = {}
@@ -121,12 +135,12 @@ def main() -> None:
         f"# Full-graph flight of `{args.trajectory}` (issue 8)",
         "",
         "`python benchmarks/bench_flight.py` — each run: every node in its own process, "
-        "MAVLink relays to the emulated PX4s, lockstep. Mean absolute error (max in brackets); "
+        "MAVLink relays to the emulated PX4s, lockstep (`pipelined`: set-points act one control "
+        "period after their frame, `--set command_delay_periods=1`). Mean absolute error "
+        "(max in brackets); "
         "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",
         "",
-        "| coordinate | "
-        + " | ".join(f"{r['controller']} / {r['profile']}" for r in results)
-        + " | paper (real flight) |",
+        "| coordinate | " + " | ".join(label(r) for r in results) + " | paper (real flight) |",
         "|---|" + "---|" * (len(results) + 1),
     ]
     for c in COORDS:
@@ -158,7 +172,7 @@ def main() -> None:
     for r in results:
         lat = r["latency_mocap_to_setpoint"]
         md.append(
-            f"| {r['controller']} / {r['profile']} | {r['finished']} | {r['exit_code']} | "
+            f"| {label(r)} | {r['finished']} | {r['exit_code']} | "
             f"{num(r['trajectory_s'], '.1f')} | {num(r['trajectory_wall_s'], '.1f')} | "
             f"{r['wall_s']:.0f} | {num(lat.get('median_ms'), '.2f')} | "
             f"{num(lat.get('p99_ms'), '.2f')} |"

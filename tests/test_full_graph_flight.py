@@ -75,6 +75,21 @@ def _decode_bag(path: Path, topics: set[str]) -> dict[str, list]:
     return out
 
 
+def assert_every_frame_answered(out: Path) -> None:
+    """The sim never gave up waiting for the answer to a frame during the trajectory (once the
+    director has deactivated the controller at the end it does: that is the shutdown)."""
+    import re
+
+    ref = _decode_bag(out / "bag", {"/fpr/reference"})["/fpr/reference"]
+    tt = np.array([m.trajectory_time_s for m in ref])
+    t_end = min(_stamp_s(m.header.stamp) for m, x in zip(ref, tt, strict=True) if x >= tt.max())
+    sim_log = "\n".join(p.read_text() for p in (out / "logs").glob("fpr_sim*"))
+    gave_up = [
+        float(x) for x in re.findall(r"gave up waiting after .* at t = ([0-9.]+) s", sim_log)
+    ]
+    assert not [t for t in gave_up if t <= t_end], (gave_up, t_end)
+
+
 def test_flight_completes_and_every_node_exits_cleanly(flight):
     res = flight["res"]
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
@@ -304,6 +319,9 @@ def test_paper_profile_flight_completes_with_bounded_errors(paper_flight):
     assert "[director] trajectory finished" in res.stdout
     codes = json.loads((paper_flight["out"] / "exit_codes.json").read_text())["codes"]
     assert all(c == 0 for c in codes.values()), codes
+    # an unsolvable frame (platform and a drone dropped together) is answered too
+    # (fpr_mocap publish_unsolved), or the lockstep would wait 1 s for it
+    assert_every_frame_answered(paper_flight["out"])
     table = json.loads((paper_flight["out"] / "report" / "table3.json").read_text())
     rows = {r["coordinate"]: r for r in table["table3"]}
     for name in ("x", "y", "z"):
@@ -333,9 +351,7 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     assert "[director] trajectory finished" in res.stdout
     codes = json.loads((out / "exit_codes.json").read_text())["codes"]
     assert len(codes) == 9 and all(c == 0 for c in codes.values()), codes
-    sim_log = "\n".join(p.read_text() for p in (out / "logs").glob("fpr_sim*"))
-    assert "lockstep_command_delay_periods" not in sim_log or "rejected" not in sim_log
-    assert "gave up waiting" not in sim_log
+    assert_every_frame_answered(out)
     rows = {
         r["coordinate"]: r
         for r in json.loads((out / "report" / "table3.json").read_text())["table3"]
