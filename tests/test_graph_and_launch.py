@@ -122,3 +122,6 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
         assert cap.kw["remappings"] == list(spec.remappings.items())
     sim = [c for c in captured if c.kw["name"] == "fpr_sim"][0]
     assert sim.kw["parameters"][-1]["realism_profile"] == "ideal"
+    # every graph variable is a launch argument (one description: seed, command_delay_periods)
+    declared = {i[1] for i in items if isinstance(i, tuple) and i[0] == "arg"}
+    assert set(graph.variables) <= declared, set(graph.variables) - declared

@@ -13,8 +13,9 @@ from launch_ros.actions import LifecycleNode, Node
 
 from fpr_bringup.graph import load_graph
 
-# launch arguments forwarded as graph variables (strings typed through YAML: "14600" -> 14600)
-VARIABLES = ("robot", "profile", "trajectory", "controller", "output", "mavlink_base_port")
+# launch arguments forwarded as graph variables (strings typed through YAML: "14600" -> 14600):
+# every variable of the default graph, so a variable added there is a launch argument too
+VARIABLES = tuple(load_graph("flight").variables)
 
 
 def _nodes(context, *args, **kwargs):
