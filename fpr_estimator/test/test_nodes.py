@@ -259,19 +259,38 @@ def test_mocap_node_qtm_source(ctx):
         assert len(m.covariance) == 81
 
 
-def test_mocap_node_frame_topic_source(ctx):
-    """source frame_topic: one MocapFrame per frame -> one Configuration at its stamp; a NaN
-    body, a non-unit quaternion and a frame whose lists disagree are counted, never published
-    as NaN."""
+def _mocap_frame(q, stamp_s: float, edit=None):
+    """fpr_msgs/MocapFrame with every body's pose at configuration q; edit(name, pose) may spoil
+    one."""
     from geometry_msgs.msg import Pose
 
-    from fpr_estimator.mocap_node import MocapNode, s_to_stamp
+    from fpr_estimator.mocap_node import s_to_stamp
     from fpr_msgs.msg import MocapFrame
 
-    rng = np.random.default_rng(11)
-    qs = [MODEL.random_configuration(rng, spread_rad=0.05, spread_m=0.02) for _ in range(12)]
-    node = MocapNode(context=ctx, parameter_overrides=[Parameter("source", value="frame_topic")])
-    drv = rclpy.create_node("frame_test_driver", context=ctx)
+    m = MocapFrame()
+    m.header.stamp = s_to_stamp(stamp_s)
+    m.header.frame_id = "world"
+    for name, bp in SOLVER.body_poses(q).items():
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = map(float, bp.position_m)
+        o = pose.orientation
+        o.x, o.y, o.z, o.w = map(float, bp.quat_xyzw)
+        if edit is not None:
+            edit(name, pose)
+        m.body_names.append(name)
+        m.poses.append(pose)
+    return m
+
+
+def _frame_rig(ctx, driver_name: str, **params):
+    """fpr_mocap on /mocap/frame plus a driver node (frame publisher, configuration sink)."""
+    from fpr_estimator.mocap_node import MocapNode
+    from fpr_msgs.msg import MocapFrame
+
+    overrides = [Parameter("source", value="frame_topic")]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    node = MocapNode(context=ctx, parameter_overrides=overrides)
+    drv = rclpy.create_node(driver_name, context=ctx)
     pub = drv.create_publisher(MocapFrame, "/mocap/frame", qos.SENSOR)
     got: list[Configuration] = []
     deep = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, depth=200)
@@ -279,23 +298,30 @@ def test_mocap_node_frame_topic_source(ctx):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     ex.add_node(drv)
+    assert _spin_until(ex, lambda: pub.get_subscription_count() > 0, 10.0)
+    return node, drv, pub, got, ex
+
+
+def test_mocap_node_frame_topic_source(ctx):
+    """source frame_topic: one MocapFrame per frame -> one Configuration at its stamp; a NaN
+    body, a non-unit quaternion and a frame whose lists disagree are counted, never published
+    as NaN."""
+    rng = np.random.default_rng(11)
+    qs = [MODEL.random_configuration(rng, spread_rad=0.05, spread_m=0.02) for _ in range(12)]
+    node, drv, pub, got, ex = _frame_rig(ctx, "frame_test_driver")
+
+    def spoil(k):
+        def edit(name, pose):
+            if k == 4 and name == "leg2_link":
+                pose.position.x = math.nan  # untracked: legs from the drones (eq. 4)
+            if k == 6 and name == "drone3":
+                pose.orientation.w *= 1.5  # not a unit quaternion
+
+        return edit
+
     try:
-        assert _spin_until(ex, lambda: pub.get_subscription_count() > 0, 10.0)
         for k, q in enumerate(qs):
-            m = MocapFrame()
-            m.header.stamp = s_to_stamp(10.0 + 0.005 * k)
-            m.header.frame_id = "world"
-            for name, bp in SOLVER.body_poses(q).items():
-                pose = Pose()
-                pose.position.x, pose.position.y, pose.position.z = map(float, bp.position_m)
-                o = pose.orientation
-                o.x, o.y, o.z, o.w = map(float, bp.quat_xyzw)
-                if k == 4 and name == "leg2_link":
-                    pose.position.x = math.nan  # untracked: legs from the drones (eq. 4)
-                if k == 6 and name == "drone3":
-                    o.w *= 1.5  # not a unit quaternion
-                m.body_names.append(name)
-                m.poses.append(pose)
+            m = _mocap_frame(q, 10.0 + 0.005 * k, spoil(k))
             if k == 8:
                 m.body_names.pop()  # names and poses disagree: dropped whole
             pub.publish(m)
@@ -322,42 +348,16 @@ def test_mocap_node_frame_topic_source(ctx):
 def test_mocap_node_answers_an_unsolvable_frame_when_asked(ctx):
     """publish_unsolved: a frame without the platform and a drone gives no configuration, and is
     answered by one with all of q NaN and FLAG_UNSOLVED; a solvable frame as usual."""
-    from geometry_msgs.msg import Pose
-
-    from fpr_estimator.mocap_node import MocapNode, s_to_stamp
-    from fpr_msgs.msg import MocapFrame
-
     q = MODEL.random_configuration(np.random.default_rng(3), spread_rad=0.05, spread_m=0.02)
-    node = MocapNode(
-        context=ctx,
-        parameter_overrides=[
-            Parameter("source", value="frame_topic"),
-            Parameter("publish_unsolved", value=True),
-        ],
-    )
-    drv = rclpy.create_node("unsolved_test_driver", context=ctx)
-    pub = drv.create_publisher(MocapFrame, "/mocap/frame", qos.SENSOR)
-    got: list[Configuration] = []
-    deep = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, depth=50)
-    drv.create_subscription(Configuration, "/fpr/mocap/configuration", got.append, deep)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(drv)
+    node, drv, pub, got, ex = _frame_rig(ctx, "unsolved_test_driver", publish_unsolved=True)
+
+    def drop(name, pose):
+        if name in ("platform", "drone2"):
+            pose.position.x = pose.position.y = pose.position.z = math.nan
+
     try:
-        assert _spin_until(ex, lambda: pub.get_subscription_count() > 0, 10.0)
-        for k, missing in enumerate((("platform", "drone2"), ())):
-            m = MocapFrame()
-            m.header.stamp = s_to_stamp(3.0 + 0.005 * k)
-            for name, bp in SOLVER.body_poses(q).items():
-                pose = Pose()
-                pose.position.x, pose.position.y, pose.position.z = map(float, bp.position_m)
-                o = pose.orientation
-                o.x, o.y, o.z, o.w = map(float, bp.quat_xyzw)
-                if name in missing:
-                    pose.position.x = pose.position.y = pose.position.z = math.nan
-                m.body_names.append(name)
-                m.poses.append(pose)
-            pub.publish(m)
+        for k, edit in enumerate((drop, None)):
+            pub.publish(_mocap_frame(q, 3.0 + 0.005 * k, edit))
             assert _spin_until(ex, lambda k=k: len(got) > k, 5.0)
     finally:
         node.destroy_node()
