@@ -7,6 +7,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import rclpy
 from ament_index_python.packages import get_package_prefix
@@ -138,7 +139,11 @@ def test_replay_order_payload_timing_and_clock(tmp_path, listener, fields_equal)
         for (t_rx, _m), (ts, _e) in zip(by_topic[topic], exp, strict=True)
     )
     t_first, ts_first = all_rx[0][0], min(ts for _, ts in all_rx)
-    lateness = sorted((t_rx - t_first) - (ts - ts_first) / 1e9 / rate for t_rx, ts in all_rx)
+    # against the schedule the first tenth of the least-late messages keeps, not the first
+    # message's arrival: a first message delivered late (seen: 0.12 s in one CI run) made every
+    # other look early
+    lateness = np.sort([(t_rx - t_first) - (ts - ts_first) / 1e9 / rate for t_rx, ts in all_rx])
+    lateness -= lateness[len(lateness) // 10]
     assert lateness[0] > -0.03, f"messages played early by {-lateness[0]} s"
     assert lateness[len(lateness) // 2] < 0.15, f"median lateness {lateness[len(lateness) // 2]} s"
     span = all_rx[-1][0] - t_first
