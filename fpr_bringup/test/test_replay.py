@@ -152,7 +152,11 @@ def test_replay_order_payload_timing_and_clock(tmp_path, listener, fields_equal)
     clocks = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _t, m in by_topic["/clock"]]
     assert clocks == sorted(set(clocks))
     stamps = sorted({ts for exp in written.values() for ts, _ in exp})
-    assert clocks == stamps
+    # every one, but for at most the first few: the player waits until its /clock publisher
+    # counts our subscriber, and under load the first samples still went out before our side
+    # had matched it (seen in 1 of 6 runs under two busy loops: the first two clocks)
+    missed = len(stamps) - len(clocks)
+    assert 0 <= missed <= 3 and clocks == stamps[missed:], (missed, clocks[:3], stamps[:3])
 
 
 def test_replay_start_offset_and_topic_selection(tmp_path, listener):
