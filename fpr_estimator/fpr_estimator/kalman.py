@@ -741,15 +741,11 @@ class FprKalmanFilter:
 
 def drone_force_from_command(thrust_n: float, attitude_xyzw) -> tuple[float, float, float]:
     """f_i (world, N) = thrust_i z_i, z_i the body z (FLU) of the attitude (ENU, x y z w; made
-    unit here): the third column of its rotation matrix. Plain floats: the node calls it on every
-    drone command. Raises ValueError for a zero or non-finite quaternion."""
-    x, y, z, w = (float(c) for c in attitude_xyzw)
-    n2 = x * x + y * y + z * z + w * w
-    if not (math.isfinite(n2) and n2 > 1e-24):
-        raise ValueError(f"cannot normalise quaternion {tuple(attitude_xyzw)!r}")
-    s = 2.0 / n2  # the matrix of q / |q| from q itself: every entry is quadratic in q
+    unit here). Plain floats: the node calls it on every drone command. Raises ValueError for a
+    zero or non-finite quaternion."""
     t = float(thrust_n)
-    return (t * s * (x * z + y * w), t * s * (y * z - x * w), t * (1.0 - s * (x * x + y * y)))
+    zx, zy, zz = quat.z_axis(attitude_xyzw)
+    return (t * zx, t * zy, t * zz)
 
 
 def drone_forces_from_commands(thrust_n: np.ndarray, attitude_xyzw: np.ndarray) -> np.ndarray:

@@ -579,12 +579,15 @@ class RelayNode(LifecycleNode):
         return d
 
     # --- services (on the service thread) ------------------------------------------------------
-    def _answer(self, req: CommandRequest | None) -> tuple[bool, str]:
-        """Wait (outside the lock: commands keep flowing) until PX4 answered `req`."""
-        if req is None:
-            return False, "relay not active: activate it first"
-        done = threading.Event()
+    def _serve(self, text: str, make_request) -> tuple[bool, str]:
+        """Start make_request(core) when active, then wait (outside the lock: commands keep
+        flowing) until PX4 answered it, at most _request_timeout_s."""
         with self._lock:
+            if not self._active or self._core is None:
+                return False, "relay not active: activate it first"
+            self.get_logger().info(text)
+            req: CommandRequest = make_request(self._core)
+            done = threading.Event()
             req.add_done_callback(lambda _r: done.set())
         if not done.wait(self._request_timeout_s):
             return False, f"no answer from the autopilot within {self._request_timeout_s:.1f} s"
@@ -593,23 +596,19 @@ class RelayNode(LifecycleNode):
         return req.success, req.message
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        req = None
-        with self._lock:
-            if self._active and self._core is not None:
-                self.get_logger().info("arm requested" if request.data else "disarm requested")
-                req = self._core.request_arm(bool(request.data), self._now())
-        response.success, response.message = self._answer(req)
+        arm = bool(request.data)
+        response.success, response.message = self._serve(
+            "arm requested" if arm else "disarm requested",
+            lambda core: core.request_arm(arm, self._now()),
+        )
         return response
 
     def _on_set_offboard(
         self, request: Trigger.Request, response: Trigger.Response
     ) -> Trigger.Response:
-        req = None
-        with self._lock:
-            if self._active and self._core is not None:
-                self.get_logger().info("OFFBOARD requested")
-                req = self._core.request_offboard(self._now())
-        response.success, response.message = self._answer(req)
+        response.success, response.message = self._serve(
+            "OFFBOARD requested", lambda core: core.request_offboard(self._now())
+        )
         return response
 
 

@@ -111,6 +111,18 @@ def rotate(h_xyzw: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p + w * t + cross3(e, t)
 
 
+def z_axis(h_xyzw) -> tuple[float, float, float]:
+    """The frame's z axis in the world: the third column of to_matrix(h / |h|), from h itself
+    (every entry is quadratic in h), in plain floats for per-message use. Raises ValueError for
+    a zero or non-finite quaternion, like normalized()."""
+    x, y, z, w = (float(c) for c in h_xyzw)
+    n2 = x * x + y * y + z * z + w * w
+    if not (math.isfinite(n2) and n2 > 1e-24):
+        raise ValueError(f"cannot normalise quaternion {tuple(h_xyzw)!r}")
+    s = 2.0 / n2
+    return (s * (x * z + y * w), s * (y * z - x * w), 1.0 - s * (x * x + y * y))
+
+
 def to_matrix(h_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion (frame -> world)."""
     x, y, z, w = h_xyzw

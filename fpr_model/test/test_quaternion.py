@@ -95,3 +95,15 @@ def test_is_unit_and_normalized_reject_bad_input():
     assert not quat.is_unit(np.array([np.nan, 0.0, 0.0, 1.0]))
     with pytest.raises(ValueError):
         quat.normalized(np.zeros(4))
+
+
+def test_z_axis_is_the_third_column_of_the_normalised_matrix():
+    rng = np.random.default_rng(8)
+    for _ in range(100):
+        h = rng.normal(size=4) * rng.uniform(0.2, 3.0)  # not unit, not identity
+        want = quat.to_matrix(quat.normalized(h))[:, 2]
+        np.testing.assert_allclose(quat.z_axis(h), want, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="quaternion"):
+        quat.z_axis((0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="quaternion"):
+        quat.z_axis((math.nan, 0.0, 0.0, 1.0))

@@ -26,12 +26,22 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
+from fpr_model import quaternion as quat
 from fpr_model.description import load_description
 from fpr_msgs.msg import DroneCommand, MocapFrame, State
 from fpr_sim.autopilot import ConfigError, InnerLoopGains, OffboardConfig
 from fpr_sim.core import LockstepGate, SimulationError, Simulator, sim_config_from_parameters
 from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_sim.realism import FaultSchedule, MocapSample, load_realism
+
+
+def _pose_msg(position_m, quat_xyzw) -> Pose:
+    """geometry_msgs/Pose from a position [m] and a quaternion (x, y, z, w)."""
+    m = Pose()
+    m.position.x, m.position.y, m.position.z = (float(x) for x in position_m)
+    o = m.orientation
+    o.x, o.y, o.z, o.w = (float(x) for x in quat_xyzw)
+    return m
 
 
 def _time_msg(t_s: float) -> Time:
@@ -306,7 +316,6 @@ class SimNode(Node):
                 f"mocap_output = {params['mocap_output']!r}: must be 'pose_topics' or 'frame'"
             )
         self.mocap_as_frame = params["mocap_output"] == "frame"
-        self._mocap_await_s: float | None = None
         if params["before_first_commands"] not in ("hold", "realtime"):
             raise ConfigError(
                 f"before_first_commands = {params['before_first_commands']!r}: "
@@ -443,8 +452,7 @@ class SimNode(Node):
         # is predicted to its clock's time of arrival, the controller and relay keep that stamp.
         # Waiting for >= the frame's exposure stamp instead (t minus the MOCAP latency) let the
         # previous frame's answer through, so which answer a period used depended on CPU load.
-        self._mocap_await_s = None if newest is None else t
-        self._await_history = [*self._await_history[1:], self._mocap_await_s]
+        self._await_history = [*self._await_history[1:], None if newest is None else t]
         if newest is not None and self.endpoints:
             self._frame_wall[round(t * 1000.0)] = time.monotonic()
             if len(self._frame_wall) > 400:  # keep the last second or two
@@ -462,10 +470,13 @@ class SimNode(Node):
         m = PoseStamped()
         m.header.stamp = _time_msg(stamp_s)
         m.header.frame_id = "world"
-        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(x) for x in p)
-        o = m.pose.orientation
-        o.x, o.y, o.z, o.w = (float(x) for x in q)
+        m.pose = _pose_msg(p, q)
         self.mocap_pubs[body].publish(m)
+
+    @property
+    def _mocap_await_s(self) -> float | None:
+        """Delivery time of the MOCAP frame published at the current period start (None: none)."""
+        return self._await_history[-1]
 
     def _publish_samples(self, samples: list[MocapSample]) -> None:
         if self.frame_pub is not None:
@@ -483,12 +494,8 @@ class SimNode(Node):
                 m = frames[s.stamp_s] = MocapFrame()
                 m.header.stamp = _time_msg(s.stamp_s)
                 m.header.frame_id = "world"
-            pose = Pose()
-            pose.position.x, pose.position.y, pose.position.z = (float(x) for x in s.position_m)
-            o = pose.orientation
-            o.x, o.y, o.z, o.w = (float(x) for x in s.quat_xyzw)
             m.body_names.append(s.body)
-            m.poses.append(pose)
+            m.poses.append(_pose_msg(s.position_m, s.quat_xyzw))
         for stamp_s in sorted(frames):
             self.frame_pub.publish(frames[stamp_s])
 
@@ -647,9 +654,7 @@ class SimNode(Node):
         t = self.sim.time_s
         self._publish_samples(
             [
-                MocapSample(
-                    t, name, d.xpos[b], (d.xquat[b][1], d.xquat[b][2], d.xquat[b][3], d.xquat[b][0])
-                )
+                MocapSample(t, name, d.xpos[b], quat.wxyz_to_xyzw(d.xquat[b]))
                 for name, b in self.sim.layout.mocap_bodies.items()
             ]
         )

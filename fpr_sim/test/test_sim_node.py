@@ -134,6 +134,13 @@ def test_bad_parameter_is_rejected_with_its_name():
                 context=ctx,
                 parameter_overrides=[Parameter("initial_configuration", value=[0.0, 1.0])],
             )
+        with pytest.raises(Exception, match="mocap_output"):
+            SimNode(context=ctx, parameter_overrides=[Parameter("mocap_output", value="vrpn")])
+        with pytest.raises(Exception, match="lockstep_command_delay_periods"):
+            SimNode(
+                context=ctx,
+                parameter_overrides=[Parameter("lockstep_command_delay_periods", value=1)],
+            )
     finally:
         rclpy.shutdown(context=ctx)
 
@@ -171,18 +178,3 @@ def test_mocap_frame_output_carries_the_same_poses_as_the_pose_topics():
     # paper profile: 1 % of samples dropped, so nearly every frame holds all seven bodies
     full = sum(len(v) == 7 for v in bodies_per_stamp.values())
     assert full >= 0.8 * len(bodies_per_stamp)
-
-
-def test_bad_mocap_output_is_rejected_with_its_name():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    try:
-        with pytest.raises(Exception, match="mocap_output"):
-            SimNode(context=ctx, parameter_overrides=[Parameter("mocap_output", value="vrpn")])
-        with pytest.raises(Exception, match="lockstep_command_delay_periods"):
-            SimNode(
-                context=ctx,
-                parameter_overrides=[Parameter("lockstep_command_delay_periods", value=1)],
-            )
-    finally:
-        rclpy.shutdown(context=ctx)
