@@ -14,6 +14,7 @@ ENTRY_POINTS: list[str] = [
     "fpr_fly = fpr_bringup.fly:main",
     "fpr_replay = fpr_bringup.replay_node:main",
     "fpr_report = fpr_bringup.report:main",
+    "fpr_rt_exec = fpr_bringup.scheduling:rt_exec_main",
 ]
 
 setup(

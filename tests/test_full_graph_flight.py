@@ -344,7 +344,8 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     port = 17000 + (os.getpid() % 400) * 8 + 6
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--profile", "ideal"]
     cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
-    cmd += ["--set", "command_delay_periods=1", "--timeout", "600"]
+    # on the default scheduling policy: the sim refuses the pipelined lockstep on SCHED_FIFO
+    cmd += ["--set", "command_delay_periods=1", "--set", "rt_priority=0", "--timeout", "600"]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     print(res.stdout[-4000:])
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]

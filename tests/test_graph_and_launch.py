@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from fpr_bringup.graph import GraphError, load_graph, parse_graph
+from fpr_bringup.runner import executable_path
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -110,8 +111,13 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
     items = ns["generate_launch_description"]()
     opaque = [i for i in items if isinstance(i, tuple) and i[0] == "opaque"][0][1]
     context = {"graph": "flight", "robot": "3dsr", "profile": "ideal", "mavlink_base_port": "15100"}
+    context["rt_priority"] = "20"  # the SCHED_FIFO prefix on the path's nodes
     opaque(context)
-    graph = load_graph("flight", {"robot": "3dsr", "profile": "ideal", "mavlink_base_port": 15100})
+    graph = load_graph(
+        "flight",
+        {"robot": "3dsr", "profile": "ideal", "mavlink_base_port": 15100, "rt_priority": 20},
+    )
+    assert sum(1 for n in graph.nodes if n.rt_priority == 20) == 7
     assert len(captured) == len(graph.nodes)
     for cap, spec in zip(captured, graph.nodes, strict=True):
         assert cap.kind == ("lifecycle" if spec.lifecycle else "node")
@@ -120,6 +126,11 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
         assert cap.kw["name"] == spec.name
         assert cap.kw["parameters"] == [*spec.params_files, spec.parameters]
         assert cap.kw["remappings"] == list(spec.remappings.items())
+        if spec.rt_priority:
+            rt_exec = executable_path("fpr_bringup", "fpr_rt_exec")
+            assert cap.kw["prefix"] == f"{rt_exec} {spec.rt_priority} --"
+        else:
+            assert "prefix" not in cap.kw
     sim = [c for c in captured if c.kw["name"] == "fpr_sim"][0]
     assert sim.kw["parameters"][-1]["realism_profile"] == "ideal"
     # every graph variable is a launch argument (one description: seed, command_delay_periods)

@@ -11,6 +11,10 @@ variables:
   mavlink_base_port: 14600    # drone k's emulated PX4 listens on base + k - 1
   seed: 1
   command_delay_periods: 0   # 1: pipelined lockstep (set-points act one period later; docs/sim.md)
+  # SCHED_FIFO priority of the nodes on the MOCAP -> set-point path, e.g. 20 (0: the default
+  # policy). Opt-in: ~1.5x faster lockstep, but a Fast DDS thread that spins (seen after a peer
+  # was SIGKILLed) then starves the machine; needs CAP_SYS_NICE or `ulimit -r` (docs/operations.md)
+  rt_priority: 0
 nodes:
   - name: fpr_sim
     package: fpr_sim
@@ -32,6 +36,7 @@ nodes:
       command_source: mavlink
       mavlink_base_port: "${mavlink_base_port}"
       latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
+    rt_priority: "${rt_priority}"
     host: central
 
   - name: fpr_mocap
@@ -41,6 +46,7 @@ nodes:
     # publish_unsolved: an unsolvable frame (platform and a drone dropped) is answered too,
     # or the lockstep sim would wait lockstep_max_wait_s (1 s) for it
     parameters: {use_sim_time: true, robot: "${robot}", source: frame_topic, publish_unsolved: true}
+    rt_priority: "${rt_priority}"
     host: central
 
   - name: fpr_estimator
@@ -53,6 +59,7 @@ nodes:
       robot: "${robot}"
       rate_hz: 0.0
       gate_max_consecutive: 10   # re-initialise before the state turns stale (20 samples)
+    rt_priority: "${rt_priority}"
     host: central
 
   - name: relay${k}
@@ -72,6 +79,7 @@ nodes:
       source_system: "${k}"   # the companion computer shares its vehicle's system id
     lifecycle: true
     startup_order: 10
+    rt_priority: "${rt_priority}"
     host: drone${k}
 
   - name: fpr_controller
@@ -90,6 +98,7 @@ nodes:
       idle_output: hold       # before the start: closed loop on the first sample (released stand)
     lifecycle: true
     startup_order: 20
+    rt_priority: "${rt_priority}"
     host: central
 
   - name: fpr_record

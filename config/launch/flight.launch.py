@@ -12,6 +12,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import LifecycleNode, Node
 
 from fpr_bringup.graph import load_graph
+from fpr_bringup.runner import executable_path
 
 # launch arguments forwarded as graph variables (strings typed through YAML: "14600" -> 14600):
 # every variable of the default graph, so a variable added there is a launch argument too
@@ -36,6 +37,11 @@ def _nodes(context, *args, **kwargs):
             "remappings": list(n.remappings.items()),
             "output": "screen",
         }
+        if n.rt_priority:
+            # SCHED_FIFO as our runner sets it (fpr_bringup.scheduling); without the privilege
+            # fpr_rt_exec warns and the node runs on the default policy
+            rt_exec = executable_path("fpr_bringup", "fpr_rt_exec")
+            kw["prefix"] = f"{rt_exec} {n.rt_priority} --"
         actions.append(LifecycleNode(**kw) if n.lifecycle else Node(**kw))
     return actions
 

@@ -96,6 +96,8 @@ def fly(args: argparse.Namespace) -> int:
     try:
         # everything but the director first, so its services exist when it starts asking
         run.start([n.name for n in graph.nodes if n.name != DIRECTOR])
+        for name, why in run.rt_refused.items():
+            print(f"[fpr_fly] {name}: {why}; it runs with the default scheduling policy")
         time.sleep(1.0)
         run.start([DIRECTOR])
         director = run.proc(DIRECTOR)

@@ -17,6 +17,8 @@ Format::
         host: central                 # which computer runs it (central, drone1, ...)
         per_drone: false              # true: one instance per drone of the robot
         startup_order: 0              # lifecycle bring-up order (lower first)
+        rt_priority: 0                # SCHED_FIFO priority 1-99 (0: default policy;
+                                      # fpr_bringup.scheduling)
 
 ``${var}`` is replaced from the variables; per-drone nodes also get ``${index}`` (0-based),
 ``${k}`` (1-based), ``${drone}`` (the drone's name in the robot description) and ``${port}``
@@ -56,6 +58,7 @@ class NodeSpec:
     host: str = "central"
     startup_order: int = 0
     drone_index: int | None = None
+    rt_priority: int = 0
 
     def ros_args(self) -> list[str]:
         """The `--ros-args ...` part of the command line, as `ros2 run`/`ros2 launch` build it."""
@@ -94,6 +97,15 @@ def _param_literal(v: Any) -> str:
     if isinstance(v, str):
         return v
     return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+def _rt_priority(value: Any, path: str) -> int:
+    from fpr_bringup.scheduling import validate_priority
+
+    try:
+        return validate_priority(value, path)
+    except ValueError as exc:
+        raise GraphError(str(exc)) from exc
 
 
 def _subst(value: Any, env: dict[str, Any], path: str) -> Any:
@@ -170,6 +182,7 @@ def parse_graph(
                     host=str(r.get("host", "central")),
                     startup_order=int(r.get("startup_order", 0)),
                     drone_index=inst["drone_index"],
+                    rt_priority=_rt_priority(r.get("rt_priority", 0), f"{path}.rt_priority"),
                 )
             )
     names = [n.name for n in nodes]

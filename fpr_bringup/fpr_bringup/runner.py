@@ -10,11 +10,13 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from fpr_bringup.graph import Graph, NodeSpec
+from fpr_bringup.scheduling import demote_housekeeping, set_realtime
 
 
 class RunnerError(RuntimeError):
@@ -58,6 +60,11 @@ class GraphRun:
     stream: set[str] = field(default_factory=set)  # node names whose output goes to stdout too
     host_prefix: dict[str, list[str]] = field(default_factory=dict)  # host -> argv prefix
     procs: list[Proc] = field(default_factory=list)
+    #: nodes whose rt_priority could not be applied, with the reason (they run on the default
+    #: policy); the caller reports them
+    rt_refused: dict[str, str] = field(default_factory=dict)
+    _rt_watch: threading.Thread | None = field(default=None, repr=False)
+    _rt_stop: threading.Event = field(default_factory=threading.Event, repr=False)
 
     def start(self, names: list[str] | None = None) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -81,10 +88,28 @@ class GraphRun:
             text=True,
             start_new_session=True,  # our signals only, not the terminal's
         )
+        # right after the exec, before the interpreter has started any thread: the threads
+        # rclpy and DDS create later inherit the policy, and so does a program a host prefix
+        # execs (`ip netns exec`) or forks
+        why = set_realtime(p.pid, node.rt_priority)
+        if why:
+            self.rt_refused[node.name] = why
+        elif node.rt_priority and self._rt_watch is None:
+            self._rt_watch = threading.Thread(target=self._watch_rt, daemon=True)
+            self._rt_watch.start()
         proc = Proc(node, p, log_path, time.monotonic())
         proc._log = log  # type: ignore[attr-defined]
         self.procs.append(proc)
         return proc
+
+    def _watch_rt(self, period_s: float = 0.5) -> None:
+        """Keep Fast DDS's housekeeping threads of our SCHED_FIFO processes on the default policy
+        (fpr_bringup.scheduling.HOUSEKEEPING_THREADS: one spun after a peer was killed)."""
+        while not self._rt_stop.wait(period_s):
+            for p in list(self.procs):
+                if p.node.rt_priority and p.node.name not in self.rt_refused:
+                    if p.popen.poll() is None:
+                        demote_housekeeping(p.popen.pid)
 
     def proc(self, name: str) -> Proc:
         for p in self.procs:
@@ -132,6 +157,8 @@ class GraphRun:
         rest = [p for p in reversed(self.procs) if p not in ordered]
         for p in ordered + rest:
             codes[p.node.name] = self.stop_node(p)
+        self._rt_stop.set()
+        self._rt_watch, self._rt_stop = None, threading.Event()
         return codes
 
     def __enter__(self) -> GraphRun:

@@ -12,6 +12,7 @@ and body moments, drone FLU frame). Takes drone commands from /fpr/drone<k>/comm
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 
@@ -307,6 +308,17 @@ class SimNode(Node):
             raise ConfigError(
                 "lockstep_command_delay_periods = 1 needs command_source = mavlink (the emulated "
                 "autopilots hold the set-points for a period)"
+            )
+        if self.command_delay and _on_fifo():
+            # the answer to frame k is stamped with the estimator's clock when it arrives there,
+            # and a pipelined sim may already have published the next period's /clock: under
+            # the default policy that race is mostly won by the graph; on SCHED_FIFO the sim wins
+            # it, answers count for the wrong period, the sim runs ahead of the graph and the
+            # robot goes unstable (ideal ci_segment: leg 1 max error 104 deg against 1.8)
+            raise ConfigError(
+                "lockstep_command_delay_periods = 1 with the simulator on SCHED_FIFO "
+                "(graph variable rt_priority): the pipelined lockstep needs the default policy "
+                "(fpr_fly --set rt_priority=0)"
             )
         # the MOCAP delivery times the lockstep waits on, newest last (delay + 1 of them)
         self._await_history: list[float | None] = [None] * (self.command_delay + 1)
@@ -688,6 +700,11 @@ class SimNode(Node):
         for ep in self.endpoints:
             ep.close()
         super().destroy_node()
+
+
+def _on_fifo() -> bool:
+    """This process runs under SCHED_FIFO (fpr_bringup.scheduling, graph variable rt_priority)."""
+    return hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) == os.SCHED_FIFO
 
 
 #: with MAVLink commands, how often the stepping loop serves ROS callbacks [s] (parameter services)

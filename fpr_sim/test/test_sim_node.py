@@ -1,5 +1,6 @@
 """The sim node in a ROS graph: lockstep through topics is deterministic; parameters validated."""
 
+import os
 import time
 
 import numpy as np
@@ -141,6 +142,30 @@ def test_bad_parameter_is_rejected_with_its_name():
                 context=ctx,
                 parameter_overrides=[Parameter("lockstep_command_delay_periods", value=1)],
             )
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_pipelined_lockstep_is_refused_on_sched_fifo(monkeypatch):
+    """The pipelined lockstep's answers are stamped by a race the sim wins on SCHED_FIFO (the
+    robot went unstable): refused, naming the way out; on the default policy it starts."""
+    import fpr_sim.sim_node as sim_node
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    pipelined = [
+        Parameter("lockstep_command_delay_periods", value=1),
+        Parameter("command_source", value="mavlink"),
+        Parameter("mavlink_base_port", value=24000 + os.getpid() % 500 * 3),
+    ]
+    try:
+        monkeypatch.setattr(sim_node, "_on_fifo", lambda: True)
+        with pytest.raises(Exception, match="SCHED_FIFO.*rt_priority=0"):
+            SimNode(context=ctx, parameter_overrides=pipelined)
+        monkeypatch.setattr(sim_node, "_on_fifo", lambda: False)
+        node = SimNode(context=ctx, parameter_overrides=pipelined)
+        assert node.command_delay == 1
+        node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
 

@@ -1,0 +1,195 @@
+"""Real-time scheduling of the graph's processes (fpr_bringup.scheduling, graph field rt_priority).
+
+Whether SCHED_FIFO is permitted depends on the machine (CAP_SYS_NICE, `ulimit -r`): each test
+checks both outcomes' contracts — applied means the process really runs under SCHED_FIFO at that
+priority, refused means a reason that says so and the default policy."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fpr_bringup.graph import GraphError, load_graph, parse_graph
+from fpr_bringup.runner import GraphRun, executable_path
+from fpr_bringup.scheduling import policy_of, set_realtime, validate_priority
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _sleeper() -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+
+
+def test_priority_validation_names_the_field():
+    assert validate_priority(0, "x") == 0
+    assert validate_priority(99, "x") == 99
+    for bad in (100, -1, "high", 1.5, True):
+        with pytest.raises(ValueError, match="nodes.fpr_sim"):
+            validate_priority(bad, "nodes.fpr_sim")
+    with pytest.raises(GraphError, match=r"nodes\[0\].rt_priority"):
+        parse_graph(
+            {"nodes": [{"name": "a", "package": "p", "executable": "e", "rt_priority": 120}]},
+            drone_names=[],
+            config_dir=REPO / "config",
+        )
+
+
+def test_set_realtime_applies_or_says_why():
+    assert set_realtime(os.getpid(), 0) is None  # 0: nothing to do, nothing changed
+    assert policy_of(os.getpid())[0] == os.SCHED_OTHER
+    p = _sleeper()
+    try:
+        why = set_realtime(p.pid, 7)
+        if why is None:
+            assert policy_of(p.pid) == (os.SCHED_FIFO, 7)
+        else:
+            assert "not permitted" in why and "ulimit -r" in why
+            assert policy_of(p.pid)[0] == os.SCHED_OTHER
+    finally:
+        p.kill()
+        p.wait()
+
+
+def test_rt_exec_sets_its_policy_then_execs():
+    rt_exec = str(executable_path("fpr_bringup", "fpr_rt_exec"))
+    probe = "import os; print(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)"
+    res = subprocess.run(
+        [rt_exec, "9", "--", sys.executable, "-c", probe], capture_output=True, text=True
+    )
+    assert res.returncode == 0, res.stderr
+    policy, prio = map(int, res.stdout.split())
+    if "not permitted" in res.stderr:
+        assert (policy, prio) == (os.SCHED_OTHER, 0)
+    else:
+        assert (policy, prio) == (os.SCHED_FIFO, 9), res.stderr
+    bad = subprocess.run([rt_exec, "100", "--", "true"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "outside 0 (off) or 1-99" in bad.stderr
+
+
+def test_runner_threads_inherit_the_policy(tmp_path, monkeypatch):
+    """A node's threads (rclpy's, DDS's receive threads) start after the runner set the policy:
+    every one of them must carry it (SCHED_RESET_ON_FORK would have reset them)."""
+    import fpr_bringup.runner as runner
+
+    graph = parse_graph(
+        {"nodes": [{"name": "t", "package": "p", "executable": "e", "rt_priority": 5}]},
+        drone_names=[],
+        config_dir=REPO / "config",
+    )
+    script = (
+        "import os, threading, time\n"
+        "ts = [threading.Thread(target=time.sleep, args=(1,)) for _ in range(3)]\n"
+        "[t.start() for t in ts]\n"
+        "print(sorted({os.sched_getscheduler(int(t)) for t in os.listdir('/proc/self/task')}))\n"
+    )
+    # a stand-in for the node's program: a Python that starts threads and reports their policy
+    monkeypatch.setattr(runner, "command_line", lambda node: [sys.executable, "-c", script])
+    (tmp_path / "logs").mkdir()
+    run = GraphRun(graph, tmp_path / "logs")
+    proc = run.start_node(graph.nodes[0])
+    proc.popen.wait(timeout=30)
+    run.stop()
+    out = proc.log_path.read_text().splitlines()[-1]
+    if "t" in run.rt_refused:
+        assert out == f"[{os.SCHED_OTHER}]"
+    else:
+        assert out == f"[{os.SCHED_FIFO}]", out
+
+
+def test_flight_graph_puts_the_path_on_fifo_when_asked_and_nothing_else():
+    g = load_graph("flight", {"mavlink_base_port": 15000, "rt_priority": 20})
+    path = {"fpr_sim", "fpr_mocap", "fpr_estimator", "fpr_controller", "relay1", "relay2", "relay3"}
+    assert {n.name for n in g.nodes if n.rt_priority} == path
+    assert {n.rt_priority for n in g.nodes if n.rt_priority} == {20}
+    default = load_graph("flight", {"mavlink_base_port": 15000})  # opt-in: off by default
+    assert default.variables["rt_priority"] == 0
+    assert not any(n.rt_priority for n in default.nodes)
+
+
+def test_without_the_privilege_the_node_runs_on_the_default_policy(tmp_path):
+    """CAP_SYS_NICE dropped and `ulimit -r` 0 (a user without real-time rights): the runner
+    starts the node anyway, on the default policy, and says why; fpr_rt_exec warns and execs."""
+    import shutil
+
+    if shutil.which("capsh") is None:
+        pytest.skip("capsh (libcap) is not installed: cannot drop CAP_SYS_NICE here")
+    script = (
+        "import sys, os\n"
+        "from pathlib import Path\n"
+        "from fpr_bringup.graph import parse_graph\n"
+        "import fpr_bringup.runner as runner\n"
+        "g = parse_graph({'nodes': [{'name': 't', 'package': 'p', 'executable': 'e',"
+        " 'rt_priority': 5}]}, drone_names=[], config_dir=Path('.'))\n"
+        "runner.command_line = lambda node: [sys.executable, '-c', 'import time; time.sleep(1)']\n"
+        f"log = Path({str(tmp_path)!r})\n"
+        "run = runner.GraphRun(g, log)\n"
+        "p = run.start_node(g.nodes[0])\n"
+        "print(os.sched_getscheduler(p.popen.pid), run.rt_refused.get('t'))\n"
+        "run.stop()\n"
+    )
+    res = subprocess.run(
+        [
+            "capsh",
+            "--drop=cap_sys_nice",
+            "--",
+            "-c",
+            'ulimit -r 0; exec "$0" -c "$1"',
+            sys.executable,
+            script,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    policy, why = res.stdout.strip().split(" ", 1)
+    assert int(policy) == os.SCHED_OTHER
+    assert "not permitted" in why
+
+
+def test_housekeeping_threads_go_back_to_the_default_policy(tmp_path):
+    """Threads named like Fast DDS's asynchronous writer and event threads leave SCHED_FIFO (one
+    spun at 100 % after a peer was killed); a receive thread (dds.shm.<port>) keeps it."""
+    from fpr_bringup.scheduling import demote_housekeeping
+
+    script = (
+        "import threading, time\n"
+        "def named(n):\n"
+        "    open(f'/proc/self/task/{threading.get_native_id()}/comm', 'w').write(n)\n"
+        "    time.sleep(30)\n"
+        "for n in ('dds.asyn.0.0', 'dds.ev.0', 'dds.shm.7417'):\n"
+        "    threading.Thread(target=named, args=(n,), daemon=True).start()\n"
+        "print('ready', flush=True)\n"
+        "time.sleep(30)\n"
+    )
+    rt_exec = str(executable_path("fpr_bringup", "fpr_rt_exec"))
+    # fpr_rt_exec's own watcher would demote them too: start the script directly, then set FIFO
+    p = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        tasks = {
+            (Path(f"/proc/{p.pid}/task/{t}/comm").read_text().strip()): int(t)
+            for t in os.listdir(f"/proc/{p.pid}/task")
+        }
+        why = None
+        for tid in tasks.values():
+            why = why or set_realtime(tid, 3)
+        if why:
+            assert demote_housekeeping(p.pid) == []
+            return
+        assert sorted(demote_housekeeping(p.pid)) == ["dds.asyn.0.0", "dds.ev.0"]
+        assert policy_of(tasks["dds.asyn.0.0"])[0] == os.SCHED_OTHER
+        assert policy_of(tasks["dds.ev.0"])[0] == os.SCHED_OTHER
+        assert policy_of(tasks["dds.shm.7417"]) == (os.SCHED_FIFO, 3)
+        assert demote_housekeeping(p.pid) == []  # nothing left to do
+    finally:
+        p.kill()
+        p.wait()
+    assert rt_exec  # the launch prefix exists (its watcher runs the same function)
+    assert demote_housekeeping(p.pid) == []  # gone: nothing, no error
