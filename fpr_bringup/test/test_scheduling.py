@@ -115,7 +115,9 @@ def test_without_the_privilege_the_node_runs_on_the_default_policy(tmp_path):
     starts the node anyway, on the default policy, and says why; fpr_rt_exec warns and execs."""
     import shutil
 
-    if shutil.which("capsh") is None:
+    # capsh lives in /usr/sbin, which a minimal PATH (CI's env -i) leaves out
+    capsh = shutil.which("capsh") or shutil.which("capsh", path="/usr/sbin:/sbin")
+    if capsh is None:
         pytest.skip("capsh (libcap) is not installed: cannot drop CAP_SYS_NICE here")
     script = (
         "import sys, os\n"
@@ -133,7 +135,7 @@ def test_without_the_privilege_the_node_runs_on_the_default_policy(tmp_path):
     )
     res = subprocess.run(
         [
-            "capsh",
+            capsh,
             "--drop=cap_sys_nice",
             "--",
             "-c",
