@@ -158,17 +158,21 @@ def test_housekeeping_threads_go_back_to_the_default_policy(tmp_path):
     spun at 100 % after a peer was killed); a receive thread (dds.shm.<port>) keeps it."""
     from fpr_bringup.scheduling import demote_housekeeping
 
+    # each thread names itself, then all meet at the barrier: "ready" means every name is set
     script = (
         "import threading, time\n"
+        "names = ('dds.asyn.0.0', 'dds.ev.0', 'dds.shm.7417')\n"
+        "named_all = threading.Barrier(len(names) + 1)\n"
         "def named(n):\n"
         "    open(f'/proc/self/task/{threading.get_native_id()}/comm', 'w').write(n)\n"
+        "    named_all.wait()\n"
         "    time.sleep(30)\n"
-        "for n in ('dds.asyn.0.0', 'dds.ev.0', 'dds.shm.7417'):\n"
+        "for n in names:\n"
         "    threading.Thread(target=named, args=(n,), daemon=True).start()\n"
+        "named_all.wait()\n"
         "print('ready', flush=True)\n"
         "time.sleep(30)\n"
     )
-    rt_exec = str(executable_path("fpr_bringup", "fpr_rt_exec"))
     # fpr_rt_exec's own watcher would demote them too: start the script directly, then set FIFO
     p = subprocess.Popen(
         [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
@@ -179,12 +183,12 @@ def test_housekeeping_threads_go_back_to_the_default_policy(tmp_path):
             (Path(f"/proc/{p.pid}/task/{t}/comm").read_text().strip()): int(t)
             for t in os.listdir(f"/proc/{p.pid}/task")
         }
+        assert {"dds.asyn.0.0", "dds.ev.0", "dds.shm.7417"} <= set(tasks), tasks
         why = None
         for tid in tasks.values():
             why = why or set_realtime(tid, 3)
         if why:
-            assert demote_housekeeping(p.pid) == []
-            return
+            pytest.skip(f"SCHED_FIFO refused here: {why}")
         assert sorted(demote_housekeeping(p.pid)) == ["dds.asyn.0.0", "dds.ev.0"]
         assert policy_of(tasks["dds.asyn.0.0"])[0] == os.SCHED_OTHER
         assert policy_of(tasks["dds.ev.0"])[0] == os.SCHED_OTHER
@@ -193,5 +197,4 @@ def test_housekeeping_threads_go_back_to_the_default_policy(tmp_path):
     finally:
         p.kill()
         p.wait()
-    assert rt_exec  # the launch prefix exists (its watcher runs the same function)
     assert demote_housekeeping(p.pid) == []  # gone: nothing, no error
