@@ -128,10 +128,15 @@ def fly(args: argparse.Namespace) -> int:
     wall = time.monotonic() - t0
     bad = {n: c for n, c in codes.items() if c != 0}
     print(f"[fpr_fly] stopped {len(codes)} processes in order; wall time {wall:.1f} s")
+    for name, lines in run.rt_demoted.items():
+        for line in lines:
+            print(f"[fpr_fly] {name}: {line}; put back on the default policy")
     if bad:
         print(f"[fpr_fly] not clean: {bad} (logs in {out / 'logs'})")
         code = code or 1
-    (out / "exit_codes.json").write_text(json.dumps({"codes": codes, "wall_s": wall}, indent=2))
+    summary = {"codes": codes, "wall_s": wall, "rt_refused": run.rt_refused}
+    summary["rt_demoted"] = run.rt_demoted
+    (out / "exit_codes.json").write_text(json.dumps(summary, indent=2))
     if not args.no_report and (out / "bag").exists():
         exe = executable_path("fpr_bringup", "fpr_report")
         robot = str(graph.variables.get("robot", "3dsr"))

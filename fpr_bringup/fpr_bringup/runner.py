@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fpr_bringup.graph import Graph, NodeSpec
-from fpr_bringup.scheduling import demote_housekeeping, set_realtime
+from fpr_bringup.scheduling import RtGuard, set_realtime
 
 
 class RunnerError(RuntimeError):
@@ -63,6 +63,8 @@ class GraphRun:
     #: nodes whose rt_priority could not be applied, with the reason (they run on the default
     #: policy); the caller reports them
     rt_refused: dict[str, str] = field(default_factory=dict)
+    #: node -> threads put back on the default policy, one line each with the reason
+    rt_demoted: dict[str, list[str]] = field(default_factory=dict)
     _rt_watch: threading.Thread | None = field(default=None, repr=False)
     _rt_stop: threading.Event = field(default_factory=threading.Event, repr=False)
 
@@ -103,13 +105,16 @@ class GraphRun:
         return proc
 
     def _watch_rt(self, period_s: float = 0.5) -> None:
-        """Keep Fast DDS's housekeeping threads of our SCHED_FIFO processes on the default policy
-        (fpr_bringup.scheduling.HOUSEKEEPING_THREADS: one spun after a peer was killed)."""
+        """Keep our SCHED_FIFO processes from starving the machine (fpr_bringup.scheduling.RtGuard:
+        Fast DDS's housekeeping threads, and any thread that spins, go back to the default
+        policy); each demotion is kept in rt_demoted."""
+        guard = RtGuard()
         while not self._rt_stop.wait(period_s):
             for p in list(self.procs):
                 if p.node.rt_priority and p.node.name not in self.rt_refused:
                     if p.popen.poll() is None:
-                        demote_housekeeping(p.popen.pid)
+                        for line in guard.check(p.popen.pid):
+                            self.rt_demoted.setdefault(p.node.name, []).append(line)
 
     def proc(self, name: str) -> Proc:
         for p in self.procs:

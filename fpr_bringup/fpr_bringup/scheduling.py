@@ -69,34 +69,79 @@ def set_realtime(pid: int, priority: int) -> str | None:
 HOUSEKEEPING_THREADS = ("dds.asyn", "dds.ev.", "dds.shm.wdog")
 
 
-def demote_housekeeping(pid: int) -> list[str]:
-    """Put the threads of process `pid` named like HOUSEKEEPING_THREADS that run under SCHED_FIFO
-    back on the default policy. Returns their names (empty when none, or `pid` is gone)."""
-    done = []
-    try:
-        tasks = list(Path(f"/proc/{pid}/task").iterdir())
-    except OSError:
-        return done
-    for task in tasks:
+#: a SCHED_FIFO thread that used more than this share of one core over HOG_WINDOW_S is demoted:
+#: on the path a thread works for well under a millisecond a frame and then waits, a spinning
+#: one (a fault) would take a core from everything on the default policy
+HOG_SHARE = 0.85
+HOG_WINDOW_S = 2.0
+_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 0.01
+
+
+def _thread_cpu_s(task: Path) -> float:
+    """user + system CPU seconds of one thread (/proc/<pid>/task/<tid>/stat fields 14, 15)."""
+    stat = (task / "stat").read_text()
+    fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) ": field 3 onwards
+    return (int(fields[11]) + int(fields[12])) * _TICK_S
+
+
+class RtGuard:
+    """Keeps a SCHED_FIFO process from starving the machine; call check() every fraction of a
+    second. It puts back on the default policy (1) the Fast DDS housekeeping threads
+    (HOUSEKEEPING_THREADS) and (2) any FIFO thread that used more than `hog_share` of a core
+    over the last `window_s` (a spinning thread under FIFO leaves the rest of the machine 5 %)."""
+
+    def __init__(self, hog_share: float = HOG_SHARE, window_s: float = HOG_WINDOW_S) -> None:
+        self.hog_share = hog_share
+        self.window_s = window_s
+        self._since: dict[tuple[int, int], tuple[float, float]] = {}  # (pid, tid) -> (t, cpu)
+
+    def check(self, pid: int, now: float | None = None) -> list[str]:
+        """Demote what needs it among `pid`'s threads; returns one line per demoted thread
+        (empty when none, or `pid` is gone)."""
+        now = time.monotonic() if now is None else now
+        done = []
         try:
-            name = (task / "comm").read_text().strip()
-            if not name.startswith(HOUSEKEEPING_THREADS):
-                continue
-            tid = int(task.name)
-            if os.sched_getscheduler(tid) != os.SCHED_FIFO:
-                continue
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-            done.append(name)
-        except (OSError, ValueError):
-            continue  # the thread ended meanwhile
-    return done
+            tasks = list(Path(f"/proc/{pid}/task").iterdir())
+        except OSError:
+            return done
+        for task in tasks:
+            try:
+                tid = int(task.name)
+                if os.sched_getscheduler(tid) != os.SCHED_FIFO:
+                    self._since.pop((pid, tid), None)
+                    continue
+                name = (task / "comm").read_text().strip()
+                why = "Fast DDS housekeeping" if name.startswith(HOUSEKEEPING_THREADS) else None
+                if why is None:
+                    why = self._hog(pid, tid, now, _thread_cpu_s(task))
+                if why is None:
+                    continue
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                self._since.pop((pid, tid), None)
+                done.append(f"thread {name} ({tid}): {why}")
+            except (OSError, ValueError):
+                continue  # the thread ended meanwhile
+        return done
+
+    def _hog(self, pid: int, tid: int, now: float, cpu_s: float) -> str | None:
+        t0, cpu0 = self._since.setdefault((pid, tid), (now, cpu_s))
+        if now - t0 < self.window_s:
+            return None
+        self._since[(pid, tid)] = (now, cpu_s)
+        share = (cpu_s - cpu0) / (now - t0)
+        if share <= self.hog_share:
+            return None
+        return f"used {share:.0%} of a core over {now - t0:.1f} s under SCHED_FIFO"
 
 
-def watch_housekeeping(pid: int, period_s: float = 0.5, until=None) -> None:
-    """Demote `pid`'s housekeeping threads every `period_s` while it lives (threads may come
-    later: DDS creates some on demand), or until `until()` is true."""
+def watch(pid: int, period_s: float = 0.5, until=None, report=None) -> None:
+    """RtGuard.check(`pid`) every `period_s` while it lives (threads may come later: DDS creates
+    some on demand), or until `until()` is true; each demotion line goes to `report`."""
+    guard = RtGuard()
     while Path(f"/proc/{pid}").exists() and not (until and until()):
-        demote_housekeeping(pid)
+        for line in guard.check(pid):
+            if report:
+                report(line)
         time.sleep(period_s)
 
 
@@ -121,7 +166,8 @@ def rt_exec_main(argv: list[str] | None = None) -> None:
         print(f"fpr_rt_exec: {why}; running {args[2]} with the default policy", file=sys.stderr)
     elif os.fork() == 0:
         # the watcher: back on the default policy, off the program's stdio (a reader waiting
-        # for its end of file would wait for us too), ending when the program has ended (we
+        # for its end of file would wait for us too; a demotion is written through the
+        # program's stderr, opened for that line only), ending when the program has ended (we
         # are then reparented; a zombie program still has its /proc entry)
         try:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -129,7 +175,12 @@ def rt_exec_main(argv: list[str] | None = None) -> None:
             for fd in (0, 1, 2):
                 os.dup2(null, fd)
             parent = os.getppid()
-            watch_housekeeping(parent, until=lambda: os.getppid() != parent)
+
+            def report(line: str) -> None:
+                with open(f"/proc/{parent}/fd/2", "w") as err:
+                    err.write(f"fpr_rt_exec: {line}; now on the default policy\n")
+
+            watch(parent, until=lambda: os.getppid() != parent, report=report)
         finally:
             os._exit(0)
     os.execvp(args[2], args[2:])

@@ -9,13 +9,14 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from fpr_bringup.graph import GraphError, load_graph, parse_graph
 from fpr_bringup.runner import GraphRun, executable_path
-from fpr_bringup.scheduling import policy_of, set_realtime, validate_priority
+from fpr_bringup.scheduling import RtGuard, policy_of, set_realtime, validate_priority
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -153,11 +154,9 @@ def test_without_the_privilege_the_node_runs_on_the_default_policy(tmp_path):
     assert "not permitted" in why
 
 
-def test_housekeeping_threads_go_back_to_the_default_policy(tmp_path):
+def test_housekeeping_threads_go_back_to_the_default_policy():
     """Threads named like Fast DDS's asynchronous writer and event threads leave SCHED_FIFO (one
     spun at 100 % after a peer was killed); a receive thread (dds.shm.<port>) keeps it."""
-    from fpr_bringup.scheduling import demote_housekeeping
-
     # each thread names itself, then all meet at the barrier: "ready" means every name is set
     script = (
         "import threading, time\n"
@@ -177,6 +176,7 @@ def test_housekeeping_threads_go_back_to_the_default_policy(tmp_path):
     p = subprocess.Popen(
         [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
+    guard = RtGuard()
     try:
         assert p.stdout.readline().strip() == "ready"
         tasks = {
@@ -189,12 +189,79 @@ def test_housekeeping_threads_go_back_to_the_default_policy(tmp_path):
             why = why or set_realtime(tid, 3)
         if why:
             pytest.skip(f"SCHED_FIFO refused here: {why}")
-        assert sorted(demote_housekeeping(p.pid)) == ["dds.asyn.0.0", "dds.ev.0"]
+        lines = guard.check(p.pid)
+        assert sorted(line.split()[1] for line in lines) == ["dds.asyn.0.0", "dds.ev.0"]
+        assert all("Fast DDS housekeeping" in line for line in lines)
         assert policy_of(tasks["dds.asyn.0.0"])[0] == os.SCHED_OTHER
         assert policy_of(tasks["dds.ev.0"])[0] == os.SCHED_OTHER
         assert policy_of(tasks["dds.shm.7417"]) == (os.SCHED_FIFO, 3)
-        assert demote_housekeeping(p.pid) == []  # nothing left to do
+        assert guard.check(p.pid) == []  # nothing left to do
     finally:
         p.kill()
         p.wait()
-    assert demote_housekeeping(p.pid) == []  # gone: nothing, no error
+    assert guard.check(p.pid) == []  # gone: nothing, no error
+
+
+# a thread named "spinner" that spins until it is off SCHED_FIFO (at most 10 s), beside an idle one
+_SPINNER = (
+    "import os, threading, time\n"
+    "def spin():\n"
+    "    open(f'/proc/self/task/{threading.get_native_id()}/comm', 'w').write('spinner')\n"
+    "    end = time.monotonic() + 10\n"
+    "    while os.sched_getscheduler(0) == os.SCHED_FIFO and time.monotonic() < end:\n"
+    "        pass\n"
+    "    print(os.sched_getscheduler(0), flush=True)\n"
+    "t = threading.Thread(target=spin)\n"
+    "t.start()\n"
+    "t.join()\n"
+    "print(os.sched_getscheduler(0), flush=True)\n"
+)
+
+
+def test_a_spinning_fifo_thread_is_put_back_on_the_default_policy():
+    """RtGuard demotes a SCHED_FIFO thread that takes more than HOG_SHARE of a core over its
+    window (what would starve the machine), and leaves an idle FIFO thread alone. Priority 1,
+    a 0.5 s window: the spinner holds one of the two cores for about a second."""
+    p = subprocess.Popen(
+        [sys.executable, "-c", "import sys; sys.stdin.readline(); exec(sys.argv[1])", _SPINNER],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    guard = RtGuard(window_s=0.5)
+    try:
+        why = set_realtime(p.pid, 1)  # before the threads exist: the spinner inherits it
+        if why:
+            pytest.skip(f"SCHED_FIFO refused here: {why}")
+        p.stdin.write("go\n")
+        p.stdin.flush()
+        lines: list[str] = []
+        deadline = time.monotonic() + 5
+        while not lines and time.monotonic() < deadline:
+            lines = guard.check(p.pid)
+            time.sleep(0.1)
+        assert len(lines) == 1 and lines[0].startswith("thread spinner "), lines
+        assert "of a core over" in lines[0] and "SCHED_FIFO" in lines[0]
+        out, err = p.communicate(timeout=10)
+        # the spinner saw itself demoted; the main thread (idle in join) kept SCHED_FIFO
+        assert out.split() == [str(os.SCHED_OTHER), str(os.SCHED_FIFO)], (out, err)
+    finally:
+        p.kill()
+        p.wait()
+
+
+def test_rt_exec_watcher_demotes_a_spinner_and_says_so_on_stderr():
+    """The launch prefix's watcher does the same and writes the reason on the program's stderr."""
+    rt_exec = str(executable_path("fpr_bringup", "fpr_rt_exec"))
+    res = subprocess.run(
+        [rt_exec, "1", "--", sys.executable, "-c", _SPINNER],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    if "not permitted" in res.stderr:
+        pytest.skip(f"SCHED_FIFO refused here: {res.stderr.strip()}")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == [str(os.SCHED_OTHER), str(os.SCHED_FIFO)], res
+    assert "fpr_rt_exec: thread spinner" in res.stderr and "of a core over" in res.stderr, res
