@@ -27,7 +27,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-DEFAULT_RUNS = "cascade:ideal,cascade:paper,baseline:ideal,baseline:paper,cascade:paper:pipelined"
+DEFAULT_RUNS = (
+    "cascade:ideal,cascade:paper,baseline:ideal,baseline:paper,cascade:paper:pipelined,"
+    "cascade:ideal:fifo,cascade:paper:fifo"
+)
+#: `fifo` runs: the path's nodes on SCHED_FIFO (graph variable rt_priority, docs/operations.md)
+FIFO_PRIORITY = 20
 COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
 
 
@@ -58,17 +63,22 @@ def fly(
     ]
     if mode == "pipelined":  # set-points act one period after their frame (docs/sim.md)
         cmd += ["--set", "command_delay_periods=1"]
+    elif mode == "fifo":
+        cmd += ["--set", f"rt_priority={FIFO_PRIORITY}"]
     elif mode != "lockstep":
-        raise SystemExit(f"run mode {mode!r}: lockstep | pipelined")
+        raise SystemExit(f"run mode {mode!r}: lockstep | pipelined | fifo")
     t0 = time.monotonic()
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.monotonic() - t0
     (out / "fly_stdout.txt").write_text(res.stdout + "\n--- stderr ---\n" + res.stderr)
     table_path = out / "report" / "table3.json"
-    rows = {}
+    rows, warnings = {}, []
     if table_path.exists():
         table = json.loads(table_path.read_text())
         rows = {r["coordinate"]: r for r in table["table3"]}
+        warnings = table.get("warnings", [])  # samples missing from the bag (report continuity)
+    codes_path = out / "exit_codes.json"
+    codes = json.loads(codes_path.read_text()) if codes_path.exists() else {}
     finished = "[director] trajectory finished" in res.stdout
     m = re.search(r"trajectory finished: ([0-9.]+) s of trajectory in ([0-9.]+) s wall", res.stdout)
     latency = {}
@@ -97,6 +107,9 @@ def fly(
         "finished": finished,
         "wall_s": wall,
         "table3": rows,
+        "bag_warnings": warnings,
+        "rt_refused": codes.get("rt_refused", {}),
+        "rt_demoted": codes.get("rt_demoted", {}),
     }
 
 
@@ -136,7 +149,8 @@ def main() -> None:
         "",
         "`python benchmarks/bench_flight.py` — each run: every node in its own process, "
         "MAVLink relays to the emulated PX4s, lockstep (`pipelined`: set-points act one control "
-        "period after their frame, `--set command_delay_periods=1`). Mean absolute error "
+        "period after their frame, `--set command_delay_periods=1`; `fifo`: the path's nodes on "
+        f"SCHED_FIFO, `--set rt_priority={FIFO_PRIORITY}`). Mean absolute error "
         "(max in brackets); "
         "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",
         "",
@@ -162,8 +176,8 @@ def main() -> None:
         "target median <= 2.5 ms, p99 <= 6 ms).",
         "",
         "| run | finished | exit code | trajectory [s] | its wall time [s] | run wall time [s] "
-        "| latency median [ms] | latency p99 [ms] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| latency median [ms] | latency p99 [ms] | bag gaps |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
 
     def num(x, fmt):
@@ -175,8 +189,13 @@ def main() -> None:
             f"| {label(r)} | {r['finished']} | {r['exit_code']} | "
             f"{num(r['trajectory_s'], '.1f')} | {num(r['trajectory_wall_s'], '.1f')} | "
             f"{r['wall_s']:.0f} | {num(lat.get('median_ms'), '.2f')} | "
-            f"{num(lat.get('p99_ms'), '.2f')} |"
+            f"{num(lat.get('p99_ms'), '.2f')} | {len(r['bag_warnings']) or 'none'} |"
         )
+    for r in results:
+        for w in r["bag_warnings"]:
+            md.append(f"\n{label(r)}: **{w}**")
+        for name, why in r["rt_refused"].items():
+            md.append(f"\n{label(r)}: {name} ran on the default policy: {why}")
     md += ["", f"Load average at the end: {data['machine']['load_avg_1min']:.2f}.", ""]
     write_results("bench_flight", data, "\n".join(md))
 

@@ -52,6 +52,7 @@ def write_graph(
     director: dict | None = None,
     controller: dict | None = None,
     variables: dict | None = None,
+    relays: dict | None = None,
 ) -> Path:
     data = yaml.safe_load(GRAPH.read_text())
     data["variables"].update({"profile": "ideal", "trajectory": "fault_hover"})
@@ -69,6 +70,8 @@ def write_graph(
     }
     for node in data["nodes"]:
         node.setdefault("parameters", {}).update(extra.get(node["name"], {}))
+        if node["name"].startswith("relay"):
+            node["parameters"].update(relays or {})
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
@@ -209,6 +212,9 @@ def flight_to_sim(res) -> float:
 # ----------------------------------------------------------------------------------------------
 # Row 1 + row 5: a 0.3 s MOCAP dropout early (bridged, flight goes on) and, later, drone 3's
 # MAVLink link lost for 1.5 s (> COM_OF_LOSS_T: its autopilot's failsafe lands it) and restored.
+# The relay's link monitor runs on the wall clock: 1.5 s simulated is ~1.05 s wall on SCHED_FIFO
+# (lockstep faster than real time), under its default 1.5 s DEGRADED threshold; so heartbeats
+# come at 4 Hz and the threshold is 0.6 s (normal gaps <= 0.25 s wall).
 # ----------------------------------------------------------------------------------------------
 DROP_SHORT = (4.0, 0.3)  # flight time [s]: trajectory time ~2 s, during the climb
 BLACKOUT = (2, 9.0, 1.5)  # drone index 2 (drone3), flight time 9 s, 1.5 s
@@ -222,7 +228,9 @@ def short_dropout_and_link_loss(tmp_path_factory):
         sim={
             "mocap_dropout_windows": list(DROP_SHORT),
             "mavlink_blackout": [float(x) for x in BLACKOUT],
+            "heartbeat_rate_hz": 4.0,
         },
+        relays={"link_degraded_after_s": 0.6},
     )
     return run_flight(g, tmp / "out", slot=0)
 

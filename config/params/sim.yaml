@@ -23,6 +23,7 @@ fpr_sim:
     mavlink_bind_address: 127.0.0.1
     mavlink_signing_key_file: ""     # 32 raw bytes or 64 hex digits; empty = signing off
     telemetry_rate_hz: 50.0          # ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
+    heartbeat_rate_hz: 1.0           # emulated PX4 HEARTBEAT (simulated time, and at least in wall time)
     lockstep_wait_warn_s: 2.0        # wall time without all commands before a warning is logged
     initial_drone_yaw: zero          # zero | along_leg (drones face away from the platform)
     before_first_commands: hold      # hold t = 0 | realtime (on the stand) until the first commands

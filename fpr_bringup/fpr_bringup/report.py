@@ -25,6 +25,12 @@ Errors (tracked minus reference):
   ill-defined near pitch ±90° and wraps);
 - joints [deg] (revolute/universal/spherical coordinates) or [m] (prismatic): q - q_ref.
 Table 3: mean |e| and max |e| over the samples.
+
+Continuity: a recorder that cannot keep up loses samples without a trace in the bag (a reader
+queue that overflows drops the oldest), and errors between the samples left are not measured.
+For the reference and the tracked series inside the measured span the report gives the median
+interval, the longest one and how many exceed GAP_FACTOR x the median (`continuity` in the JSON,
+a warning in the Markdown and on stderr).
 """
 
 from __future__ import annotations
@@ -61,6 +67,29 @@ PAPER_TABLE3: dict[str, tuple[float, float]] = {
     "q2": (4.04, 18.96),
     "q3": (4.04, 15.77),
 }
+#: an interval between two samples longer than this many median intervals counts as a gap
+GAP_FACTOR = 3.0
+
+
+def continuity(t_s: np.ndarray, factor: float = GAP_FACTOR) -> dict[str, float | int]:
+    """Sampling continuity of sorted stamps `t_s` [s]: median and longest interval [s], the
+    number of intervals longer than `factor` x the median (gaps), and the time they span [s].
+    Repeated stamps count once (an estimator may publish twice for one time)."""
+    t_s = np.unique(np.asarray(t_s, dtype=float))
+    if t_s.size < 2:
+        raise ValueError(f"continuity needs at least 2 stamps, got {t_s.size}")
+    dt = np.diff(t_s)
+    med = float(np.median(dt))
+    gaps = dt > factor * med if med > 0.0 else np.zeros(dt.shape, dtype=bool)
+    return {
+        "samples": int(t_s.size),
+        "median_interval_s": med,
+        "longest_interval_s": float(dt.max()),
+        "gaps": int(gaps.sum()),
+        "gap_time_s": float(dt[gaps].sum()),
+    }
+
+
 ORIENTATION_ERROR_DEFINITION = (
     "roll/pitch/yaw (R = Rz(yaw) Ry(pitch) Rx(roll)) of the error rotation h_ref^-1 o h "
     "(tracked attitude in the reference platform frame)"
@@ -104,6 +133,21 @@ class FlightReport:
     thrust_source: str = ""
     max_thrust_n: list[float] = field(default_factory=list)
     drone_names: list[str] = field(default_factory=list)
+    #: topic -> continuity() of its stamps inside the measured span (reference and tracked)
+    continuity: dict[str, dict[str, float | int]] = field(default_factory=dict)
+
+    def warnings(self) -> list[str]:
+        """One line per series with gaps (samples missing from the bag)."""
+        out = []
+        for topic, c in self.continuity.items():
+            if c["gaps"]:
+                out.append(
+                    f"{topic}: {c['gaps']} gap(s) longer than {GAP_FACTOR:g} x its median "
+                    f"interval ({1e3 * c['median_interval_s']:.1f} ms), {c['gap_time_s']:.2f} s "
+                    f"in all, the longest {c['longest_interval_s']:.3f} s: samples are missing "
+                    "from the bag and the errors there are not measured"
+                )
+        return out
 
     def table3(self) -> list[dict[str, Any]]:
         rows = []
@@ -132,6 +176,8 @@ class FlightReport:
             "time_span_s": [float(self.t_s[0]), float(self.t_s[-1])],
             "table3": self.table3(),
             "paper": "Six et al. 2021, Table 3 (real flight of the 3-DSR)",
+            "continuity": self.continuity,
+            "warnings": self.warnings(),
         }
         if self.thrust_n.size:
             out["thrust"] = {
@@ -171,6 +217,9 @@ class FlightReport:
                 f"{fmt(r['max_abs_error'], u)} | {fmt(r['paper_mean_abs_error'], u)} | "
                 f"{fmt(r['paper_max_abs_error'], u)} |"
             )
+        warnings = self.warnings()
+        if warnings:
+            lines += ["", *(f"**Warning**: {w}." for w in warnings)]
         return "\n".join(lines) + "\n"
 
 
@@ -356,6 +405,10 @@ def build_report(
     error = np.hstack(
         [pos - ref_pos, np.degrees(orientation_error_rpy(ref_h, h)), (q - ref_q) * scale_j]
     )
+    in_span = (tr >= tt[0]) & (tr <= tt[-1])
+    gaps = {tracked_topic: continuity(tt)}
+    if in_span.sum() >= 2:
+        gaps[REFERENCE_TOPIC] = continuity(tr[in_span])
     return FlightReport(
         robot=desc.name,
         tracked_topic=tracked_topic,
@@ -370,6 +423,7 @@ def build_report(
         thrust_source=thr_src,
         max_thrust_n=[float(d.max_thrust_n) for d in desc.drones],
         drone_names=[d.name for d in desc.drones],
+        continuity=gaps,
     )
 
 
@@ -483,6 +537,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     files = write_report(rep, args.out)
     print(rep.to_markdown())
+    for w in rep.warnings():
+        print(f"fpr_report: warning: {w}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0
 

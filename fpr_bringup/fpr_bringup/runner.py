@@ -63,7 +63,7 @@ class GraphRun:
     #: nodes whose rt_priority could not be applied, with the reason (they run on the default
     #: policy); the caller reports them
     rt_refused: dict[str, str] = field(default_factory=dict)
-    #: node -> threads put back on the default policy, one line each with the reason
+    #: node -> threads put back on the default policy for spinning, one line each
     rt_demoted: dict[str, list[str]] = field(default_factory=dict)
     _rt_watch: threading.Thread | None = field(default=None, repr=False)
     _rt_stop: threading.Event = field(default_factory=threading.Event, repr=False)
@@ -107,14 +107,15 @@ class GraphRun:
     def _watch_rt(self, period_s: float = 0.5) -> None:
         """Keep our SCHED_FIFO processes from starving the machine (fpr_bringup.scheduling.RtGuard:
         Fast DDS's housekeeping threads, and any thread that spins, go back to the default
-        policy); each demotion is kept in rt_demoted."""
+        policy); each spinning thread demoted is kept in rt_demoted."""
         guard = RtGuard()
         while not self._rt_stop.wait(period_s):
             for p in list(self.procs):
                 if p.node.rt_priority and p.node.name not in self.rt_refused:
                     if p.popen.poll() is None:
-                        for line in guard.check(p.popen.pid):
-                            self.rt_demoted.setdefault(p.node.name, []).append(line)
+                        for d in guard.check(p.popen.pid):
+                            if d.hog:  # the housekeeping threads are demoted by design
+                                self.rt_demoted.setdefault(p.node.name, []).append(str(d))
 
     def proc(self, name: str) -> Proc:
         for p in self.procs:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 #: SCHED_FIFO priorities Linux accepts (sched_get_priority_min/max)
@@ -84,6 +85,19 @@ def _thread_cpu_s(task: Path) -> float:
     return (int(fields[11]) + int(fields[12])) * _TICK_S
 
 
+@dataclass(frozen=True)
+class Demotion:
+    """One thread RtGuard put back on the default policy; `hog`: for spinning, not by name."""
+
+    name: str
+    tid: int
+    why: str
+    hog: bool
+
+    def __str__(self) -> str:
+        return f"thread {self.name} ({self.tid}): {self.why}"
+
+
 class RtGuard:
     """Keeps a SCHED_FIFO process from starving the machine; call check() every fraction of a
     second. It puts back on the default policy (1) the Fast DDS housekeeping threads
@@ -95,9 +109,9 @@ class RtGuard:
         self.window_s = window_s
         self._since: dict[tuple[int, int], tuple[float, float]] = {}  # (pid, tid) -> (t, cpu)
 
-    def check(self, pid: int, now: float | None = None) -> list[str]:
-        """Demote what needs it among `pid`'s threads; returns one line per demoted thread
-        (empty when none, or `pid` is gone)."""
+    def check(self, pid: int, now: float | None = None) -> list[Demotion]:
+        """Demote what needs it among `pid`'s threads; returns what it demoted (empty when
+        nothing, or `pid` is gone)."""
         now = time.monotonic() if now is None else now
         done = []
         try:
@@ -111,14 +125,17 @@ class RtGuard:
                     self._since.pop((pid, tid), None)
                     continue
                 name = (task / "comm").read_text().strip()
-                why = "Fast DDS housekeeping" if name.startswith(HOUSEKEEPING_THREADS) else None
-                if why is None:
-                    why = self._hog(pid, tid, now, _thread_cpu_s(task))
+                hog = not name.startswith(HOUSEKEEPING_THREADS)
+                why = (
+                    self._hog(pid, tid, now, _thread_cpu_s(task))
+                    if hog
+                    else "Fast DDS housekeeping"
+                )
                 if why is None:
                     continue
                 os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
                 self._since.pop((pid, tid), None)
-                done.append(f"thread {name} ({tid}): {why}")
+                done.append(Demotion(name, tid, why, hog))
             except (OSError, ValueError):
                 continue  # the thread ended meanwhile
         return done
@@ -136,12 +153,13 @@ class RtGuard:
 
 def watch(pid: int, period_s: float = 0.5, until=None, report=None) -> None:
     """RtGuard.check(`pid`) every `period_s` while it lives (threads may come later: DDS creates
-    some on demand), or until `until()` is true; each demotion line goes to `report`."""
+    some on demand), or until `until()` is true; each spinning thread demoted goes to `report`
+    as a line (the housekeeping threads, demoted by design, do not)."""
     guard = RtGuard()
     while Path(f"/proc/{pid}").exists() and not (until and until()):
-        for line in guard.check(pid):
-            if report:
-                report(line)
+        for d in guard.check(pid):
+            if report and d.hog:
+                report(str(d))
         time.sleep(period_s)
 
 

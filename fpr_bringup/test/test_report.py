@@ -18,7 +18,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 
 from fpr_bringup.bag import BagWriter
-from fpr_bringup.report import PAPER_TABLE3, ReportError, build_report, main
+from fpr_bringup.report import PAPER_TABLE3, ReportError, build_report, continuity, main
 from fpr_model.quaternion import hamilton, rpy_to_quat
 from fpr_msgs.msg import ControllerDiagnostics, Reference, State
 from tests.helpers.procs import REPO_ROOT, child_env
@@ -44,10 +44,13 @@ def _fill(msg, t: float, pos, h, q) -> None:
     msg.joint_positions = [float(v) for v in q]
 
 
-def _write_flight(path: Path, with_ground_truth: bool = True) -> None:
+def _write_flight(
+    path: Path, with_ground_truth: bool = True, lost: tuple[float, float] | None = None
+) -> None:
     """10 s: reference at 100 Hz; ground truth at 200 Hz from -0.5 s to 10.5 s on stamps off the
     reference grid, with x + 1 cm, yaw +2 deg (about the platform axis), joint 1 + sin(t) deg,
-    joint 3 + 0.5 deg; estimate at 100 Hz with y + 3 cm; thrusts at 50 Hz."""
+    joint 3 + 0.5 deg; estimate at 100 Hz with y + 3 cm; thrusts at 50 Hz. `lost`: a window
+    [s] whose ground truth is not written (a recorder that could not keep up)."""
     msgs = []
     for i in range(1001):
         t = i * 0.01
@@ -77,6 +80,8 @@ def _write_flight(path: Path, with_ground_truth: bool = True) -> None:
     with BagWriter(path) as w:
         for topic, t, m in msgs:
             if topic == "/fpr/ground_truth/state" and not with_ground_truth:
+                continue
+            if topic == "/fpr/ground_truth/state" and lost and lost[0] < t < lost[1]:
                 continue
             w.add_topic(topic, f"fpr_msgs/msg/{type(m).__name__}")
             w.write(topic, T0_NS + round(max(t, 0.0) * 1e9), serialize_message(m))
@@ -205,6 +210,11 @@ def test_report_executable_matches_recomputation_and_injected_errors(flight_bag,
     assert rows["x"]["paper_mean_abs_error"] == PAPER_TABLE3["x"][0] == 0.021
     assert rows["leg3_rev"]["paper_max_abs_error"] == PAPER_TABLE3["q3"][1] == 15.77
     md = (out / "table3.md").read_text()
+    # a complete bag: no gap, no warning
+    assert table["warnings"] == [] and "Warning" not in md and "warning" not in proc.stderr
+    gt = table["continuity"]["/fpr/ground_truth/state"]
+    assert gt["gaps"] == 0 and gt["median_interval_s"] == pytest.approx(0.005, abs=1e-6)
+    assert table["continuity"]["/fpr/reference"]["longest_interval_s"] == pytest.approx(0.01)
     assert "| x | m | 0.0100 | 0.0100 | 0.0210 | 0.1700 |" in md
     assert "| yaw | deg | 2.00 | 2.00 | 7.99 | 60.54 |" in md
     assert "h_ref^-1 o h" in md
@@ -233,6 +243,29 @@ def test_report_on_estimate_and_without_ground_truth(flight_bag, tmp_path):
     assert build_report(real).tracked_topic == "/fpr/state"  # auto: estimate when no truth
     with pytest.raises(ReportError, match="no /fpr/ground_truth/state"):
         build_report(real, "3dsr", "ground_truth")
+
+
+def test_samples_missing_from_the_bag_are_reported(tmp_path, capsys):
+    """0.3 s of ground truth missing (4.0-4.3 s): counted and named in the JSON, the Markdown and
+    on stderr; the complete reference has no gap."""
+    bag = tmp_path / "lossy"
+    _write_flight(bag, lost=(4.0, 4.3))
+    assert main([str(bag), "--out", str(tmp_path / "o")]) == 0
+    table = json.loads((tmp_path / "o" / "table3.json").read_text())
+    gt = table["continuity"]["/fpr/ground_truth/state"]
+    assert gt["gaps"] == 1 and gt["longest_interval_s"] == pytest.approx(0.305, abs=1e-6)
+    assert gt["gap_time_s"] == pytest.approx(0.305, abs=1e-6)
+    assert table["continuity"]["/fpr/reference"]["gaps"] == 0
+    assert len(table["warnings"]) == 1 and "/fpr/ground_truth/state: 1 gap" in table["warnings"][0]
+    assert (
+        "**Warning**: /fpr/ground_truth/state: 1 gap" in (tmp_path / "o" / "table3.md").read_text()
+    )
+    assert "fpr_report: warning: /fpr/ground_truth/state" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="at least 2"):
+        continuity(np.array([1.0]))
+    # repeated stamps count once; the median is taken over distinct intervals
+    c = continuity(np.array([0.0, 0.0, 0.01, 0.01, 0.02, 0.05]))
+    assert c["gaps"] == 1 and c["median_interval_s"] == pytest.approx(0.01) and c["samples"] == 4
 
 
 def test_report_errors_name_the_problem(flight_bag, tmp_path, capsys):

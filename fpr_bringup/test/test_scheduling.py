@@ -189,9 +189,9 @@ def test_housekeeping_threads_go_back_to_the_default_policy():
             why = why or set_realtime(tid, 3)
         if why:
             pytest.skip(f"SCHED_FIFO refused here: {why}")
-        lines = guard.check(p.pid)
-        assert sorted(line.split()[1] for line in lines) == ["dds.asyn.0.0", "dds.ev.0"]
-        assert all("Fast DDS housekeeping" in line for line in lines)
+        done = guard.check(p.pid)
+        assert sorted(d.name for d in done) == ["dds.asyn.0.0", "dds.ev.0"]
+        assert not any(d.hog for d in done) and all("housekeeping" in str(d) for d in done)
         assert policy_of(tasks["dds.asyn.0.0"])[0] == os.SCHED_OTHER
         assert policy_of(tasks["dds.ev.0"])[0] == os.SCHED_OTHER
         assert policy_of(tasks["dds.shm.7417"]) == (os.SCHED_FIFO, 3)
@@ -236,13 +236,13 @@ def test_a_spinning_fifo_thread_is_put_back_on_the_default_policy():
             pytest.skip(f"SCHED_FIFO refused here: {why}")
         p.stdin.write("go\n")
         p.stdin.flush()
-        lines: list[str] = []
+        done = []
         deadline = time.monotonic() + 5
-        while not lines and time.monotonic() < deadline:
-            lines = guard.check(p.pid)
+        while not done and time.monotonic() < deadline:
+            done = guard.check(p.pid)
             time.sleep(0.1)
-        assert len(lines) == 1 and lines[0].startswith("thread spinner "), lines
-        assert "of a core over" in lines[0] and "SCHED_FIFO" in lines[0]
+        assert [(d.name, d.hog) for d in done] == [("spinner", True)], done
+        assert "of a core over" in done[0].why and "SCHED_FIFO" in done[0].why
         out, err = p.communicate(timeout=10)
         # the spinner saw itself demoted; the main thread (idle in join) kept SCHED_FIFO
         assert out.split() == [str(os.SCHED_OTHER), str(os.SCHED_FIFO)], (out, err)

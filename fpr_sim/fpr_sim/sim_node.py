@@ -79,6 +79,12 @@ _PARAMS: dict[str, tuple] = {
         "ATTITUDE/ATTITUDE_QUATERNION/LOCAL_POSITION_NED rate [Hz]",
         (1.0, 500.0),
     ),
+    "heartbeat_rate_hz": (
+        1.0,
+        "emulated autopilot HEARTBEAT rate [Hz] (PX4: 1), in simulated time and at least in wall "
+        "time (the relay's link monitor runs on the wall clock)",
+        (0.2, 50.0),
+    ),
     "lockstep_wait_warn_s": (
         2.0,
         "wall time waiting for commands before a warning [s]",
@@ -389,6 +395,7 @@ class SimNode(Node):
                         port=int(params["mavlink_base_port"]) + k,
                         signing_key=key,
                         telemetry_rate_hz=float(params["telemetry_rate_hz"]),
+                        heartbeat_rate_hz=float(params["heartbeat_rate_hz"]),
                         hold_setpoints=self.command_delay > 0,
                     )
                 )
