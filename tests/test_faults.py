@@ -61,8 +61,9 @@ def write_graph(
     extra = {
         "fpr_sim": {"lockstep_max_wait_s": 0.02, **(sim or {})},
         "fpr_estimator": {"rate_hz": 200.0, **(estimator or {})},
-        # landing_wait_s: the director's default (4 s simulated); 2 s once disarmed drones still
-        # ~0.7 m up after the link-loss abort (the robot fell at 3.7 m/s, in a clean-clone run)
+        # the director disarms after the touchdown it sees in the estimate (a fixed 2 s wait
+        # once disarmed drones still ~0.7 m up after the link-loss abort: the robot fell at
+        # 3.7 m/s, in a clean-clone run)
         "fpr_director": {"graph": str(path), **(director or {})},
         # the platform's height on the simulator's ground (the default, the trajectory's start z,
         # is the stand's 0.8 m: a DESCEND would end 0.8 m above the ground)
@@ -191,6 +192,27 @@ def assert_all_disarmed(res, n: int = 3) -> None:
         assert "disarm: accepted by PX4" in log_text(res, f"relay{k}"), f"relay{k} not disarmed"
 
 
+def assert_touchdown_before_disarm(res, bag: Bag) -> None:
+    """The director saw the touchdown (estimate at rest) before disarming: the ground truth
+    platform was on the ground then (a disarm in the air drops the robot) and stayed there. The
+    drones dropping after the disarm may lever it up and let it fall back (seen: up to +12 cm,
+    then -0.5 m/s), hence a height bound, not a speed bound."""
+    out = res["director"]
+    line = next((ln for ln in out.splitlines() if "landing: touchdown (platform at rest" in ln), "")
+    assert line, out[-3000:]
+    t_touch = float(line.split(" at t = ")[1].split(" s")[0])
+    z = np.array(
+        [
+            m.platform.position.z
+            for m in bag("/fpr/ground_truth/state")
+            if _stamp(m.header.stamp) >= t_touch
+        ]
+    )
+    assert len(z) > 10, (t_touch, len(z))
+    assert z[0] < 0.1, (t_touch, z[0])  # on the ground (the platform rests at ~0.01 m)
+    assert z.max() < 0.3, (t_touch, z.max())  # levered up by the drones: up to 0.13 m seen
+
+
 def statuses(bag: Bag, k: int) -> list:
     return bag(f"/fpr/drone{k}/status")
 
@@ -284,6 +306,7 @@ def test_link_loss_fires_that_autopilots_failsafe_and_the_director_lands_everyon
     assert res["director_rc"] == 1
     assert "FLIGHT ABORTED: drone 3" in out, out[-3000:]
     assert "landing: every autopilot left OFFBOARD" in out, out[-3000:]
+    assert_touchdown_before_disarm(res, bag)
     # drone 3's relay saw its link degrade during the blackout, and the link came back
     s3 = statuses(bag, 3)
     bad = [i for i, s in enumerate(s3) if s.link != 0]
@@ -403,6 +426,7 @@ def test_killed_relay_its_autopilot_fails_safe_the_others_keep_streaming(relay_k
     assert "disarm: accepted by PX4" in relay2_logs
     assert any("LAND" in s.flight_mode for s in s2), {s.flight_mode for s in s2}
     assert "landing: every autopilot left OFFBOARD" in out
+    assert_touchdown_before_disarm(res, bag)
     assert_all_disarmed(res)
     assert_no_nan_reached_a_drone(bag)
     assert all(c == 0 for n, c in res["codes"].items() if n != DIRECTOR), res["codes"]
@@ -447,6 +471,7 @@ def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(control
         assert "watchdog: no fresh command" in log_text(res, f"relay{k}"), k
         modes = [x.flight_mode for x in after]
         assert any("LAND" in m for m in modes), (k, set(modes))
+    assert_touchdown_before_disarm(res, bag)
     assert_all_disarmed(res)
     assert_no_nan_reached_a_drone(bag)
     assert all(c == 0 for n, c in res["codes"].items() if n != DIRECTOR), res["codes"]

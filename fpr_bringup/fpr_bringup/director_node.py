@@ -20,7 +20,10 @@ whose status stops for `part_timeout_s` (its relay or link is gone). Abort = lan
      thrust (touchdown), at most `landing_timeout_s` of simulated time;
   b. otherwise: deactivate the controller, so every relay's watchdog stops streaming and every
      autopilot runs its offboard-loss failsafe (COM_OF_LOSS_T, then AUTO.LAND): all drones land
-     together; wait until none is in OFFBOARD and `landing_wait_s` more (simulated time);
+     together; wait until none is in OFFBOARD, then for the touchdown: the state estimate's
+     platform speed below `touchdown_speed_m_s` for `touchdown_hold_s` (simulated time), at
+     most `landing_timeout_s`. Without a fresh estimate (estimator or MOCAP gone) the touchdown
+     cannot be seen: it waits `landing_wait_s` instead (a drone disarmed in the air falls);
   c. any relay found unconfigured (restarted) is configured and activated again first (it
      streams nothing without fresh commands), then every drone is disarmed and the managed nodes
      deactivated in reverse order. Exit code 1. See docs/operations.md.
@@ -78,12 +81,25 @@ class Director(Node):
         self.declare_parameter(
             "landing_timeout_s",
             20.0,
-            d(description="abort: simulated time allowed for the controller's descent [s]"),
+            d(description="abort: simulated time allowed for the landing until touchdown [s]"),
         )
         self.declare_parameter(
             "landing_wait_s",
             4.0,
-            d(description="abort: simulated time after the failsafes fired before disarming [s]"),
+            d(
+                description="abort, no fresh state estimate to see the touchdown: simulated "
+                "time after the failsafes fired before disarming [s]"
+            ),
+        )
+        self.declare_parameter(
+            "touchdown_speed_m_s",
+            0.05,
+            d(description="touchdown: estimated platform speed below this [m/s]"),
+        )
+        self.declare_parameter(
+            "touchdown_hold_s",
+            0.5,
+            d(description="touchdown: ... for this long (simulated time) [s]"),
         )
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
@@ -91,6 +107,7 @@ class Director(Node):
         self.timeout = float(self.get_parameter("step_timeout_s").value)
         self.lock = threading.Lock()
         self.state: State | None = None
+        self.state_wall = -math.inf
         self.diag: ControllerDiagnostics | None = None
         self.status: dict[int, DroneStatus] = {}
         self.status_wall: dict[int, float] = {}
@@ -122,16 +139,18 @@ class Director(Node):
 
     # ----------------------------------------------------------------------------- callbacks
     def _on_state(self, m: State) -> None:
-        if not self._state_needed:
-            # destroyed here, in the executor's thread: destroyed from the main thread, its QoS
-            # event handlers could vanish while the executor builds its wait set, and rclpy's
-            # executor then dies with InvalidHandle ("destruction was requested")
-            if self._state_sub is not None:
-                self.destroy_subscription(self._state_sub)
-                self._state_sub = None
-            return
         with self.lock:
+            if not self._state_needed:
+                # destroyed here, in the executor's thread: destroyed from the main thread, its
+                # QoS event handlers could vanish while the executor builds its wait set, and
+                # rclpy's executor then dies with InvalidHandle ("destruction was requested");
+                # under the lock: wait_touchdown() subscribes again
+                if self._state_sub is not None:
+                    self.destroy_subscription(self._state_sub)
+                    self._state_sub = None
+                return
             self.state = m
+            self.state_wall = time.monotonic()
 
     def _on_diag(self, m: ControllerDiagnostics) -> None:
         with self.lock:
@@ -403,11 +422,63 @@ class Director(Node):
 
         if self._wait_sim("every autopilot in its failsafe", none_offboard, 10.0, 120):
             self.say("landing: every autopilot left OFFBOARD (failsafe landing)")
-        wait = float(self.get_parameter("landing_wait_s").value)
-        t0, end = self.sim_time(), time.monotonic() + 60.0
-        while self.sim_time() < t0 + wait and time.monotonic() < end:
-            time.sleep(0.02)
-        self.say(f"landing: waited {self.sim_time() - t0:.1f} s (simulated) for the touchdown")
+        self.wait_touchdown()
+
+    def _fresh_state(self) -> State | None:
+        """The newest state estimate, if it is recent (part_timeout_s wall) and not stale."""
+        t_out = float(self.get_parameter("part_timeout_s").value)
+        with self.lock:
+            m, age = self.state, time.monotonic() - self.state_wall
+        return m if m is not None and age <= t_out and not m.stale else None
+
+    def wait_touchdown(self) -> None:
+        """Abort step b's end: until the estimated platform is at rest (module docstring)."""
+        # the state subscription ended after the bring-up (its cost): subscribe again
+        newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        with self.lock:
+            self.state, self.state_wall = None, -math.inf
+            self._state_needed = True
+            if self._state_sub is None:
+                self._state_sub = self.create_subscription(
+                    State, "/fpr/state", self._on_state, newest
+                )
+        t0 = self.sim_time()
+        got_one = self._wait_sim(
+            "a fresh state estimate", lambda: self._fresh_state() is not None, 1.0, 5.0
+        )
+        if not got_one:
+            wait = float(self.get_parameter("landing_wait_s").value)
+            end = time.monotonic() + 60.0
+            while self.sim_time() < t0 + wait and time.monotonic() < end:
+                time.sleep(0.02)
+            self.say(
+                f"landing: no fresh state estimate, touchdown not seen: waited "
+                f"{self.sim_time() - t0:.1f} s (simulated, landing_wait_s)"
+            )
+            return
+        speed_max = float(self.get_parameter("touchdown_speed_m_s").value)
+        hold = float(self.get_parameter("touchdown_hold_s").value)
+        rest_since: list[float | None] = [None]
+
+        def at_rest() -> bool:
+            m = self._fresh_state()
+            v = None if m is None else m.platform_velocity.linear
+            if v is None or math.sqrt(v.x * v.x + v.y * v.y + v.z * v.z) >= speed_max:
+                rest_since[0] = None
+                return False
+            now = self.sim_time()
+            rest_since[0] = now if rest_since[0] is None else rest_since[0]
+            return now - rest_since[0] >= hold
+
+        timeout = float(self.get_parameter("landing_timeout_s").value)
+        if self._wait_sim("touchdown", at_rest, timeout, 120):
+            m = self._fresh_state()
+            z = f" at z = {m.platform.position.z:.2f} m" if m is not None else ""
+            t = self.sim_time()
+            self.say(
+                f"landing: touchdown (platform at rest{z}) at t = {t:.3f} s, "
+                f"{t - t0:.1f} s after the failsafes (simulated)"
+            )
 
     def land_and_shutdown(self) -> None:
         if self.aborted:

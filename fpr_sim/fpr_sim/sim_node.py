@@ -411,6 +411,10 @@ class SimNode(Node):
         self._wall0 = time.monotonic()
         self._sim0 = 0.0
         self._wait_since: float | None = None
+        # per drone: its autopilot has been armed in OFFBOARD (lockstep waits for it only while
+        # it still is); _paced: no autopilot takes set-points, time follows the wall clock
+        self._flown = [False] * n
+        self._paced = False
         self.get_logger().info(
             f"fpr_sim: {self.desc.name}, {n} drones, profile {profile.name}, seed "
             f"{params['seed']}, {params['clock_mode']}, commands via {params['command_source']}"
@@ -599,12 +603,34 @@ class SimNode(Node):
                     for ep in self.endpoints:
                         ep.send_due()
                 return False
-            self._wall0, self._sim0 = now, self.sim.time_s
+            released = 0
             for k, ep in enumerate(self.endpoints):
-                if ep.blacked_out:
-                    # nothing can arrive over a lost link: the gate does not wait for that drone
-                    # (its autopilot flies on its last set-point, then its failsafe)
+                sm = self.sim.px4[k]
+                flying = sm.armed and sm.offboard
+                self._flown[k] = self._flown[k] or flying
+                # nothing can arrive over a lost link, and an autopilot that has left OFFBOARD
+                # after flying (disarmed at the end, or in its failsafe) takes no set-points:
+                # the gate does not wait for that drone (before the first arming it does, so
+                # that the bring-up is lockstep too)
+                if ep.blacked_out or (self._flown[k] and not flying):
                     self.gate.on_command(k, max(t_k, self._mocap_await_s or t_k))
+                    released += 1
+            if self.endpoints and released == len(self.endpoints):
+                # no drone takes set-points any more: simulated time follows the wall clock
+                # (waiting would only stall the world; not waiting would race ahead of it)
+                if not self._paced:
+                    self._paced = True
+                    self._wall0, self._sim0 = now, t_k
+                    self.get_logger().info(
+                        f"lockstep: at t = {t_k:.3f} s no autopilot takes set-points (all "
+                        "disarmed or out of OFFBOARD): time follows the wall clock"
+                    )
+                self._wait_since = None
+                return self._realtime_steps(now)
+            if self._paced:
+                self._paced = False
+                self.get_logger().info(f"lockstep: at t = {t_k:.3f} s waiting for set-points again")
+            self._wall0, self._sim0 = now, self.sim.time_s
             if self.gate_on_mocap:
                 # the commands of this period answer the MOCAP sample just delivered (stamped
                 # earlier by the MOCAP latency), or with lockstep_command_delay_periods the one
