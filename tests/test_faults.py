@@ -453,7 +453,14 @@ def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(control
     res = controller_killed
     bag = Bag(res["out"] / "bag")
     out = res["director"]
-    assert "FLIGHT ABORTED: no controller output" in out, out[-2000:]
+    # which watcher fires first: the director's (no controller output for part_timeout_s, 2 s
+    # wall) or an autopilot's offboard-loss failsafe (relay watchdog 0.5 s, then COM_OF_LOSS_T;
+    # since the lockstep stops waiting for silent drones, simulated time runs with the wall
+    # clock there, and the failsafe usually wins, as it would in a real flight)
+    assert (
+        "FLIGHT ABORTED: no controller output" in out
+        or "autopilot left OFFBOARD (mode AUTO.LAND" in out
+    ), out[-2000:]
     t_kill = res["kill_wall_s"]
     assert res["events"] == ["killed fpr_controller"] and t_kill is not None
     # the relays' wall-clock watchdog of the flight graph (command_timeout_s), plus 0.3 s for a
@@ -535,5 +542,9 @@ def test_thrust_saturation_is_flagged_and_the_flight_continues(saturating):
     # documented outcome: the flight continues (no abort for saturation), with a larger error
     assert "trajectory finished" in res["director"], res["director"][-3000:]
     assert res["director_rc"] == 0
+    # fault_hover ends 0.5 m above its start: the director lands before disarming (it used to
+    # disarm there, and the robot fell)
+    assert "the trajectory ended 0." in res["director"], res["director"][-3000:]
+    assert_touchdown_before_disarm(res, bag)
     assert_no_nan_reached_a_drone(bag)
     assert all(c == 0 for c in res["codes"].values()), res["codes"]

@@ -415,6 +415,10 @@ class SimNode(Node):
         # it still is); _paced: no autopilot takes set-points, time follows the wall clock
         self._flown = [False] * n
         self._paced = False
+        # per drone: its set-points stopped (the lockstep gave up on it, lockstep_max_wait_s)
+        # and no new one has come since: not waited for (its relay stopped streaming, or died)
+        self._silent = [False] * n
+        self._last_setpoint_s = [-math.inf] * n
         self.get_logger().info(
             f"fpr_sim: {self.desc.name}, {n} drones, profile {profile.name}, seed "
             f"{params['seed']}, {params['clock_mode']}, commands via {params['command_source']}"
@@ -448,6 +452,9 @@ class SimNode(Node):
         for k, ep in enumerate(self.endpoints):
             ep.poll()
             if math.isfinite(ep.last_setpoint_stamp_s):
+                if ep.last_setpoint_stamp_s > self._last_setpoint_s[k]:
+                    self._last_setpoint_s[k] = ep.last_setpoint_stamp_s
+                    self._silent[k] = False  # it streams again: the lockstep waits for it
                 self.gate.on_command(k, ep.last_setpoint_stamp_s)
                 self._record_latency(k, ep.last_setpoint_stamp_s)
 
@@ -608,29 +615,45 @@ class SimNode(Node):
                 sm = self.sim.px4[k]
                 flying = sm.armed and sm.offboard
                 self._flown[k] = self._flown[k] or flying
-                # nothing can arrive over a lost link, and an autopilot that has left OFFBOARD
-                # after flying (disarmed at the end, or in its failsafe) takes no set-points:
-                # the gate does not wait for that drone (before the first arming it does, so
-                # that the bring-up is lockstep too)
-                if ep.blacked_out or (self._flown[k] and not flying):
+                # nothing can arrive over a lost link, an autopilot that has left OFFBOARD
+                # after flying (disarmed at the end, or in its failsafe) takes no set-points,
+                # and a drone whose set-points stopped (given up on once) sends none: the gate
+                # does not wait for that drone (before the first arming it waits for every
+                # drone that streams, so that the bring-up is lockstep too)
+                if ep.blacked_out or (self._flown[k] and not flying) or self._silent[k]:
                     self.gate.on_command(k, max(t_k, self._mocap_await_s or t_k))
                     released += 1
-            if self.endpoints and released == len(self.endpoints):
-                # no drone takes set-points any more: simulated time follows the wall clock
-                # (waiting would only stall the world; not waiting would race ahead of it)
-                if not self._paced:
-                    self._paced = True
+            none_left = bool(self.endpoints) and released == len(self.endpoints)
+            # with no drone to wait for, or one that stopped sending, simulated time runs no
+            # faster than the wall clock: waiting would stall the world, racing would run it
+            # ahead of what the silent drone's autopilot would live through
+            paced = none_left or any(self._silent)
+            if paced != self._paced:
+                self._paced = paced
+                if paced:
                     self._wall0, self._sim0 = now, t_k
-                    self.get_logger().info(
-                        f"lockstep: at t = {t_k:.3f} s no autopilot takes set-points (all "
-                        "disarmed or out of OFFBOARD): time follows the wall clock"
+                    why = (
+                        "no autopilot takes set-points (all disarmed or out of OFFBOARD)"
+                        if none_left
+                        else f"drone(s) {[k + 1 for k, x in enumerate(self._silent) if x]} "
+                        "stopped sending set-points"
                     )
+                    self.get_logger().info(
+                        f"lockstep: at t = {t_k:.3f} s {why}: time runs no faster than the "
+                        "wall clock"
+                    )
+                else:
+                    self.get_logger().info(
+                        f"lockstep: at t = {t_k:.3f} s every drone sends set-points again"
+                    )
+            if none_left:
                 self._wait_since = None
                 return self._realtime_steps(now)
-            if self._paced:
-                self._paced = False
-                self.get_logger().info(f"lockstep: at t = {t_k:.3f} s waiting for set-points again")
-            self._wall0, self._sim0 = now, self.sim.time_s
+            if paced:
+                if now < self._wall0 + (t_k - self._sim0):
+                    return False
+            else:
+                self._wall0, self._sim0 = now, self.sim.time_s
             if self.gate_on_mocap:
                 # the commands of this period answer the MOCAP sample just delivered (stamped
                 # earlier by the MOCAP latency), or with lockstep_command_delay_periods the one
@@ -655,11 +678,15 @@ class SimNode(Node):
                     throttle_duration_sec=self.warn_wait_s,
                 )
             if self.max_wait_s > 0 and waited > self.max_wait_s:
+                missing = self.gate.missing(t_wait)
                 self.get_logger().error(
                     f"lockstep: gave up waiting after {waited:.2f} s at t = {t_k:.3f} s "
-                    "(lockstep_max_wait_s): stepping with the last commands",
+                    f"(lockstep_max_wait_s) for drone(s) {[k + 1 for k in missing]}: stepping "
+                    "with the last commands, not waiting for them until they send again",
                     throttle_duration_sec=1.0,
                 )
+                for k in missing:
+                    self._silent[k] = True
                 self._wait_since = None
                 self._step()
                 return True
