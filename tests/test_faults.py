@@ -544,7 +544,7 @@ def test_thrust_saturation_is_flagged_and_the_flight_continues(saturating):
     assert res["director_rc"] == 0
     # fault_hover ends 0.5 m above its start: the director lands before disarming (it used to
     # disarm there, and the robot fell)
-    assert "the trajectory ended 0." in res["director"], res["director"][-3000:]
+    assert "landing before disarming" in res["director"], res["director"][-3000:]
     assert_touchdown_before_disarm(res, bag)
     assert_no_nan_reached_a_drone(bag)
     assert all(c == 0 for c in res["codes"].values()), res["codes"]

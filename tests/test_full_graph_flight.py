@@ -76,28 +76,32 @@ def _decode_bag(path: Path, topics: set[str]) -> dict[str, list]:
 
 
 def assert_every_frame_answered(out: Path) -> None:
-    """The sim never gave up waiting for the answer to a frame from the trajectory's start to
-    the end of the run: not during the trajectory, and not at the shutdown either (the drones
-    are disarmed first; from then on the lockstep waits for none of them). One clean-clone CI
+    """The sim never gave up waiting for the answer to a frame during the trajectory. (After it,
+    the director deactivates the controller to land on the autopilots' failsafe: the relays stop
+    streaming and the sim gives up on them once, then stops waiting for them. One clean-clone CI
     run had three at t = 0.48-0.49 s, when lockstep engaged during bring-up, long before the
-    trajectory's start: not this check's subject, see the session notes."""
+    trajectory's start: not this check's subject, see the session notes.)"""
     import re
 
     ref = _decode_bag(out / "bag", {"/fpr/reference"})["/fpr/reference"]
     tt = np.array([m.trajectory_time_s for m in ref])
+    t_end = min(_stamp_s(m.header.stamp) for m, x in zip(ref, tt, strict=True) if x >= tt.max())
     t_start = min(_stamp_s(m.header.stamp) for m, x in zip(ref, tt, strict=True) if x > 0.0)
     sim_log = "\n".join(p.read_text() for p in (out / "logs").glob("fpr_sim*"))
     gave_up = [
         float(x) for x in re.findall(r"gave up waiting after .* at t = ([0-9.]+) s", sim_log)
     ]
-    assert not [t for t in gave_up if t >= t_start], (gave_up, t_start)
-    assert "no autopilot takes set-points" in sim_log  # after the disarm, at the end
+    assert not [t for t in gave_up if t_start <= t <= t_end], (gave_up, t_start, t_end)
+    assert "no autopilot takes set-points" in sim_log  # in the landing, at the end
 
 
 def test_flight_completes_and_every_node_exits_cleanly(flight):
     res = flight["res"]
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     assert "[director] trajectory finished" in res.stdout
+    # it landed (failsafe) and saw the touchdown before disarming: ci_segment ends at the
+    # stand's 0.8 m, and the stand is gone
+    assert "[director] landing: touchdown (platform at rest" in res.stdout, res.stdout[-3000:]
     codes = json.loads((flight["out"] / "exit_codes.json").read_text())["codes"]
     expected = {
         "fpr_sim",

@@ -8,11 +8,10 @@ Sequence (each step bounded by a wall-clock timeout; any failure lands first, th
   3. with set-points already streaming (controller active, relays active), switch every
      autopilot to OFFBOARD, then arm them;
   4. start the trajectory; print progress (simulated time, current errors) every few seconds;
-  5. when the controller reports the trajectory finished: if the estimated platform is more than
-     `airborne_margin_m` above where it started (a trajectory that ends in the air), land it
-     first as in abort step b below (a drone disarmed in the air falls); then disarm, then
-     deactivate the managed nodes in reverse order (controller first, so the relays' watchdogs
-     stop the set-points).
+  5. when the controller reports the trajectory finished: land as in abort step b below (the
+     trajectory's end is not the ground: in simulation the stand it started from is gone, and a
+     drone disarmed in the air falls), then disarm, then deactivate the managed nodes in
+     reverse order (the relays).
 The director reads the same graph description as the runner and the launch file.
 
 In flight it tolerates the controller's HOLD (a short MOCAP gap is bridged; logged on entry and
@@ -100,14 +99,6 @@ class Director(Node):
             d(description="touchdown: estimated platform speed below this [m/s]"),
         )
         self.declare_parameter(
-            "airborne_margin_m",
-            0.15,
-            d(
-                description="after the trajectory: estimated platform higher than its start by "
-                "more than this -> land before disarming [m]"
-            ),
-        )
-        self.declare_parameter(
             "touchdown_hold_s",
             0.5,
             d(description="touchdown: ... for this long (simulated time) [s]"),
@@ -119,7 +110,6 @@ class Director(Node):
         self.lock = threading.Lock()
         self.state: State | None = None
         self.state_wall = -math.inf
-        self.start_z_m = math.nan  # estimated platform height at the bring-up (on its stand)
         self.diag: ControllerDiagnostics | None = None
         self.status: dict[int, DroneStatus] = {}
         self.status_wall: dict[int, float] = {}
@@ -252,8 +242,6 @@ class Director(Node):
                 return self.state is not None and not self.state.stale
 
         self.wait_for("a fresh state estimate on /fpr/state", state_ok)
-        with self.lock:
-            self.start_z_m = self.state.platform.position.z
         # only the bring-up needs the state: at 200 Hz, with its covariance, it cost the director
         # a tenth of a CPU for the whole flight, on a machine the lockstep chain shares
         self._state_needed = False
@@ -337,7 +325,11 @@ class Director(Node):
                     f"trajectory finished: {diag.trajectory_time_s:.2f} s of trajectory in "
                     f"{time.monotonic() - wall0:.1f} s wall time"
                 )
-                self.land_if_airborne()
+                self.say(
+                    "landing: the trajectory's end is not known to be the ground; landing "
+                    "before disarming"
+                )
+                self.land()
                 return
             in_hold = diag is not None and diag.state == ControllerDiagnostics.STATE_HOLD
             if in_hold and not holding:
@@ -460,22 +452,6 @@ class Director(Node):
         return self._wait_sim(
             "a fresh state estimate", lambda: self._fresh_state() is not None, 1.0, 5.0
         )
-
-    def land_if_airborne(self) -> None:
-        """After the trajectory (module docstring, step 5): land before the disarm when the
-        trajectory ended in the air."""
-        m = self._fresh_state() if self._watch_state() else None
-        if m is None:
-            self.say("warning: no fresh state estimate: cannot tell whether the robot is down")
-            return
-        dz = m.platform.position.z - self.start_z_m
-        if not dz > float(self.get_parameter("airborne_margin_m").value):
-            return
-        self.say(
-            f"the trajectory ended {dz:.2f} m above its start (z = {m.platform.position.z:.2f} "
-            "m): landing before disarming"
-        )
-        self.land()
 
     def wait_touchdown(self) -> None:
         """Abort step b's end: until the estimated platform is at rest (module docstring)."""
