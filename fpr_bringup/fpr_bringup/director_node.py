@@ -469,17 +469,18 @@ class Director(Node):
             return
         speed_max = float(self.get_parameter("touchdown_speed_m_s").value)
         hold = float(self.get_parameter("touchdown_hold_s").value)
-        rest_since: list[float | None] = [None]
+        rest_since: float | None = None  # simulated time the platform came to rest [s]
 
         def at_rest() -> bool:
+            nonlocal rest_since
             m = self._fresh_state()
-            v = None if m is None else m.platform_velocity.linear
-            if v is None or math.sqrt(v.x * v.x + v.y * v.y + v.z * v.z) >= speed_max:
-                rest_since[0] = None
+            v = None if m is None else m.platform_velocity.linear  # world frame [m/s]
+            if v is None or math.hypot(v.x, v.y, v.z) >= speed_max:
+                rest_since = None
                 return False
             now = self.sim_time()
-            rest_since[0] = now if rest_since[0] is None else rest_since[0]
-            return now - rest_since[0] >= hold
+            rest_since = now if rest_since is None else rest_since
+            return now - rest_since >= hold
 
         timeout = float(self.get_parameter("landing_timeout_s").value)
         if self._wait_sim("touchdown", at_rest, timeout, 120):

@@ -134,8 +134,12 @@ def fly(args: argparse.Namespace) -> int:
     if bad:
         print(f"[fpr_fly] not clean: {bad} (logs in {out / 'logs'})")
         code = code or 1
-    summary = {"codes": codes, "wall_s": wall, "rt_refused": run.rt_refused}
-    summary["rt_demoted"] = run.rt_demoted
+    summary = {
+        "codes": codes,
+        "wall_s": wall,
+        "rt_refused": run.rt_refused,
+        "rt_demoted": run.rt_demoted,
+    }
     (out / "exit_codes.json").write_text(json.dumps(summary, indent=2))
     if not args.no_report and (out / "bag").exists():
         exe = executable_path("fpr_bringup", "fpr_report")

@@ -406,9 +406,9 @@ def build_report(
         [pos - ref_pos, np.degrees(orientation_error_rpy(ref_h, h)), (q - ref_q) * scale_j]
     )
     in_span = (tr >= tt[0]) & (tr <= tt[-1])
-    gaps = {tracked_topic: continuity(tt)}
+    sampling = {tracked_topic: continuity(tt)}
     if in_span.sum() >= 2:
-        gaps[REFERENCE_TOPIC] = continuity(tr[in_span])
+        sampling[REFERENCE_TOPIC] = continuity(tr[in_span])
     return FlightReport(
         robot=desc.name,
         tracked_topic=tracked_topic,
@@ -423,7 +423,7 @@ def build_report(
         thrust_source=thr_src,
         max_thrust_n=[float(d.max_thrust_n) for d in desc.drones],
         drone_names=[d.name for d in desc.drones],
-        continuity=gaps,
+        continuity=sampling,
     )
 
 
