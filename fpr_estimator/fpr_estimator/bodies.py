@@ -256,7 +256,19 @@ class ConfigurationSolver:
             if not res.converged:
                 return SolveResult(None, None, flags, missing, [], res.message)
             J = model.jacobian(res.q)
-            cov = self.sigma_p**2 * np.linalg.inv(J.T @ J)
+            try:
+                cov = self.sigma_p**2 * np.linalg.inv(J.T @ J)
+            except np.linalg.LinAlgError:
+                # a singular configuration (seen: the landed robot, drones down beside it): the
+                # drones alone do not determine q; the frame is unsolved, fpr_mocap goes on
+                return SolveResult(
+                    None,
+                    None,
+                    flags,
+                    missing,
+                    [],
+                    "platform not tracked and J^T J singular: q is not observable from the drones",
+                )
             return SolveResult(
                 res.q,
                 cov,
