@@ -64,6 +64,21 @@ EFFECTS = {
 }
 
 
+def kf_overrides(items: list[str]) -> dict:
+    """`--kf FIELD=VALUE` options -> FilterConfig fields, typed as the field's default."""
+    fields = {f.name: f for f in dataclasses.fields(FilterConfig)}
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in fields:
+            raise SystemExit(
+                f"--kf {item!r}: expected FIELD=VALUE with FIELD one of {sorted(fields)}"
+            )
+        kind = type(getattr(FilterConfig(), name))
+        out[name] = value.lower() in ("1", "true") if kind is bool else kind(value)
+    return out
+
+
 def graph_filter_config() -> FilterConfig:
     """The flight graph's estimator: FilterConfig() (= config/params/estimator.yaml, tested)
     with config/graph/flight.yaml's overrides of its fields."""
@@ -130,6 +145,7 @@ def fly(args: argparse.Namespace) -> dict:
                 else {"force_scale_density": args.force_scale_density}
             ),
             model_based=args.estimator == "kalman",
+            **kf_overrides(args.kf),
         ),
     )
 
@@ -272,6 +288,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         nargs="+",
         default=[0.0],
         help="controller's disturbance_compensation (1 or n_q weights; 0: off)",
+    )
+    ap.add_argument(
+        "--kf",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="any FilterConfig field of the estimator, e.g. accel_density_angular=0.3",
     )
     ap.add_argument("--settle-s", type=float, default=2.0)
     ap.add_argument("--tail-s", type=float, default=0.0)

@@ -12,6 +12,8 @@ fpr_estimator:
     accel_density_joint: 0.15      # [rad/s^2/sqrt(Hz)]
     disturbance_density: 0.25      # random walk of the disturbance acceleration (0: off); 0.25
                                    # for the controller's compensation (0.7 before it)
+    disturbance_force_density: 0.0 # random walk of forces on the drones, into b by M^-1 J^T
+                                   # [N/s/sqrt(Hz)] (0: off; docs/estimator.md)
     force_scale_density: 0.0       # random walk of the force effectiveness kappa [1/s/sqrt(Hz)]
                                    # (0: off, kappa = 1; docs/estimator.md)
     cv_accel_density_linear: 0.5   # used while no drone command is known

@@ -23,8 +23,9 @@ whose status stops for `part_timeout_s` (its relay or link is gone). Abort = lan
   b. otherwise: deactivate the controller, so every relay's watchdog stops streaming and every
      autopilot runs its offboard-loss failsafe (COM_OF_LOSS_T, then AUTO.LAND): all drones land
      together; wait until none is in OFFBOARD, then for the touchdown: the state estimate's
-     platform speed below `touchdown_speed_m_s` for `touchdown_hold_s` (simulated time), at
-     most `landing_timeout_s`. Without a fresh estimate (estimator or MOCAP gone) the touchdown
+     platform speed below `touchdown_speed_m_s` for `touchdown_hold_s` (simulated time) no
+     higher than `touchdown_height_margin_m` above its bring-up height, at most
+     `landing_timeout_s`. Without a fresh estimate (estimator or MOCAP gone) the touchdown
      cannot be seen: it waits `landing_wait_s` instead (a drone disarmed in the air falls);
   c. any relay found unconfigured (restarted) is configured and activated again first (it
      streams nothing without fresh commands), then every drone is disarmed and the managed nodes
@@ -103,12 +104,23 @@ class Director(Node):
             0.5,
             d(description="touchdown: ... for this long (simulated time) [s]"),
         )
+        self.declare_parameter(
+            "touchdown_height_margin_m",
+            0.2,
+            d(
+                description="touchdown: ... and the estimated platform no higher than this above "
+                "its height at the bring-up (on the ground or its stand) [m]: a climb's apex is "
+                "at rest for a moment too"
+            ),
+        )
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
         )
         self.timeout = float(self.get_parameter("step_timeout_s").value)
         self.lock = threading.Lock()
         self.state: State | None = None
+        #: platform height at the bring-up [m]; inf until then (no height condition)
+        self.bringup_z_m = math.inf
         self.state_wall = -math.inf
         self.diag: ControllerDiagnostics | None = None
         self.status: dict[int, DroneStatus] = {}
@@ -242,6 +254,9 @@ class Director(Node):
                 return self.state is not None and not self.state.stale
 
         self.wait_for("a fresh state estimate on /fpr/state", state_ok)
+        with self.lock:
+            #: platform height at the bring-up [m, world z]: the touchdown is no higher up
+            self.bringup_z_m = float(self.state.platform.position.z)
         # only the bring-up needs the state: at 200 Hz, with its covariance, it cost the director
         # a tenth of a CPU for the whole flight, on a machine the lockstep chain shares
         self._state_needed = False
@@ -469,13 +484,18 @@ class Director(Node):
             return
         speed_max = float(self.get_parameter("touchdown_speed_m_s").value)
         hold = float(self.get_parameter("touchdown_hold_s").value)
+        z_max = self.bringup_z_m + float(self.get_parameter("touchdown_height_margin_m").value)
         rest_since: float | None = None  # simulated time the platform came to rest [s]
 
         def at_rest() -> bool:
             nonlocal rest_since
             m = self._fresh_state()
             v = None if m is None else m.platform_velocity.linear  # world frame [m/s]
-            if v is None or math.hypot(v.x, v.y, v.z) >= speed_max:
+            if (
+                v is None
+                or math.hypot(v.x, v.y, v.z) >= speed_max
+                or not m.platform.position.z <= z_max  # the apex of a climb is not the ground
+            ):
                 rest_since = None
                 return False
             now = self.sim_time()

@@ -80,7 +80,17 @@ class EstimatorNode(Node):
                 d.disturbance_density,
                 0.0,
                 1000.0,
-                "random walk of the disturbance acceleration (0: no disturbance state)",
+                "random walk of the disturbance acceleration, every coordinate alike "
+                "[(m|rad)/s^3/sqrt(Hz)]",
+            ),
+            disturbance_force_density=P.declare_float(
+                self,
+                "disturbance_force_density",
+                d.disturbance_force_density,
+                0.0,
+                1000.0,
+                "random walk of unmodelled forces on the drones, mapped into the disturbance "
+                "acceleration by M^-1 J^T [N/s/sqrt(Hz)] (both 0: no disturbance state)",
             ),
             force_scale_density=P.declare_float(
                 self,

@@ -85,8 +85,18 @@ class FilterConfig:
     accel_density_linear: float = 0.02
     accel_density_angular: float = 0.15
     accel_density_joint: float = 0.15
-    #: random walk of the disturbance acceleration b [(m|rad)/s^3/sqrt(Hz)], 0 disables b
+    #: random walk of the disturbance acceleration b [(m|rad)/s^3/sqrt(Hz)], the same on every
+    #: coordinate (isotropic in the paper's coordinates)
     disturbance_density: float = 0.25
+    #: random walk of unmodelled forces on the drones [N/s/sqrt(Hz)], world frame, each drone
+    #: alike (gusts, propeller wash, a thrust error): it enters b through G = M^-1 J^T at the
+    #: current configuration (eq. 23), so b's process noise is (disturbance_density^2 I +
+    #: disturbance_force_density^2 G G^T) dt and b moves the way a force on the drones moves
+    #: the robot (orientation and legs coupled), not every coordinate independently. b exists
+    #: when either density is > 0. Off by default: 0.5 (with accel_density_angular/_joint 0.05
+    #: and disturbance_density 0) tracks the paper profile better, but made the link-loss fault
+    #: flight climb (docs/estimator.md).
+    disturbance_force_density: float = 0.0
     #: random walk of the force effectiveness kappa [1/s/sqrt(Hz)], 0 disables kappa (= 1)
     force_scale_density: float = 0.0
     #: initial kappa uncertainty (1 sigma) and the interval kappa is kept in
@@ -127,6 +137,7 @@ class FilterConfig:
             "accel_density_angular",
             "accel_density_joint",
             "disturbance_density",
+            "disturbance_force_density",
             "force_scale_density",
             "cv_accel_density_linear",
             "cv_accel_density_angular",
@@ -233,7 +244,11 @@ class FprKalmanFilter:
         self.cfg.validate()
         n = model.n_q
         self.n_q = n
-        self.with_b = self.cfg.model_based and self.cfg.disturbance_density > 0.0
+        self.with_b = self.cfg.model_based and (
+            self.cfg.disturbance_density > 0.0 or self.cfg.disturbance_force_density > 0.0
+        )
+        #: b's force-shaped process noise rate d_f^2 (0: off)
+        self._qbf = self.cfg.disturbance_force_density**2 if self.with_b else 0.0
         self.with_k = self.cfg.model_based and self.cfg.force_scale_density > 0.0
         self.dim = (3 * n if self.with_b else 2 * n) + (1 if self.with_k else 0)
         self._ik = self.dim - 1  # kappa's index in the error state (with_k)
@@ -460,11 +475,21 @@ class FprKalmanFilter:
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
         # ndarray.dot rather than @: less call overhead at these sizes (the step runs at 200 Hz)
         self._P = F.dot(self._P).dot(F.T) + self._process_noise(dt, forced)
+        if self._qbf:
+            self._add_force_shaped_noise(dt)
         a *= dt  # the velocity increment from here on
         v0 = self._v
         self._v = v0 + a
         self._q = integrate_configuration(self._q, 0.5 * (v0 + self._v), dt)
         self._t += dt
+
+    def _add_force_shaped_noise(self, dt: float) -> None:
+        """b's random walk driven by forces on the drones: P_bb += d_f^2 dt G G^T, with
+        G = M^-1 J^T (n_q x 3n, eq. 23) at the step's start configuration."""
+        ev = self.model.evaluate(self._q, self._v)
+        G = np.linalg.solve(ev.M, ev.J.T)
+        n = self.n_q
+        self._P[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * G.dot(G.T)
 
     def _accel_jacobian(self, f: np.ndarray, a0: np.ndarray) -> np.ndarray:
         """d(accel)/d(dq, dv) by forward differences on the manifold (n_q x 2 n_q)."""

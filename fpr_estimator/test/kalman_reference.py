@@ -60,6 +60,8 @@ class FilterConfig:
     accel_density_joint: float = 0.15
     #: random walk of the disturbance acceleration b [(m|rad)/s^3/sqrt(Hz)], 0 disables b
     disturbance_density: float = 0.3
+    #: random walk of forces on the drones [N/s/sqrt(Hz)], entering b through M^-1 J^T
+    disturbance_force_density: float = 0.0
     #: acceleration noise when no (fresh) force input is known: constant-velocity behaviour
     cv_accel_density_linear: float = 0.5
     cv_accel_density_angular: float = 1.5
@@ -91,6 +93,7 @@ class FilterConfig:
             "accel_density_angular",
             "accel_density_joint",
             "disturbance_density",
+            "disturbance_force_density",
             "cv_accel_density_linear",
             "cv_accel_density_angular",
             "cv_accel_density_joint",
@@ -172,7 +175,9 @@ class FprKalmanFilter:
         self.cfg.validate()
         n = model.n_q
         self.n_q = n
-        self.with_b = self.cfg.model_based and self.cfg.disturbance_density > 0.0
+        self.with_b = self.cfg.model_based and (
+            self.cfg.disturbance_density > 0.0 or self.cfg.disturbance_force_density > 0.0
+        )
         self.dim = 3 * n if self.with_b else 2 * n
         self.H = np.zeros((n, self.dim))
         self.H[:, :n] = np.eye(n)
@@ -269,6 +274,12 @@ class FprKalmanFilter:
         Q[idx + n, idx + n] = qa * dt
         if self.with_b:
             Q[idx + 2 * n, idx + 2 * n] = self.cfg.disturbance_density**2 * dt
+            # a force random walk w on the drones moves b by M^-1 J^T w (eq. 23)
+            ev = self.model.evaluate(self.q, self.v)
+            Minv = np.linalg.inv(ev.M)
+            Q[2 * n :, 2 * n :] += (
+                self.cfg.disturbance_force_density**2 * dt * Minv @ ev.J.T @ ev.J @ Minv.T
+            )
         _, self.P = kf_predict(np.zeros(self.dim), self.P, F, Q)
         self.q = self.model.integrate(self.q, self.v + 0.5 * dt * a, dt)
         self.v = self.v + dt * a

@@ -21,7 +21,10 @@ MODEL = FprModel(DESC)
 
 
 def cfg(**kw) -> FilterConfig:
-    return FilterConfig(input_lag_s=0.0, **kw)
+    """The model plant's filter: forces applied at once (no lag); b, where a test sets it, the
+    isotropic random walk only (a force-shaped b follows a thrust fraction too, and kappa, which
+    these tests are about, is then less observable)."""
+    return FilterConfig(input_lag_s=0.0, **{"disturbance_force_density": 0.0, **kw})
 
 
 class WeakDrones(mp.ModelPlant):
@@ -45,15 +48,15 @@ def _fly(plant_cls, duration: float, filters: dict, seed: int = 4) -> dict:
 
 
 def test_off_by_default_keeps_the_state_size():
-    kf = FprKalmanFilter(MODEL, cfg())
+    kf = FprKalmanFilter(MODEL, FilterConfig())  # the defaults: b (force-shaped), no kappa
     n = MODEL.n_q
     assert not kf.with_k and kf.dim == 3 * n
     e = kf.estimate()
     assert e.force_scale == 1.0 and e.force_scale_sigma == 0.0
-    assert FprKalmanFilter(MODEL, cfg(force_scale_density=0.01)).dim == 3 * n + 1
-    assert FprKalmanFilter(MODEL, cfg(force_scale_density=0.01, disturbance_density=0.0)).dim == (
-        2 * n + 1
-    )
+    assert FprKalmanFilter(MODEL, FilterConfig(force_scale_density=0.01)).dim == 3 * n + 1
+    assert FprKalmanFilter(
+        MODEL, cfg(force_scale_density=0.01, disturbance_density=0.0, disturbance_force_density=0.0)
+    ).dim == (2 * n + 1)
     # the constant-velocity filter has no force model, so no kappa either
     assert not FprKalmanFilter(MODEL, cfg(model_based=False, force_scale_density=0.01)).with_k
 

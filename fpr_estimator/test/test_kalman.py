@@ -80,7 +80,9 @@ def test_tracking_accuracy(rate_hz, profile):
 def test_estimate_without_disturbance_state_has_empty_b():
     kf = FprKalmanFilter(MODEL, plant_config(model_based=False))
     assert kf.estimate().disturbance.shape == (0,)
-    kf = FprKalmanFilter(MODEL, plant_config(disturbance_density=0.0))
+    kf = FprKalmanFilter(
+        MODEL, plant_config(disturbance_density=0.0, disturbance_force_density=0.0)
+    )
     assert kf.estimate().disturbance.shape == (0,)
 
 
@@ -294,3 +296,34 @@ def test_input_lag_follows_a_first_order_response_to_a_force_step():
     assert kf0._input_at(h) is not None and np.array_equal(kf0._input_at(h), f1)
     with pytest.raises(ValueError, match="input_lag_s"):
         FilterConfig(input_lag_s=-0.1).validate()
+
+
+def test_force_shaped_disturbance_noise_is_m_inv_jt_j_m_inv():
+    """disturbance_force_density d_f alone: one prediction step of dt without a force input
+    (P_bb only accumulates its process noise) grows P_bb by d_f^2 dt M^-1 J^T J M^-T, M assembled
+    from the model's parts as eq. 22 writes it (not evaluate()), at a configuration with a tilted
+    platform and bent legs. It couples the coordinates: not a multiple of the identity."""
+    d_f, dt = 0.7, 0.005
+    kf = FprKalmanFilter(
+        MODEL,
+        FilterConfig(disturbance_density=0.0, disturbance_force_density=d_f, max_dt_s=dt),
+    )
+    n = MODEL.n_q
+    q = MODEL.nominal_configuration()
+    q[3:7] = quat.exp_map(np.array([0.06, -0.1, 0.16]))
+    q[7:] += np.array([0.15, -0.1, 0.05])
+    kf.initialize(0.0, q)
+    assert kf.with_b and kf.dim == 3 * n
+    bb = slice(2 * n, 3 * n)
+    p0 = kf.P[bb, bb].copy()
+    assert kf.predict_to(dt)
+    M, _ = MODEL.dynamics_from_parts(q, np.zeros(n))
+    J = MODEL.evaluate(q, np.zeros(n)).J
+    Minv = np.linalg.inv(M)
+    expected = d_f**2 * dt * Minv @ J.T @ J @ Minv.T
+    np.testing.assert_allclose(kf.P[bb, bb] - p0, expected, rtol=1e-8, atol=1e-14)
+    off = expected - np.diag(np.diag(expected))
+    assert np.max(np.abs(off)) > 0.1 * np.max(np.abs(np.diag(expected)))
+    # without it (and without the isotropic walk) there is no b at all
+    none = FilterConfig(disturbance_density=0.0, disturbance_force_density=0.0)
+    assert FprKalmanFilter(MODEL, none).dim == 2 * n

@@ -89,6 +89,17 @@ def test_equal_to_reference_several_steps_late_with_outliers_and_dropout():
     assert any(reason == "outlier" for _, _, reason in v)
 
 
+def test_equal_to_reference_with_the_force_shaped_disturbance():
+    """disturbance_force_density: the reference adds M^-1 J^T J M^-T (inverse, not a solve) to
+    its dense Q every step; alone and beside the isotropic walk."""
+    _compare(
+        mp.PAPER_LIKE,
+        2.0,
+        {"disturbance_density": 0.0, "disturbance_force_density": 0.5, "accel_density_joint": 0.05},
+    )
+    _compare(mp.PAPER_LIKE, 1.0, {"disturbance_force_density": 0.3})
+
+
 def test_equal_to_reference_numerical_transition_and_constant_velocity():
     _compare(mp.PAPER_LIKE, 1.0, {"transition": "numerical"})
     _compare(mp.PAPER_LIKE, 1.5, {"model_based": False})
