@@ -274,8 +274,18 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
         j = i if abs(rec_t[i] - t) < abs(rec_t[i - 1] - t) else i - 1
         if abs(rec_t[j] - t) <= 1e-3:
             pairs.append((got[t], recorded[float(rec_t[j])]))
-    # the estimator must answer (nearly) every replayed measurement ...
-    assert len(answered) > 0.9 * n_measurements, (len(answered), n_measurements, len(recorded))
+    # the estimator must answer (nearly) every replayed measurement that the flight's estimator
+    # answered (not: every measurement recorded; the flight's own estimator answers none before
+    # it is up, 2 s of them in one flight, and rejects some after the disarm, when the drones
+    # tip over: 60-70 in a flight; the replayed one need not do better) ...
+    flight_answered = {
+        round(_stamp_s(m.header.stamp) - m.measurement_age_s, 4) for m in decoded["/fpr/state"]
+    }
+    conf = {round(_stamp_s(m.header.stamp), 6) for m in decoded["/fpr/mocap/configuration"]}
+    wanted = {round(t, 4) for t in conf} & flight_answered
+    assert len(wanted) > 0.8 * n_measurements, (len(wanted), n_measurements)
+    missed = sorted(wanted - answered)
+    assert len(missed) < 0.1 * len(wanted), (len(missed), len(wanted), missed[:5], missed[-5:])
     # ... and where its estimate has the flight's stamp, equal it. The replayed /clock is the
     # recorder's receive time, which lags the flight's now and then: an estimate then answers its
     # measurement at a later clock (measurement_age_s > 5 ms) and shares its stamp with the next

@@ -20,13 +20,15 @@ exit) and aborts on: the controller's DESCEND, no controller diagnostics for
 whose status stops for `part_timeout_s` (its relay or link is gone). Abort = land first:
   a. controller in DESCEND (still alive): wait until its controlled descent has reached minimum
      thrust (touchdown), at most `landing_timeout_s` of simulated time;
-  b. otherwise: deactivate the controller, so every relay's watchdog stops streaming and every
-     autopilot runs its offboard-loss failsafe (COM_OF_LOSS_T, then AUTO.LAND): all drones land
-     together; wait until none is in OFFBOARD, then for the touchdown: the state estimate's
-     platform speed below `touchdown_speed_m_s` for `touchdown_hold_s` (simulated time) no
-     higher than `touchdown_height_margin_m` above its bring-up height, at most
-     `landing_timeout_s`. Without a fresh estimate (estimator or MOCAP gone) the touchdown
-     cannot be seen: it waits `landing_wait_s` instead (a drone disarmed in the air falls);
+  b. otherwise: command every autopilot to AUTO.LAND through its relay (`~/land`), then
+     deactivate the controller, so every relay's watchdog stops streaming; a drone whose relay
+     or link did not confirm the AUTO.LAND lands on its offboard-loss failsafe (COM_OF_LOSS_T,
+     then AUTO.LAND): all drones land together; wait until none is in OFFBOARD, then for the
+     touchdown: the state estimate's platform speed below `touchdown_speed_m_s` for
+     `touchdown_hold_s` (simulated time) no higher than `touchdown_height_margin_m` above its
+     bring-up height, at most `landing_timeout_s`. Without a fresh estimate (estimator or
+     MOCAP gone) the touchdown cannot be seen: it waits `landing_wait_s` instead (a drone
+     disarmed in the air falls);
   c. any relay found unconfigured (restarted) is configured and activated again first (it
      streams nothing without fresh commands), then every drone is disarmed and the managed nodes
      deactivated in reverse order. Exit code 1. See docs/operations.md.
@@ -418,9 +420,26 @@ class Director(Node):
             ):
                 self.say("landing: touchdown (controller at minimum thrust)")
             return
+        # every autopilot to AUTO.LAND now: left to its offboard-loss failsafe, each would fly
+        # the last set-point for COM_OF_LOSS_T more (seen: 18 N on every drone after a link
+        # loss, a climb from 1.3 to 3 m, then a fall at 3 m/s)
+        landing = []
+        for r in self.relays:
+            try:
+                res = self.call(Trigger, f"/{r.name}/land", Trigger.Request(), timeout=5.0)
+                ok, why = res.success, res.message
+            except FlightError as exc:
+                ok, why = False, str(exc)
+            if ok:
+                landing.append(r.name)
+            else:
+                self.say(
+                    f"landing: {r.name}: AUTO.LAND not confirmed ({why}): its failsafe lands it"
+                )
         self.say(
-            "landing: deactivating the controller; every relay stops streaming and every "
-            "autopilot lands on its offboard-loss failsafe"
+            f"landing: AUTO.LAND commanded to {landing or 'no drone'}; deactivating the "
+            "controller: every relay stops streaming (a drone not landing yet lands on its "
+            "offboard-loss failsafe)"
         )
         try:
             # short timeout: a crashed controller does not answer (and then streams nothing)
@@ -443,7 +462,7 @@ class Director(Node):
                 )
 
         if self._wait_sim("every autopilot in its failsafe", none_offboard, 10.0, 120):
-            self.say("landing: every autopilot left OFFBOARD (failsafe landing)")
+            self.say("landing: every autopilot left OFFBOARD (landing)")
         self.wait_touchdown()
 
     def _fresh_state(self) -> State | None:

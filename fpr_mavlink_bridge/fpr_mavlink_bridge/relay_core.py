@@ -766,6 +766,29 @@ class RelayCore:
             return req
         return self._start(req, now)
 
+    def request_land(self, now: float) -> CommandRequest:
+        """MAV_CMD_DO_SET_MODE to PX4 AUTO.LAND (main mode 4, sub mode 6): the autopilot lands
+        on its own from now, instead of holding the last set-point until its offboard-loss
+        failsafe (COM_OF_LOSS_T) when the set-points stop. Needs the link, as arming does."""
+        req = CommandRequest(
+            "land",
+            mavlink.MAV_CMD_DO_SET_MODE,
+            (
+                float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                float(px4.MAIN_MODE_AUTO),
+                float(px4.AUTO_SUB_MODE_LAND),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ),
+        )
+        if self._link_state == LINK_LOST:
+            req.finish(False, f"land refused: {self._no_link_reason(now)}")
+            self._record(req)
+            return req
+        return self._start(req, now)
+
     def _no_link_reason(self, now: float) -> str:
         if self._hb_received_s == -math.inf:
             return "no HEARTBEAT ever received from the autopilot"

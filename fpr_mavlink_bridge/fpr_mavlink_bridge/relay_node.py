@@ -331,6 +331,7 @@ class RelayNode(LifecycleNode):
             self._service_node.create_service(
                 Trigger, f"{base}/set_offboard", self._on_set_offboard
             ),
+            self._service_node.create_service(Trigger, f"{base}/land", self._on_land),
         ]
         self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
@@ -608,6 +609,12 @@ class RelayNode(LifecycleNode):
     ) -> Trigger.Response:
         response.success, response.message = self._serve(
             "OFFBOARD requested", lambda core: core.request_offboard(self._now())
+        )
+        return response
+
+    def _on_land(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = self._serve(
+            "AUTO.LAND requested", lambda core: core.request_land(self._now())
         )
         return response
 

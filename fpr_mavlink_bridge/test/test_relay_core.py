@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 os.environ["MAVLINK20"] = "1"
-from fpr_mavlink_bridge import frames  # noqa: E402
+from fpr_mavlink_bridge import frames, px4  # noqa: E402
 from fpr_mavlink_bridge.fake_px4 import FakePx4  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     ATTITUDE_THRUST_TYPE_MASK,
@@ -263,6 +263,21 @@ def test_arms_and_enters_offboard_against_fake_px4():
         set_mode = [r.msg for r in fake.commands if r.msg.command == mavlink.MAV_CMD_DO_SET_MODE]
         assert set_mode[-1].param1 == mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         assert set_mode[-1].param2 == 6
+        # AUTO.LAND on request (an abort): DO_SET_MODE main 4 / sub 6, PX4 leaves OFFBOARD now
+        land = core.request_land(time.monotonic())
+        assert drive(core, 2.0, cmd=CMD, until=lambda: land.done)
+        assert land.success, land.message
+        set_mode = [r.msg for r in fake.commands if r.msg.command == mavlink.MAV_CMD_DO_SET_MODE]
+        assert (set_mode[-1].param1, set_mode[-1].param2, set_mode[-1].param3) == (
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            4,
+            6,
+        )
+        assert not fake.offboard
+        fake.send_heartbeat_now()
+        drive(core, 0.3, cmd=CMD)
+        assert core.status(time.monotonic()).flight_mode == "AUTO.LAND"
+        fake.custom_mode = px4.custom_mode(px4.MAIN_MODE_OFFBOARD)  # back, for the rest
         # the command source goes silent: stream stops, PX4's failsafe leaves OFFBOARD
         drive(core, 1.5, until=lambda: not fake.offboard)
         assert not fake.offboard

@@ -308,7 +308,12 @@ class Px4StateMachine:
         return MAV_RESULT_ACCEPTED
 
     def command_set_mode(self, t: float, main_mode: int, sub_mode: int = 0) -> int:
-        """MAV_CMD_DO_SET_MODE with PX4 custom main/sub mode."""
+        """MAV_CMD_DO_SET_MODE with PX4 custom main/sub mode. AUTO.LAND commanded while armed
+        lands as the offboard-loss failsafe does, from now (the last set-point is not held)."""
+        if (main_mode, sub_mode) == (px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND) and self.armed:
+            if not self.landing:
+                self._enter_failsafe(t, "land")
+            return MAV_RESULT_ACCEPTED
         if main_mode == px4.MAIN_MODE_OFFBOARD:
             streamed = t - self.stream_start_t
             if not self.stream_alive(t) or streamed < self.cfg.offboard_min_stream_s - 1e-9:
@@ -348,10 +353,10 @@ class Px4StateMachine:
 
     @property
     def landing(self) -> bool:
-        """In the land failsafe (AUTO.LAND after an offboard loss)."""
+        """Landing: AUTO.LAND after an offboard loss (the failsafe) or commanded."""
         return self.failsafe_t is not None and (self.main_mode, self.sub_mode) == (
             px4.MAIN_MODE_AUTO,
-            6,
+            px4.AUTO_SUB_MODE_LAND,
         )
 
     def land_thrust(self, thrust_normalized: float, vz_m_s: float) -> float:
@@ -363,26 +368,31 @@ class Px4StateMachine:
         # -3 m/s in a flight, before the motors caught it
         return min(1.0, max(0.0, thrust_normalized * min(1.5, max(0.5, k))))
 
+    def _enter_failsafe(self, t: float, action: str) -> None:
+        """AUTO.LAND ("land": level, keeping the heading, a fraction of the last thrust that
+        land_thrust then steers to a descent) or AUTO.LOITER ("hold": the last set-point)."""
+        self.failsafe_t = t
+        last = self.last_setpoint or Setpoint(0.0)
+        if action == "land":
+            self.main_mode, self.sub_mode = px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND
+            q = last.attitude_xyzw or (0.0, 0.0, 0.0, 1.0)
+            # level, keeping the heading: the yaw-only part of the last attitude
+            x, y, z, w = q
+            yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            lvl = (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+            self.failsafe_setpoint = Setpoint(
+                last.thrust_normalized * self.cfg.land_thrust_fraction, lvl
+            )
+        else:
+            self.main_mode, self.sub_mode = px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LOITER
+            self.failsafe_setpoint = Setpoint(
+                last.thrust_normalized, last.attitude_xyzw, last.body_rates_flu
+            )
+
     def update(self, t: float) -> Setpoint | None:
         """Active set-point at time t (None: motors stopped). Fires the offboard failsafe."""
         if self.offboard and not self.stream_alive(t):
-            self.failsafe_t = t
-            last = self.last_setpoint or Setpoint(0.0)
-            if self.cfg.failsafe_action == "land":
-                self.main_mode, self.sub_mode = px4.MAIN_MODE_AUTO, 6  # AUTO.LAND
-                q = last.attitude_xyzw or (0.0, 0.0, 0.0, 1.0)
-                # level, keeping the heading: the yaw-only part of the last attitude
-                x, y, z, w = q
-                yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-                lvl = (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
-                self.failsafe_setpoint = Setpoint(
-                    last.thrust_normalized * self.cfg.land_thrust_fraction, lvl
-                )
-            else:
-                self.main_mode, self.sub_mode = px4.MAIN_MODE_AUTO, 3  # AUTO.LOITER
-                self.failsafe_setpoint = Setpoint(
-                    last.thrust_normalized, last.attitude_xyzw, last.body_rates_flu
-                )
+            self._enter_failsafe(t, self.cfg.failsafe_action)
         if not self.armed:
             return None
         if self.offboard:

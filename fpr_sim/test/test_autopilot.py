@@ -138,6 +138,37 @@ def test_offboard_state_machine():
     assert hold.mode_name == "AUTO.LOITER"
 
 
+def test_commanded_land_lands_at_once_instead_of_holding_the_last_setpoint():
+    """DO_SET_MODE AUTO.LAND while flying OFFBOARD on a live stream: AUTO.LAND from that moment
+    (not after COM_OF_LOSS_T on the last set-point), level at the last heading, the land thrust
+    fraction of the last thrust; the stream still coming does not bring OFFBOARD back. Disarmed,
+    it only sets the mode."""
+    cfg = OffboardConfig(com_of_loss_t_s=1.0, offboard_min_stream_s=0.5, land_thrust_fraction=0.9)
+    sm = Px4StateMachine(cfg)
+    half = math.radians(40.0) / 2.0  # 40 deg of heading, tilted 10 deg about x
+    yaw_q = np.array([0.0, 0.0, math.sin(half), math.cos(half)])
+    tilt = np.array([math.sin(math.radians(5.0)), 0.0, 0.0, math.cos(math.radians(5.0))])
+    q = tuple(float(x) for x in quat.hamilton(yaw_q, tilt))
+    sp = Setpoint(0.95, q)  # near full thrust, as after a saturation
+    for k in range(7):
+        sm.on_setpoint(k * 0.1, sp)
+    assert sm.command_arm(0.6, True) == MAV_RESULT_ACCEPTED
+    assert sm.command_set_mode(0.6, px4.MAIN_MODE_OFFBOARD) == MAV_RESULT_ACCEPTED
+    assert sm.update(0.65) is sp
+    land = (px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND)
+    assert sm.command_set_mode(0.7, *land) == MAV_RESULT_ACCEPTED
+    sm.on_setpoint(0.7, sp)  # the stream is alive: the failsafe alone would not fire before 1.7 s
+    out = sm.update(0.705)
+    assert sm.mode_name == "AUTO.LAND" and sm.landing and not sm.offboard
+    assert out is not sp and out.thrust_normalized == pytest.approx(0.95 * 0.9)
+    np.testing.assert_allclose(out.attitude_xyzw, yaw_q, atol=1e-12)
+    assert sm.command_set_mode(0.8, *land) == MAV_RESULT_ACCEPTED  # again: nothing changes
+    assert sm.update(0.8) is out
+    idle = Px4StateMachine(cfg)
+    assert idle.command_set_mode(0.0, *land) == MAV_RESULT_ACCEPTED
+    assert idle.mode_name == "AUTO.LAND" and not idle.landing and idle.update(0.1) is None
+
+
 def _paper_run(seed: int) -> np.ndarray:
     sim = Simulator(DESC, profile=load_realism("paper"), seed=seed)
     q0 = sim.fpr.nominal_configuration()
