@@ -27,8 +27,8 @@ Safety state machine (states = fpr_msgs/ControllerDiagnostics STATE_*):
   TRACKING  the law above along the trajectory (clock started by :meth:`start`).
   FINISHED  after the last waypoint or after :meth:`stop`: the law, holding the reference sample.
   HOLD      no fresh valid state for hold_after_s (or estimator says stale, or J singular):
-            each drone keeps its last commanded attitude at its hover thrust of the last valid
-            configuration. A fresh valid state returns to TRACKING/FINISHED.
+            each drone flies its hover force of the last valid configuration (attitude and
+            thrust: static equilibrium there). A fresh valid state returns to TRACKING/FINISHED.
   DESCEND   HOLD for longer than descend_after_s: open-loop controlled descent, latched until
             :meth:`reset`. Attitudes of the hover forces at the last valid configuration; all
             hover thrusts scaled by (1 - a/g) for v/a seconds (accelerate down to
@@ -889,6 +889,18 @@ class CascadeController:
                 pass
         return np.clip(self._last_thrust, self._min, self._max)
 
+    def _hover_setpoints_at_last_good(self) -> tuple[np.ndarray, np.ndarray]:
+        """Thrusts and attitudes of the hover forces at the last valid configuration (static
+        equilibrium there: the tracking corrections of the last command, held open loop, made
+        the robot drift); the last attitudes at the hover thrusts without one."""
+        if self._q_good is not None:
+            try:
+                sp = self._setpoints(self.model.hover_forces(self._q_good), self._q_good, None)
+                return np.clip(sp.thrust_n, self._min, self._max), sp.attitude_xyzw.copy()
+            except SingularConfigurationError:
+                pass
+        return self._hover_thrust_at_last_good(), self._last_att.copy()
+
     def _hold(
         self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str], cond: float
     ) -> ControllerOutput:
@@ -896,8 +908,7 @@ class CascadeController:
         if self.state != STATE_HOLD:
             self.state = STATE_HOLD
             self._hold_since = now
-            self._hold_thrust = self._hover_thrust_at_last_good()
-            self._hold_att = self._last_att.copy()
+            self._hold_thrust, self._hold_att = self._hover_setpoints_at_last_good()
         if now - self._hold_since > self.config.descend_after_s:
             self._enter_descend(now)
             return self._descend(now, msgs + ["held too long: controlled descent"])
@@ -911,7 +922,7 @@ class CascadeController:
             self._stamp,
             saturated=np.zeros(self.n, dtype=bool),
             cond_j=cond,
-            message="; ".join(msgs + ["HOLD: last attitude at hover thrust"]),
+            message="; ".join(msgs + ["HOLD: hover forces of the last valid state"]),
         )
 
     def _enter_descend(self, now: float) -> None:

@@ -296,9 +296,14 @@ def test_stale_state_hold_then_descend_then_minimum(model, table2):
     out = c.step(0.2)
     assert out.state == STATE_HOLD and out.mode == MODE_HOLD
     assert "stale state" in out.message
-    hover = np.linalg.norm(model.hover_forces(q).reshape(3, 3), axis=1)
+    f_hover = model.hover_forces(q).reshape(3, 3)
+    hover = np.linalg.norm(f_hover, axis=1)
     np.testing.assert_allclose(out.thrust_n, hover)
-    np.testing.assert_allclose(out.attitude_xyzw, last_att)
+    # the hover forces' directions (static equilibrium), not the last command's attitudes
+    for k in range(3):
+        z_k = quat.to_matrix(out.attitude_xyzw[k])[:, 2]
+        np.testing.assert_allclose(z_k, f_hover[k] / hover[k], atol=1e-9)
+    assert not np.allclose(out.attitude_xyzw, last_att)
     # fresh state: back to tracking
     c.set_state(0.5, q, np.zeros(model.n_q))
     assert c.step(0.5).state == STATE_TRACKING
