@@ -528,7 +528,7 @@ class Director(Node):
             t = self.sim_time()
             self.say(
                 f"landing: touchdown (platform at rest{z}) at t = {t:.3f} s, "
-                f"{t - t0:.1f} s after the failsafes (simulated)"
+                f"{t - t0:.1f} s after the landing began (simulated)"
             )
 
     def land_and_shutdown(self) -> None:
