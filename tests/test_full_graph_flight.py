@@ -77,8 +77,9 @@ def _decode_bag(path: Path, topics: set[str]) -> dict[str, list]:
 
 def assert_every_frame_answered(out: Path) -> None:
     """The sim never gave up waiting for the answer to a frame during the trajectory. (After it,
-    the director deactivates the controller to land on the autopilots' failsafe: the relays stop
-    streaming and the sim gives up on them once, then stops waiting for them. One clean-clone CI
+    the director lands: AUTO.LAND through the relays, then the controller stops; a drone left to
+    its offboard-loss failsafe would cost one give-up, then the sim stops waiting for it. One
+    clean-clone CI
     run had three at t = 0.48-0.49 s, when lockstep engaged during bring-up, long before the
     trajectory's start: not this check's subject, see the session notes.)"""
     import re
@@ -99,7 +100,7 @@ def test_flight_completes_and_every_node_exits_cleanly(flight):
     res = flight["res"]
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     assert "[director] trajectory finished" in res.stdout
-    # it landed (failsafe) and saw the touchdown before disarming: ci_segment ends at the
+    # it landed (AUTO.LAND) and saw the touchdown before disarming: ci_segment ends at the
     # stand's 0.8 m, and the stand is gone
     assert "[director] landing: touchdown (platform at rest" in res.stdout, res.stdout[-3000:]
     codes = json.loads((flight["out"] / "exit_codes.json").read_text())["codes"]
@@ -192,9 +193,8 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
     recorded = {round(_stamp_s(m.header.stamp), 6): m for m in decoded["/fpr/state"]}
     # what the replay can feed: the configurations the recorder took (best effort, like any
     # MOCAP stream; a loaded machine may drop some)
-    n_measurements = len(
-        {round(_stamp_s(m.header.stamp), 6) for m in decoded["/fpr/mocap/configuration"]}
-    )
+    conf = {round(_stamp_s(m.header.stamp), 6) for m in decoded["/fpr/mocap/configuration"]}
+    n_measurements = len(conf)
     assert n_measurements > 0.8 * len(recorded), (n_measurements, len(recorded))
     params = REPO / "config" / "params" / "estimator.yaml"
     est = subprocess.Popen(
@@ -281,7 +281,6 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
     flight_answered = {
         round(_stamp_s(m.header.stamp) - m.measurement_age_s, 4) for m in decoded["/fpr/state"]
     }
-    conf = {round(_stamp_s(m.header.stamp), 6) for m in decoded["/fpr/mocap/configuration"]}
     wanted = {round(t, 4) for t in conf} & flight_answered
     assert len(wanted) > 0.8 * n_measurements, (len(wanted), n_measurements)
     missed = sorted(wanted - answered)

@@ -880,26 +880,24 @@ class CascadeController:
             out.append([m * lx / nl, m * ly / nl, m * lz / nl])
         return out
 
-    def _hover_thrust_at_last_good(self) -> np.ndarray:
-        if self._q_good is not None:
-            try:
-                f = self.model.hover_forces(self._q_good)
-                return np.clip(np.linalg.norm(f.reshape(self.n, 3), axis=1), self._min, self._max)
-            except SingularConfigurationError:
-                pass
-        return np.clip(self._last_thrust, self._min, self._max)
+    def _hover_setpoints(self, q: np.ndarray | None) -> DroneSetpoints | None:
+        """Block 3 set-points of the hover forces at q (static equilibrium there); None without
+        q or at a singular configuration. Shared by HOLD and DESCEND."""
+        if q is None:
+            return None
+        try:
+            return self._setpoints(self.model.hover_forces(q), q, None)
+        except SingularConfigurationError:
+            return None
 
     def _hover_setpoints_at_last_good(self) -> tuple[np.ndarray, np.ndarray]:
-        """Thrusts and attitudes of the hover forces at the last valid configuration (static
-        equilibrium there: the tracking corrections of the last command, held open loop, made
-        the robot drift); the last attitudes at the hover thrusts without one."""
-        if self._q_good is not None:
-            try:
-                sp = self._setpoints(self.model.hover_forces(self._q_good), self._q_good, None)
-                return np.clip(sp.thrust_n, self._min, self._max), sp.attitude_xyzw.copy()
-            except SingularConfigurationError:
-                pass
-        return self._hover_thrust_at_last_good(), self._last_att.copy()
+        """HOLD's thrusts [N] and attitudes (xyzw, world): the hover forces at the last valid
+        configuration (the tracking corrections of the last command, held open loop, made the
+        robot drift); the last attitudes at the hover thrusts without one."""
+        sp = self._hover_setpoints(self._q_good)
+        if sp is None:  # only hover_forces raises: no hover thrust either
+            return np.clip(self._last_thrust, self._min, self._max), self._last_att.copy()
+        return np.clip(sp.thrust_n, self._min, self._max), sp.attitude_xyzw.copy()
 
     def _hold(
         self, now: float, t_traj: float, ref: TrajectorySample, msgs: list[str], cond: float
@@ -933,11 +931,9 @@ class CascadeController:
         height = 1.0
         if q is not None:
             height = max(float(q[2]) - self._ground_z, 0.0)
-            try:
-                sp = self._setpoints(self.model.hover_forces(q), q, None)
-                att, thrust = sp.attitude_xyzw, sp.thrust_n
-            except SingularConfigurationError:
-                pass
+        sp = self._hover_setpoints(q)
+        if sp is not None:
+            att, thrust = sp.attitude_xyzw, sp.thrust_n
         self._descent = (now, att, np.asarray(thrust, dtype=float), height)
 
     def _descend(self, now: float, msgs: list[str]) -> ControllerOutput:

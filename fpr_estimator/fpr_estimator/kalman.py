@@ -94,8 +94,8 @@ class FilterConfig:
     #: disturbance_force_density^2 G G^T) dt and b moves the way a force on the drones moves
     #: the robot (orientation and legs coupled), not every coordinate independently. b exists
     #: when either density is > 0. Off by default: 0.5 (with accel_density_angular/_joint 0.05
-    #: and disturbance_density 0) tracks the paper profile better, but made the link-loss fault
-    #: flight climb (docs/estimator.md).
+    #: and disturbance_density 0) tracks the paper profile better, but the pipelined lockstep's
+    #: ideal flight then misses its 3 mm bound (docs/estimator.md).
     disturbance_force_density: float = 0.0
     #: random walk of the force effectiveness kappa [1/s/sqrt(Hz)], 0 disables kappa (= 1)
     force_scale_density: float = 0.0

@@ -48,7 +48,7 @@ def _fly(plant_cls, duration: float, filters: dict, seed: int = 4) -> dict:
 
 
 def test_off_by_default_keeps_the_state_size():
-    kf = FprKalmanFilter(MODEL, FilterConfig())  # the defaults: b (force-shaped), no kappa
+    kf = FprKalmanFilter(MODEL, FilterConfig())  # the defaults: b, no kappa
     n = MODEL.n_q
     assert not kf.with_k and kf.dim == 3 * n
     e = kf.estimate()

@@ -140,7 +140,7 @@ class FakePx4:
             if self.peer_addr is None:
                 continue
             if self.offboard and now - self._last_setpoint_t > self.offboard_loss_timeout_s:
-                self.custom_mode = px4.custom_mode(px4.MAIN_MODE_AUTO, 6)  # AUTO.LAND
+                self.custom_mode = px4.custom_mode(px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND)
             if now >= next_hb:
                 next_hb = now + 1.0
                 self._send_heartbeat()
