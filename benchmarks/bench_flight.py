@@ -96,7 +96,15 @@ def fly(
                 for k, d in per_drone.items()
             },
         }
+    # the issue's latency, to the set-point leaving the relay, hop by hop (fpr_bringup.latency)
+    from fpr_bringup.latency import flight_latency
+
+    try:
+        hops = flight_latency(out)
+    except FileNotFoundError:
+        hops = {}
     return {
+        "latency_to_relay_send": hops,
         "trajectory_s": float(m.group(1)) if m else None,
         "trajectory_wall_s": float(m.group(2)) if m else None,
         "latency_mocap_to_setpoint": latency,
@@ -170,13 +178,16 @@ def main() -> None:
         "",
         "Wall time: of the trajectory alone (director, trajectory start to finish; target: no "
         "more than the trajectory's own duration) and of the whole run (bring-up, settle, "
-        "landing, report). Latency: wall time from a MOCAP frame's publication by fpr_sim to the "
-        "first SET_ATTITUDE_TARGET stamped with its time reaching that drone's emulated PX4 "
-        "(through fpr_mocap, fpr_estimator, fpr_controller and the relay; all drones pooled; "
-        "target median <= 2.5 ms, p99 <= 6 ms).",
+        "landing, report). Latency (all drones pooled; target median <= 2.5 ms, p99 <= 6 ms): "
+        "wall time from a MOCAP frame's publication by fpr_sim, through fpr_mocap, "
+        "fpr_estimator, fpr_controller and the relay, to the SET_ATTITUDE_TARGET stamped with "
+        "its time *leaving the relay* (the issue's definition; the nodes' stamp traces, "
+        "`python -m fpr_bringup.latency <run dir>`), and, one UDP hop and the simulator's "
+        "wake-up more, *reaching the emulated PX4* (fpr_sim's `latency_file`).",
         "",
         "| run | finished | exit code | trajectory [s] | its wall time [s] | run wall time [s] "
-        "| latency median [ms] | latency p99 [ms] | bag gaps |",
+        "| leaving the relay: median (p99) [ms] | reaching the PX4: median (p99) [ms] "
+        "| bag gaps |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
 
@@ -185,12 +196,27 @@ def main() -> None:
 
     for r in results:
         lat = r["latency_mocap_to_setpoint"]
+        send = r["latency_to_relay_send"].get("pooled", {}).get("total", {})
         md.append(
             f"| {label(r)} | {r['finished']} | {r['exit_code']} | "
             f"{num(r['trajectory_s'], '.1f')} | {num(r['trajectory_wall_s'], '.1f')} | "
-            f"{r['wall_s']:.0f} | {num(lat.get('median_ms'), '.2f')} | "
-            f"{num(lat.get('p99_ms'), '.2f')} | {len(r['bag_warnings']) or 'none'} |"
+            f"{r['wall_s']:.0f} | {num(send.get('median_ms'), '.2f')} "
+            f"({num(send.get('p99_ms'), '.2f')}) | {num(lat.get('median_ms'), '.2f')} "
+            f"({num(lat.get('p99_ms'), '.2f')}) | {len(r['bag_warnings']) or 'none'} |"
         )
+    from fpr_bringup.latency import format_table
+
+    for r in results:
+        if r["latency_to_relay_send"].get("pooled"):
+            md += [
+                "",
+                f"Hops of {label(r)}, median (p99) [ms], each from the previous node's "
+                "publication to this one's (`relay`: to the datagram sent; it can be negative: "
+                "a relay may send before the controller has published the last drone's "
+                "set-point):",
+                "",
+                format_table(r["latency_to_relay_send"]),
+            ]
     for r in results:
         for w in r["bag_warnings"]:
             md.append(f"\n{label(r)}: **{w}**")

@@ -36,6 +36,7 @@ nodes:
       command_source: mavlink
       mavlink_base_port: "${mavlink_base_port}"
       latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
+      trace_file: "${output}/trace/fpr_sim.json"   # each hop's time: fpr_bringup.latency
     rt_priority: "${rt_priority}"
     host: central
 
@@ -45,7 +46,15 @@ nodes:
     params_files: [mocap.yaml]
     # publish_unsolved: an unsolvable frame (platform and a drone dropped) is answered too,
     # or the lockstep sim would wait lockstep_max_wait_s (1 s) for it
-    parameters: {use_sim_time: true, robot: "${robot}", source: frame_topic, publish_unsolved: true}
+    # use_sim_time false: from the frame topic its clock serves only its latency statistic, and
+    # off /clock it is not woken at every period's start, just before the frame it must handle
+    # (MOCAP -> relay latency median 2.64 -> 2.43 ms, docs/operations.md)
+    parameters:
+      use_sim_time: false
+      robot: "${robot}"
+      source: frame_topic
+      publish_unsolved: true
+      trace_file: "${output}/trace/fpr_mocap.json"
     rt_priority: "${rt_priority}"
     host: central
 
@@ -59,6 +68,7 @@ nodes:
       robot: "${robot}"
       rate_hz: 0.0
       gate_max_consecutive: 10   # re-initialise before the state turns stale (20 samples)
+      trace_file: "${output}/trace/fpr_estimator.json"
     rt_priority: "${rt_priority}"
     host: central
 
@@ -77,6 +87,7 @@ nodes:
       connection: udpout:127.0.0.1:${port}
       target_system: "${k}"   # each emulated PX4 has MAV_SYS_ID = k, as on a real fleet
       source_system: "${k}"   # the companion computer shares its vehicle's system id
+      trace_file: "${output}/trace/relay${k}.json"
     lifecycle: true
     startup_order: 10
     rt_priority: "${rt_priority}"
@@ -96,6 +107,7 @@ nodes:
       ground_z_m: 0.1         # the sim's ground (the 0.8 m stand lets go at arming): DESCEND ends here
       integral_limit: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
       idle_output: hold       # before the start: closed loop on the first sample (released stand)
+      trace_file: "${output}/trace/fpr_controller.json"
     lifecycle: true
     startup_order: 20
     rt_priority: "${rt_priority}"

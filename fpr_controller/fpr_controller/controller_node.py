@@ -46,6 +46,7 @@ from fpr_controller.feasibility import FeasibilityReport, check_trajectory
 from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
+from fpr_model.stamp_trace import StampTrace
 from fpr_model.trajectory import load_trajectory
 from fpr_msgs.msg import ControllerDiagnostics, DroneCommand, Reference
 from fpr_msgs.msg import State as StateMsg
@@ -137,6 +138,13 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "feasibility_margin_n": (0.0, _F, "thrust margin the check requires [N]", (0.0, 100.0)),
     "frame_id": ("world", _S, "frame_id of published headers", None),
     "autostart": (True, _B, "configure and activate at start-up", None),
+    "trace_file": (
+        "",
+        _S,
+        "write a wall-clock trace of the set-point publications (fpr_model.stamp_trace) to this "
+        "JSON file at exit; empty = off",
+        None,
+    ),
 }
 
 
@@ -176,6 +184,9 @@ class ControllerNode(LifecycleNode):
         self._last_diag_state = -1
         self._diag_count = 0
         self.last_error = ""
+        trace_file = str(self.get_parameter("trace_file").value)
+        self._trace = StampTrace(self.get_name()) if trace_file else None
+        self._trace_file = trace_file
 
     def _p(self, name: str) -> Any:
         return self.get_parameter(name).value
@@ -398,6 +409,8 @@ class ControllerNode(LifecycleNode):
             c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w = (float(x) for x in h)
             c.mode = out.mode
             pub.publish(c)
+        if self._trace is not None:
+            self._trace.record(_stamp_s(stamp))
         self._ref_pub.publish(self._reference_msg(out, stamp))
         d = ControllerDiagnostics()
         d.header.stamp = stamp
@@ -491,6 +504,8 @@ def main(args: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=0.1)
     finally:
         node._teardown()
+        if node._trace is not None:
+            node._trace.write(node._trace_file)
         executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()

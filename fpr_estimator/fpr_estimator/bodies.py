@@ -47,13 +47,15 @@ def check_pose(
     (None, reason) with reason "nan" (untracked / NaN / Inf) or "non_unit_quaternion"."""
     p = np.asarray(position_m, dtype=float).reshape(-1)
     h = np.asarray(quat_xyzw, dtype=float).reshape(-1)
-    if (
-        p.shape != (3,)
-        or h.shape != (4,)
-        or not (np.all(np.isfinite(p)) and np.all(np.isfinite(h)))
-    ):
+    if p.shape != (3,) or h.shape != (4,):
         return None, "nan"
-    nrm = float(np.linalg.norm(h))
+    # scalar maths: seven bodies a frame at 200 Hz, on the latency path; numpy's reductions
+    # cost ~15 us a pose here, these ~2 us
+    values = (*p.tolist(), *h.tolist())
+    if not all(map(math.isfinite, values)):
+        return None, "nan"
+    x, y, z, w = values[3:]
+    nrm = math.sqrt(x * x + y * y + z * z + w * w)
     if abs(nrm - 1.0) > quat_norm_tol:
         return None, "non_unit_quaternion"
     return BodyPose(p, h / nrm), None
@@ -172,6 +174,10 @@ class ConfigurationSolver:
                 [pm.getJointId(el.joint.coordinate_names[-1]) for el in leg.chain]
             )
         self._analytic = [all(el.joint.type == "revolute" for el in leg.chain) for leg in desc.legs]
+        # constant per chain element: the joint frame's placement in its parent's
+        self._placement_rot = [
+            [rpy_to_matrix(el.placement_rpy_rad) for el in leg.chain] for leg in desc.legs
+        ]
         self._tip_local = [np.asarray(t) for t in model._tip_local]
 
     # --------------------------------------------------------------------- ground-truth poses
@@ -210,7 +216,7 @@ class ConfigurationSolver:
             name = names[k]
             if not name or name not in poses:
                 return None
-            r_joint = r_parent @ rpy_to_matrix(el.placement_rpy_rad)
+            r_joint = r_parent @ self._placement_rot[i][k]
             r_body = quat.to_matrix(poses[name].quat_xyzw)
             theta = _revolute_angle(r_joint.T @ r_body, el.joint.axes[0])
             angles.append(theta)

@@ -29,6 +29,7 @@ from fpr_estimator.kalman import FilterConfig, FprKalmanFilter, drone_force_from
 from fpr_estimator.mocap_node import s_to_stamp, stamp_to_s
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
+from fpr_model.stamp_trace import StampTrace
 from fpr_msgs.msg import Configuration, DroneCommand, State
 
 
@@ -194,6 +195,14 @@ class EstimatorNode(Node):
         self.diag_period = P.declare_float(
             self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
         )
+        self.trace_file = P.declare_str(
+            self,
+            "trace_file",
+            "",
+            "write a wall-clock trace of the state publications (fpr_model.stamp_trace) to this "
+            "JSON file at exit; empty = off",
+        )
+        self._trace = StampTrace(self.get_name()) if self.trace_file else None
         try:
             cfg.validate()
         except ValueError as exc:
@@ -282,7 +291,7 @@ class EstimatorNode(Node):
             and self.kf.initialized
             and (res.accepted or self.rate_hz == 0.0)
         ):
-            wall_s, cpu_s = self._publish(max(now, self.kf.t))
+            wall_s, cpu_s = self._publish(max(now, self.kf.t), answers_s=t_m)
             step_s, step_cpu_s = step_s + wall_s, step_cpu_s + cpu_s
         self._step_s.append(step_s)
         self._step_cpu_s.append(step_cpu_s)
@@ -292,8 +301,9 @@ class EstimatorNode(Node):
             self._publish(self._now_s())
 
     # --------------------------------------------------------------------------- output
-    def _publish(self, t: float) -> tuple[float, float]:
-        """Publish the estimate at t; returns the filter's wall and CPU time for it [s]."""
+    def _publish(self, t: float, answers_s: float | None = None) -> tuple[float, float]:
+        """Publish the estimate at t (answering the measurement stamped answers_s, if one);
+        returns the filter's wall and CPU time for it [s]."""
         kf = self.kf
         c0, t0 = time.thread_time(), time.perf_counter()
         kf.predict_to(max(t, kf.t))
@@ -321,6 +331,8 @@ class EstimatorNode(Node):
         m.measurement_age_s = float(e.measurement_age_s)
         m.stale = bool(e.stale)
         self.state_pub.publish(m)
+        if self._trace is not None:
+            self._trace.record(e.t_s, answers_s)
         return filter_s
 
     def _publish_diagnostics(self) -> None:
@@ -393,6 +405,8 @@ def main(args: list[str] | None = None) -> None:
         raise SystemExit(2) from exc
     finally:
         if node is not None:
+            if node._trace is not None:
+                node._trace.write(node.trace_file)
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -94,6 +94,10 @@ class MocapCore:
     """Frames of body poses -> checked configurations, with counters by reason and rate /
     latency statistics."""
 
+    #: an arrival this far from its stamp [s] is on another clock (the simulator's stamps while
+    #: this node runs on the wall clock, as in the flight graph): no latency, counted instead
+    MAX_LATENCY_S = 3600.0
+
     def __init__(self, solver: ConfigurationSolver, gate: SampleGate | None = None):
         self.solver = solver
         self.gate = gate or SampleGate()
@@ -132,7 +136,10 @@ class MocapCore:
         self.published += 1
         self._stamps.append(stamp_s)
         if arrival_s is not None:
-            self._latency.append(arrival_s - stamp_s)
+            if abs(arrival_s - stamp_s) <= self.MAX_LATENCY_S:
+                self._latency.append(arrival_s - stamp_s)
+            else:
+                self.counts["stamp_on_other_clock"] += 1
         return MocapOutput(stamp_s, res.q, res.covariance, res.flags | g.flags)
 
     def rate_hz(self) -> float:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import signal
 import threading
+from array import array
 
 import numpy as np
 import rclpy
@@ -29,6 +30,7 @@ from fpr_estimator.mocap_core import FrameAssembler, MocapCore, MocapOutput, Qtm
 from fpr_estimator.sample_filter import SampleGate
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
+from fpr_model.stamp_trace import StampTrace
 from fpr_msgs.msg import Configuration, MocapFrame
 
 
@@ -98,6 +100,14 @@ class MocapNode(Node):
         self.diag_period = P.declare_float(
             self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
         )
+        self.trace_file = P.declare_str(
+            self,
+            "trace_file",
+            "",
+            "write a wall-clock trace of the configuration publications (fpr_model.stamp_trace) "
+            "to this JSON file at exit; empty = off",
+        )
+        self._trace = StampTrace(self.get_name()) if self.trace_file else None
         self.qtm_host = P.declare_str(self, "qtm_host", "127.0.0.1", "QTM computer")
         self.qtm_port = P.declare_int(self, "qtm_port", 22223, 1, 65535, "QTM RT port (LE)")
         self.qtm_version = P.declare_str(self, "qtm_version", "1.25", "QTM RT protocol version")
@@ -221,6 +231,8 @@ class MocapNode(Node):
             m.flags = Configuration.FLAG_UNSOLVED | Configuration.FLAG_BODY_MISSING
             self.core.counts["unsolved_published"] += 1
             self.pub.publish(m)
+            if self._trace is not None:
+                self._trace.record(stamp_s)
 
     def _publish(self, out: MocapOutput) -> None:
         m = Configuration()
@@ -232,11 +244,14 @@ class MocapNode(Node):
         )
         o = m.platform.orientation
         o.x, o.y, o.z, o.w = (float(x) for x in q[3:7])
-        m.joint_positions = [float(x) for x in q[7:]]
+        # float64[] fields take an array.array('d') as is (a list is checked element by element)
+        m.joint_positions = array("d", q[7:].tolist())
         m.joint_names = self.joint_names
-        m.covariance = [float(x) for x in out.covariance.reshape(-1)]
+        m.covariance = array("d", out.covariance.reshape(-1).tolist())
         m.flags = int(out.flags)
         self.pub.publish(m)
+        if self._trace is not None:
+            self._trace.record(out.stamp_s)
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
@@ -294,6 +309,8 @@ def main(args: list[str] | None = None) -> None:
         raise SystemExit(2) from exc
     finally:
         if node is not None:
+            if node._trace is not None:
+                node._trace.write(node.trace_file)
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -468,6 +468,8 @@ class RelayCore:
         self._grace_until_s = -math.inf
         self.stall_count = 0
         self.setpoints_sent = 0
+        # called with a set-point's stamp [s] right after it was sent (the node's latency trace)
+        self.on_setpoint_sent: Callable[[float], None] | None = None
         self._last_thrust_normalized = math.nan
         # commands
         self.rejected_command_count = 0
@@ -590,6 +592,8 @@ class RelayCore:
             sp.thrust_normalized,
         )
         if self.link.send(msg):
+            if self.on_setpoint_sent is not None:
+                self.on_setpoint_sent(sp.stamp_s)
             self._last_sent_s = now
             self.setpoints_sent += 1
             self._last_thrust_normalized = sp.thrust_normalized

@@ -170,6 +170,13 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         None,
     ),
     "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
+    "trace_file": (
+        "",
+        _S,
+        "write a wall-clock trace of the set-points sent (stamp, CLOCK_MONOTONIC; the layout "
+        "of fpr_model.stamp_trace) to this JSON file at exit; empty = off",
+        None,
+    ),
 }
 
 
@@ -203,6 +210,8 @@ class RelayNode(LifecycleNode):
         self.last_error = ""
         # the core is used by the executor's thread and by the services' thread
         self._lock = threading.RLock()
+        self._trace_file = str(self.get_parameter("trace_file").value)
+        self._trace_rows: list[tuple[float, int]] = []
         self._px4_services: list[Any] = []
         # a node of its own (not the process's --ros-args: its name must not be remapped to ours)
         self._service_node = rclpy.create_node(
@@ -310,6 +319,8 @@ class RelayNode(LifecycleNode):
         self._cfg = cfg
         with self._lock:
             self._core = RelayCore(cfg, curve, link, self._now())
+            if self._trace_file:
+                self._core.on_setpoint_sent = self._trace_sent
         # a service waits at most for every retry's ACK timeout, and a little more
         self._request_timeout_s = (cfg.max_retries + 1) * cfg.ack_timeout_s + 1.0
         k = index + 1
@@ -449,6 +460,28 @@ class RelayNode(LifecycleNode):
         core.on_command(cmd, self._now())
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
+
+    def _trace_sent(self, stamp_s: float) -> None:
+        self._trace_rows.append((stamp_s, time.monotonic_ns()))
+
+    def write_trace(self) -> None:
+        """The set-points sent, as fpr_model.stamp_trace writes them (no fpr_model onboard)."""
+        if not self._trace_file:
+            return
+        import json
+
+        stamps = [r[0] for r in self._trace_rows]
+        doc = {
+            "format": "fpr_stamp_trace/1",
+            "node": self.get_name(),
+            "clock": "CLOCK_MONOTONIC",
+            "stamp_s": stamps,
+            "answers_s": stamps,
+            "wall_ns": [r[1] for r in self._trace_rows],
+        }
+        path = Path(self._trace_file)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(doc))
 
     def _on_tick(self) -> None:
         with self._lock:
@@ -642,6 +675,7 @@ def main(args: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=0.1)
     finally:
         node._teardown()
+        node.write_trace()
         executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()

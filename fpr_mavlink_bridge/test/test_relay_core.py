@@ -203,6 +203,20 @@ def test_watchdog_stops_stream_and_never_replays_a_stale_setpoint():
     assert resumed
 
 
+def test_the_sent_hook_sees_each_setpoint_sent_with_its_stamp_and_no_refused_one():
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}")
+        sent: list[float] = []
+        core.on_setpoint_sent = sent.append
+        now = time.monotonic()
+        assert core.on_command(replace(CMD, stamp_s=12.345), now)
+        assert not core.on_command(replace(CMD, thrust_n=math.nan, stamp_s=12.350), now)
+        core.close()
+    # the valid command was sent at once from on_command; the NaN one never reached the wire
+    assert sent == [12.345]
+    assert core.setpoints_sent == 1
+
+
 def test_a_suspended_relay_reads_its_queued_commands_before_the_watchdog_decides():
     # On waking, the executor runs the relay's timers before its command subscription: a
     # relay that was not running itself must not call the commands waiting in its queue stale.

@@ -29,6 +29,7 @@ from rosgraph_msgs.msg import Clock
 
 from fpr_model import quaternion as quat
 from fpr_model.description import load_description
+from fpr_model.stamp_trace import StampTrace
 from fpr_msgs.msg import DroneCommand, MocapFrame, State
 from fpr_sim.autopilot import ConfigError, InnerLoopGains, OffboardConfig
 from fpr_sim.core import LockstepGate, SimulationError, Simulator, sim_config_from_parameters
@@ -145,6 +146,12 @@ _PARAMS: dict[str, tuple] = {
         "MAVLink mode: write each drone's end-to-end latencies (wall time from the MOCAP frame's "
         "publication to the first SET_ATTITUDE_TARGET stamped with its time) to this JSON file "
         "at exit; empty = off",
+        None,
+    ),
+    "trace_file": (
+        "",
+        "write a wall-clock trace of the MOCAP frame publications (fpr_model.stamp_trace; "
+        "frame topic only) to this JSON file at exit; empty = off",
         None,
     ),
 }
@@ -404,6 +411,8 @@ class SimNode(Node):
         # end-to-end latency: wall time [s, monotonic] each MOCAP frame went out, by its
         # simulated time [ms], and per drone the latencies [s] of the set-points answering them
         self.latency_file = str(params["latency_file"])
+        self.trace_file = str(params["trace_file"])
+        self._trace = StampTrace(self.get_name()) if self.trace_file else None
         self._frame_wall: dict[int, float] = {}
         self._answered_ms = [-1] * n
         self.latencies_s: list[list[float]] = [[] for _ in range(n)]
@@ -528,6 +537,8 @@ class SimNode(Node):
             m.poses.append(_pose_msg(s.position_m, s.quat_xyzw))
         for stamp_s in sorted(frames):
             self.frame_pub.publish(frames[stamp_s])
+            if self._trace is not None:
+                self._trace.record(stamp_s)
 
     def _publish_truth(self, stamp: Time) -> None:
         q = self.sim.configuration()
@@ -745,6 +756,8 @@ class SimNode(Node):
         return out
 
     def destroy_node(self) -> None:
+        if self._trace is not None:
+            self._trace.write(self.trace_file)
         if self.latency_file and self.endpoints:
             import json
 

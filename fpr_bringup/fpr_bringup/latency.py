@@ -1,0 +1,130 @@
+"""Where the MOCAP -> set-point latency goes: the nodes' stamp traces joined hop by hop (issue 8).
+
+Each node on the path writes a trace (fpr_model.stamp_trace: stamp, the stamp it answers,
+CLOCK_MONOTONIC after the publication). A set-point the relay sent for stamp t_k is walked
+back: the controller's set-points stamped t_k, the estimator's state stamped t_k and the
+MOCAP configuration it answered (stamped with the exposure time), and the simulator's frame of
+that exposure. The hops are the differences of those wall times; "total" is the issue's
+latency, a MOCAP frame's publication to the SET_ATTITUDE_TARGET leaving the relay. Only the
+first publication of a stamp counts (the relay re-sends a set-point on its tick).
+
+`python -m fpr_bringup.latency <flight output dir>` prints the table.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+# the path in order: the node whose trace file is trace/<name>.json, and its hop's label
+PATH = ("fpr_sim", "fpr_mocap", "fpr_estimator", "fpr_controller")
+HOPS = ("mocap", "estimator", "controller", "relay")
+
+
+def _key(stamp_s: float) -> int:
+    return int(round(stamp_s * 1e6))  # us: stamps are ns integers, round-tripped through float
+
+
+def load_trace(path: str | Path) -> dict[int, tuple[int, int]]:
+    """{stamp [us]: (answered stamp [us], wall [ns])}, the first publication of each stamp."""
+    doc = json.loads(Path(path).read_text())
+    out: dict[int, tuple[int, int]] = {}
+    for s, a, w in zip(doc["stamp_s"], doc["answers_s"], doc["wall_ns"], strict=True):
+        k = _key(s)
+        if k not in out:
+            out[k] = (_key(a), int(w))
+    return out
+
+
+def hop_latencies(
+    sim: dict, mocap: dict, estimator: dict, controller: dict, relay: dict
+) -> dict[str, np.ndarray]:
+    """Per hop and in total [ms], one value per set-point of `relay` traced back to a frame."""
+    rows = []
+    for stamp, (_, w_relay) in relay.items():
+        c = controller.get(stamp)
+        e = estimator.get(stamp)
+        if c is None or e is None:
+            continue
+        m = mocap.get(e[0])
+        if m is None:
+            continue
+        f = sim.get(e[0])
+        if f is None:
+            continue
+        rows.append((f[1], m[1], e[1], c[1], w_relay))
+    if not rows:
+        return {h: np.empty(0) for h in (*HOPS, "total")}
+    w = np.asarray(rows, dtype=np.int64)
+    d = np.diff(w, axis=1) * 1e-6
+    out = {h: d[:, i] for i, h in enumerate(HOPS)}
+    out["total"] = (w[:, -1] - w[:, 0]) * 1e-6
+    return out
+
+
+def flight_latency(output: str | Path) -> dict:
+    """Median and p99 [ms] per hop and in total, per relay and pooled, of a flight's traces."""
+    d = Path(output) / "trace"
+    path = [load_trace(d / f"{n}.json") for n in PATH]
+    per_relay = {}
+    for f in sorted(d.glob("relay*.json")):
+        per_relay[f.stem] = hop_latencies(*path, load_trace(f))
+    result: dict = {"per_relay": {}, "pooled": {}}
+    for name, hops in per_relay.items():
+        result["per_relay"][name] = _stats(hops)
+    if per_relay:
+        pooled = {h: np.concatenate([p[h] for p in per_relay.values()]) for h in (*HOPS, "total")}
+        result["pooled"] = _stats(pooled)
+    return result
+
+
+def _stats(hops: dict[str, np.ndarray]) -> dict:
+    out = {}
+    for h, a in hops.items():
+        out[h] = {
+            "count": int(len(a)),
+            "median_ms": float(np.median(a)) if len(a) else None,
+            "p99_ms": float(np.percentile(a, 99)) if len(a) else None,
+        }
+    return out
+
+
+def format_table(result: dict) -> str:
+    """Markdown: one row per relay and the pooled one, median (p99) per hop [ms]."""
+    cols = (*HOPS, "total")
+    lines = [
+        "| set-points of | " + " | ".join(cols) + " |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
+    rows = [*result["per_relay"].items(), ("pooled", result["pooled"])]
+    for name, st in rows:
+        if not st:
+            continue
+        cells = [
+            f"{st[c]['median_ms']:.3f} ({st[c]['p99_ms']:.2f})" if st[c]["count"] else "-"
+            for c in cols
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        print("usage: python -m fpr_bringup.latency <flight output dir>", file=sys.stderr)
+        return 2
+    try:
+        result = flight_latency(argv[0])
+    except FileNotFoundError as exc:
+        print(f"fpr_bringup.latency: no trace: {exc}", file=sys.stderr)
+        return 1
+    print("median (p99) [ms]; hop: from the previous node's publication to this one's")
+    print(format_table(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
