@@ -482,6 +482,16 @@ class SimNode(Node):
         t = self.sim.time_s
         stamp = _time_msg(t)
         self.clock_pub.publish(Clock(clock=stamp))
+        # The simulator's own outputs before the frame: the nodes woken by /clock handle it while
+        # the truth and telemetry go out, and none of this competes with the frame's path (it
+        # would not exist on the real system; docs/operations.md, "Where the latency goes")
+        for ep in self.endpoints:
+            ep.send_due()
+        if force_truth or t + 1e-9 >= self._next_truth_s:
+            self._next_truth_s = (
+                math.floor(t / self.truth_period_s + 1e-9) + 1
+            ) * self.truth_period_s
+            self._publish_truth(stamp)
         newest = None
         samples = self.sim.pop_mocap(self.dropped_as_nan)
         self._publish_samples(samples)
@@ -497,13 +507,6 @@ class SimNode(Node):
             if len(self._frame_wall) > 400:  # keep the last second or two
                 for key in sorted(self._frame_wall)[:200]:
                     del self._frame_wall[key]
-        for ep in self.endpoints:
-            ep.send_due()
-        if force_truth or t + 1e-9 >= self._next_truth_s:
-            self._next_truth_s = (
-                math.floor(t / self.truth_period_s + 1e-9) + 1
-            ) * self.truth_period_s
-            self._publish_truth(stamp)
 
     def _publish_mocap(self, body, stamp_s, p, q) -> None:
         m = PoseStamped()
