@@ -52,7 +52,11 @@ from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
 from fpr_model import quaternion as quat
-from fpr_model.forward_terms import forward_acceleration, forward_acceleration_force_gain
+from fpr_model.forward_terms import (
+    force_acceleration_map,
+    forward_acceleration,
+    forward_acceleration_force_gain,
+)
 from fpr_model.model import (
     FprModel,
     InvalidStateError,
@@ -476,18 +480,19 @@ class FprKalmanFilter:
         # ndarray.dot rather than @: less call overhead at these sizes (the step runs at 200 Hz)
         self._P = F.dot(self._P).dot(F.T) + self._process_noise(dt, forced)
         if self._qbf:
-            self._add_force_shaped_noise(dt)
+            # the numerical transition's Jacobian ran the dynamics at perturbed states since
+            self._add_force_shaped_noise(dt, prepared=forced and self.cfg.transition != "numerical")
         a *= dt  # the velocity increment from here on
         v0 = self._v
         self._v = v0 + a
         self._q = integrate_configuration(self._q, 0.5 * (v0 + self._v), dt)
         self._t += dt
 
-    def _add_force_shaped_noise(self, dt: float) -> None:
+    def _add_force_shaped_noise(self, dt: float, prepared: bool) -> None:
         """b's random walk driven by forces on the drones: P_bb += d_f^2 dt G G^T, with
-        G = M^-1 J^T (n_q x 3n, eq. 23) at the step's start configuration."""
-        ev = self.model.evaluate(self._q, self._v)
-        G = np.linalg.solve(ev.M, ev.J.T)
+        G = M^-1 J^T (n_q x 3n, eq. 23) at the step's start configuration. `prepared`: this
+        step's forward dynamics ran at that (q, v) (fpr_model.forward_terms)."""
+        G = force_acceleration_map(self.model, self._q, self._v, prepared=prepared)
         n = self.n_q
         self._P[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * G.dot(G.T)
 

@@ -72,3 +72,21 @@ def forward_acceleration_force_gain(
     if not math.isfinite(float(a.sum() + g.sum())):
         raise ValueError("forward dynamics produced a non-finite acceleration")
     return a, g
+
+
+def force_acceleration_map(
+    model: FprModel, q: np.ndarray, v: np.ndarray, prepared: bool = False
+) -> np.ndarray:
+    """G = M^-1 J^T (n_q x 3n, eq. 23) at q, paper coordinates: the derivative of dv_q with
+    respect to the drone forces f (world, N); the estimator's force-shaped disturbance noise.
+    From Pinocchio's ABA-based M_pin^-1 (computeMinverse): G = T^T M_pin^-1 J_pin^T, about half
+    of evaluate() plus a dense solve. `prepared`: forward_acceleration(_force_gain) has just
+    run at this (q, v), so T and the tip Jacobians are current. Same buffers and conditions as
+    forward_acceleration."""
+    buf = model._buf
+    if not prepared:
+        _prepare(model, q, v)
+    upper = pin.computeMinverse(buf.model, buf.data, q)  # only its upper triangle is filled
+    m_inv = np.triu(upper)
+    m_inv += np.triu(upper, 1).T
+    return buf.T.T.dot(m_inv).dot(buf.JM[: 3 * model.n].T)

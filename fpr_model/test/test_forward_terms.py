@@ -60,3 +60,30 @@ def test_force_gain_is_the_derivative_in_the_force_scale(robot):
         fd /= 2 * h
         np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
         assert np.abs(g).max() > 1e-3  # not trivially zero
+
+
+def test_force_acceleration_map_is_m_inverse_j_transpose_from_evaluate():
+    """G = M^-1 J^T from ABA's M^-1 equals the dense solve on evaluate()'s M and J, at tilted,
+    moving configurations, whether or not forward_acceleration has just prepared the buffers."""
+    from fpr_model.forward_terms import force_acceleration_map, forward_acceleration
+
+    model = FprModel(load_description("3dsr"))
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = model.nominal_configuration().copy()
+        h = rng.normal(size=4)
+        q[3:7] = h / np.linalg.norm(h)
+        q[7:] += rng.normal(scale=0.3, size=q.size - 7)
+        v = rng.normal(size=model.n_q)
+        ev = model.evaluate(q, v)
+        expected = np.linalg.solve(ev.M, ev.J.T)
+        np.testing.assert_allclose(force_acceleration_map(model, q, v), expected, atol=1e-10)
+        forward_acceleration(model, q, v, rng.normal(size=3 * model.n))
+        G = force_acceleration_map(model, q, v, prepared=True)
+        np.testing.assert_allclose(G, expected, atol=1e-10)
+        # and it is the force derivative of the forward dynamics itself
+        f0 = rng.normal(size=3 * model.n)
+        df = rng.normal(size=3 * model.n)
+        a0 = forward_acceleration(model, q, v, f0)
+        a1 = forward_acceleration(model, q, v, f0 + df)
+        np.testing.assert_allclose(a1 - a0, G @ df, atol=1e-9)
