@@ -26,9 +26,9 @@ whose status stops for `part_timeout_s` (its relay or link is gone). Abort = lan
      then AUTO.LAND): all drones land together; wait until none is in OFFBOARD, then for the
      touchdown: the state estimate's platform speed below `touchdown_speed_m_s` for
      `touchdown_hold_s` (simulated time) no higher than `touchdown_height_margin_m` above its
-     bring-up height, at most `landing_timeout_s`. Without a fresh estimate (estimator or
-     MOCAP gone) the touchdown cannot be seen: it waits `landing_wait_s` instead (a drone
-     disarmed in the air falls);
+     bring-up height (fpr_bringup.touchdown), at most `landing_timeout_s`. Without a fresh
+     estimate (estimator or MOCAP gone) the touchdown cannot be seen: it waits
+     `landing_wait_s` instead (a drone disarmed in the air falls);
   c. any relay found unconfigured (restarted) is configured and activated again first (it
      streams nothing without fresh commands), then every drone is disarmed and the managed nodes
      deactivated in reverse order. Exit code 1. See docs/operations.md.
@@ -56,6 +56,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
 
 from fpr_bringup.graph import load_graph
+from fpr_bringup.touchdown import TouchdownDetector
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
 
@@ -501,25 +502,20 @@ class Director(Node):
                 f"{self.sim_time() - t0:.1f} s (simulated, landing_wait_s)"
             )
             return
-        speed_max = float(self.get_parameter("touchdown_speed_m_s").value)
-        hold = float(self.get_parameter("touchdown_hold_s").value)
-        z_max = self.bringup_z_m + float(self.get_parameter("touchdown_height_margin_m").value)
-        rest_since: float | None = None  # simulated time the platform came to rest [s]
+        detector = TouchdownDetector(
+            speed_max_m_s=float(self.get_parameter("touchdown_speed_m_s").value),
+            hold_s=float(self.get_parameter("touchdown_hold_s").value),
+            z_max_m=self.bringup_z_m + float(self.get_parameter("touchdown_height_margin_m").value),
+        )
 
         def at_rest() -> bool:
-            nonlocal rest_since
             m = self._fresh_state()
-            v = None if m is None else m.platform_velocity.linear  # world frame [m/s]
-            if (
-                v is None
-                or math.hypot(v.x, v.y, v.z) >= speed_max
-                or not m.platform.position.z <= z_max  # the apex of a climb is not the ground
-            ):
-                rest_since = None
-                return False
-            now = self.sim_time()
-            rest_since = now if rest_since is None else rest_since
-            return now - rest_since >= hold
+            if m is None:
+                return detector.update(self.sim_time(), None, None)
+            v = m.platform_velocity.linear  # world frame [m/s]
+            return detector.update(
+                self.sim_time(), m.platform.position.z, math.hypot(v.x, v.y, v.z)
+            )
 
         timeout = float(self.get_parameter("landing_timeout_s").value)
         if self._wait_sim("touchdown", at_rest, timeout, 120):
