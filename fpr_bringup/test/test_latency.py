@@ -24,10 +24,10 @@ def _write(d, node, rows):
 
 
 def test_stamp_trace_records_monotonic_times_and_writes_its_layout(tmp_path):
-    tr = StampTrace("fpr_x")
+    tr = StampTrace("fpr_x", tmp_path / "t" / "fpr_x.json")
     tr.record(1.005)
     tr.record(1.010, answers_s=1.0)
-    tr.write(tmp_path / "t" / "fpr_x.json")
+    tr.write()
     doc = json.loads((tmp_path / "t" / "fpr_x.json").read_text())
     assert doc["node"] == "fpr_x" and doc["clock"] == "CLOCK_MONOTONIC"
     assert doc["stamp_s"] == [1.005, 1.010]

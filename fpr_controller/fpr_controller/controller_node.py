@@ -185,8 +185,7 @@ class ControllerNode(LifecycleNode):
         self._diag_count = 0
         self.last_error = ""
         trace_file = str(self.get_parameter("trace_file").value)
-        self._trace = StampTrace(self.get_name()) if trace_file else None
-        self._trace_file = trace_file
+        self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
 
     def _p(self, name: str) -> Any:
         return self.get_parameter(name).value
@@ -505,7 +504,7 @@ def main(args: list[str] | None = None) -> int:
     finally:
         node._teardown()
         if node._trace is not None:
-            node._trace.write(node._trace_file)
+            node._trace.write()
         executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()

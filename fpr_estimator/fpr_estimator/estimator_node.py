@@ -195,14 +195,14 @@ class EstimatorNode(Node):
         self.diag_period = P.declare_float(
             self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
         )
-        self.trace_file = P.declare_str(
+        trace_file = P.declare_str(
             self,
             "trace_file",
             "",
             "write a wall-clock trace of the state publications (fpr_model.stamp_trace) to this "
             "JSON file at exit; empty = off",
         )
-        self._trace = StampTrace(self.get_name()) if self.trace_file else None
+        self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
         try:
             cfg.validate()
         except ValueError as exc:
@@ -406,7 +406,7 @@ def main(args: list[str] | None = None) -> None:
     finally:
         if node is not None:
             if node._trace is not None:
-                node._trace.write(node.trace_file)
+                node._trace.write()
             node.destroy_node()
         rclpy.try_shutdown()
 

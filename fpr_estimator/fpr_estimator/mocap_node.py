@@ -100,14 +100,14 @@ class MocapNode(Node):
         self.diag_period = P.declare_float(
             self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
         )
-        self.trace_file = P.declare_str(
+        trace_file = P.declare_str(
             self,
             "trace_file",
             "",
             "write a wall-clock trace of the configuration publications (fpr_model.stamp_trace) "
             "to this JSON file at exit; empty = off",
         )
-        self._trace = StampTrace(self.get_name()) if self.trace_file else None
+        self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
         self.qtm_host = P.declare_str(self, "qtm_host", "127.0.0.1", "QTM computer")
         self.qtm_port = P.declare_int(self, "qtm_port", 22223, 1, 65535, "QTM RT port (LE)")
         self.qtm_version = P.declare_str(self, "qtm_version", "1.25", "QTM RT protocol version")
@@ -310,7 +310,7 @@ def main(args: list[str] | None = None) -> None:
     finally:
         if node is not None:
             if node._trace is not None:
-                node._trace.write(node.trace_file)
+                node._trace.write()
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -734,21 +734,17 @@ class RelayCore:
             return req
         return self._start(req, now)
 
+    @staticmethod
+    def _set_mode_request(name: str, main_mode: int, sub_mode: int = 0) -> CommandRequest:
+        """MAV_CMD_DO_SET_MODE to a PX4 custom main / sub mode (px4_custom_mode.h)."""
+        params = (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main_mode))
+        return CommandRequest(
+            name, mavlink.MAV_CMD_DO_SET_MODE, (*params, float(sub_mode), 0.0, 0.0, 0.0, 0.0)
+        )
+
     def request_offboard(self, now: float) -> CommandRequest:
         """MAV_CMD_DO_SET_MODE to PX4 OFFBOARD (main mode 6), once set-points are streaming."""
-        req = CommandRequest(
-            "offboard",
-            mavlink.MAV_CMD_DO_SET_MODE,
-            (
-                float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-                float(px4.MAIN_MODE_OFFBOARD),
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-            ),
-        )
+        req = self._set_mode_request("offboard", px4.MAIN_MODE_OFFBOARD)
         self._update_streaming(now)
         streamed_s = now - self._stream_started_s if self._streaming else 0.0
         if self._link_state == LINK_LOST:
@@ -774,19 +770,7 @@ class RelayCore:
         """MAV_CMD_DO_SET_MODE to PX4 AUTO.LAND (main mode 4, sub mode 6): the autopilot lands
         on its own from now, instead of holding the last set-point until its offboard-loss
         failsafe (COM_OF_LOSS_T) when the set-points stop. Needs the link, as arming does."""
-        req = CommandRequest(
-            "land",
-            mavlink.MAV_CMD_DO_SET_MODE,
-            (
-                float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-                float(px4.MAIN_MODE_AUTO),
-                float(px4.AUTO_SUB_MODE_LAND),
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-            ),
-        )
+        req = self._set_mode_request("land", px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND)
         if self._link_state == LINK_LOST:
             req.finish(False, f"land refused: {self._no_link_reason(now)}")
             self._record(req)

@@ -17,10 +17,12 @@ FORMAT = "fpr_stamp_trace/1"
 
 
 class StampTrace:
-    """Rows of (stamp [s], answered stamp [s], CLOCK_MONOTONIC [ns]), written as JSON."""
+    """Rows of (stamp [s], answered stamp [s], CLOCK_MONOTONIC [ns]), written to `path` as
+    JSON."""
 
-    def __init__(self, node: str) -> None:
+    def __init__(self, node: str, path: str | Path) -> None:
         self.node = node
+        self.path = Path(path)
         self.stamp_s: list[float] = []
         self.answers_s: list[float] = []
         self.wall_ns: list[int] = []
@@ -31,8 +33,8 @@ class StampTrace:
         self.stamp_s.append(stamp_s)
         self.answers_s.append(stamp_s if answers_s is None else answers_s)
 
-    def write(self, path: str | Path) -> None:
-        write_trace(path, self.node, self.stamp_s, self.answers_s, self.wall_ns)
+    def write(self) -> None:
+        write_trace(self.path, self.node, self.stamp_s, self.answers_s, self.wall_ns)
 
 
 def write_trace(

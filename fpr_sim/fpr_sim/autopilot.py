@@ -23,8 +23,11 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+import numpy as np
+
 from fpr_mavlink_bridge import px4
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve
+from fpr_model import quaternion as quat
 from fpr_sim.mjcf import ROTOR_AZIMUTHS_RAD, ROTOR_SPIN
 
 # MAV_RESULT values (restated: this module needs no pymavlink)
@@ -312,7 +315,7 @@ class Px4StateMachine:
         lands as the offboard-loss failsafe does, from now (the last set-point is not held)."""
         if (main_mode, sub_mode) == (px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND) and self.armed:
             if not self.landing:
-                self._enter_failsafe(t, "land")
+                self._enter_auto_mode(t, "land")
             return MAV_RESULT_ACCEPTED
         if main_mode == px4.MAIN_MODE_OFFBOARD:
             streamed = t - self.stream_start_t
@@ -368,17 +371,18 @@ class Px4StateMachine:
         # -3 m/s in a flight, before the motors caught it
         return min(1.0, max(0.0, thrust_normalized * min(1.5, max(0.5, k))))
 
-    def _enter_failsafe(self, t: float, action: str) -> None:
-        """AUTO.LAND ("land": level, keeping the heading, a fraction of the last thrust that
-        land_thrust then steers to a descent) or AUTO.LOITER ("hold": the last set-point)."""
+    def _enter_auto_mode(self, t: float, action: str) -> None:
+        """The offboard-loss failsafe, or a commanded AUTO.LAND (failsafe_t is then the time
+        the landing began): AUTO.LAND ("land": level, keeping the heading, a fraction of the
+        last thrust that land_thrust then steers to a descent) or AUTO.LOITER ("hold": the last
+        set-point)."""
         self.failsafe_t = t
         last = self.last_setpoint or Setpoint(0.0)
         if action == "land":
             self.main_mode, self.sub_mode = px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND
-            q = last.attitude_xyzw or (0.0, 0.0, 0.0, 1.0)
+            q_xyzw = last.attitude_xyzw or (0.0, 0.0, 0.0, 1.0)
             # level, keeping the heading: the yaw-only part of the last attitude
-            x, y, z, w = q
-            yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            yaw = float(quat.quat_to_rpy(np.asarray(q_xyzw, dtype=float))[2])
             lvl = (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
             self.failsafe_setpoint = Setpoint(
                 last.thrust_normalized * self.cfg.land_thrust_fraction, lvl
@@ -392,7 +396,7 @@ class Px4StateMachine:
     def update(self, t: float) -> Setpoint | None:
         """Active set-point at time t (None: motors stopped). Fires the offboard failsafe."""
         if self.offboard and not self.stream_alive(t):
-            self._enter_failsafe(t, self.cfg.failsafe_action)
+            self._enter_auto_mode(t, self.cfg.failsafe_action)
         if not self.armed:
             return None
         if self.offboard:

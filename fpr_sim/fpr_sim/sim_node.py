@@ -411,8 +411,8 @@ class SimNode(Node):
         # end-to-end latency: wall time [s, monotonic] each MOCAP frame went out, by its
         # simulated time [ms], and per drone the latencies [s] of the set-points answering them
         self.latency_file = str(params["latency_file"])
-        self.trace_file = str(params["trace_file"])
-        self._trace = StampTrace(self.get_name()) if self.trace_file else None
+        trace_file = str(params["trace_file"])
+        self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
         self._frame_wall: dict[int, float] = {}
         self._answered_ms = [-1] * n
         self.latencies_s: list[list[float]] = [[] for _ in range(n)]
@@ -760,7 +760,7 @@ class SimNode(Node):
 
     def destroy_node(self) -> None:
         if self._trace is not None:
-            self._trace.write(self.trace_file)
+            self._trace.write()
         if self.latency_file and self.endpoints:
             import json
 
