@@ -150,6 +150,7 @@ def fly(args: argparse.Namespace) -> dict:
     )
 
     t_release = None
+    pending: list = []
     started = False
     rows_t, rows_e, thrusts, est_err = [], [], [], []
     frames: dict[float, dict[str, BodyPose]] = {}
@@ -202,10 +203,16 @@ def fly(args: argparse.Namespace) -> dict:
             started = True
             t_end_traj = t + traj.duration_s
         o = ctrl.step(t)
-        for i in range(model.n):
-            sim.set_command(i, float(o.thrust_n[i]), o.attitude_xyzw[i])
+        # the pipelined lockstep (fpr_sim lockstep_command_delay_periods): the set-points that
+        # answer this period's state act `command_delay_periods` periods later
+        pending.append(o)
+        applied = pending.pop(0) if len(pending) > args.command_delay_periods else None
+        if applied is not None:
+            for i in range(model.n):
+                sim.set_command(i, float(applied.thrust_n[i]), applied.attitude_xyzw[i])
+        t_in = t + args.kf_input_delay_s
         if args.estimator != "truth" and args.kf_input == "command":
-            kf.set_input(t, drone_forces_from_commands(o.thrust_n, o.attitude_xyzw))
+            kf.set_input(t_in, drone_forces_from_commands(o.thrust_n, o.attitude_xyzw))
         elif args.estimator != "truth" and args.kf_input == "alpha" and o.alpha_f.size:
             kf.set_input(t, o.alpha_f)  # experiment: the force before the attitude lead
         elif args.estimator != "truth" and args.kf_input == "alpha":
@@ -295,6 +302,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=[],
         metavar="FIELD=VALUE",
         help="any FilterConfig field of the estimator, e.g. accel_density_angular=0.3",
+    )
+    ap.add_argument(
+        "--command-delay-periods",
+        type=int,
+        default=0,
+        help="set-points act this many control periods late (fpr_sim's pipelined lockstep)",
+    )
+    ap.add_argument(
+        "--kf-input-delay-s",
+        type=float,
+        default=0.0,
+        help="the filter takes each command's force from this long after its state's time",
     )
     ap.add_argument("--settle-s", type=float, default=2.0)
     ap.add_argument("--tail-s", type=float, default=0.0)

@@ -84,16 +84,35 @@ def assert_every_frame_answered(out: Path) -> None:
     trajectory's start: not this check's subject, see the session notes.)"""
     import re
 
-    ref = _decode_bag(out / "bag", {"/fpr/reference"})["/fpr/reference"]
-    tt = np.array([m.trajectory_time_s for m in ref])
-    t_end = min(_stamp_s(m.header.stamp) for m, x in zip(ref, tt, strict=True) if x >= tt.max())
-    t_start = min(_stamp_s(m.header.stamp) for m, x in zip(ref, tt, strict=True) if x > 0.0)
+    t_start, t_end = trajectory_window_s(out)
     sim_log = "\n".join(p.read_text() for p in (out / "logs").glob("fpr_sim*"))
     gave_up = [
         float(x) for x in re.findall(r"gave up waiting after .* at t = ([0-9.]+) s", sim_log)
     ]
     assert not [t for t in gave_up if t_start <= t <= t_end], (gave_up, t_start, t_end)
     assert "no autopilot takes set-points" in sim_log  # in the landing, at the end
+
+
+def trajectory_window_s(out: Path) -> tuple[float, float]:
+    """Simulated time [s] of the trajectory's start and end, from the bag's references."""
+    ref = _decode_bag(out / "bag", {"/fpr/reference"})["/fpr/reference"]
+    tt = np.array([m.trajectory_time_s for m in ref])
+    t_end = min(_stamp_s(m.header.stamp) for m, x in zip(ref, tt, strict=True) if x >= tt.max())
+    t_start = min(_stamp_s(m.header.stamp) for m, x in zip(ref, tt, strict=True) if x > 0.0)
+    return t_start, t_end
+
+
+def state_lead_ms(out: Path) -> np.ndarray:
+    """Per state the estimator published during the trajectory: its stamp minus the stamp of the
+    MOCAP frame it answers [ms, rounded], from its stamp trace. `ideal` has no MOCAP latency and
+    the sim delivers each frame one control period after its exposure: 5 ms when the graph's
+    clock had not moved on while the answer was computed."""
+    t_start, t_end = trajectory_window_s(out)
+    trace = json.loads((out / "trace" / "fpr_estimator.json").read_text())
+    stamp, answers = np.array(trace["stamp_s"]), np.array(trace["answers_s"])
+    inside = (answers >= t_start) & (answers <= t_end)
+    assert inside.sum() > 1000, (inside.sum(), t_start, t_end)
+    return np.round((stamp[inside] - answers[inside]) * 1e3)
 
 
 def test_flight_completes_and_every_node_exits_cleanly(flight):
@@ -355,13 +374,14 @@ def test_paper_profile_flight_completes_with_bounded_errors(paper_flight):
 def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     """`--set command_delay_periods=1`: the sim steps while the graph computes, each set-point
     acting one control period after the frame it answers. The flight finishes cleanly, never
-    gives up waiting for an answer, and tracks nearly as well as the plain lockstep (ideal,
-    measured: <= 1.4 mm and <= 0.25 deg mean; the plain lockstep's bounds are 1 mm and 0.1 deg)."""
+    gives up waiting for an answer, answers every frame in its own period, and tracks nearly as
+    well as the plain lockstep (ideal, measured 2026-12-17: <= 0.5 mm and <= 0.08 deg mean with
+    either b of the estimator; the plain lockstep's bounds are 1 mm and 0.1 deg)."""
     out = tmp_path / "pipelined"
     port = 17000 + (os.getpid() % 400) * 8 + 6
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--profile", "ideal"]
     cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
-    # on the default scheduling policy: the sim refuses the pipelined lockstep on SCHED_FIFO
+    # on the default scheduling policy, as CI machines may not grant SCHED_FIFO
     cmd += ["--set", "command_delay_periods=1", "--set", "rt_priority=0", "--timeout", "600"]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     print(res.stdout[-4000:])
@@ -370,11 +390,16 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     codes = json.loads((out / "exit_codes.json").read_text())["codes"]
     assert len(codes) == 9 and all(c == 0 for c in codes.values()), codes
     assert_every_frame_answered(out)
+    # every answer is stamped in its own frame's period, so it counts for that frame alone and
+    # acts exactly one period late (before fpr_sim held each stepped period back until then,
+    # a third of them were stamped a period or more later and the sim ran ahead of the graph)
+    lead = state_lead_ms(out)
+    assert np.all(lead == 5.0), {v: int((lead == v).sum()) for v in np.unique(lead)}
     rows = {
         r["coordinate"]: r
         for r in json.loads((out / "report" / "table3.json").read_text())["table3"]
     }
     for name in ("x", "y", "z"):
-        assert rows[name]["mean_abs_error"] < 0.003, rows[name]
+        assert rows[name]["mean_abs_error"] < 0.001, rows[name]
     for name in ("roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"):
-        assert rows[name]["mean_abs_error"] < 0.6, rows[name]
+        assert rows[name]["mean_abs_error"] < 0.25, rows[name]

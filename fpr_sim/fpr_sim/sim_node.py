@@ -322,17 +322,6 @@ class SimNode(Node):
                 "lockstep_command_delay_periods = 1 needs command_source = mavlink (the emulated "
                 "autopilots hold the set-points for a period)"
             )
-        if self.command_delay and _on_fifo():
-            # the answer to frame k is stamped with the estimator's clock when it arrives there,
-            # and a pipelined sim may already have published the next period's /clock: under
-            # the default policy that race is mostly won by the graph; on SCHED_FIFO the sim wins
-            # it, answers count for the wrong period, the sim runs ahead of the graph and the
-            # robot goes unstable (ideal ci_segment: leg 1 max error 104 deg against 1.8)
-            raise ConfigError(
-                "lockstep_command_delay_periods = 1 with the simulator on SCHED_FIFO "
-                "(graph variable rt_priority): the pipelined lockstep needs the default policy "
-                "(fpr_fly --set rt_priority=0)"
-            )
         # the MOCAP delivery times the lockstep waits on, newest last (delay + 1 of them)
         self._await_history: list[float | None] = [None] * (self.command_delay + 1)
         self.dropped_as_nan = bool(params["mocap_dropped_as_nan"])
@@ -420,6 +409,8 @@ class SimNode(Node):
         self._wall0 = time.monotonic()
         self._sim0 = 0.0
         self._wait_since: float | None = None
+        # pipelined lockstep: the period last stepped is not published yet (_step(hold=True))
+        self._held = False
         # per drone: its autopilot has been armed in OFFBOARD (lockstep waits for it only while
         # it still is); _paced: no autopilot takes set-points, time follows the wall clock
         self._flown = [False] * n
@@ -582,7 +573,10 @@ class SimNode(Node):
             self.drone_wrench_pubs[k].publish(w)
 
     # ------------------------------------------------------------------------------ loop
-    def _step(self) -> None:
+    def _step(self, hold: bool = False) -> None:
+        """One control period. hold: keep the new period's outputs (its /clock, MOCAP frame,
+        telemetry) back until _publish_held() (the pipelined lockstep)."""
+        self._publish_held()  # never two periods stepped and unpublished
         if self.command_delay:
             # the set-points answering frames up to `delay` periods ago take effect now (stamps
             # are whole milliseconds: half a millisecond of slack)
@@ -597,7 +591,15 @@ class SimNode(Node):
             raise
         if self._fault_state or self.faults != FaultSchedule():
             self._log_faults()
-        self._publish_outputs()
+        if hold:
+            self._held = True
+        else:
+            self._publish_outputs()
+
+    def _publish_held(self) -> None:
+        if self._held:
+            self._held = False
+            self._publish_outputs()
 
     def tick(self) -> bool:
         """Advance as far as the clock mode allows right now; True when a period was stepped."""
@@ -668,6 +670,18 @@ class SimNode(Node):
                     return False
             else:
                 self._wall0, self._sim0 = now, self.sim.time_s
+            if self._held:
+                # pipelined: the period already stepped goes out (its /clock with it) once the
+                # answer to the frame published last is in. That answer is then stamped with its
+                # own frame's period (the graph's clocks cannot have moved on), so it counts for
+                # that frame alone and acts exactly one period later. Publishing at once let the
+                # estimator stamp it with the next period's clock, and the gate took it for the
+                # next frame's answer too: the sim ran ahead of the graph by 1 to 8 periods.
+                t_wait = self._await_history[-1] if self.gate_on_mocap else t_k - self._delay_s
+                if not (t_wait is None or self.gate.ready(t_wait)):
+                    return self._wait_or_give_up(t_k, t_wait, now)
+                self._wait_since = None
+                self._publish_held()
             if self.gate_on_mocap:
                 # the commands of this period answer the MOCAP sample just delivered (stamped
                 # earlier by the MOCAP latency), or with lockstep_command_delay_periods the one
@@ -675,37 +689,46 @@ class SimNode(Node):
                 t_wait = self._await_history[0]
                 ready = t_wait is None or self.gate.ready(t_wait)
             else:
-                t_wait = t_k - self.command_delay * self.cfg.control_period_s
+                t_wait = t_k - self._delay_s
                 ready = self.gate.ready(t_wait)
             if ready:
                 self._wait_since = None
-                self._step()
+                self._step(hold=self.command_delay > 0)
                 return True
-            if self._wait_since is None:
-                self._wait_since = now
-            waited = now - self._wait_since
-            if waited > self.warn_wait_s:
-                self.get_logger().warning(
-                    f"lockstep: t = {t_k:.3f} s, waiting for commands stamped >= {t_wait:.3f} s "
-                    "from "
-                    f"drone(s) {[k + 1 for k in self.gate.missing(t_wait)]} ({waited:.1f} s)",
-                    throttle_duration_sec=self.warn_wait_s,
-                )
-            if self.max_wait_s > 0 and waited > self.max_wait_s:
-                missing = self.gate.missing(t_wait)
-                self.get_logger().error(
-                    f"lockstep: gave up waiting after {waited:.2f} s at t = {t_k:.3f} s "
-                    f"(lockstep_max_wait_s) for drone(s) {[k + 1 for k in missing]}: stepping "
-                    "with the last commands, not waiting for them until they send again",
-                    throttle_duration_sec=1.0,
-                )
-                for k in missing:
-                    self._silent[k] = True
-                self._wait_since = None
-                self._step()
-                return True
-            return False
+            return self._wait_or_give_up(t_k, t_wait, now)
         return self._realtime_steps(now)
+
+    @property
+    def _delay_s(self) -> float:
+        return self.command_delay * self.cfg.control_period_s
+
+    def _wait_or_give_up(self, t_k: float, t_wait: float, now: float) -> bool:
+        """Lockstep without every answer stamped >= t_wait: warn after lockstep_wait_warn_s; after
+        lockstep_max_wait_s (> 0) step on (True) without the missing drones until they send."""
+        if self._wait_since is None:
+            self._wait_since = now
+        waited = now - self._wait_since
+        if waited > self.warn_wait_s:
+            self.get_logger().warning(
+                f"lockstep: t = {t_k:.3f} s, waiting for commands stamped >= {t_wait:.3f} s "
+                "from "
+                f"drone(s) {[k + 1 for k in self.gate.missing(t_wait)]} ({waited:.1f} s)",
+                throttle_duration_sec=self.warn_wait_s,
+            )
+        if self.max_wait_s > 0 and waited > self.max_wait_s:
+            missing = self.gate.missing(t_wait)
+            self.get_logger().error(
+                f"lockstep: gave up waiting after {waited:.2f} s at t = {t_k:.3f} s "
+                f"(lockstep_max_wait_s) for drone(s) {[k + 1 for k in missing]}: stepping "
+                "with the last commands, not waiting for them until they send again",
+                throttle_duration_sec=1.0,
+            )
+            for k in missing:
+                self._silent[k] = True
+            self._wait_since = None
+            self._step(hold=self.command_delay > 0)
+            return True
+        return False
 
     #: longest sleep of the stepping loop when nothing is due [s] (services, parameter calls)
     IDLE_WAIT_S = 0.002

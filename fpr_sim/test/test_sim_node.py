@@ -146,27 +146,77 @@ def test_bad_parameter_is_rejected_with_its_name():
         rclpy.shutdown(context=ctx)
 
 
-def test_pipelined_lockstep_is_refused_on_sched_fifo(monkeypatch):
-    """The pipelined lockstep's answers are stamped by a race the sim wins on SCHED_FIFO (the
-    robot went unstable): refused, naming the way out; on the default policy it starts."""
-    import fpr_sim.sim_node as sim_node
+def test_pipelined_lockstep_publishes_a_period_only_once_the_last_frame_is_answered():
+    """lockstep_command_delay_periods 1: the sim steps the next period at once, but holds its
+    /clock (and its frame) back until every drone has answered the period published last, so the
+    graph's clocks cannot move on while it computes that answer; each answer acts one period
+    after its stamp."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
 
     ctx = Context()
     rclpy.init(context=ctx)
-    pipelined = [
-        Parameter("lockstep_command_delay_periods", value=1),
-        Parameter("command_source", value="mavlink"),
-        Parameter("mavlink_base_port", value=24000 + os.getpid() % 500 * 3),
+    base_port = 24000 + os.getpid() % 500 * 3
+    node = SimNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("clock_mode", value="lockstep"),
+            Parameter("lockstep_gate", value="clock"),
+            Parameter("lockstep_command_delay_periods", value=1),
+            Parameter("command_source", value="mavlink"),
+            Parameter("mavlink_base_port", value=base_port),
+        ],
+    )
+    n = node.sim.n
+    clients = [
+        mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{base_port + k}", source_system=k + 1, source_component=191
+        )
+        for k in range(n)
     ]
+    published: list[float] = []
+    publish = node.clock_pub.publish
+
+    def record(msg):
+        published.append(round(msg.clock.sec + msg.clock.nanosec * 1e-9, 6))
+        publish(msg)
+
+    node.clock_pub.publish = record
+    level = [1.0, 0.0, 0.0, 0.0]  # NED/FRD wxyz
+
+    def answer(stamp_ms: int, thrust: float) -> None:
+        for k, c in enumerate(clients):
+            c.mav.set_attitude_target_send(stamp_ms, k + 1, 1, 0, level, 0.0, 0.0, 0.0, thrust)
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and not all(
+            abs(ep.last_setpoint_stamp_s - stamp_ms / 1000.0) < 1e-9 for ep in node.endpoints
+        ):
+            node.tick()
+            time.sleep(0.001)
+
+    def settle() -> None:
+        for _ in range(20):
+            node.tick()
+            time.sleep(0.001)
+
     try:
-        monkeypatch.setattr(sim_node, "_on_fifo", lambda: True)
-        with pytest.raises(Exception, match="SCHED_FIFO.*rt_priority=0"):
-            SimNode(context=ctx, parameter_overrides=pipelined)
-        monkeypatch.setattr(sim_node, "_on_fifo", lambda: False)
-        node = SimNode(context=ctx, parameter_overrides=pipelined)
-        assert node.command_delay == 1
-        node.destroy_node()
+        answer(0, 0.30)  # engages the gate: period [0, 5 ms) steps, and 5 ms is published
+        settle()
+        # the answer to t = 0 is in: 5 ms went out and [5, 10 ms) is stepped, but 10 ms waits
+        # for the answer to 5 ms however long the graph takes
+        assert node.sim.time_s == pytest.approx(0.010)
+        assert max(published) == pytest.approx(0.005), published
+        # the set-point stamped 0 acts in [5, 10 ms), one period after its stamp
+        assert all(px.last_setpoint.thrust_normalized == pytest.approx(0.30) for px in node.sim.px4)
+        answer(5, 0.35)
+        settle()
+        assert max(published) == pytest.approx(0.010), published
+        assert node.sim.time_s == pytest.approx(0.015)
+        assert all(px.last_setpoint.thrust_normalized == pytest.approx(0.35) for px in node.sim.px4)
     finally:
+        for c in clients:
+            c.close()
+        node.destroy_node()
         rclpy.shutdown(context=ctx)
 
 
