@@ -7,9 +7,11 @@
 # rotation vector, so its K_p and K_i are doubled to 37.5, 31.25 for the same poles); then, with
 # the estimator's disturbance cancelled on x and y, a search on Table 2 in the paper profile
 # (seed 1, checked on seeds 2-4 and the ideal profile) moved the positions to K_p 23.5, K_i 10;
-# the joints' K_p 18.75 -> 23 only. The search's joint values (K_p 25.5, K_d 7.1, K_i 19.5, or
-# K_d 4.6) made the robot rise during a MOCAP-dropout HOLD (the last attitudes are held) and the
-# open-loop descent too fast (tests/test_faults.py): joint K_d and K_i stay at (s + 2.5)^3's.
+# the joints' K_p 18.75 -> 23 only. With the estimator's force-shaped b (2026-12-17) the
+# orientation's K_p 37.5 -> 45, K_i 31.25 -> 40 (Table 2, paper, seed 1: roll 1.16 -> 1.09 deg;
+# seed 3 1.06; 55 / 50: 1.05, 65 / 60: 1.11 and 18 N reached). The search's joint values
+# (K_p 25.5, K_d 7.1, K_i 19.5, or K_d 4.6) made the robot rise during a MOCAP-dropout HOLD (the
+# last attitudes are held) and the open-loop descent too fast (tests/test_faults.py): joint K_d and K_i stay at (s + 2.5)^3's.
 # Poles this fast need the estimator to predict with the force the drones apply, not the
 # commanded one (fpr_estimator's input_lag_s 0.15 s): with commanded forces (s + 2.5)^3
 # oscillated at 1 Hz even in the ideal profile. K_i < K_p K_d holds everywhere.
@@ -21,17 +23,19 @@ fpr_controller:
     trajectory: table2          # config/trajectories/<name>.yaml or a path
     rate_hz: 200.0              # with trigger: timer
     trigger: timer              # timer | state (one step per received state: lockstep sim)
-    kp: [23.5, 23.5, 23.5, 37.5, 37.5, 37.5, 23.0, 23.0, 23.0]        # [1/s^2]
+    kp: [23.5, 23.5, 23.5, 45.0, 45.0, 45.0, 23.0, 23.0, 23.0]        # [1/s^2]
     kd: [7.5]                                                         # [1/s]
-    ki: [10.0, 10.0, 10.0, 31.25, 31.25, 31.25, 15.625, 15.625, 15.625]  # [1/s^3]
+    ki: [10.0, 10.0, 10.0, 40.0, 40.0, 40.0, 15.625, 15.625, 15.625]  # [1/s^3]
     integral_limit: [0.3]       # anti-windup clamp of each integral state (e_q units x s)
     # Cancel the estimator's disturbance acceleration b (State.disturbance_acceleration):
     # alpha_dv - W b, W per coordinate in [0, 1], each W b component clamped to
-    # disturbance_limit [m/s^2 | rad/s^2]. On x and y only: on z it cost the ideal profile's
-    # 1 mm (b there is the filter's own input-model error), on the orientation and the joints
-    # it made the legs worse. Needs fpr_estimator's disturbance_density 0.25 (estimator.yaml).
-    # 0 everywhere: the paper's law (docs/controller.md, "Disturbance compensation").
-    disturbance_compensation: [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # disturbance_limit [m/s^2 | rad/s^2]. With fpr_estimator's force-shaped b (estimator.yaml,
+    # disturbance_force_density): 1 on x, y, 0.5 on z and the orientation (Table 2, paper,
+    # seed 1, headless: z 1.05 -> 0.73 cm with z, ideal z 0.3 mm), none on the joints (0.25
+    # there: legs 1.49 -> 1.35 deg, roll 1.16 -> 1.20). With the isotropic b (disturbance_density
+    # 0.25) it was x, y only. 0 everywhere: the paper's law (docs/controller.md, "Disturbance
+    # compensation").
+    disturbance_compensation: [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.0, 0.0, 0.0]
     disturbance_limit: 5.0
     # Block 3 lead on the force direction (cascade._lead_forces): the emulated PX4's attitude
     # loop follows its set-point like a first-order lag of 1 / MC_ROLL_P = 0.15 s; commanding

@@ -8,12 +8,13 @@ fpr_estimator:
     publish_on_measurement: true
     model_based: true
     accel_density_linear: 0.02     # unmodelled acceleration, [m/s^2/sqrt(Hz)]
-    accel_density_angular: 0.15    # [rad/s^2/sqrt(Hz)]
-    accel_density_joint: 0.15      # [rad/s^2/sqrt(Hz)]
-    disturbance_density: 0.25      # random walk of the disturbance acceleration (0: off); 0.25
-                                   # for the controller's compensation (0.7 before it)
-    disturbance_force_density: 0.0 # random walk of forces on the drones, into b by M^-1 J^T
-                                   # [N/s/sqrt(Hz)] (0: off; docs/estimator.md)
+    accel_density_angular: 0.05    # [rad/s^2/sqrt(Hz)] (0.15 with the isotropic b)
+    accel_density_joint: 0.05      # [rad/s^2/sqrt(Hz)] (0.15 with the isotropic b)
+    disturbance_density: 0.0       # random walk of the disturbance acceleration b, the same on
+                                   # every coordinate [(m|rad)/s^3/sqrt(Hz)] (0.25 until 2026-12-17)
+    disturbance_force_density: 0.5 # random walk of forces on the drones, into b by M^-1 J^T
+                                   # [N/s/sqrt(Hz)] (0: off; docs/estimator.md). b exists when
+                                   # either density is > 0; the controller cancels it
     force_scale_density: 0.0       # random walk of the force effectiveness kappa [1/s/sqrt(Hz)]
                                    # (0: off, kappa = 1; docs/estimator.md)
     cv_accel_density_linear: 0.5   # used while no drone command is known

@@ -87,20 +87,23 @@ class FilterConfig:
     #: the cancelled noise became position error: docs/controller.md).
     #: The model plant (a near-constant mass error only) prefers ~100x smaller densities.
     accel_density_linear: float = 0.02
-    accel_density_angular: float = 0.15
-    accel_density_joint: float = 0.15
+    #: The angular and joint densities are 0.05 (0.15 before the force-shaped b below was the
+    #: default): b now takes up what a force on the drones does to them.
+    accel_density_angular: float = 0.05
+    accel_density_joint: float = 0.05
     #: random walk of the disturbance acceleration b [(m|rad)/s^3/sqrt(Hz)], the same on every
-    #: coordinate (isotropic in the paper's coordinates)
-    disturbance_density: float = 0.25
+    #: coordinate (isotropic in the paper's coordinates); 0: b only as disturbance_force_density
+    #: shapes it (0.25 was the default before that)
+    disturbance_density: float = 0.0
     #: random walk of unmodelled forces on the drones [N/s/sqrt(Hz)], world frame, each drone
     #: alike (gusts, propeller wash, a thrust error): it enters b through G = M^-1 J^T at the
     #: current configuration (eq. 23), so b's process noise is (disturbance_density^2 I +
     #: disturbance_force_density^2 G G^T) dt and b moves the way a force on the drones moves
     #: the robot (orientation and legs coupled), not every coordinate independently. b exists
-    #: when either density is > 0. Off by default: 0.5 (with accel_density_angular/_joint 0.05
-    #: and disturbance_density 0) tracks the paper profile better, but the pipelined lockstep's
-    #: ideal flight then misses its 3 mm bound (docs/estimator.md).
-    disturbance_force_density: float = 0.0
+    #: when either density is > 0. The default since 2026-12-17 (docs/estimator.md): with the
+    #: controller's compensation it tracks the paper profile's Table 2 flight at roll 1.1 deg
+    #: where the isotropic b (0.25) gave 2.2.
+    disturbance_force_density: float = 0.5
     #: random walk of the force effectiveness kappa [1/s/sqrt(Hz)], 0 disables kappa (= 1)
     force_scale_density: float = 0.0
     #: initial kappa uncertainty (1 sigma) and the interval kappa is kept in
