@@ -339,7 +339,12 @@ class EstimatorNode(Node):
         kf = self.kf
         st = DiagnosticStatus(name="fpr_estimator", hardware_id=self.model.description.name)
         e = kf.estimate()
-        if not kf.initialized:
+        if not kf.initialized and kf.stats.counts["diverged"]:
+            st.level, st.message = (
+                DiagnosticStatus.ERROR,
+                "prediction diverged (count_diverged): re-initialising at the next measurement",
+            )
+        elif not kf.initialized:
             st.level, st.message = DiagnosticStatus.WARN, "no measurement yet"
         elif e.stale:
             st.level, st.message = DiagnosticStatus.ERROR, "stale: no recent MOCAP measurement"

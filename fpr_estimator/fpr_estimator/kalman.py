@@ -72,6 +72,15 @@ _SAME_TIME_S = 5e-10
 #: longest prediction integrated step by step [s]; beyond it the time jumps (see _advance)
 MAX_PREDICTION_S = 2.0
 
+#: no flying robot's velocity [m/s | rad/s] nor disturbance acceleration [m/s^2 | rad/s^2]
+#: comes near this: a prediction beyond it has diverged (see _advance)
+MAX_STATE_MAGNITUDE = 1.0e3
+
+
+def _bounded(x: np.ndarray) -> bool:
+    """Every component finite and below MAX_STATE_MAGNITUDE (a NaN compares False)."""
+    return x.size == 0 or float(np.abs(x).max()) < MAX_STATE_MAGNITUDE
+
 
 @dataclass
 class FilterConfig:
@@ -547,16 +556,40 @@ class FprKalmanFilter:
         n_steps = max(1, math.ceil(span / self.cfg.max_dt_s - 1e-9))
         dt = span / n_steps
         for _ in range(n_steps):
+            q0 = self._q.copy()
             try:
                 self._step(dt)
             except (InvalidStateError, np.linalg.LinAlgError, ValueError) as exc:
                 # never leave NaN behind: drop the model for this step (constant velocity)
                 self.stats.counts["model_error"] += 1
                 self._last_error = str(exc)
-                self._q = self.model.integrate(self._q, self._v, dt)
+                if _bounded(self._v):
+                    self._q = self.model.integrate(self._q, self._v, dt)
                 self._t += dt
+            if not (_bounded(self._v) and _bounded(self._b) and np.all(np.isfinite(self._q))):
+                self._diverge(q0, t_s)
+                return
         self._t = t_s
         self._snapshot()
+
+    def _diverge(self, q_last: np.ndarray, t_s: float) -> None:
+        """The prediction ran away (inputs that do not fit the measurements, or none to hold it):
+        counted ("diverged"), and the filter starts again at the next measurement. Until then
+        the estimate is q_last at rest, stale, at t_s. Before this, the node died of it (a
+        math domain error in the configuration's exponential map at an infinite velocity)."""
+        self.stats.counts["diverged"] += 1
+        self._last_error = (
+            f"prediction diverged before t = {t_s:.3f} s: re-initialising at the next measurement"
+        )
+        self.initialized = False
+        self._pending.clear()
+        self._history.clear()
+        self._q = q_last if np.all(np.isfinite(q_last)) else self.model.nominal_configuration()
+        self._v = np.zeros(self.n_q)
+        self._b = np.zeros(self.n_q)
+        self._k = 1.0
+        self._P = np.eye(self.dim)
+        self._t = t_s
 
     # ----------------------------------------------------------------------------- update
     def _reject(self, reason: str) -> UpdateResult:

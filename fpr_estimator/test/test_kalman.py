@@ -185,6 +185,27 @@ def test_bad_input_leaves_state_finite_and_flags_it():
     assert kf.estimate().stale and _finite(kf)
 
 
+@pytest.mark.parametrize("force_n", [1.0e6, 1.0e300])
+def test_a_runaway_prediction_is_counted_and_restarts_at_the_next_measurement(force_n):
+    """Finite but absurd drone forces and no measurement to hold them: the prediction runs away
+    (1e300 N overflowed the velocity to inf, and the node died of a math domain error in the
+    exponential map). Now it is counted, the estimate stays finite and stale at the last finite
+    configuration, at rest, and the next measurement starts the filter again."""
+    kf = _running_filter()
+    t = kf.t
+    q = MODEL.nominal_configuration()
+    assert kf.set_input(t, np.full(3 * MODEL.n, force_n))
+    assert kf.predict_to(t + 1.0)
+    e = kf.estimate()
+    assert kf.stats.counts["diverged"] == 1
+    assert not kf.initialized and e.stale
+    assert np.all(np.isfinite(e.q)) and np.all(e.v == 0.0) and np.all(np.isfinite(e.covariance))
+    assert not kf.predict_to(t + 2.0)  # nothing to predict until a measurement comes
+    assert kf.update(t + 1.0, q).reason == "initialized"
+    assert kf.set_input(t + 1.0, np.zeros(3 * MODEL.n))
+    assert kf.predict_to(t + 1.01) and _finite(kf) and not kf.estimate().stale
+
+
 def test_late_measurement_is_fused_at_its_stamp():
     """A measurement that arrives 20 ms late moves the estimate as if it had come on time."""
     q0 = MODEL.nominal_configuration()
