@@ -73,13 +73,16 @@ _SAME_TIME_S = 5e-10
 MAX_PREDICTION_S = 2.0
 
 #: no flying robot's velocity [m/s | rad/s] nor disturbance acceleration [m/s^2 | rad/s^2]
-#: comes near this: a prediction beyond it has diverged (see _advance)
+#: comes near this (Euclidean norm over the coordinates): a prediction beyond it has diverged
+#: (see _advance)
 MAX_STATE_MAGNITUDE = 1.0e3
+_MAX_STATE_SQ = MAX_STATE_MAGNITUDE**2
 
 
 def _bounded(x: np.ndarray) -> bool:
-    """Every component finite and below MAX_STATE_MAGNITUDE (a NaN compares False)."""
-    return x.size == 0 or float(np.abs(x).max()) < MAX_STATE_MAGNITUDE
+    """|x| finite and below MAX_STATE_MAGNITUDE (a NaN compares False). One dot product: it
+    runs on every prediction sub-step."""
+    return float(x.dot(x)) < _MAX_STATE_SQ
 
 
 @dataclass
@@ -556,17 +559,17 @@ class FprKalmanFilter:
         n_steps = max(1, math.ceil(span / self.cfg.max_dt_s - 1e-9))
         dt = span / n_steps
         for _ in range(n_steps):
-            q0 = self._q.copy()
+            q0 = self._q  # _step assigns a new array, never writes into this one
             try:
                 self._step(dt)
-            except (InvalidStateError, np.linalg.LinAlgError, ValueError) as exc:
+            except (InvalidStateError, np.linalg.LinAlgError, ValueError):
                 # never leave NaN behind: drop the model for this step (constant velocity)
                 self.stats.counts["model_error"] += 1
-                self._last_error = str(exc)
                 if _bounded(self._v):
                     self._q = self.model.integrate(self._q, self._v, dt)
                 self._t += dt
-            if not (_bounded(self._v) and _bounded(self._b) and np.all(np.isfinite(self._q))):
+            # a bounded v keeps q finite (the exponential map of a finite step): v and b suffice
+            if not (_bounded(self._v) and _bounded(self._b)):
                 self._diverge(q0, t_s)
                 return
         self._t = t_s
@@ -578,13 +581,10 @@ class FprKalmanFilter:
         the estimate is q_last at rest, stale, at t_s. Before this, the node died of it (a
         math domain error in the configuration's exponential map at an infinite velocity)."""
         self.stats.counts["diverged"] += 1
-        self._last_error = (
-            f"prediction diverged before t = {t_s:.3f} s: re-initialising at the next measurement"
-        )
         self.initialized = False
         self._pending.clear()
         self._history.clear()
-        self._q = q_last if np.all(np.isfinite(q_last)) else self.model.nominal_configuration()
+        self._q = q_last
         self._v = np.zeros(self.n_q)
         self._b = np.zeros(self.n_q)
         self._k = 1.0

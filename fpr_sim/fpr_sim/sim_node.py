@@ -676,7 +676,7 @@ class SimNode(Node):
                 # own frame's period (the graph's clocks cannot have moved on), so it counts for
                 # that frame alone and acts exactly one period later. Publishing at once let the
                 # estimator stamp it with the next period's clock, and the gate took it for the
-                # next frame's answer too: the sim ran ahead of the graph by 1 to 8 periods.
+                # next frame's answer too: the sim ran ahead of the graph by 1 to 13 periods.
                 t_wait = self._await_history[-1] if self.gate_on_mocap else t_k - self._delay_s
                 if not (t_wait is None or self.gate.ready(t_wait)):
                     return self._wait_or_give_up(t_k, t_wait, now)

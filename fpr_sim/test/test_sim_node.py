@@ -182,11 +182,13 @@ def test_pipelined_lockstep_publishes_a_period_only_once_the_last_frame_is_answe
         publish(msg)
 
     node.clock_pub.publish = record
-    level = [1.0, 0.0, 0.0, 0.0]  # NED/FRD wxyz
+    level_ned_frd_wxyz = [1.0, 0.0, 0.0, 0.0]
 
     def answer(stamp_ms: int, thrust: float) -> None:
         for k, c in enumerate(clients):
-            c.mav.set_attitude_target_send(stamp_ms, k + 1, 1, 0, level, 0.0, 0.0, 0.0, thrust)
+            c.mav.set_attitude_target_send(
+                stamp_ms, k + 1, 1, 0, level_ned_frd_wxyz, 0.0, 0.0, 0.0, thrust
+            )
         end = time.monotonic() + 5.0
         while time.monotonic() < end and not all(
             abs(ep.last_setpoint_stamp_s - stamp_ms / 1000.0) < 1e-9 for ep in node.endpoints
