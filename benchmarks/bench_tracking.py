@@ -15,7 +15,7 @@ span of /fpr/reference; sampled every 5 ms where the bag has 100 Hz).
 
     python benchmarks/bench_tracking.py [--profile paper] [--trajectory ci_segment] [--seed 1]
         [--controller cascade|baseline] [--off gusts,mocap,...] [--kp 7] [--kd 5] [--ki 1.75]
-        [--integral-limit 2] [--lead 0.15] [--estimator kalman|truth]
+        [--integral-limit 2] [--lead 0.15] [--estimator kalman|cv|truth]
         [--disturbance-compensation 1 1 1 0 0 0 0 0 0] [--json out.json]
 
 `--off` switches realism effects off one at a time (names: mocap_noise, mocap_latency,
@@ -282,7 +282,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--integral-limit", type=float, nargs="+", default=[2.0])
     ap.add_argument("--lead", type=float, default=0.0, help="attitude_lead_s [s]")
     ap.add_argument("--lead-filter", type=float, default=0.02, help="attitude_lead_filter_s [s]")
-    ap.add_argument("--estimator", default="kalman", choices=("kalman", "cv", "truth"))
+    ap.add_argument(
+        "--estimator",
+        choices=("kalman", "cv", "truth"),
+        help="default: kalman for the cascade, cv (constant velocity) for the baseline, as the "
+        "flight graph's `implies`",
+    )
     ap.add_argument("--kf-input", default="command", choices=("command", "true", "alpha"))
     ap.add_argument("--kf-lag-s", type=float, help="the filter's input_lag_s (default: its own)")
     ap.add_argument("--disturbance-density", type=float, help="default: the graph's")
@@ -319,7 +324,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--tail-s", type=float, default=0.0)
     ap.add_argument("--json", help="write the result here")
     ap.add_argument("--series", help="write t, errors, thrusts (npz) here")
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    if args.estimator is None:
+        args.estimator = "cv" if args.controller == "baseline" else "kalman"
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:

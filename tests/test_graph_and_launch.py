@@ -66,6 +66,37 @@ def test_graph_errors_name_the_field():
         )
 
 
+def test_the_baseline_brings_a_kinematic_estimator_unless_told_otherwise():
+    """`implies`: controller baseline -> estimator_model_based false (no FPR dynamic model
+    anywhere in the baseline's loop); a caller's own value wins."""
+
+    def model_based(overrides):
+        return load_graph("flight", overrides).node("fpr_estimator").parameters["model_based"]
+
+    assert model_based({}) is True
+    assert model_based({"controller": "baseline"}) is False
+    assert model_based({"controller": "baseline", "estimator_model_based": True}) is True
+    assert model_based({"controller": "cascade"}) is True
+    variables = load_graph("flight", {"controller": "baseline"}).variables
+    assert variables["estimator_model_based"] is False
+
+
+def test_implies_errors_name_the_field():
+    node = {"name": "a", "package": "p", "executable": "e"}
+
+    def parse(data):
+        return parse_graph({**data, "nodes": [node]}, drone_names=[], config_dir=REPO)
+
+    with pytest.raises(GraphError, match=r"implies.mode: unknown variable 'mode'"):
+        parse({"variables": {"x": 1}, "implies": {"mode": {"a": {"x": 2}}}})
+    with pytest.raises(GraphError, match=r"implies.x.1.y: unknown variable 'y'"):
+        parse({"variables": {"x": 1}, "implies": {"x": {1: {"y": 2}}}})
+    with pytest.raises(GraphError, match=r"implies.x.1: expected a mapping"):
+        parse({"variables": {"x": 1}, "implies": {"x": {1: 2}}})
+    g = parse({"variables": {"x": 1, "y": 0}, "implies": {"x": {1: {"y": 2}, 3: {"y": 4}}}})
+    assert g.variables == {"x": 1, "y": 2}
+
+
 class _Captured:
     def __init__(self, kind, **kw):
         self.kind = kind

@@ -7,6 +7,9 @@ variables:
   profile: paper              # simulator realism profile: ideal | paper
   trajectory: table2          # config/trajectories/<trajectory>.yaml
   controller: cascade         # cascade (this project) | baseline (per-drone position control)
+  # the estimator's prediction: true, the FPR dynamic model (eq. 23); false, constant velocity
+  # (kinematic). The baseline is flown without the FPR model, its estimator's included (implies)
+  estimator_model_based: true
   output: out/flight          # bag and report directory
   mavlink_base_port: 14600    # drone k's emulated PX4 listens on base + k - 1
   seed: 1
@@ -15,6 +18,10 @@ variables:
   # policy). Opt-in: ~1.5x faster lockstep, but a Fast DDS thread that spins (seen after a peer
   # was SIGKILLed) then starves the machine; needs CAP_SYS_NICE or `ulimit -r` (docs/operations.md)
   rt_priority: 0
+# a value that brings others with it, unless the caller sets them too (fpr_bringup.graph)
+implies:
+  controller:
+    baseline: {estimator_model_based: false}
 nodes:
   - name: fpr_sim
     package: fpr_sim
@@ -67,6 +74,7 @@ nodes:
       use_sim_time: true
       robot: "${robot}"
       rate_hz: 0.0
+      model_based: "${estimator_model_based}"
       gate_max_consecutive: 10   # re-initialise before the state turns stale (20 samples)
       trace_file: "${output}/trace/fpr_estimator.json"
     rt_priority: "${rt_priority}"

@@ -24,6 +24,15 @@ Format::
 ``${k}`` (1-based), ``${drone}`` (the drone's name in the robot description) and ``${port}``
 (``mavlink_base_port`` + index: the UDP port of that drone's autopilot link). A value that is
 exactly one ``${var}`` keeps the variable's type (so integers stay integers).
+
+A variable's value can bring other variables' values with it::
+
+    implies:
+      controller:                      # when the variable `controller` ...
+        baseline: {estimator_model_based: false}   # ... is `baseline`, this one is false
+
+unless the caller sets the implied variable itself (an override wins). An implied variable must
+be declared under ``variables``, and implications do not chain.
 """
 
 from __future__ import annotations
@@ -129,6 +138,34 @@ def _subst(value: Any, env: dict[str, Any], path: str) -> Any:
     return value
 
 
+def resolve_variables(data: dict, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The graph's variables: its defaults, the caller's overrides, then what the `implies`
+    section derives from them for the variables the caller did not set."""
+    variables = dict(data.get("variables") or {})
+    overrides = dict(overrides or {})
+    variables.update(overrides)
+    implies = data.get("implies") or {}
+    if not isinstance(implies, dict):
+        raise GraphError("implies: expected a mapping {variable: {value: {variable: value}}}")
+    for var, cases in implies.items():
+        path = f"implies.{var}"
+        if var not in variables:
+            raise GraphError(f"{path}: unknown variable {var!r}")
+        if not isinstance(cases, dict):
+            raise GraphError(f"{path}: expected a mapping {{value: {{variable: value}}}}")
+        for value, implied in cases.items():
+            if not isinstance(implied, dict):
+                raise GraphError(f"{path}.{value}: expected a mapping {{variable: value}}")
+            for name in implied:
+                if name not in variables:
+                    raise GraphError(f"{path}.{value}.{name}: unknown variable {name!r}")
+        implied = cases.get(variables[var])
+        for name, value in (implied or {}).items():
+            if name not in overrides:
+                variables[name] = value
+    return variables
+
+
 def parse_graph(
     data: Any,
     *,
@@ -139,8 +176,7 @@ def parse_graph(
     """Resolve a graph description for a robot whose drones are `drone_names`."""
     if not isinstance(data, dict):
         raise GraphError("graph: the description must be a YAML mapping")
-    variables = dict(data.get("variables") or {})
-    variables.update(overrides or {})
+    variables = resolve_variables(data, overrides)
     raw_nodes = data.get("nodes")
     if not isinstance(raw_nodes, list) or not raw_nodes:
         raise GraphError("nodes: expected a non-empty list")
@@ -198,9 +234,7 @@ def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Gra
 
     p = resolve_config_path(path, "graph")
     data = yaml.safe_load(p.read_text())
-    variables = dict((data or {}).get("variables") or {})
-    variables.update(overrides or {})
-    robot = variables.get("robot", "3dsr")
+    robot = {**((data or {}).get("variables") or {}), **(overrides or {})}.get("robot", "3dsr")
     desc = load_description(robot)
     return parse_graph(
         data,

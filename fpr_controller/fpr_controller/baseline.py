@@ -13,7 +13,11 @@ mass — not the legs, not the platform, not the other drones:
 with e_p = xi_i,d - xi_i and e_v = xi_i,d_dot - xi_i_dot, the drone's position and velocity from
 the estimated configuration (f_i(q) and J(q) v_q). Then exactly the cascade's block 3 (eq. 31-34,
 :func:`fpr_controller.cascade._block3` through the shared :meth:`CascadeController._track`), the
-same thrust limits, anti-windup policy and safety state machine (stale/NaN/HOLD/DESCEND).
+same thrust limits, anti-windup policy and safety state machine (stale/NaN/HOLD/DESCEND), but
+without the cascade's attitude lead (attitude_lead_s is ignored): a standard position controller
+sends the force direction as it is. In the flight graph its state comes from the estimator in
+constant-velocity mode (`implies` in config/graph/flight.yaml), so no part of the loop uses the
+FPR dynamic model.
 
 Gains: per world axis, the values of a standard position controller for a ~1 kg quadrotor,
 K_p 6 [1/s^2], K_d 4.5 [1/s], K_i 0.5 [1/s^3]: for a free drone of the assumed mass, per axis
@@ -80,6 +84,7 @@ class BaselineController(CascadeController):
     and `cond_j` is NaN (this law never inverts J)."""
 
     LAW = "baseline"
+    LEADS_ATTITUDE = False  # PX4's position controller sends the force direction as it is
 
     def __init__(
         self,

@@ -753,6 +753,9 @@ class CascadeController:
     # ------------------------------------------------------------------------ the law
     #: name of the control law (diagnostics); subclasses replace _law and _zero_integral
     LAW = "cascade"
+    #: whether block 3 leads the force direction (attitude_lead_s): this project's, not the
+    #: baseline's
+    LEADS_ATTITUDE = True
 
     def _zero_integral(self) -> list[float]:
         return [0.0] * self.model.n_q
@@ -800,7 +803,7 @@ class CascadeController:
         self._last_step_s = now
         c, s = self._heading_cs
         forces = alpha_f.reshape(self.n, 3).tolist()
-        if self.config.attitude_lead_s > 0.0:
+        if self.LEADS_ATTITUDE and self.config.attitude_lead_s > 0.0:
             forces = self._lead_forces(forces, dt)
         thrust, att, zs, sat, deg = _block3(  # block 3, eq. 31-34, shared by every law
             forces,

@@ -105,7 +105,7 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         0.0,
         _F,
         "block 3 lead on each drone's force direction [s] (0: off); 1 / MC_ROLL_P undoes PX4's "
-        "attitude lag",
+        "attitude lag; the cascade law's only (the baseline ignores it)",
         (0.0, 1.0),
     ),
     "attitude_lead_filter_s": (

@@ -145,3 +145,21 @@ def test_table2_first_20_s_baseline_bounded_and_worse_than_cascade(model, table2
         f"cascade {pos_c.mean() * 100:.2f} cm)"
     )
     assert ratio_pos > 1.0 and ratio_drones > 1.0
+
+
+def test_the_attitude_lead_is_the_cascades_only(model, table2):
+    """attitude_lead_s changes the cascade's set-points, never the baseline's (a standard
+    position controller sends the force direction as it is)."""
+    import dataclasses
+
+    q0 = table2.sample(0.0).q.copy()
+    q0[0] += 0.05  # 5 cm off in x: the drones tilt to come back, so the force directions move
+    cfg = default_config(model.n_q)
+    lead = dataclasses.replace(cfg, attitude_lead_s=0.15)
+    runs = {}
+    for name, law in (("baseline", BaselineController), ("cascade", CascadeController)):
+        for c in (cfg, lead):
+            _, _, outs = fly(model, law(model, table2, c), q0, 1.0)
+            runs.setdefault(name, []).append(np.array([o.attitude_xyzw for o in outs]))
+    np.testing.assert_array_equal(runs["baseline"][0], runs["baseline"][1])
+    assert np.abs(runs["cascade"][0] - runs["cascade"][1]).max() > 1e-4

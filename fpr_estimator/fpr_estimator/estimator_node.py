@@ -276,7 +276,14 @@ class EstimatorNode(Node):
             R = np.asarray(msg.covariance, dtype=float).reshape(n_q, n_q)
         t_m = stamp_to_s(msg.header.stamp)
         now = self._now_s()
-        self._latency_s = now - t_m
+        if now <= 0.0:
+            # use_sim_time and no /clock yet (a simulator starts before its first tick reaches
+            # us): there is no time to compare with, so the stamp stands in. Without this every
+            # measurement looked 1 s ahead of "now" and re-initialised the filter (a flight's
+            # start logged ~400 "clock jumped back")
+            now = t_m
+        else:
+            self._latency_s = now - t_m
         if self.kf.initialized and now < self.kf.t - 1.0:
             # the clock went back (simulation restarted): start again
             self.get_logger().warn("clock jumped back: re-initialising the filter")

@@ -403,6 +403,41 @@ def test_bad_parameter_is_rejected_with_its_name(ctx):
         MocapNode(context=ctx, parameter_overrides=[Parameter("body_names", value=["dron=x"])])
 
 
+def test_estimates_before_the_first_clock_message_are_not_a_clock_jump(ctx):
+    """use_sim_time and no /clock received yet: ROS time reads 0. Measurements stamped in
+    simulated time are fused one after the other, not each taken for a clock that went back
+    (which re-initialised the filter on every one of them)."""
+    from fpr_estimator.estimator_node import EstimatorNode
+    from fpr_estimator.mocap_node import s_to_stamp
+
+    est = EstimatorNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("use_sim_time", value=True),
+            Parameter("rate_hz", value=0.0),
+        ],
+    )
+    try:
+        assert est.get_clock().now().nanoseconds == 0
+        q = MODEL.nominal_configuration()
+        kf = None
+        for k in range(20):
+            m = Configuration()
+            m.header.stamp = s_to_stamp(5.0 + 0.005 * k)
+            m.header.frame_id = "world"
+            p, o = m.platform.position, m.platform.orientation
+            p.x, p.y, p.z = (float(x) for x in q[0:3])
+            o.x, o.y, o.z, o.w = (float(x) for x in q[3:7])
+            m.joint_positions = [float(x) for x in q[7:]]
+            est._on_configuration(m)
+            kf = kf or est.kf
+            assert est.kf is kf, f"re-initialised at measurement {k}"
+        assert est.kf.stats.accepted == 20  # the first one initialises (counted too)
+        assert abs(est.kf.t - 5.095) < 1e-9
+    finally:
+        est.destroy_node()
+
+
 def test_pose_topics_to_state_end_to_end(ctx):
     """PoseStamped per body -> fpr_mocap -> fpr_estimator -> /fpr/state, with hover commands."""
     from fpr_estimator.estimator_node import EstimatorNode
