@@ -455,6 +455,9 @@ class RelayCore:
         self._events: list[tuple[str, str]] = []
         # streaming
         self._streaming_enabled = False
+        #: AUTO.LAND accepted through this relay since the last OFFBOARD request (the watchdog
+        #: then stops a stream PX4 no longer uses: no failsafe, an INFO, not an ERROR)
+        self._landing_commanded = False
         self._latest: Setpoint | None = None
         self._latest_received_s = -math.inf
         self._last_sent_s = -math.inf
@@ -561,12 +564,19 @@ class RelayCore:
             if self._streaming_enabled:
                 self.watchdog_trip_count += 1
                 age = now - self._latest_received_s
-                self._event(
-                    "error",
+                why = (
                     f"watchdog: no fresh command for {age:.3f} s (> command_timeout_s = "
-                    f"{self.cfg.command_timeout_s} s); stopped streaming, PX4's offboard-loss "
-                    "failsafe takes over",
+                    f"{self.cfg.command_timeout_s} s); stopped streaming"
                 )
+                if self._landing_commanded and not px4.is_offboard(
+                    self._base_mode, self._custom_mode
+                ):
+                    # AUTO.LAND was commanded through this relay, PX4 reports it left OFFBOARD,
+                    # then the controller stopped (the director's landing): PX4 was not using
+                    # the set-points, no failsafe is involved
+                    self._event("info", f"{why} (PX4 in {self._mode_name()}, not OFFBOARD)")
+                else:
+                    self._event("error", f"{why}, PX4's offboard-loss failsafe takes over")
             else:
                 self._event("info", "stopped streaming set-points (relay not active)")
 
@@ -745,6 +755,7 @@ class RelayCore:
     def request_offboard(self, now: float) -> CommandRequest:
         """MAV_CMD_DO_SET_MODE to PX4 OFFBOARD (main mode 6), once set-points are streaming."""
         req = self._set_mode_request("offboard", px4.MAIN_MODE_OFFBOARD)
+        self._landing_commanded = False  # a new flight phase: a stream lost now is an error
         self._update_streaming(now)
         streamed_s = now - self._stream_started_s if self._streaming else 0.0
         if self._link_state == LINK_LOST:
@@ -761,6 +772,9 @@ class RelayCore:
                 f"offboard refused: set-points streamed for {streamed_s:.2f} s only, PX4 "
                 f"needs > {self.cfg.offboard_min_stream_s} s (offboard_min_stream_s)",
             )
+            # only early: the caller retries (the flight director does), nothing went wrong
+            self._record(req, level="warn")
+            return req
         if req.done:
             self._record(req)
             return req
@@ -775,7 +789,12 @@ class RelayCore:
             req.finish(False, f"land refused: {self._no_link_reason(now)}")
             self._record(req)
             return req
+        req.add_done_callback(self._on_land_done)
         return self._start(req, now)
+
+    def _on_land_done(self, req: CommandRequest) -> None:
+        if req.success:
+            self._landing_commanded = True
 
     def _no_link_reason(self, now: float) -> str:
         if self._hb_received_s == -math.inf:
@@ -846,9 +865,10 @@ class RelayCore:
             req.finish(False, f"{req.name}: PX4 answered {name}", result)
         self._record(req)
 
-    def _record(self, req: CommandRequest) -> None:
+    def _record(self, req: CommandRequest, level: str | None = None) -> None:
+        """Keep the request's result; logged as info, or error when refused (unless `level`)."""
         self.last_command_result = req.message
-        self._event("info" if req.success else "error", req.message)
+        self._event(level or ("info" if req.success else "error"), req.message)
 
     # --- status -------------------------------------------------------------------------------
     def status(self, now: float) -> RelayStatus:

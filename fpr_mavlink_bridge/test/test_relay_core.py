@@ -262,6 +262,9 @@ def test_arms_and_enters_offboard_against_fake_px4():
         drive(core, 0.1, cmd=CMD)
         early = core.request_offboard(time.monotonic())
         assert early.done and not early.success and "offboard_min_stream_s" in early.message
+        # early is not an error (the caller retries); no stream at all is
+        levels = {text: level for level, text in core.drain_events() if "refused" in text}
+        assert levels[early.message] == "warn" and levels[req.message] == "error", levels
         drive(core, CFG.offboard_min_stream_s, cmd=CMD)
         req = core.request_offboard(time.monotonic())
         assert drive(core, 2.0, cmd=CMD, until=lambda: req.done)
@@ -291,6 +294,13 @@ def test_arms_and_enters_offboard_against_fake_px4():
         fake.send_heartbeat_now()
         drive(core, 0.3, cmd=CMD)
         assert core.status(time.monotonic()).flight_mode == "AUTO.LAND"
+        # the controller stops once AUTO.LAND flies (the director's landing): the watchdog
+        # stops the stream, and that is no error (no failsafe involved)
+        core.drain_events()
+        drive(core, CFG.command_timeout_s + 0.3)
+        trips = [(lv, t) for lv, t in core.drain_events() if t.startswith("watchdog")]
+        assert len(trips) == 1 and trips[0][0] == "info" and "AUTO.LAND" in trips[0][1], trips
+        drive(core, 0.3, cmd=CMD)  # streaming again, for the rest
         fake.custom_mode = px4.custom_mode(px4.MAIN_MODE_OFFBOARD)  # back, for the rest
         # the command source goes silent: stream stops, PX4's failsafe leaves OFFBOARD
         drive(core, 1.5, until=lambda: not fake.offboard)
