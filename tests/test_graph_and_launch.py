@@ -164,6 +164,13 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
             assert "prefix" not in cap.kw
     sim = [c for c in captured if c.kw["name"] == "fpr_sim"][0]
     assert sim.kw["parameters"][-1]["realism_profile"] == "ideal"
+    est = [c for c in captured if c.kw["name"] == "fpr_estimator"][0]
+    assert est.kw["parameters"][-1]["model_based"] is True
+    # `controller:=baseline` brings the kinematic estimator along (the graph's implies)
+    captured.clear()
+    opaque({**context, "controller": "baseline"})
+    est = [c for c in captured if c.kw["name"] == "fpr_estimator"][0]
+    assert est.kw["parameters"][-1]["model_based"] is False
     # every graph variable is a launch argument (one description: seed, command_delay_periods)
     declared = {i[1] for i in items if isinstance(i, tuple) and i[0] == "arg"}
     assert set(graph.variables) <= declared, set(graph.variables) - declared
