@@ -169,6 +169,51 @@ class LockstepGate:
         return [i for i, s in enumerate(self.stamps) if s < t_k - tolerance_s]
 
 
+@dataclass(frozen=True)
+class LockstepAction:
+    """What an engaged lockstep loop does now (lockstep_action)."""
+
+    #: publish the period stepped last and held back (its /clock, MOCAP frame, telemetry)
+    publish_held: bool = False
+    #: step one control period
+    step: bool = False
+    #: when not stepping: the command stamp every drone still has to reach [s of sim time]
+    waiting_for_s: float | None = None
+
+
+def lockstep_action(
+    gate: LockstepGate, held: bool, held_wait_s: float | None, next_wait_s: float | None
+) -> LockstepAction:
+    """The lockstep rule, pipelined or not (docs/sim.md, "Pipelined lockstep").
+
+    held: a period was stepped and its outputs are held back (pipelined lockstep); it goes out
+    once every drone has answered held_wait_s, the frame published last, so that an answer is
+    stamped with its own frame's period and counts for that frame alone. Then the next period
+    steps once every drone has answered next_wait_s (the frame its commands answer). None: no
+    frame to wait for (nothing delivered yet)."""
+    publish = False
+    if held:
+        if held_wait_s is not None and not gate.ready(held_wait_s):
+            return LockstepAction(waiting_for_s=held_wait_s)
+        publish = True
+    if next_wait_s is None or gate.ready(next_wait_s):
+        return LockstepAction(publish_held=publish, step=True)
+    return LockstepAction(publish_held=publish, waiting_for_s=next_wait_s)
+
+
+def drones_not_waited_for(
+    blacked_out: list[bool], flown: list[bool], flying: list[bool], silent: list[bool]
+) -> list[bool]:
+    """Per drone, whether lockstep stops waiting for its commands: nothing can arrive over a
+    lost link (blacked_out); an autopilot that has left OFFBOARD or disarmed after flying takes
+    no set-points (flown and not flying); a drone given up on once (silent) sends none. Before
+    the first arming every streaming drone is waited for, so the bring-up is lockstep too."""
+    return [
+        b or (f and not fl) or s
+        for b, f, fl, s in zip(blacked_out, flown, flying, silent, strict=True)
+    ]
+
+
 class Simulator:
     """The whole robot, its emulated autopilots and the realism effects.
 

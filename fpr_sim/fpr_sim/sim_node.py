@@ -32,7 +32,14 @@ from fpr_model.description import load_description
 from fpr_model.stamp_trace import StampTrace
 from fpr_msgs.msg import DroneCommand, MocapFrame, State
 from fpr_sim.autopilot import ConfigError, InnerLoopGains, OffboardConfig
-from fpr_sim.core import LockstepGate, SimulationError, Simulator, sim_config_from_parameters
+from fpr_sim.core import (
+    LockstepGate,
+    SimulationError,
+    Simulator,
+    drones_not_waited_for,
+    lockstep_action,
+    sim_config_from_parameters,
+)
 from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_sim.realism import FaultSchedule, MocapSample, load_realism
 
@@ -626,20 +633,20 @@ class SimNode(Node):
                     for ep in self.endpoints:
                         ep.send_due()
                 return False
-            released = 0
-            for k, ep in enumerate(self.endpoints):
-                sm = self.sim.px4[k]
-                flying = sm.armed and sm.offboard
-                self._flown[k] = self._flown[k] or flying
-                # nothing can arrive over a lost link, an autopilot that has left OFFBOARD
-                # after flying (disarmed at the end, or in its failsafe) takes no set-points,
-                # and a drone whose set-points stopped (given up on once) sends none: the gate
-                # does not wait for that drone (before the first arming it waits for every
-                # drone that streams, so that the bring-up is lockstep too)
-                if ep.blacked_out or (self._flown[k] and not flying) or self._silent[k]:
+            m = len(self.endpoints)  # 0 with commands on topics: every drone is waited for
+            flying = [sm.armed and sm.offboard for sm in self.sim.px4[:m]]
+            for k in range(m):
+                self._flown[k] = self._flown[k] or flying[k]
+            released = drones_not_waited_for(
+                [ep.blacked_out for ep in self.endpoints],
+                self._flown[:m],
+                flying,
+                self._silent[:m],
+            )
+            for k, r in enumerate(released):
+                if r:  # the gate does not wait for that drone
                     self.gate.on_command(k, max(t_k, self._mocap_await_s or t_k))
-                    released += 1
-            none_left = bool(self.endpoints) and released == len(self.endpoints)
+            none_left = bool(self.endpoints) and all(released)
             # with no drone to wait for, or one that stopped sending, simulated time runs no
             # faster than the wall clock: waiting would stall the world, racing would run it
             # ahead of what the silent drone's autopilot would live through
@@ -670,32 +677,26 @@ class SimNode(Node):
                     return False
             else:
                 self._wall0, self._sim0 = now, self.sim.time_s
-            if self._held:
-                # pipelined: the period already stepped goes out (its /clock with it) once the
-                # answer to the frame published last is in. That answer is then stamped with its
-                # own frame's period (the graph's clocks cannot have moved on), so it counts for
-                # that frame alone and acts exactly one period later. Publishing at once let the
-                # estimator stamp it with the next period's clock, and the gate took it for the
-                # next frame's answer too: the sim ran ahead of the graph by 1 to 13 periods.
-                t_wait = self._await_history[-1] if self.gate_on_mocap else t_k - self._delay_s
-                if not (t_wait is None or self.gate.ready(t_wait)):
-                    return self._wait_or_give_up(t_k, t_wait, now)
+            # Pipelined, the period already stepped goes out (its /clock with it) only once the
+            # answer to the frame published last is in (lockstep_action): publishing at once let
+            # the estimator stamp that answer with the next period's clock, and the gate took it
+            # for the next frame's answer too: the sim ran ahead of the graph by 1 to 13 periods.
+            # The commands of a period answer the MOCAP sample just delivered (stamped earlier
+            # by the MOCAP latency), or with lockstep_command_delay_periods the one delivered
+            # that many periods ago; without one there is nothing to wait for.
+            if self.gate_on_mocap:
+                held_wait, next_wait = self._await_history[-1], self._await_history[0]
+            else:
+                held_wait = next_wait = t_k - self._delay_s
+            act = lockstep_action(self.gate, self._held, held_wait, next_wait)
+            if act.publish_held:
                 self._wait_since = None
                 self._publish_held()
-            if self.gate_on_mocap:
-                # the commands of this period answer the MOCAP sample just delivered (stamped
-                # earlier by the MOCAP latency), or with lockstep_command_delay_periods the one
-                # delivered that many periods ago; without one there is nothing to wait for
-                t_wait = self._await_history[0]
-                ready = t_wait is None or self.gate.ready(t_wait)
-            else:
-                t_wait = t_k - self._delay_s
-                ready = self.gate.ready(t_wait)
-            if ready:
+            if act.step:
                 self._wait_since = None
                 self._step(hold=self.command_delay > 0)
                 return True
-            return self._wait_or_give_up(t_k, t_wait, now)
+            return self._wait_or_give_up(t_k, act.waiting_for_s, now)
         return self._realtime_steps(now)
 
     @property

@@ -1,0 +1,69 @@
+"""The lockstep rules of fpr_sim, without ROS: the gate on command stamps, the pipelined hold
+(a stepped period goes out only once the frame published last is answered) and which drones
+the gate stops waiting for."""
+
+from __future__ import annotations
+
+import math
+
+from fpr_sim.core import LockstepAction, LockstepGate, drones_not_waited_for, lockstep_action
+
+DT = 0.005
+
+
+def gate_at(*stamps: float) -> LockstepGate:
+    g = LockstepGate(len(stamps))
+    for k, s in enumerate(stamps):
+        if math.isfinite(s):
+            g.on_command(k, s)
+    return g
+
+
+def test_gate_engages_with_every_drones_first_command_and_keeps_the_newest_stamp():
+    g = LockstepGate(2)
+    assert not g.engaged and not g.ready(0.0) and g.missing(0.0) == [0, 1]
+    g.on_command(0, 0.010)
+    assert not g.engaged and g.missing(0.010) == [1]
+    g.on_command(1, 0.010)
+    assert g.engaged and g.ready(0.010) and not g.ready(0.015)
+    g.on_command(0, 0.005)  # a late, older answer does not move the drone back
+    assert g.stamps[0] == 0.010 and g.ready(0.010)
+    # stamps are whole milliseconds of simulated time in floats: a micro-second of slack
+    assert g.ready(0.0100005)
+
+
+def test_plain_lockstep_steps_once_the_frame_is_answered():
+    assert lockstep_action(gate_at(0.010, 0.005), False, None, 0.010) == LockstepAction(
+        waiting_for_s=0.010
+    )
+    assert lockstep_action(gate_at(0.010, 0.010), False, None, 0.010) == LockstepAction(step=True)
+    # no frame delivered yet: nothing to wait for
+    assert lockstep_action(gate_at(-math.inf, -math.inf), False, None, None).step
+
+
+def test_pipelined_holds_a_period_until_the_last_published_frame_is_answered():
+    # period t_k = 0.020 was stepped and held; frame 0.015 went out last; the next period's
+    # commands answer frame 0.010 (one period of command delay)
+    g = gate_at(0.010, 0.010)
+    a = lockstep_action(g, True, 0.015, 0.010)
+    assert a == LockstepAction(waiting_for_s=0.015)  # neither published nor stepped
+    # both answered 0.015: publish the held period, and the next one can step at once
+    a = lockstep_action(gate_at(0.015, 0.015), True, 0.015, 0.010)
+    assert a == LockstepAction(publish_held=True, step=True)
+    # published, but the next period's own frame is not answered yet: publish, then wait
+    a = lockstep_action(gate_at(0.015, 0.015), True, 0.015, 0.020)
+    assert a == LockstepAction(publish_held=True, waiting_for_s=0.020)
+    # nothing held: the held frame's stamp does not matter
+    assert lockstep_action(gate_at(0.010, 0.010), False, 0.015, 0.010).step
+
+
+def test_drones_not_waited_for():
+    # lost link; flew and left OFFBOARD (failsafe or landed); given up on; flying normally
+    assert drones_not_waited_for(
+        blacked_out=[True, False, False, False],
+        flown=[True, True, False, True],
+        flying=[True, False, False, True],
+        silent=[False, False, True, False],
+    ) == [True, True, True, False]
+    # before the first arming nobody has flown: every drone is waited for (lockstep bring-up)
+    assert drones_not_waited_for([False] * 3, [False] * 3, [False] * 3, [False] * 3) == [False] * 3
