@@ -441,6 +441,8 @@ class RelayStatus:
     last_command_result: str
     pending_commands: tuple[str, ...]
     streaming_enabled: bool
+    #: AUTO.LAND accepted through this relay since the last OFFBOARD request
+    landing_commanded: bool = False
 
 
 class RelayCore:
@@ -904,6 +906,7 @@ class RelayCore:
             last_command_result=self.last_command_result,
             pending_commands=tuple(r.name for r in self._pending.values()),
             streaming_enabled=self._streaming_enabled,
+            landing_commanded=self._landing_commanded,
         )
 
     def close(self) -> None:

@@ -560,7 +560,10 @@ class RelayNode(LifecycleNode):
             problems_error.append("autopilot link lost")
         elif st.link == LINK_DEGRADED:
             problems_warn.append("autopilot link degraded")
-        if self._active and not st.streaming and st.watchdog_trip_count > 0:
+        landed_on_command = st.landing_commanded and not st.offboard_active
+        if self._active and not st.streaming and landed_on_command:
+            pass  # AUTO.LAND commanded through us flies without set-points: nothing wrong
+        elif self._active and not st.streaming and st.watchdog_trip_count > 0:
             problems_error.append("watchdog: no fresh command, set-points stopped")
         elif self._active and not st.streaming:
             problems_warn.append("waiting for commands")
@@ -578,7 +581,11 @@ class RelayNode(LifecycleNode):
         else:
             d.level = DiagnosticStatus.OK
         d.message = "; ".join(problems_error + problems_warn) or (
-            "streaming" if st.streaming else "idle (not active)"
+            "streaming"
+            if st.streaming
+            else f"landing ({st.flight_mode}, commanded)"
+            if landed_on_command
+            else "idle (not active)"
         )
 
         def fmt(v: Any) -> str:

@@ -300,8 +300,11 @@ def test_arms_and_enters_offboard_against_fake_px4():
         drive(core, CFG.command_timeout_s + 0.3)
         trips = [(lv, t) for lv, t in core.drain_events() if t.startswith("watchdog")]
         assert len(trips) == 1 and trips[0][0] == "info" and "AUTO.LAND" in trips[0][1], trips
+        assert core.status(time.monotonic()).landing_commanded
         drive(core, 0.3, cmd=CMD)  # streaming again, for the rest
         fake.custom_mode = px4.custom_mode(px4.MAIN_MODE_OFFBOARD)  # back, for the rest
+        core.request_offboard(time.monotonic())  # a new OFFBOARD phase: a lost stream is an error
+        assert not core.status(time.monotonic()).landing_commanded
         # the command source goes silent: stream stops, PX4's failsafe leaves OFFBOARD
         drive(core, 1.5, until=lambda: not fake.offboard)
         assert not fake.offboard

@@ -231,3 +231,35 @@ def test_default_thrust_curve_comes_from_installed_fpr_config(ros):
     finally:
         node._teardown()
         node.destroy_node()
+
+
+def _status(**kw):
+    """A RelayStatus of a healthy, linked relay, with kw set."""
+    import dataclasses
+
+    from fpr_mavlink_bridge.relay_core import RelayStatus
+
+    zero = {"bool": False, "int": 0, "float": 0.0, "str": ""}
+    values = {f.name: zero.get(f.type, ()) for f in dataclasses.fields(RelayStatus) if f.init}
+    values.update(link=LINK_OK, q_enu_flu_xyzw=(0.0, 0.0, 0.0, 1.0))
+    values.update(kw)
+    return RelayStatus(**values)
+
+
+def test_diagnostics_error_on_a_watchdog_trip_but_not_after_a_commanded_landing():
+    from types import SimpleNamespace
+
+    node = SimpleNamespace(
+        _active=True,
+        _cfg=SimpleNamespace(drone_name="drone1"),
+        _core=SimpleNamespace(link=SimpleNamespace(connection="udpout:127.0.0.1:1")),
+    )
+    tripped = _status(watchdog_trip_count=1, flight_mode="AUTO.LAND")
+    d = RelayNode._diagnostic(node, tripped)
+    assert d.level == DiagnosticStatus.ERROR and "watchdog" in d.message
+    landed = _status(watchdog_trip_count=1, flight_mode="AUTO.LAND", landing_commanded=True)
+    d = RelayNode._diagnostic(node, landed)
+    assert d.level == DiagnosticStatus.OK and "landing (AUTO.LAND, commanded)" in d.message
+    # commanded, but PX4 still reports OFFBOARD: the stream it flies on has stopped
+    still = _status(watchdog_trip_count=1, offboard_active=True, landing_commanded=True)
+    assert RelayNode._diagnostic(node, still).level == DiagnosticStatus.ERROR
