@@ -18,7 +18,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_tracking  # noqa: E402
@@ -33,12 +32,7 @@ def graph_controller_argv() -> list[str]:
     files, then the graph's own parameters on top."""
     from fpr_bringup.graph import load_graph
 
-    node = load_graph("flight").node("fpr_controller")
-    params: dict = {}
-    for f in node.params_files:
-        doc = yaml.safe_load(Path(f).read_text()) or {}
-        params.update((doc.get("fpr_controller") or {}).get("ros__parameters") or {})
-    params.update(node.parameters)
+    params = load_graph("flight").node("fpr_controller").effective_parameters()
 
     def values(key: str) -> list[str]:
         v = params[key]

@@ -174,3 +174,11 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
     # every graph variable is a launch argument (one description: seed, command_delay_periods)
     declared = {i[1] for i in items if isinstance(i, tuple) and i[0] == "arg"}
     assert set(graph.variables) <= declared, set(graph.variables) - declared
+
+
+def test_effective_parameters_are_the_params_file_then_the_graph():
+    ctrl = load_graph("flight").node("fpr_controller")
+    p = ctrl.effective_parameters()
+    assert p["kp"][3] == 45.0  # config/params/controller.yaml
+    assert p["integral_limit"] == [2.0]  # the graph's own value over the file's [0.3]
+    assert p["trigger"] == "state"

@@ -69,6 +69,18 @@ class NodeSpec:
     drone_index: int | None = None
     rt_priority: int = 0
 
+    def effective_parameters(self) -> dict[str, Any]:
+        """The parameters the node starts with: its params files' `ros__parameters` (under its
+        name or ``/**``), in order, then the graph's own `parameters` on top, as ROS 2 applies
+        them."""
+        out: dict[str, Any] = {}
+        for f in self.params_files:
+            doc = yaml.safe_load(Path(f).read_text()) or {}
+            for key in ("/**", self.name):
+                out.update((doc.get(key) or {}).get("ros__parameters") or {})
+        out.update(self.parameters)
+        return out
+
     def ros_args(self) -> list[str]:
         """The `--ros-args ...` part of the command line, as `ros2 run`/`ros2 launch` build it."""
         args = ["--ros-args", "-r", f"__node:={self.name}"]
@@ -234,7 +246,8 @@ def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Gra
 
     p = resolve_config_path(path, "graph")
     data = yaml.safe_load(p.read_text())
-    robot = {**((data or {}).get("variables") or {}), **(overrides or {})}.get("robot", "3dsr")
+    variables = resolve_variables(data, overrides) if isinstance(data, dict) else {}
+    robot = variables.get("robot", "3dsr")
     desc = load_description(robot)
     return parse_graph(
         data,

@@ -444,6 +444,13 @@ class RelayStatus:
     #: AUTO.LAND accepted through this relay since the last OFFBOARD request
     landing_commanded: bool = False
 
+    @property
+    def on_commanded_landing(self) -> bool:
+        """PX4 left OFFBOARD for an AUTO.LAND commanded through this relay: it flies without
+        set-points, so a stopped stream is no failsafe (the watchdog's and the diagnostics'
+        rule)."""
+        return self.landing_commanded and not self.offboard_active
+
 
 class RelayCore:
     """PX4 offboard protocol for one drone over one MavlinkLink. Single-threaded; see module doc."""
@@ -570,12 +577,9 @@ class RelayCore:
                     f"watchdog: no fresh command for {age:.3f} s (> command_timeout_s = "
                     f"{self.cfg.command_timeout_s} s); stopped streaming"
                 )
-                if self._landing_commanded and not px4.is_offboard(
-                    self._base_mode, self._custom_mode
-                ):
-                    # AUTO.LAND was commanded through this relay, PX4 reports it left OFFBOARD,
-                    # then the controller stopped (the director's landing): PX4 was not using
-                    # the set-points, no failsafe is involved
+                if self._landing_commanded and not self._offboard_active():
+                    # RelayStatus.on_commanded_landing: the director's landing stopped the
+                    # controller after PX4 had left OFFBOARD; no failsafe is involved
                     self._event("info", f"{why} (PX4 in {self._mode_name()}, not OFFBOARD)")
                 else:
                     self._event("error", f"{why}, PX4's offboard-loss failsafe takes over")
@@ -873,6 +877,12 @@ class RelayCore:
         self._event(level or ("info" if req.success else "error"), req.message)
 
     # --- status -------------------------------------------------------------------------------
+    def _offboard_active(self) -> bool:
+        """PX4's last HEARTBEAT reported OFFBOARD (False before the first one)."""
+        return self._hb_received_s > -math.inf and px4.is_offboard(
+            self._base_mode, self._custom_mode
+        )
+
     def status(self, now: float) -> RelayStatus:
         """Everything DroneStatus and the diagnostics report."""
         self._update_streaming(now)
@@ -880,8 +890,7 @@ class RelayCore:
             armed=px4.is_armed(self._base_mode),
             flight_mode=self._mode_name(),
             px4_custom_mode=self._custom_mode,
-            offboard_active=self._hb_received_s > -math.inf
-            and px4.is_offboard(self._base_mode, self._custom_mode),
+            offboard_active=self._offboard_active(),
             q_enu_flu_xyzw=self._q_enu_flu_xyzw,
             battery_voltage_v=self._battery_voltage_v,
             battery_remaining=self._battery_remaining,

@@ -560,7 +560,7 @@ class RelayNode(LifecycleNode):
             problems_error.append("autopilot link lost")
         elif st.link == LINK_DEGRADED:
             problems_warn.append("autopilot link degraded")
-        landed_on_command = st.landing_commanded and not st.offboard_active
+        landed_on_command = st.on_commanded_landing
         if self._active and not st.streaming and landed_on_command:
             pass  # AUTO.LAND commanded through us flies without set-points: nothing wrong
         elif self._active and not st.streaming and st.watchdog_trip_count > 0:
