@@ -97,14 +97,16 @@ def fly(
             },
         }
     # the issue's latency, to the set-point leaving the relay, hop by hop (fpr_bringup.latency)
-    from fpr_bringup.latency import flight_latency
+    from fpr_bringup.latency import flight_latency, period_split
 
     try:
         hops = flight_latency(out)
+        split = period_split(out)
     except FileNotFoundError:
-        hops = {}
+        hops, split = {}, {}
     return {
         "latency_to_relay_send": hops,
+        "period_split": split,
         "trajectory_s": float(m.group(1)) if m else None,
         "trajectory_wall_s": float(m.group(2)) if m else None,
         "latency_mocap_to_setpoint": latency,
@@ -204,6 +206,29 @@ def main() -> None:
             f"({num(send.get('p99_ms'), '.2f')}) | {num(lat.get('median_ms'), '.2f')} "
             f"({num(lat.get('p99_ms'), '.2f')}) | {len(r['bag_warnings']) or 'none'} |"
         )
+    split_rows = [r for r in results if r.get("period_split", {}).get("period", {}).get("count")]
+    if split_rows:
+        md += [
+            "",
+            "Where the wall time goes, per lockstep period, median (p90) [ms]: a frame's "
+            "publication to the last relay's set-point for it (the graph), that set-point to the "
+            "next frame's publication (the simulator: a UDP hop, its wake-up, the physics step "
+            "and what it publishes before the frame); the trajectory's wall time is about its "
+            "number of periods times the period:",
+            "",
+            "| run | graph | simulator | period |",
+            "|---|---|---|---|",
+        ]
+        for r in split_rows:
+            sp = r["period_split"]
+            md.append(
+                f"| {label(r)} | "
+                + " | ".join(
+                    f"{sp[c]['median_ms']:.2f} ({sp[c]['p90_ms']:.2f})"
+                    for c in ("graph", "simulator", "period")
+                )
+                + " |"
+            )
     from fpr_bringup.latency import format_table
 
     for r in results:

@@ -5,7 +5,7 @@
 # tuning" and "Disturbance compensation"): first every error loop s^3 + K_d s^2 + K_p s + K_i =
 # (s + 2.5)^3 (K_d 7.5, K_p 18.75, K_i 15.625; the orientation error of eq. 25 is half the
 # rotation vector, so its K_p and K_i are doubled to 37.5, 31.25 for the same poles); then, with
-# the estimator's disturbance cancelled on x and y, a search on Table 2 in the paper profile
+# the estimator's (then isotropic) disturbance cancelled on x and y, a search on Table 2 in the paper profile
 # (seed 1, checked on seeds 2-4 and the ideal profile) moved the positions to K_p 23.5, K_i 10;
 # the joints' K_p 18.75 -> 23 only. With the estimator's force-shaped b (2026-12-17) the
 # orientation's K_p 37.5 -> 45, K_i 31.25 -> 40 (Table 2, paper, seed 1: roll 1.16 -> 1.09 deg;

@@ -8,7 +8,13 @@ that exposure. The hops are the differences of those wall times; "total" is the 
 latency, a MOCAP frame's publication to the SET_ATTITUDE_TARGET leaving the relay. Only the
 first publication of a stamp counts (the relay re-sends a set-point on its tick).
 
-`python -m fpr_bringup.latency <flight output dir>` prints the table.
+The same traces split each lockstep period's wall time in two (:func:`period_split`): the
+*graph* part, a frame's publication to the last relay's set-point answering it, and the
+*simulator* part, that last set-point to the next frame's publication (one UDP hop, the
+simulator's wake-up, the physics step and the outputs it publishes before the frame). Their
+sum is the period: the flight's wall time is the number of periods times it.
+
+`python -m fpr_bringup.latency <flight output dir>` prints both tables.
 """
 
 from __future__ import annotations
@@ -81,6 +87,63 @@ def flight_latency(output: str | Path) -> dict:
     return result
 
 
+def answered_frames(sim: dict, estimator: dict, relays: list[dict]) -> list[tuple[int, int, int]]:
+    """(frame's index in the simulator's trace, its publication wall [ns], the last relay's
+    datagram answering it [ns]) for every frame that every relay answered, in order."""
+    index = {k: i for i, k in enumerate(sorted(sim))}
+    rows = []
+    for stamp in relays[0] if relays else ():
+        sends = [r.get(stamp) for r in relays]
+        e = estimator.get(stamp)
+        if e is None or any(x is None for x in sends) or e[0] not in sim:
+            continue
+        rows.append((index[e[0]], sim[e[0]][1], max(x[1] for x in sends)))
+    rows.sort()
+    return rows
+
+
+def period_split(output: str | Path) -> dict:
+    """Median and p90 [ms] of each lockstep period's graph part (frame published -> the last
+    relay's set-point for it sent), its simulator part (that set-point -> the next frame
+    published) and the period (frame to frame), over pairs of consecutive frames both
+    answered by every relay."""
+    d = Path(output) / "trace"
+    sim, est = load_trace(d / "fpr_sim.json"), load_trace(d / "fpr_estimator.json")
+    relays = [load_trace(f) for f in sorted(d.glob("relay*.json"))]
+    w = np.asarray(answered_frames(sim, est, relays), dtype=np.int64).reshape(-1, 3)
+    nxt = np.flatnonzero(np.diff(w[:, 0]) == 1)  # row i and i + 1 are consecutive frames
+    parts = {
+        "graph": (w[nxt, 2] - w[nxt, 1]) * 1e-6,
+        "simulator": (w[nxt + 1, 1] - w[nxt, 2]) * 1e-6,
+        "period": (w[nxt + 1, 1] - w[nxt, 1]) * 1e-6,
+    }
+    return {
+        k: {
+            "count": int(len(a)),
+            "median_ms": float(np.median(a)) if len(a) else None,
+            "p90_ms": float(np.percentile(a, 90)) if len(a) else None,
+        }
+        for k, a in parts.items()
+    }
+
+
+def format_period_split(split: dict) -> str:
+    """Markdown: one row, median (p90) [ms] of the graph and simulator parts and the period."""
+    cols = ("graph", "simulator", "period")
+    cells = [
+        f"{split[c]['median_ms']:.2f} ({split[c]['p90_ms']:.2f})" if split[c]["count"] else "-"
+        for c in cols
+    ]
+    return "\n".join(
+        [
+            "| frame -> last set-point sent (graph) | -> next frame published (simulator) "
+            "| period |",
+            "|---|---|---|",
+            "| " + " | ".join(cells) + " |",
+        ]
+    )
+
+
 def _stats(hops: dict[str, np.ndarray]) -> dict:
     out = {}
     for h, a in hops.items():
@@ -123,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     print("median (p99) [ms]; hop: from the previous node's publication to this one's")
     print(format_table(result))
+    print()
+    print("lockstep period, median (p90) [ms]")
+    print(format_period_split(period_split(argv[0])))
     return 0
 
 

@@ -78,3 +78,27 @@ def test_hops_walk_back_from_the_relay_through_the_exposure_stamp(tmp_path):
 def test_main_names_a_missing_trace(tmp_path, capsys):
     assert latency.main([str(tmp_path)]) == 1
     assert "no trace" in capsys.readouterr().err
+
+
+def test_period_split_adds_graph_and_simulator_parts_over_consecutive_answered_frames(tmp_path):
+    d = tmp_path / "trace"
+    # frame k published at 10 k ms; relay1 sends 3 ms later, relay2 4 ms later (not frame 3):
+    # graph 4 ms, simulator 10 - 4 = 6 ms, period 10 ms, over the pairs without frame 3
+    sim, est, r1, r2 = [], [], [], []
+    for k in range(10):
+        e, t = 1.0 + 0.005 * k, 1.005 + 0.005 * k
+        w0 = 10 * MS * k
+        sim.append((e, e, w0))
+        est.append((t, e, w0 + 2 * MS))
+        r1.append((t, t, w0 + 3 * MS))
+        r1.append((t, t, w0 + 9 * MS))  # the tick's re-send: not counted
+        if k != 3:
+            r2.append((t, t, w0 + 4 * MS))
+    for node, rows in (("fpr_sim", sim), ("fpr_estimator", est), ("relay1", r1), ("relay2", r2)):
+        _write(d, node, rows)
+    split = latency.period_split(tmp_path)
+    assert split["graph"]["count"] == 7  # pairs (0,1) (1,2) (4,5) .. (8,9)
+    assert split["graph"]["median_ms"] == pytest.approx(4.0)
+    assert split["simulator"]["median_ms"] == pytest.approx(6.0)
+    assert split["period"]["median_ms"] == pytest.approx(10.0)
+    assert "| 4.00 (4.00) | 6.00 (6.00) | 10.00 (10.00) |" in latency.format_period_split(split)
