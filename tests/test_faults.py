@@ -55,7 +55,9 @@ def write_graph(
     relays: dict | None = None,
 ) -> Path:
     data = yaml.safe_load(GRAPH.read_text())
-    data["variables"].update({"profile": "ideal", "trajectory": "fault_hover"})
+    # start_time_s 0: the faults are timed in flight time (since the stand let go), and their
+    # windows assume the trajectory starts right after the director's settle
+    data["variables"].update({"profile": "ideal", "trajectory": "fault_hover", "start_time_s": 0.0})
     data["variables"].update(variables or {})
     path = tmp / "graph.yaml"
     extra = {

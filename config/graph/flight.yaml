@@ -13,6 +13,11 @@ variables:
   output: out/flight          # bag and report directory
   mavlink_base_port: 14600    # drone k's emulated PX4 listens on base + k - 1
   seed: 1
+  # simulated time at which the trajectory starts at the earliest [s] (the controller's
+  # start_time_s): the bring-up reaches the start at 6-8 s on our 2-core machines, and a fixed
+  # start makes the trajectory meet the seed's gusts and noise at the same moments on every run
+  # (0: at the director's request, which varies with the machine's speed)
+  start_time_s: 10.0
   command_delay_periods: 0   # 1: pipelined lockstep (set-points act one period later; docs/sim.md)
   # SCHED_FIFO priority of the nodes on the MOCAP -> set-point path, e.g. 20 (0: the default
   # policy). Opt-in: ~1.5x faster lockstep, but a Fast DDS thread that spins (seen after a peer
@@ -115,6 +120,7 @@ nodes:
       ground_z_m: 0.1         # the sim's ground (the 0.8 m stand lets go at arming): DESCEND ends here
       integral_limit: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
       idle_output: hold       # before the start: closed loop on the first sample (released stand)
+      start_time_s: "${start_time_s}"
       trace_file: "${output}/trace/fpr_controller.json"
     lifecycle: true
     startup_order: 20

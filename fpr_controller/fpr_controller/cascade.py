@@ -525,15 +525,26 @@ class CascadeController:
         self._received_s = -math.inf
         self._q_good: np.ndarray | None = None
 
-    def start(self, now_s: float) -> tuple[bool, str]:
-        """Start the trajectory clock at now_s. Only from IDLE."""
+    def start(self, now_s: float, at_s: float | None = None) -> tuple[bool, str]:
+        """Start the trajectory clock at now_s, or at at_s [s, same clock] when that is later:
+        until then the law tracks the first sample (trajectory time 0). Only from IDLE. A start
+        at a fixed simulated time makes a lockstep flight's trajectory meet the simulator's
+        random draws (gusts, noise) at the same moments on every run."""
         if self.state != STATE_IDLE:
             return False, f"cannot start: controller is {STATE_NAMES[self.state]}, not IDLE"
+        if at_s is not None and not math.isfinite(at_s):
+            return False, f"cannot start: start time {at_s} is not finite"
         self.state = STATE_TRACKING
-        self._t_start = float(now_s)
+        later = at_s is not None and at_s > now_s
+        self._t_start = float(at_s if later else now_s)
         self._t_frozen = None
         self._integral = self._zero_integral()
         self._last_step_s = None
+        if later:
+            return True, (
+                f"trajectory {self.trajectory.name!r} starts at t = {self._t_start:.3f} s "
+                f"(requested at {now_s:.3f} s; holding its first sample until then)"
+            )
         return True, f"trajectory {self.trajectory.name!r} started"
 
     def stop(self, now_s: float) -> tuple[bool, str]:

@@ -128,6 +128,14 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "clamp of each compensated disturbance component [m/s^2 | rad/s^2]",
         (0.0, 100.0),
     ),
+    "start_time_s": (
+        0.0,
+        _F,
+        "earliest time on this node's clock (simulated time with use_sim_time) at which the "
+        "trajectory clock starts [s]; a start_trajectory request before it holds the first "
+        "sample until then; 0: at the request",
+        (0.0, 1.0e12),
+    ),
     "heading_offset_deg": (0.0, _F, "drone x vs leg direction [deg]; 0: X-quad", (-180.0, 180.0)),
     "idle_output": (
         "min_thrust",
@@ -378,7 +386,10 @@ class ControllerNode(LifecycleNode):
             response.success = False
             response.message = "refused: " + self.feasibility.message()
         else:
-            response.success, response.message = self.controller.start(self._now())
+            at = float(self._p("start_time_s"))
+            response.success, response.message = self.controller.start(
+                self._now(), at_s=at if at > 0.0 else None
+            )
         (self.get_logger().info if response.success else self.get_logger().warn)(
             f"start_trajectory: {response.message}"
         )

@@ -267,6 +267,28 @@ def test_idle_output_and_start_only_from_idle(model, table2):
     assert not ok and "TRACKING" in msg
 
 
+def test_a_start_at_a_later_time_holds_the_first_sample_until_then(model, table2):
+    """start(now, at_s): the trajectory clock runs from at_s, not from the request."""
+    c = CascadeController(model, table2, default_config(model.n_q))
+    q0 = table2.sample(0.0).q
+    assert c.set_state(5.0, q0, np.zeros(model.n_q)) is None
+    ok, msg = c.start(5.0, at_s=7.5)
+    assert ok and "starts at t = 7.500 s" in msg
+    assert c.set_state(6.0, q0, np.zeros(model.n_q)) is None
+    out = c.step(6.0)
+    assert out.state == STATE_TRACKING and out.trajectory_time_s == 0.0
+    np.testing.assert_allclose(out.reference.q, q0)
+    assert c.trajectory_time(7.5) == 0.0
+    assert c.trajectory_time(10.0) == pytest.approx(2.5)
+    # a start time already past starts at the request, as without one
+    c2 = CascadeController(model, table2, default_config(model.n_q))
+    assert c2.start(5.0, at_s=3.0) == (True, f"trajectory {table2.name!r} started")
+    assert c2.trajectory_time(6.0) == pytest.approx(1.0)
+    c3 = CascadeController(model, table2, default_config(model.n_q))
+    ok, msg = c3.start(5.0, at_s=float("nan"))
+    assert not ok and "not finite" in msg and c3.state == STATE_IDLE
+
+
 def test_saturation_clamps_keeps_direction_flags_and_freezes_integral(model, table2):
     c, q = _tracking_controller(model, table2)
     q_low = q.copy()

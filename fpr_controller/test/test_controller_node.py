@@ -152,3 +152,31 @@ def test_bad_parameters_are_refused_at_configure(ctx, override, match):
         assert match in node.last_error
     finally:
         node.destroy_node()
+
+
+def test_start_time_s_schedules_the_trajectory_clock(ctx):
+    """start_time_s later than now: the start is accepted and the clock runs from then."""
+    node = ControllerNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("trigger", value="state"),
+            Parameter("start_time_s", value=4.0e9),  # wall clock here: 2096
+        ],
+    )
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        res = node._on_start(Trigger.Request(), Trigger.Response())
+        assert res.success and "starts at t = 4000000000.000 s" in res.message
+        assert node.controller.trajectory_time(4.0e9 + 2.0) == pytest.approx(2.0)
+    finally:
+        node.destroy_node()
+
+
+def test_a_negative_start_time_s_fails_configure_naming_it(ctx):
+    node = ControllerNode(context=ctx, parameter_overrides=[Parameter("start_time_s", value=-1.0)])
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert "start_time_s" in node.last_error
+    finally:
+        node.destroy_node()

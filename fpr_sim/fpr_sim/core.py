@@ -487,12 +487,17 @@ class Simulator:
             if all(s.armed and s.offboard for s in self.px4):
                 self.release_stand()
         if self.on_stand:
-            # held on the stand: time, autopilot state machines and MOCAP go on, physics waits
+            # held on the stand: time, autopilot state machines, MOCAP and the wind go on,
+            # physics waits. The gusts advance at every inner tick as in flight, so that their
+            # force at a given simulated time is the same whenever the stand lets go (a flight
+            # that starts its trajectory at a fixed time meets the same gusts on every run)
+            dt_inner = dec * self.cfg.timestep_s
             while self.step_count < end:
                 nxt = min(end, self._next_mocap_step())
                 if self.step_count % dec == 0:
                     for i in range(self.n):
                         self.active[i] = self.px4[i].update(self.time_s)
+                    self.gusts.step(dt_inner)
                 self.step_count = min(nxt, (self.step_count // dec + 1) * dec)
                 if self.step_count == self._next_mocap_step():
                     self._mocap_k += 1

@@ -126,3 +126,23 @@ def test_the_ground_stops_a_falling_robot():
     assert -0.02 < low < 0.1, low
     assert abs(sim.velocity()[2]) < 0.05
     assert q[2] < 0.5
+
+
+def test_gusts_blow_on_the_stand_so_their_force_is_a_function_of_simulated_time():
+    """Two runs of one seed whose stands let go at different times meet the same gust force
+    at the same simulated time (the trajectory then meets the same wind on every run)."""
+    from fpr_sim.realism import load_realism
+
+    desc = load_description("3dsr")
+    forces = []
+    for release_s in (0.5, 1.5):
+        sim = Simulator(desc, profile=load_realism("paper"), seed=3)
+        sim.reset(on_stand=True)  # no commands: disarmed, the stand holds until released
+        while sim.time_s < 2.0 - 1e-9:
+            if sim.on_stand and sim.time_s >= release_s - 1e-9:
+                sim.release_stand()
+            sim.step_control_period()
+        assert not sim.on_stand and sim.release_time_s == pytest.approx(release_s)
+        forces.append(sim.gusts.force.copy())
+    assert np.abs(forces[0]).max() > 0.05  # the paper profile's 0.5 N gusts are there
+    np.testing.assert_array_equal(forces[0], forces[1])
