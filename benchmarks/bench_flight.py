@@ -206,6 +206,8 @@ def main() -> None:
             f"({num(send.get('p99_ms'), '.2f')}) | {num(lat.get('median_ms'), '.2f')} "
             f"({num(lat.get('p99_ms'), '.2f')}) | {len(r['bag_warnings']) or 'none'} |"
         )
+    from fpr_bringup.latency import period_split_cells
+
     split_rows = [r for r in results if r.get("period_split", {}).get("period", {}).get("count")]
     if split_rows:
         md += [
@@ -220,15 +222,7 @@ def main() -> None:
             "|---|---|---|---|",
         ]
         for r in split_rows:
-            sp = r["period_split"]
-            md.append(
-                f"| {label(r)} | "
-                + " | ".join(
-                    f"{sp[c]['median_ms']:.2f} ({sp[c]['p90_ms']:.2f})"
-                    for c in ("graph", "simulator", "period")
-                )
-                + " |"
-            )
+            md.append(f"| {label(r)} | " + " | ".join(period_split_cells(r["period_split"])) + " |")
     from fpr_bringup.latency import format_table
 
     for r in results:

@@ -127,13 +127,21 @@ def period_split(output: str | Path) -> dict:
     }
 
 
+#: period_split's parts, in the order the tables print them
+PERIOD_PARTS = ("graph", "simulator", "period")
+
+
+def period_split_cells(split: dict) -> list[str]:
+    """'median (p90)' [ms] of each of PERIOD_PARTS ('-' for a part without samples)."""
+    return [
+        f"{split[c]['median_ms']:.2f} ({split[c]['p90_ms']:.2f})" if split[c]["count"] else "-"
+        for c in PERIOD_PARTS
+    ]
+
+
 def format_period_split(split: dict) -> str:
     """Markdown: one row, median (p90) [ms] of the graph and simulator parts and the period."""
-    cols = ("graph", "simulator", "period")
-    cells = [
-        f"{split[c]['median_ms']:.2f} ({split[c]['p90_ms']:.2f})" if split[c]["count"] else "-"
-        for c in cols
-    ]
+    cells = period_split_cells(split)
     return "\n".join(
         [
             "| frame -> last set-point sent (graph) | -> next frame published (simulator) "

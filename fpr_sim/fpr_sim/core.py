@@ -94,6 +94,11 @@ class SimConfig:
     def inner_loop_decimation(self) -> int:
         return round(self.physics_rate_hz / self.inner_loop_rate_hz)
 
+    @property
+    def inner_loop_period_s(self) -> float:
+        """Time between two inner-loop ticks [s]: a whole number of physics steps."""
+        return self.inner_loop_decimation * self.timestep_s
+
 
 def sim_parameters(path: str | Path = "sim.yaml") -> dict[str, Any]:
     """The `ros__parameters` of the fpr_sim node in a parameter file (a path or a name under
@@ -385,7 +390,7 @@ class Simulator:
 
     def _inner_tick(self) -> None:
         d, lay = self.data, self.layout
-        dt = self.cfg.inner_loop_decimation * self.cfg.timestep_s
+        dt = self.cfg.inner_loop_period_s
         t = self.time_s
         idle = self.cfg.gains.idle_thrust_normalized
         ctrl = d.ctrl
@@ -491,7 +496,7 @@ class Simulator:
             # physics waits. The gusts advance at every inner tick as in flight, so that their
             # force at a given simulated time is the same whenever the stand lets go (a flight
             # that starts its trajectory at a fixed time meets the same gusts on every run)
-            dt_inner = dec * self.cfg.timestep_s
+            dt_inner = self.cfg.inner_loop_period_s
             while self.step_count < end:
                 nxt = min(end, self._next_mocap_step())
                 if self.step_count % dec == 0:
