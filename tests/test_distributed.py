@@ -14,7 +14,8 @@
    reason, where the machine forbids network namespaces (no root, no CAP_NET_ADMIN, no iproute2).
 2. Two flights at the same time on one machine with different ROS_DOMAIN_IDs and MAVLink ports
    never interfere: different trajectories, each bag holds only its own reference values and
-   one publisher per topic.
+   one publisher per topic. The overlap is made, not hoped for: flight a hovers (its director's
+   wait_for_go) until flight b is armed, then gets its go.
 """
 
 from __future__ import annotations
@@ -49,6 +50,43 @@ def _fly(args: list[str], env: dict[str, str], out: Path) -> subprocess.Popen:
 
 
 # ------------------------------------------------------------------------- two ROS domains
+GO_WAIT = "waiting for /fpr_director/go"
+
+
+def _wait_line(log: Path, proc: subprocess.Popen, line: str, timeout_s: float, what: str) -> None:
+    """Wait until `line` is in the flight's log; fail with its tail if it exits or times out."""
+    end = time.monotonic() + timeout_s
+    while line not in log.read_text():
+        assert proc.poll() is None, (
+            f"{what} exited (rc {proc.returncode}):\n{log.read_text()[-4000:]}"
+        )
+        assert time.monotonic() < end, (
+            f"{what}: no {line!r} in {timeout_s:.0f} s:\n{log.read_text()[-4000:]}"
+        )
+        time.sleep(0.2)
+
+
+def _call_go(env: dict[str, str]) -> str:
+    """Call /fpr_director/go (std_srvs/Trigger) in env's ROS domain; its answer's message."""
+    code = (
+        "import rclpy, sys\n"
+        "from std_srvs.srv import Trigger\n"
+        "rclpy.init(); n = rclpy.create_node('fpr_test_go')\n"
+        "c = n.create_client(Trigger, '/fpr_director/go')\n"
+        "assert c.wait_for_service(timeout_sec=60.0), 'no /fpr_director/go'\n"
+        "f = c.call_async(Trigger.Request())\n"
+        "rclpy.spin_until_future_complete(n, f, timeout_sec=60.0)\n"
+        "r = f.result(); print(r.message); sys.exit(0 if r.success else 3)\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=180
+    )
+    assert res.returncode == 0, (
+        f"go refused or failed (rc {res.returncode}): {res.stdout}{res.stderr}"
+    )
+    return res.stdout.strip()
+
+
 def test_two_flights_with_different_domain_ids_never_interfere(tmp_path):
     from fpr_bringup.bag import BagReader
 
@@ -57,40 +95,27 @@ def test_two_flights_with_different_domain_ids_never_interfere(tmp_path):
     if dom_b == base:
         dom_b = (dom_b + 1) % 200 + 1
     port = 24000 + (os.getpid() % 200) * 16
+    env = {n: dict(os.environ, ROS_DOMAIN_ID=str(d)) for n, d in (("a", base), ("b", dom_b))}
+    logs = {n: tmp_path / f"{n}.stdout" for n in ("a", "b")}
     runs = {}
-    overlap = False
-    for name, dom, traj, p in (
-        ("a", base, "hover_long_a", port),  # 40 s: still flying while b comes up
-        ("b", dom_b, "hover_short_b", port + 8),
-    ):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(dom))
+
+    def start(name: str, traj: str, p: int, extra: list[str]) -> None:
         out = tmp_path / name
         out.mkdir()
         args = ["--profile", "ideal", "--trajectory", traj, "--mavlink-base-port", str(p)]
-        args += ["--timeout", "500"]
-        runs[name] = (_fly(args, env, out), out)
-        if name == "a":
-            # b starts once a is up and flying: both graphs run at once (discovery, bring-up
-            # and flight of b inside a's), without the two bring-ups (18 interpreters starting
-            # together) starving a 2-core machine
-            a_log = tmp_path / "a.stdout"
-            end = time.monotonic() + 300
-            while "all drones armed in OFFBOARD" not in a_log.read_text():
-                assert runs["a"][0].poll() is None, a_log.read_text()[-3000:]
-                assert time.monotonic() < end, "flight a did not arm"
-                time.sleep(0.2)
-    b_log = tmp_path / "b.stdout"
-    t_b = time.monotonic()
-    end = t_b + 600
-    while runs["b"][0].poll() is None and time.monotonic() < end:
-        if "all drones armed in OFFBOARD" in b_log.read_text():
-            overlap = runs["a"][0].poll() is None
-            break
-        time.sleep(0.2)
-    assert overlap, (
-        f"flight a ended before flight b was up ({time.monotonic() - t_b:.0f} s after b started): "
-        "they did not run at the same time"
-    )
+        args += ["--timeout", "900", *extra]
+        runs[name] = (_fly(args, env[name], out), out)
+
+    # the overlap by construction, not by timing (CI once brought b up in more wall time than
+    # a's whole flight took): a arms, then hovers on its first sample until its director's go;
+    # b is brought up meanwhile (the two bring-ups, 18 interpreters, are not started together on
+    # a 2-core machine); once b is armed, a gets its go, and both graphs fly at once
+    start("a", "hover_long_a", port, ["--set", "wait_for_go=true"])
+    _wait_line(logs["a"], runs["a"][0], GO_WAIT, 400, "flight a")
+    start("b", "hover_short_b", port + 8, [])
+    _wait_line(logs["b"], runs["b"][0], "all drones armed in OFFBOARD", 600, "flight b")
+    assert runs["a"][0].poll() is None, f"flight a ended:\n{logs['a'].read_text()[-4000:]}"
+    assert "starts now" in _call_go(env["a"])
     for name, (proc, out) in runs.items():
         rc = proc.wait(timeout=700)
         text = (out.parent / f"{out.name}.stdout").read_text()

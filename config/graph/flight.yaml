@@ -18,6 +18,9 @@ variables:
   # start makes the trajectory meet the seed's gusts and noise at the same moments on every run
   # (0: at the director's request, which varies with the machine's speed)
   start_time_s: 10.0
+  # true: once armed and settled, hover on the first sample until /fpr_director/go is called
+  # (an operator's go; tests/test_distributed.py makes two flights overlap with it)
+  wait_for_go: false
   command_delay_periods: 0   # 1: pipelined lockstep (set-points act one period later; docs/sim.md)
   # SCHED_FIFO priority of the nodes on the MOCAP -> set-point path, e.g. 20 (0: the default
   # policy). Opt-in: ~1.5x faster lockstep, but a Fast DDS thread that spins (seen after a peer
@@ -136,5 +139,9 @@ nodes:
   - name: fpr_director
     package: fpr_bringup
     executable: fpr_director
-    parameters: {use_sim_time: true, graph: flight, robot: "${robot}"}
+    parameters:
+      use_sim_time: true
+      graph: flight
+      robot: "${robot}"
+      wait_for_go: "${wait_for_go}"
     host: central

@@ -7,7 +7,10 @@ Sequence (each step bounded by a wall-clock timeout; any failure lands first, th
      linked to its autopilot;
   3. with set-points already streaming (controller active, relays active), switch every
      autopilot to OFFBOARD, then arm them;
-  4. start the trajectory; print progress (simulated time, current errors) every few seconds;
+  4. with `wait_for_go`, hover on the trajectory's first sample until `~/go` (std_srvs/Trigger)
+     is called: an operator's go, or a test making two graphs overlap; the parts are watched
+     meanwhile as in flight. Then start the trajectory; print progress (simulated time,
+     current errors) every few seconds;
   5. when the controller reports the trajectory finished: land as in abort step b below (the
      trajectory's end is not the ground: in simulation the stand it started from is gone, and a
      drone disarmed in the air falls), then disarm, then deactivate the managed nodes in
@@ -80,6 +83,14 @@ class Director(Node):
             "settle_s", 2.0, d(description="simulated time between arming and the start [s]")
         )
         self.declare_parameter(
+            "wait_for_go",
+            False,
+            d(
+                description="after settling, hover on the first sample until ~/go is called "
+                "(at most flight_timeout_s wall)"
+            ),
+        )
+        self.declare_parameter(
             "part_timeout_s",
             2.0,
             d(description="wall time without a drone's status or controller output -> abort [s]"),
@@ -130,6 +141,11 @@ class Director(Node):
         self.status_wall: dict[int, float] = {}
         self.diag_wall = -math.inf
         self.aborted = False
+        #: the go gate (wait_for_go): "before" the hover on the first sample, "waiting" in it,
+        #: "given" once ~/go was called, "started" once the trajectory runs
+        self.go_phase = "before"
+        self._go = threading.Event()
+        self.create_service(Trigger, "~/go", self._on_go)
         from fpr_model.description import load_description
 
         self.min_thrust_n = max(
@@ -178,6 +194,17 @@ class Director(Node):
         with self.lock:
             self.status[i] = m
             self.status_wall[i] = time.monotonic()
+
+    def _on_go(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        with self.lock:
+            res.success, res.message = go_answer(
+                bool(self.get_parameter("wait_for_go").value), self.go_phase
+            )
+            if res.success:
+                self.go_phase = "given"
+                self._go.set()
+        self.say(f"go requested: {res.message}")
+        return res
 
     # ------------------------------------------------------------------------------- helpers
     def say(self, text: str) -> None:
@@ -317,6 +344,10 @@ class Director(Node):
         t_arm = self.sim_time()
         settle = float(self.get_parameter("settle_s").value)
         self.wait_for(f"{settle} s of settling", lambda: self.sim_time() >= t_arm + settle)
+        if self.get_parameter("wait_for_go").value:
+            self.wait_go()
+        with self.lock:
+            self.go_phase = "started"
         res = self.call(Trigger, f"/{ctrl}/start_trajectory", Trigger.Request())
         if not res.success:
             raise FlightError(f"trajectory refused: {res.message}")
@@ -363,6 +394,25 @@ class Director(Node):
             if time.monotonic() > limit:
                 raise FlightError("flight did not finish within flight_timeout_s")
             time.sleep(0.05)
+
+    def wait_go(self) -> None:
+        """Hover on the first sample until ~/go, watching the parts as in flight."""
+        with self.lock:
+            if self.go_phase == "before":
+                self.go_phase = "waiting"
+        self.say(
+            f"armed and hovering on the first sample: waiting for {self._go_name()} (wait_for_go)"
+        )
+        limit = time.monotonic() + float(self.get_parameter("flight_timeout_s").value)
+        while not self._go.is_set():
+            self.check_parts()
+            if time.monotonic() > limit:
+                raise FlightError(f"no call of {self._go_name()} within flight_timeout_s")
+            time.sleep(0.05)
+        self.say("go given: starting the trajectory")
+
+    def _go_name(self) -> str:
+        return f"{self.get_fully_qualified_name()}/go"
 
     def check_parts(self) -> None:
         """Abort when a part of the flight is gone: see the module docstring."""
@@ -562,6 +612,19 @@ class Director(Node):
                     self.transition(n.name, Transition.TRANSITION_DEACTIVATE, "deactivate")
             except FlightError as exc:
                 self.say(f"warning: {exc}")
+
+
+def go_answer(wait_for_go: bool, phase: str) -> tuple[bool, str]:
+    """The answer to ~/go (success, message) in a go-gate phase (Director.go_phase)."""
+    if not wait_for_go:
+        return False, "not waiting for go: wait_for_go is false (the trajectory starts by itself)"
+    if phase == "before":
+        return True, "go noted: the trajectory starts once the drones are armed and settled"
+    if phase == "waiting":
+        return True, "go: the trajectory starts now"
+    if phase == "given":
+        return False, "go was already given"
+    return False, "the trajectory has already started"
 
 
 #: the spin thread's pause once nothing is ready [s] (the main thread polls every 50 ms)

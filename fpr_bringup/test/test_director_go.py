@@ -1,0 +1,21 @@
+"""The director's go gate (wait_for_go): which ~/go calls are taken, in which phase."""
+
+from fpr_bringup.director_node import go_answer
+
+
+def test_go_is_refused_when_the_director_does_not_wait_for_it():
+    ok, msg = go_answer(False, "waiting")
+    assert not ok and "wait_for_go is false" in msg
+
+
+def test_go_is_taken_before_and_during_the_hover_only_once():
+    assert go_answer(True, "before") == (
+        True,
+        "go noted: the trajectory starts once the drones are armed and settled",
+    )
+    ok, msg = go_answer(True, "waiting")
+    assert ok and "starts now" in msg
+    ok, msg = go_answer(True, "given")
+    assert not ok and "already given" in msg
+    ok, msg = go_answer(True, "started")
+    assert not ok and "already started" in msg
