@@ -103,7 +103,8 @@ def test_two_flights_with_different_domain_ids_never_interfere(tmp_path):
         out = tmp_path / name
         out.mkdir()
         args = ["--profile", "ideal", "--trajectory", traj, "--mavlink-base-port", str(p)]
-        args += ["--timeout", "900", *extra]
+        # steps bounded generously: each bring-up shares two cores with the other graph
+        args += ["--timeout", "900", "--set", "step_timeout_s=240", *extra]
         runs[name] = (_fly(args, env[name], out), out)
 
     # the overlap by construction, not by timing (CI once brought b up in more wall time than

@@ -21,6 +21,9 @@ variables:
   # true: once armed and settled, hover on the first sample until /fpr_director/go is called
   # (an operator's go; tests/test_distributed.py makes two flights overlap with it)
   wait_for_go: false
+  # the director's wall-clock bound on each bring-up step [s] (a slow or loaded computer may
+  # need more: tests/test_distributed.py brings a graph up beside a flying one)
+  step_timeout_s: 60.0
   command_delay_periods: 0   # 1: pipelined lockstep (set-points act one period later; docs/sim.md)
   # SCHED_FIFO priority of the nodes on the MOCAP -> set-point path, e.g. 20 (0: the default
   # policy). Opt-in: ~1.5x faster lockstep, but a Fast DDS thread that spins (seen after a peer
@@ -144,4 +147,5 @@ nodes:
       graph: flight
       robot: "${robot}"
       wait_for_go: "${wait_for_go}"
+      step_timeout_s: "${step_timeout_s}"
     host: central

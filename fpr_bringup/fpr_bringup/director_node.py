@@ -75,7 +75,12 @@ class Director(Node):
         self.declare_parameter("robot", "3dsr", d(description="robot description (graph var)"))
         self.declare_parameter("controller_node", "fpr_controller", d(description="node name"))
         self.declare_parameter("relay_node_prefix", "relay", d(description="relay k: <prefix><k>"))
-        self.declare_parameter("step_timeout_s", 60.0, d(description="wall-clock timeout [s]"))
+        # dynamic typing: a graph variable typed as YAML gives an int for "240"
+        self.declare_parameter(
+            "step_timeout_s",
+            60.0,
+            d(description="wall-clock timeout of each bring-up step [s]", dynamic_typing=True),
+        )
         self.declare_parameter("flight_timeout_s", 900.0, d(description="wall-clock limit [s]"))
         self.declare_parameter("progress_period_s", 5.0, d(description="sim time between prints"))
         self.declare_parameter("arm", True, d(description="arm and fly (false: bring-up only)"))
@@ -130,7 +135,9 @@ class Director(Node):
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
         )
-        self.timeout = float(self.get_parameter("step_timeout_s").value)
+        self.timeout = positive_seconds(
+            "step_timeout_s", self.get_parameter("step_timeout_s").value
+        )
         self.lock = threading.Lock()
         self.state: State | None = None
         #: platform height at the bring-up [m]; inf until then (no height condition)
@@ -612,6 +619,15 @@ class Director(Node):
                     self.transition(n.name, Transition.TRANSITION_DEACTIVATE, "deactivate")
             except FlightError as exc:
                 self.say(f"warning: {exc}")
+
+
+def positive_seconds(name: str, value: object) -> float:
+    """A duration parameter [s] given as int or float, > 0; ValueError naming it otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} = {value!r}: must be a number of seconds")
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} = {value!r}: must be finite and > 0 [s]")
+    return float(value)
 
 
 def go_answer(wait_for_go: bool, phase: str) -> tuple[bool, str]:
