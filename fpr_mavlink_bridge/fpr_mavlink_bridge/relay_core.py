@@ -778,8 +778,9 @@ class RelayCore:
                 f"offboard refused: set-points streamed for {streamed_s:.2f} s only, PX4 "
                 f"needs > {self.cfg.offboard_min_stream_s} s (offboard_min_stream_s)",
             )
-            # only early: the caller retries (the flight director does), nothing went wrong
-            self._record(req, level="warn")
+            # only early: the caller retries (the flight director does every 0.5 s), nothing
+            # went wrong; as a WARN it stood in every flight's relay log
+            self._record(req, level="info")
             return req
         if req.done:
             self._record(req)

@@ -264,7 +264,7 @@ def test_arms_and_enters_offboard_against_fake_px4():
         assert early.done and not early.success and "offboard_min_stream_s" in early.message
         # early is not an error (the caller retries); no stream at all is
         levels = {text: level for level, text in core.drain_events() if "refused" in text}
-        assert levels[early.message] == "warn" and levels[req.message] == "error", levels
+        assert levels[early.message] == "info" and levels[req.message] == "error", levels
         drive(core, CFG.offboard_min_stream_s, cmd=CMD)
         req = core.request_offboard(time.monotonic())
         assert drive(core, 2.0, cmd=CMD, until=lambda: req.done)
