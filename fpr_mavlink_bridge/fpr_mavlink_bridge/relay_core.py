@@ -21,6 +21,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 # pymavlink picks MAVLink 1 or 2 when first imported; this relay speaks MAVLink 2 only.
 os.environ["MAVLINK20"] = "1"
@@ -446,10 +447,48 @@ class RelayStatus:
 
     @property
     def on_commanded_landing(self) -> bool:
-        """PX4 left OFFBOARD for an AUTO.LAND commanded through this relay: it flies without
-        set-points, so a stopped stream is no failsafe (the watchdog's and the diagnostics'
-        rule)."""
-        return self.landing_commanded and not self.offboard_active
+        """See :func:`on_commanded_landing`."""
+        return on_commanded_landing(self.landing_commanded, self.offboard_active)
+
+
+def on_commanded_landing(landing_commanded: bool, offboard_active: bool) -> bool:
+    """PX4 left OFFBOARD for an AUTO.LAND commanded through this relay: it flies without
+    set-points, so a stopped stream is no failsafe (the watchdog's and the diagnostics' rule)."""
+    return landing_commanded and not offboard_active
+
+
+class RelayHealth(NamedTuple):
+    """The relay's /diagnostics verdict (relay_health): level and one-line message."""
+
+    level: str  # "ok" | "warn" | "error"
+    message: str
+
+
+def relay_health(st: RelayStatus, active: bool) -> RelayHealth:
+    """Classify a status for /diagnostics: ERROR on a lost link or a watchdog trip (set-points
+    stopped while active, unless PX4 lands on a commanded AUTO.LAND), WARN on a degraded link,
+    on waiting for commands, on rejected commands or bad signatures; else OK."""
+    errors, warns = [], []
+    if st.link == LINK_LOST:
+        errors.append("autopilot link lost")
+    elif st.link == LINK_DEGRADED:
+        warns.append("autopilot link degraded")
+    if active and not st.streaming and not st.on_commanded_landing:
+        if st.watchdog_trip_count > 0:
+            errors.append("watchdog: no fresh command, set-points stopped")
+        else:
+            warns.append("waiting for commands")
+    if st.rejected_command_count:
+        warns.append(f"{st.rejected_command_count} commands rejected")
+    if st.signature_rejected_count:
+        warns.append(f"{st.signature_rejected_count} packets with bad signature")
+    if errors or warns:
+        return RelayHealth("error" if errors else "warn", "; ".join(errors + warns))
+    if st.streaming:
+        return RelayHealth("ok", "streaming")
+    if st.on_commanded_landing:
+        return RelayHealth("ok", f"landing ({st.flight_mode}, commanded)")
+    return RelayHealth("ok", "idle (not active)")
 
 
 class RelayCore:
@@ -577,9 +616,9 @@ class RelayCore:
                     f"watchdog: no fresh command for {age:.3f} s (> command_timeout_s = "
                     f"{self.cfg.command_timeout_s} s); stopped streaming"
                 )
-                if self._landing_commanded and not self._offboard_active():
-                    # RelayStatus.on_commanded_landing: the director's landing stopped the
-                    # controller after PX4 had left OFFBOARD; no failsafe is involved
+                if on_commanded_landing(self._landing_commanded, self._offboard_active()):
+                    # the director's landing stopped the controller after PX4 had left
+                    # OFFBOARD; no failsafe is involved
                     self._event("info", f"{why} (PX4 in {self._mode_name()}, not OFFBOARD)")
                 else:
                     self._event("error", f"{why}, PX4's offboard-loss failsafe takes over")

@@ -55,8 +55,6 @@ from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
-    LINK_DEGRADED,
-    LINK_LOST,
     LINK_NAMES,
     Command,
     CommandRequest,
@@ -66,6 +64,7 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     RelayCore,
     RelayStatus,
     read_signing_key,
+    relay_health,
 )
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
 from fpr_msgs.msg import DroneCommand, DroneStatus  # noqa: E402
@@ -555,38 +554,14 @@ class RelayNode(LifecycleNode):
             self._diag_pub.publish(arr)
 
     def _diagnostic(self, st: RelayStatus) -> DiagnosticStatus:
-        problems_error, problems_warn = [], []
-        if st.link == LINK_LOST:
-            problems_error.append("autopilot link lost")
-        elif st.link == LINK_DEGRADED:
-            problems_warn.append("autopilot link degraded")
-        landed_on_command = st.on_commanded_landing
-        if self._active and not st.streaming and landed_on_command:
-            pass  # AUTO.LAND commanded through us flies without set-points: nothing wrong
-        elif self._active and not st.streaming and st.watchdog_trip_count > 0:
-            problems_error.append("watchdog: no fresh command, set-points stopped")
-        elif self._active and not st.streaming:
-            problems_warn.append("waiting for commands")
-        if st.rejected_command_count:
-            problems_warn.append(f"{st.rejected_command_count} commands rejected")
-        if st.signature_rejected_count:
-            problems_warn.append(f"{st.signature_rejected_count} packets with bad signature")
+        health = relay_health(st, self._active)
         d = DiagnosticStatus()
         d.name = f"fpr_mavlink_bridge: {self._cfg.drone_name} relay"
         d.hardware_id = self._core.link.connection
-        if problems_error:
-            d.level = DiagnosticStatus.ERROR
-        elif problems_warn:
-            d.level = DiagnosticStatus.WARN
-        else:
-            d.level = DiagnosticStatus.OK
-        d.message = "; ".join(problems_error + problems_warn) or (
-            "streaming"
-            if st.streaming
-            else f"landing ({st.flight_mode}, commanded)"
-            if landed_on_command
-            else "idle (not active)"
+        d.level = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN}.get(
+            health.level, DiagnosticStatus.ERROR
         )
+        d.message = health.message
 
         def fmt(v: Any) -> str:
             return f"{v:.3f}" if isinstance(v, float) and math.isfinite(v) else str(v)

@@ -489,3 +489,45 @@ def test_setpoint_time_source_command_stamp_puts_the_stamp_on_the_wire():
     assert stamps == sorted(stamps)  # never an older stamp after a newer one
     with pytest.raises(ConfigError, match="setpoint_time_source"):
         replace(CFG, setpoint_time_source="gps").validate()
+
+
+def _health_status(**kw):
+    """A RelayStatus of a healthy, linked, streaming relay, with kw set."""
+    import dataclasses
+
+    from fpr_mavlink_bridge.relay_core import RelayStatus
+
+    zero = {"bool": False, "int": 0, "float": 0.0, "str": ""}
+    values = {f.name: zero.get(f.type, ()) for f in dataclasses.fields(RelayStatus) if f.init}
+    values.update(link=LINK_OK, streaming=True, offboard_active=True, flight_mode="OFFBOARD")
+    values.update(kw)
+    return RelayStatus(**values)
+
+
+def test_relay_health_levels_and_messages():
+    from fpr_mavlink_bridge.relay_core import LINK_DEGRADED, LINK_LOST, relay_health
+
+    assert relay_health(_health_status(), True) == ("ok", "streaming")
+    lost = relay_health(
+        _health_status(link=LINK_LOST, streaming=False, watchdog_trip_count=2), True
+    )
+    assert lost.level == "error"
+    assert lost.message == "autopilot link lost; watchdog: no fresh command, set-points stopped"
+    waiting = relay_health(_health_status(streaming=False, link=LINK_DEGRADED), True)
+    assert waiting == ("warn", "autopilot link degraded; waiting for commands")
+    # a commanded AUTO.LAND flies without set-points: not an error, and said so
+    landing = _health_status(
+        streaming=False,
+        watchdog_trip_count=1,
+        offboard_active=False,
+        landing_commanded=True,
+        flight_mode="AUTO.LAND",
+    )
+    assert relay_health(landing, True) == ("ok", "landing (AUTO.LAND, commanded)")
+    # ... but while PX4 still reports OFFBOARD the stream it flies on has stopped
+    still = _health_status(streaming=False, watchdog_trip_count=1, landing_commanded=True)
+    assert relay_health(still, True).level == "error"
+    # inactive: nothing expected from it
+    assert relay_health(_health_status(streaming=False), False) == ("ok", "idle (not active)")
+    bad = relay_health(_health_status(rejected_command_count=3, signature_rejected_count=1), True)
+    assert bad == ("warn", "3 commands rejected; 1 packets with bad signature")
