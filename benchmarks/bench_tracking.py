@@ -79,16 +79,39 @@ def kf_overrides(items: list[str]) -> dict:
     return out
 
 
+#: the estimator node's parameters that are not FilterConfig fields of the same name: in degrees
+#: (the node converts them), or the node's own (rate, output, bookkeeping)
+_ESTIMATOR_DEG_PARAMS = {
+    "sigma_rotation_deg": "sigma_rotation_rad",
+    "sigma_joint_deg": "sigma_joint_rad",
+}
+_ESTIMATOR_NODE_PARAMS = {
+    "robot",
+    "rate_hz",
+    "publish_on_measurement",
+    "diagnostics_period_s",
+    "trace_file",
+    "use_sim_time",
+}
+
+
 def graph_filter_config() -> FilterConfig:
-    """The flight graph's estimator: FilterConfig() (= config/params/estimator.yaml, tested)
-    with config/graph/flight.yaml's overrides of its fields."""
+    """The flight graph's estimator as fpr_estimator builds it: config/params/estimator.yaml,
+    then config/graph/flight.yaml's overrides (NodeSpec.effective_parameters), degrees
+    converted. A parameter this mapping does not know is an error, not silently left out."""
     from fpr_bringup.graph import load_graph
 
     node = next(n for n in load_graph("flight").nodes if n.name == "fpr_estimator")
     names = {f.name for f in dataclasses.fields(FilterConfig)}
-    return dataclasses.replace(
-        FilterConfig(), **{k: v for k, v in node.parameters.items() if k in names}
-    )
+    fields = {}
+    for k, v in node.effective_parameters().items():
+        if k in names:
+            fields[k] = v
+        elif k in _ESTIMATOR_DEG_PARAMS:
+            fields[_ESTIMATOR_DEG_PARAMS[k]] = math.radians(v)
+        elif k not in _ESTIMATOR_NODE_PARAMS:
+            raise ValueError(f"fpr_estimator parameter {k!r}: not mapped to FilterConfig here")
+    return dataclasses.replace(FilterConfig(), **fields)
 
 
 def along_leg_attitudes(model: FprModel, q: np.ndarray) -> list[np.ndarray]:
