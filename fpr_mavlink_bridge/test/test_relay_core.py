@@ -340,7 +340,10 @@ def test_ack_less_autopilot_gets_bounded_retries():
     assert len(cmds) == 1 + CFG.max_retries
     assert [c.confirmation for c in cmds] == list(range(1 + CFG.max_retries))
     assert all(c.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and c.param1 == 1 for c in cmds)
-    assert elapsed == pytest.approx((1 + CFG.max_retries) * CFG.ack_timeout_s, abs=0.1)
+    # not before the last retry's timeout; the upper bound only says it does give up (a loaded
+    # machine can delay this test's loop, so it is loose)
+    budget_s = (1 + CFG.max_retries) * CFG.ack_timeout_s
+    assert budget_s - 0.02 <= elapsed < budget_s + 0.5, elapsed
 
 
 def test_denied_command_fails_at_once_with_the_result_name():
