@@ -35,7 +35,12 @@ import numpy as np
 
 from fpr_controller import baseline, cascade
 from fpr_estimator.bodies import BodyMap, BodyPose, ConfigurationSolver, check_pose
-from fpr_estimator.kalman import FilterConfig, FprKalmanFilter, drone_forces_from_commands
+from fpr_estimator.kalman import (
+    FilterConfig,
+    FprKalmanFilter,
+    drone_forces_from_commands,
+    filter_config_from_parameters,
+)
 from fpr_estimator.mocap_core import MocapCore
 from fpr_estimator.sample_filter import SampleGate
 from fpr_model import quaternion as quat
@@ -79,39 +84,25 @@ def kf_overrides(items: list[str]) -> dict:
     return out
 
 
-#: the estimator node's parameters that are not FilterConfig fields of the same name: in degrees
-#: (the node converts them), or the node's own (rate, output, bookkeeping)
-_ESTIMATOR_DEG_PARAMS = {
-    "sigma_rotation_deg": "sigma_rotation_rad",
-    "sigma_joint_deg": "sigma_joint_rad",
-}
-_ESTIMATOR_NODE_PARAMS = {
+#: the estimator node's own parameters, none of the filter's
+_ESTIMATOR_NODE_PARAMS = (
     "robot",
     "rate_hz",
     "publish_on_measurement",
     "diagnostics_period_s",
     "trace_file",
     "use_sim_time",
-}
+)
 
 
 def graph_filter_config() -> FilterConfig:
     """The flight graph's estimator as fpr_estimator builds it: config/params/estimator.yaml,
-    then config/graph/flight.yaml's overrides (NodeSpec.effective_parameters), degrees
-    converted. A parameter this mapping does not know is an error, not silently left out."""
+    then config/graph/flight.yaml's overrides (NodeSpec.effective_parameters), through the
+    node's own mapping (filter_config_from_parameters: an unknown parameter is an error)."""
     from fpr_bringup.graph import load_graph
 
     node = next(n for n in load_graph("flight").nodes if n.name == "fpr_estimator")
-    names = {f.name for f in dataclasses.fields(FilterConfig)}
-    fields = {}
-    for k, v in node.effective_parameters().items():
-        if k in names:
-            fields[k] = v
-        elif k in _ESTIMATOR_DEG_PARAMS:
-            fields[_ESTIMATOR_DEG_PARAMS[k]] = math.radians(v)
-        elif k not in _ESTIMATOR_NODE_PARAMS:
-            raise ValueError(f"fpr_estimator parameter {k!r}: not mapped to FilterConfig here")
-    return dataclasses.replace(FilterConfig(), **fields)
+    return filter_config_from_parameters(node.effective_parameters(), ignore=_ESTIMATOR_NODE_PARAMS)
 
 
 def along_leg_attitudes(model: FprModel, q: np.ndarray) -> list[np.ndarray]:

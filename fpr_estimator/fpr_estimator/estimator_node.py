@@ -25,7 +25,12 @@ from rclpy.signals import SignalHandlerOptions
 
 from fpr_estimator import params as P
 from fpr_estimator import qos
-from fpr_estimator.kalman import FilterConfig, FprKalmanFilter, drone_force_from_command
+from fpr_estimator.kalman import (
+    FilterConfig,
+    FprKalmanFilter,
+    drone_force_from_command,
+    filter_config_from_parameters,
+)
 from fpr_estimator.mocap_node import s_to_stamp, stamp_to_s
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
@@ -49,148 +54,161 @@ class EstimatorNode(Node):
             self, "publish_on_measurement", True, "also publish right after each update"
         )
         d = FilterConfig()
-        cfg = FilterConfig(
-            model_based=P.declare_bool(self, "model_based", True, "dynamic-model prediction"),
-            accel_density_linear=P.declare_float(
-                self,
-                "accel_density_linear",
-                d.accel_density_linear,
-                0.0,
-                100.0,
-                "white acceleration on the platform velocity [m/s^2/sqrt(Hz)]",
-            ),
-            accel_density_angular=P.declare_float(
-                self,
-                "accel_density_angular",
-                d.accel_density_angular,
-                0.0,
-                1000.0,
-                "white acceleration on omega_p [rad/s^2/sqrt(Hz)]",
-            ),
-            accel_density_joint=P.declare_float(
-                self,
-                "accel_density_joint",
-                d.accel_density_joint,
-                0.0,
-                1000.0,
-                "white acceleration on the joint rates [rad/s^2/sqrt(Hz)]",
-            ),
-            disturbance_density=P.declare_float(
-                self,
-                "disturbance_density",
-                d.disturbance_density,
-                0.0,
-                1000.0,
-                "random walk of the disturbance acceleration, every coordinate alike "
-                "[(m|rad)/s^3/sqrt(Hz)]",
-            ),
-            disturbance_force_density=P.declare_float(
-                self,
-                "disturbance_force_density",
-                d.disturbance_force_density,
-                0.0,
-                1000.0,
-                "random walk of unmodelled forces on the drones, mapped into the disturbance "
-                "acceleration by M^-1 J^T [N/s/sqrt(Hz)] (both 0: no disturbance state)",
-            ),
-            force_scale_density=P.declare_float(
-                self,
-                "force_scale_density",
-                d.force_scale_density,
-                0.0,
-                10.0,
-                "random walk of the force effectiveness kappa (0: off, kappa = 1) [1/s/sqrt(Hz)]",
-            ),
-            cv_accel_density_linear=P.declare_float(
-                self,
-                "cv_accel_density_linear",
-                d.cv_accel_density_linear,
-                0.0,
-                1000.0,
-                "acceleration noise without force input [m/s^2/sqrt(Hz)]",
-            ),
-            cv_accel_density_angular=P.declare_float(
-                self,
-                "cv_accel_density_angular",
-                d.cv_accel_density_angular,
-                0.0,
-                1000.0,
-                "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
-            ),
-            cv_accel_density_joint=P.declare_float(
-                self,
-                "cv_accel_density_joint",
-                d.cv_accel_density_joint,
-                0.0,
-                1000.0,
-                "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
-            ),
-            sigma_position_m=P.declare_float(
-                self,
-                "sigma_position_m",
-                d.sigma_position_m,
-                1e-6,
-                1.0,
-                "measurement sigma when the configuration has no covariance [m]",
-            ),
-            sigma_rotation_rad=math.radians(
-                P.declare_float(self, "sigma_rotation_deg", 0.5, 1e-4, 30.0, "idem [deg]")
-            ),
-            sigma_joint_rad=math.radians(
-                P.declare_float(self, "sigma_joint_deg", 0.7, 1e-4, 30.0, "idem [deg]")
-            ),
-            max_dt_s=P.declare_float(self, "max_dt_s", d.max_dt_s, 1e-4, 0.1, "sub-step [s]"),
-            history_s=P.declare_float(
-                self, "history_s", d.history_s, 0.01, 5.0, "kept for late measurements [s]"
-            ),
-            input_timeout_s=P.declare_float(
-                self,
-                "input_timeout_s",
-                d.input_timeout_s,
-                1e-3,
-                10.0,
-                "forces older than this are not used [s]",
-            ),
-            input_lag_s=P.declare_float(
-                self,
-                "input_lag_s",
-                d.input_lag_s,
-                0.0,
-                5.0,
-                "first-order lag of the drones' applied force behind the command [s] "
-                "(~1 / MC_ROLL_P; 0: as commanded)",
-            ),
-            gate_probability=P.declare_float(
-                self,
-                "gate_probability",
-                d.gate_probability,
-                0.6,
-                0.9999999,
-                "Mahalanobis gate (chi-square probability)",
-            ),
-            gate_max_consecutive=P.declare_int(
-                self,
-                "gate_max_consecutive",
-                d.gate_max_consecutive,
-                1,
-                100000,
-                "re-initialise after this many consecutive rejections",
-            ),
-            stale_after_s=P.declare_float(
-                self,
-                "stale_after_s",
-                d.stale_after_s,
-                1e-3,
-                10.0,
-                "flag the state stale after this long without measurement [s]",
-            ),
-            transition=P.declare_str(
-                self,
-                "transition",
-                "kinematic",
-                "kinematic | numerical",
-                choices=("kinematic", "numerical"),
-            ),
+        cfg = filter_config_from_parameters(
+            dict(
+                model_based=P.declare_bool(self, "model_based", True, "dynamic-model prediction"),
+                accel_density_linear=P.declare_float(
+                    self,
+                    "accel_density_linear",
+                    d.accel_density_linear,
+                    0.0,
+                    100.0,
+                    "white acceleration on the platform velocity [m/s^2/sqrt(Hz)]",
+                ),
+                accel_density_angular=P.declare_float(
+                    self,
+                    "accel_density_angular",
+                    d.accel_density_angular,
+                    0.0,
+                    1000.0,
+                    "white acceleration on omega_p [rad/s^2/sqrt(Hz)]",
+                ),
+                accel_density_joint=P.declare_float(
+                    self,
+                    "accel_density_joint",
+                    d.accel_density_joint,
+                    0.0,
+                    1000.0,
+                    "white acceleration on the joint rates [rad/s^2/sqrt(Hz)]",
+                ),
+                disturbance_density=P.declare_float(
+                    self,
+                    "disturbance_density",
+                    d.disturbance_density,
+                    0.0,
+                    1000.0,
+                    "random walk of the disturbance acceleration, every coordinate alike "
+                    "[(m|rad)/s^3/sqrt(Hz)]",
+                ),
+                disturbance_force_density=P.declare_float(
+                    self,
+                    "disturbance_force_density",
+                    d.disturbance_force_density,
+                    0.0,
+                    1000.0,
+                    "random walk of unmodelled forces on the drones, mapped into the disturbance "
+                    "acceleration by M^-1 J^T [N/s/sqrt(Hz)] (both 0: no disturbance state)",
+                ),
+                force_scale_density=P.declare_float(
+                    self,
+                    "force_scale_density",
+                    d.force_scale_density,
+                    0.0,
+                    10.0,
+                    "random walk of the force effectiveness kappa (0: off, kappa = 1) "
+                    "[1/s/sqrt(Hz)]",
+                ),
+                cv_accel_density_linear=P.declare_float(
+                    self,
+                    "cv_accel_density_linear",
+                    d.cv_accel_density_linear,
+                    0.0,
+                    1000.0,
+                    "acceleration noise without force input [m/s^2/sqrt(Hz)]",
+                ),
+                cv_accel_density_angular=P.declare_float(
+                    self,
+                    "cv_accel_density_angular",
+                    d.cv_accel_density_angular,
+                    0.0,
+                    1000.0,
+                    "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
+                ),
+                cv_accel_density_joint=P.declare_float(
+                    self,
+                    "cv_accel_density_joint",
+                    d.cv_accel_density_joint,
+                    0.0,
+                    1000.0,
+                    "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
+                ),
+                sigma_position_m=P.declare_float(
+                    self,
+                    "sigma_position_m",
+                    d.sigma_position_m,
+                    1e-6,
+                    1.0,
+                    "measurement sigma when the configuration has no covariance [m]",
+                ),
+                sigma_rotation_deg=P.declare_float(
+                    self,
+                    "sigma_rotation_deg",
+                    math.degrees(d.sigma_rotation_rad),
+                    1e-4,
+                    30.0,
+                    "idem [deg]",
+                ),
+                sigma_joint_deg=P.declare_float(
+                    self,
+                    "sigma_joint_deg",
+                    math.degrees(d.sigma_joint_rad),
+                    1e-4,
+                    30.0,
+                    "idem [deg]",
+                ),
+                max_dt_s=P.declare_float(self, "max_dt_s", d.max_dt_s, 1e-4, 0.1, "sub-step [s]"),
+                history_s=P.declare_float(
+                    self, "history_s", d.history_s, 0.01, 5.0, "kept for late measurements [s]"
+                ),
+                input_timeout_s=P.declare_float(
+                    self,
+                    "input_timeout_s",
+                    d.input_timeout_s,
+                    1e-3,
+                    10.0,
+                    "forces older than this are not used [s]",
+                ),
+                input_lag_s=P.declare_float(
+                    self,
+                    "input_lag_s",
+                    d.input_lag_s,
+                    0.0,
+                    5.0,
+                    "first-order lag of the drones' applied force behind the command [s] "
+                    "(~1 / MC_ROLL_P; 0: as commanded)",
+                ),
+                gate_probability=P.declare_float(
+                    self,
+                    "gate_probability",
+                    d.gate_probability,
+                    0.6,
+                    0.9999999,
+                    "Mahalanobis gate (chi-square probability)",
+                ),
+                gate_max_consecutive=P.declare_int(
+                    self,
+                    "gate_max_consecutive",
+                    d.gate_max_consecutive,
+                    1,
+                    100000,
+                    "re-initialise after this many consecutive rejections",
+                ),
+                stale_after_s=P.declare_float(
+                    self,
+                    "stale_after_s",
+                    d.stale_after_s,
+                    1e-3,
+                    10.0,
+                    "flag the state stale after this long without measurement [s]",
+                ),
+                transition=P.declare_str(
+                    self,
+                    "transition",
+                    "kinematic",
+                    "kinematic | numerical",
+                    choices=("kinematic", "numerical"),
+                ),
+            )
         )
         self.diag_period = P.declare_float(
             self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"

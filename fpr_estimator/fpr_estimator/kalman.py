@@ -43,9 +43,12 @@ prediction, the results the same.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from collections import Counter, deque
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.linalg.lapack import dposv
@@ -193,6 +196,34 @@ class FilterConfig:
             raise ValueError("gate_max_consecutive: must be >= 1")
         if self.transition not in ("kinematic", "numerical"):
             raise ValueError(f"transition: 'kinematic' or 'numerical', got {self.transition!r}")
+
+
+#: the estimator's parameters given in degrees (fpr_estimator node, its params file), and the
+#: FilterConfig field [rad] each one sets
+DEGREE_PARAMETERS = {
+    "sigma_rotation_deg": "sigma_rotation_rad",
+    "sigma_joint_deg": "sigma_joint_rad",
+}
+
+
+def filter_config_from_parameters(
+    params: Mapping[str, Any], ignore: Collection[str] = ()
+) -> FilterConfig:
+    """FilterConfig from parameter values named as the estimator node declares them: its fields,
+    and DEGREE_PARAMETERS in degrees. Fields not given keep FilterConfig's defaults; a name that
+    is neither (and not in `ignore`) is a ValueError naming it. Validated."""
+    names = {f.name for f in dataclasses.fields(FilterConfig)}
+    fields: dict[str, Any] = {}
+    for k, v in params.items():
+        if k in names:
+            fields[k] = v
+        elif k in DEGREE_PARAMETERS:
+            fields[DEGREE_PARAMETERS[k]] = math.radians(v)
+        elif k not in ignore:
+            raise ValueError(f"estimator parameter {k!r}: not a FilterConfig setting")
+    cfg = FilterConfig(**fields)
+    cfg.validate()
+    return cfg
 
 
 @dataclass

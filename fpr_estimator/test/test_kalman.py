@@ -348,3 +348,19 @@ def test_force_shaped_disturbance_noise_is_m_inv_jt_j_m_inv():
     # without it (and without the isotropic walk) there is no b at all
     none = FilterConfig(disturbance_density=0.0, disturbance_force_density=0.0)
     assert FprKalmanFilter(MODEL, none).dim == 2 * n
+
+
+def test_filter_config_from_parameters_converts_degrees_and_names_unknown_parameters():
+    from fpr_estimator.kalman import FilterConfig, filter_config_from_parameters
+
+    cfg = filter_config_from_parameters(
+        {"sigma_rotation_deg": 2.0, "gate_max_consecutive": 7, "rate_hz": 0.0},
+        ignore=("rate_hz",),
+    )
+    assert cfg.sigma_rotation_rad == pytest.approx(math.radians(2.0))
+    assert cfg.gate_max_consecutive == 7
+    assert cfg.sigma_joint_rad == FilterConfig().sigma_joint_rad  # not given: the default
+    with pytest.raises(ValueError, match="'sigma_rotation_rads'"):
+        filter_config_from_parameters({"sigma_rotation_rads": 1.0})
+    with pytest.raises(ValueError, match="accel_density_linear"):
+        filter_config_from_parameters({"accel_density_linear": -1.0})  # validated
