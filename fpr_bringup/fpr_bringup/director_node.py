@@ -27,11 +27,12 @@ whose status stops for `part_timeout_s` (its relay or link is gone). Abort = lan
      deactivate the controller, so every relay's watchdog stops streaming; a drone whose relay
      or link did not confirm the AUTO.LAND lands on its offboard-loss failsafe (COM_OF_LOSS_T,
      then AUTO.LAND): all drones land together; wait until none is in OFFBOARD, then for the
-     touchdown: the state estimate's platform speed below `touchdown_speed_m_s` for
-     `touchdown_hold_s` (simulated time) no higher than `touchdown_height_margin_m` above its
-     bring-up height (fpr_bringup.touchdown), at most `landing_timeout_s`. Without a fresh
-     estimate (estimator or MOCAP gone) the touchdown cannot be seen: it waits
-     `landing_wait_s` instead (a drone disarmed in the air falls);
+     touchdown: the estimated platform's mean speed below `touchdown_speed_m_s` over
+     `touchdown_hold_s` (simulated time; it stays within their product of where it came to
+     rest), no higher than `touchdown_height_margin_m` above its bring-up height
+     (fpr_bringup.touchdown), at most `landing_timeout_s`. Without a fresh estimate
+     (estimator or MOCAP gone) the touchdown cannot be seen: it waits `landing_wait_s`
+     instead (a drone disarmed in the air falls);
   c. any relay found unconfigured (restarted) is configured and activated again first (it
      streams nothing without fresh commands), then every drone is disarmed and the managed nodes
      deactivated in reverse order. Exit code 1. See docs/operations.md.
@@ -116,7 +117,10 @@ class Director(Node):
         self.declare_parameter(
             "touchdown_speed_m_s",
             0.05,
-            d(description="touchdown: estimated platform speed below this [m/s]"),
+            d(
+                description="touchdown: estimated platform's mean speed over the hold below "
+                "this (it stays within speed x hold of where it came to rest) [m/s]"
+            ),
         )
         self.declare_parameter(
             "touchdown_hold_s",
@@ -494,6 +498,25 @@ class Director(Node):
                 self.say(
                     f"landing: {r.name}: AUTO.LAND not confirmed ({why}): its failsafe lands it"
                 )
+        t_out = float(self.get_parameter("part_timeout_s").value)
+        if landing:
+            # the relays stop streaming once the controller is gone; when their autopilot has
+            # reported leaving OFFBOARD by then (its next HEARTBEAT, <= 1 s), they know it is
+            # landing as commanded, not falling back on its offboard-loss failsafe (otherwise
+            # each relay logged that failsafe as an ERROR at the end of every flight)
+            names = set(landing)
+
+            def confirmed_left_offboard():
+                now = time.monotonic()
+                with self.lock:
+                    return all(
+                        now - self.status_wall.get(r.drone_index, -math.inf) > t_out
+                        or not self.status[r.drone_index].offboard_active
+                        for r in self.relays
+                        if r.name in names
+                    )
+
+            self._wait_sim("AUTO.LAND reported by every autopilot", confirmed_left_offboard, 3.0, 5)
         self.say(
             f"landing: AUTO.LAND commanded to {landing or 'no drone'}; deactivating the "
             "controller: every relay stops streaming (a drone not landing yet lands on its "
@@ -505,8 +528,6 @@ class Director(Node):
                 self.transition(ctrl, Transition.TRANSITION_DEACTIVATE, "deactivate")
         except FlightError as exc:
             self.say(f"warning: {exc} (controller gone: nothing to stop)")
-
-        t_out = float(self.get_parameter("part_timeout_s").value)
 
         def none_offboard():
             # only fresh statuses count: a drone whose relay is gone cannot be confirmed, its
@@ -568,11 +589,9 @@ class Director(Node):
         def at_rest() -> bool:
             m = self._fresh_state()
             if m is None:
-                return detector.update(self.sim_time(), None, None)
-            v = m.platform_velocity.linear  # world frame [m/s]
-            return detector.update(
-                self.sim_time(), m.platform.position.z, math.hypot(v.x, v.y, v.z)
-            )
+                return detector.update(self.sim_time(), None)
+            p = m.platform.position  # world frame [m]
+            return detector.update(self.sim_time(), (p.x, p.y, p.z))
 
         timeout = float(self.get_parameter("landing_timeout_s").value)
         if self._wait_sim("touchdown", at_rest, timeout, 120):
