@@ -97,11 +97,12 @@ def fly(
             },
         }
     # the latency, to the set-point leaving the relay, hop by hop (fpr_bringup.latency)
-    from fpr_bringup.latency import flight_latency, period_split
+    from fpr_bringup.latency import flight_latency, load_traces, period_split
 
     try:
-        hops = flight_latency(out)
-        split = period_split(out)
+        traces = load_traces(out)
+        hops = flight_latency(traces)
+        split = period_split(traces)
     except FileNotFoundError:
         hops, split = {}, {}
     return {

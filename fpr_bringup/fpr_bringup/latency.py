@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -71,13 +72,38 @@ def hop_latencies(
     return out
 
 
-def flight_latency(output: str | Path) -> dict:
-    """Median and p99 [ms] per hop and in total, per relay and pooled, of a flight's traces."""
+@dataclass(frozen=True)
+class Traces:
+    """A flight's stamp traces (load_trace): the PATH nodes' by name, and each relay's."""
+
+    path: dict[str, dict[int, tuple[int, int]]]
+    relays: dict[str, dict[int, tuple[int, int]]]
+
+
+def load_traces(output: str | Path, nodes: tuple[str, ...] = PATH) -> Traces:
+    """The traces under <output>/trace: one per node of `nodes` (PATH: all) and one per relay
+    (FileNotFoundError naming a missing file)."""
     d = Path(output) / "trace"
-    path = [load_trace(d / f"{n}.json") for n in PATH]
-    per_relay = {}
-    for f in sorted(d.glob("relay*.json")):
-        per_relay[f.stem] = hop_latencies(*path, load_trace(f))
+    path = {n: load_trace(d / f"{n}.json") for n in nodes}
+    relays = {f.stem: load_trace(f) for f in sorted(d.glob("relay*.json"))}
+    return Traces(path=path, relays=relays)
+
+
+def _traces(output_or_traces: str | Path | Traces, nodes: tuple[str, ...]) -> Traces:
+    if not isinstance(output_or_traces, Traces):
+        return load_traces(output_or_traces, nodes)
+    missing = [n for n in nodes if n not in output_or_traces.path]
+    if missing:
+        raise FileNotFoundError(f"traces loaded without {missing}")
+    return output_or_traces
+
+
+def flight_latency(output: str | Path | Traces) -> dict:
+    """Median and p99 [ms] per hop and in total, per relay and pooled, of a flight's traces
+    (its output directory, or its traces loaded once with load_traces)."""
+    tr = _traces(output, PATH)
+    path = [tr.path[n] for n in PATH]
+    per_relay = {name: hop_latencies(*path, relay) for name, relay in tr.relays.items()}
     result: dict = {"per_relay": {}, "pooled": {}}
     for name, hops in per_relay.items():
         result["per_relay"][name] = _stats(hops)
@@ -102,14 +128,14 @@ def answered_frames(sim: dict, estimator: dict, relays: list[dict]) -> list[tupl
     return rows
 
 
-def period_split(output: str | Path) -> dict:
+def period_split(output: str | Path | Traces) -> dict:
     """Median and p90 [ms] of each lockstep period's graph part (frame published -> the last
     relay's set-point for it sent), its simulator part (that set-point -> the next frame
     published) and the period (frame to frame), over pairs of consecutive frames both
     answered by every relay."""
-    d = Path(output) / "trace"
-    sim, est = load_trace(d / "fpr_sim.json"), load_trace(d / "fpr_estimator.json")
-    relays = [load_trace(f) for f in sorted(d.glob("relay*.json"))]
+    tr = _traces(output, ("fpr_sim", "fpr_estimator"))
+    sim, est = tr.path["fpr_sim"], tr.path["fpr_estimator"]
+    relays = list(tr.relays.values())
     w = np.asarray(answered_frames(sim, est, relays), dtype=np.int64).reshape(-1, 3)
     nxt = np.flatnonzero(np.diff(w[:, 0]) == 1)  # row i and i + 1 are consecutive frames
     parts = {
@@ -188,15 +214,15 @@ def main(argv: list[str] | None = None) -> int:
         print("usage: python -m fpr_bringup.latency <flight output dir>", file=sys.stderr)
         return 2
     try:
-        result = flight_latency(argv[0])
+        traces = load_traces(argv[0])
     except FileNotFoundError as exc:
         print(f"fpr_bringup.latency: no trace: {exc}", file=sys.stderr)
         return 1
     print("median (p99) [ms]; hop: from the previous node's publication to this one's")
-    print(format_table(result))
+    print(format_table(flight_latency(traces)))
     print()
     print("lockstep period, median (p90) [ms]")
-    print(format_period_split(period_split(argv[0])))
+    print(format_period_split(period_split(traces)))
     return 0
 
 
