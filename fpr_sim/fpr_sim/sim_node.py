@@ -751,10 +751,18 @@ class SimNode(Node):
             self._step()
             stepped += 1
         if stepped == 10:
-            self.get_logger().warning(
-                "realtime: the simulation cannot keep up with the wall clock",
-                throttle_duration_sec=5.0,
-            )
+            if self.lockstep:
+                # before the first commands of a lockstep run (the graph still starting up, its
+                # interpreters taking the CPU): simulated time only slows, nothing is late
+                self.get_logger().info(
+                    "before lockstep: simulated time runs slower than the wall clock",
+                    throttle_duration_sec=5.0,
+                )
+            else:
+                self.get_logger().warning(
+                    "realtime: the simulation cannot keep up with the wall clock",
+                    throttle_duration_sec=5.0,
+                )
             self._wall0 = now
             self._sim0 = self.sim.time_s
         return stepped > 0
