@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import time
 from pathlib import Path
@@ -222,6 +223,20 @@ def statuses(bag: Bag, k: int) -> list:
 
 def log_text(res, name: str) -> str:
     return Path(res["logs"][name]).read_text(errors="replace")
+
+
+def relay_stall_end_s(res, k: int) -> float | None:
+    """Wall time [s, the relay's ROS clock] at which relay k found it had not been running
+    (its WARN 'relay not running for ...': process suspended or starved), the last one; None if
+    it never stalled. A stalled relay decides on its watchdog only once it runs again."""
+    ends = [
+        float(m.group(1))
+        for m in re.finditer(
+            r"\[WARN\] \[([0-9.]+)\] \[relay\d+\]: relay not running for",
+            log_text(res, f"relay{k}"),
+        )
+    ]
+    return ends[-1] if ends else None
 
 
 def flight_to_sim(res) -> float:
@@ -459,12 +474,22 @@ def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(control
     # wall) or an autopilot's offboard-loss failsafe (relay watchdog 0.5 s, then COM_OF_LOSS_T;
     # since the lockstep stops waiting for silent drones, simulated time runs with the wall
     # clock there, and the failsafe usually wins, as it would in a real flight)
+    # A relay can itself stall right after the kill (CI, once: relay3 'not running for 1.968 s'
+    # from the kill on, relays 1 and 2 not): its status stops with it, and the director may
+    # abort on that first. Its watchdog then decides when it runs again (d036016).
+    t_kill = res["kill_wall_s"]
+    assert res["events"] == ["killed fpr_controller"] and t_kill is not None
+    stall_end = {k: relay_stall_end_s(res, k) for k in (1, 2, 3)}
+    stall_end = {k: e if e is not None and e > t_kill else None for k, e in stall_end.items()}
     assert (
         "FLIGHT ABORTED: no controller output" in out
         or "autopilot left OFFBOARD (mode AUTO.LAND" in out
+        or any(
+            f"FLIGHT ABORTED: drone {k}: no status for" in out
+            for k, end in stall_end.items()
+            if end is not None
+        )
     ), out[-2000:]
-    t_kill = res["kill_wall_s"]
-    assert res["events"] == ["killed fpr_controller"] and t_kill is not None
     # the relays' wall-clock watchdog of the flight graph (command_timeout_s), plus 0.3 s for a
     # command still in flight at the kill and the status period under load (the window started
     # at exactly kill + timeout and once caught a last "streaming" status in a full test run)
@@ -473,7 +498,9 @@ def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(control
     for k in (1, 2, 3):
         s = statuses(bag, k)
         before = [x.streaming for x in s if t_kill - 1.0 < _stamp(x.header.stamp) < t_kill]
-        after = [x for x in s if _stamp(x.header.stamp) > t_kill + stop_by]
+        # from the kill, or for a relay that stalled after it, from when it ran again
+        t_from = max(t_kill, stall_end[k] or -math.inf) + stop_by
+        after = [x for x in s if _stamp(x.header.stamp) > t_from]
         assert any(before), k  # streaming up to the kill (the wall watchdog may flicker
         # under CPU load in the slower-than-real-time lockstep flight)
         # the watchdog stopped the stream and it never restarted (no controller)
