@@ -115,7 +115,9 @@ def _spin_until_exit(executor, proc: subprocess.Popen, timeout_s: float) -> tupl
 def test_replay_order_payload_timing_and_clock(tmp_path, listener, fields_equal):
     executor, got = listener
     written = _write_bag(tmp_path / "bag")
-    rate = 4.0
+    # 1.5x: the 2 s bag plays in 1.33 s. At 4x (0.5 s) one 0.2 s stall of the shared machine
+    # delayed half the messages (a clean-clone CI run: median lateness 0.18 s)
+    rate = 1.5
     proc = _start_replay(
         f"bag:={tmp_path / 'bag'}",
         f"rate:={rate}",
