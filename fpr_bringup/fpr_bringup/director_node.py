@@ -499,7 +499,6 @@ class Director(Node):
                 self.say(
                     f"landing: {r.name}: AUTO.LAND not confirmed ({why}): its failsafe lands it"
                 )
-        t_out = float(self.get_parameter("part_timeout_s").value)
         if landing:
             # the relays stop streaming once the controller is gone; when their autopilot has
             # reported leaving OFFBOARD by then (its next HEARTBEAT, <= 1 s), they know it is
@@ -508,14 +507,7 @@ class Director(Node):
             names = set(landing)
 
             def confirmed_left_offboard():
-                now = time.monotonic()
-                with self.lock:
-                    return all(
-                        now - self.status_wall.get(r.drone_index, -math.inf) > t_out
-                        or not self.status[r.drone_index].offboard_active
-                        for r in self.relays
-                        if r.name in names
-                    )
+                return self._left_offboard(r for r in self.relays if r.name in names)
 
             self._wait_sim("AUTO.LAND reported by every autopilot", confirmed_left_offboard, 3.0, 5)
         self.say(
@@ -531,19 +523,24 @@ class Director(Node):
             self.say(f"warning: {exc} (controller gone: nothing to stop)")
 
         def none_offboard():
-            # only fresh statuses count: a drone whose relay is gone cannot be confirmed, its
-            # autopilot's failsafe acts alone (it gets no set-points either)
-            now = time.monotonic()
-            with self.lock:
-                return all(
-                    now - self.status_wall.get(r.drone_index, -math.inf) > t_out
-                    or not self.status[r.drone_index].offboard_active
-                    for r in self.relays
-                )
+            return self._left_offboard(self.relays)
 
         if self._wait_sim("every autopilot in its failsafe", none_offboard, 10.0, 120):
             self.say("landing: every autopilot left OFFBOARD (landing)")
         self.wait_touchdown()
+
+    def _left_offboard(self, relays) -> bool:
+        """Every one of these relays' autopilots reports not being in OFFBOARD. Only fresh
+        statuses count: a drone whose relay is gone (no status for part_timeout_s) cannot be
+        confirmed, its autopilot's failsafe acts alone (it gets no set-points either)."""
+        t_out = float(self.get_parameter("part_timeout_s").value)
+        now = time.monotonic()
+        with self.lock:
+            return all(
+                now - self.status_wall.get(r.drone_index, -math.inf) > t_out
+                or not self.status[r.drone_index].offboard_active
+                for r in relays
+            )
 
     def _fresh_state(self) -> State | None:
         """The newest state estimate, if it is recent (part_timeout_s wall) and not stale."""
