@@ -104,9 +104,10 @@ def trajectory_window_s(out: Path) -> tuple[float, float]:
 
 def state_lead_ms(out: Path) -> np.ndarray:
     """Per state the estimator published during the trajectory: its stamp minus the stamp of the
-    MOCAP frame it answers [ms, rounded], from its stamp trace. `ideal` has no MOCAP latency and
-    the sim delivers each frame one control period after its exposure: 5 ms when the graph's
-    clock had not moved on while the answer was computed."""
+    MOCAP frame it answers [ms, rounded], from its stamp trace. `ideal` has no MOCAP latency, so
+    the sim delivers each frame at its exposure time: 0 ms when the graph's clock had not moved
+    on while the answer was computed (before 2026-12-17 the sim delivered every frame one
+    control period late, and this was 5 ms)."""
     t_start, t_end = trajectory_window_s(out)
     trace = json.loads((out / "trace" / "fpr_estimator.json").read_text())
     stamp, answers = np.array(trace["stamp_s"]), np.array(trace["answers_s"])
@@ -394,7 +395,7 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     # acts exactly one period late (before fpr_sim held each stepped period back until then,
     # a third of them were stamped a period or more later and the sim ran ahead of the graph)
     lead = state_lead_ms(out)
-    assert np.all(lead == 5.0), {v: int((lead == v).sum()) for v in np.unique(lead)}
+    assert np.all(lead == 0.0), {v: int((lead == v).sum()) for v in np.unique(lead)}
     rows = {
         r["coordinate"]: r
         for r in json.loads((out / "report" / "table3.json").read_text())["table3"]

@@ -13,7 +13,8 @@ profiles:
       # rotation vector applied on the world side.
       position_noise_m: 0.001
       rotation_noise_deg: 0.5
-      latency_s: 0.005             # one 200 Hz frame of capture-to-publish delay (our choice)
+      latency_s: 0.005             # one 200 Hz frame of capture-to-publish delay (our choice); delivered at
+                                   # control-period boundaries, so rounded up to whole periods
       drop_fraction: 0.01          # 1 % of samples lost (occlusions, WiFi; our choice)
     mass_perturbation:
       # The controller's model uses the nominal description; the simulated bodies are 10 % off

@@ -530,6 +530,14 @@ class Simulator:
             self._check()
         if not np.all(np.isfinite(d.qpos)):
             raise SimulationError(f"non-finite state at t = {self.time_s:.4f} s")
+        if self.step_count == self._next_mocap_step():
+            # an exposure on the period's boundary is taken now, on the integrated state (d.xpos
+            # of mj_step is the previous step's): taken at the next period's first mj_step1, it
+            # missed pop_mocap() at this boundary and every frame came one period late, with or
+            # without MOCAP latency
+            mujoco.mj_kinematics(m, d)
+            self._mocap_k += 1
+            self._sample_mocap()
 
     def run(self, duration_s: float) -> None:
         for _ in range(round(duration_s / self.cfg.control_period_s)):

@@ -146,3 +146,30 @@ def test_gusts_blow_on_the_stand_so_their_force_is_a_function_of_simulated_time(
         forces.append(sim.gusts.force.copy())
     assert np.abs(forces[0]).max() > 0.05  # the paper profile's 0.5 N gusts are there
     np.testing.assert_array_equal(forces[0], forces[1])
+
+
+@pytest.mark.parametrize(
+    ("latency_s", "age_periods"), [(0.0, 0), (0.002, 1), (0.005, 1), (0.007, 2)]
+)
+def test_mocap_frames_are_delivered_at_the_first_boundary_after_exposure_plus_latency(
+    latency_s, age_periods
+):
+    """In flight, a frame exposed at t_k is popped at the first control-period boundary at or
+    after t_k + latency: with no latency at t_k itself (before 2026-12-17 it came one period
+    late whatever the latency, and 0-5 ms of latency made no difference)."""
+    from fpr_sim.realism import RealismProfile
+
+    desc = load_description("3dsr")
+    sim = Simulator(desc, profile=RealismProfile(name="lat", mocap_latency_s=latency_s))
+    cmds = _hover(sim, sim.fpr.nominal_configuration())
+    period = sim.cfg.control_period_s
+    ages = []
+    for _ in range(20):
+        _fly(sim, cmds, period)
+        stamps = sorted({s.stamp_s for s in sim.pop_mocap()})
+        if sim.time_s < latency_s + period:
+            continue  # the first frame is still on its way
+        assert stamps, f"no frame delivered at t = {sim.time_s:.3f} s"
+        ages.append(round((sim.time_s - stamps[-1]) / period, 6))
+        assert sim.time_s - stamps[-1] >= latency_s - 1e-9  # never before its latency
+    assert len(ages) >= 17 and set(ages) == {age_periods}, ages
