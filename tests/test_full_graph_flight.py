@@ -307,7 +307,7 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
     assert len(missed) < 0.1 * len(wanted), (len(missed), len(wanted), missed[:5], missed[-5:])
     # ... and where its estimate has the flight's stamp, equal it. The replayed /clock is the
     # recorder's receive time, which lags the flight's now and then: an estimate then answers its
-    # measurement at a later clock (measurement_age_s > 5 ms) and shares its stamp with the next
+    # measurement at a later clock (a larger measurement_age_s) and shares its stamp with the next
     assert len(pairs) > 0.3 * len(recorded), (len(pairs), len(recorded), len(got))
 
     def pos(m):
