@@ -36,6 +36,8 @@ profiles:
       # the cylinder under another's rotor disc (radius arm + rotor radius) is pushed along that
       # drone's -thrust axis by fraction * T_upper * (1 - rho/radius) * exp(-depth/decay).
       # fraction and decay are our assumptions (no measurement in the paper).
+      # With the 3dsr no drone ever gets into that cylinder during Table 2 (docs/sim.md, "Realism"):
+      # fpr_sim logs how long the wash acted on each drone when it stops.
       fraction: 0.3
       decay_m: 1.0
     ground_effect:

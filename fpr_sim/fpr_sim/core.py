@@ -316,6 +316,9 @@ class Simulator:
         ]
         self.px4 = [Px4StateMachine(self.cfg.offboard) for _ in range(self.n)]
         self._land_z: dict[int, float] = {}  # drone -> CoM height at the last inner tick, landing
+        # simulated seconds in which each geometry-dependent effect pushed each drone (whether
+        # a profile's wash or ground effect ever acted in a flight: realism_activity())
+        self._active_s = {"prop_wash": [0.0] * self.n, "ground_effect": [0.0] * self.n}
         self.active: list[Setpoint | None] = [None] * self.n
         self._rngs = rl.rngs(self.seed, self.profile)
         p = self.profile
@@ -440,17 +443,33 @@ class Simulator:
             xi = d.xipos.tolist()
             pos = [xi[b] for b in bodies]
             if p.prop_wash:
-                forces += rl.prop_wash_forces(
+                wash = rl.prop_wash_forces(
                     pos, zaxes, thrusts, self._footprint, p.prop_wash_fraction, p.prop_wash_decay_m
                 )
+                forces += wash
+                acted = self._active_s["prop_wash"]
+                for i, pushed in enumerate(wash.any(axis=1).tolist()):
+                    if pushed:
+                        acted[i] += dt
             if p.ground_effect:
+                acted = self._active_s["ground_effect"]
                 for i in range(self.n):
                     k = rl.ground_effect_factor(
                         pos[i][2], float(self._rotor_r[i]), p.ground_effect_max_factor
                     )
                     if k != 1.0:
                         forces[i] += (k - 1.0) * thrusts[i] * np.array(zaxes[i])
+                        acted[i] += dt
             d.xfrc_applied[bodies, 0:3] = forces
+
+    def realism_activity(self) -> dict[str, list[float]]:
+        """Per enabled geometry-dependent effect of the profile (`prop_wash`, `ground_effect`):
+        the simulated seconds [s] since reset() in which it pushed each drone. A profile's wash
+        is only there if another drone's rotor disc comes above the drone (0 s for every drone
+        in Table 2 with the 3dsr), and the ground effect only below one rotor diameter."""
+        p = self.profile
+        on = {"prop_wash": p.prop_wash, "ground_effect": p.ground_effect}
+        return {k: list(v) for k, v in self._active_s.items() if on[k]}
 
     def _sample_mocap(self) -> None:
         d = self.data

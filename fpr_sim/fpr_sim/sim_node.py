@@ -805,6 +805,10 @@ class SimNode(Node):
                         f"{name}: MOCAP -> SET_ATTITUDE_TARGET latency median "
                         f"{r['median_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms ({r['count']} frames)"
                     )
+        for name, seconds in self.sim.realism_activity().items():
+            # whether the profile's geometry-dependent effects ever acted in this run
+            per_drone = ", ".join(f"drone{k + 1} {v:.2f} s" for k, v in enumerate(seconds))
+            self.get_logger().info(f"realism {self.sim.profile.name}: {name} acted on {per_drone}")
         for ep in self.endpoints:
             ep.close()
         super().destroy_node()

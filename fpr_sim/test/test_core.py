@@ -173,3 +173,29 @@ def test_mocap_frames_are_delivered_at_the_first_boundary_after_exposure_plus_la
         ages.append(round((sim.time_s - stamps[-1]) / period, 6))
         assert sim.time_s - stamps[-1] >= latency_s - 1e-9  # never before its latency
     assert len(ages) >= 17 and set(ages) == {age_periods}, ages
+
+
+def test_realism_activity_counts_the_seconds_each_geometric_effect_pushed_each_drone():
+    """realism_activity(): zero where the geometry keeps an effect away (hovering high with the
+    drones side by side), and the pushed drones' simulated time where it reaches them (here
+    made to by a wider wash cylinder and a larger rotor, not by moving the robot)."""
+    from fpr_sim.realism import RealismProfile
+
+    desc = load_description("3dsr")
+    prof = RealismProfile(name="geo", prop_wash=True, prop_wash_fraction=0.3, ground_effect=True)
+    sim = Simulator(desc, profile=prof)
+    q0 = sim.fpr.nominal_configuration()
+    q0[7] += 0.3  # one leg tilted: its drone is no longer level with the others
+    cmds = _hover(sim, q0)
+    _fly(sim, cmds, 0.2)
+    assert sim.realism_activity() == {"prop_wash": [0.0] * 3, "ground_effect": [0.0] * 3}
+    heights = [s.position_m[2] for s in sim.drone_states()]
+    sim._footprint[:] = 50.0  # every drone inside every other's wash cylinder
+    sim._rotor_r[:] = 50.0  # and in ground effect
+    _fly(sim, cmds, 0.2)
+    act = sim.realism_activity()
+    assert act["ground_effect"] == pytest.approx([0.2] * 3, abs=0.01)
+    low = int(np.argmin(heights))
+    assert heights[low] < min(h for i, h in enumerate(heights) if i != low) - 0.1
+    assert act["prop_wash"][low] == pytest.approx(0.2, abs=0.01), (heights, act)
+    assert Simulator(desc).realism_activity() == {}  # effects off: nothing to report
