@@ -13,7 +13,7 @@
 # (K_p 25.5, K_d 7.1, K_i 19.5, or K_d 4.6) made the robot rise during a MOCAP-dropout HOLD (the
 # last attitudes are held) and the open-loop descent too fast (tests/test_faults.py): joint K_d and K_i stay at (s + 2.5)^3's.
 # Poles this fast need the estimator to predict with the force the drones apply, not the
-# commanded one (fpr_estimator's input_lag_s 0.15 s): with commanded forces (s + 2.5)^3
+# commanded one (fpr_estimator's input_lag_s, 0.12 s): with commanded forces (s + 2.5)^3
 # oscillated at 1 Hz even in the ideal profile. K_i < K_p K_d holds everywhere.
 fpr_controller:
   ros__parameters:

@@ -26,7 +26,8 @@ fpr_estimator:
     max_dt_s: 0.005
     history_s: 0.25                # measurements up to this late are fused at their stamp
     input_timeout_s: 0.1
-    input_lag_s: 0.15              # drones' force lag behind the command: ~1 / MC_ROLL_P [s]
+    input_lag_s: 0.12              # drones' force lag behind the command [s]: ~1 / MC_ROLL_P = 0.15,
+                                   # 0.12 tracks better on the paper profile (docs/estimator.md)
     gate_probability: 0.9999       # Mahalanobis gate, chi-square(n_q)
     gate_max_consecutive: 40
     stale_after_s: 0.1

@@ -142,8 +142,9 @@ class FilterConfig:
     #: forces older than this [s] are not used (the filter falls back to constant velocity)
     input_timeout_s: float = 0.1
     #: first-order lag [s] between a commanded drone force and the one the drone applies (its
-    #: autopilot turns the thrust vector with ~1/MC_ROLL_P); 0: applied as commanded
-    input_lag_s: float = 0.15
+    #: autopilot turns the thrust vector with ~1/MC_ROLL_P = 0.15 s; 0.12 tracks better on the
+    #: paper profile, docs/estimator.md); 0: applied as commanded
+    input_lag_s: float = 0.12
     #: innovation gate: chi-square probability; after this many consecutive rejections the
     #: filter re-initialises from the measurement (it was the filter that was wrong)
     gate_probability: float = 0.9999
