@@ -471,6 +471,11 @@ class Simulator:
         on = {"prop_wash": p.prop_wash, "ground_effect": p.ground_effect}
         return {k: list(v) for k, v in self._active_s.items() if on[k]}
 
+    def _expose_next_mocap(self) -> None:
+        """The MOCAP exposure due at this step (_next_mocap_step), on the current d.xpos."""
+        self._mocap_k += 1
+        self._sample_mocap()
+
     def _sample_mocap(self) -> None:
         d = self.data
         qw = d.xquat[self._body_ids]
@@ -524,8 +529,7 @@ class Simulator:
                     self.gusts.step(dt_inner)
                 self.step_count = min(nxt, (self.step_count // dec + 1) * dec)
                 if self.step_count == self._next_mocap_step():
-                    self._mocap_k += 1
-                    self._sample_mocap()
+                    self._expose_next_mocap()
             return
         self._gate_contacts()
         while self.step_count < end:
@@ -535,8 +539,7 @@ class Simulator:
             mocap_due = s == mocap_step
             mujoco.mj_step1(m, d)
             if mocap_due:
-                self._mocap_k += 1
-                self._sample_mocap()
+                self._expose_next_mocap()
             if inner_due:
                 self._inner_tick()
             mujoco.mj_step2(m, d)
@@ -555,8 +558,7 @@ class Simulator:
             # missed pop_mocap() at this boundary and every frame came one period late, with or
             # without MOCAP latency
             mujoco.mj_kinematics(m, d)
-            self._mocap_k += 1
-            self._sample_mocap()
+            self._expose_next_mocap()
 
     def run(self, duration_s: float) -> None:
         for _ in range(round(duration_s / self.cfg.control_period_s)):

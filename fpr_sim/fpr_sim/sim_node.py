@@ -807,7 +807,8 @@ class SimNode(Node):
                     )
         for name, seconds in self.sim.realism_activity().items():
             # whether the profile's geometry-dependent effects ever acted in this run
-            per_drone = ", ".join(f"drone{k + 1} {v:.2f} s" for k, v in enumerate(seconds))
+            names = (dr.name for dr in self.sim.desc.drones)
+            per_drone = ", ".join(f"{n} {v:.2f} s" for n, v in zip(names, seconds, strict=True))
             self.get_logger().info(f"realism {self.sim.profile.name}: {name} acted on {per_drone}")
         for ep in self.endpoints:
             ep.close()
