@@ -29,10 +29,13 @@ from _common import machine, write_results  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_RUNS = (
     "cascade:ideal,cascade:paper,baseline:ideal,baseline:paper,cascade:paper:pipelined,"
-    "cascade:ideal:fifo,cascade:paper:fifo"
+    "cascade:ideal:fifo,cascade:paper:fifo,cascade:paper:central,cascade:paper:fifo+central"
 )
 #: `fifo` runs: the path's nodes on SCHED_FIFO (graph variable rt_priority, docs/operations.md)
 FIFO_PRIORITY = 20
+#: `central` runs: fpr_mocap, fpr_estimator, fpr_controller in one process (central_process)
+CENTRAL_PROCESS = "fpr_central"
+MODES = ("pipelined", "fifo", "central")  # a run's mode: lockstep, or these joined by +
 COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
 
 
@@ -61,12 +64,15 @@ def fly(
         "--timeout",
         "1500",
     ]
-    if mode == "pipelined":  # set-points act one period after their frame (docs/sim.md)
+    parts = set() if mode == "lockstep" else set(mode.split("+"))
+    if not parts <= set(MODES):
+        raise SystemExit(f"run mode {mode!r}: lockstep, or {' | '.join(MODES)} joined by +")
+    if "pipelined" in parts:  # set-points act one period after their frame (docs/sim.md)
         cmd += ["--set", "command_delay_periods=1"]
-    elif mode == "fifo":
+    if "fifo" in parts:
         cmd += ["--set", f"rt_priority={FIFO_PRIORITY}"]
-    elif mode != "lockstep":
-        raise SystemExit(f"run mode {mode!r}: lockstep | pipelined | fifo")
+    if "central" in parts:  # one process for the central computer (docs/operations.md)
+        cmd += ["--set", f"central_process={CENTRAL_PROCESS}"]
     t0 = time.monotonic()
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.monotonic() - t0
@@ -161,7 +167,9 @@ def main() -> None:
         "`python benchmarks/bench_flight.py` — each run: every node in its own process, "
         "MAVLink relays to the emulated PX4s, lockstep (`pipelined`: set-points act one control "
         "period after their frame, `--set command_delay_periods=1`; `fifo`: the path's nodes on "
-        f"SCHED_FIFO, `--set rt_priority={FIFO_PRIORITY}`). Mean absolute error "
+        f"SCHED_FIFO, `--set rt_priority={FIFO_PRIORITY}`; `central`: fpr_mocap, fpr_estimator "
+        f"and fpr_controller in one process, `--set central_process={CENTRAL_PROCESS}`). "
+        "Mean absolute error "
         "(max in brackets); "
         "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",
         "",

@@ -15,6 +15,7 @@ ENTRY_POINTS: list[str] = [
     "fpr_replay = fpr_bringup.replay_node:main",
     "fpr_report = fpr_bringup.report:main",
     "fpr_rt_exec = fpr_bringup.scheduling:rt_exec_main",
+    "fpr_container = fpr_bringup.container:console_main",
 ]
 
 setup(

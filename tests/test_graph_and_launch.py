@@ -97,6 +97,69 @@ def test_implies_errors_name_the_field():
     assert g.variables == {"x": 1, "y": 2}
 
 
+def test_central_process_puts_the_path_nodes_in_one_container_in_order():
+    """`central_process`: fpr_mocap, fpr_estimator and fpr_controller in one fpr_container
+    process, each with its own --ros-args section; the rest one process per node."""
+    alone = load_graph("flight")
+    assert [p.name for p in alone.processes()] == [n.name for n in alone.nodes]
+    assert not any(p.composed for p in alone.processes())
+    g = load_graph("flight", {"central_process": "fpr_central", "rt_priority": 20})
+    procs = {p.name: p for p in g.processes()}
+    central = procs["fpr_central"]
+    assert [n.name for n in central.nodes] == ["fpr_mocap", "fpr_estimator", "fpr_controller"]
+    assert central.composed and (central.package, central.executable) == (
+        "fpr_bringup",
+        "fpr_container",
+    )
+    assert central.host == "central" and central.rt_priority == 20
+    assert len(procs) == len(g.nodes) - 2
+    assert g.process_of("fpr_estimator") is not None
+    assert g.process_of("fpr_estimator").name == "fpr_central"
+    assert g.process_of("relay2").name == "relay2"
+    args = central.arguments()
+    assert args[:2] == ["--process", "fpr_central"]
+    # one section per node: --node PACKAGE EXECUTABLE <its ros_args> --
+    sections, i = [], 2
+    while i < len(args):
+        assert args[i] == "--node"
+        end = args.index("--", i)
+        sections.append(args[i + 1 : end])
+        i = end + 1
+    assert [s[:2] for s in sections] == [
+        ["fpr_estimator", "fpr_mocap"],
+        ["fpr_estimator", "fpr_estimator"],
+        ["fpr_controller", "fpr_controller"],
+    ]
+    for sec, node in zip(sections, central.nodes, strict=True):
+        assert sec[2:] == node.ros_args()
+    # the container's own parser reads back what the graph wrote
+    from fpr_bringup.container import parse_args
+
+    name, members = parse_args(args)
+    assert name == "fpr_central"
+    assert [list(m.ros_args) for m in members] == [n.ros_args() for n in central.nodes]
+
+
+def test_process_errors_name_the_field():
+    def node(name, **kw):
+        return {"name": name, "package": "p", "executable": "e", **kw}
+
+    def parse(nodes):
+        return parse_graph({"nodes": nodes}, drone_names=[], config_dir=REPO)
+
+    with pytest.raises(GraphError, match=r"process 'c': its nodes must share one host"):
+        parse([node("a", process="c"), node("b", process="c", host="drone1")])
+    with pytest.raises(GraphError, match=r"process 'c': its nodes must share one rt_priority"):
+        parse([node("a", process="c", rt_priority=20), node("b", process="c")])
+    with pytest.raises(GraphError, match=r"process 'a': the name of a node too"):
+        parse([node("a"), node("b", process="a")])
+    with pytest.raises(GraphError, match=r"nodes\[0\].process: expected a process name"):
+        parse([node("a", process="no spaces")])
+    # one node may have a process of its own name (a container of one)
+    g = parse([node("a", process="c"), node("b")])
+    assert [(p.name, p.composed) for p in g.processes()] == [("c", True), ("b", False)]
+
+
 class _Captured:
     def __init__(self, kind, **kw):
         self.kind = kind
@@ -111,6 +174,7 @@ def _fake_launch_modules(captured: list):
     lros_actions = types.ModuleType("launch_ros.actions")
     launch.LaunchDescription = lambda items: items
     actions.DeclareLaunchArgument = lambda name, default_value="": ("arg", name, default_value)
+    actions.ExecuteProcess = lambda **kw: captured.append(_Captured("process", **kw)) or kw
     actions.OpaqueFunction = lambda function: ("opaque", function)
 
     class LaunchConfiguration:
@@ -171,6 +235,31 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
     opaque({**context, "controller": "baseline"})
     est = [c for c in captured if c.kw["name"] == "fpr_estimator"][0]
     assert est.kw["parameters"][-1]["model_based"] is False
+    # `central_process:=fpr_central`: one process for the path's three nodes, started with the
+    # command line our runner gives it
+    from fpr_bringup.runner import command_line
+
+    captured.clear()
+    opaque({**context, "central_process": "fpr_central"})
+    composed = load_graph(
+        "flight",
+        {
+            "robot": "3dsr",
+            "profile": "ideal",
+            "mavlink_base_port": 15100,
+            "rt_priority": 20,
+            "central_process": "fpr_central",
+        },
+    )
+    assert len(captured) == len(composed.processes()) == len(graph.nodes) - 2
+    central = [c for c in captured if c.kind == "process"]
+    assert len(central) == 1 and central[0].kw["name"] == "fpr_central"
+    assert central[0].kw["cmd"] == command_line(composed.process_of("fpr_controller"))
+    rt_exec = executable_path("fpr_bringup", "fpr_rt_exec")
+    assert central[0].kw["prefix"] == f"{rt_exec} 20 --"
+    assert not {"fpr_mocap", "fpr_estimator", "fpr_controller"} & {
+        c.kw["name"] for c in captured if c.kind != "process"
+    }
     # every graph variable is a launch argument (one description: seed, command_delay_periods)
     declared = {i[1] for i in items if isinstance(i, tuple) and i[0] == "arg"}
     assert set(graph.variables) <= declared, set(graph.variables) - declared

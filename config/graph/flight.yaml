@@ -29,6 +29,11 @@ variables:
   # policy). Opt-in: ~1.5x faster lockstep, but a Fast DDS thread that spins (seen after a peer
   # was SIGKILLed) then starves the machine; needs CAP_SYS_NICE or `ulimit -r` (docs/operations.md)
   rt_priority: 0
+  # the process that runs the central computer's path nodes (fpr_mocap, fpr_estimator,
+  # fpr_controller) together, e.g. fpr_central: one fpr_container, one executor, no process
+  # wake-up between them (~0.8x the MOCAP -> relay latency, docs/operations.md); "" (default):
+  # each node its own process
+  central_process: ""
 # a value that brings others with it, unless the caller sets them too (fpr_bringup.graph)
 implies:
   controller:
@@ -73,6 +78,7 @@ nodes:
       source: frame_topic
       publish_unsolved: true
       trace_file: "${output}/trace/fpr_mocap.json"
+    process: "${central_process}"
     rt_priority: "${rt_priority}"
     host: central
 
@@ -88,6 +94,7 @@ nodes:
       model_based: "${estimator_model_based}"
       gate_max_consecutive: 10   # re-initialise before the state turns stale (20 samples)
       trace_file: "${output}/trace/fpr_estimator.json"
+    process: "${central_process}"
     rt_priority: "${rt_priority}"
     host: central
 
@@ -130,6 +137,7 @@ nodes:
       trace_file: "${output}/trace/fpr_controller.json"
     lifecycle: true
     startup_order: 20
+    process: "${central_process}"
     rt_priority: "${rt_priority}"
     host: central
 

@@ -2,17 +2,19 @@
 
 Starts the node graph described by config/graph/<graph>.yaml: the same description our runner
 (`fpr_fly`) reads, so launch and runner start the same nodes with the same parameters and
-remappings. Any launch argument named like a graph variable overrides it.
+remappings, in the same processes (nodes that share a `process` run in one fpr_container, with
+the command line the runner gives it). Any launch argument named like a graph variable
+overrides it.
 """
 
 import yaml
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import LifecycleNode, Node
 
 from fpr_bringup.graph import load_graph
-from fpr_bringup.runner import executable_path
+from fpr_bringup.runner import command_line, executable_path
 
 # launch arguments forwarded as graph variables (strings typed through YAML: "14600" -> 14600):
 # every variable of the default graph, so a variable added there is a launch argument too
@@ -27,7 +29,20 @@ def _nodes(context, *args, **kwargs):
             overrides[name] = yaml.safe_load(value)
     graph = load_graph(LaunchConfiguration("graph").perform(context), overrides)
     actions = []
-    for n in graph.nodes:
+    for proc in graph.processes():
+        prefix = {}
+        if proc.rt_priority:
+            # SCHED_FIFO as our runner sets it (fpr_bringup.scheduling); without the privilege
+            # fpr_rt_exec warns and the node runs on the default policy
+            rt_exec = executable_path("fpr_bringup", "fpr_rt_exec")
+            prefix["prefix"] = f"{rt_exec} {proc.rt_priority} --"
+        if proc.composed:
+            # launch_ros's Node would append global `--ros-args -r __node:=`, which the
+            # container refuses: it takes each node's arguments from its own section
+            cmd = command_line(proc)
+            actions.append(ExecuteProcess(cmd=cmd, name=proc.name, output="screen", **prefix))
+            continue
+        n = proc.nodes[0]
         kw = {
             "package": n.package,
             "executable": n.executable,
@@ -36,12 +51,8 @@ def _nodes(context, *args, **kwargs):
             "parameters": [*n.params_files, n.parameters],
             "remappings": list(n.remappings.items()),
             "output": "screen",
+            **prefix,
         }
-        if n.rt_priority:
-            # SCHED_FIFO as our runner sets it (fpr_bringup.scheduling); without the privilege
-            # fpr_rt_exec warns and the node runs on the default policy
-            rt_exec = executable_path("fpr_bringup", "fpr_rt_exec")
-            kw["prefix"] = f"{rt_exec} {n.rt_priority} --"
         actions.append(LifecycleNode(**kw) if n.lifecycle else Node(**kw))
     return actions
 

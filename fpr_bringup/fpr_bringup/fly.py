@@ -83,11 +83,19 @@ def fly(args: argparse.Namespace) -> int:
                 "name": graph.name,
                 "variables": graph.variables,
                 "nodes": [n.name for n in graph.nodes],
+                "processes": {p.name: [n.name for n in p.nodes] for p in graph.processes()},
             },
             indent=2,
         )
     )
-    print(f"[fpr_fly] graph {graph.name!r}: {len(graph.nodes)} processes; output in {out}/")
+    procs = graph.processes()
+    print(
+        f"[fpr_fly] graph {graph.name!r}: {len(graph.nodes)} nodes in {len(procs)} processes; "
+        f"output in {out}/"
+    )
+    for p in procs:
+        if p.composed:
+            print(f"[fpr_fly]   process {p.name}: {', '.join(n.name for n in p.nodes)}")
     for key, value in sorted(graph.variables.items()):
         print(f"[fpr_fly]   {key} = {value}")
     t0 = time.monotonic()

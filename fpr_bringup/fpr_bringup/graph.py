@@ -19,6 +19,8 @@ Format::
         startup_order: 0              # lifecycle bring-up order (lower first)
         rt_priority: 0                # SCHED_FIFO priority 1-99 (0: default policy;
                                       # fpr_bringup.scheduling)
+        process: ""                   # nodes with the same value share one process
+                                      # (fpr_container, one executor); "": its own process
 
 ``${var}`` is replaced from the variables; per-drone nodes also get ``${index}`` (0-based),
 ``${k}`` (1-based), ``${drone}`` (the drone's name in the robot description) and ``${port}``
@@ -33,6 +35,12 @@ A variable's value can bring other variables' values with it::
 
 unless the caller sets the implied variable itself (an override wins). An implied variable must
 be declared under ``variables``, and implications do not chain.
+
+Nodes whose ``process`` is the same non-empty name run as one process, ``fpr_container`` (from
+fpr_bringup), which builds each node with its own command-line arguments and spins them all in
+one executor: they stay separate ROS nodes talking over topics, without a process wake-up
+between them (:meth:`Graph.processes`). They must share their host and rt_priority, and the
+process name must not be a node's name.
 """
 
 from __future__ import annotations
@@ -68,6 +76,7 @@ class NodeSpec:
     startup_order: int = 0
     drone_index: int | None = None
     rt_priority: int = 0
+    process: str = ""
 
     def effective_parameters(self) -> dict[str, Any]:
         """The parameters the node starts with: its params files' `ros__parameters` (under its
@@ -95,11 +104,75 @@ class NodeSpec:
         return args
 
 
+#: the container executable that runs several nodes of one process (fpr_bringup.container)
+CONTAINER = ("fpr_bringup", "fpr_container")
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """One operating-system process of the graph: a node alone, or a container of nodes."""
+
+    name: str
+    nodes: tuple[NodeSpec, ...]
+
+    @property
+    def composed(self) -> bool:
+        return len(self.nodes) > 1 or self.nodes[0].process != ""
+
+    @property
+    def host(self) -> str:
+        return self.nodes[0].host
+
+    @property
+    def rt_priority(self) -> int:
+        return self.nodes[0].rt_priority
+
+    @property
+    def package(self) -> str:
+        return CONTAINER[0] if self.composed else self.nodes[0].package
+
+    @property
+    def executable(self) -> str:
+        return CONTAINER[1] if self.composed else self.nodes[0].executable
+
+    def arguments(self) -> list[str]:
+        """The command line after the program: a node's `--ros-args ...`, or for a container
+        ``--process NAME`` then ``--node PACKAGE EXECUTABLE --ros-args ... --`` per node."""
+        if not self.composed:
+            return self.nodes[0].ros_args()
+        out = ["--process", self.name]
+        for n in self.nodes:
+            out += ["--node", n.package, n.executable, *n.ros_args(), "--"]
+        return out
+
+
 @dataclass(frozen=True)
 class Graph:
     name: str
     variables: dict[str, Any]
     nodes: tuple[NodeSpec, ...]
+
+    def processes(self) -> list[ProcessSpec]:
+        """The processes to start, in the order of their first node in the description."""
+        out: list[ProcessSpec] = []
+        index: dict[str, int] = {}
+        for n in self.nodes:
+            if not n.process:
+                out.append(ProcessSpec(n.name, (n,)))
+            elif n.process in index:
+                p = out[index[n.process]]
+                out[index[n.process]] = ProcessSpec(p.name, (*p.nodes, n))
+            else:
+                index[n.process] = len(out)
+                out.append(ProcessSpec(n.process, (n,)))
+        return out
+
+    def process_of(self, node_name: str) -> ProcessSpec:
+        """The process that runs the node `node_name`."""
+        for p in self.processes():
+            if any(n.name == node_name for n in p.nodes):
+                return p
+        raise KeyError(node_name)
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -127,6 +200,33 @@ def _rt_priority(value: Any, path: str) -> int:
         return validate_priority(value, path)
     except ValueError as exc:
         raise GraphError(str(exc)) from exc
+
+
+def _process_name(value: Any, path: str) -> str:
+    if value is None:
+        return ""
+    if not isinstance(value, str) or not re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*)?", value):
+        raise GraphError(f"{path}: expected a process name (letters, digits, _), got {value!r}")
+    return value
+
+
+def _check_processes(nodes: list[NodeSpec]) -> None:
+    """Nodes of one process run on one computer with one scheduling policy."""
+    names = {n.name for n in nodes}
+    groups: dict[str, list[NodeSpec]] = {}
+    for n in nodes:
+        if n.process:
+            groups.setdefault(n.process, []).append(n)
+    for proc, members in groups.items():
+        if proc in names:
+            raise GraphError(f"process {proc!r}: the name of a node too; choose another")
+        for field_name in ("host", "rt_priority"):
+            values = {getattr(m, field_name) for m in members}
+            if len(values) > 1:
+                which = ", ".join(f"{m.name}: {getattr(m, field_name)!r}" for m in members)
+                raise GraphError(
+                    f"process {proc!r}: its nodes must share one {field_name} ({which})"
+                )
 
 
 def _subst(value: Any, env: dict[str, Any], path: str) -> Any:
@@ -231,12 +331,14 @@ def parse_graph(
                     startup_order=int(r.get("startup_order", 0)),
                     drone_index=inst["drone_index"],
                     rt_priority=_rt_priority(r.get("rt_priority", 0), f"{path}.rt_priority"),
+                    process=_process_name(r.get("process", ""), f"{path}.process"),
                 )
             )
     names = [n.name for n in nodes]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise GraphError(f"nodes: names used twice: {sorted(dup)}")
+    _check_processes(nodes)
     return Graph(name=str(data.get("name", "graph")), variables=variables, nodes=tuple(nodes))
 
 

@@ -1,7 +1,8 @@
 """Our runner for a node graph (what `ros2 launch` does, for machines without launch_ros): one
 process per node of a graph description, started as `ros2 run` would start it
-(<prefix>/lib/<package>/<executable> --ros-args ...), logs to files, clean shutdown in reverse
-order. Pure Python, no rclpy; the flight itself is sequenced by the flight director node.
+(<prefix>/lib/<package>/<executable> --ros-args ...), or one fpr_container for the nodes that
+share a `process` (fpr_bringup.graph), logs to files, clean shutdown in reverse order. Pure
+Python, no rclpy; the flight itself is sequenced by the flight director node.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fpr_bringup.graph import Graph, NodeSpec
+from fpr_bringup.graph import Graph, NodeSpec, ProcessSpec
 from fpr_bringup.scheduling import RtGuard, set_realtime
 
 
@@ -37,17 +38,24 @@ def executable_path(package: str, executable: str) -> Path:
     return path
 
 
-def command_line(node: NodeSpec) -> list[str]:
+def command_line(node: NodeSpec | ProcessSpec) -> list[str]:
+    """The argv that starts a node alone, or a process of the graph (a container's too)."""
+    if isinstance(node, ProcessSpec):
+        return [str(executable_path(node.package, node.executable)), *node.arguments()]
     return [str(executable_path(node.package, node.executable)), *node.ros_args()]
 
 
 @dataclass
 class Proc:
+    """One started process. `node` is its node, or for a container a NodeSpec named after the
+    process (package/executable the container's); `members` names every node it runs."""
+
     node: NodeSpec
     popen: subprocess.Popen
     log_path: Path
     started_s: float
     returncode: int | None = None
+    members: tuple[str, ...] = ()
 
 
 @dataclass
@@ -69,14 +77,34 @@ class GraphRun:
     _rt_stop: threading.Event = field(default_factory=threading.Event, repr=False)
 
     def start(self, names: list[str] | None = None) -> None:
+        """Start the processes that run any of the nodes `names` (all: None), once each."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        for node in self.graph.nodes:
-            if names is not None and node.name not in names:
+        started = {n for p in self.procs for n in p.members}
+        for proc in self.graph.processes():
+            members = [n.name for n in proc.nodes]
+            if names is not None and not any(n in names for n in members):
                 continue
-            self.start_node(node)
+            if any(n in started for n in members):
+                continue
+            self.start_process(proc)
+
+    def start_process(self, proc: ProcessSpec) -> Proc:
+        if not proc.composed:
+            return self.start_node(proc.nodes[0])
+        label = NodeSpec(
+            name=proc.name,
+            package=proc.package,
+            executable=proc.executable,
+            host=proc.host,
+            rt_priority=proc.rt_priority,
+        )
+        return self._start(label, command_line(proc), tuple(n.name for n in proc.nodes))
 
     def start_node(self, node: NodeSpec) -> Proc:
-        argv = self.host_prefix.get(node.host, []) + command_line(node)
+        return self._start(node, command_line(node), (node.name,))
+
+    def _start(self, node: NodeSpec, cmd: list[str], members: tuple[str, ...]) -> Proc:
+        argv = self.host_prefix.get(node.host, []) + cmd
         log_path = self.log_dir / f"{node.name}.log"
         log = open(log_path, "w")  # noqa: SIM115 - owned by the process record
         log.write(" ".join(argv) + "\n")
@@ -99,7 +127,7 @@ class GraphRun:
         elif node.rt_priority and self._rt_watch is None:
             self._rt_watch = threading.Thread(target=self._watch_rt, daemon=True)
             self._rt_watch.start()
-        proc = Proc(node, p, log_path, time.monotonic())
+        proc = Proc(node, p, log_path, time.monotonic(), members=members)
         proc._log = log  # type: ignore[attr-defined]
         self.procs.append(proc)
         return proc
@@ -118,8 +146,9 @@ class GraphRun:
                                 self.rt_demoted.setdefault(p.node.name, []).append(str(d))
 
     def proc(self, name: str) -> Proc:
+        """The process of the node (or container) `name`."""
         for p in self.procs:
-            if p.node.name == name:
+            if p.node.name == name or name in p.members:
                 return p
         raise KeyError(name)
 
@@ -157,9 +186,14 @@ class GraphRun:
         return p.returncode
 
     def stop(self, order: list[str] | None = None) -> dict[str, int]:
-        """Stop every process, in `order` first, then the rest in reverse start order."""
+        """Stop every process, in `order` first (node names: a container stops with its first
+        node named), then the rest in reverse start order. Exit codes by process name."""
         codes: dict[str, int] = {}
-        ordered = [self.proc(n) for n in (order or []) if any(q.node.name == n for q in self.procs)]
+        ordered: list[Proc] = []
+        for n in order or []:
+            hit = [q for q in self.procs if q.node.name == n or n in q.members]
+            if hit and hit[0] not in ordered:
+                ordered.append(hit[0])
         rest = [p for p in reversed(self.procs) if p not in ordered]
         for p in ordered + rest:
             codes[p.node.name] = self.stop_node(p)

@@ -344,6 +344,21 @@ class ControllerNode(LifecycleNode):
                 pass
         self._entities = []
 
+    def autostart(self) -> bool:
+        """Configure and activate when the `autostart` parameter asks (False: a transition
+        failed). Called by main, or by fpr_container once the node is in its executor."""
+        if not self.get_parameter("autostart").value:
+            return True
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return False
+        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+
+    def close(self) -> None:
+        """What the process does before destroying the node (its main, or fpr_container)."""
+        self._teardown()
+        if self._trace is not None:
+            self._trace.write()
+
     # ---------------------------------------------------------------------------- callbacks
     def _on_state(self, msg: StateMsg) -> None:
         if self.controller is None:
@@ -491,6 +506,11 @@ class ControllerNode(LifecycleNode):
         return a
 
 
+def create_node(**node_kwargs: Any) -> ControllerNode:
+    """For fpr_container (fpr_bringup.container): the node, built with its own arguments."""
+    return ControllerNode(**node_kwargs)
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point: `ros2 run fpr_controller fpr_controller --ros-args --params-file ...`."""
     # Our own SIGINT/SIGTERM handling: the loop finishes its callback and leaves. rclpy's handler
@@ -505,17 +525,12 @@ def main(args: list[str] | None = None) -> int:
     executor.add_node(node)
     code = 0
     try:
-        if node.get_parameter("autostart").value:
-            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                code = 1
-            elif node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-                code = 1
+        if not node.autostart():
+            code = 1
         while code == 0 and not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     finally:
-        node._teardown()
-        if node._trace is not None:
-            node._trace.write()
+        node.close()
         executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()

@@ -412,6 +412,16 @@ class EstimatorNode(Node):
         arr.status = [st]
         self.diag_pub.publish(arr)
 
+    def close(self) -> None:
+        """What the process does before destroying the node (its main, or fpr_container)."""
+        if self._trace is not None:
+            self._trace.write()
+
+
+def create_node(**node_kwargs) -> EstimatorNode:
+    """For fpr_container (fpr_bringup.container): the node, built with its own arguments."""
+    return EstimatorNode(**node_kwargs)
+
 
 def main(args: list[str] | None = None) -> None:
     # Our own SIGINT/SIGTERM handling: the loop finishes its callback and leaves. rclpy's handler
@@ -435,8 +445,7 @@ def main(args: list[str] | None = None) -> None:
         raise SystemExit(2) from exc
     finally:
         if node is not None:
-            if node._trace is not None:
-                node._trace.write()
+            node.close()
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -283,10 +283,20 @@ class MocapNode(Node):
         arr.status = [st]
         self.diag_pub.publish(arr)
 
+    def close(self) -> None:
+        """What the process does before destroying the node (its main, or fpr_container)."""
+        if self._trace is not None:
+            self._trace.write()
+
     def destroy_node(self):
         if self.qtm is not None:
             self.qtm.stop()
         return super().destroy_node()
+
+
+def create_node(**node_kwargs) -> MocapNode:
+    """For fpr_container (fpr_bringup.container): the node, built with its own arguments."""
+    return MocapNode(**node_kwargs)
 
 
 def main(args: list[str] | None = None) -> None:
@@ -309,8 +319,7 @@ def main(args: list[str] | None = None) -> None:
         raise SystemExit(2) from exc
     finally:
         if node is not None:
-            if node._trace is not None:
-                node._trace.write()
+            node.close()
             node.destroy_node()
         rclpy.try_shutdown()
 
