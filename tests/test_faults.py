@@ -42,7 +42,7 @@ def _stamp(st) -> float:
 
 
 def _port(slot: int) -> int:
-    return 21000 + (os.getpid() % 300) * 16 + 4 * slot
+    return 21000 + (os.getpid() % 300) * 24 + 4 * slot  # slots 0-5
 
 
 def write_graph(
@@ -125,7 +125,8 @@ def run_flight(graph_path: Path, out: Path, slot: int, events=(), timeout_s: flo
         order = [DIRECTOR, *reversed(order), RECORDER]
         codes: dict[str, int] = {}
         for name in order:
-            for p in [q for q in run.procs if q.node.name == name]:
+            # a node's own process, or the container it shares (graph `process`)
+            for p in [q for q in run.procs if q.node.name == name or name in q.members]:
                 c = run.stop_node(p)
                 if not getattr(p, "killed_by_test", False):
                     codes[name] = c
@@ -147,7 +148,9 @@ def kill(name: str, restart_after_s: float | None = None):
     """Action: SIGKILL node `name` (a crash, no clean shutdown), optionally start it again."""
 
     def act(run):
-        p = next(q for q in reversed(run.procs) if q.node.name == name)
+        # the node's process: a container takes the nodes it shares with `name` down too
+        p = next(q for q in reversed(run.procs) if q.node.name == name or name in q.members)
+        assert restart_after_s is None or p.members == (name,), "restart: a node's own process"
         p.killed_by_test = True  # type: ignore[attr-defined]
         os.killpg(p.popen.pid, signal.SIGKILL)
         p.popen.wait(10)
@@ -215,6 +218,28 @@ def assert_touchdown_before_disarm(res, bag: Bag) -> None:
     # on the ground: the platform rests at ~0.01 m, tilted on a landed drone up to 0.12 m (seen)
     assert z[0] < 0.3, (t_touch, z[0])
     assert z.max() < 0.3, (t_touch, z.max())  # levered up by the drones: up to 0.13 m seen
+
+
+def assert_on_the_ground_at_every_disarm(bag: Bag, n: int = 3) -> None:
+    """Without an estimate (fpr_estimator gone) the director cannot see the touchdown and
+    disarms after landing_wait_s: the ground truth platform must be on the ground by then.
+    The disarm's time is its status's receive time in the bag (the recorder runs on /clock)."""
+    r = bag.reader
+    gt = bag("/fpr/ground_truth/state")
+    t_gt = np.array([_stamp(m.header.stamp) for m in gt])
+    z_gt = np.array([m.platform.position.z for m in gt])
+    for k in range(1, n + 1):
+        prev, t_disarm = None, None
+        for m in r.messages([f"/fpr/drone{k}/status"]):
+            x = r.decode(m)
+            if prev is not None and prev.armed and not x.armed:
+                t_disarm = m.timestamp_ns * 1e-9
+                break
+            prev = x
+        assert t_disarm is not None, f"drone{k}: no disarm recorded"
+        i = int(np.searchsorted(t_gt, t_disarm))
+        assert i < len(z_gt), (k, t_disarm, t_gt[-1])
+        assert z_gt[i:].max() < 0.3, (k, t_disarm, z_gt[i:].max())
 
 
 def statuses(bag: Bag, k: int) -> list:
@@ -454,16 +479,21 @@ def test_killed_relay_its_autopilot_fails_safe_the_others_keep_streaming(relay_k
 # Row 3: the controller killed: every relay's watchdog stops streaming, every autopilot's
 # offboard-loss failsafe fires.
 # ----------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def controller_killed(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("fault_controller_kill")
-    g = write_graph(tmp)
-    return run_flight(
+@pytest.fixture(scope="module", params=["separate", "central_process"])
+def controller_killed(request, tmp_path_factory):
+    """The controller's own process, or (central_process) the one it shares with fpr_mocap and
+    fpr_estimator (docs/operations.md, "One process for the central computer"): one crash takes
+    all three down, and the relays must fail safe the same way."""
+    tmp = tmp_path_factory.mktemp(f"fault_controller_kill_{request.param}")
+    variables = {"central_process": "fpr_central"} if request.param == "central_process" else {}
+    g = write_graph(tmp, variables=variables)
+    res = run_flight(
         g,
         tmp / "out",
-        slot=3,
+        slot=3 if request.param == "separate" else 5,
         events=[("trajectory started", 3.0, kill("fpr_controller"))],
     )
+    return {**res, "composed": request.param == "central_process"}
 
 
 def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(controller_killed):
@@ -508,7 +538,13 @@ def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(control
         assert "watchdog: no fresh command" in log_text(res, f"relay{k}"), k
         modes = [x.flight_mode for x in after]
         assert any("LAND" in m for m in modes), (k, set(modes))
-    assert_touchdown_before_disarm(res, bag)
+    if res["composed"]:
+        # the estimator died with the controller: no touchdown to see, the director waits
+        # landing_wait_s after the failsafes, by which time the robot is down
+        assert "touchdown not seen: waited" in out, out[-2000:]
+        assert_on_the_ground_at_every_disarm(bag)
+    else:
+        assert_touchdown_before_disarm(res, bag)
     assert_all_disarmed(res)
     assert_no_nan_reached_a_drone(bag)
     assert all(c == 0 for n, c in res["codes"].items() if n != DIRECTOR), res["codes"]
