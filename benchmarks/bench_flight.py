@@ -35,7 +35,8 @@ DEFAULT_RUNS = (
 FIFO_PRIORITY = 20
 #: `central` runs: fpr_mocap, fpr_estimator, fpr_controller in one process (central_process)
 CENTRAL_PROCESS = "fpr_central"
-MODES = ("pipelined", "fifo", "central")  # a run's mode: lockstep, or these joined by +
+#: `recorder` (with central): fpr_record in that process too (recorder_process)
+MODES = ("pipelined", "fifo", "central", "recorder")  # a run's mode: lockstep, or these joined by +
 COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
 
 
@@ -73,6 +74,8 @@ def fly(
         cmd += ["--set", f"rt_priority={FIFO_PRIORITY}"]
     if "central" in parts:  # one process for the central computer (docs/operations.md)
         cmd += ["--set", f"central_process={CENTRAL_PROCESS}"]
+    if "recorder" in parts:
+        cmd += ["--set", f"recorder_process={CENTRAL_PROCESS}"]
     t0 = time.monotonic()
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.monotonic() - t0
@@ -135,6 +138,9 @@ def main() -> None:
     ap.add_argument("--trajectory", default="table2")
     ap.add_argument("--runs", default=DEFAULT_RUNS)
     ap.add_argument("--out", default=str(REPO / "out" / "bench_flight"))
+    ap.add_argument(
+        "--name", default="bench_flight", help="results file name (benchmarks/results/NAME.*)"
+    )
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
     results = []
@@ -168,7 +174,8 @@ def main() -> None:
         "MAVLink relays to the emulated PX4s, lockstep (`pipelined`: set-points act one control "
         "period after their frame, `--set command_delay_periods=1`; `fifo`: the path's nodes on "
         f"SCHED_FIFO, `--set rt_priority={FIFO_PRIORITY}`; `central`: fpr_mocap, fpr_estimator "
-        f"and fpr_controller in one process, `--set central_process={CENTRAL_PROCESS}`). "
+        f"and fpr_controller in one process, `--set central_process={CENTRAL_PROCESS}`; "
+        f"`recorder`: fpr_record in it too, `--set recorder_process={CENTRAL_PROCESS}`). "
         "Mean absolute error "
         "(max in brackets); "
         "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",
@@ -251,7 +258,7 @@ def main() -> None:
         for name, why in r["rt_refused"].items():
             md.append(f"\n{label(r)}: {name} ran on the default policy: {why}")
     md += ["", f"Load average at the end: {data['machine']['load_avg_1min']:.2f}.", ""]
-    write_results("bench_flight", data, "\n".join(md))
+    write_results(args.name, data, "\n".join(md))
 
 
 if __name__ == "__main__":

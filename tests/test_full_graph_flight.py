@@ -407,26 +407,28 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
 
 
 def test_central_process_flies_the_same_flight_in_one_container(flight, tmp_path):
-    """`--set central_process=fpr_central`: fpr_mocap, fpr_estimator and fpr_controller in one
-    fpr_container process (docs/operations.md, "One process for the central computer"). The
-    same ideal flight finishes cleanly with one exit code for the container, answers every
-    frame, tracks as the separate processes do, and each node still writes its stamp trace, so
+    """`--set central_process=fpr_central --set recorder_process=fpr_central`: fpr_mocap,
+    fpr_estimator, fpr_controller and the recorder in one fpr_container process
+    (docs/operations.md, "One process for the central computer"; the controller-kill fault
+    test flies central_process without the recorder). The same ideal flight finishes cleanly
+    with one exit code for the container, answers every frame, records a bag the report reads,
+    tracks as the separate processes do, and each node still writes its stamp trace, so
     `fpr_bringup.latency` walks the path through the container."""
     out = tmp_path / "central"
     port = 17000 + (os.getpid() % 400) * 8 + 2
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--profile", PROFILE]
     cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
-    cmd += ["--set", "central_process=fpr_central", "--timeout", "600"]
+    cmd += ["--set", "central_process=fpr_central", "--set", "recorder_process=fpr_central"]
+    cmd += ["--timeout", "600"]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     print(res.stdout[-4000:])
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
-    assert "process fpr_central: fpr_mocap, fpr_estimator, fpr_controller" in res.stdout
+    assert "process fpr_central: fpr_mocap, fpr_estimator, fpr_controller, fpr_record" in res.stdout
     assert "[director] trajectory finished" in res.stdout
     codes = json.loads((out / "exit_codes.json").read_text())["codes"]
-    assert set(codes) == {"fpr_sim", "fpr_central", "relay1", "relay2", "relay3"} | {
-        "fpr_record",
-        "fpr_director",
-    }
+    assert set(codes) == {"fpr_sim", "fpr_central", "relay1", "relay2", "relay3", "fpr_director"}
+    # stopped last, with the recorder it holds, so the bag has the whole shutdown
+    assert list(codes)[-1] == "fpr_central", codes
     assert all(c == 0 for c in codes.values()), codes
     assert_every_frame_answered(out)
 
@@ -434,6 +436,8 @@ def test_central_process_flies_the_same_flight_in_one_container(flight, tmp_path
         table = json.loads((d / "report" / "table3.json").read_text())["table3"]
         return {r["coordinate"]: r["mean_abs_error"] for r in table}
 
+    # the recorder shares the path's thread: it still took every sample (report continuity)
+    assert json.loads((out / "report" / "table3.json").read_text())["warnings"] == []
     alone, together = rows(flight["out"]), rows(out)
     for name, err in together.items():
         # ideal bounds, and the separate processes' flight within 0.1 mm / 0.01 deg (measured:

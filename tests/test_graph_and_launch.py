@@ -116,6 +116,22 @@ def test_central_process_puts_the_path_nodes_in_one_container_in_order():
     assert g.process_of("fpr_estimator") is not None
     assert g.process_of("fpr_estimator").name == "fpr_central"
     assert g.process_of("relay2").name == "relay2"
+    assert g.process_of("fpr_record").name == "fpr_record"  # recorder_process: its own
+    both = load_graph(
+        "flight", {"central_process": "fpr_central", "recorder_process": "fpr_central"}
+    )
+    assert [n.name for n in both.process_of("fpr_record").nodes] == [
+        "fpr_mocap",
+        "fpr_estimator",
+        "fpr_controller",
+        "fpr_record",
+    ]
+    # the recorder stays off SCHED_FIFO: with rt_priority the two do not go together
+    with pytest.raises(GraphError, match="must share one rt_priority.*fpr_record: 0"):
+        load_graph(
+            "flight",
+            {"central_process": "c", "recorder_process": "c", "rt_priority": 20},
+        )
     args = central.arguments()
     assert args[:2] == ["--process", "fpr_central"]
     # one section per node: --node PACKAGE EXECUTABLE <its ros_args> --
@@ -158,6 +174,28 @@ def test_process_errors_name_the_field():
     # one node may have a process of its own name (a container of one)
     g = parse([node("a", process="c"), node("b")])
     assert [(p.name, p.composed) for p in g.processes()] == [("c", True), ("b", False)]
+
+
+def test_a_container_stops_at_the_last_of_its_nodes_in_the_order(tmp_path):
+    """fpr_fly stops the recorder last so that the bag holds the whole shutdown: a container
+    that holds it (recorder_process) stops there too, not at its first node's place."""
+    from fpr_bringup.runner import GraphRun, Proc
+
+    g = load_graph("flight", {"central_process": "fpr_central", "recorder_process": "fpr_central"})
+    run = GraphRun(g, tmp_path)
+    for proc in g.processes():
+        node = proc.nodes[0] if not proc.composed else g.node("fpr_mocap")
+        label = node if not proc.composed else type(node)(name=proc.name, package="", executable="")
+        run.procs.append(
+            Proc(label, None, tmp_path / "x.log", 0.0, members=tuple(n.name for n in proc.nodes))
+        )
+    stopped: list[str] = []
+    run.stop_node = lambda p, grace_s=10.0: stopped.append(p.node.name) or 0
+    order = ["fpr_director", "fpr_controller", "relay3", "relay2", "relay1"]
+    order += ["fpr_estimator", "fpr_mocap", "fpr_sim", "fpr_record"]
+    codes = run.stop(order)
+    assert stopped == ["fpr_director", "relay3", "relay2", "relay1", "fpr_sim", "fpr_central"]
+    assert set(codes) == set(stopped)
 
 
 class _Captured:
@@ -251,7 +289,7 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
             "central_process": "fpr_central",
         },
     )
-    assert len(captured) == len(composed.processes()) == len(graph.nodes) - 2
+    assert len(captured) == len(composed.processes()) == len(graph.nodes) - 2  # recorder alone
     central = [c for c in captured if c.kind == "process"]
     assert len(central) == 1 and central[0].kw["name"] == "fpr_central"
     assert central[0].kw["cmd"] == command_line(composed.process_of("fpr_controller"))

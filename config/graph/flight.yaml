@@ -34,6 +34,11 @@ variables:
   # wake-up between them (~0.8x the MOCAP -> relay latency, docs/operations.md); "" (default):
   # each node its own process
   central_process: ""
+  # the process of the bag recorder, fpr_record: "" (default) its own; the central_process's
+  # name puts it in that container too (messages to it no longer wake another process: on the
+  # default policy ~0.8x the period again), at a price: a crash of the container then loses the
+  # bag's tail with the flight. Not with rt_priority (the recorder stays off SCHED_FIFO)
+  recorder_process: ""
 # a value that brings others with it, unless the caller sets them too (fpr_bringup.graph)
 implies:
   controller:
@@ -145,6 +150,7 @@ nodes:
     package: fpr_bringup
     executable: fpr_record
     parameters: {use_sim_time: true, output: "${output}/bag"}
+    process: "${recorder_process}"
     host: central
 
   - name: fpr_director

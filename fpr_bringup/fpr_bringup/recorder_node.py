@@ -244,6 +244,11 @@ class RecorderNode(Node):
             )
 
 
+def create_node(**node_kwargs: Any) -> RecorderNode:
+    """For fpr_container (fpr_bringup.container): the node, built with its own arguments."""
+    return RecorderNode(**node_kwargs)
+
+
 def main(args: list[str] | None = None) -> None:
     # Our own SIGINT/SIGTERM handling: stop spinning, then close the bag with the context alive.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -186,14 +186,16 @@ class GraphRun:
         return p.returncode
 
     def stop(self, order: list[str] | None = None) -> dict[str, int]:
-        """Stop every process, in `order` first (node names: a container stops with its first
-        node named), then the rest in reverse start order. Exit codes by process name."""
+        """Stop every process, in `order` first (node names: a container stops at the place of
+        the last of its nodes named, so that it runs as long as any of them should), then the
+        rest in reverse start order. Exit codes by process name."""
         codes: dict[str, int] = {}
-        ordered: list[Proc] = []
-        for n in order or []:
-            hit = [q for q in self.procs if q.node.name == n or n in q.members]
-            if hit and hit[0] not in ordered:
-                ordered.append(hit[0])
+        last: dict[int, int] = {}  # index in procs -> last place in `order`
+        for place, n in enumerate(order or []):
+            for i, q in enumerate(self.procs):
+                if q.node.name == n or n in q.members:
+                    last[i] = place
+        ordered = [self.procs[i] for i in sorted(last, key=last.__getitem__)]
         rest = [p for p in reversed(self.procs) if p not in ordered]
         for p in ordered + rest:
             codes[p.node.name] = self.stop_node(p)
