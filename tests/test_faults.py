@@ -126,7 +126,7 @@ def run_flight(graph_path: Path, out: Path, slot: int, events=(), timeout_s: flo
         codes: dict[str, int] = {}
         for name in order:
             # a node's own process, or the container it shares (graph `process`)
-            for p in [q for q in run.procs if q.node.name == name or name in q.members]:
+            for p in [q for q in run.procs if q.runs(name)]:
                 c = run.stop_node(p)
                 if not getattr(p, "killed_by_test", False):
                     codes[name] = c
@@ -149,7 +149,7 @@ def kill(name: str, restart_after_s: float | None = None):
 
     def act(run):
         # the node's process: a container takes the nodes it shares with `name` down too
-        p = next(q for q in reversed(run.procs) if q.node.name == name or name in q.members)
+        p = next(q for q in reversed(run.procs) if q.runs(name))
         assert restart_after_s is None or p.members == (name,), "restart: a node's own process"
         p.killed_by_test = True  # type: ignore[attr-defined]
         os.killpg(p.popen.pid, signal.SIGKILL)

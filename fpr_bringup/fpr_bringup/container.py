@@ -8,8 +8,8 @@ arguments are not used), so it is the same node with the same parameters as when
 `ros2 run PACKAGE EXECUTABLE --ros-args ...` starts it alone. The nodes still talk over topics,
 but a message from one to another is handled in this process's executor without waking another
 process: on the central computer (fpr_mocap -> fpr_estimator -> fpr_controller) that takes a
-context switch and a DDS shared-memory push out of every hop (docs/operations.md, "One process
-for the central computer"). The graph description asks for it with a node's `process` field
+process wake-up out of every hop (docs/operations.md, "One process for the central
+computer"). The graph description asks for it with a node's `process` field
 (fpr_bringup.graph); fpr_fly and the launch file build this command line from it.
 
 A composable executable's module (its console-script entry point's module) provides

@@ -57,6 +57,10 @@ class Proc:
     returncode: int | None = None
     members: tuple[str, ...] = ()
 
+    def runs(self, name: str) -> bool:
+        """Whether this is the process of the node (or the container) `name`."""
+        return name == self.node.name or name in self.members
+
 
 @dataclass
 class GraphRun:
@@ -148,7 +152,7 @@ class GraphRun:
     def proc(self, name: str) -> Proc:
         """The process of the node (or container) `name`."""
         for p in self.procs:
-            if p.node.name == name or name in p.members:
+            if p.runs(name):
                 return p
         raise KeyError(name)
 
@@ -193,7 +197,7 @@ class GraphRun:
         last: dict[int, int] = {}  # index in procs -> last place in `order`
         for place, n in enumerate(order or []):
             for i, q in enumerate(self.procs):
-                if q.node.name == n or n in q.members:
+                if q.runs(n):
                     last[i] = place
         ordered = [self.procs[i] for i in sorted(last, key=last.__getitem__)]
         rest = [p for p in reversed(self.procs) if p not in ordered]
