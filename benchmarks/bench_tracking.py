@@ -141,7 +141,9 @@ def fly(args: argparse.Namespace) -> dict:
     else:
         ctrl = cascade.CascadeController(model, traj, cfg)
 
-    solver = ConfigurationSolver(model, BodyMap.from_description(desc))
+    solver = ConfigurationSolver(
+        model, BodyMap.from_description(desc), fuse_all_bodies=args.mocap_fit == "on"
+    )
     mocap = MocapCore(solver, SampleGate())
     kf = FprKalmanFilter(
         model,
@@ -290,6 +292,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--controller", default="cascade", choices=("cascade", "baseline"))
     ap.add_argument("--off", default="", help="comma-separated realism effects to switch off")
+    ap.add_argument(
+        "--mocap-fit",
+        choices=("on", "off"),
+        default="on",
+        help="fpr_mocap's fuse_all_bodies: fit q to the platform and the drones (on, the "
+        "default) or take it from the platform and leg bodies alone (off)",
+    )
     ap.add_argument("--kp", type=float, nargs="+", default=[7.0])
     ap.add_argument("--kd", type=float, nargs="+", default=[5.0])
     ap.add_argument("--ki", type=float, nargs="+", default=[1.75])

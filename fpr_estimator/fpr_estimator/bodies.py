@@ -118,6 +118,9 @@ class SolveResult:
     missing: list[str] = field(default_factory=list)
     leg_sources: list[str] = field(default_factory=list)
     message: str = ""
+    #: the weighted least-squares fit over every tracked body was applied (False: off, not
+    #: enough rows, or refused: see ConfigurationSolver.fit_max_rms_sigma)
+    refined: bool = False
 
 
 def _revolute_angle(r_rel: np.ndarray, axis: np.ndarray) -> float:
@@ -135,7 +138,22 @@ class ConfigurationSolver:
     sigma_position_m, sigma_rotation_rad: MOCAP noise of one body (1 sigma);
     sigma_joint_from_bodies_rad: joint angle noise from two bodies' relative rotation;
     accept_residual_m: rms tip residual accepted from the direct geometric model (MOCAP noise
-    makes a revolute leg's 3 measured tip coordinates inconsistent at the mm level)."""
+    makes a revolute leg's 3 measured tip coordinates inconsistent at the mm level);
+    fuse_all_bodies: fit q to the platform's pose and every drone's position at once (weighted
+    least squares: :meth:`fit_all_bodies`, done in one Gauss-Newton step from the last
+    configuration, or from the direct solution when that is too far). The direct path takes
+    the platform's orientation from the platform body alone and each leg from its own bodies;
+    the drones, ~1 m out on the legs, fix the same coordinates several times better (3-DSR,
+    1 mm / 0.5 deg per body: orientation 0.5 -> ~0.07 deg, legs 0.7 -> ~0.08 deg, 1 sigma;
+    the leg bodies' orientations would add little, 0.06 deg, and cost a rotation residual
+    each). The covariance is the fit's (H^T W H)^-1, with its correlations. It needs the drone
+    bodies' origins at the spherical joints, where the description's leg lengths put them;
+    fit_max_rms_sigma: the fit is refused (the direct solution is returned) when its residual
+    rms per redundant degree, sqrt(chi^2 / (m - n_q)) in sigmas, is above this (honest noise:
+    ~1, below 1.95 in 99.99 % of 3-DSR frames): a body that disagrees with the others (a
+    swapped or mis-defined MOCAP body, a description off by a centimetre) must not pull them
+    all; relinearize_tol, guess_step_max, iterate_above: see :meth:`_linearisation`,
+    :meth:`_solve_from_guess`, :meth:`_refine`."""
 
     def __init__(
         self,
@@ -146,6 +164,11 @@ class ConfigurationSolver:
         sigma_rotation_rad: float = math.radians(0.5),
         sigma_joint_from_bodies_rad: float | None = None,
         accept_residual_m: float = 0.03,
+        fuse_all_bodies: bool = True,
+        fit_max_rms_sigma: float = 2.5,
+        relinearize_tol: float = 0.01,
+        guess_step_max: float = 0.01,
+        iterate_above: float = 0.01,
     ):
         self.model = model
         desc = model.description
@@ -161,6 +184,12 @@ class ConfigurationSolver:
             else sigma_joint_from_bodies_rad
         )
         self.accept_residual_m = accept_residual_m
+        self.fuse_all_bodies = fuse_all_bodies
+        self.fit_max_rms_sigma = fit_max_rms_sigma
+        self.relinearize_tol = relinearize_tol
+        self.guess_step_max = guess_step_max
+        self.iterate_above = iterate_above
+        self._lin: dict[tuple[bool, tuple[int, ...]], tuple] = {}
         # joint coordinate slice of each leg in q[7:], and the Pinocchio joint of each leg body
         self._leg_slices: list[slice] = []
         k = 0
@@ -235,6 +264,168 @@ class ConfigurationSolver:
         """q from the tracked bodies (already validated with :func:`check_pose`; absent = not
         tracked). `q_guess`: the last configuration (start of the Newton iterations and of
         angle continuity). Never raises on missing data: returns q None and a message."""
+        if self.fuse_all_bodies:
+            res = self._solve_from_guess(poses, q_guess)
+            if res is not None:
+                return res
+        res = self._solve_direct(poses, q_guess)
+        if res.q is None or not self.fuse_all_bodies:
+            return res
+        fit = self._refine(poses, res.q)
+        if fit is None:
+            return res
+        q, cov, rms_sigma = fit
+        if not rms_sigma <= self.fit_max_rms_sigma:
+            return res
+        res.q, res.covariance, res.refined = q, cov, True
+        res.leg_sources = ["fit"] * self.model.n
+        return res
+
+    def _solve_from_guess(
+        self, poses: dict[str, BodyPose], q_guess: np.ndarray
+    ) -> SolveResult | None:
+        """The fit in one step from the last configuration, without the direct solution: at
+        200 Hz the robot moves by far less than the fit's nonlinearity matters. None when the
+        fit does not apply (a drone untracked, the guess more than `guess_step_max` away, a
+        residual above fit_max_rms_sigma): the direct path then solves the frame."""
+        platform, drones = self._fit_rows(poses)
+        if len(drones) < self.model.n:
+            return None
+        # from the guess itself, not with the measured platform pose put in: that is 0.5 deg
+        # off (1 sigma), the last fit ~0.07 deg plus 5 ms of motion
+        fit = self._refine(poses, np.asarray(q_guess, dtype=float), max_step=self.guess_step_max)
+        if fit is None:
+            return None
+        q, cov, rms_sigma = fit
+        if not rms_sigma <= self.fit_max_rms_sigma:
+            return None
+        missing = [b for b in self.body_map.all_bodies() if b not in poses]
+        # no FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL: that flag says a leg's bodies were missing
+        # and its drone stood in (the direct path); the fit uses the drones in every frame
+        flags = FLAG_BODY_MISSING if missing else 0
+        return SolveResult(q, cov, flags, missing, ["fit"] * self.model.n, "", refined=True)
+
+    def _fit_rows(self, poses: dict[str, BodyPose]) -> tuple[bool, tuple[int, ...]]:
+        """What the fit uses: the platform's pose (when tracked) and the tracked drones."""
+        bm = self.body_map
+        drones = tuple(i for i, d in enumerate(bm.drones) if d and d in poses)
+        return bm.platform in poses, drones
+
+    def _fit_residual(
+        self, q: np.ndarray, poses: dict[str, BodyPose], platform: bool, drones: tuple[int, ...]
+    ) -> np.ndarray:
+        """Weighted residuals, measured - predicted at q: platform position / sigma_position_m,
+        its rotation log(h_meas h(q)^-1) (world side, as the noise model) / sigma_rotation_rad,
+        each tracked drone's position / sigma_position_m."""
+        parts = []
+        if platform:
+            pose = poses[self.body_map.platform]
+            parts.append((pose.position_m - q[0:3]) / self.sigma_p)
+            dh = quat.hamilton(pose.quat_xyzw, quat.conjugate(q[3:7]))
+            parts.append(quat.log_map(dh) / self.sigma_r)
+        if drones:
+            tips = self.model.tip_positions(q)
+            bm = self.body_map
+            parts.extend((poses[bm.drones[i]].position_m - tips[i]) / self.sigma_p for i in drones)
+        return np.concatenate(parts)
+
+    def _fit_jacobian(self, q: np.ndarray, platform: bool, drones: tuple[int, ...]) -> np.ndarray:
+        """d(weighted predicted measurements)/d v_q at q (paper coordinates: the platform's
+        rows are the identity on its 6 coordinates, a drone's are its 3 rows of J, eq. 9)."""
+        n_q = self.model.n_q
+        blocks = []
+        if platform:
+            eye = np.zeros((6, n_q))
+            eye[0:3, 0:3] = np.eye(3) / self.sigma_p
+            eye[3:6, 3:6] = np.eye(3) / self.sigma_r
+            blocks.append(eye)
+        if drones:
+            J = self.model.jacobian(q)
+            blocks.extend(J[3 * i : 3 * i + 3] / self.sigma_p for i in drones)
+        return np.vstack(blocks)
+
+    def fit_all_bodies(
+        self, poses: dict[str, BodyPose], q0: np.ndarray, max_iter: int = 5, tol: float = 1e-10
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """Weighted least-squares q from the platform's pose and the drones' positions, from
+        q0: Gauss-Newton on the manifold to convergence, the Jacobian re-evaluated at every
+        step (the reference for :meth:`solve`'s one cached-Jacobian step). Returns (q,
+        covariance (H^T W H)^-1, rms residual in sigmas), or None when these bodies do not
+        determine q (fewer rows than n_q, or H^T W H singular)."""
+        platform, drones = self._fit_rows(poses)
+        if 6 * platform + 3 * len(drones) < self.model.n_q:
+            return None
+        q = np.array(q0, dtype=float)
+        for _ in range(max_iter):
+            H = self._fit_jacobian(q, platform, drones)
+            A = H.T @ H
+            try:
+                dv = np.linalg.solve(A, H.T @ self._fit_residual(q, poses, platform, drones))
+            except np.linalg.LinAlgError:
+                return None
+            q = self.model.integrate(q, dv, 1.0)
+            if float(np.max(np.abs(dv))) < tol:
+                break
+        r = self._fit_residual(q, poses, platform, drones)
+        cov = np.linalg.inv(A)
+        if not np.all(np.isfinite(cov)):
+            return None
+        return q, 0.5 * (cov + cov.T), self._rms_per_redundancy(r)
+
+    def _linearisation(self, q: np.ndarray, key, fresh: bool) -> tuple | None:
+        """(q at which, H, K = (H^T W H)^-1 H^T W, covariance), cached per set of tracked
+        bodies; re-evaluated when `fresh` or when the platform orientation or a joint has moved
+        by more than `relinearize_tol` (quaternion components / rad) since."""
+        lin = self._lin.get(key)
+        if fresh or lin is None or float(np.max(np.abs(q[3:] - lin[0][3:]))) > self.relinearize_tol:
+            H = self._fit_jacobian(q, *key)
+            try:
+                cov = np.linalg.inv(H.T @ H)
+            except np.linalg.LinAlgError:
+                return None
+            if not np.all(np.isfinite(cov)):
+                return None
+            cov = 0.5 * (cov + cov.T)
+            lin = (q.copy(), H, cov @ H.T, cov)
+            self._lin[key] = lin
+        return lin
+
+    def _refine(
+        self, poses: dict[str, BodyPose], q0: np.ndarray, max_step: float = math.inf
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """:meth:`fit_all_bodies` in one or two Gauss-Newton steps from q0 (the last
+        configuration, or the direct solution), the first with a cached gain
+        (:meth:`_linearisation`). A first step larger than `iterate_above` (q0 a few sigmas
+        away: the direct solution, a 6-DUS's noisier legs) is followed by a second with the
+        Jacobian at its end. None when the first step is larger than `max_step` or these
+        bodies do not determine q. The rms residual is the last step's linear prediction."""
+        platform, drones = self._fit_rows(poses)
+        if 6 * platform + 3 * len(drones) < self.model.n_q:
+            return None
+        key = (platform, drones)
+        q = q0
+        for step in range(2):
+            lin = self._linearisation(q, key, fresh=step > 0)
+            if lin is None:
+                return None
+            _q, H, K, cov = lin
+            r = self._fit_residual(q, poses, platform, drones)
+            dv = K @ r
+            size = float(np.max(np.abs(dv)))
+            if step == 0 and size > max_step:
+                return None
+            q = self.model.integrate(q, dv, 1.0)
+            if size <= self.iterate_above:
+                break
+        return q, cov, self._rms_per_redundancy(r - H @ dv)
+
+    def _rms_per_redundancy(self, r: np.ndarray) -> float:
+        """sqrt(chi^2 / (m - n_q)) of the fit's weighted residuals: ~1 for honest MOCAP noise
+        (chi-square with m - n_q degrees of freedom), 0 when there is no redundancy."""
+        dof = r.size - self.model.n_q
+        return float(np.sqrt(np.dot(r, r) / dof)) if dof > 0 else 0.0
+
+    def _solve_direct(self, poses: dict[str, BodyPose], q_guess: np.ndarray) -> SolveResult:
         bm = self.body_map
         model = self.model
         n_q = model.n_q

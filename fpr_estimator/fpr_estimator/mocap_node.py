@@ -73,6 +73,22 @@ class MocapNode(Node):
         )
         sp = P.declare_float(self, "sigma_position_m", 1e-3, 1e-6, 0.1, "MOCAP position sigma")
         sr = P.declare_float(self, "sigma_rotation_deg", 0.5, 1e-4, 10.0, "MOCAP rotation sigma")
+        fuse = P.declare_bool(
+            self,
+            "fuse_all_bodies",
+            True,
+            "fit q to the platform's pose and every drone's position (weighted least squares); "
+            "false: the platform from its body alone, each leg from its own bodies",
+        )
+        fit_rms = P.declare_float(
+            self,
+            "fit_max_rms_sigma",
+            2.5,
+            0.5,
+            1e3,
+            "refuse the fit (keep the direct solution) above this residual rms per redundant "
+            "degree, sqrt(chi^2 / (m - n_q)) [sigma]",
+        )
         gate = SampleGate(
             quat_norm_tol=P.declare_float(
                 self, "quat_norm_tol", 0.01, 1e-6, 0.5, "accepted |norm(quaternion) - 1|"
@@ -119,7 +135,12 @@ class MocapNode(Node):
         except ValueError as exc:
             raise P.ParameterError(str(exc)) from exc
         solver = ConfigurationSolver(
-            self.model, body_map, sigma_position_m=sp, sigma_rotation_rad=math.radians(sr)
+            self.model,
+            body_map,
+            sigma_position_m=sp,
+            sigma_rotation_rad=math.radians(sr),
+            fuse_all_bodies=fuse,
+            fit_max_rms_sigma=fit_rms,
         )
         self.core = MocapCore(solver, gate)
         self.assembler = FrameAssembler(timeout_s=frame_timeout)

@@ -17,6 +17,12 @@ from fpr_model.model import FprModel
 
 @pytest.fixture(scope="module", params=["3dsr", "6dus"])
 def solver(request) -> ConfigurationSolver:
+    """The direct path alone (fuse_all_bodies off): which bodies give which coordinates."""
+    return ConfigurationSolver(FprModel(load_description(request.param)), fuse_all_bodies=False)
+
+
+@pytest.fixture(scope="module", params=["3dsr", "6dus"])
+def fit_solver(request) -> ConfigurationSolver:
     return ConfigurationSolver(FprModel(load_description(request.param)))
 
 
@@ -92,7 +98,7 @@ def test_noisy_drone_positions_give_consistent_covariance():
     """With 1 mm noise on the drone positions the leg angles are off by about the predicted
     sigma (the residual is not zero: a revolute leg over-determines its tip)."""
     m = FprModel(load_description("3dsr"))
-    s = ConfigurationSolver(m, sigma_position_m=1e-3)
+    s = ConfigurationSolver(m, sigma_position_m=1e-3, fuse_all_bodies=False)
     rng = np.random.default_rng(3)
     q = m.nominal_configuration()
     errs, sig = [], []
@@ -108,6 +114,130 @@ def test_noisy_drone_positions_give_consistent_covariance():
         sig.append(np.sqrt(np.diag(res.covariance)[6:]))
     ratio = np.std(np.array(errs), axis=0) / np.mean(np.array(sig), axis=0)
     assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio
+
+
+SIGMA_R = math.radians(0.5)
+
+
+def _noisy(poses: dict[str, BodyPose], rng, sigma_p: float = 1e-3, sigma_r: float = SIGMA_R):
+    """The simulator's MOCAP noise model: position noise, rotation vector on the world side."""
+    out = {}
+    for name, p in poses.items():
+        rv = rng.normal(0.0, sigma_r, 3)
+        out[name] = BodyPose(
+            p.position_m + rng.normal(0.0, sigma_p, 3), quat.hamilton(quat.exp_map(rv), p.quat_xyzw)
+        )
+    return out
+
+
+def test_fit_recovers_q_exactly_from_exact_poses(fit_solver):
+    """No noise: from far away (the direct solution, exact here, then the step) the fit gives
+    q back; from 1 mrad away (the one-step path) within its second-order error, below 2 % of
+    the fit's sigma (~1 mrad)."""
+    s = fit_solver
+    m = s.model
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        q = m.random_configuration(rng, spread_rad=0.3, spread_m=0.5)
+        poses = s.body_poses(q)
+        near = s.solve(poses, m.integrate(q, rng.normal(0, 1e-3, m.n_q), 1.0))
+        far = s.solve(poses, m.nominal_configuration())
+        for res, tol in ((near, 0.02), (far, 1e-4)):
+            assert res.q is not None and res.refined, res.message
+            assert res.leg_sources == ["fit"] * m.n
+            assert np.max(_err(m, q, res.q) / np.sqrt(np.diag(res.covariance))) < tol
+            assert not res.flags & bodies.FLAG_BODY_MISSING
+
+
+def test_fit_step_lands_on_the_converged_weighted_least_squares(fit_solver):
+    """Noisy frames along a motion, each solved from the last one: solve()'s single step with
+    a gain cached over up to 0.01 of motion is within 5 % of a sigma of fit_all_bodies'
+    Gauss-Newton to convergence (measured: 3-DSR 4 %, 6-DUS, whose guesses are too far for
+    one step and go through the direct solution and two steps, 0.2 %)."""
+    s = fit_solver
+    m = s.model
+    rng = np.random.default_rng(12)
+    qa = m.random_configuration(rng, spread_rad=0.2, spread_m=0.3)
+    dv = m.difference(qa, m.random_configuration(rng, spread_rad=0.2, spread_m=0.3))
+    q_last = qa
+    worst = 0.0
+    for k in range(60):
+        q = m.integrate(qa, dv, k / 600.0)  # ~0.3 rad in 10 s of 200 Hz frames
+        poses = _noisy(s.body_poses(q), rng)
+        res = s.solve(poses, q_last)
+        assert res.q is not None and res.refined
+        ref_q, ref_cov, ref_rms = s.fit_all_bodies(poses, q)
+        assert ref_rms < 3.0
+        sig = np.sqrt(np.diag(ref_cov))
+        worst = max(worst, float(np.max(np.abs(m.difference(ref_q, res.q)) / sig)))
+        q_last = res.q
+    assert worst < 0.05, worst
+
+
+def test_fit_covariance_is_the_information_of_the_bodies_and_matches_the_scatter():
+    """3-DSR at a non-nominal configuration. (1) The fit's covariance equals the inverse of the
+    information of the platform pose and the drone positions, built here by finite differences
+    of body_poses (an independent path: MOCAP poses, not the solver's Jacobian). (2) Over 400
+    noisy frames the errors' spread matches it within 15 %. (3) The orientation and the legs are
+    at least 4x less noisy than from the platform and leg bodies alone."""
+    m = FprModel(load_description("3dsr"))
+    s = ConfigurationSolver(m)
+    direct = ConfigurationSolver(m, fuse_all_bodies=False)
+    rng = np.random.default_rng(13)
+    q = m.integrate(m.nominal_configuration(), rng.uniform(-0.2, 0.2, m.n_q), 1.0)
+    poses = s.body_poses(q)
+    names = [s.body_map.platform, *s.body_map.drones]
+
+    def meas(qq):
+        pp = s.body_poses(qq)
+        plat = pp[names[0]]
+        dh = quat.hamilton(plat.quat_xyzw, quat.conjugate(poses[names[0]].quat_xyzw))
+        parts = [plat.position_m / s.sigma_p, quat.log_map(dh) / s.sigma_r]
+        parts += [pp[d].position_m / s.sigma_p for d in names[1:]]
+        return np.concatenate(parts)
+
+    eps = 1e-6
+    H = np.column_stack(
+        [
+            (meas(m.integrate(q, eps * e, 1.0)) - meas(m.integrate(q, -eps * e, 1.0))) / (2 * eps)
+            for e in np.eye(m.n_q)
+        ]
+    )
+    cov_fd = np.linalg.inv(H.T @ H)
+    res = s.solve(poses, q)
+    assert res.refined
+    assert np.allclose(res.covariance, cov_fd, rtol=1e-4, atol=1e-12)
+
+    errs, errs_direct = [], []
+    for _ in range(400):
+        noisy = _noisy(poses, rng)
+        res = s.solve(noisy, q)
+        assert res.refined
+        errs.append(m.difference(q, res.q))
+        errs_direct.append(m.difference(q, direct.solve(noisy, q).q))
+    sd = np.std(errs, axis=0)
+    ratio = sd / np.sqrt(np.diag(cov_fd))
+    assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
+    sd_direct = np.std(errs_direct, axis=0)
+    assert np.all(sd[3:] * 4 < sd_direct[3:]), (sd[3:], sd_direct[3:])
+
+
+def test_fit_refuses_a_body_that_disagrees_with_the_others():
+    """A drone body 5 cm off (swapped, mis-defined): the fit's residual (4.5 sigma per
+    redundant degree) is above fit_max_rms_sigma, so the frame keeps the direct solution,
+    whatever the guess; honest noise is not refused (the scatter test: every frame refined)."""
+    m = FprModel(load_description("3dsr"))
+    s = ConfigurationSolver(m)
+    direct = ConfigurationSolver(m, fuse_all_bodies=False)
+    q = m.nominal_configuration()
+    poses = s.body_poses(q)
+    d2 = s.body_map.drones[1]
+    poses[d2] = BodyPose(poses[d2].position_m + np.array([0.05, 0.0, 0.0]), quat.IDENTITY_XYZW)
+    for guess in (q, m.integrate(q, np.full(m.n_q, 0.1), 1.0)):
+        res = s.solve(poses, guess)
+        assert res.q is not None and not res.refined
+        assert res.leg_sources == ["bodies"] * m.n
+        assert np.array_equal(res.q, direct.solve(poses, guess).q)
 
 
 def test_missing_leg_and_drone_is_reported_not_raised():
