@@ -17,14 +17,15 @@ fpr_mocap:
     sigma_rotation_deg: 0.5
     # Fit q to the platform's pose and every drone's position at once (weighted least squares,
     # fpr_estimator/bodies.py). The drones sit ~1 m out on the legs: on the 3-DSR with the sigmas
-    # above, the platform orientation's noise drops from 0.5 to ~0.07 deg and the legs' from 0.7
-    # to ~0.08 deg (1 sigma). Needs the drone bodies' origins at the spherical joints, as the
-    # description's leg lengths put them (docs/estimator.md, "MOCAP"). false: the platform from
+    # above, the platform orientation's noise drops from 0.5 to 0.04-0.08 deg and the legs' from
+    # 0.7 to 0.09 deg (1 sigma; benchmarks/bench_mocap_solver.py). Needs the drone bodies' origins
+    # at the spherical joints, as the description's leg lengths put them (docs/estimator.md, "The
+    # MOCAP fit"). false: the platform from
     # its own body, each leg from its leg bodies (or its drone when they are not tracked).
     fuse_all_bodies: true
     fit_max_rms_sigma: 2.5       # refuse the fit above this residual rms per redundant degree,
-                                 # sqrt(chi^2 / (m - n_q)) [sigma] (honest noise ~1, 99.99 % of
-                                 # frames < 1.95): a body that disagrees with the others (5 cm
+                                 # sqrt(chi^2 / (m - n_q)) [sigma] (honest noise ~1, the largest
+                                 # of 2000 frames 1.94): a body that disagrees with the others (5 cm
                                  # off: 4.5) leaves the frame to the direct solution
     quat_norm_tol: 0.01
     jump_m: 0.05                 # flag FLAG_JUMP above jump_m + max_speed_m_s * dt

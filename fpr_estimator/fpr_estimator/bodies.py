@@ -150,7 +150,7 @@ class ConfigurationSolver:
     bodies' origins at the spherical joints, where the description's leg lengths put them;
     fit_max_rms_sigma: the fit is refused (the direct solution is returned) when its residual
     rms per redundant degree, sqrt(chi^2 / (m - n_q)) in sigmas, is above this (honest noise:
-    ~1, below 1.95 in 99.99 % of 3-DSR frames): a body that disagrees with the others (a
+    ~1, the largest of 2000 3-DSR frames 1.94): a body that disagrees with the others (a
     swapped or mis-defined MOCAP body, a description off by a centimetre) must not pull them
     all; relinearize_tol, guess_step_max, iterate_above: see :meth:`_linearisation`,
     :meth:`_solve_from_guess`, :meth:`_refine`."""

@@ -149,6 +149,19 @@ def test_fit_recovers_q_exactly_from_exact_poses(fit_solver):
             assert not res.flags & bodies.FLAG_BODY_MISSING
 
 
+def test_fit_takes_a_negated_platform_quaternion_as_the_same_rotation():
+    """MOCAP may send h or -h (QTM's matrix converted either way): the fit's rotation residual
+    takes the short way, so both give the same q."""
+    m = FprModel(load_description("3dsr"))
+    s = ConfigurationSolver(m)
+    q = m.random_configuration(np.random.default_rng(14), spread_rad=0.2, spread_m=0.3)
+    poses = s.body_poses(q)
+    p = poses[s.body_map.platform]
+    poses[s.body_map.platform] = BodyPose(p.position_m, -p.quat_xyzw)
+    res = s.solve(poses, q)
+    assert res.refined and np.max(_err(m, q, res.q)) < 1e-9
+
+
 def test_fit_step_lands_on_the_converged_weighted_least_squares(fit_solver):
     """Noisy frames along a motion, each solved from the last one: solve()'s single step with
     a gain cached over up to 0.01 of motion is within 5 % of a sigma of fit_all_bodies'
