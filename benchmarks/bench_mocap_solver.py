@@ -20,20 +20,10 @@ import time
 import numpy as np
 
 from _common import machine, stats_us, write_results
-from fpr_estimator.bodies import BodyPose, ConfigurationSolver
-from fpr_model import quaternion as quat
+from fpr_estimator.bodies import ConfigurationSolver
+from fpr_estimator.model_plant import noisy_body_poses
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
-
-
-def noisy(poses: dict[str, BodyPose], rng, sigma_p: float, sigma_r: float):
-    out = {}
-    for name, p in poses.items():
-        rv = rng.normal(0.0, sigma_r, 3)
-        out[name] = BodyPose(
-            p.position_m + rng.normal(0.0, sigma_p, 3), quat.hamilton(quat.exp_map(rv), p.quat_xyzw)
-        )
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     clock = time.perf_counter_ns
     for k in range(args.frames):
         q = model.integrate(q_a, dv, k / args.frames)
-        poses = noisy(solvers["fit"].body_poses(q), rng, sigma_p, sigma_r)
+        poses = noisy_body_poses(solvers["fit"].body_poses(q), rng, sigma_p, sigma_r)
         order = ("direct", "fit") if k % 2 == 0 else ("fit", "direct")
         for name in order:
             t0 = clock()

@@ -13,8 +13,28 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fpr_estimator.bodies import BodyPose
+from fpr_model import quaternion as quat
 from fpr_model.description import RobotDescription, parse_description
 from fpr_model.model import FprModel
+
+
+def noisy_body_poses(
+    poses: dict[str, BodyPose],
+    rng: np.random.Generator,
+    sigma_position_m: float = 1e-3,
+    sigma_rotation_rad: float = math.radians(0.5),
+) -> dict[str, BodyPose]:
+    """MOCAP poses with fpr_sim's noise model (config/params/realism.yaml, `paper`): white
+    position noise [m] and a rotation vector [rad] per axis applied on the world side."""
+    out = {}
+    for name, p in poses.items():
+        rv = rng.normal(0.0, sigma_rotation_rad, 3)
+        out[name] = BodyPose(
+            p.position_m + rng.normal(0.0, sigma_position_m, 3),
+            quat.hamilton(quat.exp_map(rv), p.quat_xyzw),
+        )
+    return out
 
 
 def perturbed_description(desc: RobotDescription, mass_scale: float) -> RobotDescription:

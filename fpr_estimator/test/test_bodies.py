@@ -9,6 +9,7 @@ import pytest
 
 from fpr_estimator import bodies
 from fpr_estimator.bodies import BodyMap, BodyPose, ConfigurationSolver, check_pose
+from fpr_estimator.model_plant import noisy_body_poses
 from fpr_estimator.sample_filter import SampleGate
 from fpr_model import quaternion as quat
 from fpr_model.description import load_description
@@ -116,20 +117,6 @@ def test_noisy_drone_positions_give_consistent_covariance():
     assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio
 
 
-SIGMA_R = math.radians(0.5)
-
-
-def _noisy(poses: dict[str, BodyPose], rng, sigma_p: float = 1e-3, sigma_r: float = SIGMA_R):
-    """The simulator's MOCAP noise model: position noise, rotation vector on the world side."""
-    out = {}
-    for name, p in poses.items():
-        rv = rng.normal(0.0, sigma_r, 3)
-        out[name] = BodyPose(
-            p.position_m + rng.normal(0.0, sigma_p, 3), quat.hamilton(quat.exp_map(rv), p.quat_xyzw)
-        )
-    return out
-
-
 def test_fit_recovers_q_exactly_from_exact_poses(fit_solver):
     """No noise: from far away (the direct solution, exact here, then the step) the fit gives
     q back; from 1 mrad away (the one-step path) within its second-order error, below 2 % of
@@ -176,7 +163,7 @@ def test_fit_step_lands_on_the_converged_weighted_least_squares(fit_solver):
     worst = 0.0
     for k in range(60):
         q = m.integrate(qa, dv, k / 600.0)  # ~0.3 rad in 10 s of 200 Hz frames
-        poses = _noisy(s.body_poses(q), rng)
+        poses = noisy_body_poses(s.body_poses(q), rng)
         res = s.solve(poses, q_last)
         assert res.q is not None and res.refined
         ref_q, ref_cov, ref_rms = s.fit_all_bodies(poses, q)
@@ -223,7 +210,7 @@ def test_fit_covariance_is_the_information_of_the_bodies_and_matches_the_scatter
 
     errs, errs_direct = [], []
     for _ in range(400):
-        noisy = _noisy(poses, rng)
+        noisy = noisy_body_poses(poses, rng)
         res = s.solve(noisy, q)
         assert res.refined
         errs.append(m.difference(q, res.q))
