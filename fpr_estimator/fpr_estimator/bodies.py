@@ -288,8 +288,8 @@ class ConfigurationSolver:
         200 Hz the robot moves by far less than the fit's nonlinearity matters. None when the
         fit does not apply (a drone untracked, the guess more than `guess_step_max` away, a
         residual above fit_max_rms_sigma): the direct path then solves the frame."""
-        platform, drones = self._fit_rows(poses)
-        if len(drones) < self.model.n:
+        rows = self._fit_rows(poses)
+        if rows is None or len(rows[1]) < self.model.n:
             return None
         # from the guess itself, not with the measured platform pose put in: that is 0.5 deg
         # off (1 sigma), the last fit ~0.07 deg plus 5 ms of motion
@@ -305,11 +305,15 @@ class ConfigurationSolver:
         flags = FLAG_BODY_MISSING if missing else 0
         return SolveResult(q, cov, flags, missing, ["fit"] * self.model.n, "", refined=True)
 
-    def _fit_rows(self, poses: dict[str, BodyPose]) -> tuple[bool, tuple[int, ...]]:
-        """What the fit uses: the platform's pose (when tracked) and the tracked drones."""
+    def _fit_rows(self, poses: dict[str, BodyPose]) -> tuple[bool, tuple[int, ...]] | None:
+        """What the fit uses: the platform's pose (when tracked) and the tracked drones; None
+        when they give fewer residual rows than n_q (they cannot determine q)."""
         bm = self.body_map
+        platform = bm.platform in poses
         drones = tuple(i for i, d in enumerate(bm.drones) if d and d in poses)
-        return bm.platform in poses, drones
+        if 6 * platform + 3 * len(drones) < self.model.n_q:
+            return None
+        return platform, drones
 
     def _fit_residual(
         self, q: np.ndarray, poses: dict[str, BodyPose], platform: bool, drones: tuple[int, ...]
@@ -352,9 +356,10 @@ class ConfigurationSolver:
         step (the reference for :meth:`solve`'s one cached-Jacobian step). Returns (q,
         covariance (H^T W H)^-1, rms residual in sigmas), or None when these bodies do not
         determine q (fewer rows than n_q, or H^T W H singular)."""
-        platform, drones = self._fit_rows(poses)
-        if 6 * platform + 3 * len(drones) < self.model.n_q:
+        rows = self._fit_rows(poses)
+        if rows is None:
             return None
+        platform, drones = rows
         q = np.array(q0, dtype=float)
         for _ in range(max_iter):
             H = self._fit_jacobian(q, platform, drones)
@@ -399,10 +404,10 @@ class ConfigurationSolver:
         away: the direct solution, a 6-DUS's noisier legs) is followed by a second with the
         Jacobian at its end. None when the first step is larger than `max_step` or these
         bodies do not determine q. The rms residual is the last step's linear prediction."""
-        platform, drones = self._fit_rows(poses)
-        if 6 * platform + 3 * len(drones) < self.model.n_q:
+        key = self._fit_rows(poses)
+        if key is None:
             return None
-        key = (platform, drones)
+        platform, drones = key
         q = q0
         for step in range(2):
             lin = self._linearisation(q, key, fresh=step > 0)
