@@ -338,9 +338,15 @@ def test_sim_direct_mode_rejects_nan_commands(graph):
         c.thrust_n, c.attitude.w = t, w
         pub.publish(c)
         graph["spin"](0.3)
-    graph["spin"](1.0)
+    # the log line can come later than a fixed wait on a loaded machine: poll for it
+    end = time.monotonic() + 10.0
+    log = ""
+    while time.monotonic() < end:
+        graph["spin"](0.5)
+        log = graph["procs"]["fpr_sim"][1].read_text()
+        if "drone2: command rejected" in log:
+            break
     _alive(graph)
-    log = graph["procs"]["fpr_sim"][1].read_text()
     assert "drone2: command rejected" in log, log[-2000:]
 
 
