@@ -332,17 +332,20 @@ def test_sim_direct_mode_rejects_nan_commands(graph):
     while pub.get_subscription_count() < 1 and time.monotonic() < end:
         graph["spin"](0.1)
     assert pub.get_subscription_count() >= 1, "fpr_sim never subscribed to /fpr/drone2/command"
-    graph["spin"](0.3)
+    bad = []
     for t, w in ((math.nan, 1.0), (10.0, 5.0), (math.inf, 1.0)):
         c = DroneCommand()
         c.thrust_n, c.attitude.w = t, w
-        pub.publish(c)
-        graph["spin"](0.3)
-    # the log line can come later than a fixed wait on a loaded machine: poll for it
-    end = time.monotonic() + 10.0
+        bad.append(c)
+    # Our side seeing the sim's reader does not mean the sim's reader has matched our writer yet
+    # (discovery is not symmetric): a sample published in between is dropped. So the bad
+    # commands are sent again until the sim logs a rejection (it logs once a second per drone).
+    end = time.monotonic() + 20.0
     log = ""
     while time.monotonic() < end:
-        graph["spin"](0.5)
+        for c in bad:
+            pub.publish(c)
+            graph["spin"](0.2)
         log = graph["procs"]["fpr_sim"][1].read_text()
         if "drone2: command rejected" in log:
             break
