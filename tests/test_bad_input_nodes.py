@@ -155,6 +155,22 @@ def _stamp(t_s: float):
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def _send_until(graph, send, done, timeout_s: float = 20.0, every_s: float = 0.5) -> bool:
+    """send() again every `every_s` until done() holds (True) or `timeout_s` passes (False).
+
+    Our writer seeing a node's reader does not mean that reader has matched our writer yet
+    (discovery is not symmetric, and slow on a loaded machine): samples published in between
+    are dropped, so a test that publishes its bad input once can miss the node entirely."""
+    end = time.monotonic() + timeout_s
+    while True:
+        send()
+        graph["spin"](every_s)
+        if done():
+            return True
+        if time.monotonic() > end:
+            return False
+
+
 def _status_values(graph, name: str) -> dict[str, str]:
     out: dict[str, str] = {}
     for arr in graph["got"]["diag"]:
@@ -171,16 +187,17 @@ def test_bad_mocap_poses_are_counted_and_nothing_crashes(graph):
     node = graph["node"]
     pub = node.create_publisher(PoseStamped, "/mocap/platform/pose", 10)
     graph["spin"](1.0)
-    now = time.time()
-    cases = [
-        (now, (math.nan, 0, 0.8), (0, 0, 0, 1)),
-        (now + 0.01, (math.inf, 0, 0.8), (0, 0, 0, 1)),
-        (now + 0.02, (0, 0, 0.8), (0, 0, 0, 2.0)),  # non-unit
-        (now + 0.03, (0, 0, 0.8), (0, 0, 0, 0)),
-        (now + 1e6, (0, 0, 0.8), (0, 0, 0, 1)),  # far future
-        (1.0, (0, 0, 0.8), (0, 0, 0, 1)),  # far past
-    ]
-    for _ in range(3):
+
+    def send() -> None:
+        now = time.time()
+        cases = [
+            (now, (math.nan, 0, 0.8), (0, 0, 0, 1)),
+            (now + 0.01, (math.inf, 0, 0.8), (0, 0, 0, 1)),
+            (now + 0.02, (0, 0, 0.8), (0, 0, 0, 2.0)),  # non-unit
+            (now + 0.03, (0, 0, 0.8), (0, 0, 0, 0)),
+            (now + 1e6, (0, 0, 0.8), (0, 0, 0, 1)),  # far future
+            (1.0, (0, 0, 0.8), (0, 0, 0, 1)),  # far past
+        ]
         for t, p, q in cases:
             m = PoseStamped()
             m.header.stamp = _stamp(t)
@@ -189,8 +206,12 @@ def test_bad_mocap_poses_are_counted_and_nothing_crashes(graph):
             o = m.pose.orientation
             o.x, o.y, o.z, o.w = (float(x) for x in q)
             pub.publish(m)
-        graph["spin"](0.2)
-    graph["spin"](2.5)
+
+    def counted() -> bool:
+        v = _status_values(graph, "fpr_mocap")
+        return int(v.get("count_nan", 0)) > 0 and int(v.get("count_non_unit_quaternion", 0)) > 0
+
+    _send_until(graph, send, counted)
     _alive(graph)
     v = _status_values(graph, "fpr_mocap")
     assert int(v.get("count_nan", 0)) > 0, v
@@ -204,8 +225,18 @@ def test_bad_configurations_and_commands_reach_the_estimator_as_counted_rejectio
     pub = node.create_publisher(Configuration, "/fpr/mocap/configuration", 10)
     cpub = node.create_publisher(DroneCommand, "/fpr/drone1/command", 1)
     graph["spin"](1.0)
-    now = time.time()
-    for i in range(5):
+
+    def send() -> None:
+        now = time.time()
+        for i in range(5):
+            _send_configurations(i, now)
+        c = DroneCommand()
+        c.header.stamp = _stamp(now)
+        c.thrust_n = math.nan
+        c.attitude.w = 1.0
+        cpub.publish(c)
+
+    def _send_configurations(i: int, now: float) -> None:
         for joints, z, w, t in (
             ([-0.95, -0.95, -0.95], 0.8, 1.0, now + 0.01 * i),  # a good one, to initialise
             ([-0.95, -0.95], 0.8, 1.0, now + 0.01 * i + 0.001),  # wrong size
@@ -222,15 +253,19 @@ def test_bad_configurations_and_commands_reach_the_estimator_as_counted_rejectio
             m.joint_positions = joints
             pub.publish(m)
             graph["spin"](0.01)
-        c = DroneCommand()
-        c.header.stamp = _stamp(now)
-        c.thrust_n = math.nan
-        c.attitude.w = 1.0
-        cpub.publish(c)
-    graph["spin"](2.5)
+
+    def counts() -> dict[str, int]:
+        v = _status_values(graph, "fpr_estimator")
+        return {k: int(x) for k, x in v.items() if k.startswith("count_")}
+
+    def counted() -> bool:
+        r = counts()
+        return sum(r.values()) >= 5 and r.get("count_bad_size", 0) > 0
+
+    _send_until(graph, send, counted, every_s=1.0)
     _alive(graph)
     v = _status_values(graph, "fpr_estimator")
-    rejections = {k: int(x) for k, x in v.items() if k.startswith("count_")}
+    rejections = counts()
     assert sum(rejections.values()) >= 5, v
     assert rejections.get("count_bad_size", 0) > 0, v
 
@@ -242,14 +277,15 @@ def test_bad_states_are_rejected_by_the_controller_with_a_message(graph):
     pub = node.create_publisher(State, "/fpr/state", 1)
     graph["spin"](1.0)
     graph["got"]["cdiag"].clear()
-    now = time.time()
-    for joints, jv, x, w in (
-        ([-0.95, -0.95], [0.0, 0.0, 0.0], 0.0, 1.0),
-        ([-0.95, -0.95, -0.95], [0.0, 0.0], 0.0, 1.0),
-        ([-0.95, -0.95, -0.95], [0.0, 0.0, 0.0], math.nan, 1.0),
-        ([-0.95, -0.95, -0.95], [0.0, 0.0, 0.0], 0.0, 7.0),
-    ):
-        for _ in range(3):
+
+    def send() -> None:
+        now = time.time()
+        for joints, jv, x, w in (
+            ([-0.95, -0.95], [0.0, 0.0, 0.0], 0.0, 1.0),
+            ([-0.95, -0.95, -0.95], [0.0, 0.0], 0.0, 1.0),
+            ([-0.95, -0.95, -0.95], [0.0, 0.0, 0.0], math.nan, 1.0),
+            ([-0.95, -0.95, -0.95], [0.0, 0.0, 0.0], 0.0, 7.0),
+        ):
             m = State()
             m.header.stamp = _stamp(now)
             m.platform.position.x = x
@@ -259,7 +295,11 @@ def test_bad_states_are_rejected_by_the_controller_with_a_message(graph):
             m.joint_velocities = jv
             pub.publish(m)
             graph["spin"](0.05)
-    graph["spin"](1.0)
+
+    _send_until(
+        graph, send, lambda: any("state rejected" in d.message for d in graph["got"]["cdiag"])
+    )
+    graph["spin"](0.5)
     _alive(graph)
     msgs = " | ".join(d.message for d in graph["got"]["cdiag"])
     assert "state rejected" in msgs, msgs[-2000:]
@@ -273,15 +313,21 @@ def test_relay_rejects_bad_commands_survives_a_flood_and_never_sends_nan(graph):
     node = graph["node"]
     pub = node.create_publisher(DroneCommand, "/fpr/drone1/command", 1)
     graph["spin"](1.0)
-    now = time.time()
 
     def cmd(thrust, q, name="drone1", index=0):
         c = DroneCommand()
-        c.header.stamp = _stamp(now)
+        c.header.stamp = _stamp(time.time())
         c.drone_index, c.drone_name, c.thrust_n = index, name, float(thrust)
         c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w = (float(v) for v in q)
         return c
 
+    # good commands until the relay answers one with a set-point: the link is up end to end
+    assert _send_until(
+        graph,
+        lambda: pub.publish(cmd(10.0, (0, 0, 0, 1))),
+        lambda: len(graph["px4"].messages("SET_ATTITUDE_TARGET")) > 0,
+        every_s=0.2,
+    ), "the relay never sent a set-point for a good command"
     bad = [
         cmd(math.nan, (0, 0, 0, 1)),
         cmd(math.inf, (0, 0, 0, 1)),
@@ -302,7 +348,14 @@ def test_relay_rejects_bad_commands_survives_a_flood_and_never_sends_nan(graph):
         if i % 500 == 0:
             graph["spin"](0.0)
     flood_s = time.monotonic() - t0
-    graph["spin"](2.0)
+    # the status is published at status_rate_hz: wait for one that counts the rejections
+    end = time.monotonic() + 10.0
+    graph["spin"](1.0)
+    while time.monotonic() < end:
+        st = graph["got"]["status"]
+        if st and st[-1].rejected_command_count >= len(bad):
+            break
+        graph["spin"](0.5)
     _alive(graph)
     st = graph["got"]["status"]
     assert st, "no DroneStatus from the relay"
