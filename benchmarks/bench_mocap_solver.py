@@ -1,4 +1,5 @@
-"""fpr_mocap's configuration solver, direct path against the all-bodies fit, side by side.
+"""fpr_mocap's configuration solver, side by side: the direct path against the fit of the
+platform and the drones.
 
 `python benchmarks/bench_mocap_solver.py [--robot 3dsr] [--frames 4000]`
 
@@ -35,8 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     model = FprModel(load_description(args.robot))
     sigma_p, sigma_r = 1e-3, math.radians(0.5)
     solvers = {
-        "direct": ConfigurationSolver(model, fuse_all_bodies=False),
-        "fit": ConfigurationSolver(model, fuse_all_bodies=True),
+        "direct": ConfigurationSolver(model, fit_platform_and_drones=False),
+        "fit": ConfigurationSolver(model, fit_platform_and_drones=True),
     }
     rng = np.random.default_rng(args.seed)
     q_a = model.nominal_configuration()
@@ -80,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     d, f = data["solvers"]["direct"], data["solvers"]["fit"]
     unit = [1e3] * 3 + [180.0 / math.pi] * (model.n_q - 3)
     lines = [
-        f"# fpr_mocap's solver: direct path vs all-bodies fit (`{args.robot}`)",
+        f"# fpr_mocap's solver: direct path vs fit of platform and drones (`{args.robot}`)",
         "",
         "`python benchmarks/bench_mocap_solver.py` — "
         f"{args.frames} frames, 1 mm / 0.5 deg MOCAP noise per body, each solved from the last "

@@ -142,7 +142,7 @@ def fly(args: argparse.Namespace) -> dict:
         ctrl = cascade.CascadeController(model, traj, cfg)
 
     solver = ConfigurationSolver(
-        model, BodyMap.from_description(desc), fuse_all_bodies=args.mocap_fit == "on"
+        model, BodyMap.from_description(desc), fit_platform_and_drones=args.mocap_fit == "on"
     )
     mocap = MocapCore(solver, SampleGate())
     kf = FprKalmanFilter(
@@ -296,7 +296,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--mocap-fit",
         choices=("on", "off"),
         default="on",
-        help="fpr_mocap's fuse_all_bodies: fit q to the platform and the drones (on, the "
+        help="fpr_mocap's fit_platform_and_drones: fit q to the platform and the drones (on, the "
         "default) or take it from the platform and leg bodies alone (off)",
     )
     ap.add_argument("--kp", type=float, nargs="+", default=[7.0])

@@ -22,7 +22,7 @@ fpr_mocap:
     # at the spherical joints, as the description's leg lengths put them (docs/estimator.md, "The
     # MOCAP fit"). false: the platform from
     # its own body, each leg from its leg bodies (or its drone when they are not tracked).
-    fuse_all_bodies: true
+    fit_platform_and_drones: true
     fit_max_rms_sigma: 2.5       # refuse the fit above this residual rms per redundant degree,
                                  # sqrt(chi^2 / (m - n_q)) [sigma] (honest noise ~1, the largest
                                  # of 2000 frames 1.94): a body that disagrees with the others (5 cm

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -118,9 +119,19 @@ class SolveResult:
     missing: list[str] = field(default_factory=list)
     leg_sources: list[str] = field(default_factory=list)
     message: str = ""
-    #: the weighted least-squares fit over every tracked body was applied (False: off, not
-    #: enough rows, or refused: see ConfigurationSolver.fit_max_rms_sigma)
+    #: the weighted least-squares fit of the platform's pose and the drones' positions was
+    #: applied (False: off, not enough rows, or refused: see ConfigurationSolver.fit_max_rms_sigma)
     refined: bool = False
+
+
+class _Linearisation(NamedTuple):
+    """The fit linearised at q_ref for one set of tracked bodies: weighted Jacobian H, gain
+    (H^T W H)^-1 H^T W (a step is gain @ weighted residual) and covariance (H^T W H)^-1."""
+
+    q_ref: np.ndarray
+    jacobian: np.ndarray
+    gain: np.ndarray
+    covariance: np.ndarray
 
 
 def _revolute_angle(r_rel: np.ndarray, axis: np.ndarray) -> float:
@@ -139,8 +150,8 @@ class ConfigurationSolver:
     sigma_joint_from_bodies_rad: joint angle noise from two bodies' relative rotation;
     accept_residual_m: rms tip residual accepted from the direct geometric model (MOCAP noise
     makes a revolute leg's 3 measured tip coordinates inconsistent at the mm level);
-    fuse_all_bodies: fit q to the platform's pose and every drone's position at once (weighted
-    least squares: :meth:`fit_all_bodies`, done in one Gauss-Newton step from the last
+    fit_platform_and_drones: fit q to the platform's pose and every drone's position at once
+    (weighted least squares: :meth:`fit_converged`, done in one Gauss-Newton step from the last
     configuration, or from the direct solution when that is too far). The direct path takes
     the platform's orientation from the platform body alone and each leg from its own bodies;
     the drones, ~1 m out on the legs, fix the same coordinates several times better (3-DSR,
@@ -164,7 +175,7 @@ class ConfigurationSolver:
         sigma_rotation_rad: float = math.radians(0.5),
         sigma_joint_from_bodies_rad: float | None = None,
         accept_residual_m: float = 0.03,
-        fuse_all_bodies: bool = True,
+        fit_platform_and_drones: bool = True,
         fit_max_rms_sigma: float = 2.5,
         relinearize_tol: float = 0.01,
         guess_step_max: float = 0.01,
@@ -184,12 +195,12 @@ class ConfigurationSolver:
             else sigma_joint_from_bodies_rad
         )
         self.accept_residual_m = accept_residual_m
-        self.fuse_all_bodies = fuse_all_bodies
+        self.fit_platform_and_drones = fit_platform_and_drones
         self.fit_max_rms_sigma = fit_max_rms_sigma
         self.relinearize_tol = relinearize_tol
         self.guess_step_max = guess_step_max
         self.iterate_above = iterate_above
-        self._lin: dict[tuple[bool, tuple[int, ...]], tuple] = {}
+        self._lin: dict[tuple[bool, tuple[int, ...]], _Linearisation] = {}
         # joint coordinate slice of each leg in q[7:], and the Pinocchio joint of each leg body
         self._leg_slices: list[slice] = []
         k = 0
@@ -264,12 +275,12 @@ class ConfigurationSolver:
         """q from the tracked bodies (already validated with :func:`check_pose`; absent = not
         tracked). `q_guess`: the last configuration (start of the Newton iterations and of
         angle continuity). Never raises on missing data: returns q None and a message."""
-        if self.fuse_all_bodies:
+        if self.fit_platform_and_drones:
             res = self._solve_from_guess(poses, q_guess)
             if res is not None:
                 return res
         res = self._solve_direct(poses, q_guess)
-        if res.q is None or not self.fuse_all_bodies:
+        if res.q is None or not self.fit_platform_and_drones:
             return res
         fit = self._refine(poses, res.q)
         if fit is None:
@@ -348,7 +359,7 @@ class ConfigurationSolver:
             blocks.extend(J[3 * i : 3 * i + 3] / self.sigma_p for i in drones)
         return np.vstack(blocks)
 
-    def fit_all_bodies(
+    def fit_converged(
         self, poses: dict[str, BodyPose], q0: np.ndarray, max_iter: int = 5, tol: float = 1e-10
     ) -> tuple[np.ndarray, np.ndarray, float] | None:
         """Weighted least-squares q from the platform's pose and the drones' positions, from
@@ -377,12 +388,16 @@ class ConfigurationSolver:
             return None
         return q, 0.5 * (cov + cov.T), self._rms_per_redundancy(r)
 
-    def _linearisation(self, q: np.ndarray, key, fresh: bool) -> tuple | None:
-        """(q at which, H, K = (H^T W H)^-1 H^T W, covariance), cached per set of tracked
-        bodies; re-evaluated when `fresh` or when the platform orientation or a joint has moved
-        by more than `relinearize_tol` (quaternion components / rad) since."""
+    def _linearisation(
+        self, q: np.ndarray, key: tuple[bool, tuple[int, ...]], fresh: bool
+    ) -> _Linearisation | None:
+        """The fit linearised at q, cached per set of tracked bodies `key` (platform tracked,
+        tracked drones); re-evaluated when `fresh` or when the platform orientation or a joint
+        has moved by more than `relinearize_tol` since (quaternion components and rad: both
+        ~rad for small motions). None when H^T W H is singular."""
         lin = self._lin.get(key)
-        if fresh or lin is None or float(np.max(np.abs(q[3:] - lin[0][3:]))) > self.relinearize_tol:
+        moved = math.inf if lin is None else float(np.max(np.abs(q[3:] - lin.q_ref[3:])))
+        if fresh or moved > self.relinearize_tol:
             H = self._fit_jacobian(q, *key)
             try:
                 cov = np.linalg.inv(H.T @ H)
@@ -391,14 +406,14 @@ class ConfigurationSolver:
             if not np.all(np.isfinite(cov)):
                 return None
             cov = 0.5 * (cov + cov.T)
-            lin = (q.copy(), H, cov @ H.T, cov)
+            lin = _Linearisation(q.copy(), H, cov @ H.T, cov)
             self._lin[key] = lin
         return lin
 
     def _refine(
         self, poses: dict[str, BodyPose], q0: np.ndarray, max_step: float = math.inf
     ) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """:meth:`fit_all_bodies` in one or two Gauss-Newton steps from q0 (the last
+        """:meth:`fit_converged` in one or two Gauss-Newton steps from q0 (the last
         configuration, or the direct solution), the first with a cached gain
         (:meth:`_linearisation`). A first step larger than `iterate_above` (q0 a few sigmas
         away: the direct solution, a 6-DUS's noisier legs) is followed by a second with the
@@ -413,16 +428,15 @@ class ConfigurationSolver:
             lin = self._linearisation(q, key, fresh=step > 0)
             if lin is None:
                 return None
-            _q, H, K, cov = lin
             r = self._fit_residual(q, poses, platform, drones)
-            dv = K @ r
+            dv = lin.gain @ r
             size = float(np.max(np.abs(dv)))
             if step == 0 and size > max_step:
                 return None
             q = self.model.integrate(q, dv, 1.0)
             if size <= self.iterate_above:
                 break
-        return q, cov, self._rms_per_redundancy(r - H @ dv)
+        return q, lin.covariance, self._rms_per_redundancy(r - lin.jacobian @ dv)
 
     def _rms_per_redundancy(self, r: np.ndarray) -> float:
         """sqrt(chi^2 / (m - n_q)) of the fit's weighted residuals: ~1 for honest MOCAP noise

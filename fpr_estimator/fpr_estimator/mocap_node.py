@@ -73,9 +73,9 @@ class MocapNode(Node):
         )
         sp = P.declare_float(self, "sigma_position_m", 1e-3, 1e-6, 0.1, "MOCAP position sigma")
         sr = P.declare_float(self, "sigma_rotation_deg", 0.5, 1e-4, 10.0, "MOCAP rotation sigma")
-        fuse = P.declare_bool(
+        fit = P.declare_bool(
             self,
-            "fuse_all_bodies",
+            "fit_platform_and_drones",
             True,
             "fit q to the platform's pose and every drone's position (weighted least squares); "
             "false: the platform from its body alone, each leg from its own bodies",
@@ -139,7 +139,7 @@ class MocapNode(Node):
             body_map,
             sigma_position_m=sp,
             sigma_rotation_rad=math.radians(sr),
-            fuse_all_bodies=fuse,
+            fit_platform_and_drones=fit,
             fit_max_rms_sigma=fit_rms,
         )
         self.core = MocapCore(solver, gate)

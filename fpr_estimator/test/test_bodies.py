@@ -18,8 +18,10 @@ from fpr_model.model import FprModel
 
 @pytest.fixture(scope="module", params=["3dsr", "6dus"])
 def solver(request) -> ConfigurationSolver:
-    """The direct path alone (fuse_all_bodies off): which bodies give which coordinates."""
-    return ConfigurationSolver(FprModel(load_description(request.param)), fuse_all_bodies=False)
+    """The direct path alone (fit_platform_and_drones off): which bodies give which coordinates."""
+    return ConfigurationSolver(
+        FprModel(load_description(request.param)), fit_platform_and_drones=False
+    )
 
 
 @pytest.fixture(scope="module", params=["3dsr", "6dus"])
@@ -99,7 +101,7 @@ def test_noisy_drone_positions_give_consistent_covariance():
     """With 1 mm noise on the drone positions the leg angles are off by about the predicted
     sigma (the residual is not zero: a revolute leg over-determines its tip)."""
     m = FprModel(load_description("3dsr"))
-    s = ConfigurationSolver(m, sigma_position_m=1e-3, fuse_all_bodies=False)
+    s = ConfigurationSolver(m, sigma_position_m=1e-3, fit_platform_and_drones=False)
     rng = np.random.default_rng(3)
     q = m.nominal_configuration()
     errs, sig = [], []
@@ -151,7 +153,7 @@ def test_fit_takes_a_negated_platform_quaternion_as_the_same_rotation():
 
 def test_fit_step_lands_on_the_converged_weighted_least_squares(fit_solver):
     """Noisy frames along a motion, each solved from the last one: solve()'s single step with
-    a gain cached over up to 0.01 of motion is within 5 % of a sigma of fit_all_bodies'
+    a gain cached over up to 0.01 of motion is within 5 % of a sigma of fit_converged'
     Gauss-Newton to convergence (measured: 3-DSR 4 %, 6-DUS, whose guesses are too far for
     one step and go through the direct solution and two steps, 0.2 %)."""
     s = fit_solver
@@ -166,7 +168,7 @@ def test_fit_step_lands_on_the_converged_weighted_least_squares(fit_solver):
         poses = noisy_body_poses(s.body_poses(q), rng)
         res = s.solve(poses, q_last)
         assert res.q is not None and res.refined
-        ref_q, ref_cov, ref_rms = s.fit_all_bodies(poses, q)
+        ref_q, ref_cov, ref_rms = s.fit_converged(poses, q)
         assert ref_rms < 3.0
         sig = np.sqrt(np.diag(ref_cov))
         worst = max(worst, float(np.max(np.abs(m.difference(ref_q, res.q)) / sig)))
@@ -182,7 +184,7 @@ def test_fit_covariance_is_the_information_of_the_bodies_and_matches_the_scatter
     at least 4x less noisy than from the platform and leg bodies alone."""
     m = FprModel(load_description("3dsr"))
     s = ConfigurationSolver(m)
-    direct = ConfigurationSolver(m, fuse_all_bodies=False)
+    direct = ConfigurationSolver(m, fit_platform_and_drones=False)
     rng = np.random.default_rng(13)
     q = m.integrate(m.nominal_configuration(), rng.uniform(-0.2, 0.2, m.n_q), 1.0)
     poses = s.body_poses(q)
@@ -228,7 +230,7 @@ def test_fit_refuses_a_body_that_disagrees_with_the_others():
     whatever the guess; honest noise is not refused (the scatter test: every frame refined)."""
     m = FprModel(load_description("3dsr"))
     s = ConfigurationSolver(m)
-    direct = ConfigurationSolver(m, fuse_all_bodies=False)
+    direct = ConfigurationSolver(m, fit_platform_and_drones=False)
     q = m.nominal_configuration()
     poses = s.body_poses(q)
     d2 = s.body_map.drones[1]
