@@ -221,8 +221,9 @@ def assert_touchdown_before_disarm(res, bag: Bag) -> None:
 
 
 def assert_on_the_ground_at_every_disarm(bag: Bag, n: int = 3) -> None:
-    """Without an estimate (fpr_estimator gone) the director cannot see the touchdown and
-    disarms after landing_wait_s: the ground truth platform must be on the ground by then.
+    """Without an estimate (fpr_estimator gone) the director sees the touchdown from the
+    drones' own position estimates only: the ground truth platform must be on the ground by
+    each disarm.
     The disarm's time is its status's receive time in the bag (the recorder runs on /clock)."""
     r = bag.reader
     gt = bag("/fpr/ground_truth/state")
@@ -539,9 +540,11 @@ def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(control
         modes = [x.flight_mode for x in after]
         assert any("LAND" in m for m in modes), (k, set(modes))
     if res["composed"]:
-        # the estimator died with the controller: no touchdown to see, the director waits
-        # landing_wait_s after the failsafes, by which time the robot is down
-        assert "touchdown not seen: waited" in out, out[-2000:]
+        # the estimator died with the controller: the director sees the touchdown from the
+        # drones' own position estimates (their autopilots', through the relays), not the
+        # fixed landing_wait_s
+        assert "touchdown (drones at rest" in out, out[-2000:]
+        assert "touchdown not seen: waited" not in out, out[-2000:]
         assert_on_the_ground_at_every_disarm(bag)
     else:
         assert_touchdown_before_disarm(res, bag)

@@ -32,8 +32,10 @@ whose status stops for `part_timeout_s` (its relay or link is gone). Abort = lan
      `touchdown_hold_s` (simulated time; it stays within their product of where it came to
      rest), no higher than `touchdown_height_margin_m` above its bring-up height
      (fpr_bringup.touchdown), at most `landing_timeout_s`. Without a fresh estimate
-     (estimator or MOCAP gone) the touchdown cannot be seen: it waits `landing_wait_s`
-     instead (a drone disarmed in the air falls);
+     (estimator or MOCAP gone) the same test on the drones' own position estimates (their
+     autopilots' LOCAL_POSITION_NED, in DroneStatus): the mean of each drone's offset from its
+     bring-up position (fpr_bringup.touchdown.mean_offset_m). Only when no drone reports one
+     it waits `landing_wait_s` (a drone disarmed in the air falls);
   c. any relay found unconfigured (restarted) is configured and activated again first (it
      streams nothing without fresh commands), then every drone is disarmed and the managed nodes
      deactivated in reverse order. Exit code 1. See docs/operations.md.
@@ -61,7 +63,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
 
 from fpr_bringup.graph import load_graph
-from fpr_bringup.touchdown import TouchdownDetector
+from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
 
@@ -111,8 +113,9 @@ class Director(Node):
             "landing_wait_s",
             4.0,
             d(
-                description="abort, no fresh state estimate to see the touchdown: simulated "
-                "time after the failsafes fired before disarming [s]"
+                description="abort, neither a fresh state estimate nor the drones' own position "
+                "estimates to see the touchdown: simulated time after the failsafes fired before "
+                "disarming [s]"
             ),
         )
         self.declare_parameter(
@@ -147,6 +150,9 @@ class Director(Node):
         self.state: State | None = None
         #: platform height at the bring-up [m]; inf until then (no height condition)
         self.bringup_z_m = math.inf
+        #: each drone's own position estimate at the bring-up (its autopilot's, ENU about its
+        #: local origin) [m]: the touchdown's reference without a state estimate
+        self.bringup_drone_m: dict[int, tuple[float, float, float]] = {}
         self.state_wall = -math.inf
         self.diag: ControllerDiagnostics | None = None
         self.status: dict[int, DroneStatus] = {}
@@ -311,6 +317,7 @@ class Director(Node):
                     return s is not None and s.link == DroneStatus.LINK_OK
 
             self.wait_for(f"drone {i + 1} linked to its autopilot", linked)
+        self.bringup_drone_m = self._drone_positions()
         self.say("all parts healthy")
 
     def arm_all(self) -> None:
@@ -542,6 +549,24 @@ class Director(Node):
                 for r in relays
             )
 
+    def _drone_positions(self) -> dict[int, tuple[float, float, float]]:
+        """Each relay's drone's own position estimate (DroneStatus.local_position_enu_m) [m],
+        when its status and the estimate in it are fresh (part_timeout_s) and finite."""
+        t_out = float(self.get_parameter("part_timeout_s").value)
+        now = time.monotonic()
+        out = {}
+        with self.lock:
+            for i, s in self.status.items():
+                p = s.local_position_enu_m
+                xyz = (float(p.x), float(p.y), float(p.z))
+                if (
+                    now - self.status_wall.get(i, -math.inf) <= t_out
+                    and s.local_position_age_s <= t_out
+                    and all(math.isfinite(c) for c in xyz)
+                ):
+                    out[i] = xyz
+        return out
+
     def _fresh_state(self) -> State | None:
         """The newest state estimate, if it is recent (part_timeout_s wall) and not stale."""
         t_out = float(self.get_parameter("part_timeout_s").value)
@@ -568,6 +593,8 @@ class Director(Node):
         """Abort step b's end: until the estimated platform is at rest (module docstring)."""
         t0 = self.sim_time()
         got_one = self._watch_state()
+        if not got_one and self._drones_touchdown(t0):
+            return
         if not got_one:
             wait = float(self.get_parameter("landing_wait_s").value)
             end = time.monotonic() + 60.0
@@ -600,6 +627,34 @@ class Director(Node):
                 f"landing: touchdown (platform at rest{z}) at t = {t:.3f} s, "
                 f"{t - t0:.1f} s after the landing began (simulated)"
             )
+
+    def _drones_touchdown(self, t0: float) -> bool:
+        """No state estimate: the touchdown from the drones' own position estimates, each
+        drone's offset from its bring-up position (fpr_bringup.touchdown.mean_offset_m), as
+        the platform's would be seen. False when no drone reports one (then landing_wait_s)."""
+        if mean_offset_m(self._drone_positions(), self.bringup_drone_m) is None:
+            return False
+        detector = TouchdownDetector(
+            speed_max_m_s=float(self.get_parameter("touchdown_speed_m_s").value),
+            hold_s=float(self.get_parameter("touchdown_hold_s").value),
+            z_max_m=float(self.get_parameter("touchdown_height_margin_m").value),
+        )
+        last: list[tuple[float, float, float] | None] = [None]
+
+        def at_rest() -> bool:
+            last[0] = mean_offset_m(self._drone_positions(), self.bringup_drone_m)
+            return detector.update(self.sim_time(), last[0])
+
+        timeout = float(self.get_parameter("landing_timeout_s").value)
+        what = "touchdown from the drones' own position estimates (no state estimate)"
+        if self._wait_sim(what, at_rest, timeout, 120):
+            t = self.sim_time()
+            dz = f" {last[0][2]:+.2f} m from their bring-up height," if last[0] else ""
+            self.say(
+                f"landing: touchdown (drones at rest,{dz} their autopilots' estimates; no state "
+                f"estimate) at t = {t:.3f} s, {t - t0:.1f} s after the landing began (simulated)"
+            )
+        return True
 
     def land_and_shutdown(self) -> None:
         if self.aborted:

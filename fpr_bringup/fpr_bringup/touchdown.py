@@ -9,12 +9,17 @@ no drone force known, the estimator predicts at constant velocity and its veloci
 wanders by +-0.06 m/s in the paper profile's MOCAP noise, so a 0.05 m/s speed test never held
 (every paper flight waited out landing_timeout_s after landing); its position moves by
 millimetres.
+
+Without a state estimate (estimator or MOCAP gone) the director feeds the same detector the
+drones' own position estimates (their autopilots' LOCAL_POSITION_NED, through the relays): the
+mean of each drone's offset from where it was at the bring-up (:func:`mean_offset_m`), with
+`z_max_m` the height margin itself. Offsets, because an autopilot's local origin is its own.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 
@@ -48,3 +53,24 @@ class TouchdownDetector:
             self.rest_since_s, self.rest_at_m = t_s, p  # moved: the hold starts again here
             return False
         return t_s - self.rest_since_s >= self.hold_s
+
+
+def mean_offset_m(
+    positions_m: Mapping[int, Sequence[float]], reference_m: Mapping[int, Sequence[float]]
+) -> tuple[float, float, float] | None:
+    """Mean over the drones in both mappings (drone index -> position [m]) of position minus
+    reference; drones with a non-finite coordinate in either are left out. None when none is
+    left (the touchdown cannot be seen from the drones)."""
+    offsets = [
+        [float(p) - float(r) for p, r in zip(positions_m[i], reference_m[i], strict=True)]
+        for i in sorted(positions_m.keys() & reference_m.keys())
+        if all(math.isfinite(c) for c in (*positions_m[i], *reference_m[i]))
+    ]
+    if not offsets:
+        return None
+    n = len(offsets)
+    return (
+        sum(o[0] for o in offsets) / n,
+        sum(o[1] for o in offsets) / n,
+        sum(o[2] for o in offsets) / n,
+    )

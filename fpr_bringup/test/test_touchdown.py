@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 import random
 
-from fpr_bringup.touchdown import TouchdownDetector
+import pytest
+
+from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
 
 
 def _det() -> TouchdownDetector:
@@ -65,3 +67,31 @@ def test_motion_a_missing_state_or_nan_restart_the_hold():
     assert not det.update(1.4, (0.0, 0.0, 0.1))
     assert not det.update(1.8, (0.0, 0.0, 0.11))  # within 2.5 cm: still the same rest
     assert det.update(1.9, (0.0, 0.0, 0.1))
+
+
+def test_mean_offset_of_the_drones_from_their_bring_up_positions():
+    ref = {0: (1.0, 0.0, 0.8), 1: (-0.5, 0.9, 0.8), 2: (-0.5, -0.9, 0.8)}
+    now = {0: (1.1, 0.0, 0.2), 1: (-0.4, 0.9, 0.3), 2: (-0.5, -0.8, 0.1)}
+    off = mean_offset_m(now, ref)
+    assert off is not None
+    assert off == pytest.approx((0.2 / 3, 0.1 / 3, -1.8 / 3))
+    # a drone missing from either side, or with a NaN coordinate, is left out
+    now_missing = {0: now[0], 1: (math.nan, 0.9, 0.3), 3: (0.0, 0.0, 0.0)}
+    assert mean_offset_m(now_missing, ref) == pytest.approx((0.1, 0.0, -0.6))
+    assert mean_offset_m({1: (math.nan, 0.0, 0.0)}, ref) is None
+    assert mean_offset_m({}, ref) is None
+
+
+def test_drones_coming_to_rest_below_their_bring_up_height_is_a_touchdown():
+    # the detector on drone offsets, z_max the margin: descending at 0.7 m/s, then on the ground
+    d = TouchdownDetector(speed_max_m_s=0.05, hold_s=0.5, z_max_m=0.2)
+    ref = {0: (1.0, 0.0, 0.8), 1: (-0.5, 0.9, 0.8)}
+    t, z, seen = 0.0, 1.5, None
+    while t < 5.0 and seen is None:
+        z = max(0.3, z - 0.7 * 0.02)
+        off = mean_offset_m({i: (p[0], p[1], z) for i, p in ref.items()}, ref)
+        if d.update(t, off):
+            seen = t
+        t += 0.02
+    # down at 0.3 m (offset -0.5) after (1.5 - 0.3) / 0.7 = 1.71 s, then the 0.5 s hold
+    assert seen == pytest.approx(1.71 + 0.5, abs=0.05)

@@ -79,6 +79,9 @@ class FakePx4:
         self.armed = False
         self.custom_mode = px4.custom_mode(px4.MAIN_MODE_POSCTL)
         self.q_ned_frd_wxyz = (1.0, 0.0, 0.0, 0.0)
+        #: LOCAL_POSITION_NED (north, east, down) [m] and [m/s]; tests may set them
+        self.local_position_ned_m = (0.0, 0.0, 0.0)
+        self.local_velocity_ned_m_s = (0.0, 0.0, 0.0)
         self.battery_voltage_mv = 12300
         self._last_setpoint_t = -1e9
         self._lock = threading.Lock()
@@ -149,6 +152,11 @@ class FakePx4:
                 self._send(
                     self.mav.attitude_quaternion_encode(
                         self._boot_ms(), *self.q_ned_frd_wxyz, 0.0, 0.0, 0.0
+                    )
+                )
+                self._send(
+                    self.mav.local_position_ned_encode(
+                        self._boot_ms(), *self.local_position_ned_m, *self.local_velocity_ned_m_s
                     )
                 )
                 self._send(

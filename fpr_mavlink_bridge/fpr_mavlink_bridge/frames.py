@@ -106,3 +106,14 @@ def rotation_matrix_xyzw(q_xyzw: Sequence[float]) -> np.ndarray:
 def yaw_enu_to_ned_rad(yaw_enu_rad: float) -> float:
     """Heading about ENU +z (from east, anticlockwise) -> about NED +z (from north, clockwise)."""
     return math.remainder(math.pi / 2.0 - yaw_enu_rad, 2.0 * math.pi)
+
+
+def vector_ned_to_enu(v_ned: Sequence[float]) -> tuple[float, float, float]:
+    """A world-frame vector (position [m], velocity [m/s]) from NED (north, east, down) to ENU
+    (east, north, up): x and y swap, z flips. Its own inverse."""
+    return (float(v_ned[1]), float(v_ned[0]), -float(v_ned[2]))
+
+
+def vector_enu_to_ned(v_enu: Sequence[float]) -> tuple[float, float, float]:
+    """A world-frame vector from ENU to NED (the swap and flip of :func:`vector_ned_to_enu`)."""
+    return vector_ned_to_enu(v_enu)

@@ -420,6 +420,11 @@ class RelayStatus:
     px4_custom_mode: int
     offboard_active: bool
     q_enu_flu_xyzw: tuple[float, float, float, float]
+    #: the autopilot's LOCAL_POSITION_NED in ENU [m, m/s] (NaN before the first one) and its
+    #: age [s] (inf before)
+    local_position_enu_m: tuple[float, float, float]
+    local_velocity_enu_m_s: tuple[float, float, float]
+    local_position_age_s: float
     battery_voltage_v: float
     battery_remaining: float
     link: int
@@ -532,6 +537,9 @@ class RelayCore:
         self._base_mode = 0
         self._custom_mode = 0
         self._q_enu_flu_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._local_position_enu_m = (math.nan,) * 3
+        self._local_velocity_enu_m_s = (math.nan,) * 3
+        self._local_position_s = -math.inf
         self._battery_voltage_v = math.nan
         self._battery_remaining = -1.0
         self._link_state = LINK_LOST
@@ -720,6 +728,12 @@ class RelayCore:
             if all(math.isfinite(v) for v in q_wxyz) and abs(norm - 1.0) < 0.05:
                 q_wxyz = tuple(v / norm for v in q_wxyz)
                 self._q_enu_flu_xyzw = frames.q_ned_frd_wxyz_to_enu_flu_xyzw(q_wxyz)
+        elif kind == "LOCAL_POSITION_NED":
+            p_ned, v_ned = (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)
+            if all(math.isfinite(c) for c in p_ned + v_ned):  # a NaN estimate is not kept
+                self._local_position_enu_m = frames.vector_ned_to_enu(p_ned)
+                self._local_velocity_enu_m_s = frames.vector_ned_to_enu(v_ned)
+                self._local_position_s = now
         elif kind == "SYS_STATUS":
             mv = int(msg.voltage_battery)
             self._battery_voltage_v = math.nan if mv in (0, 0xFFFF) else mv / 1000.0
@@ -932,6 +946,9 @@ class RelayCore:
             px4_custom_mode=self._custom_mode,
             offboard_active=self._offboard_active(),
             q_enu_flu_xyzw=self._q_enu_flu_xyzw,
+            local_position_enu_m=self._local_position_enu_m,
+            local_velocity_enu_m_s=self._local_velocity_enu_m_s,
+            local_position_age_s=now - self._local_position_s,
             battery_voltage_v=self._battery_voltage_v,
             battery_remaining=self._battery_remaining,
             link=self._link_state,

@@ -531,6 +531,10 @@ class RelayNode(LifecycleNode):
         m.px4_custom_mode = st.px4_custom_mode
         m.offboard_active = st.offboard_active
         m.attitude.x, m.attitude.y, m.attitude.z, m.attitude.w = st.q_enu_flu_xyzw
+        p, v = m.local_position_enu_m, m.local_velocity_enu_m_s
+        p.x, p.y, p.z = st.local_position_enu_m
+        v.x, v.y, v.z = st.local_velocity_enu_m_s
+        m.local_position_age_s = st.local_position_age_s
         m.battery_voltage_v = st.battery_voltage_v
         m.battery_remaining = st.battery_remaining
         m.link = st.link

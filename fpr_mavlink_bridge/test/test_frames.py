@@ -70,6 +70,16 @@ def test_order_conversions_are_inverse_and_not_identity():
     assert frames.wxyz_to_xyzw(frames.xyzw_to_wxyz(q)) == q
 
 
+def test_world_vectors_swap_x_y_and_flip_z_between_ned_and_enu():
+    v_enu = (0.3, -1.2, 2.5)  # east, north, up
+    v_ned = frames.vector_enu_to_ned(v_enu)
+    assert v_ned == (-1.2, 0.3, -2.5)  # north, east, down
+    assert frames.vector_ned_to_enu(v_ned) == v_enu
+    # the same as the quaternion's change of frames applied to a vector
+    r_ned_enu = frames.rotation_matrix_xyzw(frames.Q_NED_ENU_XYZW)
+    np.testing.assert_allclose(r_ned_enu @ np.array(v_enu), v_ned, atol=1e-12)
+
+
 def test_frames_module_needs_neither_rclpy_nor_pymavlink():
     import subprocess
     import sys

@@ -181,6 +181,30 @@ def test_heartbeat_rate_type_mask_quaternion_and_thrust_on_the_wire():
     assert len(sps) > 150
 
 
+def test_local_position_ned_reaches_the_status_in_enu_and_a_nan_one_is_not_kept():
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}")
+        st = core.status(time.monotonic())
+        assert all(math.isnan(c) for c in st.local_position_enu_m)
+        assert st.local_position_age_s == math.inf
+        fake.local_position_ned_m = (1.5, -2.0, -0.75)  # north, east, down
+        fake.local_velocity_ned_m_s = (0.25, 0.5, 0.125)
+        assert drive(
+            core,
+            3.0,
+            until=lambda: core.status(time.monotonic()).local_position_age_s < 0.5,
+        ), "no LOCAL_POSITION_NED reached the relay"
+        st = core.status(time.monotonic())
+        assert st.local_position_enu_m == pytest.approx((-2.0, 1.5, 0.75))  # east, north, up
+        assert st.local_velocity_enu_m_s == pytest.approx((0.5, 0.25, -0.125))
+        fake.local_position_ned_m = (math.nan, 0.0, 0.0)
+        drive(core, 0.5)
+        st = core.status(time.monotonic())
+        core.close()
+    assert st.local_position_enu_m == pytest.approx((-2.0, 1.5, 0.75))
+    assert st.local_position_age_s > 0.3  # the NaN estimates did not refresh it
+
+
 def test_watchdog_stops_stream_and_never_replays_a_stale_setpoint():
     with FakePx4() as fake:
         core = make_core(f"udpout:{fake.address}")

@@ -108,6 +108,7 @@ class Harness:
 
 def test_node_arms_enters_offboard_and_watchdog_stops_stream(ros):
     with FakePx4() as fake:
+        fake.local_position_ned_m = (1.0, 2.0, -0.5)
         h = Harness(
             "relay_e2e",
             connection=f"udpout:{fake.address}",
@@ -136,6 +137,13 @@ def test_node_arms_enters_offboard_and_watchdog_stops_stream(ros):
             assert st.streaming and st.flight_mode == "OFFBOARD" and st.drone_name == "drone1"
             assert st.last_thrust_normalized == pytest.approx(0.5961, abs=1e-3)
             assert 0.0 <= st.last_command_age_s < 0.1
+            # the autopilot's own position, NED (north 1, east 2, down -0.5) -> ENU
+            assert (
+                st.local_position_enu_m.x,
+                st.local_position_enu_m.y,
+                st.local_position_enu_m.z,
+            ) == pytest.approx((2.0, 1.0, 0.5))
+            assert 0.0 <= st.local_position_age_s < 0.5
             # the command source goes silent: stream stops within command_timeout_s
             h.publishing = False
             t_silent = time.monotonic()

@@ -16,6 +16,14 @@ bool offboard_active          # PX4 main mode 6 (OFFBOARD)
 # Measured attitude: unit quaternion (x, y, z, w) of the drone body (FLU) in the world (ENU).
 geometry_msgs/Quaternion attitude
 
+# The autopilot's own position and velocity estimate (LOCAL_POSITION_NED, about its EKF's local
+# origin, not necessarily the world's), converted to ENU [m, m/s]; NaN before the first one.
+# local_position_age_s: time since it came [s] (inf before). The director sees the touchdown from
+# these when the central state estimate is gone (docs/operations.md).
+geometry_msgs/Point local_position_enu_m
+geometry_msgs/Vector3 local_velocity_enu_m_s
+float64 local_position_age_s
+
 # Battery from SYS_STATUS: voltage [V] (NaN when unknown), remaining fraction [0, 1] (-1 unknown).
 float32 battery_voltage_v
 float32 battery_remaining

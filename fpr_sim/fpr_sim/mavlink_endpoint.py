@@ -275,8 +275,8 @@ class MavlinkEndpoint:
         mav = self.conn.mav
         mav.attitude_send(tb, roll, pitch, yaw, p, q, r)
         mav.attitude_quaternion_send(tb, w, x, y, z, p, q, r)
-        pe, ve = s.position_m, s.velocity_m_s
-        mav.local_position_ned_send(tb, pe[1], pe[0], -pe[2], ve[1], ve[0], -ve[2])
+        pn, vn = frames.vector_enu_to_ned(s.position_m), frames.vector_enu_to_ned(s.velocity_m_s)
+        mav.local_position_ned_send(tb, *pn, *vn)
 
     def _send_sys_status(self) -> None:
         v_mv = round(self.sim.cfg.battery_voltage_v * 1000.0)
