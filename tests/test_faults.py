@@ -251,6 +251,16 @@ def log_text(res, name: str) -> str:
     return Path(res["logs"][name]).read_text(errors="replace")
 
 
+def assert_clean_exits(res) -> None:
+    """Every node but the director (exit 1 after an abort) exited 0 when stopped. The message
+    names every exit code and ends each failing node's log (pytest would shorten the dict)."""
+    bad = {n: c for n, c in res["codes"].items() if n != DIRECTOR and c != 0}
+    if bad:
+        codes = ", ".join(f"{n}: {c}" for n, c in res["codes"].items())
+        tails = "\n".join(f"--- {n}:\n{log_text(res, n)[-1500:]}" for n in bad if n in res["logs"])
+        raise AssertionError(f"non-zero exit codes {bad} (all: {codes})\n{tails}")
+
+
 def relay_stall_end_s(res, k: int) -> float | None:
     """Wall time [s, the relay's ROS clock] at which relay k found it had not been running
     (its WARN 'relay not running for ...': process suspended or starved), the last one; None if
@@ -375,7 +385,7 @@ def test_link_loss_fires_that_autopilots_failsafe_and_the_director_lands_everyon
     assert b1 > b0
     assert_no_nan_reached_a_drone(bag)
     # every process but the director (exit 1 on abort) exits cleanly
-    assert all(c == 0 for n, c in res["codes"].items() if n != DIRECTOR), res["codes"]
+    assert_clean_exits(res)
     json.dumps(res["codes"])
 
 
@@ -431,7 +441,7 @@ def test_long_mocap_dropout_gives_a_controlled_descent(long_dropout):
     assert res["director_rc"] == 1
     assert_all_disarmed(res)
     assert_no_nan_reached_a_drone(bag)
-    assert all(c == 0 for n, c in res["codes"].items() if n != DIRECTOR), res["codes"]
+    assert_clean_exits(res)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -473,7 +483,7 @@ def test_killed_relay_its_autopilot_fails_safe_the_others_keep_streaming(relay_k
     assert_touchdown_before_disarm(res, bag)
     assert_all_disarmed(res)
     assert_no_nan_reached_a_drone(bag)
-    assert all(c == 0 for n, c in res["codes"].items() if n != DIRECTOR), res["codes"]
+    assert_clean_exits(res)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -550,7 +560,7 @@ def test_killed_controller_every_watchdog_stops_and_every_failsafe_fires(control
         assert_touchdown_before_disarm(res, bag)
     assert_all_disarmed(res)
     assert_no_nan_reached_a_drone(bag)
-    assert all(c == 0 for n, c in res["codes"].items() if n != DIRECTOR), res["codes"]
+    assert_clean_exits(res)
 
 
 # ----------------------------------------------------------------------------------------------
