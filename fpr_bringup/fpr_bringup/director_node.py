@@ -605,11 +605,7 @@ class Director(Node):
                 f"{self.sim_time() - t0:.1f} s (simulated, landing_wait_s)"
             )
             return
-        detector = TouchdownDetector(
-            speed_max_m_s=float(self.get_parameter("touchdown_speed_m_s").value),
-            hold_s=float(self.get_parameter("touchdown_hold_s").value),
-            z_max_m=self.bringup_z_m + float(self.get_parameter("touchdown_height_margin_m").value),
-        )
+        detector = self._touchdown_detector(self.bringup_z_m)
 
         def at_rest() -> bool:
             m = self._fresh_state()
@@ -628,17 +624,23 @@ class Director(Node):
                 f"{t - t0:.1f} s after the landing began (simulated)"
             )
 
+    def _touchdown_detector(self, bringup_z_m: float) -> TouchdownDetector:
+        """The touchdown test's parameters, no higher than touchdown_height_margin_m above
+        `bringup_z_m` [m] (the platform's height, or 0 for the drones' offsets)."""
+        margin = float(self.get_parameter("touchdown_height_margin_m").value)
+        return TouchdownDetector(
+            speed_max_m_s=float(self.get_parameter("touchdown_speed_m_s").value),
+            hold_s=float(self.get_parameter("touchdown_hold_s").value),
+            z_max_m=bringup_z_m + margin,
+        )
+
     def _drones_touchdown(self, t0: float) -> bool:
         """No state estimate: the touchdown from the drones' own position estimates, each
         drone's offset from its bring-up position (fpr_bringup.touchdown.mean_offset_m), as
         the platform's would be seen. False when no drone reports one (then landing_wait_s)."""
         if mean_offset_m(self._drone_positions(), self.bringup_drone_m) is None:
             return False
-        detector = TouchdownDetector(
-            speed_max_m_s=float(self.get_parameter("touchdown_speed_m_s").value),
-            hold_s=float(self.get_parameter("touchdown_hold_s").value),
-            z_max_m=float(self.get_parameter("touchdown_height_margin_m").value),
-        )
+        detector = self._touchdown_detector(0.0)  # offsets: the bring-up is at 0
         last: list[tuple[float, float, float] | None] = [None]
 
         def at_rest() -> bool:

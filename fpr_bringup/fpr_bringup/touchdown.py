@@ -68,9 +68,5 @@ def mean_offset_m(
     ]
     if not offsets:
         return None
-    n = len(offsets)
-    return (
-        sum(o[0] for o in offsets) / n,
-        sum(o[1] for o in offsets) / n,
-        sum(o[2] for o in offsets) / n,
-    )
+    x, y, z = (sum(c) / len(offsets) for c in zip(*offsets, strict=True))
+    return (x, y, z)
