@@ -521,7 +521,7 @@ def main(args: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node = ControllerNode()
-    executor = EventsExecutor()  # ~30 % less overhead per callback (DESIGN.md)
+    executor = EventsExecutor()  # less overhead per callback than SingleThreadedExecutor
     executor.add_node(node)
     code = 0
     try:

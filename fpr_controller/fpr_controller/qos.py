@@ -1,7 +1,7 @@
 """The controller's QoS choices, in one place (docs/interfaces.md).
 
 - /fpr/state (subscribed): RELIABLE, KEEP_LAST 1: only the newest estimate matters.
-- /fpr/drone<k>/command: RELIABLE, KEEP_LAST 1, VOLATILE (commands, DESIGN.md).
+- /fpr/drone<k>/command: RELIABLE, KEEP_LAST 1, VOLATILE (only the newest command counts).
 - /fpr/reference, /fpr/controller/diagnostics, /diagnostics: RELIABLE, KEEP_LAST 10 (logs).
 """
 

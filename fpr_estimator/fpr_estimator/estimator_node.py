@@ -434,8 +434,8 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = EstimatorNode()
-        # the EventsExecutor: about a quarter of the SingleThreadedExecutor's overhead per
-        # callback (DESIGN.md), which was ~45 % of this node's CPU in a lockstep flight
+        # the EventsExecutor: less overhead per callback, which was the larger part of this
+        # node's CPU in a lockstep flight
         executor = EventsExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():

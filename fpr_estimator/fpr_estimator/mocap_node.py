@@ -331,7 +331,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = MocapNode()
-        executor = EventsExecutor()  # ~30 % less overhead per callback (DESIGN.md)
+        executor = EventsExecutor()  # less overhead per callback than SingleThreadedExecutor
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

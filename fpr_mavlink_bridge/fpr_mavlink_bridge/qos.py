@@ -1,4 +1,4 @@
-"""The relay's QoS choices, in one place (DESIGN.md: sensor data best-effort, commands reliable
+"""The relay's QoS choices, in one place (sensor data best-effort, commands reliable
 keep-last 1).
 
 - commands (/fpr/drone<k>/command): RELIABLE, KEEP_LAST 1, VOLATILE. Only the newest set-point
