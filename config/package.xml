@@ -3,7 +3,7 @@
 <package format="3">
   <name>fpr_config</name>
   <version>0.1.0</version>
-  <description>Shared configuration of the fpr stack: robot descriptions, trajectories, parameter files, the graph description and launch files.</description>
+  <description>Shared configuration of the fpr stack: robot descriptions, trajectories, parameter files and the graph description.</description>
   <maintainer email="fpr@example.org">fpr developers</maintainer>
   <license>Apache-2.0</license>
 

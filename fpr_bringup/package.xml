@@ -3,13 +3,17 @@
 <package format="3">
   <name>fpr_bringup</name>
   <version>0.1.0</version>
-  <description>Bringing up the flying-parallel-robot graph: bag recording (rosbag2, MCAP) and replay with recorded timing, and flight reports (the paper's Fig. 8-10 and Table 3) from any bag.</description>
+  <description>Bringing up the flying-parallel-robot graph: the runner fpr_fly, the launch file, the flight director, bag recording (rosbag2, MCAP) and replay with recorded timing, and flight reports (the paper's Fig. 8-10 and Table 3) from any bag.</description>
   <maintainer email="fpr@example.org">fpr developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>fpr_msgs</exec_depend>
   <exec_depend>fpr_model</exec_depend>
+  <exec_depend>fpr_config</exec_depend>
+  <!-- launch/flight.launch.py (ros2 launch); fpr_fly runs the same graph without them -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -208,12 +208,22 @@ def _fake_launch_modules(captured: list):
     launch = types.ModuleType("launch")
     actions = types.ModuleType("launch.actions")
     subst = types.ModuleType("launch.substitutions")
+    handlers = types.ModuleType("launch.event_handlers")
+    events = types.ModuleType("launch.events")
     lros = types.ModuleType("launch_ros")
     lros_actions = types.ModuleType("launch_ros.actions")
     launch.LaunchDescription = lambda items: items
-    actions.DeclareLaunchArgument = lambda name, default_value="": ("arg", name, default_value)
+
+    def declare(name, default_value="", description=""):
+        return ("arg", name, default_value, description)
+
+    actions.DeclareLaunchArgument = declare
     actions.ExecuteProcess = lambda **kw: captured.append(_Captured("process", **kw)) or kw
     actions.OpaqueFunction = lambda function: ("opaque", function)
+    actions.RegisterEventHandler = lambda handler: ("handler", handler)
+    actions.EmitEvent = lambda event: ("emit", event)
+    handlers.OnProcessExit = lambda target_action, on_exit: ("on_exit", target_action, on_exit)
+    events.Shutdown = lambda reason: ("shutdown", reason)
 
     class LaunchConfiguration:
         values: dict = {}
@@ -231,25 +241,62 @@ def _fake_launch_modules(captured: list):
         "launch": launch,
         "launch.actions": actions,
         "launch.substitutions": subst,
+        "launch.event_handlers": handlers,
+        "launch.events": events,
         "launch_ros": lros,
         "launch_ros.actions": lros_actions,
     }
 
 
-def test_launch_file_starts_what_the_runner_starts(monkeypatch):
-    captured: list = []
+class _Context(dict):
+    """A launch context for the fake modules: the launch configurations given, by name."""
+
+    @property
+    def launch_configurations(self):
+        return self
+
+
+def _launch_file(monkeypatch, captured: list) -> dict:
     for name, mod in _fake_launch_modules(captured).items():
         monkeypatch.setitem(sys.modules, name, mod)
-    ns = runpy.run_path(str(REPO / "config" / "launch" / "flight.launch.py"))
+    return runpy.run_path(str(REPO / "fpr_bringup" / "launch" / "flight.launch.py"))
+
+
+def _run_launch(items, context):
+    """Visit the fake description as launch would: in order, an OpaqueFunction is called and a
+    launch argument not given takes its default."""
+    out = []
+    for item in items:
+        if isinstance(item, tuple) and item[0] == "opaque":
+            out += item[1](context) or []
+        elif isinstance(item, tuple) and item[0] == "arg":
+            context.setdefault(item[1], item[2])
+    return out
+
+
+def test_launch_file_starts_what_the_runner_starts(monkeypatch, tmp_path):
+    captured: list = []
+    ns = _launch_file(monkeypatch, captured)
     items = ns["generate_launch_description"]()
-    opaque = [i for i in items if isinstance(i, tuple) and i[0] == "opaque"][0][1]
+
+    def opaque(given):
+        return _run_launch(items, _Context(given))
+
     context = {"graph": "flight", "robot": "3dsr", "profile": "ideal", "mavlink_base_port": "15100"}
     context["rt_priority"] = "20"  # the SCHED_FIFO prefix on the path's nodes
+    context["output"] = str(tmp_path / "flight")
     opaque(context)
     graph = load_graph(
         "flight",
-        {"robot": "3dsr", "profile": "ideal", "mavlink_base_port": 15100, "rt_priority": 20},
+        {
+            "robot": "3dsr",
+            "profile": "ideal",
+            "mavlink_base_port": 15100,
+            "rt_priority": 20,
+            "output": str(tmp_path / "flight"),
+        },
     )
+    assert (tmp_path / "flight").is_dir()  # the launch makes the output directory
     assert sum(1 for n in graph.nodes if n.rt_priority == 20) == 7
     assert len(captured) == len(graph.nodes)
     for cap, spec in zip(captured, graph.nodes, strict=True):
@@ -287,6 +334,7 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
             "mavlink_base_port": 15100,
             "rt_priority": 20,
             "central_process": "fpr_central",
+            "output": str(tmp_path / "flight"),
         },
     )
     assert len(captured) == len(composed.processes()) == len(graph.nodes) - 2  # recorder alone
@@ -298,9 +346,57 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
     assert not {"fpr_mocap", "fpr_estimator", "fpr_controller"} & {
         c.kw["name"] for c in captured if c.kind != "process"
     }
-    # every graph variable is a launch argument (one description: seed, command_delay_periods)
-    declared = {i[1] for i in items if isinstance(i, tuple) and i[0] == "arg"}
-    assert set(graph.variables) <= declared, set(graph.variables) - declared
+    # every graph variable is a launch argument with the graph's default and description
+    declared = {i[1]: i[2:] for i in items if isinstance(i, tuple) and i[0] == "arg"}
+    assert set(graph.variables) <= set(declared), set(graph.variables) - set(declared)
+    defaults = load_graph("flight").defaults
+    assert declared["seed"][0] == "1" and declared["controller"][0] == "cascade"
+    assert declared["estimator_model_based"][0] == "true"
+    for name in graph.variables:
+        assert declared[name][0] == ns["_default_text"](defaults[name])
+        assert declared[name][1], f"launch argument {name} has no description"
+
+
+def test_launch_ends_with_the_director_and_fails_with_it(monkeypatch, tmp_path):
+    captured: list = []
+    ns = _launch_file(monkeypatch, captured)
+    items = ns["generate_launch_description"]()
+    out = _run_launch(
+        items, _Context({"output": str(tmp_path / "f"), "mavlink_base_port": "15200"})
+    )
+    handlers = [a[1] for a in out if isinstance(a, tuple) and a[0] == "handler"]
+    assert len(handlers) == 1
+    _, target, on_exit = handlers[0]
+    assert target["name"] == "fpr_director"
+    # a clean director ends the launch (the simulator would otherwise step on for ever)
+    ok = on_exit(types.SimpleNamespace(returncode=0), None)
+    assert ok[0][0] == "emit" and ok[0][1][0] == "shutdown"
+    # a failed director makes the launch fail: launch turns the raised error into return code 1
+    failed = on_exit(types.SimpleNamespace(returncode=3), None)
+    assert failed[0][0] == "opaque"
+    with pytest.raises(RuntimeError, match="fpr_director exited with code 3"):
+        failed[0][1](None)
+
+
+def test_launch_refuses_an_output_that_holds_a_flight(monkeypatch, tmp_path):
+    (tmp_path / "bag").mkdir()
+    ns = _launch_file(monkeypatch, [])
+    items = ns["generate_launch_description"]()
+    with pytest.raises(RuntimeError, match="already holds a flight"):
+        _run_launch(items, _Context({"output": str(tmp_path)}))
+
+
+def test_graph_variables_declare_a_default_and_a_description():
+    g = load_graph("flight")
+    assert set(g.defaults) == set(g.variables)
+    assert all(g.descriptions.values()), [n for n, d in g.descriptions.items() if not d]
+    node = {"name": "a", "package": "p", "executable": "e"}
+    with pytest.raises(GraphError, match=r"variables.x: .*not the keys \['help'\]"):
+        parse_graph(
+            {"variables": {"x": {"default": 1, "help": "?"}}, "nodes": [node]},
+            drone_names=[],
+            config_dir=REPO,
+        )
 
 
 def test_effective_parameters_are_the_params_file_then_the_graph():

@@ -1,44 +1,55 @@
 # The paper's experiment in simulation (issue 8): one description of the node graph, read by
-# `ros2 launch fpr_config flight.launch.py` and by our runner `fpr_fly` alike.
+# `ros2 launch fpr_bringup flight.launch.py` and by our runner `fpr_fly` alike.
 # host: the computer a node runs on in the real system (central computer, one per drone).
 name: flight
 variables:
-  robot: 3dsr                 # config/robots/<robot>.yaml
-  profile: paper              # simulator realism profile: ideal | paper
-  trajectory: table2          # config/trajectories/<trajectory>.yaml
-  controller: cascade         # cascade (this project) | baseline (per-drone position control)
-  # the estimator's prediction: true, the FPR dynamic model (eq. 23); false, constant velocity
-  # (kinematic). The baseline is flown without the FPR model, its estimator's included (implies)
-  estimator_model_based: true
-  output: out/flight          # bag and report directory
-  mavlink_base_port: 14600    # drone k's emulated PX4 listens on base + k - 1
-  seed: 1
-  # simulated time at which the trajectory starts at the earliest [s] (the controller's
-  # start_time_s): the bring-up reaches the start at 6-8 s on our 2-core machines, and a fixed
-  # start makes the trajectory meet the seed's gusts and noise at the same moments on every run
-  # (0: at the director's request, which varies with the machine's speed)
-  start_time_s: 10.0
-  # true: once armed and settled, hover on the first sample until /fpr_director/go is called
-  # (an operator's go; tests/test_distributed.py makes two flights overlap with it)
-  wait_for_go: false
-  # the director's wall-clock bound on each bring-up step [s] (a slow or loaded computer may
-  # need more: tests/test_distributed.py brings a graph up beside a flying one)
-  step_timeout_s: 60.0
-  command_delay_periods: 0   # 1: pipelined lockstep (set-points act one period later; docs/sim.md)
-  # SCHED_FIFO priority of the nodes on the MOCAP -> set-point path, e.g. 20 (0: the default
-  # policy). Opt-in: ~1.5x faster lockstep, but a Fast DDS thread that spins (seen after a peer
-  # was SIGKILLed) then starves the machine; needs CAP_SYS_NICE or `ulimit -r` (docs/operations.md)
-  rt_priority: 0
-  # the process that runs the central computer's path nodes (fpr_mocap, fpr_estimator,
-  # fpr_controller) together, e.g. fpr_central: one fpr_container, one executor, no process
-  # wake-up between them (~0.8x the MOCAP -> relay latency, docs/operations.md); "" (default):
-  # each node its own process
-  central_process: ""
-  # the process of the bag recorder, fpr_record: "" (default) its own; the central_process's
-  # name puts it in that container too (messages to it no longer wake another process: on the
-  # default policy ~0.8x the period again), at a price: a crash of the container then loses the
-  # bag's tail with the flight. Not with rt_priority (the recorder stays off SCHED_FIFO)
-  recorder_process: ""
+  robot: {default: 3dsr, description: "robot description: config/robots/<robot>.yaml or a path"}
+  profile: {default: paper, description: "simulator realism profile: ideal | paper"}
+  trajectory: {default: table2, description: "config/trajectories/<trajectory>.yaml or a path"}
+  controller:
+    default: cascade
+    description: "control law: cascade (the paper's) | baseline (per-drone position control)"
+  estimator_model_based:
+    default: true
+    description: >-
+      the estimator's prediction: true, the FPR dynamic model (eq. 23); false, constant
+      velocity (the baseline implies false)
+  output: {default: out/flight, description: "directory of the bag, logs, traces and report"}
+  mavlink_base_port:
+    default: 14600
+    description: "drone k's emulated PX4 listens on UDP port base + k - 1"
+  seed: {default: 1, description: "seed of the simulator's noise, gusts and errors"}
+  start_time_s:
+    default: 10.0
+    description: >-
+      simulated time [s] at which the trajectory starts at the earliest, so that it meets the
+      seed's gusts at the same moments on every run (0: at the director's request)
+  wait_for_go:
+    default: false
+    description: >-
+      true: once armed and settled, hover on the first sample until the service
+      /fpr_director/go is called (an operator's go)
+  step_timeout_s:
+    default: 60.0
+    description: "the director's wall-clock bound on each bring-up step [s]"
+  command_delay_periods:
+    default: 0
+    description: "1: pipelined lockstep, set-points act one control period later (docs/sim.md)"
+  rt_priority:
+    default: 0
+    description: >-
+      SCHED_FIFO priority of the nodes on the MOCAP -> set-point path, e.g. 20 (0: the
+      default policy; needs CAP_SYS_NICE, docs/operations.md)
+  central_process:
+    default: ""
+    description: >-
+      process name that runs fpr_mocap, fpr_estimator and fpr_controller together in one
+      fpr_container, e.g. fpr_central ("": each node its own process)
+  recorder_process:
+    default: ""
+    description: >-
+      process of the bag recorder ("": its own; the central_process's name puts it in that
+      container, and a crash of the container then loses the bag's tail)
 # a value that brings others with it, unless the caller sets them too (fpr_bringup.graph)
 implies:
   controller:

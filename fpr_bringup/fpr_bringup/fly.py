@@ -15,6 +15,7 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -25,8 +26,32 @@ DIRECTOR = "fpr_director"
 RECORDER = "fpr_record"
 
 
+def variables_help(graph_name: str = "flight") -> str:
+    """The graph's variables with their defaults and descriptions, for --help."""
+    try:
+        graph = load_graph(graph_name)
+    except Exception as exc:  # --help must answer even when the graph does not load
+        return f"graph variables: cannot load the graph {graph_name!r}: {exc}"
+    lines = [f"graph variables of {graph_name!r} (--set NAME=VALUE), with their defaults:"]
+    for name, default in graph.defaults.items():
+        lines.append(f"  {name} = {default!r}")
+        if graph.descriptions.get(name):
+            lines += textwrap.wrap(
+                graph.descriptions[name],
+                width=88,
+                initial_indent="      ",
+                subsequent_indent="      ",
+            )
+    return "\n".join(lines)
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="fpr_fly", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="fpr_fly",
+        description=__doc__.split("\n\n")[0],
+        epilog=variables_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--graph", default="flight", help="config/graph/<name>.yaml or a path")
     ap.add_argument("--robot", help="robot description (graph variable)")
     ap.add_argument("--profile", help="simulator realism profile: ideal | paper")
@@ -61,22 +86,29 @@ def _terminate(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
+def prepare_output(out: Path) -> str | None:
+    """Make the flight's output directory; the reason it cannot be used, or None. A directory
+    that holds a flight (bag/ or report/) is refused: the recorder never overwrites a bag, and
+    flying anyway would end with the earlier flight's report presented as this one's."""
+    earlier = [d for d in ("bag", "report") if (out / d).exists()]
+    if earlier:
+        return (
+            f"output {out}/ already holds a flight ({', '.join(earlier)}); choose a new "
+            "output or remove it"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    return None
+
+
 def fly(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     overrides = overrides_from(args)
     graph = load_graph(args.graph, overrides)
     out = Path(str(graph.variables.get("output", "out/flight")))
-    earlier = [d for d in ("bag", "report") if (out / d).exists()]
-    if earlier:
-        # the recorder never overwrites a bag; flying anyway would end with the report of the
-        # earlier flight presented as this one's
-        print(
-            f"[fpr_fly] output {out}/ already holds a flight ({', '.join(earlier)}); choose a new "
-            "--output or remove it",
-            file=sys.stderr,
-        )
+    refused = prepare_output(out)
+    if refused:
+        print(f"[fpr_fly] {refused}", file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
     (out / "graph.json").write_text(
         json.dumps(
             {

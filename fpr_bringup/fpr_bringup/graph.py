@@ -1,11 +1,13 @@
 """The node-graph description (config/graph/*.yaml): one file that both the ROS 2 launch file
-(config/launch/flight.launch.py, for `ros2 launch`) and our runner (`fpr_fly`) read, so the two
+(fpr_bringup/launch/flight.launch.py, for `ros2 launch`) and our runner (`fpr_fly`) read, so the two
 can never drift apart. Pure Python, no rclpy.
 
 Format::
 
     name: paper_flight
-    variables: {robot: 3dsr, profile: paper, ...}     # defaults, overridable by the caller
+    variables:                        # defaults, overridable by the caller
+      robot: {default: 3dsr, description: "config/robots/<robot>.yaml or a path"}
+      seed: 1                         # a bare value: a variable without a description
     nodes:
       - name: fpr_sim                 # ROS node name (also the process label)
         package: fpr_sim
@@ -151,6 +153,9 @@ class Graph:
     name: str
     variables: dict[str, Any]
     nodes: tuple[NodeSpec, ...]
+    # each declared variable's default and description, as the description file gives them
+    defaults: dict[str, Any] = field(default_factory=dict)
+    descriptions: dict[str, str] = field(default_factory=dict)
 
     def processes(self) -> list[ProcessSpec]:
         """The processes to start, in the order of their first node in the description."""
@@ -250,10 +255,34 @@ def _subst(value: Any, env: dict[str, Any], path: str) -> Any:
     return value
 
 
+def variable_declarations(data: dict) -> tuple[dict[str, Any], dict[str, str]]:
+    """(defaults, descriptions) of the graph's `variables`: each is a bare default value or a
+    mapping {default: ..., description: "..."}."""
+    raw = data.get("variables") or {}
+    if not isinstance(raw, dict):
+        raise GraphError("variables: expected a mapping {name: default}")
+    defaults: dict[str, Any] = {}
+    descriptions: dict[str, str] = {}
+    for name, value in raw.items():
+        if isinstance(value, dict):
+            extra = set(value) - {"default", "description"}
+            if "default" not in value or extra:
+                raise GraphError(
+                    f"variables.{name}: expected a value or {{default: ..., description: ...}}"
+                    + (f", not the keys {sorted(extra)}" if extra else " (no default)")
+                )
+            defaults[name] = value["default"]
+            descriptions[name] = str(value.get("description", ""))
+        else:
+            defaults[name] = value
+            descriptions[name] = ""
+    return defaults, descriptions
+
+
 def resolve_variables(data: dict, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The graph's variables: its defaults, the caller's overrides, then what the `implies`
     section derives from them for the variables the caller did not set."""
-    variables = dict(data.get("variables") or {})
+    variables, _ = variable_declarations(data)
     overrides = dict(overrides or {})
     variables.update(overrides)
     implies = data.get("implies") or {}
@@ -339,7 +368,14 @@ def parse_graph(
     if dup:
         raise GraphError(f"nodes: names used twice: {sorted(dup)}")
     _check_processes(nodes)
-    return Graph(name=str(data.get("name", "graph")), variables=variables, nodes=tuple(nodes))
+    defaults, descriptions = variable_declarations(data)
+    return Graph(
+        name=str(data.get("name", "graph")),
+        variables=variables,
+        nodes=tuple(nodes),
+        defaults=defaults,
+        descriptions=descriptions,
+    )
 
 
 def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Graph:

@@ -1,0 +1,122 @@
+"""ros2 launch fpr_bringup flight.launch.py [graph:=flight] [robot:=3dsr] [profile:=paper] ...
+
+Starts the node graph described by config/graph/<graph>.yaml: the same description our runner
+(`fpr_fly`) reads, so launch and runner start the same nodes with the same parameters and
+remappings, in the same processes (nodes that share a `process` run in one fpr_container, with
+the command line the runner gives it). Each graph variable is a launch argument with the graph's
+default and description (`--show-args`). The launch makes the output directory (refusing one that
+holds a flight), and ends when the flight director exits: with the director's success, or with
+an error (return code 1) when the director failed.
+"""
+
+from pathlib import Path
+
+import yaml
+from launch import LaunchDescription
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    ExecuteProcess,
+    OpaqueFunction,
+    RegisterEventHandler,
+)
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import LifecycleNode, Node
+
+from fpr_bringup.fly import DIRECTOR, prepare_output
+from fpr_bringup.graph import load_graph
+from fpr_bringup.runner import command_line, executable_path
+
+# every variable of the default graph is a launch argument, so a variable added there is one too
+DEFAULT_GRAPH = load_graph("flight")
+# the launch arguments given on the command line (the others take the graph's defaults, and the
+# graph's `implies` may still set them)
+_GIVEN: set[str] = set()
+
+
+def _remember_given(context, *args, **kwargs):
+    _GIVEN.clear()
+    _GIVEN.update(n for n in DEFAULT_GRAPH.defaults if n in context.launch_configurations)
+    return []
+
+
+def _director_exited(event, context):
+    if event.returncode == 0:
+        return [EmitEvent(event=Shutdown(reason="the flight director finished"))]
+
+    def fail(context, *args, **kwargs):
+        # launch turns an exception into a shutdown of every process and return code 1
+        raise RuntimeError(f"{DIRECTOR} exited with code {event.returncode}: flight failed")
+
+    return [OpaqueFunction(function=fail)]
+
+
+def _process_action(proc):
+    prefix = {}
+    if proc.rt_priority:
+        # SCHED_FIFO as our runner sets it (fpr_bringup.scheduling); without the privilege
+        # fpr_rt_exec warns and the node runs on the default policy
+        rt_exec = executable_path("fpr_bringup", "fpr_rt_exec")
+        prefix["prefix"] = f"{rt_exec} {proc.rt_priority} --"
+    if proc.composed:
+        # launch_ros's Node would append global `--ros-args -r __node:=`, which the container
+        # refuses: it takes each node's arguments from its own section
+        return ExecuteProcess(cmd=command_line(proc), name=proc.name, output="screen", **prefix)
+    n = proc.nodes[0]
+    kw = {
+        "package": n.package,
+        "executable": n.executable,
+        "name": n.name,
+        "namespace": n.namespace,
+        "parameters": [*n.params_files, n.parameters],
+        "remappings": list(n.remappings.items()),
+        "output": "screen",
+        **prefix,
+    }
+    return LifecycleNode(**kw) if n.lifecycle else Node(**kw)
+
+
+def _nodes(context, *args, **kwargs):
+    overrides = {
+        name: yaml.safe_load(LaunchConfiguration(name).perform(context))
+        for name in DEFAULT_GRAPH.defaults
+        if name in _GIVEN
+    }
+    graph = load_graph(LaunchConfiguration("graph").perform(context), overrides)
+    refused = prepare_output(Path(str(graph.variables.get("output", "out/flight"))))
+    if refused:
+        raise RuntimeError(refused)
+    actions = []
+    for proc in graph.processes():
+        action = _process_action(proc)
+        actions.append(action)
+        if any(n.name == DIRECTOR for n in proc.nodes):
+            actions.append(
+                RegisterEventHandler(OnProcessExit(target_action=action, on_exit=_director_exited))
+            )
+    return actions
+
+
+def _default_text(value) -> str:
+    return value if isinstance(value, str) else yaml.safe_dump(value).split("\n")[0]
+
+
+def generate_launch_description():
+    args = [
+        DeclareLaunchArgument(
+            "graph", default_value="flight", description="config/graph/<graph>.yaml or a path"
+        )
+    ]
+    args += [
+        DeclareLaunchArgument(
+            name,
+            default_value=_default_text(default),
+            description=DEFAULT_GRAPH.descriptions.get(name) or f"graph variable {name}",
+        )
+        for name, default in DEFAULT_GRAPH.defaults.items()
+    ]
+    return LaunchDescription(
+        [OpaqueFunction(function=_remember_given), *args, OpaqueFunction(function=_nodes)]
+    )
