@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>fpr_msgs</exec_depend>
+  <exec_depend>fpr_common</exec_depend>
   <exec_depend>fpr_model</exec_depend>
   <exec_depend>fpr_config</exec_depend>
   <!-- launch/flight.launch.py (ros2 launch); fpr_fly runs the same graph without them -->

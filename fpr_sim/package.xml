@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>fpr_model</exec_depend>
   <exec_depend>fpr_msgs</exec_depend>
+  <exec_depend>fpr_common</exec_depend>
   <exec_depend>fpr_config</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

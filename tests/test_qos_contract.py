@@ -1,76 +1,84 @@
-"""Each package defines the QoS of the topics it publishes or subscribes in its own `qos` module
-(the relay runs on an onboard computer with fpr_msgs only, so there is no shared Python package to
-hold one copy). This test holds every copy to the one contract, docs/interfaces.md as
-`fpr_bringup.bag` encodes it: a publisher and a subscriber that disagree on reliability or
-durability do not match, and the link is silently dead."""
+"""One QoS table for the whole graph: `fpr_common.topics`. Every node takes its profiles from
+`fpr_common.qos`, made from that table, so a publisher and a subscriber of one topic cannot
+disagree (a reliable reader does not match a best-effort writer, and the link is silently dead).
+This test holds the table to docs/interfaces.md, the page users read, and the named profiles to
+the table."""
 
 from __future__ import annotations
 
-import importlib
+import re
+from pathlib import Path
 
 import pytest
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-from fpr_bringup.bag import contract_for
+from fpr_common import qos
+from fpr_common.topics import INTERFACE_PATTERNS, INTERFACE_TOPICS, contract_for
 
-# (module, profile name) -> the topics of the contract it is used on
+REPO = Path(__file__).resolve().parents[1]
+
+# named profile -> the topics it is used on
 USES = {
-    ("fpr_controller.qos", "STATE_QOS"): ["/fpr/state"],
-    ("fpr_controller.qos", "COMMAND_QOS"): ["/fpr/drone1/command"],
-    ("fpr_controller.qos", "LOG_QOS"): [
-        "/fpr/reference",
-        "/fpr/controller/diagnostics",
-        "/diagnostics",
-    ],
-    ("fpr_mavlink_bridge.qos", "COMMAND_QOS"): ["/fpr/drone1/command"],
-    ("fpr_mavlink_bridge.qos", "STATUS_QOS"): ["/fpr/drone1/status"],
-    ("fpr_mavlink_bridge.qos", "DIAGNOSTICS_QOS"): ["/diagnostics"],
-    ("fpr_sim.qos", "CLOCK_QOS"): ["/clock"],
-    ("fpr_sim.qos", "SENSOR_QOS"): ["/mocap/platform/pose", "/mocap/frame"],
-    ("fpr_sim.qos", "TRUTH_QOS"): ["/fpr/ground_truth/state"],
-    ("fpr_sim.qos", "COMMAND_QOS"): ["/fpr/drone1/command"],
-    ("fpr_estimator.qos", "SENSOR"): ["/fpr/mocap/configuration", "/mocap/frame"],
-    ("fpr_estimator.qos", "STATE"): ["/fpr/state"],
-    ("fpr_estimator.qos", "COMMAND"): ["/fpr/drone1/command"],
-    ("fpr_estimator.qos", "DIAGNOSTICS"): ["/diagnostics"],
+    "SENSOR_QOS": ["/mocap/frame", "/mocap/platform/pose", "/fpr/mocap/configuration"],
+    "STATE_QOS": ["/fpr/state"],
+    "COMMAND_QOS": ["/fpr/drone1/command", "/fpr/drone3/command"],
+    "STATUS_QOS": ["/fpr/drone2/status"],
+    "DIAGNOSTICS_QOS": ["/diagnostics"],
+    "LOG_QOS": ["/fpr/reference", "/fpr/controller/diagnostics"],
+    "TRUTH_QOS": ["/fpr/ground_truth/state"],
+    "CLOCK_QOS": ["/clock"],
 }
-
 #: where "keep last 1" is the point (only the newest state, set-point or clock counts), the depth
 #: is part of the contract too; elsewhere it is each endpoint's own queue
-DEPTH_MATTERS = {"/fpr/state", "/fpr/drone1/command", "/clock"}
+DEPTH_MATTERS = {"/fpr/state", "/fpr/drone1/command", "/fpr/drone3/command", "/clock"}
 
 
-def _profile(module: str, name: str) -> QoSProfile:
-    return getattr(importlib.import_module(module), name)
+def _documented() -> dict[str, str]:
+    """docs/interfaces.md's topic table: topic (with <k>, <body> as *) -> its QoS cell."""
+    rows = {}
+    for line in (REPO / "docs" / "interfaces.md").read_text().splitlines():
+        cells = [c.strip() for c in line.split("|")]
+        if len(cells) > 4 and cells[1].startswith("`/"):
+            topic = re.sub(r"<[^>]+>", "*", cells[1].strip("`"))
+            rows[topic] = cells[4].lower()
+    return rows
 
 
-@pytest.mark.parametrize(("module", "name"), sorted(USES))
-def test_each_packages_qos_profile_matches_the_interface_contract(module, name):
-    prof = _profile(module, name)
-    for topic in USES[(module, name)]:
-        contract = contract_for(topic)
-        assert contract is not None, f"{topic} is not in docs/interfaces.md's contract"
-        want = contract[1]
-        where = f"{module}.{name} on {topic}"
+@pytest.mark.parametrize("name", sorted(USES))
+def test_each_named_profile_is_the_tables(name):
+    prof = getattr(qos, name)
+    for topic in USES[name]:
+        want = contract_for(topic)
+        assert want is not None, f"{topic} is not in fpr_common.topics"
+        want = want[1]
+        where = f"{name} on {topic}"
         rel = "reliable" if prof.reliability == ReliabilityPolicy.RELIABLE else "best_effort"
-        assert rel == want.reliability, f"{where}: {rel}, contract {want.reliability}"
+        assert rel == want.reliability, f"{where}: {rel}, table {want.reliability}"
         dur = (
             "transient_local" if prof.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
         )
-        assert dur == want.durability, f"{where}: {dur}, contract {want.durability}"
+        assert dur == want.durability, f"{where}: {dur}, table {want.durability}"
         assert prof.history == HistoryPolicy.KEEP_LAST, f"{where}: history {prof.history}"
         if topic in DEPTH_MATTERS:
-            assert prof.depth == want.depth, f"{where}: depth {prof.depth}, contract {want.depth}"
+            assert prof.depth == want.depth, f"{where}: depth {prof.depth}, table {want.depth}"
 
 
-def test_every_copy_of_one_topics_profile_is_the_same():
-    """The command QoS is defined by the controller, the relay, the simulator (direct mode) and
-    the estimator (its prediction input): all four the same profile."""
-    by_topic: dict[str, set[tuple]] = {}
-    for (module, name), topics in USES.items():
-        p = _profile(module, name)
-        for t in topics:
-            by_topic.setdefault(t, set()).add((p.reliability, p.durability, p.history))
-    for topic, kinds in by_topic.items():
-        assert len(kinds) == 1, f"{topic}: {len(kinds)} different profiles {kinds}"
-    assert len([k for k, ts in USES.items() if "/fpr/drone1/command" in ts]) == 4
+def test_the_table_is_docs_interfaces():
+    documented = _documented()
+    table = {**INTERFACE_TOPICS, **INTERFACE_PATTERNS}
+    assert set(table) <= set(documented), set(table) - set(documented)
+    for topic, (_, q) in table.items():
+        cell = documented[topic]
+        if q.reliability == "best_effort":
+            assert "best effort" in cell or "sensor" in cell, f"{topic}: docs say {cell!r}"
+        else:
+            assert "reliable" in cell, f"{topic}: docs say {cell!r}"
+        if q.depth == 1:
+            assert "keep last 1" in cell, f"{topic}: docs say {cell!r}"
+
+
+def test_a_topic_outside_the_table_is_refused():
+    with pytest.raises(KeyError, match="/no/such/topic is not one of the graph's topics"):
+        qos.profile("/no/such/topic")
+    assert qos.profile("/fpr/state", depth=7).depth == 7
+    assert qos.from_profile(qos.to_profile(INTERFACE_TOPICS["/fpr/state"][1])).depth == 1

@@ -29,6 +29,16 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from fpr_common.topics import (  # noqa: F401  (re-exported: the bag's recording policy)
+    INTERFACE_PATTERNS,
+    INTERFACE_TOPICS,
+    RELIABLE_1,
+    RELIABLE_10,
+    SENSOR,
+    TopicQos,
+    contract_for,
+)
+
 # rosbag2 format version written (Jazzy's rosbag2 reads 9; it adds type hashes to metadata).
 BAG_VERSION = 9
 TYPESTORE = Stores.ROS2_JAZZY
@@ -56,33 +66,25 @@ class BagMessage:
     data: bytes
 
 
-@dataclass(frozen=True)
-class TopicQos:
-    """The QoS a topic was offered with, written to the bag's metadata so that `ros2 bag play`
-    re-offers it. reliability: "reliable" | "best_effort"; durability: "volatile" |
-    "transient_local"."""
-
-    reliability: str = "reliable"
-    durability: str = "volatile"
-    depth: int = 10
-
-    def to_rosbags(self) -> Qos:
-        if self.reliability not in ("reliable", "best_effort"):
-            raise ValueError(f"reliability must be reliable|best_effort, not {self.reliability!r}")
-        if self.durability not in ("volatile", "transient_local"):
-            raise ValueError(f"durability must be volatile|transient_local: {self.durability!r}")
-        zero = _QosTime(sec=0, nsec=0)
-        return Qos(
-            history=QosHistory.KEEP_LAST,
-            depth=int(self.depth),
-            reliability=QosReliability[self.reliability.upper()],
-            durability=QosDurability[self.durability.upper()],
-            deadline=zero,
-            lifespan=zero,
-            liveliness=QosLiveliness.AUTOMATIC,
-            liveliness_lease_duration=zero,
-            avoid_ros_namespace_conventions=False,
-        )
+def rosbags_qos(q: TopicQos) -> Qos:
+    """The QoS a topic was offered with, as rosbags writes it into the bag's metadata so that
+    `ros2 bag play` re-offers it."""
+    if q.reliability not in ("reliable", "best_effort"):
+        raise ValueError(f"reliability must be reliable|best_effort, not {q.reliability!r}")
+    if q.durability not in ("volatile", "transient_local"):
+        raise ValueError(f"durability must be volatile|transient_local: {q.durability!r}")
+    zero = _QosTime(sec=0, nsec=0)
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=int(q.depth),
+        reliability=QosReliability[q.reliability.upper()],
+        durability=QosDurability[q.durability.upper()],
+        deadline=zero,
+        lifespan=zero,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=zero,
+        avoid_ros_namespace_conventions=False,
+    )
 
 
 def _ament_prefixes() -> list[Path]:
@@ -207,7 +209,7 @@ class BagWriter:
                     )
                 return
             ensure_type(self._ts, msgtype)
-            profiles = [qos.to_rosbags()] if qos is not None else []
+            profiles = [rosbags_qos(qos)] if qos is not None else []
             self._connections[topic] = self._writer.add_connection(
                 topic, msgtype, typestore=self._ts, offered_qos_profiles=profiles
             )
@@ -367,27 +369,7 @@ def stamp_ns(stamp: Any) -> int:
 # --------------------------------------------------------------------------------------------
 # Recording policy (docs/interfaces.md): which topics, with which types and QoS.
 
-SENSOR = TopicQos("best_effort", "volatile", 10)
-RELIABLE_10 = TopicQos("reliable", "volatile", 10)
-RELIABLE_1 = TopicQos("reliable", "volatile", 1)
-
-# Topics of docs/interfaces.md with fixed names: topic -> (msgtype, QoS their publisher offers).
-INTERFACE_TOPICS: dict[str, tuple[str, TopicQos]] = {
-    "/fpr/mocap/configuration": ("fpr_msgs/msg/Configuration", SENSOR),
-    "/mocap/frame": ("fpr_msgs/msg/MocapFrame", SENSOR),
-    "/fpr/state": ("fpr_msgs/msg/State", RELIABLE_1),
-    "/fpr/reference": ("fpr_msgs/msg/Reference", RELIABLE_10),
-    "/fpr/controller/diagnostics": ("fpr_msgs/msg/ControllerDiagnostics", RELIABLE_10),
-    "/fpr/ground_truth/state": ("fpr_msgs/msg/State", RELIABLE_10),
-    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", RELIABLE_10),
-    "/clock": ("rosgraph_msgs/msg/Clock", RELIABLE_1),
-}
-# Topics of docs/interfaces.md named per body or drone, as glob patterns; types from the graph.
-INTERFACE_PATTERNS: dict[str, tuple[str, TopicQos]] = {
-    "/mocap/*/pose": ("geometry_msgs/msg/PoseStamped", SENSOR),
-    "/fpr/drone*/command": ("fpr_msgs/msg/DroneCommand", RELIABLE_1),
-    "/fpr/drone*/status": ("fpr_msgs/msg/DroneStatus", SENSOR),
-}
+# The topics and QoS of docs/interfaces.md: fpr_common.topics (INTERFACE_TOPICS, ...).
 DEFAULT_RECORD_TOPICS: list[str] = [*INTERFACE_TOPICS, *INTERFACE_PATTERNS]
 # Never recorded unless named exactly: the ROS graph's own chatter.
 DEFAULT_EXCLUDE: list[str] = ["/rosout", "/parameter_events"]
@@ -395,18 +377,6 @@ DEFAULT_EXCLUDE: list[str] = ["/rosout", "/parameter_events"]
 
 def is_pattern(topic: str) -> bool:
     return any(c in topic for c in "*?[")
-
-
-def contract_for(topic: str) -> tuple[str, TopicQos] | None:
-    """(msgtype, offered QoS) of `topic` in docs/interfaces.md, None for other topics."""
-    from fnmatch import fnmatchcase
-
-    if topic in INTERFACE_TOPICS:
-        return INTERFACE_TOPICS[topic]
-    for pat, val in INTERFACE_PATTERNS.items():
-        if fnmatchcase(topic, pat):
-            return val
-    return None
 
 
 def select_topics(

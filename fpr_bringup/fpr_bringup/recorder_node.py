@@ -33,7 +33,6 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from fpr_bringup.bag import (
@@ -49,6 +48,7 @@ from fpr_bringup.bag import (
     recording_qos,
     select_topics,
 )
+from fpr_common.qos import from_profile, to_profile
 
 
 def message_class(msgtype: str) -> type:
@@ -58,27 +58,6 @@ def message_class(msgtype: str) -> type:
         return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
     except (ValueError, ImportError, AttributeError) as exc:
         raise ImportError(f"cannot import message type {msgtype!r}: {exc}") from exc
-
-
-def to_rclpy_qos(q: TopicQos) -> QoSProfile:
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=q.depth,
-        reliability=ReliabilityPolicy.RELIABLE
-        if q.reliability == "reliable"
-        else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL
-        if q.durability == "transient_local"
-        else DurabilityPolicy.VOLATILE,
-    )
-
-
-def from_rclpy_qos(q: QoSProfile) -> TopicQos:
-    return TopicQos(
-        "reliable" if q.reliability == ReliabilityPolicy.RELIABLE else "best_effort",
-        "transient_local" if q.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile",
-        max(1, int(q.depth)),
-    )
 
 
 class RecorderNode(Node):
@@ -172,7 +151,7 @@ class RecorderNode(Node):
     # -- discovery ---------------------------------------------------------------------------
     def _offered(self, topic: str) -> list[TopicQos]:
         return [
-            from_rclpy_qos(i.qos_profile)
+            from_profile(i.qos_profile)
             for i in self.get_publishers_info_by_topic(topic)
             if i.node_name != self.get_name()
         ]
@@ -215,7 +194,7 @@ class RecorderNode(Node):
             cls,
             topic,
             lambda data, t=topic: self._on_message(t, data),
-            to_rclpy_qos(qos),
+            to_profile(qos),
             raw=True,
             # no QoS event handlers: rclpy's default two per subscription (incompatible QoS and
             # type warnings) are waitables the executor walks on every wake-up, ~60 for the

@@ -40,7 +40,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from fpr_bringup.bag import BagError, BagReader, TopicQos, contract_for, playback_schedule
-from fpr_bringup.recorder_node import message_class, to_rclpy_qos
+from fpr_bringup.recorder_node import message_class
+from fpr_common.qos import to_profile
 
 CLOCK_TOPIC = "/clock"
 MIN_PUBLISHER_DEPTH = 100
@@ -171,7 +172,7 @@ class ReplayNode(Node):
                 cls = message_class(msgtype)
             except ImportError as exc:
                 raise ValueError(f"parameter 'topics': cannot play {t}: {exc}") from exc
-            self._pubs[t] = self.create_publisher(cls, t, to_rclpy_qos(self._qos_for(t)))
+            self._pubs[t] = self.create_publisher(cls, t, to_profile(self._qos_for(t)))
         self._clock_pub = (
             self.create_publisher(
                 Clock, CLOCK_TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

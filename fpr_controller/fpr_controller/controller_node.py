@@ -41,9 +41,9 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
+from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_controller import baseline, cascade
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
-from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
 from fpr_model.stamp_trace import StampTrace

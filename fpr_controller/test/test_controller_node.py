@@ -15,8 +15,8 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_controller.controller_node import ControllerNode
-from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
 from fpr_model.trajectory import load_trajectory

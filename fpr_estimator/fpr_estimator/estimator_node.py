@@ -23,8 +23,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from fpr_common import qos
 from fpr_estimator import params as P
-from fpr_estimator import qos
 from fpr_estimator.kalman import (
     FilterConfig,
     FprKalmanFilter,
@@ -231,17 +231,17 @@ class EstimatorNode(Node):
         # the drones' force vector f (3n, world, N) from their latest valid commands
         self._forces = np.zeros(3 * n)
         self._heard = [False] * n
-        self.state_pub = self.create_publisher(State, "/fpr/state", qos.STATE)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.state_pub = self.create_publisher(State, "/fpr/state", qos.STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS_QOS)
         self.create_subscription(
-            Configuration, "/fpr/mocap/configuration", self._on_configuration, qos.SENSOR
+            Configuration, "/fpr/mocap/configuration", self._on_configuration, qos.SENSOR_QOS
         )
         for k, drone in enumerate(self.model.description.drones):
             self.create_subscription(
                 DroneCommand,
                 f"/fpr/drone{k + 1}/command",
                 lambda msg, k=k: self._on_command(k, msg),
-                qos.COMMAND,
+                qos.COMMAND_QOS,
             )
             del drone
         self._last_update_wall = math.nan

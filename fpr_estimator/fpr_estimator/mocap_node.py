@@ -23,8 +23,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 
+from fpr_common import qos
 from fpr_estimator import params as P
-from fpr_estimator import qos
 from fpr_estimator.bodies import BodyMap, ConfigurationSolver, check_pose
 from fpr_estimator.mocap_core import FrameAssembler, MocapCore, MocapOutput, QtmClock, QtmSource
 from fpr_estimator.sample_filter import SampleGate
@@ -147,8 +147,8 @@ class MocapNode(Node):
         self.quat_tol = gate.quat_norm_tol
         self.joint_names = list(desc.joint_names)
         self._lock = threading.Lock()
-        self.pub = self.create_publisher(Configuration, "/fpr/mocap/configuration", qos.SENSOR)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.pub = self.create_publisher(Configuration, "/fpr/mocap/configuration", qos.SENSOR_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS_QOS)
         self.qtm: QtmSource | None = None
         if self.source == "pose_topics":
             self._subs = [
@@ -156,14 +156,16 @@ class MocapNode(Node):
                     PoseStamped,
                     self.topic_format.format(body=b),
                     lambda msg, b=b: self._on_pose(b, msg),
-                    qos.SENSOR,
+                    qos.SENSOR_QOS,
                 )
                 for b in body_map.all_bodies()
             ]
             self._poll_timer = self.create_timer(max(frame_timeout / 2, 5e-4), self._poll)
         elif self.source == "frame_topic":
             self._subs = [
-                self.create_subscription(MocapFrame, self.frame_topic, self._on_frame, qos.SENSOR)
+                self.create_subscription(
+                    MocapFrame, self.frame_topic, self._on_frame, qos.SENSOR_QOS
+                )
             ]
         else:
             self.qtm_clock = QtmClock()

@@ -20,7 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from fpr_estimator import qos
+from fpr_common import qos
 from fpr_estimator.bodies import (
     FLAG_BODY_MISSING,
     FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL,
@@ -291,7 +291,7 @@ def _frame_rig(ctx, driver_name: str, **params):
     overrides += [Parameter(k, value=v) for k, v in params.items()]
     node = MocapNode(context=ctx, parameter_overrides=overrides)
     drv = rclpy.create_node(driver_name, context=ctx)
-    pub = drv.create_publisher(MocapFrame, "/mocap/frame", qos.SENSOR)
+    pub = drv.create_publisher(MocapFrame, "/mocap/frame", qos.SENSOR_QOS)
     got: list[Configuration] = []
     deep = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, depth=200)
     drv.create_subscription(Configuration, "/fpr/mocap/configuration", got.append, deep)
@@ -446,13 +446,15 @@ def test_pose_topics_to_state_end_to_end(ctx):
     mocap = MocapNode(context=ctx)
     est = EstimatorNode(context=ctx)
     drv = rclpy.create_node("pose_driver", context=ctx)
-    pubs = {b: drv.create_publisher(PoseStamped, f"/mocap/{b}/pose", qos.SENSOR) for b in BODIES}
+    pubs = {
+        b: drv.create_publisher(PoseStamped, f"/mocap/{b}/pose", qos.SENSOR_QOS) for b in BODIES
+    }
     cmd_pubs = [
-        drv.create_publisher(DroneCommand, f"/fpr/drone{k + 1}/command", qos.COMMAND)
+        drv.create_publisher(DroneCommand, f"/fpr/drone{k + 1}/command", qos.COMMAND_QOS)
         for k in range(3)
     ]
     states: list[State] = []
-    drv.create_subscription(State, "/fpr/state", states.append, qos.STATE)
+    drv.create_subscription(State, "/fpr/state", states.append, qos.STATE_QOS)
     ex = SingleThreadedExecutor(context=ctx)
     for n in (mocap, est, drv):
         ex.add_node(n)

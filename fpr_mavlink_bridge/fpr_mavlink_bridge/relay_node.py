@@ -53,7 +53,7 @@ from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
-from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
+from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
     Command,

@@ -16,8 +16,8 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
+from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS
 from fpr_mavlink_bridge.fake_px4 import FakePx4
-from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS
 from fpr_mavlink_bridge.relay_core import LINK_OK
 from fpr_mavlink_bridge.relay_node import RelayNode
 from fpr_msgs.msg import DroneCommand, DroneStatus

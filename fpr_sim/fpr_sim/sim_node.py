@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
+from fpr_common.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_model import quaternion as quat
 from fpr_model.description import load_description
 from fpr_model.stamp_trace import StampTrace
@@ -40,7 +41,6 @@ from fpr_sim.core import (
     lockstep_action,
     sim_config_from_parameters,
 )
-from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_sim.realism import FaultSchedule, MocapSample, load_realism
 
 

@@ -13,10 +13,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
+from fpr_common.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_model.description import load_description
 from fpr_msgs.msg import DroneCommand, MocapFrame, State
 from fpr_sim.core import Simulator, hover_commands, load_sim_config
-from fpr_sim.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_sim.realism import load_realism
 from fpr_sim.sim_node import SimNode
 

@@ -1,0 +1,59 @@
+"""rclpy QoS profiles of the graph's topics, made from the one table in `fpr_common.topics`.
+
+Every node takes its publishers' and subscribers' QoS from here, so a publisher and a subscriber
+of one topic cannot disagree (a reliable reader does not match a best-effort writer).
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from fpr_common.topics import TopicQos, topic_qos
+
+
+def to_profile(q: TopicQos) -> QoSProfile:
+    """TopicQos -> rclpy QoSProfile (keep last)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=int(q.depth),
+        reliability=ReliabilityPolicy.RELIABLE
+        if q.reliability == "reliable"
+        else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL
+        if q.durability == "transient_local"
+        else DurabilityPolicy.VOLATILE,
+    )
+
+
+def from_profile(q: QoSProfile) -> TopicQos:
+    """rclpy QoSProfile -> TopicQos (depth at least 1)."""
+    return TopicQos(
+        "reliable" if q.reliability == ReliabilityPolicy.RELIABLE else "best_effort",
+        "transient_local" if q.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile",
+        max(1, int(q.depth)),
+    )
+
+
+def profile(topic: str, depth: int | None = None) -> QoSProfile:
+    """The profile of one of the graph's topics; `depth` overrides the queue only (the
+    reliability and durability are the contract)."""
+    q = topic_qos(topic)
+    return to_profile(q if depth is None else TopicQos(q.reliability, q.durability, depth))
+
+
+#: /fpr/mocap/configuration, /mocap/frame, /mocap/<body>/pose
+SENSOR_QOS = profile("/mocap/frame")
+#: /fpr/state: reliable, keep last 1
+STATE_QOS = profile("/fpr/state")
+#: /fpr/drone<k>/command: reliable, keep last 1 (only the newest set-point counts)
+COMMAND_QOS = profile("/fpr/drone1/command")
+#: /fpr/drone<k>/status: best effort; the relay keeps the last 5
+STATUS_QOS = profile("/fpr/drone1/status", depth=5)
+#: /diagnostics: reliable, keep last 10 (what diagnostic_aggregator subscribes with)
+DIAGNOSTICS_QOS = profile("/diagnostics")
+#: /fpr/reference, /fpr/controller/diagnostics: reliable, keep last 10
+LOG_QOS = profile("/fpr/reference")
+#: /fpr/ground_truth/*: reliable, keep last 10 (tests and reports must not miss samples)
+TRUTH_QOS = profile("/fpr/ground_truth/state")
+#: /clock: reliable, keep last 1 (what rclpy's time source subscribes with)
+CLOCK_QOS = profile("/clock")
