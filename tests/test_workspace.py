@@ -87,3 +87,33 @@ def test_run_isolated_domain_id():
     # conftest.py derives ROS_DOMAIN_ID from the pytest pid; 0 (everyone's default) is never used.
     dom = int(os.environ["ROS_DOMAIN_ID"])
     assert 10 <= dom < 210
+
+
+EXECUTABLES = [
+    (name, exe) for name, d in sorted(PACKAGES.items()) for exe in _entry_points(d) if exe
+]
+#: executables whose --help lists every parameter of their table with its type and default
+PARAMETER_TABLES = {"fpr_controller", "relay", "sim_node"}
+
+
+@pytest.mark.parametrize(("pkg", "exe"), EXECUTABLES)
+def test_every_executable_answers_help_without_starting(pkg, exe, tmp_path):
+    """`ros2 run <pkg> <exe> --help` prints what it does and exits 0, writes nothing and joins
+    no ROS graph (a recorder once started recording into the current directory)."""
+    import subprocess
+
+    path = Path(get_package_prefix(pkg)) / "lib" / pkg / exe
+    env = {**os.environ, "ROS_DOMAIN_ID": "231", "ROS_LOG_DIR": str(tmp_path / "roslog")}
+    work = tmp_path / "cwd"
+    work.mkdir()
+    proc = subprocess.run(
+        [str(path), "--help"], cwd=work, env=env, capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 0, f"{exe} --help: exit {proc.returncode}\n{proc.stderr[-2000:]}"
+    out = proc.stdout
+    assert len(out.splitlines()) >= 2, f"{exe} --help printed {out!r}"
+    assert list(work.iterdir()) == [], f"{exe} --help wrote {list(work.iterdir())}"
+    assert not (tmp_path / "roslog").exists(), f"{exe} --help started rclpy logging"
+    if exe in PARAMETER_TABLES:
+        assert "parameters:" in out
+        assert "(double, default" in out and "(string, default" in out

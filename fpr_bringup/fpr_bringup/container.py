@@ -105,8 +105,12 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] in (["-h"], ["--help"]):
+        print(__doc__.strip())
+        return 0
     try:
-        process, members = parse_args(list(sys.argv[1:] if argv is None else argv))
+        process, members = parse_args(args)
         factories = [node_factory(m) for m in members]
     except ContainerError as exc:
         print(f"fpr_container: {exc}", file=sys.stderr)

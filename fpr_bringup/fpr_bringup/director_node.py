@@ -60,10 +60,12 @@ from rclpy.executors import (
 )
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import SetBool, Trigger
 
 from fpr_bringup.graph import load_graph
 from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
+from fpr_common.node_main import answer_help, interrupt_on_signals, purpose_of
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
 
@@ -682,6 +684,8 @@ class Director(Node):
                     )
                 except FlightError as exc:
                     self.say(f"warning: {r.name}: disarm: {exc}")
+                    if "not available" in str(exc):
+                        break  # no relay answers there (gone, or never started): nothing to retry
                     continue
                 if res.success:
                     self.say(f"{r.name}: disarmed")
@@ -741,7 +745,12 @@ def spin_paced(ex: SingleThreadedExecutor, period_s: float = SPIN_PERIOD_S) -> N
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
+    if answer_help(args, "fpr_director", purpose_of(__doc__)):
+        return
+    # Ctrl-C or SIGTERM unwinds the sequence into the landing below with the context valid
+    # (rclpy's own handler invalidated it first: the landing's service calls then failed)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    interrupt_on_signals()
     node = Director()
     ex = SingleThreadedExecutor()  # cheaper than the multi-threaded one; the main thread only polls
     ex.add_node(node)
@@ -761,6 +770,7 @@ def main(args: list[str] | None = None) -> None:
         node.aborted = True
         code = 1
     except KeyboardInterrupt:
+        node.say("interrupted (SIGINT/SIGTERM): landing and stopping before leaving")
         code = 130
     finally:
         try:

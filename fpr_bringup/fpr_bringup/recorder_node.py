@@ -16,9 +16,7 @@ duration_s (float, 0 = until stopped).
 from __future__ import annotations
 
 import importlib
-import signal
 import sys
-import threading
 import time
 from typing import Any
 
@@ -48,6 +46,7 @@ from fpr_bringup.bag import (
     recording_qos,
     select_topics,
 )
+from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import from_profile, to_profile
 
 
@@ -229,11 +228,11 @@ def create_node(**node_kwargs: Any) -> RecorderNode:
 
 
 def main(args: list[str] | None = None) -> None:
-    # Our own SIGINT/SIGTERM handling: stop spinning, then close the bag with the context alive.
+    if answer_help(args, "fpr_record", purpose_of(__doc__)):
+        return
+    # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     try:
         node = RecorderNode()
     except (ValueError, ParameterException) as exc:

@@ -19,7 +19,6 @@ every reader); /clock reliable, keep last 10.
 
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 import time
@@ -41,6 +40,7 @@ from rosgraph_msgs.msg import Clock
 
 from fpr_bringup.bag import BagError, BagReader, TopicQos, contract_for, playback_schedule
 from fpr_bringup.recorder_node import message_class
+from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import to_profile
 
 CLOCK_TOPIC = "/clock"
@@ -260,10 +260,11 @@ class ReplayNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    if answer_help(args, "fpr_replay", purpose_of(__doc__)):
+        return
+    # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     try:
         node = ReplayNode()
     except (ValueError, ParameterException) as exc:

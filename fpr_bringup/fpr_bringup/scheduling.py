@@ -171,8 +171,13 @@ def policy_of(pid: int) -> tuple[int, int]:
 def rt_exec_main(argv: list[str] | None = None) -> None:
     """`fpr_rt_exec PRIORITY -- PROGRAM [ARGS...]`: set SCHED_FIFO on itself, then exec."""
     args = list(sys.argv[1:] if argv is None else argv)
+    usage = "usage: fpr_rt_exec PRIORITY -- PROGRAM [ARGS...]"
+    if args[:1] in (["-h"], ["--help"]):
+        print(f"{usage}\n\nRuns PROGRAM under SCHED_FIFO at PRIORITY (1-99; needs CAP_SYS_NICE or")
+        print("`ulimit -r`), or on the default policy with a warning when that is refused.")
+        return
     if len(args) < 3 or args[1] != "--":
-        print("usage: fpr_rt_exec PRIORITY -- PROGRAM [ARGS...]", file=sys.stderr)
+        print(usage, file=sys.stderr)
         raise SystemExit(2)
     try:
         priority = validate_priority(int(args[0]), "fpr_rt_exec")

@@ -20,9 +20,7 @@ Lifecycle   configure: parameters validated (errors name the parameter), model +
 from __future__ import annotations
 
 import math
-import signal
 import sys
-import threading
 from typing import Any
 
 import numpy as np
@@ -30,9 +28,6 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     ParameterType,
 )
 from rclpy.experimental import EventsExecutor
@@ -41,6 +36,8 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
+from fpr_common import params
+from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_controller import baseline, cascade
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
@@ -170,20 +167,9 @@ class ControllerNode(LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        # an out-of-range or wrongly typed override is reported at configure
         self._param_errors: list[str] = []
-        for name, (default, ptype, text, rng) in PARAMETERS.items():
-            desc = ParameterDescriptor(name=name, type=ptype, description=text)
-            if rng is not None and ptype == _I:
-                desc.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
-            elif rng is not None:
-                desc.floating_point_range = [
-                    FloatingPointRange(from_value=rng[0], to_value=rng[1], step=0.0)
-                ]
-            try:
-                self.declare_parameter(name, default, desc)
-            except Exception as exc:  # out-of-range / wrong type: reported at configure
-                self._param_errors.append(f"parameter {name}: {exc}")
-                self.declare_parameter(name, default, desc, ignore_override=True)
+        params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)
         self.controller: cascade.CascadeController | None = None
         self.feasibility: FeasibilityReport | None = None
         self._entities: list[Any] = []
@@ -513,13 +499,10 @@ def create_node(**node_kwargs: Any) -> ControllerNode:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: `ros2 run fpr_controller fpr_controller --ros-args --params-file ...`."""
-    # Our own SIGINT/SIGTERM handling: the loop finishes its callback and leaves. rclpy's handler
-    # shuts the context down under a running take/publish, which raised RuntimeError/RCLError
-    # at exit (seen: 3 of 20 stops of fpr_mocap under load) and made a clean stop exit 1.
+    if answer_help(args, "fpr_controller", purpose_of(__doc__), params.from_table(PARAMETERS)):
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     node = ControllerNode()
     executor = EventsExecutor()  # less overhead per callback than SingleThreadedExecutor
     executor.add_node(node)

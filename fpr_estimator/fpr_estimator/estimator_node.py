@@ -10,8 +10,6 @@ estimate is for.
 from __future__ import annotations
 
 import math
-import signal
-import threading
 import time
 from array import array
 from collections import deque
@@ -24,6 +22,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from fpr_common import qos
+from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_estimator import params as P
 from fpr_estimator.kalman import (
     FilterConfig,
@@ -424,13 +423,11 @@ def create_node(**node_kwargs) -> EstimatorNode:
 
 
 def main(args: list[str] | None = None) -> None:
-    # Our own SIGINT/SIGTERM handling: the loop finishes its callback and leaves. rclpy's handler
-    # shuts the context down under a running take/publish, which raised RuntimeError/RCLError
-    # at exit (seen: 3 of 20 stops of fpr_mocap under load) and made a clean stop exit 1.
+    if answer_help(args, "fpr_estimator", purpose_of(__doc__)):
+        return
+    # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     node = None
     try:
         node = EstimatorNode()

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -36,9 +35,6 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink is imported (by relay_core)
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from rcl_interfaces.msg import (  # noqa: E402
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     ParameterType,
 )
 from rclpy.clock import Clock, ClockType  # noqa: E402
@@ -53,6 +49,8 @@ from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
+from fpr_common import params  # noqa: E402
+from fpr_common.node_main import answer_help, purpose_of, stop_on_signals  # noqa: E402
 from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
@@ -196,8 +194,8 @@ class RelayNode(LifecycleNode):
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self._param_errors: list[str] = []
-        for name, (default, ptype, text, rng) in PARAMETERS.items():
-            self._declare(name, default, ptype, text, rng)
+        # an out-of-range or wrongly typed override is reported at configure
+        params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._core: RelayCore | None = None
         self._cfg: RelayConfig | None = None
@@ -247,22 +245,6 @@ class RelayNode(LifecycleNode):
         self._service_executor.shutdown(timeout_sec=1.0)
         self._service_node.destroy_node()
         super().destroy_node()
-
-    def _declare(self, name: str, default: Any, ptype: int, text: str, rng) -> None:
-        desc = ParameterDescriptor(name=name, type=ptype, description=text)
-        if rng is not None and ptype == _F:
-            desc.floating_point_range = [
-                FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]), step=0.0)
-            ]
-        elif rng is not None and ptype == _I:
-            desc.integer_range = [
-                IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)
-            ]
-        try:
-            self.declare_parameter(name, default, desc)
-        except Exception as exc:  # out-of-range or wrongly typed override: fail at configure
-            self._param_errors.append(f"parameter {name}: {exc}")
-            self.declare_parameter(name, default, desc, ignore_override=True)
 
     def _p(self, name: str) -> Any:
         return self.get_parameter(name).value
@@ -640,13 +622,10 @@ class RelayNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: `ros2 run fpr_mavlink_bridge relay --ros-args -p drone_index:=0 ...`."""
-    # Our own SIGINT/SIGTERM handling: the loop finishes its callback and leaves. rclpy's handler
-    # shuts the context down under a running take/publish, which raised RuntimeError/RCLError
-    # at exit (seen: 3 of 20 stops of fpr_mocap under load) and made a clean stop exit 1.
+    if answer_help(args, "relay", purpose_of(__doc__), params.from_table(PARAMETERS)):
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     node = RelayNode()
     executor = EventsExecutor()  # spin_once in a loop: its spin() busy-waits in rclpy 7.1.6
     executor.add_node(node)

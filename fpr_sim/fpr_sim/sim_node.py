@@ -20,13 +20,15 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseStamped, WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
+from fpr_common import params
+from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_model import quaternion as quat
 from fpr_model.description import load_description
@@ -186,13 +188,7 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------------- parameters
     def _declare(self) -> None:
-        for name, (default, desc, rng) in _PARAMS.items():
-            d = ParameterDescriptor(description=desc)
-            if rng is not None and isinstance(default, float):
-                d.floating_point_range = _fr(*rng)
-            elif rng is not None and isinstance(default, int):
-                d.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
-            self.declare_parameter(name, default, d)
+        params.declare(self, params.from_table(_PARAMS))
         self.declare_parameter(
             "initial_configuration",
             Parameter.Type.DOUBLE_ARRAY,
@@ -861,17 +857,12 @@ def spin(node: SimNode, executor, duration_wall_s: float | None = None, stop=Non
 
 
 def main(args=None) -> None:
-    import signal
-    import threading
-
     from rclpy.signals import SignalHandlerOptions
 
-    # our own SIGINT/SIGTERM handling: the loop finishes its step and leaves, instead of rclpy
-    # invalidating the context under a running spin_once (which raised RCLError at exit)
+    if answer_help(args, "sim_node", purpose_of(__doc__), params.from_table(_PARAMS)):
+        return
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     node = None
     try:
         node = SimNode()
