@@ -6,7 +6,7 @@ gravity_m_s2: 9.81
 
 platform:
   mass_kg: 0.185
-  inertia_kg_m2: {ixx: 1.0561e-3, iyy: 1.0561e-3, izz: 2.0813e-3}
+  inertia_kg_m2: {ixx: 1.0422e-3, iyy: 1.0422e-3, izz: 2.0813e-3}
 
 defaults:
   leg:

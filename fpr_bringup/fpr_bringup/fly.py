@@ -20,6 +20,7 @@ from pathlib import Path
 
 from fpr_bringup.graph import load_graph
 from fpr_bringup.runner import GraphRun, executable_path, stream_lines, tail
+from fpr_model.description import DescriptionError
 
 DIRECTOR = "fpr_director"
 RECORDER = "fpr_record"
@@ -64,7 +65,11 @@ def _terminate(signum, frame) -> None:
 def fly(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     overrides = overrides_from(args)
-    graph = load_graph(args.graph, overrides)
+    try:
+        graph = load_graph(args.graph, overrides)
+    except (DescriptionError, OSError) as exc:  # names the file (and field): one line
+        print(f"[fpr_fly] {exc}", file=sys.stderr)
+        return 2
     out = Path(str(graph.variables.get("output", "out/flight")))
     earlier = [d for d in ("bag", "report") if (out / d).exists()]
     if earlier:

@@ -182,8 +182,8 @@ def check_trajectory(
 
 
 def main(argv: list[str] | None = None) -> int:
-    from fpr_model.description import load_description
-    from fpr_model.trajectory import load_trajectory
+    from fpr_model.description import DescriptionError, load_description
+    from fpr_model.trajectory import TrajectoryError, load_trajectory
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="3dsr", help="robot description (name or path)")
@@ -192,8 +192,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--margin", type=float, default=0.0, help="required thrust margin [N]")
     ap.add_argument("--json", default=None, help="write the summary (and time series) here")
     args = ap.parse_args(argv)
-    model = FprModel(load_description(args.robot))
-    traj = load_trajectory(args.trajectory, joint_names=model.joint_names)
+    try:
+        model = FprModel(load_description(args.robot))
+        traj = load_trajectory(args.trajectory, joint_names=model.joint_names)
+    except (DescriptionError, TrajectoryError, OSError) as exc:
+        # the message names the file and the field: one line, no traceback
+        print(f"fpr_feasibility: {exc}", file=sys.stderr)
+        return 2
     rep = check_trajectory(model, traj, dt_s=args.dt, required_margin_n=args.margin)
     s = rep.summary()
     print(rep.message())

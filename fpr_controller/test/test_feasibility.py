@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -69,3 +70,17 @@ def test_cli_writes_json_and_exit_code(tmp_path):
     assert d["feasible"] and d["worst"]["drone"] == "drone1"
     assert len(d["series"]["times_s"]) == len(d["series"]["thrust_n"])
     assert feasibility.main(["--trajectory", "table2", "--dt", "0.1", "--margin", "5"]) == 1
+
+
+def test_cli_prints_one_line_without_traceback_on_bad_input(tmp_path, capsys):
+    # table2 names the 3-DSR's joints: it does not fit the 4dsr
+    assert feasibility.main(["--robot", "4dsr", "--trajectory", "table2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("fpr_feasibility: ") and "table2.yaml" in err
+    bad = tmp_path / "bad.yaml"
+    text = Path(load_description("3dsr").source).read_text()
+    bad.write_text(text.replace("gravity_m_s2", "gravity"))
+    assert feasibility.main(["--robot", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{bad}: gravity: unknown key" in err

@@ -31,7 +31,9 @@ spherical (3, rad: z, y, x angles in that order; singular at a middle angle of +
 from __future__ import annotations
 
 import copy
+import difflib
 import math
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,7 +46,14 @@ JOINT_DOFS = {"revolute": 1, "prismatic": 1, "universal": 2, "spherical": 3}
 
 
 class DescriptionError(ValueError):
-    """A robot description is invalid; the message names the offending field."""
+    """A robot description is invalid. The message names the file (when known), the field's
+    exact path in that file (``legs[1].drone.mass_kg``, ``defaults.leg.chain[0].joint.axis``)
+    and the problem. ``path`` and ``detail`` hold the two parts."""
+
+    def __init__(self, detail: str, *, path: str = "", source: str = "") -> None:
+        self.detail, self.path, self.source = detail, path, source
+        text = f"{path}: {detail}" if path else detail
+        super().__init__(f"{source}: {text}" if source else text)
 
 
 @dataclass(frozen=True)
@@ -157,80 +166,152 @@ class RobotDescription:
 
 
 # --------------------------------------------------------------------------------------------
-# parsing helpers: every error names the field path
+# parsing helpers: every error names the field's exact path in the file
+
+AXIS_NORM_TOLERANCE = 1e-4
+"""A joint axis is accepted when its norm is within this of 1 (decimals rounded for printing,
+e.g. [0, 0.7071, 0.7071]) and then normalised; any other axis is refused."""
 
 
-def _deep_merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
+class _Reader:
+    """What one parse read: every mapping handed to :func:`_get` (by path) and the keys asked
+    of it, so that keys nobody asked for are refused as unknown (with the closest valid key);
+    and where each merged leg field came from (``defaults.leg...`` or ``legs[i]...``)."""
+
+    def __init__(self) -> None:
+        self.mappings: dict[str, dict] = {}
+        self.requested: dict[str, set[str]] = {}
+        self.origins: dict[str, str | None] = {}  # merged path -> source path (None: both)
+
+    def origin(self, path: str) -> str:
+        """The path of `path` in the file: the longest recorded prefix rewritten to its
+        origin; a prefix merged from both the defaults and the leg stays as it is."""
+        best = ""
+        for k in self.origins:
+            if (path == k or path.startswith(k + ".") or path.startswith(k + "[")) and len(k) > len(
+                best
+            ):
+                best = k
+        if not best or self.origins[best] is None:
+            return path
+        return str(self.origins[best]) + path[len(best) :]
+
+    def check_unknown_keys(self) -> None:
+        for path, d in self.mappings.items():
+            valid = self.requested.get(path, set())
+            for key in d:
+                if key in valid:
+                    continue
+                where = self.origin(_join(path, str(key)))
+                close = difflib.get_close_matches(str(key), sorted(valid), n=1, cutoff=0.5)
+                hint = f"did you mean {close[0]!r}? " if close else ""
+                raise DescriptionError(
+                    f"unknown key ({hint}valid keys here: {', '.join(sorted(valid))})",
+                    path=where,
+                )
+
+
+_READER: ContextVar[_Reader | None] = ContextVar("_READER", default=None)
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _merge_tracked(base: dict, over: dict, base_path: str, over_path: str, path: str) -> dict:
+    """Deep merge of `over` into `base` (lists and scalars replace), recording in the reader
+    where each merged path comes from."""
+    reader = _READER.get()
+    out: dict = {}
+    for k in {**base, **over}:
+        kp = _join(path, str(k))
+        in_b, in_o = k in base, k in over
+        if in_b and in_o and isinstance(base[k], dict) and isinstance(over[k], dict):
+            out[k] = _merge_tracked(
+                base[k], over[k], _join(base_path, str(k)), _join(over_path, str(k)), kp
+            )
+            origin = None
+        elif in_o:
+            out[k] = copy.deepcopy(over[k])
+            origin = _join(over_path, str(k))
         else:
-            out[k] = copy.deepcopy(v)
+            out[k] = copy.deepcopy(base[k])
+            origin = _join(base_path, str(k))
+        if reader is not None:
+            reader.origins[kp] = origin
     return out
 
 
 def _get(d: Any, key: str, path: str, default: Any = ...) -> Any:
     if not isinstance(d, dict):
-        raise DescriptionError(f"{path}: expected a mapping, got {type(d).__name__}")
+        raise DescriptionError(f"expected a mapping, got {type(d).__name__}", path=path)
+    reader = _READER.get()
+    if reader is not None:
+        reader.mappings.setdefault(path, d)
+        reader.requested.setdefault(path, set()).add(key)
     if key not in d:
         if default is ...:
-            raise DescriptionError(f"{path}.{key}: missing required field")
+            close = difflib.get_close_matches(key, [str(k) for k in d], n=1, cutoff=0.5)
+            hint = f" (found {close[0]!r}: a typo?)" if close else ""
+            raise DescriptionError(f"missing required field{hint}", path=_join(path, key))
         return default
     return d[key]
 
 
 def _float(v: Any, path: str, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
-        raise DescriptionError(f"{path}: expected a number, got {v!r}")
+        raise DescriptionError(f"expected a number, got {v!r}", path=path)
     x = float(v)
     if not math.isfinite(x):
-        raise DescriptionError(f"{path}: must be finite, got {v!r}")
+        raise DescriptionError(f"must be finite, got {v!r}", path=path)
     if positive and x <= 0.0:
-        raise DescriptionError(f"{path}: must be > 0, got {x}")
+        raise DescriptionError(f"must be > 0, got {x}", path=path)
     if nonneg and x < 0.0:
-        raise DescriptionError(f"{path}: must be >= 0, got {x}")
+        raise DescriptionError(f"must be >= 0, got {x}", path=path)
     return x
 
 
 def _vec(v: Any, n: int, path: str) -> np.ndarray:
     if not isinstance(v, list | tuple) or len(v) != n:
-        raise DescriptionError(f"{path}: expected a list of {n} numbers, got {v!r}")
+        raise DescriptionError(f"expected a list of {n} numbers, got {v!r}", path=path)
     return np.array([_float(x, f"{path}[{i}]") for i, x in enumerate(v)])
 
 
 def _unit(v: Any, path: str) -> np.ndarray:
     a = _vec(v, 3, path)
-    nrm = np.linalg.norm(a)
-    if nrm < 1e-9:
-        raise DescriptionError(f"{path}: axis must be non-zero")
+    nrm = float(np.linalg.norm(a))
+    if abs(nrm - 1.0) > AXIS_NORM_TOLERANCE:
+        unit = ", ".join(f"{x:.8g}" for x in a / nrm) if nrm > 1e-9 else "?"
+        raise DescriptionError(
+            f"an axis must be a unit vector, got norm {nrm:.6g} (the unit vector along it: "
+            f"[{unit}])",
+            path=path,
+        )
     return a / nrm
 
 
 def _inertia(v: Any, path: str) -> np.ndarray:
     if isinstance(v, dict):
-        keys = ("ixx", "iyy", "izz")
-        for k in keys:
-            if k not in v:
-                raise DescriptionError(f"{path}.{k}: missing required field")
-        ixx, iyy, izz = (_float(v[k], f"{path}.{k}") for k in keys)
-        ixy, ixz, iyz = (_float(v.get(k, 0.0), f"{path}.{k}") for k in ("ixy", "ixz", "iyz"))
+        ixx, iyy, izz = (_float(_get(v, k, path), _join(path, k)) for k in ("ixx", "iyy", "izz"))
+        ixy, ixz, iyz = (
+            _float(_get(v, k, path, 0.0), _join(path, k)) for k in ("ixy", "ixz", "iyz")
+        )
         inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
     elif isinstance(v, list | tuple) and len(v) == 3:
         inertia = np.array([_vec(row, 3, f"{path}[{i}]") for i, row in enumerate(v)])
     else:
-        raise DescriptionError(f"{path}: expected a 3x3 list or {{ixx, iyy, izz, ...}}")
+        raise DescriptionError("expected a 3x3 list or {ixx, iyy, izz, ...}", path=path)
     if not np.allclose(inertia, inertia.T, atol=1e-12):
-        raise DescriptionError(f"{path}: inertia matrix must be symmetric")
+        raise DescriptionError("inertia matrix must be symmetric", path=path)
     eig = np.linalg.eigvalsh(inertia)
     if eig.min() <= 0.0:
         raise DescriptionError(
-            f"{path}: inertia matrix must be positive definite (eigenvalues {eig.tolist()})"
+            f"inertia matrix must be positive definite (eigenvalues {eig.tolist()})", path=path
         )
     # triangle inequality of principal moments: a physical body satisfies it
     if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
         raise DescriptionError(
-            f"{path}: principal moments {eig.tolist()} violate the triangle inequality"
+            f"principal moments {eig.tolist()} violate the triangle inequality", path=path
         )
     return inertia
 
@@ -240,8 +321,21 @@ def rpy_to_matrix(rpy_rad: np.ndarray) -> np.ndarray:
     return np.asarray(pin.rpy.rpyToMatrix(*(float(a) for a in rpy_rad)))
 
 
+def _name(d: Any, path: str, leg: str) -> str:
+    raw = _get(d, "name", path)
+    if not isinstance(raw, str | int) or isinstance(raw, bool) or str(raw) == "":
+        raise DescriptionError(f"expected a non-empty name, got {raw!r}", path=_join(path, "name"))
+    try:
+        return str(raw).format(leg=leg)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise DescriptionError(
+            f"bad name template {raw!r} (only {{leg}} is replaced): {exc}",
+            path=_join(path, "name"),
+        ) from exc
+
+
 def _body(d: Any, path: str, leg: str) -> InertialBody:
-    name = str(_get(d, "name", path)).format(leg=leg)
+    name = _name(d, path, leg)
     length = _float(_get(d, "length_m", path, 0.0), f"{path}.length_m", nonneg=True)
     mass = _float(_get(d, "mass_kg", path), f"{path}.mass_kg", positive=True)
     com = _vec(_get(d, "com_m", path, [length / 2.0, 0.0, 0.0]), 3, f"{path}.com_m")
@@ -250,32 +344,35 @@ def _body(d: Any, path: str, leg: str) -> InertialBody:
 
 
 def _joint(d: Any, path: str, leg: str) -> JointSpec:
-    name = str(_get(d, "name", path)).format(leg=leg)
+    name = _name(d, path, leg)
     jtype = _get(d, "type", path)
-    if jtype not in JOINT_DOFS:
+    if not isinstance(jtype, str) or jtype not in JOINT_DOFS:
         raise DescriptionError(
-            f"{path}.type: unknown joint type {jtype!r} (expected one of {sorted(JOINT_DOFS)})"
+            f"unknown joint type {jtype!r} (expected one of {sorted(JOINT_DOFS)})",
+            path=f"{path}.type",
         )
     if jtype in ("revolute", "prismatic"):
         axes = (_unit(_get(d, "axis", path), f"{path}.axis"),)
     elif jtype == "universal":
         raw = _get(d, "axes", path)
         if not isinstance(raw, list) or len(raw) != 2:
-            raise DescriptionError(f"{path}.axes: a universal joint needs two axes")
+            raise DescriptionError("a universal joint needs two axes", path=f"{path}.axes")
         axes = tuple(_unit(a, f"{path}.axes[{i}]") for i, a in enumerate(raw))
         if abs(float(axes[0] @ axes[1])) > 1.0 - 1e-6:
-            raise DescriptionError(f"{path}.axes: the two axes of a universal joint are parallel")
+            raise DescriptionError(
+                "the two axes of a universal joint are parallel", path=f"{path}.axes"
+            )
     else:  # spherical: z, y, x of its own frame
         axes = (np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
     return JointSpec(name, jtype, axes)
 
 
 def _drone(d: Any, path: str, leg: str) -> DroneSpec:
-    name = str(_get(d, "name", path)).format(leg=leg)
+    name = _name(d, path, leg)
     max_t = _float(_get(d, "max_thrust_n", path), f"{path}.max_thrust_n", positive=True)
     min_t = _float(_get(d, "min_thrust_n", path, 0.0), f"{path}.min_thrust_n", nonneg=True)
     if min_t >= max_t:
-        raise DescriptionError(f"{path}.min_thrust_n: must be below max_thrust_n ({max_t})")
+        raise DescriptionError(f"must be below max_thrust_n ({max_t})", path=f"{path}.min_thrust_n")
     return DroneSpec(
         name=name,
         mass_kg=_float(_get(d, "mass_kg", path), f"{path}.mass_kg", positive=True),
@@ -297,11 +394,25 @@ def _drone(d: Any, path: str, leg: str) -> DroneSpec:
     )
 
 
+_MOUNT_POLAR = ("radius_m", "azimuth_deg", "height_m")
+_MOUNT_CARTESIAN = ("position_m", "rpy_deg")
+
+
 def _mount(d: Any, path: str) -> tuple[np.ndarray, np.ndarray]:
-    if isinstance(d, dict) and "radius_m" in d:
-        r = _float(d["radius_m"], f"{path}.radius_m", nonneg=True)
+    if not isinstance(d, dict):
+        raise DescriptionError(f"expected a mapping, got {type(d).__name__}", path=path)
+    polar = [k for k in _MOUNT_POLAR if k in d]
+    cartesian = [k for k in _MOUNT_CARTESIAN if k in d]
+    if polar and cartesian:
+        raise DescriptionError(
+            f"give either {{{', '.join(_MOUNT_POLAR)}}} or {{{', '.join(_MOUNT_CARTESIAN)}}}, "
+            f"not both (found {', '.join(polar + cartesian)})",
+            path=path,
+        )
+    if polar:
+        r = _float(_get(d, "radius_m", path), f"{path}.radius_m", nonneg=True)
         az = math.radians(_float(_get(d, "azimuth_deg", path), f"{path}.azimuth_deg"))
-        h = _float(d.get("height_m", 0.0), f"{path}.height_m")
+        h = _float(_get(d, "height_m", path, 0.0), f"{path}.height_m")
         pos = np.array([r * math.cos(az), r * math.sin(az), h])
         rot = rpy_to_matrix(np.array([0.0, 0.0, az]))
         return pos, rot
@@ -311,62 +422,78 @@ def _mount(d: Any, path: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def parse_description(data: Any, source: str = "<memory>") -> RobotDescription:
-    """Validate a description already loaded from YAML; raise DescriptionError naming the field.
-    Nothing else escapes: a structure the field checks did not foresee (a list where a mapping
-    belongs, a bad name template, ...) is reported as DescriptionError too."""
+    """Validate a description already loaded from YAML; raise DescriptionError naming the file,
+    the field's path and the problem. Keys the parser does not read are refused (with the
+    closest valid key). Nothing else escapes: a structure the field checks did not foresee is
+    reported as DescriptionError too."""
+    reader = _Reader()
+    token = _READER.set(reader)
     try:
-        return _parse_description(data, source)
-    except DescriptionError:
-        raise
+        desc = _parse_description(data, source)
+        reader.check_unknown_keys()
+        return desc
+    except DescriptionError as exc:
+        if exc.source:
+            raise
+        raise DescriptionError(exc.detail, path=reader.origin(exc.path), source=source) from exc
     except (KeyError, TypeError, IndexError, AttributeError, ValueError) as exc:
         raise DescriptionError(
-            f"{source}: malformed description ({type(exc).__name__}: {exc})"
+            f"malformed description ({type(exc).__name__}: {exc})", source=source
         ) from exc
+    finally:
+        _READER.reset(token)
 
 
 def _parse_description(data: Any, source: str) -> RobotDescription:
     if not isinstance(data, dict):
-        raise DescriptionError(f"{source}: the description must be a YAML mapping")
-    name = str(_get(data, "name", "robot"))
-    g = _float(_get(data, "gravity_m_s2", "robot", 9.81), "gravity_m_s2", nonneg=True)
-    pd = _get(data, "platform", "robot")
+        raise DescriptionError("the description must be a YAML mapping")
+    name = str(_get(data, "name", ""))
+    g = _float(_get(data, "gravity_m_s2", "", 9.81), "gravity_m_s2", nonneg=True)
+    pd = _get(data, "platform", "")
     platform = InertialBody(
         name="platform",
         mass_kg=_float(_get(pd, "mass_kg", "platform"), "platform.mass_kg", positive=True),
         com_m=_vec(_get(pd, "com_m", "platform", [0, 0, 0]), 3, "platform.com_m"),
         inertia_kg_m2=_inertia(_get(pd, "inertia_kg_m2", "platform"), "platform.inertia_kg_m2"),
     )
-    defaults = _get(data, "defaults", "robot", {}) or {}
+    defaults = _get(data, "defaults", "", {}) or {}
     leg_default = _get(defaults, "leg", "defaults", {}) or {}
-    raw_legs = _get(data, "legs", "robot")
+    if not isinstance(leg_default, dict):
+        raise DescriptionError("expected a mapping", path="defaults.leg")
+    raw_legs = _get(data, "legs", "")
     if not isinstance(raw_legs, list) or not raw_legs:
-        raise DescriptionError("legs: expected a non-empty list of legs")
+        raise DescriptionError("expected a non-empty list of legs", path="legs")
     legs = []
     seen: set[str] = set()
     for i, raw in enumerate(raw_legs):
         path = f"legs[{i}]"
         if not isinstance(raw, dict):
-            raise DescriptionError(f"{path}: expected a mapping")
-        ld = _deep_merge(leg_default, raw)
-        lname = str(_get(ld, "name", path))
+            raise DescriptionError("expected a mapping", path=path)
+        ld = _merge_tracked(leg_default, raw, "defaults.leg", path, path)
+        lname = _name(ld, path, "")
         pos, rot = _mount(_get(ld, "mount", path), f"{path}.mount")
         raw_chain = _get(ld, "chain", path)
         if not isinstance(raw_chain, list) or not raw_chain:
-            raise DescriptionError(f"{path}.chain: expected a non-empty list of joint+body")
+            raise DescriptionError("expected a non-empty list of joint+body", path=f"{path}.chain")
         chain = []
         for k, el in enumerate(raw_chain):
             ep = f"{path}.chain[{k}]"
             joint = _joint(_get(el, "joint", ep), f"{ep}.joint", lname)
             body = _body(_get(el, "body", ep), f"{ep}.body", lname)
-            rpy = np.radians(_vec(_get(el, "placement_rpy_deg", ep, [0, 0, 0]), 3, f"{ep}.rpy"))
+            rpy = np.radians(
+                _vec(_get(el, "placement_rpy_deg", ep, [0, 0, 0]), 3, f"{ep}.placement_rpy_deg")
+            )
             chain.append(ChainElement(joint, body, rpy))
         if chain[-1].body.length_m <= 0.0:
-            raise DescriptionError(f"{path}.chain[-1].body.length_m: the last body needs a length")
+            raise DescriptionError(
+                "the last body needs a length > 0",
+                path=f"{path}.chain[{len(chain) - 1}].body.length_m",
+            )
         drone = _drone(_get(ld, "drone", path), f"{path}.drone", lname)
         leg = LegSpec(lname, pos, rot, tuple(chain), drone)
         for n in [lname, drone.name, *leg.coordinate_names]:
             if n in seen:
-                raise DescriptionError(f"{path}: name {n!r} is used twice")
+                raise DescriptionError(f"name {n!r} is used twice", path=path)
             seen.add(n)
         legs.append(leg)
 
@@ -374,11 +501,16 @@ def _parse_description(data: Any, source: str) -> RobotDescription:
     if 3 * len(legs) < 6 + n_joints:
         raise DescriptionError(
             f"robot {name!r}: under-actuated, 3n = {3 * len(legs)} < n_q = {6 + n_joints} "
-            "(the paper's model needs rank(J) = n_q)"
+            "(the paper's model needs rank(J) = n_q)",
+            path="legs",
         )
-    nom = _get(data, "nominal", "robot", {}) or {}
-    nom_pos = _vec(_get(nom, "platform_position_m", "nominal", [0, 0, 1]), 3, "nominal.position")
-    nom_rpy = np.radians(_vec(_get(nom, "platform_rpy_deg", "nominal", [0, 0, 0]), 3, "nominal"))
+    nom = _get(data, "nominal", "", {}) or {}
+    nom_pos = _vec(
+        _get(nom, "platform_position_m", "nominal", [0, 0, 1]), 3, "nominal.platform_position_m"
+    )
+    nom_rpy = np.radians(
+        _vec(_get(nom, "platform_rpy_deg", "nominal", [0, 0, 0]), 3, "nominal.platform_rpy_deg")
+    )
     nom_q = _get(nom, "joint_positions_deg", "nominal", [0.0] * n_joints)
     nom_q = np.radians(_vec(nom_q, n_joints, "nominal.joint_positions_deg"))
     desc = RobotDescription(
@@ -432,5 +564,5 @@ def load_description(path: str | Path) -> RobotDescription:
     try:
         data = yaml.safe_load(p.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise DescriptionError(f"{p}: not valid YAML: {exc}") from exc
+        raise DescriptionError(f"not valid YAML: {exc}", source=str(p)) from exc
     return parse_description(data, source=str(p))
