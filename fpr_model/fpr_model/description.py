@@ -33,6 +33,7 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import re
 from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -442,6 +443,22 @@ def parse_description(data: Any, source: str = "<memory>") -> RobotDescription:
         ) from exc
     finally:
         _READER.reset(token)
+
+
+def keys_read(data: Any) -> set[str]:
+    """Every key path the parser reads from a valid description, lists generalised
+    (``legs[].chain[].joint.axis``): the schema that docs/robot_description.md's table states."""
+    reader = _Reader()
+    token = _READER.set(reader)
+    try:
+        _parse_description(data, "<memory>")
+    finally:
+        _READER.reset(token)
+    return {
+        re.sub(r"\[\d+\]", "[]", _join(path, key))
+        for path, keys in reader.requested.items()
+        for key in keys
+    }
 
 
 def _parse_description(data: Any, source: str) -> RobotDescription:
