@@ -2,8 +2,8 @@
 closed loop of bench_tracking.py (no ROS) flies Table 2 in the `paper` profile for this
 project's cascade and for the baseline, on several simulator seeds (masses, CoM offsets,
 gusts, MOCAP noise), with the flight graph's controller settings (config/params/controller.yaml
-and config/graph/flight.yaml's overrides, read here, not copied). bench_flight.py flies one
-seed through the whole graph; this shows where that one seed lies.
+and config/graph/flight.yaml's overrides, which bench_tracking.py reads, not copies).
+bench_flight.py flies one seed through the whole graph; this shows where that one seed lies.
 
     python benchmarks/bench_seeds.py [--seeds 1 2 3 4 5] [--trajectory table2] [--profile paper]
 
@@ -27,38 +27,13 @@ from _common import machine, write_results  # noqa: E402
 TARGET_RATIO = 3.0
 
 
-def graph_controller_argv() -> list[str]:
-    """bench_tracking.py's controller options as the flight graph sets them: the node's params
-    files, then the graph's own parameters on top."""
-    from fpr_bringup.graph import load_graph
-
-    params = load_graph("flight").node("fpr_controller").effective_parameters()
-
-    def values(key: str) -> list[str]:
-        v = params[key]
-        return [str(float(x)) for x in (v if isinstance(v, list) else [v])]
-
-    argv = []
-    for opt, key in (
-        ("--kp", "kp"),
-        ("--kd", "kd"),
-        ("--ki", "ki"),
-        ("--integral-limit", "integral_limit"),
-        ("--disturbance-compensation", "disturbance_compensation"),
-    ):
-        argv += [opt, *values(key)]
-    argv += ["--lead", str(float(params["attitude_lead_s"]))]
-    argv += ["--lead-filter", str(float(params["attitude_lead_filter_s"]))]
-    return argv
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     ap.add_argument("--trajectory", default="table2")
     ap.add_argument("--profile", default="paper")
     args = ap.parse_args(argv)
-    common = ["--trajectory", args.trajectory, "--profile", args.profile, *graph_controller_argv()]
+    common = ["--trajectory", args.trajectory, "--profile", args.profile]
     rows = []
     for seed in args.seeds:
         row = {"seed": seed}

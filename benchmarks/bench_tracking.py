@@ -14,9 +14,15 @@ h_ref^-1 o h [deg], joints [deg], mean |e| over the trajectory (start to end, as
 span of /fpr/reference; sampled every 5 ms where the bag has 100 Hz).
 
     python benchmarks/bench_tracking.py [--profile paper] [--trajectory ci_segment] [--seed 1]
-        [--controller cascade|baseline] [--off gusts,mocap,...] [--kp 7] [--kd 5] [--ki 1.75]
-        [--integral-limit 2] [--lead 0.15] [--estimator kalman|cv|truth]
+        [--robot 3dsr] [--controller cascade|baseline] [--off gusts,mocap,...]
+        [--param kp_joints=20] [--joint-overrides "leg2_rev: kp=21"] [--kp 7] [--kd 5]
+        [--ki 1.75] [--integral-limit 2] [--lead 0.15] [--estimator kalman|cv|truth]
         [--disturbance-compensation 1 1 1 0 0 0 0 0 0] [--json out.json]
+
+The controller's parameters are the flight graph's (config/params/controller.yaml, then
+config/graph/flight.yaml's overrides), resolved for the robot per coordinate group
+(fpr_controller.gains); `--param NAME=V[,V...]` replaces one group parameter, `--kp` etc.
+(1 or n_q values) replace the resolved vector.
 
 `--off` switches realism effects off one at a time (names: mocap_noise, mocap_latency,
 mocap_drops, mass, com, gusts, prop_wash, ground_effect, motor, thrust_limit).
@@ -33,7 +39,7 @@ import time
 
 import numpy as np
 
-from fpr_controller import baseline, cascade
+from fpr_controller import baseline, cascade, gains
 from fpr_estimator.bodies import BodyMap, BodyPose, ConfigurationSolver, check_pose
 from fpr_estimator.kalman import (
     FilterConfig,
@@ -50,9 +56,41 @@ from fpr_model.trajectory import load_trajectory
 from fpr_sim.core import Simulator, load_sim_config
 from fpr_sim.realism import load_realism
 
-#: Table 3 of Six et al. 2021, mean |e|: x y z [cm], roll pitch yaw [deg], legs [deg]
+#: Table 3 of Six et al. 2021, mean |e|: x y z [cm], roll pitch yaw [deg], legs [deg] (3-DSR)
 PAPER = [2.10, 2.27, 3.90, 7.25, 5.08, 7.99, 4.79, 4.04, 4.04]
-NAMES = ["x", "y", "z", "roll", "pitch", "yaw", "q1", "q2", "q3"]
+POSE_NAMES = ["x", "y", "z", "roll", "pitch", "yaw"]
+
+
+def error_names(model: FprModel) -> list[str]:
+    """Column names of the errors: the platform pose, then the description's joint names."""
+    return [*POSE_NAMES, *model.joint_names]
+
+
+def graph_controller_parameters() -> dict:
+    """The flight graph's controller parameters: controller.yaml, then the graph's overrides."""
+    from fpr_bringup.graph import load_graph
+
+    return load_graph("flight").node("fpr_controller").effective_parameters()
+
+
+def controller_vectors(model: FprModel, args: argparse.Namespace) -> dict[str, np.ndarray]:
+    """The per-coordinate vectors the node would resolve for this robot, with --param and the
+    flat --kp ... options on top."""
+    params = graph_controller_parameters()
+    values = {k: params[k] for k in gains.parameter_names() if k in params}
+    for item in args.param:
+        key, _, raw = item.partition("=")
+        values[key] = [float(x) for x in raw.split(",")]
+    overrides = (
+        params.get("joint_overrides", "") if args.joint_overrides is None else args.joint_overrides
+    )
+    per = gains.resolve(model.joint_names, values, overrides)
+    for key in gains.PER_COORDINATE:
+        flat = getattr(args, key)
+        if flat is not None:
+            per[key] = cascade._vector(key, flat, model.n_q)
+    return per
+
 
 #: --off names -> RealismProfile fields set to their "off" value
 EFFECTS = {
@@ -126,14 +164,18 @@ def fly(args: argparse.Namespace) -> dict:
     sim.reset(q0, along_leg_attitudes(model, q0), on_stand=True)
 
     n_q = model.n_q
+    per = controller_vectors(model, args)
+    graph = graph_controller_parameters()
     cfg = cascade.ControllerConfig(
-        gains=cascade.make_gains(n_q, args.kp, args.kd, args.ki),
-        integral_limit=np.asarray(args.integral_limit, dtype=float),
+        gains=cascade.make_gains(n_q, per["kp"], per["kd"], per["ki"]),
+        integral_limit=per["integral_limit"],
         ground_z_m=0.1,
         idle_output="hold",
-        attitude_lead_s=args.lead,
-        attitude_lead_filter_s=args.lead_filter,
-        disturbance_compensation=np.asarray(args.disturbance_compensation, dtype=float),
+        attitude_lead_s=float(graph["attitude_lead_s"] if args.lead is None else args.lead),
+        attitude_lead_filter_s=float(
+            graph["attitude_lead_filter_s"] if args.lead_filter is None else args.lead_filter
+        ),
+        disturbance_compensation=per["disturbance_compensation"],
     )
     cfg.validate(n_q)
     if args.controller == "baseline":
@@ -262,19 +304,28 @@ def fly(args: argparse.Namespace) -> dict:
             raise RuntimeError("never released from the stand")
     err = np.abs(np.array(rows_e))
     mean = err.mean(axis=0)
+    names = error_names(model)
+    thrust = np.array(thrusts)
     res = {
         "args": vars(args),
-        "mean_abs": dict(zip(NAMES, mean.round(3).tolist(), strict=True)),
-        "max_abs": dict(zip(NAMES, err.max(axis=0).round(3).tolist(), strict=True)),
-        "ratio_to_paper": dict(zip(NAMES, (mean / np.array(PAPER)).round(3).tolist(), strict=True)),
-        "max_thrust_n": float(np.max(thrusts)),
+        "robot": desc.name,
+        "mean_abs": dict(zip(names, mean.round(3).tolist(), strict=True)),
+        "max_abs": dict(zip(names, err.max(axis=0).round(3).tolist(), strict=True)),
+        # the paper's Table 3 is the 3-DSR's: compared only for it, joint by joint in order
+        "ratio_to_paper": dict(zip(names, (mean / np.array(PAPER)).round(3).tolist(), strict=True))
+        if desc.name == "3dsr" and len(names) == len(PAPER)
+        else {},
+        "max_thrust_n": float(np.max(thrust)),
+        # smallest distance of any commanded thrust to its drone's limit over the trajectory [N]
+        "min_margin_n": float(np.min(model.max_thrust_n[None, :] - thrust)),
+        "min_low_margin_n": float(np.min(thrust - model.min_thrust_n[None, :])),
         "wall_s": time.perf_counter() - t_wall,
         "kf_counts": dict(kf.stats.counts),
         # estimate - truth: mean |.| of q (cm | deg) and rms of v_q (m/s | rad/s)
-        "estimate_mean_abs": np.abs(np.array(est_err)[:, :9]).mean(axis=0).round(3).tolist()
+        "estimate_mean_abs": np.abs(np.array(est_err)[:, :n_q]).mean(axis=0).round(3).tolist()
         if est_err
         else [],
-        "estimate_v_rms": np.sqrt((np.array(est_err)[:, 9:] ** 2).mean(axis=0)).round(3).tolist()
+        "estimate_v_rms": np.sqrt((np.array(est_err)[:, n_q:] ** 2).mean(axis=0)).round(3).tolist()
         if est_err
         else [],
         "mocap_counts": dict(mocap.counts),
@@ -299,12 +350,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="fpr_mocap's fit_platform_and_drones: fit q to the platform and the drones (on, the "
         "default) or take it from the platform and leg bodies alone (off)",
     )
-    ap.add_argument("--kp", type=float, nargs="+", default=[7.0])
-    ap.add_argument("--kd", type=float, nargs="+", default=[5.0])
-    ap.add_argument("--ki", type=float, nargs="+", default=[1.75])
-    ap.add_argument("--integral-limit", type=float, nargs="+", default=[2.0])
-    ap.add_argument("--lead", type=float, default=0.0, help="attitude_lead_s [s]")
-    ap.add_argument("--lead-filter", type=float, default=0.02, help="attitude_lead_filter_s [s]")
+    ap.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=V[,V...]",
+        help="a per-group controller parameter over the graph's, e.g. kp_joints=20",
+    )
+    ap.add_argument("--joint-overrides", help="the controller's joint_overrides (default: graph's)")
+    ap.add_argument("--kp", type=float, nargs="+", help="1 or n_q values over the resolved ones")
+    ap.add_argument("--kd", type=float, nargs="+")
+    ap.add_argument("--ki", type=float, nargs="+")
+    ap.add_argument("--integral-limit", type=float, nargs="+")
+    ap.add_argument("--lead", type=float, help="attitude_lead_s [s] (default: the graph's)")
+    ap.add_argument("--lead-filter", type=float, help="attitude_lead_filter_s [s] (graph's)")
     ap.add_argument(
         "--estimator",
         choices=("kalman", "cv", "truth"),
@@ -321,8 +380,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--disturbance-compensation",
         type=float,
         nargs="+",
-        default=[0.0],
-        help="controller's disturbance_compensation (1 or n_q weights; 0: off)",
+        help="controller's disturbance_compensation (1 or n_q weights; 0: off; default: the "
+        "graph's per group)",
     )
     ap.add_argument(
         "--kf",

@@ -306,6 +306,6 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch):
 def test_effective_parameters_are_the_params_file_then_the_graph():
     ctrl = load_graph("flight").node("fpr_controller")
     p = ctrl.effective_parameters()
-    assert p["kp"][3] == 45.0  # config/params/controller.yaml
-    assert p["integral_limit"] == [2.0]  # the graph's own value over the file's [0.3]
+    assert p["kp_orientation"] == [45.0]  # config/params/controller.yaml
+    assert p["integral_limit_joints"] == [2.0]  # the graph's own value over the file's [0.3]
     assert p["trigger"] == "state"

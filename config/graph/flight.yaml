@@ -136,7 +136,9 @@ nodes:
       law: "${controller}"    # cascade (the paper's) | baseline (per-drone position control)
       trigger: state          # one step per state estimate: deterministic in lockstep
       ground_z_m: 0.1         # the sim's ground (the 0.8 m stand lets go at arming): DESCEND ends here
-      integral_limit: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
+      integral_limit_position: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
+      integral_limit_orientation: [2.0]
+      integral_limit_joints: [2.0]
       idle_output: hold       # before the start: closed loop on the first sample (released stand)
       start_time_s: "${start_time_s}"
       trace_file: "${output}/trace/fpr_controller.json"

@@ -1,6 +1,8 @@
 # Parameters of the controller node (fpr_controller/controller_node.py; docs/controller.md).
-# Gains (eq. 28 + section 5.3), n_q values [x, y, z, rot x, rot y, rot z, q1, q2, q3] for the
-# 3-DSR (1 value is broadcast). K_i < K_p K_d is checked elementwise at configure time.
+# Gains (eq. 28 + section 5.3) and every other per-coordinate parameter are given per coordinate
+# group (fpr_controller/gains.py): <param>_position [x, y, z] and <param>_orientation
+# [rot x, y, z] take 1 or 3 values, <param>_joints 1 value for every joint; joint_overrides
+# sets single joints by name. One file for every robot. K_i < K_p K_d is checked per coordinate.
 # The paper's are P 7.0, D 5.0, I 1.75 on every coordinate. Ours (docs/controller.md, "Gain
 # tuning" and "Disturbance compensation"): first every error loop s^3 + K_d s^2 + K_p s + K_i =
 # (s + 2.5)^3 (K_d 7.5, K_p 18.75, K_i 15.625; the orientation error of eq. 25 is half the
@@ -23,10 +25,19 @@ fpr_controller:
     trajectory: table2          # config/trajectories/<name>.yaml or a path
     rate_hz: 200.0              # with trigger: timer
     trigger: timer              # timer | state (one step per received state: lockstep sim)
-    kp: [23.5, 23.5, 23.5, 45.0, 45.0, 45.0, 23.0, 23.0, 23.0]        # [1/s^2]
-    kd: [7.5]                                                         # [1/s]
-    ki: [10.0, 10.0, 10.0, 40.0, 40.0, 40.0, 15.625, 15.625, 15.625]  # [1/s^3]
-    integral_limit: [0.3]       # anti-windup clamp of each integral state (e_q units x s)
+    kp_position: [23.5]         # [1/s^2]
+    kp_orientation: [45.0]
+    kp_joints: [23.0]
+    kd_position: [7.5]          # [1/s]
+    kd_orientation: [7.5]
+    kd_joints: [7.5]
+    ki_position: [10.0]         # [1/s^3]
+    ki_orientation: [40.0]
+    ki_joints: [15.625]
+    integral_limit_position: [0.3]     # anti-windup clamp of each integral state (e_q units x s)
+    integral_limit_orientation: [0.3]
+    integral_limit_joints: [0.3]
+    joint_overrides: ""         # e.g. "leg2_rev: kp=20 kd=6; leg3_rev: ki=12" (coordinate names)
     # Cancel the estimator's disturbance acceleration b (State.disturbance_acceleration):
     # alpha_dv - W b, W per coordinate in [0, 1], each W b component clamped to
     # disturbance_limit [m/s^2 | rad/s^2]. With fpr_estimator's force-shaped b (estimator.yaml,
@@ -35,7 +46,9 @@ fpr_controller:
     # there: legs 1.49 -> 1.35 deg, roll 1.16 -> 1.20). With the isotropic b (disturbance_density
     # 0.25) it was x, y only. 0 everywhere: the paper's law (docs/controller.md, "Disturbance
     # compensation").
-    disturbance_compensation: [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.0, 0.0, 0.0]
+    disturbance_compensation_position: [1.0, 1.0, 0.5]
+    disturbance_compensation_orientation: [0.5]
+    disturbance_compensation_joints: [0.0]
     disturbance_limit: 5.0
     # Block 3 lead on the force direction (cascade._lead_forces): the emulated PX4's attitude
     # loop follows its set-point like a first-order lag of 1 / MC_ROLL_P = 0.15 s; commanding

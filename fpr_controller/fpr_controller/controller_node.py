@@ -41,7 +41,7 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
-from fpr_controller import baseline, cascade
+from fpr_controller import baseline, cascade, gains
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
 from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_model.description import load_description
@@ -75,10 +75,26 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "trajectory": ("table2", _S, "trajectory: name under config/trajectories or a path", None),
     "rate_hz": (200.0, _F, "control rate with trigger=timer [Hz]", (1.0, 2000.0)),
     "trigger": ("timer", _S, "'timer' (rate_hz) or 'state' (one step per received state)", None),
-    "kp": ([7.0], _FA, "K_p diagonal [1/s^2], 1 or n_q values (eq. 28)", None),
-    "kd": ([5.0], _FA, "K_d diagonal [1/s], 1 or n_q values (eq. 28)", None),
-    "ki": ([1.75], _FA, "K_i diagonal [1/s^3], 1 or n_q values, K_i < K_p K_d", None),
-    "integral_limit": ([0.3], _FA, "clamp of each integral state (e_q units x s)", None),
+    # per coordinate group (fpr_controller.gains): kp_position, kp_orientation, kp_joints, ...
+    **{
+        gains.parameter_name(p, g): (
+            [gains.PAPER_DEFAULTS[p]],
+            _FA,
+            f"{p} {gains.UNITS[p]} of the {g} coordinates: 1 value, or "
+            + ("one per joint coordinate" if g == "joints" else "3 (x, y, z)")
+            + " (eq. 28; K_i < K_p K_d)",
+            None,
+        )
+        for p in gains.PER_COORDINATE
+        for g in gains.GROUPS
+    },
+    "joint_overrides": (
+        "",
+        _S,
+        "per-joint values over the joints group, by coordinate name: "
+        "'leg2_rev: kp=20 kd=6; leg3_rev: ki=12'",
+        None,
+    ),
     "baseline_kp": ([6.0], _FA, "baseline K_p per world axis [1/s^2], 1 or 3 values", None),
     "baseline_kd": ([4.5], _FA, "baseline K_d per world axis [1/s], 1 or 3 values", None),
     "baseline_ki": ([0.5], _FA, "baseline K_i per world axis [1/s^3], 1 or 3 values", None),
@@ -113,14 +129,6 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         _F,
         "low-pass time constant of the force-direction rate the lead uses [s]",
         (0.0, 1.0),
-    ),
-    "disturbance_compensation": (
-        [0.0],
-        _FA,
-        "weight in [0, 1] of the estimator's disturbance acceleration subtracted from the law's "
-        "alpha_dv (State.disturbance_acceleration), 1 or n_q values; 0: off (the paper's law). "
-        "The baseline law ignores it",
-        None,
     ),
     "disturbance_limit": (
         5.0,
@@ -236,13 +244,18 @@ class ControllerNode(LifecycleNode):
             raise ValueError(f"parameter trajectory: {exc}") from exc
         n_q = model.n_q
         try:
-            gains = cascade.make_gains(n_q, self._p("kp"), self._p("kd"), self._p("ki"))
-        except cascade.ConfigurationError as exc:
+            per = gains.resolve(
+                model.joint_names,
+                {name: self._p(name) for name in gains.parameter_names()},
+                str(self._p("joint_overrides")),
+            )
+            law_gains = cascade.make_gains(n_q, per["kp"], per["kd"], per["ki"])
+        except (cascade.ConfigurationError, gains.GainError) as exc:
             raise ValueError(f"parameter {exc}") from exc
         gz = float(self._p("ground_z_m"))
         cfg = cascade.ControllerConfig(
-            gains=gains,
-            integral_limit=np.asarray(self._p("integral_limit"), dtype=float),
+            gains=law_gains,
+            integral_limit=per["integral_limit"],
             hold_after_s=float(self._p("hold_after_s")),
             descend_after_s=float(self._p("descend_after_s")),
             descent_speed_m_s=float(self._p("descent_speed_m_s")),
@@ -254,7 +267,7 @@ class ControllerNode(LifecycleNode):
             attitude_lead_s=float(self._p("attitude_lead_s")),
             attitude_lead_filter_s=float(self._p("attitude_lead_filter_s")),
             idle_output=str(self._p("idle_output")),
-            disturbance_compensation=np.asarray(self._p("disturbance_compensation"), dtype=float),
+            disturbance_compensation=per["disturbance_compensation"],
             disturbance_limit=float(self._p("disturbance_limit")),
         )
         try:

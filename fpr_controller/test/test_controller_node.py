@@ -139,7 +139,7 @@ def test_node_state_in_commands_out(ctx):
 @pytest.mark.parametrize(
     "override, match",
     [
-        (Parameter("ki", value=[40.0]), "ki[0]"),
+        (Parameter("ki_position", value=[40.0]), "ki[0]"),
         (Parameter("trigger", value="sometimes"), "parameter trigger"),
         (Parameter("rate_hz", value=0.0), "rate_hz"),
         (Parameter("trajectory", value="no_such_trajectory"), "parameter trajectory"),
