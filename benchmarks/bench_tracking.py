@@ -13,7 +13,7 @@ Errors as fpr_bringup.report: ground truth minus reference, orientation as roll/
 h_ref^-1 o h [deg], joints [deg], mean |e| over the trajectory (start to end, as the report's
 span of /fpr/reference; sampled every 5 ms where the bag has 100 Hz).
 
-    python benchmarks/bench_tracking.py [--profile paper] [--trajectory ci_segment] [--seed 1]
+    python benchmarks/bench_tracking.py [--profile paper] [--trajectory default] [--seed 1]
         [--robot 3dsr] [--controller cascade|baseline] [--off gusts,mocap,...]
         [--param kp_joints=20] [--joint-overrides "leg2_rev: kp=21"] [--kp 7] [--kd 5]
         [--ki 1.75] [--integral-limit 2] [--lead 0.15] [--estimator kalman|cv|truth]
@@ -51,8 +51,8 @@ from fpr_estimator.mocap_core import MocapCore
 from fpr_estimator.sample_filter import SampleGate
 from fpr_model import quaternion as quat
 from fpr_model.description import load_description
+from fpr_model.manoeuvre import robot_trajectory
 from fpr_model.model import FprModel
-from fpr_model.trajectory import load_trajectory
 from fpr_sim.core import Simulator, load_sim_config
 from fpr_sim.realism import load_realism
 
@@ -155,7 +155,7 @@ def along_leg_attitudes(model: FprModel, q: np.ndarray) -> list[np.ndarray]:
 def fly(args: argparse.Namespace) -> dict:
     desc = load_description(args.robot)
     model = FprModel(desc)
-    traj = load_trajectory(args.trajectory, joint_names=model.joint_names)
+    traj = robot_trajectory(args.trajectory, desc)
     prof = load_realism(args.profile)
     for name in filter(None, args.off.split(",")):
         prof = dataclasses.replace(prof, **EFFECTS[name])
@@ -339,7 +339,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robot", default="3dsr")
     ap.add_argument("--profile", default="paper")
-    ap.add_argument("--trajectory", default="ci_segment")
+    ap.add_argument(
+        "--trajectory", default="default", help="default: the robot's (table2 for 3dsr)"
+    )
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--controller", default="cascade", choices=("cascade", "baseline"))
     ap.add_argument("--off", default="", help="comma-separated realism effects to switch off")

@@ -5,7 +5,8 @@ name: flight
 variables:
   robot: 3dsr                 # config/robots/<robot>.yaml
   profile: paper              # simulator realism profile: ideal | paper
-  trajectory: table2          # config/trajectories/<trajectory>.yaml
+  trajectory: default         # the robot's (config/trajectories/defaults.yaml: 3dsr table2, else
+                              # the generic manoeuvre), generic, or config/trajectories/<name>.yaml
   controller: cascade         # cascade (this project) | baseline (per-drone position control)
   # the estimator's prediction: true, the FPR dynamic model (eq. 23); false, constant velocity
   # (kinematic). The baseline is flown without the FPR model, its estimator's included (implies)
@@ -162,6 +163,7 @@ nodes:
       use_sim_time: true
       graph: flight
       robot: "${robot}"
+      trajectory: "${trajectory}"
       wait_for_go: "${wait_for_go}"
       step_timeout_s: "${step_timeout_s}"
     host: central

@@ -77,6 +77,14 @@ class Director(Node):
         d = ParameterDescriptor
         self.declare_parameter("graph", "flight", d(description="graph description name/path"))
         self.declare_parameter("robot", "3dsr", d(description="robot description (graph var)"))
+        self.declare_parameter(
+            "trajectory", "default", d(description="trajectory the controller flies (graph var)")
+        )
+        self.declare_parameter(
+            "feasibility_margin_n",
+            0.0,
+            d(description="thrust margin the pre-arm feasibility check requires [N]"),
+        )
         self.declare_parameter("controller_node", "fpr_controller", d(description="node name"))
         self.declare_parameter("relay_node_prefix", "relay", d(description="relay k: <prefix><k>"))
         # dynamic typing: a graph variable typed as YAML gives an int for "240"
@@ -319,6 +327,23 @@ class Director(Node):
             self.wait_for(f"drone {i + 1} linked to its autopilot", linked)
         self.bringup_drone_m = self._drone_positions()
         self.say("all parts healthy")
+
+    def check_feasibility(self) -> None:
+        """Before arming: the model's thrusts along the whole trajectory (fpr_controller's
+        check) within every drone's limits, else refuse naming the drone, time and margin."""
+        from fpr_controller.feasibility import check_trajectory
+        from fpr_model.description import load_description
+        from fpr_model.manoeuvre import robot_trajectory
+        from fpr_model.model import FprModel
+
+        model = FprModel(load_description(self.get_parameter("robot").value))
+        traj = robot_trajectory(self.get_parameter("trajectory").value, model.description)
+        margin = float(self.get_parameter("feasibility_margin_n").value)
+        rep = check_trajectory(model, traj, dt_s=0.05, required_margin_n=margin)
+        why = rep.refusal()
+        if why is not None:
+            raise FlightError(f"refusing to arm: {why}")
+        self.say("pre-arm feasibility: " + rep.message())
 
     def arm_all(self) -> None:
         def streaming():
@@ -753,6 +778,7 @@ def main(args: list[str] | None = None) -> None:
         node.bring_up()
         node.healthy()
         if node.get_parameter("arm").value:
+            node.check_feasibility()
             node.arm_all()
             node.fly()
         node.say("flight complete")

@@ -45,9 +45,9 @@ from fpr_controller import baseline, cascade, gains
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
 from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_model.description import load_description
+from fpr_model.manoeuvre import robot_trajectory
 from fpr_model.model import FprModel
 from fpr_model.stamp_trace import StampTrace
-from fpr_model.trajectory import load_trajectory
 from fpr_msgs.msg import ControllerDiagnostics, DroneCommand, Reference
 from fpr_msgs.msg import State as StateMsg
 
@@ -72,7 +72,13 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         None,
     ),
     "robot": ("3dsr", _S, "robot description: name under config/robots or a path", None),
-    "trajectory": ("table2", _S, "trajectory: name under config/trajectories or a path", None),
+    "trajectory": (
+        "default",
+        _S,
+        "trajectory: default (the robot's, config/trajectories/defaults.yaml), generic, "
+        "generic_short (built from the description), a name under config/trajectories or a path",
+        None,
+    ),
     "rate_hz": (200.0, _F, "control rate with trigger=timer [Hz]", (1.0, 2000.0)),
     "trigger": ("timer", _S, "'timer' (rate_hz) or 'state' (one step per received state)", None),
     # per coordinate group (fpr_controller.gains): kp_position, kp_orientation, kp_joints, ...
@@ -239,7 +245,7 @@ class ControllerNode(LifecycleNode):
         except (ValueError, FileNotFoundError) as exc:
             raise ValueError(f"parameter robot: {exc}") from exc
         try:
-            traj = load_trajectory(str(self._p("trajectory")), joint_names=model.joint_names)
+            traj = robot_trajectory(str(self._p("trajectory")), model.description)
         except (ValueError, FileNotFoundError) as exc:
             raise ValueError(f"parameter trajectory: {exc}") from exc
         n_q = model.n_q

@@ -6,7 +6,7 @@ drone's required thrust |alpha_f,i| is compared with its limits from the robot d
 margin to the maximum over time, its minimum (when, which drone) and every violation are reported.
 The controller refuses to start a trajectory that is not feasible.
 
-CLI: ``fpr_feasibility --robot 3dsr --trajectory table2 [--dt 0.02] [--margin 0] [--json out]``
+CLI: ``fpr_feasibility --robot 3dsr --trajectory default [--dt 0.02] [--margin 0] [--json out]``
 (also ``python -m fpr_controller.feasibility``); exit code 0 feasible, 1 not feasible.
 """
 
@@ -70,6 +70,28 @@ class FeasibilityReport:
                     )
                 )
         return out
+
+    def refusal(self) -> str | None:
+        """None when feasible; else one sentence naming the drone, the time and the missing
+        margin of the worst violation (what the director says when it refuses to arm)."""
+        if self.feasible:
+            return None
+        head = f"trajectory {self.trajectory!r} on robot {self.robot!r}"
+        if self.singular_at_s is not None:
+            return f"{head}: J is singular at t = {self.singular_at_s:.2f} s"
+        short = self.required_margin_n - self.margin_n  # > 0: missing margin [N]
+        k, i = np.unravel_index(int(np.argmax(short)), short.shape)
+        if short[k, i] > 0.0:
+            return (
+                f"{head}: {self.drone_names[i]} needs {self.thrust_n[k, i]:.2f} N at "
+                f"t = {self.times_s[k]:.2f} s, {short[k, i]:.2f} N of margin missing (limit "
+                f"{self.max_thrust_n[i]:.2f} N, required margin {self.required_margin_n:.2f} N)"
+            )
+        k, i = np.unravel_index(int(np.argmin(self.low_margin_n)), self.low_margin_n.shape)
+        return (
+            f"{head}: {self.drone_names[i]} needs {self.thrust_n[k, i]:.2f} N at "
+            f"t = {self.times_s[k]:.2f} s, {-self.low_margin_n[k, i]:.2f} N below its minimum"
+        )
 
     def summary(self) -> dict:
         k, i = self.worst_index
@@ -183,18 +205,23 @@ def check_trajectory(
 
 def main(argv: list[str] | None = None) -> int:
     from fpr_model.description import DescriptionError, load_description
-    from fpr_model.trajectory import TrajectoryError, load_trajectory
+    from fpr_model.manoeuvre import robot_trajectory
+    from fpr_model.trajectory import TrajectoryError
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="3dsr", help="robot description (name or path)")
-    ap.add_argument("--trajectory", default="table2", help="trajectory (name or path)")
+    ap.add_argument(
+        "--trajectory",
+        default="default",
+        help="trajectory: default (the robot's), generic, generic_short, a name or a path",
+    )
     ap.add_argument("--dt", type=float, default=0.02, help="sampling step [s]")
     ap.add_argument("--margin", type=float, default=0.0, help="required thrust margin [N]")
     ap.add_argument("--json", default=None, help="write the summary (and time series) here")
     args = ap.parse_args(argv)
     try:
         model = FprModel(load_description(args.robot))
-        traj = load_trajectory(args.trajectory, joint_names=model.joint_names)
+        traj = robot_trajectory(args.trajectory, model.description)
     except (DescriptionError, TrajectoryError, OSError) as exc:
         # the message names the file and the field: one line, no traceback
         print(f"fpr_feasibility: {exc}", file=sys.stderr)

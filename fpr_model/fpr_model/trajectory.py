@@ -31,6 +31,11 @@ YAML format (angles in degrees, as the paper's Table 2; see config/trajectories/
       - {t_s: 0.0, platform_position_m: [x, y, z], platform_rpy_deg: [r, p, y],
          joint_positions_deg: [...]}      # list, or mapping {joint name: value}
          # joint_positions: [...] (SI: rad / m) instead, for prismatic joints
+
+Without a `joint_names` list in the file, a mapping may name only the joints it moves and a
+waypoint may give no joint values: the others are held at the robot description's nominal
+(``nominal_joints``). fpr_model.manoeuvre builds the generic manoeuvre of any robot and
+resolves the `default` trajectory of a robot.
 """
 
 from __future__ import annotations
@@ -288,11 +293,18 @@ def _num_list(v: Any, n: int | None, path: str) -> np.ndarray:
     return np.array(out)
 
 
-def _joints(w: dict, path: str, names: list[str] | None) -> np.ndarray:
+def _joints(
+    w: dict, path: str, names: list[str] | None, nominal: np.ndarray | None = None
+) -> np.ndarray:
+    """The waypoint's joint values [rad | m]. With the robot's `nominal` joints, a mapping may
+    name only the joints it moves (the others stay at the nominal) and a waypoint without
+    joint values holds every joint at the nominal."""
     if "joint_positions_deg" in w:
         raw, key, scale = w["joint_positions_deg"], "joint_positions_deg", math.pi / 180.0
     elif "joint_positions" in w:
         raw, key, scale = w["joint_positions"], "joint_positions", 1.0
+    elif nominal is not None:
+        return np.array(nominal, dtype=float)
     else:
         raise TrajectoryError(f"{path}: needs joint_positions_deg (or joint_positions in SI)")
     if isinstance(raw, dict):
@@ -300,17 +312,23 @@ def _joints(w: dict, path: str, names: list[str] | None) -> np.ndarray:
             raise TrajectoryError(f"{path}.{key}: a mapping needs joint_names (file or robot)")
         missing = [n for n in names if n not in raw]
         extra = [n for n in raw if n not in names]
-        if missing or extra:
+        if extra or (missing and nominal is None):
             raise TrajectoryError(f"{path}.{key}: missing joints {missing}, unknown {extra}")
-        raw = [raw[n] for n in names]
+        held = {n: float(nominal[k]) / scale for k, n in enumerate(names)} if missing else {}
+        raw = [raw[n] if n in raw else held[n] for n in names]
     return _num_list(raw, len(names) if names else None, f"{path}.{key}") * scale
 
 
 def parse_trajectory(
-    data: Any, source: str = "<memory>", joint_names: list[str] | None = None
+    data: Any,
+    source: str = "<memory>",
+    joint_names: list[str] | None = None,
+    nominal_joints: np.ndarray | None = None,
 ) -> Trajectory:
     """Validate a trajectory loaded from YAML. `joint_names` (the robot description's order)
-    checks the joint count and reorders mappings / lists given with the file's joint_names."""
+    checks the joint count and reorders mappings / lists given with the file's joint_names;
+    `nominal_joints` (the description's, [rad | m], with joint_names) holds the joints a
+    waypoint does not name."""
     if not isinstance(data, dict):
         raise TrajectoryError(f"{source}: a trajectory must be a YAML mapping")
     file_names = data.get("joint_names")
@@ -336,7 +354,12 @@ def parse_trajectory(
         t = _num_list([w["t_s"]], 1, f"{path}.t_s")[0]
         pos = _num_list(w["platform_position_m"], 3, f"{path}.platform_position_m")
         rpy = np.radians(_num_list(w["platform_rpy_deg"], 3, f"{path}.platform_rpy_deg"))
-        j = _joints(w, path, file_names or joint_names)
+        j = _joints(
+            w,
+            path,
+            file_names or joint_names,
+            nominal_joints if joint_names is not None and not file_names else None,
+        )
         if file_names and joint_names:
             j = np.array([j[file_names.index(n)] for n in joint_names])
         if joint_names is not None and len(j) != len(joint_names):
@@ -355,11 +378,17 @@ def parse_trajectory(
     )
 
 
-def load_trajectory(path: str | Path, joint_names: list[str] | None = None) -> Trajectory:
+def load_trajectory(
+    path: str | Path,
+    joint_names: list[str] | None = None,
+    nominal_joints: np.ndarray | None = None,
+) -> Trajectory:
     """Load a trajectory YAML: a path, or a name under config/trajectories (e.g. "table2")."""
     p = resolve_config_path(path, "trajectories")
     try:
         data = yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:
         raise TrajectoryError(f"{p}: not valid YAML: {exc}") from exc
-    return parse_trajectory(data, source=str(p), joint_names=joint_names)
+    return parse_trajectory(
+        data, source=str(p), joint_names=joint_names, nominal_joints=nominal_joints
+    )
