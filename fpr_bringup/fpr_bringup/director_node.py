@@ -331,15 +331,13 @@ class Director(Node):
     def check_feasibility(self) -> None:
         """Before arming: the model's thrusts along the whole trajectory (fpr_controller's
         check) within every drone's limits, else refuse naming the drone, time and margin."""
-        from fpr_controller.feasibility import check_trajectory
-        from fpr_model.description import load_description
-        from fpr_model.manoeuvre import robot_trajectory
-        from fpr_model.model import FprModel
+        from fpr_controller.feasibility import preflight
 
-        model = FprModel(load_description(self.get_parameter("robot").value))
-        traj = robot_trajectory(self.get_parameter("trajectory").value, model.description)
-        margin = float(self.get_parameter("feasibility_margin_n").value)
-        rep = check_trajectory(model, traj, dt_s=0.05, required_margin_n=margin)
+        rep = preflight(
+            self.get_parameter("robot").value,
+            self.get_parameter("trajectory").value,
+            float(self.get_parameter("feasibility_margin_n").value),
+        )
         why = rep.refusal()
         if why is not None:
             raise FlightError(f"refusing to arm: {why}")

@@ -203,6 +203,17 @@ def check_trajectory(
     )
 
 
+def preflight(robot: str, trajectory: str, required_margin_n: float = 0.0) -> FeasibilityReport:
+    """The check the director runs before arming: the robot (name or path) and the trajectory
+    (fpr_model.manoeuvre.robot_trajectory's names) the graph flies, every 50 ms."""
+    from fpr_model.description import load_description
+    from fpr_model.manoeuvre import robot_trajectory
+
+    model = FprModel(load_description(robot))
+    traj = robot_trajectory(trajectory, model.description)
+    return check_trajectory(model, traj, dt_s=0.05, required_margin_n=required_margin_n)
+
+
 def main(argv: list[str] | None = None) -> int:
     from fpr_model.description import DescriptionError, load_description
     from fpr_model.manoeuvre import robot_trajectory

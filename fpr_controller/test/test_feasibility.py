@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from fpr_controller import feasibility
 from fpr_controller.feasibility import check_trajectory
@@ -84,3 +85,43 @@ def test_cli_prints_one_line_without_traceback_on_bad_input(tmp_path, capsys):
     assert feasibility.main(["--robot", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"{bad}: gravity: unknown key" in err
+
+
+def test_refusal_names_the_drone_the_time_and_the_missing_margin(table2):
+    raw = copy.deepcopy(load_description("3dsr").raw)
+    raw["defaults"]["leg"]["drone"]["max_thrust_n"] = 14.0
+    rep = check_trajectory(FprModel(parse_description(raw)), table2, dt_s=0.05)
+    k, i = np.unravel_index(int(np.argmin(rep.margin_n)), rep.margin_n.shape)
+    missing = -rep.margin_n[k, i]
+    assert rep.drone_names[i] == "drone1" and missing > 0.5
+    why = rep.refusal()
+    assert f"drone1 needs {rep.thrust_n[k, i]:.2f} N at t = {rep.times_s[k]:.2f} s" in why
+    assert f"{missing:.2f} N of margin missing" in why and "limit 14.00 N" in why
+    # a required margin counts as missing too; a feasible trajectory has no refusal
+    ok = check_trajectory(load_model := FprModel(load_description("3dsr")), table2, dt_s=0.1)
+    assert ok.refusal() is None
+    strict = check_trajectory(load_model, table2, dt_s=0.1, required_margin_n=4.0)
+    assert "of margin missing" in strict.refusal() and "required margin 4.00 N" in strict.refusal()
+
+
+@pytest.mark.parametrize("robot", ["3dsr", "4dsr", "6dus"])
+def test_every_shipped_robots_default_and_ci_trajectories_are_feasible(robot):
+    from fpr_model.manoeuvre import robot_trajectory
+
+    model = FprModel(load_description(robot))
+    for name in ("default", "generic_short"):
+        rep = check_trajectory(model, robot_trajectory(name, model.description), dt_s=0.05)
+        assert rep.refusal() is None, rep.message()
+        assert rep.summary()["worst"]["margin_n"] > 3.0
+
+
+def test_preflight_on_a_robot_file_refuses_an_infeasible_trajectory(tmp_path):
+    # the director's check: a lab's robot whose drones are too weak for its own manoeuvre
+    text = Path(load_description("4dsr").source).read_text()
+    weak = tmp_path / "weak.yaml"
+    weak.write_text(text.replace("max_thrust_n: 18.0", "max_thrust_n: 12.5"))
+    rep = feasibility.preflight(str(weak), "default")
+    why = rep.refusal()
+    assert why.startswith("trajectory 'generic' on robot '4dsr': drone")
+    assert "of margin missing (limit 12.50 N" in why
+    assert feasibility.preflight("4dsr", "default").refusal() is None
