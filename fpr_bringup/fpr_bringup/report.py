@@ -24,7 +24,14 @@ Errors (tracked minus reference):
   error about the reference platform's axes (not the difference of the two rpy triples, which is
   ill-defined near pitch ±90° and wraps);
 - joints [deg] (revolute/universal/spherical coordinates) or [m] (prismatic): q - q_ref.
-Table 3: mean |e| and max |e| over the samples.
+Table 3: mean |e| and max |e| over the samples; the paper's columns beside them only for a robot
+the paper measured (the 3-DSR layout: three drones, one revolute joint each).
+
+Figures: Fig. 8's angles are unwrapped (a yaw turn through 180 deg is drawn through it), the
+tracked ones on the reference's branch. Fig. 10 draws the whole bag with the bring-up (before
+the trajectory's window) and the landing (after it) shaded, the limit line above the curves
+and the legend outside the axes; the JSON's thrust block (maximum, minimum, fraction at the
+limit) covers the trajectory's window only, the bring-up's and the landing's maxima apart.
 
 Continuity: a recorder that cannot keep up loses samples without a trace in the bag (a reader
 queue that overflows drops the oldest), and errors between the samples left are not measured.
@@ -135,6 +142,13 @@ class FlightReport:
     drone_names: list[str] = field(default_factory=list)
     #: topic -> continuity() of its stamps inside the measured span (reference and tracked)
     continuity: dict[str, dict[str, float | int]] = field(default_factory=dict)
+    #: the trajectory's window on the figures' clock [s]: before it the bring-up, after it the
+    #: landing (thrusts there are commanded on the stand or after AUTO.LAND, not flown)
+    window_s: tuple[float, float] = (-math.inf, math.inf)
+
+    def _thrust_in(self, a: float, b: float) -> np.ndarray:
+        keep = (self.thrust_t_s >= a) & (self.thrust_t_s <= b)
+        return self.thrust_n[keep]
 
     def warnings(self) -> list[str]:
         """One line per series with gaps (samples missing from the bag)."""
@@ -179,17 +193,31 @@ class FlightReport:
             "continuity": self.continuity,
             "warnings": self.warnings(),
         }
-        if self.thrust_n.size:
+        a, b = self.window_s
+        inside = self._thrust_in(a, b)
+        if inside.size:
+            before, after = (
+                self._thrust_in(-math.inf, a - 1e-9),
+                self._thrust_in(b + 1e-9, math.inf),
+            )
             out["thrust"] = {
                 "source": self.thrust_source,
                 "drones": self.drone_names,
                 "max_thrust_limit_n": self.max_thrust_n,
-                "max_commanded_n": [float(v) for v in np.max(self.thrust_n, axis=0)],
-                "min_commanded_n": [float(v) for v in np.min(self.thrust_n, axis=0)],
+                # over the trajectory's window only: the bring-up and the landing are not flown
+                "window_s": [float(a), float(b)],
+                "max_commanded_n": [float(v) for v in np.max(inside, axis=0)],
+                "min_commanded_n": [float(v) for v in np.min(inside, axis=0)],
                 "fraction_at_limit": [
-                    float(np.mean(self.thrust_n[:, k] >= lim - 1e-6))
+                    float(np.mean(inside[:, k] >= lim - 1e-6))
                     for k, lim in enumerate(self.max_thrust_n)
                 ],
+                "bring_up_max_commanded_n": [float(v) for v in np.max(before, axis=0)]
+                if before.size
+                else None,
+                "landing_max_commanded_n": [float(v) for v in np.max(after, axis=0)]
+                if after.size
+                else None,
             }
         return out
 
@@ -200,22 +228,31 @@ class FlightReport:
             return f"{v:.4f}" if unit == "m" else f"{v:.2f}"
 
         src = "ground truth" if self.tracked_topic == GROUND_TRUTH_TOPIC else "estimate"
+        rows = self.table3()
+        # the paper's columns only for a robot the paper measured (its 3-DSR)
+        paper = any(r["paper_mean_abs_error"] is not None for r in rows)
         lines = [
             f"# Table 3 — tracking errors ({self.robot}, {src} `{self.tracked_topic}` vs "
             f"`{REFERENCE_TOPIC}`)",
             "",
             f"{len(self.t_s)} samples over {self.t_s[-1] - self.t_s[0]:.2f} s. Orientation error: "
-            f"{ORIENTATION_ERROR_DEFINITION}. Paper: Six et al. 2021, Table 3 (real flight).",
+            f"{ORIENTATION_ERROR_DEFINITION}."
+            + (" Paper: Six et al. 2021, Table 3 (real flight)." if paper else ""),
             "",
-            "| coordinate | unit | mean abs error | max abs error | paper mean | paper max |",
-            "|---|---|---|---|---|---|",
+            "| coordinate | unit | mean abs error | max abs error |"
+            + (" paper mean | paper max |" if paper else ""),
+            "|---|---|---|---|" + ("---|---|" if paper else ""),
         ]
-        for r in self.table3():
+        for r in rows:
             u = r["unit"]
             lines.append(
                 f"| {r['coordinate']} | {u} | {fmt(r['mean_abs_error'], u)} | "
-                f"{fmt(r['max_abs_error'], u)} | {fmt(r['paper_mean_abs_error'], u)} | "
-                f"{fmt(r['paper_max_abs_error'], u)} |"
+                f"{fmt(r['max_abs_error'], u)} |"
+                + (
+                    f" {fmt(r['paper_mean_abs_error'], u)} | {fmt(r['paper_max_abs_error'], u)} |"
+                    if paper
+                    else ""
+                )
             )
         warnings = self.warnings()
         if warnings:
@@ -326,21 +363,19 @@ def orientation_error_rpy(h_ref: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 def _coordinates(desc: RobotDescription) -> list[Coordinate]:
-    coords = [
-        Coordinate("x", "m", "x"),
-        Coordinate("y", "m", "y"),
-        Coordinate("z", "m", "z"),
-        Coordinate("roll", "deg", "roll"),
-        Coordinate("pitch", "deg", "pitch"),
-        Coordinate("yaw", "deg", "yaw"),
-    ]
     units = []
     for leg in desc.legs:
         for el in leg.chain:
             units += ["m" if el.joint.type == "prismatic" else "deg"] * el.joint.dofs
     names = desc.joint_names
-    # the paper's q1..q3 are the 3-DSR's leg angles: matched only for one revolute joint per leg
-    paper_legs = len(names) == 3 and units == ["deg"] * 3
+    # the paper's Table 3 is its 3-DSR's: three drones on one revolute joint each (q1..q3);
+    # another robot gets no paper columns
+    paper_legs = len(names) == 3 and desc.n_drones == 3 and units == ["deg"] * 3
+    coords = [
+        Coordinate(n, u, n if paper_legs else None)
+        for n, u in (("x", "m"), ("y", "m"), ("z", "m"), ("roll", "deg"), ("pitch", "deg"))
+    ]
+    coords.append(Coordinate("yaw", "deg", "yaw" if paper_legs else None))
     for i, (n, u) in enumerate(zip(names, units, strict=True)):
         coords.append(Coordinate(n, u, f"q{i + 1}" if paper_legs else None))
     return coords
@@ -398,8 +433,11 @@ def build_report(
 
     coords = _coordinates(desc)
     scale_j = np.array([1.0 if c.unit == "m" else 180.0 / math.pi for c in coords[6:]])
-    rpy_ref = np.array([quat.quat_to_rpy(x) for x in ref_h])
+    # the figures' angles unwrapped (a yaw turn through 180 deg is drawn through it, not as a
+    # jump to -180), the tracked ones on the reference's branch
+    rpy_ref = np.unwrap(np.array([quat.quat_to_rpy(x) for x in ref_h]), axis=0)
     rpy_trk = np.array([quat.quat_to_rpy(x) for x in h])
+    rpy_trk = rpy_ref + (rpy_trk - rpy_ref + math.pi) % (2.0 * math.pi) - math.pi
     reference = np.hstack([ref_pos, np.degrees(rpy_ref), ref_q * scale_j])
     tracked_v = np.hstack([pos, np.degrees(rpy_trk), q * scale_j])
     error = np.hstack(
@@ -424,6 +462,7 @@ def build_report(
         max_thrust_n=[float(d.max_thrust_n) for d in desc.drones],
         drone_names=[d.name for d in desc.drones],
         continuity=sampling,
+        window_s=(float(tr[0]), float(tr[-1])),
     )
 
 
@@ -480,15 +519,27 @@ def write_figures(rep: FlightReport, out: Path) -> list[Path]:
         plt.close(fig)
         paths.append(p)
     if rep.thrust_n.size:
-        fig, ax = plt.subplots(figsize=(9, 4))
+        fig, ax = plt.subplots(figsize=(10, 4))
+        a, b = rep.window_s
+        t_lo, t_hi = float(rep.thrust_t_s.min()), float(rep.thrust_t_s.max())
+        # the bring-up (on the stand) and the landing (after AUTO.LAND) are marked, not measured
+        if t_lo < a:
+            ax.axvspan(t_lo, a, color="0.85", lw=0, label="bring-up (not in Table 3)")
+        if t_hi > b:
+            ax.axvspan(
+                b, t_hi, color="tab:orange", alpha=0.2, lw=0, label="landing (not in Table 3)"
+            )
         for k, dname in enumerate(rep.drone_names):
             ax.plot(rep.thrust_t_s, rep.thrust_n[:, k], lw=1.0, label=dname)
         for lim in sorted(set(rep.max_thrust_n)):
-            ax.axhline(lim, color="k", ls="--", lw=1.0, label=f"max thrust {lim:g} N")
+            ax.axhline(lim, color="k", ls="--", lw=1.2, label=f"max thrust {lim:g} N")
+        top = max(max(rep.max_thrust_n), float(np.nanmax(rep.thrust_n)))
+        ax.set_ylim(top=top + 0.08 * max(top, 1.0))  # the limit line never on the frame
         ax.set_xlabel("t [s]")
         ax.set_ylabel("thrust [N]")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        # outside the axes: a legend inside hid the limit line
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
         ax.set_title(f"{rep.robot}: drone thrusts ({rep.thrust_source})")
         fig.tight_layout()
         p = out / "fig10_thrusts.png"

@@ -18,7 +18,14 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 
 from fpr_bringup.bag import BagWriter
-from fpr_bringup.report import PAPER_TABLE3, ReportError, build_report, continuity, main
+from fpr_bringup.report import (
+    PAPER_TABLE3,
+    ReportError,
+    build_report,
+    continuity,
+    main,
+    write_figures,
+)
 from fpr_model.quaternion import hamilton, rpy_to_quat
 from fpr_msgs.msg import ControllerDiagnostics, Reference, State
 from tests.helpers.procs import REPO_ROOT, child_env
@@ -305,3 +312,62 @@ def test_the_landing_after_the_trajectory_is_not_measured(tmp_path):
     rows = {r["coordinate"]: r for r in build_report(path).table3()}
     assert rows["z"]["max_abs_error"] < 1e-6, rows["z"]
     assert rows["x"]["mean_abs_error"] == pytest.approx(X_ERR_M, rel=1e-4)  # interpolation
+
+
+def test_thrust_block_covers_the_trajectory_and_angles_are_unwrapped(tmp_path):
+    """Thrusts at the limit during the bring-up (t < 0) and after the end (the landing) stay out
+    of the thrust block; a yaw turn through 180 deg is drawn without a jump."""
+    path = tmp_path / "turn"
+    msgs = []
+
+    def ref(t):  # yaw 170 -> 190 deg over 10 s, everything else still
+        return (
+            np.array([0.0, 0.0, 1.0]),
+            rpy_to_quat(0.0, 0.0, math.radians(170 + 2 * t)),
+            (np.full(3, -0.95)),
+        )
+
+    for i in range(1001):
+        t = i * 0.01
+        r = Reference(trajectory_time_s=t)
+        _fill(r, t, *ref(t))
+        msgs.append(("/fpr/reference", t, r))
+    for i in range(2000):
+        t = i * 0.005 + 0.0025
+        s = State()
+        _fill(s, t, *ref(t))
+        msgs.append(("/fpr/ground_truth/state", t, s))
+    for i in range(-100, 600):  # -2 s .. 12 s at 50 Hz: 18 N outside [0, 10] s, 13 N inside
+        t = i * 0.02
+        d = ControllerDiagnostics(thrust_n=[13.0 if 0.0 <= t <= 10.0 else 18.0] * 3)
+        d.header.stamp.sec, d.header.stamp.nanosec = divmod(T0_NS + round(t * 1e9), 10**9)
+        msgs.append(("/fpr/controller/diagnostics", t, d))
+    msgs.sort(key=lambda m: m[1])
+    with BagWriter(path) as w:
+        for topic, t, m in msgs:
+            w.add_topic(topic, f"fpr_msgs/msg/{type(m).__name__}")
+            w.write(topic, T0_NS + round(max(t, 0.0) * 1e9), serialize_message(m))
+    rep = build_report(path)
+    thr = rep.to_json()["thrust"]
+    assert thr["window_s"] == pytest.approx([0.0, 10.0])
+    assert thr["max_commanded_n"] == pytest.approx([13.0] * 3)
+    assert thr["fraction_at_limit"] == [0.0, 0.0, 0.0]
+    assert thr["bring_up_max_commanded_n"] == thr["landing_max_commanded_n"] == [18.0] * 3
+    yaw = [c.name for c in rep.coordinates].index("yaw")
+    for series in (rep.reference[:, yaw], rep.tracked[:, yaw]):
+        assert np.max(np.abs(np.diff(series))) < 0.1  # no 360 deg jump at 180
+        assert series[-1] == pytest.approx(190.0, abs=0.05)
+    assert np.max(np.abs(rep.error[:, yaw])) < 1e-6
+    out = tmp_path / "report"
+    out.mkdir()
+    assert (out / "fig10_thrusts.png") in write_figures(rep, out)
+
+
+def test_paper_columns_only_for_the_papers_robot(flight_bag):
+    from fpr_bringup.report import _coordinates
+    from fpr_model.description import load_description
+
+    assert [c.paper_key for c in _coordinates(load_description("3dsr"))][-3:] == ["q1", "q2", "q3"]
+    four = _coordinates(load_description("4dsr"))
+    assert [c.name for c in four][6:] == ["leg1_rev", "leg2_rev", "leg3_rev", "leg4_rev"]
+    assert all(c.paper_key is None for c in four)
