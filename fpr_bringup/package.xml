@@ -15,6 +15,7 @@
   <!-- launch/flight.launch.py (ros2 launch); fpr_fly runs the same graph without them -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>fpr_controller</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -5,7 +5,11 @@ name: flight
 variables:
   robot: {default: 3dsr, description: "robot description: config/robots/<robot>.yaml or a path"}
   profile: {default: paper, description: "simulator realism profile: ideal | paper"}
-  trajectory: {default: table2, description: "config/trajectories/<trajectory>.yaml or a path"}
+  trajectory:
+    default: default
+    description: >-
+      the robot's own (config/trajectories/defaults.yaml: the 3dsr's is table2; a robot not
+      named there flies the generic manoeuvre), generic, or config/trajectories/<name>.yaml
   controller:
     default: cascade
     description: "control law: cascade (the paper's) | baseline (per-drone position control)"
@@ -147,7 +151,9 @@ nodes:
       law: "${controller}"    # cascade (the paper's) | baseline (per-drone position control)
       trigger: state          # one step per state estimate: deterministic in lockstep
       ground_z_m: 0.1         # the sim's ground (the 0.8 m stand lets go at arming): DESCEND ends here
-      integral_limit: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
+      integral_limit_position: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
+      integral_limit_orientation: [2.0]
+      integral_limit_joints: [2.0]
       idle_output: hold       # before the start: closed loop on the first sample (released stand)
       start_time_s: "${start_time_s}"
       trace_file: "${output}/trace/fpr_controller.json"
@@ -171,6 +177,7 @@ nodes:
       use_sim_time: true
       graph: flight
       robot: "${robot}"
+      trajectory: "${trajectory}"
       wait_for_go: "${wait_for_go}"
       step_timeout_s: "${step_timeout_s}"
     host: central
