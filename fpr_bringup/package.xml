@@ -18,6 +18,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <!-- also needs rosbags (pip): writes/reads rosbag2 MCAP bags; no rosdep key; installed by tools/bootstrap from requirements.txt -->
   <!-- tests also need mcap and mcap-ros2-support (pip): independent read-back of the bags; no rosdep keys -->
 

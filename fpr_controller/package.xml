@@ -11,6 +11,7 @@
   <exec_depend>fpr_model</exec_depend>
   <exec_depend>eigenpy</exec_depend>
   <exec_depend>fpr_msgs</exec_depend>
+  <exec_depend>fpr_common</exec_depend>
   <exec_depend>fpr_config</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -19,6 +20,8 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
 
 
   <test_depend>python3-pytest</test_depend>

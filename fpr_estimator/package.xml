@@ -16,6 +16,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>pinocchio</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <!-- also needs filterpy (pip): no rosdep key; installed by tools/bootstrap from requirements.txt -->
   <!-- also needs qtm-rt (pip): no rosdep key; installed by tools/bootstrap from requirements.txt -->
 

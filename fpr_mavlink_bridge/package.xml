@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>fpr_msgs</exec_depend>
+  <exec_depend>fpr_common</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
@@ -17,7 +18,10 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
-  <!-- also needs pymavlink (pip): no rosdep key; installed by tools/bootstrap from requirements.txt -->
+  <exec_depend>fpr_config</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
+  <!-- also needs pymavlink (pip): no rosdep key; installed by tools/bootstrap from requirements.txt (requirements-relay.txt for a relay-only install) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -12,6 +12,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>fpr_config</exec_depend>
 
 
   <test_depend>python3-pytest</test_depend>

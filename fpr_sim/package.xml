@@ -17,6 +17,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>fpr_mavlink_bridge</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <!-- also needs mujoco (pip): no rosdep key; installed by tools/bootstrap from requirements.txt -->
   <!-- also needs pymavlink (pip): no rosdep key; installed by tools/bootstrap from requirements.txt -->
 

@@ -41,6 +41,7 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
+from fpr_common.lifecycle import refuse_invalid_transitions
 from fpr_controller import baseline, cascade
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
 from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
@@ -170,6 +171,7 @@ class ControllerNode(LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
         self._param_errors: list[str] = []
         for name, (default, ptype, text, rng) in PARAMETERS.items():
             desc = ParameterDescriptor(name=name, type=ptype, description=text)

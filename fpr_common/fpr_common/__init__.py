@@ -1,0 +1,1 @@
+"""Pieces shared by every fpr node, the onboard relay included (light: rclpy only)."""

@@ -1,0 +1,44 @@
+"""Lifecycle requests that are not valid in a node's current state are refused, not fatal.
+
+rclpy's change_state service passes any transition to rcl's state machine, and an id that the
+current state does not have (e.g. `activate` to an unconfigured node after a failed configure)
+raises RCLError "Transition is not registered" inside the executor, which ends the process.
+refuse_invalid_transitions() checks the request against the current state's transitions first
+and answers `success: false` (logged, naming the state and what it allows).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def transition_allowed(available: list[tuple], transition_id: int, label: str) -> bool:
+    """True if `label` (when non-empty) or else `transition_id` is one of `available`, the rcl
+    state machine's (id, label, start_id, start_label, goal_id, goal_label) tuples."""
+    if label:
+        return any(t[1] == label for t in available)
+    return any(t[0] == transition_id for t in available)
+
+
+def refuse_invalid_transitions(node: Any) -> None:
+    """Wrap a rclpy lifecycle node's change_state service (call once, in its __init__)."""
+    service = getattr(node, "_service_change_state", None)
+    if service is None:  # enable_communication_interface=False: no service to guard
+        return
+    inner = service.callback
+
+    def change_state(request, response):
+        machine = node._state_machine
+        available = list(machine.available_transitions)
+        wanted_id, wanted_label = int(request.transition.id), str(request.transition.label)
+        if transition_allowed(available, wanted_id, wanted_label):
+            return inner(request, response)
+        allowed = ", ".join(t[1] for t in available) or "none"
+        node.get_logger().error(
+            f"lifecycle request refused: transition {wanted_label or wanted_id} is not "
+            f"possible in state {machine.current_state[1]} (possible: {allowed})"
+        )
+        response.success = False
+        return response
+
+    service.callback = change_state
