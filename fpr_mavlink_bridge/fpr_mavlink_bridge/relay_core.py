@@ -44,6 +44,11 @@ LINK_DEGRADED = 1
 LINK_LOST = 2
 LINK_NAMES = {LINK_OK: "OK", LINK_DEGRADED: "DEGRADED", LINK_LOST: "LOST"}
 
+# a lost serial device (USB adapter unplugged) is reopened after this delay [s], doubled after
+# each failed attempt up to the maximum: quick after a glitch, no busy loop when it stays away
+SERIAL_REOPEN_FIRST_S = 0.1
+SERIAL_REOPEN_MAX_S = 2.0
+
 _RESULT_NAMES = {
     getattr(mavlink, n): n[len("MAV_RESULT_") :]
     for n in dir(mavlink)
@@ -183,7 +188,8 @@ def parse_connection(connection: str) -> tuple[str, int | None]:
             if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
                 raise ConfigError(f"connection = {c!r}: expected {prefix}<host>:<port>")
             return c, None
-    if c.startswith("/dev/") or c.upper().startswith("COM"):
+    # a device path: /dev/ttyAMA0, a udev name (/dev/serial/by-id/...), any symlink to one
+    if c.startswith("/") or c.upper().startswith("COM"):
         dev, sep, baud = c.rpartition(":")
         if sep and baud.isdigit():
             return dev, int(baud)
@@ -307,6 +313,14 @@ class MavlinkLink:
         self.last_io_error = ""
         self.messages_received = 0
         self.messages_sent = 0
+        # serial only: the device failed (read/write error), its port is closed and reopened
+        # by reopen_if_due; nothing is read or written meanwhile
+        self.is_serial = isinstance(self.conn, mavutil.mavserial)
+        self.device_lost = False
+        self.reopen_count = 0
+        self.reopen_attempt_count = 0
+        self._reopen_delay_s = SERIAL_REOPEN_FIRST_S
+        self._next_reopen_s: float | None = None
 
     @property
     def signature_rejected_count(self) -> int:
@@ -326,11 +340,14 @@ class MavlinkLink:
         out = []
         mav = self.conn.mav
         for _ in range(max_datagrams):
+            if self.device_lost:
+                break
             try:
                 data = self.conn.recv(4096)
             except OSError as exc:
                 self.io_error_count += 1
                 self.last_io_error = f"receive failed: {exc}"
+                self._device_failed()
                 break
             if not data:
                 break
@@ -361,14 +378,63 @@ class MavlinkLink:
         mav.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2
 
     def send(self, msg) -> bool:
-        """Encode and write one message; False (and counted) if the OS refused it."""
+        """Encode and write one message; False (and counted) if the OS refused it, False while a
+        serial device is lost."""
+        if self.device_lost:
+            return False
         try:
             self.conn.mav.send(msg)
         except OSError as exc:
             self.io_error_count += 1
             self.last_io_error = f"send failed: {exc}"
+            self._device_failed()
+            return False
+        if self.is_serial and self.conn.portdead:  # pymavlink's write swallows the error
+            self.io_error_count += 1
+            self.last_io_error = f"send failed: device {self.conn.device} is dead"
+            self._device_failed()
             return False
         self.messages_sent += 1
+        return True
+
+    def _device_failed(self) -> None:
+        """A serial device that errs is gone (unplugged) until reopened: close it, so that the
+        kernel can hand the same name to the adapter when it comes back."""
+        if not self.is_serial or self.device_lost:
+            return
+        self.device_lost = True
+        self._reopen_delay_s = SERIAL_REOPEN_FIRST_S
+        self._next_reopen_s = None
+        try:
+            self.conn.port.close()
+        except Exception:
+            pass
+
+    def reopen_if_due(self, now: float) -> bool:
+        """Try to reopen a lost serial device when its back-off delay has passed (delays
+        SERIAL_REOPEN_FIRST_S doubling to SERIAL_REOPEN_MAX_S); True when it was reopened."""
+        if not self.device_lost:
+            return False
+        if self._next_reopen_s is None:
+            self._next_reopen_s = now + self._reopen_delay_s
+        if now < self._next_reopen_s:
+            return False
+        import serial  # pyserial, as pymavlink's mavserial opens it
+
+        self.reopen_attempt_count += 1
+        try:
+            port = serial.Serial(
+                self.conn.device, self.conn.baud, timeout=0, dsrdtr=False, rtscts=False
+            )
+        except (OSError, ValueError) as exc:
+            self.last_io_error = f"reopen of {self.conn.device} failed: {exc}"
+            self._reopen_delay_s = min(2.0 * self._reopen_delay_s, SERIAL_REOPEN_MAX_S)
+            self._next_reopen_s = now + self._reopen_delay_s
+            return False
+        self.conn.port, self.conn.fd, self.conn.portdead = port, port.fileno(), False
+        self._reset_parser()
+        self.device_lost = False
+        self.reopen_count += 1
         return True
 
     def close(self) -> None:
@@ -449,6 +515,9 @@ class RelayStatus:
     streaming_enabled: bool
     #: AUTO.LAND accepted through this relay since the last OFFBOARD request
     landing_commanded: bool = False
+    #: serial only: the device is lost (or reopened, the autopilot not heard since); reopens
+    device_lost: bool = False
+    device_reopen_count: int = 0
 
     @property
     def on_commanded_landing(self) -> bool:
@@ -474,6 +543,8 @@ def relay_health(st: RelayStatus, active: bool) -> RelayHealth:
     stopped while active, unless PX4 lands on a commanded AUTO.LAND), WARN on a degraded link,
     on waiting for commands, on rejected commands or bad signatures; else OK."""
     errors, warns = [], []
+    if st.device_lost:
+        errors.append("serial device lost, reopening")
     if st.link == LINK_LOST:
         errors.append("autopilot link lost")
     elif st.link == LINK_DEGRADED:
@@ -543,6 +614,8 @@ class RelayCore:
         self._battery_voltage_v = math.nan
         self._battery_remaining = -1.0
         self._link_state = LINK_LOST
+        #: the serial device was lost and the autopilot not heard since (reopened or not)
+        self._device_lost = False
         self._next_heartbeat_s = now
         self._loss_samples: deque[tuple[float, int, int]] = deque()
 
@@ -588,11 +661,24 @@ class RelayCore:
     def _fresh(self, now: float) -> bool:
         return (
             self._streaming_enabled
+            and not self._device_lost
             and self._latest is not None
             and now - self._latest_received_s <= self.cfg.command_timeout_s
         )
 
+    def _check_device(self, now: float) -> None:
+        """A lost serial device stops the stream at once (reported, not streaming); tick
+        reopens it with back-off, and the stream resumes on the autopilot's next HEARTBEAT."""
+        if self.link.device_lost and not self._device_lost:
+            self._device_lost = True
+            self._event(
+                "error",
+                f"serial device lost ({self.link.last_io_error}): set-points stopped, link "
+                f"LOST; reopening {self.link.connection} (back-off up to {SERIAL_REOPEN_MAX_S} s)",
+            )
+
     def _update_streaming(self, now: float) -> None:
+        self._check_device(now)
         gap = now - self._last_update_s
         self._last_update_s = now
         if gap > self._stall_s and self._streaming:
@@ -617,7 +703,9 @@ class RelayCore:
                 return
             self._streaming = False
             self._stream_started_s = math.inf
-            if self._streaming_enabled:
+            if self._device_lost:
+                pass  # reported by _check_device; no watchdog trip
+            elif self._streaming_enabled:
                 self.watchdog_trip_count += 1
                 age = now - self._latest_received_s
                 why = (
@@ -667,6 +755,12 @@ class RelayCore:
     # --- periodic work ------------------------------------------------------------------------
     def tick(self, now: float) -> None:
         """Poll the link, send heartbeat / set-point when due, run watchdog and retries."""
+        if self.link.device_lost and self.link.reopen_if_due(now):
+            self._event(
+                "info",
+                f"serial device {self.link.connection} reopened; set-points resume once the "
+                "autopilot's HEARTBEAT arrives",
+            )
         for msg in self.link.poll():
             try:
                 self._handle(msg, now)
@@ -713,6 +807,9 @@ class RelayCore:
             was_armed, was_mode = px4.is_armed(self._base_mode), self._mode_name()
             first = self._hb_received_s == -math.inf
             self._hb_received_s = now
+            if self._device_lost and not self.link.device_lost:
+                self._device_lost = False
+                self._event("info", "the autopilot answers on the reopened serial device")
             self._base_mode, self._custom_mode = int(msg.base_mode), int(msg.custom_mode)
             if first:
                 self._event("info", f"autopilot heartbeat: mode {self._mode_name()}")
@@ -766,7 +863,7 @@ class RelayCore:
 
     def _update_link(self, now: float) -> None:
         age = self.heartbeat_age_s(now)
-        if age > self.cfg.link_lost_after_s:
+        if self._device_lost or age > self.cfg.link_lost_after_s:
             state = LINK_LOST
         elif age > self.cfg.link_degraded_after_s or self.packet_loss_percent(now) > 10.0:
             state = LINK_DEGRADED
@@ -775,7 +872,9 @@ class RelayCore:
         if state != self._link_state:
             level = "info" if state == LINK_OK else "warn" if state == LINK_DEGRADED else "error"
             why = (
-                "never heard from the autopilot"
+                "serial device lost"
+                if self._device_lost
+                else "never heard from the autopilot"
                 if self._hb_received_s == -math.inf
                 else f"last autopilot heartbeat {age:.2f} s ago"
             )
@@ -973,6 +1072,8 @@ class RelayCore:
             pending_commands=tuple(r.name for r in self._pending.values()),
             streaming_enabled=self._streaming_enabled,
             landing_commanded=self._landing_commanded,
+            device_lost=self._device_lost,
+            device_reopen_count=self.link.reopen_count,
         )
 
     def close(self) -> None:
