@@ -1,6 +1,6 @@
 # Default parameters of the MAVLink relay (fpr_mavlink_bridge, executable `relay`), one relay per
 # drone on its onboard computer. Per drone, override at least drone_index (and the node name):
-#   ros2 run fpr_mavlink_bridge relay --ros-args -r __node:=relay_drone2 \
+#   ros2 run fpr_mavlink_bridge relay --ros-args -r __node:=relay2 \
 #     --params-file share/fpr_config/params/relay.yaml -p drone_index:=1
 # The thrust curve lives in thrust_curve.yaml (shared with fpr_sim), not here.
 /**:
@@ -29,3 +29,4 @@
     signing_key_file: ""            # 32-byte MAVLink 2 key (raw or 64 hex digits); "" = off
     thrust_curve_file: ""           # "" = share/fpr_config/params/thrust_curve.yaml
     autostart: true                 # configure + activate at start (no lifecycle manager here)
+    max_clock_offset_s: 0.0         # [s] refuse to arm beyond this clock offset (0: off; relay_real.yaml)

@@ -54,6 +54,7 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_common.lifecycle import refuse_invalid_transitions  # noqa: E402
+from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
 from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
@@ -170,6 +171,13 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         None,
     ),
     "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
+    "max_clock_offset_s": (
+        0.0,
+        _F,
+        "refuse to arm when the clock offset to the commands' stamps (DroneStatus."
+        "clock_offset_s) is unknown or beyond this [s]; 0 = no check (simulated-time stamps)",
+        (0.0, 60.0),
+    ),
     "trace_file": (
         "",
         _S,
@@ -208,6 +216,7 @@ class RelayNode(LifecycleNode):
         self._status_pub = None
         self._diag_pub = None
         self._rejection_logged: dict[str, float] = {}
+        self._clock_offset = ClockOffsetEstimator()  # wall clock (time.time) vs command stamps
         self.last_error = ""
         # the core is used by the executor's thread and by the services' thread
         self._lock = threading.RLock()
@@ -458,6 +467,7 @@ class RelayNode(LifecycleNode):
             int(msg.mode),
             msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
         )
+        self._clock_offset.add(cmd.stamp_s, time.time())
         core.on_command(cmd, self._now())
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
@@ -547,6 +557,8 @@ class RelayNode(LifecycleNode):
         m.streaming = st.streaming
         m.last_thrust_normalized = st.last_thrust_normalized
         m.rejected_command_count = st.rejected_command_count
+        with self._lock:
+            m.clock_offset_s = self._clock_offset.offset_s(time.time())
         return m
 
     def _on_diagnostics(self) -> None:
@@ -599,6 +611,7 @@ class RelayNode(LifecycleNode):
             "pending_commands": ",".join(st.pending_commands),
             "last_command_result": st.last_command_result,
             "battery_voltage_v": st.battery_voltage_v,
+            "clock_offset_s": self._clock_offset.offset_s(time.time()),
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
         return d
@@ -622,6 +635,14 @@ class RelayNode(LifecycleNode):
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         arm = bool(request.data)
+        if arm:
+            with self._lock:
+                offset_s = self._clock_offset.offset_s(time.time())
+            refusal = arm_refusal(offset_s, float(self._p("max_clock_offset_s")))
+            if refusal is not None:
+                self.get_logger().error(refusal)
+                response.success, response.message = False, refusal
+                return response
         response.success, response.message = self._serve(
             "arm requested" if arm else "disarm requested",
             lambda core: core.request_arm(arm, self._now()),

@@ -271,3 +271,47 @@ def test_diagnostics_error_on_a_watchdog_trip_but_not_after_a_commanded_landing(
     # commanded, but PX4 still reports OFFBOARD: the stream it flies on has stopped
     still = _status(watchdog_trip_count=1, offboard_active=True, landing_commanded=True)
     assert RelayNode._diagnostic(node, still).level == DiagnosticStatus.ERROR
+
+
+@pytest.mark.parametrize("stamp_shift_s", [1.0, 0.0])
+def test_clock_offset_is_reported_and_arming_refused_beyond_the_limit(ros, stamp_shift_s):
+    """Commands stamped by a clock 1 s ahead of the relay's: DroneStatus.clock_offset_s about
+    -1 s and arming refused (max_clock_offset_s 0.05); same clock: about 0 and armed."""
+    with FakePx4() as fake:
+        h = Harness(
+            f"relay_clock_{int(stamp_shift_s)}",
+            connection=f"udpout:{fake.address}",
+            max_clock_offset_s=0.05,
+        )
+
+        def publish_shifted():
+            t = h.helper.get_clock().now().nanoseconds * 1e-9 + stamp_shift_s
+            h.command.header.stamp.sec = int(t)
+            h.command.header.stamp.nanosec = int((t - int(t)) * 1e9)
+            h.pub.publish(h.command)
+
+        h.helper.create_timer(0.02, publish_shifted)
+        try:
+            assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert h.relay.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            h.spin()
+            assert h.wait(
+                lambda: (
+                    h.statuses
+                    and h.statuses[-1].link == LINK_OK
+                    and math.isfinite(h.statuses[-1].clock_offset_s)
+                ),
+                5.0,
+            )
+            offset_s = h.statuses[-1].clock_offset_s
+            # receive time - stamp = offset + the delay through this process (>= 0, small)
+            assert -stamp_shift_s <= offset_s < -stamp_shift_s + 0.05, offset_s
+            r = h.call(h.arm_cli, SetBool.Request(data=True))
+            if stamp_shift_s:
+                assert not r.success and "clock offset" in r.message, r.message
+                assert not fake.armed and not fake.commands
+            else:
+                assert r.success, r.message
+                assert fake.armed
+        finally:
+            h.close()

@@ -44,3 +44,9 @@ float64 last_command_age_s
 bool streaming
 float32 last_thrust_normalized
 uint32 rejected_command_count
+
+# Clock: the relay's clock minus the clock that stamps the commands (the central computer's) [s],
+# estimated as the smallest (receive time - header.stamp) of the commands of the last 5 s, so it
+# includes the smallest transport delay; NaN without a recent command. The relay refuses to arm
+# above its max_clock_offset_s (docs/deploy.md, clock sync).
+float64 clock_offset_s
