@@ -4,7 +4,8 @@ Starts the node graph described by config/graph/<graph>.yaml: the same descripti
 (`fpr_fly`) reads, so launch and runner start the same nodes with the same parameters and
 remappings, in the same processes (nodes that share a `process` run in one fpr_container, with
 the command line the runner gives it). Any launch argument named like a graph variable
-overrides it.
+overrides it. `host:=central` / `host:=drone<k>` starts only the nodes whose graph `host` field
+names that computer (as `fpr_fly --host`; config/graph/real.yaml).
 """
 
 import yaml
@@ -15,10 +16,17 @@ from launch_ros.actions import LifecycleNode, Node
 
 from fpr_bringup.graph import load_graph
 from fpr_bringup.runner import command_line, executable_path
+from fpr_model.description import config_dir
 
 # launch arguments forwarded as graph variables (strings typed through YAML: "14600" -> 14600):
-# every variable of the default graph, so a variable added there is a launch argument too
-VARIABLES = tuple(load_graph("flight").variables)
+# every variable of every graph in config/graph, so a variable added there is a launch argument too
+VARIABLES = tuple(
+    dict.fromkeys(
+        name
+        for f in sorted((config_dir() / "graph").glob("*.yaml"))
+        for name in (yaml.safe_load(f.read_text()) or {}).get("variables") or {}
+    )
+)
 
 
 def _nodes(context, *args, **kwargs):
@@ -28,6 +36,9 @@ def _nodes(context, *args, **kwargs):
         if value != "":
             overrides[name] = yaml.safe_load(value)
     graph = load_graph(LaunchConfiguration("graph").perform(context), overrides)
+    host = LaunchConfiguration("host").perform(context)
+    if host:
+        graph = graph.on_host(host)
     actions = []
     for proc in graph.processes():
         prefix = {}
@@ -59,5 +70,6 @@ def _nodes(context, *args, **kwargs):
 
 def generate_launch_description():
     args = [DeclareLaunchArgument("graph", default_value="flight")]
+    args += [DeclareLaunchArgument("host", default_value="")]  # only this computer's nodes
     args += [DeclareLaunchArgument(name, default_value="") for name in VARIABLES]
     return LaunchDescription([*args, OpaqueFunction(function=_nodes)])

@@ -62,6 +62,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
 
+from fpr_bringup.arming import arm_refusal
 from fpr_bringup.graph import load_graph
 from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
@@ -340,7 +341,14 @@ class Director(Node):
                 if time.monotonic() > end:
                     raise FlightError(f"{r.name}: OFFBOARD refused: {res.message}")
                 time.sleep(0.5)
+        t_out = float(self.get_parameter("part_timeout_s").value)
         for r in self.relays:
+            with self.lock:
+                s = self.status.get(r.drone_index)
+                age_s = time.monotonic() - self.status_wall.get(r.drone_index, -math.inf)
+            why = arm_refusal(s, age_s, t_out)
+            if why is not None:
+                raise FlightError(f"{r.name}: not armed: {why}")
             res = self.call(SetBool, f"/{r.name}/arm", SetBool.Request(data=True))
             if not res.success:
                 raise FlightError(f"{r.name}: arming refused: {res.message}")

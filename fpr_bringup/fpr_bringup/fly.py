@@ -3,8 +3,14 @@ flight director fly, record a bag, stop everything in order, write the report.
 
     fpr_fly [--graph flight] [--robot 3dsr] [--profile paper|ideal] [--trajectory table2]
             [--controller cascade|baseline] [--output out/flight] [--timeout 1200]
+            [--host central|drone<k>]
 
 Exit code 0 only when the director finished the flight and every node exited cleanly.
+
+--host runs only the nodes whose graph `host` field is that computer's (config/graph/real.yaml:
+`--host central` on the central computer, `--host drone<k>` on drone k's onboard computer). A host
+without the director (a drone's) runs its nodes until SIGINT/SIGTERM, exit code 0 when they
+stopped cleanly, or until one exits by itself (exit code 1).
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--set", action="append", default=[], metavar="VAR=VALUE", help="graph var")
     ap.add_argument("--timeout", type=float, default=1800.0, help="wall-clock limit [s]")
     ap.add_argument("--no-report", action="store_true")
+    ap.add_argument("--host", help="run only this computer's nodes (the graph's host field)")
     return ap.parse_args(argv)
 
 
@@ -65,6 +72,10 @@ def fly(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     overrides = overrides_from(args)
     graph = load_graph(args.graph, overrides)
+    if args.host:
+        graph = graph.on_host(args.host)
+        if DIRECTOR not in {n.name for n in graph.nodes}:
+            return serve(graph, args)
     out = Path(str(graph.variables.get("output", "out/flight")))
     earlier = [d for d in ("bag", "report") if (out / d).exists()]
     if earlier:
@@ -160,6 +171,36 @@ def fly(args: argparse.Namespace) -> int:
             print("[fpr_fly] report failed")
             code = code or 1
     return code
+
+
+def serve(graph, args: argparse.Namespace) -> int:
+    """A host without the director (a drone's onboard computer): start its nodes, keep them
+    running until SIGINT/SIGTERM (0 when they then stop cleanly) or until one exits (1)."""
+    out = Path(str(graph.variables.get("output", "out/flight"))) / args.host
+    names = [n.name for n in graph.nodes]
+    print(f"[fpr_fly] graph {graph.name!r} on host {args.host}: {', '.join(names)}")
+    run = GraphRun(graph, out / "logs", stream=set(names))
+    code = 0
+    try:
+        run.start(names)
+        while True:
+            for p in run.procs:
+                stream_lines(p)
+            exited = run.poll()
+            if exited:
+                for p in exited:
+                    print(f"[fpr_fly] {p.node.name} exited by itself with code {p.returncode}")
+                code = 1
+                break
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        print(f"[fpr_fly] stopping host {args.host}")
+    finally:
+        codes = run.stop()
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if bad:
+        print(f"[fpr_fly] not clean: {bad} (logs in {out / 'logs'})")
+    return 1 if bad else code
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import copy
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -179,6 +179,20 @@ class Graph:
             if n.name == name:
                 return n
         raise KeyError(name)
+
+    def hosts(self) -> list[str]:
+        """The computers the graph runs on (its nodes' `host` fields), sorted."""
+        return sorted({n.host for n in self.nodes})
+
+    def on_host(self, host: str) -> Graph:
+        """The part of the graph that runs on `host` (`fpr_fly --host`, the launch file's `host`
+        argument): its nodes whose `host` field is `host`, in the description's order."""
+        if host not in self.hosts():
+            raise GraphError(
+                f"host {host!r}: no node of graph {self.name!r} runs there "
+                f"(its hosts: {', '.join(self.hosts())})"
+            )
+        return replace(self, nodes=tuple(n for n in self.nodes if n.host == host))
 
     def lifecycle_nodes(self) -> list[NodeSpec]:
         """Managed nodes in bring-up order (shutdown runs it backwards)."""
