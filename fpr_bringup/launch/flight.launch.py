@@ -3,8 +3,10 @@
 Starts the node graph described by config/graph/<graph>.yaml: the same description our runner
 (`fpr_fly`) reads, so launch and runner start the same nodes with the same parameters and
 remappings, in the same processes (nodes that share a `process` run in one fpr_container, with
-the command line the runner gives it). Each graph variable is a launch argument with the graph's
-default and description (`--show-args`). The launch makes the output directory (refusing one that
+the command line the runner gives it). Each variable of the graphs in config/graph is a launch
+argument with its graph's default and description (`--show-args`). `host:=central` /
+`host:=drone<k>` starts only the nodes whose `host` field names that computer (as `fpr_fly
+--host`; config/graph/real.yaml). The launch makes the output directory (refusing one that
 holds a flight), and ends when the flight director exits: with the director's success, or with
 an error (return code 1) when the director failed.
 """
@@ -25,12 +27,26 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import LifecycleNode, Node
 
-from fpr_bringup.fly import DIRECTOR, prepare_output
-from fpr_bringup.graph import load_graph
+from fpr_bringup.fly import DIRECTOR, RECORDER, prepare_output
+from fpr_bringup.graph import load_graph, variable_declarations
 from fpr_bringup.runner import command_line, executable_path
+from fpr_model.description import config_dir
 
-# every variable of the default graph is a launch argument, so a variable added there is one too
-DEFAULT_GRAPH = load_graph("flight")
+
+def _all_variables() -> tuple[dict, dict]:
+    """(defaults, descriptions) of every variable of every graph in config/graph, so that a
+    variable added to any of them is a launch argument too (the first graph naming it wins)."""
+    defaults: dict = {}
+    descriptions: dict = {}
+    for f in sorted((config_dir() / "graph").glob("*.yaml")):
+        d, t = variable_declarations(yaml.safe_load(f.read_text()) or {})
+        for name in d:
+            defaults.setdefault(name, d[name])
+            descriptions.setdefault(name, t[name])
+    return defaults, descriptions
+
+
+DEFAULTS, DESCRIPTIONS = _all_variables()
 # the launch arguments given on the command line (the others take the graph's defaults, and the
 # graph's `implies` may still set them)
 _GIVEN: set[str] = set()
@@ -38,7 +54,7 @@ _GIVEN: set[str] = set()
 
 def _remember_given(context, *args, **kwargs):
     _GIVEN.clear()
-    _GIVEN.update(n for n in DEFAULT_GRAPH.defaults if n in context.launch_configurations)
+    _GIVEN.update(n for n in DEFAULTS if n in context.launch_configurations)
     return []
 
 
@@ -81,13 +97,18 @@ def _process_action(proc):
 def _nodes(context, *args, **kwargs):
     overrides = {
         name: yaml.safe_load(LaunchConfiguration(name).perform(context))
-        for name in DEFAULT_GRAPH.defaults
+        for name in DEFAULTS
         if name in _GIVEN
     }
     graph = load_graph(LaunchConfiguration("graph").perform(context), overrides)
-    refused = prepare_output(Path(str(graph.variables.get("output", "out/flight"))))
-    if refused:
-        raise RuntimeError(refused)
+    host = LaunchConfiguration("host").perform(context)
+    if host:
+        graph = graph.on_host(host)
+    if any(n.name in (RECORDER, DIRECTOR) for n in graph.nodes):
+        # this computer records the flight (an onboard computer only runs its relay)
+        refused = prepare_output(Path(str(graph.variables.get("output", "out/flight"))))
+        if refused:
+            raise RuntimeError(refused)
     actions = []
     for proc in graph.processes():
         action = _process_action(proc)
@@ -107,15 +128,20 @@ def generate_launch_description():
     args = [
         DeclareLaunchArgument(
             "graph", default_value="flight", description="config/graph/<graph>.yaml or a path"
-        )
+        ),
+        DeclareLaunchArgument(
+            "host",
+            default_value="",
+            description="start only the nodes of this computer (central, drone<k>); '': all",
+        ),
     ]
     args += [
         DeclareLaunchArgument(
             name,
             default_value=_default_text(default),
-            description=DEFAULT_GRAPH.descriptions.get(name) or f"graph variable {name}",
+            description=DESCRIPTIONS.get(name) or f"graph variable {name}",
         )
-        for name, default in DEFAULT_GRAPH.defaults.items()
+        for name, default in DEFAULTS.items()
     ]
     return LaunchDescription(
         [OpaqueFunction(function=_remember_given), *args, OpaqueFunction(function=_nodes)]

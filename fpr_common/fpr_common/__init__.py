@@ -1,1 +1,2 @@
-"""Shared by every fpr node: the stamp window (fpr_common.stamp_window). No rclpy import."""
+"""Pieces shared by every fpr node, the onboard relay included (light: rclpy only): the topic
+and QoS table, parameter tables, the nodes' main, the stamp window, lifecycle request checks."""

@@ -37,6 +37,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from fpr_common import params
+from fpr_common.lifecycle import refuse_invalid_transitions
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_controller import baseline, cascade, gains
@@ -181,6 +182,7 @@ class ControllerNode(LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
         # an out-of-range or wrongly typed override is reported at configure
         self._param_errors: list[str] = []
         params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)

@@ -50,8 +50,10 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_common import params  # noqa: E402
+from fpr_common.lifecycle import refuse_invalid_transitions  # noqa: E402
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals  # noqa: E402
 from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
+from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
     Command,
@@ -167,6 +169,13 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         None,
     ),
     "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
+    "max_clock_offset_s": (
+        0.0,
+        _F,
+        "refuse to arm when the clock offset to the commands' stamps (DroneStatus."
+        "clock_offset_s) is unknown or beyond this [s]; 0 = no check (simulated-time stamps)",
+        (0.0, 60.0),
+    ),
     "trace_file": (
         "",
         _S,
@@ -193,6 +202,7 @@ class RelayNode(LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
         self._param_errors: list[str] = []
         # an out-of-range or wrongly typed override is reported at configure
         params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)
@@ -204,6 +214,7 @@ class RelayNode(LifecycleNode):
         self._status_pub = None
         self._diag_pub = None
         self._rejection_logged: dict[str, float] = {}
+        self._clock_offset = ClockOffsetEstimator()  # wall clock (time.time) vs command stamps
         self.last_error = ""
         # the core is used by the executor's thread and by the services' thread
         self._lock = threading.RLock()
@@ -438,6 +449,7 @@ class RelayNode(LifecycleNode):
             int(msg.mode),
             msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
         )
+        self._clock_offset.add(cmd.stamp_s, time.time())
         core.on_command(cmd, self._now())
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
@@ -527,6 +539,8 @@ class RelayNode(LifecycleNode):
         m.streaming = st.streaming
         m.last_thrust_normalized = st.last_thrust_normalized
         m.rejected_command_count = st.rejected_command_count
+        with self._lock:
+            m.clock_offset_s = self._clock_offset.offset_s(time.time())
         return m
 
     def _on_diagnostics(self) -> None:
@@ -573,9 +587,13 @@ class RelayNode(LifecycleNode):
             "truncated_frames": st.truncated_frame_count,
             "signature_rejected": st.signature_rejected_count,
             "io_errors": st.io_error_count,
+            "device_lost": st.device_lost,
+            "device_reopens": st.device_reopen_count,
+            "last_io_error": self._core.link.last_io_error,
             "pending_commands": ",".join(st.pending_commands),
             "last_command_result": st.last_command_result,
             "battery_voltage_v": st.battery_voltage_v,
+            "clock_offset_s": self._clock_offset.offset_s(time.time()),
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
         return d
@@ -599,6 +617,14 @@ class RelayNode(LifecycleNode):
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         arm = bool(request.data)
+        if arm:
+            with self._lock:
+                offset_s = self._clock_offset.offset_s(time.time())
+            refusal = arm_refusal(offset_s, float(self._p("max_clock_offset_s")))
+            if refusal is not None:
+                self.get_logger().error(refusal)
+                response.success, response.message = False, refusal
+                return response
         response.success, response.message = self._serve(
             "arm requested" if arm else "disarm requested",
             lambda core: core.request_arm(arm, self._now()),
