@@ -7,6 +7,7 @@
   <maintainer email="fpr@example.org">fpr developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>fpr_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>fpr_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -82,6 +82,10 @@ nodes:
       robot: "${robot}"
       source: frame_topic
       publish_unsolved: true
+      # its wall clock is not the frames' simulated one: each stamp against the last accepted
+      # one plus the wall time since (fpr_common.stamp_window), 10 periods of slack
+      stamp_reference: tracked
+      stamp_window_s: 0.05
       trace_file: "${output}/trace/fpr_mocap.json"
     process: "${central_process}"
     rt_priority: "${rt_priority}"
@@ -98,6 +102,7 @@ nodes:
       rate_hz: 0.0
       model_based: "${estimator_model_based}"
       gate_max_consecutive: 10   # re-initialise before the state turns stale (20 samples)
+      stamp_window_s: 0.05       # lockstep: inputs within 10 periods of its simulated clock
       trace_file: "${output}/trace/fpr_estimator.json"
     process: "${central_process}"
     rt_priority: "${rt_priority}"
@@ -118,6 +123,8 @@ nodes:
       connection: udpout:127.0.0.1:${port}
       target_system: "${k}"   # each emulated PX4 has MAV_SYS_ID = k, as on a real fleet
       source_system: "${k}"   # the companion computer shares its vehicle's system id
+      stamp_reference: tracked  # wall clock, simulated command stamps (as fpr_mocap)
+      stamp_window_s: 0.05
       trace_file: "${output}/trace/relay${k}.json"
     lifecycle: true
     startup_order: 10
@@ -139,6 +146,7 @@ nodes:
       integral_limit: [2.0]   # anti-windup clamp: room for the 10 % mass errors of `paper`
       idle_output: hold       # before the start: closed loop on the first sample (released stand)
       start_time_s: "${start_time_s}"
+      stamp_window_s: 0.05    # lockstep: states within 10 periods of its simulated clock
       trace_file: "${output}/trace/fpr_controller.json"
     lifecycle: true
     startup_order: 20

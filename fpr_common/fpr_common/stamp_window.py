@@ -76,6 +76,16 @@ class StampWindow:
         self.last_rejection = ""
         self._anchor: tuple[float, float] | None = None  # (stamp, receiver time) last accepted
         self._rejected: list[tuple[float, float]] = []  # consecutive rejections since then
+        self._reported = 0
+
+    def like(self) -> StampWindow:
+        """A new window with the same settings, for another input stream."""
+        return StampWindow(
+            self.window_s,
+            self.reference,
+            rate_max=self.rate_max,
+            reanchor_after=self.reanchor_after,
+        )
 
     @property
     def rejected(self) -> int:
@@ -155,6 +165,13 @@ class StampWindow:
         self.counts[reason] += 1
         self.last_rejection = f"{reason}: {text}"
         return reason
+
+    def new_rejections(self) -> int:
+        """Rejections since the last call, the start-up's stamp_no_reference excepted (a node
+        reports WARN in /diagnostics for a period with any)."""
+        n = self.rejected - self.counts["stamp_no_reference"]
+        new, self._reported = n - self._reported, n
+        return new
 
     def diagnostics(self) -> dict[str, str]:
         """Key/values for a node's /diagnostics status (count_<reason>, last rejection)."""

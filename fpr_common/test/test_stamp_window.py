@@ -30,6 +30,7 @@ def test_clock_reference_window_both_sides():
     assert w.accepted == 3 and w.rejected == 4
     assert w.counts["stamp_from_future"] == 1 and w.counts["stamp_too_old"] == 1
     assert "not finite" in w.last_rejection
+    assert w.new_rejections() == 4 and w.new_rejections() == 0
     kv = w.diagnostics()
     assert kv["count_stamp_from_future"] == "1" and kv["stamp_window_s"] == "0.02"
 

@@ -41,6 +41,8 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
+from fpr_common.ros import declare_stamp_window
+from fpr_common.stamp_window import StampWindow
 from fpr_controller import baseline, cascade
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
 from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
@@ -184,6 +186,11 @@ class ControllerNode(LifecycleNode):
             except Exception as exc:  # out-of-range / wrong type: reported at configure
                 self._param_errors.append(f"parameter {name}: {exc}")
                 self.declare_parameter(name, default, desc, ignore_override=True)
+        try:
+            self.stamp_window = declare_stamp_window(self)
+        except ValueError as exc:  # reported at configure, as the others
+            self._param_errors.append(str(exc))
+            self.stamp_window = StampWindow(0.5)
         self.controller: cascade.CascadeController | None = None
         self.feasibility: FeasibilityReport | None = None
         self._entities: list[Any] = []
@@ -363,6 +370,10 @@ class ControllerNode(LifecycleNode):
     def _on_state(self, msg: StateMsg) -> None:
         if self.controller is None:
             return
+        if self.stamp_window.check(_stamp_s(msg.header.stamp), self._now()):
+            # never cached, and no step: its commands would carry the bad stamp to the drones
+            self.controller.note_rejection(f"state rejected: {self.stamp_window.last_rejection}")
+            return
         m = self.model
         q = np.empty(m.nq_config)
         p, o = msg.platform.position, msg.platform.orientation
@@ -500,6 +511,9 @@ class ControllerNode(LifecycleNode):
         ]
         if self.feasibility is not None:
             st.values.append(KeyValue(key="feasibility", value=self.feasibility.message()))
+        st.values.extend(
+            KeyValue(key=k, value=v) for k, v in self.stamp_window.diagnostics().items()
+        )
         a = DiagnosticArray()
         a.header.stamp = stamp
         a.status = [st]

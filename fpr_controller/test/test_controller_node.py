@@ -31,6 +31,10 @@ def ctx():
     rclpy.try_shutdown(context=c)
 
 
+#: these states are stamped 5-7 s on the wall clock; the stamp window has its own tests
+NO_STAMP_CHECK = Parameter("stamp_window_s", value=1e10)
+
+
 def _spin_until(ex, pred, timeout=20.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -53,7 +57,9 @@ def _state_msg(q, v, sec, nanosec=0):
 
 
 def test_node_state_in_commands_out(ctx):
-    node = ControllerNode(context=ctx, parameter_overrides=[Parameter("trigger", value="state")])
+    node = ControllerNode(
+        context=ctx, parameter_overrides=[Parameter("trigger", value="state"), NO_STAMP_CHECK]
+    )
     peer = rclpy.create_node("fpr_controller_test_peer", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

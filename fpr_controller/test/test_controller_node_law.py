@@ -51,6 +51,8 @@ def _fly_one_step(ctx, law: str | None, tmp_path):
         context=ctx,
         parameter_overrides=[
             Parameter("trigger", value="state"),
+            # states stamped 5-7 s on the wall clock: the stamp window has its own tests
+            Parameter("stamp_window_s", value=1e10),
             Parameter("trajectory", value=str(traj_file)),
             *([] if law is None else [Parameter("law", value=law)]),
         ],

@@ -23,6 +23,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from fpr_common.ros import declare_stamp_window
 from fpr_estimator import params as P
 from fpr_estimator import qos
 from fpr_estimator.kalman import (
@@ -213,6 +214,10 @@ class EstimatorNode(Node):
         self.diag_period = P.declare_float(
             self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
         )
+        try:
+            self.stamp_window = declare_stamp_window(self)
+        except ValueError as exc:
+            raise P.ParameterError(str(exc)) from exc
         trace_file = P.declare_str(
             self,
             "trace_file",
@@ -236,6 +241,8 @@ class EstimatorNode(Node):
         self.create_subscription(
             Configuration, "/fpr/mocap/configuration", self._on_configuration, qos.SENSOR
         )
+        # each drone's command stream keeps its own reference ("tracked"; "clock" has none)
+        self._command_windows = [self.stamp_window.like() for _ in range(n)]
         for k, drone in enumerate(self.model.description.drones):
             self.create_subscription(
                 DroneCommand,
@@ -260,6 +267,11 @@ class EstimatorNode(Node):
 
     # --------------------------------------------------------------------------- inputs
     def _on_command(self, k: int, msg: DroneCommand) -> None:
+        w = self._command_windows[k]
+        if w.check(stamp_to_s(msg.header.stamp), self._now_s()):
+            self.stamp_window.counts.update({w.last_rejection.split(":")[0]: 1})
+            self.stamp_window.last_rejection = f"drone{k + 1} command: {w.last_rejection}"
+            return  # counted (count_stamp_*): a foreign force never enters the filter
         a = msg.attitude
         thrust = msg.thrust_n
         if not math.isfinite(thrust):
@@ -294,6 +306,9 @@ class EstimatorNode(Node):
             R = np.asarray(msg.covariance, dtype=float).reshape(n_q, n_q)
         t_m = stamp_to_s(msg.header.stamp)
         now = self._now_s()
+        if self.stamp_window.check(t_m, now):
+            # counted (count_stamp_*); no answer: one would carry the bad stamp downstream
+            return
         if now <= 0.0:
             # use_sim_time and no /clock yet (a simulator starts before its first tick reaches
             # us): there is no time to compare with, so the stamp stands in. Without this every
@@ -377,6 +392,12 @@ class EstimatorNode(Node):
             st.level, st.message = DiagnosticStatus.WARN, "no drone commands: constant velocity"
         else:
             st.level, st.message = DiagnosticStatus.OK, "ok"
+        bad_stamps = self.stamp_window.new_rejections()
+        if bad_stamps and st.level == DiagnosticStatus.OK:
+            st.level = DiagnosticStatus.WARN
+            st.message = f"{bad_stamps} inputs rejected on their stamp: " + (
+                self.stamp_window.last_rejection
+            )
         s = kf.stats
         kv = {
             "accepted": str(s.accepted),
@@ -406,6 +427,7 @@ class EstimatorNode(Node):
                 kv[f"{key}_median"] = f"{np.median(us):.1f}"
                 kv[f"{key}_p99"] = f"{np.percentile(us, 99):.1f}"
         kv.update({f"count_{k}": str(v) for k, v in sorted(s.counts.items())})
+        kv.update(self.stamp_window.diagnostics())
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()

@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 
+from fpr_common.ros import declare_stamp_window
 from fpr_estimator import params as P
 from fpr_estimator import qos
 from fpr_estimator.bodies import BodyMap, ConfigurationSolver, check_pose
@@ -68,6 +69,10 @@ class MocapNode(Node):
         self.frame_topic = P.declare_str(
             self, "frame_topic", "/mocap/frame", "MocapFrame topic (source: frame_topic)"
         )
+        try:
+            self.stamp_window = declare_stamp_window(self)
+        except ValueError as exc:
+            raise P.ParameterError(str(exc)) from exc
         frame_timeout = P.declare_float(
             self, "frame_timeout_s", 0.003, 1e-4, 0.1, "wait for a frame's late bodies [s]"
         )
@@ -188,10 +193,13 @@ class MocapNode(Node):
             np.array([p.x, p.y, p.z]), np.array([o.x, o.y, o.z, o.w]), self.quat_tol
         )
         now = self._now_s()
+        stamp = stamp_to_s(msg.header.stamp)
         with self._lock:
+            if self.stamp_window.check(stamp, now):
+                return  # counted; never reaches the frames' order (assembler.last_emitted_s)
             if reason:
                 self.core.counts[reason] += 1
-            frames = self.assembler.add(body, stamp_to_s(msg.header.stamp), pose, now)
+            frames = self.assembler.add(body, stamp, pose, now)
             self._emit(frames, now)
 
     # ------------------------------------------------------------------------ frame topic
@@ -217,6 +225,9 @@ class MocapNode(Node):
         now = self._now_s()
         with self._lock:
             stamp = stamp_to_s(msg.header.stamp)
+            if self.stamp_window.check(stamp, now):
+                # counted; no answer either (publish_unsolved would carry the bad stamp on)
+                return
             self._publish_result(stamp, self.core.process(stamp, poses, now, rejected))
 
     def _poll(self) -> None:
@@ -232,6 +243,8 @@ class MocapNode(Node):
     def _on_qtm_frame(self, frame) -> None:  # from the qtm_rt thread
         with self._lock:
             stamp = self.qtm_clock.to_local(frame.qtm_timestamp_us, frame.arrival_s)
+            if self.stamp_window.check(stamp, frame.arrival_s):
+                return
             out = self.core.process(stamp, frame.poses, frame.arrival_s, frame.rejected)
             self._publish_result(stamp, out)
 
@@ -282,10 +295,15 @@ class MocapNode(Node):
             counts.update(self.assembler.counts)
             published = self.core.published
             msg_txt = self.core.last_message
+            new_bad_stamps = self.stamp_window.new_rejections()
+            stamp_kv = self.stamp_window.diagnostics()
         st = DiagnosticStatus(name="fpr_mocap", hardware_id=self.source)
         level, text = DiagnosticStatus.OK, "ok"
         if self.qtm is not None and self.qtm.errors:
             level, text = DiagnosticStatus.ERROR, self.qtm.errors[-1]
+        elif new_bad_stamps:
+            why = self.stamp_window.last_rejection
+            level, text = DiagnosticStatus.WARN, f"{new_bad_stamps} frames rejected: {why}"
         elif published == 0:
             level, text = DiagnosticStatus.WARN, msg_txt or "no MOCAP frame yet"
         elif counts.get("unsolvable", 0) or counts.get("body_missing", 0):
@@ -298,6 +316,7 @@ class MocapNode(Node):
             "published": str(published),
         }
         kv.update({f"count_{k}": str(v) for k, v in sorted(counts.items())})
+        kv.update(stamp_kv)
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()

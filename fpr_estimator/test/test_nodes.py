@@ -288,6 +288,8 @@ def _frame_rig(ctx, driver_name: str, **params):
     from fpr_msgs.msg import MocapFrame
 
     overrides = [Parameter("source", value="frame_topic")]
+    # frames stamped 3-10 s on the wall clock: the stamp window is tested by itself
+    params.setdefault("stamp_window_s", 1e10)
     overrides += [Parameter(k, value=v) for k, v in params.items()]
     node = MocapNode(context=ctx, parameter_overrides=overrides)
     drv = rclpy.create_node(driver_name, context=ctx)

@@ -27,6 +27,7 @@ from typing import NamedTuple
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
+from fpr_common.stamp_window import time_boot_ms as stamp_time_boot_ms
 from fpr_mavlink_bridge import frames, px4  # noqa: E402
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
 
@@ -571,9 +572,7 @@ class RelayCore:
             sp = command_to_setpoint(q, cmd.thrust_n, self.curve, self._compensation_voltage())
             sp = replace(sp, stamp_s=cmd.stamp_s)
         except (CommandRejected, ValueError) as exc:
-            self.rejected_command_count += 1
-            self.last_rejection = str(exc)
-            self._event("warn", f"command rejected: {exc}")
+            self.reject_command(str(exc))
             return False
         self._latest = sp
         self._latest_received_s = now
@@ -581,6 +580,12 @@ class RelayCore:
         if self._streaming:
             self._send_setpoint(sp, now)
         return True
+
+    def reject_command(self, why: str) -> None:
+        """Count a command refused (here or by the node, e.g. on its stamp); it is never cached."""
+        self.rejected_command_count += 1
+        self.last_rejection = why
+        self._event("warn", f"command rejected: {why}")
 
     def _compensation_voltage(self) -> float:
         return self._battery_voltage_v if self.curve.battery_compensation else math.nan
@@ -639,10 +644,14 @@ class RelayCore:
         if not all(math.isfinite(v) for v in values) or not 0.0 <= sp.thrust_normalized <= 1.0:
             self._event("error", f"refused to send a non-finite/out-of-range set-point {values}")
             return
-        if self.cfg.setpoint_time_source == "command_stamp" and math.isfinite(sp.stamp_s):
-            time_boot_ms = int(round(sp.stamp_s * 1000.0)) & 0xFFFFFFFF
-        else:
-            time_boot_ms = self._time_boot_ms(now)
+        try:
+            if self.cfg.setpoint_time_source == "command_stamp" and math.isfinite(sp.stamp_s):
+                time_boot_ms = stamp_time_boot_ms(sp.stamp_s)
+            else:
+                time_boot_ms = self._time_boot_ms(now)
+        except ValueError as exc:  # never wrapped: the autopilot would read another time
+            self._event("error", f"refused to send a set-point: {exc}")
+            return
         msg = self.link.conn.mav.set_attitude_target_encode(
             time_boot_ms,
             self.cfg.target_system,
@@ -662,7 +671,7 @@ class RelayCore:
             self._last_thrust_normalized = sp.thrust_normalized
 
     def _time_boot_ms(self, now: float) -> int:
-        return int((now - self._t0) * 1000.0) & 0xFFFFFFFF
+        return stamp_time_boot_ms(now - self._t0)
 
     # --- periodic work ------------------------------------------------------------------------
     def tick(self, now: float) -> None:

@@ -53,6 +53,8 @@ from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
+from fpr_common.ros import declare_stamp_window
+from fpr_common.stamp_window import StampWindow
 from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
@@ -198,6 +200,11 @@ class RelayNode(LifecycleNode):
         self._param_errors: list[str] = []
         for name, (default, ptype, text, rng) in PARAMETERS.items():
             self._declare(name, default, ptype, text, rng)
+        try:
+            self.stamp_window = declare_stamp_window(self)
+        except ValueError as exc:  # reported at configure, as the others
+            self._param_errors.append(str(exc))
+            self.stamp_window = StampWindow(0.5)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._core: RelayCore | None = None
         self._cfg: RelayConfig | None = None
@@ -456,7 +463,14 @@ class RelayNode(LifecycleNode):
             int(msg.mode),
             msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
         )
-        core.on_command(cmd, self._now())
+        # the stamp against this node's ROS clock (not _now's monotonic one); counted apart too
+        why = self.stamp_window.check(cmd.stamp_s, self.get_clock().now().nanoseconds * 1e-9)
+        if why == "stamp_no_reference":
+            pass  # the first commands of a tracked stream: counted in count_stamp_* only
+        elif why:
+            core.reject_command(self.stamp_window.last_rejection)
+        else:
+            core.on_command(cmd, self._now())
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
 
@@ -594,6 +608,7 @@ class RelayNode(LifecycleNode):
             "pending_commands": ",".join(st.pending_commands),
             "last_command_result": st.last_command_result,
             "battery_voltage_v": st.battery_voltage_v,
+            **self.stamp_window.diagnostics(),
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
         return d

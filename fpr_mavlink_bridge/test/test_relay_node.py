@@ -186,6 +186,7 @@ def test_bad_commands_rejected_and_services_refused_while_inactive(ros):
             bad[1].attitude.w = 0.5  # non-unit quaternion
             bad[0].attitude.w = 1.0
             for m in bad:
+                m.header.stamp = h.helper.get_clock().now().to_msg()  # judged on content
                 h.pub.publish(m)
                 time.sleep(0.05)
             assert h.wait(lambda: h.statuses and h.statuses[-1].rejected_command_count == 5, 3.0)
@@ -257,9 +258,12 @@ def _status(**kw):
 def test_diagnostics_error_on_a_watchdog_trip_but_not_after_a_commanded_landing():
     from types import SimpleNamespace
 
+    from fpr_common.stamp_window import StampWindow
+
     node = SimpleNamespace(
         _active=True,
         _cfg=SimpleNamespace(drone_name="drone1"),
+        stamp_window=StampWindow(0.5),
         _core=SimpleNamespace(link=SimpleNamespace(connection="udpout:127.0.0.1:1")),
     )
     tripped = _status(watchdog_trip_count=1, flight_mode="AUTO.LAND")

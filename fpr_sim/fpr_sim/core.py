@@ -155,13 +155,25 @@ class DroneTruth:
 
 class LockstepGate:
     """Lockstep rule: the period starting at t_k runs only when every drone's latest command is
-    stamped >= t_k (stamps in seconds of simulated time). Engaged once every drone has sent one."""
+    stamped >= t_k (stamps in seconds of simulated time). Engaged once every drone has sent one.
+    A stamp more than future_window_s ahead of the simulated time now_s is not taken (counted in
+    future_rejected): it would satisfy every later wait and end the lockstep."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, future_window_s: float = math.inf) -> None:
         self.stamps = [-math.inf] * n
+        self.future_window_s = float(future_window_s)
+        self.future_rejected = 0
 
-    def on_command(self, index: int, stamp_s: float) -> None:
-        self.stamps[index] = max(self.stamps[index], float(stamp_s))
+    def on_command(self, index: int, stamp_s: float, now_s: float = -math.inf) -> bool:
+        """Take drone index's command stamp [s]; False (ignored) when from the future or NaN."""
+        stamp_s = float(stamp_s)
+        if not math.isfinite(stamp_s) or (
+            math.isfinite(now_s) and stamp_s > now_s + self.future_window_s
+        ):
+            self.future_rejected += 1
+            return False
+        self.stamps[index] = max(self.stamps[index], stamp_s)
+        return True
 
     @property
     def engaged(self) -> bool:

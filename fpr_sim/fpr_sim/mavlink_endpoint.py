@@ -98,6 +98,10 @@ class MavlinkEndpoint:
         self._next = dict.fromkeys(self.periods, 0.0)
         self._heartbeat_wall_s = -math.inf
         self.last_setpoint_stamp_s = -math.inf
+        # lockstep (time_boot_ms is simulated time): a set-point stamped further than this ahead
+        # of the simulated time is dropped and counted; it would end every lockstep wait [s]
+        self.stamp_window_s = math.inf
+        self.future_stamp_count = 0
         # hold_setpoints: a set-point is kept until release() lets through the ones stamped up
         # to a time (the sim's pipelined lockstep applies each answer one period late)
         self.hold_setpoints = bool(hold_setpoints)
@@ -187,6 +191,10 @@ class MavlinkEndpoint:
                 return
             att = frames.q_ned_frd_wxyz_to_enu_flu_xyzw(q)
         stamp_s = msg.time_boot_ms / 1000.0
+        if stamp_s > self.sim.time_s + self.stamp_window_s:
+            self.future_stamp_count += 1
+            sm.rejected_setpoints += 1
+            return
         sp = Setpoint(thrust, att, rates_flu)
         if self.hold_setpoints:
             self._held.append((stamp_s, sp))

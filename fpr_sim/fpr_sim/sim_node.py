@@ -110,6 +110,12 @@ _PARAMS: dict[str, tuple] = {
         "the graph's commands answer each MOCAP frame; none delivered: no wait)",
         None,
     ),
+    "stamp_window_s": (
+        0.05,
+        "lockstep: command stamps (MAVLink time_boot_ms) more than this ahead of the simulated "
+        "time are dropped and counted, never taken as answers (a few control periods) [s]",
+        (1e-3, 3600.0),
+    ),
     "lockstep_command_delay_periods": (
         0,
         "lockstep with MAVLink commands: 0 = each period's set-points answer that period's MOCAP "
@@ -345,10 +351,12 @@ class SimNode(Node):
         self.before_first_commands = params["before_first_commands"]
         self._last_hold_pub = -math.inf
         self._reject_logged: dict[int, float] = {}
+        self._future_logged: dict[int, float] = {}
         self.warn_wait_s = float(params["lockstep_wait_warn_s"])
         self.truth_period_s = 1.0 / float(params["ground_truth_rate_hz"])
         n = self.sim.n
-        self.gate = LockstepGate(n)
+        self.stamp_window_s = float(params["stamp_window_s"])
+        self.gate = LockstepGate(n, self.stamp_window_s if self.lockstep else math.inf)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.mocap_pubs = (
             {}
@@ -402,6 +410,8 @@ class SimNode(Node):
                         hold_setpoints=self.command_delay > 0,
                     )
                 )
+                if self.lockstep:
+                    self.endpoints[-1].stamp_window_s = self.stamp_window_s
         self.rejected = 0
         self.failed: str | None = None
         # end-to-end latency: wall time [s, monotonic] each MOCAP frame went out, by its
@@ -443,8 +453,12 @@ class SimNode(Node):
                 continue
             self.pending[k] = None
             a = msg.attitude
-            if self.sim.set_command(k, msg.thrust_n, (a.x, a.y, a.z, a.w)):
-                self.gate.on_command(k, _stamp_s(msg.header.stamp))
+            if self.lockstep and _stamp_s(msg.header.stamp) > self.sim.time_s + self.stamp_window_s:
+                self.rejected += 1  # counted in gate.future_rejected too; never applied
+                self.gate.on_command(k, _stamp_s(msg.header.stamp), self.sim.time_s)
+                self._warn_future(k, _stamp_s(msg.header.stamp))
+            elif self.sim.set_command(k, msg.thrust_n, (a.x, a.y, a.z, a.w)):
+                self.gate.on_command(k, _stamp_s(msg.header.stamp), self.sim.time_s)
             else:
                 self.rejected += 1
                 # throttled per drone (rclpy throttles per call site: it would hide drone 2's
@@ -457,13 +471,28 @@ class SimNode(Node):
                         f"{(a.x, a.y, a.z, a.w)}): non-finite or not a unit quaternion"
                     )
         for k, ep in enumerate(self.endpoints):
+            n_future = ep.future_stamp_count
             ep.poll()
+            if ep.future_stamp_count > n_future:
+                self._warn_future(k, math.nan)
             if math.isfinite(ep.last_setpoint_stamp_s):
                 if ep.last_setpoint_stamp_s > self._last_setpoint_s[k]:
                     self._last_setpoint_s[k] = ep.last_setpoint_stamp_s
                     self._silent[k] = False  # it streams again: the lockstep waits for it
-                self.gate.on_command(k, ep.last_setpoint_stamp_s)
+                self.gate.on_command(k, ep.last_setpoint_stamp_s, self.sim.time_s)
                 self._record_latency(k, ep.last_setpoint_stamp_s)
+
+    def _warn_future(self, k: int, stamp_s: float) -> None:
+        now_w = time.monotonic()
+        if now_w - self._future_logged.get(k, -math.inf) >= 1.0:
+            self._future_logged[k] = now_w
+            ep = self.endpoints[k] if self.endpoints else None
+            self.get_logger().warning(
+                f"drone{k + 1}: command stamped beyond simulated time {self.sim.time_s:.3f} s + "
+                f"stamp_window_s {self.stamp_window_s} s dropped"
+                + (f" (stamp {stamp_s:.3f} s)" if math.isfinite(stamp_s) else "")
+                + (f"; {ep.future_stamp_count} so far" if ep is not None else "")
+            )
 
     def _record_latency(self, k: int, stamp_s: float) -> None:
         """The first set-point of drone k stamped with a published frame's time answers it."""
