@@ -1,0 +1,160 @@
+"""Issue 26, findings 1 and 2: messages with far-off stamps injected into a flying graph (the
+fault matrix's `fault_hover` flight, tests/test_faults.py) are rejected, counted and reported in
+/diagnostics by the node that reads them, and never flown: the robot keeps tracking, lockstep
+keeps waiting for the graph's own answers, no set-point carries the bad stamp.
+
+Injected once each, 2 s (wall) after the trajectory started, by a node of the test process:
+a copy of a real /mocap/frame stamped 1000 s ahead (finding 1: it used to fly the robot away),
+then copies of a real /fpr/mocap/configuration (+1000 s), /fpr/state (+1e6 s) and
+/fpr/drone1/command (stamp 2e9 s, and one stamped -5 s that would wrap to ~4.29e9 ms)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+
+import numpy as np
+import pytest
+
+from tests.test_faults import Bag, _stamp, assert_clean_exits, run_flight, write_graph
+
+pytestmark = pytest.mark.slow
+
+
+def _shift(msg, dt_s: float | None = None, sec: int | None = None):
+    m = copy.deepcopy(msg)
+    if sec is not None:
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, 0
+    else:
+        t = _stamp(m.header.stamp) + dt_s
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int(round((t % 1.0) * 1e9)) % 10**9
+    return m
+
+
+def inject_bad_stamps(run) -> None:
+    """Action for run_flight: one copy of each real message with a far-off stamp."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fpr_estimator import qos as eq
+    from fpr_msgs.msg import Configuration, DroneCommand, MocapFrame, State
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("fpr_stamp_intruder", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    topics = {
+        "/mocap/frame": (MocapFrame, eq.SENSOR),
+        "/fpr/mocap/configuration": (Configuration, eq.SENSOR),
+        "/fpr/state": (State, eq.STATE),
+        "/fpr/drone1/command": (DroneCommand, eq.COMMAND),
+    }
+    got: dict = {}
+    subs = [
+        node.create_subscription(t, name, lambda m, n=name: got.__setitem__(n, m), q)
+        for name, (t, q) in topics.items()
+    ]
+    pubs = {name: node.create_publisher(t, name, q) for name, (t, q) in topics.items()}
+    try:
+        end = time.monotonic() + 20.0
+        while len(got) < len(topics) and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert len(got) == len(topics), f"intruder heard only {sorted(got)}"
+        # matched with every reader before publishing (a first message is not lost)
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and any(
+            p.get_subscription_count() == 0 for p in pubs.values()
+        ):
+            ex.spin_once(timeout_sec=0.05)
+        pubs["/mocap/frame"].publish(_shift(got["/mocap/frame"], 1000.0))
+        run.test_events.append("frame +1000 s")
+        time.sleep(1.0)
+        pubs["/fpr/mocap/configuration"].publish(_shift(got["/fpr/mocap/configuration"], 1000.0))
+        pubs["/fpr/state"].publish(_shift(got["/fpr/state"], 1e6))
+        pubs["/fpr/drone1/command"].publish(_shift(got["/fpr/drone1/command"], sec=2_000_000_000))
+        time.sleep(0.2)
+        pubs["/fpr/drone1/command"].publish(_shift(got["/fpr/drone1/command"], sec=-5))
+        run.test_events.append("configuration, state, commands")
+        time.sleep(0.5)
+    finally:
+        del subs
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture(scope="module")
+def injected(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("stamps")
+    g = write_graph(tmp)
+    return run_flight(
+        g, tmp / "out", slot=5, events=[("trajectory started", 2.0, inject_bad_stamps)]
+    )
+
+
+def _diag_values(bag: Bag, name_part: str) -> dict[str, str]:
+    """The last /diagnostics status whose name contains name_part, as a dict."""
+    last = {}
+    for arr in bag("/diagnostics"):
+        for st in arr.status:
+            if name_part in st.name:
+                last = {kv.key: kv.value for kv in st.values}
+    assert last, f"no /diagnostics status named *{name_part}*"
+    return last
+
+
+def test_far_off_stamps_are_rejected_counted_and_never_flown(injected):
+    res = injected
+    out = res["director"]
+    assert res["events"] == ["frame +1000 s", "configuration, state, commands"], res["events"]
+    assert res["director_rc"] == 0, out[-3000:]  # no abort: the flight ended normally
+    assert_clean_exits(res)
+    bag = Bag(res["out"] / "bag")
+    # tracked all along: the ground truth follows the reference (mm nominally; the flight that
+    # flew away ended 10 m off with 179 deg roll)
+    ref = bag("/fpr/reference")
+    gt = bag("/fpr/ground_truth/state")
+    t_gt = np.array([_stamp(m.header.stamp) for m in gt])
+    p_gt = np.array(
+        [[m.platform.position.x, m.platform.position.y, m.platform.position.z] for m in gt]
+    )
+    errs, idx = [], []
+    for r in ref:
+        t = _stamp(r.header.stamp)
+        if t > 1e5 or not 0.0 < r.trajectory_time_s < 9.9:  # fault_hover: 10 s, then landing
+            continue
+        i = min(int(np.searchsorted(t_gt, t)), len(t_gt) - 1)
+        p = r.platform.position
+        errs.append(np.linalg.norm(p_gt[i] - [p.x, p.y, p.z]))
+        idx.append(i)
+    assert len(errs) > 100 and max(errs) < 0.1, max(errs)
+    q = np.array([[gt[i].platform.orientation.x, gt[i].platform.orientation.y] for i in idx])
+    assert np.max(np.abs(q)) < np.sin(np.radians(5.0) / 2), "platform tilted > 5 deg"
+    # nothing downstream carries a bad stamp: the graph's own messages (the bag also holds the
+    # intruder's copies: exactly those are off)
+    for topic, injected_n in (
+        ("/fpr/state", 1),
+        ("/fpr/mocap/configuration", 1),
+        ("/fpr/drone1/command", 2),
+        ("/fpr/drone2/command", 0),
+        ("/fpr/reference", 0),
+        ("/fpr/controller/diagnostics", 0),
+    ):
+        stamps = np.array([_stamp(m.header.stamp) for m in bag(topic)])
+        off = int(np.sum((stamps > 1000.0) | (stamps < 0.0)))
+        assert len(stamps) > 100 and off == injected_n, (topic, off)
+    # every set-point relay1 sent carried a stamp of the flight (its trace: stamp per datagram)
+    sent = json.loads((res["out"] / "trace" / "relay1.json").read_text())["stamp_s"]
+    assert sent and max(sent) < 1000.0 and min(sent) >= 0.0, (min(sent), max(sent))
+    # rejected and counted by the node that read each one
+    mocap = _diag_values(bag, "fpr_mocap")
+    assert int(mocap.get("count_stamp_from_future", 0)) >= 1, mocap
+    est = _diag_values(bag, "fpr_estimator")
+    assert int(est.get("count_stamp_from_future", 0)) >= 2, est  # configuration + command
+    ctl = _diag_values(bag, "controller")
+    assert int(ctl.get("count_stamp_from_future", 0)) >= 1, ctl
+    relay = _diag_values(bag, "drone1 relay")
+    assert int(relay.get("count_stamp_from_future", 0)) >= 1, relay
+    assert int(relay.get("count_stamp_too_old", 0)) >= 1, relay
