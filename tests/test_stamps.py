@@ -37,7 +37,7 @@ def inject_bad_stamps(run) -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from fpr_estimator import qos as eq
+    from fpr_common.qos import COMMAND_QOS, SENSOR_QOS, STATE_QOS
     from fpr_msgs.msg import Configuration, DroneCommand, MocapFrame, State
 
     ctx = rclpy.Context()
@@ -46,10 +46,10 @@ def inject_bad_stamps(run) -> None:
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     topics = {
-        "/mocap/frame": (MocapFrame, eq.SENSOR),
-        "/fpr/mocap/configuration": (Configuration, eq.SENSOR),
-        "/fpr/state": (State, eq.STATE),
-        "/fpr/drone1/command": (DroneCommand, eq.COMMAND),
+        "/mocap/frame": (MocapFrame, SENSOR_QOS),
+        "/fpr/mocap/configuration": (Configuration, SENSOR_QOS),
+        "/fpr/state": (State, STATE_QOS),
+        "/fpr/drone1/command": (DroneCommand, COMMAND_QOS),
     }
     got: dict = {}
     subs = [

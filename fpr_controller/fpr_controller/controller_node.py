@@ -41,11 +41,11 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
+from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_common.ros import declare_stamp_window
 from fpr_common.stamp_window import StampWindow
 from fpr_controller import baseline, cascade
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
-from fpr_controller.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
 from fpr_model.stamp_trace import StampTrace
@@ -535,7 +535,7 @@ def main(args: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node = ControllerNode()
-    executor = EventsExecutor()  # ~30 % less overhead per callback (DESIGN.md)
+    executor = EventsExecutor()  # less overhead per callback than SingleThreadedExecutor
     executor.add_node(node)
     code = 0
     try:

@@ -23,9 +23,9 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from fpr_common import qos
 from fpr_common.ros import declare_stamp_window
 from fpr_estimator import params as P
-from fpr_estimator import qos
 from fpr_estimator.kalman import (
     FilterConfig,
     FprKalmanFilter,
@@ -236,10 +236,10 @@ class EstimatorNode(Node):
         # the drones' force vector f (3n, world, N) from their latest valid commands
         self._forces = np.zeros(3 * n)
         self._heard = [False] * n
-        self.state_pub = self.create_publisher(State, "/fpr/state", qos.STATE)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.state_pub = self.create_publisher(State, "/fpr/state", qos.STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS_QOS)
         self.create_subscription(
-            Configuration, "/fpr/mocap/configuration", self._on_configuration, qos.SENSOR
+            Configuration, "/fpr/mocap/configuration", self._on_configuration, qos.SENSOR_QOS
         )
         # each drone's command stream keeps its own reference ("tracked"; "clock" has none)
         self._command_windows = [self.stamp_window.like() for _ in range(n)]
@@ -248,7 +248,7 @@ class EstimatorNode(Node):
                 DroneCommand,
                 f"/fpr/drone{k + 1}/command",
                 lambda msg, k=k: self._on_command(k, msg),
-                qos.COMMAND,
+                qos.COMMAND_QOS,
             )
             del drone
         self._last_update_wall = math.nan
@@ -456,8 +456,8 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = EstimatorNode()
-        # the EventsExecutor: about a quarter of the SingleThreadedExecutor's overhead per
-        # callback (DESIGN.md), which was ~45 % of this node's CPU in a lockstep flight
+        # the EventsExecutor: less overhead per callback, which was the larger part of this
+        # node's CPU in a lockstep flight
         executor = EventsExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
