@@ -67,3 +67,16 @@ def test_drones_not_waited_for():
     ) == [True, True, True, False]
     # before the first arming nobody has flown: every drone is waited for (lockstep bring-up)
     assert drones_not_waited_for([False] * 3, [False] * 3, [False] * 3, [False] * 3) == [False] * 3
+
+
+def test_a_command_stamped_in_the_future_never_satisfies_a_wait():
+    """Issue 26, finding 1: one command stamped 1014 s satisfied every later wait (the gate kept
+    the maximum). Beyond the simulated time + future_window_s it is not taken, and counted."""
+    g = LockstepGate(2, future_window_s=0.05)
+    assert g.on_command(0, 1.0, now_s=1.0) and g.on_command(1, 1.0, now_s=1.0)
+    assert not g.on_command(0, 1014.0, now_s=1.005)
+    assert not g.on_command(1, math.nan, now_s=1.005)
+    assert g.future_rejected == 2 and g.stamps == [1.0, 1.0]
+    assert not g.ready(1.005) and g.missing(1.005) == [0, 1]
+    assert g.on_command(0, 1.005, now_s=1.005) and g.on_command(1, 1.005, now_s=1.005)
+    assert g.ready(1.005)

@@ -275,3 +275,36 @@ def test_held_setpoints_take_effect_only_when_released():
     finally:
         client.close()
         ep.close()
+
+
+def test_setpoint_stamped_beyond_the_simulated_time_is_dropped():
+    """Lockstep (stamp_window_s set): a SET_ATTITUDE_TARGET whose time_boot_ms is 1014 s ahead
+    of the simulated time neither moves the stamp the lockstep waits on nor reaches the
+    autopilot; the next one stamped now does both."""
+    sim = Simulator(DESC)
+    ep = MavlinkEndpoint(sim, 0)
+    ep.stamp_window_s = 0.05
+    client = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{ep.port}", source_system=255, source_component=190
+    )
+    try:
+        level = [float(c) for c in ned_frd_wxyz(quat.rpy_to_quat(0.0, 0.0, 0.0))]
+        client.mav.set_attitude_target_send(1_014_000, 1, 1, 0, level, 0.0, 0.0, 0.0, 0.5)
+        end = time.monotonic() + 5.0
+        while ep.future_stamp_count == 0 and time.monotonic() < end:
+            ep.poll()
+            time.sleep(0.001)
+        assert ep.future_stamp_count == 1 and ep.last_setpoint_stamp_s == -math.inf
+        assert sim.px4[0].last_setpoint is None and sim.px4[0].rejected_setpoints == 1
+        client.mav.set_attitude_target_send(
+            round(sim.time_s * 1000), 1, 1, 0, level, 0.0, 0.0, 0.0, 0.5
+        )
+        end = time.monotonic() + 5.0
+        while sim.px4[0].last_setpoint is None and time.monotonic() < end:
+            ep.poll()
+            time.sleep(0.001)
+        assert sim.px4[0].last_setpoint is not None
+        assert ep.last_setpoint_stamp_s == pytest.approx(sim.time_s)
+    finally:
+        client.close()
+        ep.close()
