@@ -91,6 +91,8 @@ _ESTIMATOR_NODE_PARAMS = (
     "publish_on_measurement",
     "diagnostics_period_s",
     "trace_file",
+    "stamp_window_s",
+    "stamp_reference",
     "use_sim_time",
 )
 

@@ -10,6 +10,7 @@ import types
 from pathlib import Path
 
 import pytest
+import yaml
 
 from fpr_bringup.graph import GraphError, load_graph, parse_graph
 from fpr_bringup.runner import executable_path
@@ -64,6 +65,25 @@ def test_graph_errors_name_the_field():
             drone_names=[],
             config_dir=REPO,
         )
+
+
+def test_unknown_set_variable_and_graph_keys_are_refused_naming_file_path_and_closest(tmp_path):
+    """Issue 26, finding 9: `--set step_timout_s=240` flew with the default 60 s. Refused now,
+    as is an unknown key of the graph or of a node entry, before anything starts."""
+    with pytest.raises(GraphError) as e:
+        load_graph("flight", {"step_timout_s": 240.0})
+    msg = str(e.value)
+    assert "flight.yaml: variables (--set).step_timout_s: unknown key" in msg, msg
+    assert "did you mean 'step_timeout_s'?" in msg, msg
+    one = {"name": "a", "package": "p", "executable": "e"}
+    with pytest.raises(
+        GraphError, match=r"nodes\[0\].paramters: unknown key \(did you mean 'parameters'"
+    ):
+        parse_graph({"nodes": [{**one, "paramters": {}}]}, drone_names=[], config_dir=REPO)
+    g = tmp_path / "g.yaml"
+    g.write_text(yaml.safe_dump({"node": [one], "nodes": [one]}))
+    with pytest.raises(GraphError, match=r"g.yaml: graph.node: unknown key \(did you mean 'nodes'"):
+        load_graph(g)
 
 
 def test_the_baseline_brings_a_kinematic_estimator_unless_told_otherwise():

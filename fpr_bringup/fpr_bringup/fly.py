@@ -19,7 +19,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from fpr_bringup.graph import load_graph
+from fpr_bringup.graph import GraphError, load_graph
 from fpr_bringup.runner import GraphRun, executable_path, stream_lines, tail
 
 DIRECTOR = "fpr_director"
@@ -103,7 +103,11 @@ def prepare_output(out: Path) -> str | None:
 def fly(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     overrides = overrides_from(args)
-    graph = load_graph(args.graph, overrides)
+    try:
+        graph = load_graph(args.graph, overrides)
+    except GraphError as exc:  # refused before anything starts, naming file, key and closest
+        print(f"[fpr_fly] {exc}", file=sys.stderr)
+        return 2
     out = Path(str(graph.variables.get("output", "out/flight")))
     refused = prepare_output(out)
     if refused:

@@ -55,6 +55,8 @@ from typing import Any
 
 import yaml
 
+from fpr_common.keys import UnknownKeyError, check_keys, unknown_key_message
+
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 
 
@@ -255,6 +257,25 @@ def _subst(value: Any, env: dict[str, Any], path: str) -> Any:
     return value
 
 
+#: the keys of a graph description and of one node entry (anything else is refused)
+GRAPH_KEYS = ("name", "variables", "implies", "nodes")
+NODE_KEYS = (
+    "name",
+    "package",
+    "executable",
+    "namespace",
+    "params_files",
+    "parameters",
+    "remappings",
+    "lifecycle",
+    "host",
+    "startup_order",
+    "per_drone",
+    "rt_priority",
+    "process",
+)
+
+
 def variable_declarations(data: dict) -> tuple[dict[str, Any], dict[str, str]]:
     """(defaults, descriptions) of the graph's `variables`: each is a bare default value or a
     mapping {default: ..., description: "..."}."""
@@ -284,6 +305,9 @@ def resolve_variables(data: dict, overrides: dict[str, Any] | None = None) -> di
     section derives from them for the variables the caller did not set."""
     variables, _ = variable_declarations(data)
     overrides = dict(overrides or {})
+    for name in overrides:
+        if name not in variables:  # a misspelt --set is refused, never flown with the default
+            raise GraphError(unknown_key_message(name, variables, "variables (--set)"))
     variables.update(overrides)
     implies = data.get("implies") or {}
     if not isinstance(implies, dict):
@@ -317,6 +341,10 @@ def parse_graph(
     """Resolve a graph description for a robot whose drones are `drone_names`."""
     if not isinstance(data, dict):
         raise GraphError("graph: the description must be a YAML mapping")
+    try:
+        check_keys(data, GRAPH_KEYS, "graph")
+    except UnknownKeyError as exc:
+        raise GraphError(str(exc)) from exc
     variables = resolve_variables(data, overrides)
     raw_nodes = data.get("nodes")
     if not isinstance(raw_nodes, list) or not raw_nodes:
@@ -326,6 +354,10 @@ def parse_graph(
         path = f"nodes[{i}]"
         if not isinstance(raw, dict):
             raise GraphError(f"{path}: expected a mapping")
+        try:
+            check_keys(raw, NODE_KEYS, path)
+        except UnknownKeyError as exc:
+            raise GraphError(str(exc)) from exc
         for key in ("name", "package", "executable"):
             if key not in raw:
                 raise GraphError(f"{path}.{key}: missing required field")
@@ -384,12 +416,15 @@ def load_graph(path: str | Path, overrides: dict[str, Any] | None = None) -> Gra
 
     p = resolve_config_path(path, "graph")
     data = yaml.safe_load(p.read_text())
-    variables = resolve_variables(data, overrides) if isinstance(data, dict) else {}
-    robot = variables.get("robot", "3dsr")
-    desc = load_description(robot)
-    return parse_graph(
-        data,
-        drone_names=[d.name for d in desc.drones],
-        config_dir=config_dir(),
-        overrides=overrides,
-    )
+    try:
+        variables = resolve_variables(data, overrides) if isinstance(data, dict) else {}
+        robot = variables.get("robot", "3dsr")
+        desc = load_description(robot)
+        return parse_graph(
+            data,
+            drone_names=[d.name for d in desc.drones],
+            config_dir=config_dir(),
+            overrides=overrides,
+        )
+    except GraphError as exc:
+        raise GraphError(f"{p}: {exc}") from exc
