@@ -7,6 +7,7 @@
   <maintainer email="fpr@example.org">fpr developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>fpr_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

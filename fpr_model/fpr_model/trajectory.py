@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fpr_common.keys import UnknownKeyError, check_keys
 from fpr_model import quaternion as quat
 from fpr_model.description import resolve_config_path
 
@@ -306,6 +307,24 @@ def _joints(w: dict, path: str, names: list[str] | None) -> np.ndarray:
     return _num_list(raw, len(names) if names else None, f"{path}.{key}") * scale
 
 
+#: the keys a trajectory file and each of its waypoints may have (anything else is refused)
+TRAJECTORY_KEYS = ("name", "polynomial_degree", "joint_names", "waypoints")
+WAYPOINT_KEYS = (
+    "t_s",
+    "platform_position_m",
+    "platform_rpy_deg",
+    "joint_positions_deg",
+    "joint_positions",
+)
+
+
+def _no_unknown_keys(mapping: dict, valid, where: str, source: str) -> None:
+    try:
+        check_keys(mapping, valid, where, source)
+    except UnknownKeyError as exc:
+        raise TrajectoryError(str(exc)) from exc
+
+
 def parse_trajectory(
     data: Any, source: str = "<memory>", joint_names: list[str] | None = None
 ) -> Trajectory:
@@ -313,6 +332,7 @@ def parse_trajectory(
     checks the joint count and reorders mappings / lists given with the file's joint_names."""
     if not isinstance(data, dict):
         raise TrajectoryError(f"{source}: a trajectory must be a YAML mapping")
+    _no_unknown_keys(data, TRAJECTORY_KEYS, "", source)
     file_names = data.get("joint_names")
     if file_names is not None and (
         not isinstance(file_names, list) or not all(isinstance(n, str) for n in file_names)
@@ -330,6 +350,7 @@ def parse_trajectory(
         path = f"waypoints[{i}]"
         if not isinstance(w, dict):
             raise TrajectoryError(f"{path}: expected a mapping")
+        _no_unknown_keys(w, WAYPOINT_KEYS, path, source)
         for key in ("t_s", "platform_position_m", "platform_rpy_deg"):
             if key not in w:
                 raise TrajectoryError(f"{path}.{key}: missing required field")

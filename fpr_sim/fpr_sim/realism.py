@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fpr_common.keys import UnknownKeyError, check_keys
 from fpr_model.description import RobotDescription, resolve_config_path
 from fpr_sim.autopilot import ConfigError
 from fpr_sim.mjcf import BodyInertia, MjcfOptions
@@ -75,25 +76,30 @@ class RealismProfile:
             raise ConfigError(f"realism {self.name}.thrust_limit_n: must be > 0 (or null)")
 
 
-def _profile_from_mapping(name: str, raw: dict[str, Any]) -> RealismProfile:
+#: each block of a profile and its keys (besides `enabled`); anything else is refused
+BLOCK_KEYS: dict[str, tuple[str, ...]] = {
+    "mocap": ("position_noise_m", "rotation_noise_deg", "latency_s", "drop_fraction"),
+    "mass_perturbation": ("fraction", "distribution"),
+    "drone_com_offset": ("offset_m",),
+    "gusts": ("std_n", "correlation_time_s"),
+    "prop_wash": ("fraction", "decay_m"),
+    "ground_effect": ("max_factor",),
+    "thrust_limit": ("thrust_n",),
+    "motor": ("time_constant_s",),
+}
+
+
+def _profile_from_mapping(
+    name: str, raw: dict[str, Any], source: str = "realism.yaml"
+) -> RealismProfile:
     """Flatten the documented YAML blocks (each with `enabled`) into a RealismProfile."""
     if not isinstance(raw, dict):
         raise ConfigError(f"realism profile {name!r}: expected a mapping")
     kw: dict[str, Any] = {"name": name}
-    allowed = {
-        "mocap",
-        "mass_perturbation",
-        "drone_com_offset",
-        "gusts",
-        "prop_wash",
-        "ground_effect",
-        "thrust_limit",
-        "motor",
-        "seed_offset",
-    }
-    unknown = set(raw) - allowed
-    if unknown:
-        raise ConfigError(f"realism profile {name!r}: unknown block(s) {sorted(unknown)}")
+    try:
+        check_keys(raw, [*BLOCK_KEYS, "seed_offset"], f"profiles.{name}", source)
+    except UnknownKeyError as exc:
+        raise ConfigError(str(exc)) from None
 
     def block(key: str) -> dict[str, Any] | None:
         b = raw.get(key)
@@ -101,6 +107,10 @@ def _profile_from_mapping(name: str, raw: dict[str, Any]) -> RealismProfile:
             return None
         if not isinstance(b, dict):
             raise ConfigError(f"realism {name}.{key}: expected a mapping")
+        try:
+            check_keys(b, (*BLOCK_KEYS[key], "enabled"), f"profiles.{name}.{key}", source)
+        except UnknownKeyError as exc:
+            raise ConfigError(str(exc)) from None
         return b if b.get("enabled", True) else None
 
     if (b := block("mocap")) is not None:
@@ -144,11 +154,15 @@ def load_realism(profile: str, path: str | Path = "realism.yaml") -> RealismProf
     profiles = (data or {}).get("profiles")
     if not isinstance(profiles, dict):
         raise ConfigError(f"{p}: expected a top-level mapping `profiles:`")
+    try:
+        check_keys(data, ("profiles",), "", p)
+    except UnknownKeyError as exc:
+        raise ConfigError(str(exc)) from None
     if profile not in profiles:
         raise ConfigError(
             f"realism_profile = {profile!r}: not in {p} (profiles: {sorted(profiles)})"
         )
-    return _profile_from_mapping(profile, profiles[profile])
+    return _profile_from_mapping(profile, profiles[profile], str(p))
 
 
 # --------------------------------------------------------------------------------------------
