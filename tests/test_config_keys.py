@@ -61,3 +61,52 @@ def test_realism_unknown_keys_are_refused(tmp_path):
         ConfigError, match=r"realism.yaml: profile: unknown key \(did you mean 'profiles'"
     ):
         load_realism("x", p)
+
+
+def test_params_file_unknown_key_stops_the_node_naming_file_and_closest(tmp_path):
+    """A params file's misspelt key (ROS ignores undeclared parameters: the node ran on its
+    default) stops fpr_estimator at its start, exit 2, naming the file, the key's path and the
+    closest parameter."""
+    import subprocess
+    import sys
+
+    f = tmp_path / "estimator.yaml"
+    f.write_text(yaml.safe_dump({"fpr_estimator": {"ros__parameters": {"stale_aftr_s": 0.2}}}))
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fpr_estimator.estimator_node",
+            "--ros-args",
+            "--params-file",
+            str(f),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2, (p.returncode, p.stdout[-2000:], p.stderr[-2000:])
+    assert (
+        f"{f}: fpr_estimator.ros__parameters.stale_aftr_s: unknown key "
+        "(did you mean 'stale_after_s'?)"
+    ) in p.stdout, p.stdout[-2000:]
+
+
+def test_lifecycle_nodes_refuse_an_unknown_parameter_at_configure():
+    import rclpy
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from fpr_controller.controller_node import ControllerNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = ControllerNode(context=ctx, parameter_overrides=[Parameter("gorund_z_m", value=0.1)])
+        try:
+            assert node.trigger_configure() != TransitionCallbackReturn.SUCCESS
+            assert "gorund_z_m: unknown key (did you mean 'ground_z_m'?)" in node.last_error
+        finally:
+            node.destroy_node()
+    finally:
+        ctx.try_shutdown()

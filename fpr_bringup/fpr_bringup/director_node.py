@@ -64,6 +64,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from fpr_bringup.graph import load_graph
 from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
+from fpr_common.ros import refuse_unknown_parameters
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
 
@@ -140,6 +141,7 @@ class Director(Node):
                 "at rest for a moment too"
             ),
         )
+        refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
         )

@@ -49,6 +49,7 @@ from fpr_bringup.bag import (
     select_topics,
 )
 from fpr_common.qos import from_profile, to_profile
+from fpr_common.ros import refuse_unknown_parameters
 
 
 def message_class(msgtype: str) -> type:
@@ -122,6 +123,7 @@ class RecorderNode(Node):
                 floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)],
             ),
         )
+        refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
         out = str(self.get_parameter("output").value)
         if not out:
             out = time.strftime("fpr_bag_%Y_%m_%d-%H_%M_%S")

@@ -44,3 +44,45 @@ def declare_stamp_window(node, default_reference: str = "clock") -> StampWindow:
         return StampWindow(float(w), str(ref))
     except ValueError as exc:
         raise ValueError(f"parameter 'stamp_window_s': {exc}") from exc
+
+
+def _params_files(argv: list[str]) -> list[str]:
+    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+
+
+def unknown_parameters(node, argv: list[str] | None = None) -> list[str]:
+    """Messages for every parameter given to node (params file, -p) that it never declared:
+    ROS would ignore it, and the node would run on the default. Each names the params file that
+    holds it (searched in argv's --params-file arguments, default sys.argv), the key's path in
+    it, and the closest declared parameter. Call at the end of the node's __init__."""
+    import sys
+
+    import yaml
+
+    from fpr_common.keys import unknown_key_message
+
+    declared = set(node._parameters)
+    given = [k for k in getattr(node, "_parameter_overrides", {}) if k not in declared]
+    if not given:
+        return []
+    files = _params_files(list(sys.argv if argv is None else argv))
+    out = []
+    for key in sorted(given):
+        where, file = f"{node.get_name()} parameter", None
+        for f in files:
+            try:
+                data = yaml.safe_load(open(f).read()) or {}
+            except (OSError, yaml.YAMLError):
+                continue
+            for section, body in data.items():
+                if isinstance(body, dict) and key in (body.get("ros__parameters") or {}):
+                    where, file = f"{section}.ros__parameters", f
+        out.append(unknown_key_message(key, declared, where, file))
+    return out
+
+
+def refuse_unknown_parameters(node, argv: list[str] | None = None) -> None:
+    """Raise ValueError when node was given a parameter it does not declare (unknown_parameters)."""
+    bad = unknown_parameters(node, argv)
+    if bad:
+        raise ValueError("; ".join(bad))

@@ -42,7 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
-from fpr_common.ros import declare_stamp_window
+from fpr_common.ros import declare_stamp_window, unknown_parameters
 from fpr_common.stamp_window import StampWindow
 from fpr_controller import baseline, cascade
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
@@ -191,6 +191,8 @@ class ControllerNode(LifecycleNode):
         except ValueError as exc:  # reported at configure, as the others
             self._param_errors.append(str(exc))
             self.stamp_window = StampWindow(0.5)
+        # a misspelt parameter would run on its default: refused at configure, as the others
+        self._param_errors += unknown_parameters(self)
         self.controller: cascade.CascadeController | None = None
         self.feasibility: FeasibilityReport | None = None
         self._entities: list[Any] = []

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from fpr_common import qos
-from fpr_common.ros import declare_stamp_window
+from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters
 from fpr_estimator import params as P
 from fpr_estimator.kalman import (
     FilterConfig,
@@ -261,6 +261,10 @@ class EstimatorNode(Node):
         if self.rate_hz > 0.0:
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         self.create_timer(self.diag_period, self._publish_diagnostics)
+        try:  # a misspelt parameter would run on its default: refused
+            refuse_unknown_parameters(self)
+        except ValueError as exc:
+            raise P.ParameterError(str(exc)) from exc
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

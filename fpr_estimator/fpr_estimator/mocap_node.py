@@ -24,7 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 
 from fpr_common import qos
-from fpr_common.ros import declare_stamp_window
+from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters
 from fpr_estimator import params as P
 from fpr_estimator.bodies import BodyMap, ConfigurationSolver, check_pose
 from fpr_estimator.mocap_core import FrameAssembler, MocapCore, MocapOutput, QtmClock, QtmSource
@@ -184,6 +184,10 @@ class MocapNode(Node):
             )
             self.qtm.start()
         self._diag_timer = self.create_timer(self.diag_period, self._publish_diagnostics)
+        try:  # a misspelt parameter would run on its default: refused
+            refuse_unknown_parameters(self)
+        except ValueError as exc:
+            raise P.ParameterError(str(exc)) from exc
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -54,7 +54,7 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
-from fpr_common.ros import declare_stamp_window
+from fpr_common.ros import declare_stamp_window, unknown_parameters
 from fpr_common.stamp_window import StampWindow
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
@@ -205,6 +205,8 @@ class RelayNode(LifecycleNode):
         except ValueError as exc:  # reported at configure, as the others
             self._param_errors.append(str(exc))
             self.stamp_window = StampWindow(0.5)
+        # a misspelt parameter would run on its default: refused at configure, as the others
+        self._param_errors += unknown_parameters(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._core: RelayCore | None = None
         self._cfg: RelayConfig | None = None

@@ -28,6 +28,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from fpr_common.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
+from fpr_common.ros import refuse_unknown_parameters
 from fpr_model import quaternion as quat
 from fpr_model.description import load_description
 from fpr_model.stamp_trace import StampTrace
@@ -185,6 +186,7 @@ class SimNode(Node):
         super().__init__("fpr_sim", **kwargs)
         self._declare()
         try:
+            refuse_unknown_parameters(self)  # a misspelt parameter would run on its default
             self._configure()
         except (ConfigError, ValueError, FileNotFoundError) as exc:
             self.get_logger().fatal(f"configuration rejected: {exc}")
