@@ -39,7 +39,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
 import rclpy  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from fpr_mavlink_bridge.qos import COMMAND_QOS  # noqa: E402
+from fpr_common.qos import COMMAND_QOS  # noqa: E402
 from fpr_mavlink_bridge.thrust_curve import load_thrust_curve  # noqa: E402
 from fpr_msgs.msg import DroneCommand  # noqa: E402
 

@@ -25,7 +25,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from fpr_bringup.graph import load_graph
+from fpr_bringup.graph import GraphError, load_graph
 from fpr_bringup.runner import GraphRun, executable_path, stream_lines, tail
 from fpr_model.description import DescriptionError
 
@@ -114,6 +114,9 @@ def fly(args: argparse.Namespace) -> int:
     try:
         graph = load_graph(args.graph, overrides)
     except (DescriptionError, OSError) as exc:  # names the file (and field): one line
+        print(f"[fpr_fly] {exc}", file=sys.stderr)
+        return 2
+    except GraphError as exc:  # refused before anything starts, naming file, key and closest
         print(f"[fpr_fly] {exc}", file=sys.stderr)
         return 2
     if args.host:

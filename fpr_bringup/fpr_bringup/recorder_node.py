@@ -48,6 +48,7 @@ from fpr_bringup.bag import (
 )
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import from_profile, to_profile
+from fpr_common.ros import refuse_unknown_parameters
 
 
 def message_class(msgtype: str) -> type:
@@ -121,6 +122,7 @@ class RecorderNode(Node):
                 floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)],
             ),
         )
+        refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
         out = str(self.get_parameter("output").value)
         if not out:
             out = time.strftime("fpr_bag_%Y_%m_%d-%H_%M_%S")

@@ -40,6 +40,8 @@ from fpr_common import params
 from fpr_common.lifecycle import refuse_invalid_transitions
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
+from fpr_common.ros import declare_stamp_window, unknown_parameters
+from fpr_common.stamp_window import StampWindow
 from fpr_controller import baseline, cascade, gains
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
 from fpr_model.description import load_description
@@ -186,6 +188,13 @@ class ControllerNode(LifecycleNode):
         # an out-of-range or wrongly typed override is reported at configure
         self._param_errors: list[str] = []
         params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)
+        try:
+            self.stamp_window = declare_stamp_window(self)
+        except ValueError as exc:  # reported at configure, as the others
+            self._param_errors.append(str(exc))
+            self.stamp_window = StampWindow(0.5)
+        # a misspelt parameter would run on its default: refused at configure, as the others
+        self._param_errors += unknown_parameters(self)
         self.controller: cascade.CascadeController | None = None
         self.feasibility: FeasibilityReport | None = None
         self._entities: list[Any] = []
@@ -370,6 +379,10 @@ class ControllerNode(LifecycleNode):
     def _on_state(self, msg: StateMsg) -> None:
         if self.controller is None:
             return
+        if self.stamp_window.check(_stamp_s(msg.header.stamp), self._now()):
+            # never cached, and no step: its commands would carry the bad stamp to the drones
+            self.controller.note_rejection(f"state rejected: {self.stamp_window.last_rejection}")
+            return
         m = self.model
         q = np.empty(m.nq_config)
         p, o = msg.platform.position, msg.platform.orientation
@@ -507,6 +520,9 @@ class ControllerNode(LifecycleNode):
         ]
         if self.feasibility is not None:
             st.values.append(KeyValue(key="feasibility", value=self.feasibility.message()))
+        st.values.extend(
+            KeyValue(key=k, value=v) for k, v in self.stamp_window.diagnostics().items()
+        )
         a = DiagnosticArray()
         a.header.stamp = stamp
         a.status = [st]

@@ -53,6 +53,8 @@ from fpr_common import params  # noqa: E402
 from fpr_common.lifecycle import refuse_invalid_transitions  # noqa: E402
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals  # noqa: E402
 from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
+from fpr_common.ros import declare_stamp_window, unknown_parameters  # noqa: E402
+from fpr_common.stamp_window import StampWindow  # noqa: E402
 from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
@@ -206,6 +208,13 @@ class RelayNode(LifecycleNode):
         self._param_errors: list[str] = []
         # an out-of-range or wrongly typed override is reported at configure
         params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)
+        try:
+            self.stamp_window = declare_stamp_window(self)
+        except ValueError as exc:  # reported at configure, as the others
+            self._param_errors.append(str(exc))
+            self.stamp_window = StampWindow(0.5)
+        # a misspelt parameter would run on its default: refused at configure, as the others
+        self._param_errors += unknown_parameters(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._core: RelayCore | None = None
         self._cfg: RelayConfig | None = None
@@ -449,8 +458,17 @@ class RelayNode(LifecycleNode):
             int(msg.mode),
             msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
         )
+        # every stamp feeds the offset, rejected ones too: a clock beyond the stamp window must
+        # still be reported as the reason; a stranger's far-off stamp can only refuse arming
         self._clock_offset.add(cmd.stamp_s, time.time())
-        core.on_command(cmd, self._now())
+        # the stamp against this node's ROS clock (not _now's monotonic one); counted apart too
+        why = self.stamp_window.check(cmd.stamp_s, self.get_clock().now().nanoseconds * 1e-9)
+        if why == "stamp_no_reference":
+            pass  # the first commands of a tracked stream: counted in count_stamp_* only
+        elif why:
+            core.reject_command(self.stamp_window.last_rejection)
+        else:
+            core.on_command(cmd, self._now())
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
 
@@ -594,6 +612,7 @@ class RelayNode(LifecycleNode):
             "last_command_result": st.last_command_result,
             "battery_voltage_v": st.battery_voltage_v,
             "clock_offset_s": self._clock_offset.offset_s(time.time()),
+            **self.stamp_window.diagnostics(),
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
         return d

@@ -1,0 +1,88 @@
+"""The stamp window's two ROS parameters, declared the same way by every node (the rclpy side of
+fpr_common.stamp_window, which stays free of rclpy)."""
+
+from __future__ import annotations
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+
+from fpr_common.stamp_window import REFERENCES, StampWindow
+
+#: the default window on the wall clock [s]; the lockstep flight graph sets a few periods
+DEFAULT_WINDOW_S = 0.5
+
+
+def declare_stamp_window(node, default_reference: str = "clock") -> StampWindow:
+    """Declare `stamp_window_s` and `stamp_reference` on node; the StampWindow they describe.
+    Raises ValueError naming the parameter."""
+    w = node.declare_parameter(
+        "stamp_window_s",
+        DEFAULT_WINDOW_S,
+        ParameterDescriptor(
+            name="stamp_window_s",
+            type=ParameterType.PARAMETER_DOUBLE,
+            description="input stamps further than this from this node's clock are rejected and "
+            "counted (count_stamp_*) [s]: a few control periods in lockstep simulation, a "
+            "fraction of a second on the wall clock (1e10: no check, for tests of other inputs)",
+            floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=1e10, step=0.0)],
+        ),
+    ).value
+    ref = node.declare_parameter(
+        "stamp_reference",
+        default_reference,
+        ParameterDescriptor(
+            name="stamp_reference",
+            type=ParameterType.PARAMETER_STRING,
+            description='"clock": stamps are on this node\'s clock; "tracked": they are not (a '
+            "wall-clock node reading simulated stamps): judged against the last accepted stamp",
+        ),
+    ).value
+    if ref not in REFERENCES:
+        raise ValueError(
+            f"parameter 'stamp_reference' = {ref!r}: expected one of {list(REFERENCES)}"
+        )
+    try:
+        return StampWindow(float(w), str(ref))
+    except ValueError as exc:
+        raise ValueError(f"parameter 'stamp_window_s': {exc}") from exc
+
+
+def _params_files(argv: list[str]) -> list[str]:
+    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+
+
+def unknown_parameters(node, argv: list[str] | None = None) -> list[str]:
+    """Messages for every parameter given to node (params file, -p) that it never declared:
+    ROS would ignore it, and the node would run on the default. Each names the params file that
+    holds it (searched in argv's --params-file arguments, default sys.argv), the key's path in
+    it, and the closest declared parameter. Call at the end of the node's __init__."""
+    import sys
+
+    import yaml
+
+    from fpr_common.keys import unknown_key_message
+
+    declared = set(node._parameters)
+    given = [k for k in getattr(node, "_parameter_overrides", {}) if k not in declared]
+    if not given:
+        return []
+    files = _params_files(list(sys.argv if argv is None else argv))
+    out = []
+    for key in sorted(given):
+        where, file = f"{node.get_name()} parameter", None
+        for f in files:
+            try:
+                data = yaml.safe_load(open(f).read()) or {}
+            except (OSError, yaml.YAMLError):
+                continue
+            for section, body in data.items():
+                if isinstance(body, dict) and key in (body.get("ros__parameters") or {}):
+                    where, file = f"{section}.ros__parameters", f
+        out.append(unknown_key_message(key, declared, where, file))
+    return out
+
+
+def refuse_unknown_parameters(node, argv: list[str] | None = None) -> None:
+    """Raise ValueError when node was given a parameter it does not declare (unknown_parameters)."""
+    bad = unknown_parameters(node, argv)
+    if bad:
+        raise ValueError("; ".join(bad))
