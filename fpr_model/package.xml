@@ -12,6 +12,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- robot descriptions and trajectories are looked up in fpr_config at run time -->
   <exec_depend>fpr_config</exec_depend>
 
 

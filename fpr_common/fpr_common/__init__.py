@@ -1,1 +1,1 @@
-"""Pieces shared by every fpr node, the onboard relay included (light: rclpy only)."""
+"""Shared by every fpr node: the stamp window (fpr_common.stamp_window). No rclpy import."""

@@ -204,7 +204,6 @@ class RelayNode(LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
         self._param_errors: list[str] = []
         for name, (default, ptype, text, rng) in PARAMETERS.items():
             self._declare(name, default, ptype, text, rng)
@@ -238,6 +237,7 @@ class RelayNode(LifecycleNode):
             target=self._spin_services, name=f"{self.get_name()}_services", daemon=True
         )
         self._service_thread.start()
+        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
 
     def _spin_services(self) -> None:
         while not self._service_stop.is_set() and self.context.ok():
