@@ -518,6 +518,7 @@ class RelayStatus:
     #: serial only: the device is lost (or reopened, the autopilot not heard since); reopens
     device_lost: bool = False
     device_reopen_count: int = 0
+    last_io_error: str = ""
 
     @property
     def on_commanded_landing(self) -> bool:
@@ -1074,6 +1075,7 @@ class RelayCore:
             landing_commanded=self._landing_commanded,
             device_lost=self._device_lost,
             device_reopen_count=self.link.reopen_count,
+            last_io_error=self.link.last_io_error,
         )
 
     def close(self) -> None:

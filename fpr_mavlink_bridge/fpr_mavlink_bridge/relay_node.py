@@ -568,7 +568,10 @@ class RelayNode(LifecycleNode):
             st = self._core.status(self._now())
             arr = DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()
-            arr.status.append(self._diagnostic(st))
+            d = self._diagnostic(st)
+            offset_s = self._clock_offset.offset_s(time.time())
+            d.values.append(KeyValue(key="clock_offset_s", value=f"{offset_s:.4f}"))
+            arr.status.append(d)
             self._diag_pub.publish(arr)
 
     def _diagnostic(self, st: RelayStatus) -> DiagnosticStatus:
@@ -607,11 +610,10 @@ class RelayNode(LifecycleNode):
             "io_errors": st.io_error_count,
             "device_lost": st.device_lost,
             "device_reopens": st.device_reopen_count,
-            "last_io_error": self._core.link.last_io_error,
+            "last_io_error": st.last_io_error,
             "pending_commands": ",".join(st.pending_commands),
             "last_command_result": st.last_command_result,
             "battery_voltage_v": st.battery_voltage_v,
-            "clock_offset_s": self._clock_offset.offset_s(time.time()),
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
         return d

@@ -273,15 +273,16 @@ def test_diagnostics_error_on_a_watchdog_trip_but_not_after_a_commanded_landing(
     assert RelayNode._diagnostic(node, still).level == DiagnosticStatus.ERROR
 
 
-@pytest.mark.parametrize("stamp_shift_s", [1.0, 0.0])
+@pytest.mark.parametrize("stamp_shift_s", [2.0, 0.0])
 def test_clock_offset_is_reported_and_arming_refused_beyond_the_limit(ros, stamp_shift_s):
-    """Commands stamped by a clock 1 s ahead of the relay's: DroneStatus.clock_offset_s about
-    -1 s and arming refused (max_clock_offset_s 0.05); same clock: about 0 and armed."""
+    """Commands stamped by a clock 2 s ahead of the relay's: DroneStatus.clock_offset_s about
+    -2 s and arming refused (max_clock_offset_s 0.5: room for this process's own delay on a
+    loaded machine, 68 ms seen at load average 56); same clock: about 0 and armed."""
     with FakePx4() as fake:
         h = Harness(
             f"relay_clock_{int(stamp_shift_s)}",
             connection=f"udpout:{fake.address}",
-            max_clock_offset_s=0.05,
+            max_clock_offset_s=0.5,
         )
 
         def publish_shifted():
@@ -305,7 +306,7 @@ def test_clock_offset_is_reported_and_arming_refused_beyond_the_limit(ros, stamp
             )
             offset_s = h.statuses[-1].clock_offset_s
             # receive time - stamp = offset + the delay through this process (>= 0, small)
-            assert -stamp_shift_s <= offset_s < -stamp_shift_s + 0.05, offset_s
+            assert -stamp_shift_s <= offset_s < -stamp_shift_s + 0.5, offset_s
             r = h.call(h.arm_cli, SetBool.Request(data=True))
             if stamp_shift_s:
                 assert not r.success and "clock offset" in r.message, r.message
