@@ -3,12 +3,12 @@
 <package format="3">
   <name>fpr_common</name>
   <version>0.1.0</version>
-  <description>What every fpr node shares: the stamp window (is an input's header stamp plausible against the receiver's clock?) and MAVLink's time_boot_ms without wrapping. Pure Python modules, no rclpy import.</description>
+  <description>Small pieces every fpr node shares (the relay's onboard install included): lifecycle request checks. No Pinocchio, MuJoCo or scipy.</description>
   <maintainer email="fpr@example.org">fpr developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>fpr_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -60,24 +60,6 @@ def test_the_systemd_unit_starts_the_relay_as_the_graph_does():
     assert "KillSignal=SIGINT" in unit  # the relay's clean stop
 
 
-def test_systemd_accepts_the_unit(tmp_path):
-    """systemd-analyze verify on an instance of the template: no line it would ignore."""
-    import shutil
-
-    if shutil.which("systemd-analyze") is None:
-        pytest.skip("systemd-analyze is not installed here")
-    unit = tmp_path / "fpr-relay@.service"
-    unit.write_text((REPO / "config" / "systemd" / "fpr-relay@.service").read_text())
-    out = subprocess.run(
-        ["systemd-analyze", "verify", str(tmp_path / "fpr-relay@2.service")],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    problems = [line for line in out.stderr.splitlines() if "fpr-relay@" in line]
-    assert out.returncode == 0 and not problems, out.stderr
-
-
 def test_launch_file_host_argument_starts_only_that_computers_nodes(monkeypatch):
     captured: list = []
     for name, mod in _fake_launch_modules(captured).items():
@@ -153,3 +135,21 @@ def test_fpr_fly_host_drone_runs_that_relay_until_stopped(tmp_path):
         rclpy.try_shutdown()
     assert fly.returncode == 0, out[-3000:]
     assert "on host drone1: relay1" in out, out[-3000:]
+
+
+def test_systemd_accepts_the_unit(tmp_path):
+    """systemd-analyze verify on an instance of the template: no line it would ignore."""
+    import shutil
+
+    if shutil.which("systemd-analyze") is None:
+        pytest.skip("systemd-analyze is not installed here")
+    unit = tmp_path / "fpr-relay@.service"
+    unit.write_text((REPO / "config" / "systemd" / "fpr-relay@.service").read_text())
+    out = subprocess.run(
+        ["systemd-analyze", "verify", str(tmp_path / "fpr-relay@2.service")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    problems = [line for line in out.stderr.splitlines() if "fpr-relay@" in line]
+    assert out.returncode == 0 and not problems, out.stderr

@@ -1,1 +1,1 @@
-"""Shared by every fpr node: the stamp window (fpr_common.stamp_window). No rclpy import."""
+"""Pieces shared by every fpr node, the onboard relay included (light: rclpy only)."""

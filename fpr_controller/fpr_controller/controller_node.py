@@ -171,6 +171,7 @@ class ControllerNode(LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
         self._param_errors: list[str] = []
         for name, (default, ptype, text, rng) in PARAMETERS.items():
             desc = ParameterDescriptor(name=name, type=ptype, description=text)
@@ -195,7 +196,6 @@ class ControllerNode(LifecycleNode):
         self.last_error = ""
         trace_file = str(self.get_parameter("trace_file").value)
         self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
-        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
 
     def _p(self, name: str) -> Any:
         return self.get_parameter(name).value
