@@ -204,7 +204,6 @@ class RelayNode(LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
         self._param_errors: list[str] = []
         # an out-of-range or wrongly typed override is reported at configure
         params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)
@@ -245,6 +244,7 @@ class RelayNode(LifecycleNode):
             target=self._spin_services, name=f"{self.get_name()}_services", daemon=True
         )
         self._service_thread.start()
+        refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
 
     def _spin_services(self) -> None:
         while not self._service_stop.is_set() and self.context.ok():
@@ -568,7 +568,10 @@ class RelayNode(LifecycleNode):
             st = self._core.status(self._now())
             arr = DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()
-            arr.status.append(self._diagnostic(st))
+            d = self._diagnostic(st)
+            offset_s = self._clock_offset.offset_s(time.time())
+            d.values.append(KeyValue(key="clock_offset_s", value=f"{offset_s:.4f}"))
+            arr.status.append(d)
             self._diag_pub.publish(arr)
 
     def _diagnostic(self, st: RelayStatus) -> DiagnosticStatus:
@@ -607,11 +610,10 @@ class RelayNode(LifecycleNode):
             "io_errors": st.io_error_count,
             "device_lost": st.device_lost,
             "device_reopens": st.device_reopen_count,
-            "last_io_error": self._core.link.last_io_error,
+            "last_io_error": st.last_io_error,
             "pending_commands": ",".join(st.pending_commands),
             "last_command_result": st.last_command_result,
             "battery_voltage_v": st.battery_voltage_v,
-            "clock_offset_s": self._clock_offset.offset_s(time.time()),
             **self.stamp_window.diagnostics(),
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
