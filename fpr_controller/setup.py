@@ -10,6 +10,7 @@ PACKAGE = "fpr_controller"
 ENTRY_POINTS: list[str] = [
     "fpr_controller = fpr_controller.controller_node:main",
     "fpr_feasibility = fpr_controller.feasibility:main",
+    "fpr_propose_gains = fpr_controller.gain_proposal:main",
 ]
 
 setup(
