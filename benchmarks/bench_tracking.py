@@ -415,8 +415,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from fpr_model.description import DescriptionError
+    from fpr_model.trajectory import TrajectoryError
+
     args = parse_args(argv)
-    res = fly(args)
+    try:
+        res = fly(args)
+    except (DescriptionError, TrajectoryError, gains.GainError, cascade.ConfigurationError) as exc:
+        print(f"bench_tracking: {exc}", file=sys.stderr)  # names file and field: one line
+        return 2
     line = " ".join(f"{k} {v:.2f}" for k, v in res["mean_abs"].items())
     print(f"{args.controller} {args.profile} off=[{args.off}] seed {args.seed}: {line}")
     print(f"  max thrust {res['max_thrust_n']:.2f} N, wall {res['wall_s']:.1f} s")

@@ -17,10 +17,17 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("robot, slot, report", [("4dsr", 0, False), ("6dus", 1, True)])
-def test_shipped_robot_flies_its_ci_segment(tmp_path, robot, slot, report):
+@pytest.mark.parametrize(
+    "robot, given_as, slot, report",
+    [
+        # a lab's file by its path (here the 4dsr's own), a shipped robot by its name
+        ("4dsr", str(REPO / "config" / "robots" / "4dsr.yaml"), 0, False),
+        ("6dus", "6dus", 1, True),
+    ],
+)
+def test_shipped_robot_flies_its_ci_segment(tmp_path, robot, given_as, slot, report):
     port = 19400 + (os.getpid() % 200) * 16 + slot * 8  # per run and robot, like the domain id
-    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--set", f"robot={robot}"]
+    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--set", f"robot={given_as}"]
     cmd += ["--trajectory", "generic_short", "--profile", "ideal", "--output", str(tmp_path)]
     cmd += ["--mavlink-base-port", str(port), "--timeout", "400"]
     cmd += [] if report else ["--no-report"]
