@@ -510,6 +510,7 @@ def write_figures(rep: FlightReport, out: Path) -> list[Path]:
             ax.set_visible(False)
         for ax in axes[max(0, n - cols) : n]:
             ax.set_xlabel("t [s]")
+            ax.xaxis.set_tick_params(labelbottom=True)  # above a hidden panel too
         axes[0].legend(loc="best", fontsize=8) if draw == "track" else None
         src = rep.tracked_topic
         fig.suptitle(f"{rep.robot}: {title}; tracked = {src}")
