@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_tracking  # noqa: E402
 
 from _common import machine, write_results  # noqa: E402
+from fpr_sim.core import SimulationError  # noqa: E402
 
 TARGET_RATIO = 3.0
 POSE = bench_tracking.POSE_NAMES
@@ -46,9 +47,14 @@ def run(robot: str, profile: str, seeds: list[int], trajectory: str, laws: list[
         row: dict = {"seed": seed}
         for law in laws:
             argv = ["--robot", robot, "--profile", profile, "--trajectory", trajectory]
-            res = bench_tracking.fly(
-                bench_tracking.parse_args([*argv, "--seed", str(seed), "--controller", law])
-            )
+            try:
+                res = bench_tracking.fly(
+                    bench_tracking.parse_args([*argv, "--seed", str(seed), "--controller", law])
+                )
+            except SimulationError as exc:  # the flight diverged: a result, not a crash
+                row[law] = {"diverged": str(exc)}
+                print(f"[bench_seeds] {robot} {profile} seed {seed} {law}: {exc}", flush=True)
+                continue
             row[law] = {
                 k: res[k]
                 for k in ("mean_abs", "max_abs", "max_thrust_n", "min_margin_n", "min_low_margin_n")
@@ -60,7 +66,7 @@ def run(robot: str, profile: str, seeds: list[int], trajectory: str, laws: list[
                 + f" | min margin {res['min_margin_n']:.2f} N",
                 flush=True,
             )
-        if "cascade" in laws and "baseline" in laws:
+        if "cascade" in laws and "baseline" in laws and not any("diverged" in row[k] for k in laws):
             c, b = row["cascade"]["mean_abs"], row["baseline"]["mean_abs"]
             row["ratio"] = {k: b[k] / c[k] for k in c}
         rows.append(row)
@@ -76,7 +82,18 @@ def run(robot: str, profile: str, seeds: list[int], trajectory: str, laws: list[
 
 
 def table(block: dict, laws: list[str]) -> list[str]:
-    first = block["seeds"][0][laws[0]]
+    flown = [r[law] for r in block["seeds"] for law in laws if "diverged" not in r[law]]
+    if not flown:
+        return (
+            [f"## `{block['robot']}`, `{block['profile']}`: every flight diverged", ""]
+            + [
+                f"- seed {r['seed']} {law}: {r[law]['diverged']}"
+                for r in block["seeds"]
+                for law in laws
+            ]
+            + [""]
+        )
+    first = flown[0]
     joints = [k for k in first["mean_abs"] if k not in POSE]
     lines = [
         f"## `{block['robot']}`, `{block['profile']}`, trajectory `{first['trajectory']}`",
@@ -91,6 +108,9 @@ def table(block: dict, laws: list[str]) -> list[str]:
     for r in block["seeds"]:
         for law in laws:
             d = r[law]
+            if "diverged" in d:
+                lines.append(f"| {r['seed']} | {law} | diverged: {d['diverged']} |" + " |" * 9)
+                continue
             mean, mx = _cells(d, joints, "mean_abs"), _cells(d, joints, "max_abs")
             cells = [f"{a:.2f} / {b:.2f}" for a, b in zip(mean, mx, strict=True)]
             lines.append(
