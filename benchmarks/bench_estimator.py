@@ -10,21 +10,25 @@ gusts, per-body mass errors, drone CoM offsets, motor lag, prop wash), flown by 
 cascade controller on the true state. MOCAP (both): 200 Hz, 1 mm / 0.5 deg, 5 ms latency, 1 %
 drops, emulated on the true configuration.
 
-Both filters are tuned on the same run (flight 1, the same data as flight 2: the plant and its
-MOCAP noise do not depend on the filters): the CV filter's acceleration density per group
-(linear, angular, joint; one group varied at a time, the others at the grid's middle value), the
-model filter's white-acceleration density (one value for all groups) and disturbance density,
-both on a grid whose winner is reported with whether it is bracketed (not at an edge of the
-grid). The CV filter gets the better deal: each group's best, where the model filter gets one
-pair chosen by linear velocity RMSE among the pairs with no more position lag than the CV
-filter's (+ 0.1 ms: the issue's "at no more latency"). Flight 2 compares the tuned filters, the
-defaults (FilterConfig() = config/params/estimator.yaml, chosen on fpr_sim's paper profile, not
-on this plant) and the reference implementation, and times the filter step (predict + update,
-one measurement: wall time, and the thread's CPU time that leaves out the waits for a CPU on a
-shared machine) median and p99, in the loop and with the flight's calls replayed into a fresh
-filter back to back (the filter's own cost, warm caches); "model_reference" is
-fpr_estimator/test/kalman_reference.py (the filter as first written: filterpy predict/update,
-evaluate() per step, eager prediction) with the same noise parameters as the defaults.
+Both filters are tuned on the same data (tuning flights of a fresh plant with the same seed: the
+plant and its MOCAP noise do not depend on the filters): the CV filter's acceleration density
+per group (linear, angular, joint; one group varied at a time, the others at CV_BASE), the model
+filter's white-acceleration density (one value for all groups) x its disturbance density, for
+each of the disturbance's two shapes (isotropic, force-shaped; every noise field set, none left
+to FilterConfig's defaults), then kappa x disturbance density at the chosen acceleration and
+shape. The model filter's pick is the lowest worst-group velocity RMSE ratio over the CV
+filter's best, among the settings with no more position lag than the CV filter's (+ 0.1 ms: "at
+no more latency"). A grid whose best is at an edge is widened and the new values flown, up to
+MAX_WIDENINGS times; still at an edge, a WARNING goes to stderr and "AT AN EDGE" into the
+results. The comparison flight flies the tuned filters, the flight graph's own settings
+(`model`: config/params/estimator.yaml with config/graph/flight.yaml's overrides, with the plant's
+input lag: 0 on the model plant, which applies the commanded forces at once) and the reference
+implementation, and times the filter step (predict + update, one measurement: wall time, and the
+thread's CPU time that leaves out the waits for a CPU on a shared machine) median and p99, in
+the loop and with the flight's calls replayed into a fresh filter back to back (the filter's own
+cost, warm caches); "model_reference" is fpr_estimator/test/kalman_reference.py (the filter as
+first written: filterpy predict/update, evaluate() per step, eager prediction, no kappa) with the
+same noise parameters as the defaults.
 
     python benchmarks/bench_estimator.py [--duration 80] [--plant model|sim] [--seed 7]
         [--mass-scale 1.1] [--realism paper] [--tag NAME]
@@ -35,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import importlib.util
 import json
 import os
@@ -76,13 +81,21 @@ def lag_ms(tr: mp.Trace, v_true: np.ndarray) -> float:
 #: decoupled in the CV filter but for the shared innovation gate)
 CV_GRID = [0.01, 0.02, 0.035, 0.06, 0.1, 0.17, 0.3, 0.5]
 CV_BASE = 0.06
-#: model filter: white acceleration density (all groups) x disturbance random walk density
+#: model filter: white acceleration density (all groups) x the disturbance random walk, in each
+#: of its two shapes (FilterConfig): isotropic (disturbance_density, disturbance_force_density
+#: 0) and force-shaped (disturbance_force_density [N/s/sqrt(Hz)], disturbance_density 0). Both
+#: are set explicitly: a field left out takes FilterConfig's default, and the force-shaped
+#: default (0.5 since 2ddabc8) had silently joined every "tuned" isotropic filter
 MODEL_ACCEL_GRID = [0.001, 0.004, 0.016, 0.064]
 MODEL_DIST_GRID = [0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0]
+MODEL_FORCE_GRID = [0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0]
 #: second tuning flight: the force effectiveness kappa's random walk x the disturbance density
-#: (one value lower than the first flight's grid), at the first flight's white acceleration
+#: (of the shape the first flight chose), at the first flight's white acceleration
 KAPPA_GRID = [0.0003, 0.001, 0.003, 0.01, 0.03, 0.1]
-KAPPA_DIST_GRID = [0.001, *MODEL_DIST_GRID]
+#: a grid whose best value is at an edge is extended by one value beyond it (the grid's own
+#: step) and the new values flown, up to this many times; still at an edge: a WARNING on stderr
+#: and "AT AN EDGE" in the results
+MAX_WIDENINGS = 4
 #: the model filter's position lag may exceed the tuned CV filter's by this much [ms] (the
 #: flight-2 check "latency_met" uses the same slack)
 LAG_SLACK_MS = 0.1
@@ -136,13 +149,25 @@ class SimPlant:
 
 
 #: FilterConfig's input_lag_s models the drones' attitude loop behind a command; the model plant
-#: applies the commanded forces at once (set in main(): 0 for --plant model, the default for sim)
+#: applies the commanded forces at once (set in main(): 0 for --plant model, the graph's for sim)
 INPUT_LAG_S = FilterConfig().input_lag_s
 
 
+@functools.cache
+def graph_config() -> FilterConfig:
+    """The flight graph's estimator settings: config/params/estimator.yaml with
+    config/graph/flight.yaml's overrides, as the node builds them (bench_tracking's mapping)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    try:
+        import bench_tracking
+    finally:
+        sys.path.pop(0)
+    return bench_tracking.graph_filter_config()
+
+
 def base_config(**kw) -> FilterConfig:
-    """FilterConfig() for this run's plant (its input lag), with kw."""
-    return FilterConfig(input_lag_s=INPUT_LAG_S, **kw)
+    """The flight graph's settings for this run's plant (its input lag), with kw."""
+    return dataclasses.replace(graph_config(), input_lag_s=INPUT_LAG_S, **kw)
 
 
 def cv_config(lin: float, ang: float, joint: float) -> FilterConfig:
@@ -154,12 +179,18 @@ def cv_config(lin: float, ang: float, joint: float) -> FilterConfig:
     )
 
 
-def model_config(accel: float, dist: float, kappa: float = 0.0) -> FilterConfig:
+def model_config(accel: float, dist: float, kappa: float = 0.0, shape: str = "iso") -> FilterConfig:
+    """The model filter with one white acceleration density for all groups and the disturbance
+    random walk `dist` in `shape` "iso" (disturbance_density) or "force"
+    (disturbance_force_density); the other shape's density is 0."""
+    if shape not in ("iso", "force"):
+        raise ValueError(f"disturbance shape: 'iso' or 'force', got {shape!r}")
     return base_config(
         accel_density_linear=accel,
         accel_density_angular=accel,
         accel_density_joint=accel,
-        disturbance_density=dist,
+        disturbance_density=dist if shape == "iso" else 0.0,
+        disturbance_force_density=dist if shape == "force" else 0.0,
         force_scale_density=kappa,
     )
 
@@ -268,121 +299,208 @@ def rms_rows(traces: dict, filters: dict, vt: np.ndarray) -> dict:
     return rows
 
 
-def tune(args, desc, model, traj) -> tuple[dict, dict, dict]:
-    """Flight 1: the grids. Returns the CV densities per group, the model's (accel, dist) and a
-    summary of the winners (value, bracketed, RMSE)."""
-    filters = {}
-    for g in GROUPS:
-        for s in CV_GRID:
-            d = dict.fromkeys(GROUPS, CV_BASE)
-            d[g] = s
-            key = "cv_" + "_".join(f"{d[k]:g}" for k in GROUPS)
-            filters[key] = FprKalmanFilter(model, cv_config(*d.values()))
-    for a in MODEL_ACCEL_GRID:
-        for b in MODEL_DIST_GRID:
-            filters[f"model_{a:g}_{b:g}"] = FprKalmanFilter(model, model_config(a, b))
-    traces, vt, wall = flight(args, desc, model, traj, filters)
-    rows = rms_rows(traces, filters, vt)
-    cv, summary = {}, {"wall_s": wall, "cv": {}, "model": {}}
-    for i, (g, metric) in enumerate(GROUPS.items()):
-        vals = []
-        for s in CV_GRID:
-            d = dict.fromkeys(GROUPS, CV_BASE)
-            d[g] = s
-            vals.append(rows["cv_" + "_".join(f"{d[k]:g}" for k in GROUPS)][metric])
-        k = int(np.argmin(vals))
-        cv[g] = CV_GRID[k]
-        summary["cv"][g] = {
-            "density": CV_GRID[k],
-            "bracketed": 0 < k < len(CV_GRID) - 1,
-            "rmse_per_grid_value": dict(zip(map(str, CV_GRID), vals, strict=True)),
+def widened(grid: list[float], k: int) -> list[float] | None:
+    """The grid extended by one value beyond its edge when its best (index k) is at that edge,
+    with the grid's own ratio at that end; None when the best is bracketed."""
+    if 0 < k < len(grid) - 1 or len(grid) < 2:
+        return None
+    if k == 0:
+        return [grid[0] * grid[0] / grid[1], *grid]
+    return [*grid, grid[-1] * grid[-1] / grid[-2]]
+
+
+class Tuner:
+    """Rows of filters flown on the tuning data: every flight of a fresh plant with the same seed
+    gives the same data (the plant and its MOCAP noise do not depend on the filters), so the
+    values a widened grid adds are flown on their own and compared with the earlier ones."""
+
+    def __init__(self, args, desc, model, traj) -> None:
+        self.args, self.desc, self.model, self.traj = args, desc, model, traj
+        self.rows: dict[str, dict] = {}
+        self.wall_s = 0.0
+        self.flights = 0
+        self.edge_warnings: list[str] = []
+
+    def rows_for(self, configs: dict[str, FilterConfig]) -> dict[str, dict]:
+        new = {k: FprKalmanFilter(self.model, c) for k, c in configs.items() if k not in self.rows}
+        if new:
+            traces, vt, wall = flight(self.args, self.desc, self.model, self.traj, new)
+            self.rows |= rms_rows(traces, new, vt)
+            self.wall_s += wall
+            self.flights += 1
+        return {k: self.rows[k] for k in configs}
+
+    def edge(self, what: str, value: float, grid: list[float]) -> bool:
+        """True (bracketed) or False, with a WARNING on stderr, for a best still at an edge."""
+        k = grid.index(value)
+        if 0 < k < len(grid) - 1:
+            return True
+        msg = (
+            f"WARNING: bench_estimator: {what} best {value:g} is AT AN EDGE of its grid "
+            f"{[float(f'{g:.3g}') for g in grid]} after {MAX_WIDENINGS} widenings"
+        )
+        print(msg, file=sys.stderr)
+        self.edge_warnings.append(msg)
+        return False
+
+
+def cv_key(d: dict) -> str:
+    return "cv_" + "_".join(f"{d[k]:.4g}" for k in GROUPS)
+
+
+def tune_cv(tuner: Tuner) -> tuple[dict, dict]:
+    """The CV acceleration density per group (one group varied at a time, the others at
+    CV_BASE), each grid widened while its best is at an edge."""
+    cv, summary = {}, {}
+    for g, metric in GROUPS.items():
+        grid = list(CV_GRID)
+        for i in range(MAX_WIDENINGS + 1):
+            cfgs = {}
+            for s in grid:
+                d = dict.fromkeys(GROUPS, CV_BASE) | {g: s}
+                cfgs[cv_key(d)] = cv_config(*d.values())
+            rows = tuner.rows_for(cfgs)
+            vals = [r[metric] for r in rows.values()]
+            k = int(np.argmin(vals))
+            nxt = widened(grid, k)
+            if nxt is None or i == MAX_WIDENINGS:
+                break
+            grid = nxt
+        cv[g] = grid[k]
+        summary[g] = {
+            "density": grid[k],
+            "grid": grid,
+            "bracketed": tuner.edge(f"CV {g} acceleration density", grid[k], grid),
+            "rmse_per_grid_value": dict(zip((f"{x:.4g}" for x in grid), vals, strict=True)),
         }
-        del i
-    # the issue's target is two-sided (velocity RMSE ratio "at no more latency"): the best
-    # linear velocity RMSE among the pairs whose position lag is no more than the CV filter's
-    # (its linear winner's, the others at the base value, on this flight), + LAG_SLACK_MS
+    return cv, summary
+
+
+def worst_ratio(row: dict, cv_best: dict) -> float:
+    """The model filter's worst group: max over the groups of its velocity RMSE over the CV
+    filter's best on that group (the target, <= 0.5, holds per group)."""
+    return max(row[metric] / cv_best[g] for g, metric in GROUPS.items())
+
+
+def tune_2d(
+    tuner: Tuner,
+    name: str,
+    grid_a: list[float],
+    grid_b: list[float],
+    config,
+    cv_best: dict,
+    lag_max_ms: float,
+) -> dict:
+    """The pair (a, b) of the lowest worst-group ratio among those with lag <= lag_max_ms
+    (unconstrained when none is), both grids widened while the pick is at an edge."""
+    ga, gb = list(grid_a), list(grid_b)
+
+    def row(xy):
+        return tuner.rows[f"{name}_{xy[0]:.4g}_{xy[1]:.4g}"]
+
+    for i in range(MAX_WIDENINGS + 1):
+        pairs = [(x, y) for x in ga for y in gb]
+        tuner.rows_for({f"{name}_{x:.4g}_{y:.4g}": config(x, y) for x, y in pairs})
+        allowed = [xy for xy in pairs if row(xy)["lag_ms"] <= lag_max_ms]
+        best = min(allowed or pairs, key=lambda xy: worst_ratio(row(xy), cv_best))
+        na = widened(ga, ga.index(best[0]))
+        nb = widened(gb, gb.index(best[1]))
+        if (na is None and nb is None) or i == MAX_WIDENINGS:
+            break
+        ga, gb = na or ga, nb or gb
+    r = row(best)
+    return {
+        "best": best,
+        "grids": [ga, gb],
+        "bracketed": [
+            tuner.edge(f"{name} first density", best[0], ga),
+            tuner.edge(f"{name} second density", best[1], gb),
+        ],
+        "constrained_by_lag": bool(allowed),
+        "worst_group_ratio": worst_ratio(r, cv_best),
+        "lag_ms": r["lag_ms"],
+        "worst_group_ratio_grid": {
+            f"{x:.4g}_{y:.4g}": worst_ratio(row((x, y)), cv_best) for x, y in pairs
+        },
+        "lag_ms_grid": {f"{x:.4g}_{y:.4g}": row((x, y))["lag_ms"] for x, y in pairs},
+    }
+
+
+def tune(args, desc, model, traj) -> tuple[dict, dict, dict, dict]:
+    """The tuning flights (the same data as the comparison): the CV densities per group, then
+    the model filter's (white acceleration, disturbance) for each disturbance shape, the better
+    shape kept, then kappa x disturbance at that acceleration and shape. The model filter's pick
+    is the lowest worst-group velocity RMSE ratio over the CV filter's best, among the pairs whose
+    position lag is no more than the CV filter's + LAG_SLACK_MS ("at no more latency")."""
+    tuner = Tuner(args, desc, model, traj)
+    cv, cv_summary = tune_cv(tuner)
+    cv_best = {g: cv_summary[g]["rmse_per_grid_value"][f"{cv[g]:.4g}"] for g in GROUPS}
     cv_lin = dict.fromkeys(GROUPS, CV_BASE) | {"linear": cv["linear"]}
-    cv_lag = rows["cv_" + "_".join(f"{cv_lin[k]:g}" for k in GROUPS)]["lag_ms"]
-    pairs = [(a, b) for a in MODEL_ACCEL_GRID for b in MODEL_DIST_GRID]
-
-    def row(ab):
-        return rows[f"model_{ab[0]:g}_{ab[1]:g}"]
-
-    unconstrained = min(pairs, key=lambda ab: row(ab)["linear_velocity_m_s"])
-    allowed = [ab for ab in pairs if row(ab)["lag_ms"] <= cv_lag + LAG_SLACK_MS]
-    best = min(allowed or pairs, key=lambda ab: row(ab)["linear_velocity_m_s"])
-    summary["model"] = {
-        "selection": "best linear velocity RMSE with lag <= the CV filter's + "
-        f"{LAG_SLACK_MS} ms ({cv_lag:.3f} ms)"
-        if allowed
-        else "no pair within the CV filter's lag: best linear velocity RMSE",
-        "cv_lag_ms": cv_lag,
-        "unconstrained_best": {
-            "accel_density": unconstrained[0],
-            "disturbance_density": unconstrained[1],
-            "lag_ms": row(unconstrained)["lag_ms"],
-            "linear_velocity_m_s": row(unconstrained)["linear_velocity_m_s"],
-        },
-        "lag_ms_grid": {f"{a:g}_{b:g}": row((a, b))["lag_ms"] for a, b in pairs},
-        "accel_density": best[0],
-        "disturbance_density": best[1],
-        "accel_bracketed": MODEL_ACCEL_GRID[0] < best[0] < MODEL_ACCEL_GRID[-1],
-        "disturbance_bracketed": MODEL_DIST_GRID[0] < best[1] < MODEL_DIST_GRID[-1],
-        "linear_velocity_rmse_grid": {
-            f"{a:g}_{b:g}": rows[f"model_{a:g}_{b:g}"]["linear_velocity_m_s"]
-            for a in MODEL_ACCEL_GRID
-            for b in MODEL_DIST_GRID
-        },
+    cv_lag = tuner.rows[cv_key(cv_lin)]["lag_ms"]
+    lag_max = cv_lag + LAG_SLACK_MS
+    shapes = {
+        shape: tune_2d(
+            tuner,
+            f"model_{shape}",
+            MODEL_ACCEL_GRID,
+            MODEL_DIST_GRID if shape == "iso" else MODEL_FORCE_GRID,
+            lambda a, b, _s=shape: model_config(a, b, shape=_s),
+            cv_best,
+            lag_max,
+        )
+        for shape in ("iso", "force")
     }
-    summary["cv_lag_ms"] = cv_lag
-    summary["cv_best_rmse"] = {
-        g: summary["cv"][g]["rmse_per_grid_value"][str(cv[g])] for g in GROUPS
-    }
-    return cv, {"accel": best[0], "dist": best[1]}, summary
-
-
-def tune_force_scale(args, desc, model, traj, accel: float, tuning: dict) -> tuple[dict, dict]:
-    """Flight 1b: kappa x disturbance at the tuned white acceleration. Chosen by the worst
-    group's velocity RMSE over the CV filter's best for that group (the target holds per group),
-    among the pairs whose lag is within the CV filter's + LAG_SLACK_MS."""
-    filters = {
-        f"k_{k:g}_{b:g}": FprKalmanFilter(model, model_config(accel, b, k))
-        for k in KAPPA_GRID
-        for b in KAPPA_DIST_GRID
-    }
-    traces, vt, wall = flight(args, desc, model, traj, filters)
-    rows = rms_rows(traces, filters, vt)
-    cv_best = tuning["cv_best_rmse"]
-
-    def worst(name: str) -> float:
-        return max(rows[name][metric] / cv_best[g] for g, metric in GROUPS.items())
-
-    pairs = [(k, b) for k in KAPPA_GRID for b in KAPPA_DIST_GRID]
-    allowed = [
-        kb
-        for kb in pairs
-        if rows[f"k_{kb[0]:g}_{kb[1]:g}"]["lag_ms"] <= tuning["cv_lag_ms"] + LAG_SLACK_MS
-    ]
-    best = min(allowed or pairs, key=lambda kb: worst(f"k_{kb[0]:g}_{kb[1]:g}"))
+    shape = min(shapes, key=lambda s: shapes[s]["worst_group_ratio"])
+    accel, dist = shapes[shape]["best"]
+    mb = {"accel": accel, "dist": dist, "shape": shape}
+    kd_grid = [dist / 10.0, dist / 3.0, dist, dist * 3.0]
+    k = tune_2d(
+        tuner,
+        f"kappa_{shape}",
+        KAPPA_GRID,
+        kd_grid,
+        lambda kap, b: model_config(accel, b, kap, shape=shape),
+        cv_best,
+        lag_max,
+    )
+    mk = {"accel": accel, "dist": k["best"][1], "kappa": k["best"][0], "shape": shape}
     summary = {
-        "wall_s": wall,
-        "accel_density": accel,
-        "force_scale_density": best[0],
-        "disturbance_density": best[1],
-        "kappa_bracketed": KAPPA_GRID[0] < best[0] < KAPPA_GRID[-1],
-        "disturbance_bracketed": KAPPA_DIST_GRID[0] < best[1] < KAPPA_DIST_GRID[-1],
-        "selection": "lowest worst-group velocity RMSE / CV best, lag <= the CV filter's + "
-        f"{LAG_SLACK_MS} ms" + ("" if allowed else " (no pair within: unconstrained)"),
-        "worst_group_ratio_grid": {f"{k:g}_{b:g}": worst(f"k_{k:g}_{b:g}") for k, b in pairs},
-        "final_force_scale": {name: float(kf.force_scale) for name, kf in filters.items()},
+        "selection": "lowest worst-group velocity RMSE / the CV filter's best, among lag <= "
+        f"the CV filter's + {LAG_SLACK_MS} ms ({cv_lag:.3f} ms)",
+        "cv": cv_summary,
+        "cv_best_rmse": cv_best,
+        "cv_lag_ms": cv_lag,
+        "model": shapes,
+        "model_shape": shape,
+        "force_scale": k,
+        "tuning_flights": tuner.flights,
+        "wall_s": tuner.wall_s,
+        "edge_warnings": tuner.edge_warnings,
     }
-    return {"accel": accel, "dist": best[1], "kappa": best[0]}, summary
+    return cv, mb, mk, summary
 
 
 def reference_config(ref, cfg: FilterConfig):
     """The reference filter with the same parameters (the fields it has)."""
     names = {f.name for f in dataclasses.fields(ref.FilterConfig)}
     return ref.FilterConfig(**{k: v for k, v in dataclasses.asdict(cfg).items() if k in names})
+
+
+def parse_config(spec: str) -> tuple[str, dict]:
+    """`NAME:FIELD=VALUE,...` -> (NAME, fields typed as FilterConfig's defaults); an unknown
+    field or a name taken by the benchmark's own filters is an error."""
+    name, sep, body = spec.partition(":")
+    if not sep or not name or name.startswith(("model", "cv_")):
+        raise SystemExit(f"--config {spec!r}: NAME:FIELD=VALUE,... (NAME not model*/cv_*)")
+    fields = {f.name: f for f in dataclasses.fields(FilterConfig)}
+    kw = {}
+    for item in filter(None, body.split(",")):
+        k, sep, v = item.partition("=")
+        if not sep or k not in fields:
+            raise SystemExit(f"--config {spec!r}: {item!r} is not FIELD=VALUE of FilterConfig")
+        d = getattr(FilterConfig(), k)
+        kw[k] = (v.lower() in ("1", "true")) if isinstance(d, bool) else type(d)(v)
+    return name, kw
 
 
 def main() -> None:
@@ -393,30 +511,38 @@ def main() -> None:
     ap.add_argument("--mass-scale", type=float, default=1.1)
     ap.add_argument("--realism", default="paper")
     ap.add_argument("--tag", default="", help="results file suffix (default: none)")
+    ap.add_argument(
+        "--config",
+        action="append",
+        default=[],
+        metavar="NAME:FIELD=VALUE,...",
+        help="one more filter in the comparison flight: the flight graph's settings with these "
+        "FilterConfig fields (repeatable), e.g. df_0.1:disturbance_force_density=0.1",
+    )
     args = ap.parse_args()
     global INPUT_LAG_S
-    if args.plant == "model":
-        INPUT_LAG_S = 0.0
+    INPUT_LAG_S = 0.0 if args.plant == "model" else graph_config().input_lag_s
     desc = load_description("3dsr")
     model = FprModel(desc)
     traj = load_trajectory("table2", joint_names=desc.joint_names)
     load0 = list(os.getloadavg())
-    cv, mb, tuning = tune(args, desc, model, traj)
-    mk, tuning_k = tune_force_scale(args, desc, model, traj, mb["accel"], tuning)
+    cv, mb, mk, tuning = tune(args, desc, model, traj)
     ref = load_reference()
     defaults = base_config()
+    tuned_cfg = model_config(mb["accel"], mb["dist"], shape=mb["shape"])
+    tuned_k_cfg = model_config(mk["accel"], mk["dist"], mk["kappa"], shape=mk["shape"])
     filters = {
         "model": FprKalmanFilter(model, defaults),
-        "model_tuned": FprKalmanFilter(model, model_config(mb["accel"], mb["dist"])),
-        "model_tuned_kappa": FprKalmanFilter(
-            model, model_config(mk["accel"], mk["dist"], mk["kappa"])
-        ),
+        "model_tuned": FprKalmanFilter(model, tuned_cfg),
+        "model_tuned_kappa": FprKalmanFilter(model, tuned_k_cfg),
         "model_reference": ref.FprKalmanFilter(model, reference_config(ref, defaults)),
         "model_numerical_F": FprKalmanFilter(
             model, dataclasses.replace(defaults, transition="numerical")
         ),
         "cv_tuned": FprKalmanFilter(model, cv_config(cv["linear"], cv["angular"], cv["joint"])),
     }
+    extra = {name: base_config(**kw) for name, kw in map(parse_config, args.config)}
+    filters |= {name: FprKalmanFilter(model, c) for name, c in extra.items()}
     log = CallLog(filters["model"])
     log_k = CallLog(filters["model_tuned_kappa"])
     traces, vt, wall = flight(args, desc, model, traj, filters)
@@ -428,7 +554,7 @@ def main() -> None:
     )
     isolated_k = isolated_step_times(
         model,
-        model_config(mk["accel"], mk["dist"], mk["kappa"]),
+        tuned_k_cfg,
         log_k,
         repeats=3,
         flown=filters["model_tuned_kappa"],
@@ -445,6 +571,7 @@ def main() -> None:
         "model_tuned_over_cv_tuned": vel_ratios(mt),
         "model_tuned_kappa_over_cv_tuned": vel_ratios(mtk),
         "model_defaults_over_cv_tuned": vel_ratios(m),
+        **{f"{name}_over_cv_tuned": vel_ratios(rows[name]) for name in extra},
         "step_cpu_median_reference_over_model": r["step_cpu_us_median"] / m["step_cpu_us_median"],
         "step_median_reference_over_model": r["step_us_median"] / m["step_us_median"],
     }
@@ -461,7 +588,6 @@ def main() -> None:
         "flight": f"{flight_txt}, seed {args.seed}",
         "mocap": "200 Hz, 1 mm / 0.5 deg, 5 ms latency, 1 % drops",
         "tuning": tuning,
-        "tuning_force_scale": tuning_k,
         "cv_tuned_densities": cv,
         "model_tuned_densities": mb,
         "model_tuned_kappa_densities": mk,
@@ -473,8 +599,18 @@ def main() -> None:
                 "accel_density_angular",
                 "accel_density_joint",
                 "disturbance_density",
+                "disturbance_force_density",
+                "disturbance_adaptation_nis",
+                "disturbance_adaptation_s",
+                "disturbance_force_density_min",
+                "disturbance_force_density_max",
+                "force_scale_density",
+                "input_lag_s",
             )
         },
+        "defaults_final_disturbance_force_density": filters["model"].disturbance_force_density_now,
+        "edge_warnings": tuning["edge_warnings"],
+        "extra_configs": dict(map(parse_config, args.config)),
         "results": rows,
         "ratios": ratios,
         "targets": {
@@ -509,10 +645,10 @@ def main() -> None:
         "model_step_isolated_cold_caches": isolated_cold,
         "model_tuned_kappa_step_isolated": isolated_k,
         "wall_s": {
-            "tuning_flight": tuning["wall_s"],
-            "tuning_flight_force_scale": tuning_k["wall_s"],
+            "tuning_flights": tuning["wall_s"],
             "comparison_flight": wall,
         },
+        "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "machine": platform.platform(),
         "cpus": os.cpu_count(),
         "load_average_1_5_15_at_start": load0,
@@ -521,11 +657,22 @@ def main() -> None:
     RESULTS.mkdir(exist_ok=True)
     stem = "bench_estimator" + (f"_{args.tag}" if args.tag else "")
     (RESULTS / f"{stem}.json").write_text(json.dumps(out, indent=2))
-    tm = tuning["model"]
+
+    def pick(t: dict) -> str:
+        (a, b), (ba, bb) = t["best"], t["bracketed"]
+        return (
+            f"{a:.4g} ({'bracketed' if ba else 'AT AN EDGE'}) x {b:.4g} "
+            f"({'bracketed' if bb else 'AT AN EDGE'}), worst group {t['worst_group_ratio']:.3f}, "
+            f"lag {t['lag_ms']:.2f} ms"
+        )
+
     cv_txt = ", ".join(
-        f"{g} {v['density']:g} ({'bracketed' if v['bracketed'] else 'AT AN EDGE'})"
+        f"{g} {v['density']:.4g} ({'bracketed' if v['bracketed'] else 'AT AN EDGE'})"
         for g, v in tuning["cv"].items()
     )
+    tm = tuning["model"]
+    edge_lines = [f"**{w}**" for w in tuning["edge_warnings"]]
+    edge_lines += [""] if edge_lines else []
     lines = [
         f"# {stem}",
         "",
@@ -533,27 +680,26 @@ def main() -> None:
         "",
         f"{out['flight']}; MOCAP {out['mocap']}.",
         "",
-        f"Tuned on the same data (flight 1): CV acceleration densities per group from "
-        f"{CV_GRID} (others at {CV_BASE}): {cv_txt}. Model filter, white acceleration "
-        f"{MODEL_ACCEL_GRID} x disturbance {MODEL_DIST_GRID}, {tm['selection']}: "
-        f"accel {tm['accel_density']:g} "
-        f"({'bracketed' if tm['accel_bracketed'] else 'at an edge'}), disturbance "
-        f"{tm['disturbance_density']:g} "
-        f"({'bracketed' if tm['disturbance_bracketed'] else 'at an edge'}). "
-        f"(Unconstrained best: accel {tm['unconstrained_best']['accel_density']:g}, "
-        f"disturbance {tm['unconstrained_best']['disturbance_density']:g}, lag "
-        f"{tm['unconstrained_best']['lag_ms']:.2f} ms.) "
-        f"`model_tuned_kappa`: with the force effectiveness state (a second tuning flight, "
-        f"kappa {KAPPA_GRID} x disturbance {KAPPA_DIST_GRID} at accel "
-        f"{mk['accel']:g}, {tuning_k['selection']}): kappa {mk['kappa']:g} "
-        f"({'bracketed' if tuning_k['kappa_bracketed'] else 'at an edge'}), disturbance "
-        f"{mk['dist']:g} ({'bracketed' if tuning_k['disturbance_bracketed'] else 'at an edge'})"
-        f"; its kappa at the end of the flight "
-        f"{out['model_tuned_kappa_final_force_scale']:.4f} (plant masses x{args.mass_scale:g}). "
-        f"`model` = the defaults (FilterConfig() = config/params/estimator.yaml, input_lag_s "
-        f"{INPUT_LAG_S:g} for this plant: "
-        f"{out['defaults']}), chosen on fpr_sim's paper profile, not on this data.",
+        f"Tuned on the same data ({tuning['tuning_flights']} tuning flights; grids at an edge "
+        f"widened up to {MAX_WIDENINGS} times): CV acceleration densities per group from "
+        f"{CV_GRID} (others at {CV_BASE}): {cv_txt}. Model filter ({tuning['selection']}), "
+        f"white acceleration x isotropic disturbance density: {pick(tm['iso'])}; white "
+        f"acceleration x force-shaped disturbance density: {pick(tm['force'])}; kept: "
+        f"{tuning['model_shape']}. `model_tuned_kappa`: kappa x disturbance density at that "
+        f"acceleration and shape: {pick(tuning['force_scale'])}; its kappa at the end of the "
+        f"flight {out['model_tuned_kappa_final_force_scale']:.4f} (plant masses "
+        f"x{args.mass_scale:g}). `model` = the flight graph's defaults (FilterConfig() = "
+        f"config/params/estimator.yaml, input_lag_s {INPUT_LAG_S:g} for this plant: "
+        f"{out['defaults']}; its adapted force-shaped density at the end "
+        f"{out['defaults_final_disturbance_force_density']:.3g}), not tuned on this data. "
+        "`model_reference` is the filter as first written (no kappa, no adaptation: for the "
+        "step time).",
         "",
+        *(
+            ["**" + w + "**" for w in tuning["edge_warnings"]] + [""]
+            if tuning["edge_warnings"]
+            else []
+        ),
         "| filter | pos RMSE [mm] | rot RMSE [deg] | joint RMSE [deg] | lin vel RMSE [mm/s] | "
         "ang vel RMSE [deg/s] | joint vel RMSE [deg/s] | lag [ms] | outliers | "
         "step median [us] | step p99 [us] | step CPU median [us] | step CPU p99 [us] |",
@@ -575,7 +721,7 @@ def main() -> None:
         f"Machine: {out['machine']}, {out['cpus']} CPUs, load average (1/5/15 min) "
         f"{la0[0]:.1f}/{la0[1]:.1f}/{la0[2]:.1f} at the start, "
         f"{la1[0]:.1f}/{la1[1]:.1f}/{la1[2]:.1f} at the end; wall "
-        f"{tuning['wall_s']:.0f} + {tuning_k['wall_s']:.0f} s (tuning) + {wall:.0f} s "
+        f"{tuning['wall_s']:.0f} s (tuning) + {wall:.0f} s "
         "(comparison).",
         "",
         "Ratios (same run):",

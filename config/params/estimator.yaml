@@ -1,6 +1,6 @@
 # fpr_estimator (fpr_estimator/estimator_node.py): dynamic-model Kalman filter -> /fpr/state.
-# Noise defaults (= FilterConfig's) chosen on fpr_sim's paper profile (1 mm / 0.5 deg MOCAP at 200 Hz,
-# 5 ms latency, gusts, +-10 % masses, drone CoM offsets): benchmarks/bench_estimator.py --plant sim.
+# Noise defaults (= FilterConfig's) chosen in the closed loop on fpr_sim's paper profile (gusts,
+# +-10 % masses, drone CoM offsets; benchmarks/bench_tracking.py, docs/estimator.md), for Table 3.
 fpr_estimator:
   ros__parameters:
     robot: 3dsr

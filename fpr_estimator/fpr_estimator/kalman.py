@@ -96,7 +96,7 @@ class FilterConfig:
     model_based: bool = True
     #: white acceleration on v_q: linear [m/s^2/sqrt(Hz)], angular and joints [rad/s^2/sqrt(Hz)]
     #: Defaults chosen on fpr_sim's paper profile (gusts 0.5 N, +-10 % masses, CoM offsets, motor
-    #: lag; benchmarks/bench_estimator.py --plant sim), where the unmodelled acceleration is
+    #: lag; in the closed loop, benchmarks/bench_tracking.py), where the unmodelled acceleration is
     #: ~0.4 m/s^2 and ~0.8 rad/s^2 rms and moves fast. The disturbance density is the closed
     #: loop's choice with the controller's compensation (0.7 followed b faster but noisier, and
     #: the cancelled noise became position error: docs/controller.md).
