@@ -68,6 +68,21 @@ def estimator(d: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
+def estimator_flight(d: dict) -> list[tuple[str, str, str]]:
+    """The filter step in a flight, from the estimator node's own /diagnostics."""
+    st = d["stats"]
+    return [
+        (
+            "fpr_estimator's filter step in a Table 2 flight (its /diagnostics, median report)",
+            f"median {st['filter_step_us_median']['median']:.0f} µs, p99 "
+            f"{st['filter_step_us_p99']['median']:.0f} µs wall; CPU "
+            f"{st['filter_step_cpu_us_median']['median']:.0f} / "
+            f"{st['filter_step_cpu_us_p99']['median']:.0f} µs",
+            f"p99 ≤ {d['target_p99_us']:.0f} µs",
+        )
+    ]
+
+
 def model(d: dict) -> list[tuple[str, str, str]]:
     r = d["results"]
     return [
@@ -170,6 +185,7 @@ def flight(d: dict) -> list[tuple[str, str, str]]:
 
 EXTRACTORS: dict[str, Callable[[dict], list[tuple[str, str, str]]]] = {
     "bench_estimator": estimator,
+    "bench_estimator_flight": estimator_flight,
     "bench_model": model,
     "bench_controller_step": controller_step,
     "bench_mocap_solver": mocap_solver,
