@@ -600,15 +600,10 @@ def main() -> None:
                 "accel_density_joint",
                 "disturbance_density",
                 "disturbance_force_density",
-                "disturbance_adaptation_nis",
-                "disturbance_adaptation_s",
-                "disturbance_force_density_min",
-                "disturbance_force_density_max",
                 "force_scale_density",
                 "input_lag_s",
             )
         },
-        "defaults_final_disturbance_force_density": filters["model"].disturbance_force_density_now,
         "edge_warnings": tuning["edge_warnings"],
         "extra_configs": dict(map(parse_config, args.config)),
         "results": rows,
@@ -690,16 +685,11 @@ def main() -> None:
         f"flight {out['model_tuned_kappa_final_force_scale']:.4f} (plant masses "
         f"x{args.mass_scale:g}). `model` = the flight graph's defaults (FilterConfig() = "
         f"config/params/estimator.yaml, input_lag_s {INPUT_LAG_S:g} for this plant: "
-        f"{out['defaults']}; its adapted force-shaped density at the end "
-        f"{out['defaults_final_disturbance_force_density']:.3g}), not tuned on this data. "
-        "`model_reference` is the filter as first written (no kappa, no adaptation: for the "
+        f"{out['defaults']}), not tuned on this data. "
+        "`model_reference` is the filter as first written (no kappa: for the "
         "step time).",
         "",
-        *(
-            ["**" + w + "**" for w in tuning["edge_warnings"]] + [""]
-            if tuning["edge_warnings"]
-            else []
-        ),
+        *edge_lines,
         "| filter | pos RMSE [mm] | rot RMSE [deg] | joint RMSE [deg] | lin vel RMSE [mm/s] | "
         "ang vel RMSE [deg/s] | joint vel RMSE [deg/s] | lag [ms] | outliers | "
         "step median [us] | step p99 [us] | step CPU median [us] | step CPU p99 [us] |",
