@@ -44,6 +44,7 @@ whose status stops for `part_timeout_s` (its relay or link is gone). Abort = lan
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import threading
 import time
@@ -142,6 +143,9 @@ class Director(Node):
             ),
         )
         refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
+        # set by SIGUSR1 (fpr_fly: a process of the graph died): abort and land, as on any loss
+        self.process_lost = False
+        self.landing = False
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
         )
@@ -246,9 +250,13 @@ class Director(Node):
         return fut.result()
 
     def check_executor(self) -> None:
-        """Fail at once, not on a timeout, when the spinning thread has died."""
+        """Fail at once, not on a timeout, when the spinning thread has died or the runner said
+        (SIGUSR1) that a process of the graph died; the latter once, so the landing goes on."""
         if self.spin_thread is not None and not self.spin_thread.is_alive():
             raise FlightError("the director's executor thread died (its traceback is above)")
+        if self.process_lost and not self.landing:
+            self.landing = True
+            raise FlightError("a process of the graph died (fpr_fly names it above)")
 
     def wait_for(self, what: str, pred, timeout: float | None = None) -> None:
         t = self.timeout if timeout is None else timeout
@@ -745,6 +753,7 @@ def spin_paced(ex: SingleThreadedExecutor, period_s: float = SPIN_PERIOD_S) -> N
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = Director()
+    signal.signal(signal.SIGUSR1, lambda *_: setattr(node, "process_lost", True))
     ex = SingleThreadedExecutor()  # cheaper than the multi-threaded one; the main thread only polls
     ex.add_node(node)
     spin = threading.Thread(target=spin_paced, args=(ex,), daemon=True)
@@ -765,6 +774,7 @@ def main(args: list[str] | None = None) -> None:
     except KeyboardInterrupt:
         code = 130
     finally:
+        node.landing = True
         try:
             node.land_and_shutdown()
         except Exception as exc:  # shutdown must not hide the original error

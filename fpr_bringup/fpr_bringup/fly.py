@@ -145,18 +145,29 @@ def fly(args: argparse.Namespace) -> int:
         time.sleep(1.0)
         run.start([DIRECTOR])
         director = run.proc(DIRECTOR)
+        lost: list[str] = []
         while True:
             stream_lines(director)
             exited = run.poll()
-            crashed = [p for p in exited if p.node.name != DIRECTOR]
-            if crashed:
-                for p in crashed:
-                    print(f"[fpr_fly] {p.node.name} exited early with code {p.returncode}:")
-                    print(tail(p.log_path))
-                break
+            # never tear the graph down under flying drones: the director lands first (a crash
+            # is an abort to it), the runner waits for it and reads its output to the end
+            for p in exited:
+                if p is director or p.node.name in lost:
+                    continue
+                lost.append(p.node.name)
+                print(f"[fpr_fly] ERROR: {p.node.name} exited early with code {p.returncode}:")
+                print(tail(p.log_path))
+                if p.members == (RECORDER,):
+                    print(
+                        "[fpr_fly] ERROR: the recorder is gone: the bag ends here (fpr_report "
+                        "says where); the flight goes on and lands normally"
+                    )
+                elif director.popen.poll() is None:
+                    print("[fpr_fly] the director lands the robot (abort) before the graph stops")
+                    director.popen.send_signal(signal.SIGUSR1)
             if director in exited:
                 stream_lines(director)
-                code = director.returncode or 0
+                code = director.returncode or (1 if lost else 0)
                 break
             if time.monotonic() - t0 > args.timeout:
                 print(f"[fpr_fly] wall-clock limit {args.timeout:.0f} s reached, stopping")

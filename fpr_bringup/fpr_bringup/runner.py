@@ -77,6 +77,8 @@ class GraphRun:
     rt_refused: dict[str, str] = field(default_factory=dict)
     #: node -> threads put back on the default policy for spinning, one line each
     rt_demoted: dict[str, list[str]] = field(default_factory=dict)
+    #: SIGINT grace of a streamed process (the director lands the drones before it exits) [s]
+    streamed_grace_s: float = 180.0
     _rt_watch: threading.Thread | None = field(default=None, repr=False)
     _rt_stop: threading.Event = field(default_factory=threading.Event, repr=False)
 
@@ -178,16 +180,31 @@ class GraphRun:
                     os.killpg(p.popen.pid, sig)
                 except ProcessLookupError:
                     break
-                try:
-                    p.popen.wait(timeout=wait)
+                if self._wait_reading(p, wait):
                     break
-                except subprocess.TimeoutExpired:
-                    continue
         p.returncode = p.popen.wait()
+        stream_lines(p)  # a streamed process's output to its end (the director's landing)
         log = getattr(p, "_log", None)
         if log is not None:
             log.close()
         return p.returncode
+
+    @staticmethod
+    def _wait_reading(p: Proc, timeout_s: float) -> bool:
+        """Wait for p's exit, reading its output meanwhile if it is streamed. True if it exited."""
+        if p.popen.stdout is None:
+            try:
+                p.popen.wait(timeout=timeout_s)
+                return True
+            except subprocess.TimeoutExpired:
+                return False
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            stream_lines(p)
+            if p.popen.poll() is not None:
+                return True
+            time.sleep(0.05)
+        return p.popen.poll() is not None
 
     def stop(self, order: list[str] | None = None) -> dict[str, int]:
         """Stop every process, in `order` first (node names: a container stops at the place of
@@ -202,7 +219,9 @@ class GraphRun:
         ordered = [self.procs[i] for i in sorted(last, key=last.__getitem__)]
         rest = [p for p in reversed(self.procs) if p not in ordered]
         for p in ordered + rest:
-            codes[p.node.name] = self.stop_node(p)
+            # a streamed process (the director) lands the drones on SIGINT first: time for it
+            grace = self.streamed_grace_s if p.popen.stdout is not None else 10.0
+            codes[p.node.name] = self.stop_node(p, grace)
         self._rt_stop.set()
         self._rt_watch, self._rt_stop = None, threading.Event()
         return codes
