@@ -220,7 +220,8 @@ class GraphRun:
         rest = [p for p in reversed(self.procs) if p not in ordered]
         for p in ordered + rest:
             # a streamed process (the director) lands the drones on SIGINT first: time for it
-            grace = self.streamed_grace_s if p.popen.stdout is not None else 10.0
+            streamed = p.popen is not None and p.popen.stdout is not None
+            grace = self.streamed_grace_s if streamed else 10.0
             codes[p.node.name] = self.stop_node(p, grace)
         self._rt_stop.set()
         self._rt_watch, self._rt_stop = None, threading.Event()
