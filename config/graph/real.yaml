@@ -1,9 +1,6 @@
-# The real robot (issue 30): no simulator. MOCAP comes from the lab's system (a ROS 2 driver's
-# PoseStamped topics, or Qualisys QTM directly); the central computer runs MOCAP, estimator,
-# controller, recorder and director; each drone's onboard computer runs its relay, wired to PX4
-# by a serial line. Same format as flight.yaml; `fpr_fly --graph real --host central` on the
-# central computer, `fpr_fly --graph real --host drone<k>` (or the systemd unit
-# config/systemd/fpr-relay@.service) on drone k's. docs/deploy.md.
+# The real robot: no simulator, MOCAP from the lab's system, relays on the drones' computers.
+# Same format as flight.yaml. `fpr_fly --graph real --host central` on the central computer,
+# `--host drone<k>` (or config/systemd/fpr-relay@.service) on drone k's; docs/deploy.md.
 name: real
 variables:
   robot: 3dsr                 # config/robots/<robot>.yaml

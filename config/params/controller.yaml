@@ -1,22 +1,6 @@
 # Parameters of the controller node (fpr_controller/controller_node.py; docs/controller.md).
-# Gains (eq. 28 + section 5.3) and every other per-coordinate parameter are given per coordinate
-# group (fpr_controller/gains.py): <param>_position [x, y, z] and <param>_orientation
-# [rot x, y, z] take 1 or 3 values, <param>_joints 1 value for every joint; joint_overrides
-# sets single joints by name. One file for every robot. K_i < K_p K_d is checked per coordinate.
-# The paper's are P 7.0, D 5.0, I 1.75 on every coordinate. Ours (docs/controller.md, "Gain
-# tuning" and "Disturbance compensation"): first every error loop s^3 + K_d s^2 + K_p s + K_i =
-# (s + 2.5)^3 (K_d 7.5, K_p 18.75, K_i 15.625; the orientation error of eq. 25 is half the
-# rotation vector, so its K_p and K_i are doubled to 37.5, 31.25 for the same poles); then, with
-# the estimator's (then isotropic) disturbance cancelled on x and y, a search on Table 2 in the paper profile
-# (seed 1, checked on seeds 2-4 and the ideal profile) moved the positions to K_p 23.5, K_i 10;
-# the joints' K_p 18.75 -> 23 only. With the estimator's force-shaped b (2026-12-17) the
-# orientation's K_p 37.5 -> 45, K_i 31.25 -> 40 (Table 2, paper, seed 1: roll 1.16 -> 1.09 deg;
-# seed 3 1.06; 55 / 50: 1.05, 65 / 60: 1.11 and 18 N reached). The search's joint values
-# (K_p 25.5, K_d 7.1, K_i 19.5, or K_d 4.6) made the robot rise during a MOCAP-dropout HOLD (the
-# last attitudes are held) and the open-loop descent too fast (tests/test_faults.py): joint K_d and K_i stay at (s + 2.5)^3's.
-# Poles this fast need the estimator to predict with the force the drones apply, not the
-# commanded one (fpr_estimator's input_lag_s, 0.12 s): with commanded forces (s + 2.5)^3
-# oscillated at 1 Hz even in the ideal profile. K_i < K_p K_d holds everywhere.
+# Per-coordinate parameters come per group (_position, _orientation, _joints; joint_overrides by
+# joint name, fpr_controller/gains.py): one file for every robot. K_i < K_p K_d is checked.
 fpr_controller:
   ros__parameters:
     law: cascade                # cascade (the paper's, eq. 27-34) | baseline (issue 8: per-drone

@@ -1,8 +1,6 @@
-# Realism profiles of fpr_sim (fpr_sim.realism.load_realism). Each effect is a block that can be
-# switched off with `enabled: false`; every random draw comes from the node's `seed`.
-# `ideal`: none of the effects (perfect MOCAP, nominal masses, instantaneous motors).
-# `paper`: what the real prototype suffered (Six et al. 2021, sections 5.2 and 5.5); the numbers
-# are fixed here so that results stay comparable between runs and between people.
+# Realism profiles of fpr_sim (fpr_sim.realism.load_realism; docs/sim.md): `ideal` has none of
+# the effects, `paper` what the real prototype suffered (Six et al. 2021, sections 5.2, 5.5).
+# Each effect is a block (`enabled: false` switches it off); every draw comes from `seed`.
 profiles:
   ideal: {}
 

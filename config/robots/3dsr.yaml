@@ -1,16 +1,6 @@
 # The paper's 3-DSR prototype (Six et al. 2021, section 5.1): 3 drones, each leg a revolute joint
-# at the platform (R), one rigid link, a spherical joint at the drone (S).
-# Numbers from section 5.1: |PA_i| = 0.127 m, leg length 0.99 m, platform 0.185 kg, leg 0.139 kg,
-# drone 1.05 kg; 18 N max thrust per drone at full battery (section 5.5). The paper gives no
-# inertias: the ones below are ASSUMED from the geometry (say so when quoting results):
-#   platform: 3D-printed disk, radius 0.15 m, 1 cm thick -> Izz = m r^2/2, Ixx = Iyy = m r^2/4 + m h^2/12
-#   leg: aluminium bar 0.99 m, radius 1 cm -> I = m L^2/12 about its CoM across, m r^2/2 along
-#   drone: a 1 kg quadrotor with 8045 propellers (8 in = 0.2032 m rotor diameter, section 5.2)
-#
-# Leg angle convention (design notes): the revolute axis at A_i is the tangent t_i = z_p x r_i;
-# q_i = 0 puts the leg horizontal, radially out; positive q_i turns it downwards, so the paper's
-# q_i = -54.4 deg (Table 2) puts each drone 0.805 m above the platform. Leg i sits at azimuth
-# 120 (i-1) deg in the platform frame.
+# at the platform, one link, a spherical joint at the drone. Masses and lengths from section 5.1;
+# inertias ASSUMED from the geometry (docs/robot_description.md, "The shipped robots").
 name: 3dsr
 gravity_m_s2: 9.81
 

@@ -1,11 +1,6 @@
-# A robot whose legs have more than one passive joint: 6 drones, each leg a universal joint at
-# the platform (swing about the platform normal, then elevation about the swung tangent), one
-# link, a spherical joint at the drone: n_q = 6 + 6 x 2 = 18 = 3n.
-# With every leg in its radial plane the platform's yaw is not controllable (the legs' axial
-# forces all meet the platform axis): the nominal pose swings the legs +-30 deg alternately,
-# like the legs of a Gough-Stewart platform, where rank(J) = 18.
-# Parts: a larger platform (0.3 kg disk, radius 0.2 m), 0.8 m legs of 0.11 kg, the 3-DSR's
-# drones; inertias assumed from the geometry as in 3dsr.yaml.
+# 6 drones, each leg a universal joint at the platform, one link, a spherical joint at the drone:
+# n_q = 6 + 6 x 2 = 18. The legs swing +-30 deg alternately at the nominal pose so that the
+# platform's yaw is controllable (docs/robot_description.md, "The shipped robots").
 name: 6dus
 gravity_m_s2: 9.81
 

@@ -1,8 +1,6 @@
-# A 20 s segment of Table 2 for CI (issue 8): the full 80 s flight stays the main command.
-# It holds each kind of motion of the paper's experiment, faster where the table has slack:
-# take-off (0.8 -> 1.6 m), a leg motion (legs 1 and 2 as in Table 2's 30-45 s), a platform
-# rotation (yaw 0 -> 60 deg and back, as in 45-60 s, on a smaller angle) and a descent to the
-# start height. Same conventions as table2.yaml.
+# A 20 s segment of Table 2 for CI: take-off 0.8 -> 1.6 m, legs 1 and 2 moved, a yaw of 60 deg
+# and back, a descent to the start height (docs/controller.md, "The shipped trajectories").
+# Same conventions as table2.yaml.
 name: ci_segment
 polynomial_degree: 9
 joint_names: [leg1_rev, leg2_rev, leg3_rev]

@@ -1,7 +1,6 @@
-# A 10 s flight for the fault-injection tests (issue 9, tests/test_faults.py, docs/operations.md):
-# take-off 0.8 -> 1.3 m, a 15 cm sideways move and back, ending in hover at 1.3 m, so that each
-# scripted fault (MOCAP dropout, link loss, a killed relay or controller) hits a robot in the air
-# and the fault's landing starts from altitude. Same conventions as table2.yaml.
+# A 10 s flight for the fault tests (tests/test_faults.py): take-off 0.8 -> 1.3 m, a 15 cm
+# sideways move and back, hover at 1.3 m, so that each fault hits a robot in the air.
+# Same conventions as table2.yaml.
 name: fault_hover
 polynomial_degree: 9
 joint_names: [leg1_rev, leg2_rev, leg3_rev]

@@ -1,8 +1,6 @@
-# A 40 s flight for tests/test_distributed.py (issue 9): flight a of the two flights that run at
-# once on one machine. Flight a hovers (the director's wait_for_go) until flight b is armed, then
-# flies this while b flies its 8 s hover_short_b. Take-off 0.8 -> 1.6 m, a 60 deg yaw and back, a
-# 10 cm move along +x and back; y stays 0 so that a's references differ from hover_short_b's in
-# every value. Same conventions as table2.yaml.
+# Flight a of tests/test_distributed.py's two flights at once (40 s): take-off 0.8 -> 1.6 m, a
+# 60 deg yaw and back, 10 cm along +x and back (docs/controller.md, "The shipped trajectories").
+# Same conventions as table2.yaml.
 name: hover_long_a
 polynomial_degree: 9
 joint_names: [leg1_rev, leg2_rev, leg3_rev]

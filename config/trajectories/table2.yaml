@@ -1,10 +1,6 @@
-# Table 2 of Six et al. 2021 (end of section 6): the 80 s experimental trajectory of the 3-DSR.
-# t [s], platform position [m], platform roll/pitch/yaw [deg] (R = Rz(yaw) Ry(pitch) Rx(roll)),
-# leg angles q1 q2 q3 [deg] (leg angle convention of docs/DESIGN: q = 0 horizontal, positive down;
-# -54.4 deg puts each drone 0.805 m above the platform).
-# Each segment between two waypoints is a rest-to-rest polynomial of degree 9 (the table's caption;
-# section 5.4's text says degree 6 for C^2 -- any of 5/7/9 is C^2, 9 is C^4, see
-# fpr_model/trajectory.py). Yaw 0 -> 180 deg (45-53 s) turns +180 deg about z, and back (53-60 s).
+# Table 2 of Six et al. 2021: the 80 s trajectory of the 3-DSR. t [s], platform position [m],
+# roll/pitch/yaw [deg] (R = Rz Ry Rx), leg angles [deg] (0 horizontal, positive down); rest-to-rest
+# degree-9 polynomials between waypoints (docs/controller.md, "The shipped trajectories").
 name: table2
 polynomial_degree: 9
 joint_names: [leg1_rev, leg2_rev, leg3_rev]
