@@ -52,6 +52,7 @@ def fly(
         sys.executable,
         "-m",
         "fpr_bringup.fly",
+        "--no-video",  # wall and CPU of the flight alone
         "--controller",
         controller,
         "--profile",

@@ -2,7 +2,7 @@ cmake_minimum_required(VERSION 3.8)
 project(fpr_config NONE)
 find_package(ament_cmake REQUIRED)
 # Data only: installed to share/fpr_config/<dir> so that every node finds the same files.
-foreach(dir robots trajectories params graph launch)
+foreach(dir robots trajectories params graph launch viz)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${dir}")
     install(DIRECTORY ${dir} DESTINATION share/${PROJECT_NAME})
   endif()

@@ -40,6 +40,7 @@ def flight(tmp_path_factory):
         sys.executable,
         "-m",
         "fpr_bringup.fly",
+        "--no-video",  # the video has its own test (tests/test_viz_video.py)
         "--profile",
         PROFILE,
         "--trajectory",
@@ -133,6 +134,7 @@ def test_flight_completes_and_every_node_exits_cleanly(flight):
         "relay3",
         "fpr_controller",
         "fpr_record",
+        "fpr_viz",
         "fpr_director",
     }
     assert set(codes) == expected
@@ -330,6 +332,7 @@ def paper_flight(tmp_path_factory):
         sys.executable,
         "-m",
         "fpr_bringup.fly",
+        "--no-video",  # the video has its own test (tests/test_viz_video.py)
         "--profile",
         "paper",
         "--trajectory",
@@ -380,7 +383,7 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     either b of the estimator; the plain lockstep's bounds are 1 mm and 0.1 deg)."""
     out = tmp_path / "pipelined"
     port = 17000 + (os.getpid() % 400) * 8 + 6
-    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--profile", "ideal"]
+    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--no-video", "--profile", "ideal"]
     cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
     # on the default scheduling policy, as CI machines may not grant SCHED_FIFO
     cmd += ["--set", "command_delay_periods=1", "--set", "rt_priority=0", "--timeout", "600"]
@@ -416,7 +419,7 @@ def test_central_process_flies_the_same_flight_in_one_container(flight, tmp_path
     `fpr_bringup.latency` walks the path through the container."""
     out = tmp_path / "central"
     port = 17000 + (os.getpid() % 400) * 8 + 2
-    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--profile", PROFILE]
+    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--no-video", "--profile", PROFILE]
     cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
     cmd += ["--set", "central_process=fpr_central", "--set", "recorder_process=fpr_central"]
     cmd += ["--timeout", "600"]

@@ -192,9 +192,17 @@ def test_a_container_stops_at_the_last_of_its_nodes_in_the_order(tmp_path):
     stopped: list[str] = []
     run.stop_node = lambda p, grace_s=10.0: stopped.append(p.node.name) or 0
     order = ["fpr_director", "fpr_controller", "relay3", "relay2", "relay1"]
-    order += ["fpr_estimator", "fpr_mocap", "fpr_sim", "fpr_record"]
+    order += ["fpr_estimator", "fpr_mocap", "fpr_sim", "fpr_viz", "fpr_record"]
     codes = run.stop(order)
-    assert stopped == ["fpr_director", "relay3", "relay2", "relay1", "fpr_sim", "fpr_central"]
+    assert stopped == [
+        "fpr_director",
+        "relay3",
+        "relay2",
+        "relay1",
+        "fpr_sim",
+        "fpr_viz",
+        "fpr_central",
+    ]
     assert set(codes) == set(stopped)
 
 

@@ -153,6 +153,15 @@ nodes:
     process: "${recorder_process}"
     host: central
 
+  # /tf, /tf_static and markers for RViz and Foxglove (docs/visualization.md): its own process,
+  # best-effort readers of the newest sample, at most 30 /tf and 10 marker messages per wall
+  # second; the path is as fast with it (benchmarks/results/bench_viz_path.md)
+  - name: fpr_viz
+    package: fpr_viz
+    executable: fpr_viz
+    parameters: {use_sim_time: true, robot: "${robot}", tf_rate_hz: 30.0, markers_rate_hz: 10.0}
+    host: central
+
   - name: fpr_director
     package: fpr_bringup
     executable: fpr_director

@@ -381,6 +381,10 @@ INTERFACE_TOPICS: dict[str, tuple[str, TopicQos]] = {
     "/fpr/ground_truth/state": ("fpr_msgs/msg/State", RELIABLE_10),
     "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", RELIABLE_10),
     "/clock": ("rosgraph_msgs/msg/Clock", RELIABLE_1),
+    # fpr_viz (docs/visualization.md): the robot's frames and markers, for RViz and Foxglove
+    "/tf": ("tf2_msgs/msg/TFMessage", TopicQos("reliable", "volatile", 100)),
+    "/tf_static": ("tf2_msgs/msg/TFMessage", TopicQos("reliable", "transient_local", 1)),
+    "/fpr/viz/markers": ("visualization_msgs/msg/MarkerArray", RELIABLE_10),
 }
 # Topics of docs/interfaces.md named per body or drone, as glob patterns; types from the graph.
 INTERFACE_PATTERNS: dict[str, tuple[str, TopicQos]] = {

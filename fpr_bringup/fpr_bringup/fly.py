@@ -3,6 +3,9 @@ flight director fly, record a bag, stop everything in order, write the report.
 
     fpr_fly [--graph flight] [--robot 3dsr] [--profile paper|ideal] [--trajectory table2]
             [--controller cascade|baseline] [--output out/flight] [--timeout 1200]
+            [--no-report] [--no-video]
+
+The report includes the flight's video, report/flight.mp4, unless --no-video.
 
 Exit code 0 only when the director finished the flight and every node exited cleanly.
 """
@@ -38,6 +41,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--set", action="append", default=[], metavar="VAR=VALUE", help="graph var")
     ap.add_argument("--timeout", type=float, default=1800.0, help="wall-clock limit [s]")
     ap.add_argument("--no-report", action="store_true")
+    ap.add_argument(
+        "--no-video", action="store_true", help="no report/flight.mp4 (the report's video)"
+    )
     return ap.parse_args(argv)
 
 
@@ -153,7 +159,8 @@ def fly(args: argparse.Namespace) -> int:
         exe = executable_path("fpr_bringup", "fpr_report")
         robot = str(graph.variables.get("robot", "3dsr"))
         rep = subprocess.run(
-            [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot],
+            [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot]
+            + ([] if args.no_video else ["--video"]),
             env=dict(os.environ),
         )
         if rep.returncode != 0:

@@ -525,6 +525,12 @@ def main(argv: list[str] | None = None) -> int:
         help="compare the reference with the ground truth (simulation) or the estimate; "
         "auto = ground truth when the bag has it",
     )
+    ap.add_argument(
+        "--video",
+        action="store_true",
+        help="also render the flight into <out>/flight.mp4 (fpr_viz.video; tools/fly does)",
+    )
+    ap.add_argument("--video-fps", type=float, default=25.0, help="frames per simulated second")
     # rclpy-style launchers append --ros-args; accept and ignore them
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--ros-args" in argv:
@@ -540,6 +546,29 @@ def main(argv: list[str] | None = None) -> int:
     for w in rep.warnings():
         print(f"fpr_report: warning: {w}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in files.values()))
+    if args.video:
+        return _video(args.bag, Path(args.out) / "flight.mp4", args.robot, args.video_fps)
+    return 0
+
+
+def _video(bag: str, out: Path, robot: str, fps: float) -> int:
+    """The report's video (fpr_viz.video). fpr_viz is imported here only: it reads bags with
+    this package, so a build dependency on it would be a cycle."""
+    try:
+        from fpr_viz.video import VideoError, render_bag  # noqa: PLC0415
+    except ImportError as exc:
+        print(f"fpr_report: no video: fpr_viz is not installed ({exc})", file=sys.stderr)
+        return 3
+    try:
+        res = render_bag(bag, out, robot, fps)
+    except (VideoError, RuntimeError, FileNotFoundError) as exc:
+        # RuntimeError: MuJoCo found no EGL (tools/bootstrap installs it; docs/visualization.md)
+        print(f"fpr_report: no video: {exc}", file=sys.stderr)
+        return 3
+    print(
+        f"wrote {res.path}: {res.frames} frames, {res.simulated_s:.1f} simulated s from "
+        f"{res.source}, rendered in {res.render_s:.1f} s"
+    )
     return 0
 
 
