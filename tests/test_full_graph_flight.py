@@ -171,6 +171,126 @@ def test_bag_read_back_independently(flight):
     assert {c.drone_name for c in cmd} == {"drone1"}
 
 
+def _qmul(a, b):
+    """Hamilton product of (x, y, z, w) quaternions, written here (not fpr_model's)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+def _qrot(h, v):
+    x, y, z, w = h
+    return _qmul(_qmul(h, np.array([*v, 0.0])), np.array([-x, -y, -z, w]))[:3]
+
+
+def _world_pose(frames: dict, child: str) -> tuple[np.ndarray, np.ndarray]:
+    """world -> child through the transforms {child: (parent, t, h)} of one /tf message."""
+    chain = []
+    while child != "world":
+        parent, t, h = frames[child]
+        chain.append((t, h))
+        child = parent
+    p, h = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+    for t, hh in reversed(chain):
+        p = p + _qrot(h, t)
+        h = _qmul(h, hh)
+    return p, h
+
+
+def test_bag_tf_and_markers_match_the_states_they_came_from(flight):
+    """fpr_viz's /tf and markers in the flight's bag, decoded by mcap's own ROS 2 decoder (not the
+    project's rosbags reader) and composed here: world -> droneK through /tf is the drone's
+    position f_i(q) (eq. 2-3) of the /fpr/state with that stamp, world -> truth/droneK that of
+    the ground truth's; the estimate's platform marker is the state's platform pose."""
+    from fpr_model.description import load_description
+    from fpr_model.model import FprModel
+
+    topics = {"/tf", "/tf_static", "/fpr/viz/markers", "/fpr/state", "/fpr/ground_truth/state"}
+    msgs = _decode_bag(flight["out"] / "bag", topics)
+    assert len(msgs["/tf"]) > 100 and len(msgs["/fpr/viz/markers"]) > 30, {
+        t: len(v) for t, v in msgs.items()
+    }
+    model = FprModel(load_description("3dsr"))
+
+    def by_stamp(topic):
+        # the estimator may publish twice for one stamp (372 of 6266 in a flight): a transform
+        # came from one of the states with its stamp
+        out: dict[tuple[int, int], list] = {}
+        for m in msgs[topic]:
+            out.setdefault((m.header.stamp.sec, m.header.stamp.nanosec), []).append(m)
+        return out
+
+    def q_of(st):
+        pos, ori = st.platform.position, st.platform.orientation
+        return np.array([pos.x, pos.y, pos.z, ori.x, ori.y, ori.z, ori.w, *st.joint_positions])
+
+    states = {"": by_stamp("/fpr/state"), "truth/": by_stamp("/fpr/ground_truth/state")}
+    checked = {"": 0, "truth/": 0}
+    missing = []  # /tf of a state the recorder did not get (before it subscribed)
+    for tf in msgs["/tf"]:
+        groups: dict[str, dict] = {}
+        for t in tf.transforms:
+            prefix = "truth/" if t.child_frame_id.startswith("truth/") else ""
+            tr, r = t.transform.translation, t.transform.rotation
+            groups.setdefault(prefix, {})[t.child_frame_id] = (
+                t.header.frame_id,
+                np.array([tr.x, tr.y, tr.z]),
+                np.array([r.x, r.y, r.z, r.w]),
+                (t.header.stamp.sec, t.header.stamp.nanosec),
+            )
+        for prefix, frames in groups.items():
+            stamp = frames[prefix + "platform"][3]
+            cands = states[prefix].get(stamp)
+            if cands is None:
+                missing.append((prefix, stamp))
+                continue
+            chain = {c: v[:3] for c, v in frames.items()}
+            p, h = _world_pose(chain, prefix + "platform")
+            q = min((q_of(c) for c in cands), key=lambda q: float(np.abs(q[0:3] - p).max()))
+            tips = model.tip_positions(q)
+            np.testing.assert_allclose(p, q[0:3], atol=1e-9)
+            assert abs(abs(float(h @ q[3:7])) - 1.0) < 1e-9
+            for k in range(3):
+                p, h = _world_pose(chain, f"{prefix}drone{k + 1}")
+                np.testing.assert_allclose(p, tips[k], atol=1e-6, err_msg=f"{prefix}drone{k + 1}")
+                assert abs(np.linalg.norm(h) - 1.0) < 1e-9
+            checked[prefix] += 1
+    assert checked[""] > 100 and checked["truth/"] > 100, checked
+    assert len(missing) < 0.02 * sum(checked.values()), (missing[:10], checked)
+    static = {t.child_frame_id: t for m in msgs["/tf_static"] for t in m.transforms}
+    mount = static["leg2_mount"].transform.translation
+    assert static["leg2_mount"].header.frame_id == "platform"
+    np.testing.assert_allclose(
+        [mount.x, mount.y, mount.z],
+        load_description("3dsr").legs[1].mount_position_m,
+        atol=1e-12,
+    )
+    assert "truth/leg1_mount" in static
+    seen_ns, arrows, platforms = set(), 0, 0
+    for arr in msgs["/fpr/viz/markers"]:
+        for mk in arr.markers:
+            seen_ns.add(mk.ns)
+            if mk.type == 0 and mk.action == 0:  # ARROW, ADD: a thrust
+                assert len(mk.points) == 2
+                arrows += 1
+            cands = states[""].get((mk.header.stamp.sec, mk.header.stamp.nanosec))
+            if mk.ns == "estimate" and mk.id == 0 and mk.action == 0 and cands:
+                # the platform disc
+                mp = np.array([mk.pose.position.x, mk.pose.position.y, mk.pose.position.z])
+                err = min(float(np.abs(q_of(c)[0:3] - mp).max()) for c in cands)
+                assert err < 1e-12, (err, mk.header.stamp)
+                platforms += 1
+    assert {"estimate", "truth", "reference"} <= seen_ns, seen_ns
+    assert arrows > 0 and platforms > 30, (arrows, platforms)
+
+
 def test_report_table3_matches_a_recomputation_from_the_bag(flight):
     """Mean |x error| and mean |joint 1 error| from ground truth vs the reference interpolated
     at the ground-truth stamps, over the trajectory (from its start to its end, not the landing

@@ -51,3 +51,34 @@ def test_the_python_type_is_usable():
     back = deserialize_message(serialize_message(TFMessage(transforms=[t])), TFMessage)
     assert back.transforms[0].child_frame_id == "platform"
     assert back.transforms[0].transform.translation.z == 0.8
+
+
+def test_the_viewer_configs_name_what_the_graph_publishes():
+    """config/viz: the RViz config's fixed frame and marker topic, and every topic and field the
+    Foxglove layout plots, exist (a renamed field would leave an empty plot, silently)."""
+    import re
+
+    import yaml
+
+    from fpr_bringup.bag import INTERFACE_TOPICS
+    from fpr_bringup.recorder_node import message_class
+    from fpr_viz.scene import WORLD_FRAME
+    from fpr_viz.viz_node import MARKERS_TOPIC
+
+    rviz = yaml.safe_load((REPO / "config" / "viz" / "fpr.rviz").read_text())
+    vm = rviz["Visualization Manager"]
+    assert vm["Global Options"]["Fixed Frame"] == WORLD_FRAME
+    (markers,) = [d for d in vm["Displays"] if d["Class"].endswith("/MarkerArray")]
+    assert markers["Topic"]["Value"] == MARKERS_TOPIC
+    layout = json.loads((REPO / "config" / "viz" / "foxglove_layout.json").read_text())
+    three_d = layout["configById"]["3D!fpr"]
+    assert set(three_d["topics"]) <= set(INTERFACE_TOPICS)
+    paths = [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])]
+    assert len(paths) == 12
+    for path in paths:
+        m = re.fullmatch(r"(/[\w/]+)\.(\w+)\[(\d+)\]", path)
+        assert m, path
+        topic, field, index = m.group(1), m.group(2), int(m.group(3))
+        msg = message_class(INTERFACE_TOPICS[topic][0])()
+        assert hasattr(msg, field), path
+        assert index < 9  # n_q of the 3-DSR: error[0..8]; thrust_n[0..2]
