@@ -136,3 +136,29 @@ def test_a_bag_without_robot_states_is_refused(tmp_path):
         render_bag(path, tmp_path / "x.mp4")
     with pytest.raises(VideoError, match="even"):
         render_bag(path, tmp_path / "x.mp4", size=(321, 240))
+
+
+def test_fpr_report_writes_the_video_with_video_and_tools_fly_asks_for_it(short_flight, tmp_path):
+    from fpr_bringup.fly import parse_args, report_command
+    from fpr_bringup.report import main
+
+    out = tmp_path / "report"
+    assert main([str(short_flight["bag"]), "--out", str(out), "--video", "--video-fps", "5"]) == 0
+    assert (out / "flight.mp4").stat().st_size > 1000
+    assert (out / "table3.json").exists()
+    # fpr_fly (tools/fly) makes it by default, --no-video turns it off
+    assert not parse_args([]).no_video and parse_args(["--no-video"]).no_video
+    assert report_command(tmp_path, "3dsr", True)[-1] == "--video"
+    assert "--video" not in report_command(tmp_path, "3dsr", False)
+
+
+def test_a_still_frame_for_the_readme(short_flight, tmp_path):
+    import matplotlib.image
+
+    from fpr_viz.video import VideoError, render_still
+
+    png = render_still(short_flight["bag"], tmp_path / "frame.png", 1.0, size=SIZE)
+    img = matplotlib.image.imread(png)
+    assert img.shape[:2] == (SIZE[1], SIZE[0]) and img[..., :3].std() > 0.04
+    with pytest.raises(VideoError, match="outside the flight's 2.0 s"):
+        render_still(short_flight["bag"], tmp_path / "x.png", 5.0)

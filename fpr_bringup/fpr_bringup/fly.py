@@ -62,6 +62,14 @@ def overrides_from(args: argparse.Namespace) -> dict:
     return out
 
 
+def report_command(out: Path, robot: str, video: bool) -> list[str]:
+    """fpr_report on the flight in `out`: figures and Table 3 in out/report, and with `video`
+    its video, out/report/flight.mp4."""
+    exe = executable_path("fpr_bringup", "fpr_report")
+    cmd = [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot]
+    return cmd + (["--video"] if video else [])
+
+
 def _terminate(signum, frame) -> None:
     # SIGTERM must stop the graph too (the finally below), not orphan its processes
     raise KeyboardInterrupt
@@ -156,13 +164,8 @@ def fly(args: argparse.Namespace) -> int:
     }
     (out / "exit_codes.json").write_text(json.dumps(summary, indent=2))
     if not args.no_report and (out / "bag").exists():
-        exe = executable_path("fpr_bringup", "fpr_report")
         robot = str(graph.variables.get("robot", "3dsr"))
-        rep = subprocess.run(
-            [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot]
-            + ([] if args.no_video else ["--video"]),
-            env=dict(os.environ),
-        )
+        rep = subprocess.run(report_command(out, robot, not args.no_video), env=dict(os.environ))
         if rep.returncode != 0:
             print("[fpr_fly] report failed")
             code = code or 1

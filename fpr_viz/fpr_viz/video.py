@@ -1,6 +1,7 @@
 """The flight as a video, from its bag: MuJoCo's offscreen renderer, ffmpeg's H.264 encoder.
 
     fpr_video <bag> [--out report/flight.mp4] [--robot 3dsr] [--fps 25] [--size 640x360]
+    fpr_video <bag> --still T --out frame.png      (one frame, T simulated seconds in)
 
 The robot is drawn from the ground truth (/fpr/ground_truth/state) when the bag has it, else
 from the state estimate (/fpr/state, a real flight), with each drone at its autopilot's attitude
@@ -311,24 +312,13 @@ def render_bag(
     if width < 16 or height < 16 or width % 2 or height % 2:
         raise VideoError(f"video size must be even and >= 16 pixels, not {width}x{height}")
     desc = load_description(robot)
-    nq = desc.n_q + 1
     t_start = time.perf_counter()
-    with BagReader(bag) as reader:
-        topics = reader.topics
-        source = next((t for t in (TRUTH_TOPIC, ESTIMATE_TOPIC) if t in topics), None)
-        if source is None:
-            raise VideoError(f"bag {bag} has neither {TRUTH_TOPIC} nor {ESTIMATE_TOPIC}")
-        robot_series = _configurations(reader, source, nq)
-        if robot_series is None:
-            raise VideoError(f"{source}: no finite sample in the bag")
-        ref = _configurations(reader, REFERENCE_TOPIC, nq) if REFERENCE_TOPIC in topics else None
-        att = _attitudes(reader, desc.n_drones)
+    source, robot_series, ref, att = _load(bag, desc)
     t0, t1 = int(robot_series.t_ns[0]), int(robot_series.t_ns[-1])
     if max_simulated_s is not None:
         t1 = min(t1, t0 + int(max_simulated_s * 1e9))
     n_frames = max(1, int((t1 - t0) / 1e9 * fps) + 1)
     rgba = TRUTH_RGBA if source == TRUTH_TOPIC else ESTIMATE_RGBA
-    label = "ground truth" if source == TRUTH_TOPIC else "estimate"
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     renderer = FlightRenderer(desc, width, height, rgba)
@@ -348,20 +338,72 @@ def render_bag(
     try:
         for i in range(n_frames):
             t = t0 + int(i * 1e9 / fps)
-            q = robot_series.at(t)
-            a = [None if s is None else s.at(t) for s in att]
-            q_ref = None if ref is None else ref.at(t)
-            names, values = ["simulated time", "robot"], [f"{t / 1e9:.2f} s", label]
-            if ref is not None and q_ref is not None:
-                names += ["ghost", "trajectory time"]
-                values += ["reference", f"{ref.extra_at(t):.2f} s"]
-            text = ("\n".join(names), "\n".join(values))
-            frame = renderer.render(q, a, q_ref, text, 1.0 if i == 0 else gain)
+            frame = _frame(renderer, t, source, robot_series, ref, att, 1.0 if i == 0 else gain)
             writer.send(frame)
     finally:
         writer.close()
         renderer.close()
     return VideoResult(out, n_frames, (t1 - t0) / 1e9, time.perf_counter() - t_start, source)
+
+
+def _load(bag: str | Path, desc: RobotDescription):
+    """(robot topic, its Series, the reference's or None, per-drone attitude Series or None)."""
+    nq = desc.n_q + 1
+    with BagReader(bag) as reader:
+        topics = reader.topics
+        source = next((t for t in (TRUTH_TOPIC, ESTIMATE_TOPIC) if t in topics), None)
+        if source is None:
+            raise VideoError(f"bag {bag} has neither {TRUTH_TOPIC} nor {ESTIMATE_TOPIC}")
+        robot_series = _configurations(reader, source, nq)
+        if robot_series is None:
+            raise VideoError(f"{source}: no finite sample in the bag")
+        ref = _configurations(reader, REFERENCE_TOPIC, nq) if REFERENCE_TOPIC in topics else None
+        att = _attitudes(reader, desc.n_drones)
+    return source, robot_series, ref, att
+
+
+def _frame(renderer, t, source, robot_series, ref, att, gain) -> np.ndarray:
+    q = robot_series.at(t)
+    a = [None if s is None else s.at(t) for s in att]
+    q_ref = None if ref is None else ref.at(t)
+    label = "ground truth" if source == TRUTH_TOPIC else "estimate"
+    names, values = ["simulated time", "robot"], [f"{t / 1e9:.2f} s", label]
+    if ref is not None and q_ref is not None:
+        names += ["ghost", "trajectory time"]
+        values += ["reference", f"{ref.extra_at(t):.2f} s"]
+    return renderer.render(q, a, q_ref, ("\n".join(names), "\n".join(values)), gain)
+
+
+def render_still(
+    bag: str | Path,
+    out_png: str | Path,
+    at_s: float,
+    robot: str | Path = "3dsr",
+    size: tuple[int, int] = (640, 360),
+) -> Path:
+    """One frame of the video as a PNG: the flight `at_s` simulated seconds after the bag's
+    first robot sample, the camera at the robot's centre then."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    desc = load_description(robot)
+    source, robot_series, ref, att = _load(bag, desc)
+    t = int(robot_series.t_ns[0]) + int(at_s * 1e9)
+    if not robot_series.t_ns[0] <= t <= robot_series.t_ns[-1]:
+        span = (robot_series.t_ns[-1] - robot_series.t_ns[0]) / 1e9
+        raise VideoError(f"--still {at_s} s is outside the flight's {span:.1f} s")
+    rgba = TRUTH_RGBA if source == TRUTH_TOPIC else ESTIMATE_RGBA
+    renderer = FlightRenderer(desc, int(size[0]), int(size[1]), rgba)
+    try:
+        img = _frame(renderer, t, source, robot_series, ref, att, 1.0)
+    finally:
+        renderer.close()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    plt.imsave(out_png, img)
+    return out_png
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -383,12 +425,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("bag", help="rosbag2 bag directory")
     ap.add_argument("--out", default="report/flight.mp4", help="MP4 file to write")
     ap.add_argument("--robot", default="3dsr", help="robot description name or YAML path")
+    ap.add_argument(
+        "--still",
+        type=float,
+        metavar="T",
+        help="write one frame, T simulated seconds into the flight, as the PNG file --out",
+    )
     add_arguments(ap)
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--ros-args" in argv:
         argv = argv[: argv.index("--ros-args")]
     args = ap.parse_args(argv)
     try:
+        if args.still is not None:
+            print(f"wrote {render_still(args.bag, args.out, args.still, args.robot, args.size)}")
+            return 0
         res = render_bag(args.bag, args.out, args.robot, args.fps, args.size)
     except (VideoError, FileNotFoundError) as exc:
         print(f"fpr_video: {exc}", file=sys.stderr)
