@@ -33,6 +33,9 @@ USES = {
     ("fpr_estimator.qos", "STATE"): ["/fpr/state"],
     ("fpr_estimator.qos", "COMMAND"): ["/fpr/drone1/command"],
     ("fpr_estimator.qos", "DIAGNOSTICS"): ["/diagnostics"],
+    ("fpr_viz.viz_node", "TF_QOS"): ["/tf"],
+    ("fpr_viz.viz_node", "TF_STATIC_QOS"): ["/tf_static"],
+    ("fpr_viz.viz_node", "MARKERS_QOS"): ["/fpr/viz/markers"],
 }
 
 #: where "keep last 1" is the point (only the newest state, set-point or clock counts), the depth

@@ -77,6 +77,12 @@ TF_STATIC_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+MARKERS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 MARKERS_TOPIC = "/fpr/viz/markers"
 
 _KIND = {"cylinder": Marker.CYLINDER, "cube": Marker.CUBE, "arrow": Marker.ARROW}
@@ -161,7 +167,7 @@ class VizNode(Node):
         self.n = n
         self.tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS)
         self.static_pub = self.create_publisher(TFMessage, "/tf_static", TF_STATIC_QOS)
-        self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
+        self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
         self._static_sent: set[str] = set()
         self._send_static("")
         self.tf_count = 0
