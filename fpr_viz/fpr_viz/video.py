@@ -139,6 +139,20 @@ def _with_stage(xml: str) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(staged)
 
 
+def _gl_context(width: int, height: int):
+    """An offscreen GL context of the MUJOCO_GL backend, taken from its own module: mujoco's
+    top-level GLContext is the one chosen when mujoco was first imported, GLFW (a display)
+    if that happened before this module set MUJOCO_GL (a test session importing fpr_sim)."""
+    backend = os.environ.get("MUJOCO_GL", "egl").lower()
+    if backend == "egl":
+        from mujoco.egl import GLContext  # noqa: PLC0415
+    elif backend == "osmesa":
+        from mujoco.osmesa import GLContext  # noqa: PLC0415
+    else:
+        GLContext = mujoco.GLContext  # noqa: N806
+    return GLContext(width, height)
+
+
 class FlightRenderer:
     """Offscreen MuJoCo rendering of one robot: the robot at q, a ghost at q_ref, a text line."""
 
@@ -166,7 +180,7 @@ class FlightRenderer:
                 m.geom_size[g][0] = 0.018  # the legs, thicker than the sim's 1 cm to be seen
         self.data = mujoco.MjData(m)
         self.scene = RobotScene(desc)
-        self.gl = mujoco.GLContext(self.width, self.height)
+        self.gl = _gl_context(self.width, self.height)
         self.gl.make_current()
         self.ctx = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.ctx)
