@@ -1,6 +1,6 @@
 """Benchmark (issue 31): the report video's cost, wall and CPU time per simulated minute.
 
-    python benchmarks/bench_render.py [--bag out/flight/bag] [--seconds 30]
+    python benchmarks/bench_render.py [--bag out/flight/bag] [--seconds 30] [--sizes 640x360]
 
 Renders `--seconds` simulated seconds of a flight bag (default: a bag written here, the 3-DSR
 moving through its joints and a yaw turn) with fpr_viz.video.render_bag, MuJoCo's offscreen
@@ -22,7 +22,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_results  # noqa: E402
 
-SIZES = ((640, 360), (1280, 720))
 FPS = 25.0
 
 
@@ -68,13 +67,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bag", help="a flight bag (default: one written here)")
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds to render")
+    ap.add_argument("--sizes", default="640x360,1280x720", help="WIDTHxHEIGHT,... to render")
     args = ap.parse_args()
     from fpr_viz.video import render_bag
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_render_"))
     bag = Path(args.bag) if args.bag else synthetic_bag(tmp / "bag", args.seconds)
     runs = []
-    for w, h in SIZES:
+    sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
+    for w, h in sizes:
         r0 = resource.getrusage(resource.RUSAGE_SELF)
         c0 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the ffmpeg encoder
         t0 = time.perf_counter()
@@ -107,8 +108,9 @@ def main() -> None:
         f"{m['time_utc']}, this 2-core machine without a GPU (EGL on Mesa llvmpipe), shared "
         f"with other engineers' runs (1-min load average {m['load_avg_1min']:.1f} at the end). "
         f"`python benchmarks/bench_render.py{' --bag ' + args.bag if args.bag else ''} "
-        f"--seconds {args.seconds:g}`: {'that bag' if args.bag else 'a bag written by the script'}"
-        f", {FPS:g} frames per simulated second, libx264 veryfast crf 23.",
+        f"--seconds {args.seconds:g} --sizes {args.sizes}`: "
+        f"{'that bag' if args.bag else 'a bag written by the script'}, "
+        f"{FPS:g} frames per simulated second, libx264 veryfast crf 23.",
         "",
         "| size | frames | wall per simulated min [s] | CPU render + scene [s/min] "
         "| CPU encoder [s/min] | ms / frame | MP4 [kB per sim. min] |",
