@@ -16,6 +16,8 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>fpr_controller</exec_depend>
+  <!-- optional at run time: fpr_viz (the report renders its video with it; declaring it
+       would be a cycle, fpr_viz reads bags with fpr_bringup; without it the report says why) -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

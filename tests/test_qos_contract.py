@@ -27,6 +27,9 @@ USES = {
     "LOG_QOS": ["/fpr/reference", "/fpr/controller/diagnostics"],
     "TRUTH_QOS": ["/fpr/ground_truth/state"],
     "CLOCK_QOS": ["/clock"],
+    "TF_QOS": ["/tf"],
+    "TF_STATIC_QOS": ["/tf_static"],
+    "MARKERS_QOS": ["/fpr/viz/markers"],
 }
 #: where "keep last 1" is the point (only the newest state, set-point or clock counts), the depth
 #: is part of the contract too; elsewhere it is each endpoint's own queue

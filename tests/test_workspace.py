@@ -128,7 +128,13 @@ ROSDEP_KEYS = {
     "matplotlib": "python3-matplotlib",
     "serial": "python3-serial",
 }
-PIP_ONLY = {"pymavlink": "pymavlink", "mujoco": "mujoco", "rosbags": "rosbags", "qtm_rt": "qtm-rt"}
+PIP_ONLY = {
+    "pymavlink": "pymavlink",
+    "mujoco": "mujoco",
+    "rosbags": "rosbags",
+    "qtm_rt": "qtm-rt",
+    "imageio_ffmpeg": "imageio-ffmpeg",
+}
 
 
 def _imported_modules(pkg_dir: Path) -> set[str]:
@@ -162,6 +168,8 @@ def test_every_runtime_import_is_declared(name):
             pip_name = PIP_ONLY[module]
             if f"also needs {pip_name} (pip)" not in xml or pip_name not in requirements:
                 missing.append(f"{module} (pip {pip_name}: package.xml comment + requirements)")
+        elif f"optional at run time: {module} " in xml:
+            pass  # imported under try/except ImportError, the package works without it
         elif ROSDEP_KEYS.get(module, module) not in declared:
             missing.append(ROSDEP_KEYS.get(module, module))
     sources = "".join(p.read_text() for p in (pkg_dir / name).rglob("*.py"))

@@ -3,7 +3,9 @@ flight director fly, record a bag, stop everything in order, write the report.
 
     fpr_fly [--graph flight] [--robot 3dsr] [--profile paper|ideal] [--trajectory table2]
             [--controller cascade|baseline] [--output out/flight] [--timeout 1200]
-            [--host central|drone<k>]
+            [--host central|drone<k>] [--no-video]
+
+The report includes the flight's video, report/flight.mp4, unless --no-video.
 
 Exit code 0 only when the director finished the flight and every node exited cleanly.
 
@@ -71,6 +73,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--timeout", type=float, default=1800.0, help="wall-clock limit [s]")
     ap.add_argument("--no-report", action="store_true")
     ap.add_argument("--host", help="run only this computer's nodes (the graph's host field)")
+    ap.add_argument(
+        "--no-video", action="store_true", help="no report/flight.mp4 (the report's video)"
+    )
     return ap.parse_args(argv)
 
 
@@ -87,6 +92,14 @@ def overrides_from(args: argparse.Namespace) -> dict:
         k, _, v = item.partition("=")
         out[k] = yaml.safe_load(v)
     return out
+
+
+def report_command(out: Path, robot: str, video: bool) -> list[str]:
+    """fpr_report on the flight in `out`: figures and Table 3 in out/report, and with `video`
+    its video, out/report/flight.mp4."""
+    exe = executable_path("fpr_bringup", "fpr_report")
+    cmd = [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot]
+    return cmd + (["--video"] if video else [])
 
 
 def _terminate(signum, frame) -> None:
@@ -212,12 +225,8 @@ def fly(args: argparse.Namespace) -> int:
     }
     (out / "exit_codes.json").write_text(json.dumps(summary, indent=2))
     if not args.no_report and (out / "bag").exists():
-        exe = executable_path("fpr_bringup", "fpr_report")
         robot = str(graph.variables.get("robot", "3dsr"))
-        rep = subprocess.run(
-            [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot],
-            env=dict(os.environ),
-        )
+        rep = subprocess.run(report_command(out, robot, not args.no_video), env=dict(os.environ))
         if rep.returncode != 0:
             print("[fpr_fly] report failed")
             code = code or 1
