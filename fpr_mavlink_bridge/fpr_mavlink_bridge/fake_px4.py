@@ -7,7 +7,9 @@ need to observe the relay from the outside, following PX4's offboard rules where
 - answers COMMAND_LONG arm/disarm and DO_SET_MODE with COMMAND_ACK (or never, or with a chosen
   result), refuses OFFBOARD without a live set-point stream, and leaves OFFBOARD for AUTO.LAND
   when set-points stop for `offboard_loss_timeout_s` (PX4's COM_OF_LOSS_T failsafe);
-- optionally signs what it sends with its own key.
+- optionally signs what it sends with its own key;
+- refusing with TEMPORARILY_REJECTED, says why in an EVENT (PX4's way; id REFUSAL_EVENT_ID),
+  again when asked with MAV_CMD_RUN_PREARM_CHECKS.
 """
 
 from __future__ import annotations
@@ -22,8 +24,14 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 from fpr_mavlink_bridge import px4  # noqa: E402
+from fpr_mavlink_bridge.px4_events import encode_event  # noqa: E402
 
 mavlink = mavutil.mavlink
+
+#: the EVENT a refusing fake sends (PX4's "check_armable_configuration", level error), so a
+#: test can check the reason reaches the relay; the text is in PX4's event metadata
+REFUSAL_EVENT_ID = 0x01797473
+REFUSAL_EVENT_TEXT = "Vehicle is in safety configuration"
 
 
 @dataclass
@@ -84,6 +92,7 @@ class FakePx4:
         self.local_velocity_ned_m_s = (0.0, 0.0, 0.0)
         self.battery_voltage_mv = 12300
         self._last_setpoint_t = -1e9
+        self._event_seq = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fake_px4", daemon=True)
@@ -216,10 +225,39 @@ class FakePx4:
                     self.commands.append(rec)
                 self._on_command(m, now)
 
+    def send_event(self, event_id: int, level: int) -> None:
+        """Send one EVENT (410) frame as PX4 does (raw: the pinned dialect lacks it)."""
+        if self.peer_addr is None:
+            return
+        self._event_seq += 1
+        frame = encode_event(
+            self.mav.seq,
+            self.mav.srcSystem,
+            self.mav.srcComponent,
+            event_id,
+            self._boot_ms(),
+            self._event_seq,
+            level,
+        )
+        self.mav.seq = (self.mav.seq + 1) % 256
+        try:
+            self.sock.sendto(frame, self.peer_addr)
+        except OSError:
+            pass
+
     def _on_command(self, m, now: float) -> None:
         if self.ack_policy == "none":
             return
         result = mavlink.MAV_RESULT_ACCEPTED
+        if m.command == mavlink.MAV_CMD_RUN_PREARM_CHECKS:
+            self._send(
+                self.mav.command_ack_encode(
+                    m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
+                )
+            )
+            if self.ack_policy == "temporarily_rejected":
+                self.send_event(REFUSAL_EVENT_ID, 3)
+            return
         if self.ack_policy == "deny":
             result = mavlink.MAV_RESULT_DENIED
         elif self.ack_policy == "temporarily_rejected":

@@ -28,6 +28,12 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 from fpr_mavlink_bridge import frames, px4  # noqa: E402
+from fpr_mavlink_bridge.px4_events import (  # noqa: E402
+    MSG_ID_EVENT,
+    EventCatalog,
+    decode_event,
+    frame_header,
+)
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -38,6 +44,10 @@ ATTITUDE_THRUST_TYPE_MASK = (
     | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
     | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
 )
+
+#: how long a refused request waits for PX4's EVENTs saying why [s] (they came within 10 ms of
+#: the COMMAND_ACK on PX4 SITL)
+REASON_WAIT_S = 0.3
 
 LINK_OK = 0
 LINK_DEGRADED = 1
@@ -449,6 +459,8 @@ class RelayStatus:
     streaming_enabled: bool
     #: AUTO.LAND accepted through this relay since the last OFFBOARD request
     landing_commanded: bool = False
+    #: PX4's last warning or error (its EVENT or STATUSTEXT text), "" before any
+    autopilot_message: str = ""
 
     @property
     def on_commanded_landing(self) -> bool:
@@ -478,7 +490,9 @@ def relay_health(st: RelayStatus, active: bool) -> RelayHealth:
         errors.append("autopilot link lost")
     elif st.link == LINK_DEGRADED:
         warns.append("autopilot link degraded")
-    if active and not st.streaming and not st.on_commanded_landing:
+    # a disarmed drone has no failsafe to fall into: PX4 reports OFFBOARD again after a
+    # landing's disarm (measured on PX4 SITL), which is the end of a flight, not an error
+    if active and not st.streaming and not st.on_commanded_landing and st.armed:
         if st.watchdog_trip_count > 0:
             errors.append("watchdog: no fresh command, set-points stopped")
         else:
@@ -493,13 +507,22 @@ def relay_health(st: RelayStatus, active: bool) -> RelayHealth:
         return RelayHealth("ok", "streaming")
     if st.on_commanded_landing:
         return RelayHealth("ok", f"landing ({st.flight_mode}, commanded)")
+    if active:
+        return RelayHealth("ok", "idle (disarmed)")
     return RelayHealth("ok", "idle (not active)")
 
 
 class RelayCore:
     """PX4 offboard protocol for one drone over one MavlinkLink. Single-threaded; see module doc."""
 
-    def __init__(self, cfg: RelayConfig, curve: ThrustCurve, link: MavlinkLink, now: float) -> None:
+    def __init__(
+        self,
+        cfg: RelayConfig,
+        curve: ThrustCurve,
+        link: MavlinkLink,
+        now: float,
+        events: EventCatalog | None = None,
+    ) -> None:
         cfg.validate()
         self.cfg = cfg
         self.curve = curve
@@ -545,6 +568,18 @@ class RelayCore:
         self._link_state = LINK_LOST
         self._next_heartbeat_s = now
         self._loss_samples: deque[tuple[float, int, int]] = deque()
+        # the autopilot's own sequence numbers (every message it sends, known to our dialect
+        # or not): received, lost, last seen
+        self.ap_received = 0
+        self.ap_lost = 0
+        self._ap_last_seq: int | None = None
+        # PX4's reasons: events decoded with its metadata (empty catalog = ids only)
+        self.events = events if events is not None else EventCatalog()
+        self.autopilot_message = ""
+        self._last_event_seq: int | None = None
+        #: a refused request waiting for PX4's reasons: (request, result name, deadline [s])
+        self._awaiting_reason: tuple[CommandRequest, str, float] | None = None
+        self._reasons: list[str] = []
 
     # --- events (the node logs them) --------------------------------------------------------
     def _event(self, level: str, text: str) -> None:
@@ -624,7 +659,10 @@ class RelayCore:
                     f"watchdog: no fresh command for {age:.3f} s (> command_timeout_s = "
                     f"{self.cfg.command_timeout_s} s); stopped streaming"
                 )
-                if on_commanded_landing(self._landing_commanded, self._offboard_active()):
+                if not px4.is_armed(self._base_mode):
+                    # on the ground (e.g. after a landing's disarm): no failsafe to take over
+                    self._event("info", f"{why} (PX4 disarmed)")
+                elif on_commanded_landing(self._landing_commanded, self._offboard_active()):
                     # the director's landing stopped the controller after PX4 had left
                     # OFFBOARD; no failsafe is involved
                     self._event("info", f"{why} (PX4 in {self._mode_name()}, not OFFBOARD)")
@@ -669,6 +707,7 @@ class RelayCore:
         """Poll the link, send heartbeat / set-point when due, run watchdog and retries."""
         for msg in self.link.poll():
             try:
+                self._count_sequence(msg)
                 self._handle(msg, now)
             except Exception as exc:  # a malformed-but-valid-CRC packet must not stop the relay
                 self._event("warn", f"ignored {msg.get_type()}: {exc!r}")
@@ -684,7 +723,30 @@ class RelayCore:
             if now - self._last_sent_s >= 1.0 / self.cfg.setpoint_rate_hz - 1e-3:
                 self._send_setpoint(self._latest, now)
         self._run_transactions(now)
+        self._finish_refusal(now)
         self._update_link(now)
+
+    def _count_sequence(self, msg) -> None:
+        """Packet loss from the autopilot's own sequence: every message it sends counts, also
+        those our dialect does not know (pymavlink skips those, so PX4's EVENTs looked lost); a
+        late packet (one behind) is not a loss of 255."""
+        if msg.get_msgId() < 0:  # MAVLink_unknown: read the raw frame's header
+            head = frame_header(msg.get_msgbuf())
+            if head is None:
+                return
+            seq, sysid, compid, _ = head
+        else:
+            seq, sysid, compid = msg.get_seq(), msg.get_srcSystem(), msg.get_srcComponent()
+        if (sysid, compid) != (self.cfg.target_system, self.cfg.target_component):
+            return
+        self.ap_received += 1
+        if self._ap_last_seq is not None:
+            gap = (seq - self._ap_last_seq - 1) % 256
+            if gap >= 128:  # behind the last one: reordered or duplicated, not lost
+                self.ap_lost = max(self.ap_lost - 1, 0)
+                return
+            self.ap_lost += gap
+        self._ap_last_seq = seq
 
     def _send_heartbeat(self) -> None:
         self.link.send(
@@ -705,6 +767,9 @@ class RelayCore:
 
     def _handle(self, msg, now: float) -> None:
         kind = msg.get_type()
+        if msg.get_msgId() < 0:
+            self._handle_unknown(msg)
+            return
         if not self._from_autopilot(msg):
             return
         if kind == "HEARTBEAT":
@@ -740,9 +805,34 @@ class RelayCore:
             rem = int(msg.battery_remaining)
             self._battery_remaining = -1.0 if rem < 0 else min(rem, 100) / 100.0
         elif kind == "STATUSTEXT":
-            level = "error" if msg.severity <= 3 else "warn" if msg.severity == 4 else "info"
             text = msg.text if isinstance(msg.text, str) else str(msg.text)
-            self._event(level, f"PX4: {text.rstrip(chr(0))}")
+            self._autopilot_says(int(msg.severity), text.rstrip(chr(0)).strip(), False)
+
+    def _handle_unknown(self, msg) -> None:
+        """PX4's EVENT (not in the pinned dialect): decode, log, keep as a reason."""
+        frame = bytes(msg.get_msgbuf())
+        head = frame_header(frame)
+        if head is None or head[1:3] != (self.cfg.target_system, self.cfg.target_component):
+            return
+        if head[3] != MSG_ID_EVENT:
+            return
+        ev = decode_event(frame)
+        if ev is None or ev.sequence == self._last_event_seq:
+            return
+        self._last_event_seq = ev.sequence
+        if ev.level > 6:
+            return
+        self._autopilot_says(ev.level, self.events.text(ev), self.events.is_reason(ev))
+
+    def _autopilot_says(self, severity: int, text: str, reason: bool) -> None:
+        """Log what PX4 said (MAV_SEVERITY); warnings and errors go to DroneStatus."""
+        level = "error" if severity <= 3 else "warn" if severity == 4 else "info"
+        self._event(level, f"PX4: {text}")
+        if severity <= 4:
+            self.autopilot_message = text
+        if reason or severity <= 3:
+            self._reasons.append(text)
+            del self._reasons[:-8]
 
     def _mode_name(self) -> str:
         if self._hb_received_s == -math.inf:
@@ -757,11 +847,11 @@ class RelayCore:
         """Loss from sequence numbers over the last ~5 s [%]."""
         samples = self._loss_samples
         if not samples or now - samples[-1][0] >= 0.25:
-            samples.append((now, self.link.mav_count, self.link.mav_loss))
+            samples.append((now, self.ap_received, self.ap_lost))
         while len(samples) > 2 and now - samples[1][0] > 5.0:
             samples.popleft()
         _, c0, l0 = samples[0]
-        dc, dl = self.link.mav_count - c0, self.link.mav_loss - l0
+        dc, dl = self.ap_received - c0, self.ap_lost - l0
         return 100.0 * dl / (dc + dl) if dc + dl > 0 else 0.0
 
     def _update_link(self, now: float) -> None:
@@ -914,15 +1004,37 @@ class RelayCore:
         elif result == mavlink.MAV_RESULT_IN_PROGRESS:
             req.last_sent_s = now  # PX4 is working on it: wait another ack_timeout_s
             return
-        elif result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and (
-            req.attempts <= self.cfg.max_retries
-        ):
-            self._event("warn", f"{req.name}: PX4 answered TEMPORARILY_REJECTED, will retry")
-            req.last_sent_s = now
+        elif result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+            # PX4 refuses with TEMPORARILY_REJECTED (an arming check failed) and says why in
+            # EVENTs: re-sending cannot help. For an arm, ask PX4 to report its arming checks
+            # (MAV_CMD_RUN_PREARM_CHECKS) and answer with the reasons that come.
+            del self._pending[req.command]
+            self._reasons = []
+            if req.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                self.link.send(
+                    self.link.conn.mav.command_long_encode(
+                        self.cfg.target_system,
+                        self.cfg.target_component,
+                        mavlink.MAV_CMD_RUN_PREARM_CHECKS,
+                        0,
+                        *(0.0,) * 7,
+                    )
+                )
+            self._awaiting_reason = (req, name, now + REASON_WAIT_S)
             return
         else:
             del self._pending[req.command]
             req.finish(False, f"{req.name}: PX4 answered {name}", result)
+        self._record(req)
+
+    def _finish_refusal(self, now: float) -> None:
+        """End a refused request with PX4's reasons once they had REASON_WAIT_S to come."""
+        if self._awaiting_reason is None or now < self._awaiting_reason[2]:
+            return
+        req, result_name, _ = self._awaiting_reason
+        self._awaiting_reason = None
+        why = "; ".join(dict.fromkeys(self._reasons)) or "PX4 gave no reason"
+        req.finish(False, f"{req.name}: PX4 answered {result_name}: {why}")
         self._record(req)
 
     def _record(self, req: CommandRequest, level: str | None = None) -> None:
@@ -973,6 +1085,7 @@ class RelayCore:
             pending_commands=tuple(r.name for r in self._pending.values()),
             streaming_enabled=self._streaming_enabled,
             landing_commanded=self._landing_commanded,
+            autopilot_message=self.autopilot_message,
         )
 
     def close(self) -> None:

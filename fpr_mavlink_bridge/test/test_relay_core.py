@@ -207,6 +207,7 @@ def test_local_position_ned_reaches_the_status_in_enu_and_a_nan_one_is_not_kept(
 
 def test_watchdog_stops_stream_and_never_replays_a_stale_setpoint():
     with FakePx4() as fake:
+        fake.armed = True  # in the air: the stream's end is PX4's failsafe, an error
         core = make_core(f"udpout:{fake.address}")
         drive(core, 0.5, cmd=CMD)
         t_last_cmd = time.monotonic()
@@ -381,6 +382,75 @@ def test_denied_command_fails_at_once_with_the_result_name():
         assert len(fake.commands) == 1
 
 
+def _refusal_catalog():
+    from fpr_mavlink_bridge.fake_px4 import REFUSAL_EVENT_ID, REFUSAL_EVENT_TEXT
+    from fpr_mavlink_bridge.px4_events import EventCatalog
+
+    sub = str(REFUSAL_EVENT_ID & 0xFFFFFF)
+    events = {sub: {"name": "check_armable_configuration", "message": REFUSAL_EVENT_TEXT}}
+    doc = {"components": {"1": {"namespace": "px4", "event_groups": {"arming_check": {}}}}}
+    doc["components"]["1"]["event_groups"]["arming_check"]["events"] = events
+    return EventCatalog(doc)
+
+
+def test_temporarily_rejected_arm_answers_once_with_px4s_reason():
+    """PX4 refuses an arm with TEMPORARILY_REJECTED and says why only in EVENTs (issue 27,
+    item 3): one attempt, no 'no COMMAND_ACK' retries, the reason in the answer and status."""
+    from fpr_mavlink_bridge.fake_px4 import REFUSAL_EVENT_TEXT
+
+    with FakePx4(ack_policy="temporarily_rejected") as fake:
+        core = make_core(f"udpout:{fake.address}")
+        core.events = _refusal_catalog()
+        assert drive(core, 3.0, until=lambda: core.status(time.monotonic()).link == LINK_OK)
+        core.drain_events()
+        t0 = time.monotonic()
+        req = core.request_arm(True, t0)
+        assert drive(core, 2.0, until=lambda: req.done)
+        took = time.monotonic() - t0
+        events = core.drain_events()
+        st = core.status(time.monotonic())
+        core.close()
+        arms = [r for r in fake.commands if r.msg.command == 400]
+    assert not req.success and "TEMPORARILY_REJECTED" in req.message
+    assert REFUSAL_EVENT_TEXT in req.message, req.message
+    assert len(arms) == 1 and took < 0.3 + 0.2
+    assert not any("no COMMAND_ACK" in t for _, t in events)
+    assert ("error", f"PX4: {REFUSAL_EVENT_TEXT}") in events
+    assert st.autopilot_message == REFUSAL_EVENT_TEXT
+
+
+def test_packet_loss_counts_the_autopilots_own_sequence_only():
+    """Unknown message ids still advance the sequence, a late packet is no loss, a stranger's
+    packets do not count (issue 27 item 4, issue 26 item 6)."""
+    from fpr_mavlink_bridge.px4_events import encode_event
+
+    with FakePx4(send_telemetry=False) as fake:
+        core = make_core(f"udpout:{fake.address}")
+        assert drive(core, 3.0, until=lambda: core.status(time.monotonic()).link == LINK_OK)
+        stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        target = fake.peer_addr
+        for i in range(60):
+            fake.send_event(0x01000001, 6)  # unknown to the dialect: must not look lost
+            fake.send_heartbeat_now()
+            # a foreign sender with its own sequence (jumps every packet)
+            stranger.sendto(encode_event((i * 37) % 256, 9, 9, 1, 0, i, 6), target)
+            time.sleep(0.002)
+        # a pair out of order: seq n+1 then n
+        seq = fake.mav.seq
+        late = encode_event(seq, 1, 1, 0x01000001, 0, 900, 6)
+        early = encode_event((seq + 1) % 256, 1, 1, 0x01000001, 0, 901, 6)
+        fake.mav.seq = (seq + 2) % 256
+        fake.sock.sendto(early, target)
+        fake.sock.sendto(late, target)
+        drive(core, 0.5)
+        st = core.status(time.monotonic())
+        received, lost = core.ap_received, core.ap_lost
+        core.close()
+        stranger.close()
+    assert received >= 120 and lost == 0, (received, lost)
+    assert st.packet_loss_percent == 0.0
+
+
 def test_arm_refused_while_autopilot_unheard():
     port = free_udp_port()  # nobody listens there
     core = make_core(f"udpout:127.0.0.1:{port}")
@@ -526,7 +596,9 @@ def _health_status(**kw):
 
     zero = {"bool": False, "int": 0, "float": 0.0, "str": ""}
     values = {f.name: zero.get(f.type, ()) for f in dataclasses.fields(RelayStatus) if f.init}
-    values.update(link=LINK_OK, streaming=True, offboard_active=True, flight_mode="OFFBOARD")
+    values.update(
+        link=LINK_OK, streaming=True, offboard_active=True, flight_mode="OFFBOARD", armed=True
+    )
     values.update(kw)
     return RelayStatus(**values)
 
@@ -554,6 +626,9 @@ def test_relay_health_levels_and_messages():
     # ... but while PX4 still reports OFFBOARD the stream it flies on has stopped
     still = _health_status(streaming=False, watchdog_trip_count=1, landing_commanded=True)
     assert relay_health(still, True).level == "error"
+    # landed and disarmed, PX4 back in OFFBOARD (as PX4 SITL does): the flight's end, no error
+    landed = _health_status(streaming=False, watchdog_trip_count=1, armed=False)
+    assert relay_health(landed, True) == ("ok", "idle (disarmed)")
     # inactive: nothing expected from it
     assert relay_health(_health_status(streaming=False), False) == ("ok", "idle (not active)")
     bad = relay_health(_health_status(rejected_command_count=3, signature_rejected_count=1), True)

@@ -249,7 +249,7 @@ def _status(**kw):
 
     zero = {"bool": False, "int": 0, "float": 0.0, "str": ""}
     values = {f.name: zero.get(f.type, ()) for f in dataclasses.fields(RelayStatus) if f.init}
-    values.update(link=LINK_OK, q_enu_flu_xyzw=(0.0, 0.0, 0.0, 1.0))
+    values.update(link=LINK_OK, q_enu_flu_xyzw=(0.0, 0.0, 0.0, 1.0), armed=True)
     values.update(kw)
     return RelayStatus(**values)
 
