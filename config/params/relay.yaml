@@ -27,5 +27,6 @@
     quaternion_norm_tolerance: 0.01 # reject attitudes with ||q| - 1| above this
     setpoint_time_source: relay     # time_boot_ms: "relay" (ms since start) | "command_stamp" (lockstep sim)
     signing_key_file: ""            # 32-byte MAVLink 2 key (raw or 64 hex digits); "" = off
+    px4_events_file: ""             # PX4 build's etc/extras/all_events.json.xz: names PX4's reasons
     thrust_curve_file: ""           # "" = share/fpr_config/params/thrust_curve.yaml
     autostart: true                 # configure + activate at start (no lifecycle manager here)

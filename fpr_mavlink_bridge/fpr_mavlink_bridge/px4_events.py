@@ -80,6 +80,7 @@ class EventCatalog:
     def __init__(self, doc: dict | None = None) -> None:
         self._events: dict[int, tuple[str, str, str, list[str]]] = {}
         self._enum_base: dict[str, str] = {}
+        self._enum_names: dict[str, dict[str, str]] = {}
         if doc is None:
             return
         for comp_id, comp in doc.get("components", {}).items():
@@ -87,6 +88,11 @@ class EventCatalog:
             for name, enum in comp.get("enums", {}).items():
                 self._enum_base[name] = enum.get("type", "uint8_t")
                 self._enum_base[f"{ns}::{name}"] = enum.get("type", "uint8_t")
+                names = {
+                    k: v.get("description") or v.get("name", k)
+                    for k, v in enum.get("entries", {}).items()
+                }
+                self._enum_names[name] = self._enum_names[f"{ns}::{name}"] = names
             for group, g in comp.get("event_groups", {}).items():
                 for sub_id, e in g.get("events", {}).items():
                     eid = (int(comp_id) << 24) | int(sub_id)
@@ -128,7 +134,10 @@ class EventCatalog:
             if offset + size > len(ev.arguments):
                 break
             v = struct.unpack_from(fmt, ev.arguments, offset)[0]
-            values.append(f"{v:.2f}" if isinstance(v, float) else str(v))
+            if isinstance(v, float):
+                values.append(f"{v:.2f}")
+            else:  # an enum's entry by its text (bit sets stay numbers)
+                values.append(self._enum_names.get(t, {}).get(str(v), str(v)))
             offset += size
 
         def arg(m: re.Match) -> str:

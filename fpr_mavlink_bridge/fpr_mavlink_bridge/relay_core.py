@@ -1034,6 +1034,7 @@ class RelayCore:
         req, result_name, _ = self._awaiting_reason
         self._awaiting_reason = None
         why = "; ".join(dict.fromkeys(self._reasons)) or "PX4 gave no reason"
+        self.autopilot_message = f"{req.name} refused: {why}"  # the reasons, not just the last
         req.finish(False, f"{req.name}: PX4 answered {result_name}: {why}")
         self._record(req)
 

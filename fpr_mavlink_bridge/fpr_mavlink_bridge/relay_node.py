@@ -53,6 +53,7 @@ from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
+from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
 from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
@@ -166,6 +167,13 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "",
         _S,
         "thrust curve YAML; empty = fpr_config's params/thrust_curve.yaml",
+        None,
+    ),
+    "px4_events_file": (
+        "",
+        _S,
+        "PX4's event metadata (etc/extras/all_events.json.xz of the PX4 build) to name PX4's "
+        "EVENT reasons; empty = events logged by id",
         None,
     ),
     "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
@@ -316,8 +324,14 @@ class RelayNode(LifecycleNode):
             signing_key=key,
         )
         self._cfg = cfg
+        events_file = str(self._p("px4_events_file"))
+        try:
+            catalog = EventCatalog.load(events_file) if events_file else None
+        except ValueError as exc:
+            link.close()
+            raise ConfigError(f"px4_events_file = {events_file!r}: {exc}") from None
         with self._lock:
-            self._core = RelayCore(cfg, curve, link, self._now())
+            self._core = RelayCore(cfg, curve, link, self._now(), events=catalog)
             if self._trace_file:
                 self._core.on_setpoint_sent = self._trace_sent
         # a service waits at most for every retry's ACK timeout, and a little more
@@ -545,6 +559,7 @@ class RelayNode(LifecycleNode):
         m.streaming = st.streaming
         m.last_thrust_normalized = st.last_thrust_normalized
         m.rejected_command_count = st.rejected_command_count
+        m.autopilot_message = st.autopilot_message
         return m
 
     def _on_diagnostics(self) -> None:
@@ -593,6 +608,7 @@ class RelayNode(LifecycleNode):
             "io_errors": st.io_error_count,
             "pending_commands": ",".join(st.pending_commands),
             "last_command_result": st.last_command_result,
+            "autopilot_message": st.autopilot_message,
             "battery_voltage_v": st.battery_voltage_v,
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]

@@ -416,7 +416,7 @@ def test_temporarily_rejected_arm_answers_once_with_px4s_reason():
     assert len(arms) == 1 and took < 0.3 + 0.2
     assert not any("no COMMAND_ACK" in t for _, t in events)
     assert ("error", f"PX4: {REFUSAL_EVENT_TEXT}") in events
-    assert st.autopilot_message == REFUSAL_EVENT_TEXT
+    assert st.autopilot_message == f"arm refused: {REFUSAL_EVENT_TEXT}"
 
 
 def test_packet_loss_counts_the_autopilots_own_sequence_only():

@@ -44,3 +44,7 @@ float64 last_command_age_s
 bool streaming
 float32 last_thrust_normalized
 uint32 rejected_command_count
+
+# PX4's last warning or error in its own words (its EVENTs decoded with PX4's event metadata,
+# or STATUSTEXT), e.g. "Vehicle is in safety configuration"; "" before any.
+string autopilot_message

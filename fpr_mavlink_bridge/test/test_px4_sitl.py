@@ -1,0 +1,357 @@
+"""The relay against the real PX4 firmware (SITL, SIH quadrotor, stock parameters unless named).
+
+Run alone: `tools/test -m px4_sitl`. Without PX4 (see px4_sitl.find_px4) these are skipped with
+the reason. Each test starts its own PX4 instance(s) and stops them by PID.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from fpr_mavlink_bridge import frames  # noqa: E402
+from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
+from fpr_mavlink_bridge.relay_core import (  # noqa: E402
+    LINK_OK,
+    Command,
+    MavlinkLink,
+    RelayConfig,
+    RelayCore,
+    relay_health,
+)
+from fpr_mavlink_bridge.thrust_curve import load_thrust_curve  # noqa: E402
+
+pytestmark = [pytest.mark.px4_sitl, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[2]
+CURVE = load_thrust_curve(REPO / "config" / "params" / "thrust_curve.yaml")
+LEVEL = (0.0, 0.0, 0.0, 1.0)
+
+
+def q_from_rpy_xyzw(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """ZYX Euler angles [rad] -> quaternion (x, y, z, w)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+def rpy_from_q_wxyz(q) -> tuple[float, float, float]:
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def wrap_deg(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+class Relay:
+    """A RelayCore on one PX4 instance's onboard link, driven at 100 Hz by `run`."""
+
+    def __init__(self, inst, px4_root: Path, **cfg) -> None:
+        defaults = dict(
+            target_system=inst.system_id,
+            offboard_min_stream_s=0.3,
+            ack_timeout_s=0.5,
+            drone_index=0,
+            drone_name="drone1",
+        )
+        defaults.update(cfg)
+        self.cfg = RelayConfig(**defaults)
+        link = MavlinkLink(inst.onboard_listen, inst.system_id, 191)
+        catalog = EventCatalog.load(px4_root / "etc" / "extras" / "all_events.json.xz")
+        self.core = RelayCore(self.cfg, CURVE, link, time.monotonic(), events=catalog)
+        self.core.set_streaming_enabled(True, time.monotonic())
+        self.events: list[tuple[float, str, str]] = []
+        self.modes: list[tuple[float, str, bool]] = []
+        self.last_sent_s = -math.inf
+        self.core.on_setpoint_sent = lambda _stamp: setattr(self, "last_sent_s", time.monotonic())
+
+    def run(self, duration_s: float, cmd: Command | None = None, until=None) -> bool:
+        """Tick (and command at 50 Hz when cmd) for duration_s or until until() is true."""
+        end = time.monotonic() + duration_s
+        next_cmd = time.monotonic()
+        while True:
+            now = time.monotonic()
+            if cmd is not None and now >= next_cmd:
+                self.core.on_command(cmd, now)
+                next_cmd = now + 0.02
+            self.core.tick(now)
+            for level, text in self.core.drain_events():
+                self.events.append((now, level, text))
+            st = self.core.status(now)
+            if not self.modes or self.modes[-1][1:] != (st.flight_mode, st.armed):
+                self.modes.append((now, st.flight_mode, st.armed))
+            if until is not None and until():
+                return True
+            if now >= end:
+                return until is None
+            time.sleep(0.01)
+
+    def status(self):
+        return self.core.status(time.monotonic())
+
+    def request(self, make, cmd: Command | None, timeout_s: float = 3.0):
+        req = make(time.monotonic())
+        self.run(timeout_s, cmd, until=lambda: req.done)
+        return req
+
+    def wait_link(self, timeout_s: float = 10.0) -> None:
+        assert self.run(timeout_s, until=lambda: self.status().link == LINK_OK), self.events
+
+    def close(self) -> None:
+        self.core.close()
+
+
+class Gcs(threading.Thread):
+    """Reads PX4's own telemetry on its GCS link (the reference the relay is compared with)."""
+
+    def __init__(self, inst) -> None:
+        super().__init__(daemon=True)
+        self.conn = mavutil.mavlink_connection(
+            inst.gcs_address, source_system=255, source_component=190
+        )
+        self.latest: dict[str, object] = {}
+        self.stop = threading.Event()
+        self.lock = threading.Lock()
+
+    def run(self) -> None:
+        next_hb = 0.0
+        while not self.stop.is_set():
+            if time.monotonic() >= next_hb:
+                self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+                next_hb = time.monotonic() + 0.5
+            m = self.conn.recv_match(blocking=True, timeout=0.05)
+            if m is not None:
+                with self.lock:
+                    self.latest[m.get_type()] = (time.monotonic(), m)
+
+    def get(self, kind: str):
+        with self.lock:
+            return self.latest.get(kind)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=2.0)
+        self.conn.close()
+
+
+def hover_cmd(thrust_n: float, q=LEVEL) -> Command:
+    return Command(0, "drone1", thrust_n, q)
+
+
+def offboard_and_arm(relay: Relay, cmd: Command) -> tuple[float, float]:
+    """Stream, switch to OFFBOARD, arm; returns the two answer times [s]."""
+    relay.run(0.4, cmd)
+    t0 = time.monotonic()
+    req = relay.request(relay.core.request_offboard, cmd)
+    t_off = time.monotonic() - t0
+    assert req.success, (req.message, relay.events[-10:])
+    t0 = time.monotonic()
+    req = relay.request(lambda now: relay.core.request_arm(True, now), cmd)
+    t_arm = time.monotonic() - t0
+    assert req.success, (req.message, relay.events[-10:])
+    return t_off, t_arm
+
+
+def test_status_fields_match_px4s_own_telemetry(px4, px4_root):
+    """Attitude, local position and battery in DroneStatus equal PX4's ATTITUDE and
+    LOCAL_POSITION_NED read on its GCS link, converted NED/FRD -> ENU/FLU; no packet loss
+    counted on a loss-free loopback link (issue 27, item 4)."""
+    (inst,) = px4.start()
+    gcs = Gcs(inst)
+    gcs.start()
+    relay = Relay(inst, px4_root)
+    try:
+        relay.wait_link()
+        assert relay.run(5.0, until=lambda: gcs.get("ATTITUDE") and gcs.get("LOCAL_POSITION_NED"))
+        relay.run(3.0)
+        st = relay.status()
+        _, att = gcs.get("ATTITUDE")
+        _, lpos = gcs.get("LOCAL_POSITION_NED")
+        loss = [t for _, lvl, t in relay.events if "DEGRADED" in t]
+    finally:
+        relay.close()
+        gcs.close()
+    q_ned_frd = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(st.q_enu_flu_xyzw)
+    roll, pitch, yaw = (math.degrees(a) for a in rpy_from_q_wxyz(q_ned_frd))
+    assert abs(wrap_deg(roll - math.degrees(att.roll))) < 0.5
+    assert abs(wrap_deg(pitch - math.degrees(att.pitch))) < 0.5
+    assert abs(wrap_deg(yaw - math.degrees(att.yaw))) < 0.5
+    assert st.local_position_enu_m == pytest.approx(
+        frames.vector_ned_to_enu((lpos.x, lpos.y, lpos.z)), abs=0.05
+    )
+    assert math.isfinite(st.battery_voltage_v) and 0.0 <= st.battery_remaining <= 1.0
+    assert st.packet_loss_percent == 0.0 and not loss, (st.packet_loss_percent, loss)
+    assert relay.core.ap_received > 500
+
+
+def test_offboard_arm_and_attitude_signs(px4, px4_root):
+    """OFFBOARD and arm accepted with no RC and no parameter change; roll +10 deg FLU ->
+    PX4 +10, pitch +10 deg FLU -> PX4 -10, ENU yaw 30 deg -> NED 60 deg (PX4's
+    ATTITUDE_TARGET echo)."""
+    (inst,) = px4.start()
+    relay = Relay(inst, px4_root)
+    seen = {}
+
+    try:
+        relay.wait_link()
+        t_off, t_arm = offboard_and_arm(relay, hover_cmd(3.0))
+        for name, rpy_enu, want in (
+            ("roll", (10.0, 0.0, 90.0), (10.0, 0.0, 0.0)),
+            ("pitch", (0.0, 10.0, 90.0), (0.0, -10.0, 0.0)),
+            ("yaw", (0.0, 0.0, 30.0), (0.0, 0.0, 60.0)),
+        ):
+            q = q_from_rpy_xyzw(*(math.radians(a) for a in rpy_enu))
+            relay.run(0.5, hover_cmd(3.0, q))
+            echo = relay.core.link.conn.messages.get("ATTITUDE_TARGET")
+            seen[name] = (tuple(math.degrees(a) for a in rpy_from_q_wxyz(echo.q)), want)
+        st = relay.status()
+    finally:
+        relay.close()
+    assert t_off < 0.5 and t_arm < 0.5, (t_off, t_arm)
+    assert st.armed and st.offboard_active
+    for name, (got, want) in seen.items():
+        for g, w in zip(got, want, strict=True):
+            assert abs(wrap_deg(g - w)) < 0.05, (name, got, want)
+
+
+def test_watchdog_then_px4_failsafe_into_land_and_commanded_land_disarms(px4, px4_root):
+    """The watchdog stops streaming; PX4's own failsafe follows within COM_OF_LOSS_T + 0.3 s
+    into AUTO.LAND (COM_OBL_RC_ACT 4, COM_FAIL_ACT_T 0, as the relay requires). A second
+    flight lands on command, PX4 disarms, and the relay's diagnostics are OK after (item 6)."""
+    (inst,) = px4.start(params={"COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": 0})
+    relay = Relay(inst, px4_root)
+    climb = hover_cmd(12.0)  # ~1 m in a second: short landings
+    try:
+        relay.wait_link()
+        offboard_and_arm(relay, climb)
+        relay.run(1.0, climb)
+        t_last = relay.last_sent_s
+        # commands stop: the watchdog stops the stream, PX4 fails over
+        assert relay.run(4.0, until=lambda: relay.status().flight_mode == "AUTO.LAND")
+        failsafe = [e for e in relay.events if e[0] > t_last and e[1] != "info"]
+        t_mode = next(t for t, mode, _ in relay.modes if mode == "AUTO.LAND")
+        watchdog = [e for e in relay.events if "watchdog" in e[2]]
+        assert relay.run(20.0, until=lambda: not relay.status().armed), relay.modes
+        # flight 2: commanded landing
+        offboard_and_arm(relay, climb)
+        relay.run(0.8, climb)
+        req = relay.request(relay.core.request_land, climb)
+        assert req.success, req.message
+        assert relay.run(20.0, until=lambda: not relay.status().armed), relay.modes
+        relay.run(1.5)
+        after = relay_health(relay.status(), True)
+        modes = list(relay.modes)
+    finally:
+        relay.close()
+    print("modes", [(round(t - t_last, 2), m, a) for t, m, a in modes])
+    print("failsafe events", [(round(t - t_last, 3), lvl, txt) for t, lvl, txt in failsafe])
+    assert watchdog and watchdog[0][0] - t_last < 0.1 + 0.05
+    # HEARTBEAT comes at 1 Hz: the mode is seen up to 1 s late; PX4's failsafe EVENT is not
+    fs_events = [t for t, lvl, txt in failsafe if "PX4" in txt]
+    assert fs_events and fs_events[0] - t_last < 1.0 + 0.3, failsafe
+    assert t_mode - t_last < 1.0 + 0.3 + 1.05
+    assert after.level == "ok", after
+
+
+def test_refused_arm_reason_reaches_the_relays_log_and_drone_status(px4, px4_root, capfd):
+    """COM_ARMABLE 0: PX4 answers the relay node's arm with TEMPORARILY_REJECTED and says why
+    only in EVENTs; the service answer, the node's log and DroneStatus carry the reason, after
+    one attempt (no 'no COMMAND_ACK' retries, item 3)."""
+    import rclpy
+    from std_srvs.srv import SetBool
+
+    from fpr_mavlink_bridge.test.test_relay_node import Harness
+
+    (inst,) = px4.start(params={"COM_ARMABLE": 0})
+    rclpy.init()
+    h = Harness(
+        "relay_px4_refusal",
+        connection=inst.onboard_listen,
+        target_system=inst.system_id,
+        px4_events_file=str(px4_root / "etc" / "extras" / "all_events.json.xz"),
+    )
+    try:
+        from rclpy.lifecycle import TransitionCallbackReturn
+
+        assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert h.relay.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        h.spin()
+        assert h.wait(lambda: h.statuses and h.statuses[-1].link == LINK_OK, 10.0)
+        t0 = time.monotonic()
+        r = h.call(h.arm_cli, SetBool.Request(data=True))
+        took = time.monotonic() - t0
+        assert h.wait(lambda: "safety configuration" in h.statuses[-1].autopilot_message, 3.0)
+        status = h.statuses[-1]
+    finally:
+        h.close()
+        rclpy.try_shutdown()
+    log = capfd.readouterr().err
+    assert not r.success and "TEMPORARILY_REJECTED" in r.message, r.message
+    assert "Vehicle is in safety configuration" in r.message, r.message
+    assert "Vehicle is in safety configuration" in log
+    assert "no COMMAND_ACK" not in log
+    assert not status.armed and took < 1.5
+
+
+def test_three_px4_instances_with_three_relays(px4, px4_root):
+    """Three PX4s side by side (system ids differ), one relay each: all three linked, in
+    OFFBOARD and armed at once, each relay seeing only its own autopilot."""
+    insts = px4.start(count=3, params={"COM_DISARM_PRFLT": 30})
+    relays = [Relay(i, px4_root, drone_index=0) for i in insts]
+    cmd = hover_cmd(3.0)
+    try:
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not all(r.status().link == LINK_OK for r in relays):
+            for r in relays:
+                r.run(0.05)
+        for r in relays:
+            r.run(0.4, cmd)
+        reqs = [r.core.request_offboard(time.monotonic()) for r in relays]
+        for _ in range(300):
+            for r in relays:
+                r.run(0.01, cmd)
+            if all(q.done for q in reqs):
+                break
+        arms = [r.core.request_arm(True, time.monotonic()) for r in relays]
+        for _ in range(300):
+            for r in relays:
+                r.run(0.01, cmd)
+            if all(q.done for q in arms):
+                break
+        # HEARTBEAT comes at 1 Hz: the new state is seen within a second or two
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            for r in relays:
+                r.run(0.01, cmd)
+            states = [r.status() for r in relays]
+            if all(s.armed and s.offboard_active for s in states):
+                break
+        seen = [set(r.core.link.conn.sysid_state) - {0} for r in relays]  # 0: pymavlink's own
+    finally:
+        for r in relays:
+            r.close()
+    assert len({i.system_id for i in insts}) == 3
+    assert all(q.success for q in reqs + arms), [q.message for q in reqs + arms]
+    assert all(s.armed and s.offboard_active for s in states), states
+    # three SIH PX4s on two loaded cores drop some of their own sends (seen: 0-8 % of the
+    # sequence); the link stays OK and every relay sees only its own autopilot
+    assert all(s.link == LINK_OK for s in states), states
+    assert seen == [{i.system_id} for i in insts], seen
