@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -93,6 +94,13 @@ class FakePx4:
         self.battery_voltage_mv = 12300
         self._last_setpoint_t = -1e9
         self._event_seq = 0
+        #: PX4 parameters answered to PARAM_REQUEST_READ / PARAM_SET (a configured drone)
+        self.params: dict[str, float] = {
+            "COM_OBL_RC_ACT": 4,
+            "COM_FAIL_ACT_T": 0.0,
+            "COM_OF_LOSS_T": 1.0,
+            "COM_DISARM_PRFLT": 10.0,
+        }
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fake_px4", daemon=True)
@@ -220,6 +228,20 @@ class FakePx4:
             kind = m.get_type()
             if kind == "SET_ATTITUDE_TARGET":
                 self._last_setpoint_t = now
+            elif kind in ("PARAM_REQUEST_READ", "PARAM_SET"):
+                name = m.param_id.rstrip(chr(0))
+                if kind == "PARAM_SET" and name in self.params:
+                    v = m.param_value
+                    if m.param_type == mavlink.MAV_PARAM_TYPE_INT32:
+                        v = struct.unpack("<i", struct.pack("<f", v))[0]
+                    self.params[name] = v
+                if name in self.params:
+                    v = float(self.params[name])
+                    self._send(
+                        self.mav.param_value_encode(
+                            name.encode(), v, mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), 0
+                        )
+                    )
             elif kind == "COMMAND_LONG":
                 with self._lock:
                     self.commands.append(rec)

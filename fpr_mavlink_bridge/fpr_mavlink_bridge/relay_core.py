@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -59,6 +60,55 @@ _RESULT_NAMES = {
     for n in dir(mavlink)
     if n.startswith("MAV_RESULT_") and n != "MAV_RESULT_ENUM_END"
 }
+
+
+@dataclass(frozen=True)
+class Px4Requirement:
+    """A PX4 parameter a flying FPR depends on: the value set when allowed, the test, why."""
+
+    name: str
+    wanted: float
+    is_int: bool
+    ok: Callable[[float], bool]
+    why: str
+
+
+#: Measured on PX4 SITL (v1.17.0-alpha1, docs/px4.md): with the defaults an offboard loss
+#: switches to Position mode, which without RC descends blind, after holding COM_FAIL_ACT_T.
+PX4_REQUIREMENTS: tuple[Px4Requirement, ...] = (
+    Px4Requirement(
+        "COM_OBL_RC_ACT", 4, True, lambda v: int(v) == 4, "offboard loss -> AUTO.LAND (4)"
+    ),
+    Px4Requirement(
+        "COM_FAIL_ACT_T", 0.0, False, lambda v: v == 0.0, "failsafe acts at once (0 s), no hold"
+    ),
+    Px4Requirement(
+        "COM_OF_LOSS_T",
+        1.0,
+        False,
+        lambda v: 0.0 < v <= 1.0,
+        "offboard loss detected within 1 s of the last set-point",
+    ),
+    Px4Requirement(
+        "COM_DISARM_PRFLT",
+        10.0,
+        False,
+        lambda v: v >= 10.0,
+        ">= 10 s from arming to take-off before PX4 disarms (the director's bring-up)",
+    ),
+)
+
+
+def px4_param_problems(values: dict[str, float], reqs=PX4_REQUIREMENTS) -> list[str]:
+    """One line per requirement not met: name, value (or unread), value needed, why."""
+    out = []
+    for r in reqs:
+        v = values.get(r.name)
+        if v is None:
+            out.append(f"{r.name}: not read from PX4 (needed {r.wanted:g}: {r.why})")
+        elif not r.ok(v):
+            out.append(f"{r.name} = {v:g}, needed {r.wanted:g} ({r.why})")
+    return out
 
 
 class ConfigError(ValueError):
@@ -580,6 +630,8 @@ class RelayCore:
         #: a refused request waiting for PX4's reasons: (request, result name, deadline [s])
         self._awaiting_reason: tuple[CommandRequest, str, float] | None = None
         self._reasons: list[str] = []
+        #: PX4 parameters read (PARAM_VALUE), by name
+        self.px4_params: dict[str, float] = {}
 
     # --- events (the node logs them) --------------------------------------------------------
     def _event(self, level: str, text: str) -> None:
@@ -799,6 +851,13 @@ class RelayCore:
                 self._local_position_enu_m = frames.vector_ned_to_enu(p_ned)
                 self._local_velocity_enu_m_s = frames.vector_ned_to_enu(v_ned)
                 self._local_position_s = now
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else str(msg.param_id)
+            value = float(msg.param_value)
+            if msg.param_type in (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32):
+                # PX4 sends integers byte-wise in the float field
+                value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+            self.px4_params[name.rstrip(chr(0))] = value
         elif kind == "SYS_STATUS":
             mv = int(msg.voltage_battery)
             self._battery_voltage_v = math.nan if mv in (0, 0xFFFF) else mv / 1000.0
@@ -833,6 +892,29 @@ class RelayCore:
         if reason or severity <= 3:
             self._reasons.append(text)
             del self._reasons[:-8]
+
+    def request_params(self, names) -> None:
+        """PARAM_REQUEST_READ each name; the answers land in px4_params."""
+        for n in names:
+            self.link.send(
+                self.link.conn.mav.param_request_read_encode(
+                    self.cfg.target_system, self.cfg.target_component, n.encode(), -1
+                )
+            )
+
+    def set_param(self, req: Px4Requirement) -> None:
+        """PARAM_SET to the wanted value (PX4 answers with PARAM_VALUE)."""
+        self.px4_params.pop(req.name, None)
+        if req.is_int:
+            value = struct.unpack("<f", struct.pack("<i", int(req.wanted)))[0]
+            ptype = mavlink.MAV_PARAM_TYPE_INT32
+        else:
+            value, ptype = float(req.wanted), mavlink.MAV_PARAM_TYPE_REAL32
+        self.link.send(
+            self.link.conn.mav.param_set_encode(
+                self.cfg.target_system, self.cfg.target_component, req.name.encode(), value, ptype
+            )
+        )
 
     def _mode_name(self) -> str:
         if self._hb_received_s == -math.inf:

@@ -57,6 +57,7 @@ from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
 from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
+    PX4_REQUIREMENTS,
     Command,
     CommandRequest,
     ConfigError,
@@ -64,6 +65,7 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     RelayConfig,
     RelayCore,
     RelayStatus,
+    px4_param_problems,
     read_signing_key,
     relay_health,
 )
@@ -176,6 +178,14 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "EVENT reasons; empty = events logged by id",
         None,
     ),
+    "px4_params": (
+        "check",
+        _S,
+        "PX4 parameters the flight depends on (relay_core.PX4_REQUIREMENTS), read at configure: "
+        '"check" refuses to activate naming each wrong one, "set" sets them, "off" skips (an '
+        "autopilot without the parameter protocol)",
+        None,
+    ),
     "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
     "trace_file": (
         "",
@@ -214,6 +224,7 @@ class RelayNode(LifecycleNode):
         self._status_pub = None
         self._diag_pub = None
         self._rejection_logged: dict[str, float] = {}
+        self._px4_param_problems: list[str] = []
         self.last_error = ""
         # the core is used by the executor's thread and by the services' thread
         self._lock = threading.RLock()
@@ -334,6 +345,7 @@ class RelayNode(LifecycleNode):
             self._core = RelayCore(cfg, curve, link, self._now(), events=catalog)
             if self._trace_file:
                 self._core.on_setpoint_sent = self._trace_sent
+        self._px4_param_problems = self._check_px4_params(str(self._p("px4_params")))
         # a service waits at most for every retry's ACK timeout, and a little more
         self._request_timeout_s = (cfg.max_retries + 1) * cfg.ack_timeout_s + 1.0
         k = index + 1
@@ -366,6 +378,43 @@ class RelayNode(LifecycleNode):
             f"commands on {self._command_topic}, status on {self._status_topic}"
         )
 
+    def _check_px4_params(self, mode: str, timeout_s: float = 5.0) -> list[str]:
+        """Read (and with "set", set) PX4_REQUIREMENTS; the problems left, [] when all good."""
+        if mode == "off":
+            return []
+        if mode not in ("check", "set"):
+            raise ConfigError(f'px4_params = {mode!r}: must be "check", "set" or "off"')
+        core = self._core
+        names = [r.name for r in PX4_REQUIREMENTS]
+        deadline = time.monotonic() + timeout_s
+        asked_s, set_done = -math.inf, False
+        while time.monotonic() < deadline:
+            now = time.monotonic()
+            with self._lock:
+                core.tick(now)
+                missing = [n for n in names if n not in core.px4_params]
+                if missing and now - asked_s > 0.5:
+                    core.request_params(missing)
+                    asked_s = now
+                if not missing:
+                    bad = [r for r in PX4_REQUIREMENTS if not r.ok(core.px4_params[r.name])]
+                    if not bad or mode == "check" or set_done:
+                        break
+                    for r in bad:
+                        self.get_logger().warn(
+                            f"setting PX4 {r.name} {core.px4_params[r.name]:g} -> {r.wanted:g}"
+                            f" ({r.why})"
+                        )
+                        core.set_param(r)
+                    set_done, asked_s = True, now
+            time.sleep(0.02)
+        with self._lock:
+            self._log_events()
+            problems = px4_param_problems(core.px4_params)
+        for p in problems:
+            self.get_logger().error(f"PX4 parameter: {p}")
+        return problems
+
     def _load_curve(self) -> ThrustCurve:
         path = str(self._p("thrust_curve_file"))
         if path:
@@ -382,6 +431,11 @@ class RelayNode(LifecycleNode):
         return load_thrust_curve(found)
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
+        if self._px4_param_problems:
+            text = "activate refused: PX4 parameters: " + "; ".join(self._px4_param_problems)
+            self.last_error = text
+            self.get_logger().error(text + ' (set them, or px4_params: "set")')
+            return TransitionCallbackReturn.FAILURE
         try:
             with self._lock:
                 self._active = True

@@ -272,25 +272,36 @@ def test_watchdog_then_px4_failsafe_into_land_and_commanded_land_disarms(px4, px
 
 
 def test_refused_arm_reason_reaches_the_relays_log_and_drone_status(px4, px4_root, capfd):
-    """COM_ARMABLE 0: PX4 answers the relay node's arm with TEMPORARILY_REJECTED and says why
+    """Stock PX4 parameters refused at activation (px4_params: check), set with "set".
+    COM_ARMABLE 0: PX4 answers the relay node's arm with TEMPORARILY_REJECTED and says why
     only in EVENTs; the service answer, the node's log and DroneStatus carry the reason, after
     one attempt (no 'no COMMAND_ACK' retries, item 3)."""
     import rclpy
+    from rclpy.lifecycle import TransitionCallbackReturn
     from std_srvs.srv import SetBool
 
     from fpr_mavlink_bridge.test.test_relay_node import Harness
 
     (inst,) = px4.start(params={"COM_ARMABLE": 0})
     rclpy.init()
-    h = Harness(
-        "relay_px4_refusal",
+    common = dict(
         connection=inst.onboard_listen,
         target_system=inst.system_id,
         px4_events_file=str(px4_root / "etc" / "extras" / "all_events.json.xz"),
     )
+    # stock PX4: px4_params "check" (the default) refuses to activate, naming what is wrong
+    h = Harness("relay_px4_check", **common)
     try:
-        from rclpy.lifecycle import TransitionCallbackReturn
-
+        assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert h.relay.trigger_activate() != TransitionCallbackReturn.SUCCESS
+        refused = h.relay.last_error
+    finally:
+        h.close()
+    assert "COM_OBL_RC_ACT = 0, needed 4" in refused, refused
+    assert "COM_FAIL_ACT_T = 5, needed 0" in refused, refused
+    # "set": the relay sets them, PX4 confirms, the relay activates
+    h = Harness("relay_px4_refusal", px4_params="set", **common)
+    try:
         assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert h.relay.trigger_activate() == TransitionCallbackReturn.SUCCESS
         h.spin()
@@ -300,9 +311,11 @@ def test_refused_arm_reason_reaches_the_relays_log_and_drone_status(px4, px4_roo
         took = time.monotonic() - t0
         assert h.wait(lambda: "safety configuration" in h.statuses[-1].autopilot_message, 3.0)
         status = h.statuses[-1]
+        params = dict(h.relay._core.px4_params)
     finally:
         h.close()
         rclpy.try_shutdown()
+    assert params["COM_OBL_RC_ACT"] == 4 and params["COM_FAIL_ACT_T"] == 0.0, params
     log = capfd.readouterr().err
     assert not r.success and "TEMPORARILY_REJECTED" in r.message, r.message
     assert "Vehicle is in safety configuration" in r.message, r.message
