@@ -105,6 +105,8 @@ def main() -> int:
             "command_timeout_s:=0.1",
             "-p",
             "setpoint_rate_hz:=50.0",
+            "-p",
+            "px4_params:=skip",  # the receiving socket answers no parameter protocol
         ],
         env=env,
         stdout=subprocess.DEVNULL,

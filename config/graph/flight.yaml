@@ -119,7 +119,7 @@ nodes:
       target_system: "${k}"   # each emulated PX4 has MAV_SYS_ID = k, as on a real fleet
       source_system: "${k}"   # the companion computer shares its vehicle's system id
       trace_file: "${output}/trace/relay${k}.json"
-      px4_params: "off"       # the emulated PX4 answers no parameter protocol
+      px4_params: skip        # the emulated PX4 answers no parameter protocol
     lifecycle: true
     startup_order: 10
     rt_priority: "${rt_priority}"

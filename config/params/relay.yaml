@@ -28,6 +28,8 @@
     setpoint_time_source: relay     # time_boot_ms: "relay" (ms since start) | "command_stamp" (lockstep sim)
     signing_key_file: ""            # 32-byte MAVLink 2 key (raw or 64 hex digits); "" = off
     px4_events_file: ""             # PX4 build's etc/extras/all_events.json.xz: names PX4's reasons
-    px4_params: check               # PX4 parameters the flight needs: check (refuse to activate) | set | off
+    px4_params: check               # PX4 parameters the flight needs: check (refuse to activate) | set | skip
+    vision_body: ""                 # MOCAP body forwarded to PX4 as external vision (ODOMETRY); "" = off
+    vision_topic: /mocap/frame      # fpr_msgs/MocapFrame source of vision_body
     thrust_curve_file: ""           # "" = share/fpr_config/params/thrust_curve.yaml
     autostart: true                 # configure + activate at start (no lifecycle manager here)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -36,6 +37,13 @@ from fpr_mavlink_bridge.px4_events import (  # noqa: E402
     frame_header,
 )
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
+from fpr_mavlink_bridge.vision import (  # noqa: E402
+    MAV_ESTIMATOR_TYPE_VISION,
+    MAV_FRAME_BODY_FRD,
+    MAV_FRAME_LOCAL_NED,
+    TimeSync,
+    odometry_from_pose,
+)
 
 mavlink = mavutil.mavlink
 
@@ -96,6 +104,17 @@ PX4_REQUIREMENTS: tuple[Px4Requirement, ...] = (
         lambda v: v >= 10.0,
         ">= 10 s from arming to take-off before PX4 disarms (the director's bring-up)",
     ),
+)
+
+
+#: with external vision on (the relay forwards the MOCAP pose): EKF2 fuses its position and yaw
+#: (EKF2_EV_CTRL bits 0 horizontal position, 1 vertical position, 3 yaw) and takes its height
+#: reference from it (EKF2_HGT_REF 3 = vision)
+VISION_REQUIREMENTS: tuple[Px4Requirement, ...] = (
+    Px4Requirement(
+        "EKF2_EV_CTRL", 11, True, lambda v: int(v) & 11 == 11, "fuse vision position and yaw"
+    ),
+    Px4Requirement("EKF2_HGT_REF", 3, True, lambda v: int(v) == 3, "height from vision"),
 )
 
 
@@ -511,6 +530,11 @@ class RelayStatus:
     landing_commanded: bool = False
     #: PX4's last warning or error (its EVENT or STATUSTEXT text), "" before any
     autopilot_message: str = ""
+    #: external vision: ODOMETRY sent, poses not sent (and why), TIMESYNC round trip [ms]
+    vision_sent: int = 0
+    vision_dropped: int = 0
+    last_vision_problem: str = ""
+    timesync_rtt_ms: float = -1.0
 
     @property
     def on_commanded_landing(self) -> bool:
@@ -632,6 +656,15 @@ class RelayCore:
         self._reasons: list[str] = []
         #: PX4 parameters read (PARAM_VALUE), by name
         self.px4_params: dict[str, float] = {}
+        # external vision: our clock for stamps (ROS time on wall clock), PX4's via TIMESYNC
+        self.clock_ns: Callable[[], int] = time.time_ns
+        self.timesync = TimeSync()
+        self._next_timesync_s = now
+        self.vision_sent = 0
+        self.vision_dropped = 0
+        self.last_vision_problem = ""
+        #: called with (exposure stamp [ns], time sent [ns]) after each ODOMETRY (benchmarks)
+        self.on_vision_sent: Callable[[int, int], None] | None = None
 
     # --- events (the node logs them) --------------------------------------------------------
     def _event(self, level: str, text: str) -> None:
@@ -774,6 +807,10 @@ class RelayCore:
             # 1 ms slack so that a timer firing a hair early does not skip a period.
             if now - self._last_sent_s >= 1.0 / self.cfg.setpoint_rate_hz - 1e-3:
                 self._send_setpoint(self._latest, now)
+        if now >= self._next_timesync_s:
+            # 2 Hz until the first answer, then 1 Hz: keeps the offset fresh against drift
+            self._next_timesync_s = now + (1.0 if self.timesync.synced else 0.5)
+            self.link.send(self.link.conn.mav.timesync_encode(0, self.clock_ns()))
         self._run_transactions(now)
         self._finish_refusal(now)
         self._update_link(now)
@@ -851,6 +888,11 @@ class RelayCore:
                 self._local_position_enu_m = frames.vector_ned_to_enu(p_ned)
                 self._local_velocity_enu_m_s = frames.vector_ned_to_enu(v_ned)
                 self._local_position_s = now
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:  # PX4 syncing to us: answer with our time
+                self.link.send(self.link.conn.mav.timesync_encode(self.clock_ns(), msg.ts1))
+            else:
+                self.timesync.on_reply(int(msg.tc1), int(msg.ts1), self.clock_ns())
         elif kind == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else str(msg.param_id)
             value = float(msg.param_value)
@@ -892,6 +934,57 @@ class RelayCore:
         if reason or severity <= 3:
             self._reasons.append(text)
             del self._reasons[:-8]
+
+    def on_vision_pose(
+        self,
+        p_enu_m: Sequence[float],
+        q_enu_flu_xyzw: Sequence[float],
+        stamp_ns: int,
+        position_std_m: float = 0.01,
+        attitude_std_rad: float = 0.02,
+    ) -> bool:
+        """Forward one MOCAP pose (world ENU / body FLU, exposure stamp [ns] on our clock) to
+        PX4 as ODOMETRY (PX4 maps the stamp to its time through TIMESYNC). False (counted)
+        before TIMESYNC or on a bad pose."""
+        try:
+            if not self.timesync.synced:
+                raise ValueError("no TIMESYNC answer from PX4 yet")
+            odo = odometry_from_pose(
+                p_enu_m,
+                q_enu_flu_xyzw,
+                stamp_ns // 1000,  # PX4 converts to its time (see vision.py)
+                position_std_m,
+                attitude_std_rad,
+            )
+        except ValueError as exc:
+            self.vision_dropped += 1
+            self.last_vision_problem = str(exc)
+            return False
+        nan = float("nan")
+        msg = self.link.conn.mav.odometry_encode(
+            odo.time_usec,
+            MAV_FRAME_LOCAL_NED,
+            MAV_FRAME_BODY_FRD,
+            *odo.p_ned_m,
+            list(odo.q_ned_frd_wxyz),
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            list(odo.pose_covariance),
+            [nan] + [0.0] * 20,  # velocity unknown
+            0,
+            MAV_ESTIMATOR_TYPE_VISION,
+            100,
+        )
+        if not self.link.send(msg):
+            return False
+        self.vision_sent += 1
+        if self.on_vision_sent is not None:
+            self.on_vision_sent(stamp_ns, self.clock_ns())
+        return True
 
     def request_params(self, names) -> None:
         """PARAM_REQUEST_READ each name; the answers land in px4_params."""
@@ -1169,6 +1262,10 @@ class RelayCore:
             streaming_enabled=self._streaming_enabled,
             landing_commanded=self._landing_commanded,
             autopilot_message=self.autopilot_message,
+            vision_sent=self.vision_sent,
+            vision_dropped=self.vision_dropped,
+            last_vision_problem=self.last_vision_problem,
+            timesync_rtt_ms=self.timesync.rtt_ns / 1e6,
         )
 
     def close(self) -> None:

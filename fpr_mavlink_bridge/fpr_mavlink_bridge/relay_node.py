@@ -58,6 +58,7 @@ from fpr_mavlink_bridge.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # n
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
     PX4_REQUIREMENTS,
+    VISION_REQUIREMENTS,
     Command,
     CommandRequest,
     ConfigError,
@@ -70,7 +71,7 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     relay_health,
 )
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
-from fpr_msgs.msg import DroneCommand, DroneStatus  # noqa: E402
+from fpr_msgs.msg import DroneCommand, DroneStatus, MocapFrame  # noqa: E402
 
 NODE_NAME = "mavlink_relay"
 
@@ -182,10 +183,18 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "check",
         _S,
         "PX4 parameters the flight depends on (relay_core.PX4_REQUIREMENTS), read at configure: "
-        '"check" refuses to activate naming each wrong one, "set" sets them, "off" skips (an '
+        '"check" refuses to activate naming each wrong one, "set" sets them, "skip" skips (an '
         "autopilot without the parameter protocol)",
         None,
     ),
+    "vision_body": (
+        "",
+        _S,
+        "forward this MOCAP body's pose (from vision_topic) to PX4 as external vision (ODOMETRY, "
+        "each frame, stamped at exposure in PX4's time via TIMESYNC); empty = off",
+        None,
+    ),
+    "vision_topic": ("/mocap/frame", _S, "fpr_msgs/MocapFrame topic for vision_body", None),
     "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
     "trace_file": (
         "",
@@ -369,6 +378,13 @@ class RelayNode(LifecycleNode):
             ),
             self._service_node.create_service(Trigger, f"{base}/land", self._on_land),
         ]
+        self._vision_body = str(self._p("vision_body"))
+        if self._vision_body:
+            self._entities.append(
+                self.create_subscription(
+                    MocapFrame, str(self._p("vision_topic")), self._on_mocap, STATUS_QOS
+                )
+            )
         self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.get_logger().info(
@@ -380,12 +396,13 @@ class RelayNode(LifecycleNode):
 
     def _check_px4_params(self, mode: str, timeout_s: float = 5.0) -> list[str]:
         """Read (and with "set", set) PX4_REQUIREMENTS; the problems left, [] when all good."""
-        if mode == "off":
+        if mode == "skip":
             return []
         if mode not in ("check", "set"):
-            raise ConfigError(f'px4_params = {mode!r}: must be "check", "set" or "off"')
+            raise ConfigError(f'px4_params = {mode!r}: must be "check", "set" or "skip"')
         core = self._core
-        names = [r.name for r in PX4_REQUIREMENTS]
+        reqs = PX4_REQUIREMENTS + (VISION_REQUIREMENTS if self._p("vision_body") else ())
+        names = [r.name for r in reqs]
         deadline = time.monotonic() + timeout_s
         asked_s, set_done = -math.inf, False
         while time.monotonic() < deadline:
@@ -397,7 +414,7 @@ class RelayNode(LifecycleNode):
                     core.request_params(missing)
                     asked_s = now
                 if not missing:
-                    bad = [r for r in PX4_REQUIREMENTS if not r.ok(core.px4_params[r.name])]
+                    bad = [r for r in reqs if not r.ok(core.px4_params[r.name])]
                     if not bad or mode == "check" or set_done:
                         break
                     for r in bad:
@@ -410,7 +427,7 @@ class RelayNode(LifecycleNode):
             time.sleep(0.02)
         with self._lock:
             self._log_events()
-            problems = px4_param_problems(core.px4_params)
+            problems = px4_param_problems(core.px4_params, reqs)
         for p in problems:
             self.get_logger().error(f"PX4 parameter: {p}")
         return problems
@@ -527,6 +544,19 @@ class RelayNode(LifecycleNode):
         core.on_command(cmd, self._now())
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
+
+    def _on_mocap(self, msg: MocapFrame) -> None:
+        """Forward vision_body's pose; an untracked body (absent or NaN) sends nothing."""
+        try:
+            i = list(msg.body_names).index(self._vision_body)
+        except ValueError:
+            return
+        pose = msg.poses[i]
+        p, q = pose.position, pose.orientation
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self._lock:
+            if self._core is not None:
+                self._core.on_vision_pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), stamp_ns)
 
     def _trace_sent(self, stamp_s: float) -> None:
         self._trace_rows.append((stamp_s, time.monotonic_ns()))
@@ -663,6 +693,10 @@ class RelayNode(LifecycleNode):
             "pending_commands": ",".join(st.pending_commands),
             "last_command_result": st.last_command_result,
             "autopilot_message": st.autopilot_message,
+            "vision_sent": st.vision_sent,
+            "vision_dropped": st.vision_dropped,
+            "last_vision_problem": st.last_vision_problem,
+            "timesync_rtt_ms": st.timesync_rtt_ms,
             "battery_voltage_v": st.battery_voltage_v,
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]

@@ -119,10 +119,10 @@ class Px4Instance:
         except OSError:
             return ""
 
-    def wait_ready(self, timeout_s: float = 40.0) -> None:
+    def wait_ready(self, timeout_s: float = 40.0, text: str = READY_TEXT) -> None:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if READY_TEXT in self.log():
+            if text in self.log():
                 return
             if self.proc is not None and self.proc.poll() is not None:
                 break
@@ -186,6 +186,23 @@ class Px4Launcher:
             for name, value in (params or {}).items():
                 inst.param_set(name, value)
         return new
+
+    def restart(self, inst: Px4Instance) -> None:
+        """Stop and start again in the same working dir (parameters kept): for parameters PX4
+        reads at start only (EKF2's sensor selection). Ready when the start-up script ends (no
+        'Ready for takeoff!' without an aiding source yet)."""
+        out = subprocess.run(
+            [str(self.root / "bin" / "px4-param"), "--instance", str(inst.instance), "save"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            cwd=inst.workdir,
+        )
+        if out.returncode != 0:
+            raise RuntimeError(f"px4-param save: {out.stdout}{out.stderr}")
+        inst.stop()
+        inst.start()
+        inst.wait_ready(text="Startup script returned successfully")
 
     def stop_all(self) -> None:
         for inst in self.instances:

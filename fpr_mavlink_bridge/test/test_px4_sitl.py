@@ -368,3 +368,57 @@ def test_three_px4_instances_with_three_relays(px4, px4_root):
     # sequence); the link stays OK and every relay sees only its own autopilot
     assert all(s.link == LINK_OK for s in states), states
     assert seen == [{i.system_id} for i in insts], seen
+
+
+def test_vision_fusion_ties_px4s_heading_and_position_to_the_fed_pose(px4, px4_root):
+    """External vision: the relay feeds a MOCAP pose whose heading differs from PX4's own by
+    25 deg (a world frame not aligned with north), as ODOMETRY at 50 Hz stamped through
+    TIMESYNC; PX4's EKF2 (EKF2_EV_CTRL 11, EKF2_HGT_REF 3, no GPS, no magnetometer; PX4
+    restarted with them) then reports the fed yaw within 1 deg and the fed position within
+    2 cm, for 2 s on end."""
+    params = {"EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0, "EKF2_MAG_TYPE": 5}
+    (inst,) = px4.start()
+    relay = Relay(inst, px4_root)
+    try:
+        relay.wait_link()
+        relay.run(1.0)
+        q0 = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(relay.status().q_enu_flu_xyzw)
+        roll0, pitch0, yaw0 = rpy_from_q_wxyz(q0)
+        for name, value in params.items():
+            inst.param_set(name, value)
+        px4.restart(inst)  # EKF2 chooses its aiding sources at start
+        relay.wait_link()
+        # the world: PX4's frame turned by 25 deg about down; the drone at rest in it
+        yaw_world_ned = yaw0 + math.radians(25.0)
+        q_ned = q_from_rpy_xyzw(roll0, pitch0, yaw_world_ned)  # xyzw, NED/FRD
+        q_world_enu_flu = frames.q_ned_frd_to_enu_flu_xyzw(q_ned)
+        p_world_enu = (0.40, -0.25, 0.0)
+        start_err = abs(wrap_deg(math.degrees(yaw_world_ned - yaw0)))
+        next_s, t_end, rates = time.monotonic(), time.monotonic() + 20.0, []
+        ok_since = None
+        while time.monotonic() < t_end:
+            now = time.monotonic()
+            if now >= next_s:
+                next_s += 0.02
+                if relay.core.on_vision_pose(p_world_enu, q_world_enu_flu, time.time_ns()):
+                    rates.append(now)
+            relay.run(0.005)
+            st = relay.status()
+            q = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(st.q_enu_flu_xyzw)
+            yaw_err = abs(wrap_deg(math.degrees(rpy_from_q_wxyz(q)[2] - yaw_world_ned)))
+            p_err = max(
+                abs(a - b) for a, b in zip(st.local_position_enu_m, p_world_enu, strict=True)
+            )
+            if yaw_err < 1.0 and p_err < 0.02 and st.local_position_age_s < 0.2:
+                ok_since = ok_since or now
+                if now - ok_since > 2.0:
+                    break
+            else:
+                ok_since = None
+        sent, rtt = relay.core.vision_sent, relay.core.timesync.rtt_ns
+    finally:
+        relay.close()
+    print("yaw err", yaw_err, "pos err", p_err, "sent", sent, "rtt", rtt)
+    assert start_err >= 20.0
+    assert sent > 100 and len(rates) / (rates[-1] - rates[0]) >= 45.0
+    assert yaw_err < 1.0 and p_err < 0.02 and ok_since is not None, (yaw_err, p_err)
