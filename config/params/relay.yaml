@@ -22,7 +22,7 @@
     max_retries: 3                  # re-sends after the first COMMAND_LONG
     link_degraded_after_s: 1.5      # [s] without autopilot HEARTBEAT (PX4 sends 1 Hz)
     link_lost_after_s: 3.0          # [s]
-    offboard_min_stream_s: 1.0      # [s] PX4 needs > 1 s of set-points before OFFBOARD
+    offboard_min_stream_s: 1.0      # [s] set-points streamed before ~/set_offboard (a steady stream)
     max_command_thrust_n: 40.0      # [N] reject above (between curve max and this: clamped to 1)
     quaternion_norm_tolerance: 0.01 # reject attitudes with ||q| - 1| above this
     setpoint_time_source: relay     # time_boot_ms: "relay" (ms since start) | "command_stamp" (lockstep sim)

@@ -137,7 +137,7 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         1.0,
         _F,
         "set-points must have streamed this long before "
-        "~/set_offboard asks PX4 (PX4 needs > 1 s) [s]",
+        "~/set_offboard asks PX4 (a steady stream, not a first packet) [s]",
         (0.0, 10.0),
     ),
     "max_command_thrust_n": (

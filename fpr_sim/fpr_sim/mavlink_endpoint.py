@@ -10,7 +10,14 @@ It behaves like PX4 for the offboard subset the relay uses (fpr_mavlink_bridge):
 - the offboard-loss failsafe (COM_OF_LOSS_T) of the state machine in autopilot.py;
 - telemetry ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SYS_STATUS (battery);
 - optional MAVLink 2 signing: with a key, unsigned or wrongly signed packets are dropped and
-  counted (signature_rejected_count).
+  counted (signature_rejected_count);
+- one peer owns the link: the first address a valid message came from; datagrams from any other
+  address are dropped and counted (foreign_datagrams), and telemetry goes to the owner only
+  (pymavlink's udpin side would answer every address it ever heard from);
+- each datagram is parsed on its own: a truncated frame at its end is dropped and counted
+  (truncated_frames), never joined to the next datagram (which delayed valid frames behind it);
+- garbage counts (bad_data_count, truncated_frames, foreign_datagrams) go to the sim's log and
+  diagnostics (garbage_report).
 The endpoint listens (udpin) on its port; like any udpin side it can send only after it has heard
 from its peer, so the relay connects with udpout:<host>:<port>. All times are simulated time:
 time_boot_ms is the simulated time in ms, which the lockstep gate compares against t_k. (Except
@@ -103,14 +110,17 @@ class MavlinkEndpoint:
         self.hold_setpoints = bool(hold_setpoints)
         self._held: list[tuple[float, Setpoint]] = []
         self.setpoints_received = 0
+        self.conn.mav.robust_parsing = True  # garbage becomes BAD_DATA (counted), never raises
+        self.owner: tuple[str, int] | None = None
+        self.foreign_datagrams = 0
+        self.truncated_frames = 0
         self.bad_data_count = 0
         self.blackout_dropped = 0  # messages discarded during a scripted link blackout
 
     # ------------------------------------------------------------------------------ receive
     @property
     def peer_known(self) -> bool:
-        # pymavlink's udpin side remembers every address it heard from (and sends to them all)
-        return bool(getattr(self.conn, "clients", None)) or self.conn.last_address is not None
+        return self.owner is not None
 
     @property
     def signature_rejected_count(self) -> int:
@@ -123,25 +133,61 @@ class MavlinkEndpoint:
         return self.sim.faults.link_blacked_out(self.index, self.sim.flight_time_s)
 
     def poll(self, max_messages: int = 1000) -> int:
-        """Handle every message waiting on the socket (at the simulator's current time). Garbage
-        and truncated frames become BAD_DATA (counted); a frame pymavlink cannot even unpack is
-        counted and dropped, never raised."""
+        """Handle every datagram waiting on the socket (at the simulator's current time), each
+        parsed on its own; only the owner's (see the module doc). Garbage becomes BAD_DATA
+        (counted); a frame pymavlink cannot even unpack is counted and dropped, never raised."""
         n = 0
+        sock, mav = self.conn.port, self.conn.mav
         while n < max_messages:
             try:
-                msg = self.conn.recv_match(blocking=False)
-            except Exception:  # noqa: BLE001 - a malformed datagram must not stop the sim
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
                 self.bad_data_count += 1
-                n += 1
-                continue
-            if msg is None:
                 break
             n += 1
             if self.blacked_out:
                 self.blackout_dropped += 1
                 continue
-            self._handle(msg)
+            if self.owner is not None and addr != self.owner:
+                self.foreign_datagrams += 1
+                continue
+            try:
+                msgs = mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - a malformed datagram must not stop the sim
+                msgs = []
+                self.bad_data_count += 1
+            if mav.buf_len() > 0:
+                self.truncated_frames += 1
+            mav.buf, mav.buf_index = bytearray(), 0
+            mav.expected_length = ml.HEADER_LEN_V1 + 2
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    self.bad_data_count += 1
+                    continue
+                if self.owner is None:
+                    self._take_owner(addr)
+                self.conn.post_message(msg)
+                self._handle(msg)
         return n
+
+    def _take_owner(self, addr: tuple[str, int]) -> None:
+        self.owner = addr
+        self.conn.clients = {addr}
+        self.conn.clients_last_alive = {addr: time.time()}
+        self.conn.last_address = addr
+
+    def garbage_report(self) -> str:
+        """One line of what was dropped on this link ("" when nothing was)."""
+        counts = {
+            "bad data": self.bad_data_count,
+            "truncated frames": self.truncated_frames,
+            "datagrams from a stranger": self.foreign_datagrams,
+            "badly signed": self.signature_rejected_count,
+        }
+        parts = [f"{v} {k}" for k, v in counts.items() if v]
+        return f"drone{self.index + 1} MAVLink: dropped " + ", ".join(parts) if parts else ""
 
     def _handle(self, msg) -> None:
         t = msg.get_type()

@@ -811,6 +811,9 @@ class SimNode(Node):
             per_drone = ", ".join(f"{n} {v:.2f} s" for n, v in zip(names, seconds, strict=True))
             self.get_logger().info(f"realism {self.sim.profile.name}: {name} acted on {per_drone}")
         for ep in self.endpoints:
+            report = ep.garbage_report()
+            if report:
+                self.get_logger().warning(report)
             ep.close()
         super().destroy_node()
 

@@ -275,3 +275,39 @@ def test_held_setpoints_take_effect_only_when_released():
     finally:
         client.close()
         ep.close()
+
+
+def test_one_peer_owns_the_link_and_garbage_is_counted(rig):
+    """Issue 26, item 6: a stranger's datagrams are dropped and counted and it never becomes
+    a receiver of telemetry; a truncated frame is not joined to the next datagram (the valid
+    frame behind it is handled at once); the counts are reported."""
+    import socket
+
+    ep = rig.eps[0]
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.settimeout(0.05)
+    probe = mavutil.mavlink.MAVLink(None, srcSystem=205, srcComponent=1)
+    hb = probe.heartbeat_encode(ml.MAV_TYPE_GCS, ml.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(probe)
+    disarm = probe.command_long_encode(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, 0, *[0.0] * 7)
+    for _ in range(5):
+        stranger.sendto(hb, ("127.0.0.1", ep.port))
+    stranger.sendto(disarm.pack(probe), ("127.0.0.1", ep.port))
+    rig.pump(0.3)
+    got = []
+    try:
+        while True:
+            got.append(stranger.recv(65535))
+    except TimeoutError:
+        pass
+    assert ep.foreign_datagrams == 6 and not got
+    # the owner's link: a truncated frame, then a whole one in the next datagram
+    c = rig.clients[0]
+    whole = c.mav.command_long_encode(1, 1, ml.MAV_CMD_DO_SET_MODE, 0, 1.0, 3.0, *[0.0] * 5)
+    frame = whole.pack(c.mav)
+    c.write(frame[:9])
+    c.write(frame)
+    ack = rig.wait(0, "COMMAND_ACK", lambda m: m.command == ml.MAV_CMD_DO_SET_MODE)
+    assert ack is not None and ep.truncated_frames == 1
+    report = ep.garbage_report()
+    assert "1 truncated frames" in report and "6 datagrams from a stranger" in report
+    stranger.close()
