@@ -60,7 +60,7 @@ fpr_sim:
       idle_thrust_normalized: 0.05   # armed motors spin at idle (PX4 PWM_MIN / MPC_THR_MIN-ish)
       # Offboard behaviour (PX4 commander)
       com_of_loss_t_s: 1.0           # COM_OF_LOSS_T, PX4 default 1 s
-      failsafe_action: land          # COM_OBL_ACT: land | hold
+      failsafe_action: land          # COM_OBL_RC_ACT: position (0, PX4's default) | land (4) | hold (5)
       offboard_min_stream_s: 0.5     # set-points must stream this long before OFFBOARD is accepted
       land_thrust_fraction: 0.9      # land failsafe: level, 90 % of the last thrust, corrected by
       land_speed_m_s: 0.7            # the drone's vertical speed towards MPC_LAND_SPEED (0.7 m/s)

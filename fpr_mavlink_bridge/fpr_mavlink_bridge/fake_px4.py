@@ -5,8 +5,11 @@ need to observe the relay from the outside, following PX4's offboard rules where
 - records every message it receives with its arrival time (time.monotonic);
 - sends HEARTBEAT (1 Hz), SYS_STATUS and ATTITUDE_QUATERNION (10 Hz) once it knows its peer;
 - answers COMMAND_LONG arm/disarm and DO_SET_MODE with COMMAND_ACK (or never, or with a chosen
-  result), refuses OFFBOARD without a live set-point stream, and leaves OFFBOARD for AUTO.LAND
-  when set-points stop for `offboard_loss_timeout_s` (PX4's COM_OF_LOSS_T failsafe);
+  result), refuses OFFBOARD without a live set-point stream, and leaves OFFBOARD when set-points
+  stop for `offboard_loss_timeout_s` (PX4's COM_OF_LOSS_T failsafe) into the mode of its
+  COM_OBL_RC_ACT (params; 4 = AUTO.LAND as the relay requires, 0 = POSCTL as PX4's default);
+- disarms after COM_DISARM_PRFLT unless a test set `taken_off`, refuses an in-air disarm unless
+  forced (param2 21196), and after a failsafe's disarm reports the OFFBOARD it had again;
 - optionally signs what it sends with its own key;
 - refusing with TEMPORARILY_REJECTED, says why in an EVENT (PX4's way; id REFUSAL_EVENT_ID),
   again when asked with MAV_CMD_RUN_PREARM_CHECKS.
@@ -94,6 +97,11 @@ class FakePx4:
         self.battery_voltage_mv = 12300
         self._last_setpoint_t = -1e9
         self._event_seq = 0
+        #: a test says when the (physics-less) drone took off; else PX4 disarms it after
+        #: COM_DISARM_PRFLT
+        self.taken_off = False
+        self._armed_t = -1e9
+        self._mode_before_failsafe: int | None = None
         #: PX4 parameters answered to PARAM_REQUEST_READ / PARAM_SET (a configured drone)
         self.params: dict[str, float] = {
             "COM_OBL_RC_ACT": 4,
@@ -160,7 +168,16 @@ class FakePx4:
             if self.peer_addr is None:
                 continue
             if self.offboard and now - self._last_setpoint_t > self.offboard_loss_timeout_s:
-                self.custom_mode = px4.custom_mode(px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND)
+                # PX4's failsafe by COM_OBL_RC_ACT: 0 Position (PX4's default), 4 Land, 5 Hold
+                act = int(self.params["COM_OBL_RC_ACT"])
+                self._mode_before_failsafe = self.custom_mode
+                self.custom_mode = {
+                    4: px4.custom_mode(px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND),
+                    5: px4.custom_mode(px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LOITER),
+                }.get(act, px4.custom_mode(px4.MAIN_MODE_POSCTL))
+            prflt = float(self.params["COM_DISARM_PRFLT"])
+            if self.armed and not self.taken_off and 0 <= prflt < now - self._armed_t:
+                self._disarm()  # PX4: "Disarmed by auto preflight disarming"
             if now >= next_hb:
                 next_hb = now + 1.0
                 self._send_heartbeat()
@@ -247,6 +264,12 @@ class FakePx4:
                     self.commands.append(rec)
                 self._on_command(m, now)
 
+    def _disarm(self) -> None:
+        """Disarm; after a failsafe PX4 returns to the mode the user had (OFFBOARD)."""
+        self.armed = False
+        if self._mode_before_failsafe is not None:
+            self.custom_mode, self._mode_before_failsafe = self._mode_before_failsafe, None
+
     def send_event(self, event_id: int, level: int) -> None:
         """Send one EVENT (410) frame as PX4 does (raw: the pinned dialect lacks it)."""
         if self.peer_addr is None:
@@ -285,7 +308,14 @@ class FakePx4:
         elif self.ack_policy == "temporarily_rejected":
             result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         elif m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = m.param1 > 0.5
+            if m.param1 > 0.5:
+                if not self.armed:
+                    self._armed_t, self.taken_off = now, False
+                self.armed = True
+            elif self.armed and self.taken_off and int(m.param2) != 21196:
+                result = mavlink.MAV_RESULT_DENIED  # PX4: "Disarming denied: not landed"
+            else:
+                self._disarm()
         elif m.command == mavlink.MAV_CMD_DO_SET_MODE:
             main = int(m.param2)
             if main == px4.MAIN_MODE_OFFBOARD and now - self._last_setpoint_t > 0.5:

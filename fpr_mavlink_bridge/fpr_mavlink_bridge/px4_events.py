@@ -74,11 +74,32 @@ def decode_event(frame: bytes | bytearray) -> Event | None:
     return Event(eid, t_ms, seq, levels & 0x0F, payload[13:53])
 
 
+#: PX4 events known without the metadata file (the ones the emulated autopilots send), as
+#: PX4's all_events.json names them: id -> (group, name, message)
+BUILTIN_EVENTS = {
+    0x0102089D: (
+        "default",
+        "commander_arm_denied_resolve_failures",
+        "Arming denied: Resolve system health failures first",
+    ),
+    0x018AB9B5: ("default", "commander_disarm_denied_not_landed", "Disarming denied: not landed"),
+    0x012F1DC7: ("arming_check", "check_modes_offboard_signal", "No offboard signal"),
+    0x01797473: (
+        "arming_check",
+        "check_armable_configuration",
+        "Vehicle is in safety configuration",
+    ),
+}
+
+
 class EventCatalog:
-    """Event id -> (group, name, message, argument types), from PX4's all_events.json(.xz)."""
+    """Event id -> (group, name, message, argument types), from PX4's all_events.json(.xz);
+    without one, BUILTIN_EVENTS."""
 
     def __init__(self, doc: dict | None = None) -> None:
-        self._events: dict[int, tuple[str, str, str, list[str]]] = {}
+        self._events: dict[int, tuple[str, str, str, list[str]]] = {
+            k: (*v, []) for k, v in BUILTIN_EVENTS.items()
+        }
         self._enum_base: dict[str, str] = {}
         self._enum_names: dict[str, dict[str, str]] = {}
         if doc is None:

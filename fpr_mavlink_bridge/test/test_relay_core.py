@@ -207,7 +207,7 @@ def test_local_position_ned_reaches_the_status_in_enu_and_a_nan_one_is_not_kept(
 
 def test_watchdog_stops_stream_and_never_replays_a_stale_setpoint():
     with FakePx4() as fake:
-        fake.armed = True  # in the air: the stream's end is PX4's failsafe, an error
+        fake.armed = fake.taken_off = True  # in the air: the end of the stream is an error
         core = make_core(f"udpout:{fake.address}")
         drive(core, 0.5, cmd=CMD)
         t_last_cmd = time.monotonic()

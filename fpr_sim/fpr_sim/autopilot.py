@@ -235,7 +235,16 @@ class OffboardConfig:
     """PX4 commander behaviour for offboard flight (times in seconds)."""
 
     com_of_loss_t_s: float = 1.0  # COM_OF_LOSS_T: set-point silence before the failsafe
-    failsafe_action: str = "land"  # COM_OBL_ACT: "land" or "hold"
+    #: COM_OBL_RC_ACT: "position" (0, PX4's default: Position mode, which without RC descends
+    #: blind while reporting POSCTL, measured on PX4 SITL), "land" (4: AUTO.LAND), "hold" (5)
+    failsafe_action: str = "position"
+    #: COM_DISARM_PRFLT: PX4 disarms an armed drone that has not taken off after this [s]
+    #: (< 0: never)
+    com_disarm_prflt_s: float = 10.0
+    #: COM_DISARM_LAND: PX4 disarms this long after its landing touched down [s] (< 0: never)
+    com_disarm_land_s: float = 2.0
+    #: taken off: this far above the height at arming [m] (PX4's land detector, simplified)
+    takeoff_height_m: float = 0.1
     offboard_min_stream_s: float = 0.5  # set-points must have streamed this long for OFFBOARD
     land_thrust_fraction: float = 0.9  # land failsafe: this fraction of the last thrust, level
     land_speed_m_s: float = 0.7  # MPC_LAND_SPEED: the land failsafe's descent rate
@@ -247,9 +256,18 @@ class OffboardConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.com_of_loss_t_s) and self.com_of_loss_t_s > 0):
             raise ConfigError(f"com_of_loss_t_s = {self.com_of_loss_t_s!r}: must be > 0")
-        if self.failsafe_action not in ("land", "hold"):
+        if self.failsafe_action not in ("position", "land", "hold"):
             raise ConfigError(
-                f"failsafe_action = {self.failsafe_action!r}: must be 'land' or 'hold'"
+                f"failsafe_action = {self.failsafe_action!r}: must be 'position' (COM_OBL_RC_ACT"
+                " 0), 'land' (4) or 'hold' (5)"
+            )
+        if not (
+            math.isfinite(self.com_disarm_prflt_s + self.com_disarm_land_s)
+            and 0.0 < self.takeoff_height_m < 1.0
+        ):
+            raise ConfigError(
+                "com_disarm_prflt_s and com_disarm_land_s must be finite, takeoff_height_m in "
+                "(0, 1) m"
             )
         if not (0.0 <= self.offboard_min_stream_s < 60.0):
             raise ConfigError("offboard_min_stream_s: must be in [0, 60) s")
@@ -273,6 +291,18 @@ class Px4StateMachine:
         self.failsafe_t: float | None = None
         self.failsafe_setpoint: Setpoint | None = None
         self.rejected_setpoints = 0
+        # land detection (observe_height): height at arming, taken off since, in the air now
+        self._z_arm: float | None = None
+        self._z: float | None = None
+        self.armed_t = -math.inf
+        self.taken_off = False
+        #: the mode PX4 returns to when a landing ends in a disarm (its user mode intention;
+        #: measured on PX4 SITL: OFFBOARD again, disarmed)
+        self._mode_before_landing: tuple[int, int] | None = None
+        #: why the last command was refused or the last automatic disarm happened ("" none)
+        self.last_reason = ""
+        self._landed_since: float | None = None
+        self._z_still, self._still_since, self._t_last = math.nan, math.inf, -math.inf
 
     # -- inputs ---------------------------------------------------------------------------
     def stream_alive(self, t: float) -> bool:
@@ -298,17 +328,58 @@ class Px4StateMachine:
         self.last_setpoint_t = t
         return True
 
-    def command_arm(self, t: float, arm: bool) -> int:
-        """MAV_CMD_COMPONENT_ARM_DISARM: arming needs a live offboard set-point stream."""
+    def observe_height(self, t: float, z_m: float) -> None:
+        """The drone's height [m] at time t (PX4's land detector sees it through its EKF):
+        taken off once 0.1 m above the height at arming; landed when its height has not changed
+        by 2 cm for 1 s with low thrust or in a landing (PX4: no vertical motion, low thrust)."""
+        if self._z is None or abs(z_m - self._z_still) > 0.02:
+            self._z_still, self._still_since = z_m, t
+        self._z = z_m
+        if self.armed and self._z_arm is not None and z_m > self._z_arm + self.cfg.takeoff_height_m:
+            self.taken_off = True
+
+    @property
+    def landed(self) -> bool:
+        """PX4's land detector, simplified (observe_height)."""
+        low = self.last_setpoint is None or self.last_setpoint.thrust_normalized < 0.2
+        return self._t_last - self._still_since > 1.0 and (low or self.landing)
+
+    @property
+    def in_air(self) -> bool:
+        """Armed, taken off since arming and not landed again."""
+        return self.armed and self.taken_off and not self.landed
+
+    def command_arm(self, t: float, arm: bool, forced: bool = False) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM. Arming needs a live offboard set-point stream
+        (refused TEMPORARILY_REJECTED, as PX4's arming checks do). Disarming in the air is DENIED
+        unless forced (param2 = 21196), as PX4's Commander::disarm: "Disarming denied: not
+        landed"."""
         if not arm:
-            self.armed = False
+            if self.armed and self.in_air and not forced:
+                self.last_reason = "Disarming denied: not landed"
+                return MAV_RESULT_DENIED
+            self._disarm()
             return MAV_RESULT_ACCEPTED
         if self.armed:
             return MAV_RESULT_ACCEPTED
         if not self.stream_alive(t):
-            return MAV_RESULT_DENIED
+            self.last_reason = "No offboard signal"
+            return MAV_RESULT_TEMPORARILY_REJECTED
         self.armed = True
+        self.armed_t = t
+        self.taken_off = False
+        self._z_arm = self._z
         return MAV_RESULT_ACCEPTED
+
+    def _disarm(self) -> None:
+        self.armed = False
+        self.taken_off = False
+        self._landed_since = None
+        if self._mode_before_landing is not None:
+            # PX4 goes back to the user's intended mode (Commander: _user_mode_intention)
+            self.main_mode, self.sub_mode = self._mode_before_landing
+            self._mode_before_landing = None
+            self.failsafe_t = None
 
     def command_set_mode(self, t: float, main_mode: int, sub_mode: int = 0) -> int:
         """MAV_CMD_DO_SET_MODE with PX4 custom main/sub mode. AUTO.LAND commanded while armed
@@ -332,10 +403,14 @@ class Px4StateMachine:
         self.main_mode = main_mode
         self.sub_mode = sub_mode if main_mode == px4.MAIN_MODE_AUTO else 0
         self.failsafe_t = None
+        self._mode_before_landing = None  # the user chose a mode: that is the intention now
         return MAV_RESULT_ACCEPTED
 
     def force_offboard(self, t: float) -> None:
-        """Direct (ROS-topic) mode: the first command arms and enters OFFBOARD at once."""
+        """Direct (ROS-topic) mode: the first command arms and enters OFFBOARD at once (a
+        shortcut with no PX4 behind it: no preflight auto-disarm either)."""
+        if not self.armed:
+            self.armed_t, self._z_arm, self.taken_off = t, self._z, True
         self.armed = True
         if self.main_mode != px4.MAIN_MODE_OFFBOARD and self.failsafe_t is None:
             self.main_mode = px4.MAIN_MODE_OFFBOARD
@@ -356,10 +431,11 @@ class Px4StateMachine:
 
     @property
     def landing(self) -> bool:
-        """Landing: AUTO.LAND after an offboard loss (the failsafe) or commanded."""
-        return self.failsafe_t is not None and (self.main_mode, self.sub_mode) == (
-            px4.MAIN_MODE_AUTO,
-            px4.AUTO_SUB_MODE_LAND,
+        """Landing: AUTO.LAND after an offboard loss (the failsafe) or commanded, or the blind
+        descent of the Position-mode failsafe (no RC)."""
+        return self.failsafe_t is not None and (self.main_mode, self.sub_mode) in (
+            (px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND),
+            (px4.MAIN_MODE_POSCTL, 0),
         )
 
     def land_thrust(self, thrust_normalized: float, vz_m_s: float) -> float:
@@ -377,9 +453,17 @@ class Px4StateMachine:
         last thrust that land_thrust then steers to a descent) or AUTO.LOITER ("hold": the last
         set-point)."""
         self.failsafe_t = t
+        if self._mode_before_landing is None:
+            self._mode_before_landing = (self.main_mode, self.sub_mode)
         last = self.last_setpoint or Setpoint(0.0)
-        if action == "land":
-            self.main_mode, self.sub_mode = px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND
+        if action in ("land", "position"):
+            # "position" without RC: PX4 reports POSCTL and descends blind; modelled as the
+            # land descent (no position hold either way)
+            self.main_mode, self.sub_mode = (
+                (px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND)
+                if action == "land"
+                else (px4.MAIN_MODE_POSCTL, 0)
+            )
             q_xyzw = last.attitude_xyzw or (0.0, 0.0, 0.0, 1.0)
             # level, keeping the heading: the yaw-only part of the last attitude
             yaw = float(quat.quat_to_rpy(np.asarray(q_xyzw, dtype=float))[2])
@@ -397,6 +481,20 @@ class Px4StateMachine:
         """Active set-point at time t (None: motors stopped). Fires the offboard failsafe."""
         if self.offboard and not self.stream_alive(t):
             self._enter_auto_mode(t, self.cfg.failsafe_action)
+        prflt = self.cfg.com_disarm_prflt_s
+        if self.armed and not self.taken_off and prflt >= 0 and t - self.armed_t > prflt:
+            self.last_reason = "Disarmed by auto preflight disarming"
+            self._disarm()
+        # a landing (failsafe or commanded) on the ground: disarmed COM_DISARM_LAND later
+        self._t_last = t
+        on_ground = self.landing and self.armed and self.landed
+        if not on_ground:
+            self._landed_since = None
+        elif self._landed_since is None:
+            self._landed_since = t
+        elif 0 <= self.cfg.com_disarm_land_s < t - self._landed_since:
+            self.last_reason = "Disarmed by auto disarm on land"
+            self._disarm()
         if not self.armed:
             return None
         if self.offboard:

@@ -401,8 +401,10 @@ class Simulator:
         extra = p.gust_std_n > 0 or p.prop_wash or p.ground_effect
         # Python floats from here: arithmetic on numpy scalars is several times slower
         xq, xm, cv = d.xquat.tolist(), d.xmat.tolist(), d.cvel.tolist()
+        xipos = d.xipos
         for i in range(self.n):
             px = self.px4[i]
+            px.observe_height(t, float(xipos[lay.drone_bodies[i], 2]))
             sp = px.update(t)
             self.active[i] = sp
             acts = lay.motor_actuators[i]

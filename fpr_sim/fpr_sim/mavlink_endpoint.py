@@ -37,10 +37,16 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported, or it s
 from pymavlink import mavutil  # noqa: E402
 
 from fpr_mavlink_bridge import frames, px4  # noqa: E402
+from fpr_mavlink_bridge.px4_events import encode_event  # noqa: E402
 from fpr_sim.autopilot import MAV_RESULT_UNSUPPORTED, Setpoint  # noqa: E402
 from fpr_sim.core import Simulator  # noqa: E402
 
 ml = mavutil.mavlink
+# PX4's event ids (etc/extras/all_events.json.xz): commander_arm_denied_resolve_failures,
+# commander_disarm_denied_not_landed, the arming check "No offboard signal"
+EVENT_ARM_DENIED = 0x0102089D
+EVENT_DISARM_DENIED_NOT_LANDED = 0x018AB9B5
+EVENT_NO_OFFBOARD_SIGNAL = 0x012F1DC7
 MASK_ROLL_RATE_IGNORE = 1
 MASK_PITCH_RATE_IGNORE = 2
 MASK_YAW_RATE_IGNORE = 4
@@ -113,6 +119,7 @@ class MavlinkEndpoint:
         self.conn.mav.robust_parsing = True  # garbage becomes BAD_DATA (counted), never raises
         self.owner: tuple[str, int] | None = None
         self.foreign_datagrams = 0
+        self._event_seq = 0
         self.truncated_frames = 0
         self.bad_data_count = 0
         self.blackout_dropped = 0  # messages discarded during a scripted link blackout
@@ -263,17 +270,39 @@ class MavlinkEndpoint:
         now = self.sim.time_s
         cmd = int(msg.command)
         if cmd == ml.MAV_CMD_COMPONENT_ARM_DISARM:
-            result = sm.command_arm(now, msg.param1 > 0.5)
+            result = sm.command_arm(now, msg.param1 > 0.5, forced=int(msg.param2) == 21196)
         elif cmd == ml.MAV_CMD_DO_SET_MODE:
             if int(msg.param1) & px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result = sm.command_set_mode(now, int(msg.param2), int(msg.param3))
             else:
                 result = MAV_RESULT_UNSUPPORTED
+        elif cmd == ml.MAV_CMD_RUN_PREARM_CHECKS:
+            result = ml.MAV_RESULT_ACCEPTED
         else:
             result = MAV_RESULT_UNSUPPORTED
         self.conn.mav.command_ack_send(
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
         )
+        # PX4 says why in EVENTs (ids of PX4's event metadata): a refused arm, a refused
+        # disarm; asked (RUN_PREARM_CHECKS), the arming check that fails
+        if cmd == ml.MAV_CMD_COMPONENT_ARM_DISARM and result != ml.MAV_RESULT_ACCEPTED:
+            if msg.param1 > 0.5:
+                self._send_event(EVENT_ARM_DENIED, 2)
+            else:
+                self._send_event(EVENT_DISARM_DENIED_NOT_LANDED, 2)
+        elif cmd == ml.MAV_CMD_RUN_PREARM_CHECKS and not sm.stream_alive(now):
+            self._send_event(EVENT_NO_OFFBOARD_SIGNAL, 3)
+
+    def _send_event(self, event_id: int, level: int) -> None:
+        if not self.peer_known or self.signing:  # encode_event does not sign
+            return
+        self._event_seq += 1
+        mav = self.conn.mav
+        frame = encode_event(
+            mav.seq, self.sysid, 1, event_id, self._time_boot_ms(), self._event_seq, level
+        )
+        mav.seq = (mav.seq + 1) % 256
+        self.conn.write(frame)
 
     # ------------------------------------------------------------------------------ send
     def send_due(self) -> None:

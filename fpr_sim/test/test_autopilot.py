@@ -111,8 +111,11 @@ def test_nan_command_never_reaches_the_drone():
 
 
 def test_offboard_state_machine():
-    sm = Px4StateMachine(OffboardConfig(com_of_loss_t_s=1.0, offboard_min_stream_s=0.5))
-    assert sm.command_arm(0.0, True) == MAV_RESULT_DENIED  # no set-points yet
+    cfg = OffboardConfig(com_of_loss_t_s=1.0, offboard_min_stream_s=0.5, failsafe_action="land")
+    sm = Px4StateMachine(cfg)
+    # no set-points yet: refused as PX4's arming checks refuse, with the reason
+    assert sm.command_arm(0.0, True) == MAV_RESULT_TEMPORARILY_REJECTED
+    assert sm.last_reason == "No offboard signal"
     assert sm.command_set_mode(0.0, px4.MAIN_MODE_OFFBOARD) == MAV_RESULT_TEMPORARILY_REJECTED
     sp = Setpoint(0.6, (0.0, 0.0, 0.0, 1.0))
     for k in range(5):
@@ -293,3 +296,66 @@ def test_land_failsafe_descends_after_a_thrust_peak():
     assert -1.0 < float(np.median(air)) < -0.4, np.median(air)
     assert z.max() < z[t_fs] + 0.5 and z[-1] < z[t_fs] - 0.3
     assert vz.min() > -2.5
+
+
+def _armed_offboard(cfg):
+    sm = Px4StateMachine(cfg)
+    sp = Setpoint(0.3, (0.0, 0.0, 0.0, 1.0))
+    sm.observe_height(0.0, 0.0)
+    for k in range(7):
+        sm.on_setpoint(k * 0.1, sp)
+    assert sm.command_arm(0.6, True) == MAV_RESULT_ACCEPTED
+    assert sm.command_set_mode(0.6, px4.MAIN_MODE_OFFBOARD) == MAV_RESULT_ACCEPTED
+    return sm, sp
+
+
+def test_parity_with_px4_disarms_and_modes():
+    """What PX4 SITL does (issue 27): disarmed COM_DISARM_PRFLT after arming without a take-off;
+    an in-air disarm DENIED unless forced (Commander::disarm, 'Disarming denied: not landed');
+    after a landing's disarm the mode is OFFBOARD again; the default offboard-loss failsafe is
+    Position mode (COM_OBL_RC_ACT 0), reported POSCTL."""
+    cfg = OffboardConfig(com_of_loss_t_s=1.0, offboard_min_stream_s=0.5)
+    assert cfg.failsafe_action == "position"
+    # never took off: disarmed 10 s after arming
+    sm, sp = _armed_offboard(cfg)
+    t = 0.6
+    while t < 11.0:
+        sm.on_setpoint(t, sp)
+        sm.observe_height(t, 0.0)
+        sm.update(t)
+        if not sm.armed:
+            break
+        t += 0.05
+    assert not sm.armed and 10.6 < t < 10.7, t
+    assert sm.last_reason == "Disarmed by auto preflight disarming"
+    # took off: stays armed; disarm in the air refused unless forced
+    sm, sp = _armed_offboard(cfg)
+    for k in range(40):
+        t = 0.6 + k * 0.05
+        sm.on_setpoint(t, Setpoint(0.6, (0.0, 0.0, 0.0, 1.0)))
+        sm.observe_height(t, 0.02 * k)
+        sm.update(t)
+    assert sm.armed and sm.taken_off and sm.in_air
+    assert sm.command_arm(t, False) == MAV_RESULT_DENIED
+    assert sm.last_reason == "Disarming denied: not landed" and sm.armed
+    assert sm.command_arm(t, False, forced=True) == MAV_RESULT_ACCEPTED and not sm.armed
+    # offboard loss -> POSCTL (blind descent); touch-down; auto-disarm; OFFBOARD again
+    sm, sp = _armed_offboard(cfg)
+    for k in range(40):
+        t = 0.6 + k * 0.05
+        sm.on_setpoint(t, Setpoint(0.6, (0.0, 0.0, 0.0, 1.0)))
+        sm.observe_height(t, 0.02 * k)
+        sm.update(t)
+    modes = []
+    while t < 12.0 and sm.armed:
+        t += 0.05
+        sm.observe_height(t, max(0.0, 0.78 - 0.7 * max(0.0, t - 3.6)))
+        sm.update(t)
+        if not modes or modes[-1][1] != (sm.mode_name, sm.armed):
+            modes.append((round(t, 2), (sm.mode_name, sm.armed)))
+    names = [m for _, m in modes]
+    assert names == [("OFFBOARD", True), ("POSCTL", True), ("OFFBOARD", False)], modes
+    assert sm.last_reason == "Disarmed by auto disarm on land"
+    # the last set-point at 2.55 s: failsafe after COM_OF_LOSS_T; touch-down at 4.7 s, landed
+    # 1 s later, disarmed COM_DISARM_LAND (2 s) after that
+    assert 3.5 < modes[1][0] < 3.7 and 7.5 < modes[-1][0] < 8.0, modes

@@ -136,7 +136,7 @@ def test_arming_and_offboard_need_a_setpoint_stream(rig):
     arm = ml.MAV_CMD_COMPONENT_ARM_DISARM
     mode = ml.MAV_CMD_DO_SET_MODE
     custom = ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    assert rig.command(0, arm, 1.0) == ml.MAV_RESULT_DENIED
+    assert rig.command(0, arm, 1.0) == ml.MAV_RESULT_TEMPORARILY_REJECTED
     assert rig.command(0, mode, custom, 6) == ml.MAV_RESULT_TEMPORARILY_REJECTED
     assert rig.command(0, 12345) == ml.MAV_RESULT_UNSUPPORTED
     sps, _ = _hover_setpoints(rig.sim)
@@ -211,12 +211,13 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(rig):
     rig.fly(0.9, others)  # drone 1 silent for 0.9 s < COM_OF_LOSS_T = 1 s
     assert sm.mode_name == "OFFBOARD"
     rig.fly(0.2, others)
-    assert sm.mode_name == "AUTO.LAND"
+    # PX4's default COM_OBL_RC_ACT 0: Position mode, a blind descent without RC
+    assert sm.mode_name == "POSCTL" and sm.landing
     assert rig.sim.px4[1].mode_name == "OFFBOARD"
     rig.inbox[0].clear()
     rig.sim.run(1.0)
     hb = rig.wait(0, "HEARTBEAT")
-    assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 6
+    assert (hb.custom_mode >> 16) & 0xFF == 3
 
 
 def test_wrongly_signed_message_is_rejected():
@@ -225,7 +226,8 @@ def test_wrongly_signed_message_is_rejected():
     bad = Rig(key=key, client_key=bytes(32 * [7]))
     try:
         good.hello()
-        assert good.command(0, ml.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == ml.MAV_RESULT_DENIED
+        arm = ml.MAV_CMD_COMPONENT_ARM_DISARM
+        assert good.command(0, arm, 1.0) == ml.MAV_RESULT_TEMPORARILY_REJECTED
         for c in bad.clients:
             c.mav.heartbeat_send(ml.MAV_TYPE_GCS, ml.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         bad.send_setpoint(0, (1.0, 0.0, 0.0, 0.0), 0.5)
