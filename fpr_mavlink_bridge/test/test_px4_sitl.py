@@ -64,9 +64,9 @@ def wrap_deg(a: float) -> float:
 class Relay:
     """A RelayCore on one PX4 instance's onboard link, driven at 100 Hz by `run`."""
 
-    def __init__(self, inst, px4_root: Path, **cfg) -> None:
+    def __init__(self, inst, px4_root: Path, connection: str = "", **cfg) -> None:
         defaults = dict(
-            target_system=inst.system_id,
+            target_system=inst.system_id if inst is not None else 1,
             offboard_min_stream_s=0.3,
             ack_timeout_s=0.5,
             drone_index=0,
@@ -74,7 +74,8 @@ class Relay:
         )
         defaults.update(cfg)
         self.cfg = RelayConfig(**defaults)
-        link = MavlinkLink(inst.onboard_listen, inst.system_id, 191)
+        link = MavlinkLink(connection or inst.onboard_listen, self.cfg.target_system, 191)
+        self.before_tick = None  # called each loop (the emulated PX4's simulator steps)
         catalog = EventCatalog.load(px4_root / "etc" / "extras" / "all_events.json.xz")
         self.core = RelayCore(self.cfg, CURVE, link, time.monotonic(), events=catalog)
         self.core.set_streaming_enabled(True, time.monotonic())
@@ -92,6 +93,8 @@ class Relay:
             if cmd is not None and now >= next_cmd:
                 self.core.on_command(cmd, now)
                 next_cmd = now + 0.02
+            if self.before_tick is not None:
+                self.before_tick()
             self.core.tick(now)
             for level, text in self.core.drain_events():
                 self.events.append((now, level, text))
@@ -422,3 +425,78 @@ def test_vision_fusion_ties_px4s_heading_and_position_to_the_fed_pose(px4, px4_r
     assert start_err >= 20.0
     assert sent > 100 and len(rates) / (rates[-1] - rates[0]) >= 45.0
     assert yaw_err < 1.0 and p_err < 0.02 and ok_since is not None, (yaw_err, p_err)
+
+
+def _loss_on_the_ground(relay: Relay) -> tuple[list[tuple[float, str, bool]], float]:
+    """Armed in OFFBOARD on the ground at low thrust, then the commands stop: the modes after
+    the last set-point [s], until PX4 disarmed (or 15 s), and when the arm was accepted."""
+    relay.wait_link(15.0)
+    relay.run(0.6, hover_cmd(2.0))  # the emulated PX4 wants 0.5 s of stream (sim.yaml)
+    offboard_and_arm(relay, hover_cmd(2.0))
+    t_arm = time.monotonic()
+    # HEARTBEAT at 1 Hz: until the relay has seen both
+    armed = relay.run(3.0, hover_cmd(2.0), until=lambda: relay.status().offboard_active)
+    assert armed and relay.status().armed, relay.modes
+    t_last = relay.last_sent_s
+    relay.run(15.0, until=lambda: not relay.status().armed)
+    before = [e for e in relay.modes if e[0] < t_last][-1:]  # the mode at the last set-point
+    after = [e for e in relay.modes if e[0] >= t_last]
+    return [(t - t_last, m, a) for t, m, a in before + after], t_arm - t_last
+
+
+def test_parity_emulated_px4_against_real_px4_on_an_offboard_loss(px4, px4_root):
+    """One scenario against PX4 SITL and against fpr_sim's emulated PX4, both with the relay's
+    parameters (COM_OBL_RC_ACT 4, COM_FAIL_ACT_T 0), armed on the ground: the same modes in the
+    same order (OFFBOARD armed -> AUTO.LAND armed -> OFFBOARD disarmed by COM_DISARM_PRFLT, as
+    it never took off), failsafe and disarm times within 1.5 s of each other (HEARTBEAT at 1 Hz
+    on both)."""
+    from dataclasses import replace
+
+    from fpr_model.description import load_description
+    from fpr_sim.autopilot import Px4StateMachine
+    from fpr_sim.core import Simulator
+    from fpr_sim.mavlink_endpoint import MavlinkEndpoint
+
+    (inst,) = px4.start(params={"COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": 0})
+    relay = Relay(inst, px4_root)
+    try:
+        real, real_arm = _loss_on_the_ground(relay)
+    finally:
+        relay.close()
+    sim = Simulator(load_description("3dsr"))
+    # sim.yaml's failsafe (the value the relay requires of PX4), not the code's PX4 default
+    sim.px4[0] = Px4StateMachine(replace(sim.cfg.offboard, failsafe_action="land"))
+    ep = MavlinkEndpoint(sim, 0)
+    t0 = time.monotonic()
+
+    def step() -> None:  # simulated time follows the wall clock
+        ep.poll()
+        for _ in range(5):  # at most 5 periods a tick: a slow machine lags, never stalls
+            if sim.time_s >= time.monotonic() - t0:
+                break
+            sim.step_control_period()
+        ep.send_due()
+
+    relay = Relay(None, px4_root, connection=f"udpout:127.0.0.1:{ep.port}")
+    relay.before_tick = step
+    try:
+        emulated, emulated_arm = _loss_on_the_ground(relay)
+    finally:
+        relay.close()
+        ep.close()
+    lag_s = time.monotonic() - t0 - sim.time_s
+    print("real", [(round(t, 2), m, a) for t, m, a in real])
+    print("sim lag behind the wall clock at the end [s]", round(lag_s, 2))
+    print("emulated", [(round(t, 2), m, a) for t, m, a in emulated])
+
+    def seq(modes):  # from the mode at the last set-point on
+        out = [(m, a) for _, m, a in modes]
+        return out[out.index(("OFFBOARD", True)) :] if ("OFFBOARD", True) in out else out
+
+    want = [("OFFBOARD", True), ("AUTO.LAND", True), ("OFFBOARD", False)]
+    assert seq(real) == want and seq(emulated) == want, (real, emulated)
+    # the failsafe after the last set-point; the disarm (COM_DISARM_PRFLT: it never took off)
+    # after the arm
+    real, emulated = real[-3:], emulated[-3:]
+    assert abs(real[1][0] - emulated[1][0]) < 1.5, (real, emulated)
+    assert abs((real[2][0] - real_arm) - (emulated[2][0] - emulated_arm)) < 1.5

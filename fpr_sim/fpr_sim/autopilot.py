@@ -303,6 +303,7 @@ class Px4StateMachine:
         self.last_reason = ""
         self._landed_since: float | None = None
         self._z_still, self._still_since, self._t_last = math.nan, math.inf, -math.inf
+        self._thrust_since = math.inf
 
     # -- inputs ---------------------------------------------------------------------------
     def stream_alive(self, t: float) -> bool:
@@ -330,19 +331,27 @@ class Px4StateMachine:
 
     def observe_height(self, t: float, z_m: float) -> None:
         """The drone's height [m] at time t (PX4's land detector sees it through its EKF):
-        taken off once 0.1 m above the height at arming; landed when its height has not changed
-        by 2 cm for 1 s with low thrust or in a landing (PX4: no vertical motion, low thrust)."""
+        taken off once 0.1 m above the height at arming or after 0.5 s of more than 0.3
+        normalized thrust (a robot held on a stand hovers without rising: PX4 sees the thrust);
+        landed when its height has not changed by 2 cm for 0.5 s with low thrust or in a landing
+        (PX4: no vertical motion, low thrust)."""
         if self._z is None or abs(z_m - self._z_still) > 0.02:
             self._z_still, self._still_since = z_m, t
         self._z = z_m
-        if self.armed and self._z_arm is not None and z_m > self._z_arm + self.cfg.takeoff_height_m:
+        sp = self.last_setpoint
+        if not (self.armed and sp is not None and sp.thrust_normalized > 0.3):
+            self._thrust_since = math.inf
+        elif self._thrust_since == math.inf:
+            self._thrust_since = t
+        rose = self._z_arm is not None and z_m > self._z_arm + self.cfg.takeoff_height_m
+        if self.armed and (rose or t - self._thrust_since > 0.5):
             self.taken_off = True
 
     @property
     def landed(self) -> bool:
         """PX4's land detector, simplified (observe_height)."""
         low = self.last_setpoint is None or self.last_setpoint.thrust_normalized < 0.2
-        return self._t_last - self._still_since > 1.0 and (low or self.landing)
+        return self._t_last - self._still_since > 0.5 and (low or self.landing)
 
     @property
     def in_air(self) -> bool:
@@ -479,7 +488,7 @@ class Px4StateMachine:
 
     def update(self, t: float) -> Setpoint | None:
         """Active set-point at time t (None: motors stopped). Fires the offboard failsafe."""
-        if self.offboard and not self.stream_alive(t):
+        if self.offboard and self.armed and not self.stream_alive(t):
             self._enter_auto_mode(t, self.cfg.failsafe_action)
         prflt = self.cfg.com_disarm_prflt_s
         if self.armed and not self.taken_off and prflt >= 0 and t - self.armed_t > prflt:

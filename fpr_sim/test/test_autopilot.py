@@ -357,5 +357,5 @@ def test_parity_with_px4_disarms_and_modes():
     assert names == [("OFFBOARD", True), ("POSCTL", True), ("OFFBOARD", False)], modes
     assert sm.last_reason == "Disarmed by auto disarm on land"
     # the last set-point at 2.55 s: failsafe after COM_OF_LOSS_T; touch-down at 4.7 s, landed
-    # 1 s later, disarmed COM_DISARM_LAND (2 s) after that
-    assert 3.5 < modes[1][0] < 3.7 and 7.5 < modes[-1][0] < 8.0, modes
+    # 0.5 s later, disarmed COM_DISARM_LAND (2 s) after that
+    assert 3.5 < modes[1][0] < 3.7 and 7.0 < modes[-1][0] < 7.5, modes
