@@ -527,6 +527,8 @@ class Simulator:
                 nxt = min(end, self._next_mocap_step())
                 if self.step_count % dec == 0:
                     for i in range(self.n):
+                        z = float(self.data.xipos[self.layout.drone_bodies[i], 2])
+                        self.px4[i].observe_height(self.time_s, z)  # its land detector
                         self.active[i] = self.px4[i].update(self.time_s)
                     self.gusts.step(dt_inner)
                 self.step_count = min(nxt, (self.step_count // dec + 1) * dec)
