@@ -141,6 +141,7 @@ nodes:
       stamp_reference: tracked  # wall clock, simulated command stamps (as fpr_mocap)
       stamp_window_s: 0.05
       trace_file: "${output}/trace/relay${k}.json"
+      px4_params: skip        # the emulated PX4 answers no parameter protocol
     lifecycle: true
     startup_order: 10
     rt_priority: "${rt_priority}"

@@ -22,11 +22,15 @@
     max_retries: 3                  # re-sends after the first COMMAND_LONG
     link_degraded_after_s: 1.5      # [s] without autopilot HEARTBEAT (PX4 sends 1 Hz)
     link_lost_after_s: 3.0          # [s]
-    offboard_min_stream_s: 1.0      # [s] PX4 needs > 1 s of set-points before OFFBOARD
+    offboard_min_stream_s: 1.0      # [s] set-points streamed before ~/set_offboard (a steady stream)
     max_command_thrust_n: 40.0      # [N] reject above (between curve max and this: clamped to 1)
     quaternion_norm_tolerance: 0.01 # reject attitudes with ||q| - 1| above this
     setpoint_time_source: relay     # time_boot_ms: "relay" (ms since start) | "command_stamp" (lockstep sim)
     signing_key_file: ""            # 32-byte MAVLink 2 key (raw or 64 hex digits); "" = off
+    px4_events_file: ""             # PX4 build's etc/extras/all_events.json.xz: names PX4's reasons
+    px4_params: check               # PX4 parameters the flight needs: check (refuse to activate) | set | skip
+    vision_body: ""                 # MOCAP body forwarded to PX4 as external vision (ODOMETRY); "" = off
+    vision_topic: /mocap/frame      # fpr_msgs/MocapFrame source of vision_body
     thrust_curve_file: ""           # "" = share/fpr_config/params/thrust_curve.yaml
     autostart: true                 # configure + activate at start (no lifecycle manager here)
     max_clock_offset_s: 0.0         # [s] refuse to arm beyond this clock offset (0: off; relay_real.yaml)

@@ -5,15 +5,21 @@ need to observe the relay from the outside, following PX4's offboard rules where
 - records every message it receives with its arrival time (time.monotonic);
 - sends HEARTBEAT (1 Hz), SYS_STATUS and ATTITUDE_QUATERNION (10 Hz) once it knows its peer;
 - answers COMMAND_LONG arm/disarm and DO_SET_MODE with COMMAND_ACK (or never, or with a chosen
-  result), refuses OFFBOARD without a live set-point stream, and leaves OFFBOARD for AUTO.LAND
-  when set-points stop for `offboard_loss_timeout_s` (PX4's COM_OF_LOSS_T failsafe);
-- optionally signs what it sends with its own key.
+  result), refuses OFFBOARD without a live set-point stream, and leaves OFFBOARD when set-points
+  stop for `offboard_loss_timeout_s` (PX4's COM_OF_LOSS_T failsafe) into the mode of its
+  COM_OBL_RC_ACT (params; 4 = AUTO.LAND as the relay requires, 0 = POSCTL as PX4's default);
+- disarms after COM_DISARM_PRFLT unless a test set `taken_off`, refuses an in-air disarm unless
+  forced (param2 21196), and after a failsafe's disarm reports the OFFBOARD it had again;
+- optionally signs what it sends with its own key;
+- refusing with TEMPORARILY_REJECTED, says why in an EVENT (PX4's way; id REFUSAL_EVENT_ID),
+  again when asked with MAV_CMD_RUN_PREARM_CHECKS.
 """
 
 from __future__ import annotations
 
 import os
 import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -22,8 +28,14 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 from fpr_mavlink_bridge import px4  # noqa: E402
+from fpr_mavlink_bridge.px4_events import encode_event  # noqa: E402
 
 mavlink = mavutil.mavlink
+
+#: the EVENT a refusing fake sends (PX4's "check_armable_configuration", level error), so a
+#: test can check the reason reaches the relay; the text is in PX4's event metadata
+REFUSAL_EVENT_ID = 0x01797473
+REFUSAL_EVENT_TEXT = "Vehicle is in safety configuration"
 
 
 @dataclass
@@ -84,6 +96,19 @@ class FakePx4:
         self.local_velocity_ned_m_s = (0.0, 0.0, 0.0)
         self.battery_voltage_mv = 12300
         self._last_setpoint_t = -1e9
+        self._event_seq = 0
+        #: a test says when the (physics-less) drone took off; else PX4 disarms it after
+        #: COM_DISARM_PRFLT
+        self.taken_off = False
+        self._armed_t = -1e9
+        self._mode_before_failsafe: int | None = None
+        #: PX4 parameters answered to PARAM_REQUEST_READ / PARAM_SET (a configured drone)
+        self.params: dict[str, float] = {
+            "COM_OBL_RC_ACT": 4,
+            "COM_FAIL_ACT_T": 0.0,
+            "COM_OF_LOSS_T": 1.0,
+            "COM_DISARM_PRFLT": 10.0,
+        }
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fake_px4", daemon=True)
@@ -143,7 +168,16 @@ class FakePx4:
             if self.peer_addr is None:
                 continue
             if self.offboard and now - self._last_setpoint_t > self.offboard_loss_timeout_s:
-                self.custom_mode = px4.custom_mode(px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND)
+                # PX4's failsafe by COM_OBL_RC_ACT: 0 Position (PX4's default), 4 Land, 5 Hold
+                act = int(self.params["COM_OBL_RC_ACT"])
+                self._mode_before_failsafe = self.custom_mode
+                self.custom_mode = {
+                    4: px4.custom_mode(px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LAND),
+                    5: px4.custom_mode(px4.MAIN_MODE_AUTO, px4.AUTO_SUB_MODE_LOITER),
+                }.get(act, px4.custom_mode(px4.MAIN_MODE_POSCTL))
+            prflt = float(self.params["COM_DISARM_PRFLT"])
+            if self.armed and not self.taken_off and 0 <= prflt < now - self._armed_t:
+                self._disarm()  # PX4: "Disarmed by auto preflight disarming"
             if now >= next_hb:
                 next_hb = now + 1.0
                 self._send_heartbeat()
@@ -211,21 +245,77 @@ class FakePx4:
             kind = m.get_type()
             if kind == "SET_ATTITUDE_TARGET":
                 self._last_setpoint_t = now
+            elif kind in ("PARAM_REQUEST_READ", "PARAM_SET"):
+                name = m.param_id.rstrip(chr(0))
+                if kind == "PARAM_SET" and name in self.params:
+                    v = m.param_value
+                    if m.param_type == mavlink.MAV_PARAM_TYPE_INT32:
+                        v = struct.unpack("<i", struct.pack("<f", v))[0]
+                    self.params[name] = v
+                if name in self.params:
+                    v = float(self.params[name])
+                    self._send(
+                        self.mav.param_value_encode(
+                            name.encode(), v, mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), 0
+                        )
+                    )
             elif kind == "COMMAND_LONG":
                 with self._lock:
                     self.commands.append(rec)
                 self._on_command(m, now)
 
+    def _disarm(self) -> None:
+        """Disarm; after a failsafe PX4 returns to the mode the user had (OFFBOARD)."""
+        self.armed = False
+        if self._mode_before_failsafe is not None:
+            self.custom_mode, self._mode_before_failsafe = self._mode_before_failsafe, None
+
+    def send_event(self, event_id: int, level: int) -> None:
+        """Send one EVENT (410) frame as PX4 does (raw: the pinned dialect lacks it)."""
+        if self.peer_addr is None:
+            return
+        self._event_seq += 1
+        frame = encode_event(
+            self.mav.seq,
+            self.mav.srcSystem,
+            self.mav.srcComponent,
+            event_id,
+            self._boot_ms(),
+            self._event_seq,
+            level,
+        )
+        self.mav.seq = (self.mav.seq + 1) % 256
+        try:
+            self.sock.sendto(frame, self.peer_addr)
+        except OSError:
+            pass
+
     def _on_command(self, m, now: float) -> None:
         if self.ack_policy == "none":
             return
         result = mavlink.MAV_RESULT_ACCEPTED
+        if m.command == mavlink.MAV_CMD_RUN_PREARM_CHECKS:
+            self._send(
+                self.mav.command_ack_encode(
+                    m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
+                )
+            )
+            if self.ack_policy == "temporarily_rejected":
+                self.send_event(REFUSAL_EVENT_ID, 3)
+            return
         if self.ack_policy == "deny":
             result = mavlink.MAV_RESULT_DENIED
         elif self.ack_policy == "temporarily_rejected":
             result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         elif m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = m.param1 > 0.5
+            if m.param1 > 0.5:
+                if not self.armed:
+                    self._armed_t, self.taken_off = now, False
+                self.armed = True
+            elif self.armed and self.taken_off and int(m.param2) != 21196:
+                result = mavlink.MAV_RESULT_DENIED  # PX4: "Disarming denied: not landed"
+            else:
+                self._disarm()
         elif m.command == mavlink.MAV_CMD_DO_SET_MODE:
             main = int(m.param2)
             if main == px4.MAIN_MODE_OFFBOARD and now - self._last_setpoint_t > 0.5:

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import math
 import os
+import struct
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -29,7 +31,20 @@ from pymavlink import mavutil  # noqa: E402
 
 from fpr_common.stamp_window import time_boot_ms as stamp_time_boot_ms
 from fpr_mavlink_bridge import frames, px4  # noqa: E402
+from fpr_mavlink_bridge.px4_events import (  # noqa: E402
+    MSG_ID_EVENT,
+    EventCatalog,
+    decode_event,
+    frame_header,
+)
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
+from fpr_mavlink_bridge.vision import (  # noqa: E402
+    MAV_ESTIMATOR_TYPE_VISION,
+    MAV_FRAME_BODY_FRD,
+    MAV_FRAME_LOCAL_NED,
+    TimeSync,
+    odometry_from_pose,
+)
 
 mavlink = mavutil.mavlink
 
@@ -39,6 +54,10 @@ ATTITUDE_THRUST_TYPE_MASK = (
     | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
     | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
 )
+
+#: how long a refused request waits for PX4's EVENTs saying why [s] (they came within 10 ms of
+#: the COMMAND_ACK on PX4 SITL)
+REASON_WAIT_S = 0.3
 
 LINK_OK = 0
 LINK_DEGRADED = 1
@@ -55,6 +74,66 @@ _RESULT_NAMES = {
     for n in dir(mavlink)
     if n.startswith("MAV_RESULT_") and n != "MAV_RESULT_ENUM_END"
 }
+
+
+@dataclass(frozen=True)
+class Px4Requirement:
+    """A PX4 parameter a flying FPR depends on: the value set when allowed, the test, why."""
+
+    name: str
+    wanted: float
+    is_int: bool
+    ok: Callable[[float], bool]
+    why: str
+
+
+#: Measured on PX4 SITL (v1.17.0-alpha1, docs/px4.md): with the defaults an offboard loss
+#: switches to Position mode, which without RC descends blind, after holding COM_FAIL_ACT_T.
+PX4_REQUIREMENTS: tuple[Px4Requirement, ...] = (
+    Px4Requirement(
+        "COM_OBL_RC_ACT", 4, True, lambda v: int(v) == 4, "offboard loss -> AUTO.LAND (4)"
+    ),
+    Px4Requirement(
+        "COM_FAIL_ACT_T", 0.0, False, lambda v: v == 0.0, "failsafe acts at once (0 s), no hold"
+    ),
+    Px4Requirement(
+        "COM_OF_LOSS_T",
+        1.0,
+        False,
+        lambda v: 0.0 < v <= 1.0,
+        "offboard loss detected within 1 s of the last set-point",
+    ),
+    Px4Requirement(
+        "COM_DISARM_PRFLT",
+        10.0,
+        False,
+        lambda v: v >= 10.0,
+        ">= 10 s from arming to take-off before PX4 disarms (the director's bring-up)",
+    ),
+)
+
+
+#: with external vision on (the relay forwards the MOCAP pose): EKF2 fuses its position and yaw
+#: (EKF2_EV_CTRL bits 0 horizontal position, 1 vertical position, 3 yaw) and takes its height
+#: reference from it (EKF2_HGT_REF 3 = vision)
+VISION_REQUIREMENTS: tuple[Px4Requirement, ...] = (
+    Px4Requirement(
+        "EKF2_EV_CTRL", 11, True, lambda v: int(v) & 11 == 11, "fuse vision position and yaw"
+    ),
+    Px4Requirement("EKF2_HGT_REF", 3, True, lambda v: int(v) == 3, "height from vision"),
+)
+
+
+def px4_param_problems(values: dict[str, float], reqs=PX4_REQUIREMENTS) -> list[str]:
+    """One line per requirement not met: name, value (or unread), value needed, why."""
+    out = []
+    for r in reqs:
+        v = values.get(r.name)
+        if v is None:
+            out.append(f"{r.name}: not read from PX4 (needed {r.wanted:g}: {r.why})")
+        elif not r.ok(v):
+            out.append(f"{r.name} = {v:g}, needed {r.wanted:g} ({r.why})")
+    return out
 
 
 class ConfigError(ValueError):
@@ -520,6 +599,13 @@ class RelayStatus:
     device_lost: bool = False
     device_reopen_count: int = 0
     last_io_error: str = ""
+    #: PX4's last warning or error (its EVENT or STATUSTEXT text), "" before any
+    autopilot_message: str = ""
+    #: external vision: ODOMETRY sent, poses not sent (and why), TIMESYNC round trip [ms]
+    vision_sent: int = 0
+    vision_dropped: int = 0
+    last_vision_problem: str = ""
+    timesync_rtt_ms: float = -1.0
 
     @property
     def on_commanded_landing(self) -> bool:
@@ -551,7 +637,9 @@ def relay_health(st: RelayStatus, active: bool) -> RelayHealth:
         errors.append("autopilot link lost")
     elif st.link == LINK_DEGRADED:
         warns.append("autopilot link degraded")
-    if active and not st.streaming and not st.on_commanded_landing:
+    # a disarmed drone has no failsafe to fall into: PX4 reports OFFBOARD again after a
+    # landing's disarm (measured on PX4 SITL), which is the end of a flight, not an error
+    if active and not st.streaming and not st.on_commanded_landing and st.armed:
         if st.watchdog_trip_count > 0:
             errors.append("watchdog: no fresh command, set-points stopped")
         else:
@@ -566,13 +654,22 @@ def relay_health(st: RelayStatus, active: bool) -> RelayHealth:
         return RelayHealth("ok", "streaming")
     if st.on_commanded_landing:
         return RelayHealth("ok", f"landing ({st.flight_mode}, commanded)")
+    if active:
+        return RelayHealth("ok", "idle (disarmed)")
     return RelayHealth("ok", "idle (not active)")
 
 
 class RelayCore:
     """PX4 offboard protocol for one drone over one MavlinkLink. Single-threaded; see module doc."""
 
-    def __init__(self, cfg: RelayConfig, curve: ThrustCurve, link: MavlinkLink, now: float) -> None:
+    def __init__(
+        self,
+        cfg: RelayConfig,
+        curve: ThrustCurve,
+        link: MavlinkLink,
+        now: float,
+        events: EventCatalog | None = None,
+    ) -> None:
         cfg.validate()
         self.cfg = cfg
         self.curve = curve
@@ -620,6 +717,29 @@ class RelayCore:
         self._device_lost = False
         self._next_heartbeat_s = now
         self._loss_samples: deque[tuple[float, int, int]] = deque()
+        # the autopilot's own sequence numbers (every message it sends, known to our dialect
+        # or not): received, lost, last seen
+        self.ap_received = 0
+        self.ap_lost = 0
+        self._ap_last_seq: int | None = None
+        # PX4's reasons: events decoded with its metadata (empty catalog = ids only)
+        self.events = events if events is not None else EventCatalog()
+        self.autopilot_message = ""
+        self._last_event_seq: int | None = None
+        #: a refused request waiting for PX4's reasons: (request, result name, deadline [s])
+        self._awaiting_reason: tuple[CommandRequest, str, float] | None = None
+        self._reasons: list[str] = []
+        #: PX4 parameters read (PARAM_VALUE), by name
+        self.px4_params: dict[str, float] = {}
+        # external vision: our clock for stamps (ROS time on wall clock), PX4's via TIMESYNC
+        self.clock_ns: Callable[[], int] = time.time_ns
+        self.timesync = TimeSync()
+        self._next_timesync_s = now
+        self.vision_sent = 0
+        self.vision_dropped = 0
+        self.last_vision_problem = ""
+        #: called with (exposure stamp [ns], time sent [ns]) after each ODOMETRY (benchmarks)
+        self.on_vision_sent: Callable[[int, int], None] | None = None
 
     # --- events (the node logs them) --------------------------------------------------------
     def _event(self, level: str, text: str) -> None:
@@ -718,7 +838,10 @@ class RelayCore:
                     f"watchdog: no fresh command for {age:.3f} s (> command_timeout_s = "
                     f"{self.cfg.command_timeout_s} s); stopped streaming"
                 )
-                if on_commanded_landing(self._landing_commanded, self._offboard_active()):
+                if not px4.is_armed(self._base_mode):
+                    # on the ground (e.g. after a landing's disarm): no failsafe to take over
+                    self._event("info", f"{why} (PX4 disarmed)")
+                elif on_commanded_landing(self._landing_commanded, self._offboard_active()):
                     # the director's landing stopped the controller after PX4 had left
                     # OFFBOARD; no failsafe is involved
                     self._event("info", f"{why} (PX4 in {self._mode_name()}, not OFFBOARD)")
@@ -773,6 +896,7 @@ class RelayCore:
             )
         for msg in self.link.poll():
             try:
+                self._count_sequence(msg)
                 self._handle(msg, now)
             except Exception as exc:  # a malformed-but-valid-CRC packet must not stop the relay
                 self._event("warn", f"ignored {msg.get_type()}: {exc!r}")
@@ -787,8 +911,35 @@ class RelayCore:
             # 1 ms slack so that a timer firing a hair early does not skip a period.
             if now - self._last_sent_s >= 1.0 / self.cfg.setpoint_rate_hz - 1e-3:
                 self._send_setpoint(self._latest, now)
+        if now >= self._next_timesync_s:
+            # 2 Hz until the first answer, then 1 Hz: keeps the offset fresh against drift
+            self._next_timesync_s = now + (1.0 if self.timesync.synced else 0.5)
+            self.link.send(self.link.conn.mav.timesync_encode(0, self.clock_ns()))
         self._run_transactions(now)
+        self._finish_refusal(now)
         self._update_link(now)
+
+    def _count_sequence(self, msg) -> None:
+        """Packet loss from the autopilot's own sequence: every message it sends counts, also
+        those our dialect does not know (pymavlink skips those, so PX4's EVENTs looked lost); a
+        late packet (one behind) is not a loss of 255."""
+        if msg.get_msgId() < 0:  # MAVLink_unknown: read the raw frame's header
+            head = frame_header(msg.get_msgbuf())
+            if head is None:
+                return
+            seq, sysid, compid, _ = head
+        else:
+            seq, sysid, compid = msg.get_seq(), msg.get_srcSystem(), msg.get_srcComponent()
+        if (sysid, compid) != (self.cfg.target_system, self.cfg.target_component):
+            return
+        self.ap_received += 1
+        if self._ap_last_seq is not None:
+            gap = (seq - self._ap_last_seq - 1) % 256
+            if gap >= 128:  # behind the last one: reordered or duplicated, not lost
+                self.ap_lost = max(self.ap_lost - 1, 0)
+                return
+            self.ap_lost += gap
+        self._ap_last_seq = seq
 
     def _send_heartbeat(self) -> None:
         self.link.send(
@@ -809,6 +960,9 @@ class RelayCore:
 
     def _handle(self, msg, now: float) -> None:
         kind = msg.get_type()
+        if msg.get_msgId() < 0:
+            self._handle_unknown(msg)
+            return
         if not self._from_autopilot(msg):
             return
         if kind == "HEARTBEAT":
@@ -841,15 +995,126 @@ class RelayCore:
                 self._local_position_enu_m = frames.vector_ned_to_enu(p_ned)
                 self._local_velocity_enu_m_s = frames.vector_ned_to_enu(v_ned)
                 self._local_position_s = now
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:  # PX4 syncing to us: answer with our time
+                self.link.send(self.link.conn.mav.timesync_encode(self.clock_ns(), msg.ts1))
+            else:
+                self.timesync.on_reply(int(msg.tc1), int(msg.ts1), self.clock_ns())
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else str(msg.param_id)
+            value = float(msg.param_value)
+            if msg.param_type in (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32):
+                # PX4 sends integers byte-wise in the float field
+                value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+            self.px4_params[name.rstrip(chr(0))] = value
         elif kind == "SYS_STATUS":
             mv = int(msg.voltage_battery)
             self._battery_voltage_v = math.nan if mv in (0, 0xFFFF) else mv / 1000.0
             rem = int(msg.battery_remaining)
             self._battery_remaining = -1.0 if rem < 0 else min(rem, 100) / 100.0
         elif kind == "STATUSTEXT":
-            level = "error" if msg.severity <= 3 else "warn" if msg.severity == 4 else "info"
             text = msg.text if isinstance(msg.text, str) else str(msg.text)
-            self._event(level, f"PX4: {text.rstrip(chr(0))}")
+            self._autopilot_says(int(msg.severity), text.rstrip(chr(0)).strip(), False)
+
+    def _handle_unknown(self, msg) -> None:
+        """PX4's EVENT (not in the pinned dialect): decode, log, keep as a reason."""
+        frame = bytes(msg.get_msgbuf())
+        head = frame_header(frame)
+        if head is None or head[1:3] != (self.cfg.target_system, self.cfg.target_component):
+            return
+        if head[3] != MSG_ID_EVENT:
+            return
+        ev = decode_event(frame)
+        if ev is None or ev.sequence == self._last_event_seq:
+            return
+        self._last_event_seq = ev.sequence
+        if ev.level > 6:
+            return
+        self._autopilot_says(ev.level, self.events.text(ev), self.events.is_reason(ev))
+
+    def _autopilot_says(self, severity: int, text: str, reason: bool) -> None:
+        """Log what PX4 said (MAV_SEVERITY); warnings and errors go to DroneStatus."""
+        level = "error" if severity <= 3 else "warn" if severity == 4 else "info"
+        self._event(level, f"PX4: {text}")
+        if severity <= 4:
+            self.autopilot_message = text
+        if reason or severity <= 3:
+            self._reasons.append(text)
+            del self._reasons[:-8]
+
+    def on_vision_pose(
+        self,
+        p_enu_m: Sequence[float],
+        q_enu_flu_xyzw: Sequence[float],
+        stamp_ns: int,
+        position_std_m: float = 0.01,
+        attitude_std_rad: float = 0.02,
+    ) -> bool:
+        """Forward one MOCAP pose (world ENU / body FLU, exposure stamp [ns] on our clock) to
+        PX4 as ODOMETRY (PX4 maps the stamp to its time through TIMESYNC). False (counted)
+        before TIMESYNC or on a bad pose."""
+        try:
+            if not self.timesync.synced:
+                raise ValueError("no TIMESYNC answer from PX4 yet")
+            odo = odometry_from_pose(
+                p_enu_m,
+                q_enu_flu_xyzw,
+                stamp_ns // 1000,  # PX4 converts to its time (see vision.py)
+                position_std_m,
+                attitude_std_rad,
+            )
+        except ValueError as exc:
+            self.vision_dropped += 1
+            self.last_vision_problem = str(exc)
+            return False
+        nan = float("nan")
+        msg = self.link.conn.mav.odometry_encode(
+            odo.time_usec,
+            MAV_FRAME_LOCAL_NED,
+            MAV_FRAME_BODY_FRD,
+            *odo.p_ned_m,
+            list(odo.q_ned_frd_wxyz),
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            list(odo.pose_covariance),
+            [nan] + [0.0] * 20,  # velocity unknown
+            0,
+            MAV_ESTIMATOR_TYPE_VISION,
+            100,
+        )
+        if not self.link.send(msg):
+            return False
+        self.vision_sent += 1
+        if self.on_vision_sent is not None:
+            self.on_vision_sent(stamp_ns, self.clock_ns())
+        return True
+
+    def request_params(self, names) -> None:
+        """PARAM_REQUEST_READ each name; the answers land in px4_params."""
+        for n in names:
+            self.link.send(
+                self.link.conn.mav.param_request_read_encode(
+                    self.cfg.target_system, self.cfg.target_component, n.encode(), -1
+                )
+            )
+
+    def set_param(self, req: Px4Requirement) -> None:
+        """PARAM_SET to the wanted value (PX4 answers with PARAM_VALUE)."""
+        self.px4_params.pop(req.name, None)
+        if req.is_int:
+            value = struct.unpack("<f", struct.pack("<i", int(req.wanted)))[0]
+            ptype = mavlink.MAV_PARAM_TYPE_INT32
+        else:
+            value, ptype = float(req.wanted), mavlink.MAV_PARAM_TYPE_REAL32
+        self.link.send(
+            self.link.conn.mav.param_set_encode(
+                self.cfg.target_system, self.cfg.target_component, req.name.encode(), value, ptype
+            )
+        )
 
     def _mode_name(self) -> str:
         if self._hb_received_s == -math.inf:
@@ -864,11 +1129,11 @@ class RelayCore:
         """Loss from sequence numbers over the last ~5 s [%]."""
         samples = self._loss_samples
         if not samples or now - samples[-1][0] >= 0.25:
-            samples.append((now, self.link.mav_count, self.link.mav_loss))
+            samples.append((now, self.ap_received, self.ap_lost))
         while len(samples) > 2 and now - samples[1][0] > 5.0:
             samples.popleft()
         _, c0, l0 = samples[0]
-        dc, dl = self.link.mav_count - c0, self.link.mav_loss - l0
+        dc, dl = self.ap_received - c0, self.ap_lost - l0
         return 100.0 * dl / (dc + dl) if dc + dl > 0 else 0.0
 
     def _update_link(self, now: float) -> None:
@@ -1023,15 +1288,38 @@ class RelayCore:
         elif result == mavlink.MAV_RESULT_IN_PROGRESS:
             req.last_sent_s = now  # PX4 is working on it: wait another ack_timeout_s
             return
-        elif result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and (
-            req.attempts <= self.cfg.max_retries
-        ):
-            self._event("warn", f"{req.name}: PX4 answered TEMPORARILY_REJECTED, will retry")
-            req.last_sent_s = now
+        elif result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+            # PX4 refuses with TEMPORARILY_REJECTED (an arming check failed) and says why in
+            # EVENTs: re-sending cannot help. For an arm, ask PX4 to report its arming checks
+            # (MAV_CMD_RUN_PREARM_CHECKS) and answer with the reasons that come.
+            del self._pending[req.command]
+            self._reasons = []
+            if req.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                self.link.send(
+                    self.link.conn.mav.command_long_encode(
+                        self.cfg.target_system,
+                        self.cfg.target_component,
+                        mavlink.MAV_CMD_RUN_PREARM_CHECKS,
+                        0,
+                        *(0.0,) * 7,
+                    )
+                )
+            self._awaiting_reason = (req, name, now + REASON_WAIT_S)
             return
         else:
             del self._pending[req.command]
             req.finish(False, f"{req.name}: PX4 answered {name}", result)
+        self._record(req)
+
+    def _finish_refusal(self, now: float) -> None:
+        """End a refused request with PX4's reasons once they had REASON_WAIT_S to come."""
+        if self._awaiting_reason is None or now < self._awaiting_reason[2]:
+            return
+        req, result_name, _ = self._awaiting_reason
+        self._awaiting_reason = None
+        why = "; ".join(dict.fromkeys(self._reasons)) or "PX4 gave no reason"
+        self.autopilot_message = f"{req.name} refused: {why}"  # the reasons, not just the last
+        req.finish(False, f"{req.name}: PX4 answered {result_name}: {why}")
         self._record(req)
 
     def _record(self, req: CommandRequest, level: str | None = None) -> None:
@@ -1085,6 +1373,11 @@ class RelayCore:
             device_lost=self._device_lost,
             device_reopen_count=self.link.reopen_count,
             last_io_error=self.link.last_io_error,
+            autopilot_message=self.autopilot_message,
+            vision_sent=self.vision_sent,
+            vision_dropped=self.vision_dropped,
+            last_vision_problem=self.last_vision_problem,
+            timesync_rtt_ms=self.timesync.rtt_ns / 1e6,
         )
 
     def close(self) -> None:

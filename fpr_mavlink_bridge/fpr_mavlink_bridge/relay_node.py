@@ -52,12 +52,15 @@ from std_srvs.srv import SetBool, Trigger  # noqa: E402
 from fpr_common import params  # noqa: E402
 from fpr_common.lifecycle import refuse_invalid_transitions  # noqa: E402
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals  # noqa: E402
-from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
+from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, SENSOR_QOS, STATUS_QOS  # noqa: E402
 from fpr_common.ros import declare_stamp_window, unknown_parameters  # noqa: E402
 from fpr_common.stamp_window import StampWindow  # noqa: E402
 from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
+from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
+    PX4_REQUIREMENTS,
+    VISION_REQUIREMENTS,
     Command,
     CommandRequest,
     ConfigError,
@@ -65,11 +68,12 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     RelayConfig,
     RelayCore,
     RelayStatus,
+    px4_param_problems,
     read_signing_key,
     relay_health,
 )
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
-from fpr_msgs.msg import DroneCommand, DroneStatus  # noqa: E402
+from fpr_msgs.msg import DroneCommand, DroneStatus, MocapFrame  # noqa: E402
 
 NODE_NAME = "mavlink_relay"
 
@@ -135,7 +139,7 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         1.0,
         _F,
         "set-points must have streamed this long before "
-        "~/set_offboard asks PX4 (PX4 needs > 1 s) [s]",
+        "~/set_offboard asks PX4 (a steady stream, not a first packet) [s]",
         (0.0, 10.0),
     ),
     "max_command_thrust_n": (
@@ -170,6 +174,29 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "thrust curve YAML; empty = fpr_config's params/thrust_curve.yaml",
         None,
     ),
+    "px4_events_file": (
+        "",
+        _S,
+        "PX4's event metadata (etc/extras/all_events.json.xz of the PX4 build) to name PX4's "
+        "EVENT reasons; empty = events logged by id",
+        None,
+    ),
+    "px4_params": (
+        "check",
+        _S,
+        "PX4 parameters the flight depends on (relay_core.PX4_REQUIREMENTS), read at configure: "
+        '"check" refuses to activate naming each wrong one, "set" sets them, "skip" skips (an '
+        "autopilot without the parameter protocol)",
+        None,
+    ),
+    "vision_body": (
+        "",
+        _S,
+        "forward this MOCAP body's pose (from vision_topic) to PX4 as external vision (ODOMETRY, "
+        "each frame, stamped at exposure in PX4's time via TIMESYNC); empty = off",
+        None,
+    ),
+    "vision_topic": ("/mocap/frame", _S, "fpr_msgs/MocapFrame topic for vision_body", None),
     "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
     "max_clock_offset_s": (
         0.0,
@@ -223,6 +250,7 @@ class RelayNode(LifecycleNode):
         self._diag_pub = None
         self._rejection_logged: dict[str, float] = {}
         self._clock_offset = ClockOffsetEstimator()  # wall clock (time.time) vs command stamps
+        self._px4_param_problems: list[str] = []
         self.last_error = ""
         # the core is used by the executor's thread and by the services' thread
         self._lock = threading.RLock()
@@ -318,10 +346,17 @@ class RelayNode(LifecycleNode):
             signing_key=key,
         )
         self._cfg = cfg
+        events_file = str(self._p("px4_events_file"))
+        try:
+            catalog = EventCatalog.load(events_file) if events_file else None
+        except ValueError as exc:
+            link.close()
+            raise ConfigError(f"px4_events_file = {events_file!r}: {exc}") from None
         with self._lock:
-            self._core = RelayCore(cfg, curve, link, self._now())
+            self._core = RelayCore(cfg, curve, link, self._now(), events=catalog)
             if self._trace_file:
                 self._core.on_setpoint_sent = self._trace_sent
+        self._px4_param_problems = self._check_px4_params(str(self._p("px4_params")))
         # a service waits at most for every retry's ACK timeout, and a little more
         self._request_timeout_s = (cfg.max_retries + 1) * cfg.ack_timeout_s + 1.0
         k = index + 1
@@ -345,6 +380,13 @@ class RelayNode(LifecycleNode):
             ),
             self._service_node.create_service(Trigger, f"{base}/land", self._on_land),
         ]
+        self._vision_body = str(self._p("vision_body"))
+        if self._vision_body:
+            self._entities.append(
+                self.create_subscription(
+                    MocapFrame, str(self._p("vision_topic")), self._on_mocap, SENSOR_QOS
+                )
+            )
         self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.get_logger().info(
@@ -353,6 +395,44 @@ class RelayNode(LifecycleNode):
             f"(hover {curve.hover_thrust_n:.2f} N at {curve.hover_thrust_normalized:.3f}), "
             f"commands on {self._command_topic}, status on {self._status_topic}"
         )
+
+    def _check_px4_params(self, mode: str, timeout_s: float = 5.0) -> list[str]:
+        """Read (and with "set", set) PX4_REQUIREMENTS; the problems left, [] when all good."""
+        if mode == "skip":
+            return []
+        if mode not in ("check", "set"):
+            raise ConfigError(f'px4_params = {mode!r}: must be "check", "set" or "skip"')
+        core = self._core
+        reqs = PX4_REQUIREMENTS + (VISION_REQUIREMENTS if self._p("vision_body") else ())
+        names = [r.name for r in reqs]
+        deadline = time.monotonic() + timeout_s
+        asked_s, set_done = -math.inf, False
+        while time.monotonic() < deadline:
+            now = time.monotonic()
+            with self._lock:
+                core.tick(now)
+                missing = [n for n in names if n not in core.px4_params]
+                if missing and now - asked_s > 0.5:
+                    core.request_params(missing)
+                    asked_s = now
+                if not missing:
+                    bad = [r for r in reqs if not r.ok(core.px4_params[r.name])]
+                    if not bad or mode == "check" or set_done:
+                        break
+                    for r in bad:
+                        self.get_logger().warn(
+                            f"setting PX4 {r.name} {core.px4_params[r.name]:g} -> {r.wanted:g}"
+                            f" ({r.why})"
+                        )
+                        core.set_param(r)
+                    set_done, asked_s = True, now
+            time.sleep(0.02)
+        with self._lock:
+            self._log_events()
+            problems = px4_param_problems(core.px4_params, reqs)
+        for p in problems:
+            self.get_logger().error(f"PX4 parameter: {p}")
+        return problems
 
     def _load_curve(self) -> ThrustCurve:
         path = str(self._p("thrust_curve_file"))
@@ -370,6 +450,11 @@ class RelayNode(LifecycleNode):
         return load_thrust_curve(found)
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
+        if self._px4_param_problems:
+            text = "activate refused: PX4 parameters: " + "; ".join(self._px4_param_problems)
+            self.last_error = text
+            self.get_logger().error(text + ' (set them, or px4_params: "set")')
+            return TransitionCallbackReturn.FAILURE
         try:
             with self._lock:
                 self._active = True
@@ -472,6 +557,19 @@ class RelayNode(LifecycleNode):
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
 
+    def _on_mocap(self, msg: MocapFrame) -> None:
+        """Forward vision_body's pose; an untracked body (absent or NaN) sends nothing."""
+        try:
+            i = list(msg.body_names).index(self._vision_body)
+        except ValueError:
+            return
+        pose = msg.poses[i]
+        p, q = pose.position, pose.orientation
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self._lock:
+            if self._core is not None:
+                self._core.on_vision_pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), stamp_ns)
+
     def _trace_sent(self, stamp_s: float) -> None:
         self._trace_rows.append((stamp_s, time.monotonic_ns()))
 
@@ -559,6 +657,7 @@ class RelayNode(LifecycleNode):
         m.rejected_command_count = st.rejected_command_count
         with self._lock:
             m.clock_offset_s = self._clock_offset.offset_s(time.time())
+        m.autopilot_message = st.autopilot_message
         return m
 
     def _on_diagnostics(self) -> None:
@@ -613,6 +712,11 @@ class RelayNode(LifecycleNode):
             "last_io_error": st.last_io_error,
             "pending_commands": ",".join(st.pending_commands),
             "last_command_result": st.last_command_result,
+            "autopilot_message": st.autopilot_message,
+            "vision_sent": st.vision_sent,
+            "vision_dropped": st.vision_dropped,
+            "last_vision_problem": st.last_vision_problem,
+            "timesync_rtt_ms": st.timesync_rtt_ms,
             "battery_voltage_v": st.battery_voltage_v,
             **self.stamp_window.diagnostics(),
         }

@@ -50,3 +50,6 @@ uint32 rejected_command_count
 # includes the smallest transport delay; NaN without a recent command. The relay refuses to arm
 # above its max_clock_offset_s (docs/deploy.md, clock sync).
 float64 clock_offset_s
+# PX4's last warning or error in its own words (its EVENTs decoded with PX4's event metadata,
+# or STATUSTEXT), e.g. "Vehicle is in safety configuration"; "" before any.
+string autopilot_message

@@ -413,8 +413,10 @@ class Simulator:
         extra = p.gust_std_n > 0 or p.prop_wash or p.ground_effect
         # Python floats from here: arithmetic on numpy scalars is several times slower
         xq, xm, cv = d.xquat.tolist(), d.xmat.tolist(), d.cvel.tolist()
+        xipos = d.xipos
         for i in range(self.n):
             px = self.px4[i]
+            px.observe_height(t, float(xipos[lay.drone_bodies[i], 2]))
             sp = px.update(t)
             self.active[i] = sp
             acts = lay.motor_actuators[i]
@@ -537,6 +539,8 @@ class Simulator:
                 nxt = min(end, self._next_mocap_step())
                 if self.step_count % dec == 0:
                     for i in range(self.n):
+                        z = float(self.data.xipos[self.layout.drone_bodies[i], 2])
+                        self.px4[i].observe_height(self.time_s, z)  # its land detector
                         self.active[i] = self.px4[i].update(self.time_s)
                     self.gusts.step(dt_inner)
                 self.step_count = min(nxt, (self.step_count // dec + 1) * dec)
