@@ -68,7 +68,12 @@ def crashed(tmp_path_factory):
         p.wait(timeout=60)
     finally:
         if p.poll() is None:
-            p.kill()
+            # SIGTERM: fpr_fly stops its graph (SIGKILL would leave its processes running)
+            p.terminate()
+            try:
+                p.wait(timeout=240)
+            except subprocess.TimeoutExpired:
+                p.kill()
     return {"out": out, "text": "".join(text), "rc": p.returncode, "kills": kills}
 
 

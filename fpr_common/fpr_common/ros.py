@@ -86,3 +86,15 @@ def refuse_unknown_parameters(node, argv: list[str] | None = None) -> None:
     bad = unknown_parameters(node, argv)
     if bad:
         raise ValueError("; ".join(bad))
+
+
+def publishers_of(node, topic: str) -> list[str]:
+    """Every publisher on `topic` the graph knows: '<namespace>/<node> (gid <hex>)', sorted.
+    More than one on a command or state topic is a stranger (or a second graph): the nodes
+    report the count and these names in /diagnostics (docs/operations.md, "Senders")."""
+    out = []
+    for info in node.get_publishers_info_by_topic(topic):
+        ns = info.node_namespace.rstrip("/")
+        gid = bytes(info.endpoint_gid).hex()[:16]
+        out.append(f"{ns}/{info.node_name} (gid {gid})")
+    return sorted(out)

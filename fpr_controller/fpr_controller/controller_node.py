@@ -35,6 +35,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
@@ -42,7 +43,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
-from fpr_common.ros import declare_stamp_window, unknown_parameters
+from fpr_common.ros import declare_stamp_window, publishers_of, unknown_parameters
 from fpr_common.stamp_window import StampWindow
 from fpr_controller import baseline, cascade
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
@@ -193,6 +194,11 @@ class ControllerNode(LifecycleNode):
             self.stamp_window = StampWindow(0.5)
         # a misspelt parameter would run on its default: refused at configure, as the others
         self._param_errors += unknown_parameters(self)
+        # publishers on /fpr/state, polled off the control path (a graph query is ~100 us)
+        self._state_publishers: list[str] = []
+        self._pub_timer = self.create_timer(
+            1.0, self._poll_publishers, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.controller: cascade.CascadeController | None = None
         self.feasibility: FeasibilityReport | None = None
         self._entities: list[Any] = []
@@ -203,6 +209,9 @@ class ControllerNode(LifecycleNode):
         self.last_error = ""
         trace_file = str(self.get_parameter("trace_file").value)
         self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
+
+    def _poll_publishers(self) -> None:
+        self._state_publishers = publishers_of(self, "/fpr/state")
 
     def _p(self, name: str) -> Any:
         return self.get_parameter(name).value
@@ -516,6 +525,12 @@ class ControllerNode(LifecycleNode):
         st.values.extend(
             KeyValue(key=k, value=v) for k, v in self.stamp_window.diagnostics().items()
         )
+        # a second publisher on /fpr/state (a stranger, a second graph) is reported
+        pubs = self._state_publishers
+        st.values.append(KeyValue(key="state_publishers", value=", ".join(pubs)))
+        if len(pubs) > 1:
+            st.level = max(st.level, DiagnosticStatus.WARN)
+            st.message = f"{len(pubs)} publishers on /fpr/state; " + st.message
         a = DiagnosticArray()
         a.header.stamp = stamp
         a.status = [st]

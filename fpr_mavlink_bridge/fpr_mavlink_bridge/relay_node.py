@@ -54,7 +54,7 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS  # noqa: E402
-from fpr_common.ros import declare_stamp_window, unknown_parameters
+from fpr_common.ros import declare_stamp_window, publishers_of, unknown_parameters
 from fpr_common.stamp_window import StampWindow
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
@@ -208,6 +208,7 @@ class RelayNode(LifecycleNode):
         # a misspelt parameter would run on its default: refused at configure, as the others
         self._param_errors += unknown_parameters(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._command_publishers: list[str] = []
         self._core: RelayCore | None = None
         self._cfg: RelayConfig | None = None
         self._active = False
@@ -561,9 +562,12 @@ class RelayNode(LifecycleNode):
         m.streaming = st.streaming
         m.last_thrust_normalized = st.last_thrust_normalized
         m.rejected_command_count = st.rejected_command_count
+        m.command_publisher_count = min(len(self._command_publishers), 255)
         return m
 
     def _on_diagnostics(self) -> None:
+        # a second publisher on the command topic (a stranger, a second graph) is reported
+        self._command_publishers = publishers_of(self, self._command_topic)
         with self._lock:
             if self._core is None or self._diag_pub is None:
                 return
@@ -582,6 +586,10 @@ class RelayNode(LifecycleNode):
             health.level, DiagnosticStatus.ERROR
         )
         d.message = health.message
+        pubs = self._command_publishers
+        if len(pubs) > 1:
+            d.level = max(d.level, DiagnosticStatus.WARN)
+            d.message = f"{len(pubs)} publishers on {self._command_topic}; " + d.message
 
         def fmt(v: Any) -> str:
             return f"{v:.3f}" if isinstance(v, float) and math.isfinite(v) else str(v)
@@ -611,6 +619,7 @@ class RelayNode(LifecycleNode):
             "last_command_result": st.last_command_result,
             "battery_voltage_v": st.battery_voltage_v,
             **self.stamp_window.diagnostics(),
+            "command_publishers": ", ".join(pubs),
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
         return d

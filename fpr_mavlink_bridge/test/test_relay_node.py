@@ -264,6 +264,8 @@ def test_diagnostics_error_on_a_watchdog_trip_but_not_after_a_commanded_landing(
         _active=True,
         _cfg=SimpleNamespace(drone_name="drone1"),
         stamp_window=StampWindow(0.5),
+        _command_publishers=["/fpr_controller (gid 01)"],
+        _command_topic="/fpr/drone1/command",
         _core=SimpleNamespace(link=SimpleNamespace(connection="udpout:127.0.0.1:1")),
     )
     tripped = _status(watchdog_trip_count=1, flight_mode="AUTO.LAND")

@@ -44,3 +44,7 @@ float64 last_command_age_s
 bool streaming
 float32 last_thrust_normalized
 uint32 rejected_command_count
+
+# Publishers on this relay's command topic the graph knows (1: the controller alone; more: a
+# stranger or a second graph, named in /diagnostics).
+uint8 command_publisher_count
