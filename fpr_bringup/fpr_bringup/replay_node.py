@@ -42,6 +42,7 @@ from rosgraph_msgs.msg import Clock
 from fpr_bringup.bag import BagError, BagReader, TopicQos, contract_for, playback_schedule
 from fpr_bringup.recorder_node import message_class
 from fpr_common.qos import to_profile
+from fpr_common.ros import integers_as_doubles
 
 CLOCK_TOPIC = "/clock"
 MIN_PUBLISHER_DEPTH = 100
@@ -54,6 +55,10 @@ class ReplayNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("fpr_replay", **kwargs)
         d, b = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
+        # an integer typed for a double (-p wait_timeout_s:=30) is taken as that number
+        integers_as_doubles(
+            self, ("rate", "start_offset_s", "wait_timeout_s", "clock_lead_s", "start_delay_s")
+        )
         self.declare_parameter(
             "bag",
             "",

@@ -194,6 +194,19 @@ def test_bad_parameters_are_rejected_with_their_name(tmp_path):
         assert p.returncode == 2 and msg in err, (params, err[-2000:])
 
 
+def test_integers_are_taken_for_double_parameters(tmp_path):
+    """Issue 26, finding 11: `-p wait_timeout_s:=30` was refused (an integer for a double). It
+    is taken as 30.0 now: the run gets past every double parameter to the next check (a topic
+    not in the bag, exit 2 naming it)."""
+    _write_bag(tmp_path / "bag")
+    p = _start_replay(
+        f"bag:={tmp_path / 'bag'}", "wait_timeout_s:=30", "rate:=2", "topics:=['/fpr/none']"
+    )
+    _out, err = p.communicate(timeout=30)
+    assert p.returncode == 2 and "parameter 'topics'" in err, err[-2000:]
+    assert "wait_timeout_s" not in err and "rate" not in err.replace("parameter 'topics'", "")
+
+
 def test_playback_schedule_is_scaled_and_rejects_bad_rates():
     msgs = [BagMessage("/a", "std_msgs/msg/String", t, b"") for t in (5_000_000_000, 6_000_000_000)]
     assert [d for d, _ in playback_schedule(msgs, 2.0)] == [0.0, 0.5]

@@ -98,3 +98,16 @@ def publishers_of(node, topic: str) -> list[str]:
         gid = bytes(info.endpoint_gid).hex()[:16]
         out.append(f"{ns}/{info.node_name} (gid {gid})")
     return sorted(out)
+
+
+def integers_as_doubles(node, names) -> None:
+    """Let a user type `-p wait_timeout_s:=30` for a double parameter: an integer given for one
+    of `names` becomes that float before the node declares it (rclpy would refuse it as the
+    wrong type). Call before declaring them."""
+    from rclpy.parameter import Parameter
+
+    overrides = getattr(node, "_parameter_overrides", {})
+    for name in names:
+        p = overrides.get(name)
+        if p is not None and p.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))

@@ -10,6 +10,8 @@ from rcl_interfaces.msg import (
 )
 from rclpy.node import Node
 
+from fpr_common.ros import integers_as_doubles
+
 
 class ParameterError(ValueError):
     """A parameter value is out of range; the message names the parameter."""
@@ -22,6 +24,7 @@ def declare_float(node: Node, name: str, default: float, lo: float, hi: float, d
         description=doc,
         floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)],
     )
+    integers_as_doubles(node, (name,))  # -p stale_after_s:=1 is 1.0, not a type error
     v = node.declare_parameter(name, float(default), d).value
     if not (lo <= float(v) <= hi):
         raise ParameterError(f"parameter {name!r} = {v} is outside [{lo}, {hi}]")
