@@ -29,6 +29,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.experimental import EventsExecutor
@@ -146,8 +147,13 @@ class RecorderNode(Node):
         self._subs: dict[str, tuple[Any, TopicQos, bool]] = {}
         self._failed: set[str] = set()
         self._poll()
+        # on the wall clock: with use_sim_time a simulated-time timer first fired ~2.9 s after
+        # the relays were active (the sim's clock runs slower), and the bags missed their first
+        # DroneStatus; the messages' receive times stay on the node's (simulated) clock
         self._timer = self.create_timer(
-            float(self.get_parameter("discovery_period_s").value), self._poll
+            float(self.get_parameter("discovery_period_s").value),
+            self._poll,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
         )
 
     # -- discovery ---------------------------------------------------------------------------

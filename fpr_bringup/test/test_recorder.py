@@ -152,3 +152,45 @@ def test_topic_selection_and_qos_policy():
     assert recording_qos(None, [rel, rel], 50).reliability == "reliable"
     assert recording_qos(None, [tl, tl], 5).durability == "transient_local"
     assert recording_qos(None, [tl, rel], 5).durability == "volatile"
+
+
+def test_discovery_runs_on_the_wall_clock_with_use_sim_time(tmp_path):
+    """Issue 26, finding 10: with use_sim_time the discovery timer ran on the simulated clock
+    (no /clock: never), so a flight's bag missed the first ~25 DroneStatus of every drone. A
+    topic that appears is subscribed within a few wall seconds with no /clock at all."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from fpr_bringup.recorder_node import RecorderNode
+    from fpr_common.qos import STATUS_QOS
+    from fpr_msgs.msg import DroneStatus
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    rec = peer = None
+    try:
+        rec = RecorderNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("use_sim_time", value=True),
+                Parameter("output", value=str(tmp_path / "bag")),
+                Parameter("all", value=True),
+                Parameter("discovery_period_s", value=0.2),
+            ],
+        )
+        peer = rclpy.create_node("fpr_discovery_peer", context=ctx)
+        peer.create_publisher(DroneStatus, "/fpr_test/late_status", STATUS_QOS)
+        ex.add_node(rec)
+        ex.add_node(peer)
+        end = time.monotonic() + 10.0
+        while "/fpr_test/late_status" not in rec._subs and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert "/fpr_test/late_status" in rec._subs, sorted(rec._subs)
+    finally:
+        ex.shutdown()
+        for n in (rec, peer):
+            if n is not None:
+                n.destroy_node()
+        ctx.try_shutdown()
