@@ -179,3 +179,13 @@ def test_far_off_stamps_are_rejected_counted_and_never_flown(injected):
         if kv.key == "state_publishers"
     ]
     assert any("fpr_stamp_intruder" in v for v in ctl_pubs), ctl_pubs[-5:]
+
+
+def test_diagnostics_have_one_time_base(injected):
+    """Finding 11: /diagnostics mixed simulated and wall-clock stamps (187 backward steps in a
+    flight). Every node stamps its array with the wall clock now."""
+    bag = Bag(injected["out"] / "bag")
+    stamps = [_stamp(a.header.stamp) for a in bag("/diagnostics")]
+    names = {st.name.split(":")[0] for a in bag("/diagnostics") for st in a.status}
+    assert {"fpr_mocap", "fpr_estimator", "fpr_controller"} <= names, names
+    assert len(stamps) > 20 and min(stamps) > 1.7e9, (min(stamps), len(stamps))

@@ -532,7 +532,9 @@ class ControllerNode(LifecycleNode):
             st.level = max(st.level, DiagnosticStatus.WARN)
             st.message = f"{len(pubs)} publishers on /fpr/state; " + st.message
         a = DiagnosticArray()
-        a.header.stamp = stamp
+        # /diagnostics has one time base, the wall clock (the state's stamp is in the values)
+        a.header.stamp = Clock(clock_type=ClockType.SYSTEM_TIME).now().to_msg()
+        st.values.append(KeyValue(key="state_stamp_s", value=f"{_stamp_s(stamp):.6f}"))
         a.status = [st]
         return a
 

@@ -90,14 +90,14 @@ def _fly_one_step(ctx, law: str | None, tmp_path):
 
         def got():
             return all(any(c.header.stamp.sec == 6 for c in cmds[k]) for k in cmds) and any(
-                a.header.stamp.sec == 6 for a in arrays
+                _state_stamp(a) == 6.0 for a in arrays
             )
 
         assert _spin_until(ex, got)
         thrust = [[c for c in cmds[k] if c.header.stamp.sec == 6][-1].thrust_n for k in cmds]
         modes = {[c for c in cmds[k] if c.header.stamp.sec == 6][-1].mode for k in cmds}
         assert modes == {DroneCommand.MODE_TRACKING}
-        status = [a for a in arrays if a.header.stamp.sec == 6][-1].status[0]
+        status = [a for a in arrays if _state_stamp(a) == 6.0][-1].status[0]
         named = {kv.key: kv.value for kv in status.values}["law"]
         return type(node.controller), np.array(thrust), named, model, q0
     finally:
@@ -139,3 +139,9 @@ def test_bad_law_parameters_are_refused_at_configure(ctx, override, match):
         assert match in node.last_error
     finally:
         node.destroy_node()
+
+
+def _state_stamp(a) -> float:
+    """The stamp of the state a /diagnostics array was computed from (its header: wall time)."""
+    kv = {k.key: k.value for k in a.status[0].values}
+    return float(kv.get("state_stamp_s", "nan"))

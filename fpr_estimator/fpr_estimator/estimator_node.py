@@ -19,6 +19,7 @@ from collections import deque
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -434,7 +435,8 @@ class EstimatorNode(Node):
         kv.update(self.stamp_window.diagnostics())
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        # /diagnostics has one time base, the wall clock, whatever use_sim_time says
+        arr.header.stamp = Clock(clock_type=ClockType.SYSTEM_TIME).now().to_msg()
         arr.status = [st]
         self.diag_pub.publish(arr)
 
