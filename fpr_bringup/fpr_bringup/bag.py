@@ -26,6 +26,7 @@ from typing import Any
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 from rosbags.interfaces import QosTime as _QosTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.writer import CompressionFormat, CompressionMode
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -176,6 +177,9 @@ class BagWriter:
             raise BagError(f"parent directory of the bag output {self.path} does not exist")
         self._ts = typestore if typestore is not None else make_typestore()
         self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        # zstd chunks, as Jazzy's rosbag2_storage_mcap writes them (metadata.yaml's compression
+        # fields stay empty: the compression is the storage's, inside the MCAP file)
+        self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         self._connections: dict[str, Any] = {}
         self._counts: dict[str, int] = {}

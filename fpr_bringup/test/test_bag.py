@@ -180,3 +180,29 @@ def _decoded_state(w: BagWriter, st: object) -> object:
     from fpr_bringup.bag import deserialize_cdr
 
     return deserialize_cdr(w.typestore, serialize_message(st), "fpr_msgs/msg/State")
+
+
+def test_bag_chunks_are_zstd_compressed(tmp_path):
+    """Issue 26, finding 11: chunks were uncompressed (104.6 MB for 94 s of flight); Jazzy's
+    writer uses zstd. Every chunk is zstd now and the bag reads back."""
+    from mcap.reader import make_reader
+
+    from fpr_bringup.bag import BagReader, BagWriter, make_typestore
+
+    ts = make_typestore()
+    with BagWriter(tmp_path / "bag", typestore=ts) as w:
+        w.add_topic("/x", "std_msgs/msg/String")
+        data = ts.serialize_cdr(
+            ts.types["std_msgs/msg/String"](data="fpr " * 50), "std_msgs/msg/String"
+        )
+        for i in range(2000):
+            w.write("/x", i * 1000, data)
+    f = next((tmp_path / "bag").glob("*.mcap"))
+    with f.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary.chunk_indexes and {c.compression for c in summary.chunk_indexes} == {"zstd"}
+    assert sum(c.compressed_size for c in summary.chunk_indexes) < 0.2 * sum(
+        c.uncompressed_size for c in summary.chunk_indexes
+    )
+    r = BagReader(tmp_path / "bag")
+    assert sum(1 for _ in r.messages(["/x"])) == 2000
