@@ -86,3 +86,28 @@ def refuse_unknown_parameters(node, argv: list[str] | None = None) -> None:
     bad = unknown_parameters(node, argv)
     if bad:
         raise ValueError("; ".join(bad))
+
+
+def publishers_of(node, topic: str) -> list[str]:
+    """Every publisher on `topic` the graph knows: '<namespace>/<node> (gid <hex>)', sorted.
+    More than one on a command or state topic is a stranger (or a second graph): the nodes
+    report the count and these names in /diagnostics (docs/operations.md, "Senders")."""
+    out = []
+    for info in node.get_publishers_info_by_topic(topic):
+        ns = info.node_namespace.rstrip("/")
+        gid = bytes(info.endpoint_gid).hex()[:16]
+        out.append(f"{ns}/{info.node_name} (gid {gid})")
+    return sorted(out)
+
+
+def integers_as_doubles(node, names) -> None:
+    """Let a user type `-p wait_timeout_s:=30` for a double parameter: an integer given for one
+    of `names` becomes that float before the node declares it (rclpy would refuse it as the
+    wrong type). Call before declaring them."""
+    from rclpy.parameter import Parameter
+
+    overrides = getattr(node, "_parameter_overrides", {})
+    for name in names:
+        p = overrides.get(name)
+        if p is not None and p.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))

@@ -53,7 +53,7 @@ from fpr_common import params  # noqa: E402
 from fpr_common.lifecycle import refuse_invalid_transitions  # noqa: E402
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals  # noqa: E402
 from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, SENSOR_QOS, STATUS_QOS  # noqa: E402
-from fpr_common.ros import declare_stamp_window, unknown_parameters  # noqa: E402
+from fpr_common.ros import declare_stamp_window, publishers_of, unknown_parameters  # noqa: E402
 from fpr_common.stamp_window import StampWindow  # noqa: E402
 from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
 from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
@@ -242,6 +242,7 @@ class RelayNode(LifecycleNode):
         # a misspelt parameter would run on its default: refused at configure, as the others
         self._param_errors += unknown_parameters(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._command_publishers: list[str] = []
         self._core: RelayCore | None = None
         self._cfg: RelayConfig | None = None
         self._active = False
@@ -658,9 +659,12 @@ class RelayNode(LifecycleNode):
         with self._lock:
             m.clock_offset_s = self._clock_offset.offset_s(time.time())
         m.autopilot_message = st.autopilot_message
+        m.command_publisher_count = min(len(self._command_publishers), 255)
         return m
 
     def _on_diagnostics(self) -> None:
+        # a second publisher on the command topic (a stranger, a second graph) is reported
+        self._command_publishers = publishers_of(self, self._command_topic)
         with self._lock:
             if self._core is None or self._diag_pub is None:
                 return
@@ -682,6 +686,10 @@ class RelayNode(LifecycleNode):
             health.level, DiagnosticStatus.ERROR
         )
         d.message = health.message
+        pubs = self._command_publishers
+        if len(pubs) > 1:
+            d.level = max(d.level, DiagnosticStatus.WARN)
+            d.message = f"{len(pubs)} publishers on {self._command_topic}; " + d.message
 
         def fmt(v: Any) -> str:
             return f"{v:.3f}" if isinstance(v, float) and math.isfinite(v) else str(v)
@@ -719,6 +727,7 @@ class RelayNode(LifecycleNode):
             "timesync_rtt_ms": st.timesync_rtt_ms,
             "battery_voltage_v": st.battery_voltage_v,
             **self.stamp_window.diagnostics(),
+            "command_publishers": ", ".join(pubs),
         }
         d.values = [KeyValue(key=k, value=fmt(v)) for k, v in values.items()]
         return d

@@ -53,3 +53,6 @@ float64 clock_offset_s
 # PX4's last warning or error in its own words (its EVENTs decoded with PX4's event metadata,
 # or STATUSTEXT), e.g. "Vehicle is in safety configuration"; "" before any.
 string autopilot_message
+# Publishers on this relay's command topic the graph knows (1: the controller alone; more: a
+# stranger or a second graph, named in /diagnostics).
+uint8 command_publisher_count
