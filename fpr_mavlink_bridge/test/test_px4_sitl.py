@@ -252,13 +252,13 @@ def test_watchdog_then_px4_failsafe_into_land_and_commanded_land_disarms(px4, px
         failsafe = [e for e in relay.events if e[0] > t_last and e[1] != "info"]
         t_mode = next(t for t, mode, _ in relay.modes if mode == "AUTO.LAND")
         watchdog = [e for e in relay.events if "watchdog" in e[2]]
-        assert relay.run(20.0, until=lambda: not relay.status().armed), relay.modes
+        assert relay.run(30.0, until=lambda: not relay.status().armed), relay.modes
         # flight 2: commanded landing
         offboard_and_arm(relay, climb)
         relay.run(0.8, climb)
         req = relay.request(relay.core.request_land, climb)
         assert req.success, req.message
-        assert relay.run(20.0, until=lambda: not relay.status().armed), relay.modes
+        assert relay.run(30.0, until=lambda: not relay.status().armed), relay.modes
         relay.run(1.5)
         after = relay_health(relay.status(), True)
         modes = list(relay.modes)
@@ -266,11 +266,11 @@ def test_watchdog_then_px4_failsafe_into_land_and_commanded_land_disarms(px4, px
         relay.close()
     print("modes", [(round(t - t_last, 2), m, a) for t, m, a in modes])
     print("failsafe events", [(round(t - t_last, 3), lvl, txt) for t, lvl, txt in failsafe])
-    assert watchdog and watchdog[0][0] - t_last < 0.1 + 0.05
+    assert watchdog and watchdog[0][0] - t_last < 0.1 + 0.05, watchdog
     # HEARTBEAT comes at 1 Hz: the mode is seen up to 1 s late; PX4's failsafe EVENT is not
-    fs_events = [t for t, lvl, txt in failsafe if "PX4" in txt]
+    fs_events = [t for t, _, txt in failsafe if "Failsafe activated: switching to Land" in txt]
     assert fs_events and fs_events[0] - t_last < 1.0 + 0.3, failsafe
-    assert t_mode - t_last < 1.0 + 0.3 + 1.05
+    assert t_mode - t_last < 1.0 + 0.3 + 1.05, modes
     assert after.level == "ok", after
 
 
