@@ -355,8 +355,16 @@ class Px4StateMachine:
 
     @property
     def in_air(self) -> bool:
-        """Armed, taken off since arming and not landed again."""
-        return self.armed and self.taken_off and not self.landed
+        """Armed, taken off since arming and more than takeoff_height_m above the height at
+        arming (a robot back on the ground is not, even before its land detector says so: the
+        director disarms at its own touchdown)."""
+        return (
+            self.armed
+            and self.taken_off
+            and self._z is not None
+            and self._z_arm is not None
+            and self._z > self._z_arm + self.cfg.takeoff_height_m
+        )
 
     def command_arm(self, t: float, arm: bool, forced: bool = False) -> int:
         """MAV_CMD_COMPONENT_ARM_DISARM. Arming needs a live offboard set-point stream

@@ -13,7 +13,8 @@ It behaves like PX4 for the offboard subset the relay uses (fpr_mavlink_bridge):
   counted (signature_rejected_count);
 - one peer owns the link: the first address a valid message came from; datagrams from any other
   address are dropped and counted (foreign_datagrams), and telemetry goes to the owner only
-  (pymavlink's udpin side would answer every address it ever heard from);
+  (pymavlink's udpin side would answer every address it ever heard from); after OWNER_SILENT_S
+  of silence from the owner, the next valid message's sender owns it (a restarted relay);
 - each datagram is parsed on its own: a truncated frame at its end is dropped and counted
   (truncated_frames), never joined to the next datagram (which delayed valid frames behind it);
 - garbage counts (bad_data_count, truncated_frames, foreign_datagrams) go to the sim's log and
@@ -47,6 +48,9 @@ ml = mavutil.mavlink
 EVENT_ARM_DENIED = 0x0102089D
 EVENT_DISARM_DENIED_NOT_LANDED = 0x018AB9B5
 EVENT_NO_OFFBOARD_SIGNAL = 0x012F1DC7
+#: the owner of the link may change after this much silence from it [s, wall clock]: a relay
+#: restarted after a crash comes from a new port; a stranger while the relay lives does not
+OWNER_SILENT_S = 2.0
 MASK_ROLL_RATE_IGNORE = 1
 MASK_PITCH_RATE_IGNORE = 2
 MASK_YAW_RATE_IGNORE = 4
@@ -119,6 +123,7 @@ class MavlinkEndpoint:
         self.conn.mav.robust_parsing = True  # garbage becomes BAD_DATA (counted), never raises
         self.owner: tuple[str, int] | None = None
         self.foreign_datagrams = 0
+        self._owner_heard_s = -math.inf
         self._event_seq = 0
         self.truncated_frames = 0
         self.bad_data_count = 0
@@ -158,8 +163,10 @@ class MavlinkEndpoint:
                 self.blackout_dropped += 1
                 continue
             if self.owner is not None and addr != self.owner:
-                self.foreign_datagrams += 1
-                continue
+                if time.monotonic() - self._owner_heard_s < OWNER_SILENT_S:
+                    self.foreign_datagrams += 1
+                    continue
+                self.owner = None  # the owner went silent (a restarted relay): a new peer
             try:
                 msgs = mav.parse_buffer(data) or []
             except Exception:  # noqa: BLE001 - a malformed datagram must not stop the sim
@@ -175,6 +182,7 @@ class MavlinkEndpoint:
                     continue
                 if self.owner is None:
                     self._take_owner(addr)
+                self._owner_heard_s = time.monotonic()
                 self.conn.post_message(msg)
                 self._handle(msg)
         return n
