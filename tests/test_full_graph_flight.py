@@ -512,7 +512,7 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     assert "[director] trajectory finished" in res.stdout
     codes = json.loads((out / "exit_codes.json").read_text())["codes"]
-    assert len(codes) == 9 and all(c == 0 for c in codes.values()), codes
+    assert len(codes) == 10 and all(c == 0 for c in codes.values()), codes
     assert_every_frame_answered(out)
     # every answer is stamped in its own frame's period, so it counts for that frame alone and
     # acts exactly one period late (before fpr_sim held each stepped period back until then,
@@ -549,7 +549,15 @@ def test_central_process_flies_the_same_flight_in_one_container(flight, tmp_path
     assert "process fpr_central: fpr_mocap, fpr_estimator, fpr_controller, fpr_record" in res.stdout
     assert "[director] trajectory finished" in res.stdout
     codes = json.loads((out / "exit_codes.json").read_text())["codes"]
-    assert set(codes) == {"fpr_sim", "fpr_central", "relay1", "relay2", "relay3", "fpr_director"}
+    assert set(codes) == {
+        "fpr_sim",
+        "fpr_central",
+        "relay1",
+        "relay2",
+        "relay3",
+        "fpr_viz",
+        "fpr_director",
+    }
     # stopped last, with the recorder it holds, so the bag has the whole shutdown
     assert list(codes)[-1] == "fpr_central", codes
     assert all(c == 0 for c in codes.values()), codes
