@@ -71,6 +71,9 @@ from fpr_common.node_main import answer_help, interrupt_on_signals, purpose_of
 from fpr_common.ros import refuse_unknown_parameters
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
+#: the state a lifecycle transition ends in, by the director's label for it
+_GOAL = {"configure": "inactive", "activate": "active", "deactivate": "inactive"}
+
 
 class FlightError(RuntimeError):
     pass
@@ -281,7 +284,19 @@ class Director(Node):
     def transition(self, node: str, tid: int, label: str) -> None:
         req = ChangeState.Request()
         req.transition = Transition(id=tid)
-        res = self.call(ChangeState, f"/{node}/change_state", req)
+        try:
+            res = self.call(ChangeState, f"/{node}/change_state", req)
+        except FlightError as exc:
+            # a service response can be lost while DDS still matches our new client's reader
+            # ("failed to send response (timeout)" in the node's log): the state tells
+            if (
+                "did not answer" in str(exc)
+                and _GOAL.get(label)
+                and (self.lifecycle_state_retry(node, 10.0) == _GOAL[label])
+            ):
+                self.say(f"{node}: {label} ok (its answer was lost; the state says so)")
+                return
+            raise
         if not res.success:
             raise FlightError(f"{node}: transition {label} refused (see that node's log)")
         self.say(f"{node}: {label} ok")
@@ -308,7 +323,8 @@ class Director(Node):
     # --------------------------------------------------------------------------------- flight
     def bring_up(self) -> None:
         for n in self.graph.lifecycle_nodes():
-            label = self.lifecycle_state(n.name)
+            # retried with a new client every 2 s: a first answer can be lost while DDS matches
+            label = self.lifecycle_state_retry(n.name, self.timeout)
             if label == "unconfigured":
                 self.transition(n.name, Transition.TRANSITION_CONFIGURE, "configure")
                 label = "inactive"
