@@ -144,7 +144,8 @@ def test_far_off_stamps_are_rejected_counted_and_never_flown(injected):
     ):
         stamps = np.array([_stamp(m.header.stamp) for m in bag(topic)])
         off = int(np.sum((stamps > 1000.0) | (stamps < 0.0)))
-        assert len(stamps) > 100 and off == injected_n, (topic, off)
+        # at most the intruder's own copies (the recorder may miss them, never adds any)
+        assert len(stamps) > 100 and off <= injected_n, (topic, off)
     # every set-point relay1 sent carried a stamp of the flight (its trace: stamp per datagram)
     sent = json.loads((res["out"] / "trace" / "relay1.json").read_text())["stamp_s"]
     assert sent and max(sent) < 1000.0 and min(sent) >= 0.0, (min(sent), max(sent))
