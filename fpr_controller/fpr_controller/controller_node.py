@@ -300,7 +300,10 @@ class ControllerNode(LifecycleNode):
             model, traj, dt_s=0.05, required_margin_n=float(self._p("feasibility_margin_n"))
         )
         log = self.get_logger()
-        (log.info if self.feasibility.feasible else log.error)(self.feasibility.message())
+        if self.feasibility.feasible:
+            log.info(self.feasibility.message())
+        else:
+            log.error(self.feasibility.message())
         self._trigger = trigger
         self._frame = str(self._p("frame_id"))
         self._names = [d.name for d in model.description.drones]
@@ -434,9 +437,11 @@ class ControllerNode(LifecycleNode):
             response.success, response.message = self.controller.start(
                 self._now(), at_s=at if at > 0.0 else None
             )
-        (self.get_logger().info if response.success else self.get_logger().warn)(
-            f"start_trajectory: {response.message}"
-        )
+        # one call site per severity: rclpy refuses a second severity from the same line
+        if response.success:
+            self.get_logger().info(f"start_trajectory: {response.message}")
+        else:
+            self.get_logger().warning(f"start_trajectory: {response.message}")
         return response
 
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response):

@@ -186,3 +186,19 @@ def test_a_negative_start_time_s_fails_configure_naming_it(ctx):
         assert "start_time_s" in node.last_error
     finally:
         node.destroy_node()
+
+
+def test_a_refused_start_then_an_accepted_one_both_answer(ctx):
+    """start_trajectory before activation (refused, logged as a warning) and after (accepted,
+    logged as info): rclpy refuses two severities from one call site, which once killed the
+    controller in a flight whose director retried the start."""
+    node = ControllerNode(context=ctx, parameter_overrides=[Parameter("trigger", value="state")])
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
+        refused = node._on_start(Trigger.Request(), Trigger.Response())
+        assert not refused.success and "not active" in refused.message
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        accepted = node._on_start(Trigger.Request(), Trigger.Response())
+        assert accepted.success, accepted.message
+    finally:
+        node.destroy_node()
