@@ -289,6 +289,11 @@ class FprKalmanFilter:
     """The dynamic-model (or, with config.model_based False, constant-velocity) error-state
     Kalman filter. Times are seconds on one clock (the measurements' stamps)."""
 
+    #: the force-shaped noise's G G^T is re-evaluated when an orientation quaternion component
+    #: or a joint [rad] has moved more than this since (~0.02 rad of rotation: G changes by
+    #: ~1 %, b's noise density is a tuning figure of one digit); 0: every step
+    force_map_tolerance: float = 0.01
+
     def __init__(self, model: FprModel, config: FilterConfig | None = None):
         self.model = model
         self.cfg = config or FilterConfig()
@@ -300,6 +305,9 @@ class FprKalmanFilter:
         )
         #: b's force-shaped process noise rate d_f^2 (0: off)
         self._qbf = self.cfg.disturbance_force_density**2 if self.with_b else 0.0
+        # G G^T of the force-shaped noise and the configuration it was evaluated at
+        self._ggt: np.ndarray | None = None
+        self._ggt_q: np.ndarray | None = None
         self.with_k = self.cfg.model_based and self.cfg.force_scale_density > 0.0
         self.dim = (3 * n if self.with_b else 2 * n) + (1 if self.with_k else 0)
         self._ik = self.dim - 1  # kappa's index in the error state (with_k)
@@ -391,7 +399,8 @@ class FprKalmanFilter:
         """Drone forces f (3n, world, N) applied from time t_s on. Returns False (and counts
         "bad_input") for a malformed or non-finite vector, which is ignored."""
         f = np.asarray(forces_world_n, dtype=float).reshape(-1)
-        if f.shape != (3 * self.model.n,) or not np.all(np.isfinite(f)) or not math.isfinite(t_s):
+        # one reduction: a NaN or Inf anywhere makes the sum non-finite
+        if f.shape != (3 * self.model.n,) or not math.isfinite(float(f.sum()) + t_s):
             self.stats.counts["bad_input"] += 1
             return False
         # the pending predictions use the inputs known when they were requested
@@ -537,11 +546,18 @@ class FprKalmanFilter:
 
     def _add_force_shaped_noise(self, dt: float, prepared: bool) -> None:
         """b's random walk driven by forces on the drones: P_bb += d_f^2 dt G G^T, with
-        G = M^-1 J^T (n_q x 3n, eq. 23) at the step's start configuration. `prepared`: this
-        step's forward dynamics ran at that (q, v) (fpr_model.forward_terms)."""
-        G = force_acceleration_map(self.model, self._q, self._v, prepared=prepared)
+        G = M^-1 J^T (n_q x 3n, eq. 23) at the step's start configuration, re-evaluated when
+        the orientation or a joint has moved by more than force_map_tolerance (G does not
+        depend on the position nor the velocity). `prepared`: this step's forward dynamics ran
+        at that (q, v) (fpr_model.forward_terms)."""
+        q = self._q
+        q_lin = self._ggt_q
+        if q_lin is None or float(np.abs(q[3:] - q_lin[3:]).max()) > self.force_map_tolerance:
+            G = force_acceleration_map(self.model, q, self._v, prepared=prepared)
+            self._ggt = G.dot(G.T)
+            self._ggt_q = q
         n = self.n_q
-        self._P[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * G.dot(G.T)
+        self._P[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * self._ggt
 
     def _accel_jacobian(self, f: np.ndarray, a0: np.ndarray) -> np.ndarray:
         """d(accel)/d(dq, dv) by forward differences on the manifold (n_q x 2 n_q)."""

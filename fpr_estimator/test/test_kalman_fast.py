@@ -38,11 +38,13 @@ def _ref_config(cfg: FilterConfig):
     return ref.FilterConfig(**{k: v for k, v in dataclasses.asdict(cfg).items() if k in names})
 
 
-def _compare(profile, duration, cfg_kw=None, *, rate_hz=200.0):
+def _compare(profile, duration, cfg_kw=None, *, rate_hz=200.0, force_map_tolerance=0.0):
     cfg_kw = cfg_kw or {}
     plant = mp.ModelPlant(HEAVY, MODEL, mp.sinusoid_reference(MODEL), seed=3)
     # the reference has no input lag: the forces are applied as commanded in both
     fast = FprKalmanFilter(MODEL, FilterConfig(**{"input_lag_s": 0.0, **cfg_kw}))
+    # the reference evaluates the force-shaped noise's G every step
+    fast.force_map_tolerance = force_map_tolerance
     slow = ref.FprKalmanFilter(MODEL, _ref_config(fast.cfg))
     verdicts = {"fast": [], "ref": []}
 
@@ -98,6 +100,23 @@ def test_equal_to_reference_with_the_force_shaped_disturbance():
         {"disturbance_density": 0.0, "disturbance_force_density": 0.5, "accel_density_joint": 0.05},
     )
     _compare(mp.PAPER_LIKE, 1.0, {"disturbance_force_density": 0.3})
+
+
+def test_force_map_reuse_stays_at_the_reference_within_a_fraction_of_the_noise():
+    """The default reuse of G G^T (force_map_tolerance) against the reference's G every step:
+    estimates within 2e-5 m / 1e-3 (m|rad)/s of it, against MOCAP noise of 1e-3 m and velocity
+    errors of ~1e-2; the verdicts equal."""
+    plant = mp.ModelPlant(HEAVY, MODEL, mp.sinusoid_reference(MODEL), seed=3)
+    cfg = FilterConfig(input_lag_s=0.0, disturbance_density=0.0, disturbance_force_density=0.5)
+    fast = FprKalmanFilter(MODEL, cfg)
+    assert fast.force_map_tolerance > 0.0
+    slow = ref.FprKalmanFilter(MODEL, _ref_config(cfg))
+    tr = mp.fly(plant, {"fast": fast, "ref": slow}, mp.PAPER_LIKE, 2.0)
+    a, b = tr["fast"], tr["ref"]
+    np.testing.assert_allclose(a.q_err, b.q_err, rtol=0, atol=2e-5)
+    np.testing.assert_allclose(a.v_err, b.v_err, rtol=0, atol=1e-3)
+    assert np.abs(a.v_err - b.v_err).max() > 0.0  # it did reuse G somewhere
+    assert fast.stats.counts == slow.stats.counts
 
 
 def test_equal_to_reference_numerical_transition_and_constant_velocity():

@@ -11,6 +11,7 @@ About a third of evaluate() + forward_dynamics() on the 3-DSR; equality is teste
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -86,7 +87,14 @@ def force_acceleration_map(
     buf = model._buf
     if not prepared:
         _prepare(model, q, v)
-    upper = pin.computeMinverse(buf.model, buf.data, q)  # only its upper triangle is filled
-    m_inv = np.triu(upper)
-    m_inv += np.triu(upper, 1).T
+    m_inv = pin.computeMinverse(buf.model, buf.data, q)  # only its upper triangle is filled
+    lower = _lower_indices(m_inv.shape[0])
+    # mirrored in place (np.triu twice cost ~10 us of Python a call, a third of the rest)
+    m_inv[lower] = m_inv.T[lower]
     return buf.T.T.dot(m_inv).dot(buf.JM[: 3 * model.n].T)
+
+
+@functools.cache
+def _lower_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of an n x n matrix's strict lower triangle."""
+    return np.tril_indices(n, -1)
