@@ -90,3 +90,39 @@ def test_model_filter_velocity_beats_cv_on_every_group(plant, seed):
             f"{plant} {group}: the model filter's {m:.5f} is not below the best CV "
             f"filter's {cv[k]:.5f} (density {CV_GRID[k]:g}): ratio {m / cv[k]:.3f}"
         )
+
+
+def test_graph_design_is_near_the_best_linear_estimator_of_the_gusts():
+    """The graph's noise densities against the bound of bench_estimator_floor.py: on the paper
+    profile's gusts (linearised at the nominal configuration, bench_estimator's MOCAP noise) the
+    graph's design is within 10 % of the best linear estimator's velocity error on every group,
+    and that best is above 0.5x the CV filter's (the issue's target is out of reach there:
+    benchmarks/results/bench_estimator_floor.md) - so a change of the densities that drifts
+    from the gusts' optimum, or of the bound's model, shows here."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        import bench_estimator_floor as bf
+    finally:
+        sys.path.pop(0)
+    import yaml
+
+    from fpr_estimator.kalman import FilterConfig
+    from fpr_model.description import load_description
+    from fpr_model.forward_terms import force_acceleration_map
+    from fpr_model.model import FprModel
+
+    gusts = yaml.safe_load((REPO / "config/params/realism.yaml").read_text())
+    gusts = gusts["profiles"]["paper"]["gusts"]
+    model = FprModel(load_description("3dsr"))
+    G = force_acceleration_map(model, model.nominal_configuration(), np.zeros(model.n_q))
+    lin = bf.Linearised(G, bf.MOCAP["bench"])
+    truth = lin.gust_truth(gusts["std_n"], gusts["correlation_time_s"])
+    floor = lin.floor(gusts["std_n"], gusts["correlation_time_s"])
+    c = FilterConfig()
+    accel = (c.accel_density_linear, c.accel_density_angular, c.accel_density_joint)
+    graph = lin.mismatched(*lin.design(c.disturbance_force_density, accel), truth)
+    # the CV filter's tuned error on the paper profile, as bench_estimator measured it
+    cv_paper = bf.bench_rows("_sim")["cv_tuned"]
+    for g in bf.GROUPS:
+        assert floor[g] <= graph[g] <= 1.1 * floor[g], (g, graph[g], floor[g])
+        assert floor[g] > 0.5 * cv_paper[g], (g, floor[g], cv_paper[g])
