@@ -83,6 +83,61 @@ def estimator_flight(d: dict) -> list[tuple[str, str, str]]:
     ]
 
 
+def estimator_floor(d: dict) -> list[tuple[str, str, str]]:
+    """The best linear estimator of the paper profile's gusts over the tuned CV filter."""
+    fl, cv = d["bench"]["floor_gusts"], d["bench_paper_profile"]["cv_tuned"]
+    graph = next(
+        r
+        for r in d["bench"]["design_sweep_d_f"].values()
+        if r["d_f"] == d["graph_d_f"] and list(r["accel"]) == list(d["design_white_accel"])
+    )
+    return [
+        (
+            "`bench_estimator_floor.py` velocity error bound / tuned CV, linear / angular / joint "
+            "(paper profile's gusts, bench MOCAP)",
+            "best linear estimator "
+            + " / ".join(f"{fl[g] / cv[g]:.2f}" for g in GROUPS)
+            + "; the graph's densities "
+            + " / ".join(f"{graph['gusts'][g] / cv[g]:.2f}" for g in GROUPS),
+            "≤ 0.5 on every group: out of reach",
+        )
+    ]
+
+
+def estimator_step(d: dict) -> list[tuple[str, str, str]]:
+    """The filter step replayed, before and after, per mode."""
+    cells = []
+    for mode, per in d["results"].items():
+        cells.append(
+            f"{mode} "
+            + " -> ".join(f"{s['median_us']:.0f} / {s['p99_us']:.0f} µs" for s in per.values())
+        )
+    return [
+        (
+            f"`bench_estimator_step.py` filter step median / p99, {d['before']} -> this tree",
+            "; ".join(cells),
+            "p99 ≤ 200 µs",
+        )
+    ]
+
+
+def estimator_step_flights(d: dict) -> list[tuple[str, str, str]]:
+    """The filter step in whole-graph flights, per flight (its /diagnostics, median report)."""
+    cells = [
+        f"{r['flight']}: {r['stats']['filter_step_us_median']['median']:.0f} / "
+        f"{r['stats']['filter_step_us_p99']['median']:.0f} µs (CPU p99 "
+        f"{r['stats']['filter_step_cpu_us_p99']['median']:.0f} µs, load {r['load_1min']})"
+        for r in d["runs"]
+    ]
+    return [
+        (
+            "fpr_estimator's filter step median / p99 in Table 2 flights",
+            "; ".join(cells),
+            "p99 ≤ 200 µs",
+        )
+    ]
+
+
 def model(d: dict) -> list[tuple[str, str, str]]:
     r = d["results"]
     return [
@@ -186,6 +241,9 @@ def flight(d: dict) -> list[tuple[str, str, str]]:
 EXTRACTORS: dict[str, Callable[[dict], list[tuple[str, str, str]]]] = {
     "bench_estimator": estimator,
     "bench_estimator_flight": estimator_flight,
+    "bench_estimator_floor": estimator_floor,
+    "bench_estimator_step": estimator_step,
+    "estimator_step_flights": estimator_step_flights,
     "bench_model": model,
     "bench_controller_step": controller_step,
     "bench_mocap_solver": mocap_solver,
