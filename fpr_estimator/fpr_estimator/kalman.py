@@ -115,9 +115,10 @@ class FilterConfig:
     #: current configuration (eq. 23), so b's process noise is (disturbance_density^2 I +
     #: disturbance_force_density^2 G G^T) dt and b moves the way a force on the drones moves
     #: the robot (orientation and legs coupled), not every coordinate independently. b exists
-    #: when either density is > 0. The default since 2026-12-17 (docs/estimator.md): with the
-    #: controller's compensation it tracks the paper profile's Table 2 flight at roll 1.1 deg
-    #: where the isotropic b (0.25) gave 2.2.
+    #: when either density is > 0. With the controller's compensation it tracks the paper
+    #: profile's Table 2 flight at roll ~1.1 deg where the isotropic b (0.25) gave 2.2, and it
+    #: is within a few per cent of the best linear estimator of the profile's gusts
+    #: (benchmarks/bench_estimator_floor.py; history: benchmarks/results/estimator_history.md).
     disturbance_force_density: float = 0.5
     #: random walk of the force effectiveness kappa [1/s/sqrt(Hz)], 0 disables kappa (= 1)
     force_scale_density: float = 0.0
