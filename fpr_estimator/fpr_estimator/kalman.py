@@ -334,6 +334,8 @@ class FprKalmanFilter:
         # F and Q per (dt, force input known): dt is the same every step in a steady flight
         self._F_cache: dict[tuple[float, bool], np.ndarray] = {}
         self._Q_cache: dict[tuple[float, bool], np.ndarray] = {}
+        # the same plus the force-shaped noise at the current G (cleared when G changes)
+        self._Qf_cache: dict[tuple[float, bool], np.ndarray] = {}
         # inputs by time: the commanded forces, the lag's state at that time (the force the
         # drones apply then) and the force the prediction uses until the next input
         self._input_t: list[float] = []
@@ -535,30 +537,45 @@ class FprKalmanFilter:
             F[n : 2 * n, 0 : 2 * n] += dt * A
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
         # ndarray.dot rather than @: less call overhead at these sizes (the step runs at 200 Hz)
-        self._P = F.dot(self._P).dot(F.T) + self._process_noise(dt, forced)
+        Q = self._process_noise(dt, forced)
         if self._qbf:
             # the numerical transition's Jacobian ran the dynamics at perturbed states since
-            self._add_force_shaped_noise(dt, prepared=forced and self.cfg.transition != "numerical")
+            Q = self._with_force_shaped_noise(
+                Q, dt, forced, prepared=forced and self.cfg.transition != "numerical"
+            )
+        self._P = F.dot(self._P).dot(F.T) + Q
         a *= dt  # the velocity increment from here on
         v0 = self._v
         self._v = v0 + a
         self._q = integrate_configuration(self._q, 0.5 * (v0 + self._v), dt)
         self._t += dt
 
-    def _add_force_shaped_noise(self, dt: float, prepared: bool) -> None:
-        """b's random walk driven by forces on the drones: P_bb += d_f^2 dt G G^T, with
+    def _with_force_shaped_noise(
+        self, Q: np.ndarray, dt: float, forced: bool, prepared: bool
+    ) -> np.ndarray:
+        """Q plus b's random walk driven by forces on the drones, d_f^2 dt G G^T on b, with
         G = M^-1 J^T (n_q x 3n, eq. 23) at the step's start configuration, re-evaluated when
         the orientation or a joint has moved by more than force_map_tolerance (G does not
-        depend on the position nor the velocity). `prepared`: this step's forward dynamics ran
-        at that (q, v) (fpr_model.forward_terms)."""
+        depend on the position nor the velocity); the sum is cached per (dt, forced) until G is
+        re-evaluated. `prepared`: this step's forward dynamics ran at that (q, v)
+        (fpr_model.forward_terms)."""
         q = self._q
         q_lin = self._ggt_q
         if q_lin is None or float(np.abs(q[3:] - q_lin[3:]).max()) > self.force_map_tolerance:
             G = force_acceleration_map(self.model, q, self._v, prepared=prepared)
             self._ggt = G.dot(G.T)
             self._ggt_q = q
-        n = self.n_q
-        self._P[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * self._ggt
+            self._Qf_cache.clear()
+        key = (dt, forced)
+        Qf = self._Qf_cache.get(key)
+        if Qf is None:
+            if len(self._Qf_cache) > 32:
+                self._Qf_cache.clear()
+            n = self.n_q
+            Qf = Q.copy()
+            Qf[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * self._ggt
+            self._Qf_cache[key] = Qf
+        return Qf
 
     def _accel_jacobian(self, f: np.ndarray, a0: np.ndarray) -> np.ndarray:
         """d(accel)/d(dq, dv) by forward differences on the manifold (n_q x 2 n_q)."""
