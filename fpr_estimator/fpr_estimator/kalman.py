@@ -115,9 +115,10 @@ class FilterConfig:
     #: current configuration (eq. 23), so b's process noise is (disturbance_density^2 I +
     #: disturbance_force_density^2 G G^T) dt and b moves the way a force on the drones moves
     #: the robot (orientation and legs coupled), not every coordinate independently. b exists
-    #: when either density is > 0. The default since 2026-12-17 (docs/estimator.md): with the
-    #: controller's compensation it tracks the paper profile's Table 2 flight at roll 1.1 deg
-    #: where the isotropic b (0.25) gave 2.2.
+    #: when either density is > 0. With the controller's compensation it tracks the paper
+    #: profile's Table 2 flight at roll ~1.1 deg where the isotropic b (0.25) gave 2.2, and it
+    #: is within a few per cent of the best linear estimator of the profile's gusts
+    #: (benchmarks/bench_estimator_floor.py; history: benchmarks/results/estimator_history.md).
     disturbance_force_density: float = 0.5
     #: random walk of the force effectiveness kappa [1/s/sqrt(Hz)], 0 disables kappa (= 1)
     force_scale_density: float = 0.0
@@ -289,6 +290,11 @@ class FprKalmanFilter:
     """The dynamic-model (or, with config.model_based False, constant-velocity) error-state
     Kalman filter. Times are seconds on one clock (the measurements' stamps)."""
 
+    #: the force-shaped noise's G G^T is re-evaluated when an orientation quaternion component
+    #: or a joint [rad] has moved more than this since (~0.02 rad of rotation: G changes by
+    #: ~1 %, b's noise density is a tuning figure of one digit); 0: every step
+    force_map_tolerance: float = 0.01
+
     def __init__(self, model: FprModel, config: FilterConfig | None = None):
         self.model = model
         self.cfg = config or FilterConfig()
@@ -300,6 +306,9 @@ class FprKalmanFilter:
         )
         #: b's force-shaped process noise rate d_f^2 (0: off)
         self._qbf = self.cfg.disturbance_force_density**2 if self.with_b else 0.0
+        # G G^T of the force-shaped noise and the configuration it was evaluated at
+        self._ggt: np.ndarray | None = None
+        self._ggt_q: np.ndarray | None = None
         self.with_k = self.cfg.model_based and self.cfg.force_scale_density > 0.0
         self.dim = (3 * n if self.with_b else 2 * n) + (1 if self.with_k else 0)
         self._ik = self.dim - 1  # kappa's index in the error state (with_k)
@@ -325,6 +334,8 @@ class FprKalmanFilter:
         # F and Q per (dt, force input known): dt is the same every step in a steady flight
         self._F_cache: dict[tuple[float, bool], np.ndarray] = {}
         self._Q_cache: dict[tuple[float, bool], np.ndarray] = {}
+        # the same plus the force-shaped noise at the current G (cleared when G changes)
+        self._Qf_cache: dict[tuple[float, bool], np.ndarray] = {}
         # inputs by time: the commanded forces, the lag's state at that time (the force the
         # drones apply then) and the force the prediction uses until the next input
         self._input_t: list[float] = []
@@ -391,7 +402,8 @@ class FprKalmanFilter:
         """Drone forces f (3n, world, N) applied from time t_s on. Returns False (and counts
         "bad_input") for a malformed or non-finite vector, which is ignored."""
         f = np.asarray(forces_world_n, dtype=float).reshape(-1)
-        if f.shape != (3 * self.model.n,) or not np.all(np.isfinite(f)) or not math.isfinite(t_s):
+        # one reduction: a NaN or Inf anywhere makes the sum non-finite
+        if f.shape != (3 * self.model.n,) or not math.isfinite(float(f.sum()) + t_s):
             self.stats.counts["bad_input"] += 1
             return False
         # the pending predictions use the inputs known when they were requested
@@ -525,23 +537,45 @@ class FprKalmanFilter:
             F[n : 2 * n, 0 : 2 * n] += dt * A
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
         # ndarray.dot rather than @: less call overhead at these sizes (the step runs at 200 Hz)
-        self._P = F.dot(self._P).dot(F.T) + self._process_noise(dt, forced)
+        Q = self._process_noise(dt, forced)
         if self._qbf:
             # the numerical transition's Jacobian ran the dynamics at perturbed states since
-            self._add_force_shaped_noise(dt, prepared=forced and self.cfg.transition != "numerical")
+            Q = self._with_force_shaped_noise(
+                Q, dt, forced, prepared=forced and self.cfg.transition != "numerical"
+            )
+        self._P = F.dot(self._P).dot(F.T) + Q
         a *= dt  # the velocity increment from here on
         v0 = self._v
         self._v = v0 + a
         self._q = integrate_configuration(self._q, 0.5 * (v0 + self._v), dt)
         self._t += dt
 
-    def _add_force_shaped_noise(self, dt: float, prepared: bool) -> None:
-        """b's random walk driven by forces on the drones: P_bb += d_f^2 dt G G^T, with
-        G = M^-1 J^T (n_q x 3n, eq. 23) at the step's start configuration. `prepared`: this
-        step's forward dynamics ran at that (q, v) (fpr_model.forward_terms)."""
-        G = force_acceleration_map(self.model, self._q, self._v, prepared=prepared)
-        n = self.n_q
-        self._P[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * G.dot(G.T)
+    def _with_force_shaped_noise(
+        self, Q: np.ndarray, dt: float, forced: bool, prepared: bool
+    ) -> np.ndarray:
+        """Q plus b's random walk driven by forces on the drones, d_f^2 dt G G^T on b, with
+        G = M^-1 J^T (n_q x 3n, eq. 23) at the step's start configuration, re-evaluated when
+        the orientation or a joint has moved by more than force_map_tolerance (G does not
+        depend on the position nor the velocity); the sum is cached per (dt, forced) until G is
+        re-evaluated. `prepared`: this step's forward dynamics ran at that (q, v)
+        (fpr_model.forward_terms)."""
+        q = self._q
+        q_lin = self._ggt_q
+        if q_lin is None or float(np.abs(q[3:] - q_lin[3:]).max()) > self.force_map_tolerance:
+            G = force_acceleration_map(self.model, q, self._v, prepared=prepared)
+            self._ggt = G.dot(G.T)
+            self._ggt_q = q
+            self._Qf_cache.clear()
+        key = (dt, forced)
+        Qf = self._Qf_cache.get(key)
+        if Qf is None:
+            if len(self._Qf_cache) > 32:
+                self._Qf_cache.clear()
+            n = self.n_q
+            Qf = Q.copy()
+            Qf[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * self._ggt
+            self._Qf_cache[key] = Qf
+        return Qf
 
     def _accel_jacobian(self, f: np.ndarray, a0: np.ndarray) -> np.ndarray:
         """d(accel)/d(dq, dv) by forward differences on the manifold (n_q x 2 n_q)."""
