@@ -66,20 +66,22 @@ def _wait_line(log: Path, proc: subprocess.Popen, line: str, timeout_s: float, w
         time.sleep(0.2)
 
 
+_GO_CODE = (
+    "import rclpy, sys\n"
+    "from std_srvs.srv import Trigger\n"
+    "rclpy.init(); n = rclpy.create_node('fpr_test_go')\n"
+    "c = n.create_client(Trigger, '/fpr_director/go')\n"
+    "assert c.wait_for_service(timeout_sec=60.0), 'no /fpr_director/go'\n"
+    "f = c.call_async(Trigger.Request())\n"
+    "rclpy.spin_until_future_complete(n, f, timeout_sec=60.0)\n"
+    "r = f.result(); print(r.message); sys.exit(0 if r.success else 3)\n"
+)
+
+
 def _call_go(env: dict[str, str]) -> str:
     """Call /fpr_director/go (std_srvs/Trigger) in env's ROS domain; its answer's message."""
-    code = (
-        "import rclpy, sys\n"
-        "from std_srvs.srv import Trigger\n"
-        "rclpy.init(); n = rclpy.create_node('fpr_test_go')\n"
-        "c = n.create_client(Trigger, '/fpr_director/go')\n"
-        "assert c.wait_for_service(timeout_sec=60.0), 'no /fpr_director/go'\n"
-        "f = c.call_async(Trigger.Request())\n"
-        "rclpy.spin_until_future_complete(n, f, timeout_sec=60.0)\n"
-        "r = f.result(); print(r.message); sys.exit(0 if r.success else 3)\n"
-    )
     res = subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=180
+        [sys.executable, "-c", _GO_CODE], env=env, capture_output=True, text=True, timeout=180
     )
     assert res.returncode == 0, (
         f"go refused or failed (rc {res.returncode}): {res.stdout}{res.stderr}"
@@ -391,3 +393,240 @@ def test_graph_flies_across_network_namespaces_and_command_latency_is_measured(t
     # loose bounds (shared 2-core machine under a flight): the link works and is not the bottleneck
     assert abs(res["command_latency_ms_vs_central_median"]) < 50.0, res
     assert 0.0 < res["one_way_ms_median"] < 50.0, res
+
+
+# ------------------------------------------------------------- the real graph, distributed
+REAL = REPO / "config" / "graph" / "real.yaml"
+CENTRAL_NODES = ["fpr_mocap", "fpr_estimator", "fpr_controller", "fpr_record", "fpr_director"]
+
+# The lab's MOCAP driver, played by the world: each MocapFrame of the simulator (its own ROS
+# domain, never seen by the real graph) goes out as one PoseStamped per body on
+# /mocap/<body>/pose in the real graph's domain, stamped on arrival with the driver's wall
+# clock, as a lab driver (mocap4r2, vrpn_mocap) on a chrony-synchronised computer stamps them.
+LAB_DRIVER = r"""
+import sys, time
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from geometry_msgs.msg import PoseStamped
+from fpr_common.qos import SENSOR_QOS
+from fpr_msgs.msg import MocapFrame
+world_domain, lab_domain = int(sys.argv[1]), int(sys.argv[2])
+cw, cl = Context(), Context()
+rclpy.init(context=cw, domain_id=world_domain)
+rclpy.init(context=cl, domain_id=lab_domain)
+world = rclpy.create_node("world_mocap_tap", context=cw)
+lab = rclpy.create_node("mocap_driver", context=cl)
+pubs = {}
+def on_frame(f):
+    t = time.time()
+    for name, pose in zip(f.body_names, f.poses):
+        if name not in pubs:
+            pubs[name] = lab.create_publisher(PoseStamped, f"/mocap/{name}/pose", SENSOR_QOS)
+        m = PoseStamped()
+        m.header.frame_id = f.header.frame_id
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+        m.pose = pose
+        pubs[name].publish(m)
+world.create_subscription(MocapFrame, "/mocap/frame", on_frame, SENSOR_QOS)
+ex = SingleThreadedExecutor(context=cw)
+ex.add_node(world)
+try:
+    while rclpy.ok(context=cw):
+        ex.spin_once(timeout_sec=0.1)
+except KeyboardInterrupt:
+    pass
+"""
+
+
+def _children(pid: int) -> list[str]:
+    """The command lines of the processes whose parent is `pid` (one pid namespace here)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid:
+                cmd = (stat.parent / "cmdline").read_bytes().split(b"\0")
+                out.append(" ".join(c.decode() for c in cmd if c))
+        except (OSError, IndexError, ValueError):
+            continue  # exited meanwhile
+    return out
+
+
+def _started_nodes(cmdlines: list[str]) -> list[str]:
+    """The ROS node names (-r __node:=NAME) of these command lines."""
+    names = []
+    for c in cmdlines:
+        words = c.split()
+        names += [w.split(":=", 1)[1] for w in words if w.startswith("__node:=")]
+    return sorted(names)
+
+
+def _wait_text(path: Path, proc: subprocess.Popen, line: str, timeout_s: float) -> str:
+    end = time.monotonic() + timeout_s
+    while True:
+        text = path.read_text() if path.exists() else ""
+        if line in text:
+            return text
+        assert proc.poll() is None, f"{path.name}: exited (rc {proc.returncode}):\n{text[-4000:]}"
+        assert time.monotonic() < end, f"{path.name}: no {line!r} in {timeout_s:.0f} s:\n{text}"
+        time.sleep(0.2)
+
+
+@pytest.mark.slow
+def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
+    """config/graph/real.yaml as a lab runs it, one network namespace per computer: the central
+    namespace runs `fpr_fly --graph real --host central`, drone k's `fpr_fly --graph real --host
+    drone<k>` (relay k alone, its own per-drone file); the simulator is the world outside the
+    graph, in a namespace of its own and its own ROS domain: its MOCAP reaches the graph only as
+    a lab driver's PoseStamped topics, its emulated PX4s only over each relay's UDP link (the
+    onboard computer's line to its autopilot). The test's setup reaches real.yaml only through
+    fpr_fly's --set and per-drone files in a directory of the test's (drone_params_dir). The
+    director is started before any relay exists and waits for them over the network."""
+    reason = _namespaces_allowed()
+    if reason is not None:
+        pytest.skip(f"network namespaces unavailable, distributed real graph not run: {reason}")
+    from fpr_bringup.bag import BagReader
+    from fpr_bringup.runner import executable_path
+
+    hosts = ["central", "drone1", "drone2", "drone3", "world"]
+    net = Netns(hosts)
+    port = 26000 + (os.getpid() % 200) * 8
+    lab_domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    world_domain = (lab_domain + 101) % 200 + 10
+    env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    world_env = dict(env, ROS_DOMAIN_ID=str(world_domain))
+    # the lab's own per-drone files: the repository's, with the link to this PX4 (the world's
+    # emulated PX4, which answers no parameter protocol: nothing to check)
+    drones_dir = tmp_path / "drones"
+    drones_dir.mkdir()
+    for k in (1, 2, 3):
+        doc = yaml.safe_load((REPO / f"config/params/drones/drone{k}.yaml").read_text())
+        p = doc[f"relay{k}"]["ros__parameters"]
+        p["connection"] = f"udpout:{net.ip['world']}:{port + k - 1}"
+        p["px4_params"] = "skip"
+        (drones_dir / f"drone{k}.yaml").write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    sim_cmd = [
+        str(executable_path("fpr_sim", "sim_node")),
+        "--ros-args",
+        "-r",
+        "__node:=fpr_sim",
+        "--params-file",
+        str(REPO / "config" / "params" / "sim.yaml"),
+    ]
+    for k, v in {
+        "use_sim_time": "false",
+        "robot": "3dsr",
+        "realism_profile": "ideal",
+        "clock_mode": "realtime",
+        "command_source": "mavlink",
+        "mavlink_base_port": str(port),
+        "mavlink_bind_address": net.ip["world"],
+        "initial_drone_yaw": "along_leg",
+        "mocap_output": "frame",
+        "mocap_rate_hz": "100.0",  # a lab's MOCAP at 100 Hz: lighter on a 2-core machine
+    }.items():
+        sim_cmd += ["-p", f"{k}:={v}"]
+    procs: dict[str, subprocess.Popen] = {}
+    logs: dict[str, Path] = {}
+
+    def start(name: str, host: str, argv: list[str], penv: dict[str, str]) -> None:
+        logs[name] = tmp_path / f"{name}.log"
+        f = open(logs[name], "w")  # noqa: SIM115
+        procs[name] = subprocess.Popen(
+            [*net.prefix(host), *argv], cwd=REPO, env=penv, stdout=f, stderr=subprocess.STDOUT
+        )
+
+    fly = [sys.executable, "-m", "fpr_bringup.fly", "--graph", "real", "--output", str(out)]
+    seen: dict[str, list[str]] = {}
+    try:
+        net.up()
+        start("world_sim", "world", sim_cmd, world_env)
+        start(
+            "world_mocap",
+            "world",
+            [sys.executable, "-c", LAB_DRIVER, str(world_domain), str(lab_domain)],
+            env,
+        )
+        # the central computer first: its director waits for relays that do not exist yet
+        central_args = ["--host", "central", "--no-report", "--trajectory", "fault_hover"]
+        start("central", "central", [*fly, *central_args, "--timeout", "600"], env)
+        _wait_text(logs["central"], procs["central"], "[fpr_fly]   wait_for_go = True", 120)
+        end = time.monotonic() + 60
+        while "fpr_director" not in _started_nodes(_children(procs["central"].pid)):
+            assert procs["central"].poll() is None, logs["central"].read_text()[-3000:]
+            assert time.monotonic() < end, "the central host never started its director"
+            time.sleep(0.2)
+        seen["central"] = _started_nodes(_children(procs["central"].pid))
+        before_relays = logs["central"].read_text()
+        for k in (1, 2, 3):
+            args = ["--host", f"drone{k}", "--set", f"drone_params_dir={drones_dir}"]
+            start(f"drone{k}", f"drone{k}", [*fly, *args], env)
+        for k in (1, 2, 3):
+            _wait_text(logs[f"drone{k}"], procs[f"drone{k}"], f"on host drone{k}: relay{k}", 60)
+            end = time.monotonic() + 30
+            while not _started_nodes(_children(procs[f"drone{k}"].pid)):
+                assert time.monotonic() < end, f"drone{k}'s host started no process"
+                time.sleep(0.2)
+            seen[f"drone{k}"] = _started_nodes(_children(procs[f"drone{k}"].pid))
+        # an operator's go, from the central computer, once the robot hovers
+        _wait_text(logs["central"], procs["central"], GO_WAIT, 300)
+        go = subprocess.run(
+            [*net.prefix("central"), sys.executable, "-c", _GO_CODE],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+        assert go.returncode == 0, f"go refused or failed: {go.stdout}{go.stderr}"
+        rc = procs["central"].wait(timeout=400)
+    finally:
+        for name in ("drone1", "drone2", "drone3", "central", "world_mocap", "world_sim"):
+            p = procs.get(name)
+            if p is not None and p.poll() is None:
+                p.send_signal(2 if name.startswith("world") else 15)  # SIGINT / SIGTERM
+        codes = {}
+        for name, p in procs.items():
+            try:
+                codes[name] = p.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                codes[name] = p.wait()
+        net.down()
+    central = logs["central"].read_text()
+    assert rc == 0, central[-4000:]
+    assert "[director] trajectory finished" in central, central[-4000:]
+    # each computer started its own part of real.yaml, and nothing else
+    assert seen == {
+        "central": sorted(CENTRAL_NODES),
+        "drone1": ["relay1"],
+        "drone2": ["relay2"],
+        "drone3": ["relay3"],
+    }, seen
+    # the director was up before any relay and reached them over the network later
+    assert "relay1: configure ok" not in before_relays
+    assert "relay1: configure ok" in central and "all drones armed in OFFBOARD" in central
+    for k in (1, 2, 3):
+        text = logs[f"drone{k}"].read_text()
+        assert codes[f"drone{k}"] == 0, f"drone{k}'s host did not stop cleanly:\n{text[-3000:]}"
+        relay_log = (out / f"drone{k}" / "logs" / f"relay{k}.log").read_text()
+        assert f"udpout:{net.ip['world']}:{port + k - 1}" in relay_log
+        assert str(drones_dir / f"drone{k}.yaml") in relay_log
+    # the bag holds the real graph's topics only: no /clock, no ground truth from the world
+    bag = BagReader(out / "bag")
+    counts = bag.message_counts  # the recorder declares its topics up front: count messages
+    assert counts["/mocap/platform/pose"] > 100 and counts["/fpr/state"] > 100, counts
+    leaked = {
+        t: n for t, n in counts.items() if n and (t in ("/clock", "/mocap/frame") or "truth" in t)
+    }
+    assert not leaked, leaked
+    z = [bag.decode(m).platform.position.z for m in bag.messages(["/fpr/state"])]
+    armed = {
+        k: any(bag.decode(m).armed for m in bag.messages([f"/fpr/drone{k}/status"]))
+        for k in (1, 2, 3)
+    }
+    assert all(armed.values()), armed
+    # fault_hover climbs from 0.8 to 1.3 m: the MOCAP-estimated platform flew it
+    assert max(z) > 1.25, max(z)

@@ -17,6 +17,9 @@ variables:
   wait_for_go: true
   # the director's bound on each bring-up step [s]: the relays are reached over Wi-Fi
   step_timeout_s: 60.0
+  # the directory of the per-drone files drone<k>.yaml (link, ids, key): config/params/drones,
+  # or a lab's own directory outside the install, e.g. /etc/fpr/drones (docs/deploy.md)
+  drone_params_dir: drones
 implies:
   controller:
     baseline: {estimator_model_based: false}
@@ -49,7 +52,7 @@ nodes:
     per_drone: true
     package: fpr_mavlink_bridge
     executable: relay
-    params_files: [relay.yaml, relay_real.yaml, "drones/drone${k}.yaml"]
+    params_files: [relay.yaml, relay_real.yaml, "${drone_params_dir}/drone${k}.yaml"]
     lifecycle: true
     startup_order: 10
     host: drone${k}
@@ -84,6 +87,7 @@ nodes:
       use_sim_time: false
       graph: real
       robot: "${robot}"
+      trajectory: "${trajectory}"   # its pre-arm feasibility check is of the flown trajectory
       wait_for_go: "${wait_for_go}"
       step_timeout_s: "${step_timeout_s}"
     host: central
