@@ -482,7 +482,8 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
     a lab driver's PoseStamped topics, its emulated PX4s only over each relay's UDP link (the
     onboard computer's line to its autopilot). The test's setup reaches real.yaml only through
     fpr_fly's --set and per-drone files in a directory of the test's (drone_params_dir). The
-    director is started before any relay exists and waits for them over the network."""
+    director is started before any relay exists and waits for them over the network; with drone
+    3's autopilot unreachable it arms no drone; with drone 3's computer fixed the robot flies."""
     reason = _namespaces_allowed()
     if reason is not None:
         pytest.skip(f"network namespaces unavailable, distributed real graph not run: {reason}")
@@ -507,6 +508,11 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
         p["connection"] = f"udpout:{net.ip['world']}:{port + k - 1}"
         p["px4_params"] = "skip"
         (drones_dir / f"drone{k}.yaml").write_text(yaml.safe_dump(doc))
+    # drone 3 as first brought up: its line leads to no autopilot (nothing listens there)
+    dead_dir = tmp_path / "drones_dead"
+    dead_dir.mkdir()
+    p["connection"] = f"udpout:{net.ip['world']}:{port + 7}"
+    (dead_dir / "drone3.yaml").write_text(yaml.safe_dump(doc))
     out = tmp_path / "out"
     sim_cmd = [
         str(executable_path("fpr_sim", "sim_node")),
@@ -539,7 +545,27 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
             [*net.prefix(host), *argv], cwd=REPO, env=penv, stdout=f, stderr=subprocess.STDOUT
         )
 
-    fly = [sys.executable, "-m", "fpr_bringup.fly", "--graph", "real", "--output", str(out)]
+    fly = [sys.executable, "-m", "fpr_bringup.fly", "--graph", "real"]
+    central_args = ["--host", "central", "--no-report", "--trajectory", "fault_hover"]
+    refused = tmp_path / "refused"
+
+    def start_drone(k: int, params_dir: Path) -> None:
+        args = [
+            "--host",
+            f"drone{k}",
+            "--output",
+            str(out),
+            "--set",
+            f"drone_params_dir={params_dir}",
+        ]
+        start(f"drone{k}", f"drone{k}", [*fly, *args], env)
+        _wait_text(logs[f"drone{k}"], procs[f"drone{k}"], f"on host drone{k}: relay{k}", 60)
+        end = time.monotonic() + 30
+        while not _started_nodes(_children(procs[f"drone{k}"].pid)):
+            assert time.monotonic() < end, f"drone{k}'s host started no process"
+            time.sleep(0.2)
+        seen[f"drone{k}"] = _started_nodes(_children(procs[f"drone{k}"].pid))
+
     seen: dict[str, list[str]] = {}
     try:
         net.up()
@@ -550,27 +576,27 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
             [sys.executable, "-c", LAB_DRIVER, str(world_domain), str(lab_domain)],
             env,
         )
-        # the central computer first: its director waits for relays that do not exist yet
-        central_args = ["--host", "central", "--no-report", "--trajectory", "fault_hover"]
-        start("central", "central", [*fly, *central_args, "--timeout", "600"], env)
-        _wait_text(logs["central"], procs["central"], "[fpr_fly]   wait_for_go = True", 120)
+        # 1. the central computer first: its director waits for relays that do not exist yet;
+        # drone 3's onboard computer then comes up with no autopilot on its line (a port where
+        # nothing answers): the director must not arm the robot
+        argv = [*fly, *central_args, "--output", str(refused), "--set", "step_timeout_s=10"]
+        start("refused", "central", argv, env)
+        _wait_text(logs["refused"], procs["refused"], "[fpr_fly]   wait_for_go = True", 120)
         end = time.monotonic() + 60
-        while "fpr_director" not in _started_nodes(_children(procs["central"].pid)):
-            assert procs["central"].poll() is None, logs["central"].read_text()[-3000:]
+        while "fpr_director" not in _started_nodes(_children(procs["refused"].pid)):
+            assert procs["refused"].poll() is None, logs["refused"].read_text()[-3000:]
             assert time.monotonic() < end, "the central host never started its director"
             time.sleep(0.2)
-        seen["central"] = _started_nodes(_children(procs["central"].pid))
-        before_relays = logs["central"].read_text()
+        seen["central"] = _started_nodes(_children(procs["refused"].pid))
+        before_relays = logs["refused"].read_text()
         for k in (1, 2, 3):
-            args = ["--host", f"drone{k}", "--set", f"drone_params_dir={drones_dir}"]
-            start(f"drone{k}", f"drone{k}", [*fly, *args], env)
-        for k in (1, 2, 3):
-            _wait_text(logs[f"drone{k}"], procs[f"drone{k}"], f"on host drone{k}: relay{k}", 60)
-            end = time.monotonic() + 30
-            while not _started_nodes(_children(procs[f"drone{k}"].pid)):
-                assert time.monotonic() < end, f"drone{k}'s host started no process"
-                time.sleep(0.2)
-            seen[f"drone{k}"] = _started_nodes(_children(procs[f"drone{k}"].pid))
+            start_drone(k, drones_dir if k != 3 else dead_dir)
+        rc_refused = procs["refused"].wait(timeout=300)
+        # 2. drone 3's computer fixed (its right file) and the flight started again
+        procs["drone3"].send_signal(15)
+        assert procs["drone3"].wait(timeout=60) == 0, logs["drone3"].read_text()[-3000:]
+        start_drone(3, drones_dir)
+        start("central", "central", [*fly, *central_args, "--output", str(out)], env)
         # an operator's go, from the central computer, once the robot hovers
         _wait_text(logs["central"], procs["central"], GO_WAIT, 300)
         go = subprocess.run(
@@ -583,7 +609,15 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
         assert go.returncode == 0, f"go refused or failed: {go.stdout}{go.stderr}"
         rc = procs["central"].wait(timeout=400)
     finally:
-        for name in ("drone1", "drone2", "drone3", "central", "world_mocap", "world_sim"):
+        for name in (
+            "drone1",
+            "drone2",
+            "drone3",
+            "refused",
+            "central",
+            "world_mocap",
+            "world_sim",
+        ):
             p = procs.get(name)
             if p is not None and p.poll() is None:
                 p.send_signal(2 if name.startswith("world") else 15)  # SIGINT / SIGTERM
@@ -595,9 +629,6 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
                 p.kill()
                 codes[name] = p.wait()
         net.down()
-    central = logs["central"].read_text()
-    assert rc == 0, central[-4000:]
-    assert "[director] trajectory finished" in central, central[-4000:]
     # each computer started its own part of real.yaml, and nothing else
     assert seen == {
         "central": sorted(CENTRAL_NODES),
@@ -605,9 +636,22 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
         "drone2": ["relay2"],
         "drone3": ["relay3"],
     }, seen
-    # the director was up before any relay and reached them over the network later
+    # 1. the director was up before any relay and reached them over the network later; it
+    # refused to arm a robot with drone 3's autopilot unreachable, and armed none
+    text = logs["refused"].read_text()
     assert "relay1: configure ok" not in before_relays
-    assert "relay1: configure ok" in central and "all drones armed in OFFBOARD" in central
+    assert "relay3: configure ok" in text, text[-4000:]
+    assert rc_refused != 0 and "FLIGHT ABORTED" in text, text[-4000:]
+    assert "waiting for drone 3 linked to its autopilot" in text, text[-4000:]
+    assert "armed in OFFBOARD" not in text and "pre-arm" not in text, text[-4000:]
+    bag = BagReader(refused / "bag")
+    for k in (1, 2, 3):
+        assert not any(bag.decode(m).armed for m in bag.messages([f"/fpr/drone{k}/status"]))
+    # 2. the flight
+    central = logs["central"].read_text()
+    assert rc == 0, central[-4000:]
+    assert "[director] trajectory finished" in central, central[-4000:]
+    assert "all drones armed in OFFBOARD" in central
     for k in (1, 2, 3):
         text = logs[f"drone{k}"].read_text()
         assert codes[f"drone{k}"] == 0, f"drone{k}'s host did not stop cleanly:\n{text[-3000:]}"
