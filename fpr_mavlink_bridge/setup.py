@@ -9,6 +9,7 @@ PACKAGE = "fpr_mavlink_bridge"
 # One console script per node, so that `ros2 run <package> <name>` finds lib/<package>/<name>.
 ENTRY_POINTS: list[str] = [
     "relay = fpr_mavlink_bridge.relay_node:main",
+    "fpr_calibrate_thrust = fpr_mavlink_bridge.calibrate_thrust:main",
 ]
 
 setup(

@@ -502,3 +502,68 @@ def test_parity_emulated_px4_against_real_px4_on_an_offboard_loss(px4, px4_root)
     assert abs(real[1][0] - emulated[1][0]) < 1.5, (real, emulated)
     assert emulated[1][0] < emulated[2][0] <= real[2][0] + 0.5, (real, emulated)
     assert real_arm < 0 and emulated_arm < 0
+
+
+def _px4_params(inst, names: list[str], timeout_s: float = 10.0) -> dict[str, float]:
+    """PX4's own values of `names`, read with PARAM_REQUEST_READ on its GCS link."""
+    conn = mavutil.mavlink_connection(inst.gcs_address, source_system=255, source_component=190)
+    got: dict[str, float] = {}
+    end = time.monotonic() + timeout_s
+    next_ask = 0.0
+    try:
+        while len(got) < len(names) and time.monotonic() < end:
+            if time.monotonic() >= next_ask:
+                conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+                for n in names:
+                    if n not in got:
+                        conn.mav.param_request_read_send(inst.system_id, 1, n.encode(), -1)
+                next_ask = time.monotonic() + 0.5
+            m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.1)
+            if m is not None and m.param_id in names:
+                got[m.param_id] = m.param_value
+    finally:
+        conn.close()
+    assert len(got) == len(names), (names, got)
+    return got
+
+
+def test_hover_thrust_within_2_percent_after_calibration(px4, px4_root, tmp_path):
+    """fpr_calibrate_thrust on PX4 SIH flying a 1.05 kg quadrotor with 4.5 N per rotor (the
+    project curve's 18 N, but linear): the written curve's normalized thrust for the drone's
+    weight is within 2 % of SIH's true hover thrust u_true = SIH_MASS g / (4 SIH_T_MAX)
+    (SIH's quadrotor: thrust = SIH_T_MAX times the sum of the four motor outputs; PX4 gives each
+    motor the collective normalized thrust unchanged when level, THR_MDL_FAC 0), the 2 % relative
+    to u_true, every value read back from PX4. The shipped curve (mdl_fac 0.1) is more than 2 %
+    off on this plant: the calibration closes the gap."""
+    from fpr_mavlink_bridge.calibrate_thrust import main as calibrate
+    from fpr_mavlink_bridge.hover_calibration import G_M_S2
+
+    (inst,) = px4.start(params={"SIH_MASS": 1.05, "SIH_T_MAX": 4.5})
+    p = _px4_params(inst, ["SIH_MASS", "SIH_T_MAX", "THR_MDL_FAC"])
+    assert p["THR_MDL_FAC"] == 0.0, p
+    weight_n = p["SIH_MASS"] * G_M_S2
+    u_true = weight_n / (4.0 * p["SIH_T_MAX"])
+    before = CURVE.normalized_from_newtons(weight_n)[0]
+    out = tmp_path / "thrust_curve.yaml"
+    lines: list[str] = []
+    code = calibrate(
+        [
+            "--connection",
+            inst.onboard_listen,
+            "--target-system",
+            str(inst.system_id),
+            "--mass-kg",
+            f"{p['SIH_MASS']:.6f}",
+            "--mdl-fac",
+            "0",
+            "--curve",
+            str(REPO / "config" / "params" / "thrust_curve.yaml"),
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0, (lines, inst.log()[-3000:])
+    after = load_thrust_curve(out).normalized_from_newtons(weight_n)[0]
+    print(f"SIH hover u_true {u_true:.4f}: shipped curve {before:.4f}, calibrated {after:.4f}")
+    assert abs(after - u_true) / u_true < 0.02, (after, u_true)
+    assert abs(before - u_true) / u_true > 0.02, (before, u_true)
