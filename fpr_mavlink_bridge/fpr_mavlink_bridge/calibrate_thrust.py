@@ -2,16 +2,21 @@
 
     fpr_calibrate_thrust --connection CONN --mass-kg M --out thrust_curve.yaml
                          [--curve BASE.yaml] [--mdl-fac F] [--height-m 1.0]
-                         [--settle-s 4] [--hold-s 6] [--target-system 1]
+                         [--settle-s 6] [--hold-s 10] [--target-system 1]
+                         [--px4-params check|set] [--vision-body drone2]
 
 It flies: the drone alone (off the robot), in OFFBOARD attitude mode over MAVLink, as the relay
 does. It takes off by height_m above where it stands, holds that point with a PID on PX4's own
-local position (LOCAL_POSITION_NED: PX4 needs a position estimate, from its GPS, or from MOCAP
-fed as external vision), measures the normalized thrust of the steady hover over hold_s
+local position (LOCAL_POSITION_NED), measures the normalized thrust of the steady hover over hold_s
 (fpr_mavlink_bridge.hover_calibration), lands with PX4's AUTO.LAND and waits for the disarm.
 The curve written is BASE (default: fpr_config's thrust_curve.yaml) with its hover point
 replaced: hover_thrust_n = mass_kg * g at the measured hover_thrust_normalized (and mdl_fac,
 when given). Nothing is written when the hover was not steady; exit code 0 only when written.
+The hold and the measurement are only as good as PX4's position estimate: in the lab, MOCAP fed
+as external vision (--vision-body forwards that body's pose from fpr_msgs/MocapFrame, as the
+relay's vision_body does). Before it arms, PX4's parameters are checked as the relay checks
+them (px4_params: an offboard loss must land): refused naming each (check, the default), or set
+(set).
 docs/px4.md, "Hover-thrust calibration".
 """
 
@@ -39,18 +44,22 @@ from fpr_mavlink_bridge.hover_calibration import (  # noqa: E402
     thrust_curve_yaml,
     yaw_of,
 )
+from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_OK,
+    PX4_REQUIREMENTS,
+    VISION_REQUIREMENTS,
     Command,
     ConfigError,
     MavlinkLink,
     RelayConfig,
     RelayCore,
+    px4_param_problems,
 )
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
 
 RATE_HZ = 50.0  # set-points [Hz], as the relay's setpoint_rate_hz
-MAX_HEIGHT_ERROR_M = 0.5  # PX4's height estimate this far from the height held: stop, land
+MAX_HEIGHT_ERROR_M = 0.5  # [m] PX4's height this far from the height held: stop, land
 
 
 class CalibrationError(RuntimeError):
@@ -69,10 +78,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--curve", default="", help="curve to start from (default: fpr_config's)")
     ap.add_argument("--mdl-fac", type=float, help="curvature to write (default: the curve's)")
     ap.add_argument("--height-m", type=float, default=1.0, help="climb above the start [m]")
-    ap.add_argument("--settle-s", type=float, default=4.0, help="hover before measuring [s]")
-    ap.add_argument("--hold-s", type=float, default=6.0, help="measuring window [s]")
+    ap.add_argument("--settle-s", type=float, default=6.0, help="hover before measuring [s]")
+    ap.add_argument("--hold-s", type=float, default=10.0, help="measuring window [s]")
     ap.add_argument("--target-system", type=int, default=1, help="PX4 MAV_SYS_ID")
     ap.add_argument("--source-system", type=int, default=0, help="ours (default: target's)")
+    ap.add_argument(
+        "--px4-params", choices=("check", "set"), default="check", help="as the relay's px4_params"
+    )
+    ap.add_argument(
+        "--px4-events-file", default="", help="PX4's all_events.json.xz: names PX4's reasons"
+    )
+    ap.add_argument("--vision-body", default="", help="MOCAP body fed to PX4 as external vision")
+    ap.add_argument("--vision-topic", default="/mocap/frame", help="its fpr_msgs/MocapFrame topic")
     args = ap.parse_args(argv)
     for name in ("mass_kg", "height_m", "settle_s", "hold_s"):
         v = getattr(args, name)
@@ -105,6 +122,12 @@ class Flight:
         self.q = (0.0, 0.0, 0.0, 1.0)
         self._last = time.monotonic()
         self._next = self._last
+        self.vision: VisionFeed | None = None
+
+    def close(self) -> None:
+        if self.vision is not None:
+            self.vision.close()
+        self.core.close()
 
     def status(self):
         return self.core.status(time.monotonic())
@@ -113,6 +136,9 @@ class Flight:
         """One pass; True when a set-point was computed and handed to the core."""
         now = time.monotonic()
         self.core.tick(now)
+        if self.vision is not None:
+            for p, q, stamp_ns in self.vision.drain():
+                self.core.on_vision_pose(p, q, stamp_ns)
         for level, text in self.core.drain_events():
             self.log(f"[{level}] {text}")
         if now < self._next:
@@ -150,7 +176,84 @@ class Flight:
             raise CalibrationError(f"{what} refused: {req.message or 'no answer'}")
 
 
-def calibrate(args: argparse.Namespace, log=print) -> int:
+class VisionFeed:
+    """The MOCAP pose of one body, from fpr_msgs/MocapFrame (rclpy, in a thread of its own),
+    for the main loop to forward (RelayCore is single-threaded). A pose source is anything with
+    drain() -> [(p_enu_m, q_enu_flu_xyzw, exposure stamp [ns, wall clock])] and close()."""
+
+    def __init__(self, topic: str, body: str) -> None:
+        import threading
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from fpr_common.qos import SENSOR_QOS
+        from fpr_msgs.msg import MocapFrame
+
+        self._lock = threading.Lock()
+        self._poses: list[tuple[tuple, tuple, int]] = []
+        self.body = body
+        rclpy.init()
+        self._node = rclpy.create_node("fpr_calibrate_thrust")
+        self._node.create_subscription(MocapFrame, topic, self._on_frame, SENSOR_QOS)
+        self._ex = SingleThreadedExecutor()
+        self._ex.add_node(self._node)
+        self._thread = threading.Thread(target=self._ex.spin, daemon=True)
+        self._thread.start()
+
+    def _on_frame(self, msg) -> None:
+        names = list(msg.body_names)
+        if self.body not in names:
+            return
+        pose = msg.poses[names.index(self.body)]
+        p, q = pose.position, pose.orientation
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self._lock:
+            self._poses = (self._poses + [((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), stamp_ns)])[-5:]
+
+    def drain(self) -> list[tuple[tuple, tuple, int]]:
+        with self._lock:
+            out, self._poses = self._poses, []
+        return out
+
+    def close(self) -> None:
+        import rclpy
+
+        self._ex.shutdown()
+        self._thread.join(timeout=5.0)
+        self._node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def check_px4_params(fl: Flight, mode: str, vision: bool, log) -> None:
+    """PX4_REQUIREMENTS (and with vision VISION_REQUIREMENTS) read; with mode "set" the wrong
+    ones set. CalibrationError naming each parameter still wrong."""
+    core = fl.core
+    reqs = PX4_REQUIREMENTS + (VISION_REQUIREMENTS if vision else ())
+    names = [r.name for r in reqs]
+    for attempt in range(2 if mode == "set" else 1):
+        for _ in range(10):
+            missing = [n for n in names if n not in core.px4_params]
+            if not missing:
+                break
+            core.request_params(missing)
+            fl.run(0.5, until=lambda: all(n in core.px4_params for n in names))
+        bad = [r for r in reqs if r.name in core.px4_params and not r.ok(core.px4_params[r.name])]
+        if mode != "set" or not bad or attempt == 1:
+            break
+        for r in bad:
+            log(f"[fpr_calibrate_thrust] setting PX4 {r.name} -> {r.wanted:g} ({r.why})")
+            core.set_param(r)
+    problems = px4_param_problems(core.px4_params, reqs)
+    if problems:
+        raise CalibrationError(
+            "PX4 parameters: " + "; ".join(problems) + " (set them, or --px4-params set)"
+        )
+
+
+def calibrate(args: argparse.Namespace, log=print, vision=None) -> int:
+    """Fly the calibration (module docstring); `vision`: a pose source (VisionFeed's interface)
+    instead of --vision-body's. The exit code: 0 written, 1 not, 2 bad arguments."""
     try:
         base = base_curve(args.curve)
         cfg = RelayConfig(
@@ -158,13 +261,18 @@ def calibrate(args: argparse.Namespace, log=print) -> int:
             command_timeout_s=0.5,
             offboard_min_stream_s=0.5,
         )
+        calibrated_curve(base, 1.0, 0.5, args.mdl_fac)  # --mdl-fac refused before any flight
+        events = EventCatalog.load(args.px4_events_file) if args.px4_events_file else None
         link = MavlinkLink(args.connection, args.source_system or args.target_system, 191)
     except (ConfigError, ValueError) as exc:
         log(f"[fpr_calibrate_thrust] {exc}")
         return 2
-    core = RelayCore(cfg, base, link, time.monotonic())
+    core = RelayCore(cfg, base, link, time.monotonic(), events=events)
     core.set_streaming_enabled(True, time.monotonic())
     fl = Flight(core, log)
+    if vision is None and args.vision_body:
+        vision = VisionFeed(args.vision_topic, args.vision_body)
+    fl.vision = vision
     samples: list[HoverSample] = []
     flying = False
     try:
@@ -172,6 +280,7 @@ def calibrate(args: argparse.Namespace, log=print) -> int:
             raise CalibrationError(f"no autopilot on {args.connection} within 15 s")
         if not fl.run(10.0, until=lambda: fl.status().local_position_age_s < 0.5):
             raise CalibrationError("PX4 sends no LOCAL_POSITION_NED: it has no position estimate")
+        check_px4_params(fl, args.px4_params, vision is not None, log)
         st = fl.status()
         p0 = st.local_position_enu_m
         yaw = yaw_of(st.q_enu_flu_xyzw) if any(st.q_enu_flu_xyzw) else 0.0
@@ -183,7 +292,7 @@ def calibrate(args: argparse.Namespace, log=print) -> int:
         fl.hold = PointHold(args.mass_kg, p0, yaw, HoldGains())
         t0 = time.monotonic()
 
-        def check_height() -> None:  # the height held comes from the velocity: bounded here
+        def check_height() -> None:  # a hold gone wrong (wind, a wrong estimate): land
             z = fl.status().local_position_enu_m[2]
             if abs(z - z_top) > MAX_HEIGHT_ERROR_M:
                 raise CalibrationError(
@@ -199,7 +308,6 @@ def calibrate(args: argparse.Namespace, log=print) -> int:
         fl.run(args.height_m / 0.5, each=climb)
         fl.hold.target_enu_m = (p0[0], p0[1], z_top)
         fl.hold.target_vz_m_s = 0.0
-        fl.hold.hold_height_from_velocity(fl.status().local_position_enu_m[2])
         fl.run(args.settle_s, each=check_height)
         log(f"[fpr_calibrate_thrust] holding {args.height_m:.2f} m up; measuring {args.hold_s} s")
         t_hold = time.monotonic()
@@ -212,7 +320,7 @@ def calibrate(args: argparse.Namespace, log=print) -> int:
                     time.monotonic() - t_hold,
                     s.last_thrust_normalized * gain,
                     cos_tilt(s.q_enu_flu_xyzw),
-                    s.local_velocity_enu_m_s[2],
+                    s.local_position_enu_m[2],
                     fl.hold.error_enu_m[2],
                 )
             )
@@ -223,13 +331,13 @@ def calibrate(args: argparse.Namespace, log=print) -> int:
         log(f"[fpr_calibrate_thrust] stopped: {exc or 'interrupted'}")
         if flying:
             _land(fl, log)
-        core.close()
+        fl.close()
         return 1
     fl.hold = None
     core.set_streaming_enabled(False, time.monotonic())  # PX4 lands in AUTO.LAND
     if not fl.run(60.0, until=lambda: not fl.status().armed):
         log("[fpr_calibrate_thrust] warning: not disarmed 60 s after AUTO.LAND")
-    core.close()
+    fl.close()
     m = hover_point(samples, base.mdl_fac)
     problems = steady_problems(m, SteadyLimits(min_duration_s=min(4.0, 0.9 * args.hold_s)))
     hover_n = args.mass_kg * G_M_S2
@@ -237,7 +345,7 @@ def calibrate(args: argparse.Namespace, log=print) -> int:
         f"[fpr_calibrate_thrust] hover: u = {m.u_hover:.4f} for {hover_n:.3f} N "
         f"({m.n_samples} set-points over {m.duration_s:.1f} s; vz {m.vz_mean_m_s:+.3f} m/s, "
         f"accel {m.accel_z_m_s2:+.3f} m/s^2, height error rms {m.z_error_rms_m:.3f} m, "
-        f"1-s means spread {m.u_mean_std:.4f}); the curve said "
+        f"standard error {m.u_std_error:.4f}); the curve said "
         f"{base.normalized_from_newtons(hover_n)[0]:.4f}"
     )
     if problems:

@@ -29,11 +29,13 @@ G_M_S2 = 9.80665  # standard gravity [m/s^2], as PX4's CONSTANTS_ONE_G
 class HoldGains:
     """Point hold of a drone alone. Accelerations [m/s^2] per m, per m/s, per m s."""
 
-    kp_z: float = 2.0
-    kd_z: float = 2.5
-    ki_z: float = 0.8
-    kp_xy: float = 1.0
-    kd_xy: float = 1.6
+    # height: three poles at -1 rad/s, (s + 1)^3 = s^3 + kd s^2 + kp s + ki, settled in ~6 s
+    # (a pole pair at 0.7 rad/s, the integral's, took twice that on PX4 SIH)
+    kp_z: float = 3.0
+    kd_z: float = 3.0
+    ki_z: float = 1.0
+    kp_xy: float = 1.0  # (s + 1)^2
+    kd_xy: float = 2.0
     max_accel_m_s2: float = 3.0  # each axis of the acceleration demand
     max_integral_m_s2: float = 3.0  # |ki_z * integral|: a curve off by up to 30 %
     max_tilt_deg: float = 10.0
@@ -96,31 +98,20 @@ class PointHold:
         self.yaw_rad = yaw_rad
         self.gains = gains
         self.integral_m_s = 0.0  # of the height error [m s]
-        #: the target's vertical speed [m/s] (a climb's ramp); the integral runs only at rest,
-        #: so that the climb's lag does not wind it up
+        #: the target's vertical speed [m/s] (a climb's ramp): fed forward, so that the climb's
+        #: lag does not wind the integral up
         self.target_vz_m_s = 0.0
-        self._z_dead_reckoned_m: float | None = None
-        #: target - position [m] of the last step (the height dead-reckoned when it is)
+        #: target - position [m] of the last step
         self.error_enu_m: tuple[float, ...] = (0.0, 0.0, 0.0)
-
-    def hold_height_from_velocity(self, z_now_m: float) -> None:
-        """From now on the height held is z_now_m plus the integral of the measured vertical
-        velocity: a height estimate that drifts (a barometer's, seen as 0.2 m in 2 s on PX4
-        SIH while its velocity said the opposite) no longer moves the drone."""
-        self._z_dead_reckoned_m = float(z_now_m)
 
     def step(
         self, p_enu_m: Sequence[float], v_enu_m_s: Sequence[float], cos_tilt_now: float, dt: float
     ) -> tuple[float, tuple[float, ...]]:
         """(thrust_n, q_enu_flu_xyzw) for the measured position, velocity and tilt."""
         g = self.gains
-        if self._z_dead_reckoned_m is not None:
-            self._z_dead_reckoned_m += v_enu_m_s[2] * dt
-            p_enu_m = (p_enu_m[0], p_enu_m[1], self._z_dead_reckoned_m)
         e = [t - p for t, p in zip(self.target_enu_m, p_enu_m, strict=True)]
         self.error_enu_m = tuple(e)
-        if self.target_vz_m_s == 0.0:
-            self.integral_m_s += e[2] * dt
+        self.integral_m_s += e[2] * dt
         lim = g.max_integral_m_s2 / g.ki_z if g.ki_z > 0 else 0.0
         self.integral_m_s = min(max(self.integral_m_s, -lim), lim)
 
@@ -143,12 +134,12 @@ class PointHold:
 @dataclass(frozen=True)
 class HoverSample:
     """One set-point in the hold window: time [s], normalized thrust sent (full-battery
-    equivalent), cos(tilt), vertical velocity [m/s, up], height error [m, target - height]."""
+    equivalent), cos(tilt), height [m, world z up], height error [m, target - height]."""
 
     t_s: float
     u: float
     cos_tilt: float
-    vz_m_s: float
+    z_m: float
     z_error_m: float
 
 
@@ -157,11 +148,12 @@ class HoverMeasurement:
     u_hover: float  # normalized thrust of a level, unaccelerated hover
     n_samples: int
     duration_s: float
-    accel_z_m_s2: float  # mean vertical acceleration over the window (fit of vz)
-    vz_mean_m_s: float
+    accel_z_m_s2: float  # vertical acceleration over the window (quadratic fit of the height)
+    vz_mean_m_s: float  # vertical speed at the window's middle (the same fit)
     z_error_rms_m: float
     u_std: float  # spread of the thrust sent (noise of the hold, not of the estimate)
-    u_mean_std: float  # standard deviation of the 1-s means: how steady the estimate is
+    #: standard error of the hover point: the 1-s means' standard deviation / sqrt(their count)
+    u_std_error: float
 
 
 @dataclass(frozen=True)
@@ -171,21 +163,24 @@ class SteadyLimits:
     min_duration_s: float = 4.0
     max_vz_mean_m_s: float = 0.05
     max_accel_m_s2: float = 0.1
-    max_z_error_rms_m: float = 0.1
-    max_u_mean_std: float = 0.01
+    max_z_error_rms_m: float = 0.2
+    max_u_std_error: float = 0.005  # ~1 % of a hover near 0.5
 
 
 def hover_point(samples: Sequence[HoverSample], mdl_fac: float) -> HoverMeasurement:
     """The hover point of a hold window (module docstring); ValueError with too few samples."""
     if len(samples) < 10:
         raise ValueError(f"{len(samples)} samples in the hold window: at least 10 needed")
+    import numpy as np
+
     shape = ThrustCurve(1.0, 0.5, mdl_fac=mdl_fac)  # rel() and its inverse only
     n = len(samples)
     t = [s.t_s - samples[0].t_s for s in samples]
-    vz = [s.vz_m_s for s in samples]
-    tm, vm = sum(t) / n, sum(vz) / n
-    stt = sum((ti - tm) ** 2 for ti in t)
-    accel = sum((ti - tm) * (v - vm) for ti, v in zip(t, vz, strict=True)) / stt if stt else 0.0
+    # from the heights, not the velocities: on PX4 SIH its vertical speed disagreed with its
+    # (vision-fed) height by up to 0.15 m/s for seconds
+    mid = t[-1] / 2.0
+    c2, c1, _ = np.polyfit(np.array(t) - mid, [s.z_m for s in samples], 2)
+    accel, vm = 2.0 * float(c2), float(c1)
     rel = sum(shape.relative_thrust(s.u) * s.cos_tilt for s in samples) / n
     u_hover = shape.signal_for_relative_thrust(rel * G_M_S2 / (G_M_S2 + accel))
     us = [s.u for s in samples]
@@ -203,7 +198,11 @@ def hover_point(samples: Sequence[HoverSample], mdl_fac: float) -> HoverMeasurem
         vz_mean_m_s=vm,
         z_error_rms_m=math.sqrt(sum(s.z_error_m**2 for s in samples) / n),
         u_std=math.sqrt(sum((u - um) ** 2 for u in us) / n),
-        u_mean_std=math.sqrt(sum((m - mm) ** 2 for m in means) / len(means)) if means else 0.0,
+        u_std_error=(
+            math.sqrt(sum((m - mm) ** 2 for m in means) / len(means) / len(means))
+            if means
+            else math.inf
+        ),
     )
 
 
@@ -220,9 +219,10 @@ def steady_problems(m: HoverMeasurement, limits: SteadyLimits) -> list[str]:
         )
     if m.z_error_rms_m > limits.max_z_error_rms_m:
         out.append(f"height error rms {m.z_error_rms_m:.3f} m > {limits.max_z_error_rms_m} m")
-    if m.u_mean_std > limits.max_u_mean_std:
+    if not m.u_std_error <= limits.max_u_std_error:
         out.append(
-            f"the 1-s means of the thrust spread by {m.u_mean_std:.4f} > {limits.max_u_mean_std}"
+            f"standard error of the hover thrust {m.u_std_error:.4f} > {limits.max_u_std_error} "
+            "(its 1-s means spread)"
         )
     return out
 

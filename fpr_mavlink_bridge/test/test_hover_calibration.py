@@ -25,7 +25,7 @@ from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve
 
 
 def _window(u, cos_t=1.0, accel=0.0, n=300, dt=0.02):
-    return [HoverSample(i * dt, u, cos_t, accel * i * dt, 0.0) for i in range(n)]
+    return [HoverSample(i * dt, u, cos_t, 0.5 * accel * (i * dt) ** 2, 0.0) for i in range(n)]
 
 
 def test_hover_point_of_a_steady_level_hover_is_the_mean_thrust():
@@ -52,7 +52,7 @@ def test_hover_point_corrects_tilt_and_vertical_acceleration():
 def test_an_unsteady_or_short_window_is_refused_with_the_reason():
     with pytest.raises(ValueError, match="at least 10"):
         hover_point(_window(0.5, n=3), 0.0)
-    moving = [HoverSample(i * 0.02, 0.5, 1.0, 0.2, 0.3) for i in range(100)]
+    moving = [HoverSample(i * 0.02, 0.5, 1.0, 1.0 + 0.2 * i * 0.02, 0.3) for i in range(100)]
     problems = steady_problems(hover_point(moving, 0.0), SteadyLimits())
     text = "; ".join(problems)
     assert "hold window 2.0 s" in text and "vertical speed +0.200" in text
@@ -75,7 +75,7 @@ def _fly_point_mass(curve_says: ThrustCurve, true_hover_u: float, seconds: float
         z = max(z + vz * dt, 0.0)
         vz = vz if z > 0.0 else max(vz, 0.0)
         if i * dt > seconds - 6.0:
-            samples.append(HoverSample(i * dt, u, 1.0, vz, hold.error_enu_m[2]))
+            samples.append(HoverSample(i * dt, u, 1.0, z, hold.error_enu_m[2]))
     return hover_point(samples, curve_says.mdl_fac), q
 
 
@@ -125,3 +125,20 @@ def test_the_command_refuses_bad_arguments(capsys):
     args = parse_args(["--connection", "nowhere", "--out", "x.yaml", "--mass-kg", "1"])
     assert calibrate(args, log=lines.append) == 2
     assert "connection = 'nowhere': not understood" in lines[0]
+
+
+def test_the_command_refuses_to_arm_a_px4_whose_offboard_loss_does_not_land():
+    from fpr_mavlink_bridge.calibrate_thrust import calibrate, parse_args
+    from fpr_mavlink_bridge.fake_px4 import FakePx4
+
+    with FakePx4() as fake:
+        fake.params["COM_OBL_RC_ACT"] = 0  # PX4's default: Position mode, blind without RC
+        lines: list[str] = []
+        args = parse_args(
+            ["--connection", f"udpout:{fake.address}", "--mass-kg", "1.05", "--out", "x.yaml"]
+        )
+        assert calibrate(args, log=lines.append) == 1
+        assert not fake.armed
+    text = "\n".join(lines)
+    assert "COM_OBL_RC_ACT = 0, needed 4" in text, text
+    assert "--px4-params set" in text

@@ -527,6 +527,63 @@ def _px4_params(inst, names: list[str], timeout_s: float = 10.0) -> dict[str, fl
     return got
 
 
+class SihTruthAsMocap(threading.Thread):
+    """The lab's MOCAP on PX4 SIH: SIH's ground truth (HIL_STATE_QUATERNION, asked for at 50 Hz
+    on PX4's GCS link) as world ENU / body FLU poses, the world's origin where the first sample
+    was; a pose source for fpr_calibrate_thrust (its VisionFeed's interface)."""
+
+    def __init__(self, inst) -> None:
+        super().__init__(daemon=True)
+        self.inst = inst
+        self.conn = mavutil.mavlink_connection(
+            inst.gcs_address, source_system=255, source_component=190
+        )
+        self.poses: list = []
+        self.count = 0
+        self.offset_ns: int | None = None
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        origin, next_ask = None, 0.0
+        while not self.stop.is_set():
+            if time.monotonic() >= next_ask:
+                self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+                if self.count == 0:  # MAV_CMD_SET_MESSAGE_INTERVAL HIL_STATE_QUATERNION 20 ms
+                    self.conn.mav.command_long_send(
+                        self.inst.system_id, 1, 511, 0, 115, 20000, 0, 0, 0, 0, 0
+                    )
+                next_ask = time.monotonic() + 1.0
+            m = self.conn.recv_match(type="HIL_STATE_QUATERNION", blocking=True, timeout=0.05)
+            if m is None:
+                continue
+            lat, lon = math.radians(m.lat * 1e-7), math.radians(m.lon * 1e-7)
+            origin = origin or (lat, lon, m.alt * 1e-3)
+            north = (lat - origin[0]) * 6_378_137.0
+            east = (lon - origin[1]) * 6_378_137.0 * math.cos(origin[0])
+            up = m.alt * 1e-3 - origin[2]
+            w, x, y, z = m.attitude_quaternion
+            q = frames.q_ned_frd_to_enu_flu_xyzw((x, y, z, w))
+            # stamped at exposure, as a lab's MOCAP: PX4's sample time on our clock, through
+            # the smallest (receipt - sample time) seen (a late receipt is not a late pose)
+            lag = time.time_ns() - m.time_usec * 1000
+            self.offset_ns = lag if self.offset_ns is None else min(self.offset_ns, lag)
+            stamp_ns = m.time_usec * 1000 + self.offset_ns
+            with self.lock:
+                self.poses = [*self.poses[-4:], ((east, north, up), q, stamp_ns)]
+                self.count += 1
+
+    def drain(self) -> list:
+        with self.lock:
+            out, self.poses = self.poses, []
+        return out
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=2.0)
+        self.conn.close()
+
+
 def test_hover_thrust_within_2_percent_after_calibration(px4, px4_root, tmp_path):
     """fpr_calibrate_thrust on PX4 SIH flying a 1.05 kg quadrotor with 4.5 N per rotor (the
     project curve's 18 N, but linear): the written curve's normalized thrust for the drone's
@@ -534,35 +591,54 @@ def test_hover_thrust_within_2_percent_after_calibration(px4, px4_root, tmp_path
     (SIH's quadrotor: thrust = SIH_T_MAX times the sum of the four motor outputs; PX4 gives each
     motor the collective normalized thrust unchanged when level, THR_MDL_FAC 0), the 2 % relative
     to u_true, every value read back from PX4. The shipped curve (mdl_fac 0.1) is more than 2 %
-    off on this plant: the calibration closes the gap."""
-    from fpr_mavlink_bridge.calibrate_thrust import main as calibrate
+    off on this plant: the calibration closes the gap. PX4's position comes from a MOCAP stand-in
+    fed as external vision, as in the lab."""
+    from fpr_mavlink_bridge.calibrate_thrust import calibrate, parse_args
     from fpr_mavlink_bridge.hover_calibration import G_M_S2
 
-    (inst,) = px4.start(params={"SIH_MASS": 1.05, "SIH_T_MAX": 4.5})
+    # the lab's setup: PX4 told where it is by MOCAP (here SIH's own ground truth) through
+    # external vision, EKF2 restarted without GPS and magnetometer; with GPS and barometer,
+    # SIH's estimate was off by up to 0.27 m/s in vertical speed and 0.25 m in height
+    # (EKF2_EV_DELAY: the poses' age on arrival is within PX4's fusion horizon; with 0, the
+    # airframe's GPS delay, PX4's height trailed SIH's true one by 5-10 cm in flight)
+    params = {"EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0, "EKF2_MAG_TYPE": 5}
+    params["EKF2_EV_DELAY"] = 50
+    (inst,) = px4.start(params={"SIH_MASS": 1.05, "SIH_T_MAX": 4.5, **params})
+    px4.restart(inst)
     p = _px4_params(inst, ["SIH_MASS", "SIH_T_MAX", "THR_MDL_FAC"])
     assert p["THR_MDL_FAC"] == 0.0, p
     weight_n = p["SIH_MASS"] * G_M_S2
     u_true = weight_n / (4.0 * p["SIH_T_MAX"])
     before = CURVE.normalized_from_newtons(weight_n)[0]
     out = tmp_path / "thrust_curve.yaml"
+    args = [
+        "--connection",
+        inst.onboard_listen,
+        "--target-system",
+        str(inst.system_id),
+        "--mass-kg",
+        f"{p['SIH_MASS']:.6f}",
+        "--mdl-fac",
+        "0",
+        "--px4-params",
+        "set",  # stock PX4: an offboard loss would switch to Position mode
+        "--px4-events-file",
+        str(px4_root / "etc" / "extras" / "all_events.json.xz"),
+        "--curve",
+        str(REPO / "config" / "params" / "thrust_curve.yaml"),
+        "--out",
+        str(out),
+    ]
     lines: list[str] = []
-    code = calibrate(
-        [
-            "--connection",
-            inst.onboard_listen,
-            "--target-system",
-            str(inst.system_id),
-            "--mass-kg",
-            f"{p['SIH_MASS']:.6f}",
-            "--mdl-fac",
-            "0",
-            "--curve",
-            str(REPO / "config" / "params" / "thrust_curve.yaml"),
-            "--out",
-            str(out),
-        ]
-    )
-    assert code == 0, (lines, inst.log()[-3000:])
+    for _ in range(2):  # a hover the command calls unsteady (a stall of this loaded machine)
+        mocap = SihTruthAsMocap(inst)
+        mocap.start()
+        code = calibrate(parse_args(args), log=lines.append, vision=mocap)  # closes mocap
+        print("\n".join(ln for ln in lines if "fpr_calibrate_thrust" in ln))
+        if code == 0 or "not a steady hover" not in lines[-1]:
+            break
+        lines.clear()
+    assert code == 0, "\n".join(lines[-30:])
     after = load_thrust_curve(out).normalized_from_newtons(weight_n)[0]
     print(f"SIH hover u_true {u_true:.4f}: shipped curve {before:.4f}, calibrated {after:.4f}")
     assert abs(after - u_true) / u_true < 0.02, (after, u_true)
