@@ -1,8 +1,6 @@
-# Default parameters of the MAVLink relay (fpr_mavlink_bridge, executable `relay`), one relay per
-# drone on its onboard computer. Per drone, override at least drone_index (and the node name):
-#   ros2 run fpr_mavlink_bridge relay --ros-args -r __node:=relay2 \
-#     --params-file share/fpr_config/params/relay.yaml -p drone_index:=1
-# The thrust curve lives in thrust_curve.yaml (shared with fpr_sim), not here.
+# Default parameters of the MAVLink relay (fpr_mavlink_bridge `relay`), one per drone on its
+# onboard computer; per drone, at least the node name and drone_index differ (docs/relay.md).
+# The thrust curve is thrust_curve.yaml's (shared with fpr_sim), not here.
 /**:
   ros__parameters:
     drone_index: 0                  # 0-based; topics /fpr/drone<index+1>/command and /status

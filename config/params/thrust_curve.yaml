@@ -1,12 +1,6 @@
-# Thrust curve of the prototype drone (paper: 1.05 kg, 18 N max thrust at full battery).
-# One file for both sides of the MAVLink link: fpr_mavlink_bridge converts commanded newtons to
-# PX4 normalized thrust with it, and fpr_sim's emulated autopilot converts normalized thrust back
-# to newtons with it (fpr_mavlink_bridge.thrust_curve.load_thrust_curve reads this file).
-#
-# Model (PX4 THR_MDL_FAC form), u = normalized thrust in SET_ATTITUDE_TARGET.thrust, [0, 1]:
-#   thrust_n(u) = max_thrust_n * (mdl_fac * u^2 + (1 - mdl_fac) * u)
-# calibrated at hover: max_thrust_n = hover_thrust_n / rel(hover_thrust_normalized).
-# With the numbers below: max_thrust_n = 10.297 / (0.1 * 0.5961^2 + 0.9 * 0.5961) = 18.0 N.
+# Thrust curve of the prototype drone (paper: 1.05 kg, 18 N at full battery), newtons <->
+# PX4 normalized thrust for the relay and fpr_sim's emulated PX4 alike; the model and its
+# calibration (fpr_calibrate_thrust): docs/px4.md, "Hover-thrust calibration".
 thrust_curve:
   # [N] thrust at the calibration point: the drone's weight in free hover, 1.05 kg * 9.80665 m/s^2.
   hover_thrust_n: 10.297

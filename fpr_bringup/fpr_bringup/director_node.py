@@ -73,6 +73,8 @@ from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
 #: the state a lifecycle transition ends in, by the director's label for it
 _GOAL = {"configure": "inactive", "activate": "active", "deactivate": "inactive"}
+#: [s] pauses before the second and third disarm attempt of a relay (they came back to back)
+DISARM_RETRY_PAUSE_S = (1.0, 2.0)
 
 
 class FlightError(RuntimeError):
@@ -735,6 +737,8 @@ class Director(Node):
                 self.say(f"warning: {exc}")
         for r in self.relays:
             for attempt in range(3):
+                if attempt:  # PX4's land detector may still say "not landed": give it time
+                    time.sleep(DISARM_RETRY_PAUSE_S[attempt - 1])
                 try:
                     res = self.call(
                         SetBool, f"/{r.name}/arm", SetBool.Request(data=False), timeout=10.0
