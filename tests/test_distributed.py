@@ -397,6 +397,7 @@ def test_graph_flies_across_network_namespaces_and_command_latency_is_measured(t
 
 # ------------------------------------------------------------- the real graph, distributed
 REAL = REPO / "config" / "graph" / "real.yaml"
+STARVED = "state rejected: the estimator flags it stale"
 CENTRAL_NODES = ["fpr_mocap", "fpr_estimator", "fpr_controller", "fpr_record", "fpr_director"]
 
 # The lab's MOCAP driver, played by the world: each MocapFrame of the simulator (its own ROS
@@ -483,7 +484,10 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
     onboard computer's line to its autopilot). The test's setup reaches real.yaml only through
     fpr_fly's --set and per-drone files in a directory of the test's (drone_params_dir). The
     director is started before any relay exists and waits for them over the network; with drone
-    3's autopilot unreachable it arms no drone; with drone 3's computer fixed the robot flies."""
+    3's autopilot unreachable it arms no drone; with drone 3's computer fixed the robot flies.
+    On a machine so loaded that the MOCAP samples come further apart than the estimator's
+    stale_after_s (0.1 s: seen at load average 26 on 2 cores) the controller descends, as it
+    must; that flight is flown again once, the world back on its stand (the test says so)."""
     reason = _namespaces_allowed()
     if reason is not None:
         pytest.skip(f"network namespaces unavailable, distributed real graph not run: {reason}")
@@ -566,16 +570,15 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
             time.sleep(0.2)
         seen[f"drone{k}"] = _started_nodes(_children(procs[f"drone{k}"].pid))
 
+    def start_world() -> None:
+        start("world_sim", "world", sim_cmd, world_env)
+        lab = [sys.executable, "-c", LAB_DRIVER, str(world_domain), str(lab_domain)]
+        start("world_mocap", "world", lab, env)
+
     seen: dict[str, list[str]] = {}
     try:
         net.up()
-        start("world_sim", "world", sim_cmd, world_env)
-        start(
-            "world_mocap",
-            "world",
-            [sys.executable, "-c", LAB_DRIVER, str(world_domain), str(lab_domain)],
-            env,
-        )
+        start_world()
         # 1. the central computer first: its director waits for relays that do not exist yet;
         # drone 3's onboard computer then comes up with no autopilot on its line (a port where
         # nothing answers): the director must not arm the robot
@@ -596,18 +599,31 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
         procs["drone3"].send_signal(15)
         assert procs["drone3"].wait(timeout=60) == 0, logs["drone3"].read_text()[-3000:]
         start_drone(3, drones_dir)
-        start("central", "central", [*fly, *central_args, "--output", str(out)], env)
-        # an operator's go, from the central computer, once the robot hovers
-        _wait_text(logs["central"], procs["central"], GO_WAIT, 300)
-        go = subprocess.run(
-            [*net.prefix("central"), sys.executable, "-c", _GO_CODE],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=180,
-        )
-        assert go.returncode == 0, f"go refused or failed: {go.stdout}{go.stderr}"
-        rc = procs["central"].wait(timeout=400)
+        for attempt in range(2):
+            flown = out if attempt == 0 else tmp_path / "out_again"
+            start("central", "central", [*fly, *central_args, "--output", str(flown)], env)
+            # an operator's go, from the central computer, once the robot hovers
+            _wait_text(logs["central"], procs["central"], GO_WAIT, 300)
+            go = subprocess.run(
+                [*net.prefix("central"), sys.executable, "-c", _GO_CODE],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=180,
+            )
+            assert go.returncode == 0, f"go refused or failed: {go.stdout}{go.stderr}"
+            rc = procs["central"].wait(timeout=400)
+            text = logs["central"].read_text()
+            if rc == 0 or STARVED not in text or attempt == 1:
+                break
+            # a machine so loaded that the MOCAP samples came more than stale_after_s apart:
+            # the controller descended, as it must; the world is put back on its stand, once
+            print(f"flight aborted by stale states (load {os.getloadavg()[0]:.1f}): again")
+            logs["central_starved"] = logs["central"].rename(tmp_path / "central_starved.log")
+            for name in ("world_mocap", "world_sim"):
+                procs[name].send_signal(2)
+                procs[name].wait(timeout=60)
+            start_world()
     finally:
         for name in (
             "drone1",
@@ -659,7 +675,7 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
         assert f"udpout:{net.ip['world']}:{port + k - 1}" in relay_log
         assert str(drones_dir / f"drone{k}.yaml") in relay_log
     # the bag holds the real graph's topics only: no /clock, no ground truth from the world
-    bag = BagReader(out / "bag")
+    bag = BagReader(flown / "bag")
     counts = bag.message_counts  # the recorder declares its topics up front: count messages
     assert counts["/mocap/platform/pose"] > 100 and counts["/fpr/state"] > 100, counts
     leaked = {
