@@ -185,6 +185,7 @@ class VisionFeed:
         import threading
 
         import rclpy
+        from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
 
         from fpr_common.qos import SENSOR_QOS
@@ -193,10 +194,11 @@ class VisionFeed:
         self._lock = threading.Lock()
         self._poses: list[tuple[tuple, tuple, int]] = []
         self.body = body
-        rclpy.init()
-        self._node = rclpy.create_node("fpr_calibrate_thrust")
+        self._ctx = Context()  # its own: the caller's rclpy (a test's) is left alone
+        rclpy.init(context=self._ctx)
+        self._node = rclpy.create_node("fpr_calibrate_thrust", context=self._ctx)
         self._node.create_subscription(MocapFrame, topic, self._on_frame, SENSOR_QOS)
-        self._ex = SingleThreadedExecutor()
+        self._ex = SingleThreadedExecutor(context=self._ctx)
         self._ex.add_node(self._node)
         self._thread = threading.Thread(target=self._ex.spin, daemon=True)
         self._thread.start()
@@ -217,12 +219,10 @@ class VisionFeed:
         return out
 
     def close(self) -> None:
-        import rclpy
-
         self._ex.shutdown()
         self._thread.join(timeout=5.0)
         self._node.destroy_node()
-        rclpy.try_shutdown()
+        self._ctx.try_shutdown()
 
 
 def check_px4_params(fl: Flight, mode: str, vision: bool, log) -> None:

@@ -142,3 +142,41 @@ def test_the_command_refuses_to_arm_a_px4_whose_offboard_loss_does_not_land():
     text = "\n".join(lines)
     assert "COM_OBL_RC_ACT = 0, needed 4" in text, text
     assert "--px4-params set" in text
+
+
+def test_the_vision_feed_hands_over_its_bodys_mocap_pose():
+    """--vision-body: the body's pose from fpr_msgs/MocapFrame, with the frame's stamp [ns]."""
+    import time
+
+    import rclpy
+    from geometry_msgs.msg import Pose
+    from rclpy.context import Context
+
+    from fpr_common.qos import SENSOR_QOS
+    from fpr_mavlink_bridge.calibrate_thrust import VisionFeed
+    from fpr_msgs.msg import MocapFrame
+
+    topic = "/fpr_test/calibration_mocap"
+    feed = VisionFeed(topic, "drone2")
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("fpr_test_mocap", context=ctx)
+    try:
+        pub = node.create_publisher(MocapFrame, topic, SENSOR_QOS)
+        frame = MocapFrame(body_names=["drone1", "drone2"], poses=[Pose(), Pose()])
+        frame.poses[1].position.x, frame.poses[1].position.z = 0.5, 1.25
+        frame.poses[1].orientation.w = 1.0
+        frame.header.stamp.sec, frame.header.stamp.nanosec = 12, 500
+        got, end = [], time.monotonic() + 20.0
+        while not got and time.monotonic() < end:
+            pub.publish(frame)
+            time.sleep(0.1)
+            got = feed.drain()
+    finally:
+        feed.close()
+        node.destroy_node()
+        ctx.try_shutdown()
+    assert got, "no pose from the MocapFrame topic in 20 s"
+    p, q, stamp_ns = got[-1]
+    assert p == (0.5, 0.0, 1.25) and q == (0.0, 0.0, 0.0, 1.0)
+    assert stamp_ns == 12_000_000_500
