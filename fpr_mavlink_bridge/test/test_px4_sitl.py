@@ -599,8 +599,7 @@ def test_hover_thrust_within_2_percent_after_calibration(px4, px4_root, tmp_path
     # the lab's setup: PX4 told where it is by MOCAP (here SIH's own ground truth) through
     # external vision, EKF2 restarted without GPS and magnetometer; with GPS and barometer,
     # SIH's estimate was off by up to 0.27 m/s in vertical speed and 0.25 m in height
-    # (EKF2_EV_DELAY: the poses' age on arrival is within PX4's fusion horizon; with 0, the
-    # airframe's GPS delay, PX4's height trailed SIH's true one by 5-10 cm in flight)
+    # (EKF2_EV_DELAY 50 ms: the poses' age on arrival, within PX4's fusion horizon)
     params = {"EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0, "EKF2_MAG_TYPE": 5}
     params["EKF2_EV_DELAY"] = 50
     (inst,) = px4.start(params={"SIH_MASS": 1.05, "SIH_T_MAX": 4.5, **params})
