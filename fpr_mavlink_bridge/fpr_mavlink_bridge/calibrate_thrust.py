@@ -3,7 +3,7 @@
     fpr_calibrate_thrust --connection CONN --mass-kg M --out thrust_curve.yaml
                          [--curve BASE.yaml] [--mdl-fac F] [--height-m 1.0]
                          [--settle-s 6] [--hold-s 10] [--target-system 1]
-                         [--px4-params check|set] [--vision-body drone2]
+                         [--px4-params check|set] [--vision-body drone2 | --vision-pose-topic T]
 
 It flies: the drone alone (off the robot), in OFFBOARD attitude mode over MAVLink, as the relay
 does. It takes off by height_m above where it stands, holds that point with a PID on PX4's own
@@ -14,9 +14,9 @@ replaced: hover_thrust_n = mass_kg * g at the measured hover_thrust_normalized (
 when given). Nothing is written when the hover was not steady; exit code 0 only when written.
 The hold and the measurement are only as good as PX4's position estimate: in the lab, MOCAP fed
 as external vision (--vision-body forwards that body's pose from fpr_msgs/MocapFrame, as the
-relay's vision_body does). Before it arms, PX4's parameters are checked as the relay checks
-them (px4_params: an offboard loss must land): refused naming each (check, the default), or set
-(set).
+relay's vision_body does; --vision-pose-topic a lab driver's PoseStamped). Before it arms, PX4's
+parameters are checked as the relay checks them (px4_params: an offboard loss must land):
+refused naming each (check, the default), or set (set).
 docs/px4.md, "Hover-thrust calibration".
 """
 
@@ -90,11 +90,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     ap.add_argument("--vision-body", default="", help="MOCAP body fed to PX4 as external vision")
     ap.add_argument("--vision-topic", default="/mocap/frame", help="its fpr_msgs/MocapFrame topic")
+    ap.add_argument(
+        "--vision-pose-topic", default="", help="or a PoseStamped topic, e.g. /mocap/drone2/pose"
+    )
     args = ap.parse_args(argv)
     for name in ("mass_kg", "height_m", "settle_s", "hold_s"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0.0):
             ap.error(f"--{name.replace('_', '-')} = {v}: must be a finite value > 0")
+    if args.vision_body and args.vision_pose_topic:
+        ap.error("--vision-body and --vision-pose-topic: one source of the drone's pose only")
     if args.height_m > 3.0:
         ap.error(f"--height-m = {args.height_m}: at most 3 m (a drone alone, near the floor)")
     return args
@@ -177,14 +182,16 @@ class Flight:
 
 
 class VisionFeed:
-    """The MOCAP pose of one body, from fpr_msgs/MocapFrame (rclpy, in a thread of its own),
-    for the main loop to forward (RelayCore is single-threaded). A pose source is anything with
+    """The MOCAP pose of one body, from fpr_msgs/MocapFrame (`body` named), or from a lab
+    driver's geometry_msgs/PoseStamped topic (`body` None), by rclpy in a thread of its own, for
+    the main loop to forward (RelayCore is single-threaded). A pose source is anything with
     drain() -> [(p_enu_m, q_enu_flu_xyzw, exposure stamp [ns, wall clock])] and close()."""
 
-    def __init__(self, topic: str, body: str) -> None:
+    def __init__(self, topic: str, body: str | None) -> None:
         import threading
 
         import rclpy
+        from geometry_msgs.msg import PoseStamped
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
 
@@ -197,7 +204,10 @@ class VisionFeed:
         self._ctx = Context()  # its own: the caller's rclpy (a test's) is left alone
         rclpy.init(context=self._ctx)
         self._node = rclpy.create_node("fpr_calibrate_thrust", context=self._ctx)
-        self._node.create_subscription(MocapFrame, topic, self._on_frame, SENSOR_QOS)
+        if body is None:
+            self._node.create_subscription(PoseStamped, topic, self._on_pose, SENSOR_QOS)
+        else:
+            self._node.create_subscription(MocapFrame, topic, self._on_frame, SENSOR_QOS)
         self._ex = SingleThreadedExecutor(context=self._ctx)
         self._ex.add_node(self._node)
         self._thread = threading.Thread(target=self._ex.spin, daemon=True)
@@ -205,11 +215,15 @@ class VisionFeed:
 
     def _on_frame(self, msg) -> None:
         names = list(msg.body_names)
-        if self.body not in names:
-            return
-        pose = msg.poses[names.index(self.body)]
+        if self.body in names:
+            self._add(msg.poses[names.index(self.body)], msg.header.stamp)
+
+    def _on_pose(self, msg) -> None:
+        self._add(msg.pose, msg.header.stamp)
+
+    def _add(self, pose, stamp) -> None:
         p, q = pose.position, pose.orientation
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         with self._lock:
             self._poses = (self._poses + [((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), stamp_ns)])[-5:]
 
@@ -272,6 +286,8 @@ def calibrate(args: argparse.Namespace, log=print, vision=None) -> int:
     fl = Flight(core, log)
     if vision is None and args.vision_body:
         vision = VisionFeed(args.vision_topic, args.vision_body)
+    elif vision is None and args.vision_pose_topic:
+        vision = VisionFeed(args.vision_pose_topic, None)
     fl.vision = vision
     samples: list[HoverSample] = []
     flying = False

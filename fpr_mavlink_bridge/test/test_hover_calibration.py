@@ -180,3 +180,39 @@ def test_the_vision_feed_hands_over_its_bodys_mocap_pose():
     p, q, stamp_ns = got[-1]
     assert p == (0.5, 0.0, 1.25) and q == (0.0, 0.0, 0.0, 1.0)
     assert stamp_ns == 12_000_000_500
+
+
+def test_the_vision_feed_reads_a_lab_drivers_pose_topic_too():
+    """--vision-pose-topic: a lab driver's geometry_msgs/PoseStamped (real.yaml's pose_topics)."""
+    import time
+
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.context import Context
+
+    from fpr_common.qos import SENSOR_QOS
+    from fpr_mavlink_bridge.calibrate_thrust import VisionFeed, parse_args
+
+    with pytest.raises(SystemExit):
+        parse_args(["--connection", "x", "--mass-kg", "1", "--out", "x.yaml", "--vision-body",
+                    "drone2", "--vision-pose-topic", "/mocap/drone2/pose"])  # fmt: skip
+    topic = "/fpr_test/calibration_pose"
+    feed = VisionFeed(topic, None)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("fpr_test_pose", context=ctx)
+    try:
+        pub = node.create_publisher(PoseStamped, topic, SENSOR_QOS)
+        msg = PoseStamped()
+        msg.pose.position.y, msg.pose.orientation.w = -0.3, 1.0
+        msg.header.stamp.sec = 7
+        got, end = [], time.monotonic() + 20.0
+        while not got and time.monotonic() < end:
+            pub.publish(msg)
+            time.sleep(0.1)
+            got = feed.drain()
+    finally:
+        feed.close()
+        node.destroy_node()
+        ctx.try_shutdown()
+    assert got and got[-1] == ((0.0, -0.3, 0.0), (0.0, 0.0, 0.0, 1.0), 7_000_000_000), got
