@@ -25,13 +25,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, stats_us, time_calls, write_results  # noqa: E402
-from fpr_controller.cascade import (  # noqa: E402
-    CascadeController,
-    default_config,
-    drone_setpoints,
-    error_vector,
-    heading_vectors,
-)
+from fpr_controller.blocks import drone_setpoints, error_vector, heading_vectors  # noqa: E402
+from fpr_controller.config import default_config  # noqa: E402
+from fpr_controller.laws.cascade import CascadeController  # noqa: E402
 from fpr_model.control_terms import control_terms  # noqa: E402
 from fpr_model.description import load_description  # noqa: E402
 from fpr_model.model import FprModel  # noqa: E402

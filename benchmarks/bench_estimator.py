@@ -112,7 +112,8 @@ class SimPlant:
     sim's true configuration; the sim's realism effects are the unmodelled forces."""
 
     def __init__(self, desc, model: FprModel, traj, realism: str, seed: int):
-        from fpr_controller.cascade import CascadeController, default_config
+        from fpr_controller.config import default_config
+        from fpr_controller.laws.cascade import CascadeController
         from fpr_sim.core import Simulator, hover_commands
         from fpr_sim.realism import load_realism
 

@@ -39,7 +39,10 @@ import time
 
 import numpy as np
 
-from fpr_controller import baseline, cascade, gains
+from fpr_controller import gains
+from fpr_controller.config import ConfigurationError, ControllerConfig, make_gains, setting_vector
+from fpr_controller.laws.baseline import BaselineController, make_baseline_config
+from fpr_controller.laws.cascade import CascadeController
 from fpr_estimator.bodies import BodyMap, BodyPose, ConfigurationSolver, check_pose
 from fpr_estimator.kalman import (
     FilterConfig,
@@ -88,7 +91,7 @@ def controller_vectors(model: FprModel, args: argparse.Namespace) -> dict[str, n
     for key in gains.PER_COORDINATE:
         flat = getattr(args, key)
         if flat is not None:
-            per[key] = cascade._vector(key, flat, model.n_q)
+            per[key] = setting_vector(key, flat, model.n_q)
     return per
 
 
@@ -168,8 +171,8 @@ def fly(args: argparse.Namespace) -> dict:
     n_q = model.n_q
     per = controller_vectors(model, args)
     graph = graph_controller_parameters()
-    cfg = cascade.ControllerConfig(
-        gains=cascade.make_gains(n_q, per["kp"], per["kd"], per["ki"]),
+    cfg = ControllerConfig(
+        gains=make_gains(n_q, per["kp"], per["kd"], per["ki"]),
         integral_limit=per["integral_limit"],
         ground_z_m=0.1,
         idle_output="hold",
@@ -181,9 +184,9 @@ def fly(args: argparse.Namespace) -> dict:
     )
     cfg.validate(n_q)
     if args.controller == "baseline":
-        ctrl = baseline.BaselineController(model, traj, cfg, baseline.make_baseline_config())
+        ctrl = BaselineController(model, traj, cfg, make_baseline_config())
     else:
-        ctrl = cascade.CascadeController(model, traj, cfg)
+        ctrl = CascadeController(model, traj, cfg)
 
     solver = ConfigurationSolver(
         model, BodyMap.from_description(desc), fit_platform_and_drones=args.mocap_fit == "on"
@@ -423,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         res = fly(args)
-    except (DescriptionError, TrajectoryError, gains.GainError, cascade.ConfigurationError) as exc:
+    except (DescriptionError, TrajectoryError, gains.GainError, ConfigurationError) as exc:
         print(f"bench_tracking: {exc}", file=sys.stderr)  # names file and field: one line
         return 2
     line = " ".join(f"{k} {v:.2f}" for k, v in res["mean_abs"].items())

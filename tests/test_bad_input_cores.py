@@ -191,7 +191,8 @@ def test_relay_never_turns_a_command_into_a_nan_or_out_of_range_setpoint(
 # ------------------------------------------------------------------------ controller input
 @pytest.fixture(scope="module")
 def controller(model):
-    from fpr_controller.cascade import CascadeController, default_config
+    from fpr_controller.config import default_config
+    from fpr_controller.laws.cascade import CascadeController
     from fpr_model.trajectory import load_trajectory
 
     traj = load_trajectory("fault_hover", joint_names=model.joint_names)

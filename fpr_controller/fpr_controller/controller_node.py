@@ -1,6 +1,6 @@
-"""Controller node `fpr_controller` (lifecycle): the cascade controller of fpr_controller.cascade
-(or, with `law = baseline`, the per-drone position-control baseline of fpr_controller.baseline)
-between the estimator and the drones' relays. Both laws share everything else here.
+"""Controller node `fpr_controller` (lifecycle): the supervisor of fpr_controller.supervisor
+around one law of fpr_controller.laws (`law`: the paper's cascade, or the per-drone
+position-control baseline) between the estimator and the drones' relays.
 
 Subscribes  /fpr/state (fpr_msgs/State).
 Publishes   /fpr/drone<k>/command (fpr_msgs/DroneCommand, k = drone index + 1), /fpr/reference,
@@ -43,8 +43,18 @@ from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_common.ros import declare_stamp_window, publishers_of, unknown_parameters
 from fpr_common.stamp_window import StampWindow
-from fpr_controller import baseline, cascade, gains
+from fpr_controller import gains
+from fpr_controller.config import ConfigurationError, ControllerConfig, make_gains
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
+from fpr_controller.laws import LAWS, make_controller
+from fpr_controller.laws.baseline import make_baseline_config
+from fpr_controller.supervisor import (
+    STATE_DESCEND,
+    STATE_HOLD,
+    STATE_NAMES,
+    Controller,
+    ControllerOutput,
+)
 from fpr_model.description import load_description
 from fpr_model.manoeuvre import robot_trajectory
 from fpr_model.model import FprModel
@@ -62,8 +72,6 @@ _F, _S, _B, _FA, _I = (
 )
 
 # name: (default, type, description, range or None)
-LAWS = ("cascade", "baseline")
-
 PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "law": (
         "cascade",
@@ -201,7 +209,7 @@ class ControllerNode(LifecycleNode):
         self._pub_timer = self.create_timer(
             1.0, self._poll_publishers, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
-        self.controller: cascade.CascadeController | None = None
+        self.controller: Controller | None = None
         self.feasibility: FeasibilityReport | None = None
         self._entities: list[Any] = []
         self._timer = None
@@ -261,39 +269,21 @@ class ControllerNode(LifecycleNode):
                 {name: self._p(name) for name in gains.parameter_names()},
                 str(self._p("joint_overrides")),
             )
-            law_gains = cascade.make_gains(n_q, per["kp"], per["kd"], per["ki"])
-        except (cascade.ConfigurationError, gains.GainError) as exc:
+            law_gains = make_gains(n_q, per["kp"], per["kd"], per["ki"])
+        except (ConfigurationError, gains.GainError) as exc:
             raise ValueError(f"parameter {exc}") from exc
-        gz = float(self._p("ground_z_m"))
-        cfg = cascade.ControllerConfig(
-            gains=law_gains,
-            integral_limit=per["integral_limit"],
-            hold_after_s=float(self._p("hold_after_s")),
-            descend_after_s=float(self._p("descend_after_s")),
-            descent_speed_m_s=float(self._p("descent_speed_m_s")),
-            descent_accel_m_s2=float(self._p("descent_accel_m_s2")),
-            ground_z_m=None if math.isnan(gz) else gz,
-            max_cond=float(self._p("max_cond")),
-            cond_refresh_steps=int(self._p("cond_refresh_steps")),
-            heading_offset_rad=math.radians(float(self._p("heading_offset_deg"))),
-            attitude_lead_s=float(self._p("attitude_lead_s")),
-            attitude_lead_filter_s=float(self._p("attitude_lead_filter_s")),
-            idle_output=str(self._p("idle_output")),
-            disturbance_compensation=per["disturbance_compensation"],
-            disturbance_limit=float(self._p("disturbance_limit")),
-        )
+        cfg = self._controller_config(law_gains, per)
         try:
+            options = {}
             if law == "baseline":
-                bcfg = baseline.make_baseline_config(
+                options["baseline"] = make_baseline_config(
                     self._p("baseline_kp"),
                     self._p("baseline_kd"),
                     self._p("baseline_ki"),
                     self._p("baseline_integral_limit"),
                 )
-                self.controller = baseline.BaselineController(model, traj, cfg, bcfg)
-            else:
-                self.controller = cascade.CascadeController(model, traj, cfg)
-        except cascade.ConfigurationError as exc:
+            self.controller = make_controller(law, model, traj, cfg, **options)
+        except ConfigurationError as exc:
             raise ValueError(f"parameter {exc}") from exc
         self.model = model
         self.feasibility = check_trajectory(
@@ -322,6 +312,27 @@ class ControllerNode(LifecycleNode):
         log.info(
             f"configured: law {law}, robot {model.description.name!r}, trajectory "
             f"{traj.name!r} ({traj.duration_s:.1f} s), trigger {trigger}, {model.n} drones"
+        )
+
+    def _controller_config(self, law_gains, per: dict) -> ControllerConfig:
+        """The supervisor's and the laws' settings from the parameters (gains resolved)."""
+        gz = float(self._p("ground_z_m"))
+        return ControllerConfig(
+            gains=law_gains,
+            integral_limit=per["integral_limit"],
+            hold_after_s=float(self._p("hold_after_s")),
+            descend_after_s=float(self._p("descend_after_s")),
+            descent_speed_m_s=float(self._p("descent_speed_m_s")),
+            descent_accel_m_s2=float(self._p("descent_accel_m_s2")),
+            ground_z_m=None if math.isnan(gz) else gz,
+            max_cond=float(self._p("max_cond")),
+            cond_refresh_steps=int(self._p("cond_refresh_steps")),
+            heading_offset_rad=math.radians(float(self._p("heading_offset_deg"))),
+            attitude_lead_s=float(self._p("attitude_lead_s")),
+            attitude_lead_filter_s=float(self._p("attitude_lead_filter_s")),
+            idle_output=str(self._p("idle_output")),
+            disturbance_compensation=per["disturbance_compensation"],
+            disturbance_limit=float(self._p("disturbance_limit")),
         )
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
@@ -486,7 +497,7 @@ class ControllerNode(LifecycleNode):
             self._diag_pub.publish(self._diagnostic_array(out, stamp))
             self._last_diag_state = out.state
 
-    def _reference_msg(self, out: cascade.ControllerOutput, stamp: Time) -> Reference:
+    def _reference_msg(self, out: ControllerOutput, stamp: Time) -> Reference:
         r = Reference()
         r.header.stamp = stamp
         r.header.frame_id = self._frame
@@ -506,22 +517,20 @@ class ControllerNode(LifecycleNode):
         r.joint_accelerations = s.dv[6:].tolist()
         return r
 
-    def _diagnostic_array(self, out: cascade.ControllerOutput, stamp: Time) -> DiagnosticArray:
+    def _diagnostic_array(self, out: ControllerOutput, stamp: Time) -> DiagnosticArray:
         st = DiagnosticStatus()
-        st.name = f"{self.get_name()}: {self.controller.LAW} controller"
+        st.name = f"{self.get_name()}: {self.controller.law.name} controller"
         st.hardware_id = self.model.description.name
-        if out.state == cascade.STATE_DESCEND:
+        if out.state == STATE_DESCEND:
             st.level = DiagnosticStatus.ERROR
-        elif out.state == cascade.STATE_HOLD or out.saturated.any() or "rejected" in out.message:
+        elif out.state == STATE_HOLD or out.saturated.any() or "rejected" in out.message:
             st.level = DiagnosticStatus.WARN
         else:
             st.level = DiagnosticStatus.OK
-        st.message = f"{cascade.STATE_NAMES[out.state]}" + (
-            f": {out.message}" if out.message else ""
-        )
+        st.message = f"{STATE_NAMES[out.state]}" + (f": {out.message}" if out.message else "")
         st.values = [
-            KeyValue(key="law", value=self.controller.LAW),
-            KeyValue(key="state", value=cascade.STATE_NAMES[out.state]),
+            KeyValue(key="law", value=self.controller.law.name),
+            KeyValue(key="state", value=STATE_NAMES[out.state]),
             KeyValue(key="trajectory_time_s", value=f"{out.trajectory_time_s:.3f}"),
             KeyValue(key="thrust_n", value=" ".join(f"{t:.2f}" for t in out.thrust_n)),
             KeyValue(key="cond_j", value=f"{out.cond_j:.3g}"),

@@ -1,4 +1,4 @@
-"""Block 3 lead on the force direction (`attitude_lead_s`, cascade._lead_forces): the commanded
+"""Block 3 lead on the force direction (`attitude_lead_s`, supervisor's _lead_forces): the commanded
 z_i runs T_l ahead of alpha_f's direction, |alpha_f,i| is kept, 0 leaves the law unchanged."""
 
 from __future__ import annotations
@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from fpr_controller.cascade import CascadeController, ConfigurationError, default_config
+from fpr_controller.config import ConfigurationError, default_config
+from fpr_controller.laws.cascade import CascadeController
 from fpr_model.trajectory import load_trajectory
 
 

@@ -9,14 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from fpr_controller.baseline import BaselineController, make_baseline_config
-from fpr_controller.cascade import (
-    STATE_HOLD,
-    STATE_TRACKING,
-    CascadeController,
-    ConfigurationError,
-    default_config,
-)
+from fpr_controller.config import ConfigurationError, default_config
+from fpr_controller.laws.baseline import BaselineController, make_baseline_config
+from fpr_controller.laws.cascade import CascadeController
+from fpr_controller.supervisor import STATE_HOLD, STATE_TRACKING
 from fpr_model import quaternion as quat
 
 

@@ -9,7 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from fpr_controller.cascade import (
+from fpr_controller.blocks import drone_setpoints, error_vector, orientation_error
+from fpr_controller.config import ConfigurationError, default_config, make_gains
+from fpr_controller.laws.cascade import CascadeController
+from fpr_controller.supervisor import (
     MODE_DESCEND,
     MODE_HOLD,
     MODE_IDLE,
@@ -19,13 +22,6 @@ from fpr_controller.cascade import (
     STATE_HOLD,
     STATE_IDLE,
     STATE_TRACKING,
-    CascadeController,
-    ConfigurationError,
-    default_config,
-    drone_setpoints,
-    error_vector,
-    make_gains,
-    orientation_error,
 )
 from fpr_model import quaternion as quat
 from fpr_model.trajectory import Trajectory, Waypoint

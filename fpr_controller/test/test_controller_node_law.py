@@ -14,9 +14,9 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
-from fpr_controller.baseline import BaselineController
-from fpr_controller.cascade import CascadeController
 from fpr_controller.controller_node import ControllerNode
+from fpr_controller.laws.baseline import BaselineController
+from fpr_controller.laws.cascade import CascadeController
 from fpr_controller.test.test_controller_node import _spin_until, _state_msg
 from fpr_model.description import load_description
 from fpr_model.model import FprModel

@@ -6,13 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpr_controller.cascade import (
-    MODE_TRACKING,
-    CascadeController,
-    ConfigurationError,
-    default_config,
-    make_gains,
-)
+from fpr_controller.config import ConfigurationError, default_config, make_gains
+from fpr_controller.laws.cascade import CascadeController
+from fpr_controller.supervisor import MODE_TRACKING
 from fpr_controller.test.test_cascade import _forces, _hover_trajectory
 
 W = np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 0.0, 0.25, 1.0])

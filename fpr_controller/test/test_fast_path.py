@@ -8,16 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from fpr_controller.cascade import (
-    STATE_HOLD,
-    STATE_TRACKING,
-    CascadeController,
-    default_config,
-    drone_setpoints,
-    error_vector,
-    heading_vectors,
-    quat_from_axes,
-)
+from fpr_controller.blocks import drone_setpoints, error_vector, heading_vectors, quat_from_axes
+from fpr_controller.config import default_config
+from fpr_controller.laws.cascade import CascadeController
+from fpr_controller.supervisor import STATE_HOLD, STATE_TRACKING
 from fpr_model import quaternion as quat
 
 

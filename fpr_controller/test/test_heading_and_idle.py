@@ -7,13 +7,10 @@ import math
 
 import numpy as np
 
-from fpr_controller.cascade import (
-    STATE_IDLE,
-    CascadeController,
-    default_config,
-    heading_vectors,
-    mount_heading_vectors,
-)
+from fpr_controller.blocks import heading_vectors, mount_heading_vectors
+from fpr_controller.config import default_config
+from fpr_controller.laws.cascade import CascadeController
+from fpr_controller.supervisor import STATE_IDLE
 from fpr_model import quaternion as quat
 from fpr_model.trajectory import load_trajectory
 

@@ -12,7 +12,7 @@ mass — not the legs, not the platform, not the other drones:
 
 with e_p = xi_i,d - xi_i and e_v = xi_i,d_dot - xi_i_dot, the drone's position and velocity from
 the estimated configuration (f_i(q) and J(q) v_q). Then exactly the cascade's block 3 (eq. 31-34,
-:func:`fpr_controller.cascade._block3` through the shared :meth:`CascadeController._track`), the
+:func:`fpr_controller.blocks.block3` in the supervisor, fpr_controller.supervisor), the
 same thrust limits, anti-windup policy and safety state machine (stale/NaN/HOLD/DESCEND), but
 without the cascade's attitude lead (attitude_lead_s is ignored): a standard position controller
 sends the force direction as it is. In the flight graph its state comes from the estimator in
@@ -35,15 +35,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fpr_controller.cascade import (
-    CascadeController,
+from fpr_controller.blocks import error_floats
+from fpr_controller.config import (
     ConfigurationError,
     ControllerConfig,
     Gains,
-    _error_floats,
-    _vector,
     make_gains,
+    setting_vector,
 )
+from fpr_controller.supervisor import Controller
 from fpr_model.model import FprModel
 from fpr_model.trajectory import Trajectory, TrajectorySample
 
@@ -59,7 +59,7 @@ class BaselineConfig:
         for name in ("kp", "kd", "ki"):
             if getattr(self.gains, name).shape != (3,):
                 raise ConfigurationError(f"baseline {name}: expected 3 values (x, y, z)")
-        self.integral_limit = _vector("baseline_integral_limit", self.integral_limit, 3)
+        self.integral_limit = setting_vector("baseline_integral_limit", self.integral_limit, 3)
         if np.any(self.integral_limit < 0.0):
             raise ConfigurationError("baseline_integral_limit: must be >= 0")
 
@@ -76,23 +76,18 @@ def make_baseline_config(kp=6.0, kd=4.5, ki=0.5, integral_limit=4.0) -> Baseline
     return cfg
 
 
-class BaselineController(CascadeController):
-    """Per-drone position control to f_i(q_d(t)); everything else is the cascade controller's
-    (commands, block 3, limits, state machine, diagnostics fields). `error` and
-    `velocity_error` in the outputs stay e_q and v_d - v of the passive architecture (eq. 27),
-    so both laws are reported alike; `integral` is the drones' position integral (3n, m s)
-    and `cond_j` is NaN (this law never inverts J)."""
+class BaselineLaw:
+    """Per-drone position control to f_i(q_d(t)) (fpr_controller.laws.ControlLaw). `e_q` and
+    `v_d - v` in its result stay those of the passive architecture (eq. 27), so both laws are
+    reported alike; its integral is the drones' position integral (3n, m s) and its cond(J) is
+    NaN (this law never inverts J)."""
 
-    LAW = "baseline"
-    LEADS_ATTITUDE = False  # PX4's position controller sends the force direction as it is
+    name = "baseline"
+    leads_attitude = False  # PX4's position controller sends the force direction as it is
 
-    def __init__(
-        self,
-        model: FprModel,
-        trajectory: Trajectory,
-        config: ControllerConfig,
-        baseline: BaselineConfig | None = None,
-    ):
+    def __init__(self, model: FprModel, baseline: BaselineConfig | None = None):
+        self.model = model
+        self.n = model.n
         self.baseline = make_baseline_config() if baseline is None else baseline
         self.baseline.validate()
         self._mass_l = model.drone_masses_kg.astype(float).tolist()
@@ -104,9 +99,11 @@ class BaselineController(CascadeController):
             g.ki.tolist(),
             self.baseline.integral_limit.tolist(),
         )
-        super().__init__(model, trajectory, config)
 
-    def _zero_integral(self) -> list[float]:
+    def reset(self) -> None:
+        pass  # nothing cached between steps
+
+    def zero_integral(self) -> list[float]:
         return [0.0] * (3 * self.model.n)
 
     def drone_references(self, ref: TrajectorySample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,24 +112,54 @@ class BaselineController(CascadeController):
         evd = self.model.evaluate(ref.q, ref.v)
         return evd.xi.reshape(-1), evd.xi_dot, evd.J @ ref.dv + evd.jdot_v
 
-    def _law(
-        self, dt: float, ref: TrajectorySample, q: np.ndarray, v: np.ndarray
+    def step(
+        self,
+        dt: float,
+        ref: TrajectorySample,
+        q: np.ndarray,
+        v: np.ndarray,
+        ql: list[float],
+        vl: list[float],
+        integral: list[float],
+        integrate: bool,
+        wb: list[float] | None,
     ) -> tuple[np.ndarray, np.ndarray, list[float], list[float], list[float], float]:
+        """f_i of the module docstring (ControlLaw.step); `wb` is not used (this law knows
+        no model to estimate b with)."""
         xd, vd, ad = (a.tolist() for a in self.drone_references(ref))
         ev = self.model.evaluate(q, v)  # the drones' own positions f_i(q) and velocities J v
         x, xdot = ev.xi.reshape(-1).tolist(), ev.xi_dot.tolist()
         kp, kd, ki, lim = self._axis_gains
-        integrate = not self._last_saturated  # conditional integration (anti-windup)
-        integral, f = [], []
+        new_integral, f = [], []
         for k in range(3 * self.n):
             i, ax = divmod(k, 3)
             ep, ev_ = xd[k] - x[k], vd[k] - xdot[k]
-            s = self._integral[k]
-            if integrate:
+            s = integral[k]
+            if integrate:  # conditional integration (anti-windup)
                 s = max(min(s + ep * dt, lim[ax]), -lim[ax])
-            integral.append(s)
+            new_integral.append(s)
             acc = ad[k] + kp[ax] * ep + kd[ax] * ev_ + ki[ax] * s
             f.append(self._mass_l[i] * (acc - self._gravity_l[ax]))  # m_i (...) - m_i g
-        e = _error_floats(ref.q.tolist(), self._ql)
-        ve = [a - b for a, b in zip(ref.v.tolist(), self._vl, strict=True)]
-        return np.array(f), ev.xi, e, ve, integral, math.nan
+        e = error_floats(ref.q.tolist(), ql)
+        ve = [a - b for a, b in zip(ref.v.tolist(), vl, strict=True)]
+        return np.array(f), ev.xi, e, ve, new_integral, math.nan
+
+
+class BaselineController(Controller):
+    """The supervisor around the baseline law: everything but the law is the cascade
+    controller's (commands, block 3, limits, state machine, diagnostics fields)."""
+
+    def __init__(
+        self,
+        model: FprModel,
+        trajectory: Trajectory,
+        config: ControllerConfig,
+        baseline: BaselineConfig | None = None,
+    ):
+        law = BaselineLaw(model, baseline)
+        self.baseline = law.baseline
+        super().__init__(model, trajectory, config, law)
+
+    def drone_references(self, ref: TrajectorySample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The law's per-drone references (BaselineLaw.drone_references)."""
+        return self.law.drone_references(ref)
