@@ -1,44 +1,7 @@
 """Flight director (`fpr_director`): brings a graph up in a defined order and flies one trajectory.
 
-Sequence (each step bounded by a wall-clock timeout; any failure lands first, then exits 1):
-  1. configure, then activate, every managed (lifecycle) node of the graph in its startup_order
-     (simulator/autopilots, MOCAP, estimator, relays, controller);
-  2. wait until every part reports healthy: a fresh, non-stale state estimate and every relay
-     linked to its autopilot;
-  3. with set-points already streaming (controller active, relays active), switch every
-     autopilot to OFFBOARD, then arm them;
-  4. with `wait_for_go`, hover on the trajectory's first sample until `~/go` (std_srvs/Trigger)
-     is called: an operator's go, or a test making two graphs overlap; the parts are watched
-     meanwhile as in flight. Then start the trajectory; print progress (simulated time,
-     current errors) every few seconds;
-  5. when the controller reports the trajectory finished: land as in abort step b below (the
-     trajectory's end is not the ground: in simulation the stand it started from is gone, and a
-     drone disarmed in the air falls), then disarm, then deactivate the managed nodes in
-     reverse order (the relays).
-The director reads the same graph description as the runner and the launch file.
-
-In flight it tolerates the controller's HOLD (a short MOCAP gap is bridged; logged on entry and
-exit) and aborts on: the controller's DESCEND, no controller diagnostics for
-`part_timeout_s`, a drone that leaves OFFBOARD or disarms (its failsafe fired), or a drone
-whose status stops for `part_timeout_s` (its relay or link is gone). Abort = land first:
-  a. controller in DESCEND (still alive): wait until its controlled descent has reached minimum
-     thrust (touchdown), at most `landing_timeout_s` of simulated time;
-  b. otherwise: command every autopilot to AUTO.LAND through its relay (`~/land`), wait until
-     those that confirmed it report having left OFFBOARD (at most 3 s simulated), then
-     deactivate the controller, so every relay's watchdog stops streaming; a drone whose relay
-     or link did not confirm the AUTO.LAND lands on its offboard-loss failsafe (COM_OF_LOSS_T,
-     then AUTO.LAND): all drones land together; wait until none is in OFFBOARD, then for the
-     touchdown: the estimated platform's mean speed below `touchdown_speed_m_s` over
-     `touchdown_hold_s` (simulated time; it stays within their product of where it came to
-     rest), no higher than `touchdown_height_margin_m` above its bring-up height
-     (fpr_bringup.touchdown), at most `landing_timeout_s`. Without a fresh estimate
-     (estimator or MOCAP gone) the same test on the drones' own position estimates (their
-     autopilots' LOCAL_POSITION_NED, in DroneStatus): the mean of each drone's offset from its
-     bring-up position (fpr_bringup.touchdown.mean_offset_m). Only when no drone reports one
-     it waits `landing_wait_s` (a drone disarmed in the air falls);
-  c. any relay found unconfigured (restarted) is configured and activated again first (it
-     streams nothing without fresh commands), then every drone is disarmed and the managed nodes
-     deactivated in reverse order. Exit code 1. See docs/operations.md.
+The sequence, its phases and its landing paths are described in fpr_bringup.flight_sequence
+(and docs/operations.md); the landing paths are in fpr_bringup.director_landing.
 """
 
 from __future__ import annotations
@@ -52,7 +15,6 @@ import time
 import rclpy
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import (
     ExternalShutdownException,
     ShutdownException,
@@ -65,101 +27,106 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import SetBool, Trigger
 
 from fpr_bringup.arming import arm_refusal
+from fpr_bringup.director_landing import Landing
+from fpr_bringup.flight_sequence import (
+    GOAL_STATE,
+    FlightError,
+    FlightEvent,
+    GoPhase,
+    Phase,
+    bring_up_transitions,
+    flight_event,
+    go_answer,
+    part_lost,
+    positive_seconds,
+    progress_line,
+)
 from fpr_bringup.graph import load_graph
-from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
+from fpr_common import params
 from fpr_common.node_main import answer_help, interrupt_on_signals, purpose_of
 from fpr_common.ros import refuse_unknown_parameters
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
-#: the state a lifecycle transition ends in, by the director's label for it
-_GOAL = {"configure": "inactive", "activate": "active", "deactivate": "inactive"}
+_TRANSITION_ID = {
+    "configure": Transition.TRANSITION_CONFIGURE,
+    "activate": Transition.TRANSITION_ACTIVATE,
+    "deactivate": Transition.TRANSITION_DEACTIVATE,
+}
+
+# name: (default, [type,] description with units, range[, dynamic typing])
+PARAMETERS: dict[str, tuple] = {
+    "graph": ("flight", "graph description name/path", None),
+    "robot": ("3dsr", "robot description (graph var)", None),
+    "trajectory": ("default", "trajectory the controller flies (graph var)", None),
+    "feasibility_margin_n": (
+        0.0,
+        "thrust margin the pre-arm feasibility check requires [N]",
+        None,
+    ),
+    "controller_node": ("fpr_controller", "node name", None),
+    "relay_node_prefix": ("relay", "relay k: <prefix><k>", None),
+    # dynamic typing: a graph variable typed as YAML gives an int for "240"
+    "step_timeout_s": (
+        60.0,
+        params.F,
+        "wall-clock timeout of each bring-up step [s]",
+        None,
+        True,
+    ),
+    "flight_timeout_s": (900.0, "wall-clock limit [s]", None),
+    "progress_period_s": (5.0, "sim time between prints [s]", None),
+    "arm": (True, "arm and fly (false: bring-up only)", None),
+    "settle_s": (2.0, "simulated time between arming and the start [s]", None),
+    "wait_for_go": (
+        False,
+        "after settling, hover on the first sample until ~/go is called "
+        "(at most flight_timeout_s wall)",
+        None,
+    ),
+    "part_timeout_s": (
+        2.0,
+        "wall time without a drone's status or controller output -> abort [s]",
+        None,
+    ),
+    "landing_timeout_s": (
+        20.0,
+        "abort: simulated time allowed for the landing until touchdown [s]",
+        None,
+    ),
+    "landing_wait_s": (
+        4.0,
+        "abort, neither a fresh state estimate nor the drones' own position estimates to see "
+        "the touchdown: simulated time after the failsafes fired before disarming [s]",
+        None,
+    ),
+    "touchdown_speed_m_s": (
+        0.05,
+        "touchdown: estimated platform's mean speed over the hold below this (it stays within "
+        "speed x hold of where it came to rest) [m/s]",
+        None,
+    ),
+    "touchdown_hold_s": (0.5, "touchdown: ... for this long (simulated time) [s]", None),
+    "touchdown_height_margin_m": (
+        0.2,
+        "touchdown: ... and the estimated platform no higher than this above its height at the "
+        "bring-up (on the ground or its stand) [m]: a climb's apex is at rest for a moment too",
+        None,
+    ),
+}
 
 
-class FlightError(RuntimeError):
-    pass
+class Director(Landing, Node):
+    """The flight director node (module docstring); its landing paths are Landing's."""
 
-
-class Director(Node):
     def __init__(self) -> None:
         super().__init__("fpr_director")
-        d = ParameterDescriptor
-        self.declare_parameter("graph", "flight", d(description="graph description name/path"))
-        self.declare_parameter("robot", "3dsr", d(description="robot description (graph var)"))
-        self.declare_parameter(
-            "trajectory", "default", d(description="trajectory the controller flies (graph var)")
-        )
-        self.declare_parameter(
-            "feasibility_margin_n",
-            0.0,
-            d(description="thrust margin the pre-arm feasibility check requires [N]"),
-        )
-        self.declare_parameter("controller_node", "fpr_controller", d(description="node name"))
-        self.declare_parameter("relay_node_prefix", "relay", d(description="relay k: <prefix><k>"))
-        # dynamic typing: a graph variable typed as YAML gives an int for "240"
-        self.declare_parameter(
-            "step_timeout_s",
-            60.0,
-            d(description="wall-clock timeout of each bring-up step [s]", dynamic_typing=True),
-        )
-        self.declare_parameter("flight_timeout_s", 900.0, d(description="wall-clock limit [s]"))
-        self.declare_parameter("progress_period_s", 5.0, d(description="sim time between prints"))
-        self.declare_parameter("arm", True, d(description="arm and fly (false: bring-up only)"))
-        self.declare_parameter(
-            "settle_s", 2.0, d(description="simulated time between arming and the start [s]")
-        )
-        self.declare_parameter(
-            "wait_for_go",
-            False,
-            d(
-                description="after settling, hover on the first sample until ~/go is called "
-                "(at most flight_timeout_s wall)"
-            ),
-        )
-        self.declare_parameter(
-            "part_timeout_s",
-            2.0,
-            d(description="wall time without a drone's status or controller output -> abort [s]"),
-        )
-        self.declare_parameter(
-            "landing_timeout_s",
-            20.0,
-            d(description="abort: simulated time allowed for the landing until touchdown [s]"),
-        )
-        self.declare_parameter(
-            "landing_wait_s",
-            4.0,
-            d(
-                description="abort, neither a fresh state estimate nor the drones' own position "
-                "estimates to see the touchdown: simulated time after the failsafes fired before "
-                "disarming [s]"
-            ),
-        )
-        self.declare_parameter(
-            "touchdown_speed_m_s",
-            0.05,
-            d(
-                description="touchdown: estimated platform's mean speed over the hold below "
-                "this (it stays within speed x hold of where it came to rest) [m/s]"
-            ),
-        )
-        self.declare_parameter(
-            "touchdown_hold_s",
-            0.5,
-            d(description="touchdown: ... for this long (simulated time) [s]"),
-        )
-        self.declare_parameter(
-            "touchdown_height_margin_m",
-            0.2,
-            d(
-                description="touchdown: ... and the estimated platform no higher than this above "
-                "its height at the bring-up (on the ground or its stand) [m]: a climb's apex is "
-                "at rest for a moment too"
-            ),
-        )
+        params.declare(self, params.from_table(PARAMETERS))
         refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
         # set by SIGUSR1 (fpr_fly: a process of the graph died): abort and land, as on any loss
         self.process_lost = False
-        self.landing = False
+        self.phase = Phase.BRING_UP
+        #: one client per service, created at its first call and kept (Director.call)
+        self._service_clients: dict[str, object] = {}
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
         )
@@ -179,9 +146,8 @@ class Director(Node):
         self.status_wall: dict[int, float] = {}
         self.diag_wall = -math.inf
         self.aborted = False
-        #: the go gate (wait_for_go): "before" the hover on the first sample, "waiting" in it,
-        #: "given" once ~/go was called, "started" once the trajectory runs
-        self.go_phase = "before"
+        #: the go gate (wait_for_go)
+        self.go_phase = GoPhase.BEFORE
         self._go = threading.Event()
         self.create_service(Trigger, "~/go", self._on_go)
         from fpr_model.description import load_description
@@ -239,7 +205,7 @@ class Director(Node):
                 bool(self.get_parameter("wait_for_go").value), self.go_phase
             )
             if res.success:
-                self.go_phase = "given"
+                self.go_phase = GoPhase.GIVEN
                 self._go.set()
         self.say(f"go requested: {res.message}")
         return res
@@ -248,8 +214,15 @@ class Director(Node):
     def say(self, text: str) -> None:
         print(f"[director] {text}", flush=True)
 
-    def call(self, srv_type, name: str, request, timeout: float | None = None):
-        cli = self.create_client(srv_type, name)
+    def call(self, srv_type, name: str, request, timeout: float | None = None, lost=None):
+        """Call service `name` and wait for its answer (timeout [s], default step_timeout_s).
+        One client per service, created at its first call and kept: a new client per call made
+        DDS match its reader again each time, and an answer sent before that was lost. An
+        answer that does not come is `lost()`'s to tell (the response it stands for, or None),
+        else FlightError."""
+        cli = self._service_clients.get(name)
+        if cli is None:
+            cli = self._service_clients[name] = self.create_client(srv_type, name)
         t = self.timeout if timeout is None else timeout
         if not cli.wait_for_service(timeout_sec=t):
             raise FlightError(f"service {name} not available after {t:.0f} s")
@@ -258,9 +231,12 @@ class Director(Node):
         while not fut.done():
             self.check_executor()
             if time.monotonic() > end:
+                cli.remove_pending_request(fut)  # a late answer is dropped, not kept for ever
+                res = None if lost is None else lost()
+                if res is not None:
+                    return res
                 raise FlightError(f"service {name} did not answer within {t:.0f} s")
             time.sleep(0.01)
-        self.destroy_client(cli)
         return fut.result()
 
     def check_executor(self) -> None:
@@ -268,8 +244,8 @@ class Director(Node):
         (SIGUSR1) that a process of the graph died; the latter once, so the landing goes on."""
         if self.spin_thread is not None and not self.spin_thread.is_alive():
             raise FlightError("the director's executor thread died (its traceback is above)")
-        if self.process_lost and not self.landing:
-            self.landing = True
+        if self.process_lost and not self.phase.landing:
+            self.phase = Phase.LANDING
             raise FlightError("a process of the graph died (fpr_fly names it above)")
 
     def wait_for(self, what: str, pred, timeout: float | None = None) -> None:
@@ -281,25 +257,24 @@ class Director(Node):
                 raise FlightError(f"timed out after {t:.0f} s waiting for {what}")
             time.sleep(0.02)
 
-    def transition(self, node: str, tid: int, label: str) -> None:
+    def transition(self, node: str, label: str) -> None:
+        """Lifecycle transition `label` (GOAL_STATE's keys) of `node`; FlightError if refused."""
         req = ChangeState.Request()
-        req.transition = Transition(id=tid)
-        try:
-            res = self.call(ChangeState, f"/{node}/change_state", req)
-        except FlightError as exc:
-            # a service response can be lost while DDS still matches our new client's reader
-            # ("failed to send response (timeout)" in the node's log): the state tells
-            if (
-                "did not answer" in str(exc)
-                and _GOAL.get(label)
-                and (self.lifecycle_state_retry(node, 10.0) == _GOAL[label])
-            ):
-                self.say(f"{node}: {label} ok (its answer was lost; the state says so)")
-                return
-            raise
+        req.transition = Transition(id=_TRANSITION_ID[label])
+        note = []
+
+        def lost() -> ChangeState.Response | None:
+            # a response can be lost while DDS still matches a client's reader ("failed to send
+            # response (timeout)" in the node's log): the state tells
+            if self.lifecycle_state_retry(node, 10.0) == GOAL_STATE[label]:
+                note.append(" (its answer was lost; the state says so)")
+                return ChangeState.Response(success=True)
+            return None
+
+        res = self.call(ChangeState, f"/{node}/change_state", req, lost=lost)
         if not res.success:
             raise FlightError(f"{node}: transition {label} refused (see that node's log)")
-        self.say(f"{node}: {label} ok")
+        self.say(f"{node}: {label} ok{''.join(note)}")
 
     def lifecycle_state(self, node: str, timeout: float | None = None) -> str:
         req = GetState.Request()
@@ -322,18 +297,20 @@ class Director(Node):
 
     # --------------------------------------------------------------------------------- flight
     def bring_up(self) -> None:
+        self.phase = Phase.BRING_UP
         for n in self.graph.lifecycle_nodes():
-            # retried with a new client every 2 s: a first answer can be lost while DDS matches
+            # retried every 2 s: a first answer can be lost while DDS matches
             label = self.lifecycle_state_retry(n.name, self.timeout)
-            if label == "unconfigured":
-                self.transition(n.name, Transition.TRANSITION_CONFIGURE, "configure")
-                label = "inactive"
-            if label == "inactive":
-                self.transition(n.name, Transition.TRANSITION_ACTIVATE, "activate")
-            elif label != "active":
-                raise FlightError(f"{n.name} is {label!r}, cannot bring it up")
+            try:
+                steps = bring_up_transitions(label)
+            except ValueError as exc:
+                raise FlightError(f"{n.name} {exc}") from None
+            for step in steps:
+                self.transition(n.name, step)
 
     def healthy(self) -> None:
+        self.phase = Phase.HEALTH
+
         def state_ok():
             with self.lock:
                 return self.state is not None and not self.state.stale
@@ -373,6 +350,8 @@ class Director(Node):
         self.say("pre-arm feasibility: " + rep.message())
 
     def arm_all(self) -> None:
+        self.phase = Phase.ARMING
+
         def streaming():
             with self.lock:
                 return all(
@@ -418,6 +397,7 @@ class Director(Node):
 
     def fly(self) -> None:
         ctrl = self.get_parameter("controller_node").value
+        self.phase = Phase.GO_GATE
         # let the drones settle on their hover attitude after the release (simulated time)
         t_arm = self.sim_time()
         settle = float(self.get_parameter("settle_s").value)
@@ -425,10 +405,11 @@ class Director(Node):
         if self.get_parameter("wait_for_go").value:
             self.wait_go()
         with self.lock:
-            self.go_phase = "started"
+            self.go_phase = GoPhase.STARTED
         res = self.call(Trigger, f"/{ctrl}/start_trajectory", Trigger.Request())
         if not res.success:
             raise FlightError(f"trajectory refused: {res.message}")
+        self.phase = Phase.FLIGHT
         self.say(f"trajectory started: {res.message}")
         period = float(self.get_parameter("progress_period_s").value)
         limit = time.monotonic() + float(self.get_parameter("flight_timeout_s").value)
@@ -440,14 +421,10 @@ class Director(Node):
                 diag = self.diag
             if diag is not None and diag.trajectory_time_s >= next_print:
                 next_print = diag.trajectory_time_s + period
-                e = list(diag.error)
-                pos_mm = [1000 * x for x in e[:3]] if len(e) >= 3 else []
-                thr = ", ".join(f"{t:.1f}" for t in diag.thrust_n)
-                self.say(
-                    f"t = {diag.trajectory_time_s:6.2f} s (wall {time.monotonic() - wall0:5.1f} s)"
-                    f" | e_xyz = {', '.join(f'{x:+.1f}' for x in pos_mm)} mm | thrust = {thr} N"
-                )
-            if diag is not None and diag.state == ControllerDiagnostics.STATE_FINISHED:
+                wall = time.monotonic() - wall0
+                self.say(progress_line(diag.trajectory_time_s, wall, diag.error, diag.thrust_n))
+            event = flight_event(None if diag is None else diag.state, holding)
+            if event is FlightEvent.FINISHED:
                 self.say(
                     f"trajectory finished: {diag.trajectory_time_s:.2f} s of trajectory in "
                     f"{time.monotonic() - wall0:.1f} s wall time"
@@ -458,15 +435,14 @@ class Director(Node):
                 )
                 self.land()
                 return
-            in_hold = diag is not None and diag.state == ControllerDiagnostics.STATE_HOLD
-            if in_hold and not holding:
+            if event is FlightEvent.HOLD_ENTERED:
                 self.say(
                     f"controller in HOLD at t = {diag.trajectory_time_s:.2f} s: {diag.message}"
                 )
-            elif holding and not in_hold and diag.state == ControllerDiagnostics.STATE_TRACKING:
+            elif event is FlightEvent.HOLD_LEFT:
                 self.say(f"controller back to tracking at t = {diag.trajectory_time_s:.2f} s")
-            holding = in_hold
-            if diag is not None and diag.state == ControllerDiagnostics.STATE_DESCEND:
+            holding = diag is not None and diag.state == ControllerDiagnostics.STATE_HOLD
+            if event is FlightEvent.DESCEND:
                 raise FlightError(f"controller in DESCEND (controlled descent): {diag.message}")
             self.check_parts()
             if time.monotonic() > limit:
@@ -476,8 +452,8 @@ class Director(Node):
     def wait_go(self) -> None:
         """Hover on the first sample until ~/go, watching the parts as in flight."""
         with self.lock:
-            if self.go_phase == "before":
-                self.go_phase = "waiting"
+            if self.go_phase == GoPhase.BEFORE:
+                self.go_phase = GoPhase.WAITING
         self.say(
             f"armed and hovering on the first sample: waiting for {self._go_name()} (wait_for_go)"
         )
@@ -501,221 +477,10 @@ class Director(Node):
             diag_age = now - self.diag_wall
             status = dict(self.status)
             ages = {i: now - self.status_wall.get(i, -math.inf) for i in status}
-        if diag_age > t_out:
-            raise FlightError(f"no controller output for {diag_age:.1f} s (controller lost)")
-        for r in self.relays:
-            i = r.drone_index
-            s = status.get(i)
-            if s is None or ages[i] > t_out:
-                raise FlightError(
-                    f"drone {i + 1}: no status for {ages.get(i, math.inf):.1f} s "
-                    f"({r.name} or its link lost)"
-                )
-            if not s.armed or not s.offboard_active:
-                raise FlightError(
-                    f"drone {i + 1}: autopilot left OFFBOARD (mode {s.flight_mode}, "
-                    f"armed {s.armed}): its failsafe fired"
-                )
-
-    def _wait_sim(self, what: str, pred, sim_s: float, wall_s: float) -> bool:
-        """Wait for `pred` at most sim_s of simulated time and wall_s of wall time."""
-        t0 = self.sim_time()
-        end = time.monotonic() + wall_s
-        while not pred():
-            if self.sim_time() > t0 + sim_s or time.monotonic() > end:
-                self.say(f"warning: {what}: not reached, going on")
-                return False
-            time.sleep(0.02)
-        return True
-
-    def land(self) -> None:
-        """Abort path, before disarming: land first (module docstring, steps a and b)."""
-        ctrl = self.get_parameter("controller_node").value
-        with self.lock:
-            diag = self.diag
-            alive = time.monotonic() - self.diag_wall < float(
-                self.get_parameter("part_timeout_s").value
-            )
-        if alive and diag is not None and diag.state == ControllerDiagnostics.STATE_DESCEND:
-            self.say("landing: controller's controlled descent in progress, waiting for touchdown")
-
-            def touched_down():
-                with self.lock:
-                    d = self.diag
-                return d is not None and max(d.thrust_n, default=0.0) <= self.min_thrust_n + 1e-6
-
-            if self._wait_sim(
-                "touchdown", touched_down, float(self.get_parameter("landing_timeout_s").value), 120
-            ):
-                self.say("landing: touchdown (controller at minimum thrust)")
-            return
-        # every autopilot to AUTO.LAND now: left to its offboard-loss failsafe, each would fly
-        # the last set-point for COM_OF_LOSS_T more (seen: 18 N on every drone after a link
-        # loss, a climb from 1.3 to 3 m, then a fall at 3 m/s)
-        landing = []
-        for r in self.relays:
-            try:
-                res = self.call(Trigger, f"/{r.name}/land", Trigger.Request(), timeout=5.0)
-                ok, why = res.success, res.message
-            except FlightError as exc:
-                ok, why = False, str(exc)
-            if ok:
-                landing.append(r.name)
-            else:
-                self.say(
-                    f"landing: {r.name}: AUTO.LAND not confirmed ({why}): its failsafe lands it"
-                )
-        if landing:
-            # the relays stop streaming once the controller is gone; when their autopilot has
-            # reported leaving OFFBOARD by then (its next HEARTBEAT, <= 1 s), they know it is
-            # landing as commanded, not falling back on its offboard-loss failsafe (otherwise
-            # each relay logged that failsafe as an ERROR at the end of every flight)
-            names = set(landing)
-
-            def confirmed_left_offboard():
-                return self._left_offboard(r for r in self.relays if r.name in names)
-
-            self._wait_sim("AUTO.LAND reported by every autopilot", confirmed_left_offboard, 3.0, 5)
-        self.say(
-            f"landing: AUTO.LAND commanded to {landing or 'no drone'}; deactivating the "
-            "controller: every relay stops streaming (a drone not landing yet lands on its "
-            "offboard-loss failsafe)"
-        )
-        try:
-            # short timeout: a crashed controller does not answer (and then streams nothing)
-            if self.lifecycle_state(ctrl, timeout=5.0) == "active":
-                self.transition(ctrl, Transition.TRANSITION_DEACTIVATE, "deactivate")
-        except FlightError as exc:
-            self.say(f"warning: {exc} (controller gone: nothing to stop)")
-
-        def none_offboard():
-            return self._left_offboard(self.relays)
-
-        if self._wait_sim("every autopilot in its failsafe", none_offboard, 10.0, 120):
-            self.say("landing: every autopilot left OFFBOARD (landing)")
-        self.wait_touchdown()
-
-    def _left_offboard(self, relays) -> bool:
-        """Every one of these relays' autopilots reports not being in OFFBOARD. Only fresh
-        statuses count: a drone whose relay is gone (no status for part_timeout_s) cannot be
-        confirmed, its autopilot's failsafe acts alone (it gets no set-points either)."""
-        t_out = float(self.get_parameter("part_timeout_s").value)
-        now = time.monotonic()
-        with self.lock:
-            return all(
-                now - self.status_wall.get(r.drone_index, -math.inf) > t_out
-                or not self.status[r.drone_index].offboard_active
-                for r in relays
-            )
-
-    def _drone_positions(self) -> dict[int, tuple[float, float, float]]:
-        """Each relay's drone's own position estimate (DroneStatus.local_position_enu_m) [m],
-        when its status and the estimate in it are fresh (part_timeout_s) and finite."""
-        t_out = float(self.get_parameter("part_timeout_s").value)
-        now = time.monotonic()
-        out = {}
-        with self.lock:
-            for i, s in self.status.items():
-                p = s.local_position_enu_m
-                xyz = (float(p.x), float(p.y), float(p.z))
-                if (
-                    now - self.status_wall.get(i, -math.inf) <= t_out
-                    and s.local_position_age_s <= t_out
-                    and all(math.isfinite(c) for c in xyz)
-                ):
-                    out[i] = xyz
-        return out
-
-    def _fresh_state(self) -> State | None:
-        """The newest state estimate, if it is recent (part_timeout_s wall) and not stale."""
-        t_out = float(self.get_parameter("part_timeout_s").value)
-        with self.lock:
-            m, age = self.state, time.monotonic() - self.state_wall
-        return m if m is not None and age <= t_out and not m.stale else None
-
-    def _watch_state(self) -> bool:
-        """Subscribe to the state estimate again (the subscription ended after the bring-up, for
-        its cost) and wait for a fresh one; False when none comes (1 s simulated, 5 s wall)."""
-        newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-        with self.lock:
-            self.state, self.state_wall = None, -math.inf
-            self._state_needed = True
-            if self._state_sub is None:
-                self._state_sub = self.create_subscription(
-                    State, "/fpr/state", self._on_state, newest
-                )
-        return self._wait_sim(
-            "a fresh state estimate", lambda: self._fresh_state() is not None, 1.0, 5.0
-        )
-
-    def wait_touchdown(self) -> None:
-        """Abort step b's end: until the estimated platform is at rest (module docstring)."""
-        t0 = self.sim_time()
-        got_one = self._watch_state()
-        if not got_one and self._drones_touchdown(t0):
-            return
-        if not got_one:
-            wait = float(self.get_parameter("landing_wait_s").value)
-            end = time.monotonic() + 60.0
-            while self.sim_time() < t0 + wait and time.monotonic() < end:
-                time.sleep(0.02)
-            self.say(
-                f"landing: no fresh state estimate, touchdown not seen: waited "
-                f"{self.sim_time() - t0:.1f} s (simulated, landing_wait_s)"
-            )
-            return
-        detector = self._touchdown_detector(self.bringup_z_m)
-
-        def at_rest() -> bool:
-            m = self._fresh_state()
-            if m is None:
-                return detector.update(self.sim_time(), None)
-            p = m.platform.position  # world frame [m]
-            return detector.update(self.sim_time(), (p.x, p.y, p.z))
-
-        timeout = float(self.get_parameter("landing_timeout_s").value)
-        if self._wait_sim("touchdown", at_rest, timeout, 120):
-            m = self._fresh_state()
-            z = f" at z = {m.platform.position.z:.2f} m" if m is not None else ""
-            t = self.sim_time()
-            self.say(
-                f"landing: touchdown (platform at rest{z}) at t = {t:.3f} s, "
-                f"{t - t0:.1f} s after the landing began (simulated)"
-            )
-
-    def _touchdown_detector(self, bringup_z_m: float) -> TouchdownDetector:
-        """The touchdown test's parameters, no higher than touchdown_height_margin_m above
-        `bringup_z_m` [m] (the platform's height, or 0 for the drones' offsets)."""
-        margin = float(self.get_parameter("touchdown_height_margin_m").value)
-        return TouchdownDetector(
-            speed_max_m_s=float(self.get_parameter("touchdown_speed_m_s").value),
-            hold_s=float(self.get_parameter("touchdown_hold_s").value),
-            z_max_m=bringup_z_m + margin,
-        )
-
-    def _drones_touchdown(self, t0: float) -> bool:
-        """No state estimate: the touchdown from the drones' own position estimates, each
-        drone's offset from its bring-up position (fpr_bringup.touchdown.mean_offset_m), as
-        the platform's would be seen. False when no drone reports one (then landing_wait_s)."""
-        if mean_offset_m(self._drone_positions(), self.bringup_drone_m) is None:
-            return False
-        detector = self._touchdown_detector(0.0)  # offsets: the bring-up is at 0
-        last: list[tuple[float, float, float] | None] = [None]
-
-        def at_rest() -> bool:
-            last[0] = mean_offset_m(self._drone_positions(), self.bringup_drone_m)
-            return detector.update(self.sim_time(), last[0])
-
-        timeout = float(self.get_parameter("landing_timeout_s").value)
-        what = "touchdown from the drones' own position estimates (no state estimate)"
-        if self._wait_sim(what, at_rest, timeout, 120):
-            t = self.sim_time()
-            dz = f" {last[0][2]:+.2f} m from their bring-up height," if last[0] else ""
-            self.say(
-                f"landing: touchdown (drones at rest,{dz} their autopilots' estimates; no state "
-                f"estimate) at t = {t:.3f} s, {t - t0:.1f} s after the landing began (simulated)"
-            )
-        return True
+        drones = [(r.drone_index, r.name) for r in self.relays]
+        why = part_lost(diag_age, status, ages, drones, t_out)
+        if why is not None:
+            raise FlightError(why)
 
     def land_and_shutdown(self) -> None:
         if self.aborted:
@@ -725,14 +490,15 @@ class Director(Node):
                 # arm/disarm only when active; it streams nothing without fresh commands)
                 try:
                     if self.lifecycle_state_retry(r.name, 20.0) == "unconfigured":
-                        self.transition(r.name, Transition.TRANSITION_CONFIGURE, "configure")
-                        self.transition(r.name, Transition.TRANSITION_ACTIVATE, "activate")
+                        self.transition(r.name, "configure")
+                        self.transition(r.name, "activate")
                 except FlightError as exc:
                     self.say(f"warning: {exc}")
             try:
                 self.land()
             except FlightError as exc:
                 self.say(f"warning: {exc}")
+        self.phase = Phase.SHUTDOWN
         for r in self.relays:
             for attempt in range(3):
                 try:
@@ -751,31 +517,9 @@ class Director(Node):
         for n in reversed(self.graph.lifecycle_nodes()):
             try:
                 if self.lifecycle_state(n.name, timeout=5.0) == "active":
-                    self.transition(n.name, Transition.TRANSITION_DEACTIVATE, "deactivate")
+                    self.transition(n.name, "deactivate")
             except FlightError as exc:
                 self.say(f"warning: {exc}")
-
-
-def positive_seconds(name: str, value: object) -> float:
-    """A duration parameter [s] given as int or float, > 0; ValueError naming it otherwise."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} = {value!r}: must be a number of seconds")
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} = {value!r}: must be finite and > 0 [s]")
-    return float(value)
-
-
-def go_answer(wait_for_go: bool, phase: str) -> tuple[bool, str]:
-    """The answer to ~/go (success, message) in a go-gate phase (Director.go_phase)."""
-    if not wait_for_go:
-        return False, "not waiting for go: wait_for_go is false (the trajectory starts by itself)"
-    if phase == "before":
-        return True, "go noted: the trajectory starts once the drones are armed and settled"
-    if phase == "waiting":
-        return True, "go: the trajectory starts now"
-    if phase == "given":
-        return False, "go was already given"
-    return False, "the trajectory has already started"
 
 
 #: the spin thread's pause once nothing is ready [s] (the main thread polls every 50 ms)
@@ -802,7 +546,7 @@ def spin_paced(ex: SingleThreadedExecutor, period_s: float = SPIN_PERIOD_S) -> N
 
 
 def main(args: list[str] | None = None) -> None:
-    if answer_help(args, "fpr_director", purpose_of(__doc__)):
+    if answer_help(args, "fpr_director", purpose_of(__doc__), params.from_table(PARAMETERS)):
         return
     # Ctrl-C or SIGTERM unwinds the sequence into the landing below with the context valid
     # (rclpy's own handler invalidated it first: the landing's service calls then failed)
@@ -832,9 +576,10 @@ def main(args: list[str] | None = None) -> None:
         node.say("interrupted (SIGINT/SIGTERM): landing and stopping before leaving")
         code = 130
     finally:
-        node.landing = True
+        node.phase = max(node.phase, Phase.LANDING)
         try:
             node.land_and_shutdown()
+            node.phase = Phase.DONE
         except Exception as exc:  # shutdown must not hide the original error
             node.say(f"warning during shutdown: {exc!r}")
         ex.shutdown()

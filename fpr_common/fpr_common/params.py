@@ -3,7 +3,8 @@
 
 A table maps each name to `(default, type, description, range)` or `(default, description,
 range)` (type from the default); `type` is a rcl_interfaces ParameterType, `range` a
-`(min, max)` or None. Units are in the description, in brackets.
+`(min, max)` or None. Units are in the description, in brackets. A fifth entry True makes the
+parameter dynamically typed (a graph variable can give an int for a double; the node checks).
 """
 
 from __future__ import annotations
@@ -41,9 +42,11 @@ class Param:
     type: int
     description: str
     range: tuple[float, float] | None = None
+    dynamic_typing: bool = False
 
     def descriptor(self) -> ParameterDescriptor:
         d = ParameterDescriptor(name=self.name, type=self.type, description=self.description)
+        d.dynamic_typing = self.dynamic_typing
         if self.range is not None and self.type == I:
             d.integer_range = [
                 IntegerRange(from_value=int(self.range[0]), to_value=int(self.range[1]), step=1)
@@ -75,14 +78,19 @@ def from_table(table: Mapping[str, tuple]) -> list[Param]:
     """A node's parameter table -> its parameters, in the table's order."""
     out = []
     for name, entry in table.items():
-        if len(entry) == 4:
+        dynamic = False
+        if len(entry) == 5:
+            default, ptype, text, rng, dynamic = entry
+        elif len(entry) == 4:
             default, ptype, text, rng = entry
         elif len(entry) == 3:
             default, text, rng = entry
             ptype = _type_of(default)
         else:
-            raise ValueError(f"parameter {name}: expected (default, [type,] description, range)")
-        out.append(Param(name, default, ptype, text, rng))
+            raise ValueError(
+                f"parameter {name}: expected (default, [type,] description, range[, dynamic])"
+            )
+        out.append(Param(name, default, ptype, text, rng, bool(dynamic)))
     return out
 
 

@@ -1,0 +1,187 @@
+"""The flight director's sequence as pure decisions (no rclpy): its phases, the go gate, what a
+controller diagnostic means for the flight, when a part is lost, how to bring a lifecycle node
+up. fpr_bringup.director_node (fpr_director) asks these and does the service calls; see also
+docs/operations.md.
+
+Sequence (each step bounded by a wall-clock timeout; any failure lands first, then exits 1):
+  1. configure, then activate, every managed (lifecycle) node of the graph in its startup_order
+     (simulator/autopilots, MOCAP, estimator, relays, controller);
+  2. wait until every part reports healthy: a fresh, non-stale state estimate and every relay
+     linked to its autopilot;
+  3. with set-points already streaming (controller active, relays active), switch every
+     autopilot to OFFBOARD, then arm them;
+  4. with `wait_for_go`, hover on the trajectory's first sample until `~/go` (std_srvs/Trigger)
+     is called: an operator's go, or a test making two graphs overlap; the parts are watched
+     meanwhile as in flight. Then start the trajectory; print progress (simulated time,
+     current errors) every few seconds;
+  5. when the controller reports the trajectory finished: land as in abort step b below (the
+     trajectory's end is not the ground: in simulation the stand it started from is gone, and a
+     drone disarmed in the air falls), then disarm, then deactivate the managed nodes in
+     reverse order (the relays).
+The director reads the same graph description as the runner and the launch file.
+
+In flight it tolerates the controller's HOLD (a short MOCAP gap is bridged; logged on entry and
+exit) and aborts on: the controller's DESCEND, no controller diagnostics for
+`part_timeout_s`, a drone that leaves OFFBOARD or disarms (its failsafe fired), or a drone
+whose status stops for `part_timeout_s` (its relay or link is gone). Abort = land first:
+  a. controller in DESCEND (still alive): wait until its controlled descent has reached minimum
+     thrust (touchdown), at most `landing_timeout_s` of simulated time;
+  b. otherwise: command every autopilot to AUTO.LAND through its relay (`~/land`), wait until
+     those that confirmed it report having left OFFBOARD (at most 3 s simulated), then
+     deactivate the controller, so every relay's watchdog stops streaming; a drone whose relay
+     or link did not confirm the AUTO.LAND lands on its offboard-loss failsafe (COM_OF_LOSS_T,
+     then AUTO.LAND): all drones land together; wait until none is in OFFBOARD, then for the
+     touchdown: the estimated platform's mean speed below `touchdown_speed_m_s` over
+     `touchdown_hold_s` (simulated time; it stays within their product of where it came to
+     rest), no higher than `touchdown_height_margin_m` above its bring-up height
+     (fpr_bringup.touchdown), at most `landing_timeout_s`. Without a fresh estimate
+     (estimator or MOCAP gone) the same test on the drones' own position estimates (their
+     autopilots' LOCAL_POSITION_NED, in DroneStatus): the mean of each drone's offset from its
+     bring-up position (fpr_bringup.touchdown.mean_offset_m). Only when no drone reports one
+     it waits `landing_wait_s` (a drone disarmed in the air falls);
+  c. any relay found unconfigured (restarted) is configured and activated again first (it
+     streams nothing without fresh commands), then every drone is disarmed and the managed nodes
+     deactivated in reverse order. Exit code 1. See docs/operations.md.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum, IntEnum, StrEnum
+
+#: ControllerDiagnostics.STATE_* the flight watches (kept numeric: no msgs here)
+CONTROLLER_TRACKING, CONTROLLER_HOLD, CONTROLLER_DESCEND, CONTROLLER_FINISHED = 1, 2, 3, 4
+
+#: the state a lifecycle transition ends in, by the director's label for it
+GOAL_STATE = {"configure": "inactive", "activate": "active", "deactivate": "inactive"}
+
+
+class FlightError(RuntimeError):
+    """The flight cannot go on: the director lands, then exits 1."""
+
+
+class Phase(IntEnum):
+    """Where the director is, in order; from LANDING on it is landing (or done)."""
+
+    BRING_UP = 0  # configure and activate the managed nodes in startup order
+    HEALTH = 1  # a fresh state estimate, every relay linked
+    ARMING = 2  # feasibility, OFFBOARD, arm
+    GO_GATE = 3  # settle, then (wait_for_go) hover on the first sample until ~/go
+    FLIGHT = 4  # the trajectory runs
+    LANDING = 5  # the controller's descent, or AUTO.LAND through the relays
+    TOUCHDOWN = 6  # waiting for the platform (or the drones) at rest
+    SHUTDOWN = 7  # disarm, deactivate in reverse order
+    DONE = 8
+
+    @property
+    def landing(self) -> bool:
+        """True from LANDING on: a lost process is then no new abort."""
+        return self >= Phase.LANDING
+
+
+class GoPhase(StrEnum):
+    """The go gate (wait_for_go): before the hover on the first sample, waiting in it, go given,
+    trajectory started. Equal to its value as a string."""
+
+    BEFORE = "before"
+    WAITING = "waiting"
+    GIVEN = "given"
+    STARTED = "started"
+
+
+class FlightEvent(Enum):
+    """What one controller diagnostic means for the flight (`flight_event`)."""
+
+    NONE = "none"
+    FINISHED = "finished"  # land, then shut down
+    DESCEND = "descend"  # the controller's controlled descent: abort
+    HOLD_ENTERED = "hold entered"  # tolerated, logged
+    HOLD_LEFT = "hold left"  # back to tracking, logged
+
+
+def positive_seconds(name: str, value: object) -> float:
+    """A duration parameter [s] given as int or float, > 0; ValueError naming it otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} = {value!r}: must be a number of seconds")
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} = {value!r}: must be finite and > 0 [s]")
+    return float(value)
+
+
+def go_answer(wait_for_go: bool, phase: str) -> tuple[bool, str]:
+    """The answer to ~/go (success, message) in a go-gate phase (GoPhase or its value)."""
+    if not wait_for_go:
+        return False, "not waiting for go: wait_for_go is false (the trajectory starts by itself)"
+    if phase == GoPhase.BEFORE:
+        return True, "go noted: the trajectory starts once the drones are armed and settled"
+    if phase == GoPhase.WAITING:
+        return True, "go: the trajectory starts now"
+    if phase == GoPhase.GIVEN:
+        return False, "go was already given"
+    return False, "the trajectory has already started"
+
+
+def bring_up_transitions(label: str) -> list[str]:
+    """The transitions that make a lifecycle node in state `label` active, in order;
+    ValueError for a state it cannot be brought up from (finalized, or a transition state)."""
+    if label == "unconfigured":
+        return ["configure", "activate"]
+    if label == "inactive":
+        return ["activate"]
+    if label == "active":
+        return []
+    raise ValueError(f"is {label!r}, cannot bring it up")
+
+
+def flight_event(state: int | None, holding: bool) -> FlightEvent:
+    """The controller's diagnostic state (None: none yet) in flight, given whether the last one
+    was HOLD."""
+    if state is None:
+        return FlightEvent.NONE
+    if state == CONTROLLER_FINISHED:
+        return FlightEvent.FINISHED
+    if state == CONTROLLER_HOLD and not holding:
+        return FlightEvent.HOLD_ENTERED
+    if holding and state == CONTROLLER_TRACKING:
+        return FlightEvent.HOLD_LEFT
+    if state == CONTROLLER_DESCEND:
+        return FlightEvent.DESCEND
+    return FlightEvent.NONE
+
+
+def part_lost(
+    diag_age_s: float,
+    statuses: dict,
+    status_ages_s: dict,
+    drones: list[tuple[int, str]],
+    t_out_s: float,
+) -> str | None:
+    """Why the flight must abort, or None: no controller diagnostics for t_out_s [s wall], or a
+    drone (index, relay name) whose status (a DroneStatus-like object: armed,
+    offboard_active, flight_mode) is missing or older than t_out_s, or that left OFFBOARD or
+    disarmed (its failsafe fired)."""
+    if diag_age_s > t_out_s:
+        return f"no controller output for {diag_age_s:.1f} s (controller lost)"
+    for i, name in drones:
+        s = statuses.get(i)
+        if s is None or status_ages_s[i] > t_out_s:
+            return (
+                f"drone {i + 1}: no status for {status_ages_s.get(i, math.inf):.1f} s "
+                f"({name} or its link lost)"
+            )
+        if not s.armed or not s.offboard_active:
+            return (
+                f"drone {i + 1}: autopilot left OFFBOARD (mode {s.flight_mode}, "
+                f"armed {s.armed}): its failsafe fired"
+            )
+    return None
+
+
+def progress_line(trajectory_time_s: float, wall_s: float, error: list, thrust_n: list) -> str:
+    """The flight's progress print: trajectory time, wall time, position error [mm], thrusts."""
+    pos_mm = [1000 * x for x in error[:3]] if len(error) >= 3 else []
+    thr = ", ".join(f"{t:.1f}" for t in thrust_n)
+    return (
+        f"t = {trajectory_time_s:6.2f} s (wall {wall_s:5.1f} s)"
+        f" | e_xyz = {', '.join(f'{x:+.1f}' for x in pos_mm)} mm | thrust = {thr} N"
+    )
