@@ -1,7 +1,7 @@
 """Attitude conversions between ROS (world ENU, body FLU) and PX4 (world NED, body FRD).
 
-Pure Python (numpy only): the relay and fpr_sim's emulated autopilot import this one module so
-they cannot disagree about frames.
+Pure Python (numpy, and fpr_common's quaternion product): the relay and fpr_sim's emulated
+autopilot import this one module so they cannot disagree about frames.
 
 Conventions:
 - Inside fpr, quaternions are (x, y, z, w), the order of ROS messages and Pinocchio.
@@ -21,23 +21,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from fpr_common.quat import hamilton_xyzw
+
 _S = math.sqrt(0.5)
 # Half turn about (1, 1, 0)/sqrt(2): maps ENU vectors to NED and back, (x, y, z, w).
 Q_NED_ENU_XYZW: tuple[float, float, float, float] = (_S, _S, 0.0, 0.0)
 # Half turn about x: maps FRD vectors to FLU and back, (x, y, z, w).
 Q_FLU_FRD_XYZW: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
-
-
-def quat_multiply_xyzw(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
-    """Hamilton product a * b of two (x, y, z, w) quaternions (apply b first, then a)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    )
 
 
 def quat_canonical_xyzw(q: Sequence[float]) -> tuple[float, float, float, float]:
@@ -64,7 +54,7 @@ def q_enu_flu_to_ned_frd_xyzw(
     q_enu_flu_xyzw: Sequence[float],
 ) -> tuple[float, float, float, float]:
     """Attitude of body FLU in world ENU -> attitude of body FRD in world NED, both (x, y, z, w)."""
-    q = quat_multiply_xyzw(Q_NED_ENU_XYZW, quat_multiply_xyzw(q_enu_flu_xyzw, Q_FLU_FRD_XYZW))
+    q = hamilton_xyzw(Q_NED_ENU_XYZW, hamilton_xyzw(q_enu_flu_xyzw, Q_FLU_FRD_XYZW))
     return quat_canonical_xyzw(q)
 
 
@@ -73,7 +63,7 @@ def q_ned_frd_to_enu_flu_xyzw(
 ) -> tuple[float, float, float, float]:
     """Attitude of body FRD in world NED -> attitude of body FLU in world ENU, both (x, y, z, w)."""
     # Both fixed rotations are half turns, hence their own inverses.
-    q = quat_multiply_xyzw(Q_NED_ENU_XYZW, quat_multiply_xyzw(q_ned_frd_xyzw, Q_FLU_FRD_XYZW))
+    q = hamilton_xyzw(Q_NED_ENU_XYZW, hamilton_xyzw(q_ned_frd_xyzw, Q_FLU_FRD_XYZW))
     return quat_canonical_xyzw(q)
 
 

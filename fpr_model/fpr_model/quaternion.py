@@ -14,6 +14,8 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from fpr_common.quat import hamilton_xyzw
+
 IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
@@ -73,17 +75,9 @@ def conjugate(h_xyzw: np.ndarray) -> np.ndarray:
 
 def hamilton(h1_xyzw: np.ndarray, h2_xyzw: np.ndarray) -> np.ndarray:
     """Hamilton product h1 o h2 (eq. A.3): [eta1 eta2 - eps1.eps2, eta1 eps2 + eta2 eps1 +
-    eps1 x eps2]; rotation h1 followed, in h1's frame, by h2. Scalar code: it runs every step."""
-    x1, y1, z1, w1 = _floats(h1_xyzw)
-    x2, y2, z2, w2 = _floats(h2_xyzw)
-    return np.array(
-        [
-            w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2,
-            w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2,
-            w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2,
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        ]
-    )
+    eps1 x eps2]; rotation h1 followed, in h1's frame, by h2 (fpr_common.quat.hamilton_xyzw,
+    the one product, as an array)."""
+    return np.array(hamilton_xyzw(_floats(h1_xyzw), _floats(h2_xyzw)))
 
 
 def delta_epsilon(h1_xyzw: np.ndarray, h2_xyzw: np.ndarray) -> np.ndarray:

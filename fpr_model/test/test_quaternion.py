@@ -107,3 +107,22 @@ def test_z_axis_is_the_third_column_of_the_normalised_matrix():
         quat.z_axis((0.0, 0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="quaternion"):
         quat.z_axis((math.nan, 0.0, 0.0, 1.0))
+
+
+def test_hamilton_is_pinocchios_product_and_the_one_the_relay_and_autopilot_use():
+    """fpr_model's product, fpr_common's (the relay's frames, fpr_sim's autopilot) and
+    Pinocchio's Quaternion product agree on non-identity quaternions."""
+    import pinocchio as pin
+
+    from fpr_common.quat import hamilton_xyzw
+
+    hs = _random_quats(20, seed=7)
+    for h1, h2 in zip(hs[::2], hs[1::2], strict=True):
+        assert abs(h1[3]) < 0.999 and abs(h2[3]) < 0.999  # not (near) the identity
+        x1, y1, z1, w1 = h1
+        x2, y2, z2, w2 = h2
+        p = pin.Quaternion(w1, x1, y1, z1) * pin.Quaternion(w2, x2, y2, z2)
+        want = np.array([p.x, p.y, p.z, p.w])
+        np.testing.assert_allclose(quat.hamilton(h1, h2), want, atol=1e-14)
+        one = hamilton_xyzw(h1.tolist(), h2.tolist())
+        np.testing.assert_array_equal(quat.hamilton(h1, h2), one)

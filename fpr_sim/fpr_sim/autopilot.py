@@ -145,7 +145,7 @@ class InnerLoop:
         """PX4 quaternion attitude P law: body rates [rad/s] towards q_sp (both body->world)."""
         g = self.g
         x, y, z, w = q_xyzw
-        ex, ey, ez, ew = _qmul((-x, -y, -z, w), q_sp_xyzw)
+        ex, ey, ez, ew = quat.hamilton_xyzw((-x, -y, -z, w), q_sp_xyzw)
         sgn = 2.0 if ew >= 0.0 else -2.0
         lr, lp, ly = g.max_roll_rate_rad_s, g.max_pitch_rate_rad_s, g.max_yaw_rate_rad_s
         # conditional expressions, not min/max: this runs for every drone at the inner-loop rate
