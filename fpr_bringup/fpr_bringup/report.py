@@ -366,7 +366,7 @@ def _coordinates(desc: RobotDescription) -> list[Coordinate]:
     units = []
     for leg in desc.legs:
         for el in leg.chain:
-            units += ["m" if el.joint.type == "prismatic" else "deg"] * el.joint.dofs
+            units += ["m" if el.joint.linear else "deg"] * el.joint.dofs
     names = desc.joint_names
     # the paper's Table 3 is its 3-DSR's: three drones on one revolute joint each (q1..q3);
     # another robot gets no paper columns

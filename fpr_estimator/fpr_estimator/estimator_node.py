@@ -25,6 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 from fpr_common import qos
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters
+from fpr_common.stamp_window import stamp_s as stamp_to_s
 from fpr_estimator import params as P
 from fpr_estimator.kalman import (
     FilterConfig,
@@ -32,7 +33,7 @@ from fpr_estimator.kalman import (
     drone_force_from_command,
     filter_config_from_parameters,
 )
-from fpr_estimator.mocap_node import s_to_stamp, stamp_to_s
+from fpr_estimator.mocap_node import s_to_stamp
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
 from fpr_model.stamp_trace import StampTrace

@@ -1,10 +1,11 @@
 """`fpr_mocap`: MOCAP rigid bodies -> /fpr/mocap/configuration (fpr_msgs/Configuration).
 
-Sources (parameter `source`): "pose_topics" - geometry_msgs/PoseStamped on /mocap/<body>/pose per
-body (standard ROS 2 MOCAP drivers, fpr_sim), grouped into one frame per stamp; "frame_topic" -
-one fpr_msgs/MocapFrame per frame on `frame_topic` (fpr_sim's mocap_output: frame); "qtm" - Qualisys
-QTM over its real-time protocol (qtm-rt) with QTM's frame timestamps. Thin node: the work is in
-mocap_core / bodies / sample_filter.
+Sources (parameter `source`, fpr_estimator.mocap_sources, one module each): "pose_topics" -
+geometry_msgs/PoseStamped on /mocap/<body>/pose per body (standard ROS 2 MOCAP drivers, fpr_sim),
+grouped into one frame per stamp; "frame_topic" - one fpr_msgs/MocapFrame per frame on
+`frame_topic` (fpr_sim's mocap_output: frame); "qtm" - Qualisys QTM over its real-time protocol
+(qtm-rt) with QTM's frame timestamps. Thin node: the work is in mocap_core / bodies /
+sample_filter.
 """
 
 from __future__ import annotations
@@ -13,10 +14,8 @@ import math
 import threading
 from array import array
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -26,17 +25,15 @@ from fpr_common import qos
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters
 from fpr_estimator import params as P
-from fpr_estimator.bodies import BodyMap, ConfigurationSolver, check_pose
-from fpr_estimator.mocap_core import FrameAssembler, MocapCore, MocapOutput, QtmClock, QtmSource
+from fpr_estimator.bodies import BodyMap, ConfigurationSolver
+from fpr_estimator.mocap_core import MocapCore, MocapOutput
+from fpr_estimator.mocap_sources import SOURCES, MocapSource
+from fpr_estimator.mocap_sources.qtm import QtmSource
 from fpr_estimator.sample_filter import SampleGate
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
 from fpr_model.stamp_trace import StampTrace
-from fpr_msgs.msg import Configuration, MocapFrame
-
-
-def stamp_to_s(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+from fpr_msgs.msg import Configuration
 
 
 def s_to_stamp(t: float):
@@ -51,8 +48,8 @@ class MocapNode(Node):
             self,
             "source",
             "pose_topics",
-            "pose_topics | frame_topic | qtm",
-            choices=("pose_topics", "frame_topic", "qtm"),
+            " | ".join(SOURCES),
+            choices=tuple(SOURCES),
         )
         mapping = P.parse_mapping(
             "body_names",
@@ -73,7 +70,7 @@ class MocapNode(Node):
             self.stamp_window = declare_stamp_window(self)
         except ValueError as exc:
             raise P.ParameterError(str(exc)) from exc
-        frame_timeout = P.declare_float(
+        self.frame_timeout_s = P.declare_float(
             self, "frame_timeout_s", 0.003, 1e-4, 0.1, "wait for a frame's late bodies [s]"
         )
         sp = P.declare_float(self, "sigma_position_m", 1e-3, 1e-6, 0.1, "MOCAP position sigma")
@@ -148,111 +145,40 @@ class MocapNode(Node):
             fit_max_rms_sigma=fit_rms,
         )
         self.core = MocapCore(solver, gate)
-        self.assembler = FrameAssembler(timeout_s=frame_timeout)
         self.quat_tol = gate.quat_norm_tol
         self.joint_names = list(desc.joint_names)
-        self._lock = threading.Lock()
+        self.lock = threading.Lock()
         self.pub = self.create_publisher(Configuration, "/fpr/mocap/configuration", qos.SENSOR_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS_QOS)
-        self.qtm: QtmSource | None = None
-        if self.source == "pose_topics":
-            self._subs = [
-                self.create_subscription(
-                    PoseStamped,
-                    self.topic_format.format(body=b),
-                    lambda msg, b=b: self._on_pose(b, msg),
-                    qos.SENSOR_QOS,
-                )
-                for b in body_map.all_bodies()
-            ]
-            self._poll_timer = self.create_timer(max(frame_timeout / 2, 5e-4), self._poll)
-        elif self.source == "frame_topic":
-            self._subs = [
-                self.create_subscription(
-                    MocapFrame, self.frame_topic, self._on_frame, qos.SENSOR_QOS
-                )
-            ]
-        else:
-            self.qtm_clock = QtmClock()
-            self.qtm = QtmSource(
-                self.qtm_host,
-                self.qtm_port,
-                self._on_qtm_frame,
-                version=self.qtm_version,
-                clock=self._now_s,
-                quat_norm_tol=self.quat_tol,
-            )
-            self.qtm.start()
+        self.src: MocapSource = SOURCES[self.source](self, body_map.all_bodies())
         self._diag_timer = self.create_timer(self.diag_period, self._publish_diagnostics)
         try:  # a misspelt parameter would run on its default: refused
             refuse_unknown_parameters(self)
         except ValueError as exc:
             raise P.ParameterError(str(exc)) from exc
 
-    def _now_s(self) -> float:
+    @property
+    def qtm(self) -> QtmSource | None:
+        """The QTM client, with source `qtm`."""
+        return getattr(self.src, "client", None)
+
+    def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    # ------------------------------------------------------------------------ pose topics
-    def _on_pose(self, body: str, msg: PoseStamped) -> None:
-        p, o = msg.pose.position, msg.pose.orientation
-        pose, reason = check_pose(
-            np.array([p.x, p.y, p.z]), np.array([o.x, o.y, o.z, o.w]), self.quat_tol
-        )
-        now = self._now_s()
-        stamp = stamp_to_s(msg.header.stamp)
-        with self._lock:
-            if self.stamp_window.check(stamp, now):
-                return  # counted; never reaches the frames' order (assembler.last_emitted_s)
-            if reason:
-                self.core.counts[reason] += 1
-            frames = self.assembler.add(body, stamp, pose, now)
-            self._emit(frames, now)
-
-    # ------------------------------------------------------------------------ frame topic
-    def _on_frame(self, msg: MocapFrame) -> None:
-        """A whole frame at once: no grouping and no waiting for late bodies."""
-        poses, rejected = {}, {}
-        if len(msg.body_names) != len(msg.poses):
-            with self._lock:
-                self.core.counts["malformed_frame"] += 1
-                self.core.last_message = (
-                    f"MocapFrame with {len(msg.body_names)} names but {len(msg.poses)} poses"
-                )
-            return
-        for name, pose_msg in zip(msg.body_names, msg.poses, strict=True):
-            p, o = pose_msg.position, pose_msg.orientation
-            pose, reason = check_pose(
-                np.array([p.x, p.y, p.z]), np.array([o.x, o.y, o.z, o.w]), self.quat_tol
-            )
-            if reason:
-                rejected[name] = reason
-            else:
-                poses[name] = pose
-        now = self._now_s()
-        with self._lock:
-            stamp = stamp_to_s(msg.header.stamp)
-            if self.stamp_window.check(stamp, now):
+    # --------------------------------------------------------- what the sources hand over
+    def take_frame(self, stamp_s: float, poses, arrival_s: float, rejected=None) -> None:
+        """One whole frame of body poses (exposure stamp [s], arrival [s] on this node's
+        clock): the stamp window, then the core, then the answer."""
+        with self.lock:
+            if self.stamp_window.check(stamp_s, arrival_s):
                 # counted; no answer either (publish_unsolved would carry the bad stamp on)
                 return
-            self._publish_result(stamp, self.core.process(stamp, poses, now, rejected))
+            self._publish_result(stamp_s, self.core.process(stamp_s, poses, arrival_s, rejected))
 
-    def _poll(self) -> None:
-        now = self._now_s()
-        with self._lock:
-            self._emit(self.assembler.poll(now), now)
-
-    def _emit(self, frames, now: float) -> None:
+    def emit(self, frames, now: float) -> None:
+        """Frames a source grouped itself (stamps checked per pose); call with the lock."""
         for stamp, poses in frames:
             self._publish_result(stamp, self.core.process(stamp, poses, arrival_s=now))
-
-    # -------------------------------------------------------------------------------- QTM
-    def _on_qtm_frame(self, frame) -> None:  # from the qtm_rt thread
-        with self._lock:
-            stamp = self.qtm_clock.to_local(frame.qtm_timestamp_us, frame.arrival_s)
-            if self.stamp_window.check(stamp, frame.arrival_s):
-                return
-            out = self.core.process(stamp, frame.poses, frame.arrival_s, frame.rejected)
-            self._publish_result(stamp, out)
 
     # ---------------------------------------------------------------------------- publish
     def _publish_result(self, stamp_s: float, out: MocapOutput | None) -> None:
@@ -294,19 +220,19 @@ class MocapNode(Node):
             self._trace.record(out.stamp_s)
 
     def _publish_diagnostics(self) -> None:
-        with self._lock:
+        with self.lock:
             rate = self.core.rate_hz()
             lat_med, lat_max = self.core.latency_s()
             counts = dict(self.core.counts)
-            counts.update(self.assembler.counts)
+            counts.update(self.src.counts())
             published = self.core.published
             msg_txt = self.core.last_message
             new_bad_stamps = self.stamp_window.new_rejections()
             stamp_kv = self.stamp_window.diagnostics()
         st = DiagnosticStatus(name="fpr_mocap", hardware_id=self.source)
         level, text = DiagnosticStatus.OK, "ok"
-        if self.qtm is not None and self.qtm.errors:
-            level, text = DiagnosticStatus.ERROR, self.qtm.errors[-1]
+        if (err := self.src.error()) is not None:
+            level, text = DiagnosticStatus.ERROR, err
         elif new_bad_stamps:
             why = self.stamp_window.last_rejection
             level, text = DiagnosticStatus.WARN, f"{new_bad_stamps} frames rejected: {why}"
@@ -335,8 +261,8 @@ class MocapNode(Node):
             self._trace.write()
 
     def destroy_node(self):
-        if self.qtm is not None:
-            self.qtm.stop()
+        if hasattr(self, "src"):  # not when the constructor failed before the source
+            self.src.stop()
         return super().destroy_node()
 
 

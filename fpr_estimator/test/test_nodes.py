@@ -26,7 +26,7 @@ from fpr_estimator.bodies import (
     FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL,
     ConfigurationSolver,
 )
-from fpr_estimator.mocap_core import parse_6d_body_names, poses_from_6d
+from fpr_estimator.mocap_sources.qtm import parse_6d_body_names, poses_from_6d
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
 from fpr_msgs.msg import Configuration, DroneCommand, State

@@ -24,7 +24,8 @@ the previous body's tip frame after that). Each body extends along its local +x:
 (or the drone's spherical joint, point O_i) sits at [length_m, 0, 0]. Joint types and the
 coordinates they add (all q_dot = v for them, as the paper's v_q, eq. 1, needs):
 revolute (1, rad), prismatic (1, m), universal (2, rad: about axes[0] then axes[1]),
-spherical (3, rad: z, y, x angles in that order; singular at a middle angle of +-90 deg).
+spherical (3, rad: z, y, x angles in that order; singular at a middle angle of +-90 deg). The
+registry of joint types is fpr_model.joint_types.
 ``{leg}`` in names is replaced by the leg's name.
 """
 
@@ -43,7 +44,7 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
-JOINT_DOFS = {"revolute": 1, "prismatic": 1, "universal": 2, "spherical": 3}
+from fpr_model.joint_types import JOINT_TYPES, JointType, fixed_axes
 
 
 class DescriptionError(ValueError):
@@ -78,15 +79,22 @@ class JointSpec:
     axes: tuple[np.ndarray, ...]
 
     @property
+    def kind(self) -> JointType:
+        """Its entry in fpr_model.joint_types.JOINT_TYPES."""
+        return JOINT_TYPES[self.type]
+
+    @property
     def dofs(self) -> int:
-        return JOINT_DOFS[self.type]
+        return self.kind.dofs
+
+    @property
+    def linear(self) -> bool:
+        """Its coordinates are translations [m] (else rotations [rad])."""
+        return self.kind.linear
 
     @property
     def coordinate_names(self) -> list[str]:
-        if self.dofs == 1:
-            return [self.name]
-        suffix = {"universal": ("_a", "_b"), "spherical": ("_z", "_y", "_x")}[self.type]
-        return [self.name + s for s in suffix]
+        return [self.name + s for s in self.kind.suffixes]
 
 
 @dataclass(frozen=True)
@@ -347,24 +355,29 @@ def _body(d: Any, path: str, leg: str) -> InertialBody:
 def _joint(d: Any, path: str, leg: str) -> JointSpec:
     name = _name(d, path, leg)
     jtype = _get(d, "type", path)
-    if not isinstance(jtype, str) or jtype not in JOINT_DOFS:
+    if not isinstance(jtype, str) or jtype not in JOINT_TYPES:
         raise DescriptionError(
-            f"unknown joint type {jtype!r} (expected one of {sorted(JOINT_DOFS)})",
+            f"unknown joint type {jtype!r} (expected one of {sorted(JOINT_TYPES)})",
             path=f"{path}.type",
         )
-    if jtype in ("revolute", "prismatic"):
+    kind = JOINT_TYPES[jtype]
+    if kind.fixed_axes is not None:
+        axes = fixed_axes(kind)
+    elif kind.dofs == 1:
         axes = (_unit(_get(d, "axis", path), f"{path}.axis"),)
-    elif jtype == "universal":
+    else:
         raw = _get(d, "axes", path)
-        if not isinstance(raw, list) or len(raw) != 2:
-            raise DescriptionError("a universal joint needs two axes", path=f"{path}.axes")
+        if not isinstance(raw, list) or len(raw) != kind.dofs:
+            count = {2: "two", 3: "three"}.get(kind.dofs, str(kind.dofs))
+            raise DescriptionError(f"a {jtype} joint needs {count} axes", path=f"{path}.axes")
         axes = tuple(_unit(a, f"{path}.axes[{i}]") for i, a in enumerate(raw))
-        if abs(float(axes[0] @ axes[1])) > 1.0 - 1e-6:
-            raise DescriptionError(
-                "the two axes of a universal joint are parallel", path=f"{path}.axes"
-            )
-    else:  # spherical: z, y, x of its own frame
-        axes = (np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+        for i in range(len(axes)):
+            for k in range(i + 1, len(axes)):
+                if abs(float(axes[i] @ axes[k])) > 1.0 - 1e-6:
+                    which = "the two axes" if kind.dofs == 2 else f"axes {i} and {k}"
+                    raise DescriptionError(
+                        f"{which} of a {jtype} joint are parallel", path=f"{path}.axes"
+                    )
     return JointSpec(name, jtype, axes)
 
 

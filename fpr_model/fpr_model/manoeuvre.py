@@ -85,7 +85,7 @@ def generic_manoeuvre(
     for leg in desc.legs[: 1 if short else None]:
         j = j0.copy()
         for el in leg.chain:
-            step = z.joint_m if el.joint.type == "prismatic" else math.radians(z.joint_deg)
+            step = z.joint_m if el.joint.linear else math.radians(z.joint_deg)
             for _ in el.joint.coordinate_names:
                 j[k] += step
                 k += 1

@@ -194,9 +194,11 @@ class _EvalBuffers(NamedTuple):
 
 
 def _add_chain_joint(
-    model: pin.Model, parent: int, jtype: str, axis: np.ndarray, placement: pin.SE3, name: str
+    model: pin.Model, parent: int, linear: bool, axis: np.ndarray, placement: pin.SE3, name: str
 ) -> int:
-    if jtype == "prismatic":
+    """One coordinate of a joint (fpr_model.joint_types): a translation along `axis` when
+    `linear`, else a rotation about it."""
+    if linear:
         jm = pin.JointModelPrismaticUnaligned(axis)
     else:
         jm = pin.JointModelRevoluteUnaligned(axis)
@@ -260,7 +262,7 @@ class FprModel:
                 names = el.joint.coordinate_names
                 for k, axis in enumerate(el.joint.axes):
                     parent = _add_chain_joint(
-                        model, parent, el.joint.type, axis, placement, names[k]
+                        model, parent, el.joint.linear, axis, placement, names[k]
                     )
                     placement = pin.SE3.Identity()
                 b = el.body

@@ -145,7 +145,7 @@ def generate_mjcf(
                 f'quat="{_fmt(_quat_wxyz_of(rot))}">'
             )
             names = el.joint.coordinate_names
-            jt = "slide" if el.joint.type == "prismatic" else "hinge"
+            jt = "slide" if el.joint.linear else "hinge"
             for n, axis in zip(names, el.joint.axes, strict=True):
                 lines.append(
                     f'{indent}  <joint name={quoteattr(n)} type="{jt}" axis="{_fmt(axis)}"/>'
