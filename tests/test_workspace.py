@@ -92,8 +92,18 @@ def test_run_isolated_domain_id():
 EXECUTABLES = [
     (name, exe) for name, d in sorted(PACKAGES.items()) for exe in _entry_points(d) if exe
 ]
-#: executables whose --help lists every parameter of their table with its type and default
-PARAMETER_TABLES = {"fpr_controller", "relay", "sim_node"}
+#: executables whose --help lists every parameter of their table with its type and default:
+#: the module and the name of that table
+PARAMETER_TABLES = {
+    "fpr_controller": ("fpr_controller.controller_node", "PARAMETERS"),
+    "relay": ("fpr_mavlink_bridge.relay_node", "PARAMETERS"),
+    "sim_node": ("fpr_sim.sim_node", "_PARAMS"),
+    "fpr_director": ("fpr_bringup.director_node", "PARAMETERS"),
+    "fpr_record": ("fpr_bringup.recorder_node", "PARAMETERS"),
+    "fpr_replay": ("fpr_bringup.replay_node", "PARAMETERS"),
+    "fpr_estimator": ("fpr_estimator.estimator_node", "PARAMETERS"),
+    "fpr_mocap": ("fpr_estimator.mocap_node", "PARAMETERS"),
+}
 
 
 @pytest.mark.parametrize(("pkg", "exe"), EXECUTABLES)
@@ -115,8 +125,16 @@ def test_every_executable_answers_help_without_starting(pkg, exe, tmp_path):
     assert list(work.iterdir()) == [], f"{exe} --help wrote {list(work.iterdir())}"
     assert not (tmp_path / "roslog").exists(), f"{exe} --help started rclpy logging"
     if exe in PARAMETER_TABLES:
-        assert "parameters:" in out
-        assert "(double, default" in out and "(string, default" in out
+        import importlib
+        import re
+
+        module, attr = PARAMETER_TABLES[exe]
+        table = getattr(importlib.import_module(module), attr)
+        assert "parameters:" in out and len(table) >= 5, (exe, len(table))
+        for name in table:  # each listed with its type and default, then its description
+            m = re.search(rf"^  {name} \((\S+), default (.+)\)\n      \S", out, re.M)
+            assert m, f"{exe} --help does not list parameter {name!r}:\n{out}"
+            assert m.group(1) in ("double", "int", "string", "bool", "double[]", "string[]")
 
 
 # import name -> package.xml key (rosdep key or ROS package); pip-only libraries are declared in a

@@ -21,12 +21,6 @@ import time
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
@@ -47,6 +41,7 @@ from fpr_bringup.bag import (
     recording_qos,
     select_topics,
 )
+from fpr_common import params
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import from_profile, to_profile
 from fpr_common.ros import refuse_unknown_parameters
@@ -61,68 +56,40 @@ def message_class(msgtype: str) -> type:
         raise ImportError(f"cannot import message type {msgtype!r}: {exc}") from exc
 
 
+# name: (default, type, description with units, range)
+PARAMETERS: dict[str, tuple] = {
+    "output": ("", params.S, "bag directory to create (must not exist); '' = dated name", None),
+    "topics": (
+        DEFAULT_RECORD_TOPICS,
+        params.SA,
+        "topic names or glob patterns to record (default: docs/interfaces.md)",
+        None,
+    ),
+    "all": (False, params.B, "record every topic of the graph (minus `exclude`)", None),
+    "exclude": (DEFAULT_EXCLUDE, params.SA, "glob patterns never recorded by `all`", None),
+    "depth": (100, params.I, "subscription queue depth per topic [messages]", (1, 100000)),
+    "discovery_period_s": (
+        1.0,
+        params.F,
+        "period of the graph polling for new topics [s]",
+        (0.05, 60.0),
+    ),
+    "duration_s": (
+        0.0,
+        params.F,
+        "stop recording after this wall time [s]; 0 = until SIGINT/SIGTERM",
+        (0.0, 1e7),
+    ),
+}
+
+
 class RecorderNode(Node):
     """Thin node around :class:`fpr_bringup.bag.BagWriter`; raises ValueError naming the
     parameter when one is bad."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("fpr_recorder", **kwargs)
-        s, sa = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_STRING_ARRAY
-        self.declare_parameter(
-            "output",
-            "",
-            ParameterDescriptor(
-                type=s, description="bag directory to create (must not exist); '' = dated name"
-            ),
-        )
-        self.declare_parameter(
-            "topics",
-            DEFAULT_RECORD_TOPICS,
-            ParameterDescriptor(
-                type=sa,
-                description="topic names or glob patterns to record (default: docs/interfaces.md)",
-            ),
-        )
-        self.declare_parameter(
-            "all",
-            False,
-            ParameterDescriptor(
-                type=ParameterType.PARAMETER_BOOL,
-                description="record every topic of the graph (minus `exclude`)",
-            ),
-        )
-        self.declare_parameter(
-            "exclude",
-            DEFAULT_EXCLUDE,
-            ParameterDescriptor(type=sa, description="glob patterns never recorded by `all`"),
-        )
-        self.declare_parameter(
-            "depth",
-            100,
-            ParameterDescriptor(
-                type=ParameterType.PARAMETER_INTEGER,
-                description="subscription queue depth per topic [messages]",
-                integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
-            ),
-        )
-        self.declare_parameter(
-            "discovery_period_s",
-            1.0,
-            ParameterDescriptor(
-                type=ParameterType.PARAMETER_DOUBLE,
-                description="period of the graph polling for new topics [s]",
-                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)],
-            ),
-        )
-        self.declare_parameter(
-            "duration_s",
-            0.0,
-            ParameterDescriptor(
-                type=ParameterType.PARAMETER_DOUBLE,
-                description="stop recording after this wall time [s]; 0 = until SIGINT/SIGTERM",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)],
-            ),
-        )
+        params.declare(self, params.from_table(PARAMETERS))
         refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
         out = str(self.get_parameter("output").value)
         if not out:
@@ -236,7 +203,7 @@ def create_node(**node_kwargs: Any) -> RecorderNode:
 
 
 def main(args: list[str] | None = None) -> None:
-    if answer_help(args, "fpr_record", purpose_of(__doc__)):
+    if answer_help(args, "fpr_record", purpose_of(__doc__), params.from_table(PARAMETERS)):
         return
     # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -25,12 +25,6 @@ import time
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
@@ -40,6 +34,7 @@ from rosgraph_msgs.msg import Clock
 
 from fpr_bringup.bag import BagError, BagReader, TopicQos, contract_for, playback_schedule
 from fpr_bringup.recorder_node import message_class
+from fpr_common import params
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import to_profile
 from fpr_common.ros import integers_as_doubles
@@ -48,96 +43,63 @@ CLOCK_TOPIC = "/clock"
 MIN_PUBLISHER_DEPTH = 100
 
 
+# name: (default, type, description with units, range)
+PARAMETERS: dict[str, tuple] = {
+    "bag": ("", params.S, "rosbag2 bag directory to play", None),
+    "rate": (
+        1.0,
+        params.F,
+        "playback speed factor [-] (2 = twice as fast as recorded)",
+        (0.001, 1000.0),
+    ),
+    "start_offset_s": (
+        0.0,
+        params.F,
+        "start this many bag seconds after the bag's first message [s]",
+        (0.0, 1e7),
+    ),
+    "topics": ([""], params.SA, "topics to play; empty = all topics of the bag", None),
+    "publish_clock": (False, params.B, "publish /clock from the bag's timestamps", None),
+    "loop": (False, params.B, "play again when done", None),
+    "wait_for_subscribers": (
+        0,
+        params.I,
+        "before playing, wait until each played topic (and /clock) has this many subscribers",
+        (0, 1000),
+    ),
+    "wait_timeout_s": (
+        10.0,
+        params.F,
+        "give up waiting for subscribers after this wall time [s]",
+        (0.0, 3600.0),
+    ),
+    "clock_lead_s": (
+        0.002,
+        params.F,
+        "publish_clock: send each new /clock this much wall time before the messages it times, "
+        "so subscribers take the clock first [s]",
+        (0.0, 1.0),
+    ),
+    "start_delay_s": (
+        0.0,
+        params.F,
+        "wall time to wait before playing, for discovery [s]",
+        (0.0, 3600.0),
+    ),
+}
+
+
 class ReplayNode(Node):
     """Plays a bag; :meth:`play` blocks until done or stopped. Raises ValueError naming the
     parameter when one is bad."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("fpr_replay", **kwargs)
-        d, b = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
         # an integer typed for a double (-p wait_timeout_s:=30) is taken as that number
         integers_as_doubles(
             self, ("rate", "start_offset_s", "wait_timeout_s", "clock_lead_s", "start_delay_s")
         )
-        self.declare_parameter(
-            "bag",
-            "",
-            ParameterDescriptor(
-                type=ParameterType.PARAMETER_STRING, description="rosbag2 bag directory to play"
-            ),
-        )
-        self.declare_parameter(
-            "rate",
-            1.0,
-            ParameterDescriptor(
-                type=d,
-                description="playback speed factor [-] (2 = twice as fast as recorded)",
-                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=1000.0)],
-            ),
-        )
-        self.declare_parameter(
-            "start_offset_s",
-            0.0,
-            ParameterDescriptor(
-                type=d,
-                description="start this many bag seconds after the bag's first message [s]",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)],
-            ),
-        )
-        self.declare_parameter(
-            "topics",
-            [""],
-            ParameterDescriptor(
-                type=ParameterType.PARAMETER_STRING_ARRAY,
-                description="topics to play; empty = all topics of the bag",
-            ),
-        )
-        self.declare_parameter(
-            "publish_clock",
-            False,
-            ParameterDescriptor(type=b, description="publish /clock from the bag's timestamps"),
-        )
-        self.declare_parameter(
-            "loop", False, ParameterDescriptor(type=b, description="play again when done")
-        )
-        self.declare_parameter(
-            "wait_for_subscribers",
-            0,
-            ParameterDescriptor(
-                type=ParameterType.PARAMETER_INTEGER,
-                description="before playing, wait until each played topic (and /clock) has "
-                "this many subscribers",
-                integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)],
-            ),
-        )
-        self.declare_parameter(
-            "wait_timeout_s",
-            10.0,
-            ParameterDescriptor(
-                type=d,
-                description="give up waiting for subscribers after this wall time [s]",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
-            ),
-        )
-        self.declare_parameter(
-            "clock_lead_s",
-            0.002,
-            ParameterDescriptor(
-                type=d,
-                description="publish_clock: send each new /clock this much wall time before the "
-                "messages it times, so subscribers take the clock first [s]",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)],
-            ),
-        )
-        self.declare_parameter(
-            "start_delay_s",
-            0.0,
-            ParameterDescriptor(
-                type=d,
-                description="wall time to wait before playing, for discovery [s]",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
-            ),
-        )
+        params.declare(self, params.from_table(PARAMETERS))
         gp = self.get_parameter
         bag = str(gp("bag").value)
         if not bag:
@@ -265,7 +227,7 @@ class ReplayNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    if answer_help(args, "fpr_replay", purpose_of(__doc__)):
+    if answer_help(args, "fpr_replay", purpose_of(__doc__), params.from_table(PARAMETERS)):
         return
     # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

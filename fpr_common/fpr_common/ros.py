@@ -9,6 +9,37 @@ from fpr_common.stamp_window import REFERENCES, StampWindow
 
 #: the default window on the wall clock [s]; the lockstep flight graph sets a few periods
 DEFAULT_WINDOW_S = 0.5
+_WINDOW_TEXT = (
+    "input stamps further than this from this node's clock are rejected and counted "
+    "(count_stamp_*) [s]: a few control periods in lockstep simulation, a fraction of a second on "
+    "the wall clock (1e10: no check, for tests of other inputs)"
+)
+_REFERENCE_TEXT = (
+    '"clock": stamps are on this node\'s clock; "tracked": they are not (a wall-clock node '
+    "reading simulated stamps): judged against the last accepted stamp"
+)
+
+
+def stamp_window_help(default_reference: str = "clock") -> list:
+    """The two parameters declare_stamp_window declares, as fpr_common.params.Param rows for a
+    node's `--help`."""
+    from fpr_common.params import Param
+
+    return [
+        Param(
+            "stamp_window_s",
+            DEFAULT_WINDOW_S,
+            ParameterType.PARAMETER_DOUBLE,
+            _WINDOW_TEXT,
+            (1e-3, 1e10),
+        ),
+        Param(
+            "stamp_reference",
+            default_reference,
+            ParameterType.PARAMETER_STRING,
+            _REFERENCE_TEXT + f" (one of {', '.join(REFERENCES)})",
+        ),
+    ]
 
 
 def declare_stamp_window(node, default_reference: str = "clock") -> StampWindow:
@@ -20,9 +51,7 @@ def declare_stamp_window(node, default_reference: str = "clock") -> StampWindow:
         ParameterDescriptor(
             name="stamp_window_s",
             type=ParameterType.PARAMETER_DOUBLE,
-            description="input stamps further than this from this node's clock are rejected and "
-            "counted (count_stamp_*) [s]: a few control periods in lockstep simulation, a "
-            "fraction of a second on the wall clock (1e10: no check, for tests of other inputs)",
+            description=_WINDOW_TEXT,
             floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=1e10, step=0.0)],
         ),
     ).value
@@ -32,8 +61,7 @@ def declare_stamp_window(node, default_reference: str = "clock") -> StampWindow:
         ParameterDescriptor(
             name="stamp_reference",
             type=ParameterType.PARAMETER_STRING,
-            description='"clock": stamps are on this node\'s clock; "tracked": they are not (a '
-            "wall-clock node reading simulated stamps): judged against the last accepted stamp",
+            description=_REFERENCE_TEXT,
         ),
     ).value
     if ref not in REFERENCES:

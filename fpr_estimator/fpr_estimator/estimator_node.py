@@ -24,7 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from fpr_common import qos
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
-from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters
+from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters, stamp_window_help
 from fpr_common.stamp_window import stamp_s as stamp_to_s
 from fpr_estimator import params as P
 from fpr_estimator.kalman import (
@@ -39,193 +39,176 @@ from fpr_model.model import FprModel
 from fpr_model.stamp_trace import StampTrace
 from fpr_msgs.msg import Configuration, DroneCommand, State
 
+_FILTER_DEFAULTS = FilterConfig()
+
+# name: (default, type, description with units, range (numbers) or choices (strings))
+PARAMETERS: dict[str, tuple] = {
+    "robot": ("3dsr", P.S, "robot description name or path", None),
+    "rate_hz": (
+        200.0,
+        P.F,
+        "publish rate [Hz]; 0: only after each measurement (lockstep simulation)",
+        (0.0, 2000.0),
+    ),
+    "publish_on_measurement": (True, P.B, "also publish right after each update", None),
+    "model_based": (True, P.B, "dynamic-model prediction", None),
+    "accel_density_linear": (
+        _FILTER_DEFAULTS.accel_density_linear,
+        P.F,
+        "white acceleration on the platform velocity [m/s^2/sqrt(Hz)]",
+        (0.0, 100.0),
+    ),
+    "accel_density_angular": (
+        _FILTER_DEFAULTS.accel_density_angular,
+        P.F,
+        "white acceleration on omega_p [rad/s^2/sqrt(Hz)]",
+        (0.0, 1000.0),
+    ),
+    "accel_density_joint": (
+        _FILTER_DEFAULTS.accel_density_joint,
+        P.F,
+        "white acceleration on the joint rates [rad/s^2/sqrt(Hz)]",
+        (0.0, 1000.0),
+    ),
+    "disturbance_density": (
+        _FILTER_DEFAULTS.disturbance_density,
+        P.F,
+        "random walk of the disturbance acceleration, every coordinate alike "
+        "[(m|rad)/s^3/sqrt(Hz)]",
+        (0.0, 1000.0),
+    ),
+    "disturbance_force_density": (
+        _FILTER_DEFAULTS.disturbance_force_density,
+        P.F,
+        "random walk of unmodelled forces on the drones, mapped into the disturbance "
+        "acceleration by M^-1 J^T [N/s/sqrt(Hz)] (both 0: no disturbance state)",
+        (0.0, 1000.0),
+    ),
+    "force_scale_density": (
+        _FILTER_DEFAULTS.force_scale_density,
+        P.F,
+        "random walk of the force effectiveness kappa (0: off, kappa = 1) [1/s/sqrt(Hz)]",
+        (0.0, 10.0),
+    ),
+    "cv_accel_density_linear": (
+        _FILTER_DEFAULTS.cv_accel_density_linear,
+        P.F,
+        "acceleration noise without force input [m/s^2/sqrt(Hz)]",
+        (0.0, 1000.0),
+    ),
+    "cv_accel_density_angular": (
+        _FILTER_DEFAULTS.cv_accel_density_angular,
+        P.F,
+        "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
+        (0.0, 1000.0),
+    ),
+    "cv_accel_density_joint": (
+        _FILTER_DEFAULTS.cv_accel_density_joint,
+        P.F,
+        "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
+        (0.0, 1000.0),
+    ),
+    "sigma_position_m": (
+        _FILTER_DEFAULTS.sigma_position_m,
+        P.F,
+        "measurement sigma when the configuration has no covariance [m]",
+        (1e-6, 1.0),
+    ),
+    "sigma_rotation_deg": (
+        math.degrees(_FILTER_DEFAULTS.sigma_rotation_rad),
+        P.F,
+        "idem [deg]",
+        (1e-4, 30.0),
+    ),
+    "sigma_joint_deg": (
+        math.degrees(_FILTER_DEFAULTS.sigma_joint_rad),
+        P.F,
+        "idem [deg]",
+        (1e-4, 30.0),
+    ),
+    "max_dt_s": (_FILTER_DEFAULTS.max_dt_s, P.F, "sub-step [s]", (1e-4, 0.1)),
+    "history_s": (_FILTER_DEFAULTS.history_s, P.F, "kept for late measurements [s]", (0.01, 5.0)),
+    "input_timeout_s": (
+        _FILTER_DEFAULTS.input_timeout_s,
+        P.F,
+        "forces older than this are not used [s]",
+        (1e-3, 10.0),
+    ),
+    "input_lag_s": (
+        _FILTER_DEFAULTS.input_lag_s,
+        P.F,
+        "first-order lag of the drones' applied force behind the command [s] "
+        "(~1 / MC_ROLL_P; 0: as commanded)",
+        (0.0, 5.0),
+    ),
+    "gate_probability": (
+        _FILTER_DEFAULTS.gate_probability,
+        P.F,
+        "Mahalanobis gate (chi-square probability)",
+        (0.6, 0.9999999),
+    ),
+    "gate_max_consecutive": (
+        _FILTER_DEFAULTS.gate_max_consecutive,
+        P.I,
+        "re-initialise after this many consecutive rejections",
+        (1, 100000),
+    ),
+    "stale_after_s": (
+        _FILTER_DEFAULTS.stale_after_s,
+        P.F,
+        "flag the state stale after this long without measurement [s]",
+        (1e-3, 10.0),
+    ),
+    "transition": ("kinematic", P.S, "kinematic | numerical", ("kinematic", "numerical")),
+    "diagnostics_period_s": (1.0, P.F, "/diagnostics period [s]", (0.05, 60.0)),
+    "trace_file": (
+        "",
+        P.S,
+        "write a wall-clock trace of the state publications (fpr_model.stamp_trace) to this "
+        "JSON file at exit; empty = off",
+        None,
+    ),
+}
+
 
 class EstimatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("fpr_estimator", **kwargs)
-        robot = P.declare_str(self, "robot", "3dsr", "robot description name or path")
-        self.rate_hz = P.declare_float(
-            self,
-            "rate_hz",
-            200.0,
-            0.0,
-            2000.0,
-            "publish rate [Hz]; 0: only after each measurement (lockstep simulation)",
-        )
-        self.publish_on_measurement = P.declare_bool(
-            self, "publish_on_measurement", True, "also publish right after each update"
-        )
-        d = FilterConfig()
+        v = P.declare_table(self, PARAMETERS)
+        robot = v["robot"]
+        self.rate_hz = v["rate_hz"]
+        self.publish_on_measurement = v["publish_on_measurement"]
         cfg = filter_config_from_parameters(
             dict(
-                model_based=P.declare_bool(self, "model_based", True, "dynamic-model prediction"),
-                accel_density_linear=P.declare_float(
-                    self,
-                    "accel_density_linear",
-                    d.accel_density_linear,
-                    0.0,
-                    100.0,
-                    "white acceleration on the platform velocity [m/s^2/sqrt(Hz)]",
-                ),
-                accel_density_angular=P.declare_float(
-                    self,
-                    "accel_density_angular",
-                    d.accel_density_angular,
-                    0.0,
-                    1000.0,
-                    "white acceleration on omega_p [rad/s^2/sqrt(Hz)]",
-                ),
-                accel_density_joint=P.declare_float(
-                    self,
-                    "accel_density_joint",
-                    d.accel_density_joint,
-                    0.0,
-                    1000.0,
-                    "white acceleration on the joint rates [rad/s^2/sqrt(Hz)]",
-                ),
-                disturbance_density=P.declare_float(
-                    self,
-                    "disturbance_density",
-                    d.disturbance_density,
-                    0.0,
-                    1000.0,
-                    "random walk of the disturbance acceleration, every coordinate alike "
-                    "[(m|rad)/s^3/sqrt(Hz)]",
-                ),
-                disturbance_force_density=P.declare_float(
-                    self,
-                    "disturbance_force_density",
-                    d.disturbance_force_density,
-                    0.0,
-                    1000.0,
-                    "random walk of unmodelled forces on the drones, mapped into the disturbance "
-                    "acceleration by M^-1 J^T [N/s/sqrt(Hz)] (both 0: no disturbance state)",
-                ),
-                force_scale_density=P.declare_float(
-                    self,
-                    "force_scale_density",
-                    d.force_scale_density,
-                    0.0,
-                    10.0,
-                    "random walk of the force effectiveness kappa (0: off, kappa = 1) "
-                    "[1/s/sqrt(Hz)]",
-                ),
-                cv_accel_density_linear=P.declare_float(
-                    self,
-                    "cv_accel_density_linear",
-                    d.cv_accel_density_linear,
-                    0.0,
-                    1000.0,
-                    "acceleration noise without force input [m/s^2/sqrt(Hz)]",
-                ),
-                cv_accel_density_angular=P.declare_float(
-                    self,
-                    "cv_accel_density_angular",
-                    d.cv_accel_density_angular,
-                    0.0,
-                    1000.0,
-                    "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
-                ),
-                cv_accel_density_joint=P.declare_float(
-                    self,
-                    "cv_accel_density_joint",
-                    d.cv_accel_density_joint,
-                    0.0,
-                    1000.0,
-                    "acceleration noise without force input [rad/s^2/sqrt(Hz)]",
-                ),
-                sigma_position_m=P.declare_float(
-                    self,
-                    "sigma_position_m",
-                    d.sigma_position_m,
-                    1e-6,
-                    1.0,
-                    "measurement sigma when the configuration has no covariance [m]",
-                ),
-                sigma_rotation_deg=P.declare_float(
-                    self,
-                    "sigma_rotation_deg",
-                    math.degrees(d.sigma_rotation_rad),
-                    1e-4,
-                    30.0,
-                    "idem [deg]",
-                ),
-                sigma_joint_deg=P.declare_float(
-                    self,
-                    "sigma_joint_deg",
-                    math.degrees(d.sigma_joint_rad),
-                    1e-4,
-                    30.0,
-                    "idem [deg]",
-                ),
-                max_dt_s=P.declare_float(self, "max_dt_s", d.max_dt_s, 1e-4, 0.1, "sub-step [s]"),
-                history_s=P.declare_float(
-                    self, "history_s", d.history_s, 0.01, 5.0, "kept for late measurements [s]"
-                ),
-                input_timeout_s=P.declare_float(
-                    self,
-                    "input_timeout_s",
-                    d.input_timeout_s,
-                    1e-3,
-                    10.0,
-                    "forces older than this are not used [s]",
-                ),
-                input_lag_s=P.declare_float(
-                    self,
-                    "input_lag_s",
-                    d.input_lag_s,
-                    0.0,
-                    5.0,
-                    "first-order lag of the drones' applied force behind the command [s] "
-                    "(~1 / MC_ROLL_P; 0: as commanded)",
-                ),
-                gate_probability=P.declare_float(
-                    self,
-                    "gate_probability",
-                    d.gate_probability,
-                    0.6,
-                    0.9999999,
-                    "Mahalanobis gate (chi-square probability)",
-                ),
-                gate_max_consecutive=P.declare_int(
-                    self,
-                    "gate_max_consecutive",
-                    d.gate_max_consecutive,
-                    1,
-                    100000,
-                    "re-initialise after this many consecutive rejections",
-                ),
-                stale_after_s=P.declare_float(
-                    self,
-                    "stale_after_s",
-                    d.stale_after_s,
-                    1e-3,
-                    10.0,
-                    "flag the state stale after this long without measurement [s]",
-                ),
-                transition=P.declare_str(
-                    self,
-                    "transition",
-                    "kinematic",
-                    "kinematic | numerical",
-                    choices=("kinematic", "numerical"),
-                ),
+                model_based=v["model_based"],
+                accel_density_linear=v["accel_density_linear"],
+                accel_density_angular=v["accel_density_angular"],
+                accel_density_joint=v["accel_density_joint"],
+                disturbance_density=v["disturbance_density"],
+                disturbance_force_density=v["disturbance_force_density"],
+                force_scale_density=v["force_scale_density"],
+                cv_accel_density_linear=v["cv_accel_density_linear"],
+                cv_accel_density_angular=v["cv_accel_density_angular"],
+                cv_accel_density_joint=v["cv_accel_density_joint"],
+                sigma_position_m=v["sigma_position_m"],
+                sigma_rotation_deg=v["sigma_rotation_deg"],
+                sigma_joint_deg=v["sigma_joint_deg"],
+                max_dt_s=v["max_dt_s"],
+                history_s=v["history_s"],
+                input_timeout_s=v["input_timeout_s"],
+                input_lag_s=v["input_lag_s"],
+                gate_probability=v["gate_probability"],
+                gate_max_consecutive=v["gate_max_consecutive"],
+                stale_after_s=v["stale_after_s"],
+                transition=v["transition"],
             )
         )
-        self.diag_period = P.declare_float(
-            self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
-        )
+        self.diag_period = v["diagnostics_period_s"]
         try:
             self.stamp_window = declare_stamp_window(self)
         except ValueError as exc:
             raise P.ParameterError(str(exc)) from exc
-        trace_file = P.declare_str(
-            self,
-            "trace_file",
-            "",
-            "write a wall-clock trace of the state publications (fpr_model.stamp_trace) to this "
-            "JSON file at exit; empty = off",
-        )
+        trace_file = v["trace_file"]
         self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
         try:
             cfg.validate()
@@ -452,7 +435,8 @@ def create_node(**node_kwargs) -> EstimatorNode:
 
 
 def main(args: list[str] | None = None) -> None:
-    if answer_help(args, "fpr_estimator", purpose_of(__doc__)):
+    rows = P.help_params(PARAMETERS) + stamp_window_help()
+    if answer_help(args, "fpr_estimator", purpose_of(__doc__), rows):
         return
     # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

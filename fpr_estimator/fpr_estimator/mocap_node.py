@@ -23,7 +23,7 @@ from rclpy.time import Time
 
 from fpr_common import qos
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
-from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters
+from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters, stamp_window_help
 from fpr_estimator import params as P
 from fpr_estimator.bodies import BodyMap, ConfigurationSolver
 from fpr_estimator.mocap_core import MocapCore, MocapOutput
@@ -40,95 +40,96 @@ def s_to_stamp(t: float):
     return Time(nanoseconds=round(t * 1e9)).to_msg()
 
 
+# name: (default, type, description with units, range (numbers) or choices (strings))
+PARAMETERS: dict[str, tuple] = {
+    "robot": ("3dsr", P.S, "robot description name or path", None),
+    "source": ("pose_topics", P.S, "where the frames come from (mocap_sources)", tuple(SOURCES)),
+    "body_names": (
+        [],
+        P.SA,
+        "robot part -> MOCAP body name overrides, 'part=body' (empty body: not tracked)",
+        None,
+    ),
+    "topic_format": ("/mocap/{body}/pose", P.S, "PoseStamped topic per body", None),
+    "frame_topic": ("/mocap/frame", P.S, "MocapFrame topic (source: frame_topic)", None),
+    "frame_timeout_s": (0.003, P.F, "wait for a frame's late bodies [s]", (1e-4, 0.1)),
+    "sigma_position_m": (1e-3, P.F, "MOCAP position sigma [m]", (1e-6, 0.1)),
+    "sigma_rotation_deg": (0.5, P.F, "MOCAP rotation sigma [deg]", (1e-4, 10.0)),
+    "fit_platform_and_drones": (
+        True,
+        P.B,
+        "fit q to the platform's pose and every drone's position (weighted least squares); "
+        "false: the platform from its body alone, each leg from its own bodies",
+        None,
+    ),
+    "fit_max_rms_sigma": (
+        2.5,
+        P.F,
+        "refuse the fit (keep the direct solution) above this residual rms per redundant "
+        "degree, sqrt(chi^2 / (m - n_q)) [sigma]",
+        (0.5, 1e3),
+    ),
+    "quat_norm_tol": (0.01, P.F, "accepted |norm(quaternion) - 1|", (1e-6, 0.5)),
+    "jump_m": (0.05, P.F, "jump flag: distance [m]", (0.0, 10.0)),
+    "max_speed_m_s": (10.0, P.F, "jump flag: plausible speed [m/s]", (0.0, 100.0)),
+    "jump_deg": (10.0, P.F, "jump flag: angle [deg]", (0.0, 180.0)),
+    "max_rate_deg_s": (1150.0, P.F, "jump flag: plausible rate [deg/s]", (0.0, 1e5)),
+    "publish_unsolved": (
+        False,
+        P.B,
+        "for a frame that gives no configuration, publish one with all of q NaN and "
+        "FLAG_UNSOLVED (the lockstep simulation waits for an answer to every frame)",
+        None,
+    ),
+    "diagnostics_period_s": (1.0, P.F, "/diagnostics period [s]", (0.05, 60.0)),
+    "trace_file": (
+        "",
+        P.S,
+        "write a wall-clock trace of the configuration publications (fpr_model.stamp_trace) "
+        "to this JSON file at exit; empty = off",
+        None,
+    ),
+    "qtm_host": ("127.0.0.1", P.S, "QTM computer", None),
+    "qtm_port": (22223, P.I, "QTM RT port (LE)", (1, 65535)),
+    "qtm_version": ("1.25", P.S, "QTM RT protocol version", None),
+}
+
+
 class MocapNode(Node):
     def __init__(self, **kwargs):
         super().__init__("fpr_mocap", **kwargs)
-        robot = P.declare_str(self, "robot", "3dsr", "robot description name or path")
-        self.source = P.declare_str(
-            self,
-            "source",
-            "pose_topics",
-            " | ".join(SOURCES),
-            choices=tuple(SOURCES),
-        )
+        v = P.declare_table(self, PARAMETERS)
+        robot = v["robot"]
+        self.source = v["source"]
         mapping = P.parse_mapping(
             "body_names",
-            P.declare_str_list(
-                self,
-                "body_names",
-                [],
-                "robot part -> MOCAP body name overrides, 'part=body' (empty body: not tracked)",
-            ),
+            v["body_names"],
         )
-        self.topic_format = P.declare_str(
-            self, "topic_format", "/mocap/{body}/pose", "PoseStamped topic per body"
-        )
-        self.frame_topic = P.declare_str(
-            self, "frame_topic", "/mocap/frame", "MocapFrame topic (source: frame_topic)"
-        )
+        self.topic_format = v["topic_format"]
+        self.frame_topic = v["frame_topic"]
         try:
             self.stamp_window = declare_stamp_window(self)
         except ValueError as exc:
             raise P.ParameterError(str(exc)) from exc
-        self.frame_timeout_s = P.declare_float(
-            self, "frame_timeout_s", 0.003, 1e-4, 0.1, "wait for a frame's late bodies [s]"
-        )
-        sp = P.declare_float(self, "sigma_position_m", 1e-3, 1e-6, 0.1, "MOCAP position sigma")
-        sr = P.declare_float(self, "sigma_rotation_deg", 0.5, 1e-4, 10.0, "MOCAP rotation sigma")
-        fit = P.declare_bool(
-            self,
-            "fit_platform_and_drones",
-            True,
-            "fit q to the platform's pose and every drone's position (weighted least squares); "
-            "false: the platform from its body alone, each leg from its own bodies",
-        )
-        fit_rms = P.declare_float(
-            self,
-            "fit_max_rms_sigma",
-            2.5,
-            0.5,
-            1e3,
-            "refuse the fit (keep the direct solution) above this residual rms per redundant "
-            "degree, sqrt(chi^2 / (m - n_q)) [sigma]",
-        )
+        self.frame_timeout_s = v["frame_timeout_s"]
+        sp = v["sigma_position_m"]
+        sr = v["sigma_rotation_deg"]
+        fit = v["fit_platform_and_drones"]
+        fit_rms = v["fit_max_rms_sigma"]
         gate = SampleGate(
-            quat_norm_tol=P.declare_float(
-                self, "quat_norm_tol", 0.01, 1e-6, 0.5, "accepted |norm(quaternion) - 1|"
-            ),
-            jump_m=P.declare_float(self, "jump_m", 0.05, 0.0, 10.0, "jump flag: distance [m]"),
-            max_speed_m_s=P.declare_float(
-                self, "max_speed_m_s", 10.0, 0.0, 100.0, "jump flag: plausible speed [m/s]"
-            ),
-            jump_rad=math.radians(
-                P.declare_float(self, "jump_deg", 10.0, 0.0, 180.0, "jump flag: angle [deg]")
-            ),
-            max_rate_rad_s=math.radians(
-                P.declare_float(
-                    self, "max_rate_deg_s", 1150.0, 0.0, 1e5, "jump flag: plausible rate [deg/s]"
-                )
-            ),
+            quat_norm_tol=v["quat_norm_tol"],
+            jump_m=v["jump_m"],
+            max_speed_m_s=v["max_speed_m_s"],
+            jump_rad=math.radians(v["jump_deg"]),
+            max_rate_rad_s=math.radians(v["max_rate_deg_s"]),
         )
-        self.publish_unsolved = P.declare_bool(
-            self,
-            "publish_unsolved",
-            False,
-            "for a frame that gives no configuration, publish one with all of q NaN and "
-            "FLAG_UNSOLVED (the lockstep simulation waits for an answer to every frame)",
-        )
-        self.diag_period = P.declare_float(
-            self, "diagnostics_period_s", 1.0, 0.05, 60.0, "/diagnostics period [s]"
-        )
-        trace_file = P.declare_str(
-            self,
-            "trace_file",
-            "",
-            "write a wall-clock trace of the configuration publications (fpr_model.stamp_trace) "
-            "to this JSON file at exit; empty = off",
-        )
+        self.publish_unsolved = v["publish_unsolved"]
+        self.diag_period = v["diagnostics_period_s"]
+        trace_file = v["trace_file"]
         self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
-        self.qtm_host = P.declare_str(self, "qtm_host", "127.0.0.1", "QTM computer")
-        self.qtm_port = P.declare_int(self, "qtm_port", 22223, 1, 65535, "QTM RT port (LE)")
-        self.qtm_version = P.declare_str(self, "qtm_version", "1.25", "QTM RT protocol version")
+        self.qtm_host = v["qtm_host"]
+        self.qtm_port = v["qtm_port"]
+        self.qtm_version = v["qtm_version"]
 
         desc = load_description(robot)
         self.model = FprModel(desc)
@@ -272,7 +273,8 @@ def create_node(**node_kwargs) -> MocapNode:
 
 
 def main(args: list[str] | None = None) -> None:
-    if answer_help(args, "fpr_mocap", purpose_of(__doc__)):
+    rows = P.help_params(PARAMETERS) + stamp_window_help()
+    if answer_help(args, "fpr_mocap", purpose_of(__doc__), rows):
         return
     # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -78,3 +78,42 @@ def parse_mapping(name: str, items: list[str]) -> dict[str, str]:
         k, v = it.split("=", 1)
         out[k.strip()] = v.strip()
     return out
+
+
+# a node's table: {name: (default, type, description, range or choices)}, type one of these;
+# range (lo, hi) for F and I, the accepted values (or None) for S, None otherwise
+F, I, S, B, SA = "double", "int", "string", "bool", "string[]"  # noqa: E741
+
+
+def declare_table(node: Node, table: dict[str, tuple]) -> dict:
+    """Declare every parameter of `table` in its order, each with the checks of declare_float,
+    declare_int, declare_str (choices), declare_bool or declare_str_list; their values by name."""
+    out = {}
+    for name, (default, ptype, doc, extra) in table.items():
+        if ptype == F:
+            out[name] = declare_float(node, name, default, extra[0], extra[1], doc)
+        elif ptype == I:
+            out[name] = declare_int(node, name, default, extra[0], extra[1], doc)
+        elif ptype == S:
+            out[name] = declare_str(node, name, default, doc, choices=extra)
+        elif ptype == B:
+            out[name] = declare_bool(node, name, default, doc)
+        elif ptype == SA:
+            out[name] = declare_str_list(node, name, default, doc)
+        else:
+            raise ValueError(f"parameter {name}: unknown type {ptype!r}")
+    return out
+
+
+def help_params(table: dict[str, tuple]) -> list:
+    """`table` as fpr_common.params.Param rows, for `--help` (choices named in the text)."""
+    from fpr_common import params as common
+
+    types = {F: common.F, I: common.I, S: common.S, B: common.B, SA: common.SA}
+    rows = []
+    for name, (default, ptype, doc, extra) in table.items():
+        if ptype == S and extra:
+            doc = f"{doc} (one of {', '.join(extra)})"
+        rng = extra if ptype in (F, I) else None
+        rows.append(common.Param(name, default, types[ptype], doc, rng))
+    return rows
