@@ -19,22 +19,16 @@ import argparse
 import json
 import os
 import platform
-import signal
-import socket
 import statistics
-import subprocess
 import sys
-import threading
 import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-# Measure the sources of this checkout, in this process and in the relay's.
-sys.path.insert(0, str(REPO / "fpr_mavlink_bridge"))
-os.environ["MAVLINK20"] = "1"
-# A domain of its own (like the tests, conftest.py), so no other graph on this machine interferes.
-os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common  # noqa: E402
+
+_common.prepare_relay_rig()  # this checkout's relay, MAVLink 2, a ROS domain of its own
 
 import rclpy  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
@@ -43,29 +37,16 @@ from fpr_common.qos import COMMAND_QOS  # noqa: E402
 from fpr_mavlink_bridge.thrust_curve import load_thrust_curve  # noqa: E402
 from fpr_msgs.msg import DroneCommand  # noqa: E402
 
-CURVE_FILE = REPO / "config" / "params" / "thrust_curve.yaml"
-RESULTS = REPO / "benchmarks" / "results"
+CURVE_FILE = _common.THRUST_CURVE_FILE
+RESULTS = _common.RESULTS
 
 
-class Receiver(threading.Thread):
-    """Timestamps every datagram on arrival; parsing happens afterwards."""
+class Receiver(_common.UdpPeer):
+    """Timestamps every datagram on arrival (CLOCK_MONOTONIC); parsing happens afterwards."""
 
     def __init__(self) -> None:
-        super().__init__(daemon=True)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
-        self.port = self.sock.getsockname()[1]
         self.packets: list[tuple[int, bytes]] = []
-        self.stop = threading.Event()
-
-    def run(self) -> None:
-        while not self.stop.is_set():
-            try:
-                data, _ = self.sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            self.packets.append((time.monotonic_ns(), data))
+        super().__init__(lambda t, data, _addr: self.packets.append((t, data)))
 
 
 def thrust_for(i: int) -> float:
@@ -83,46 +64,18 @@ def main() -> int:
     curve = load_thrust_curve(CURVE_FILE)
     rx = Receiver()
     rx.start()
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        p for p in (str(REPO / "fpr_mavlink_bridge"), env.get("PYTHONPATH", "")) if p
-    )
-    relay = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fpr_mavlink_bridge.relay_node",
-            "--ros-args",
-            "-r",
-            "__node:=relay_bench",
-            "-p",
-            f"connection:=udpout:127.0.0.1:{rx.port}",
-            "-p",
-            f"thrust_curve_file:={CURVE_FILE}",
-            "-p",
-            "autostart:=true",
-            "-p",
-            "command_timeout_s:=0.1",
-            "-p",
-            "setpoint_rate_hz:=50.0",
-            "-p",
-            "px4_params:=skip",  # the receiving socket answers no parameter protocol
-        ],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+    relay = _common.start_relay(
+        rx.port,
+        "relay_bench",
+        # the receiving socket answers no parameter protocol: px4_params skip
+        ["command_timeout_s:=0.1", "setpoint_rate_hz:=50.0", "px4_params:=skip"],
     )
     rclpy.init()
     node = rclpy.create_node("bench_bridge_publisher")
     pub = node.create_publisher(DroneCommand, "/fpr/drone1/command", COMMAND_QOS)
     sent: list[tuple[int, float]] = []
     try:
-        deadline = time.monotonic() + 20.0
-        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        if pub.get_subscription_count() < 1:
-            raise RuntimeError("the relay never subscribed to /fpr/drone1/command")
+        _common.wait_for_subscriber(pub, "/fpr/drone1/command")
         time.sleep(0.5)
         msg = DroneCommand(drone_index=0, drone_name="drone1")
         # a tilted attitude (non-identity quaternion): 10 deg roll
@@ -155,14 +108,8 @@ def main() -> int:
                 time.sleep(delay)
         time.sleep(0.3)
     finally:
-        relay.send_signal(signal.SIGINT)
-        try:
-            _, relay_err = relay.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            relay.kill()
-            _, relay_err = relay.communicate()
-        rx.stop.set()
-        rx.join(timeout=2)
+        relay_err = _common.stop_relay(relay)
+        rx.close()
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -19,20 +19,16 @@ import argparse
 import json
 import os
 import platform
-import signal
-import socket
 import statistics
-import subprocess
 import sys
-import threading
 import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "fpr_mavlink_bridge"))
-os.environ["MAVLINK20"] = "1"
-os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common  # noqa: E402
+
+_common.prepare_relay_rig()  # this checkout's relay, MAVLink 2, a ROS domain of its own
 
 import rclpy  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
@@ -40,38 +36,27 @@ from pymavlink import mavutil  # noqa: E402
 from fpr_common.qos import STATUS_QOS  # noqa: E402
 from fpr_msgs.msg import MocapFrame  # noqa: E402
 
-CURVE_FILE = REPO / "config" / "params" / "thrust_curve.yaml"
-RESULTS = REPO / "benchmarks" / "results"
+RESULTS = _common.RESULTS
 
 
-class FakePx4Time(threading.Thread):
-    """Stamps every datagram on arrival; answers the relay's TIMESYNC requests."""
+class FakePx4Time(_common.UdpPeer):
+    """Stamps every datagram on arrival (CLOCK_REALTIME); answers the relay's TIMESYNC
+    requests."""
 
     def __init__(self) -> None:
-        super().__init__(daemon=True)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
-        self.port = self.sock.getsockname()[1]
         self.mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.mav.robust_parsing = True
         self.odometry: list[tuple[int, float]] = []  # (arrival ns, x)
-        self.stop = threading.Event()
+        super().__init__(self._on_datagram, clock=time.time_ns)
 
-    def run(self) -> None:
-        while not self.stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            t = time.time_ns()
-            for m in self.mav.parse_buffer(data) or []:
-                kind = m.get_type()
-                if kind == "ODOMETRY":
-                    self.odometry.append((t, float(m.y)))  # NED y = ENU x
-                elif kind == "TIMESYNC" and m.tc1 == 0:
-                    reply = self.mav.timesync_encode(time.time_ns(), m.ts1)
-                    self.sock.sendto(reply.pack(self.mav), addr)
+    def _on_datagram(self, t: int, data: bytes, addr) -> None:
+        for m in self.mav.parse_buffer(data) or []:
+            kind = m.get_type()
+            if kind == "ODOMETRY":
+                self.odometry.append((t, float(m.y)))  # NED y = ENU x
+            elif kind == "TIMESYNC" and m.tc1 == 0:
+                reply = self.mav.timesync_encode(time.time_ns(), m.ts1)
+                self.sock.sendto(reply.pack(self.mav), addr)
 
 
 def main() -> int:
@@ -81,31 +66,15 @@ def main() -> int:
     args = ap.parse_args()
     rx = FakePx4Time()
     rx.start()
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        p for p in (str(REPO / "fpr_mavlink_bridge"), env.get("PYTHONPATH", "")) if p
-    )
-    relay = subprocess.Popen(
-        [sys.executable, "-m", "fpr_mavlink_bridge.relay_node", "--ros-args"]
-        + ["-r", "__node:=relay_vision_bench"]
-        + ["-p", f"connection:=udpout:127.0.0.1:{rx.port}"]
-        + ["-p", f"thrust_curve_file:={CURVE_FILE}", "-p", "autostart:=true"]
-        + ["-p", "px4_params:=skip", "-p", "vision_body:=drone1"],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+    relay = _common.start_relay(
+        rx.port, "relay_vision_bench", ["px4_params:=skip", "vision_body:=drone1"]
     )
     rclpy.init()
     node = rclpy.create_node("bench_vision_publisher")
     pub = node.create_publisher(MocapFrame, "/mocap/frame", STATUS_QOS)
     sent: dict[int, int] = {}  # frame number -> exposure ns
     try:
-        deadline = time.monotonic() + 20.0
-        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        if pub.get_subscription_count() < 1:
-            raise RuntimeError("the relay never subscribed to /mocap/frame")
+        _common.wait_for_subscriber(pub, "/mocap/frame")
         msg = MocapFrame()
         msg.header.frame_id = "world"
         msg.body_names = ["platform", "drone1"]
@@ -139,13 +108,8 @@ def main() -> int:
         t_end = time.time_ns()
         time.sleep(0.3)
     finally:
-        relay.send_signal(signal.SIGINT)
-        try:
-            relay.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            relay.kill()
-        rx.stop.set()
-        rx.join(timeout=2)
+        _common.stop_relay(relay)
+        rx.close()
         node.destroy_node()
         rclpy.try_shutdown()
     lat_ms = []
