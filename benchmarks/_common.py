@@ -14,12 +14,14 @@ import numpy as np
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def time_calls(fn: Callable[[], object], n: int, warmup: int = 200) -> np.ndarray:
-    """Wall time of `n` calls of fn [us], one sample per call."""
+def time_calls(
+    fn: Callable[[], object], n: int, warmup: int = 200, clock: Callable[[], int] | None = None
+) -> np.ndarray:
+    """Time of `n` calls of fn [us], one sample per call: wall time, or `clock` [ns]."""
     for _ in range(warmup):
         fn()
     out = np.empty(n)
-    clock = time.perf_counter_ns
+    clock = clock or time.perf_counter_ns
     for k in range(n):
         t0 = clock()
         fn()
@@ -34,6 +36,12 @@ def stats_us(samples_us: np.ndarray) -> dict[str, float]:
         "mean_us": float(np.mean(samples_us)),
         "n": int(samples_us.size),
     }
+
+
+def timing_table(res: dict[str, dict], first: str = "what") -> list[str]:
+    """Markdown rows of stats_us results by name: median and p99 [us]."""
+    rows = [f"| {first} | median [us] | p99 [us] |", "|---|---|---|"]
+    return rows + [f"| {k} | {s['median_us']:.1f} | {s['p99_us']:.1f} |" for k, s in res.items()]
 
 
 def machine() -> dict[str, object]:
@@ -128,11 +136,10 @@ def stop_relay(relay) -> str:
 
     relay.send_signal(signal.SIGINT)
     try:
-        _, err = relay.communicate(timeout=10)
+        return relay.communicate(timeout=10)[1] or ""
     except subprocess.TimeoutExpired:
-        relay.kill()
-        _, err = relay.communicate()
-    return err or ""
+        relay.kill()  # then what it wrote until then
+    return relay.communicate()[1] or ""
 
 
 def wait_for_subscriber(pub, topic: str, timeout_s: float = 20.0) -> None:

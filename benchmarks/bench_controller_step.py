@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, stats_us, time_calls, write_results  # noqa: E402
+from _common import machine, stats_us, time_calls, timing_table, write_results  # noqa: E402
 from fpr_controller.blocks import drone_setpoints, error_vector, heading_vectors  # noqa: E402
 from fpr_controller.config import default_config  # noqa: E402
 from fpr_controller.laws.cascade import CascadeController  # noqa: E402
@@ -60,15 +60,7 @@ def naive_step(model, traj, gains, q, v, t, integral, dt):
 def cpu_time_calls(fn, n: int, warmup: int = 200) -> np.ndarray:
     """CPU time of this thread per call [us] (CLOCK_THREAD_CPUTIME_ID): the step's own cost,
     without the time the scheduler gives other processes on this shared machine."""
-    for _ in range(warmup):
-        fn()
-    out = np.empty(n)
-    clock = time.thread_time_ns
-    for k in range(n):
-        t0 = clock()
-        fn()
-        out[k] = clock() - t0
-    return out / 1000.0
+    return time_calls(fn, n, warmup, clock=time.thread_time_ns)
 
 
 def main() -> None:
@@ -173,12 +165,7 @@ def main() -> None:
         "controller_step is wall time per call (the target); controller_step_thread_cpu is the "
         "same calls' thread CPU time (excludes time the scheduler gave other processes).",
         "",
-        "| what | median [us] | p99 [us] |",
-        "|---|---|---|",
-    ]
-    for name, s in res.items():
-        lines.append(f"| {name} | {s['median_us']:.1f} | {s['p99_us']:.1f} |")
-    lines += [
+        *timing_table(res),
         "",
         f"Ratio controller_step / naive (pinv + printed eq. 33, no guards): median "
         f"{ratio_med:.2f}, p99 {ratio_p99:.2f}.",

@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, stats_us, time_calls, write_results  # noqa: E402
+from _common import machine, stats_us, time_calls, timing_table, write_results  # noqa: E402
 from fpr_model import quaternion as quat  # noqa: E402
 from fpr_model.model import load_model  # noqa: E402
 
@@ -112,12 +112,7 @@ def main() -> None:
         f"interleaved in {rounds} rounds; load average at the end "
         f"{data['machine']['load_avg_1min']:.2f} on {data['machine']['cpus']} cores.",
         "",
-        "| variant | median [us] | p99 [us] |",
-        "|---|---|---|",
-    ]
-    for name, r in res.items():
-        md.append(f"| {name} | {r['median_us']:.1f} | {r['p99_us']:.1f} |")
-    md += [
+        *timing_table(res, "variant"),
         "",
         f"Target: median <= 20 us (fpr_model, without the SVD guard). "
         f"MuJoCo / fpr_model median ratio: {ratio:.2f}.",

@@ -1,13 +1,8 @@
-"""ament_python package fpr_bringup. Node executables are listed in ENTRY_POINTS."""
+"""ament_python package fpr_bringup (its setup: tools/package_setup.py, shared)."""
 
-from glob import glob
+import runpy
+from pathlib import Path
 
-from setuptools import find_packages, setup
-
-PACKAGE = "fpr_bringup"
-
-# One console script per executable, so that `ros2 run <package> <name>` finds
-# lib/<package>/<name>. Append new ones here.
 ENTRY_POINTS: list[str] = [
     "fpr_record = fpr_bringup.recorder_node:main",
     "fpr_director = fpr_bringup.director_node:main",
@@ -18,21 +13,5 @@ ENTRY_POINTS: list[str] = [
     "fpr_container = fpr_bringup.container:console_main",
 ]
 
-setup(
-    name=PACKAGE,
-    version="0.1.0",
-    packages=find_packages(exclude=["test"]),
-    data_files=[
-        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/launch", glob("launch/*.py")),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
-    ],
-    install_requires=["setuptools"],
-    zip_safe=True,
-    maintainer="fpr developers",
-    maintainer_email="fpr@example.org",
-    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
-    license="Apache-2.0",
-    entry_points={"console_scripts": ENTRY_POINTS},
-)
+SETUP = Path(__file__).resolve().parents[1] / "tools" / "package_setup.py"
+runpy.run_path(str(SETUP))["setup_package"](ENTRY_POINTS)

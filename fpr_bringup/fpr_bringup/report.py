@@ -617,10 +617,7 @@ def _video(bag: str, out: Path, robot: str, fps: float) -> int:
         # RuntimeError: MuJoCo found no EGL (tools/bootstrap installs it; docs/visualization.md)
         print(f"fpr_report: no video: {exc}", file=sys.stderr)
         return 3
-    print(
-        f"wrote {res.path}: {res.frames} frames, {res.simulated_s:.1f} simulated s from "
-        f"{res.source}, rendered in {res.render_s:.1f} s"
-    )
+    print(res.summary())
     return 0
 
 

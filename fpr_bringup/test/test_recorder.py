@@ -21,7 +21,7 @@ from fpr_bringup.bag import (
     select_topics,
 )
 from tests.helpers.msg_samples import samples
-from tests.helpers.procs import REPO_ROOT, child_env, spawn_python
+from tests.helpers.procs import REPO_ROOT, child_env, ros_args, spawn_python
 
 
 def _record_exe() -> str:
@@ -29,11 +29,8 @@ def _record_exe() -> str:
 
 
 def _start_recorder(log: Path, *params: str) -> subprocess.Popen:
-    args = [_record_exe(), "--ros-args"]
-    for p in params:
-        args += ["-p", p]
     return subprocess.Popen(
-        args,
+        ros_args(_record_exe(), *params),
         env=child_env(),
         stdout=subprocess.DEVNULL,
         stderr=log.open("w"),

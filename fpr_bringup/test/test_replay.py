@@ -17,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 
 from fpr_bringup.bag import BagMessage, BagWriter, TopicQos, playback_schedule
 from fpr_msgs.msg import Configuration, State
-from tests.helpers.procs import REPO_ROOT, child_env
+from tests.helpers.procs import REPO_ROOT, child_env, ros_args
 
 T0_NS = 1_000 * 1_000_000_000  # the bag starts at t = 1000 s
 CFG_PERIOD_NS = 20_000_000  # 50 Hz for 2 s
@@ -61,11 +61,8 @@ def _write_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
 
 def _start_replay(*params: str) -> subprocess.Popen:
     exe = Path(get_package_prefix("fpr_bringup")) / "lib" / "fpr_bringup" / "fpr_replay"
-    args = [str(exe), "--ros-args"]
-    for p in params:
-        args += ["-p", p]
     return subprocess.Popen(
-        args,
+        ros_args(exe, *params),
         env=child_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

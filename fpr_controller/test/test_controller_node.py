@@ -22,15 +22,6 @@ from fpr_model.model import FprModel
 from fpr_model.trajectory import load_trajectory
 from fpr_msgs.msg import ControllerDiagnostics, DroneCommand, State
 
-
-@pytest.fixture
-def ctx():
-    c = rclpy.Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.try_shutdown(context=c)
-
-
 #: these states are stamped 5-7 s on the wall clock; the stamp window has its own tests
 NO_STAMP_CHECK = Parameter("stamp_window_s", value=1e10)
 
@@ -56,36 +47,46 @@ def _state_msg(q, v, sec, nanosec=0):
     return m
 
 
+def _active_with_peer(ctx, node, peer_name: str):
+    """`node` configured and activated, a peer node listening to its three drones' commands and
+    to /diagnostics with a /fpr/state publisher and a start_trajectory client, one executor for
+    both, all matched: (peer, executor, commands by drone 1-3, arrays, publisher, client). The
+    caller shuts the executor down and destroys both nodes."""
+    peer = rclpy.create_node(peer_name, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(peer)
+    assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
+    assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    cmds: dict[int, list[DroneCommand]] = {1: [], 2: [], 3: []}
+    arrays: list[DiagnosticArray] = []
+    for k in cmds:
+        peer.create_subscription(
+            DroneCommand, f"/fpr/drone{k}/command", cmds[k].append, COMMAND_QOS
+        )
+    peer.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, LOG_QOS)
+    pub = peer.create_publisher(State, "/fpr/state", STATE_QOS)
+    start = peer.create_client(Trigger, "/fpr_controller/start_trajectory")
+    assert _spin_until(
+        ex,
+        lambda: (
+            pub.get_subscription_count() > 0
+            and all(peer.count_publishers(f"/fpr/drone{k}/command") for k in cmds)
+            and start.service_is_ready()
+        ),
+    )
+    return peer, ex, cmds, arrays, pub, start
+
+
 def test_node_state_in_commands_out(ctx):
     node = ControllerNode(
         context=ctx, parameter_overrides=[Parameter("trigger", value="state"), NO_STAMP_CHECK]
     )
-    peer = rclpy.create_node("fpr_controller_test_peer", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(peer)
+    peer, ex, cmds, arrays, pub, start = _active_with_peer(ctx, node, "fpr_controller_test_peer")
     try:
-        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
-        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
-        cmds: dict[int, list[DroneCommand]] = {1: [], 2: [], 3: []}
         diags: list[ControllerDiagnostics] = []
-        arrays: list[DiagnosticArray] = []
-        for k in cmds:
-            peer.create_subscription(
-                DroneCommand, f"/fpr/drone{k}/command", cmds[k].append, COMMAND_QOS
-            )
         peer.create_subscription(
             ControllerDiagnostics, "/fpr/controller/diagnostics", diags.append, LOG_QOS
-        )
-        peer.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, LOG_QOS)
-        pub = peer.create_publisher(State, "/fpr/state", STATE_QOS)
-        start = peer.create_client(Trigger, "/fpr_controller/start_trajectory")
-        assert _spin_until(
-            ex,
-            lambda: (
-                pub.get_subscription_count() > 0
-                and all(peer.count_publishers(f"/fpr/drone{k}/command") for k in cmds)
-            ),
         )
         model = FprModel(load_description("3dsr"))
         q0 = load_trajectory("table2", model.joint_names).sample(0.0).q

@@ -6,31 +6,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_controller.controller_node import ControllerNode
 from fpr_controller.laws.baseline import BaselineController
 from fpr_controller.laws.cascade import CascadeController
-from fpr_controller.test.test_controller_node import _spin_until, _state_msg
+from fpr_controller.test.test_controller_node import _active_with_peer, _spin_until, _state_msg
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
 from fpr_model.trajectory import load_trajectory
-from fpr_msgs.msg import DroneCommand, State
-
-
-@pytest.fixture
-def ctx():
-    c = rclpy.Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.try_shutdown(context=c)
-
+from fpr_msgs.msg import DroneCommand
 
 HOVER = """name: hover
 waypoints:
@@ -57,30 +44,8 @@ def _fly_one_step(ctx, law: str | None, tmp_path):
             *([] if law is None else [Parameter("law", value=law)]),
         ],
     )
-    peer = rclpy.create_node("fpr_controller_law_peer", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(peer)
+    peer, ex, cmds, arrays, pub, start = _active_with_peer(ctx, node, "fpr_controller_law_peer")
     try:
-        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
-        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
-        cmds: dict[int, list[DroneCommand]] = {1: [], 2: [], 3: []}
-        arrays: list[DiagnosticArray] = []
-        for k in cmds:
-            peer.create_subscription(
-                DroneCommand, f"/fpr/drone{k}/command", cmds[k].append, COMMAND_QOS
-            )
-        peer.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, LOG_QOS)
-        pub = peer.create_publisher(State, "/fpr/state", STATE_QOS)
-        start = peer.create_client(Trigger, "/fpr_controller/start_trajectory")
-        assert _spin_until(
-            ex,
-            lambda: (
-                pub.get_subscription_count() > 0
-                and all(peer.count_publishers(f"/fpr/drone{k}/command") for k in cmds)
-                and start.service_is_ready()
-            ),
-        )
         fut = start.call_async(Trigger.Request())
         assert _spin_until(ex, fut.done)
         assert fut.result().success, fut.result().message

@@ -17,31 +17,27 @@ class ParameterError(ValueError):
     """A parameter value is out of range; the message names the parameter."""
 
 
-def declare_float(node: Node, name: str, default: float, lo: float, hi: float, doc: str) -> float:
-    d = ParameterDescriptor(
-        name=name,
-        type=ParameterType.PARAMETER_DOUBLE,
-        description=doc,
-        floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)],
-    )
-    integers_as_doubles(node, (name,))  # -p stale_after_s:=1 is 1.0, not a type error
-    v = node.declare_parameter(name, float(default), d).value
-    if not (lo <= float(v) <= hi):
+def _declare_number(node: Node, name: str, default, lo, hi, doc: str, kind: type):
+    d = ParameterDescriptor(name=name, description=doc)
+    if kind is float:
+        d.type = ParameterType.PARAMETER_DOUBLE
+        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+        integers_as_doubles(node, (name,))  # -p stale_after_s:=1 is 1.0, not a type error
+    else:
+        d.type = ParameterType.PARAMETER_INTEGER
+        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    v = kind(node.declare_parameter(name, kind(default), d).value)
+    if not (lo <= v <= hi):
         raise ParameterError(f"parameter {name!r} = {v} is outside [{lo}, {hi}]")
-    return float(v)
+    return v
+
+
+def declare_float(node: Node, name: str, default: float, lo: float, hi: float, doc: str) -> float:
+    return _declare_number(node, name, default, lo, hi, doc, float)
 
 
 def declare_int(node: Node, name: str, default: int, lo: int, hi: int, doc: str) -> int:
-    d = ParameterDescriptor(
-        name=name,
-        type=ParameterType.PARAMETER_INTEGER,
-        description=doc,
-        integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)],
-    )
-    v = node.declare_parameter(name, int(default), d).value
-    if not (lo <= int(v) <= hi):
-        raise ParameterError(f"parameter {name!r} = {v} is outside [{lo}, {hi}]")
-    return int(v)
+    return _declare_number(node, name, default, lo, hi, doc, int)
 
 
 def declare_str(

@@ -1,32 +1,7 @@
-"""Make the tests exercise this package's sources, not a possibly stale copy under install/.
+"""Fixtures shared by this package's tests (the sources are loaded by the root conftest.py)."""
 
-pytest's importlib mode names these test modules `fpr_mavlink_bridge.test.*`, which turns the
-package's top directory into a namespace package `fpr_mavlink_bridge` that hides the real one.
-Load the real package from the source tree instead, keeping the top directory on its path so
-that `fpr_mavlink_bridge.test` still resolves; child processes get the sources via PYTHONPATH.
-"""
-
-import importlib.util
 import os
-import sys
-from pathlib import Path
 
-_PKG_ROOT = Path(__file__).resolve().parents[1]
-_SRC_PKG = _PKG_ROOT / "fpr_mavlink_bridge"
-
-_mod = sys.modules.get("fpr_mavlink_bridge")
-if _mod is None or getattr(_mod, "__file__", None) is None:
-    _spec = importlib.util.spec_from_file_location(
-        "fpr_mavlink_bridge",
-        _SRC_PKG / "__init__.py",
-        submodule_search_locations=[str(_SRC_PKG), str(_PKG_ROOT)],
-    )
-    _mod = importlib.util.module_from_spec(_spec)
-    sys.modules["fpr_mavlink_bridge"] = _mod
-    _spec.loader.exec_module(_mod)
-    os.environ["PYTHONPATH"] = os.pathsep.join(
-        p for p in (str(_PKG_ROOT), os.environ.get("PYTHONPATH", "")) if p
-    )
 os.environ.setdefault("MAVLINK20", "1")
 
 

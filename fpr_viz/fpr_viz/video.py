@@ -307,6 +307,13 @@ class VideoResult:
     render_s: float  # wall time spent rendering and encoding [s]
     source: str  # the topic the robot was drawn from
 
+    def summary(self) -> str:
+        """What was written, for the command line."""
+        return (
+            f"wrote {self.path}: {self.frames} frames, {self.simulated_s:.1f} simulated s from "
+            f"{self.source}, rendered in {self.render_s:.1f} s"
+        )
+
 
 def render_bag(
     bag: str | Path,
@@ -458,10 +465,7 @@ def main(argv: list[str] | None = None) -> int:
     except (VideoError, FileNotFoundError) as exc:
         print(f"fpr_video: {exc}", file=sys.stderr)
         return 2
-    print(
-        f"wrote {res.path}: {res.frames} frames, {res.simulated_s:.1f} simulated s from "
-        f"{res.source}, rendered in {res.render_s:.1f} s"
-    )
+    print(res.summary())
     return 0
 
 

@@ -17,6 +17,11 @@ def child_env(**extra: str) -> dict[str, str]:
     return env
 
 
+def ros_args(exe: str | Path, *params: str) -> list[str]:
+    """The command line of a node's executable with `params` ("name:=value") as -p arguments."""
+    return [str(exe), "--ros-args", *(a for p in params for a in ("-p", p))]
+
+
 def spawn_python(code_or_args: list[str], **extra: str) -> subprocess.Popen:
     """Start `python <args>` with the test's environment; stdout/stderr captured as text."""
     return subprocess.Popen(

@@ -112,18 +112,7 @@ class BaselineLaw:
         evd = self.model.evaluate(ref.q, ref.v)
         return evd.xi.reshape(-1), evd.xi_dot, evd.J @ ref.dv + evd.jdot_v
 
-    def step(
-        self,
-        dt: float,
-        ref: TrajectorySample,
-        q: np.ndarray,
-        v: np.ndarray,
-        ql: list[float],
-        vl: list[float],
-        integral: list[float],
-        integrate: bool,
-        wb: list[float] | None,
-    ) -> tuple[np.ndarray, np.ndarray, list[float], list[float], list[float], float]:
+    def step(self, dt, ref, q, v, ql, vl, integral, integrate, wb):  # types: ControlLaw.step
         """f_i of the module docstring (ControlLaw.step); `wb` is not used (this law knows
         no model to estimate b with)."""
         xd, vd, ad = (a.tolist() for a in self.drone_references(ref))

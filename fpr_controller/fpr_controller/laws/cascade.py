@@ -27,7 +27,7 @@ from fpr_controller.config import ControllerConfig
 from fpr_controller.supervisor import Controller
 from fpr_model.control_terms import control_terms
 from fpr_model.model import FprModel, SingularConfigurationError
-from fpr_model.trajectory import Trajectory, TrajectorySample
+from fpr_model.trajectory import Trajectory
 
 
 class CascadeLaw:
@@ -96,18 +96,7 @@ class CascadeLaw:
             )
         return alpha_f, cond
 
-    def step(
-        self,
-        dt: float,
-        ref: TrajectorySample,
-        q: np.ndarray,
-        v: np.ndarray,
-        ql: list[float],
-        vl: list[float],
-        integral: list[float],
-        integrate: bool,
-        wb: list[float] | None,
-    ) -> tuple[np.ndarray, np.ndarray, list[float], list[float], list[float], float]:
+    def step(self, dt, ref, q, v, ql, vl, integral, integrate, wb):  # types: ControlLaw.step
         """Blocks 1-2 (ControlLaw.step). Commits nothing but the cond(J) cache: on
         SingularConfigurationError the step is not taken."""
         kp, kd, ki, lim = self._gain_lists()
