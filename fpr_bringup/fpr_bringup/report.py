@@ -381,6 +381,18 @@ def _coordinates(desc: RobotDescription) -> list[Coordinate]:
     return coords
 
 
+def _tracked_topic(tracked: str, topics) -> str:
+    """The topic the report measures: "auto" (the ground truth when the bag has it, else the
+    estimate), "ground_truth" or "estimate"."""
+    if tracked == "auto":
+        return GROUND_TRUTH_TOPIC if GROUND_TRUTH_TOPIC in topics else ESTIMATE_TOPIC
+    if tracked == "ground_truth":
+        return GROUND_TRUTH_TOPIC
+    if tracked == "estimate":
+        return ESTIMATE_TOPIC
+    raise ReportError(f"--tracked must be auto|ground_truth|estimate, not {tracked!r}")
+
+
 def build_report(
     bag: str | Path,
     robot: str | Path = "3dsr",
@@ -398,14 +410,7 @@ def build_report(
         topics = reader.topics
         if REFERENCE_TOPIC not in topics:
             raise ReportError(f"{bag}: no {REFERENCE_TOPIC} in the bag (topics: {sorted(topics)})")
-        if tracked == "auto":
-            tracked_topic = GROUND_TRUTH_TOPIC if GROUND_TRUTH_TOPIC in topics else ESTIMATE_TOPIC
-        elif tracked == "ground_truth":
-            tracked_topic = GROUND_TRUTH_TOPIC
-        elif tracked == "estimate":
-            tracked_topic = ESTIMATE_TOPIC
-        else:
-            raise ReportError(f"--tracked must be auto|ground_truth|estimate, not {tracked!r}")
+        tracked_topic = _tracked_topic(tracked, topics)
         if tracked_topic not in topics:
             raise ReportError(f"{bag}: no {tracked_topic} in the bag (topics: {sorted(topics)})")
         ref = _pose_series(reader, REFERENCE_TOPIC, nj)

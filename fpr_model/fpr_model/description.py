@@ -474,6 +474,27 @@ def keys_read(data: Any) -> set[str]:
     }
 
 
+def _chain(raw_chain: Any, path: str, lname: str) -> list[ChainElement]:
+    """A leg's chain of joint + body elements, its last body with a length."""
+    if not isinstance(raw_chain, list) or not raw_chain:
+        raise DescriptionError("expected a non-empty list of joint+body", path=f"{path}.chain")
+    chain = []
+    for k, el in enumerate(raw_chain):
+        ep = f"{path}.chain[{k}]"
+        joint = _joint(_get(el, "joint", ep), f"{ep}.joint", lname)
+        body = _body(_get(el, "body", ep), f"{ep}.body", lname)
+        rpy = np.radians(
+            _vec(_get(el, "placement_rpy_deg", ep, [0, 0, 0]), 3, f"{ep}.placement_rpy_deg")
+        )
+        chain.append(ChainElement(joint, body, rpy))
+    if chain[-1].body.length_m <= 0.0:
+        raise DescriptionError(
+            "the last body needs a length > 0",
+            path=f"{path}.chain[{len(chain) - 1}].body.length_m",
+        )
+    return chain
+
+
 def _parse_description(data: Any, source: str) -> RobotDescription:
     if not isinstance(data, dict):
         raise DescriptionError("the description must be a YAML mapping")
@@ -502,23 +523,7 @@ def _parse_description(data: Any, source: str) -> RobotDescription:
         ld = _merge_tracked(leg_default, raw, "defaults.leg", path, path)
         lname = _name(ld, path, "")
         pos, rot = _mount(_get(ld, "mount", path), f"{path}.mount")
-        raw_chain = _get(ld, "chain", path)
-        if not isinstance(raw_chain, list) or not raw_chain:
-            raise DescriptionError("expected a non-empty list of joint+body", path=f"{path}.chain")
-        chain = []
-        for k, el in enumerate(raw_chain):
-            ep = f"{path}.chain[{k}]"
-            joint = _joint(_get(el, "joint", ep), f"{ep}.joint", lname)
-            body = _body(_get(el, "body", ep), f"{ep}.body", lname)
-            rpy = np.radians(
-                _vec(_get(el, "placement_rpy_deg", ep, [0, 0, 0]), 3, f"{ep}.placement_rpy_deg")
-            )
-            chain.append(ChainElement(joint, body, rpy))
-        if chain[-1].body.length_m <= 0.0:
-            raise DescriptionError(
-                "the last body needs a length > 0",
-                path=f"{path}.chain[{len(chain) - 1}].body.length_m",
-            )
+        chain = _chain(_get(ld, "chain", path), path, lname)
         drone = _drone(_get(ld, "drone", path), f"{path}.drone", lname)
         leg = LegSpec(lname, pos, rot, tuple(chain), drone)
         for n in [lname, drone.name, *leg.coordinate_names]:
