@@ -366,7 +366,7 @@ def _coordinates(desc: RobotDescription) -> list[Coordinate]:
     units = []
     for leg in desc.legs:
         for el in leg.chain:
-            units += ["m" if el.joint.type == "prismatic" else "deg"] * el.joint.dofs
+            units += ["m" if el.joint.linear else "deg"] * el.joint.dofs
     names = desc.joint_names
     # the paper's Table 3 is its 3-DSR's: three drones on one revolute joint each (q1..q3);
     # another robot gets no paper columns
@@ -379,6 +379,18 @@ def _coordinates(desc: RobotDescription) -> list[Coordinate]:
     for i, (n, u) in enumerate(zip(names, units, strict=True)):
         coords.append(Coordinate(n, u, f"q{i + 1}" if paper_legs else None))
     return coords
+
+
+def _tracked_topic(tracked: str, topics) -> str:
+    """The topic the report measures: "auto" (the ground truth when the bag has it, else the
+    estimate), "ground_truth" or "estimate"."""
+    if tracked == "auto":
+        return GROUND_TRUTH_TOPIC if GROUND_TRUTH_TOPIC in topics else ESTIMATE_TOPIC
+    if tracked == "ground_truth":
+        return GROUND_TRUTH_TOPIC
+    if tracked == "estimate":
+        return ESTIMATE_TOPIC
+    raise ReportError(f"--tracked must be auto|ground_truth|estimate, not {tracked!r}")
 
 
 def build_report(
@@ -398,14 +410,7 @@ def build_report(
         topics = reader.topics
         if REFERENCE_TOPIC not in topics:
             raise ReportError(f"{bag}: no {REFERENCE_TOPIC} in the bag (topics: {sorted(topics)})")
-        if tracked == "auto":
-            tracked_topic = GROUND_TRUTH_TOPIC if GROUND_TRUTH_TOPIC in topics else ESTIMATE_TOPIC
-        elif tracked == "ground_truth":
-            tracked_topic = GROUND_TRUTH_TOPIC
-        elif tracked == "estimate":
-            tracked_topic = ESTIMATE_TOPIC
-        else:
-            raise ReportError(f"--tracked must be auto|ground_truth|estimate, not {tracked!r}")
+        tracked_topic = _tracked_topic(tracked, topics)
         if tracked_topic not in topics:
             raise ReportError(f"{bag}: no {tracked_topic} in the bag (topics: {sorted(topics)})")
         ref = _pose_series(reader, REFERENCE_TOPIC, nj)
@@ -617,10 +622,7 @@ def _video(bag: str, out: Path, robot: str, fps: float) -> int:
         # RuntimeError: MuJoCo found no EGL (tools/bootstrap installs it; docs/visualization.md)
         print(f"fpr_report: no video: {exc}", file=sys.stderr)
         return 3
-    print(
-        f"wrote {res.path}: {res.frames} frames, {res.simulated_s:.1f} simulated s from "
-        f"{res.source}, rendered in {res.render_s:.1f} s"
-    )
+    print(res.summary())
     return 0
 
 
