@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 
@@ -53,7 +52,7 @@ from fpr_model import quaternion as quat
 from fpr_model.description import load_description
 from fpr_model.manoeuvre import robot_trajectory
 from fpr_model.model import FprModel
-from fpr_sim.core import Simulator, load_sim_config
+from fpr_sim.core import Simulator, along_leg_attitudes, load_sim_config
 from fpr_sim.realism import load_realism
 
 #: Table 3 of Six et al. 2021, mean |e|: x y z [cm], roll pitch yaw [deg], legs [deg] (3-DSR)
@@ -143,15 +142,6 @@ def graph_filter_config() -> FilterConfig:
 
     node = next(n for n in load_graph("flight").nodes if n.name == "fpr_estimator")
     return filter_config_from_parameters(node.effective_parameters(), ignore=_ESTIMATOR_NODE_PARAMS)
-
-
-def along_leg_attitudes(model: FprModel, q: np.ndarray) -> list[np.ndarray]:
-    """Level attitudes facing platform centre -> drone (sim_node's initial_drone_yaw along_leg)."""
-    out = []
-    for xi in model.tip_positions(q):
-        yaw = math.atan2(xi[1] - q[1], xi[0] - q[0])
-        out.append(np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]))
-    return out
 
 
 def fly(args: argparse.Namespace) -> dict:

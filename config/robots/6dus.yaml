@@ -1,16 +1,18 @@
 # 6 drones, each leg a universal joint at the platform, one link, a spherical joint at the drone:
-# n_q = 6 + 6 x 2 = 18. The legs swing +-30 deg alternately at the nominal pose so that the
-# platform's yaw is controllable (docs/robot_description.md, "The shipped robots").
+# n_q = 6 + 6 x 2 = 18. The mounts sit in three pairs 20 deg apart and the two legs of a pair
+# swing 40 deg away from each other, like a Gough-Stewart platform's, so that the platform's yaw
+# is controllable and the drones stay 0.83 m apart (docs/robot_description.md, "The shipped
+# robots").
 name: 6dus
 gravity_m_s2: 9.81
 
 platform:
   mass_kg: 0.3
-  inertia_kg_m2: {ixx: 3.0025e-3, iyy: 3.0025e-3, izz: 6.0e-3}
+  inertia_kg_m2: {ixx: 1.20025e-2, iyy: 1.20025e-2, izz: 2.4e-2}
 
 defaults:
   leg:
-    mount: {radius_m: 0.2}
+    mount: {radius_m: 0.4}
     chain:
       - joint: {name: "{leg}_u", type: universal, axes: [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]}
         body:
@@ -28,15 +30,15 @@ defaults:
       rotor_diameter_m: 0.2032
 
 legs:
-  - {name: leg1, mount: {azimuth_deg: 0.0}, drone: {name: drone1}}
-  - {name: leg2, mount: {azimuth_deg: 60.0}, drone: {name: drone2}}
-  - {name: leg3, mount: {azimuth_deg: 120.0}, drone: {name: drone3}}
-  - {name: leg4, mount: {azimuth_deg: 180.0}, drone: {name: drone4}}
-  - {name: leg5, mount: {azimuth_deg: 240.0}, drone: {name: drone5}}
-  - {name: leg6, mount: {azimuth_deg: 300.0}, drone: {name: drone6}}
+  - {name: leg1, mount: {azimuth_deg: -20.0}, drone: {name: drone1}}
+  - {name: leg2, mount: {azimuth_deg: 80.0}, drone: {name: drone2}}
+  - {name: leg3, mount: {azimuth_deg: 100.0}, drone: {name: drone3}}
+  - {name: leg4, mount: {azimuth_deg: 200.0}, drone: {name: drone4}}
+  - {name: leg5, mount: {azimuth_deg: 220.0}, drone: {name: drone5}}
+  - {name: leg6, mount: {azimuth_deg: 320.0}, drone: {name: drone6}}
 
 # per leg: swing (about z), elevation (about the swung tangent; negative = drone above)
 nominal:
   platform_position_m: [0.0, 0.0, 1.0]
   platform_rpy_deg: [0.0, 0.0, 0.0]
-  joint_positions_deg: [30, -50, -30, -50, 30, -50, -30, -50, 30, -50, -30, -50]
+  joint_positions_deg: [40, -40, -40, -40, 40, -40, -40, -40, 40, -40, -40, -40]

@@ -666,3 +666,21 @@ def hover_commands(fpr: FprModel, q: np.ndarray) -> list[tuple[float, np.ndarray
     hover forces (eq. 29 with dv_q = 0, v_q = 0), thrust along each force."""
     f = fpr.hover_forces(q).reshape(-1, 3)
     return [(float(np.linalg.norm(fi)), shortest_arc_attitude(fi)) for fi in f]
+
+
+def along_leg_attitudes(fpr: FprModel, q: np.ndarray) -> list[np.ndarray]:
+    """Level attitudes (x y z w) at configuration q, drone i's x axis along the horizontal
+    direction of its leg's mount R(h_p) A_i (world): the heading the controller commands by
+    default (fpr_controller.cascade.mount_heading_vectors, offset 0), so that a drone does not
+    have to turn when the stand lets go. With radial legs (3dsr, 4dsr) it is the direction from
+    the platform centre to the drone; a mount at the centre falls back to that direction."""
+    q = np.asarray(q, dtype=float)
+    r = quat.to_matrix(q[3:7])
+    out = []
+    for leg, xi in zip(fpr.description.legs, fpr.tip_positions(q), strict=True):
+        d = r @ np.asarray(leg.mount_position_m, dtype=float)
+        if math.hypot(d[0], d[1]) < 1e-6:
+            d = xi - q[0:3]
+        yaw = math.atan2(d[1], d[0])
+        out.append(np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]))
+    return out

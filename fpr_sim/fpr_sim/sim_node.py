@@ -40,6 +40,7 @@ from fpr_sim.core import (
     LockstepGate,
     SimulationError,
     Simulator,
+    along_leg_attitudes,
     drones_not_waited_for,
     lockstep_action,
     sim_config_from_parameters,
@@ -130,7 +131,8 @@ _PARAMS: dict[str, tuple] = {
     "initial_drone_yaw": (
         "zero",
         "drones start level facing world x (zero) or facing away from the platform along their "
-        "leg (along_leg: as they sit on a stand, and as the controller's default heading)",
+        "leg's mount direction (along_leg: as they sit on a stand, and as the controller's "
+        "default heading)",
         None,
     ),
     "before_first_commands": (
@@ -171,16 +173,6 @@ _PARAMS: dict[str, tuple] = {
         None,
     ),
 }
-
-
-def along_leg_attitudes(fpr, q: np.ndarray) -> list[np.ndarray]:
-    """Level attitudes (x, y, z, w), each drone's x axis along the horizontal direction from the
-    platform centre to the drone."""
-    out = []
-    for xi in fpr.tip_positions(q):
-        yaw = math.atan2(xi[1] - q[1], xi[0] - q[0])
-        out.append(np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]))
-    return out
 
 
 class SimNode(Node):
