@@ -23,6 +23,9 @@ fpr_estimator:
     sigma_position_m: 0.001        # used when a configuration carries no covariance
     sigma_rotation_deg: 0.5
     sigma_joint_deg: 0.7
+    joint_overrides: ""            # per joint coordinate: the joint group's accel_density,
+                                   # cv_accel_density, sigma_deg by name, e.g.
+                                   # "leg1_u_a: accel_density=0.1 sigma_deg=0.5" (docs/estimator.md)
     max_dt_s: 0.005
     history_s: 0.25                # measurements up to this late are fused at their stamp
     input_timeout_s: 0.1

@@ -18,10 +18,11 @@ an unknown joint or parameter is refused with the closest valid one.
 from __future__ import annotations
 
 import difflib
-import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+
+from fpr_common import joint_overrides
 
 GROUPS = ("position", "orientation", "joints")
 PER_COORDINATE = ("kp", "kd", "ki", "integral_limit", "disturbance_compensation")
@@ -68,39 +69,12 @@ def _values(name: str, raw, sizes: tuple[int, ...]) -> np.ndarray:
 
 
 def parse_joint_overrides(text: str, joint_names: Sequence[str]) -> dict[str, dict[str, float]]:
-    """ "leg2_rev: kp=20 kd=6; leg3_rev: ki=12" -> {leg2_rev: {kp: 20, kd: 6}, ...}."""
-    out: dict[str, dict[str, float]] = {}
-    for entry in filter(None, (e.strip() for e in str(text).split(";"))):
-        name, sep, rest = entry.partition(":")
-        name = name.strip()
-        if not sep or not rest.strip():
-            raise GainError(
-                f"joint_overrides: {entry!r} is not 'JOINT: key=value ...' (e.g. 'leg2_rev: kp=20')"
-            )
-        if name not in joint_names:
-            close = difflib.get_close_matches(name, list(joint_names), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise GainError(
-                f"joint_overrides: unknown joint {name!r}{hint}; the robot's joints: "
-                f"{', '.join(joint_names)}"
-            )
-        for item in rest.split():
-            key, eq, value = item.partition("=")
-            if key not in PER_COORDINATE:
-                close = difflib.get_close_matches(key, PER_COORDINATE, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise GainError(
-                    f"joint_overrides: {name}: unknown parameter {key!r}{hint}; valid: "
-                    f"{', '.join(PER_COORDINATE)}"
-                )
-            try:
-                x = float(value) if eq else math.nan
-            except ValueError:
-                x = math.nan
-            if not math.isfinite(x):
-                raise GainError(f"joint_overrides: {name}: {item!r} needs a finite number")
-            out.setdefault(name, {})[key] = x
-    return out
+    """ "leg2_rev: kp=20 kd=6; leg3_rev: ki=12" -> {leg2_rev: {kp: 20, kd: 6}, ...}
+    (fpr_common.joint_overrides, the keys PER_COORDINATE)."""
+    try:
+        return joint_overrides.parse_joint_overrides(text, joint_names, PER_COORDINATE)
+    except joint_overrides.JointOverrideError as exc:
+        raise GainError(str(exc)) from None
 
 
 def resolve(

@@ -209,6 +209,12 @@ class EstimatorNode(Node):
                     "kinematic | numerical",
                     choices=("kinematic", "numerical"),
                 ),
+                joint_overrides=P.declare_str(
+                    self,
+                    "joint_overrides",
+                    "",
+                    "joint noise by joint name, e.g. 'leg1_u_a: accel_density=0.1 sigma_deg=0.5'",
+                ),
             )
         )
         self.diag_period = P.declare_float(
@@ -231,7 +237,10 @@ class EstimatorNode(Node):
         except ValueError as exc:
             raise P.ParameterError(f"parameter {exc}") from exc
         self.model = FprModel(load_description(robot))
-        self.kf = FprKalmanFilter(self.model, cfg)
+        try:
+            self.kf = FprKalmanFilter(self.model, cfg)
+        except ValueError as exc:  # joint_overrides names a joint or key the robot lacks
+            raise P.ParameterError(f"parameter {exc}") from exc
         n = self.model.n
         # the drones' force vector f (3n, world, N) from their latest valid commands
         self._forces = np.zeros(3 * n)

@@ -54,6 +54,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
+from fpr_estimator import noise
 from fpr_model import quaternion as quat
 from fpr_model.forward_terms import (
     force_acceleration_map,
@@ -153,6 +154,10 @@ class FilterConfig:
     stale_after_s: float = 0.1
     #: "kinematic" (F without the model's state derivatives) or "numerical"
     transition: str = "kinematic"
+    #: per-joint values of the joint group's noise, by joint coordinate name:
+    #: "leg1_u_a: accel_density=0.1 sigma_deg=0.5" (fpr_estimator.noise); checked against the
+    #: robot's joints when the filter is built
+    joint_overrides: str = ""
 
     def validate(self) -> None:
         for name in (
@@ -332,22 +337,11 @@ class FprKalmanFilter:
         self._input_x: list[np.ndarray] = []
         self._input_f: list[np.ndarray] = []
         self._input_fresh = False
-        c = self.cfg
-        self._R_default = np.diag(
-            [c.sigma_position_m**2] * 3
-            + [c.sigma_rotation_rad**2] * 3
-            + [c.sigma_joint_rad**2] * (n - 6)
-        )
-        self._qa_model = np.array(
-            [c.accel_density_linear**2] * 3
-            + [c.accel_density_angular**2] * 3
-            + [c.accel_density_joint**2] * (n - 6)
-        )
-        self._qa_cv = np.array(
-            [c.cv_accel_density_linear**2] * 3
-            + [c.cv_accel_density_angular**2] * 3
-            + [c.cv_accel_density_joint**2] * (n - 6)
-        )
+        # per coordinate: the group's values, joint_overrides by joint name (fpr_estimator.noise)
+        nd = noise.resolve(self.cfg, model.joint_names)
+        self._R_default = np.diag(nd.measurement_variance)
+        self._qa_model = nd.accel_model
+        self._qa_cv = nd.accel_cv
 
     # ------------------------------------------------------------------------------ state
     @property

@@ -405,6 +405,21 @@ def test_bad_parameter_is_rejected_with_its_name(ctx):
         MocapNode(context=ctx, parameter_overrides=[Parameter("body_names", value=["dron=x"])])
 
 
+def test_estimator_noise_overrides_are_checked_against_the_robot(ctx):
+    from fpr_estimator.estimator_node import EstimatorNode
+    from fpr_estimator.params import ParameterError
+
+    bad = [Parameter("joint_overrides", value="leg9_rev: accel_density=0.2")]
+    with pytest.raises(ParameterError, match="unknown joint 'leg9_rev'"):
+        EstimatorNode(context=ctx, parameter_overrides=bad)
+    good = [Parameter("joint_overrides", value="leg2_rev: accel_density=0.2 sigma_deg=1")]
+    node = EstimatorNode(context=ctx, parameter_overrides=good)
+    try:
+        assert node.kf._qa_model[6 + 1] == pytest.approx(0.04)
+    finally:
+        node.destroy_node()
+
+
 def test_estimates_before_the_first_clock_message_are_not_a_clock_jump(ctx):
     """use_sim_time and no /clock received yet: ROS time reads 0. Measurements stamped in
     simulated time are fused one after the other, not each taken for a clock that went back
