@@ -25,7 +25,7 @@ fpr_sim:
     telemetry_rate_hz: 50.0          # ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
     heartbeat_rate_hz: 1.0           # emulated PX4 HEARTBEAT (simulated time, and at least in wall time)
     lockstep_wait_warn_s: 2.0        # wall time without all commands before a warning is logged
-    initial_drone_yaw: zero          # zero | along_leg (drones face away from the platform)
+    initial_drone_yaw: zero          # zero | along_leg (drones face their leg's mount direction, the controller's heading)
     before_first_commands: hold      # hold t = 0 | realtime (on the stand) until the first commands
     lockstep_gate: clock             # clock: commands stamped >= t_k | mocap: the same, when a MOCAP frame was delivered at t_k (else no wait)
     mocap_output: pose_topics        # pose_topics: /mocap/<body>/pose | frame: /mocap/frame (MocapFrame)
