@@ -4,7 +4,10 @@ Along the whole reference, the nominal model gives the drone forces that realise
 alpha_f = J^-T (M dv_d + c(q_d, v_d)) (eq. 29/30 with dv_q = the reference acceleration). Each
 drone's required thrust |alpha_f,i| is compared with its limits from the robot description; the
 margin to the maximum over time, its minimum (when, which drone) and every violation are reported.
-The controller refuses to start a trajectory that is not feasible.
+Along the same samples the drones must stay clear of each other: two drones whose centres come
+closer than the sum of their reaches (arm + rotor radius: frame and rotor disc) collide, and
+one sits in the other's propeller wash. The controller refuses to start a trajectory that is
+not feasible.
 
 CLI: ``fpr_feasibility --robot 3dsr --trajectory default [--dt 0.02] [--margin 0] [--json out]``
 (also ``python -m fpr_controller.feasibility``); exit code 0 feasible, 1 not feasible.
@@ -40,6 +43,10 @@ class FeasibilityReport:
     required_margin_n: float
     cond_j: np.ndarray
     singular_at_s: float | None = None
+    #: (m,) smallest gap between two drones' reaches [m] (centre distance - reach_i - reach_j,
+    #: negative: they overlap) and the pair (i, j) it is between, per sample
+    clearance_m: np.ndarray | None = None
+    clearance_pair: np.ndarray | None = None
 
     @property
     def worst_index(self) -> tuple[int, int]:
@@ -52,6 +59,22 @@ class FeasibilityReport:
             self.singular_at_s is None
             and bool(np.all(self.margin_n >= self.required_margin_n))
             and bool(np.all(self.low_margin_n >= 0.0))
+            and self.collision() is None
+        )
+
+    def collision(self) -> tuple[str, str, float, float] | None:
+        """(drone, drone, time [s], overlap [m]) where two drones overlap most; None if never."""
+        if self.clearance_m is None or self.clearance_m.size == 0:
+            return None
+        k = int(np.argmin(self.clearance_m))
+        if self.clearance_m[k] >= 0.0:
+            return None
+        i, j = (int(x) for x in self.clearance_pair[k])
+        return (
+            self.drone_names[i],
+            self.drone_names[j],
+            float(self.times_s[k]),
+            float(-self.clearance_m[k]),
         )
 
     def violations(self) -> list[tuple[str, float, float, float]]:
@@ -79,6 +102,12 @@ class FeasibilityReport:
         head = f"trajectory {self.trajectory!r} on robot {self.robot!r}"
         if self.singular_at_s is not None:
             return f"{head}: J is singular at t = {self.singular_at_s:.2f} s"
+        if (hit := self.collision()) is not None:
+            a, b, t, over = hit
+            return (
+                f"{head}: {a} and {b} overlap by {over:.3f} m at t = {t:.2f} s (their centres "
+                "closer than the sum of their arm + rotor radius)"
+            )
         short = self.required_margin_n - self.margin_n  # > 0: missing margin [N]
         k, i = np.unravel_index(int(np.argmax(short)), short.shape)
         if short[k, i] > 0.0:
@@ -124,6 +153,9 @@ class FeasibilityReport:
             ],
             "max_cond_j": float(np.max(self.cond_j)),
             "singular_at_s": self.singular_at_s,
+            "min_clearance_m": None
+            if self.clearance_m is None or self.clearance_m.size == 0
+            else float(np.min(self.clearance_m)),
         }
 
     def message(self) -> str:
@@ -148,6 +180,8 @@ class FeasibilityReport:
                 f"{self.drone_names[i]} needs less than its minimum thrust at "
                 f"t = {self.times_s[k]:.2f} s"
             )
+        if (hit := self.collision()) is not None:
+            parts.append(f"{hit[0]} and {hit[1]} overlap by {hit[3]:.3f} m at t = {hit[2]:.2f} s")
         return "NOT FEASIBLE: " + "; ".join(parts) + "; " + head
 
 
@@ -176,9 +210,18 @@ def check_trajectory(
     thrust = np.empty((len(times), n))
     cond = np.empty(len(times))
     singular_at = None
+    reach = np.array([d.arm_length_m + d.rotor_diameter_m / 2 for d in model.description.drones])
+    pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)], dtype=int).reshape(-1, 2)
+    clearance = np.full(len(times), np.inf)
+    closest = np.zeros((len(times), 2), dtype=int)
     for k, t in enumerate(times):
         s = trajectory.sample(t0 + t)
         ev = model.evaluate(s.q, s.v)
+        if len(pairs):
+            d = np.linalg.norm(ev.xi[pairs[:, 0]] - ev.xi[pairs[:, 1]], axis=1)
+            gap = d - reach[pairs[:, 0]] - reach[pairs[:, 1]]
+            m = int(np.argmin(gap))
+            clearance[k], closest[k] = gap[m], pairs[m]
         try:
             cond[k] = model.check_jacobian(ev.J, max_cond).cond
             f = model.inverse_dynamics(ev, s.dv, max_cond=max_cond)
@@ -200,6 +243,8 @@ def check_trajectory(
         required_margin_n=float(required_margin_n),
         cond_j=cond,
         singular_at_s=singular_at,
+        clearance_m=clearance,
+        clearance_pair=closest,
     )
 
 

@@ -125,3 +125,33 @@ def test_preflight_on_a_robot_file_refuses_an_infeasible_trajectory(tmp_path):
     assert why.startswith("trajectory 'generic' on robot '4dsr': drone")
     assert "of margin missing (limit 12.50 N" in why
     assert feasibility.preflight("4dsr", "default").refusal() is None
+
+
+def test_drones_that_overlap_are_refused_naming_the_pair():
+    # the 6dus's first layout: mounts every 60 deg at 0.2 m, legs swung +-30 deg towards each
+    # other, so drones 1 and 2 sat 0.20 m apart, each reaching 0.27 m (arm + rotor radius)
+    raw = copy.deepcopy(load_description("6dus").raw)
+    raw["defaults"]["leg"]["mount"]["radius_m"] = 0.2
+    for k, leg in enumerate(raw["legs"]):
+        leg["mount"]["azimuth_deg"] = 60.0 * k
+    raw["nominal"]["joint_positions_deg"] = [30, -50, -30, -50] * 3
+    model = FprModel(parse_description(raw))
+    p, rpy, joints = np.array([0.0, 0.0, 1.0]), np.zeros(3), np.radians([30, -50, -30, -50] * 3)
+    traj = Trajectory(
+        [Waypoint(0.0, p, rpy, joints), Waypoint(1.0, p, rpy, joints)],
+        name="hover",
+        joint_names=model.joint_names,
+    )
+    rep = check_trajectory(model, traj, dt_s=0.25)
+    assert not rep.feasible
+    a, b, t, over = rep.collision()
+    assert (a, b, t) == ("drone1", "drone2", 0.0)
+    assert over == pytest.approx(2 * (0.17 + 0.1016) - 0.2, abs=2e-3)
+    assert "drone1 and drone2 overlap by 0.34" in rep.refusal()
+    assert "NOT FEASIBLE" in rep.message() and "overlap" in rep.message()
+
+
+@pytest.mark.parametrize("robot", ["3dsr", "4dsr", "6dus"])
+def test_shipped_robots_keep_their_drones_apart_on_their_default_trajectory(robot):
+    rep = feasibility.preflight(robot, "default")
+    assert rep.collision() is None and rep.summary()["min_clearance_m"] > 0.1, robot
