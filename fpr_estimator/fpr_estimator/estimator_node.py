@@ -160,6 +160,12 @@ PARAMETERS: dict[str, tuple] = {
         (1e-3, 10.0),
     ),
     "transition": ("kinematic", P.S, "kinematic | numerical", ("kinematic", "numerical")),
+    "joint_overrides": (
+        "",
+        P.S,
+        "joint noise by joint name, e.g. 'leg1_u_a: accel_density=0.1 sigma_deg=0.5'",
+        None,
+    ),
     "diagnostics_period_s": (1.0, P.F, "/diagnostics period [s]", (0.05, 60.0)),
     "trace_file": (
         "",
@@ -201,6 +207,7 @@ class EstimatorNode(Node):
                 gate_max_consecutive=v["gate_max_consecutive"],
                 stale_after_s=v["stale_after_s"],
                 transition=v["transition"],
+                joint_overrides=v["joint_overrides"],
             )
         )
         self.diag_period = v["diagnostics_period_s"]
@@ -215,7 +222,10 @@ class EstimatorNode(Node):
         except ValueError as exc:
             raise P.ParameterError(f"parameter {exc}") from exc
         self.model = FprModel(load_description(robot))
-        self.kf = FprKalmanFilter(self.model, cfg)
+        try:
+            self.kf = FprKalmanFilter(self.model, cfg)
+        except ValueError as exc:  # joint_overrides names a joint or key the robot lacks
+            raise P.ParameterError(f"parameter {exc}") from exc
         n = self.model.n
         # the drones' force vector f (3n, world, N) from their latest valid commands
         self._forces = np.zeros(3 * n)
