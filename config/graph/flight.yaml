@@ -22,6 +22,17 @@ variables:
   mavlink_base_port:
     default: 14600
     description: "drone k's emulated PX4 listens on UDP port base + k - 1"
+  autopilot:
+    default: emulated
+    description: >-
+      emulated (our PX4 emulation inside fpr_sim) | px4_sitl (one real PX4 SITL per drone in
+      lockstep with the simulator, found from $FPR_PX4_SITL; docs/px4.md)
+  relay_link:
+    default: udpout
+    description: "the relays' side of the autopilot link: udpout (emulated) | udpin (PX4)"
+  px4_params:
+    default: skip
+    description: "the relays' PX4 parameter check: skip (emulated) | check | set"
   seed: {default: 1, description: "seed of the simulator's noise, gusts and errors"}
   start_time_s:
     default: 10.0
@@ -58,6 +69,10 @@ variables:
 implies:
   controller:
     baseline: {estimator_model_based: false}
+  # PX4 instance k - 1 (system id k) sends its onboard link to UDP 14540 + k - 1; its parameter
+  # file (config/params/px4_sitl.yaml) sets what the relay requires, which the relay checks
+  autopilot:
+    px4_sitl: {mavlink_base_port: 14540, relay_link: udpin, px4_params: check}
 nodes:
   - name: fpr_sim
     package: fpr_sim
@@ -78,6 +93,8 @@ nodes:
       lockstep_command_delay_periods: "${command_delay_periods}"
       command_source: mavlink
       mavlink_base_port: "${mavlink_base_port}"
+      autopilot_backend: "${autopilot}"
+      px4_output_dir: "${output}"   # px4_sitl: px4/wd_<k>/, logs/px4_<k>.log
       latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
       trace_file: "${output}/trace/fpr_sim.json"   # each hop's time: fpr_bringup.latency
     rt_priority: "${rt_priority}"
@@ -135,13 +152,13 @@ nodes:
       command_timeout_s: 0.5  # wall-clock watchdog; the lockstep sim may run slower than real time
       drone_index: "${index}"
       drone_name: "${drone}"
-      connection: udpout:127.0.0.1:${port}
+      connection: ${relay_link}:127.0.0.1:${port}
       target_system: "${k}"   # each emulated PX4 has MAV_SYS_ID = k, as on a real fleet
       source_system: "${k}"   # the companion computer shares its vehicle's system id
       stamp_reference: tracked  # wall clock, simulated command stamps (as fpr_mocap)
       stamp_window_s: 0.05
       trace_file: "${output}/trace/relay${k}.json"
-      px4_params: skip        # the emulated PX4 answers no parameter protocol
+      px4_params: "${px4_params}"   # skip: the emulated PX4 answers no parameter protocol
     lifecycle: true
     startup_order: 10
     rt_priority: "${rt_priority}"

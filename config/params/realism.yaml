@@ -48,3 +48,15 @@ profiles:
     motor:
       # Inner-loop motor + ESC + propeller spin-up, first order (our choice for MT2208 / 8045).
       time_constant_s: 0.03
+    imu:
+      # The autopilot's sensors, sent to PX4 SITL in HIL_SENSOR (autopilot px4_sitl; the emulated
+      # PX4 reads the truth and ignores this block). 1 sigma per 250 Hz sample: noise densities
+      # of 0.004 m/s^2/sqrt(Hz) and 1.9e-4 rad/s/sqrt(Hz) times sqrt(250 Hz); per-drone constant
+      # biases (1 sigma of the draw), magnetometer and barometer noise: our choice for a
+      # Pixhawk-class board (ICM-20602 / HMC5883 / MS5611), none measured on the paper's drones.
+      accel_noise_m_s2: 0.063
+      accel_bias_m_s2: 0.05
+      gyro_noise_rad_s: 0.003
+      gyro_bias_rad_s: 0.005
+      mag_noise_gauss: 0.005
+      baro_noise_m: 0.1

@@ -37,6 +37,8 @@ from fpr_sim.autopilot import (
     Px4StateMachine,
     Setpoint,
 )
+from fpr_sim.autopilots import AutopilotBackend
+from fpr_sim.autopilots.emulated import EmulatedBackend
 from fpr_sim.mjcf import build_model, set_configuration
 
 
@@ -251,6 +253,7 @@ class Simulator:
     ) -> None:
         self.desc = description
         self.faults = faults or rl.FaultSchedule()
+        self.backend: AutopilotBackend = EmulatedBackend()
         self.cfg = config or SimConfig()
         self.profile = profile or rl.RealismProfile(name="ideal")
         self.seed = int(seed)
@@ -352,6 +355,12 @@ class Simulator:
             [dr.arm_length_m + dr.rotor_diameter_m / 2 for dr in self.desc.drones]
         )
         self._sample_mocap()
+        self.backend.reset(self)
+
+    def attach_autopilot(self, backend: AutopilotBackend) -> None:
+        """Fly the drones on `backend` instead of the emulated PX4 (fpr_sim.autopilots)."""
+        self.backend = backend
+        backend.reset(self)
 
     @property
     def time_s(self) -> float:
@@ -406,48 +415,10 @@ class Simulator:
     def _inner_tick(self) -> None:
         d, lay = self.data, self.layout
         dt = self.cfg.inner_loop_period_s
-        t = self.time_s
-        idle = self.cfg.gains.idle_thrust_normalized
-        ctrl = d.ctrl
         p = self.profile
         extra = p.gust_std_n > 0 or p.prop_wash or p.ground_effect
-        # Python floats from here: arithmetic on numpy scalars is several times slower
-        xq, xm, cv = d.xquat.tolist(), d.xmat.tolist(), d.cvel.tolist()
-        xipos = d.xipos
-        for i in range(self.n):
-            px = self.px4[i]
-            px.observe_height(t, float(xipos[lay.drone_bodies[i], 2]))
-            sp = px.update(t)
-            self.active[i] = sp
-            acts = lay.motor_actuators[i]
-            if sp is None:
-                for a in acts:
-                    ctrl[a] = 0.0
-                self.autopilots[i].reset()
-                self._land_z.pop(i, None)  # disarmed: a later landing starts its speed afresh
-                continue
-            if px.landing:
-                # the land failsafe descends on the drone's vertical speed (its EKF's, here the
-                # CoM's height differenced over the inner-loop period)
-                z = float(d.xipos[lay.drone_bodies[i], 2])
-                z0 = self._land_z.get(i)
-                self._land_z[i] = z
-                if z0 is not None:
-                    sp = Setpoint(
-                        px.land_thrust(sp.thrust_normalized, (z - z0) / dt), sp.attitude_xyzw
-                    )
-            if sp.thrust_normalized < idle:
-                sp = Setpoint(idle, sp.attitude_xyzw, sp.body_rates_flu)
-            b = lay.drone_bodies[i]
-            qw, qx, qy, qz = xq[b]
-            r = xm[b]
-            w0, w1, w2 = cv[b][0:3]  # angular velocity (world) at the CoM
-            om = (
-                r[0] * w0 + r[3] * w1 + r[6] * w2,
-                r[1] * w0 + r[4] * w1 + r[7] * w2,
-                r[2] * w0 + r[5] * w1 + r[8] * w2,
-            )
-            ctrl[acts] = self.autopilots[i].update(sp, (qx, qy, qz, qw), om, dt)
+        self.backend.inner_tick(self)
+        xm = d.xmat.tolist() if extra else None
         if extra:
             forces = self.gusts.step(dt).copy()
             bodies = lay.drone_bodies
@@ -527,7 +498,7 @@ class Simulator:
         end = self.step_count + self.cfg.steps_per_period
         dec = self.cfg.inner_loop_decimation
         if self.on_stand:
-            if all(s.armed and s.offboard for s in self.px4):
+            if all(self.backend.flying(i) for i in range(self.n)):
                 self.release_stand()
         if self.on_stand:
             # held on the stand: time, autopilot state machines, MOCAP and the wind go on,
@@ -538,10 +509,7 @@ class Simulator:
             while self.step_count < end:
                 nxt = min(end, self._next_mocap_step())
                 if self.step_count % dec == 0:
-                    for i in range(self.n):
-                        z = float(self.data.xipos[self.layout.drone_bodies[i], 2])
-                        self.px4[i].observe_height(self.time_s, z)  # its land detector
-                        self.active[i] = self.px4[i].update(self.time_s)
+                    self.backend.stand_tick(self)
                     self.gusts.step(dt_inner)
                 self.step_count = min(nxt, (self.step_count // dec + 1) * dec)
                 if self.step_count == self._next_mocap_step():
@@ -622,7 +590,6 @@ class Simulator:
             arm = m.site_pos[s_] - com_local
             moment += np.cross(arm, [0.0, 0.0, f])
             moment[2] += m.actuator_gear[a][5] * f
-        sm = self.px4[i]
         return DroneTruth(
             position_m=d.xipos[b].copy(),
             velocity_m_s=v_com,
@@ -630,8 +597,8 @@ class Simulator:
             omega_body_rad_s=res[0:3].copy(),
             thrust_n=float(forces.sum()),
             moment_body_n_m=moment,
-            armed=sm.armed,
-            mode=sm.mode_name,
+            armed=self.backend.armed(i),
+            mode=self.backend.mode_name(i),
         )
 
     def pop_mocap(self, dropped_as_nan: bool = False) -> list[rl.MocapSample]:

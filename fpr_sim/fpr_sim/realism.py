@@ -41,6 +41,13 @@ class RealismProfile:
     ground_effect_max_factor: float = 1.5
     thrust_limit_n: float | None = None
     motor_time_constant_s: float = 0.0
+    #: inertial and air-data sensors (autopilot px4_sitl only: the emulated PX4 reads the truth)
+    imu_accel_noise_m_s2: float = 0.0
+    imu_accel_bias_m_s2: float = 0.0
+    imu_gyro_noise_rad_s: float = 0.0
+    imu_gyro_bias_rad_s: float = 0.0
+    imu_mag_noise_gauss: float = 0.0
+    imu_baro_noise_m: float = 0.0
     seed_offset: int = 0
 
     def __post_init__(self) -> None:
@@ -52,6 +59,7 @@ class RealismProfile:
             "gust_std_n",
             "prop_wash_fraction",
             "motor_time_constant_s",
+            *(f"imu_{k}" for k in IMU_KEYS),
         )
         for k in nonneg:
             v = getattr(self, k)
@@ -86,7 +94,16 @@ BLOCK_KEYS: dict[str, tuple[str, ...]] = {
     "ground_effect": ("max_factor",),
     "thrust_limit": ("thrust_n",),
     "motor": ("time_constant_s",),
+    "imu": (
+        "accel_noise_m_s2",
+        "accel_bias_m_s2",
+        "gyro_noise_rad_s",
+        "gyro_bias_rad_s",
+        "mag_noise_gauss",
+        "baro_noise_m",
+    ),
 }
+IMU_KEYS = BLOCK_KEYS["imu"]
 
 
 def _profile_from_mapping(
@@ -140,6 +157,9 @@ def _profile_from_mapping(
         kw["thrust_limit_n"] = float(b["thrust_n"])
     if (b := block("motor")) is not None:
         kw["motor_time_constant_s"] = float(b.get("time_constant_s", 0.0))
+    if (b := block("imu")) is not None:
+        for k in IMU_KEYS:
+            kw[f"imu_{k}"] = float(b.get(k, 0.0))
     kw["seed_offset"] = int(raw.get("seed_offset", 0))
     try:
         return RealismProfile(**kw)

@@ -36,6 +36,8 @@ from fpr_model.description import load_description
 from fpr_model.stamp_trace import StampTrace
 from fpr_msgs.msg import DroneCommand, MocapFrame, State
 from fpr_sim.autopilot import ConfigError, InnerLoopGains, OffboardConfig
+from fpr_sim.autopilots import BACKENDS
+from fpr_sim.autopilots.px4_sitl import Px4SitlError
 from fpr_sim.core import (
     LockstepGate,
     SimulationError,
@@ -82,6 +84,36 @@ _PARAMS: dict[str, tuple] = {
     "mocap_rate_hz": (200.0, "MOCAP sample rate [Hz] (100-200 typical)", (10.0, 1000.0)),
     "clock_mode": ("lockstep", "lockstep | realtime", None),
     "command_source": ("direct", "direct (DroneCommand topics) | mavlink (UDP per drone)", None),
+    "autopilot_backend": (
+        "emulated",
+        "the drones' autopilots (fpr_sim.autopilots): emulated (our PX4 emulation, served on "
+        "UDP per drone with command_source mavlink) | px4_sitl (one real PX4 SITL process per "
+        "drone in lockstep; the relays talk to PX4's own ports, the lockstep waits on the "
+        "DroneCommand topics' stamps)",
+        None,
+    ),
+    "px4_sitl_root": (
+        "",
+        "px4_sitl: a PX4 SITL build (a directory with bin/px4 and etc/, or a px4-sitl tarball); "
+        "empty = $FPR_PX4_SITL",
+        None,
+    ),
+    "px4_params_file": (
+        "px4_sitl.yaml",
+        "px4_sitl: PX4 airframe and parameters (config/params name or path)",
+        None,
+    ),
+    "px4_output_dir": (
+        "out/px4_sitl",
+        "px4_sitl: PX4 working dirs go to <dir>/px4/wd_<k>, consoles to <dir>/logs/px4_<k>.log",
+        None,
+    ),
+    "px4_instance_base": (
+        0,
+        "px4_sitl: drone k runs PX4 instance base + k - 1 (system id base + k; MAVLink onboard "
+        "UDP 14580 + instance, companion side 14540 + instance; simulator TCP 4560 + instance)",
+        (0, 9),
+    ),
     "mavlink_base_port": (14600, "drone k listens on UDP base_port + k", (1, 65000)),
     "mavlink_bind_address": ("127.0.0.1", "address the MAVLink endpoints bind", None),
     "mavlink_signing_key_file": ("", "MAVLink 2 signing key file; empty = signing off", None),
@@ -278,10 +310,11 @@ class SimNode(Node):
         params["autopilot"] = {
             n: p.value for n, p in self.get_parameters_by_prefix("autopilot").items()
         }
-        for k in ("clock_mode", "command_source"):
+        for k in ("clock_mode", "command_source", "autopilot_backend"):
             allowed = {
                 "clock_mode": ("lockstep", "realtime"),
                 "command_source": ("direct", "mavlink"),
+                "autopilot_backend": BACKENDS,
             }[k]
             if params[k] not in allowed:
                 raise ConfigError(f"parameter {k} = {params[k]!r}: must be one of {allowed}")
@@ -299,6 +332,9 @@ class SimNode(Node):
         )
         if self.faults != FaultSchedule():
             self.get_logger().warning(f"FAULT INJECTION active: {self.faults}")
+        self.px4_sitl = params["autopilot_backend"] == "px4_sitl"
+        if self.px4_sitl:
+            self._start_px4_sitl(params, profile)
         self._fault_state: dict[str, bool] = {}
         try:
             q0 = [float(x) for x in self._p("initial_configuration")]
@@ -320,7 +356,7 @@ class SimNode(Node):
             q_start = np.array(q0) if q0 else self.sim.fpr.nominal_configuration()
             self.sim.reset(q_start, drone_attitudes_xyzw=along_leg_attitudes(self.sim.fpr, q_start))
         self.lockstep = params["clock_mode"] == "lockstep"
-        self.direct = params["command_source"] == "direct"
+        self.direct = params["command_source"] == "direct" and not self.px4_sitl
         self.max_wait_s = float(params["lockstep_max_wait_s"])
         if params["lockstep_gate"] not in ("clock", "mocap"):
             raise ConfigError(
@@ -328,7 +364,7 @@ class SimNode(Node):
             )
         self.gate_on_mocap = params["lockstep_gate"] == "mocap"
         self.command_delay = int(params["lockstep_command_delay_periods"])
-        if self.command_delay and params["command_source"] != "mavlink":
+        if self.command_delay and (params["command_source"] != "mavlink" or self.px4_sitl):
             raise ConfigError(
                 "lockstep_command_delay_periods = 1 needs command_source = mavlink (the emulated "
                 "autopilots hold the set-points for a period)"
@@ -382,7 +418,21 @@ class SimNode(Node):
         ]
         self.pending: list[DroneCommand | None] = [None] * n
         self.endpoints = []
-        if self.direct:
+        #: px4_sitl: the newest DroneCommand stamp per drone [s] (the lockstep's answers)
+        self._command_stamps: list[float | None] = [None] * n
+        if self.px4_sitl:
+            # the controller's commands go to the relays, the relays' set-points to PX4: the
+            # lockstep only reads their stamps (the relay forwards within a fraction of a ms)
+            for k in range(n):
+                self.create_subscription(
+                    DroneCommand,
+                    f"/fpr/drone{k + 1}/command",
+                    lambda msg, k=k: self._command_stamps.__setitem__(
+                        k, _stamp_s(msg.header.stamp)
+                    ),
+                    COMMAND_QOS,
+                )
+        elif self.direct:
             for k in range(n):
                 self.create_subscription(
                     DroneCommand,
@@ -436,16 +486,58 @@ class SimNode(Node):
         self._last_setpoint_s = [-math.inf] * n
         self.get_logger().info(
             f"fpr_sim: {self.desc.name}, {n} drones, profile {profile.name}, seed "
-            f"{params['seed']}, {params['clock_mode']}, commands via {params['command_source']}"
+            f"{params['seed']}, {params['clock_mode']}, "
+            + (
+                f"PX4 SITL instances {[p.instance for p in self.px4_backend.procs]}"
+                if self.px4_sitl
+                else f"commands via {params['command_source']}"
+            )
             + (f" (UDP {[e.port for e in self.endpoints]})" if self.endpoints else "")
         )
         self._publish_outputs(force_truth=True)
+
+    def _start_px4_sitl(self, params: dict, profile) -> None:
+        """One PX4 SITL per drone, connected and in lockstep before the first step."""
+        from fpr_sim.autopilots import px4_sitl as sitl
+
+        src, where = sitl.find_px4(str(params["px4_sitl_root"]))
+        if src is None:
+            raise ConfigError(f"autopilot px4_sitl: {where} (docs/px4.md)")
+        out = Path(str(params["px4_output_dir"])).resolve()
+        root = sitl.unpack(src, out / "px4" / "bin")
+        airframe, px4_params = sitl.load_px4_parameters(str(params["px4_params_file"]))
+        cfg = sitl.Px4SitlConfig(
+            root=root,
+            output_dir=out,
+            airframe=airframe,
+            parameters=px4_params,
+            instance_base=int(params["px4_instance_base"]),
+        )
+        self.px4_backend = sitl.Px4SitlBackend(
+            cfg, self.desc.n_drones, sitl.imu_noise(profile), seed=int(params["seed"])
+        )
+        self.get_logger().info(f"PX4 SITL from {where}: starting {self.desc.n_drones} instances")
+        try:
+            self.px4_backend.start()
+        except Px4SitlError as exc:
+            raise ConfigError(f"autopilot px4_sitl: {exc}") from None
+        self.sim.attach_autopilot(self.px4_backend)
 
     # -------------------------------------------------------------------------- inputs
     def _on_command(self, k: int, msg: DroneCommand) -> None:
         self.pending[k] = msg  # applied at the current simulated time by tick()
 
     def _apply_inputs(self) -> None:
+        for k, stamp_s in enumerate(self._command_stamps):
+            if stamp_s is None:
+                continue
+            self._command_stamps[k] = None
+            if self.gate.on_command(k, stamp_s, self.sim.time_s):
+                if stamp_s > self._last_setpoint_s[k]:
+                    self._last_setpoint_s[k] = stamp_s
+                    self._silent[k] = False  # it streams again: the lockstep waits for it
+            else:
+                self._warn_future(k, stamp_s)
         for k, msg in enumerate(self.pending):
             if msg is None:
                 continue
@@ -619,7 +711,7 @@ class SimNode(Node):
                 ep.release(up_to)
         try:
             self.sim.step_control_period()
-        except SimulationError as exc:
+        except (SimulationError, Px4SitlError) as exc:
             self.failed = str(exc)
             self.get_logger().fatal(f"simulation failed: {exc}")
             raise
@@ -660,12 +752,14 @@ class SimNode(Node):
                     for ep in self.endpoints:
                         ep.send_due()
                 return False
-            m = len(self.endpoints)  # 0 with commands on topics: every drone is waited for
-            flying = [sm.armed and sm.offboard for sm in self.sim.px4[:m]]
+            # autopilots that take set-points: 0 with commands on topics (every drone is waited
+            # for), each emulated endpoint's or every PX4 SITL
+            m = self.sim.n if self.px4_sitl else len(self.endpoints)
+            flying = [self.sim.backend.flying(k) for k in range(m)]
             for k in range(m):
                 self._flown[k] = self._flown[k] or flying[k]
             released = drones_not_waited_for(
-                [ep.blacked_out for ep in self.endpoints],
+                [ep.blacked_out for ep in self.endpoints] or [False] * m,
                 self._flown[:m],
                 flying,
                 self._silent[:m],
@@ -673,7 +767,7 @@ class SimNode(Node):
             for k, r in enumerate(released):
                 if r:  # the gate does not wait for that drone
                     self.gate.on_command(k, max(t_k, self._mocap_await_s or t_k))
-            none_left = bool(self.endpoints) and all(released)
+            none_left = m > 0 and all(released)
             # with no drone to wait for, or one that stopped sending, simulated time runs no
             # faster than the wall clock: waiting would stall the world, racing would run it
             # ahead of what the silent drone's autopilot would live through
@@ -837,6 +931,9 @@ class SimNode(Node):
             names = (dr.name for dr in self.sim.desc.drones)
             per_drone = ", ".join(f"{n} {v:.2f} s" for n, v in zip(names, seconds, strict=True))
             self.get_logger().info(f"realism {self.sim.profile.name}: {name} acted on {per_drone}")
+        if self.px4_sitl:
+            self.get_logger().info(f"PX4 SITL: {self.px4_backend.status()}; stopping PX4")
+            self.px4_backend.close()
         for ep in self.endpoints:
             report = ep.garbage_report()
             if report:

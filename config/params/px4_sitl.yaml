@@ -1,0 +1,44 @@
+# PX4 SITL airframe of the 3dsr's drones (fpr_sim autopilot backend px4_sitl, docs/px4.md).
+# The airframe is PX4's 10016 `none_iris` (simulator_mavlink in lockstep); every parameter below
+# is set at PX4's start (PX4_PARAM_<name>, etc/init.d-posix/rcS) over that airframe's defaults.
+# Only values that differ from PX4's (v1.17 defaults or none_iris') are listed, each with its
+# reason. The attitude and rate gains (MC_*) are PX4's defaults, the same the emulated PX4 uses
+# (sim.yaml autopilot:), so neither side is tuned to the other.
+px4_sitl:
+  airframe: none_iris
+  parameters:
+    # Rotor geometry, FRD body frame [m], from config/robots/3dsr.yaml (arm_length_m 0.17, rotor
+    # j at azimuth 45 + 90 j deg FLU, fpr_sim.mjcf.ROTOR_AZIMUTHS_RAD) and the drag moment
+    # coefficient (yaw_moment_coefficient_m 0.016 m; KM > 0: counter-clockwise seen from above,
+    # fpr_sim.mjcf.ROTOR_SPIN). PX4 motor j drives our rotor j. A test checks these against the
+    # description (fpr_sim/test/test_px4_sitl_backend.py).
+    CA_ROTOR0_PX: {value: 0.120208, why: "rotor 0 front-left: x = 0.17 cos 45 deg"}
+    CA_ROTOR0_PY: {value: -0.120208, why: "rotor 0: y (right) = -0.17 sin 45 deg"}
+    CA_ROTOR0_KM: {value: 0.016, why: "rotor 0 turns counter-clockwise; 3dsr drag coefficient"}
+    CA_ROTOR1_PX: {value: -0.120208, why: "rotor 1 rear-left"}
+    CA_ROTOR1_PY: {value: -0.120208, why: "rotor 1 rear-left"}
+    CA_ROTOR1_KM: {value: -0.016, why: "rotor 1 turns clockwise"}
+    CA_ROTOR2_PX: {value: -0.120208, why: "rotor 2 rear-right"}
+    CA_ROTOR2_PY: {value: 0.120208, why: "rotor 2 rear-right"}
+    CA_ROTOR2_KM: {value: 0.016, why: "rotor 2 turns counter-clockwise"}
+    CA_ROTOR3_PX: {value: 0.120208, why: "rotor 3 front-right"}
+    CA_ROTOR3_PY: {value: 0.120208, why: "rotor 3 front-right"}
+    CA_ROTOR3_KM: {value: -0.016, why: "rotor 3 turns clockwise"}
+    # Thrust model: THR_MDL_FAC stays PX4's 0 (PX4 assumes thrust linear in its output); the
+    # motors' own curvature (thrust_curve.yaml mdl_fac 0.1) is applied by the simulator, as a
+    # real drone's props do, and the relay converts newtons with the same curve.
+    MPC_THR_HOVER:
+      value: 0.70
+      why: >-
+        start of PX4's hover-thrust estimate (AUTO.LAND after an offboard loss): each drone
+        carries a third of the robot, 12.3 N = rel(0.70) x 18 N, not the lone drone's 0.5961
+    # Offboard behaviour the relay requires (fpr_mavlink_bridge relay_core PX4_REQUIREMENTS):
+    # set here so that `px4_params: check` passes without writing to PX4.
+    COM_OBL_RC_ACT: {value: 4, why: "offboard loss -> AUTO.LAND (PX4's 0: Position, blind without RC)"}
+    COM_FAIL_ACT_T: {value: 0.0, why: "the failsafe acts at once (PX4's 5 s hold)"}
+    # Estimator: MOCAP through the relay's ODOMETRY is the only position, height and heading
+    # source (indoors, no GNSS), as on the paper's drones.
+    EKF2_EV_CTRL: {value: 11, why: "fuse vision horizontal + vertical position and yaw"}
+    EKF2_HGT_REF: {value: 3, why: "height reference: vision (PX4's 1: GNSS)"}
+    EKF2_GPS_CTRL: {value: 0, why: "no GNSS: the simulator sends no HIL_GPS"}
+    SYS_HAS_GPS: {value: 0, why: "no GNSS receiver: no 'GPS missing' preflight failure"}
