@@ -22,6 +22,14 @@ variables:
   mavlink_base_port:
     default: 14600
     description: "drone k's emulated PX4 listens on UDP port base + k - 1"
+  autopilot_system_base:
+    default: 1
+    description: "drone k's autopilot has MAVLink system id base + k - 1 (PX4 SITL: instance + 1)"
+  px4_instance_base:
+    default: 0
+    description: >-
+      px4_sitl: drone k runs PX4 instance base + k - 1; with base b, set mavlink_base_port to
+      14540 + b and autopilot_system_base to b + 1 too (PX4's ports and system id follow it)
   autopilot:
     default: emulated
     description: >-
@@ -33,6 +41,16 @@ variables:
   px4_params:
     default: skip
     description: "the relays' PX4 parameter check: skip (emulated) | check | set"
+  px4_events_file:
+    default: ""
+    description: >-
+      PX4's event catalogue (<PX4 build>/etc/extras/all_events.json.xz) the relays name PX4's
+      reasons with ("": event ids only)
+  vision_body:
+    default: ""
+    description: >-
+      the MOCAP body each relay forwards to its autopilot as external vision ("": none, the
+      emulated PX4 reads the truth; PX4 SITL: its drone, ${drone})
   seed: {default: 1, description: "seed of the simulator's noise, gusts and errors"}
   start_time_s:
     default: 10.0
@@ -72,7 +90,11 @@ implies:
   # PX4 instance k - 1 (system id k) sends its onboard link to UDP 14540 + k - 1; its parameter
   # file (config/params/px4_sitl.yaml) sets what the relay requires, which the relay checks
   autopilot:
-    px4_sitl: {mavlink_base_port: 14540, relay_link: udpin, px4_params: check}
+    px4_sitl:
+      mavlink_base_port: 14540
+      relay_link: udpin
+      px4_params: check
+      vision_body: "${drone}"
 nodes:
   - name: fpr_sim
     package: fpr_sim
@@ -95,6 +117,7 @@ nodes:
       mavlink_base_port: "${mavlink_base_port}"
       autopilot_backend: "${autopilot}"
       px4_output_dir: "${output}"   # px4_sitl: px4/wd_<k>/, logs/px4_<k>.log
+      px4_instance_base: "${px4_instance_base}"
       latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
       trace_file: "${output}/trace/fpr_sim.json"   # each hop's time: fpr_bringup.latency
     rt_priority: "${rt_priority}"
@@ -153,12 +176,14 @@ nodes:
       drone_index: "${index}"
       drone_name: "${drone}"
       connection: ${relay_link}:127.0.0.1:${port}
-      target_system: "${k}"   # each emulated PX4 has MAV_SYS_ID = k, as on a real fleet
-      source_system: "${k}"   # the companion computer shares its vehicle's system id
+      target_system: "${sysid}"   # each emulated PX4 has MAV_SYS_ID = k, as on a real fleet
+      source_system: "${sysid}"   # the companion computer shares its vehicle's system id
       stamp_reference: tracked  # wall clock, simulated command stamps (as fpr_mocap)
       stamp_window_s: 0.05
       trace_file: "${output}/trace/relay${k}.json"
       px4_params: "${px4_params}"   # skip: the emulated PX4 answers no parameter protocol
+      vision_body: "${vision_body}"
+      px4_events_file: "${px4_events_file}"
     lifecycle: true
     startup_order: 10
     rt_priority: "${rt_priority}"

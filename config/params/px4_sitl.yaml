@@ -32,6 +32,13 @@ px4_sitl:
       why: >-
         start of PX4's hover-thrust estimate (AUTO.LAND after an offboard loss): each drone
         carries a third of the robot, 12.3 N = rel(0.70) x 18 N, not the lone drone's 0.5961
+    # Attitude gains: the paper's PX4 (v1.7.3, section 5.2) and the emulated PX4 (sim.yaml) use
+    # 6.5 1/s; this PX4's (v1.17) default is 4.0, whose slower attitude response (63 % in
+    # ~0.25 s instead of ~0.15 s) left the cascade controller oscillating after the release
+    # (measured: growing 1 Hz roll oscillation within 3 s, flight lost). Rate gains (MC_*RATE_*)
+    # are the same in both PX4 versions and in the emulation.
+    MC_ROLL_P: {value: 6.5, why: "the paper's PX4 v1.7.3 default and the emulation's (v1.17: 4.0)"}
+    MC_PITCH_P: {value: 6.5, why: "as MC_ROLL_P"}
     # Offboard behaviour the relay requires (fpr_mavlink_bridge relay_core PX4_REQUIREMENTS):
     # set here so that `px4_params: check` passes without writing to PX4.
     COM_OBL_RC_ACT: {value: 4, why: "offboard loss -> AUTO.LAND (PX4's 0: Position, blind without RC)"}
@@ -42,3 +49,9 @@ px4_sitl:
     EKF2_HGT_REF: {value: 3, why: "height reference: vision (PX4's 1: GNSS)"}
     EKF2_GPS_CTRL: {value: 0, why: "no GNSS: the simulator sends no HIL_GPS"}
     SYS_HAS_GPS: {value: 0, why: "no GNSS receiver: no 'GPS missing' preflight failure"}
+    EKF2_MAG_TYPE:
+      value: 5
+      why: >-
+        heading from MOCAP only (EV yaw), no magnetometer fusion: indoors, near motors and steel,
+        and a second heading source PX4 would weigh against the vision's (HIL_SENSOR still
+        carries the field, for PX4's sensor checks)

@@ -400,9 +400,16 @@ class Director(Node):
             why = arm_refusal(s, age_s, t_out)
             if why is not None:
                 raise FlightError(f"{r.name}: not armed: {why}")
-            res = self.call(SetBool, f"/{r.name}/arm", SetBool.Request(data=True))
-            if not res.success:
-                raise FlightError(f"{r.name}: arming refused: {res.message}")
+            # a real PX4 answers TEMPORARILY_REJECTED until its estimator has converged on the
+            # vision it is fed (seconds after boot): retry that within the step timeout
+            end = time.monotonic() + self.timeout
+            while True:
+                res = self.call(SetBool, f"/{r.name}/arm", SetBool.Request(data=True))
+                if res.success:
+                    break
+                if "TEMPORARILY_REJECTED" not in res.message or time.monotonic() > end:
+                    raise FlightError(f"{r.name}: arming refused: {res.message}")
+                time.sleep(0.5)
 
         def all_armed():
             with self.lock:

@@ -26,8 +26,10 @@ Format::
 
 ``${var}`` is replaced from the variables; per-drone nodes also get ``${index}`` (0-based),
 ``${k}`` (1-based), ``${drone}`` (the drone's name in the robot description) and ``${port}``
-(``mavlink_base_port`` + index: the UDP port of that drone's autopilot link). A value that is
-exactly one ``${var}`` keeps the variable's type (so integers stay integers).
+(``mavlink_base_port`` + index: the UDP port of that drone's autopilot link) and ``${sysid}``
+(``autopilot_system_base``, default 1, + index: its autopilot's MAVLink system id). A value that is
+exactly one ``${var}`` keeps the variable's type (so integers stay integers). A variable's value
+may itself hold one level of ``${...}`` (e.g. ``${drone}``), substituted in turn.
 
 A variable's value can bring other variables' values with it::
 
@@ -256,14 +258,19 @@ def _subst(value: Any, env: dict[str, Any], path: str) -> Any:
         if m:
             if m.group(1) not in env:
                 raise GraphError(f"{path}: unknown variable ${{{m.group(1)}}}")
-            return env[m.group(1)]
+            v = env[m.group(1)]
+            if not (isinstance(v, str) and _VAR.search(v)):
+                return v
+            value = v  # its value names a placeholder: substituted below, once
 
         def rep(mm: re.Match) -> str:
             if mm.group(1) not in env:
                 raise GraphError(f"{path}: unknown variable ${{{mm.group(1)}}}")
             return str(env[mm.group(1)])
 
-        return _VAR.sub(rep, value)
+        out = _VAR.sub(rep, value)
+        # a variable's value may name a per-drone placeholder (implies: {vision_body: ${drone}})
+        return _VAR.sub(rep, out) if out != value and not m else out
     if isinstance(value, list):
         return [_subst(v, env, f"{path}[{i}]") for i, v in enumerate(value)]
     if isinstance(value, dict):
@@ -378,8 +385,10 @@ def parse_graph(
         instances: list[dict[str, Any]]
         if raw.get("per_drone", False):
             base = int(variables.get("mavlink_base_port", 14600))
+            sys0 = int(variables.get("autopilot_system_base", 1))
             instances = [
-                {"index": j, "k": j + 1, "drone": d, "port": base + j, "drone_index": j}
+                {"index": j, "k": j + 1, "drone": d, "port": base + j, "sysid": sys0 + j}
+                | {"drone_index": j}
                 for j, d in enumerate(drone_names)
             ]
         else:

@@ -336,6 +336,7 @@ class SimNode(Node):
         if self.px4_sitl:
             self._start_px4_sitl(params, profile)
         self._fault_state: dict[str, bool] = {}
+        self._release_logged = False
         try:
             q0 = [float(x) for x in self._p("initial_configuration")]
         except ParameterUninitializedException:
@@ -717,6 +718,11 @@ class SimNode(Node):
             raise
         if self._fault_state or self.faults != FaultSchedule():
             self._log_faults()
+        if self.sim.release_time_s is not None and not self._release_logged:
+            self._release_logged = True
+            self.get_logger().info(
+                f"the stand let go at t = {self.sim.release_time_s:.3f} s (every drone armed)"
+            )
         if hold:
             self._held = True
         else:

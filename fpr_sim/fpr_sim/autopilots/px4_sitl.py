@@ -581,3 +581,25 @@ def imu_noise(profile) -> ImuNoise:
         mag_noise_gauss=profile.imu_mag_noise_gauss,
         baro_noise_m=profile.imu_baro_noise_m,
     )
+
+
+def free_instance_base(n: int, first: int = 0, last: int = 9) -> int | None:
+    """The lowest base b in [first, last - n + 1] whose instances b .. b + n - 1 have every port
+    free (None: none). PX4 sends every instance above 9 to the same companion port, hence 9."""
+    for b in range(first, last - n + 2):
+        ports = [p for i in range(b, b + n) for p in instance_ports(i).values()]
+        tcp = [4560 + i for i in range(b, b + n)]
+        if all(_udp_free(p) for p in ports if p not in tcp) and all(_tcp_free(p) for p in tcp):
+            return b
+    return None
+
+
+def _tcp_free(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
