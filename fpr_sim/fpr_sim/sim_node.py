@@ -333,8 +333,6 @@ class SimNode(Node):
         if self.faults != FaultSchedule():
             self.get_logger().warning(f"FAULT INJECTION active: {self.faults}")
         self.px4_sitl = params["autopilot_backend"] == "px4_sitl"
-        if self.px4_sitl:
-            self._start_px4_sitl(params, profile)
         self._fault_state: dict[str, bool] = {}
         self._release_logged = False
         try:
@@ -356,6 +354,8 @@ class SimNode(Node):
         if params["initial_drone_yaw"] == "along_leg":
             q_start = np.array(q0) if q0 else self.sim.fpr.nominal_configuration()
             self.sim.reset(q_start, drone_attitudes_xyzw=along_leg_attitudes(self.sim.fpr, q_start))
+        if self.px4_sitl:  # after the last reset: PX4's clock is the simulator's from here on
+            self._start_px4_sitl(params, profile)
         self.lockstep = params["clock_mode"] == "lockstep"
         self.direct = params["command_source"] == "direct" and not self.px4_sitl
         self.max_wait_s = float(params["lockstep_max_wait_s"])
@@ -473,7 +473,7 @@ class SimNode(Node):
         self.latencies_s: list[list[float]] = [[] for _ in range(n)]
         self._next_truth_s = 0.0
         self._wall0 = time.monotonic()
-        self._sim0 = 0.0
+        self._sim0 = self.sim.time_s  # 0, or after PX4 SITL booted on the stand
         self._wait_since: float | None = None
         # pipelined lockstep: the period last stepped is not published yet (_step(hold=True))
         self._held = False
@@ -523,6 +523,15 @@ class SimNode(Node):
         except Px4SitlError as exc:
             raise ConfigError(f"autopilot px4_sitl: {exc}") from None
         self.sim.attach_autopilot(self.px4_backend)
+        try:
+            booted_s = self.px4_backend.boot(self.sim)
+        except Px4SitlError as exc:
+            self.px4_backend.close()
+            raise ConfigError(f"autopilot px4_sitl: {exc}") from None
+        self.sim.pop_mocap()  # the frames of the boot: nobody was there to take them
+        self.get_logger().info(
+            f"PX4 SITL booted on the stand in {booted_s:.2f} s of simulated time"
+        )
 
     # -------------------------------------------------------------------------- inputs
     def _on_command(self, k: int, msg: DroneCommand) -> None:

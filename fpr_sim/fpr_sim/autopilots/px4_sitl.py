@@ -454,6 +454,21 @@ class Px4SitlBackend:
             self.close()
             raise
 
+    def boot(self, sim: Simulator, timeout_s: float = 120.0) -> float:
+        """Step `sim` (on its stand) until every PX4's start-up script has finished and its
+        AFTER_START_COMMANDS have run: PX4 boots on the simulator's clock, and a relay that
+        reads its parameters before then finds none. Returns the simulated time it took [s]."""
+        t0, deadline = sim.time_s, time.monotonic() + timeout_s
+        while not all(p.configured for p in self.procs):
+            if time.monotonic() > deadline:
+                late = [p.k for p in self.procs if not p.configured]
+                raise Px4SitlError(
+                    f"PX4 of drone(s) {late} not booted after {timeout_s} s:\n"
+                    + self.procs[late[0] - 1].log_tail()
+                )
+            sim.step_control_period()
+        return sim.time_s - t0
+
     def close(self) -> None:
         for p in self.procs:
             p.stop()

@@ -1,0 +1,128 @@
+"""The CI segment of Table 2 on three real PX4 firmwares (graph variable autopilot = px4_sitl):
+one PX4 SITL per drone in lockstep with the simulator (simulator_mavlink, HIL_SENSOR /
+HIL_ACTUATOR_CONTROLS), the same relays on PX4's own offboard ports, MOCAP fed to PX4 as vision.
+
+Skipped with the reason when no PX4 is found ($FPR_PX4_SITL, else the bundle beside the
+repository: fpr_mavlink_bridge/test/px4_sitl.py). Run alone: `tools/test -m px4_sitl`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.px4_sitl, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[1]
+#: Table 3 of the paper (real flight), mean absolute errors: m and deg
+PAPER_MEAN = {"x": 0.021, "y": 0.0227, "z": 0.039, "roll": 7.25, "pitch": 5.08, "yaw": 7.99}
+
+
+@pytest.fixture(scope="module")
+def px4_flight(tmp_path_factory):
+    import importlib.util
+
+    from fpr_sim.autopilots.px4_sitl import free_instance_base
+
+    # the px4_sitl tests' own finder (fpr_mavlink_bridge/test/px4_sitl.py): one rule for all
+    spec = importlib.util.spec_from_file_location(
+        "px4_sitl_finder", REPO / "fpr_mavlink_bridge" / "test" / "px4_sitl.py"
+    )
+    finder = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = finder  # its dataclasses look their module up
+    spec.loader.exec_module(finder)
+    find_px4, unpack = finder.find_px4, finder.unpack
+
+    source, where = find_px4()
+    if source is None:
+        pytest.skip(f"skipped: no PX4 SITL ({where}); build it with PX4's `make px4_sitl_default`")
+    root = unpack(source, tmp_path_factory.mktemp("px4_bin"))
+    base = None
+    deadline = time.monotonic() + 120.0
+    while base is None and time.monotonic() < deadline:
+        base = free_instance_base(3)  # other PX4 tests may hold some instances for a while
+        if base is None:
+            time.sleep(2.0)
+    assert base is not None, "no three free PX4 instance numbers in 0..9 for 120 s"
+    out = tmp_path_factory.mktemp("px4_flight")
+    env = dict(os.environ, FPR_PX4_SITL=str(root))
+    cmd = [
+        sys.executable,
+        "-m",
+        "fpr_bringup.fly",
+        "--no-video",
+        "--trajectory",
+        "ci_segment",
+        "--output",
+        str(out),
+        "--timeout",
+        "600",
+        "--set",
+        "autopilot=px4_sitl",
+        "--set",
+        f"px4_instance_base={base}",
+        "--set",
+        f"mavlink_base_port={14540 + base}",
+        "--set",
+        f"autopilot_system_base={base + 1}",
+        "--set",
+        f"px4_events_file={root / 'etc' / 'extras' / 'all_events.json.xz'}",
+        "--set",
+        "start_time_s=0.0",  # no 10 s hold on the first sample: it costs ~40 s of wall time
+    ]
+    t0 = time.monotonic()
+    res = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+    print(res.stdout[-5000:], res.stderr[-2000:])
+    return {"out": out, "res": res, "wall_s": time.monotonic() - t0, "base": base}
+
+
+def _pids_with(text: str) -> list[int]:
+    """Processes whose command line mentions `text` (our own PX4s' working directories)."""
+    found = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                cmdline = (p / "cmdline").read_bytes().replace(b"\0", b" ")
+                if text in cmdline.decode(errors="replace"):
+                    found.append(int(p.name))
+            except OSError:
+                pass
+    return found
+
+
+def test_ci_segment_on_three_px4_sitl_flies_lands_and_tracks(px4_flight):
+    res, out = px4_flight["res"], px4_flight["out"]
+    assert res.returncode == 0, res.stdout[-3000:]
+    assert "flight complete" in res.stdout
+    assert "all drones armed in OFFBOARD" in res.stdout
+    # one PX4 per drone, each in its own working dir, its console in logs/px4_<k>.log, connected
+    # to the simulator and stopped with it (by PID)
+    for k in (1, 2, 3):
+        log = (out / "logs" / f"px4_{k}.log").read_text(errors="replace")
+        assert "Simulator connected on TCP port" in log, k
+        assert f"TCP port {4560 + px4_flight['base'] + k - 1}" in log, k
+        assert (out / "px4" / f"wd_{k}").is_dir()
+    assert not _pids_with(str(out / "px4" / "wd_")), "a PX4 outlived the flight"
+    # lockstep: every PX4 answered every HIL_SENSOR step it was sent after its first answer
+    sim_log = (out / "logs" / "fpr_sim.log").read_text()
+    m = re.search(r"PX4 SITL: (\{.*\}); stopping PX4", sim_log)
+    assert m, sim_log[-2000:]
+    status = json.loads(m.group(1).replace("'", '"'))
+    assert status["missed_replies"] == [0, 0, 0], status
+    assert all(r > 0.95 * status["steps"] for r in status["replies"]), status
+    # the relays checked PX4's parameters at configure (px4_params: check) and fed vision
+    for k in (1, 2, 3):
+        relay = (out / "logs" / f"relay{k}.log").read_text()
+        assert "PX4 parameter" not in relay, relay[-1500:]  # no requirement unmet
+    # tracking of the order of the paper's real flight (Table 3), measured from the bag
+    t3 = json.loads((out / "report" / "table3.json").read_text())
+    means = {r["coordinate"]: r["mean_abs_error"] for r in t3["table3"]}
+    for c, paper in PAPER_MEAN.items():
+        assert means[c] < 2.0 * paper, (c, means[c], paper)
