@@ -36,7 +36,9 @@ FIFO_PRIORITY = 20
 #: `central` runs: fpr_mocap, fpr_estimator, fpr_controller in one process (central_process)
 CENTRAL_PROCESS = "fpr_central"
 #: `recorder` (with central): fpr_record in that process too (recorder_process)
-MODES = ("pipelined", "fifo", "central", "recorder")  # a run's mode: lockstep, or these joined by +
+#: `px4_sitl`: three real PX4 SITL in lockstep instead of the emulated PX4s (graph variable
+#: autopilot, docs/px4.md), from $FPR_PX4_SITL (a directory with bin/px4 and etc/)
+MODES = ("pipelined", "fifo", "central", "recorder", "px4_sitl")  # lockstep, or these joined by +
 COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
 
 
@@ -77,6 +79,19 @@ def fly(
         cmd += ["--set", f"central_process={CENTRAL_PROCESS}"]
     if "recorder" in parts:
         cmd += ["--set", f"recorder_process={CENTRAL_PROCESS}"]
+    if "px4_sitl" in parts:
+        from fpr_sim.autopilots.px4_sitl import free_instance_base
+
+        root = Path(os.environ.get("FPR_PX4_SITL", ""))
+        if not (root / "bin" / "px4").is_file():
+            raise SystemExit("px4_sitl runs: $FPR_PX4_SITL must name an unpacked PX4 SITL build")
+        base = free_instance_base(3)
+        if base is None:
+            raise SystemExit("px4_sitl runs: no three free PX4 instance numbers in 0..9")
+        cmd += ["--set", "autopilot=px4_sitl", "--set", f"px4_instance_base={base}"]
+        cmd += ["--set", f"mavlink_base_port={14540 + base}"]
+        cmd += ["--set", f"autopilot_system_base={base + 1}"]
+        cmd += ["--set", f"px4_events_file={root / 'etc' / 'extras' / 'all_events.json.xz'}"]
     t0 = time.monotonic()
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.monotonic() - t0
@@ -176,7 +191,9 @@ def main() -> None:
         "period after their frame, `--set command_delay_periods=1`; `fifo`: the path's nodes on "
         f"SCHED_FIFO, `--set rt_priority={FIFO_PRIORITY}`; `central`: fpr_mocap, fpr_estimator "
         f"and fpr_controller in one process, `--set central_process={CENTRAL_PROCESS}`; "
-        f"`recorder`: fpr_record in it too, `--set recorder_process={CENTRAL_PROCESS}`). "
+        f"`recorder`: fpr_record in it too, `--set recorder_process={CENTRAL_PROCESS}`; "
+        "`px4_sitl`: three real PX4 SITL in lockstep instead of the emulated PX4s, "
+        "`--set autopilot=px4_sitl`, docs/px4.md). "
         "Mean absolute error "
         "(max in brackets); "
         "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",

@@ -212,7 +212,7 @@ def _param_literal(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
-        return v
+        return v if v else "''"  # `-p name:=` with nothing after is refused by rcl
     return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
 
 

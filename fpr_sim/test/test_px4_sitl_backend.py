@@ -1,0 +1,134 @@
+"""The PX4 SITL backend's pure parts (no PX4 needed): its parameter file against the robot
+description, the HIL_SENSOR values and frames, the instance ports, the graph's autopilot
+variable. The flight on PX4 itself: tests/test_px4_sitl_flight.py (marker px4_sitl)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fpr_model.description import load_description
+from fpr_sim.autopilot import ConfigError
+from fpr_sim.autopilots import px4_sitl as sitl
+from fpr_sim.mjcf import ROTOR_AZIMUTHS_RAD, ROTOR_SPIN
+
+G = np.array([0.0, 0.0, -9.81])
+
+
+def test_rotor_geometry_in_the_parameter_file_is_the_descriptions():
+    """CA_ROTORj_PX/PY (FRD) and KM of PX4 motor j are rotor j of every 3dsr drone (mjcf.py)."""
+    airframe, params = sitl.load_px4_parameters()
+    assert airframe == "none_iris"
+    for d in load_description("3dsr").drones:
+        for j, (az, spin) in enumerate(zip(ROTOR_AZIMUTHS_RAD, ROTOR_SPIN, strict=True)):
+            x_flu, y_flu = d.arm_length_m * math.cos(az), d.arm_length_m * math.sin(az)
+            assert params[f"CA_ROTOR{j}_PX"] == pytest.approx(x_flu, abs=1e-5)
+            assert params[f"CA_ROTOR{j}_PY"] == pytest.approx(-y_flu, abs=1e-5)  # FRD: y right
+            # PX4: KM > 0 turns counter-clockwise seen from above (our spin +1)
+            assert params[f"CA_ROTOR{j}_KM"] == pytest.approx(spin * d.yaw_moment_coefficient_m)
+
+
+def test_parameter_file_meets_the_relays_requirements():
+    """The relays check these at configure (px4_params: check): the file must satisfy them."""
+    from fpr_mavlink_bridge.relay_core import (
+        PX4_REQUIREMENTS,
+        VISION_REQUIREMENTS,
+        px4_param_problems,
+    )
+
+    _, params = sitl.load_px4_parameters()
+    defaults = {"COM_OF_LOSS_T": 1.0, "COM_DISARM_PRFLT": 10.0}  # PX4's, measured (docs/px4.md)
+    assert px4_param_problems({**defaults, **params}, PX4_REQUIREMENTS + VISION_REQUIREMENTS) == []
+
+
+def test_a_parameter_without_its_reason_is_refused(tmp_path):
+    p = tmp_path / "px4.yaml"
+    p.write_text("px4_sitl:\n  airframe: none_iris\n  parameters:\n    MC_ROLL_P: {value: 6.5}\n")
+    with pytest.raises(ConfigError, match="MC_ROLL_P"):
+        sitl.load_px4_parameters(p)
+    p.write_text("px4_sitl:\n  airframe: none_iris\n  nonsense: 1\n")
+    with pytest.raises(ConfigError, match="only"):
+        sitl.load_px4_parameters(p)
+
+
+def test_sensors_at_rest_level_facing_east():
+    """Level, at rest, facing world +x (east, NED yaw 90 deg): the accelerometer reads -g on
+    FRD z, no rotation, the field's north component on body -y (FRD right = south)."""
+    f, w, b, h = sitl.sensor_values(np.eye(3), np.zeros(3), np.zeros(3), 1.5, G)
+    assert f == pytest.approx([0.0, 0.0, -9.81])
+    assert w == pytest.approx([0.0, 0.0, 0.0])
+    n, _, down = sitl.EARTH_FIELD_NED_GAUSS
+    assert b == pytest.approx([0.0, -n, down])
+    assert h == 1.5
+
+
+def test_sensors_rolled_and_spinning():
+    """Rolled +20 deg about body x (FLU; FRD roll +20, right side down): the specific force has
+    -g sin(roll) on FRD y, as PX4 expects (its attitude read +20 deg from this, measured);
+    a yaw rate of +1 rad/s (ENU, counter-clockwise) is -1 on FRD z; climbing at 2 m/s^2 adds to
+    the specific force."""
+    a = math.radians(20.0)
+    r = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    f, w, _, _ = sitl.sensor_values(r, np.array([0, 0, 2.0]), np.array([0, 0, 1.0]), 0.0, G)
+    assert f == pytest.approx([0.0, -11.81 * math.sin(a), -11.81 * math.cos(a)])
+    assert w == pytest.approx([0.0, -math.sin(a), -math.cos(a)])
+
+
+def test_hil_sensor_fields_are_simulator_mavlinks():
+    """SimulatorMavlink.hpp SensorSource: accel, gyro, mag bits 0-8, baro bits 9, 11, 12."""
+    assert sitl.FIELDS_ALL == 0x1BFF
+    assert sitl.FIELDS_BARO == (1 << 9) | (1 << 11) | (1 << 12)
+
+
+def test_barometer_and_ports():
+    assert sitl.isa_pressure_hpa(0.0) == pytest.approx(1013.25)
+    assert sitl.isa_pressure_hpa(100.0) == pytest.approx(1001.3, abs=0.1)  # ~12 Pa per m
+    assert sitl.instance_ports(2) == {
+        "simulator TCP": 4562,
+        "onboard UDP (PX4)": 14582,
+        "onboard UDP (companion)": 14542,
+        "GCS UDP": 18572,
+    }
+
+
+def test_find_px4_names_what_is_missing(tmp_path, monkeypatch):
+    monkeypatch.delenv(sitl.ENV_VAR, raising=False)
+    src, why = sitl.find_px4("")
+    assert src is None and sitl.ENV_VAR in why
+    src, why = sitl.find_px4(str(tmp_path))
+    assert src is None and "bin/px4" in why
+    (tmp_path / "bin").mkdir()
+    (tmp_path / "bin" / "px4").write_text("")
+    assert sitl.find_px4(str(tmp_path))[0] == tmp_path
+
+
+def test_graph_autopilot_variable():
+    """emulated (default): the relays on the emulated PX4s' ports, no vision, no parameter
+    protocol, and every argument parses (an empty string is passed as ''); px4_sitl: the relays
+    listen where PX4 instance k - 1 sends, feed their drone's MOCAP pose and check PX4's
+    parameters; an unknown value of a variable is refused."""
+    from fpr_bringup.graph import GraphError, load_graph
+
+    g = load_graph("flight")
+    r = g.node("relay2").parameters
+    assert g.node("fpr_sim").parameters["autopilot_backend"] == "emulated"
+    assert (r["connection"], r["px4_params"], r["vision_body"]) == (
+        "udpout:127.0.0.1:14601",
+        "skip",
+        "",
+    )
+    assert "vision_body:=''" in g.node("relay2").ros_args()
+    g = load_graph("flight", {"autopilot": "px4_sitl", "output": "/tmp/x"})
+    r = g.node("relay2").parameters
+    assert g.node("fpr_sim").parameters["autopilot_backend"] == "px4_sitl"
+    assert g.node("fpr_sim").parameters["px4_output_dir"] == "/tmp/x"
+    assert (r["connection"], r["target_system"], r["px4_params"], r["vision_body"]) == (
+        "udpin:127.0.0.1:14541",
+        2,
+        "check",
+        "drone2",
+    )
+    with pytest.raises(GraphError):
+        load_graph("flight", {"autopilots": "px4_sitl"})
