@@ -25,8 +25,8 @@ REPO = Path(__file__).resolve().parents[1]
 PAPER_MEAN = {"x": 0.021, "y": 0.0227, "z": 0.039, "roll": 7.25, "pitch": 5.08, "yaw": 7.99}
 
 
-@pytest.fixture(scope="module")
-def px4_flight(tmp_path_factory):
+def _px4_root_and_base(tmp_path_factory) -> tuple[Path, int]:
+    """The unpacked PX4 SITL (or the test is skipped saying why) and a free instance base."""
     import importlib.util
 
     from fpr_sim.autopilots.px4_sitl import free_instance_base
@@ -51,6 +51,12 @@ def px4_flight(tmp_path_factory):
         if base is None:
             time.sleep(2.0)
     assert base is not None, "no three free PX4 instance numbers in 0..9 for 120 s"
+    return root, base
+
+
+@pytest.fixture(scope="module")
+def px4_flight(tmp_path_factory):
+    root, base = _px4_root_and_base(tmp_path_factory)
     out = tmp_path_factory.mktemp("px4_flight")
     env = dict(os.environ, FPR_PX4_SITL=str(root))
     cmd = [
@@ -126,3 +132,64 @@ def test_ci_segment_on_three_px4_sitl_flies_lands_and_tracks(px4_flight):
     means = {r["coordinate"]: r["mean_abs_error"] for r in t3["table3"]}
     for c, paper in PAPER_MEAN.items():
         assert means[c] < 2.0 * paper, (c, means[c], paper)
+
+
+@pytest.fixture(scope="module")
+def px4_controller_killed(tmp_path_factory, monkeypatch_module):
+    """fault_hover on three PX4 SITL; 3 s after the trajectory starts the controller is killed
+    (SIGKILL): every relay's watchdog stops its stream and each PX4's own offboard-loss failsafe
+    (COM_OF_LOSS_T, then COM_OBL_RC_ACT 4: AUTO.LAND) must land its drone."""
+    from tests import test_faults as tf
+
+    root, base = _px4_root_and_base(tmp_path_factory)
+    tmp = tmp_path_factory.mktemp("px4_fault_controller_kill")
+    monkeypatch_module.setenv("FPR_PX4_SITL", str(root))
+    # run_flight sets mavlink_base_port from its slot: the relays must reach PX4's own ports
+    monkeypatch_module.setattr(tf, "_port", lambda slot: 14540 + base)
+    g = tf.write_graph(
+        tmp,
+        # the director's own watch (no controller output for part_timeout_s) would command
+        # AUTO.LAND itself after 2 s: late enough here that only PX4's failsafe can land them
+        director={"part_timeout_s": 20.0},
+        variables={
+            "autopilot": "px4_sitl",
+            "px4_instance_base": base,
+            "autopilot_system_base": base + 1,
+            "px4_events_file": str(root / "etc" / "extras" / "all_events.json.xz"),
+        },
+    )
+    res = tf.run_flight(
+        g, tmp / "out", slot=0, events=[("trajectory started", 3.0, tf.kill("fpr_controller"))]
+    )
+    return res
+
+
+@pytest.fixture(scope="module")
+def monkeypatch_module():
+    mp = pytest.MonkeyPatch()
+    yield mp
+    mp.undo()
+
+
+def test_killed_controller_each_px4_failsafe_lands_its_drone(px4_controller_killed):
+    from tests import test_faults as tf
+
+    res = px4_controller_killed
+    assert res["events"] == ["killed fpr_controller"]
+    t_kill = res["kill_wall_s"]
+    bag = tf.Bag(res["out"] / "bag")
+    for k in (1, 2, 3):
+        log = tf.log_text(res, f"relay{k}")
+        assert "watchdog: no fresh command" in log, k
+        # PX4 switched to AUTO.LAND by itself, before anyone asked it to
+        i_land = log.find("-> AUTO.LAND")
+        i_asked = log.find("AUTO.LAND requested")
+        assert i_land > log.find("watchdog: no fresh command"), (k, log[-2000:])
+        assert i_asked < 0 or i_asked > i_land, (k, log[-2000:])
+        after = [s for s in tf.statuses(bag, k) if tf._stamp(s.header.stamp) > t_kill + 2.5]
+        modes = {s.flight_mode for s in after}
+        # PX4's own failsafe: AUTO.LAND, not the director's landing (the controller is gone)
+        assert any("LAND" in m for m in modes), (k, modes)
+    # the robot came down: the platform near the ground at the end (ground truth)
+    z = [s.platform.position.z for s in bag("/fpr/ground_truth/state")]
+    assert max(z) > 1.0 and z[-1] < 0.3, (max(z), z[-1])
