@@ -171,8 +171,9 @@ def instance_ports(instance: int) -> dict[str, int]:
     }
 
 
-def _udp_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+def _udp_free(port: int, kind: int = socket.SOCK_DGRAM) -> bool:
+    """Nothing is bound to 127.0.0.1:port (UDP, or TCP with kind SOCK_STREAM)."""
+    s = socket.socket(socket.AF_INET, kind)
     try:
         s.bind(("127.0.0.1", port))
         return True
@@ -604,17 +605,7 @@ def free_instance_base(n: int, first: int = 0, last: int = 9) -> int | None:
     for b in range(first, last - n + 2):
         ports = [p for i in range(b, b + n) for p in instance_ports(i).values()]
         tcp = [4560 + i for i in range(b, b + n)]
-        if all(_udp_free(p) for p in ports if p not in tcp) and all(_tcp_free(p) for p in tcp):
+        udp_ok = all(_udp_free(p) for p in ports if p not in tcp)
+        if udp_ok and all(_udp_free(p, socket.SOCK_STREAM) for p in tcp):
             return b
     return None
-
-
-def _tcp_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
