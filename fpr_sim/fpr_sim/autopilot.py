@@ -99,17 +99,6 @@ class Setpoint:
     body_rates_flu: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
-def _qmul(a, b):
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    )
-
-
 class InnerLoop:
     """PX4-like attitude + rate controller and quad-X mixer of one drone (pure floats: it runs at
     the inner-loop rate for every drone, so it is written for speed)."""
