@@ -34,6 +34,7 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink is imported (by relay_core)
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rcl_interfaces.msg import (  # noqa: E402
     ParameterType,
 )
@@ -76,6 +77,11 @@ from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # no
 from fpr_msgs.msg import DroneCommand, DroneStatus, MocapFrame  # noqa: E402
 
 NODE_NAME = "mavlink_relay"
+#: vision_topic_type -> (message type, the callback's name)
+VISION_TOPIC_TYPES = {
+    "MocapFrame": (MocapFrame, "_on_mocap"),
+    "PoseStamped": (PoseStamped, "_on_vision_pose"),
+}
 
 _F = ParameterType.PARAMETER_DOUBLE
 _I = ParameterType.PARAMETER_INTEGER
@@ -196,7 +202,14 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "each frame, stamped at exposure in PX4's time via TIMESYNC); empty = off",
         None,
     ),
-    "vision_topic": ("/mocap/frame", _S, "fpr_msgs/MocapFrame topic for vision_body", None),
+    "vision_topic": (
+        "/mocap/frame",
+        _S,
+        "vision_body's source: a fpr_msgs/MocapFrame topic (vision_topic_type MocapFrame), or "
+        "that body's own geometry_msgs/PoseStamped topic from a lab's driver (PoseStamped)",
+        None,
+    ),
+    "vision_topic_type": ("MocapFrame", _S, "MocapFrame | PoseStamped", None),
     "autostart": (False, _B, "configure and activate on start (no lifecycle manager)", None),
     "max_clock_offset_s": (
         0.0,
@@ -317,6 +330,11 @@ class RelayNode(LifecycleNode):
     def _configure(self) -> None:
         if self._param_errors:
             raise ConfigError("; ".join(self._param_errors))
+        kind = str(self._p("vision_topic_type"))
+        if kind not in VISION_TOPIC_TYPES:
+            raise ConfigError(
+                f"vision_topic_type = {kind!r}: must be one of {list(VISION_TOPIC_TYPES)}"
+            )
         index = int(self._p("drone_index"))
         name = str(self._p("drone_name")) or f"drone{index + 1}"
         cfg = RelayConfig(
@@ -383,9 +401,11 @@ class RelayNode(LifecycleNode):
         ]
         self._vision_body = str(self._p("vision_body"))
         if self._vision_body:
+            kind = str(self._p("vision_topic_type"))
+            msg_type, on_msg = VISION_TOPIC_TYPES[kind]
             self._entities.append(
                 self.create_subscription(
-                    MocapFrame, str(self._p("vision_topic")), self._on_mocap, SENSOR_QOS
+                    msg_type, str(self._p("vision_topic")), getattr(self, on_msg), SENSOR_QOS
                 )
             )
         self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
@@ -566,6 +586,14 @@ class RelayNode(LifecycleNode):
             return
         pose = msg.poses[i]
         p, q = pose.position, pose.orientation
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self._lock:
+            if self._core is not None:
+                self._core.on_vision_pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), stamp_ns)
+
+    def _on_vision_pose(self, msg: PoseStamped) -> None:
+        """Forward vision_body's own pose (a lab driver's PoseStamped, stamped at exposure)."""
+        p, q = msg.pose.position, msg.pose.orientation
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         with self._lock:
             if self._core is not None:

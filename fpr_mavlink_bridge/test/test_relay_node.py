@@ -16,7 +16,7 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
-from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, STATUS_QOS
+from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, SENSOR_QOS, STATUS_QOS
 from fpr_mavlink_bridge.fake_px4 import FakePx4
 from fpr_mavlink_bridge.relay_core import LINK_OK
 from fpr_mavlink_bridge.relay_node import RelayNode
@@ -323,5 +323,56 @@ def test_clock_offset_is_reported_and_arming_refused_beyond_the_limit(ros, stamp
             else:
                 assert r.success, r.message
                 assert fake.armed
+        finally:
+            h.close()
+
+
+def test_a_lab_drivers_posestamped_reaches_the_vision_path(ros):
+    """vision_topic_type PoseStamped (the real graph: /mocap/<body>/pose from the lab's driver):
+    each pose reaches the core's vision path. The fake PX4 answers no TIMESYNC, so each is
+    counted as dropped for that reason, which proves it arrived and was judged."""
+    from geometry_msgs.msg import PoseStamped
+
+    with FakePx4() as fake:
+        h = Harness(
+            "relay_vision_pose",
+            connection=f"udpout:{fake.address}",
+            vision_body="drone1",
+            vision_topic="/mocap/drone1/pose",
+            vision_topic_type="PoseStamped",
+            px4_params="skip",
+        )
+        try:
+            assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert h.relay.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            pub = h.helper.create_publisher(PoseStamped, "/mocap/drone1/pose", SENSOR_QOS)
+            h.spin()
+
+            def sent() -> bool:
+                msg = PoseStamped()
+                msg.header.stamp = h.helper.get_clock().now().to_msg()
+                msg.pose.position.z = 1.0
+                msg.pose.orientation.x, msg.pose.orientation.w = Q_TILTED[0], Q_TILTED[3]
+                pub.publish(msg)
+                core = h.relay._core
+                return core is not None and core.vision_dropped >= 3
+
+            assert h.wait(sent, 5.0)
+            assert "TIMESYNC" in h.relay._core.last_vision_problem
+        finally:
+            h.close()
+
+
+def test_an_unknown_vision_topic_type_fails_configure_naming_it(ros):
+    with FakePx4() as fake:
+        h = Harness(
+            "relay_vision_bad",
+            connection=f"udpout:{fake.address}",
+            vision_body="drone1",
+            vision_topic_type="Odometry",
+        )
+        try:
+            assert h.relay.trigger_configure() != TransitionCallbackReturn.SUCCESS
+            assert "vision_topic_type" in h.relay.last_error
         finally:
             h.close()

@@ -9,3 +9,7 @@ relay1:
     source_system: 1                # the companion shares its vehicle's MAV_SYS_ID
     target_system: 1                # PX4 MAV_SYS_ID = 1
     signing_key_file: ""            # e.g. /etc/fpr/mavlink_key (32 bytes; docs/deploy.md)
+    # its MOCAP body, forwarded to PX4 as external vision (EKF2), from the lab driver's topic
+    vision_body: drone1
+    vision_topic: /mocap/drone1/pose
+    vision_topic_type: PoseStamped

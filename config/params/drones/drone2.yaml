@@ -9,3 +9,7 @@ relay2:
     source_system: 2                # the companion shares its vehicle's MAV_SYS_ID
     target_system: 2                # PX4 MAV_SYS_ID = 2
     signing_key_file: ""            # e.g. /etc/fpr/mavlink_key (32 bytes; docs/deploy.md)
+    # its MOCAP body, forwarded to PX4 as external vision (EKF2), from the lab driver's topic
+    vision_body: drone2
+    vision_topic: /mocap/drone2/pose
+    vision_topic_type: PoseStamped

@@ -9,3 +9,7 @@ relay3:
     source_system: 3                # the companion shares its vehicle's MAV_SYS_ID
     target_system: 3                # PX4 MAV_SYS_ID = 3
     signing_key_file: ""            # e.g. /etc/fpr/mavlink_key (32 bytes; docs/deploy.md)
+    # its MOCAP body, forwarded to PX4 as external vision (EKF2), from the lab driver's topic
+    vision_body: drone3
+    vision_topic: /mocap/drone3/pose
+    vision_topic_type: PoseStamped
