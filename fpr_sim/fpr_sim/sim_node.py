@@ -12,14 +12,12 @@ and body moments, drone FLU frame). Takes drone commands from /fpr/drone<k>/comm
 from __future__ import annotations
 
 import math
-import os
 import time
-from pathlib import Path
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
@@ -31,180 +29,37 @@ from fpr_common import params
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_common.ros import refuse_unknown_parameters
+from fpr_common.stamp_window import stamp_s as _stamp_s
 from fpr_model import quaternion as quat
 from fpr_model.description import load_description
 from fpr_model.stamp_trace import StampTrace
 from fpr_msgs.msg import DroneCommand, MocapFrame, State
-from fpr_sim.autopilot import ConfigError, InnerLoopGains, OffboardConfig
-from fpr_sim.autopilots import BACKENDS
-from fpr_sim.autopilots.px4_sitl import Px4SitlError
-from fpr_sim.core import (
+from fpr_sim import messages
+from fpr_sim.autopilot import ConfigError
+from fpr_sim.autopilots.px4_sitl import Px4SitlError, start_on_stand
+from fpr_sim.core import SimulationError, Simulator, along_leg_attitudes, sim_config_from_parameters
+from fpr_sim.latency import LatencyLog
+from fpr_sim.lockstep import (
     LockstepGate,
-    SimulationError,
-    Simulator,
-    along_leg_attitudes,
-    drones_not_waited_for,
+    Pacing,
     lockstep_action,
-    sim_config_from_parameters,
+    lockstep_pacing,
+    lockstep_waits,
+    pacing_message,
 )
 from fpr_sim.realism import FaultSchedule, MocapSample, load_realism
-
-
-def _pose_msg(position_m, quat_xyzw) -> Pose:
-    """geometry_msgs/Pose from a position [m] and a quaternion (x, y, z, w)."""
-    m = Pose()
-    m.position.x, m.position.y, m.position.z = (float(x) for x in position_m)
-    o = m.orientation
-    o.x, o.y, o.z, o.w = (float(x) for x in quat_xyzw)
-    return m
-
-
-def _time_msg(t_s: float) -> Time:
-    ns = round(t_s * 1e9)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def _stamp_s(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+from fpr_sim.sim_params import (
+    FAULT_ARRAYS,
+    INITIAL_CONFIGURATION_HELP,
+    PARAMS,
+    autopilot_parameters,
+    check_choices,
+)
+from fpr_sim.stepping import spin
 
 
 def _fr(lo: float, hi: float) -> list[FloatingPointRange]:
     return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-
-
-# name -> (default, description, range or None)
-_PARAMS: dict[str, tuple] = {
-    "robot": ("3dsr", "robot description: name under config/robots or a path", None),
-    "realism_file": ("realism.yaml", "realism profiles file (config/params name or path)", None),
-    "realism_profile": ("ideal", "realism profile name in realism_file (ideal | paper)", None),
-    "seed": (0, "seed of every random effect (reproducible runs)", (0, 2**31 - 1)),
-    "thrust_curve_file": ("thrust_curve.yaml", "shared thrust curve (normalized <-> N)", None),
-    "physics_rate_hz": (1000.0, "MuJoCo physics rate [Hz]", (100.0, 20000.0)),
-    "control_period_s": (0.005, "control period [s], a multiple of the physics step", (1e-4, 1.0)),
-    "inner_loop_rate_hz": (250.0, "emulated PX4 attitude/rate loop rate [Hz]", (10.0, 20000.0)),
-    "mocap_rate_hz": (200.0, "MOCAP sample rate [Hz] (100-200 typical)", (10.0, 1000.0)),
-    "clock_mode": ("lockstep", "lockstep | realtime", None),
-    "command_source": ("direct", "direct (DroneCommand topics) | mavlink (UDP per drone)", None),
-    "autopilot_backend": (
-        "emulated",
-        "the drones' autopilots (fpr_sim.autopilots): emulated (our PX4 emulation, served on "
-        "UDP per drone with command_source mavlink) | px4_sitl (one real PX4 SITL process per "
-        "drone in lockstep; the relays talk to PX4's own ports, the lockstep waits on the "
-        "DroneCommand topics' stamps)",
-        None,
-    ),
-    "px4_sitl_root": (
-        "",
-        "px4_sitl: a PX4 SITL build (a directory with bin/px4 and etc/, or a px4-sitl tarball); "
-        "empty = $FPR_PX4_SITL",
-        None,
-    ),
-    "px4_params_file": (
-        "px4_sitl.yaml",
-        "px4_sitl: PX4 airframe and parameters (config/params name or path)",
-        None,
-    ),
-    "px4_output_dir": (
-        "out/px4_sitl",
-        "px4_sitl: PX4 working dirs go to <dir>/px4/wd_<k>, consoles to <dir>/logs/px4_<k>.log",
-        None,
-    ),
-    "px4_instance_base": (
-        0,
-        "px4_sitl: drone k runs PX4 instance base + k - 1 (system id base + k; MAVLink onboard "
-        "UDP 14580 + instance, companion side 14540 + instance; simulator TCP 4560 + instance)",
-        (0, 9),
-    ),
-    "mavlink_base_port": (14600, "drone k listens on UDP base_port + k", (1, 65000)),
-    "mavlink_bind_address": ("127.0.0.1", "address the MAVLink endpoints bind", None),
-    "mavlink_signing_key_file": ("", "MAVLink 2 signing key file; empty = signing off", None),
-    "telemetry_rate_hz": (
-        50.0,
-        "ATTITUDE/ATTITUDE_QUATERNION/LOCAL_POSITION_NED rate [Hz]",
-        (1.0, 500.0),
-    ),
-    "heartbeat_rate_hz": (
-        1.0,
-        "emulated autopilot HEARTBEAT rate [Hz] (PX4: 1), in simulated time and at least in wall "
-        "time (the relay's link monitor runs on the wall clock)",
-        (0.2, 50.0),
-    ),
-    "lockstep_wait_warn_s": (
-        2.0,
-        "wall time waiting for commands before a warning [s]",
-        (0.01, 3600.0),
-    ),
-    "lockstep_max_wait_s": (
-        0.0,
-        "> 0: stop waiting after this wall time and step with the last commands (tests only) [s]",
-        (0.0, 3600.0),
-    ),
-    "lockstep_gate": (
-        "clock",
-        "lockstep waits for commands stamped >= the period start (clock) or, when MOCAP samples "
-        "were delivered at the period start, for commands stamped >= that delivery time (mocap: "
-        "the graph's commands answer each MOCAP frame; none delivered: no wait)",
-        None,
-    ),
-    "stamp_window_s": (
-        0.05,
-        "lockstep: command stamps (MAVLink time_boot_ms) more than this ahead of the simulated "
-        "time are dropped and counted, never taken as answers (a few control periods) [s]",
-        (1e-3, 3600.0),
-    ),
-    "lockstep_command_delay_periods": (
-        0,
-        "lockstep with MAVLink commands: 0 = each period's set-points answer that period's MOCAP "
-        "frame (the sim waits for them before stepping); 1 = they answer the previous frame and "
-        "take effect one control period later (a period of computing and link delay), so the "
-        "sim steps while the graph computes (pipelined)",
-        (0, 1),
-    ),
-    "initial_drone_yaw": (
-        "zero",
-        "drones start level facing world x (zero) or facing away from the platform along their "
-        "leg's mount direction (along_leg: as they sit on a stand, and as the controller's "
-        "default heading)",
-        None,
-    ),
-    "before_first_commands": (
-        "hold",
-        "lockstep, before every drone's first command: hold t = 0 (reproducible from t = 0) or "
-        "run at real time on the stand (nodes on simulated time can start)",
-        None,
-    ),
-    "mocap_output": (
-        "pose_topics",
-        "MOCAP output: pose_topics (geometry_msgs/PoseStamped on /mocap/<body>/pose, as VRPN-like "
-        "drivers) | frame (one fpr_msgs/MocapFrame per frame on /mocap/frame, as QTM delivers it)",
-        None,
-    ),
-    "mocap_dropped_as_nan": (
-        False,
-        "publish a dropped body as a NaN pose (as QTM reports untracked bodies) instead of "
-        "leaving it out, so a receiver knows the frame is complete",
-        None,
-    ),
-    "ground_truth_rate_hz": (
-        100.0,
-        "ground-truth publication rate, simulated time [Hz]",
-        (1.0, 1000.0),
-    ),
-    "battery_voltage_v": (12.6, "battery voltage reported in SYS_STATUS [V]", (1.0, 60.0)),
-    "latency_file": (
-        "",
-        "MAVLink mode: write each drone's end-to-end latencies (wall time from the MOCAP frame's "
-        "publication to the first SET_ATTITUDE_TARGET stamped with its time) to this JSON file "
-        "at exit; empty = off",
-        None,
-    ),
-    "trace_file": (
-        "",
-        "write a wall-clock trace of the MOCAP frame publications (fpr_model.stamp_trace; "
-        "frame topic only) to this JSON file at exit; empty = off",
-        None,
-    ),
-}
 
 
 class SimNode(Node):
@@ -220,58 +75,21 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------------- parameters
     def _declare(self) -> None:
-        params.declare(self, params.from_table(_PARAMS))
+        params.declare(self, params.from_table(PARAMS))
         self.declare_parameter(
             "initial_configuration",
             Parameter.Type.DOUBLE_ARRAY,
-            ParameterDescriptor(
-                description="q (n_q + 1) = [xi_p, h_p x y z w, joints] at start; unset = the "
-                "description's nominal configuration"
-            ),
+            ParameterDescriptor(description=INITIAL_CONFIGURATION_HELP),
         )
-        for name, desc in (
-            (
-                "mocap_dropout_windows",
-                "fault injection: [start_s, duration_s, ...] in flight time (simulated s since the "
-                "stand let go): every MOCAP body missing in each window; unset = none",
-            ),
-            (
-                "mavlink_blackout",
-                "fault injection: [drone_index, start_s, duration_s, ...] in flight time: that "
-                "drone's MAVLink endpoint ignores everything and sends nothing; unset = none",
-            ),
-            (
-                "thrust_limit_n",
-                "fault injection: per drone, the collective thrust its motors really give [N] "
-                "(0 = the description's); the autopilot and controller are not told; unset = none",
-            ),
-        ):
+        for name, desc in FAULT_ARRAYS.items():
             self.declare_parameter(
                 name, Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(description=desc)
             )
-        g = InnerLoopGains()
-        for f in g.__dataclass_fields__:
-            key = f[: -len("_rad_s")] + "_deg_s" if f.endswith("_rad_s") else f
-            val = getattr(g, f)
-            val = math.degrees(val) if f.endswith("_rad_s") else float(val)
-            self.declare_parameter(
-                f"autopilot.{key}",
-                val,
-                ParameterDescriptor(
-                    description=f"emulated PX4 inner loop: {key} (config/params/sim.yaml)",
-                    floating_point_range=_fr(0.0, 1e4),
-                ),
-            )
-        ob = OffboardConfig()
-        for f in ob.__dataclass_fields__:
-            if f == "initial_main_mode":
-                continue
-            val = getattr(ob, f)
-            self.declare_parameter(
-                f"autopilot.{f}",
-                val,
-                ParameterDescriptor(description=f"emulated PX4 commander: {f} (sim.yaml)"),
-            )
+        for name, val, desc, ranged in autopilot_parameters():
+            descriptor = ParameterDescriptor(description=desc)
+            if ranged:
+                descriptor.floating_point_range = _fr(0.0, 1e4)
+            self.declare_parameter(name, val, descriptor)
 
     def _p(self, name: str):
         return self.get_parameter(name).value
@@ -298,18 +116,11 @@ class SimNode(Node):
             self._fault_state[what] = on
 
     def _configure(self) -> None:
-        params = {k: self._p(k) for k in _PARAMS}
+        params = {k: self._p(k) for k in PARAMS}
         params["autopilot"] = {
             n: p.value for n, p in self.get_parameters_by_prefix("autopilot").items()
         }
-        for k in ("clock_mode", "command_source", "autopilot_backend"):
-            allowed = {
-                "clock_mode": ("lockstep", "realtime"),
-                "command_source": ("direct", "mavlink"),
-                "autopilot_backend": BACKENDS,
-            }[k]
-            if params[k] not in allowed:
-                raise ConfigError(f"parameter {k} = {params[k]!r}: must be one of {allowed}")
+        check_choices(params)
         self.cfg = sim_config_from_parameters(params)
         self.desc = load_description(params["robot"])
         profile = load_realism(params["realism_profile"], params["realism_file"])
@@ -327,6 +138,27 @@ class SimNode(Node):
         self.px4_sitl = params["autopilot_backend"] == "px4_sitl"
         self._fault_state: dict[str, bool] = {}
         self._release_logged = False
+        self._reset_to_initial_state(params)
+        if self.px4_sitl:  # after the last reset: PX4's clock is the simulator's from here on
+            self.px4_backend = start_on_stand(self.sim, params, profile, self.get_logger().info)
+        self._take_settings(params)
+        self._create_publishers()
+        self._create_command_inputs(params)
+        self._init_loop_state(params)
+        self.get_logger().info(
+            f"fpr_sim: {self.desc.name}, {self.sim.n} drones, profile {profile.name}, seed "
+            f"{params['seed']}, {params['clock_mode']}, "
+            + (
+                f"PX4 SITL instances {[p.instance for p in self.px4_backend.procs]}"
+                if self.px4_sitl
+                else f"commands via {params['command_source']}"
+            )
+            + (f" (UDP {[e.port for e in self.endpoints]})" if self.endpoints else "")
+        )
+        self._publish_outputs(force_truth=True)
+
+    def _reset_to_initial_state(self, params: dict) -> None:
+        """Parameters initial_configuration and initial_drone_yaw."""
         try:
             q0 = [float(x) for x in self._p("initial_configuration")]
         except ParameterUninitializedException:
@@ -338,52 +170,32 @@ class SimNode(Node):
                     f"{self.sim.fpr.nq_config} (q = [xi_p, h_p xyzw, joints]) or []"
                 )
             self.sim.reset(np.array(q0))
-        if params["initial_drone_yaw"] not in ("zero", "along_leg"):
-            raise ConfigError(
-                f"initial_drone_yaw = {params['initial_drone_yaw']!r}: must be 'zero' or "
-                "'along_leg'"
-            )
         if params["initial_drone_yaw"] == "along_leg":
             q_start = np.array(q0) if q0 else self.sim.fpr.nominal_configuration()
             self.sim.reset(q_start, drone_attitudes_xyzw=along_leg_attitudes(self.sim.fpr, q_start))
-        if self.px4_sitl:  # after the last reset: PX4's clock is the simulator's from here on
-            self._start_px4_sitl(params, profile)
+
+    def _take_settings(self, params: dict) -> None:
+        """The clock mode, lockstep and MOCAP output settings (checked by check_choices)."""
         self.lockstep = params["clock_mode"] == "lockstep"
         self.direct = params["command_source"] == "direct" and not self.px4_sitl
         self.max_wait_s = float(params["lockstep_max_wait_s"])
-        if params["lockstep_gate"] not in ("clock", "mocap"):
-            raise ConfigError(
-                f"lockstep_gate = {params['lockstep_gate']!r}: must be 'clock' or 'mocap'"
-            )
         self.gate_on_mocap = params["lockstep_gate"] == "mocap"
         self.command_delay = int(params["lockstep_command_delay_periods"])
-        if self.command_delay and (params["command_source"] != "mavlink" or self.px4_sitl):
-            raise ConfigError(
-                "lockstep_command_delay_periods = 1 needs command_source = mavlink (the emulated "
-                "autopilots hold the set-points for a period)"
-            )
         # the MOCAP delivery times the lockstep waits on, newest last (delay + 1 of them)
         self._await_history: list[float | None] = [None] * (self.command_delay + 1)
         self.dropped_as_nan = bool(params["mocap_dropped_as_nan"])
-        if params["mocap_output"] not in ("pose_topics", "frame"):
-            raise ConfigError(
-                f"mocap_output = {params['mocap_output']!r}: must be 'pose_topics' or 'frame'"
-            )
         self.mocap_as_frame = params["mocap_output"] == "frame"
-        if params["before_first_commands"] not in ("hold", "realtime"):
-            raise ConfigError(
-                f"before_first_commands = {params['before_first_commands']!r}: "
-                "must be 'hold' or 'realtime'"
-            )
         self.before_first_commands = params["before_first_commands"]
         self._last_hold_pub = -math.inf
         self._reject_logged: dict[int, float] = {}
         self._future_logged: dict[int, float] = {}
         self.warn_wait_s = float(params["lockstep_wait_warn_s"])
         self.truth_period_s = 1.0 / float(params["ground_truth_rate_hz"])
-        n = self.sim.n
         self.stamp_window_s = float(params["stamp_window_s"])
-        self.gate = LockstepGate(n, self.stamp_window_s if self.lockstep else math.inf)
+        self.gate = LockstepGate(self.sim.n, self.stamp_window_s if self.lockstep else math.inf)
+
+    def _create_publishers(self) -> None:
+        n = self.sim.n
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.mocap_pubs = (
             {}
@@ -409,6 +221,11 @@ class SimNode(Node):
             )
             for k in range(n)
         ]
+
+    def _create_command_inputs(self, params: dict) -> None:
+        """DroneCommand subscriptions (direct; px4_sitl: their stamps only) or one emulated
+        MAVLink endpoint per drone."""
+        n = self.sim.n
         self.pending: list[DroneCommand | None] = [None] * n
         self.endpoints = []
         #: px4_sitl: the newest DroneCommand stamp per drone [s] (the lockstep's answers)
@@ -453,16 +270,17 @@ class SimNode(Node):
                 )
                 if self.lockstep:
                     self.endpoints[-1].stamp_window_s = self.stamp_window_s
+
+    def _init_loop_state(self, params: dict) -> None:
+        n = self.sim.n
         self.rejected = 0
         self.failed: str | None = None
-        # end-to-end latency: wall time [s, monotonic] each MOCAP frame went out, by its
-        # simulated time [ms], and per drone the latencies [s] of the set-points answering them
+        # end-to-end latency: wall time each MOCAP frame went out and per drone the latencies of
+        # the set-points answering them
         self.latency_file = str(params["latency_file"])
         trace_file = str(params["trace_file"])
         self._trace = StampTrace(self.get_name(), trace_file) if trace_file else None
-        self._frame_wall: dict[int, float] = {}
-        self._answered_ms = [-1] * n
-        self.latencies_s: list[list[float]] = [[] for _ in range(n)]
+        self.latency = LatencyLog(n)
         self._next_truth_s = 0.0
         self._wall0 = time.monotonic()
         self._sim0 = self.sim.time_s  # 0, or after PX4 SITL booted on the stand
@@ -477,53 +295,6 @@ class SimNode(Node):
         # and no new one has come since: not waited for (its relay stopped streaming, or died)
         self._silent = [False] * n
         self._last_setpoint_s = [-math.inf] * n
-        self.get_logger().info(
-            f"fpr_sim: {self.desc.name}, {n} drones, profile {profile.name}, seed "
-            f"{params['seed']}, {params['clock_mode']}, "
-            + (
-                f"PX4 SITL instances {[p.instance for p in self.px4_backend.procs]}"
-                if self.px4_sitl
-                else f"commands via {params['command_source']}"
-            )
-            + (f" (UDP {[e.port for e in self.endpoints]})" if self.endpoints else "")
-        )
-        self._publish_outputs(force_truth=True)
-
-    def _start_px4_sitl(self, params: dict, profile) -> None:
-        """One PX4 SITL per drone, connected and in lockstep before the first step."""
-        from fpr_sim.autopilots import px4_sitl as sitl
-
-        src, where = sitl.find_px4(str(params["px4_sitl_root"]))
-        if src is None:
-            raise ConfigError(f"autopilot px4_sitl: {where} (docs/px4.md)")
-        out = Path(str(params["px4_output_dir"])).resolve()
-        root = sitl.unpack(src, out / "px4" / "bin")
-        airframe, px4_params = sitl.load_px4_parameters(str(params["px4_params_file"]))
-        cfg = sitl.Px4SitlConfig(
-            root=root,
-            output_dir=out,
-            airframe=airframe,
-            parameters=px4_params,
-            instance_base=int(params["px4_instance_base"]),
-        )
-        self.px4_backend = sitl.Px4SitlBackend(
-            cfg, self.desc.n_drones, sitl.imu_noise(profile), seed=int(params["seed"])
-        )
-        self.get_logger().info(f"PX4 SITL from {where}: starting {self.desc.n_drones} instances")
-        try:
-            self.px4_backend.start()
-        except Px4SitlError as exc:
-            raise ConfigError(f"autopilot px4_sitl: {exc}") from None
-        self.sim.attach_autopilot(self.px4_backend)
-        try:
-            booted_s = self.px4_backend.boot(self.sim)
-        except Px4SitlError as exc:
-            self.px4_backend.close()
-            raise ConfigError(f"autopilot px4_sitl: {exc}") from None
-        self.sim.pop_mocap()  # the frames of the boot: nobody was there to take them
-        self.get_logger().info(
-            f"PX4 SITL booted on the stand in {booted_s:.2f} s of simulated time"
-        )
 
     # -------------------------------------------------------------------------- inputs
     def _on_command(self, k: int, msg: DroneCommand) -> None:
@@ -572,7 +343,7 @@ class SimNode(Node):
                     self._last_setpoint_s[k] = ep.last_setpoint_stamp_s
                     self._silent[k] = False  # it streams again: the lockstep waits for it
                 self.gate.on_command(k, ep.last_setpoint_stamp_s, self.sim.time_s)
-                self._record_latency(k, ep.last_setpoint_stamp_s)
+                self.latency.setpoint(k, ep.last_setpoint_stamp_s, time.monotonic())
 
     def _warn_future(self, k: int, stamp_s: float) -> None:
         now_w = time.monotonic()
@@ -586,20 +357,10 @@ class SimNode(Node):
                 + (f"; {ep.future_stamp_count} so far" if ep is not None else "")
             )
 
-    def _record_latency(self, k: int, stamp_s: float) -> None:
-        """The first set-point of drone k stamped with a published frame's time answers it."""
-        ms = round(stamp_s * 1000.0)
-        if ms <= self._answered_ms[k]:
-            return
-        self._answered_ms[k] = ms
-        wall = self._frame_wall.get(ms)
-        if wall is not None:
-            self.latencies_s[k].append(time.monotonic() - wall)
-
     # ---------------------------------------------------------------------------- outputs
     def _publish_outputs(self, force_truth: bool = False) -> None:
         t = self.sim.time_s
-        stamp = _time_msg(t)
+        stamp = messages.time_msg(t)
         self.clock_pub.publish(Clock(clock=stamp))
         # The simulator's own outputs before the frame: the nodes woken by /clock handle it while
         # the truth and telemetry go out, and none of this competes with the frame's path (it
@@ -622,17 +383,10 @@ class SimNode(Node):
         # previous frame's answer through, so which answer a period used depended on CPU load.
         self._await_history = [*self._await_history[1:], None if newest is None else t]
         if newest is not None and self.endpoints:
-            self._frame_wall[round(t * 1000.0)] = time.monotonic()
-            if len(self._frame_wall) > 400:  # keep the last second or two
-                for key in sorted(self._frame_wall)[:200]:
-                    del self._frame_wall[key]
+            self.latency.frame_published(t, time.monotonic())
 
     def _publish_mocap(self, body, stamp_s, p, q) -> None:
-        m = PoseStamped()
-        m.header.stamp = _time_msg(stamp_s)
-        m.header.frame_id = "world"
-        m.pose = _pose_msg(p, q)
-        self.mocap_pubs[body].publish(m)
+        self.mocap_pubs[body].publish(messages.mocap_pose_msg(stamp_s, p, q))
 
     @property
     def _mocap_await_s(self) -> float | None:
@@ -648,37 +402,15 @@ class SimNode(Node):
 
     def _publish_frames(self, samples: list[MocapSample]) -> None:
         """One MocapFrame per exposure time among `samples` (oldest first, as delivered)."""
-        frames: dict[float, MocapFrame] = {}
-        for s in samples:
-            m = frames.get(s.stamp_s)
-            if m is None:
-                m = frames[s.stamp_s] = MocapFrame()
-                m.header.stamp = _time_msg(s.stamp_s)
-                m.header.frame_id = "world"
-            m.body_names.append(s.body)
-            m.poses.append(_pose_msg(s.position_m, s.quat_xyzw))
-        for stamp_s in sorted(frames):
-            self.frame_pub.publish(frames[stamp_s])
+        for stamp_s, frame in messages.mocap_frames(samples):
+            self.frame_pub.publish(frame)
             if self._trace is not None:
                 self._trace.record(stamp_s)
 
     def _publish_truth(self, stamp: Time) -> None:
-        q = self.sim.configuration()
-        v = self.sim.velocity()
-        s = State()
-        s.header.stamp = stamp
-        s.header.frame_id = "world"
-        s.platform.position.x, s.platform.position.y, s.platform.position.z = map(float, q[0:3])
-        o = s.platform.orientation
-        o.x, o.y, o.z, o.w = map(float, q[3:7])
-        s.joint_positions = [float(x) for x in q[7:]]
-        tw = s.platform_velocity
-        tw.linear.x, tw.linear.y, tw.linear.z = map(float, v[0:3])
-        tw.angular.x, tw.angular.y, tw.angular.z = map(float, v[3:6])
-        s.joint_velocities = [float(x) for x in v[6:]]
-        s.measurement_age_s = 0.0
-        s.stale = False
-        self.state_pub.publish(s)
+        self.state_pub.publish(
+            messages.state_msg(self.sim.configuration(), self.sim.velocity(), stamp)
+        )
         # the drones' poses and wrenches only when someone listens: nothing in a flight does,
         # and each publish costs the lockstep loop ~50-100 us (6 every truth period)
         if not any(
@@ -686,19 +418,9 @@ class SimNode(Node):
         ):
             return
         for k, d in enumerate(self.sim.drone_states()):
-            p = PoseStamped()
-            p.header.stamp = stamp
-            p.header.frame_id = "world"
-            p.pose.position.x, p.pose.position.y, p.pose.position.z = map(float, d.position_m)
-            po = p.pose.orientation
-            po.x, po.y, po.z, po.w = map(float, d.quat_xyzw)
-            self.drone_pose_pubs[k].publish(p)
-            w = WrenchStamped()
-            w.header.stamp = stamp
-            w.header.frame_id = self.desc.drones[k].name
-            w.wrench.force.z = float(d.thrust_n)
-            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = map(float, d.moment_body_n_m)
-            self.drone_wrench_pubs[k].publish(w)
+            self.drone_pose_pubs[k].publish(messages.drone_pose_msg(d, stamp))
+            name = self.desc.drones[k].name
+            self.drone_wrench_pubs[k].publish(messages.drone_wrench_msg(d, name, stamp))
 
     # ------------------------------------------------------------------------------ loop
     def _step(self, hold: bool = False) -> None:
@@ -740,92 +462,80 @@ class SimNode(Node):
             return False
         self._apply_inputs()
         now = time.monotonic()
-        if self.lockstep:
-            t_k = self.sim.time_s
-            if not self.gate.engaged:
-                if self.before_first_commands == "realtime":
-                    # time runs at the wall clock's pace while the robot sits on its stand,
-                    # disarmed: /clock, MOCAP and the autopilots' heartbeats keep coming, so a
-                    # graph whose nodes run on simulated time can start; lockstep engages with
-                    # every drone's first command
-                    self._realtime_steps(now)
-                    return False
-                # hold t = 0 and keep /clock and the MOCAP poses of t = 0 coming (late
-                # subscribers), so that a run is reproducible from t = 0
-                if now - self._last_hold_pub > 0.1:
-                    self._last_hold_pub = now
-                    self.clock_pub.publish(Clock(clock=_time_msg(t_k)))
-                    self._republish_current_poses()
-                    for ep in self.endpoints:
-                        ep.send_due()
+        if not self.lockstep:
+            return self._realtime_steps(now)
+        if not self.gate.engaged:
+            return self._before_first_commands(now)
+        return self._lockstep_tick(now)
+
+    def _before_first_commands(self, now: float) -> bool:
+        """Lockstep before every drone's first command (parameter before_first_commands)."""
+        if self.before_first_commands == "realtime":
+            # time runs at the wall clock's pace while the robot sits on its stand, disarmed:
+            # /clock, MOCAP and the autopilots' heartbeats keep coming, so a graph whose nodes
+            # run on simulated time can start; lockstep engages with every drone's first command
+            self._realtime_steps(now)
+            return False
+        # hold t = 0 and keep /clock and the MOCAP poses of t = 0 coming (late subscribers), so
+        # that a run is reproducible from t = 0
+        if now - self._last_hold_pub > 0.1:
+            self._last_hold_pub = now
+            self.clock_pub.publish(Clock(clock=messages.time_msg(self.sim.time_s)))
+            self._republish_current_poses()
+            for ep in self.endpoints:
+                ep.send_due()
+        return False
+
+    def _lockstep_tick(self, now: float) -> bool:
+        """The engaged lockstep: step once the drones waited for have answered (lockstep_action),
+        paced by the wall clock when none is left to wait for or one went silent."""
+        t_k = self.sim.time_s
+        pacing = self._update_pacing(t_k, now)
+        if pacing.none_left:
+            self._wait_since = None
+            return self._realtime_steps(now)
+        if pacing.paced:
+            if now < self._wall0 + (t_k - self._sim0):
                 return False
-            # autopilots that take set-points: 0 with commands on topics (every drone is waited
-            # for), each emulated endpoint's or every PX4 SITL
-            m = self.sim.n if self.px4_sitl else len(self.endpoints)
-            flying = [self.sim.backend.flying(k) for k in range(m)]
-            for k in range(m):
-                self._flown[k] = self._flown[k] or flying[k]
-            released = drones_not_waited_for(
-                [ep.blacked_out for ep in self.endpoints] or [False] * m,
-                self._flown[:m],
-                flying,
-                self._silent[:m],
-            )
-            for k, r in enumerate(released):
-                if r:  # the gate does not wait for that drone
-                    self.gate.on_command(k, max(t_k, self._mocap_await_s or t_k))
-            none_left = m > 0 and all(released)
-            # with no drone to wait for, or one that stopped sending, simulated time runs no
-            # faster than the wall clock: waiting would stall the world, racing would run it
-            # ahead of what the silent drone's autopilot would live through
-            paced = none_left or any(self._silent)
-            if paced != self._paced:
-                self._paced = paced
-                if paced:
-                    self._wall0, self._sim0 = now, t_k
-                    why = (
-                        "no autopilot takes set-points (all disarmed or out of OFFBOARD)"
-                        if none_left
-                        else f"drone(s) {[k + 1 for k, x in enumerate(self._silent) if x]} "
-                        "stopped sending set-points"
-                    )
-                    self.get_logger().info(
-                        f"lockstep: at t = {t_k:.3f} s {why}: time runs no faster than the "
-                        "wall clock"
-                    )
-                else:
-                    self.get_logger().info(
-                        f"lockstep: at t = {t_k:.3f} s every drone sends set-points again"
-                    )
-            if none_left:
-                self._wait_since = None
-                return self._realtime_steps(now)
-            if paced:
-                if now < self._wall0 + (t_k - self._sim0):
-                    return False
-            else:
-                self._wall0, self._sim0 = now, self.sim.time_s
-            # Pipelined, the period already stepped goes out (its /clock with it) only once the
-            # answer to the frame published last is in (lockstep_action): publishing at once let
-            # the estimator stamp that answer with the next period's clock, and the gate took it
-            # for the next frame's answer too: the sim ran ahead of the graph by 1 to 13 periods.
-            # The commands of a period answer the MOCAP sample just delivered (stamped earlier
-            # by the MOCAP latency), or with lockstep_command_delay_periods the one delivered
-            # that many periods ago; without one there is nothing to wait for.
-            if self.gate_on_mocap:
-                held_wait, next_wait = self._await_history[-1], self._await_history[0]
-            else:
-                held_wait = next_wait = t_k - self._delay_s
-            act = lockstep_action(self.gate, self._held, held_wait, next_wait)
-            if act.publish_held:
-                self._wait_since = None
-                self._publish_held()
-            if act.step:
-                self._wait_since = None
-                self._step(hold=self.command_delay > 0)
-                return True
-            return self._wait_or_give_up(t_k, act.waiting_for_s, now)
-        return self._realtime_steps(now)
+        else:
+            self._wall0, self._sim0 = now, self.sim.time_s
+        # Pipelined, the period already stepped goes out (its /clock with it) only once the
+        # answer to the frame published last is in (lockstep_action): publishing at once let
+        # the estimator stamp that answer with the next period's clock, and the gate took it
+        # for the next frame's answer too: the sim ran ahead of the graph by 1 to 13 periods.
+        held_wait, next_wait = lockstep_waits(
+            self.gate_on_mocap, self._await_history, t_k, self._delay_s
+        )
+        act = lockstep_action(self.gate, self._held, held_wait, next_wait)
+        if act.publish_held:
+            self._wait_since = None
+            self._publish_held()
+        if act.step:
+            self._wait_since = None
+            self._step(hold=self.command_delay > 0)
+            return True
+        return self._wait_or_give_up(t_k, act.waiting_for_s, now)
+
+    def _update_pacing(self, t_k: float, now: float) -> Pacing:
+        """Which autopilots take set-points now (each emulated endpoint's or every PX4 SITL; none
+        with commands on topics: every drone is waited for); the released ones are not waited
+        for; a change of pacing restarts the wall-clock reference and is logged."""
+        m = self.sim.n if self.px4_sitl else len(self.endpoints)
+        flying = [self.sim.backend.flying(k) for k in range(m)]
+        for k in range(m):
+            self._flown[k] = self._flown[k] or flying[k]
+        pacing = lockstep_pacing(
+            [ep.blacked_out for ep in self.endpoints], self._flown, flying, self._silent
+        )
+        for k, r in enumerate(pacing.released):
+            if r:  # the gate does not wait for that drone
+                self.gate.on_command(k, max(t_k, self._mocap_await_s or t_k))
+        if pacing.paced != self._paced:
+            self._paced = pacing.paced
+            if pacing.paced:
+                self._wall0, self._sim0 = now, t_k
+            self.get_logger().info(pacing_message(t_k, pacing, self._silent))
+        return pacing
 
     @property
     def _delay_s(self) -> float:
@@ -907,32 +617,14 @@ class SimNode(Node):
 
     def latency_summary(self) -> dict:
         """Per drone: count, median and p99 [ms] of the end-to-end latencies, and the samples."""
-        out = {}
-        for k, lat in enumerate(self.latencies_s):
-            a = np.asarray(lat) * 1e3
-            out[f"drone{k + 1}"] = {
-                "count": len(lat),
-                "median_ms": float(np.median(a)) if len(a) else None,
-                "p99_ms": float(np.percentile(a, 99)) if len(a) else None,
-                "samples_ms": [round(float(x), 4) for x in a],
-            }
-        return out
+        return self.latency.summary()
 
     def destroy_node(self) -> None:
         if self._trace is not None:
             self._trace.write()
         if self.latency_file and self.endpoints:
-            import json
-
-            summary = self.latency_summary()
-            Path(self.latency_file).parent.mkdir(parents=True, exist_ok=True)
-            Path(self.latency_file).write_text(json.dumps(summary))
-            for name, r in summary.items():
-                if r["count"]:
-                    self.get_logger().info(
-                        f"{name}: MOCAP -> SET_ATTITUDE_TARGET latency median "
-                        f"{r['median_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms ({r['count']} frames)"
-                    )
+            for line in self.latency.write(self.latency_file):
+                self.get_logger().info(line)
         for name, seconds in self.sim.realism_activity().items():
             # whether the profile's geometry-dependent effects ever acted in this run
             names = (dr.name for dr in self.sim.desc.drones)
@@ -949,55 +641,10 @@ class SimNode(Node):
         super().destroy_node()
 
 
-def _on_fifo() -> bool:
-    """This process runs under SCHED_FIFO (fpr_bringup.scheduling, graph variable rt_priority)."""
-    return hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) == os.SCHED_FIFO
-
-
-#: with MAVLink commands, how often the stepping loop serves ROS callbacks [s] (parameter services)
-ROS_SPIN_PERIOD_S = 0.02
-
-
-def spin(node: SimNode, executor, duration_wall_s: float | None = None, stop=None) -> None:
-    """The stepping loop: handle callbacks, then advance the simulation (until `stop` is set,
-    a threading.Event, when given).
-
-    It sleeps while nothing can happen instead of polling: with MAVLink commands it blocks in
-    select() on the drones' UDP sockets (at most `IDLE_WAIT_S`, so ROS services still run), with
-    ROS commands in the executor's wait. A polling simulator took most of a CPU from the nodes
-    whose answers it was waiting for (2-core machine, 9 processes)."""
-    import select
-
-    end = None if duration_wall_s is None else time.monotonic() + duration_wall_s
-    socks = [ep.conn.port for ep in node.endpoints]
-    drain = 1 if socks else 4  # ROS commands (direct mode) arrive as callbacks: take them all
-    next_spin = -math.inf
-    while (
-        rclpy.ok(context=executor.context)
-        and (end is None or time.monotonic() < end)
-        and (stop is None or not stop.is_set())
-    ):
-        now = time.monotonic()
-        if not socks or now >= next_spin:
-            # with MAVLink commands, ROS brings only parameter requests: serving them every
-            # ROS_SPIN_PERIOD_S keeps the executor (~0.1-0.3 ms a call, even idle) off the
-            # path from a set-point's arrival to the step it releases
-            next_spin = now + ROS_SPIN_PERIOD_S
-            for _ in range(drain):
-                executor.spin_once(timeout_sec=0.0)
-        if node.tick():
-            continue
-        wait = node.idle_wait_s()
-        if socks:
-            select.select(socks, [], [], wait)
-        else:
-            executor.spin_once(timeout_sec=wait)
-
-
 def main(args=None) -> None:
     from rclpy.signals import SignalHandlerOptions
 
-    if answer_help(args, "sim_node", purpose_of(__doc__), params.from_table(_PARAMS)):
+    if answer_help(args, "sim_node", purpose_of(__doc__), params.from_table(PARAMS)):
         return
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = stop_on_signals()

@@ -6,7 +6,15 @@ from __future__ import annotations
 
 import math
 
-from fpr_sim.core import LockstepAction, LockstepGate, drones_not_waited_for, lockstep_action
+from fpr_sim.lockstep import (
+    LockstepAction,
+    LockstepGate,
+    drones_not_waited_for,
+    lockstep_action,
+    lockstep_pacing,
+    lockstep_waits,
+    pacing_message,
+)
 
 DT = 0.005
 
@@ -80,3 +88,30 @@ def test_a_command_stamped_in_the_future_never_satisfies_a_wait():
     assert not g.ready(1.005) and g.missing(1.005) == [0, 1]
     assert g.on_command(0, 1.005, now_s=1.005) and g.on_command(1, 1.005, now_s=1.005)
     assert g.ready(1.005)
+
+
+def test_pacing_follows_the_wall_clock_with_no_drone_to_wait_for_or_a_silent_one():
+    # commands on topics: no autopilot takes set-points, every drone is waited for, not paced
+    p = lockstep_pacing([], [False] * 3, [], [False] * 3)
+    assert p.released == [] and not p.none_left and not p.paced
+    # two emulated endpoints, both flown and out of OFFBOARD: none left, paced
+    p = lockstep_pacing([False, False], [True, True], [False, False], [False, False])
+    assert p.released == [True, True] and p.none_left and p.paced
+    assert "no autopilot takes set-points" in pacing_message(1.0, p, [False, False])
+    # one flying, the other given up on (silent): it is released, and time is paced
+    p = lockstep_pacing([False, False], [True, True], [True, True], [False, True])
+    assert p.released == [False, True] and not p.none_left and p.paced
+    assert "drone(s) [2] stopped sending" in pacing_message(2.5, p, [False, True])
+    # every drone streaming again
+    p = lockstep_pacing([False, False], [True, True], [True, True], [False, False])
+    assert not p.paced
+    assert pacing_message(3.0, p, [False, False]).endswith("every drone sends set-points again")
+
+
+def test_lockstep_waits_for_the_frame_its_commands_answer():
+    # clock gate: the period start, minus the command delay
+    assert lockstep_waits(False, [None], 0.100, 0.0) == (0.100, 0.100)
+    assert lockstep_waits(False, [None, None], 0.100, DT) == (0.100 - DT, 0.100 - DT)
+    # MOCAP gate: the held period answers the newest delivery, the next the oldest kept
+    assert lockstep_waits(True, [0.090, 0.095], 0.100, DT) == (0.095, 0.090)
+    assert lockstep_waits(True, [None], 0.100, 0.0) == (None, None)  # nothing delivered

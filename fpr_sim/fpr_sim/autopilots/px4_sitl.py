@@ -609,3 +609,38 @@ def free_instance_base(n: int, first: int = 0, last: int = 9) -> int | None:
         if udp_ok and all(_udp_free(p, socket.SOCK_STREAM) for p in tcp):
             return b
     return None
+
+
+def start_on_stand(sim, params: dict[str, Any], profile, log_info) -> Px4SitlBackend:
+    """One PX4 SITL per drone of `sim` (fpr_sim.core.Simulator), connected and in lockstep
+    before the first step, from the sim node's px4_* parameters; ConfigError when PX4 is not
+    found or does not start or boot. `log_info(text)` reports the progress."""
+    src, where = find_px4(str(params["px4_sitl_root"]))
+    if src is None:
+        raise ConfigError(f"autopilot px4_sitl: {where} (docs/px4.md)")
+    out = Path(str(params["px4_output_dir"])).resolve()
+    root = unpack(src, out / "px4" / "bin")
+    airframe, px4_params = load_px4_parameters(str(params["px4_params_file"]))
+    cfg = Px4SitlConfig(
+        root=root,
+        output_dir=out,
+        airframe=airframe,
+        parameters=px4_params,
+        instance_base=int(params["px4_instance_base"]),
+    )
+    n = sim.desc.n_drones
+    backend = Px4SitlBackend(cfg, n, imu_noise(profile), seed=int(params["seed"]))
+    log_info(f"PX4 SITL from {where}: starting {n} instances")
+    try:
+        backend.start()
+    except Px4SitlError as exc:
+        raise ConfigError(f"autopilot px4_sitl: {exc}") from None
+    sim.attach_autopilot(backend)
+    try:
+        booted_s = backend.boot(sim)
+    except Px4SitlError as exc:
+        backend.close()
+        raise ConfigError(f"autopilot px4_sitl: {exc}") from None
+    sim.pop_mocap()  # the frames of the boot: nobody was there to take them
+    log_info(f"PX4 SITL booted on the stand in {booted_s:.2f} s of simulated time")
+    return backend
