@@ -446,62 +446,89 @@ class ConfigurationSolver:
 
     def _solve_direct(self, poses: dict[str, BodyPose], q_guess: np.ndarray) -> SolveResult:
         bm = self.body_map
-        model = self.model
-        n_q = model.n_q
+        n_q = self.model.n_q
         missing = [b for b in bm.all_bodies() if b not in poses]
         flags = FLAG_BODY_MISSING if missing else 0
         q = np.array(q_guess, dtype=float)
+        platform = poses.get(bm.platform)
+        if platform is None:
+            return self._solve_from_drones(poses, q, flags, missing)
         cov = np.zeros((n_q, n_q))
         sources: list[str] = []
-        platform = poses.get(bm.platform)
-
-        if platform is None:
-            xi = [poses.get(d).position_m if d and d in poses else None for d in bm.drones]
-            if any(x is None for x in xi):
-                return SolveResult(
-                    None,
-                    None,
-                    flags,
-                    missing,
-                    [],
-                    "platform not tracked and not every drone tracked: q is not observable",
-                )
-            res = model.direct_geometric_model(
-                np.concatenate(xi), q, accept_residual_m=self.accept_residual_m
-            )
-            if not res.converged:
-                return SolveResult(None, None, flags, missing, [], res.message)
-            J = model.jacobian(res.q)
-            try:
-                cov = self.sigma_p**2 * np.linalg.inv(J.T @ J)
-            except np.linalg.LinAlgError:
-                # a singular configuration (seen: the landed robot, drones down beside it): the
-                # drones alone do not determine q; the frame is unsolved, fpr_mocap goes on
-                return SolveResult(
-                    None,
-                    None,
-                    flags,
-                    missing,
-                    [],
-                    "platform not tracked and J^T J singular: q is not observable from the drones",
-                )
-            return SolveResult(
-                res.q,
-                cov,
-                flags | FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL,
-                missing,
-                ["dgm_full"] * model.n,
-                "",
-            )
-
         q[0:3] = platform.position_m
         q[3:7] = platform.quat_xyzw
         cov[0:3, 0:3] = self.sigma_p**2 * np.eye(3)
         cov[3:6, 3:6] = self.sigma_r**2 * np.eye(3)
+        tip_targets, message = self._legs_from_tracked_bodies(poses, platform, q, cov, sources)
+        if message:
+            return SolveResult(None, None, flags, missing, sources, message)
+        if any(t is not None for t in tip_targets):
+            q, message = self._legs_from_tips(q, cov, tip_targets, sources)
+            if q is None:
+                return SolveResult(None, None, flags, missing, sources, message)
+            flags |= FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL
+        return SolveResult(q, cov, flags, missing, sources, "")
+
+    def _solve_from_drones(
+        self, poses: dict[str, BodyPose], q: np.ndarray, flags: int, missing: list[str]
+    ) -> SolveResult:
+        """The platform untracked: q from every drone's position by the direct geometric model
+        (Newton from q), its covariance sigma_p^2 (J^T J)^-1."""
+        model = self.model
+        xi = [poses.get(d).position_m if d and d in poses else None for d in self.body_map.drones]
+        if any(x is None for x in xi):
+            return SolveResult(
+                None,
+                None,
+                flags,
+                missing,
+                [],
+                "platform not tracked and not every drone tracked: q is not observable",
+            )
+        res = model.direct_geometric_model(
+            np.concatenate(xi), q, accept_residual_m=self.accept_residual_m
+        )
+        if not res.converged:
+            return SolveResult(None, None, flags, missing, [], res.message)
+        J = model.jacobian(res.q)
+        try:
+            cov = self.sigma_p**2 * np.linalg.inv(J.T @ J)
+        except np.linalg.LinAlgError:
+            # a singular configuration (seen: the landed robot, drones down beside it): the
+            # drones alone do not determine q; the frame is unsolved, fpr_mocap goes on
+            return SolveResult(
+                None,
+                None,
+                flags,
+                missing,
+                [],
+                "platform not tracked and J^T J singular: q is not observable from the drones",
+            )
+        return SolveResult(
+            res.q,
+            cov,
+            flags | FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL,
+            missing,
+            ["dgm_full"] * model.n,
+            "",
+        )
+
+    def _legs_from_tracked_bodies(
+        self,
+        poses: dict[str, BodyPose],
+        platform: BodyPose,
+        q: np.ndarray,
+        cov: np.ndarray,
+        sources: list[str],
+    ) -> tuple[list[np.ndarray | None], str]:
+        """With the platform tracked: each analytic leg's joints from its bodies' orientations
+        (written into q and cov, in place); for the others the tip point to reach, from the
+        leg's last body or its drone. Appends each leg's source ("bodies", "tip", "drone").
+        (tip targets, None per leg solved here; a message when a leg has neither)."""
+        bm = self.body_map
         r_platform = quat.to_matrix(platform.quat_xyzw)
-        tip_targets: list[np.ndarray | None] = [None] * model.n
-        need_dgm = False
-        for i in range(model.n):
+        tip_targets: list[np.ndarray | None] = [None] * self.model.n
+        for i in range(self.model.n):
             sl = self._leg_slices[i]
             angles = self._leg_from_bodies(i, r_platform, poses) if self._analytic[i] else None
             if angles is not None:
@@ -520,41 +547,45 @@ class ConfigurationSolver:
                 tip = poses[bm.drones[i]].position_m
                 src = "drone"
             if tip is None:
-                return SolveResult(
-                    None,
-                    None,
-                    flags,
-                    missing,
-                    sources,
-                    f"leg {self.desc.legs[i].name}: neither its bodies nor its drone are tracked",
+                return tip_targets, (
+                    f"leg {self.desc.legs[i].name}: neither its bodies nor its drone are tracked"
                 )
             tip_targets[i] = tip
             sources.append(src)
-            need_dgm = True
+        return tip_targets, ""
 
-        if need_dgm:
-            current = model.tip_positions(q)
-            target = np.concatenate(
-                [t if t is not None else current[i] for i, t in enumerate(tip_targets)]
-            )
-            res = model.direct_geometric_model(
-                target, q, platform_known=True, accept_residual_m=self.accept_residual_m
-            )
-            if not res.converged:
-                return SolveResult(None, None, flags, missing, sources, res.message)
-            q = res.q
-            J = model.jacobian(q)
-            for i, t in enumerate(tip_targets):
-                if t is None:
-                    continue
-                sl = self._leg_slices[i]
-                cols = slice(6 + sl.start, 6 + sl.stop)
-                Jl = J[3 * i : 3 * i + 3, cols]
-                # tip noise: the tracked point's own noise (leg-body tips also carry rotation
-                # noise times the leg length); the platform pose error is ignored here
-                s2 = self.sigma_p**2
-                if sources[i] == "tip":
-                    s2 += (self.sigma_r * float(np.linalg.norm(self._tip_local[i]))) ** 2
-                cov[cols, cols] = s2 * np.linalg.inv(Jl.T @ Jl)
-            flags |= FLAG_LEGS_FROM_DIRECT_GEOMETRIC_MODEL
-        return SolveResult(q, cov, flags, missing, sources, "")
+    def _legs_from_tips(
+        self,
+        q: np.ndarray,
+        cov: np.ndarray,
+        tip_targets: list[np.ndarray | None],
+        sources: list[str],
+    ) -> tuple[np.ndarray | None, str]:
+        """The legs with a tip target by the direct geometric model, the platform known (the
+        others held at q); their covariance blocks written into cov. (q, "") or (None, the
+        model's message) when it did not converge."""
+        model = self.model
+        current = model.tip_positions(q)
+        target = np.concatenate(
+            [t if t is not None else current[i] for i, t in enumerate(tip_targets)]
+        )
+        res = model.direct_geometric_model(
+            target, q, platform_known=True, accept_residual_m=self.accept_residual_m
+        )
+        if not res.converged:
+            return None, res.message
+        q = res.q
+        J = model.jacobian(q)
+        for i, t in enumerate(tip_targets):
+            if t is None:
+                continue
+            sl = self._leg_slices[i]
+            cols = slice(6 + sl.start, 6 + sl.stop)
+            Jl = J[3 * i : 3 * i + 3, cols]
+            # tip noise: the tracked point's own noise (leg-body tips also carry rotation
+            # noise times the leg length); the platform pose error is ignored here
+            s2 = self.sigma_p**2
+            if sources[i] == "tip":
+                s2 += (self.sigma_r * float(np.linalg.norm(self._tip_local[i]))) ** 2
+            cov[cols, cols] = s2 * np.linalg.inv(Jl.T @ Jl)
+        return q, ""

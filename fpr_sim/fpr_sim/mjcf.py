@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from fpr_model import quaternion as quat
-from fpr_model.description import RobotDescription, rpy_to_matrix
+from fpr_model.description import LegSpec, RobotDescription, rpy_to_matrix
 
 #: rotor hubs of an X quadrotor, azimuths in the drone FLU frame (front-left first, going CCW)
 ROTOR_AZIMUTHS_RAD = (math.pi / 4, 3 * math.pi / 4, 5 * math.pi / 4, 7 * math.pi / 4)
@@ -93,6 +93,93 @@ def _default_inertia(name: str, mass: float, com: np.ndarray, inertia: np.ndarra
     return opts.inertia_overrides.get(name, BodyInertia(mass, np.asarray(com), np.asarray(inertia)))
 
 
+def _platform_lines(desc: RobotDescription, o: MjcfOptions) -> list[str]:
+    """The platform body's opening tag, its free joint, inertia and geom (level 2 indent)."""
+    p = desc.platform
+    h0 = quat.from_matrix(rpy_to_matrix(desc.nominal_platform_rpy_rad))
+    radius = max(float(np.linalg.norm(leg.mount_position_m)) for leg in desc.legs)
+    return [
+        f'    <body name="platform" pos="{_fmt(desc.nominal_platform_position_m)}" '
+        f'quat="{_fmt(quat.xyzw_to_wxyz(h0))}">',
+        '      <freejoint name="platform_free"/>',
+        "      " + _inertial(_default_inertia("platform", p.mass_kg, p.com_m, p.inertia_kg_m2, o)),
+        f'      <geom name="platform_geom" type="cylinder" size="{max(radius, 0.02):.6g} 0.005" '
+        'contype="1" conaffinity="0" mass="0"/>',
+    ]
+
+
+def _chain_lines(leg: LegSpec, o: MjcfOptions, indent: str) -> tuple[list[str], list[str], str]:
+    """A leg's chain bodies, nested from the platform mount outwards: (lines, their closing
+    tags innermost last, the indent inside the last body)."""
+    lines: list[str] = []
+    closers: list[str] = []
+    for k, el in enumerate(leg.chain):
+        if k == 0:
+            pos = leg.mount_position_m
+            rot = leg.mount_rotation @ rpy_to_matrix(el.placement_rpy_rad)
+        else:
+            pos = np.array([leg.chain[k - 1].body.length_m, 0.0, 0.0])
+            rot = rpy_to_matrix(el.placement_rpy_rad)
+        b = el.body
+        lines.append(
+            f'{indent}<body name={quoteattr(b.name)} pos="{_fmt(pos)}" '
+            f'quat="{_fmt(_quat_wxyz_of(rot))}">'
+        )
+        names = el.joint.coordinate_names
+        jt = "slide" if el.joint.linear else "hinge"
+        for n, axis in zip(names, el.joint.axes, strict=True):
+            lines.append(f'{indent}  <joint name={quoteattr(n)} type="{jt}" axis="{_fmt(axis)}"/>')
+        lines.append(
+            f"{indent}  "
+            + _inertial(_default_inertia(b.name, b.mass_kg, b.com_m, b.inertia_kg_m2, o))
+        )
+        if b.length_m > 0:
+            lines.append(
+                f'{indent}  <geom type="capsule" fromto="0 0 0 {b.length_m:.17g} 0 0" '
+                'size="0.01" contype="1" conaffinity="0" mass="0"/>'
+            )
+        closers.append(f"{indent}</body>")
+        indent += "  "
+    return lines, closers, indent
+
+
+def _drone_lines(
+    leg: LegSpec, i: int, o: MjcfOptions, indent: str, qd: np.ndarray
+) -> tuple[list[str], list[str]]:
+    """Drone i's body at its leg's tip (ball joint, inertia, box geom, four rotor sites) and its
+    four motor actuators: (body lines, actuator lines)."""
+    d = leg.drone
+    tip = np.array([leg.chain[-1].body.length_m, 0.0, 0.0])
+    com = np.asarray(o.drone_com_offsets_m.get(i, d.com_offset_m), dtype=float)
+    a = d.arm_length_m
+    lines = [
+        f'{indent}<body name={quoteattr(d.name)} pos="{_fmt(tip)}" quat="{_fmt(qd)}">',
+        f'{indent}  <joint name={quoteattr(d.name + "_ball")} type="ball"/>',
+        f"{indent}  " + _inertial(_default_inertia(d.name, d.mass_kg, com, d.inertia_kg_m2, o)),
+        f'{indent}  <geom type="box" pos="{_fmt(com)}" size="{a * 0.7:.6g} {a * 0.7:.6g} 0.02" '
+        'contype="1" conaffinity="0" mass="0"/>',
+    ]
+    actuators: list[str] = []
+    limit = d.max_thrust_n if o.thrust_limit_n is None else float(o.thrust_limit_n)
+    for r, (az, spin) in enumerate(zip(ROTOR_AZIMUTHS_RAD, ROTOR_SPIN, strict=True)):
+        site = f"{d.name}_rotor{r}"
+        spos = com + np.array([a * math.cos(az), a * math.sin(az), 0.0])
+        lines.append(f'{indent}  <site name="{site}" pos="{_fmt(spos)}" size="0.01"/>')
+        # force along site +z, reaction (drag) moment opposite to the rotor's spin
+        gear = [0, 0, 1, 0, 0, -spin * d.yaw_moment_coefficient_m]
+        dyn = (
+            f'dyntype="filterexact" dynprm="{o.motor_time_constant_s:.17g}" '
+            if o.motor_time_constant_s > 0
+            else ""
+        )
+        actuators.append(
+            f'    <general name="{site}" site="{site}" gear="{_fmt(gear)}" {dyn}'
+            f'ctrlrange="0 {limit / 4.0:.17g}" ctrllimited="true"/>'
+        )
+    lines.append(f"{indent}</body>")
+    return lines, actuators
+
+
 def generate_mjcf(
     desc: RobotDescription,
     options: MjcfOptions | None = None,
@@ -113,91 +200,20 @@ def generate_mjcf(
         lines.append(
             '    <geom name="ground" type="plane" size="0 0 1" contype="0" conaffinity="1"/>'
         )
-    p = desc.platform
-    h0 = quat.from_matrix(rpy_to_matrix(desc.nominal_platform_rpy_rad))
-    lines.append(
-        f'    <body name="platform" pos="{_fmt(desc.nominal_platform_position_m)}" '
-        f'quat="{_fmt(quat.xyzw_to_wxyz(h0))}">'
-    )
-    lines.append('      <freejoint name="platform_free"/>')
-    lines.append(
-        "      " + _inertial(_default_inertia("platform", p.mass_kg, p.com_m, p.inertia_kg_m2, o))
-    )
-    radius = max(float(np.linalg.norm(leg.mount_position_m)) for leg in desc.legs)
-    lines.append(
-        f'      <geom name="platform_geom" type="cylinder" size="{max(radius, 0.02):.6g} 0.005" '
-        'contype="1" conaffinity="0" mass="0"/>'
-    )
+    lines.extend(_platform_lines(desc, o))
     actuators: list[str] = []
-    closers: list[str] = []
     for i, leg in enumerate(desc.legs):
-        indent = "      "
-        for k, el in enumerate(leg.chain):
-            if k == 0:
-                pos = leg.mount_position_m
-                rot = leg.mount_rotation @ rpy_to_matrix(el.placement_rpy_rad)
-            else:
-                pos = np.array([leg.chain[k - 1].body.length_m, 0.0, 0.0])
-                rot = rpy_to_matrix(el.placement_rpy_rad)
-            b = el.body
-            lines.append(
-                f'{indent}<body name={quoteattr(b.name)} pos="{_fmt(pos)}" '
-                f'quat="{_fmt(_quat_wxyz_of(rot))}">'
-            )
-            names = el.joint.coordinate_names
-            jt = "slide" if el.joint.linear else "hinge"
-            for n, axis in zip(names, el.joint.axes, strict=True):
-                lines.append(
-                    f'{indent}  <joint name={quoteattr(n)} type="{jt}" axis="{_fmt(axis)}"/>'
-                )
-            lines.append(
-                f"{indent}  "
-                + _inertial(_default_inertia(b.name, b.mass_kg, b.com_m, b.inertia_kg_m2, o))
-            )
-            if b.length_m > 0:
-                lines.append(
-                    f'{indent}  <geom type="capsule" fromto="0 0 0 {b.length_m:.17g} 0 0" '
-                    'size="0.01" contype="1" conaffinity="0" mass="0"/>'
-                )
-            closers.append(f"{indent}</body>")
-            indent += "  "
-        d = leg.drone
-        tip = np.array([leg.chain[-1].body.length_m, 0.0, 0.0])
+        chain, closers, indent = _chain_lines(leg, o, "      ")
         qd = (
             np.array([1.0, 0.0, 0.0, 0.0])
             if drone_level_quats_wxyz is None
             else drone_level_quats_wxyz[i]
         )
-        com = np.asarray(o.drone_com_offsets_m.get(i, d.com_offset_m), dtype=float)
-        lines.append(f'{indent}<body name={quoteattr(d.name)} pos="{_fmt(tip)}" quat="{_fmt(qd)}">')
-        lines.append(f'{indent}  <joint name={quoteattr(d.name + "_ball")} type="ball"/>')
-        lines.append(
-            f"{indent}  " + _inertial(_default_inertia(d.name, d.mass_kg, com, d.inertia_kg_m2, o))
-        )
-        a = d.arm_length_m
-        lines.append(
-            f'{indent}  <geom type="box" pos="{_fmt(com)}" size="{a * 0.7:.6g} {a * 0.7:.6g} 0.02" '
-            'contype="1" conaffinity="0" mass="0"/>'
-        )
-        limit = d.max_thrust_n if o.thrust_limit_n is None else float(o.thrust_limit_n)
-        for r, (az, spin) in enumerate(zip(ROTOR_AZIMUTHS_RAD, ROTOR_SPIN, strict=True)):
-            site = f"{d.name}_rotor{r}"
-            spos = com + np.array([a * math.cos(az), a * math.sin(az), 0.0])
-            lines.append(f'{indent}  <site name="{site}" pos="{_fmt(spos)}" size="0.01"/>')
-            # force along site +z, reaction (drag) moment opposite to the rotor's spin
-            gear = [0, 0, 1, 0, 0, -spin * d.yaw_moment_coefficient_m]
-            dyn = (
-                f'dyntype="filterexact" dynprm="{o.motor_time_constant_s:.17g}" '
-                if o.motor_time_constant_s > 0
-                else ""
-            )
-            actuators.append(
-                f'    <general name="{site}" site="{site}" gear="{_fmt(gear)}" {dyn}'
-                f'ctrlrange="0 {limit / 4.0:.17g}" ctrllimited="true"/>'
-            )
-        lines.append(f"{indent}</body>")
+        drone, motors = _drone_lines(leg, i, o, indent, qd)
+        lines.extend(chain)
+        lines.extend(drone)
         lines.extend(reversed(closers))
-        closers = []
+        actuators.extend(motors)
     lines.append("    </body>")
     lines.append("  </worldbody>")
     lines.append("  <actuator>")
