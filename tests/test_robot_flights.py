@@ -59,7 +59,7 @@ def test_drones_start_facing_the_controllers_heading(robot):
     # profile's seed 2
     import numpy as np
 
-    from fpr_controller import cascade
+    from fpr_controller import blocks
     from fpr_model import quaternion as quat
     from fpr_model.description import load_description
     from fpr_model.model import FprModel
@@ -68,7 +68,7 @@ def test_drones_start_facing_the_controllers_heading(robot):
     model = FprModel(load_description(robot))
     q = model.nominal_configuration()
     q[3:7] = quat.exp_map(np.array([0.05, -0.1, 0.4]))  # a turned, tilted platform too
-    want = cascade.mount_heading_vectors(model, q, model.tip_positions(q), 0.0)
+    want = blocks.mount_heading_vectors(model, q, model.tip_positions(q), 0.0)
     got = [quat.to_matrix(a)[:, 0] for a in along_leg_attitudes(model, q)]
     np.testing.assert_allclose(got, want, atol=1e-12)
 

@@ -560,7 +560,7 @@ def hover_commands(fpr: FprModel, q: np.ndarray) -> list[tuple[float, np.ndarray
 def along_leg_attitudes(fpr: FprModel, q: np.ndarray) -> list[np.ndarray]:
     """Level attitudes (x y z w) at configuration q, drone i's x axis along the horizontal
     direction of its leg's mount R(h_p) A_i (world): the heading the controller commands by
-    default (fpr_controller.cascade.mount_heading_vectors, offset 0), so that a drone does not
+    default (fpr_controller.blocks.mount_heading_vectors, offset 0), so that a drone does not
     have to turn when the stand lets go. With radial legs (3dsr, 4dsr) it is the direction from
     the platform centre to the drone; a mount at the centre falls back to that direction."""
     q = np.asarray(q, dtype=float)
