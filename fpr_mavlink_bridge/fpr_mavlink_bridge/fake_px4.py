@@ -10,7 +10,11 @@ need to observe the relay from the outside, following PX4's offboard rules where
   COM_OBL_RC_ACT (params; 4 = AUTO.LAND as the relay requires, 0 = POSCTL as PX4's default);
 - disarms after COM_DISARM_PRFLT unless a test set `taken_off`, refuses an in-air disarm unless
   forced (param2 21196), and after a failsafe's disarm reports the OFFBOARD it had again;
-- optionally signs what it sends with its own key;
+- optionally signs what it sends with its own key, and then drops (as BAD_DATA) every received
+  frame that is unsigned or signed with another key;
+- one peer owns the link, as in the simulator's emulated PX4 (fpr_sim.mavlink_endpoint): the
+  first address a datagram came from (or `peer_addr`); datagrams from any other address are
+  dropped and counted (foreign_datagrams) until the owner has been silent OWNER_SILENT_S;
 - refusing with TEMPORARILY_REJECTED, says why in an EVENT (PX4's way; id REFUSAL_EVENT_ID),
   again when asked with MAV_CMD_RUN_PREARM_CHECKS.
 """
@@ -36,6 +40,9 @@ mavlink = mavutil.mavlink
 #: test can check the reason reaches the relay; the text is in PX4's event metadata
 REFUSAL_EVENT_ID = 0x01797473
 REFUSAL_EVENT_TEXT = "Vehicle is in safety configuration"
+#: the link's owner may change after this much silence from it [s]: a restarted relay comes from
+#: a new port (the emulated PX4's rule, fpr_sim.mavlink_endpoint.OWNER_SILENT_S)
+OWNER_SILENT_S = 2.0
 
 
 @dataclass
@@ -75,6 +82,9 @@ class FakePx4:
         self.sock.settimeout(0.005)
         self.port = self.sock.getsockname()[1]
         self.peer_addr = peer_addr  # learnt from the first packet unless given
+        self._peer_heard_t = time.monotonic() if peer_addr is not None else -1e9
+        #: datagrams dropped because they came from another address than the link's owner
+        self.foreign_datagrams = 0
         self.ack_policy = ack_policy  # "accept" | "none" | "deny" | "temporarily_rejected"
         self.offboard_loss_timeout_s = offboard_loss_timeout_s
         self.send_telemetry = send_telemetry
@@ -161,9 +171,7 @@ class FakePx4:
             except OSError:
                 break
             now = time.monotonic()
-            if data:
-                if self.peer_addr is None:
-                    self.peer_addr = addr
+            if data and self._owns_link(addr, now):
                 self._parse(data, now)
             if self.peer_addr is None:
                 continue
@@ -269,6 +277,16 @@ class FakePx4:
         self.armed = False
         if self._mode_before_failsafe is not None:
             self.custom_mode, self._mode_before_failsafe = self._mode_before_failsafe, None
+
+    def _owns_link(self, addr: tuple[str, int], now: float) -> bool:
+        """Whether a datagram from `addr` is the owner's (a silent owner hands the link over)."""
+        if self.peer_addr is not None and addr != self.peer_addr:
+            if now - self._peer_heard_t < OWNER_SILENT_S:
+                self.foreign_datagrams += 1
+                return False
+        self.peer_addr = addr
+        self._peer_heard_t = now
+        return True
 
     def send_event(self, event_id: int, level: int) -> None:
         """Send one EVENT (410) frame as PX4 does (raw: the pinned dialect lacks it)."""

@@ -633,3 +633,56 @@ def test_relay_health_levels_and_messages():
     assert relay_health(_health_status(streaming=False), False) == ("ok", "idle (not active)")
     bad = relay_health(_health_status(rejected_command_count=3, signature_rejected_count=1), True)
     assert bad == ("warn", "3 commands rejected; 1 packets with bad signature")
+
+
+def _gcs_heartbeat(mav) -> bytes:
+    return mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(
+        mav
+    )
+
+
+def test_fake_px4_one_peer_owns_the_link():
+    """The emulated PX4's single-peer rule in the tests' stand-in: a second address is dropped
+    and counted while the owner speaks, and takes the link over after OWNER_SILENT_S."""
+    from fpr_mavlink_bridge import fake_px4
+
+    owner, other = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    owner.bind(("127.0.0.1", 0))
+    other.bind(("127.0.0.1", 0))
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    with FakePx4() as fake:
+        dst = ("127.0.0.1", fake.port)
+        owner.sendto(_gcs_heartbeat(mav), dst)
+        assert fake.wait_for(lambda: len(fake.messages("HEARTBEAT")) == 1, 2.0)
+        for _ in range(5):
+            other.sendto(_gcs_heartbeat(mav), dst)
+        assert fake.wait_for(lambda: fake.foreign_datagrams == 5, 2.0), fake.foreign_datagrams
+        assert len(fake.messages("HEARTBEAT")) == 1
+        assert fake.peer_addr == owner.getsockname()
+        # the owner gone silent (a restarted relay, from a new port): the next sender owns it
+        fake._peer_heard_t -= fake_px4.OWNER_SILENT_S
+        other.sendto(_gcs_heartbeat(mav), dst)
+        assert fake.wait_for(lambda: len(fake.messages("HEARTBEAT")) == 2, 2.0)
+        assert fake.peer_addr == other.getsockname()
+    owner.close()
+    other.close()
+
+
+def test_fake_px4_with_a_key_drops_unsigned_and_wrongly_signed_frames():
+    key = bytes(range(32))
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    unsigned = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    wrong = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    wrong.signing.secret_key, wrong.signing.sign_outgoing = bytes(32), True
+    right = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    right.signing.secret_key, right.signing.sign_outgoing = key, True
+    right.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+    with FakePx4(signing_key=key) as fake:
+        dst = ("127.0.0.1", fake.port)
+        sock.sendto(_gcs_heartbeat(unsigned), dst)
+        sock.sendto(_gcs_heartbeat(wrong), dst)
+        assert fake.wait_for(lambda: len(fake.bad_data) == 2, 2.0), fake.bad_data
+        sock.sendto(_gcs_heartbeat(right), dst)
+        assert fake.wait_for(lambda: len(fake.messages("HEARTBEAT")) == 1, 2.0)
+        assert len(fake.bad_data) == 2
+    sock.close()
