@@ -24,7 +24,7 @@ pytestmark = pytest.mark.slow
 
 def _pgid_of(node: str, out) -> int:
     """Process group of the graph process running `node` of this flight (its arguments name
-    out), from /proc."""
+    out's folder: the output or the graph file), from /proc."""
     for d in os.listdir("/proc"):
         if not d.isdigit():
             continue
@@ -32,21 +32,21 @@ def _pgid_of(node: str, out) -> int:
             args = open(f"/proc/{d}/cmdline", "rb").read().replace(b"\0", b" ").decode()
         except OSError:
             continue
-        if f"__node:={node}" in args and str(out) in args:
+        if f"__node:={node}" in args and str(out.parent) in args:
             return os.getpgid(int(d))
     raise AssertionError(f"no process of {node} for {out}")
 
 
-@pytest.fixture(scope="module")
-def crashed(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("crashes")
+def fly_and_kill(tmp, plan: list[tuple[float, str]], slot: int) -> dict:
+    """fpr_fly on the fault graph, SIGKILLing each node of `plan` (wall delay after the
+    trajectory started [s], node name) in turn. Its output, exit code and the kills done."""
     g = write_graph(tmp)
     out = tmp / "out"
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--graph", str(g), "--output", str(out)]
-    cmd += ["--mavlink-base-port", str(_port(4)), "--no-report", "--timeout", "400"]
+    cmd += ["--mavlink-base-port", str(_port(slot)), "--no-report", "--timeout", "400"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     text, kills, t_start = [], [], None
-    plan = [(1.0, "fpr_record"), (4.0, "fpr_estimator")]
+    plan = list(plan)
     end = time.monotonic() + 420
     try:
         while time.monotonic() < end:
@@ -77,6 +77,13 @@ def crashed(tmp_path_factory):
     return {"out": out, "text": "".join(text), "rc": p.returncode, "kills": kills}
 
 
+@pytest.fixture(scope="module")
+def crashed(tmp_path_factory):
+    return fly_and_kill(
+        tmp_path_factory.mktemp("crashes"), [(1.0, "fpr_record"), (4.0, "fpr_estimator")], 4
+    )
+
+
 @pytest.mark.skip(
     reason="flaky, not counted: failed 1 of 3 clean-clone runs (2026-12-24): right after the "
     "recorder's SIGKILL the director aborted on 'drone 1: no status for 2.0 s', then the "
@@ -100,3 +107,31 @@ def test_a_dying_node_makes_the_director_land_and_the_runner_wait(crashed):
     # its output read to the end: the last lifecycle steps after the disarms
     assert out.index("relay1: deactivate ok") > out.index("relay1: disarmed"), out[-3000:]
     assert "[fpr_fly] stopped" in out and res["rc"] == 1, (res["rc"], out[-2000:])
+
+
+def test_a_dead_director_leaves_the_landing_to_the_failsafes_before_the_graph_stops(
+    tmp_path,
+):
+    """Issue 26: the director itself SIGKILLed 1 s into the trajectory. Before, fpr_fly stopped
+    the whole graph at once (the simulator with the drones in the air). Now it stops the
+    controller, each relay's watchdog stops its set-points, each autopilot's offboard-loss
+    failsafe lands its drone and disarms it, and only then does the graph stop."""
+    res = fly_and_kill(tmp_path, [(1.0, "fpr_director")], 5)
+    out = res["text"]
+    assert res["kills"] == ["fpr_director"], out[-3000:]
+    assert "[fpr_fly] ERROR: the director exited with code -9" in out, out[-3000:]
+    assert "the director is gone with relay1, relay2, relay3 armed" in out, out[-3000:]
+    for k in (1, 2, 3):
+        assert f"[fpr_fly] relay{k}: disarmed by its autopilot" in out, (k, out[-3000:])
+    assert "still armed after" not in out, out[-3000:]
+    # the drones landed in the simulator before it stopped: the platform's last true height is
+    # its height on the ground, and the simulator was stopped after the last disarm
+    from tests.test_faults import Bag
+
+    bag = Bag(res["out"] / "bag")
+    truth = bag("/fpr/ground_truth/state")
+    assert truth, "no ground truth recorded"
+    z = [m.platform.position.z for m in truth]
+    assert max(z) > 0.5, max(z)  # it flew
+    assert z[-1] < 0.25, z[-1]  # and ended on the ground (ground_z_m 0.1)
+    assert res["rc"] == 1, (res["rc"], out[-2000:])

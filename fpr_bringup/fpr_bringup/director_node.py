@@ -507,9 +507,10 @@ class Director(Node):
             i = r.drone_index
             s = status.get(i)
             if s is None or ages[i] > t_out:
+                every = ", ".join(f"{k + 1}: {a:.2f}" for k, a in sorted(ages.items()))
                 raise FlightError(
                     f"drone {i + 1}: no status for {ages.get(i, math.inf):.1f} s "
-                    f"({r.name} or its link lost)"
+                    f"({r.name} or its link lost; status ages [s] {every})"
                 )
             if not s.armed or not s.offboard_active:
                 raise FlightError(

@@ -33,6 +33,12 @@ from fpr_model.description import DescriptionError
 
 DIRECTOR = "fpr_director"
 RECORDER = "fpr_record"
+CONTROLLER_PACKAGE = "fpr_controller"
+#: what a relay logs when its autopilot's heartbeat says armed / disarmed (relay_core._event)
+ARMED_EVENT, DISARMED_EVENT = "PX4 armed", "PX4 disarmed"
+#: a dead director's drones: the longest wait for every autopilot's failsafe landing and its
+#: disarm before the graph (the simulator too) is stopped anyway [s, wall]
+FAILSAFE_LANDING_TIMEOUT_S = 180.0
 
 
 def variables_help(graph_name: str = "flight") -> str:
@@ -100,6 +106,63 @@ def report_command(out: Path, robot: str, video: bool) -> list[str]:
     exe = executable_path("fpr_bringup", "fpr_report")
     cmd = [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot]
     return cmd + (["--video"] if video else [])
+
+
+def armed_relays(run: GraphRun, graph) -> list[str]:
+    """Relays whose drone is armed by their own logs: the last of ARMED_EVENT / DISARMED_EVENT
+    in the relay's lines of its process log (a container's log holds several nodes)."""
+    armed = []
+    for node in graph.nodes:
+        if node.drone_index is None:
+            continue
+        try:
+            text = run.proc(node.name).log_path.read_text(errors="replace")
+        except (KeyError, OSError):
+            continue
+        last = None
+        for line in text.splitlines():
+            if f"[{node.name}]" in line:
+                if DISARMED_EVENT in line:
+                    last = False
+                elif ARMED_EVENT in line:
+                    last = True
+        if last:
+            armed.append(node.name)
+    return armed
+
+
+def land_without_director(run: GraphRun, graph, timeout_s: float) -> bool:
+    """The director is gone with drones armed: stop the controller, so that each relay's command
+    watchdog stops its set-points and its autopilot's offboard-loss failsafe (COM_OF_LOSS_T,
+    then COM_OBL_RC_ACT = Land) lands the drone and disarms it; keep everything else (the
+    simulator, the relays, the recorder) running until every relay reports its drone disarmed
+    or timeout_s passed. True if every drone disarmed in time."""
+    armed = armed_relays(run, graph)
+    if not armed:
+        return True
+    print(
+        f"[fpr_fly] ERROR: the director is gone with {', '.join(armed)} armed: stopping the "
+        "controller; each relay stops its set-points and the autopilot's offboard-loss "
+        f"failsafe lands the drone; the graph stops once every drone is disarmed (at most "
+        f"{timeout_s:.0f} s)",
+        flush=True,
+    )
+    for p in run.procs:
+        if p.returncode is None and any(
+            n.package == CONTROLLER_PACKAGE for n in graph.nodes if p.runs(n.name)
+        ):
+            run.stop_node(p)
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        now_armed = armed_relays(run, graph)
+        for name in sorted(set(armed) - set(now_armed)):
+            print(f"[fpr_fly] {name}: disarmed by its autopilot (failsafe landing)", flush=True)
+        armed = now_armed
+        if not armed:
+            return True
+        time.sleep(0.25)
+    print(f"[fpr_fly] ERROR: still armed after {timeout_s:.0f} s: {', '.join(armed)}")
+    return False
 
 
 def _terminate(signum, frame) -> None:
@@ -195,7 +258,15 @@ def fly(args: argparse.Namespace) -> int:
                     director.popen.send_signal(signal.SIGUSR1)
             if director in exited:
                 stream_lines(director)
-                code = director.returncode or (1 if lost else 0)
+                if director.returncode != 0:
+                    print(f"[fpr_fly] ERROR: the director exited with code {director.returncode}")
+                # a signal's negative code would leave fpr_fly as 256 - n
+                code = director.returncode if director.returncode > 0 else 0
+                code = code or (1 if lost or director.returncode else 0)
+                # never tear the simulator down under armed drones: with the director gone,
+                # their own failsafes land them first
+                if not land_without_director(run, graph, FAILSAFE_LANDING_TIMEOUT_S):
+                    code = code or 1
                 break
             if time.monotonic() - t0 > args.timeout:
                 print(f"[fpr_fly] wall-clock limit {args.timeout:.0f} s reached, stopping")
