@@ -1,10 +1,13 @@
 """Issue 26, findings 7 and 8: a process of the graph dying in flight, through fpr_fly itself.
 
-fpr_record is SIGKILLed 1 s (wall) after the trajectory started, fpr_estimator 3 s later. Before,
-fpr_fly tore the whole graph down at the first death, with no landing (the drones armed in
-OFFBOARD, the director's last words unread). Now it says loudly which process died, the flight
-goes on after the recorder's death; at the estimator's the director aborts (fpr_fly's SIGUSR1) and
-lands as on any abort, the runner waits for it and reads its output to the end, and exits 1."""
+fpr_record is SIGKILLed 1 s (wall) after the trajectory started, fpr_viz 2 s after that, and
+fpr_estimator 1 s into the landing that follows. Before, fpr_fly tore the whole graph down at the
+first death, with no landing (the drones armed in OFFBOARD, the director's last words unread).
+Now it says loudly which process died; the flight goes on after the recorder's death; at the
+viewer's the director aborts (fpr_fly's SIGUSR1) and lands as on any abort; the estimator's death
+mid-landing leaves the touchdown to the drones' own estimates; the runner waits for the director,
+reads its output to the end, and exits 1. And the director's own death
+(test_a_dead_director_...): the drones land on their failsafes before the graph stops."""
 
 from __future__ import annotations
 
@@ -22,30 +25,33 @@ from tests.test_faults import _port, write_graph
 pytestmark = pytest.mark.slow
 
 
-def _pgid_of(node: str, out) -> int:
-    """Process group of the graph process running `node` of this flight (its arguments name
-    out's folder: the output or the graph file), from /proc."""
+def _pgid_of(node: str, parent: int) -> int:
+    """Process group of the process running `node` that fpr_fly (pid `parent`) started, from
+    /proc."""
     for d in os.listdir("/proc"):
         if not d.isdigit():
             continue
         try:
             args = open(f"/proc/{d}/cmdline", "rb").read().replace(b"\0", b" ").decode()
+            stat = open(f"/proc/{d}/stat").read()
         except OSError:
             continue
-        if f"__node:={node}" in args and str(out.parent) in args:
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        if f"__node:={node}" in args and ppid == parent:
             return os.getpgid(int(d))
-    raise AssertionError(f"no process of {node} for {out}")
+    raise AssertionError(f"no process of {node} started by {parent}")
 
 
-def fly_and_kill(tmp, plan: list[tuple[float, str]], slot: int) -> dict:
-    """fpr_fly on the fault graph, SIGKILLing each node of `plan` (wall delay after the
-    trajectory started [s], node name) in turn. Its output, exit code and the kills done."""
+def fly_and_kill(tmp, plan: list[tuple], slot: int) -> dict:
+    """fpr_fly on the fault graph, SIGKILLing each node of `plan` (a line fpr_fly prints, wall
+    delay after it [s], node name[, another signal]) in turn. Its output, exit code and the
+    signals sent."""
     g = write_graph(tmp)
     out = tmp / "out"
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--graph", str(g), "--output", str(out)]
     cmd += ["--mavlink-base-port", str(_port(slot)), "--no-report", "--timeout", "400"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    text, kills, t_start = [], [], None
+    text, kills, t_seen = [], [], None
     plan = list(plan)
     end = time.monotonic() + 420
     try:
@@ -56,15 +62,19 @@ def fly_and_kill(tmp, plan: list[tuple[float, str]], slot: int) -> dict:
                 if not line:
                     break
                 text.append(line)
-                if t_start is None and "trajectory started" in line:
-                    t_start = time.monotonic()
-            if t_start is not None and plan and time.monotonic() >= t_start + plan[0][0]:
-                _, node = plan.pop(0)
+                if t_seen is None and plan and plan[0][0] in line:
+                    t_seen = time.monotonic()
+            if t_seen is not None and time.monotonic() >= t_seen + plan[0][1]:
+                _, _, node, *sig = plan.pop(0)
+                t_seen = None
+                # the next kill's line may have come already
+                if plan and plan[0][0] in "".join(text):
+                    t_seen = time.monotonic()
                 try:
-                    os.killpg(_pgid_of(node, out), signal.SIGKILL)
+                    os.killpg(_pgid_of(node, p.pid), sig[0] if sig else signal.SIGKILL)
                 except AssertionError as exc:
                     raise AssertionError("".join(text)[-3000:]) from exc
-                kills.append(node)
+                kills.append(node if not sig else f"{node} {signal.Signals(sig[0]).name}")
         p.wait(timeout=60)
     finally:
         if p.poll() is None:
@@ -79,27 +89,31 @@ def fly_and_kill(tmp, plan: list[tuple[float, str]], slot: int) -> dict:
 
 @pytest.fixture(scope="module")
 def crashed(tmp_path_factory):
-    return fly_and_kill(
-        tmp_path_factory.mktemp("crashes"), [(1.0, "fpr_record"), (4.0, "fpr_estimator")], 4
-    )
+    plan = [
+        ("trajectory started", 1.0, "fpr_record"),
+        ("the bag ends here", 2.0, "fpr_viz"),
+        # the estimator dies during the landing: the touchdown from the drones' own estimates
+        ("landing: every autopilot left OFFBOARD", 0.3, "fpr_estimator"),
+    ]
+    return fly_and_kill(tmp_path_factory.mktemp("crashes"), plan, 4)
 
 
-@pytest.mark.skip(
-    reason="flaky, not counted: failed 1 of 3 clean-clone runs (2026-12-24): right after the "
-    "recorder's SIGKILL the director aborted on 'drone 1: no status for 2.0 s', then the "
-    "estimator's kill left the landing without a touchdown ('touchdown: not reached')"
-)
 def test_a_dying_node_makes_the_director_land_and_the_runner_wait(crashed):
     res = crashed
     out = res["text"]
-    assert res["kills"] == ["fpr_record", "fpr_estimator"], out[-3000:]
+    assert res["kills"] == ["fpr_record", "fpr_viz", "fpr_estimator"], out[-3000:]
     assert "[fpr_fly] ERROR: fpr_record exited early with code -9" in out, out[-3000:]
     assert "the recorder is gone: the bag ends here" in out, out[-3000:]
+    # the recorder's death is no abort: the flight went on until the viewer's
+    assert out.index("FLIGHT ABORTED") > out.index("fpr_viz exited early"), out[-3000:]
+    assert "[fpr_fly] ERROR: fpr_viz exited early with code -9" in out, out[-3000:]
+    assert "[director] FLIGHT ABORTED: a process of the graph died" in out, out[-3000:]
     assert "[fpr_fly] ERROR: fpr_estimator exited early with code -9" in out, out[-3000:]
-    # the director landed as on an abort (the runner's notice or its own watchers, whichever
-    # came first), saw the touchdown from the drones' own estimates, disarmed every drone
-    assert "[director] FLIGHT ABORTED:" in out, out[-3000:]
+    # the estimate gone mid-landing: the touchdown seen from the drones' own estimates
+    assert "touchdown: not reached" not in out, out[-3000:]
     assert "landing: touchdown" in out, out[-3000:]
+    if out.index("fpr_estimator exited early") < out.index("landing: touchdown"):
+        assert "the state estimate was lost: seen from the drones' own" in out, out[-3000:]
     for k in (1, 2, 3):
         assert f"[director] relay{k}: disarmed" in out, (k, out[-3000:])
         log = (res["out"] / "logs" / f"relay{k}.log").read_text(errors="replace")
@@ -116,9 +130,17 @@ def test_a_dead_director_leaves_the_landing_to_the_failsafes_before_the_graph_st
     the whole graph at once (the simulator with the drones in the air). Now it stops the
     controller, each relay's watchdog stops its set-points, each autopilot's offboard-loss
     failsafe lands its drone and disarms it, and only then does the graph stop."""
-    res = fly_and_kill(tmp_path, [(1.0, "fpr_director")], 5)
+    plan = [
+        # first the director starved 2.5 s (> part_timeout_s, 2 s) of CPU: it must not take its
+        # own lateness for lost relays (a flaky abort "drone 1: no status for 2.0 s", loaded)
+        ("trajectory started", 0.5, "fpr_director", signal.SIGSTOP),
+        ("trajectory started", 2.5, "fpr_director", signal.SIGCONT),  # each after the last
+        ("trajectory started", 3.0, "fpr_director"),
+    ]
+    res = fly_and_kill(tmp_path, plan, 5)
     out = res["text"]
-    assert res["kills"] == ["fpr_director"], out[-3000:]
+    assert res["kills"] == ["fpr_director SIGSTOP", "fpr_director SIGCONT", "fpr_director"]
+    assert "FLIGHT ABORTED" not in out, out[-3000:]
     assert "[fpr_fly] ERROR: the director exited with code -9" in out, out[-3000:]
     assert "the director is gone with relay1, relay2, relay3 armed" in out, out[-3000:]
     for k in (1, 2, 3):

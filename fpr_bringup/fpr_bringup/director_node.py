@@ -178,6 +178,11 @@ class Director(Node):
         self.status: dict[int, DroneStatus] = {}
         self.status_wall: dict[int, float] = {}
         self.diag_wall = -math.inf
+        #: the last check of the parts, and the end of the director's last stall (no check for
+        #: more than STALL_S: starved of CPU, stopped) [s, monotonic]: after a stall every part
+        #: has part_timeout_s again to be heard, its messages may still be on their way in
+        self._checked_wall = -math.inf
+        self._resumed_wall = -math.inf
         self.aborted = False
         #: the go gate (wait_for_go): "before" the hover on the first sample, "waiting" in it,
         #: "given" once ~/go was called, "started" once the trajectory runs
@@ -497,10 +502,14 @@ class Director(Node):
         self.check_executor()
         now = time.monotonic()
         t_out = float(self.get_parameter("part_timeout_s").value)
+        if now - self._checked_wall > STALL_S and self._checked_wall > -math.inf:
+            self._resumed_wall = now  # the director itself was not running, not its parts
+        self._checked_wall = now
+        since = self._resumed_wall
         with self.lock:
-            diag_age = now - self.diag_wall
+            diag_age = now - max(self.diag_wall, since)
             status = dict(self.status)
-            ages = {i: now - self.status_wall.get(i, -math.inf) for i in status}
+            ages = {i: now - max(self.status_wall.get(i, -math.inf), since) for i in status}
         if diag_age > t_out:
             raise FlightError(f"no controller output for {diag_age:.1f} s (controller lost)")
         for r in self.relays:
@@ -666,11 +675,15 @@ class Director(Node):
             )
             return
         detector = self._touchdown_detector(self.bringup_z_m)
+        drones = self._touchdown_detector(0.0)  # offsets: the bring-up is at 0
+        lost = [False]
 
         def at_rest() -> bool:
             m = self._fresh_state()
-            if m is None:
-                return detector.update(self.sim_time(), None)
+            if m is None:  # the estimate gone mid-landing: the drones' own, as without one
+                lost[0] = True
+                offset = mean_offset_m(self._drone_positions(), self.bringup_drone_m)
+                return drones.update(self.sim_time(), offset)
             p = m.platform.position  # world frame [m]
             return detector.update(self.sim_time(), (p.x, p.y, p.z))
 
@@ -678,6 +691,8 @@ class Director(Node):
         if self._wait_sim("touchdown", at_rest, timeout, 120):
             m = self._fresh_state()
             z = f" at z = {m.platform.position.z:.2f} m" if m is not None else ""
+            if lost[0]:
+                z += "; the state estimate was lost: seen from the drones' own estimates"
             t = self.sim_time()
             self.say(
                 f"landing: touchdown (platform at rest{z}) at t = {t:.3f} s, "
@@ -781,6 +796,8 @@ def go_answer(wait_for_go: bool, phase: str) -> tuple[bool, str]:
 
 #: the spin thread's pause once nothing is ready [s] (the main thread polls every 50 ms)
 SPIN_PERIOD_S = 0.02
+#: a gap between two checks of the parts longer than this is the director's own stall [s]
+STALL_S = 1.0
 
 
 def spin_paced(ex: SingleThreadedExecutor, period_s: float = SPIN_PERIOD_S) -> None:
