@@ -36,7 +36,8 @@ FIFO_PRIORITY = 20
 #: `central` runs: fpr_mocap, fpr_estimator, fpr_controller in one process (central_process)
 CENTRAL_PROCESS = "fpr_central"
 #: `recorder` (with central): fpr_record in that process too (recorder_process)
-MODES = ("pipelined", "fifo", "central", "recorder")  # a run's mode: lockstep, or these joined by +
+#: `unsigned`: MAVLink 2 signing off (the flight graph signs every link by default)
+MODES = ("pipelined", "fifo", "central", "recorder", "unsigned")  # lockstep, or these joined by +
 COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
 
 
@@ -77,6 +78,8 @@ def fly(
         cmd += ["--set", f"central_process={CENTRAL_PROCESS}"]
     if "recorder" in parts:
         cmd += ["--set", f"recorder_process={CENTRAL_PROCESS}"]
+    if "unsigned" in parts:
+        cmd += ["--set", "mavlink_signing_key="]
     t0 = time.monotonic()
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.monotonic() - t0
@@ -176,7 +179,8 @@ def main() -> None:
         "period after their frame, `--set command_delay_periods=1`; `fifo`: the path's nodes on "
         f"SCHED_FIFO, `--set rt_priority={FIFO_PRIORITY}`; `central`: fpr_mocap, fpr_estimator "
         f"and fpr_controller in one process, `--set central_process={CENTRAL_PROCESS}`; "
-        f"`recorder`: fpr_record in it too, `--set recorder_process={CENTRAL_PROCESS}`). "
+        f"`recorder`: fpr_record in it too, `--set recorder_process={CENTRAL_PROCESS}`; "
+        "`unsigned`: MAVLink 2 signing off, `--set mavlink_signing_key=`). "
         "Mean absolute error "
         "(max in brackets); "
         "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",

@@ -23,6 +23,13 @@ variables:
     default: 14600
     description: "drone k's emulated PX4 listens on UDP port base + k - 1"
   seed: {default: 1, description: "seed of the simulator's noise, gusts and errors"}
+  mavlink_signing_key:
+    default: "${output}/keys/drone{k}.key"
+    description: >-
+      drone k's MAVLink 2 signing key file ({k}: its number), read by its relay and its
+      emulated PX4: inside the output folder, a fresh 32-byte key per drone and flight (mode
+      0600, made before the nodes start); elsewhere, a key file you made and set on that PX4,
+      outside the repository (docs/deploy.md); "" = signing off
   start_time_s:
     default: 10.0
     description: >-
@@ -78,6 +85,7 @@ nodes:
       lockstep_command_delay_periods: "${command_delay_periods}"
       command_source: mavlink
       mavlink_base_port: "${mavlink_base_port}"
+      mavlink_signing_key_file: "${mavlink_signing_key}"
       latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
       trace_file: "${output}/trace/fpr_sim.json"   # each hop's time: fpr_bringup.latency
     rt_priority: "${rt_priority}"
@@ -142,6 +150,7 @@ nodes:
       stamp_window_s: 0.05
       trace_file: "${output}/trace/relay${k}.json"
       px4_params: skip        # the emulated PX4 answers no parameter protocol
+      signing_key_file: "${mavlink_signing_key}"   # signed link: unsigned packets dropped
     lifecycle: true
     startup_order: 10
     rt_priority: "${rt_priority}"

@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from fpr_bringup.graph import GraphError, load_graph
-from fpr_bringup.runner import GraphRun, executable_path, stream_lines, tail
+from fpr_bringup.runner import GraphRun, RunnerError, executable_path, stream_lines, tail
 from fpr_model.description import DescriptionError
 
 DIRECTOR = "fpr_director"
@@ -96,7 +96,7 @@ def overrides_from(args: argparse.Namespace) -> dict:
         out["seed"] = args.seed
     for item in args.set:
         k, _, v = item.partition("=")
-        out[k] = yaml.safe_load(v)
+        out[k] = yaml.safe_load(v) if v else ""  # NAME= : the empty string, not None
     return out
 
 
@@ -274,6 +274,9 @@ def fly(args: argparse.Namespace) -> int:
             time.sleep(0.05)
     except KeyboardInterrupt:
         print("[fpr_fly] interrupted: stopping the graph")
+    except RunnerError as exc:  # e.g. a signing key file others can read: before any start
+        print(f"[fpr_fly] {exc}", file=sys.stderr)
+        code = 2
     finally:
         # the recorder goes last so the bag holds the whole shutdown
         order = [n.name for n in graph.nodes if n.name not in (RECORDER,)]

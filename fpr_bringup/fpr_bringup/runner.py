@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fpr_bringup.graph import Graph, NodeSpec, ProcessSpec
+from fpr_bringup.keys import SigningKeyError, prepare_signing_keys
 from fpr_bringup.scheduling import RtGuard, set_realtime
 
 
@@ -85,6 +86,10 @@ class GraphRun:
     def start(self, names: list[str] | None = None) -> None:
         """Start the processes that run any of the nodes `names` (all: None), once each."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        try:  # a fresh MAVLink signing key per drone and flight (fpr_bringup.keys)
+            prepare_signing_keys(self.graph)
+        except SigningKeyError as exc:
+            raise RunnerError(str(exc)) from exc
         started = {n for p in self.procs for n in p.members}
         for proc in self.graph.processes():
             members = [n.name for n in proc.nodes]

@@ -29,6 +29,7 @@ from launch_ros.actions import LifecycleNode, Node
 
 from fpr_bringup.fly import DIRECTOR, RECORDER, prepare_output
 from fpr_bringup.graph import load_graph, variable_declarations
+from fpr_bringup.keys import prepare_signing_keys
 from fpr_bringup.runner import command_line, executable_path
 from fpr_model.description import config_dir
 
@@ -109,6 +110,7 @@ def _nodes(context, *args, **kwargs):
         refused = prepare_output(Path(str(graph.variables.get("output", "out/flight"))))
         if refused:
             raise RuntimeError(refused)
+    prepare_signing_keys(graph)  # a fresh MAVLink signing key per drone and flight
     actions = []
     for proc in graph.processes():
         action = _process_action(proc)

@@ -165,7 +165,8 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "signing_key_file": (
         "",
         _S,
-        "file with the 32-byte MAVLink 2 signing key (raw or 64 hex digits); empty = signing off",
+        "file with the 32-byte MAVLink 2 signing key (raw or 64 hex digits; {k} in the path: "
+        "the drone's number); empty = signing off",
         None,
     ),
     "thrust_curve_file": (
@@ -338,7 +339,8 @@ class RelayNode(LifecycleNode):
         )
         cfg.validate()
         curve = self._load_curve()
-        key_file = str(self._p("signing_key_file"))
+        # "{k}": the drone's number (one key per drone, the flight graph's default)
+        key_file = str(self._p("signing_key_file")).replace("{k}", str(cfg.drone_index + 1))
         key = read_signing_key(key_file) if key_file else None
         link = MavlinkLink(
             str(self._p("connection")),

@@ -84,7 +84,11 @@ _PARAMS: dict[str, tuple] = {
     "command_source": ("direct", "direct (DroneCommand topics) | mavlink (UDP per drone)", None),
     "mavlink_base_port": (14600, "drone k listens on UDP base_port + k", (1, 65000)),
     "mavlink_bind_address": ("127.0.0.1", "address the MAVLink endpoints bind", None),
-    "mavlink_signing_key_file": ("", "MAVLink 2 signing key file; empty = signing off", None),
+    "mavlink_signing_key_file": (
+        "",
+        "MAVLink 2 signing key file ({k} in the path: the drone's number); empty = signing off",
+        None,
+    ),
     "telemetry_rate_hz": (
         50.0,
         "ATTITUDE/ATTITUDE_QUATERNION/LOCAL_POSITION_NED rate [Hz]",
@@ -394,8 +398,9 @@ class SimNode(Node):
             from fpr_sim.mavlink_endpoint import MavlinkEndpoint, read_signing_key
 
             keyfile = params["mavlink_signing_key_file"]
-            key = read_signing_key(keyfile) if keyfile else None
             for k in range(n):
+                # "{k}" in the path: drone k's own key (the flight graph's default)
+                key = read_signing_key(keyfile.replace("{k}", str(k + 1))) if keyfile else None
                 self.endpoints.append(
                     MavlinkEndpoint(
                         self.sim,
