@@ -181,6 +181,7 @@ class BagWriter:
         # fields stay empty: the compression is the storage's, inside the MCAP file)
         self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
+        _hash_every_channel(self._writer.storage)
         self._connections: dict[str, Any] = {}
         self._counts: dict[str, int] = {}
         self._lock = threading.Lock()
@@ -252,6 +253,35 @@ class BagWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _hash_every_channel(storage: Any) -> None:
+    """Make the MCAP storage write each channel's `topic_type_hash` (RIHS01, the type's
+    description hash) beside `offered_qos_profiles` in its metadata, as Jazzy's
+    rosbag2_storage_mcap does; rosbags writes the QoS only."""
+    from io import BytesIO
+
+    from rosbags.rosbag2 import storage_mcap as sm
+
+    def add_connection(connection: Any, offered_qos_profiles: str) -> None:
+        metadata = BytesIO()
+        for text in ("offered_qos_profiles", offered_qos_profiles, "topic_type_hash"):
+            sm.write_string(metadata, text)
+        sm.write_string(metadata, connection.digest)
+        ext = connection.ext
+        storage.channels.append(
+            sm.Channel(
+                connection.id,
+                connection.msgtype,
+                connection.topic,
+                ext.serialization_format,
+                metadata.getvalue(),
+            )
+        )
+        storage.channel_stats[connection.id] = 0
+        sm.write_channel(storage.chunk.bio, storage.channels[-1], storage.schemas)
+
+    storage.add_connection = add_connection
 
 
 class BagReader:

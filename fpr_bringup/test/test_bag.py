@@ -206,3 +206,29 @@ def test_bag_chunks_are_zstd_compressed(tmp_path):
     )
     r = BagReader(tmp_path / "bag")
     assert sum(1 for _ in r.messages(["/x"])) == 2000
+
+
+def test_every_channel_has_its_topic_type_hash(tmp_path):
+    """Issue 26, finding 11: the channels had no `topic_type_hash` (Jazzy's rosbag2_storage_mcap
+    writes one beside offered_qos_profiles). Now each has the RIHS01 hash of its type: for
+    fpr_msgs the one rosidl generated, for the others the one of Jazzy's definitions."""
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = tmp_path / "bag"
+    _write_samples(bag)
+    share = Path(get_package_share_directory("fpr_msgs")) / "msg"
+    jazzy = get_typestore(Stores.ROS2_JAZZY)
+    with next(bag.glob("*.mcap")).open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.channels
+    for ch in summary.channels.values():
+        msgtype = summary.schemas[ch.schema_id].name
+        assert set(ch.metadata) == {"offered_qos_profiles", "topic_type_hash"}, ch.metadata
+        got = ch.metadata["topic_type_hash"]
+        assert got.startswith("RIHS01_") and len(got) == 7 + 64, got
+        pkg, _, name = msgtype.split("/")
+        if pkg == "fpr_msgs":
+            rosidl = json.loads((share / f"{name}.json").read_text())["type_hashes"][0]
+            assert got == rosidl["hash_string"], msgtype
+        else:
+            assert got == jazzy.hash_rihs01(msgtype), msgtype
