@@ -210,7 +210,7 @@ def _param_literal(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
-        return v
+        return v or "''"  # `-p name:=` does not parse; '' is YAML's empty string
     return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
 
 

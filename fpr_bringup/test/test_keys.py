@@ -54,3 +54,23 @@ def test_signing_off_and_a_users_key_file(tmp_path):
     for k in (1, 2, 3):
         (mine.parent / f"drone{k}.key").chmod(0o600)
     assert prepare_signing_keys(graph) == []
+
+
+def test_signing_off_reaches_the_nodes_as_an_empty_key_file(tmp_path):
+    """`--set mavlink_signing_key=` gave `-p signing_key_file:=`, which rcl refuses to parse (every
+    relay died at its start); the empty string is passed as ''."""
+    import rclpy
+    from rclpy.node import Node
+
+    off = load_graph("flight", {"output": str(tmp_path / "out"), "mavlink_signing_key": ""})
+    relay = next(n for n in off.nodes if n.drone_index == 0)
+    args = relay.ros_args()
+    assert "signing_key_file:=''" in args
+    ctx = rclpy.Context()
+    rclpy.init(args=["--ros-args", "-p", "signing_key_file:=''"], context=ctx)
+    try:
+        node = Node("keys_probe", context=ctx)
+        assert node.declare_parameter("signing_key_file", "x").value == ""
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
