@@ -98,7 +98,7 @@ def crashed(tmp_path_factory):
     return fly_and_kill(tmp_path_factory.mktemp("crashes"), plan, 4)
 
 
-def test_a_dying_node_makes_the_director_land_and_the_runner_wait(crashed):
+def test_a_dying_node_makes_the_director_land_and_the_runner_wait(crashed, tmp_path, capsys):
     res = crashed
     out = res["text"]
     assert res["kills"] == ["fpr_record", "fpr_viz", "fpr_estimator"], out[-3000:]
@@ -121,6 +121,15 @@ def test_a_dying_node_makes_the_director_land_and_the_runner_wait(crashed):
     # its output read to the end: the last lifecycle steps after the disarms
     assert out.index("relay1: deactivate ok") > out.index("relay1: disarmed"), out[-3000:]
     assert "[fpr_fly] stopped" in out and res["rc"] == 1, (res["rc"], out[-2000:])
+    # the SIGKILLed recorder's bag (no metadata.yaml, no footer) still makes a report, which
+    # says where its data ends
+    from fpr_bringup.report import main as report
+
+    assert not (res["out"] / "bag" / "metadata.yaml").exists()
+    assert report([str(res["out"] / "bag"), "--out", str(tmp_path / "report")]) == 0
+    err = capsys.readouterr().err
+    assert "the bag was not closed" in err and "the data ends at" in err, err[-2000:]
+    assert "Incomplete bag" in (tmp_path / "report" / "table3.md").read_text()
 
 
 def test_a_dead_director_leaves_the_landing_to_the_failsafes_before_the_graph_stops(

@@ -255,6 +255,81 @@ class BagWriter:
         self.close()
 
 
+@dataclass
+class Recovery:
+    """What recover_bag() read from a bag its recorder never closed."""
+
+    path: Path  #: the recovered (closed) bag
+    message_counts: dict[str, int]
+    start_ns: int  #: first message's log time [ns]
+    end_ns: int  #: last message's log time [ns]: where the data ends
+    file_bytes: int  #: size of the source MCAP file(s)
+    read_bytes: int  #: bytes up to the end of the last whole record read
+    problem: str  #: why reading stopped ("" when the file ended cleanly with its footer)
+
+    def summary(self) -> str:
+        n = sum(self.message_counts.values())
+        span = (self.end_ns - self.start_ns) / 1e9 if n else 0.0
+        lost = self.file_bytes - self.read_bytes
+        return (
+            f"the bag was not closed (its recorder stopped without writing metadata.yaml and "
+            f"the MCAP footer): {n} messages on {len(self.message_counts)} topics recovered, "
+            f"{span:.2f} s of data; the data ends at {self.end_ns / 1e9:.3f} s (log time); "
+            f"{lost} of {self.file_bytes} bytes unreadable at the end ({self.problem or 'none'})"
+        )
+
+
+def recover_bag(src: str | Path, dst: str | Path) -> Recovery:
+    """Every whole record of a crashed bag's MCAP file(s) (a SIGKILLed recorder: no
+    metadata.yaml, no footer), read front to back without seeking (mcap's StreamReader), into a
+    new closed bag at `dst`; the half-written tail (an unfinished chunk) is dropped. The
+    types come from the schemas embedded in the file."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    src = Path(src)
+    files = sorted(src.glob("*.mcap")) if src.is_dir() else [src]
+    if not files:
+        raise BagError(f"{src}: no .mcap file to recover")
+    ts = make_typestore()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    counts: dict[str, int] = {}
+    first, last, size, read, problem = None, None, 0, 0, ""
+    with BagWriter(dst, typestore=ts) as w:
+        for f in files:
+            size += f.stat().st_size
+            with f.open("rb") as fh:
+                reader = StreamReader(fh, skip_magic=False, emit_chunks=False)
+                try:
+                    for rec in reader.records:
+                        if isinstance(rec, Schema):
+                            schemas[rec.id] = rec
+                        elif isinstance(rec, Channel):
+                            channels[rec.id] = rec
+                        elif isinstance(rec, Message):
+                            ch = channels.get(rec.channel_id)
+                            if ch is None:
+                                continue
+                            if ch.topic not in counts:
+                                sc = schemas[ch.schema_id]
+                                if sc.name not in ts.types:
+                                    types = get_types_from_msg(sc.data.decode(), sc.name)
+                                    ts.register(
+                                        {k: v for k, v in types.items() if k not in ts.fielddefs}
+                                    )
+                                w.add_topic(ch.topic, sc.name)
+                                counts[ch.topic] = 0
+                            w.write(ch.topic, rec.log_time, rec.data)
+                            counts[ch.topic] += 1
+                            first = rec.log_time if first is None else min(first, rec.log_time)
+                            last = rec.log_time if last is None else max(last, rec.log_time)
+                        read = fh.tell()
+                except Exception as exc:  # noqa: BLE001 - the truncated tail, whatever it is
+                    problem = f"{f.name}: {type(exc).__name__}: {exc}".strip()
+    return Recovery(Path(dst), counts, first or 0, last or 0, size, read, problem)
+
+
 def _hash_every_channel(storage: Any) -> None:
     """Make the MCAP storage write each channel's `topic_type_hash` (RIHS01, the type's
     description hash) beside `offered_qos_profiles` in its metadata, as Jazzy's

@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from fpr_bringup.bag import BagError, BagReader, stamp_ns
+from fpr_bringup.bag import BagError, BagReader, recover_bag, stamp_ns
 from fpr_model import quaternion as quat
 from fpr_model.description import RobotDescription, load_description
 
@@ -145,14 +145,17 @@ class FlightReport:
     #: the trajectory's window on the figures' clock [s]: before it the bring-up, after it the
     #: landing (thrusts there are commanded on the stand or after AUTO.LAND, not flown)
     window_s: tuple[float, float] = (-math.inf, math.inf)
+    #: a crashed bag's recovery (fpr_bringup.bag.Recovery.summary()): where its data ends
+    recovery: str = ""
 
     def _thrust_in(self, a: float, b: float) -> np.ndarray:
         keep = (self.thrust_t_s >= a) & (self.thrust_t_s <= b)
         return self.thrust_n[keep]
 
     def warnings(self) -> list[str]:
-        """One line per series with gaps (samples missing from the bag)."""
-        out = []
+        """One line per series with gaps (samples missing from the bag), and a crashed bag's
+        recovery first."""
+        out = [f"recovered: {self.recovery}"] if self.recovery else []
         for topic, c in self.continuity.items():
             if c["gaps"]:
                 out.append(
@@ -239,6 +242,7 @@ class FlightReport:
             f"{ORIENTATION_ERROR_DEFINITION}."
             + (" Paper: Six et al. 2021, Table 3 (real flight)." if paper else ""),
             "",
+            *([f"**Incomplete bag**: {self.recovery}.", ""] if self.recovery else []),
             "| coordinate | unit | mean abs error | max abs error |"
             + (" paper mean | paper max |" if paper else ""),
             "|---|---|---|---|" + ("---|---|" if paper else ""),
@@ -588,11 +592,24 @@ def main(argv: list[str] | None = None) -> int:
     if "--ros-args" in argv:
         argv = argv[: argv.index("--ros-args")]
     args = ap.parse_args(argv)
+    bag, recovered = args.bag, None
+    if Path(bag).is_dir() and not (Path(bag) / "metadata.yaml").exists():
+        # a recorder killed in flight: report on what its MCAP file holds, and say so
+        try:
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+            recovered = recover_bag(bag, Path(args.out) / "recovered_bag")
+        except (BagError, OSError) as exc:
+            print(f"fpr_report: {bag}: cannot recover the unclosed bag: {exc}", file=sys.stderr)
+            return 2
+        print(f"fpr_report: {bag}: {recovered.summary()}", file=sys.stderr)
+        bag = str(recovered.path)
     try:
-        rep = build_report(args.bag, args.robot, args.tracked)
+        rep = build_report(bag, args.robot, args.tracked)
     except (ReportError, FileNotFoundError, ValueError) as exc:
         print(f"fpr_report: {exc}", file=sys.stderr)
         return 2
+    if recovered is not None:
+        rep.recovery = recovered.summary()
     files = write_report(rep, args.out)
     print(rep.to_markdown())
     for w in rep.warnings():

@@ -16,6 +16,7 @@ from ament_index_python.packages import get_package_prefix
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
+from std_msgs.msg import String
 
 from fpr_bringup.bag import BagWriter
 from fpr_bringup.report import (
@@ -52,7 +53,10 @@ def _fill(msg, t: float, pos, h, q) -> None:
 
 
 def _write_flight(
-    path: Path, with_ground_truth: bool = True, lost: tuple[float, float] | None = None
+    path: Path,
+    with_ground_truth: bool = True,
+    lost: tuple[float, float] | None = None,
+    noise_bytes: int = 0,
 ) -> None:
     """10 s: reference at 100 Hz; ground truth at 200 Hz from -0.5 s to 10.5 s on stamps off the
     reference grid, with x + 1 cm, yaw +2 deg (about the platform axis), joint 1 + sin(t) deg,
@@ -83,6 +87,10 @@ def _write_flight(
         d = ControllerDiagnostics(thrust_n=[10.0 + 2.0 * math.sin(t), 11.0, min(18.0, 15 + t)])
         d.header.stamp.sec, d.header.stamp.nanosec = divmod(T0_NS + round(t * 1e9), 10**9)
         msgs.append(("/fpr/controller/diagnostics", t, d))
+    rng = np.random.default_rng(3)
+    for i in range(1000 if noise_bytes else 0):  # incompressible: a bag of many chunks
+        t = i * 0.01 + 0.001
+        msgs.append(("/noise", t, String(data=rng.bytes(noise_bytes).hex())))
     msgs.sort(key=lambda m: m[1])
     with BagWriter(path) as w:
         for topic, t, m in msgs:
@@ -90,7 +98,8 @@ def _write_flight(
                 continue
             if topic == "/fpr/ground_truth/state" and lost and lost[0] < t < lost[1]:
                 continue
-            w.add_topic(topic, f"fpr_msgs/msg/{type(m).__name__}")
+            pkg = type(m).__module__.split(".")[0]
+            w.add_topic(topic, f"{pkg}/msg/{type(m).__name__}")
             w.write(topic, T0_NS + round(max(t, 0.0) * 1e9), serialize_message(m))
 
 
@@ -371,3 +380,36 @@ def test_paper_columns_only_for_the_papers_robot(flight_bag):
     four = _coordinates(load_description("4dsr"))
     assert [c.name for c in four][6:] == ["leg1_rev", "leg2_rev", "leg3_rev", "leg4_rev"]
     assert all(c.paper_key is None for c in four)
+
+
+def test_a_bag_whose_recorder_was_killed_is_recovered_and_reported(tmp_path, capsys):
+    """Issue 26, finding 7: a SIGKILLed recorder leaves no metadata.yaml and no MCAP footer, and
+    fpr_report refused it. Its file cut at 60 % (the tail of a killed writer): the whole records
+    before the cut are recovered into a closed bag, the report is made from them and says the
+    bag was not closed and where its data ends."""
+    from fpr_bringup.bag import BagReader, recover_bag
+
+    flight_bag = tmp_path / "bag"
+    _write_flight(flight_bag, noise_bytes=2000)
+    full = next(flight_bag.glob("*.mcap"))
+    crashed = tmp_path / "crashed"
+    crashed.mkdir()
+    data = full.read_bytes()
+    (crashed / full.name).write_bytes(data[: int(0.6 * len(data))])
+    out = tmp_path / "report"
+    assert main([str(crashed), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "the bag was not closed" in err and "the data ends at" in err, err
+    assert "Incomplete bag" in (out / "table3.md").read_text()
+    table = json.loads((out / "table3.json").read_text())
+    assert table["warnings"][0].startswith("recovered: the bag was not closed")
+    # what was recovered is the bag's beginning, message for message
+    rec = recover_bag(crashed, tmp_path / "again")
+    whole, part = BagReader(flight_bag), BagReader(rec.path)
+    n = sum(rec.message_counts.values())
+    assert 0 < n < sum(whole.message_counts.values())
+    assert rec.end_ns < whole.end_time_ns and rec.problem, rec
+    a = [(m.topic, m.timestamp_ns, bytes(m.data)) for m in part.messages()]
+    b = [(m.topic, m.timestamp_ns, bytes(m.data)) for m in whole.messages()]
+    assert sorted(a) == sorted(x for x in b if x[1] <= rec.end_ns)
+    assert f"the data ends at {rec.end_ns / 1e9:.3f} s" in err
