@@ -165,4 +165,20 @@ def test_a_dead_director_leaves_the_landing_to_the_failsafes_before_the_graph_st
     z = [m.platform.position.z for m in truth]
     assert max(z) > 0.5, max(z)  # it flew
     assert z[-1] < 0.25, z[-1]  # and ended on the ground (ground_z_m 0.1)
+    # finding 10: every DroneStatus a relay published while active is in the bag (the recorder
+    # subscribed 2.9 s late when its discovery ran on the simulated clock)
+    for k in (1, 2, 3):
+        last = {}
+        for arr in bag("/diagnostics"):
+            for st in arr.status:
+                if st.name.endswith(f"drone{k} relay"):
+                    last = {kv.key: kv.value for kv in st.values}
+        n = int(last["statuses_published_active"])
+        first, end = (int(v) for v in last["statuses_published_active_stamps_ns"].split())
+        stamps = [
+            m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            for m in bag(f"/fpr/drone{k}/status")
+        ]
+        assert n > 20, (k, n)
+        assert sum(first <= s <= end for s in stamps) == n, (k, n, len(stamps))
     assert res["rc"] == 1, (res["rc"], out[-2000:])

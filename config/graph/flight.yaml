@@ -184,7 +184,8 @@ nodes:
   - name: fpr_record
     package: fpr_bringup
     executable: fpr_record
-    parameters: {use_sim_time: true, output: "${output}/bag"}
+    # robot: its drones' topics subscribed at once (every DroneStatus from the relays' start)
+    parameters: {use_sim_time: true, output: "${output}/bag", robot: "${robot}"}
     process: "${recorder_process}"
     host: central
 

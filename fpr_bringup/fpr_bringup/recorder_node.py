@@ -9,8 +9,8 @@ receive time on the node's clock (wall time; sim time with use_sim_time, as `ros
 summary + metadata.yaml), so `ros2 bag info` opens it.
 
 Parameters: output (bag directory, must not exist; default fpr_bag_<date>_<time>), topics
-(string[]), all (bool), exclude (string[]), depth (int, reader queue), discovery_period_s (float),
-duration_s (float, 0 = until stopped).
+(string[]), all (bool), exclude (string[]), depth (int, reader queue), robot (its drones' topics
+subscribed at once), discovery_period_s (float), duration_s (float, 0 = until stopped).
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from rclpy.signals import SignalHandlerOptions
 from fpr_bringup.bag import (
     DEFAULT_EXCLUDE,
     DEFAULT_RECORD_TOPICS,
+    INTERFACE_PATTERNS,
     INTERFACE_TOPICS,
     BagError,
     BagWriter,
@@ -106,6 +107,15 @@ class RecorderNode(Node):
             ),
         )
         self.declare_parameter(
+            "robot",
+            "",
+            ParameterDescriptor(
+                type=ParameterType.PARAMETER_STRING,
+                description="robot description: its drones' topics (/fpr/drone<k>/...) are "
+                "subscribed at once, before their publishers exist ('': when discovered)",
+            ),
+        )
+        self.declare_parameter(
             "discovery_period_s",
             1.0,
             ParameterDescriptor(
@@ -142,6 +152,19 @@ class RecorderNode(Node):
         except BagError as exc:
             raise ValueError(f"parameter 'output': {exc}") from exc
         self.get_logger().info(f"recording into {self.writer.path}")
+        # names subscribed at once, before any publisher exists: the contract's fixed names,
+        # and with a robot its drones' (a relay active before discovery found its status
+        # topic published DroneStatus the bag never had)
+        self._early = {n: t for n, (t, _) in INTERFACE_TOPICS.items() if n in self._topics}
+        robot = str(self.get_parameter("robot").value)
+        if robot:
+            from fpr_model.description import load_description
+
+            n_drones = len(load_description(robot).drones)
+            for pattern, (msgtype, _) in INTERFACE_PATTERNS.items():
+                if pattern.startswith("/fpr/drone*/"):
+                    for k in range(1, n_drones + 1):
+                        self._early[pattern.replace("drone*", f"drone{k}", 1)] = msgtype
         # topic -> (subscription, qos, qos decided from seen publishers)
         self._subs: dict[str, tuple[Any, TopicQos, bool]] = {}
         self._failed: set[str] = set()
@@ -165,10 +188,9 @@ class RecorderNode(Node):
 
     def _poll(self) -> None:
         discovered = {n: list(t) for n, t in self.get_topic_names_and_types()}
-        # exact names of the contract are subscribed at once, before any publisher exists
-        for name in self._topics:
-            if name in INTERFACE_TOPICS and name not in discovered:
-                discovered[name] = [INTERFACE_TOPICS[name][0]]
+        for name, msgtype in self._early.items():
+            if name not in discovered:
+                discovered[name] = [msgtype]
         for topic, msgtype in select_topics(
             discovered, self._topics, self._all, self._exclude
         ).items():

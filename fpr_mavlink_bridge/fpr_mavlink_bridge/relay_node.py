@@ -249,6 +249,8 @@ class RelayNode(LifecycleNode):
         self._active = False
         self._entities: list[Any] = []
         self._status_pub = None
+        #: DroneStatus published while active: count, first and last header stamps [ns]
+        self._active_statuses = (0, 0, 0)
         self._diag_pub = None
         self._rejection_logged: dict[str, float] = {}
         self._clock_offset = ClockOffsetEstimator()  # wall clock (time.time) vs command stamps
@@ -631,7 +633,12 @@ class RelayNode(LifecycleNode):
             if self._core is None or self._status_pub is None:
                 return
             st = self._core.status(self._now())
-        self._status_pub.publish(self._status_msg(st))
+            msg = self._status_msg(st)
+            self._status_pub.publish(msg)
+            if self._active:  # in /diagnostics: a bag can be checked for every one of them
+                stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+                n, first, _ = self._active_statuses
+                self._active_statuses = (n + 1, first if n else stamp, stamp)
 
     def _status_msg(self, st: RelayStatus) -> DroneStatus:
         m = DroneStatus()
@@ -676,6 +683,11 @@ class RelayNode(LifecycleNode):
             d = self._diagnostic(st)
             offset_s = self._clock_offset.offset_s(time.time())
             d.values.append(KeyValue(key="clock_offset_s", value=f"{offset_s:.4f}"))
+            n, first, last = self._active_statuses
+            d.values.append(KeyValue(key="statuses_published_active", value=str(n)))
+            d.values.append(
+                KeyValue(key="statuses_published_active_stamps_ns", value=f"{first} {last}")
+            )
             arr.status.append(d)
             self._diag_pub.publish(arr)
 
