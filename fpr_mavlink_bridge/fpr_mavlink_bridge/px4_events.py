@@ -46,6 +46,18 @@ def frame_header(frame: bytes | bytearray) -> tuple[int, int, int, int] | None:
     return None
 
 
+def signature_ok(frame: bytes | bytearray, secret_key: bytes) -> bool:
+    """Whether a raw MAVLink 2 frame carries a valid signature for `secret_key` (pymavlink
+    checks none on a message id outside its dialect, such as PX4's EVENT)."""
+    import hashlib
+
+    if len(frame) < 12 + 13 or frame[0] != 0xFD or not frame[2] & 0x01:
+        return False
+    body, link, stamp, sig = frame[:-13], frame[-13:-12], frame[-12:-6], frame[-6:]
+    digest = hashlib.sha256(bytes(secret_key) + bytes(body) + bytes(link) + bytes(stamp))
+    return digest.digest()[:6] == bytes(sig)
+
+
 def frame_payload(frame: bytes | bytearray) -> bytes:
     """The payload of a MAVLink 2 frame, zero-padded back to its full length by the caller."""
     if len(frame) < 10 or frame[0] != 0xFD:
@@ -195,14 +207,28 @@ def encode_event(
     sequence: int,
     level: int,
     arguments: bytes = b"",
+    signing=None,
 ) -> bytes:
-    """One unsigned MAVLink 2 EVENT frame, as PX4 sends it (for the emulated autopilots)."""
+    """One MAVLink 2 EVENT frame, as PX4 sends it (for the emulated autopilots). `signing`: a
+    pymavlink MAVLinkSigning with a secret_key: the frame is signed as pymavlink signs (the
+    MAVLink 2 signature: link id, 48-bit timestamp, first 6 bytes of SHA-256(key, frame, link
+    id, timestamp)) and its timestamp advanced."""
     payload = struct.pack(
         "<IIHBBB", event_id, time_boot_ms & 0xFFFFFFFF, sequence & 0xFFFF, 0, 0, level | level << 4
     ) + arguments[:40].ljust(40, b"\0")
     payload = payload.rstrip(b"\0") or b"\0"  # MAVLink 2 cuts trailing zeros
-    head = bytes([0xFD, len(payload), 0, 0, seq & 0xFF, sysid, compid]) + MSG_ID_EVENT.to_bytes(
-        3, "little"
-    )
+    signed = signing is not None and signing.secret_key is not None
+    head = bytes(
+        [0xFD, len(payload), 1 if signed else 0, 0, seq & 0xFF, sysid, compid]
+    ) + MSG_ID_EVENT.to_bytes(3, "little")
     crc = _x25(head[1:] + payload + bytes([_EVENT_CRC_EXTRA]))
-    return head + payload + crc.to_bytes(2, "little")
+    frame = head + payload + crc.to_bytes(2, "little")
+    if not signed:
+        return frame
+    import hashlib
+
+    stamp = struct.pack("<Q", signing.timestamp)[:6]
+    signing.timestamp += 1
+    link = bytes([signing.link_id & 0xFF])
+    digest = hashlib.sha256(bytes(signing.secret_key) + frame + link + stamp).digest()
+    return frame + link + stamp + digest[:6]

@@ -36,6 +36,7 @@ from fpr_mavlink_bridge.px4_events import (  # noqa: E402
     EventCatalog,
     decode_event,
     frame_header,
+    signature_ok,
 )
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
 from fpr_mavlink_bridge.vision import (  # noqa: E402
@@ -386,6 +387,7 @@ class MavlinkLink:
             self.conn.setup_signing(
                 signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _mav, _id: False
             )
+        self.unknown_signature_rejected = 0
         self.bad_data_count = 0
         self.last_bad_data_reason = ""
         self.truncated_frame_count = 0
@@ -405,7 +407,19 @@ class MavlinkLink:
     @property
     def signature_rejected_count(self) -> int:
         """Packets dropped for a missing or wrong signature (0 when signing is off)."""
-        return int(self.conn.mav.signing.reject_count) if self.signing else 0
+        if not self.signing:
+            return 0
+        return int(self.conn.mav.signing.reject_count) + self.unknown_signature_rejected
+
+    def signed_if_signing(self, msg) -> bool:
+        """On a signed link, whether a message outside the dialect (pymavlink checks none:
+        PX4's EVENT) is validly signed; it is dropped and counted otherwise."""
+        if not self.signing or msg.get_msgId() >= 0:
+            return True
+        if signature_ok(msg.get_msgbuf(), self.conn.mav.signing.secret_key):
+            return True
+        self.unknown_signature_rejected += 1
+        return False
 
     @property
     def mav_count(self) -> int:
@@ -895,6 +909,8 @@ class RelayCore:
                 "autopilot's HEARTBEAT arrives",
             )
         for msg in self.link.poll():
+            if not self.link.signed_if_signing(msg):
+                continue
             try:
                 self._count_sequence(msg)
                 self._handle(msg, now)

@@ -686,3 +686,31 @@ def test_fake_px4_with_a_key_drops_unsigned_and_wrongly_signed_frames():
         assert fake.wait_for(lambda: len(fake.messages("HEARTBEAT")) == 1, 2.0)
         assert len(fake.bad_data) == 2
     sock.close()
+
+
+def test_a_signed_event_passes_a_signed_link_and_a_wrong_key_does_not():
+    """The emulated PX4 signs its EVENTs on a signed link (pymavlink's packer cannot: EVENT is
+    not in the pinned dialect), so a refusal's reason still reaches a signing relay."""
+    from fpr_mavlink_bridge.px4_events import MSG_ID_EVENT, encode_event, frame_header
+
+    key = bytes(range(32))
+    tx = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    tx.signing.secret_key, tx.signing.link_id = key, 1
+    tx.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+    frames = [
+        encode_event(i, 1, 1, 0x0102089D, 1000 + i, i, 2, signing=tx.signing) for i in range(3)
+    ]
+    unsigned = encode_event(9, 1, 1, 0x0102089D, 2000, 9, 2)
+    for k, expect in ((key, 3), (bytes(32), 0)):
+        # the relay's link on a signed connection (pymavlink itself checks no signature on a
+        # message outside its dialect: every frame here parses)
+        link = MavlinkLink("udpout:127.0.0.1:9", 255, 191, signing_key=k)
+        mav = link.conn.mav
+        mav.robust_parsing = True
+        got = [m for f in [*frames, unsigned] for m in (mav.parse_buffer(f) or [])]
+        assert len(got) == 4 and all(m.get_msgId() < 0 for m in got)
+        events = [m for m in got if link.signed_if_signing(m)]
+        link.close()
+        assert len(events) == expect, k
+        assert all(frame_header(m.get_msgbuf())[3] == MSG_ID_EVENT for m in events)
+        assert link.signature_rejected_count == 4 - expect

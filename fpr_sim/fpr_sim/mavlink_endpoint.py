@@ -310,12 +310,19 @@ class MavlinkEndpoint:
             self._send_event(EVENT_NO_OFFBOARD_SIGNAL, 3)
 
     def _send_event(self, event_id: int, level: int) -> None:
-        if not self.peer_known or self.signing:  # encode_event does not sign
+        if not self.peer_known:
             return
         self._event_seq += 1
         mav = self.conn.mav
         frame = encode_event(
-            mav.seq, self.sysid, 1, event_id, self._time_boot_ms(), self._event_seq, level
+            mav.seq,
+            self.sysid,
+            1,
+            event_id,
+            self._time_boot_ms(),
+            self._event_seq,
+            level,
+            signing=mav.signing if self.signing else None,
         )
         mav.seq = (mav.seq + 1) % 256
         self.conn.write(frame)
