@@ -182,3 +182,22 @@ def test_a_dead_director_leaves_the_landing_to_the_failsafes_before_the_graph_st
         assert n > 20, (k, n)
         assert sum(first <= s <= end for s in stamps) == n, (k, n, len(stamps))
     assert res["rc"] == 1, (res["rc"], out[-2000:])
+
+
+def test_a_node_dead_at_the_start_gives_the_director_a_clean_abort(tmp_path):
+    """fpr_fly's SIGUSR1 for a process that died at once (an unknown parameter) reached the
+    director while it was still being made, before its handler: SIGUSR1's default killed it
+    (exit -10, no word said). Now it aborts the bring-up and exits 1."""
+    import json
+
+    g = write_graph(tmp_path, estimator={"no_such_parameter": 1.0})
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--graph", str(g), "--output", str(out)]
+    cmd += ["--mavlink-base-port", str(_port(3)), "--no-report", "--timeout", "300"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=330)
+    text = p.stdout + p.stderr
+    assert "[fpr_fly] ERROR: fpr_estimator exited early" in text, text[-3000:]
+    codes = json.loads((out / "exit_codes.json").read_text())["codes"]
+    assert codes["fpr_director"] == 1, (codes, text[-3000:])
+    assert "[director] FLIGHT ABORTED" in text, text[-3000:]
+    assert p.returncode == 1, (p.returncode, text[-2000:])

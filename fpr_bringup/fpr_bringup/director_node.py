@@ -824,10 +824,14 @@ def main(args: list[str] | None = None) -> None:
         return
     # Ctrl-C or SIGTERM unwinds the sequence into the landing below with the context valid
     # (rclpy's own handler invalidated it first: the landing's service calls then failed)
+    # fpr_fly's SIGUSR1 may come while the node is being made: SIGUSR1's default would kill it
+    early = []
+    signal.signal(signal.SIGUSR1, lambda *_: early.append(True))
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     interrupt_on_signals()
     node = Director()
     signal.signal(signal.SIGUSR1, lambda *_: setattr(node, "process_lost", True))
+    node.process_lost = bool(early)
     ex = SingleThreadedExecutor()  # cheaper than the multi-threaded one; the main thread only polls
     ex.add_node(node)
     spin = threading.Thread(target=spin_paced, args=(ex,), daemon=True)

@@ -47,7 +47,7 @@ SENSOR_QOS = profile("/mocap/frame")
 STATE_QOS = profile("/fpr/state")
 #: /fpr/drone<k>/command: reliable, keep last 1 (only the newest set-point counts)
 COMMAND_QOS = profile("/fpr/drone1/command")
-#: /fpr/drone<k>/status: best effort; the relay keeps the last 5
+#: /fpr/drone<k>/status: reliable; the relay keeps the last 5
 STATUS_QOS = profile("/fpr/drone1/status", depth=5)
 #: /diagnostics: reliable, keep last 10 (what diagnostic_aggregator subscribes with)
 DIAGNOSTICS_QOS = profile("/diagnostics")

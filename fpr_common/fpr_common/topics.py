@@ -20,7 +20,7 @@ class TopicQos:
     depth: int = 10
 
 
-#: sensor data (MOCAP, statuses): a late sample is worthless, best effort
+#: sensor data (MOCAP): a late sample is worthless, best effort
 SENSOR = TopicQos("best_effort", "volatile", 10)
 #: logs and records (reference, diagnostics, ground truth): reliable, a queue of 10
 RELIABLE_10 = TopicQos("reliable", "volatile", 10)
@@ -47,7 +47,9 @@ INTERFACE_TOPICS: dict[str, tuple[str, TopicQos]] = {
 INTERFACE_PATTERNS: dict[str, tuple[str, TopicQos]] = {
     "/mocap/*/pose": ("geometry_msgs/msg/PoseStamped", SENSOR),
     "/fpr/drone*/command": ("fpr_msgs/msg/DroneCommand", RELIABLE_1),
-    "/fpr/drone*/status": ("fpr_msgs/msg/DroneStatus", SENSOR),
+    # reliable: the recorder gets every one (best effort, one was lost in a loaded flight);
+    # the director reads them best effort
+    "/fpr/drone*/status": ("fpr_msgs/msg/DroneStatus", TopicQos("reliable", "volatile", 5)),
 }
 
 
