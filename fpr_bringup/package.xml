@@ -30,6 +30,7 @@
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <!-- also needs rosbags (pip): writes/reads rosbag2 MCAP bags; no rosdep key; installed by tools/bootstrap from requirements.txt -->
+  <!-- also needs mcap (pip): fpr_report reads a killed recorder's bag front to back; no rosdep key; from requirements.txt -->
   <!-- tests also need mcap and mcap-ros2-support (pip): independent read-back of the bags; no rosdep keys -->
 
   <test_depend>python3-pytest</test_depend>

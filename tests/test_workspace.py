@@ -132,6 +132,7 @@ PIP_ONLY = {
     "pymavlink": "pymavlink",
     "mujoco": "mujoco",
     "rosbags": "rosbags",
+    "mcap": "mcap",
     "qtm_rt": "qtm-rt",
     "imageio_ffmpeg": "imageio-ffmpeg",
 }
