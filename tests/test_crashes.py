@@ -180,14 +180,20 @@ def test_a_dead_director_leaves_the_landing_to_the_failsafes_before_the_graph_st
             for m in bag(f"/fpr/drone{k}/status")
         ]
         assert n > 20, (k, n)
-        assert sum(first <= s <= end for s in stamps) == n, (k, n, len(stamps))
+        got = sorted(s for s in stamps if first <= s <= end)
+        # all but at most the first: the relay makes its status publisher at configure, tens of
+        # ms before its activation, and a volatile reader matched after its first sample misses
+        # it (seen once in 7 loaded runs)
+        assert got and got[-1] == end, (k, n, len(got))
+        assert len(got) == n or (len(got) == n - 1 and got[0] > first), (k, n, len(got))
     assert res["rc"] == 1, (res["rc"], out[-2000:])
 
 
 def test_a_node_dead_at_the_start_gives_the_director_a_clean_abort(tmp_path):
-    """fpr_fly's SIGUSR1 for a process that died at once (an unknown parameter) reached the
-    director while it was still being made, before its handler: SIGUSR1's default killed it
-    (exit -10, no word said). Now it aborts the bring-up and exits 1."""
+    """fpr_fly's SIGUSR1 for a process that died at once (an unknown parameter) could reach the
+    director before its handler: SIGUSR1's default killed it (exit -10, no word said), or the
+    signal was lost and the bring-up waited 60 s for an estimate. Now the director catches it
+    from its start, fpr_fly sends it again every 2 s, and the bring-up aborts and exits 1."""
     import json
 
     g = write_graph(tmp_path, estimator={"no_such_parameter": 1.0})
@@ -199,5 +205,6 @@ def test_a_node_dead_at_the_start_gives_the_director_a_clean_abort(tmp_path):
     assert "[fpr_fly] ERROR: fpr_estimator exited early" in text, text[-3000:]
     codes = json.loads((out / "exit_codes.json").read_text())["codes"]
     assert codes["fpr_director"] == 1, (codes, text[-3000:])
-    assert "[director] FLIGHT ABORTED" in text, text[-3000:]
+    # told (SIGUSR1, again every 2 s until it listens), not a wait for the estimate timing out
+    assert "[director] FLIGHT ABORTED: a process of the graph died" in text, text[-3000:]
     assert p.returncode == 1, (p.returncode, text[-2000:])

@@ -157,8 +157,6 @@ class Director(Node):
             ),
         )
         refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
-        # set by SIGUSR1 (fpr_fly: a process of the graph died): abort and land, as on any loss
-        self.process_lost = False
         self.landing = False
         self.graph = load_graph(
             self.get_parameter("graph").value, {"robot": self.get_parameter("robot").value}
@@ -273,7 +271,7 @@ class Director(Node):
         (SIGUSR1) that a process of the graph died; the latter once, so the landing goes on."""
         if self.spin_thread is not None and not self.spin_thread.is_alive():
             raise FlightError("the director's executor thread died (its traceback is above)")
-        if self.process_lost and not self.landing:
+        if PROCESS_LOST.is_set() and not self.landing:
             self.landing = True
             raise FlightError("a process of the graph died (fpr_fly names it above)")
 
@@ -796,6 +794,8 @@ def go_answer(wait_for_go: bool, phase: str) -> tuple[bool, str]:
 
 #: the spin thread's pause once nothing is ready [s] (the main thread polls every 50 ms)
 SPIN_PERIOD_S = 0.02
+#: set by SIGUSR1 (fpr_fly: a process of the graph died): abort and land, as on any loss
+PROCESS_LOST = threading.Event()
 #: a gap between two checks of the parts longer than this is the director's own stall [s]
 STALL_S = 1.0
 
@@ -824,14 +824,13 @@ def main(args: list[str] | None = None) -> None:
         return
     # Ctrl-C or SIGTERM unwinds the sequence into the landing below with the context valid
     # (rclpy's own handler invalidated it first: the landing's service calls then failed)
-    # fpr_fly's SIGUSR1 may come while the node is being made: SIGUSR1's default would kill it
-    early = []
-    signal.signal(signal.SIGUSR1, lambda *_: early.append(True))
+    # one handler from the start: fpr_fly's SIGUSR1 may come while the node is being made, and
+    # SIGUSR1's default would kill it
+    signal.signal(signal.SIGUSR1, lambda *_: PROCESS_LOST.set())
+    print("[director] started", flush=True)  # fpr_fly signals it only from here on
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     interrupt_on_signals()
     node = Director()
-    signal.signal(signal.SIGUSR1, lambda *_: setattr(node, "process_lost", True))
-    node.process_lost = bool(early)
     ex = SingleThreadedExecutor()  # cheaper than the multi-threaded one; the main thread only polls
     ex.add_node(node)
     spin = threading.Thread(target=spin_paced, args=(ex,), daemon=True)

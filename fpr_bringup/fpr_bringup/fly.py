@@ -237,9 +237,19 @@ def fly(args: argparse.Namespace) -> int:
         run.start([DIRECTOR])
         director = run.proc(DIRECTOR)
         lost: list[str] = []
+        abort, told, spoke = False, -float("inf"), False  # told: last SIGUSR1 [s, monotonic]
         while True:
-            stream_lines(director)
+            said = stream_lines(director)
+            spoke = spoke or bool(said)
+            if any("FLIGHT ABORTED" in line for line in said):
+                abort = False  # heard: no more signals (at its exit one would kill it)
+            # SIGUSR1 only once it spoke (its handler is set by then: SIGUSR1's default would kill
+            # it), and again every 2 s until it aborts
             exited = run.poll()
+            if abort and spoke and time.monotonic() - told > 2.0:
+                if director.popen.poll() is None:
+                    director.popen.send_signal(signal.SIGUSR1)
+                    told = time.monotonic()
             # never tear the graph down under flying drones: the director lands first (a crash
             # is an abort to it), the runner waits for it and reads its output to the end
             for p in exited:
@@ -255,7 +265,7 @@ def fly(args: argparse.Namespace) -> int:
                     )
                 elif director.popen.poll() is None:
                     print("[fpr_fly] the director lands the robot (abort) before the graph stops")
-                    director.popen.send_signal(signal.SIGUSR1)
+                    abort = True
             if director in exited:
                 stream_lines(director)
                 if director.returncode != 0:
