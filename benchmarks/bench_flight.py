@@ -38,7 +38,8 @@ CENTRAL_PROCESS = "fpr_central"
 #: `recorder` (with central): fpr_record in that process too (recorder_process)
 #: `px4_sitl`: three real PX4 SITL in lockstep instead of the emulated PX4s (graph variable
 #: autopilot, docs/px4.md), from $FPR_PX4_SITL (a directory with bin/px4 and etc/)
-MODES = ("pipelined", "fifo", "central", "recorder", "px4_sitl")  # lockstep, or these joined by +
+#: `unsigned`: MAVLink 2 signing off (the flight graph signs every link by default)
+MODES = ("pipelined", "fifo", "central", "recorder", "px4_sitl", "unsigned")  # or joined by +
 COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
 
 
@@ -92,6 +93,8 @@ def fly(
         cmd += ["--set", f"mavlink_base_port={14540 + base}"]
         cmd += ["--set", f"autopilot_system_base={base + 1}"]
         cmd += ["--set", f"px4_events_file={root / 'etc' / 'extras' / 'all_events.json.xz'}"]
+    if "unsigned" in parts:
+        cmd += ["--set", "mavlink_signing_key="]
     t0 = time.monotonic()
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.monotonic() - t0
@@ -193,7 +196,8 @@ def main() -> None:
         f"and fpr_controller in one process, `--set central_process={CENTRAL_PROCESS}`; "
         f"`recorder`: fpr_record in it too, `--set recorder_process={CENTRAL_PROCESS}`; "
         "`px4_sitl`: three real PX4 SITL in lockstep instead of the emulated PX4s, "
-        "`--set autopilot=px4_sitl`, docs/px4.md). "
+        "`--set autopilot=px4_sitl`, docs/px4.md; "
+        "`unsigned`: MAVLink 2 signing off, `--set mavlink_signing_key=`). "
         "Mean absolute error "
         "(max in brackets); "
         "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",

@@ -52,6 +52,13 @@ variables:
       the MOCAP body each relay forwards to its autopilot as external vision ("": none, the
       emulated PX4 reads the truth; PX4 SITL: its drone, ${drone})
   seed: {default: 1, description: "seed of the simulator's noise, gusts and errors"}
+  mavlink_signing_key:
+    default: "${output}/keys/drone{k}.key"
+    description: >-
+      drone k's MAVLink 2 signing key file ({k}: its number), read by its relay and its
+      emulated PX4: inside the output folder, a fresh 32-byte key per drone and flight (mode
+      0600, made before the nodes start); elsewhere, a key file you made and set on that PX4,
+      outside the repository (docs/deploy.md); "" = signing off
   start_time_s:
     default: 10.0
     description: >-
@@ -95,6 +102,7 @@ implies:
       relay_link: udpin
       px4_params: check
       vision_body: "${drone}"
+      mavlink_signing_key: ""   # no key is set on a fresh PX4 SITL: its links are unsigned
 nodes:
   - name: fpr_sim
     package: fpr_sim
@@ -118,6 +126,7 @@ nodes:
       autopilot_backend: "${autopilot}"
       px4_output_dir: "${output}"   # px4_sitl: px4/wd_<k>/, logs/px4_<k>.log
       px4_instance_base: "${px4_instance_base}"
+      mavlink_signing_key_file: "${mavlink_signing_key}"
       latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
       trace_file: "${output}/trace/fpr_sim.json"   # each hop's time: fpr_bringup.latency
     rt_priority: "${rt_priority}"
@@ -184,6 +193,7 @@ nodes:
       px4_params: "${px4_params}"   # skip: the emulated PX4 answers no parameter protocol
       vision_body: "${vision_body}"
       px4_events_file: "${px4_events_file}"
+      signing_key_file: "${mavlink_signing_key}"   # signed link: unsigned packets dropped
     lifecycle: true
     startup_order: 10
     rt_priority: "${rt_priority}"
@@ -217,7 +227,8 @@ nodes:
   - name: fpr_record
     package: fpr_bringup
     executable: fpr_record
-    parameters: {use_sim_time: true, output: "${output}/bag"}
+    # robot: its drones' topics subscribed at once (every DroneStatus from the relays' start)
+    parameters: {use_sim_time: true, output: "${output}/bag", robot: "${robot}"}
     process: "${recorder_process}"
     host: central
 

@@ -169,11 +169,15 @@ class Landing:
             )
             return
         detector = self._touchdown_detector(self.bringup_z_m)
+        drones = self._touchdown_detector(0.0)  # offsets: the bring-up is at 0
+        lost = [False]
 
         def at_rest() -> bool:
             m = self._fresh_state()
-            if m is None:
-                return detector.update(self.sim_time(), None)
+            if m is None:  # the estimate gone mid-landing: the drones' own, as without one
+                lost[0] = True
+                offset = mean_offset_m(self._drone_positions(), self.bringup_drone_m)
+                return drones.update(self.sim_time(), offset)
             p = m.platform.position  # world frame [m]
             return detector.update(self.sim_time(), (p.x, p.y, p.z))
 
@@ -181,6 +185,8 @@ class Landing:
         if self._wait_sim("touchdown", at_rest, timeout, 120):
             m = self._fresh_state()
             z = f" at z = {m.platform.position.z:.2f} m" if m is not None else ""
+            if lost[0]:
+                z += "; the state estimate was lost: seen from the drones' own estimates"
             t = self.sim_time()
             self.say(
                 f"landing: touchdown (platform at rest{z}) at t = {t:.3f} s, "

@@ -125,8 +125,6 @@ class Director(Landing, Node):
         super().__init__("fpr_director")
         params.declare(self, params.from_table(PARAMETERS))
         refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
-        # set by SIGUSR1 (fpr_fly: a process of the graph died): abort and land, as on any loss
-        self.process_lost = False
         self.phase = Phase.BRING_UP
         #: one client per service, created at its first call and kept (Director.call)
         self._service_clients: dict[str, object] = {}
@@ -148,6 +146,11 @@ class Director(Landing, Node):
         self.status: dict[int, DroneStatus] = {}
         self.status_wall: dict[int, float] = {}
         self.diag_wall = -math.inf
+        #: the last check of the parts, and the end of the director's last stall (no check for
+        #: more than STALL_S: starved of CPU, stopped) [s, monotonic]: after a stall every part
+        #: has part_timeout_s again to be heard, its messages may still be on their way in
+        self._checked_wall = -math.inf
+        self._resumed_wall = -math.inf
         self.aborted = False
         #: the go gate (wait_for_go)
         self.go_phase = GoPhase.BEFORE
@@ -247,7 +250,7 @@ class Director(Landing, Node):
         (SIGUSR1) that a process of the graph died; the latter once, so the landing goes on."""
         if self.spin_thread is not None and not self.spin_thread.is_alive():
             raise FlightError("the director's executor thread died (its traceback is above)")
-        if self.process_lost and not self.phase.landing:
+        if PROCESS_LOST.is_set() and not self.phase.landing:
             self.phase = Phase.LANDING
             raise FlightError("a process of the graph died (fpr_fly names it above)")
 
@@ -483,10 +486,14 @@ class Director(Landing, Node):
         self.check_executor()
         now = time.monotonic()
         t_out = float(self.get_parameter("part_timeout_s").value)
+        if now - self._checked_wall > STALL_S and self._checked_wall > -math.inf:
+            self._resumed_wall = now  # the director itself was not running, not its parts
+        self._checked_wall = now
+        since = self._resumed_wall
         with self.lock:
-            diag_age = now - self.diag_wall
+            diag_age = now - max(self.diag_wall, since)
             status = dict(self.status)
-            ages = {i: now - self.status_wall.get(i, -math.inf) for i in status}
+            ages = {i: now - max(self.status_wall.get(i, -math.inf), since) for i in status}
         drones = [(r.drone_index, r.name) for r in self.relays]
         why = part_lost(diag_age, status, ages, drones, t_out)
         if why is not None:
@@ -536,6 +543,10 @@ class Director(Landing, Node):
 
 #: the spin thread's pause once nothing is ready [s] (the main thread polls every 50 ms)
 SPIN_PERIOD_S = 0.02
+#: set by SIGUSR1 (fpr_fly: a process of the graph died): abort and land, as on any loss
+PROCESS_LOST = threading.Event()
+#: a gap between two checks of the parts longer than this is the director's own stall [s]
+STALL_S = 1.0
 
 
 def spin_paced(ex: SingleThreadedExecutor, period_s: float = SPIN_PERIOD_S) -> None:
@@ -562,10 +573,13 @@ def main(args: list[str] | None = None) -> None:
         return
     # Ctrl-C or SIGTERM unwinds the sequence into the landing below with the context valid
     # (rclpy's own handler invalidated it first: the landing's service calls then failed)
+    # one handler from the start: fpr_fly's SIGUSR1 may come while the node is being made, and
+    # SIGUSR1's default would kill it
+    signal.signal(signal.SIGUSR1, lambda *_: PROCESS_LOST.set())
+    print("[director] started", flush=True)  # fpr_fly signals it only from here on
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     interrupt_on_signals()
     node = Director()
-    signal.signal(signal.SIGUSR1, lambda *_: setattr(node, "process_lost", True))
     ex = SingleThreadedExecutor()  # cheaper than the multi-threaded one; the main thread only polls
     ex.add_node(node)
     spin = threading.Thread(target=spin_paced, args=(ex,), daemon=True)

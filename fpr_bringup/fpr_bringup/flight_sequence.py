@@ -165,9 +165,10 @@ def part_lost(
     for i, name in drones:
         s = statuses.get(i)
         if s is None or status_ages_s[i] > t_out_s:
+            every = ", ".join(f"{k + 1}: {a:.2f}" for k, a in sorted(status_ages_s.items()))
             return (
                 f"drone {i + 1}: no status for {status_ages_s.get(i, math.inf):.1f} s "
-                f"({name} or its link lost)"
+                f"({name} or its link lost; status ages [s] {every})"
             )
         if not s.armed or not s.offboard_active:
             return (

@@ -254,8 +254,9 @@ class SimNode(Node):
             from fpr_sim.mavlink_endpoint import MavlinkEndpoint, read_signing_key
 
             keyfile = params["mavlink_signing_key_file"]
-            key = read_signing_key(keyfile) if keyfile else None
             for k in range(n):
+                # "{k}" in the path: drone k's own key (the flight graph's default)
+                key = read_signing_key(keyfile.replace("{k}", str(k + 1))) if keyfile else None
                 self.endpoints.append(
                     MavlinkEndpoint(
                         self.sim,

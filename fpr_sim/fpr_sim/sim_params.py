@@ -54,7 +54,11 @@ PARAMS: dict[str, tuple] = {
     ),
     "mavlink_base_port": (14600, "drone k listens on UDP base_port + k", (1, 65000)),
     "mavlink_bind_address": ("127.0.0.1", "address the MAVLink endpoints bind", None),
-    "mavlink_signing_key_file": ("", "MAVLink 2 signing key file; empty = signing off", None),
+    "mavlink_signing_key_file": (
+        "",
+        "MAVLink 2 signing key file ({k} in the path: the drone's number); empty = signing off",
+        None,
+    ),
     "telemetry_rate_hz": (
         50.0,
         "ATTITUDE/ATTITUDE_QUATERNION/LOCAL_POSITION_NED rate [Hz]",
