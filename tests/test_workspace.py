@@ -97,7 +97,7 @@ EXECUTABLES = [
 PARAMETER_TABLES = {
     "fpr_controller": ("fpr_controller.controller_node", "PARAMETERS"),
     "relay": ("fpr_mavlink_bridge.relay_node", "PARAMETERS"),
-    "sim_node": ("fpr_sim.sim_node", "_PARAMS"),
+    "sim_node": ("fpr_sim.sim_params", "PARAMS"),
     "fpr_director": ("fpr_bringup.director_node", "PARAMETERS"),
     "fpr_record": ("fpr_bringup.recorder_node", "PARAMETERS"),
     "fpr_replay": ("fpr_bringup.replay_node", "PARAMETERS"),

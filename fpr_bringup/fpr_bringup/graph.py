@@ -349,11 +349,6 @@ def resolve_variables(data: dict, overrides: dict[str, Any] | None = None) -> di
         for name, value in (implied or {}).items():
             if name not in overrides:
                 variables[name] = value
-    # a value may name other variables (mavlink_signing_key's "${output}/keys/..."), once
-    base = dict(variables)
-    for name, value in base.items():
-        if isinstance(value, str) and _VAR.search(value):
-            variables[name] = _subst(value, base, f"variables.{name}")
     return variables
 
 

@@ -65,7 +65,7 @@ def test_a_lost_part_is_named_and_a_healthy_flight_goes_on():
     assert part_lost(0.1, ok, {0: 0.1, 1: 0.1}, drones, 2.0) is None
     assert "controller lost" in part_lost(2.5, ok, {0: 0.1, 1: 0.1}, drones, 2.0)
     why = part_lost(0.1, {0: _status()}, {0: 0.1}, drones, 2.0)
-    assert why == "drone 2: no status for inf s (relay2 or its link lost)"
+    assert why == "drone 2: no status for inf s (relay2 or its link lost; status ages [s] 1: 0.10)"
     why = part_lost(0.1, ok, {0: 0.1, 1: 3.0}, drones, 2.0)
     assert why.startswith("drone 2: no status for 3.0 s")
     why = part_lost(0.1, {0: _status(offboard=False), 1: _status()}, {0: 0.1, 1: 0.1}, drones, 2)
