@@ -42,3 +42,32 @@ def refuse_invalid_transitions(node: Any) -> None:
         return response
 
     service.callback = change_state
+
+
+class ConfigureOrFail:
+    """Mixin for a rclpy lifecycle node (list it before the Node): on_configure runs
+    `self._configure()`; a ValueError or FileNotFoundError (a bad parameter, a missing file)
+    fails the transition with the error's text, any other exception too, named as unexpected
+    (rclpy would swallow it). A failure is logged, kept in `last_error`, and `_teardown()` undoes
+    what the configure had made."""
+
+    last_error = ""
+
+    def on_configure(self, state: Any):
+        from rclpy.lifecycle import TransitionCallbackReturn
+
+        try:
+            self._configure()
+        except (ValueError, FileNotFoundError) as exc:
+            return self._fail(f"configure failed: {exc}")
+        except Exception as exc:  # rclpy would swallow it: say what happened
+            return self._fail(f"configure failed unexpectedly: {exc!r}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _fail(self, text: str):
+        from rclpy.lifecycle import TransitionCallbackReturn
+
+        self.last_error = text
+        self.get_logger().error(text)
+        self._teardown()
+        return TransitionCallbackReturn.FAILURE

@@ -38,7 +38,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from fpr_common import params
-from fpr_common.lifecycle import refuse_invalid_transitions
+from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
 from fpr_common.ros import declare_stamp_window, publishers_of, unknown_parameters
@@ -188,7 +188,7 @@ def _stamp_s(t: Time) -> float:
     return t.sec + 1e-9 * t.nanosec
 
 
-class ControllerNode(LifecycleNode):
+class ControllerNode(ConfigureOrFail, LifecycleNode):
     """Lifecycle controller node; see the module docstring."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
@@ -230,21 +230,6 @@ class ControllerNode(LifecycleNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     # ---------------------------------------------------------------------------- lifecycle
-    def on_configure(self, state: State) -> TransitionCallbackReturn:
-        try:
-            self._configure()
-        except (ValueError, FileNotFoundError) as exc:
-            return self._fail(f"configure failed: {exc}")
-        except Exception as exc:  # rclpy would swallow it: say what happened
-            return self._fail(f"configure failed unexpectedly: {exc!r}")
-        return TransitionCallbackReturn.SUCCESS
-
-    def _fail(self, text: str) -> TransitionCallbackReturn:
-        self.last_error = text
-        self.get_logger().error(text)
-        self._teardown()
-        return TransitionCallbackReturn.FAILURE
-
     def _configure(self) -> None:
         if self._param_errors:
             raise ValueError("; ".join(self._param_errors))

@@ -51,7 +51,7 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_common import params  # noqa: E402
-from fpr_common.lifecycle import refuse_invalid_transitions  # noqa: E402
+from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions  # noqa: E402
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals  # noqa: E402
 from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, SENSOR_QOS, STATUS_QOS  # noqa: E402
 from fpr_common.ros import declare_stamp_window, publishers_of, unknown_parameters  # noqa: E402
@@ -240,7 +240,7 @@ def default_thrust_curve_file() -> Path | None:
     return p if p.is_file() else None
 
 
-class RelayNode(LifecycleNode):
+class RelayNode(ConfigureOrFail, LifecycleNode):
     """Lifecycle relay node; see the module docstring for topics, services and behaviour."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
@@ -315,21 +315,6 @@ class RelayNode(LifecycleNode):
         return self.get_parameter(name).value
 
     # --- lifecycle ------------------------------------------------------------------------------
-    def on_configure(self, state: State) -> TransitionCallbackReturn:
-        try:
-            self._configure()
-        except (ConfigError, ValueError) as exc:
-            return self._fail(f"configure failed: {exc}")
-        except Exception as exc:  # rclpy would swallow it: say what happened
-            return self._fail(f"configure failed unexpectedly: {exc!r}")
-        return TransitionCallbackReturn.SUCCESS
-
-    def _fail(self, text: str) -> TransitionCallbackReturn:
-        self.last_error = text
-        self.get_logger().error(text)
-        self._teardown()
-        return TransitionCallbackReturn.FAILURE
-
     def _configure(self) -> None:
         if self._param_errors:
             raise ConfigError("; ".join(self._param_errors))
