@@ -28,6 +28,7 @@ from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters, stam
 from fpr_common.stamp_window import stamp_s as stamp_to_s
 from fpr_estimator import params as P
 from fpr_estimator.kalman import (
+    INPUT_LAG_MODES,
     FilterConfig,
     FprKalmanFilter,
     drone_force_from_command,
@@ -141,6 +142,13 @@ PARAMETERS: dict[str, tuple] = {
         "(~1 / MC_ROLL_P; 0: as commanded)",
         (0.0, 5.0),
     ),
+    "input_lag_mode": (
+        _FILTER_DEFAULTS.input_lag_mode,
+        P.S,
+        "what input_lag_s lags: vector (the whole force) | direction (the thrust magnitude at "
+        "once, its direction lagged: the drone's attitude loop)",
+        INPUT_LAG_MODES,
+    ),
     "gate_probability": (
         _FILTER_DEFAULTS.gate_probability,
         P.F,
@@ -203,6 +211,7 @@ class EstimatorNode(Node):
                 history_s=v["history_s"],
                 input_timeout_s=v["input_timeout_s"],
                 input_lag_s=v["input_lag_s"],
+                input_lag_mode=v["input_lag_mode"],
                 gate_probability=v["gate_probability"],
                 gate_max_consecutive=v["gate_max_consecutive"],
                 stale_after_s=v["stale_after_s"],

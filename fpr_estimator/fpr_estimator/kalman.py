@@ -83,6 +83,33 @@ MAX_STATE_MAGNITUDE = 1.0e3
 _MAX_STATE_SQ = MAX_STATE_MAGNITUDE**2
 
 
+#: FilterConfig.input_lag_mode's values
+INPUT_LAG_MODES = ("vector", "direction")
+
+
+def _magnitude_direction(f: np.ndarray, held: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Each drone's force f (3n) as |f_i| (n) and unit f_i / |f_i| (3n); a drone without thrust
+    keeps its direction in `held` (zero without one)."""
+    f3 = f.reshape(-1, 3)
+    a = np.linalg.norm(f3, axis=1)
+    ok = a > 1e-9
+    d = np.zeros_like(f3)
+    d[ok] = f3[ok] / a[ok, None]
+    if held is not None and not ok.all():
+        d[~ok] = held.reshape(-1, 3)[~ok]
+    return a, d.reshape(-1)
+
+
+def _scaled_unit(a: np.ndarray, x: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """a_i x_i / |x_i| per drone (3n); where x_i vanishes, along `fallback` instead."""
+    x3 = x.reshape(-1, 3)
+    nx = np.linalg.norm(x3, axis=1)
+    ok = nx > 1e-9
+    out = fallback.reshape(-1, 3) * a[:, None]
+    out[ok] = x3[ok] * (a[ok] / nx[ok])[:, None]
+    return out.reshape(-1)
+
+
 def _bounded(x: np.ndarray) -> bool:
     """|x| finite and below MAX_STATE_MAGNITUDE (a NaN compares False). One dot product: it
     runs on every prediction sub-step."""
@@ -147,6 +174,13 @@ class FilterConfig:
     #: autopilot turns the thrust vector with ~1/MC_ROLL_P = 0.15 s; 0.12 tracks better on the
     #: paper profile, docs/estimator.md); 0: applied as commanded
     input_lag_s: float = 0.12
+    #: what input_lag_s lags: "vector" (each drone's whole force, magnitude included) or
+    #: "direction" (the thrust magnitude |f_i| applied at once, only its direction f_i / |f_i|
+    #: lagged). A multicopter sets its collective thrust through its motors (time constant a few
+    #: ms) but turns its thrust axis with its attitude loop (~1 / MC_ROLL_P): the paper's drones
+    #: (section 5.2, attitude + thrust set-points to PX4) apply the magnitude at once and tilt
+    #: towards the commanded direction
+    input_lag_mode: str = "vector"
     #: innovation gate: chi-square probability; after this many consecutive rejections the
     #: filter re-initialises from the measurement (it was the filter that was wrong)
     gate_probability: float = 0.9999
@@ -201,6 +235,10 @@ class FilterConfig:
             raise ValueError(f"gate_probability: must be in (0.5, 1), got {self.gate_probability}")
         if self.gate_max_consecutive < 1:
             raise ValueError("gate_max_consecutive: must be >= 1")
+        if self.input_lag_mode not in INPUT_LAG_MODES:
+            raise ValueError(
+                f"input_lag_mode: one of {' | '.join(INPUT_LAG_MODES)}, got {self.input_lag_mode!r}"
+            )
         if self.transition not in ("kinematic", "numerical"):
             raise ValueError(f"transition: 'kinematic' or 'numerical', got {self.transition!r}")
 
@@ -430,20 +468,42 @@ class FprKalmanFilter:
         """The drones' applied force at input k: x' = (u - x) / tau, u the commanded force held
         since input k - 1. The prediction uses x's mean over each input's interval: exact for
         interval k - 1 (now closed by t_k), for interval k as long as the last one (the commands'
-        period) until input k + 1 closes it. Without a recent predecessor x = u."""
+        period) until input k + 1 closes it. Without a recent predecessor x = u.
+
+        input_lag_mode "direction": x is each drone's thrust direction instead, lagged towards
+        the commanded unit vector u_i / |u_i| (held where |u_i| = 0), and the applied force is
+        |u_i| times x's mean over the interval, normalised: the magnitude follows the command at
+        once, the direction with the lag (first order in the tilt, as an attitude P loop)."""
         tau = self.cfg.input_lag_s
         u = self._input_cmd[k]
         h = self._input_t[k] - self._input_t[k - 1] if k > 0 else math.inf
-        if not 0.0 < h <= self.cfg.input_timeout_s:
-            self._input_x[k] = self._input_f[k] = u
+        fresh = 0.0 < h <= self.cfg.input_timeout_s
+        if self.cfg.input_lag_mode == "vector":
+            if not fresh:
+                self._input_x[k] = self._input_f[k] = u
+                return
+            e = math.exp(-h / tau)
+            m = tau / h * (1.0 - e)  # mean of e^(-s/tau) over s in [0, h]
+            u_prev, x_prev = self._input_cmd[k - 1], self._input_x[k - 1]
+            x = u_prev + (x_prev - u_prev) * e
+            self._input_x[k] = x
+            self._input_f[k - 1] = u_prev + (x_prev - u_prev) * m
+            self._input_f[k] = u + (x - u) * m
+            return
+        a, d = _magnitude_direction(u, None)
+        if not fresh:
+            self._input_x[k] = d
+            self._input_f[k] = u
             return
         e = math.exp(-h / tau)
-        m = tau / h * (1.0 - e)  # mean of e^(-s/tau) over s in [0, h]
-        u_prev, x_prev = self._input_cmd[k - 1], self._input_x[k - 1]
-        x = u_prev + (x_prev - u_prev) * e
+        m = tau / h * (1.0 - e)
+        x_prev = self._input_x[k - 1]
+        a_prev, d_prev = _magnitude_direction(self._input_cmd[k - 1], x_prev)
+        x = d_prev + (x_prev - d_prev) * e
+        a, d = _magnitude_direction(u, x)
         self._input_x[k] = x
-        self._input_f[k - 1] = u_prev + (x_prev - u_prev) * m
-        self._input_f[k] = u + (x - u) * m
+        self._input_f[k - 1] = _scaled_unit(a_prev, d_prev + (x_prev - d_prev) * m, d_prev)
+        self._input_f[k] = _scaled_unit(a, d + (x - d) * m, d)
 
     def _input_at(self, t: float) -> np.ndarray | None:
         i = bisect.bisect_right(self._input_t, t) - 1

@@ -319,6 +319,57 @@ def test_input_lag_follows_a_first_order_response_to_a_force_step():
         FilterConfig(input_lag_s=-0.1).validate()
 
 
+def _unit3(f: np.ndarray) -> np.ndarray:
+    f3 = f.reshape(-1, 3)
+    return (f3 / np.linalg.norm(f3, axis=1)[:, None]).reshape(-1)
+
+
+def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_direction():
+    """input_lag_mode "direction": after a step of every drone's command from f0 (hover) to f1
+    (30 % more thrust, tilted 20 deg), each interval's force has f1's magnitude exactly, from the
+    first interval on, and the direction |f1_i| normalise(e1 + (e0 - e1) mean(e^(-t/tau))), e the
+    unit commands; the tilt from the command decays as e^(-t/tau) to first order. "vector" lags
+    the magnitude too. A drone commanded to zero thrust applies zero force (no NaN)."""
+    tau, h = 0.15, 0.005
+    q = MODEL.nominal_configuration()
+    f0 = MODEL.hover_forces(q)
+    c, s = math.cos(math.radians(20.0)), math.sin(math.radians(20.0))
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])  # 20 deg about world x
+    f1 = 1.3 * (f0.reshape(-1, 3) @ rot.T).reshape(-1)
+    a1 = np.linalg.norm(f1.reshape(-1, 3), axis=1)
+    e0, e1 = _unit3(f0), _unit3(f1)
+    kf = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau, input_lag_mode="direction"))
+    kfv = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau, input_lag_mode="vector"))
+    for k in (kf, kfv):
+        k.set_input(-h, f0)
+        for i in range(40):  # 0.2 s: within the filter's input history
+            k.set_input(i * h, f1)
+    for i in range(39):
+        t0 = i * h
+        f = kf._input_at(t0 + 0.5 * h)
+        np.testing.assert_allclose(np.linalg.norm(f.reshape(-1, 3), axis=1), a1, rtol=1e-12)
+        m = tau / h * (math.exp(-t0 / tau) - math.exp(-(t0 + h) / tau))
+        d = (e1 + (e0 - e1) * m).reshape(-1, 3)
+        want = (d / np.linalg.norm(d, axis=1)[:, None] * a1[:, None]).reshape(-1)
+        np.testing.assert_allclose(f, want, rtol=0, atol=1e-12)
+        tilt = np.arccos(np.clip(np.sum(_unit3(f).reshape(-1, 3) * e1.reshape(-1, 3), 1), -1, 1))
+        assert tilt == pytest.approx(np.full(MODEL.n, math.radians(20.0) * m), rel=0.03)
+    # the whole vector lagged: the first interval's magnitude is still near the hover's
+    fv = kfv._input_at(0.5 * h).reshape(-1, 3)
+    a0 = np.linalg.norm(f0.reshape(-1, 3), axis=1)
+    assert np.all(np.linalg.norm(fv, axis=1) < a0 + 0.1 * (a1 - a0))
+    # a drone commanded to zero thrust applies none; the others keep their lag
+    f2 = f1.copy()
+    f2[0:3] = 0.0
+    kf.set_input(40 * h, f2)
+    kf.set_input(41 * h, f2)
+    f = kf._input_at(40.5 * h)
+    assert np.all(np.isfinite(f)) and np.array_equal(f[0:3], np.zeros(3))
+    np.testing.assert_allclose(np.linalg.norm(f[3:].reshape(-1, 3), axis=1), a1[1:], rtol=1e-12)
+    with pytest.raises(ValueError, match="input_lag_mode"):
+        FilterConfig(input_lag_mode="attitude").validate()
+
+
 def test_force_shaped_disturbance_noise_is_m_inv_jt_j_m_inv():
     """disturbance_force_density d_f alone: one prediction step of dt without a force input
     (P_bb only accumulates its process noise) grows P_bb by d_f^2 dt M^-1 J^T J M^-T, M assembled
