@@ -149,6 +149,13 @@ PARAMETERS: dict[str, tuple] = {
         "once, its direction lagged: the drone's attitude loop)",
         INPUT_LAG_MODES,
     ),
+    "thrust_lag_s": (
+        _FILTER_DEFAULTS.thrust_lag_s,
+        P.F,
+        "input_lag_mode direction: first-order lag of the thrust magnitude (motors) [s] "
+        "(0: at once)",
+        (0.0, 5.0),
+    ),
     "gate_probability": (
         _FILTER_DEFAULTS.gate_probability,
         P.F,
@@ -212,6 +219,7 @@ class EstimatorNode(Node):
                 input_timeout_s=v["input_timeout_s"],
                 input_lag_s=v["input_lag_s"],
                 input_lag_mode=v["input_lag_mode"],
+                thrust_lag_s=v["thrust_lag_s"],
                 gate_probability=v["gate_probability"],
                 gate_max_consecutive=v["gate_max_consecutive"],
                 stale_after_s=v["stale_after_s"],

@@ -100,6 +100,15 @@ def _magnitude_direction(f: np.ndarray, held: np.ndarray | None) -> tuple[np.nda
     return a, d.reshape(-1)
 
 
+def _decay(h: float, tau: float) -> tuple[float, float]:
+    """A first-order lag of time constant tau [s] over h [s]: e^(-h/tau) and its mean over
+    [0, h] (both 0 for tau = 0: no lag)."""
+    if tau <= 0.0:
+        return 0.0, 0.0
+    e = math.exp(-h / tau)
+    return e, tau / h * (1.0 - e)
+
+
 def _scaled_unit(a: np.ndarray, x: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """a_i x_i / |x_i| per drone (3n); where x_i vanishes, along `fallback` instead."""
     x3 = x.reshape(-1, 3)
@@ -181,6 +190,9 @@ class FilterConfig:
     #: (section 5.2, attitude + thrust set-points to PX4) apply the magnitude at once and tilt
     #: towards the commanded direction
     input_lag_mode: str = "vector"
+    #: "direction" only: first-order lag [s] of the thrust magnitude (the motors' spin-up; 0: at
+    #: once). "vector" lags the magnitude with input_lag_s, so a value > 0 is refused there
+    thrust_lag_s: float = 0.0
     #: innovation gate: chi-square probability; after this many consecutive rejections the
     #: filter re-initialises from the measurement (it was the filter that was wrong)
     gate_probability: float = 0.9999
@@ -238,6 +250,13 @@ class FilterConfig:
         if self.input_lag_mode not in INPUT_LAG_MODES:
             raise ValueError(
                 f"input_lag_mode: one of {' | '.join(INPUT_LAG_MODES)}, got {self.input_lag_mode!r}"
+            )
+        if not (math.isfinite(self.thrust_lag_s) and self.thrust_lag_s >= 0.0):
+            raise ValueError(f"thrust_lag_s: must be finite and >= 0, got {self.thrust_lag_s}")
+        if self.thrust_lag_s > 0.0 and self.input_lag_mode != "direction":
+            raise ValueError(
+                "thrust_lag_s: only with input_lag_mode direction (vector lags the magnitude "
+                f"with input_lag_s), got {self.thrust_lag_s} with {self.input_lag_mode!r}"
             )
         if self.transition not in ("kinematic", "numerical"):
             raise ValueError(f"transition: 'kinematic' or 'numerical', got {self.transition!r}")
@@ -451,7 +470,7 @@ class FprKalmanFilter:
             self._input_cmd.insert(i, f)
             self._input_x.insert(i, f)
             self._input_f.insert(i, f)
-        if self.cfg.input_lag_s > 0.0:
+        if self.cfg.input_lag_s > 0.0 or self.cfg.thrust_lag_s > 0.0:
             for k in range(i, len(self._input_t)):  # usually just the new last one
                 self._lag(k)
         # prune inputs older than the history (keep the one active at its start)
@@ -470,10 +489,11 @@ class FprKalmanFilter:
         interval k - 1 (now closed by t_k), for interval k as long as the last one (the commands'
         period) until input k + 1 closes it. Without a recent predecessor x = u.
 
-        input_lag_mode "direction": x is each drone's thrust direction instead, lagged towards
-        the commanded unit vector u_i / |u_i| (held where |u_i| = 0), and the applied force is
-        |u_i| times x's mean over the interval, normalised: the magnitude follows the command at
-        once, the direction with the lag (first order in the tilt, as an attitude P loop)."""
+        input_lag_mode "direction": x is each drone's thrust direction and magnitude instead: the
+        direction lagged by input_lag_s towards the commanded unit vector u_i / |u_i| (held
+        where |u_i| = 0), the magnitude by thrust_lag_s towards |u_i| (at once for 0); the
+        applied force is the magnitude's mean over the interval along the direction's mean,
+        normalised (first order in the tilt, as an attitude P loop)."""
         tau = self.cfg.input_lag_s
         u = self._input_cmd[k]
         h = self._input_t[k] - self._input_t[k - 1] if k > 0 else math.inf
@@ -492,18 +512,23 @@ class FprKalmanFilter:
             return
         a, d = _magnitude_direction(u, None)
         if not fresh:
-            self._input_x[k] = d
+            self._input_x[k] = np.concatenate([d, a])  # [direction 3n, magnitude n]
             self._input_f[k] = u
             return
-        e = math.exp(-h / tau)
-        m = tau / h * (1.0 - e)
-        x_prev = self._input_x[k - 1]
-        a_prev, d_prev = _magnitude_direction(self._input_cmd[k - 1], x_prev)
-        x = d_prev + (x_prev - d_prev) * e
-        a, d = _magnitude_direction(u, x)
-        self._input_x[k] = x
-        self._input_f[k - 1] = _scaled_unit(a_prev, d_prev + (x_prev - d_prev) * m, d_prev)
-        self._input_f[k] = _scaled_unit(a, d + (x - d) * m, d)
+        n3 = 3 * self.model.n
+        xp = self._input_x[k - 1]
+        dx_prev, ax_prev = xp[:n3], xp[n3:]
+        a_prev, d_prev = _magnitude_direction(self._input_cmd[k - 1], dx_prev)
+        ed, md = _decay(h, tau)
+        ea, ma = _decay(h, self.cfg.thrust_lag_s)
+        dx = d_prev + (dx_prev - d_prev) * ed
+        ax = a_prev + (ax_prev - a_prev) * ea
+        a, d = _magnitude_direction(u, dx)
+        self._input_x[k] = np.concatenate([dx, ax])
+        self._input_f[k - 1] = _scaled_unit(
+            a_prev + (ax_prev - a_prev) * ma, d_prev + (dx_prev - d_prev) * md, d_prev
+        )
+        self._input_f[k] = _scaled_unit(a + (ax - a) * ma, d + (dx - d) * md, d)
 
     def _input_at(self, t: float) -> np.ndarray | None:
         i = bisect.bisect_right(self._input_t, t) - 1

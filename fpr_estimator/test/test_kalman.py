@@ -329,7 +329,8 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
     (30 % more thrust, tilted 20 deg), each interval's force has f1's magnitude exactly, from the
     first interval on, and the direction |f1_i| normalise(e1 + (e0 - e1) mean(e^(-t/tau))), e the
     unit commands; the tilt from the command decays as e^(-t/tau) to first order. "vector" lags
-    the magnitude too. A drone commanded to zero thrust applies zero force (no NaN)."""
+    the magnitude too. A drone commanded to zero thrust applies zero force (no NaN). With
+    thrust_lag_s the magnitude follows its own exact lag and the direction is the same."""
     tau, h = 0.15, 0.005
     q = MODEL.nominal_configuration()
     f0 = MODEL.hover_forces(q)
@@ -344,9 +345,11 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
         k.set_input(-h, f0)
         for i in range(40):  # 0.2 s: within the filter's input history
             k.set_input(i * h, f1)
+    kf_dir_only = []
     for i in range(39):
         t0 = i * h
         f = kf._input_at(t0 + 0.5 * h)
+        kf_dir_only.append(f)
         np.testing.assert_allclose(np.linalg.norm(f.reshape(-1, 3), axis=1), a1, rtol=1e-12)
         m = tau / h * (math.exp(-t0 / tau) - math.exp(-(t0 + h) / tau))
         d = (e1 + (e0 - e1) * m).reshape(-1, 3)
@@ -368,6 +371,23 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
     np.testing.assert_allclose(np.linalg.norm(f[3:].reshape(-1, 3), axis=1), a1[1:], rtol=1e-12)
     with pytest.raises(ValueError, match="input_lag_mode"):
         FilterConfig(input_lag_mode="attitude").validate()
+    # thrust_lag_s: the magnitude follows its own first-order lag, the direction is unchanged
+    tm = 0.03
+    kfm = FprKalmanFilter(
+        MODEL, FilterConfig(input_lag_s=tau, input_lag_mode="direction", thrust_lag_s=tm)
+    )
+    kfm.set_input(-h, f0)
+    for i in range(40):
+        kfm.set_input(i * h, f1)
+    for i in range(39):
+        t0 = i * h
+        f, fd = kfm._input_at(t0 + 0.5 * h), kf_dir_only[i]
+        ma = tm / h * (math.exp(-t0 / tm) - math.exp(-(t0 + h) / tm))
+        a = a1 + (a0 - a1) * ma
+        np.testing.assert_allclose(np.linalg.norm(f.reshape(-1, 3), axis=1), a, rtol=1e-12)
+        np.testing.assert_allclose(_unit3(f), _unit3(fd), atol=1e-12)
+    with pytest.raises(ValueError, match="thrust_lag_s: only with input_lag_mode direction"):
+        FilterConfig(thrust_lag_s=0.03).validate()
 
 
 def test_force_shaped_disturbance_noise_is_m_inv_jt_j_m_inv():
