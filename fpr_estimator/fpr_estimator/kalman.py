@@ -181,7 +181,7 @@ class FilterConfig:
     input_timeout_s: float = 0.1
     #: first-order lag [s] between a commanded drone force and the one the drone applies (its
     #: autopilot turns the thrust vector with ~1/MC_ROLL_P = 0.15 s; 0.12 tracks better on the
-    #: paper profile, docs/estimator.md); 0: applied as commanded
+    #: paper profile, docs/estimator.md); 0: applied as commanded (thrust_lag_s too)
     input_lag_s: float = 0.12
     #: what input_lag_s lags: "vector" (each drone's whole force, magnitude included) or
     #: "direction" (the thrust magnitude |f_i| applied at once, only its direction f_i / |f_i|
@@ -189,10 +189,11 @@ class FilterConfig:
     #: ms) but turns its thrust axis with its attitude loop (~1 / MC_ROLL_P): the paper's drones
     #: (section 5.2, attitude + thrust set-points to PX4) apply the magnitude at once and tilt
     #: towards the commanded direction
-    input_lag_mode: str = "vector"
-    #: "direction" only: first-order lag [s] of the thrust magnitude (the motors' spin-up; 0: at
-    #: once). "vector" lags the magnitude with input_lag_s, so a value > 0 is refused there
-    thrust_lag_s: float = 0.0
+    input_lag_mode: str = "direction"
+    #: "direction" only: first-order lag [s] of the thrust magnitude (the motors' spin-up, 30 ms
+    #: in fpr_sim's paper profile; 0: at once; none when input_lag_s is 0). "vector" lags the
+    #: magnitude with input_lag_s, so a value > 0 is refused there
+    thrust_lag_s: float = 0.03
     #: innovation gate: chi-square probability; after this many consecutive rejections the
     #: filter re-initialises from the measurement (it was the filter that was wrong)
     gate_probability: float = 0.9999
@@ -470,7 +471,7 @@ class FprKalmanFilter:
             self._input_cmd.insert(i, f)
             self._input_x.insert(i, f)
             self._input_f.insert(i, f)
-        if self.cfg.input_lag_s > 0.0 or self.cfg.thrust_lag_s > 0.0:
+        if self.cfg.input_lag_s > 0.0:
             for k in range(i, len(self._input_t)):  # usually just the new last one
                 self._lag(k)
         # prune inputs older than the history (keep the one active at its start)

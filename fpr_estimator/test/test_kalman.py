@@ -280,7 +280,8 @@ def test_input_lag_follows_a_first_order_response_to_a_force_step():
     the force each prediction interval uses is the mean over it of f1 + (f0 - f1) e^(-t/tau),
     exactly, with 5 ms command spacing; an input inserted out of order re-lags the later ones."""
     tau, h = 0.15, 0.005
-    kf = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau))
+    vector = {"input_lag_mode": "vector", "thrust_lag_s": 0.0}
+    kf = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau, **vector))
     q = MODEL.nominal_configuration()
     f0 = MODEL.hover_forces(q)
     f1 = f0 + np.tile([0.3, -0.2, 1.0], MODEL.n)
@@ -300,7 +301,7 @@ def test_input_lag_follows_a_first_order_response_to_a_force_step():
     kf.set_input(0.0725, f0)
     assert not np.allclose(kf._input_at(0.1), before)
     # a second command at the same time supersedes the first (one input, the lag goes on)
-    kf2 = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau))
+    kf2 = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau, **vector))
     kf2.set_input(-h, f0)
     kf2.set_input(0.0, f0 + 5.0)
     kf2.set_input(0.0, f1)
@@ -339,8 +340,12 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
     f1 = 1.3 * (f0.reshape(-1, 3) @ rot.T).reshape(-1)
     a1 = np.linalg.norm(f1.reshape(-1, 3), axis=1)
     e0, e1 = _unit3(f0), _unit3(f1)
-    kf = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau, input_lag_mode="direction"))
-    kfv = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau, input_lag_mode="vector"))
+    kf = FprKalmanFilter(
+        MODEL, FilterConfig(input_lag_s=tau, input_lag_mode="direction", thrust_lag_s=0.0)
+    )
+    kfv = FprKalmanFilter(
+        MODEL, FilterConfig(input_lag_s=tau, input_lag_mode="vector", thrust_lag_s=0.0)
+    )
     for k in (kf, kfv):
         k.set_input(-h, f0)
         for i in range(40):  # 0.2 s: within the filter's input history
@@ -387,7 +392,7 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
         np.testing.assert_allclose(np.linalg.norm(f.reshape(-1, 3), axis=1), a, rtol=1e-12)
         np.testing.assert_allclose(_unit3(f), _unit3(fd), atol=1e-12)
     with pytest.raises(ValueError, match="thrust_lag_s: only with input_lag_mode direction"):
-        FilterConfig(thrust_lag_s=0.03).validate()
+        FilterConfig(input_lag_mode="vector", thrust_lag_s=0.03).validate()
 
 
 def test_force_shaped_disturbance_noise_is_m_inv_jt_j_m_inv():
