@@ -91,10 +91,16 @@ def _magnitude_direction(f: np.ndarray, held: np.ndarray | None) -> tuple[np.nda
     """Each drone's force f (3n) as |f_i| (n) and unit f_i / |f_i| (3n); a drone without thrust
     keeps its direction in `held` (zero without one)."""
     f3 = f.reshape(-1, 3)
-    a = np.linalg.norm(f3, axis=1)
-    ok = a > 1e-9
+    # scaled by the largest component: a finite absurd force (1e300 N) keeps a finite norm, so
+    # the prediction's divergence check sees it, not a NaN direction
+    s = np.max(np.abs(f3), axis=1)
+    ok = s > 1e-9
     d = np.zeros_like(f3)
-    d[ok] = f3[ok] / a[ok, None]
+    a = np.zeros(f3.shape[0])
+    u = f3[ok] / s[ok, None]
+    n = np.linalg.norm(u, axis=1)
+    d[ok] = u / n[:, None]
+    a[ok] = s[ok] * n
     if held is not None and not ok.all():
         d[~ok] = held.reshape(-1, 3)[~ok]
     return a, d.reshape(-1)
@@ -180,8 +186,8 @@ class FilterConfig:
     #: forces older than this [s] are not used (the filter falls back to constant velocity)
     input_timeout_s: float = 0.1
     #: first-order lag [s] between a commanded drone force and the one the drone applies (its
-    #: autopilot turns the thrust vector with ~1/MC_ROLL_P = 0.15 s; 0.12 tracks better on the
-    #: paper profile, docs/estimator.md); 0: applied as commanded (thrust_lag_s too)
+    #: autopilot turns the thrust vector with ~1/MC_ROLL_P = 1/6.5 s; 0.12 keeps the default
+    #: flight's Table 3, docs/estimator.md); 0: applied as commanded (thrust_lag_s too)
     input_lag_s: float = 0.12
     #: what input_lag_s lags: "vector" (each drone's whole force, magnitude included) or
     #: "direction" (the thrust magnitude |f_i| applied at once, only its direction f_i / |f_i|
