@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_tracking  # noqa: E402
 
 from _common import machine, write_results  # noqa: E402
+from fpr_sim.core import SimulationError  # noqa: E402
 
 POSE = bench_tracking.POSE_NAMES
 
@@ -65,7 +66,21 @@ def main(argv: list[str] | None = None) -> int:
                     argv_t += ["--trajectory", args.trajectory]
                     for item in kf:
                         argv_t += ["--kf", item]
-                    res = bench_tracking.fly(bench_tracking.parse_args(argv_t))
+                    try:
+                        res = bench_tracking.fly(bench_tracking.parse_args(argv_t))
+                    except SimulationError as exc:  # the loop lost the robot: MuJoCo diverged
+                        runs.append(
+                            {
+                                "robot": robot,
+                                "profile": profile,
+                                "seed": seed,
+                                "mode": mode,
+                                "kf": kf,
+                                "diverged": str(exc),
+                            }
+                        )
+                        print(f"{robot} {profile} seed {seed} {mode}: diverged ({exc})", flush=True)
+                        continue
                     joints = [k for k in res["mean_abs"] if k not in POSE]
                     row = {
                         "robot": robot,
@@ -103,6 +118,13 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
+        if "diverged" in r:
+            lines.append(
+                f"| {r['robot']} | {r['profile']} | {r['seed']} | {r['mode']} | "
+                + "diverged (MuJoCo: the state blew up) |" * 1
+                + " |" * 8
+            )
+            continue
         e = r["mean_abs"]
         lines.append(
             f"| {r['robot']} | {r['profile']} | {r['seed']} | {r['mode']} | "
