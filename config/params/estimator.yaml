@@ -30,9 +30,9 @@ fpr_estimator:
     history_s: 0.25                # measurements up to this late are fused at their stamp
     input_timeout_s: 0.1
     input_lag_s: 0.12              # drones' thrust-direction lag behind the command [s]: ~1 / MC_ROLL_P
-                                   # = 0.15; 0.12 keeps the flight's Table 3 (docs/estimator.md)
-    input_lag_mode: direction      # vector | direction: what input_lag_s lags (docs/estimator.md)
-    thrust_lag_s: 0.03             # direction only: the thrust magnitude's lag (motors) [s]
+                                   # = 0.15; 0.12 tracks better on the paper profile (docs/estimator.md)
+    input_lag_mode: vector         # vector | direction: what input_lag_s lags (docs/estimator.md)
+    thrust_lag_s: 0.0              # direction only: the thrust magnitude's lag (motors) [s]
     gate_probability: 0.9999       # Mahalanobis gate, chi-square(n_q)
     gate_max_consecutive: 40
     stale_after_s: 0.1

@@ -186,20 +186,21 @@ class FilterConfig:
     #: forces older than this [s] are not used (the filter falls back to constant velocity)
     input_timeout_s: float = 0.1
     #: first-order lag [s] between a commanded drone force and the one the drone applies (its
-    #: autopilot turns the thrust vector with ~1/MC_ROLL_P = 1/6.5 s; 0.12 keeps the default
-    #: flight's Table 3, docs/estimator.md); 0: applied as commanded (thrust_lag_s too)
+    #: autopilot turns the thrust vector with ~1/MC_ROLL_P = 0.15 s; 0.12 tracks better on the
+    #: paper profile, docs/estimator.md); 0: applied as commanded (thrust_lag_s too)
     input_lag_s: float = 0.12
     #: what input_lag_s lags: "vector" (each drone's whole force, magnitude included) or
     #: "direction" (the thrust magnitude |f_i| applied at once, only its direction f_i / |f_i|
     #: lagged). A multicopter sets its collective thrust through its motors (time constant a few
     #: ms) but turns its thrust axis with its attitude loop (~1 / MC_ROLL_P): the paper's drones
     #: (section 5.2, attitude + thrust set-points to PX4) apply the magnitude at once and tilt
-    #: towards the commanded direction
-    input_lag_mode: str = "direction"
+    #: towards the commanded direction. "vector" stays the default: with "direction" some
+    #: paper-profile runs lose the estimate at lift-off (benchmarks/results/input_lag_mode.md)
+    input_lag_mode: str = "vector"
     #: "direction" only: first-order lag [s] of the thrust magnitude (the motors' spin-up, 30 ms
     #: in fpr_sim's paper profile; 0: at once; none when input_lag_s is 0). "vector" lags the
     #: magnitude with input_lag_s, so a value > 0 is refused there
-    thrust_lag_s: float = 0.03
+    thrust_lag_s: float = 0.0
     #: innovation gate: chi-square probability; after this many consecutive rejections the
     #: filter re-initialises from the measurement (it was the filter that was wrong)
     gate_probability: float = 0.9999
