@@ -192,6 +192,35 @@ PARAMETERS: dict[str, tuple] = {
 }
 
 
+#: the parameters that make up the filter's configuration (filter_config_from_parameters)
+FILTER_PARAMETERS = (
+    "model_based",
+    "accel_density_linear",
+    "accel_density_angular",
+    "accel_density_joint",
+    "disturbance_density",
+    "disturbance_force_density",
+    "force_scale_density",
+    "cv_accel_density_linear",
+    "cv_accel_density_angular",
+    "cv_accel_density_joint",
+    "sigma_position_m",
+    "sigma_rotation_deg",
+    "sigma_joint_deg",
+    "max_dt_s",
+    "history_s",
+    "input_timeout_s",
+    "input_lag_s",
+    "input_lag_mode",
+    "thrust_lag_s",
+    "gate_probability",
+    "gate_max_consecutive",
+    "stale_after_s",
+    "transition",
+    "joint_overrides",
+)
+
+
 class EstimatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("fpr_estimator", **kwargs)
@@ -199,34 +228,7 @@ class EstimatorNode(Node):
         robot = v["robot"]
         self.rate_hz = v["rate_hz"]
         self.publish_on_measurement = v["publish_on_measurement"]
-        cfg = filter_config_from_parameters(
-            dict(
-                model_based=v["model_based"],
-                accel_density_linear=v["accel_density_linear"],
-                accel_density_angular=v["accel_density_angular"],
-                accel_density_joint=v["accel_density_joint"],
-                disturbance_density=v["disturbance_density"],
-                disturbance_force_density=v["disturbance_force_density"],
-                force_scale_density=v["force_scale_density"],
-                cv_accel_density_linear=v["cv_accel_density_linear"],
-                cv_accel_density_angular=v["cv_accel_density_angular"],
-                cv_accel_density_joint=v["cv_accel_density_joint"],
-                sigma_position_m=v["sigma_position_m"],
-                sigma_rotation_deg=v["sigma_rotation_deg"],
-                sigma_joint_deg=v["sigma_joint_deg"],
-                max_dt_s=v["max_dt_s"],
-                history_s=v["history_s"],
-                input_timeout_s=v["input_timeout_s"],
-                input_lag_s=v["input_lag_s"],
-                input_lag_mode=v["input_lag_mode"],
-                thrust_lag_s=v["thrust_lag_s"],
-                gate_probability=v["gate_probability"],
-                gate_max_consecutive=v["gate_max_consecutive"],
-                stale_after_s=v["stale_after_s"],
-                transition=v["transition"],
-                joint_overrides=v["joint_overrides"],
-            )
-        )
+        cfg = filter_config_from_parameters({k: v[k] for k in FILTER_PARAMETERS})
         self.diag_period = v["diagnostics_period_s"]
         try:
             self.stamp_window = declare_stamp_window(self)
@@ -254,14 +256,13 @@ class EstimatorNode(Node):
         )
         # each drone's command stream keeps its own reference ("tracked"; "clock" has none)
         self._command_windows = [self.stamp_window.like() for _ in range(n)]
-        for k, drone in enumerate(self.model.description.drones):
+        for k in range(n):
             self.create_subscription(
                 DroneCommand,
                 f"/fpr/drone{k + 1}/command",
                 lambda msg, k=k: self._on_command(k, msg),
                 qos.COMMAND_QOS,
             )
-            del drone
         self._last_update_wall = math.nan
         self._latency_s = math.nan
         # filter time per measurement [s] (update + the prediction to the published time), the

@@ -323,25 +323,8 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             raise ConfigError(
                 f"vision_topic_type = {kind!r}: must be one of {list(VISION_TOPIC_TYPES)}"
             )
-        index = int(self._p("drone_index"))
-        name = str(self._p("drone_name")) or f"drone{index + 1}"
-        cfg = RelayConfig(
-            drone_index=index,
-            drone_name=name,
-            target_system=int(self._p("target_system")),
-            target_component=int(self._p("target_component")),
-            command_timeout_s=float(self._p("command_timeout_s")),
-            setpoint_rate_hz=float(self._p("setpoint_rate_hz")),
-            heartbeat_rate_hz=float(self._p("heartbeat_rate_hz")),
-            ack_timeout_s=float(self._p("ack_timeout_s")),
-            max_retries=int(self._p("max_retries")),
-            link_degraded_after_s=float(self._p("link_degraded_after_s")),
-            link_lost_after_s=float(self._p("link_lost_after_s")),
-            offboard_min_stream_s=float(self._p("offboard_min_stream_s")),
-            max_command_thrust_n=float(self._p("max_command_thrust_n")),
-            quaternion_norm_tolerance=float(self._p("quaternion_norm_tolerance")),
-            setpoint_time_source=str(self._p("setpoint_time_source")),
-        )
+        cfg = self._relay_config()
+        index, name = cfg.drone_index, cfg.drone_name
         cfg.validate()
         curve = self._load_curve()
         # "{k}": the drone's number (one key per drone, the flight graph's default)
@@ -367,6 +350,40 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         self._px4_param_problems = self._check_px4_params(str(self._p("px4_params")))
         # a service waits at most for every retry's ACK timeout, and a little more
         self._request_timeout_s = (cfg.max_retries + 1) * cfg.ack_timeout_s + 1.0
+        self._create_interfaces(cfg)
+        self.get_logger().info(
+            f"configured {name} (index {index}): {link.connection}, "
+            f"signing {'on' if key else 'off'}, thrust curve max {curve.max_thrust_n:.2f} N "
+            f"(hover {curve.hover_thrust_n:.2f} N at {curve.hover_thrust_normalized:.3f}), "
+            f"commands on {self._command_topic}, status on {self._status_topic}"
+        )
+
+    def _relay_config(self) -> RelayConfig:
+        """The core's configuration from the parameters (validated by the caller)."""
+        index = int(self._p("drone_index"))
+        name = str(self._p("drone_name")) or f"drone{index + 1}"
+        return RelayConfig(
+            drone_index=index,
+            drone_name=name,
+            target_system=int(self._p("target_system")),
+            target_component=int(self._p("target_component")),
+            command_timeout_s=float(self._p("command_timeout_s")),
+            setpoint_rate_hz=float(self._p("setpoint_rate_hz")),
+            heartbeat_rate_hz=float(self._p("heartbeat_rate_hz")),
+            ack_timeout_s=float(self._p("ack_timeout_s")),
+            max_retries=int(self._p("max_retries")),
+            link_degraded_after_s=float(self._p("link_degraded_after_s")),
+            link_lost_after_s=float(self._p("link_lost_after_s")),
+            offboard_min_stream_s=float(self._p("offboard_min_stream_s")),
+            max_command_thrust_n=float(self._p("max_command_thrust_n")),
+            quaternion_norm_tolerance=float(self._p("quaternion_norm_tolerance")),
+            setpoint_time_source=str(self._p("setpoint_time_source")),
+        )
+
+    def _create_interfaces(self, cfg: RelayConfig) -> None:
+        """Topics, timers and services of an active relay (made at configure, as rclpy's
+        lifecycle publishers are)."""
+        index = cfg.drone_index
         k = index + 1
         self._command_topic = f"/fpr/drone{k}/command"
         self._status_topic = f"/fpr/drone{k}/status"
@@ -399,12 +416,6 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             )
         self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.get_logger().info(
-            f"configured {name} (index {index}): {link.connection}, "
-            f"signing {'on' if key else 'off'}, thrust curve max {curve.max_thrust_n:.2f} N "
-            f"(hover {curve.hover_thrust_n:.2f} N at {curve.hover_thrust_normalized:.3f}), "
-            f"commands on {self._command_topic}, status on {self._status_topic}"
-        )
 
     def _check_px4_params(self, mode: str, timeout_s: float = 5.0) -> list[str]:
         """Read (and with "set", set) PX4_REQUIREMENTS; the problems left, [] when all good."""
