@@ -43,18 +43,21 @@ prediction, the results the same.
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import math
 from collections import Counter, deque
-from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
 from fpr_estimator import noise
+from fpr_estimator.filter_config import (  # noqa: F401  (their home was here)
+    DEGREE_PARAMETERS,
+    INPUT_LAG_MODES,
+    FilterConfig,
+    filter_config_from_parameters,
+)
 from fpr_model import quaternion as quat
 from fpr_model.forward_terms import (
     force_acceleration_map,
@@ -81,10 +84,6 @@ MAX_PREDICTION_S = 2.0
 #: (see _advance)
 MAX_STATE_MAGNITUDE = 1.0e3
 _MAX_STATE_SQ = MAX_STATE_MAGNITUDE**2
-
-
-#: FilterConfig.input_lag_mode's values
-INPUT_LAG_MODES = ("vector", "direction")
 
 
 def _magnitude_direction(f: np.ndarray, held: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -129,173 +128,6 @@ def _bounded(x: np.ndarray) -> bool:
     """|x| finite and below MAX_STATE_MAGNITUDE (a NaN compares False). One dot product: it
     runs on every prediction sub-step."""
     return float(x.dot(x)) < _MAX_STATE_SQ
-
-
-@dataclass
-class FilterConfig:
-    """Noise and behaviour parameters (SI units; *_density are continuous spectral densities,
-    the standard deviation of the rate per sqrt(Hz))."""
-
-    model_based: bool = True
-    #: white acceleration on v_q: linear [m/s^2/sqrt(Hz)], angular and joints [rad/s^2/sqrt(Hz)]
-    #: Defaults chosen on fpr_sim's paper profile (gusts 0.5 N, +-10 % masses, CoM offsets, motor
-    #: lag; in the closed loop, benchmarks/bench_tracking.py), where the unmodelled acceleration is
-    #: ~0.4 m/s^2 and ~0.8 rad/s^2 rms and moves fast. The disturbance density is the closed
-    #: loop's choice with the controller's compensation (0.7 followed b faster but noisier, and
-    #: the cancelled noise became position error: docs/controller.md).
-    #: The model plant (a near-constant mass error only) prefers ~100x smaller densities.
-    accel_density_linear: float = 0.02
-    #: The angular and joint densities are 0.05 (0.15 before the force-shaped b below was the
-    #: default): b now takes up what a force on the drones does to them.
-    accel_density_angular: float = 0.05
-    accel_density_joint: float = 0.05
-    #: random walk of the disturbance acceleration b [(m|rad)/s^3/sqrt(Hz)], the same on every
-    #: coordinate (isotropic in the paper's coordinates); 0: b only as disturbance_force_density
-    #: shapes it (0.25 was the default before that)
-    disturbance_density: float = 0.0
-    #: random walk of unmodelled forces on the drones [N/s/sqrt(Hz)], world frame, each drone
-    #: alike (gusts, propeller wash, a thrust error): it enters b through G = M^-1 J^T at the
-    #: current configuration (eq. 23), so b's process noise is (disturbance_density^2 I +
-    #: disturbance_force_density^2 G G^T) dt and b moves the way a force on the drones moves
-    #: the robot (orientation and legs coupled), not every coordinate independently. b exists
-    #: when either density is > 0. With the controller's compensation it tracks the paper
-    #: profile's Table 2 flight at roll ~1.1 deg where the isotropic b (0.25) gave 2.2, and it
-    #: is within a few per cent of the best linear estimator of the profile's gusts
-    #: (benchmarks/bench_estimator_floor.py; history: benchmarks/results/estimator_history.md).
-    disturbance_force_density: float = 0.5
-    #: random walk of the force effectiveness kappa [1/s/sqrt(Hz)], 0 disables kappa (= 1)
-    force_scale_density: float = 0.0
-    #: initial kappa uncertainty (1 sigma) and the interval kappa is kept in
-    sigma_force_scale0: float = 0.1
-    force_scale_min: float = 0.5
-    force_scale_max: float = 1.5
-    #: acceleration noise when no (fresh) force input is known: constant-velocity behaviour
-    cv_accel_density_linear: float = 0.5
-    cv_accel_density_angular: float = 1.5
-    cv_accel_density_joint: float = 1.5
-    #: default measurement noise (1 sigma) when the measurement carries no covariance
-    sigma_position_m: float = 1e-3
-    sigma_rotation_rad: float = math.radians(0.5)
-    sigma_joint_rad: float = math.radians(0.7)
-    #: initial velocity and disturbance uncertainty (1 sigma)
-    sigma_velocity0: float = 0.5
-    sigma_disturbance0: float = 1.0
-    #: integration sub-step [s] and history kept for late measurements [s]
-    max_dt_s: float = 0.005
-    history_s: float = 0.25
-    #: forces older than this [s] are not used (the filter falls back to constant velocity)
-    input_timeout_s: float = 0.1
-    #: first-order lag [s] between a commanded drone force and the one the drone applies (its
-    #: autopilot turns the thrust vector with ~1/MC_ROLL_P = 0.15 s; 0.12 tracks better on the
-    #: paper profile, docs/estimator.md); 0: applied as commanded (thrust_lag_s too)
-    input_lag_s: float = 0.12
-    #: what input_lag_s lags: "vector" (each drone's whole force, magnitude included) or
-    #: "direction" (the thrust magnitude |f_i| applied at once, only its direction f_i / |f_i|
-    #: lagged). A multicopter sets its collective thrust through its motors (time constant a few
-    #: ms) but turns its thrust axis with its attitude loop (~1 / MC_ROLL_P): the paper's drones
-    #: (section 5.2, attitude + thrust set-points to PX4) apply the magnitude at once and tilt
-    #: towards the commanded direction. "vector" stays the default: with "direction" some
-    #: paper-profile runs lose the estimate at lift-off (benchmarks/results/input_lag_mode.md)
-    input_lag_mode: str = "vector"
-    #: "direction" only: first-order lag [s] of the thrust magnitude (the motors' spin-up, 30 ms
-    #: in fpr_sim's paper profile; 0: at once; none when input_lag_s is 0). "vector" lags the
-    #: magnitude with input_lag_s, so a value > 0 is refused there
-    thrust_lag_s: float = 0.0
-    #: innovation gate: chi-square probability; after this many consecutive rejections the
-    #: filter re-initialises from the measurement (it was the filter that was wrong)
-    gate_probability: float = 0.9999
-    gate_max_consecutive: int = 40
-    #: estimate flagged stale when the last accepted measurement is older than this [s]
-    stale_after_s: float = 0.1
-    #: "kinematic" (F without the model's state derivatives) or "numerical"
-    transition: str = "kinematic"
-    #: per-joint values of the joint group's noise, by joint coordinate name:
-    #: "leg1_u_a: accel_density=0.1 sigma_deg=0.5" (fpr_estimator.noise); checked against the
-    #: robot's joints when the filter is built
-    joint_overrides: str = ""
-
-    def validate(self) -> None:
-        for name in (
-            "accel_density_linear",
-            "accel_density_angular",
-            "accel_density_joint",
-            "disturbance_density",
-            "disturbance_force_density",
-            "force_scale_density",
-            "cv_accel_density_linear",
-            "cv_accel_density_angular",
-            "cv_accel_density_joint",
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{name}: must be finite and >= 0, got {v}")
-        for name in (
-            "sigma_position_m",
-            "sigma_rotation_rad",
-            "sigma_joint_rad",
-            "sigma_velocity0",
-            "sigma_disturbance0",
-            "sigma_force_scale0",
-            "max_dt_s",
-            "history_s",
-            "input_timeout_s",
-            "stale_after_s",
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"{name}: must be finite and > 0, got {v}")
-        if not (math.isfinite(self.input_lag_s) and self.input_lag_s >= 0.0):
-            raise ValueError(f"input_lag_s: must be finite and >= 0, got {self.input_lag_s}")
-        if not 0.0 < self.force_scale_min < 1.0 < self.force_scale_max < 10.0:
-            raise ValueError(
-                "force_scale_min/max: need 0 < min < 1 < max < 10, got "
-                f"{self.force_scale_min}, {self.force_scale_max}"
-            )
-        if not 0.5 < self.gate_probability < 1.0:
-            raise ValueError(f"gate_probability: must be in (0.5, 1), got {self.gate_probability}")
-        if self.gate_max_consecutive < 1:
-            raise ValueError("gate_max_consecutive: must be >= 1")
-        if self.input_lag_mode not in INPUT_LAG_MODES:
-            raise ValueError(
-                f"input_lag_mode: one of {' | '.join(INPUT_LAG_MODES)}, got {self.input_lag_mode!r}"
-            )
-        if not (math.isfinite(self.thrust_lag_s) and self.thrust_lag_s >= 0.0):
-            raise ValueError(f"thrust_lag_s: must be finite and >= 0, got {self.thrust_lag_s}")
-        if self.thrust_lag_s > 0.0 and self.input_lag_mode != "direction":
-            raise ValueError(
-                "thrust_lag_s: only with input_lag_mode direction (vector lags the magnitude "
-                f"with input_lag_s), got {self.thrust_lag_s} with {self.input_lag_mode!r}"
-            )
-        if self.transition not in ("kinematic", "numerical"):
-            raise ValueError(f"transition: 'kinematic' or 'numerical', got {self.transition!r}")
-
-
-#: the estimator's parameters given in degrees (fpr_estimator node, its params file), and the
-#: FilterConfig field [rad] each one sets
-DEGREE_PARAMETERS = {
-    "sigma_rotation_deg": "sigma_rotation_rad",
-    "sigma_joint_deg": "sigma_joint_rad",
-}
-
-
-def filter_config_from_parameters(
-    params: Mapping[str, Any], ignore: Collection[str] = ()
-) -> FilterConfig:
-    """FilterConfig from parameter values named as the estimator node declares them: its fields,
-    and DEGREE_PARAMETERS in degrees. Fields not given keep FilterConfig's defaults; a name that
-    is neither (and not in `ignore`) is a ValueError naming it. Validated."""
-    names = {f.name for f in dataclasses.fields(FilterConfig)}
-    fields: dict[str, Any] = {}
-    for k, v in params.items():
-        if k in names:
-            fields[k] = v
-        elif k in DEGREE_PARAMETERS:
-            fields[DEGREE_PARAMETERS[k]] = math.radians(v)
-        elif k not in ignore:
-            raise ValueError(f"estimator parameter {k!r}: not a FilterConfig setting")
-    cfg = FilterConfig(**fields)
-    cfg.validate()
-    return cfg
 
 
 @dataclass
@@ -778,30 +610,10 @@ class FprKalmanFilter:
         covariance R (n_q x n_q, tangent space; None: the configured default). Rejections are
         counted by reason: nan, non_unit_quaternion, bad_covariance, out_of_order, duplicate,
         too_old (older than the history), outlier (Mahalanobis gate)."""
-        q_meas = np.asarray(q_meas, dtype=float)
-        n = self.n_q
-        # one reduction: a NaN or Inf anywhere makes the sum non-finite
-        if (
-            q_meas.shape != (n + 1,)
-            or not math.isfinite(float(q_meas.sum()))
-            or not math.isfinite(t_s)
-        ):
-            return self._reject("nan")
-        h = q_meas[3:7]
-        h_norm = math.sqrt(float(h.dot(h)))
-        if abs(h_norm - 1.0) > 0.01:
-            return self._reject("non_unit_quaternion")
-        if R is not None:
-            R = np.asarray(R, dtype=float)
-            if R.shape != (n, n) or not np.all(np.isfinite(R)):
-                return self._reject("bad_covariance")
-            R = 0.5 * (R + R.T)
-            try:
-                np.linalg.cholesky(R)
-            except np.linalg.LinAlgError:
-                return self._reject("bad_covariance")
-        q_meas = q_meas.copy()
-        q_meas[3:7] /= h_norm
+        checked = self._checked(t_s, q_meas, R)
+        if isinstance(checked, str):
+            return self._reject(checked)
+        q_meas, R = checked
         if not self.initialized:
             self.initialize(t_s, q_meas, R)
             self.stats.accepted += 1
@@ -855,6 +667,37 @@ class FprKalmanFilter:
         if t_now > self._t:
             self._advance(t_now)
         return res
+
+    def _checked(
+        self, t_s: float, q_meas: np.ndarray, R: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None] | str:
+        """update's input checks: (q with a unit quaternion, R symmetrised), or the rejection
+        reason (nan, non_unit_quaternion, bad_covariance)."""
+        q_meas = np.asarray(q_meas, dtype=float)
+        n = self.n_q
+        # one reduction: a NaN or Inf anywhere makes the sum non-finite
+        if (
+            q_meas.shape != (n + 1,)
+            or not math.isfinite(float(q_meas.sum()))
+            or not math.isfinite(t_s)
+        ):
+            return "nan"
+        h = q_meas[3:7]
+        h_norm = math.sqrt(float(h.dot(h)))
+        if abs(h_norm - 1.0) > 0.01:
+            return "non_unit_quaternion"
+        if R is not None:
+            R = np.asarray(R, dtype=float)
+            if R.shape != (n, n) or not np.all(np.isfinite(R)):
+                return "bad_covariance"
+            R = 0.5 * (R + R.T)
+            try:
+                np.linalg.cholesky(R)
+            except np.linalg.LinAlgError:
+                return "bad_covariance"
+        q_meas = q_meas.copy()
+        q_meas[3:7] /= h_norm
+        return q_meas, R
 
     def _save(self) -> tuple:
         return (
