@@ -16,11 +16,18 @@ need to observe the relay from the outside, following PX4's offboard rules where
   first address a datagram came from (or `peer_addr`); datagrams from any other address are
   dropped and counted (foreign_datagrams) until the owner has been silent OWNER_SILENT_S;
 - refusing with TEMPORARILY_REJECTED, says why in an EVENT (PX4's way; id REFUSAL_EVENT_ID),
-  again when asked with MAV_CMD_RUN_PREARM_CHECKS.
+  again when asked with MAV_CMD_RUN_PREARM_CHECKS;
+- answers a TIMESYNC request (tc1 = 0) with tc1 = its boot time [ns] and ts1 echoed (MAVLink
+  Time Synchronization Protocol v2, as PX4's Timesync);
+- its estimate can start off the truth by `initial_heading_error_deg` (about down); ODOMETRY
+  (MAV_FRAME_LOCAL_NED / MAV_FRAME_BODY_FRD) is external vision and pulls the reported heading
+  and position to the fed pose, first order with VISION_TIME_CONSTANT_S; without it the error
+  stays.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import struct
@@ -43,6 +50,22 @@ REFUSAL_EVENT_TEXT = "Vehicle is in safety configuration"
 #: the link's owner may change after this much silence from it [s]: a restarted relay comes from
 #: a new port (the emulated PX4's rule, fpr_sim.mavlink_endpoint.OWNER_SILENT_S)
 OWNER_SILENT_S = 2.0
+#: time constant [s] of the estimate's pull to the fed vision pose: PX4 SIH's EKF2 took a 25 deg
+#: heading error to 0.009 deg within 2.2 s (test_px4_sitl's vision fusion test), so at least
+#: as fast as 2.2 s / ln(25 / 0.009) = 0.28 s
+VISION_TIME_CONSTANT_S = 0.25
+#: a longer gap between two vision poses counts as this much pull [s] (no jump after a pause)
+VISION_MAX_STEP_S = 0.1
+
+
+def _yaw_ned_rad(q_wxyz) -> float:
+    """Heading [rad] about down of a NED/FRD attitude (w, x, y, z)."""
+    w, x, y, z = q_wxyz
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _wrap_rad(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
 
 
 @dataclass
@@ -76,7 +99,12 @@ class FakePx4:
         system: int = 1,
         component: int = 1,
         send_telemetry: bool = True,
+        initial_heading_error_deg: float = 0.0,
     ) -> None:
+        if not math.isfinite(initial_heading_error_deg):
+            raise ValueError(
+                f"initial_heading_error_deg must be finite: {initial_heading_error_deg}"
+            )
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))
         self.sock.settimeout(0.005)
@@ -105,6 +133,13 @@ class FakePx4:
         self.local_position_ned_m = (0.0, 0.0, 0.0)
         self.local_velocity_ned_m_s = (0.0, 0.0, 0.0)
         self.battery_voltage_mv = 12300
+        #: the estimate minus the truth: heading about down [rad], position NED [m]
+        self.heading_error_rad = math.radians(initial_heading_error_deg)
+        self.position_error_ned_m = (0.0, 0.0, 0.0)
+        self._last_vision_t = -1e9
+        #: ODOMETRY taken as vision, and refused (another frame, non-finite or non-unit)
+        self.vision_taken = 0
+        self.vision_refused = 0
         self._last_setpoint_t = -1e9
         self._event_seq = 0
         #: a test says when the (physics-less) drone took off; else PX4 disarms it after
@@ -193,12 +228,18 @@ class FakePx4:
                 next_tlm = now + 0.1
                 self._send(
                     self.mav.attitude_quaternion_encode(
-                        self._boot_ms(), *self.q_ned_frd_wxyz, 0.0, 0.0, 0.0
+                        self._boot_ms(), *self.estimated_q_ned_frd_wxyz(), 0.0, 0.0, 0.0
+                    )
+                )
+                p_est = tuple(
+                    a + b
+                    for a, b in zip(
+                        self.local_position_ned_m, self.position_error_ned_m, strict=True
                     )
                 )
                 self._send(
                     self.mav.local_position_ned_encode(
-                        self._boot_ms(), *self.local_position_ned_m, *self.local_velocity_ned_m_s
+                        self._boot_ms(), *p_est, *self.local_velocity_ned_m_s
                     )
                 )
                 self._send(
@@ -206,6 +247,41 @@ class FakePx4:
                         0, 0, 0, 0, self.battery_voltage_mv, -1, 76, 0, 0, 0, 0, 0, 0
                     )
                 )
+
+    def estimated_q_ned_frd_wxyz(self) -> tuple[float, float, float, float]:
+        """The reported attitude: the true one turned by heading_error_rad about down."""
+        if self.heading_error_rad == 0.0:
+            return tuple(self.q_ned_frd_wxyz)
+        c, s = math.cos(self.heading_error_rad / 2), math.sin(self.heading_error_rad / 2)
+        w, x, y, z = self.q_ned_frd_wxyz
+        # (c, 0, 0, s) * q: a turn about the world's down axis
+        return (c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w)
+
+    def _on_odometry(self, m, now: float) -> None:
+        """External vision (PX4's EKF2 with EKF2_EV_CTRL yaw and position): the estimate's
+        heading and position errors decay toward the fed pose's, first order."""
+        q = (m.q[0], m.q[1], m.q[2], m.q[3])
+        p = (m.x, m.y, m.z)
+        frames_ok = (m.frame_id, m.child_frame_id) == (
+            mavlink.MAV_FRAME_LOCAL_NED,
+            mavlink.MAV_FRAME_BODY_FRD,
+        )
+        finite = all(math.isfinite(v) for v in q + p)
+        if not frames_ok or not finite or abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 0.05:
+            self.vision_refused += 1
+            return
+        dt = min(max(now - self._last_vision_t, 0.0), VISION_MAX_STEP_S)
+        self._last_vision_t = now
+        gain = 1.0 - math.exp(-dt / VISION_TIME_CONSTANT_S)
+        target = _wrap_rad(_yaw_ned_rad(q) - _yaw_ned_rad(self.q_ned_frd_wxyz))
+        self.heading_error_rad = _wrap_rad(
+            self.heading_error_rad + gain * _wrap_rad(target - self.heading_error_rad)
+        )
+        self.position_error_ned_m = tuple(
+            e + gain * (v - t - e)
+            for e, v, t in zip(self.position_error_ned_m, p, self.local_position_ned_m, strict=True)
+        )
+        self.vision_taken += 1
 
     def _boot_ms(self) -> int:
         return int((time.monotonic() - self._t0) * 1000)
@@ -267,6 +343,11 @@ class FakePx4:
                             name.encode(), v, mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), 0
                         )
                     )
+            elif kind == "TIMESYNC" and m.tc1 == 0:
+                boot_ns = time.monotonic_ns() - int(self._t0 * 1e9)
+                self._send(self.mav.timesync_encode(max(boot_ns, 1), m.ts1))
+            elif kind == "ODOMETRY":
+                self._on_odometry(m, now)
             elif kind == "COMMAND_LONG":
                 with self._lock:
                     self.commands.append(rec)
