@@ -65,6 +65,7 @@ fpr_sim:
       land_thrust_fraction: 0.9      # land failsafe: level, 90 % of the last thrust, corrected by
       land_speed_m_s: 0.7            # the drone's vertical speed towards MPC_LAND_SPEED (0.7 m/s)
       land_speed_gain_s_m: 1.0       # relative thrust change per m/s of speed error
+      initial_heading_error_deg: 0.0 # its estimate's heading minus the true one; fed vision removes it
     # Fault injection (tests, docs/operations.md): unset here = no fault. Times are flight time,
     # simulated seconds since the stand let go (the director starts the trajectory ~2 s later).
     # mocap_dropout_windows: [4.0, 0.3]       # [start_s, duration_s, ...]: every body missing

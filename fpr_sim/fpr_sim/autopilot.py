@@ -241,8 +241,19 @@ class OffboardConfig:
     #: velocity controller; a fixed fraction of the last thrust climbed after a transient peak)
     land_speed_gain_s_m: float = 1.0
     initial_main_mode: int = px4.MAIN_MODE_POSCTL
+    #: the estimate's heading minus the true one at start, about down [deg]: what ATTITUDE,
+    #: ATTITUDE_QUATERNION and the attitude loop use; only fed vision (ODOMETRY) removes it
+    initial_heading_error_deg: float = 0.0
 
     def __post_init__(self) -> None:
+        if (
+            not (math.isfinite(self.initial_heading_error_deg))
+            or abs(self.initial_heading_error_deg) > 180.0
+        ):
+            raise ConfigError(
+                f"initial_heading_error_deg = {self.initial_heading_error_deg!r}: must be in "
+                "[-180, 180]"
+            )
         if not (math.isfinite(self.com_of_loss_t_s) and self.com_of_loss_t_s > 0):
             raise ConfigError(f"com_of_loss_t_s = {self.com_of_loss_t_s!r}: must be > 0")
         if self.failsafe_action not in ("position", "land", "hold"):
@@ -264,6 +275,18 @@ class OffboardConfig:
             raise ConfigError("land_thrust_fraction: must be in [0, 1]")
         if not (0.0 < self.land_speed_m_s <= 5.0 and 0.0 <= self.land_speed_gain_s_m <= 10.0):
             raise ConfigError("land_speed_m_s must be in (0, 5], land_speed_gain_s_m in [0, 10]")
+
+
+#: time constant [s] of the heading estimate's pull to fed vision: real PX4 SIH's EKF2 took a
+#: 25 deg error to 0.009 deg within 2.2 s (fpr_mavlink_bridge's test_px4_sitl vision test),
+#: so tau <= 2.2 s / ln(25 / 0.009) = 0.28 s
+VISION_TIME_CONSTANT_S = 0.25
+#: a longer gap between two vision poses counts as this much pull [s]
+VISION_MAX_STEP_S = 0.1
+
+
+def _wrap_rad(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
 
 
 class Px4StateMachine:
@@ -293,6 +316,28 @@ class Px4StateMachine:
         self._landed_since: float | None = None
         self._z_still, self._still_since, self._t_last = math.nan, math.inf, -math.inf
         self._thrust_since = math.inf
+        #: the estimate's heading minus the true one, about down [rad] (NED)
+        self.heading_error_rad = math.radians(config.initial_heading_error_deg)
+        self._vision_t = -math.inf
+
+    def estimated_q_enu_flu_xyzw(self, q_xyzw):
+        """The attitude PX4 believes (body FLU -> world ENU, x y z w): the true one turned by
+        heading_error_rad about down, i.e. by minus that about up."""
+        if self.heading_error_rad == 0.0:
+            return q_xyzw
+        h = -0.5 * self.heading_error_rad
+        return quat.hamilton_xyzw((0.0, 0.0, math.sin(h), math.cos(h)), q_xyzw)
+
+    def on_vision_heading(self, t: float, yaw_vision_ned_rad: float, yaw_true_ned_rad: float):
+        """External vision (EKF2_EV_CTRL yaw): the heading error decays toward the fed pose's,
+        first order with VISION_TIME_CONSTANT_S of simulated time."""
+        dt = min(max(t - self._vision_t, 0.0), VISION_MAX_STEP_S)
+        self._vision_t = t
+        gain = 1.0 - math.exp(-dt / VISION_TIME_CONSTANT_S)
+        target = _wrap_rad(yaw_vision_ned_rad - yaw_true_ned_rad)
+        self.heading_error_rad = _wrap_rad(
+            self.heading_error_rad + gain * _wrap_rad(target - self.heading_error_rad)
+        )
 
     # -- inputs ---------------------------------------------------------------------------
     def stream_alive(self, t: float) -> bool:

@@ -73,6 +73,12 @@ def read_signing_key(path: str | Path) -> bytes:
     return key
 
 
+def _yaw(q_wxyz) -> float:
+    """Heading about down [rad] of a NED/FRD attitude (w, x, y, z)."""
+    w, x, y, z = q_wxyz
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
 class MavlinkEndpoint:
     """The MAVLink side of drone `index`'s emulated PX4 (system id index + 1, component 1)."""
 
@@ -132,6 +138,8 @@ class MavlinkEndpoint:
         self.truncated_frames = 0
         self.bad_data_count = 0
         self.blackout_dropped = 0  # messages discarded during a scripted link blackout
+        self.vision_taken = 0  # ODOMETRY taken as external vision
+        self.vision_refused = 0  # ODOMETRY in another frame, non-finite or non-unit
 
     # ------------------------------------------------------------------------------ receive
     @property
@@ -218,6 +226,23 @@ class MavlinkEndpoint:
         elif t == "COMMAND_LONG":
             if msg.target_system in (0, self.sysid):
                 self._on_command(msg)
+        elif t == "TIMESYNC" and msg.tc1 == 0:
+            # MAVLink Time Synchronization v2 (PX4's Timesync): our boot time [ns], ts1 echoed
+            self.conn.mav.timesync_send(max(round(self.sim.time_s * 1e9), 1), msg.ts1)
+        elif t == "ODOMETRY":
+            self._on_odometry(msg)
+
+    def _on_odometry(self, msg) -> None:
+        """External vision in MAV_FRAME_LOCAL_NED / MAV_FRAME_BODY_FRD: pulls the heading
+        estimate to the fed pose's (Px4StateMachine.on_vision_heading); others are counted."""
+        q = tuple(float(v) for v in msg.q)
+        ok = (msg.frame_id, msg.child_frame_id) == (ml.MAV_FRAME_LOCAL_NED, ml.MAV_FRAME_BODY_FRD)
+        if not ok or not all(math.isfinite(v) for v in q) or abs(math.hypot(*q) - 1.0) > 0.05:
+            self.vision_refused += 1
+            return
+        q_true = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(self.sim.drone_state(self.index).quat_xyzw)
+        self.sim.px4[self.index].on_vision_heading(self.sim.time_s, _yaw(q), _yaw(q_true))
+        self.vision_taken += 1
 
     def _on_attitude_target(self, msg) -> None:
         sm = self.sim.px4[self.index]
@@ -363,7 +388,8 @@ class MavlinkEndpoint:
 
     def _send_telemetry(self) -> None:
         s = self.sim.drone_state(self.index)
-        q_ned = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(s.quat_xyzw)
+        q_est = self.sim.px4[self.index].estimated_q_enu_flu_xyzw(s.quat_xyzw)
+        q_ned = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(q_est)
         w, x, y, z = q_ned
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))

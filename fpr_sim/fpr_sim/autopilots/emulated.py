@@ -66,7 +66,8 @@ class EmulatedBackend:
                 r[1] * w0 + r[4] * w1 + r[7] * w2,
                 r[2] * w0 + r[5] * w1 + r[8] * w2,
             )
-            ctrl[acts] = sim.autopilots[i].update(sp, (qx, qy, qz, qw), om, dt)
+            q_est = px.estimated_q_enu_flu_xyzw((qx, qy, qz, qw))  # its EKF's heading
+            ctrl[acts] = sim.autopilots[i].update(sp, q_est, om, dt)
 
     def stand_tick(self, sim: Simulator) -> None:
         for i in range(sim.n):
