@@ -346,3 +346,20 @@ def test_one_peer_owns_the_link_and_garbage_is_counted(rig):
     report = ep.garbage_report()
     assert "1 truncated frames" in report and "6 datagrams from a stranger" in report
     stranger.close()
+
+
+def test_attitude_loop_and_telemetry_use_the_heading_estimate(rig):
+    """A heading error of drone 1's estimate (autopilot.initial_heading_error_deg): it flies
+    the set-point's heading in its estimate, so its true heading is off by minus the error, and
+    it reports the estimate (the set-point's heading)."""
+    rig.sim.px4[0].heading_error_rad = math.radians(10.0)
+    sps, atts = _hover_setpoints(rig.sim, yaw0_rad=math.radians(40.0))
+    _take_off(rig, sps)
+    rig.fly(3.0, sps)
+    yaw_true = quat.quat_to_rpy(rig.sim.drone_state(0).quat_xyzw)[2]  # ENU, about up
+    assert abs(yaw_true - math.radians(40.0 + 10.0)) < math.radians(1.5), math.degrees(yaw_true)
+    rig.inbox[0].clear()
+    rig.sim.run(0.05)
+    att = rig.wait(0, "ATTITUDE")
+    # NED yaw = 90 deg - ENU yaw: the estimate's heading is the set-point's
+    assert abs(math.degrees(att.yaw) - (90.0 - 40.0)) < 1.5, math.degrees(att.yaw)
