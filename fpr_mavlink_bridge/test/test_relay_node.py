@@ -329,8 +329,7 @@ def test_clock_offset_is_reported_and_arming_refused_beyond_the_limit(ros, stamp
 
 def test_a_lab_drivers_posestamped_reaches_the_vision_path(ros):
     """vision_topic_type PoseStamped (the real graph: /mocap/<body>/pose from the lab's driver):
-    each pose reaches the core's vision path. The fake PX4 answers no TIMESYNC, so each is
-    counted as dropped for that reason, which proves it arrived and was judged."""
+    each pose reaches the fake PX4 (which answers TIMESYNC) as ODOMETRY in LOCAL_NED/BODY_FRD."""
     from geometry_msgs.msg import PoseStamped
 
     with FakePx4() as fake:
@@ -352,13 +351,13 @@ def test_a_lab_drivers_posestamped_reaches_the_vision_path(ros):
                 msg = PoseStamped()
                 msg.header.stamp = h.helper.get_clock().now().to_msg()
                 msg.pose.position.z = 1.0
-                msg.pose.orientation.x, msg.pose.orientation.w = Q_TILTED[0], Q_TILTED[3]
+                o = msg.pose.orientation
+                o.x, o.y, o.z, o.w = Q_TILTED
                 pub.publish(msg)
-                core = h.relay._core
-                return core is not None and core.vision_dropped >= 3
+                return fake.vision_taken >= 3
 
-            assert h.wait(sent, 5.0)
-            assert "TIMESYNC" in h.relay._core.last_vision_problem
+            assert h.wait(sent, 5.0), h.relay._core.last_vision_problem
+            assert h.relay._core.vision_sent >= 3 and fake.vision_refused == 0
         finally:
             h.close()
 
