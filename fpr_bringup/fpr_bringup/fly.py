@@ -204,6 +204,12 @@ def fly(args: argparse.Namespace) -> int:
     if refused:
         print(f"[fpr_fly] {refused}", file=sys.stderr)
         return 2
+    _describe(graph, out)
+    return _fly_graph(graph, out, args, time.monotonic())
+
+
+def _describe(graph, out: Path) -> None:
+    """Write out/graph.json (name, variables, nodes, processes) and print the graph's layout."""
     (out / "graph.json").write_text(
         json.dumps(
             {
@@ -225,7 +231,10 @@ def fly(args: argparse.Namespace) -> int:
             print(f"[fpr_fly]   process {p.name}: {', '.join(n.name for n in p.nodes)}")
     for key, value in sorted(graph.variables.items()):
         print(f"[fpr_fly]   {key} = {value}")
-    t0 = time.monotonic()
+
+
+def _fly_graph(graph, out: Path, args: argparse.Namespace, t0: float) -> int:
+    """Start the graph (the director last), follow the director to its exit, stop it all."""
     run = GraphRun(graph, out / "logs", stream={DIRECTOR})
     code = 1
     try:
@@ -252,20 +261,8 @@ def fly(args: argparse.Namespace) -> int:
                     told = time.monotonic()
             # never tear the graph down under flying drones: the director lands first (a crash
             # is an abort to it), the runner waits for it and reads its output to the end
-            for p in exited:
-                if p is director or p.node.name in lost:
-                    continue
-                lost.append(p.node.name)
-                print(f"[fpr_fly] ERROR: {p.node.name} exited early with code {p.returncode}:")
-                print(tail(p.log_path))
-                if p.members == (RECORDER,):
-                    print(
-                        "[fpr_fly] ERROR: the recorder is gone: the bag ends here (fpr_report "
-                        "says where); the flight goes on and lands normally"
-                    )
-                elif director.popen.poll() is None:
-                    print("[fpr_fly] the director lands the robot (abort) before the graph stops")
-                    abort = True
+            if _note_lost(exited, director, lost):
+                abort = True
             if director in exited:
                 stream_lines(director)
                 if director.returncode != 0:
@@ -292,6 +289,32 @@ def fly(args: argparse.Namespace) -> int:
         order = [n.name for n in graph.nodes if n.name not in (RECORDER,)]
         order = [DIRECTOR, *reversed([n for n in order if n != DIRECTOR])]
         codes = run.stop(order + [RECORDER])
+    return _summarise(run, codes, graph, out, args, t0, code)
+
+
+def _note_lost(exited, director, lost: list[str]) -> bool:
+    """Report the processes (not the director) newly exited early, appending them to `lost`;
+    True when the director, still running, is to land the robot (abort)."""
+    abort = False
+    for p in exited:
+        if p is director or p.node.name in lost:
+            continue
+        lost.append(p.node.name)
+        print(f"[fpr_fly] ERROR: {p.node.name} exited early with code {p.returncode}:")
+        print(tail(p.log_path))
+        if p.members == (RECORDER,):
+            print(
+                "[fpr_fly] ERROR: the recorder is gone: the bag ends here (fpr_report "
+                "says where); the flight goes on and lands normally"
+            )
+        elif director.popen.poll() is None:
+            print("[fpr_fly] the director lands the robot (abort) before the graph stops")
+            abort = True
+    return abort
+
+
+def _summarise(run, codes: dict, graph, out: Path, args: argparse.Namespace, t0, code) -> int:
+    """Print the stop's outcome, write out/exit_codes.json, run the report; the exit code."""
     wall = time.monotonic() - t0
     bad = {n: c for n, c in codes.items() if c != 0}
     print(f"[fpr_fly] stopped {len(codes)} processes in order; wall time {wall:.1f} s")

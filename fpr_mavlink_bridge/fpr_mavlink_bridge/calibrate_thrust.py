@@ -284,22 +284,11 @@ def calibrate(args: argparse.Namespace, log=print, vision=None) -> int:
     core = RelayCore(cfg, base, link, time.monotonic(), events=events)
     core.set_streaming_enabled(True, time.monotonic())
     fl = Flight(core, log)
-    if vision is None and args.vision_body:
-        vision = VisionFeed(args.vision_topic, args.vision_body)
-    elif vision is None and args.vision_pose_topic:
-        vision = VisionFeed(args.vision_pose_topic, None)
-    fl.vision = vision
+    fl.vision = vision = _vision_source(args, vision)
     samples: list[HoverSample] = []
     flying = False
     try:
-        if not fl.run(15.0, until=lambda: fl.status().link == LINK_OK):
-            raise CalibrationError(f"no autopilot on {args.connection} within 15 s")
-        if not fl.run(10.0, until=lambda: fl.status().local_position_age_s < 0.5):
-            raise CalibrationError("PX4 sends no LOCAL_POSITION_NED: it has no position estimate")
-        check_px4_params(fl, args.px4_params, vision is not None, log)
-        st = fl.status()
-        p0 = st.local_position_enu_m
-        yaw = yaw_of(st.q_enu_flu_xyzw) if any(st.q_enu_flu_xyzw) else 0.0
+        p0, yaw = _preflight(fl, args, vision is not None, log)
         fl.run(0.7)  # zero thrust, level: the stream PX4 needs before OFFBOARD
         fl.request(core.request_offboard, "OFFBOARD")
         fl.request(lambda now: core.request_arm(True, now), "arm")
@@ -354,6 +343,35 @@ def calibrate(args: argparse.Namespace, log=print, vision=None) -> int:
     if not fl.run(60.0, until=lambda: not fl.status().armed):
         log("[fpr_calibrate_thrust] warning: not disarmed 60 s after AUTO.LAND")
     fl.close()
+    return _write_curve(args, base, samples, log)
+
+
+def _vision_source(args: argparse.Namespace, vision):
+    """The pose source: `vision` when given, else --vision-body's or --vision-pose-topic's."""
+    if vision is None and args.vision_body:
+        vision = VisionFeed(args.vision_topic, args.vision_body)
+    elif vision is None and args.vision_pose_topic:
+        vision = VisionFeed(args.vision_pose_topic, None)
+    return vision
+
+
+def _preflight(fl: Flight, args: argparse.Namespace, with_vision: bool, log):
+    """Wait for the autopilot and its position estimate, check its parameters; the start
+    position ENU [m] and yaw [rad]."""
+    if not fl.run(15.0, until=lambda: fl.status().link == LINK_OK):
+        raise CalibrationError(f"no autopilot on {args.connection} within 15 s")
+    if not fl.run(10.0, until=lambda: fl.status().local_position_age_s < 0.5):
+        raise CalibrationError("PX4 sends no LOCAL_POSITION_NED: it has no position estimate")
+    check_px4_params(fl, args.px4_params, with_vision, log)
+    st = fl.status()
+    p0 = st.local_position_enu_m
+    yaw = yaw_of(st.q_enu_flu_xyzw) if any(st.q_enu_flu_xyzw) else 0.0
+    return p0, yaw
+
+
+def _write_curve(args: argparse.Namespace, base, samples: list[HoverSample], log) -> int:
+    """Fit the hover point of `samples`, write the calibrated curve if the hover was steady;
+    the exit code (0 written, 1 not)."""
     m = hover_point(samples, base.mdl_fac)
     problems = steady_problems(m, SteadyLimits(min_duration_s=min(4.0, 0.9 * args.hold_s)))
     hover_n = args.mass_kg * G_M_S2
