@@ -27,6 +27,7 @@ from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
 from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters, stamp_window_help
 from fpr_common.stamp_window import stamp_s as stamp_to_s
 from fpr_estimator import params as P
+from fpr_estimator.filter_config import CONFIG_PARAMETERS
 from fpr_estimator.kalman import (
     INPUT_LAG_MODES,
     FilterConfig,
@@ -193,6 +194,7 @@ PARAMETERS: dict[str, tuple] = {
 
 
 #: the parameters that make up the filter's configuration (filter_config_from_parameters)
+FILTER_PARAMETERS = tuple(k for k in PARAMETERS if k in CONFIG_PARAMETERS)
 FILTER_PARAMETERS = (
     "model_based",
     "accel_density_linear",

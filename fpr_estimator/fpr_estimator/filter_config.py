@@ -179,3 +179,9 @@ def filter_config_from_parameters(
     cfg = FilterConfig(**fields)
     cfg.validate()
     return cfg
+
+
+#: every parameter name filter_config_from_parameters takes
+CONFIG_PARAMETERS = frozenset(
+    {f.name for f in dataclasses.fields(FilterConfig)} | set(DEGREE_PARAMETERS)
+)
