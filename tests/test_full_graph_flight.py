@@ -233,7 +233,10 @@ def test_bag_tf_and_markers_match_the_states_they_came_from(flight):
 
     states = {"": by_stamp("/fpr/state"), "truth/": by_stamp("/fpr/ground_truth/state")}
     checked = {"": 0, "truth/": 0}
-    missing = []  # /tf of a state the recorder did not get (before it subscribed)
+    missing = []  # /tf of a state the recorder did not get, once it had that prefix's states
+    # before its first state of a kind the recorder had not subscribed yet (its topics are
+    # discovered, and fpr_viz's /tf can come first): those /tf have nothing to be checked against
+    first = {k: min(v) for k, v in states.items() if v}
     for tf in msgs["/tf"]:
         groups: dict[str, dict] = {}
         for t in tf.transforms:
@@ -249,7 +252,8 @@ def test_bag_tf_and_markers_match_the_states_they_came_from(flight):
             stamp = frames[prefix + "platform"][3]
             cands = states[prefix].get(stamp)
             if cands is None:
-                missing.append((prefix, stamp))
+                if prefix in first and stamp > first[prefix]:
+                    missing.append((prefix, stamp))
                 continue
             chain = {c: v[:3] for c, v in frames.items()}
             p, h = _world_pose(chain, prefix + "platform")
