@@ -195,32 +195,6 @@ PARAMETERS: dict[str, tuple] = {
 
 #: the parameters that make up the filter's configuration (filter_config_from_parameters)
 FILTER_PARAMETERS = tuple(k for k in PARAMETERS if k in CONFIG_PARAMETERS)
-FILTER_PARAMETERS = (
-    "model_based",
-    "accel_density_linear",
-    "accel_density_angular",
-    "accel_density_joint",
-    "disturbance_density",
-    "disturbance_force_density",
-    "force_scale_density",
-    "cv_accel_density_linear",
-    "cv_accel_density_angular",
-    "cv_accel_density_joint",
-    "sigma_position_m",
-    "sigma_rotation_deg",
-    "sigma_joint_deg",
-    "max_dt_s",
-    "history_s",
-    "input_timeout_s",
-    "input_lag_s",
-    "input_lag_mode",
-    "thrust_lag_s",
-    "gate_probability",
-    "gate_max_consecutive",
-    "stale_after_s",
-    "transition",
-    "joint_overrides",
-)
 
 
 class EstimatorNode(Node):
