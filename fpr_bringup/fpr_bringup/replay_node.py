@@ -202,6 +202,9 @@ class ReplayNode(Node):
 
     def _play_once(self, start_ns: int, stop: threading.Event) -> None:
         t0 = time.monotonic()
+        # CLOCK_MONOTONIC is one clock for every process on the host: a listener measures each
+        # message's lateness against this anchor
+        self.get_logger().info(f"playback starts at monotonic {t0:.6f} s")
         last_clock_ns = -1
         msgs = self.reader.messages(self.topics, start_ns=start_ns)
         for due_s, m in playback_schedule(msgs, self.rate):

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -138,12 +139,14 @@ def test_replay_order_payload_timing_and_clock(tmp_path, listener, fields_equal)
         for (t_rx, _m), (ts, _e) in zip(by_topic[topic], exp, strict=True)
     )
     t_first, ts_first = all_rx[0][0], min(ts for _, ts in all_rx)
-    # against the schedule the first tenth of the least-late messages keeps, not the first
-    # message's arrival: a first message delivered late (seen: 0.12 s in one CI run) made every
-    # other look early
-    lateness = np.sort([(t_rx - t_first) - (ts - ts_first) / 1e9 / rate for t_rx, ts in all_rx])
-    lateness -= lateness[len(lateness) // 10]
-    assert lateness[0] > -0.03, f"messages played early by {-lateness[0]} s"
+    # against the player's own anchor (its log), not the first message's arrival nor a
+    # percentile of the arrivals: one stall of the shared machine delays every message after it,
+    # which made the ones before it look early (seen: "played early by 0.82 s", quiet CI run)
+    anchor = re.search(r"playback starts at monotonic (\d+\.\d+) s", err)
+    assert anchor, err[-2000:]
+    t0 = float(anchor.group(1))
+    lateness = np.sort([(t_rx - t0) - (ts - ts_first) / 1e9 / rate for t_rx, ts in all_rx])
+    assert lateness[0] > -0.002, f"messages played early by {-lateness[0]} s"
     assert lateness[len(lateness) // 2] < 0.15, f"median lateness {lateness[len(lateness) // 2]} s"
     span = all_rx[-1][0] - t_first
     assert 0.4 < span < 3.0, f"2 s of bag at rate 4 took {span} s"
