@@ -1,8 +1,9 @@
 """Repository-wide pytest setup: every test run gets its own ROS_DOMAIN_ID and ROS_LOG_DIR, and
 the tests exercise the packages' sources.
 
-The domain id is derived from the pytest process id so that two runs on one machine (two CI jobs,
-a developer and CI) never see each other's topics; child processes inherit it.
+The domain id (and the tests' ports) come from a slot the run holds a lock on
+(tests/helpers/slot.py), so that two runs on one machine (two CI jobs, a developer and CI) never
+see each other's topics; child processes inherit it.
 
 Sources, not a possibly stale copy under install/: pytest's importlib mode names a package's
 test modules `<package>.test.*`, which turns the package's top directory into a namespace
@@ -18,14 +19,13 @@ import tempfile
 import warnings
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tests.helpers.slot import DOMAIN_BASE, claim_slot  # noqa: E402
 
-def _domain_id_for(pid: int) -> int:
-    # FastDDS accepts 0..232; keep 0 (the default everybody uses) and 1..9 (humans) out.
-    return 10 + pid % 200
-
-
+if "FPR_TEST_SLOT" not in os.environ:
+    os.environ["FPR_TEST_SLOT"] = str(claim_slot(os.getpid()))
 if "FPR_TEST_DOMAIN_FIXED" not in os.environ:
-    os.environ["ROS_DOMAIN_ID"] = str(_domain_id_for(os.getpid()))
+    os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_BASE + int(os.environ["FPR_TEST_SLOT"]))
 os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="fpr_roslog_"))
 os.environ.setdefault("MAVLINK20", "1")
 # Creating a node imports lark, which warns on import under new Pythons; not ours to fix.

@@ -33,6 +33,8 @@ import numpy as np
 import pytest
 import yaml
 
+from tests.helpers.slot import extra_domain_id, run_slot
+
 REPO = Path(__file__).resolve().parents[1]
 GRAPH = REPO / "config" / "graph" / "flight.yaml"
 DIRECTOR = "fpr_director"
@@ -93,10 +95,8 @@ def test_two_flights_with_different_domain_ids_never_interfere(tmp_path):
     from fpr_bringup.bag import BagReader
 
     base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    dom_b = (base + 97) % 200 + 1
-    if dom_b == base:
-        dom_b = (dom_b + 1) % 200 + 1
-    port = 24000 + (os.getpid() % 200) * 16
+    dom_b = extra_domain_id()
+    port = 24000 + (run_slot() % 200) * 16
     env = {n: dict(os.environ, ROS_DOMAIN_ID=str(d)) for n, d in (("a", base), ("b", dom_b))}
     logs = {n: tmp_path / f"{n}.stdout" for n in ("a", "b")}
     runs = {}
@@ -284,7 +284,7 @@ def test_graph_flies_across_network_namespaces_and_command_latency_is_measured(t
             p["graph"] = str(path)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     out = tmp_path / "out"
-    port = 25000 + (os.getpid() % 200) * 8
+    port = 25000 + (run_slot() % 200) * 8
     graph = load_graph(path, {"output": str(out), "mavlink_base_port": port})
     assert {n.host for n in graph.nodes} == set(hosts)
     env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
@@ -496,9 +496,9 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
 
     hosts = ["central", "drone1", "drone2", "drone3", "world"]
     net = Netns(hosts)
-    port = 26000 + (os.getpid() % 200) * 8
+    port = 26000 + (run_slot() % 200) * 8
     lab_domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    world_domain = (lab_domain + 101) % 200 + 10
+    world_domain = extra_domain_id()
     env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     env.pop("ROS_LOCALHOST_ONLY", None)
     world_env = dict(env, ROS_DOMAIN_ID=str(world_domain))

@@ -28,6 +28,8 @@ import numpy as np
 import pytest
 import yaml
 
+from tests.helpers.slot import run_slot
+
 REPO = Path(__file__).resolve().parents[1]
 GRAPH = REPO / "config" / "graph" / "flight.yaml"
 DIRECTOR = "fpr_director"
@@ -42,7 +44,7 @@ def _stamp(st) -> float:
 
 
 def _port(slot: int) -> int:
-    return 21000 + (os.getpid() % 300) * 24 + 4 * slot  # slots 0-5
+    return 21000 + (run_slot() % 300) * 24 + 4 * slot  # slots 0-5
 
 
 def write_graph(

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -22,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.helpers.slot import run_slot
 
 REPO = Path(__file__).resolve().parents[1]
 PROFILE = "ideal"  # the tight checks; the paper profile flies in paper_flight below
@@ -35,7 +36,7 @@ def _stamp_s(st) -> float:
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
     out = tmp_path_factory.mktemp("flight")
-    port = 17000 + (os.getpid() % 400) * 8  # per test run, like the ROS domain id
+    port = 17000 + (run_slot() % 400) * 8  # per test run, like the ROS domain id
     cmd = [
         sys.executable,
         "-m",
@@ -451,7 +452,7 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
 @pytest.fixture(scope="module")
 def paper_flight(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper_flight")
-    port = 17000 + (os.getpid() % 400) * 8 + 4
+    port = 17000 + (run_slot() % 400) * 8 + 4
     cmd = [
         sys.executable,
         "-m",
@@ -506,7 +507,7 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     well as the plain lockstep (ideal, measured 2026-12-17: <= 0.5 mm and <= 0.08 deg mean with
     either b of the estimator; the plain lockstep's bounds are 1 mm and 0.1 deg)."""
     out = tmp_path / "pipelined"
-    port = 17000 + (os.getpid() % 400) * 8 + 6
+    port = 17000 + (run_slot() % 400) * 8 + 6
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--no-video", "--profile", "ideal"]
     cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
     # on the default scheduling policy, as CI machines may not grant SCHED_FIFO
@@ -542,7 +543,7 @@ def test_central_process_flies_the_same_flight_in_one_container(flight, tmp_path
     tracks as the separate processes do, and each node still writes its stamp trace, so
     `fpr_bringup.latency` walks the path through the container."""
     out = tmp_path / "central"
-    port = 17000 + (os.getpid() % 400) * 8 + 2
+    port = 17000 + (run_slot() % 400) * 8 + 2
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--no-video", "--profile", PROFILE]
     cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
     cmd += ["--set", "central_process=fpr_central", "--set", "recorder_process=fpr_central"]

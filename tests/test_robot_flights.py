@@ -8,12 +8,13 @@ errors, drone CoM offsets, gusts, propeller wash, motor lag)."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from tests.helpers.slot import run_slot
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -28,7 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
     ],
 )
 def test_shipped_robot_flies_its_ci_segment(tmp_path, robot, given_as, profile, slot, report):
-    port = 19400 + (os.getpid() % 200) * 16 + slot * 8  # per run and robot, like the domain id
+    port = 19400 + (run_slot() % 200) * 16 + slot * 8  # per run and robot, like the domain id
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--set", f"robot={given_as}"]
     cmd += ["--trajectory", "generic_short", "--profile", profile, "--output", str(tmp_path)]
     cmd += ["--mavlink-base-port", str(port), "--timeout", "400"]

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import ast
 import os
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -84,9 +86,34 @@ def test_fpr_msgs_interfaces_registered():
 
 
 def test_run_isolated_domain_id():
-    # conftest.py derives ROS_DOMAIN_ID from the pytest pid; 0 (everyone's default) is never used.
+    # conftest.py takes ROS_DOMAIN_ID from the slot this run holds; 0 (everyone's default) is
+    # never used
     dom = int(os.environ["ROS_DOMAIN_ID"])
     assert 10 <= dom < 210
+    assert dom == 10 + int(os.environ["FPR_TEST_SLOT"])
+
+
+def test_parallel_runs_never_share_a_slot():
+    """Runs that start from the same pid-derived slot (the collision seen between two engineers'
+    runs) each get their own while the others hold theirs."""
+    code = (
+        "import sys, time; from tests.helpers.slot import claim_slot; "
+        "print(claim_slot(int(sys.argv[1])), flush=True); time.sleep(30)"
+    )
+    mine = int(os.environ["FPR_TEST_SLOT"])
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(mine)], cwd=REPO, stdout=subprocess.PIPE, text=True
+        )
+        for _ in range(3)
+    ]
+    try:
+        slots = [int(p.stdout.readline()) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+    assert len(set(slots + [mine])) == 4, (mine, slots)
 
 
 EXECUTABLES = [

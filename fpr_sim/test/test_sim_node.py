@@ -156,7 +156,7 @@ def test_pipelined_lockstep_publishes_a_period_only_once_the_last_frame_is_answe
 
     ctx = Context()
     rclpy.init(context=ctx)
-    base_port = 24000 + os.getpid() % 500 * 3
+    base_port = 24000 + int(os.environ.get("FPR_TEST_SLOT", os.getpid() % 200)) * 3
     node = SimNode(
         context=ctx,
         parameter_overrides=[
