@@ -87,6 +87,7 @@ def main() -> int:
         seen, n_probed, deadline = False, 0, time.monotonic() + 20.0
         while not seen and time.monotonic() < deadline:
             msg.thrust_n = 1.0
+            msg.header.stamp = node.get_clock().now().to_msg()  # the relay's stamp window
             pub.publish(msg)
             time.sleep(period)
             for _, data in rx.packets[n_probed:]:
@@ -94,11 +95,15 @@ def main() -> int:
                 seen = seen or any(m.get_type() == "SET_ATTITUDE_TARGET" for m in msgs)
             n_probed = len(rx.packets)
         if not seen:
-            raise RuntimeError("the relay never streamed a set-point during warm-up")
+            raise RuntimeError(
+                "the relay never streamed a set-point during warm-up; its log:\n"
+                + _common.stop_relay(relay)[-3000:]
+            )
         t_next = time.monotonic()
         for i in range(args.warmup + args.samples):
             t_next += period
             msg.thrust_n = thrust_for(i)
+            msg.header.stamp = node.get_clock().now().to_msg()
             t_pub = time.monotonic_ns()
             pub.publish(msg)
             if i >= args.warmup:
