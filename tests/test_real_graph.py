@@ -154,32 +154,3 @@ def test_systemd_accepts_the_unit(tmp_path):
     )
     problems = [line for line in out.stderr.splitlines() if "fpr-relay@" in line]
     assert out.returncode == 0 and not problems, out.stderr
-
-
-def test_the_directors_disarm_attempts_are_spaced():
-    """A refused disarm (a real PX4's land detector still saying "not landed") is tried again
-    after 1 s, then 2 s, not back to back; a disarm that succeeds is not repeated."""
-    from fpr_bringup import director_node
-
-    calls: list[tuple[str, float]] = []
-
-    def call(srv, name, req, timeout=None):
-        calls.append((name, time.monotonic()))
-        ok = name == "/relay2/arm"
-        return SimpleNamespace(success=ok, message="" if ok else "not landed")
-
-    said: list[str] = []
-    stub = SimpleNamespace(
-        aborted=False,
-        relays=[SimpleNamespace(name="relay1"), SimpleNamespace(name="relay2")],
-        call=call,
-        say=said.append,
-        graph=SimpleNamespace(lifecycle_nodes=lambda: []),
-    )
-    director_node.Director.land_and_shutdown(stub)
-    times = [t for n, t in calls if n == "/relay1/arm"]
-    assert len(times) == 3 and [n for n, _ in calls].count("/relay2/arm") == 1
-    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
-    assert gaps[0] >= 1.0 and gaps[1] >= 2.0, gaps
-    assert "warning: relay1: disarm attempt 3 failed: not landed" in said
-    assert "relay2: disarmed" in said

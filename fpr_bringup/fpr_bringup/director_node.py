@@ -11,6 +11,7 @@ import signal
 import sys
 import threading
 import time
+import traceback
 
 import rclpy
 from lifecycle_msgs.msg import Transition
@@ -26,29 +27,30 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import SetBool, Trigger
 
-from fpr_bringup.arming import arm_refusal
 from fpr_bringup.director_landing import Landing
 from fpr_bringup.flight_sequence import (
+    EXECUTOR_DIED,
     GOAL_STATE,
+    PROCESS_DIED,
+    ControllerObs,
+    Do,
+    DroneObs,
     FlightError,
-    FlightEvent,
+    FlightSequence,
     GoPhase,
+    Observations,
     Phase,
-    bring_up_transitions,
-    flight_event,
+    Request,
+    Result,
+    SequenceConfig,
     go_answer,
-    part_lost,
     positive_seconds,
-    progress_line,
 )
 from fpr_bringup.graph import load_graph
 from fpr_common import params
 from fpr_common.node_main import answer_help, interrupt_on_signals, purpose_of
 from fpr_common.ros import refuse_unknown_parameters
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
-
-#: [s] pauses before the second and third disarm attempt of a relay (they came back to back)
-DISARM_RETRY_PAUSE_S = (1.0, 2.0)
 
 _TRANSITION_ID = {
     "configure": Transition.TRANSITION_CONFIGURE,
@@ -146,12 +148,6 @@ class Director(Landing, Node):
         self.status: dict[int, DroneStatus] = {}
         self.status_wall: dict[int, float] = {}
         self.diag_wall = -math.inf
-        #: the last check of the parts, and the end of the director's last stall (no check for
-        #: more than STALL_S: starved of CPU, stopped) [s, monotonic]: after a stall every part
-        #: has part_timeout_s again to be heard, its messages may still be on their way in
-        self._checked_wall = -math.inf
-        self._resumed_wall = -math.inf
-        self.aborted = False
         #: the go gate (wait_for_go)
         self.go_phase = GoPhase.BEFORE
         self._go = threading.Event()
@@ -247,21 +243,12 @@ class Director(Landing, Node):
 
     def check_executor(self) -> None:
         """Fail at once, not on a timeout, when the spinning thread has died or the runner said
-        (SIGUSR1) that a process of the graph died; the latter once, so the landing goes on."""
+        (SIGUSR1) that a process of the graph died; the latter only before the landing (the
+        sequence then aborts and lands, and the landing goes on)."""
         if self.spin_thread is not None and not self.spin_thread.is_alive():
-            raise FlightError("the director's executor thread died (its traceback is above)")
+            raise FlightError(EXECUTOR_DIED)
         if PROCESS_LOST.is_set() and not self.phase.landing:
-            self.phase = Phase.LANDING
-            raise FlightError("a process of the graph died (fpr_fly names it above)")
-
-    def wait_for(self, what: str, pred, timeout: float | None = None) -> None:
-        t = self.timeout if timeout is None else timeout
-        end = time.monotonic() + t
-        while not pred():
-            self.check_executor()
-            if time.monotonic() > end:
-                raise FlightError(f"timed out after {t:.0f} s waiting for {what}")
-            time.sleep(0.02)
+            raise FlightError(PROCESS_DIED)
 
     def transition(self, node: str, label: str) -> None:
         """Lifecycle transition `label` (GOAL_STATE's keys) of `node`; FlightError if refused."""
@@ -301,48 +288,144 @@ class Director(Landing, Node):
     def sim_time(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    # --------------------------------------------------------------------------------- flight
-    def bring_up(self) -> None:
-        self.phase = Phase.BRING_UP
-        for n in self.graph.lifecycle_nodes():
-            # retried every 2 s: a first answer can be lost while DDS matches
-            label = self.lifecycle_state_retry(n.name, self.timeout)
+    # ------------------------------------------------------------------------- the sequence
+    def sequence_config(self) -> SequenceConfig:
+        """The sequence's graph, durations and switches, from the parameters."""
+
+        def p(name: str):
+            return self.get_parameter(name).value
+
+        return SequenceConfig(
+            lifecycle_nodes=[n.name for n in self.graph.lifecycle_nodes()],
+            relays=[(r.drone_index, r.name) for r in self.relays],
+            controller=p("controller_node"),
+            step_timeout_s=self.timeout,
+            flight_timeout_s=float(p("flight_timeout_s")),
+            part_timeout_s=float(p("part_timeout_s")),
+            settle_s=float(p("settle_s")),
+            progress_period_s=float(p("progress_period_s")),
+            arm=bool(p("arm")),
+            wait_for_go=bool(p("wait_for_go")),
+            go_name=f"{self.get_fully_qualified_name()}/go",
+        )
+
+    def run(self) -> int:
+        """Fly the sequence (flight_sequence.FlightSequence) until its exit code: observe, step,
+        do its actions. SIGINT/SIGTERM (KeyboardInterrupt) is an observation; once the sequence
+        lands after an abort or shuts down, it is raised."""
+        seq = FlightSequence(self.sequence_config())
+        result, interrupted = None, False
+        while True:
             try:
-                steps = bring_up_transitions(label)
-            except ValueError as exc:
-                raise FlightError(f"{n.name} {exc}") from None
-            for step in steps:
-                self.transition(n.name, step)
+                act = seq.step(self.observe(result, interrupted))
+                result, interrupted = None, False
+                self.phase = act.phase
+                for line in act.say:
+                    self.say(line)
+                if act.go_phase is not None:
+                    with self.lock:
+                        self.go_phase = self.go_phase.advanced(act.go_phase)
+                if act.exit_code is not None:
+                    return act.exit_code
+                if act.request is not None:
+                    result = self.execute(act.request)
+                if act.sleep_s > 0:
+                    time.sleep(act.sleep_s)
+            except KeyboardInterrupt:
+                if not seq.interruptible:
+                    raise
+                result, interrupted = None, True
 
-    def healthy(self) -> None:
-        self.phase = Phase.HEALTH
-
-        def state_ok():
-            with self.lock:
-                return self.state is not None and not self.state.stale
-
-        self.wait_for("a fresh state estimate on /fpr/state", state_ok)
+    def observe(self, result: Result | None, interrupted: bool = False) -> Observations:
+        """The sequence's observations now, from the newest messages."""
+        now = time.monotonic()
         with self.lock:
-            #: platform height at the bring-up [m, world z]: the touchdown is no higher up
-            self.bringup_z_m = float(self.state.platform.position.z)
-        # only the bring-up needs the state: at 200 Hz, with its covariance, it cost the director
-        # a tenth of a CPU for the whole flight, on a machine the lockstep chain shares
-        self._state_needed = False
-        for r in self.relays:
-            i = r.drone_index
+            drones = {
+                i: DroneObs(
+                    link=s.link,
+                    armed=bool(s.armed),
+                    offboard_active=bool(s.offboard_active),
+                    streaming=bool(s.streaming),
+                    flight_mode=s.flight_mode,
+                    age_s=now - self.status_wall[i],
+                )
+                for i, s in self.status.items()
+            }
+            d = self.diag
+            controller = None
+            if d is not None:
+                controller = ControllerObs(
+                    state=d.state,
+                    age_s=now - self.diag_wall,
+                    trajectory_time_s=d.trajectory_time_s,
+                    message=d.message,
+                    error=tuple(d.error),
+                    thrust_n=tuple(d.thrust_n),
+                )
+            estimate_ok = self.state is not None and not self.state.stale
+        return Observations(
+            wall_s=now,
+            sim_s=self.sim_time(),
+            drones=drones,
+            controller=controller,
+            estimate_ok=estimate_ok,
+            go=self._go.is_set(),
+            process_lost=PROCESS_LOST.is_set(),
+            executor_alive=self.spin_thread is None or self.spin_thread.is_alive(),
+            interrupted=interrupted,
+            result=result,
+        )
 
-            def linked(i=i):
+    def execute(self, r: Request) -> Result:
+        """Do one request of the sequence. A call that fails (FlightError), or anything else
+        that raises (its traceback printed), is the Result's error."""
+        try:
+            return self._execute(r)
+        except FlightError as exc:
+            return Result(False, error=str(exc))
+        except Exception as exc:  # not ours to swallow quietly, but the sequence must land
+            traceback.print_exc()
+            return Result(False, error=f"{r.do} {r.target}: {exc!r} (traceback above)")
+
+    def _execute(self, r: Request) -> Result:
+        node = f"/{r.target}"
+        match r.do:
+            case Do.GET_STATE:
+                if r.retry_s is not None:
+                    return Result(True, self.lifecycle_state_retry(r.target, r.retry_s))
+                return Result(True, self.lifecycle_state(r.target, r.timeout_s))
+            case Do.TRANSITION:
+                self.transition(r.target, r.transition)
+                return Result(True)
+            case Do.SET_OFFBOARD | Do.START_TRAJECTORY:
+                res = self.call(Trigger, f"{node}/{r.do}", Trigger.Request(), r.timeout_s)
+            case Do.ARM | Do.DISARM:
+                req = SetBool.Request(data=r.do is Do.ARM)
+                res = self.call(SetBool, f"{node}/arm", req, r.timeout_s)
+            case Do.FEASIBILITY:
+                return self.feasibility()
+            case Do.KEEP_PLATFORM:
                 with self.lock:
-                    s = self.status.get(i)
-                    return s is not None and s.link == DroneStatus.LINK_OK
+                    #: platform height at the bring-up [m, world z]: the touchdown is no higher
+                    self.bringup_z_m = float(self.state.platform.position.z)
+                # only the bring-up needs the state: at 200 Hz, with its covariance, it cost the
+                # director a tenth of a CPU for the whole flight, on a machine the lockstep
+                # chain shares
+                self._state_needed = False
+                return Result(True)
+            case Do.KEEP_DRONES:
+                self.bringup_drone_m = self._drone_positions()
+                return Result(True)
+            case Do.LAND:
+                self.land()
+                return Result(True)
+            case _:
+                raise ValueError(f"unknown request {r.do!r}")
+        return Result(bool(res.success), res.message)
 
-            self.wait_for(f"drone {i + 1} linked to its autopilot", linked)
-        self.bringup_drone_m = self._drone_positions()
-        self.say("all parts healthy")
-
-    def check_feasibility(self) -> None:
+    def feasibility(self) -> Result:
         """Before arming: the model's thrusts along the whole trajectory (fpr_controller's
-        check) within every drone's limits, else refuse naming the drone, time and margin."""
+        check) within every drone's limits; not ok: the refusal, naming drone, time, margin."""
         from fpr_controller.feasibility import preflight
 
         rep = preflight(
@@ -351,202 +434,13 @@ class Director(Landing, Node):
             float(self.get_parameter("feasibility_margin_n").value),
         )
         why = rep.refusal()
-        if why is not None:
-            raise FlightError(f"refusing to arm: {why}")
-        self.say("pre-arm feasibility: " + rep.message())
-
-    def arm_all(self) -> None:
-        self.phase = Phase.ARMING
-
-        def streaming():
-            with self.lock:
-                return all(
-                    (s := self.status.get(r.drone_index)) is not None and s.streaming
-                    for r in self.relays
-                )
-
-        self.wait_for("every relay streaming set-points", streaming)
-        for r in self.relays:
-            # PX4 takes OFFBOARD only after set-points have streamed for a while: retry until
-            # the relay (which knows PX4's rule) accepts, within the step timeout
-            end = time.monotonic() + self.timeout
-            while True:
-                res = self.call(Trigger, f"/{r.name}/set_offboard", Trigger.Request())
-                if res.success:
-                    break
-                if time.monotonic() > end:
-                    raise FlightError(f"{r.name}: OFFBOARD refused: {res.message}")
-                time.sleep(0.5)
-        t_out = float(self.get_parameter("part_timeout_s").value)
-        for r in self.relays:
-            with self.lock:
-                s = self.status.get(r.drone_index)
-                age_s = time.monotonic() - self.status_wall.get(r.drone_index, -math.inf)
-            why = arm_refusal(s, age_s, t_out)
-            if why is not None:
-                raise FlightError(f"{r.name}: not armed: {why}")
-            # a real PX4 answers TEMPORARILY_REJECTED until its estimator has converged on the
-            # vision it is fed (seconds after boot): retry that within the step timeout
-            end = time.monotonic() + self.timeout
-            while True:
-                res = self.call(SetBool, f"/{r.name}/arm", SetBool.Request(data=True))
-                if res.success:
-                    break
-                if "TEMPORARILY_REJECTED" not in res.message or time.monotonic() > end:
-                    raise FlightError(f"{r.name}: arming refused: {res.message}")
-                time.sleep(0.5)
-
-        def all_armed():
-            with self.lock:
-                return all(
-                    (s := self.status.get(r.drone_index)) is not None
-                    and s.armed
-                    and s.offboard_active
-                    for r in self.relays
-                )
-
-        self.wait_for("every drone armed in OFFBOARD", all_armed)
-        self.say("all drones armed in OFFBOARD")
-
-    def fly(self) -> None:
-        ctrl = self.get_parameter("controller_node").value
-        self.phase = Phase.GO_GATE
-        # let the drones settle on their hover attitude after the release (simulated time)
-        t_arm = self.sim_time()
-        settle = float(self.get_parameter("settle_s").value)
-        self.wait_for(f"{settle} s of settling", lambda: self.sim_time() >= t_arm + settle)
-        if self.get_parameter("wait_for_go").value:
-            self.wait_go()
-        with self.lock:
-            self.go_phase = GoPhase.STARTED
-        res = self.call(Trigger, f"/{ctrl}/start_trajectory", Trigger.Request())
-        if not res.success:
-            raise FlightError(f"trajectory refused: {res.message}")
-        self.phase = Phase.FLIGHT
-        self.say(f"trajectory started: {res.message}")
-        period = float(self.get_parameter("progress_period_s").value)
-        limit = time.monotonic() + float(self.get_parameter("flight_timeout_s").value)
-        next_print = -math.inf
-        wall0 = time.monotonic()
-        holding = False
-        while True:
-            with self.lock:
-                diag = self.diag
-            if diag is not None and diag.trajectory_time_s >= next_print:
-                next_print = diag.trajectory_time_s + period
-                wall = time.monotonic() - wall0
-                self.say(progress_line(diag.trajectory_time_s, wall, diag.error, diag.thrust_n))
-            event = flight_event(None if diag is None else diag.state, holding)
-            if event is FlightEvent.FINISHED:
-                self.say(
-                    f"trajectory finished: {diag.trajectory_time_s:.2f} s of trajectory in "
-                    f"{time.monotonic() - wall0:.1f} s wall time"
-                )
-                self.say(
-                    "landing: the trajectory's end is not known to be the ground; landing "
-                    "before disarming"
-                )
-                self.land()
-                return
-            if event is FlightEvent.HOLD_ENTERED:
-                self.say(
-                    f"controller in HOLD at t = {diag.trajectory_time_s:.2f} s: {diag.message}"
-                )
-            elif event is FlightEvent.HOLD_LEFT:
-                self.say(f"controller back to tracking at t = {diag.trajectory_time_s:.2f} s")
-            holding = diag is not None and diag.state == ControllerDiagnostics.STATE_HOLD
-            if event is FlightEvent.DESCEND:
-                raise FlightError(f"controller in DESCEND (controlled descent): {diag.message}")
-            self.check_parts()
-            if time.monotonic() > limit:
-                raise FlightError("flight did not finish within flight_timeout_s")
-            time.sleep(0.05)
-
-    def wait_go(self) -> None:
-        """Hover on the first sample until ~/go, watching the parts as in flight."""
-        with self.lock:
-            if self.go_phase == GoPhase.BEFORE:
-                self.go_phase = GoPhase.WAITING
-        self.say(
-            f"armed and hovering on the first sample: waiting for {self._go_name()} (wait_for_go)"
-        )
-        limit = time.monotonic() + float(self.get_parameter("flight_timeout_s").value)
-        while not self._go.is_set():
-            self.check_parts()
-            if time.monotonic() > limit:
-                raise FlightError(f"no call of {self._go_name()} within flight_timeout_s")
-            time.sleep(0.05)
-        self.say("go given: starting the trajectory")
-
-    def _go_name(self) -> str:
-        return f"{self.get_fully_qualified_name()}/go"
-
-    def check_parts(self) -> None:
-        """Abort when a part of the flight is gone: see the module docstring."""
-        self.check_executor()
-        now = time.monotonic()
-        t_out = float(self.get_parameter("part_timeout_s").value)
-        if now - self._checked_wall > STALL_S and self._checked_wall > -math.inf:
-            self._resumed_wall = now  # the director itself was not running, not its parts
-        self._checked_wall = now
-        since = self._resumed_wall
-        with self.lock:
-            diag_age = now - max(self.diag_wall, since)
-            status = dict(self.status)
-            ages = {i: now - max(self.status_wall.get(i, -math.inf), since) for i in status}
-        drones = [(r.drone_index, r.name) for r in self.relays]
-        why = part_lost(diag_age, status, ages, drones, t_out)
-        if why is not None:
-            raise FlightError(why)
-
-    def land_and_shutdown(self) -> None:
-        if self.aborted:
-            for r in self.relays:
-                # a relay restarted during the flight comes back unconfigured: configure and
-                # activate it, so that its status and its disarm get through (the relay accepts
-                # arm/disarm only when active; it streams nothing without fresh commands)
-                try:
-                    if self.lifecycle_state_retry(r.name, 20.0) == "unconfigured":
-                        self.transition(r.name, "configure")
-                        self.transition(r.name, "activate")
-                except FlightError as exc:
-                    self.say(f"warning: {exc}")
-            try:
-                self.land()
-            except FlightError as exc:
-                self.say(f"warning: {exc}")
-        self.phase = Phase.SHUTDOWN
-        for r in self.relays:
-            for attempt in range(3):
-                if attempt:  # PX4's land detector may still say "not landed": give it time
-                    time.sleep(DISARM_RETRY_PAUSE_S[attempt - 1])
-                try:
-                    res = self.call(
-                        SetBool, f"/{r.name}/arm", SetBool.Request(data=False), timeout=10.0
-                    )
-                except FlightError as exc:
-                    self.say(f"warning: {r.name}: disarm: {exc}")
-                    if "not available" in str(exc):
-                        break  # no relay answers there (gone, or never started): nothing to retry
-                    continue
-                if res.success:
-                    self.say(f"{r.name}: disarmed")
-                    break
-                self.say(f"warning: {r.name}: disarm attempt {attempt + 1} failed: {res.message}")
-        for n in reversed(self.graph.lifecycle_nodes()):
-            try:
-                if self.lifecycle_state(n.name, timeout=5.0) == "active":
-                    self.transition(n.name, "deactivate")
-            except FlightError as exc:
-                self.say(f"warning: {exc}")
+        return Result(True, rep.message()) if why is None else Result(False, why)
 
 
 #: the spin thread's pause once nothing is ready [s] (the main thread polls every 50 ms)
 SPIN_PERIOD_S = 0.02
 #: set by SIGUSR1 (fpr_fly: a process of the graph died): abort and land, as on any loss
 PROCESS_LOST = threading.Event()
-#: a gap between two checks of the parts longer than this is the director's own stall [s]
-STALL_S = 1.0
 
 
 def spin_paced(ex: SingleThreadedExecutor, period_s: float = SPIN_PERIOD_S) -> None:
@@ -585,29 +479,10 @@ def main(args: list[str] | None = None) -> None:
     spin = threading.Thread(target=spin_paced, args=(ex,), daemon=True)
     node.spin_thread = spin
     spin.start()
-    code = 0
+    code = 1
     try:
-        node.bring_up()
-        node.healthy()
-        if node.get_parameter("arm").value:
-            node.check_feasibility()
-            node.arm_all()
-            node.fly()
-        node.say("flight complete")
-    except FlightError as exc:
-        node.say(f"FLIGHT ABORTED: {exc}")
-        node.aborted = True
-        code = 1
-    except KeyboardInterrupt:
-        node.say("interrupted (SIGINT/SIGTERM): landing and stopping before leaving")
-        code = 130
+        code = node.run()
     finally:
-        node.phase = max(node.phase, Phase.LANDING)
-        try:
-            node.land_and_shutdown()
-            node.phase = Phase.DONE
-        except Exception as exc:  # shutdown must not hide the original error
-            node.say(f"warning during shutdown: {exc!r}")
         ex.shutdown()
         # the spinning thread must be gone before the interpreter exits, or the C++ side aborts
         # ("terminate called without an active exception", exit -6)

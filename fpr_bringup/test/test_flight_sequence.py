@@ -9,6 +9,7 @@ from fpr_bringup.flight_sequence import (
     CONTROLLER_FINISHED,
     CONTROLLER_HOLD,
     CONTROLLER_TRACKING,
+    LINK_OK,
     FlightEvent,
     GoPhase,
     Phase,
@@ -21,6 +22,9 @@ from fpr_bringup.flight_sequence import (
 
 def test_the_controller_states_are_the_message_constants():
     from fpr_msgs.msg import ControllerDiagnostics as D
+    from fpr_msgs.msg import DroneStatus
+
+    assert LINK_OK == DroneStatus.LINK_OK
 
     assert (CONTROLLER_TRACKING, CONTROLLER_HOLD, CONTROLLER_DESCEND, CONTROLLER_FINISHED) == (
         D.STATE_TRACKING,

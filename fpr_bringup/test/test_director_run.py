@@ -1,0 +1,76 @@
+"""The director node's loop (Director.run) around its sequence machine: it does what the machine
+asks, gives the answers back, pauses as told, and turns SIGINT/SIGTERM into an observation
+(a second one while shutting down is raised). The node's graph side is a stub here."""
+
+from __future__ import annotations
+
+import threading
+import time
+from types import SimpleNamespace
+
+import pytest
+from test_director_sequence import World
+
+from fpr_bringup.director_node import Director
+from fpr_bringup.flight_sequence import Do, GoPhase, Phase, Result
+
+
+def _stub(world: World, interrupt_on: dict) -> SimpleNamespace:
+    """A Director for Director.run: observations and answers from `world`; KeyboardInterrupt
+    raised when a request's (do, target) is in interrupt_on (as many times as it says)."""
+    stub = SimpleNamespace(
+        lock=threading.Lock(),
+        go_phase=GoPhase.BEFORE,
+        phase=Phase.BRING_UP,
+        said=[],
+        requests=[],
+        wall=[],
+    )
+    stub.sequence_config = lambda: world.seq.config
+    stub.say = stub.said.append
+
+    def observe(result, interrupted=False):
+        if interrupted:
+            world.flags["interrupted"] = True
+        world.wall_s = world.sim_s = time.monotonic()
+        return world.observe(result)
+
+    def execute(r):
+        stub.requests.append(r)
+        stub.wall.append(time.monotonic())
+        key = (r.do, r.target)
+        if interrupt_on.get(key, 0) > 0:
+            interrupt_on[key] -= 1
+            raise KeyboardInterrupt
+        return world.answer(r)
+
+    stub.observe, stub.execute = observe, execute
+    return stub
+
+
+def test_the_loop_flies_the_sequence_and_pauses_as_told():
+    world = World(arm=False)
+    world.answers[(Do.DISARM, "relay1")] = Result(False, "not landed")
+    stub = _stub(world, {})
+    assert Director.run(stub) == 0
+    assert "flight complete" in stub.said and stub.phase is Phase.DONE
+    disarms = [t for r, t in zip(stub.requests, stub.wall, strict=True) if r.do is Do.DISARM]
+    assert len(disarms) == 5  # relay1 three times, then relay2 and relay3
+    assert disarms[1] - disarms[0] >= 1.0 and disarms[2] - disarms[1] >= 2.0
+
+
+def test_an_interrupt_is_an_observation_and_a_second_one_in_the_shutdown_is_raised():
+    world = World(trajectory_s=1.0, settle_s=0.1)
+    stub = _stub(world, {(Do.START_TRAJECTORY, "fpr_controller"): 1})
+    assert Director.run(stub) == 130
+    assert "interrupted (SIGINT/SIGTERM): landing and stopping before leaving" in stub.said
+    k = next(k for k, r in enumerate(stub.requests) if r.do is Do.START_TRAJECTORY)
+    after = [r.do for r in stub.requests[k + 1 :]]
+    assert Do.LAND not in after and after.count(Do.DISARM) == 3
+    assert stub.go_phase is GoPhase.STARTED
+
+    world = World(arm=False)
+    stub = _stub(world, {(Do.DISARM, "relay2"): 1})
+    with pytest.raises(KeyboardInterrupt):
+        Director.run(stub)
+    assert stub.phase is Phase.SHUTDOWN

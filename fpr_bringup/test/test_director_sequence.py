@@ -1,0 +1,683 @@
+"""The director's sequence as a machine (fpr_bringup.flight_sequence.FlightSequence): every phase
+transition, every abort reason, and what it asks the node to do, driven by a small world that
+answers its requests as a graph would (no rclpy)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import replace
+
+import pytest
+
+from fpr_bringup.flight_sequence import (
+    CONTROLLER_DESCEND,
+    CONTROLLER_FINISHED,
+    CONTROLLER_HOLD,
+    CONTROLLER_TRACKING,
+    DISARM_RETRY_PAUSE_S,
+    EXECUTOR_DIED,
+    GOAL_STATE,
+    PROCESS_DIED,
+    ControllerObs,
+    Do,
+    DroneObs,
+    FlightSequence,
+    GoPhase,
+    Observations,
+    Phase,
+    Request,
+    Result,
+    SequenceConfig,
+)
+
+RELAYS = [(0, "relay1"), (1, "relay2"), (2, "relay3")]
+NODES = ["relay1", "relay2", "relay3", "fpr_controller"]
+TICK_S = 0.05  # wall and simulated time per step of the world [s]
+
+
+class World:
+    """A graph for the machine: lifecycle nodes, three drones and a controller that answer its
+    requests as the real ones would, one TICK_S per step. `answers[(do, target)]` overrides an
+    answer (a Result, or a function of the request); `hooks` run after every step."""
+
+    def __init__(self, trajectory_s: float = 3.0, **config) -> None:
+        self.seq = FlightSequence(SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, **config))
+        self.wall_s, self.sim_s = 1000.0, 0.0
+        self.lifecycle = dict.fromkeys(NODES, "unconfigured")
+        self.drones = {
+            i: DroneObs(
+                link=0,
+                armed=False,
+                offboard_active=False,
+                streaming=True,
+                flight_mode="POSCTL",
+                age_s=0.0,
+            )
+            for i, _ in RELAYS
+        }
+        self.heard = {i: self.wall_s for i, _ in RELAYS}
+        self.silent: set = set()  # drone indices, or "controller": no message from it any more
+        self.controller_state, self.controller_heard = 0, self.wall_s
+        self.trajectory_s, self.started_sim_s = trajectory_s, None
+        self.estimate_ok = True
+        self.flags: dict[str, bool] = {}  # go, process_lost, executor_alive, interrupted
+        self.answers: dict = {}
+        self.hooks: list = []
+        self.requests: list[Request] = []
+        self.said: list[str] = []
+        self.actions: list = []
+        self.walls: list[float] = []  # the wall time of each step's observations [s]
+        self.sims: list[float] = []  # their simulated time [s]
+        self.exit_code: int | None = None
+
+    # ------------------------------------------------------------------------------ graph
+    def drone(self, i: int, **changes) -> None:
+        self.drones[i] = replace(self.drones[i], **changes)
+
+    def answer(self, r: Request) -> Result:
+        given = self.answers.get((r.do, r.target))
+        if given is not None:
+            return given(r) if callable(given) else given
+        return self.default(r)
+
+    def default(self, r: Request) -> Result:
+        """What the graph answers when the test does not say otherwise."""
+        i = next((i for i, name in RELAYS if name == r.target), None)
+        if r.do is Do.GET_STATE:
+            return Result(True, self.lifecycle[r.target])
+        if r.do is Do.TRANSITION:
+            self.lifecycle[r.target] = GOAL_STATE[r.transition]
+        elif r.do is Do.SET_OFFBOARD:
+            self.drone(i, offboard_active=True, flight_mode="OFFBOARD")
+        elif r.do in (Do.ARM, Do.DISARM):
+            self.drone(i, armed=r.do is Do.ARM)
+        elif r.do is Do.START_TRAJECTORY:
+            self.started_sim_s = self.sim_s
+            return Result(True, "trajectory clock starts now")
+        elif r.do is Do.FEASIBILITY:
+            return Result(True, "every thrust within limits, margin 3.1 N")
+        elif r.do is Do.LAND:
+            for k, _ in RELAYS:
+                self.drone(k, offboard_active=False, flight_mode="AUTO.LAND")
+        return Result(True)
+
+    def controller(self) -> ControllerObs | None:
+        state = self.controller_state
+        t = 0.0 if self.started_sim_s is None else self.sim_s - self.started_sim_s
+        if self.started_sim_s is not None and state == 0:
+            state = CONTROLLER_FINISHED if t >= self.trajectory_s else CONTROLLER_TRACKING
+        return ControllerObs(
+            state=state,
+            age_s=self.wall_s - self.controller_heard,
+            trajectory_time_s=t,
+            message="a message",
+            error=(0.001, -0.002, 0.0005),
+            thrust_n=(10.0, 10.0, 10.0),
+        )
+
+    def observe(self, result: Result | None) -> Observations:
+        for i in self.drones:
+            if i not in self.silent:
+                self.heard[i] = self.wall_s
+        if "controller" not in self.silent:
+            self.controller_heard = self.wall_s
+        drones = {i: replace(d, age_s=self.wall_s - self.heard[i]) for i, d in self.drones.items()}
+        return Observations(
+            wall_s=self.wall_s,
+            sim_s=self.sim_s,
+            drones=drones,
+            controller=self.controller(),
+            estimate_ok=self.estimate_ok,
+            go=self.flags.get("go", False),
+            process_lost=self.flags.get("process_lost", False),
+            executor_alive=self.flags.get("executor_alive", True),
+            interrupted=self.flags.pop("interrupted", False),
+            result=result,
+        )
+
+    # ---------------------------------------------------------------------------- driving
+    def run(self, max_steps: int = 100_000) -> World:
+        result = None
+        for _ in range(max_steps):
+            act = self.seq.step(self.observe(result))
+            self.actions.append(act)
+            self.walls.append(self.wall_s)
+            self.sims.append(self.sim_s)
+            self.said += act.say
+            result = None
+            if act.exit_code is not None:
+                self.exit_code = act.exit_code
+                return self
+            if act.request is not None:
+                self.requests.append(act.request)
+                result = self.answer(act.request)
+            self.wall_s += TICK_S + act.sleep_s
+            self.sim_s += TICK_S + act.sleep_s
+            for hook in self.hooks:
+                hook(self, act)
+        raise AssertionError(f"no exit after {max_steps} steps; said {self.said[-5:]}")
+
+    def asked(self, do: Do) -> list[str]:
+        """The targets of every request of this kind, in order."""
+        return [r.target for r in self.requests if r.do is do]
+
+    def phases(self) -> list[Phase]:
+        """The phases the sequence went through, each once, in order."""
+        out: list[Phase] = []
+        for a in self.actions:
+            if not out or out[-1] != a.phase:
+                out.append(a.phase)
+        return out
+
+    def aborted_with(self) -> str:
+        lines = [s for s in self.said if s.startswith("FLIGHT ABORTED: ")]
+        assert len(lines) == 1, self.said
+        return lines[0].removeprefix("FLIGHT ABORTED: ")
+
+
+def when(pred, then):
+    """A hook that runs `then(world)` once, at the first step where pred(world, actions)."""
+    done = []
+
+    def hook(w: World, act) -> None:
+        if not done and pred(w, act):
+            done.append(True)
+            then(w)
+
+    return hook
+
+
+def in_phase(phase: Phase, after_s: float = 0.0):
+    """pred: the sequence has been in `phase` for after_s [s wall] (world time)."""
+    since: list[float] = []
+
+    def pred(w: World, act) -> bool:
+        if act.phase != phase:
+            return False
+        if not since:
+            since.append(w.wall_s)
+        return w.wall_s - since[0] >= after_s
+
+    return pred
+
+
+def assert_ended_as_after_an_abort(w: World) -> None:
+    """Exit 1; after the abort: the relays looked at, the landing, every drone disarmed, the
+    lifecycle nodes deactivated in reverse order; no drone armed after it."""
+    assert w.exit_code == 1
+    k = next(n for n, a in enumerate(w.actions) if any("FLIGHT ABORTED" in s for s in a.say))
+    after = [r for a in w.actions[k:] if (r := a.request) is not None]
+    assert not any(r.do in (Do.ARM, Do.SET_OFFBOARD, Do.START_TRAJECTORY) for r in after)
+    kinds = [(r.do, r.target) for r in after]
+    land = kinds.index((Do.LAND, ""))
+    assert [t for d, t in kinds[:land] if d is Do.GET_STATE] == [n for _, n in RELAYS]
+    assert [t for d, t in kinds[land:] if d is Do.DISARM] == [n for _, n in RELAYS]
+    assert w.phases()[-3:] == [Phase.LANDING, Phase.SHUTDOWN, Phase.DONE]
+
+
+# ------------------------------------------------------------------------- the nominal flight
+def test_a_nominal_flight_goes_through_every_phase_in_order_and_exits_0():
+    w = World().run()
+    assert w.exit_code == 0
+    assert w.phases() == [
+        Phase.BRING_UP,
+        Phase.HEALTH,
+        Phase.ARMING,
+        Phase.GO_GATE,
+        Phase.FLIGHT,
+        Phase.LANDING,
+        Phase.SHUTDOWN,
+        Phase.DONE,
+    ]
+    # bring-up: each lifecycle node's state, then configure and activate, in startup order
+    bring_up = [(r.do, r.target, r.transition) for r in w.requests[: 3 * len(NODES)]]
+    assert bring_up == [
+        x
+        for n in NODES
+        for x in (
+            (Do.GET_STATE, n, None),
+            (Do.TRANSITION, n, "configure"),
+            (Do.TRANSITION, n, "activate"),
+        )
+    ]
+    assert w.requests[0].retry_s == 60.0  # retried for the step timeout: answers get lost
+    order = [r.do for r in w.requests[3 * len(NODES) :]]
+    assert order[:3] == [Do.KEEP_PLATFORM, Do.KEEP_DRONES, Do.FEASIBILITY]
+    assert w.asked(Do.SET_OFFBOARD) == w.asked(Do.ARM) == ["relay1", "relay2", "relay3"]
+    assert order.index(Do.ARM) > max(i for i, d in enumerate(order) if d is Do.SET_OFFBOARD)
+    assert w.asked(Do.START_TRAJECTORY) == ["fpr_controller"]
+    # the end: land, disarm every drone, deactivate what is active, in reverse order
+    assert order.count(Do.LAND) == 1 and order.index(Do.LAND) < order.index(Do.DISARM)
+    assert w.asked(Do.DISARM) == ["relay1", "relay2", "relay3"]
+    deactivated = [r.target for r in w.requests if r.transition == "deactivate"]
+    assert deactivated == list(reversed(NODES))
+    assert not any(s.startswith(("FLIGHT ABORTED", "warning")) for s in w.said), w.said
+    for line in (
+        "all parts healthy",
+        "pre-arm feasibility: every thrust within limits, margin 3.1 N",
+        "all drones armed in OFFBOARD",
+        "trajectory started: trajectory clock starts now",
+        "landing: the trajectory's end is not known to be the ground; landing before disarming",
+        "flight complete",
+        "relay3: disarmed",
+    ):
+        assert line in w.said, (line, w.said)
+    assert any(s.startswith("trajectory finished: 3.0") for s in w.said)
+    # the settle: at least settle_s of simulated time between the last arm and the start
+    arm_k = max(k for k, a in enumerate(w.actions) if a.request and a.request.do is Do.ARM)
+    start_k = next(
+        k for k, a in enumerate(w.actions) if a.request and a.request.do is Do.START_TRAJECTORY
+    )
+    assert w.sims[start_k] - w.sims[arm_k] >= 2.0
+
+
+def test_nodes_partly_up_get_only_the_missing_transitions():
+    w = World()
+    w.lifecycle.update(relay1="inactive", relay2="active")
+    w.run()
+    assert w.exit_code == 0
+    ups = [(r.target, r.transition) for r in w.requests if r.do is Do.TRANSITION]
+    assert ups[:4] == [
+        ("relay1", "activate"),
+        ("relay3", "configure"),
+        ("relay3", "activate"),
+        ("fpr_controller", "configure"),
+    ]
+
+
+def test_arm_false_stops_after_the_health_check_and_arms_nothing():
+    w = World(arm=False).run()
+    assert w.exit_code == 0 and "flight complete" in w.said
+    assert Phase.ARMING not in w.phases()
+    assert not w.asked(Do.FEASIBILITY) and not w.asked(Do.ARM) and not w.asked(Do.LAND)
+    assert w.asked(Do.DISARM) == ["relay1", "relay2", "relay3"]
+
+
+def test_progress_is_printed_every_period_and_a_hold_is_said_on_entry_and_exit():
+    w = World(trajectory_s=12.0, progress_period_s=5.0)
+
+    def hold(on: bool):
+        def set_state(w: World) -> None:
+            w.controller_state = CONTROLLER_HOLD if on else 0
+
+        return set_state
+
+    w.hooks += [
+        when(in_phase(Phase.FLIGHT, 1.0), hold(True)),
+        when(in_phase(Phase.FLIGHT, 1.5), hold(False)),
+    ]
+    w.run()
+    assert w.exit_code == 0
+    progress = [s for s in w.said if s.startswith("t = ")]
+    times = [float(s.split()[2]) for s in progress]  # trajectory time [s]
+    assert len(times) == 3 and times[0] <= TICK_S, progress
+    step_s = TICK_S + 0.05  # the world's tick and the machine's pause in flight
+    assert all(5.0 <= b - a < 5.0 + step_s + 1e-9 for a, b in itertools.pairwise(times)), times
+    assert "e_xyz = +1.0, -2.0, +0.5 mm | thrust = 10.0, 10.0, 10.0 N" in progress[0]
+    holds = [s for s in w.said if "HOLD" in s or "back to tracking" in s]
+    assert len(holds) == 2, holds  # said once on entry, once on exit
+    assert holds[0].startswith("controller in HOLD at t = 1.") and holds[0].endswith("message")
+    assert holds[1].startswith("controller back to tracking at t = 1.")
+
+
+# ----------------------------------------------------------------------------- bring-up aborts
+def test_a_node_in_an_odd_state_is_named_and_nothing_is_armed():
+    w = World()
+    w.lifecycle["relay2"] = "finalized"
+    w.run()
+    assert w.aborted_with() == "relay2 is 'finalized', cannot bring it up"
+    assert_ended_as_after_an_abort(w)
+    assert Phase.HEALTH not in w.phases()
+
+
+def test_a_refused_transition_aborts_with_the_nodes_words():
+    w = World()
+    why = "fpr_controller: transition configure refused (see that node's log)"
+    w.answers[(Do.TRANSITION, "fpr_controller")] = lambda r: Result(False, error=why)
+    w.run()
+    assert w.aborted_with() == why
+    assert_ended_as_after_an_abort(w)
+
+
+def test_no_estimate_times_out_the_health_check_before_any_arming():
+    w = World(step_timeout_s=5.0)
+    w.estimate_ok = False
+    w.run()
+    assert (
+        w.aborted_with() == "timed out after 5 s waiting for a fresh state estimate on /fpr/state"
+    )
+    assert not w.asked(Do.FEASIBILITY) and "pre-arm" not in " ".join(w.said)
+    assert_ended_as_after_an_abort(w)
+
+
+def test_a_drone_never_linked_times_out_by_name():
+    w = World(step_timeout_s=5.0)
+    w.drone(2, link=2)  # LOST
+    w.run()
+    assert w.aborted_with() == "timed out after 5 s waiting for drone 3 linked to its autopilot"
+    assert not w.asked(Do.FEASIBILITY) and Do.KEEP_DRONES not in [r.do for r in w.requests]
+    assert_ended_as_after_an_abort(w)
+
+
+# ------------------------------------------------------------------------------ arming aborts
+def test_a_pre_arm_feasibility_refusal_arms_no_drone():
+    w = World()
+    why = "drone 2 needs 19.2 N at t = 4.10 s, max 18.0 N (margin 0.0 N)"
+    w.answers[(Do.FEASIBILITY, "")] = Result(False, why)
+    w.run()
+    assert w.aborted_with() == f"refusing to arm: {why}"
+    assert not w.asked(Do.SET_OFFBOARD) and not w.asked(Do.ARM)
+    assert_ended_as_after_an_abort(w)
+
+
+def test_offboard_is_asked_again_every_half_second_until_accepted():
+    w = World()
+    refusals = [Result(False, "not streaming long enough")] * 3
+
+    def offboard(r: Request) -> Result:
+        return refusals.pop() if refusals else w.default(r)
+
+    w.answers[(Do.SET_OFFBOARD, "relay1")] = offboard
+    w.run()
+    assert w.exit_code == 0 and w.asked(Do.SET_OFFBOARD).count("relay1") == 4
+    k = [n for n, a in enumerate(w.actions) if a.request and a.request.do is Do.SET_OFFBOARD]
+    assert all(w.actions[n + 1].sleep_s == 0.5 for n in k[:3])
+
+
+def test_offboard_refused_past_the_step_timeout_aborts_and_arms_nothing():
+    w = World(step_timeout_s=3.0)
+    w.answers[(Do.SET_OFFBOARD, "relay2")] = Result(False, "PX4 said no")
+    w.run()
+    assert w.aborted_with() == "relay2: OFFBOARD refused: PX4 said no"
+    assert not w.asked(Do.ARM)
+    assert_ended_as_after_an_abort(w)
+
+
+def test_a_drone_whose_link_degrades_before_arming_is_not_armed():
+    w = World()
+    w.hooks.append(
+        when(
+            lambda w, a: a.request is not None and a.request.do is Do.SET_OFFBOARD,
+            lambda w: w.drone(1, link=1),
+        )
+    )
+    w.run()
+    assert w.aborted_with() == "relay2: not armed: autopilot link DEGRADED"
+    assert w.asked(Do.ARM) == ["relay1"]  # the one before it was armed; no drone after it
+    assert_ended_as_after_an_abort(w)
+
+
+def test_arming_is_retried_on_temporarily_rejected_only():
+    w = World()
+    answers = [Result(False, "TEMPORARILY_REJECTED: estimator not ready")] * 2
+
+    def arm(r: Request) -> Result:
+        return answers.pop() if answers else w.default(r)
+
+    w.answers[(Do.ARM, "relay1")] = arm
+    w.run()
+    assert w.exit_code == 0 and w.asked(Do.ARM).count("relay1") == 3
+
+    w = World()
+    w.answers[(Do.ARM, "relay3")] = Result(False, "DENIED: not ready")
+    w.run()
+    assert w.aborted_with() == "relay3: arming refused: DENIED: not ready"
+    assert w.asked(Do.ARM) == ["relay1", "relay2", "relay3"]
+    assert_ended_as_after_an_abort(w)
+
+
+# ------------------------------------------------------------------------------ flight aborts
+def test_a_link_lost_in_flight_aborts_and_lands_everyone():
+    w = World(trajectory_s=10.0)
+    silent_s = []
+
+    def silence(w: World) -> None:
+        w.silent.add(1)
+        silent_s.append(w.wall_s)  # its last status came in the step before
+
+    w.hooks.append(when(in_phase(Phase.FLIGHT, 1.0), silence))
+    w.run()
+    why = w.aborted_with()
+    assert why.startswith("drone 2: no status for 2.") and "(relay2 or its link lost;" in why
+    assert "status ages [s] 1: 0.00, 2: 2." in why and why.endswith(", 3: 0.00)"), why
+    assert_ended_as_after_an_abort(w)
+    land = next(k for k, a in enumerate(w.actions) if a.request and a.request.do is Do.LAND)
+    assert w.actions[land].phase is Phase.LANDING
+    # lost part_timeout_s after its last status (one step of 0.1 s before the silence began),
+    # within a step
+    k = next(k for k, a in enumerate(w.actions) if "FLIGHT ABORTED" in " ".join(a.say))
+    assert 2.0 < w.walls[k] - (silent_s[0] - 0.1) <= 2.1 + 1e-9
+
+
+def test_a_drone_out_of_offboard_in_flight_is_its_failsafe_firing():
+    w = World(trajectory_s=10.0)
+    w.hooks.append(
+        when(
+            in_phase(Phase.FLIGHT, 1.0),
+            lambda w: w.drone(2, offboard_active=False, flight_mode="AUTO.LAND"),
+        )
+    )
+    w.run()
+    assert w.aborted_with() == (
+        "drone 3: autopilot left OFFBOARD (mode AUTO.LAND, armed True): its failsafe fired"
+    )
+    assert_ended_as_after_an_abort(w)
+
+
+def test_a_silent_controller_in_flight_is_lost():
+    w = World(trajectory_s=10.0)
+    w.hooks.append(when(in_phase(Phase.FLIGHT, 0.5), lambda w: w.silent.add("controller")))
+    w.run()
+    why = w.aborted_with()
+    assert why.startswith("no controller output for 2.") and why.endswith("(controller lost)")
+    assert_ended_as_after_an_abort(w)
+
+
+def test_the_controllers_descent_aborts_naming_it():
+    w = World(trajectory_s=10.0)
+    w.hooks.append(
+        when(
+            in_phase(Phase.FLIGHT, 1.0),
+            lambda w: setattr(w, "controller_state", CONTROLLER_DESCEND),
+        )
+    )
+    w.run()
+    assert w.aborted_with() == "controller in DESCEND (controlled descent): a message"
+    assert_ended_as_after_an_abort(w)
+
+
+def test_a_flight_that_does_not_finish_times_out():
+    w = World(trajectory_s=math.inf, flight_timeout_s=4.0).run()
+    assert w.aborted_with() == "flight did not finish within flight_timeout_s"
+    assert_ended_as_after_an_abort(w)
+
+
+def test_the_directors_own_stall_is_not_a_lost_part_but_silence_after_it_is():
+    # the director stopped for 2.5 s: every message is older than part_timeout_s when it
+    # resumes; they are on their way, the parts are not lost
+    w = World(trajectory_s=8.0)
+
+    def stall(w: World) -> None:
+        w.wall_s += 2.5
+
+    w.hooks.append(when(in_phase(Phase.FLIGHT, 1.0), stall))
+    w.run()
+    assert w.exit_code == 0, w.said
+    # a stall, then a drone that stays silent: lost part_timeout_s after the director resumed
+    w = World(trajectory_s=20.0)
+    resumed_s = []
+
+    def stall_and_silence(w: World) -> None:
+        w.silent.add(0)
+        w.wall_s += 2.5
+        resumed_s.append(w.wall_s)
+
+    w.hooks.append(when(in_phase(Phase.FLIGHT, 1.0), stall_and_silence))
+    w.run()
+    assert w.aborted_with().startswith("drone 1: no status for 2.")
+    aborted = next(k for k, a in enumerate(w.actions) if a.phase is Phase.LANDING)
+    assert 2.0 <= w.walls[aborted] - resumed_s[0] <= 2.0 + 2 * TICK_S
+
+
+@pytest.mark.parametrize("phase", [Phase.BRING_UP, Phase.HEALTH, Phase.GO_GATE, Phase.FLIGHT])
+def test_a_lost_process_aborts_in_any_phase_before_the_landing(phase):
+    w = World(trajectory_s=10.0)
+    w.estimate_ok = phase is not Phase.HEALTH  # stays in HEALTH until the process is lost
+    w.hooks.append(when(in_phase(phase), lambda w: w.flags.update(process_lost=True)))
+    w.run()
+    assert w.aborted_with() == PROCESS_DIED
+    assert_ended_as_after_an_abort(w)
+    assert w.said.count(f"FLIGHT ABORTED: {PROCESS_DIED}") == 1  # once: the landing goes on
+
+
+def test_a_process_lost_during_the_final_landing_is_no_new_abort():
+    w = World()
+
+    def land(r: Request) -> Result:
+        w.flags["process_lost"] = True  # e.g. the estimator dies while the robot lands
+        return Result(True)
+
+    w.answers[(Do.LAND, "")] = land
+    w.run()
+    assert w.exit_code == 0 and "flight complete" in w.said
+    assert w.asked(Do.LAND) == [""]  # landed once
+
+
+def test_a_dead_executor_aborts():
+    w = World(trajectory_s=10.0)
+    w.hooks.append(
+        when(in_phase(Phase.FLIGHT, 1.0), lambda w: w.flags.update(executor_alive=False))
+    )
+    w.run()
+    assert w.aborted_with() == EXECUTOR_DIED
+    assert_ended_as_after_an_abort(w)
+
+
+def test_a_failed_final_landing_is_an_abort_and_lands_again():
+    w = World()
+    calls = []
+
+    def land(r: Request) -> Result:
+        calls.append(r)
+        return Result(False, error="service /fpr_controller/get_state not available after 5 s")
+
+    w.answers[(Do.LAND, "")] = land
+    w.run()
+    assert w.aborted_with() == "service /fpr_controller/get_state not available after 5 s"
+    assert len(calls) == 2 and w.exit_code == 1
+    assert "warning: service /fpr_controller/get_state not available after 5 s" in w.said
+
+
+# --------------------------------------------------------------------------- operator, go gate
+@pytest.mark.parametrize("phase", [Phase.HEALTH, Phase.ARMING, Phase.FLIGHT])
+def test_an_operators_interrupt_disarms_and_deactivates_and_exits_130(phase):
+    w = World(trajectory_s=10.0)
+    w.hooks.append(when(in_phase(phase), lambda w: w.flags.update(interrupted=True)))
+    w.run()
+    assert w.exit_code == 130
+    k = next(n for n, a in enumerate(w.actions) if "interrupted" in " ".join(a.say))
+    assert "interrupted (SIGINT/SIGTERM): landing and stopping before leaving" in w.said
+    after = [a.request.do for a in w.actions[k:] if a.request is not None]
+    assert Do.ARM not in after and Do.START_TRAJECTORY not in after and Do.LAND not in after
+    assert after.count(Do.DISARM) == 3
+    assert not any(s.startswith("FLIGHT ABORTED") for s in w.said)
+    assert not w.seq.interruptible  # a second interrupt is the node's to raise
+
+
+def test_wait_for_go_hovers_watching_the_parts_until_go():
+    w = World(wait_for_go=True, go_name="/fpr_director/go")
+    w.hooks.append(when(in_phase(Phase.GO_GATE, 5.0), lambda w: w.flags.update(go=True)))
+    w.run()
+    assert w.exit_code == 0
+    assert (
+        "armed and hovering on the first sample: waiting for /fpr_director/go (wait_for_go)"
+        in w.said
+    )
+    assert w.said.index("go given: starting the trajectory") < w.said.index(
+        "trajectory started: trajectory clock starts now"
+    )
+    gates = [a.go_phase for a in w.actions if a.go_phase is not None]
+    assert gates == [GoPhase.WAITING, GoPhase.STARTED]
+    # a part lost while waiting aborts as in flight
+    w = World(wait_for_go=True)
+    w.hooks.append(when(in_phase(Phase.GO_GATE, 3.0), lambda w: w.silent.add(2)))
+    w.run()
+    assert w.aborted_with().startswith("drone 3: no status for 2.0 s")
+    assert not w.asked(Do.START_TRAJECTORY)
+    assert_ended_as_after_an_abort(w)
+
+
+def test_no_go_within_the_flight_timeout_aborts():
+    w = World(wait_for_go=True, flight_timeout_s=3.0, go_name="/d/go").run()
+    assert w.aborted_with() == "no call of /d/go within flight_timeout_s"
+    assert not w.asked(Do.START_TRAJECTORY)
+
+
+def test_the_go_gate_only_moves_forward():
+    assert GoPhase.BEFORE.advanced(GoPhase.WAITING) is GoPhase.WAITING
+    assert GoPhase.GIVEN.advanced(GoPhase.WAITING) is GoPhase.GIVEN  # go before the hover
+    assert GoPhase.GIVEN.advanced(GoPhase.STARTED) is GoPhase.STARTED
+    assert GoPhase.WAITING.advanced(None) is GoPhase.WAITING
+
+
+def test_a_refused_trajectory_start_aborts():
+    w = World()
+    w.answers[(Do.START_TRAJECTORY, "fpr_controller")] = Result(False, "not configured")
+    w.run()
+    assert w.aborted_with() == "trajectory refused: not configured"
+    assert Phase.FLIGHT not in w.phases()
+    assert_ended_as_after_an_abort(w)
+
+
+# ----------------------------------------------------------------------------------- the end
+def test_after_an_abort_a_restarted_relay_is_brought_back_before_the_landing():
+    w = World(trajectory_s=10.0)
+
+    def restart_relay2(w: World) -> None:
+        w.silent.add(1)
+        w.lifecycle["relay2"] = "unconfigured"
+
+    w.hooks.append(when(in_phase(Phase.FLIGHT, 1.0), restart_relay2))
+    w.run()
+    assert w.aborted_with().startswith("drone 2: no status")
+    k = next(n for n, r in enumerate(w.requests) if r.do is Do.LAND)
+    back = [(r.target, r.transition) for r in w.requests[:k] if r.do is Do.TRANSITION]
+    assert back[-2:] == [("relay2", "configure"), ("relay2", "activate")]
+    looks = [r for r in w.requests[:k] if r.do is Do.GET_STATE][-3:]
+    assert [r.retry_s for r in looks] == [20.0, 20.0, 20.0]
+
+
+def test_disarm_attempts_are_spaced_and_a_missing_relay_is_not_retried():
+    """A refused disarm (a real PX4's land detector still saying "not landed") is tried again
+    after 1 s, then 2 s, not back to back; a disarm that succeeds is not repeated; a relay
+    that is not there is not asked again."""
+    w = World(arm=False)
+    w.answers[(Do.DISARM, "relay1")] = Result(False, "not landed")
+    w.answers[(Do.DISARM, "relay3")] = Result(False, error="service /relay3/arm not available")
+    w.run()
+    assert w.asked(Do.DISARM) == ["relay1"] * 3 + ["relay2", "relay3"]
+    pauses = [a.sleep_s for a in w.actions if a.phase is Phase.SHUTDOWN and a.sleep_s > 0]
+    assert tuple(pauses) == DISARM_RETRY_PAUSE_S == (1.0, 2.0)
+    assert "warning: relay1: disarm attempt 3 failed: not landed" in w.said
+    assert "relay2: disarmed" in w.said
+    assert "warning: relay3: disarm: service /relay3/arm not available" in w.said
+    assert all(r.timeout_s == 10.0 for r in w.requests if r.do is Do.DISARM)
+
+
+def test_a_finished_sequence_takes_no_more_steps():
+    w = World(arm=False).run()
+    assert w.actions[-1].phase is Phase.DONE and w.actions[-1].exit_code == 0
+    with pytest.raises(RuntimeError, match="over"):
+        w.seq.step(Observations(wall_s=w.wall_s))
+
+
+def test_a_bad_configuration_is_refused_by_name():
+    with pytest.raises(ValueError, match="part_timeout_s"):
+        SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, part_timeout_s=0.0)
+    with pytest.raises(ValueError, match="flight_timeout_s"):
+        SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, flight_timeout_s=math.nan)
+    with pytest.raises(ValueError, match="settle_s"):
+        SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, settle_s=-1.0)
+    with pytest.raises(ValueError, match="a drone index twice"):
+        SequenceConfig(lifecycle_nodes=NODES, relays=[(0, "relay1"), (0, "relay2")])
