@@ -9,10 +9,10 @@ import time
 from types import SimpleNamespace
 
 import pytest
-from test_director_sequence import World
 
 from fpr_bringup.director_node import Director
 from fpr_bringup.flight_sequence import Do, GoPhase, Phase, Result
+from tests.helpers.director_world import World
 
 
 def _stub(world: World, interrupt_on: dict) -> SimpleNamespace:
