@@ -9,20 +9,8 @@ import math
 
 import pytest
 
-from fpr_bringup.flight_sequence import (
-    CONTROLLER_DESCEND,
-    CONTROLLER_HOLD,
-    DISARM_RETRY_PAUSE_S,
-    EXECUTOR_DIED,
-    PROCESS_DIED,
-    Do,
-    GoPhase,
-    Observations,
-    Phase,
-    Request,
-    Result,
-    SequenceConfig,
-)
+import fpr_bringup.flight_sequence as fs
+from fpr_bringup.flight_sequence import Do, GoPhase, Phase, Result
 from tests.helpers.director_world import NODES, RELAYS, TICK_S, World, in_phase, when
 
 
@@ -123,7 +111,7 @@ def test_progress_is_printed_every_period_and_a_hold_is_said_on_entry_and_exit()
 
     def hold(on: bool):
         def set_state(w: World) -> None:
-            w.controller_state = CONTROLLER_HOLD if on else 0
+            w.controller_state = fs.CONTROLLER_HOLD if on else 0
 
         return set_state
 
@@ -195,26 +183,33 @@ def test_a_pre_arm_feasibility_refusal_arms_no_drone():
     assert_ended_as_after_an_abort(w)
 
 
-def test_offboard_is_asked_again_every_half_second_until_accepted():
+@pytest.mark.parametrize(
+    ("do", "refusal"),
+    [(Do.SET_OFFBOARD, "not streaming long enough"), (Do.ARM, "TEMPORARILY_REJECTED: not ready")],
+)
+def test_offboard_and_a_temporarily_rejected_arm_are_asked_again_every_half_second(do, refusal):
     w = World()
-    refusals = [Result(False, "not streaming long enough")] * 3
-
-    def offboard(r: Request) -> Result:
-        return refusals.pop() if refusals else w.default(r)
-
-    w.answers[(Do.SET_OFFBOARD, "relay1")] = offboard
+    w.refuse_first(do, "relay1", [Result(False, refusal)] * 3)
     w.run()
-    assert w.exit_code == 0 and w.asked(Do.SET_OFFBOARD).count("relay1") == 4
-    k = [n for n, a in enumerate(w.actions) if a.request and a.request.do is Do.SET_OFFBOARD]
-    assert all(w.actions[n + 1].sleep_s == 0.5 for n in k[:3])
+    assert w.exit_code == 0 and w.asked(do).count("relay1") == 4
+    k = [n for n, a in enumerate(w.actions) if a.request and a.request.do is do][:4]
+    assert [w.actions[n + 1].sleep_s for n in k] == [0.5, 0.5, 0.5, 0.0]
 
 
-def test_offboard_refused_past_the_step_timeout_aborts_and_arms_nothing():
+@pytest.mark.parametrize(
+    ("do", "relay", "why", "armed"),
+    [
+        (Do.SET_OFFBOARD, "relay2", "relay2: OFFBOARD refused: PX4 said no", []),
+        (Do.ARM, "relay3", "relay3: arming refused: PX4 said no", ["relay1", "relay2", "relay3"]),
+    ],
+)
+def test_a_refusal_past_its_retries_aborts_and_arms_no_drone_after_it(do, relay, why, armed):
+    # OFFBOARD is asked again until the step timeout; arming only on TEMPORARILY_REJECTED
     w = World(step_timeout_s=3.0)
-    w.answers[(Do.SET_OFFBOARD, "relay2")] = Result(False, "PX4 said no")
+    w.answers[(do, relay)] = Result(False, "PX4 said no")
     w.run()
-    assert w.aborted_with() == "relay2: OFFBOARD refused: PX4 said no"
-    assert not w.asked(Do.ARM)
+    assert w.aborted_with() == why
+    assert w.asked(Do.ARM) == armed
     assert_ended_as_after_an_abort(w)
 
 
@@ -229,25 +224,6 @@ def test_a_drone_whose_link_degrades_before_arming_is_not_armed():
     w.run()
     assert w.aborted_with() == "relay2: not armed: autopilot link DEGRADED"
     assert w.asked(Do.ARM) == ["relay1"]  # the one before it was armed; no drone after it
-    assert_ended_as_after_an_abort(w)
-
-
-def test_arming_is_retried_on_temporarily_rejected_only():
-    w = World()
-    answers = [Result(False, "TEMPORARILY_REJECTED: estimator not ready")] * 2
-
-    def arm(r: Request) -> Result:
-        return answers.pop() if answers else w.default(r)
-
-    w.answers[(Do.ARM, "relay1")] = arm
-    w.run()
-    assert w.exit_code == 0 and w.asked(Do.ARM).count("relay1") == 3
-
-    w = World()
-    w.answers[(Do.ARM, "relay3")] = Result(False, "DENIED: not ready")
-    w.run()
-    assert w.aborted_with() == "relay3: arming refused: DENIED: not ready"
-    assert w.asked(Do.ARM) == ["relay1", "relay2", "relay3"]
     assert_ended_as_after_an_abort(w)
 
 
@@ -303,7 +279,7 @@ def test_the_controllers_descent_aborts_naming_it():
     w.hooks.append(
         when(
             in_phase(Phase.FLIGHT, 1.0),
-            lambda w: setattr(w, "controller_state", CONTROLLER_DESCEND),
+            lambda w: setattr(w, "controller_state", fs.CONTROLLER_DESCEND),
         )
     )
     w.run()
@@ -350,15 +326,15 @@ def test_a_lost_process_aborts_in_any_phase_before_the_landing(phase):
     w.estimate_ok = phase is not Phase.HEALTH  # stays in HEALTH until the process is lost
     w.hooks.append(when(in_phase(phase), lambda w: w.flags.update(process_lost=True)))
     w.run()
-    assert w.aborted_with() == PROCESS_DIED
+    assert w.aborted_with() == fs.PROCESS_DIED
     assert_ended_as_after_an_abort(w)
-    assert w.said.count(f"FLIGHT ABORTED: {PROCESS_DIED}") == 1  # once: the landing goes on
+    assert w.said.count(f"FLIGHT ABORTED: {fs.PROCESS_DIED}") == 1  # once: the landing goes on
 
 
 def test_a_process_lost_during_the_final_landing_is_no_new_abort():
     w = World()
 
-    def land(r: Request) -> Result:
+    def land(r: fs.Request) -> Result:
         w.flags["process_lost"] = True  # e.g. the estimator dies while the robot lands
         return Result(True)
 
@@ -374,7 +350,7 @@ def test_a_dead_executor_aborts():
         when(in_phase(Phase.FLIGHT, 1.0), lambda w: w.flags.update(executor_alive=False))
     )
     w.run()
-    assert w.aborted_with() == EXECUTOR_DIED
+    assert w.aborted_with() == fs.EXECUTOR_DIED
     assert_ended_as_after_an_abort(w)
 
 
@@ -382,7 +358,7 @@ def test_a_failed_final_landing_is_an_abort_and_lands_again():
     w = World()
     calls = []
 
-    def land(r: Request) -> Result:
+    def land(r: fs.Request) -> Result:
         calls.append(r)
         return Result(False, error="service /fpr_controller/get_state not available after 5 s")
 
@@ -482,7 +458,7 @@ def test_disarm_attempts_are_spaced_and_a_missing_relay_is_not_retried():
     w.run()
     assert w.asked(Do.DISARM) == ["relay1"] * 3 + ["relay2", "relay3"]
     pauses = [a.sleep_s for a in w.actions if a.phase is Phase.SHUTDOWN and a.sleep_s > 0]
-    assert tuple(pauses) == DISARM_RETRY_PAUSE_S == (1.0, 2.0)
+    assert tuple(pauses) == fs.DISARM_RETRY_PAUSE_S == (1.0, 2.0)
     assert "warning: relay1: disarm attempt 3 failed: not landed" in w.said
     assert "relay2: disarmed" in w.said
     assert "warning: relay3: disarm: service /relay3/arm not available" in w.said
@@ -493,15 +469,15 @@ def test_a_finished_sequence_takes_no_more_steps():
     w = World(arm=False).run()
     assert w.actions[-1].phase is Phase.DONE and w.actions[-1].exit_code == 0
     with pytest.raises(RuntimeError, match="over"):
-        w.seq.step(Observations(wall_s=w.wall_s))
+        w.seq.step(fs.Observations(wall_s=w.wall_s))
 
 
 def test_a_bad_configuration_is_refused_by_name():
     with pytest.raises(ValueError, match="part_timeout_s"):
-        SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, part_timeout_s=0.0)
+        fs.SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, part_timeout_s=0.0)
     with pytest.raises(ValueError, match="flight_timeout_s"):
-        SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, flight_timeout_s=math.nan)
+        fs.SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, flight_timeout_s=math.nan)
     with pytest.raises(ValueError, match="settle_s"):
-        SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, settle_s=-1.0)
+        fs.SequenceConfig(lifecycle_nodes=NODES, relays=RELAYS, settle_s=-1.0)
     with pytest.raises(ValueError, match="a drone index twice"):
-        SequenceConfig(lifecycle_nodes=NODES, relays=[(0, "relay1"), (0, "relay2")])
+        fs.SequenceConfig(lifecycle_nodes=NODES, relays=[(0, "relay1"), (0, "relay2")])

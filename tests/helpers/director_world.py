@@ -71,6 +71,11 @@ class World:
             return given(r) if callable(given) else given
         return self.default(r)
 
+    def refuse_first(self, do: Do, target: str, results: list[Result]) -> None:
+        """`target` answers `do` with these results first, then as by default."""
+        left = list(results)
+        self.answers[(do, target)] = lambda r: left.pop(0) if left else self.default(r)
+
     def default(self, r: Request) -> Result:
         """What the graph answers when the test does not say otherwise."""
         i = next((i for i, name in RELAYS if name == r.target), None)
