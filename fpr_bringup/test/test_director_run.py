@@ -74,3 +74,55 @@ def test_an_interrupt_is_an_observation_and_a_second_one_in_the_shutdown_is_rais
     with pytest.raises(KeyboardInterrupt):
         Director.run(stub)
     assert stub.phase is Phase.SHUTDOWN
+
+
+def test_observations_are_the_newest_messages_with_their_ages():
+    from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
+
+    now = time.monotonic()
+    status = DroneStatus(
+        link=DroneStatus.LINK_DEGRADED,
+        armed=True,
+        offboard_active=True,
+        streaming=True,
+        flight_mode="OFFBOARD",
+    )
+    diag = ControllerDiagnostics(
+        state=ControllerDiagnostics.STATE_HOLD,
+        trajectory_time_s=4.5,
+        message="stale estimate",
+        error=[0.001, 0.002, 0.003],
+        thrust_n=[9.0, 9.5, 10.0],
+    )
+    stub = SimpleNamespace(
+        lock=threading.Lock(),
+        status={1: status},
+        status_wall={1: now - 1.5},
+        diag=diag,
+        diag_wall=now - 0.25,
+        state=State(stale=True),
+        _go=threading.Event(),
+        spin_thread=None,
+        sim_time=lambda: 12.0,
+    )
+    obs = Director.observe(stub, Result(True, "active"))
+    assert set(obs.drones) == {1}  # only the drones heard from
+    d = obs.drones[1]
+    assert (d.link, d.armed, d.offboard_active, d.streaming, d.flight_mode) == (
+        1,
+        True,
+        True,
+        True,
+        "OFFBOARD",
+    )
+    assert 1.5 <= d.age_s < 1.5 + 5.0  # wall time since it came (a loaded machine is slow)
+    c = obs.controller
+    assert (c.state, c.trajectory_time_s, c.message) == (2, 4.5, "stale estimate")
+    assert c.error == (0.001, 0.002, 0.003) and c.thrust_n == (9.0, 9.5, 10.0)
+    assert 0.25 <= c.age_s < 0.25 + 5.0
+    assert not obs.estimate_ok  # a stale estimate is no estimate
+    assert obs.sim_s == 12.0 and obs.result == Result(True, "active") and not obs.go
+    stub.state = State(stale=False)
+    stub._go.set()
+    obs = Director.observe(stub, None, interrupted=True)
+    assert obs.estimate_ok and obs.go and obs.interrupted and obs.executor_alive
