@@ -86,7 +86,9 @@ def controller_vectors(model: FprModel, args: argparse.Namespace) -> dict[str, n
     overrides = (
         params.get("joint_overrides", "") if args.joint_overrides is None else args.joint_overrides
     )
-    per = gains.resolve(model.joint_names, values, overrides)
+    per = gains.resolve(
+        model.joint_names, values, overrides, model.description.controller_joint_overrides
+    )
     for key in gains.PER_COORDINATE:
         flat = getattr(args, key)
         if flat is not None:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from fpr_common.joint_overrides import CONTROLLER_KEYS, ESTIMATOR_KEYS
 from fpr_model.description import DescriptionError, keys_read, load_description, parse_description
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "robot_description.md"
@@ -49,6 +50,14 @@ def _cartesian(raw: dict) -> dict:
     return raw
 
 
+def _with_overrides(raw: dict) -> dict:
+    """The 3-DSR with its own joint overrides: every key of both blocks, on leg1_rev."""
+    raw = copy.deepcopy(raw)
+    raw["controller"] = {"joint_overrides": {"leg1_rev": dict.fromkeys(CONTROLLER_KEYS, 0.5)}}
+    raw["estimator"] = {"joint_overrides": {"leg1_rev": dict.fromkeys(ESTIMATOR_KEYS, 0.5)}}
+    return raw
+
+
 def _normalise(key: str) -> str:
     return re.sub(r"^.*\.inertia_kg_m2\.", "*.inertia_kg_m2.", key)
 
@@ -58,6 +67,7 @@ def test_the_tables_list_exactly_the_keys_the_parser_reads():
     for robot in ("3dsr", "4dsr", "6dus"):
         read |= keys_read(load_description(robot).raw)
     read |= keys_read(_cartesian(_flat("3dsr")))
+    read |= keys_read(_with_overrides(_flat("3dsr")))
     read = {_normalise(k) for k in read}
     rows = set(_rows())
     assert rows - read == set(), "documented keys the parser does not read"
@@ -68,6 +78,9 @@ def _instance(key: str) -> tuple[dict, list]:
     raw = _flat("6dus") if key.endswith(".axes") else _flat("3dsr")
     if key.startswith("legs[].mount.") and key.split(".")[-1] in ("position_m", "rpy_deg"):
         raw = _cartesian(raw)
+    if key.split(".")[0] in ("controller", "estimator"):
+        raw = _with_overrides(raw)
+        key = key.replace("<joint>", "leg1_rev")
     key = key.replace("*.inertia_kg_m2", "platform.inertia_kg_m2")
     path: list = []
     for part in key.split("."):

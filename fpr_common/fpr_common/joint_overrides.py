@@ -2,7 +2,8 @@
 serves every robot: "leg2_rev: kp=20 kd=6; leg3_rev: ki=12" (the controller's gains,
 fpr_controller.gains) or "leg1_u_a: accel_density=0.1" (the estimator's noise,
 fpr_estimator.noise). Joint coordinate names and keys are checked: an unknown one is refused
-with the closest valid one. Pure Python.
+with the closest valid one. A robot's own overrides live in its description's `controller:` and
+`estimator:` blocks (fpr_model.description) with the same keys. Pure Python.
 """
 
 from __future__ import annotations
@@ -10,6 +11,11 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Sequence
+
+#: the keys a joint override may set: the controller's per-coordinate parameters
+#: (fpr_controller.gains) and the estimator's joint noise (fpr_estimator.noise)
+CONTROLLER_KEYS = ("kp", "kd", "ki", "integral_limit", "disturbance_compensation")
+ESTIMATOR_KEYS = ("accel_density", "cv_accel_density", "sigma_deg")
 
 
 class JointOverrideError(ValueError):
@@ -59,4 +65,14 @@ def parse_joint_overrides(
             if not math.isfinite(x):
                 raise JointOverrideError(f"{parameter}: {name}: {item!r} needs a finite number")
             out.setdefault(name, {})[key] = x
+    return out
+
+
+def merge_overrides(*layers: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+    """Per joint and key, the last layer that sets it wins (e.g. the robot description's
+    overrides, then the node parameter's)."""
+    out: dict[str, dict[str, float]] = {}
+    for layer in layers:
+        for joint, values in (layer or {}).items():
+            out.setdefault(joint, {}).update(values)
     return out

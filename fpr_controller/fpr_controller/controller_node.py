@@ -253,6 +253,7 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
                 model.joint_names,
                 {name: self._p(name) for name in gains.parameter_names()},
                 str(self._p("joint_overrides")),
+                model.description.controller_joint_overrides,
             )
             law_gains = make_gains(n_q, per["kp"], per["kd"], per["ki"])
         except (ConfigurationError, gains.GainError) as exc:

@@ -11,8 +11,10 @@ coordinates in the description's order. Each is given per group:
     kp_joints: [23.0]            # 1 value for every joint (or one per joint coordinate)
     joint_overrides: "leg2_rev: kp=20 kd=6; leg3_rev: ki=12"   # by joint coordinate name
 
-A joint not named in `joint_overrides` takes its group's value. Names and keys are checked:
-an unknown joint or parameter is refused with the closest valid one.
+A robot's own overrides travel with it, in its description (`controller.joint_overrides`,
+fpr_model.description): they apply over the groups, and the node's `joint_overrides` over
+them. A joint named in neither takes its group's value. Names and keys are checked: an unknown
+joint or parameter is refused with the closest valid one.
 """
 
 from __future__ import annotations
@@ -23,9 +25,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from fpr_common import joint_overrides
+from fpr_common.joint_overrides import merge_overrides as _merge
 
 GROUPS = ("position", "orientation", "joints")
-PER_COORDINATE = ("kp", "kd", "ki", "integral_limit", "disturbance_compensation")
+PER_COORDINATE = joint_overrides.CONTROLLER_KEYS
 
 #: the paper's law (section 5.3: P 7, D 5, I 1.75 on every coordinate), no compensation
 PAPER_DEFAULTS = {
@@ -81,12 +84,14 @@ def resolve(
     joint_names: Sequence[str],
     values: Mapping[str, Sequence[float] | float],
     joint_overrides: str = "",
+    robot_overrides: Mapping[str, Mapping[str, float]] | None = None,
 ) -> dict[str, np.ndarray]:
     """The n_q vector of each per-coordinate parameter, [position(3), orientation(3), joints].
 
     values: {parameter_name(param, group): 1 or 3 values (position, orientation), 1 or
     n_joints (joints)}; a missing entry takes PAPER_DEFAULTS. A key that is not a group
-    parameter is refused."""
+    parameter is refused. robot_overrides: the description's controller_joint_overrides
+    (checked by its parser), over the groups; joint_overrides (the node parameter) over them."""
     n_j = len(joint_names)
     unknown = set(values) - set(parameter_names())
     if unknown:
@@ -94,7 +99,7 @@ def resolve(
         close = difflib.get_close_matches(key, parameter_names(), n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise GainError(f"{key}: not a per-group parameter{hint}")
-    overrides = parse_joint_overrides(joint_overrides, joint_names)
+    overrides = _merge(robot_overrides or {}, parse_joint_overrides(joint_overrides, joint_names))
     out: dict[str, np.ndarray] = {}
     for p in PER_COORDINATE:
         parts = []

@@ -71,3 +71,21 @@ def test_joint_overrides_by_name_and_defaults():
 def test_bad_group_parameters_name_the_problem(values, overrides, expected):
     with pytest.raises(GainError, match=expected):
         resolve(load_description("3dsr").joint_names, values, overrides)
+
+
+def test_a_robots_own_overrides_apply_over_the_groups_and_under_the_parameter():
+    import copy
+
+    from fpr_model.description import parse_description
+
+    raw = copy.deepcopy(load_description("3dsr").raw)
+    raw["controller"] = {"joint_overrides": {"leg1_rev": {"kp": 30.0}, "leg2_rev": {"kd": 6.0}}}
+    desc = parse_description(raw, "x.yaml")
+    values, overrides = _graph_parameters()
+    per = resolve(desc.joint_names, values, overrides, desc.controller_joint_overrides)
+    np.testing.assert_array_equal(per["kp"][6:], [30.0, 23.0, 23.0])
+    np.testing.assert_array_equal(per["kd"][6:], [7.5, 6.0, 7.5])
+    # the node's joint_overrides (the operator's) has the last word, key by key
+    per = resolve(desc.joint_names, values, "leg1_rev: kp=25", desc.controller_joint_overrides)
+    np.testing.assert_array_equal(per["kp"][6:], [25.0, 23.0, 23.0])
+    np.testing.assert_array_equal(per["kd"][6:], [7.5, 6.0, 7.5])

@@ -245,8 +245,9 @@ class FprKalmanFilter:
         self._input_x: list[np.ndarray] = []
         self._input_f: list[np.ndarray] = []
         self._input_fresh = False
-        # per coordinate: the group's values, joint_overrides by joint name (fpr_estimator.noise)
-        nd = noise.resolve(self.cfg, model.joint_names)
+        # per coordinate: the group's values, the robot's own overrides (its description's
+        # `estimator:` block), joint_overrides by joint name (fpr_estimator.noise)
+        nd = noise.resolve(self.cfg, model.joint_names, model.description.estimator_joint_overrides)
         self._R_default = np.diag(nd.measurement_variance)
         self._qa_model = nd.accel_model
         self._qa_cv = nd.accel_cv

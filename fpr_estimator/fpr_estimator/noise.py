@@ -26,7 +26,12 @@ from typing import Protocol
 
 import numpy as np
 
-from fpr_common.joint_overrides import JointOverrideError, parse_joint_overrides
+from fpr_common.joint_overrides import (
+    ESTIMATOR_KEYS,
+    JointOverrideError,
+    merge_overrides,
+    parse_joint_overrides,
+)
 
 #: override key -> (FilterConfig field of the joint group, scale from the key's unit to it)
 JOINT_KEYS: dict[str, tuple[str, float]] = {
@@ -34,6 +39,7 @@ JOINT_KEYS: dict[str, tuple[str, float]] = {
     "cv_accel_density": ("cv_accel_density_joint", 1.0),
     "sigma_deg": ("sigma_joint_rad", math.pi / 180.0),
 }
+assert tuple(JOINT_KEYS) == ESTIMATOR_KEYS  # the description's `estimator:` block accepts these
 
 
 class NoiseSettings(Protocol):
@@ -68,17 +74,26 @@ def _per_joint(cfg: NoiseSettings, field: str, joint_names: Sequence[str], over:
     return [group if key not in over.get(j, {}) else over[j][key] * scale for j in joint_names]
 
 
-def resolve(cfg: NoiseSettings, joint_names: Sequence[str]) -> NoiseDiagonals:
+def resolve(
+    cfg: NoiseSettings, joint_names: Sequence[str], robot_overrides: dict | None = None
+) -> NoiseDiagonals:
     """The n_q diagonals for a robot with these joint coordinate names; a malformed
-    joint_overrides, or a negative density / non-positive sigma, is a ValueError naming it."""
-    over = parse_joint_overrides(
-        cfg.joint_overrides, joint_names, list(JOINT_KEYS), parameter="joint_overrides"
+    joint_overrides, or a negative density / non-positive sigma, is a ValueError naming it.
+    robot_overrides: the description's estimator_joint_overrides, under cfg.joint_overrides."""
+    over = merge_overrides(
+        robot_overrides or {},
+        parse_joint_overrides(
+            cfg.joint_overrides, joint_names, list(JOINT_KEYS), parameter="joint_overrides"
+        ),
     )
     for joint, values in over.items():
         for key, v in values.items():
             if v < 0.0 or (key == "sigma_deg" and v == 0.0):
                 bound = "> 0" if key == "sigma_deg" else ">= 0"
-                raise JointOverrideError(f"joint_overrides: {joint}: {key} must be {bound}")
+                raise JointOverrideError(
+                    f"joint_overrides: {joint}: {key} must be {bound} (the node parameter or "
+                    "the robot description's estimator.joint_overrides)"
+                )
 
     def joint(field: str) -> list[float]:
         return _per_joint(cfg, field, joint_names, over)

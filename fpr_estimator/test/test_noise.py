@@ -97,3 +97,29 @@ def test_bad_overrides_name_the_problem(overrides, expected):
     cfg = dataclasses.replace(_shipped_config(), joint_overrides=overrides)
     with pytest.raises(ValueError, match=expected):
         FprKalmanFilter(model, cfg)
+
+
+def test_a_robots_own_overrides_apply_under_the_parameter():
+    import copy
+
+    from fpr_model.description import parse_description
+
+    raw = copy.deepcopy(load_description("3dsr").raw)
+    raw["estimator"] = {"joint_overrides": {"leg2_rev": {"accel_density": 0.3, "sigma_deg": 1}}}
+    model = FprModel(parse_description(raw, "x.yaml"))
+    cfg = _shipped_config()
+    qa, _, r = _scalar_diagonals(cfg, model.n_q)
+    kf = FprKalmanFilter(model, cfg)  # the filter reads the description's block
+    want = qa.copy()
+    want[7] = 0.3**2
+    np.testing.assert_array_equal(kf._qa_model, want)
+    assert kf._R_default[7, 7] == pytest.approx(math.radians(1.0) ** 2, rel=1e-15)
+    # the node's parameter over the robot's, key by key
+    cfg = dataclasses.replace(cfg, joint_overrides="leg2_rev: accel_density=0.5")
+    nd = noise.resolve(cfg, model.joint_names, model.description.estimator_joint_overrides)
+    assert nd.accel_model[7] == 0.5**2
+    assert nd.measurement_variance[7] == pytest.approx(math.radians(1.0) ** 2, rel=1e-15)
+    # the robot's values are checked like the parameter's
+    raw["estimator"] = {"joint_overrides": {"leg2_rev": {"sigma_deg": 0}}}
+    with pytest.raises(ValueError, match="sigma_deg must be > 0"):
+        FprKalmanFilter(FprModel(parse_description(raw, "x.yaml")), _shipped_config())

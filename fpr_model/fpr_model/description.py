@@ -18,6 +18,10 @@ Format (see config/robots/*.yaml for commented examples)::
         drone: {name, mass_kg, inertia_kg_m2, max_thrust_n, min_thrust_n, com_offset_m,
                 arm_length_m, rotor_diameter_m, yaw_moment_coefficient_m}
     nominal: {platform_position_m, platform_rpy_deg, joint_positions_deg}   # optional
+    controller:               # optional: this robot's own controller parameters per joint
+      joint_overrides: {leg1_rev: {kp: 20.0, kd: 6.0}}      # fpr_controller.gains' keys
+    estimator:                # optional: this robot's own filter noise per joint
+      joint_overrides: {leg1_rev: {accel_density: 0.1}}     # fpr_estimator.noise's keys
 
 Joint axes are unit vectors in the frame the joint sits in (the mount frame for the first joint,
 the previous body's tip frame after that). Each body extends along its local +x: the next joint
@@ -44,6 +48,7 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
+from fpr_common.joint_overrides import CONTROLLER_KEYS, ESTIMATOR_KEYS
 from fpr_model.joint_types import JOINT_TYPES, JointType, fixed_axes
 
 
@@ -151,6 +156,11 @@ class RobotDescription:
     nominal_joint_positions: np.ndarray
     source: str = ""
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+    #: the robot's own joint overrides, {joint coordinate: {key: value}} (the `controller:` and
+    #: `estimator:` blocks): applied over the parameter files' groups, under the nodes'
+    #: joint_overrides parameter
+    controller_joint_overrides: dict = field(default_factory=dict, repr=False)
+    estimator_joint_overrides: dict = field(default_factory=dict, repr=False)
 
     @property
     def n_drones(self) -> int:
@@ -459,8 +469,9 @@ def parse_description(data: Any, source: str = "<memory>") -> RobotDescription:
 
 
 def keys_read(data: Any) -> set[str]:
-    """Every key path the parser reads from a valid description, lists generalised
-    (``legs[].chain[].joint.axis``): the schema that docs/robot_description.md's table states."""
+    """Every key path the parser reads from a valid description, lists and override joints
+    generalised (``legs[].chain[].joint.axis``, ``controller.joint_overrides.<joint>.kp``):
+    the schema that docs/robot_description.md's table states."""
     reader = _Reader()
     token = _READER.set(reader)
     try:
@@ -468,10 +479,47 @@ def keys_read(data: Any) -> set[str]:
     finally:
         _READER.reset(token)
     return {
-        re.sub(r"\[\d+\]", "[]", _join(path, key))
+        re.sub(
+            r"^(\w+)\.joint_overrides\.[^.]+\.",
+            r"\1.joint_overrides.<joint>.",
+            re.sub(r"\[\d+\]", "[]", _join(path, key)),
+        )
         for path, keys in reader.requested.items()
         for key in keys
     }
+
+
+#: the description's blocks of per-joint overrides and the keys each accepts
+OVERRIDE_BLOCKS = {"controller": CONTROLLER_KEYS, "estimator": ESTIMATOR_KEYS}
+_ABSENT = object()
+
+
+def _joint_overrides(data: dict, block: str, joint_names: list[str]) -> dict:
+    """`<block>.joint_overrides`: {joint coordinate of THIS robot: {key: number}}; an unknown
+    joint or key is refused with the closest valid one."""
+    path = f"{block}.joint_overrides"
+    raw = _get(_get(data, block, "", {}) or {}, "joint_overrides", block, {}) or {}
+    if not isinstance(raw, dict):
+        raise DescriptionError("expected a mapping joint coordinate -> {key: value}", path=path)
+    out: dict[str, dict[str, float]] = {}
+    for joint, values in raw.items():
+        jp = _join(path, str(joint))
+        if joint not in joint_names:
+            close = difflib.get_close_matches(str(joint), joint_names, n=1, cutoff=0.5)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise DescriptionError(
+                f"unknown joint coordinate ({hint}this robot's: {', '.join(joint_names)})",
+                path=jp,
+            )
+        if not isinstance(values, dict):
+            keys = ", ".join(OVERRIDE_BLOCKS[block])
+            raise DescriptionError(f"expected a mapping of {keys} to numbers", path=jp)
+        out[joint] = {}
+        for key in OVERRIDE_BLOCKS[block]:
+            v = _get(values, key, jp, _ABSENT)
+            if v is not _ABSENT:
+                out[joint][key] = _float(v, _join(jp, key))
+    return out
 
 
 def _chain(raw_chain: Any, path: str, lname: str) -> list[ChainElement]:
@@ -548,6 +596,8 @@ def _parse_description(data: Any, source: str) -> RobotDescription:
     )
     nom_q = _get(nom, "joint_positions_deg", "nominal", [0.0] * n_joints)
     nom_q = np.radians(_vec(nom_q, n_joints, "nominal.joint_positions_deg"))
+    joint_names = [n for leg in legs for n in leg.coordinate_names]
+    overrides = {b: _joint_overrides(data, b, joint_names) for b in OVERRIDE_BLOCKS}
     desc = RobotDescription(
         name=name,
         gravity_m_s2=g,
@@ -558,6 +608,8 @@ def _parse_description(data: Any, source: str) -> RobotDescription:
         nominal_joint_positions=nom_q,
         source=source,
         raw=data,
+        controller_joint_overrides=overrides["controller"],
+        estimator_joint_overrides=overrides["estimator"],
     )
     return desc
 
