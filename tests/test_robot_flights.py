@@ -39,7 +39,7 @@ def test_shipped_robot_flies_its_ci_segment(tmp_path, robot, given_as, profile, 
     codes = json.loads((tmp_path / "exit_codes.json").read_text())["codes"]
     assert codes and set(codes.values()) == {0}, codes
     assert f"pre-arm feasibility: feasible: generic_short on {robot}" in res.stdout
-    assert "trajectory finished: 13.00 s of trajectory" in res.stdout
+    assert "trajectory finished: 17.00 s of trajectory" in res.stdout
     if report:
         t3 = json.loads((tmp_path / "report" / "table3.json").read_text())
         rows = {r["coordinate"]: r for r in t3["table3"]}

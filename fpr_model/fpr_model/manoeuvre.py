@@ -2,11 +2,13 @@
 flies by default.
 
 The manoeuvre starts and ends at the description's nominal configuration and exercises every
-coordinate group in turn, each motion rest-to-rest (fpr_model.trajectory's blends):
+coordinate group in turn, each motion rest-to-rest (fpr_model.trajectory's blends, degree 7:
+the lowest peak jerk of the three, 52.5 against degree 9's 78.75 x amplitude / T^3; the
+drones' attitude lag turns the reference's jerk into tracking error):
 take-off, a translation in x and back, in y and back, a yaw turn and back, a tilt (roll) and
 back, each leg's joint coordinates moved in turn and back, and the approach to landing (back
 to the nominal height). `generic_short` is the CI segment: take-off, x, yaw, the first leg,
-the approach.
+the approach (17 s).
 
 Trajectory names (controller, director, fpr_feasibility, benchmarks): `default` is the one
 config/trajectories/defaults.yaml lists for the robot's name, else the generic manoeuvre;
@@ -41,11 +43,18 @@ class ManoeuvreSizes:
     joint_m: float = 0.05  # prismatic coordinates [m]
     climb_s: float = 4.0
     move_s: float = 3.0
+    turn_s: float = 3.0  # the yaw turn and the tilt, each way
     joint_s: float = 2.5
 
 
-#: the CI segment's: the same amplitudes, faster (13 s in all)
-SHORT = ManoeuvreSizes(climb_s=2.0, move_s=1.5, joint_s=1.5)
+#: the CI segment's: the same amplitudes, faster (17 s in all). Slow enough that the ideal
+#: profile tracks to 1 mm / 0.1 deg mean on every shipped robot (benchmarks/results/
+#: bench_robots.md: with 2 s climbs, 1.5 s moves and turns and degree 9 the 3-DSR's z error
+#: was 2.3 mm from the filter's input lag and its yaw 0.14 deg from the drones' attitude lag)
+SHORT = ManoeuvreSizes(climb_s=3.0, move_s=2.0, turn_s=2.0, joint_s=1.5)
+
+#: the blend of every motion of the manoeuvre (fpr_model.trajectory: 5, 7 or 9)
+BLEND_DEGREE = 7
 
 
 def generic_manoeuvre(
@@ -76,11 +85,11 @@ def generic_manoeuvre(
     if not short:
         go(z.move_s, pos=up + [0.0, z.translation_m, 0.0])
         go(z.move_s)
-    go(z.move_s, rpy=rpy0 + [0.0, 0.0, math.radians(z.yaw_deg)])
-    go(z.move_s)
+    go(z.turn_s, rpy=rpy0 + [0.0, 0.0, math.radians(z.yaw_deg)])
+    go(z.turn_s)
     if not short:
-        go(z.move_s, rpy=rpy0 + [math.radians(z.tilt_deg), 0.0, 0.0])
-        go(z.move_s)
+        go(z.turn_s, rpy=rpy0 + [math.radians(z.tilt_deg), 0.0, 0.0])
+        go(z.turn_s)
     k = 0
     for leg in desc.legs[: 1 if short else None]:
         j = j0.copy()
@@ -93,7 +102,10 @@ def generic_manoeuvre(
         go(z.joint_s)
     go(z.climb_s, pos=p0)
     return Trajectory(
-        wps, name="generic_short" if short else "generic", joint_names=list(desc.joint_names)
+        wps,
+        degree=BLEND_DEGREE,
+        name="generic_short" if short else "generic",
+        joint_names=list(desc.joint_names),
     )
 
 

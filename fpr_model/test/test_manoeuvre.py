@@ -46,6 +46,18 @@ def test_generic_manoeuvre_moves_every_group_and_returns_to_the_nominal(robot, s
         assert len(set(legs[np.abs(q[7:] - q0[7:]) > 1e-12])) <= 1
 
 
+def test_generic_short_is_the_gentle_ci_segment():
+    # degree 7: the lowest peak jerk of the blends; the durations that track the ideal profile
+    # to 1 mm / 0.1 deg (benchmarks/results/bench_robots_ideal_target.md)
+    traj = robot_trajectory("generic_short", load_description("3dsr"))
+    assert traj.degree == 7 and robot_trajectory("generic", load_description("3dsr")).degree == 7
+    np.testing.assert_allclose(traj.waypoint_times_s, [0, 3, 5, 7, 9, 11, 12.5, 14, 17])
+    t = np.arange(traj.start_s, traj.start_s + traj.duration_s, 0.001)
+    yaw_acc = np.array([traj.sample(x).dv[5] for x in t])
+    jerk = np.abs(np.diff(yaw_acc)).max() / 0.001
+    assert jerk == pytest.approx(52.5 * math.radians(30.0) / 2.0**3, rel=1e-2)
+
+
 def test_default_trajectory_is_the_robots_file_else_the_generic_manoeuvre():
     assert robot_trajectory("default", load_description("3dsr")).name == "table2"
     for robot in ("4dsr", "6dus"):
