@@ -42,3 +42,24 @@ nominal:
   platform_position_m: [0.0, 0.0, 1.0]
   platform_rpy_deg: [0.0, 0.0, 0.0]
   joint_positions_deg: [40, -40, -40, -40, 40, -40, -40, -40, 40, -40, -40, -40]
+
+# The 6dus's own joint gains (docs/robot_description.md, "The robot's own gains and noise"):
+# a force on one drone moves its two-joint leg 2.4x as much as on the 3-DSR (M^-1 J^T, 0.5 N
+# per drone: 1.69 against 0.71 rad/s^2 rms), so the same unmodelled forces (gusts, mass
+# errors) need a stiffer joint loop; K_p 35 instead of controller.yaml's 23 on every joint
+# coordinate (benchmarks/results/bench_robots_ideal_target.md). The gain proposal's thrust
+# margin allows it (a = 3.65 rad/s on the joints: K_p 40).
+controller:
+  joint_overrides:
+    leg1_u_a: &stiff {kp: 35.0}
+    leg1_u_b: *stiff
+    leg2_u_a: *stiff
+    leg2_u_b: *stiff
+    leg3_u_a: *stiff
+    leg3_u_b: *stiff
+    leg4_u_a: *stiff
+    leg4_u_b: *stiff
+    leg5_u_a: *stiff
+    leg5_u_b: *stiff
+    leg6_u_a: *stiff
+    leg6_u_b: *stiff

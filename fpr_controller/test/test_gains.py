@@ -32,12 +32,15 @@ def test_the_flight_graph_gives_the_3dsr_exactly_the_values_it_flew_before_the_g
     )
 
 
-@pytest.mark.parametrize("robot, n_q", [("4dsr", 10), ("6dus", 18)])
-def test_the_same_file_serves_every_shipped_robot(robot, n_q):
+@pytest.mark.parametrize("robot, n_q, kp_joints", [("4dsr", 10, 23.0), ("6dus", 18, 35.0)])
+def test_the_same_file_serves_every_shipped_robot(robot, n_q, kp_joints):
+    # the 6dus's own K_p on its joints comes from its description (6dus.yaml's controller block)
     values, overrides = _graph_parameters()
-    per = resolve(load_description(robot).joint_names, values, overrides)
+    desc = load_description(robot)
+    per = resolve(desc.joint_names, values, overrides, desc.controller_joint_overrides)
     assert {k: v.shape for k, v in per.items()} == {k: (n_q,) for k in gains.PER_COORDINATE}
-    np.testing.assert_array_equal(per["kp"][6:], 23.0)
+    np.testing.assert_array_equal(per["kp"][6:], kp_joints)
+    np.testing.assert_array_equal(per["kp"][:6], [23.5] * 3 + [45.0] * 3)
     assert np.all(per["ki"] < per["kp"] * per["kd"])
 
 
