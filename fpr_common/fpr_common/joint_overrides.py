@@ -68,11 +68,28 @@ def parse_joint_overrides(
     return out
 
 
-def merge_overrides(*layers: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+def merge_overrides(
+    *layers: dict[str, dict[str, float]],
+    joint_names: Sequence[str],
+    keys: Sequence[str],
+    parameter: str = "joint_overrides",
+) -> dict[str, dict[str, float]]:
     """Per joint and key, the last layer that sets it wins (e.g. the robot description's
-    overrides, then the node parameter's)."""
+    overrides, then the node parameter's). Every layer's joints and keys are checked (a
+    description's are at its parse already; a mapping built elsewhere is not trusted)."""
     out: dict[str, dict[str, float]] = {}
     for layer in layers:
         for joint, values in (layer or {}).items():
+            if joint not in joint_names:
+                raise JointOverrideError(
+                    f"{parameter}: unknown joint {joint!r}{_hint(joint, joint_names)}"
+                )
+            for key, v in values.items():
+                if key not in keys:
+                    raise JointOverrideError(
+                        f"{parameter}: {joint}: unknown parameter {key!r}{_hint(key, keys)}"
+                    )
+                if not math.isfinite(float(v)):
+                    raise JointOverrideError(f"{parameter}: {joint}: {key} needs a finite number")
             out.setdefault(joint, {}).update(values)
     return out

@@ -25,6 +25,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from fpr_common import joint_overrides
+from fpr_common.joint_overrides import JointOverrideError
 from fpr_common.joint_overrides import merge_overrides as _merge
 
 GROUPS = ("position", "orientation", "joints")
@@ -99,7 +100,16 @@ def resolve(
         close = difflib.get_close_matches(key, parameter_names(), n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise GainError(f"{key}: not a per-group parameter{hint}")
-    overrides = _merge(robot_overrides or {}, parse_joint_overrides(joint_overrides, joint_names))
+    try:
+        overrides = _merge(
+            robot_overrides or {},
+            parse_joint_overrides(joint_overrides, joint_names),
+            joint_names=joint_names,
+            keys=PER_COORDINATE,
+            parameter="controller.joint_overrides",
+        )
+    except JointOverrideError as exc:
+        raise GainError(str(exc)) from None
     out: dict[str, np.ndarray] = {}
     for p in PER_COORDINATE:
         parts = []

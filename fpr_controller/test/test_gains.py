@@ -92,3 +92,16 @@ def test_a_robots_own_overrides_apply_over_the_groups_and_under_the_parameter():
     per = resolve(desc.joint_names, values, "leg1_rev: kp=25", desc.controller_joint_overrides)
     np.testing.assert_array_equal(per["kp"][6:], [25.0, 23.0, 23.0])
     np.testing.assert_array_equal(per["kd"][6:], [7.5, 6.0, 7.5])
+
+
+@pytest.mark.parametrize(
+    "robot_overrides, expected",
+    [
+        ({"leg1_u_a": {"kp": 30.0}}, "unknown joint 'leg1_u_a'"),
+        ({"leg1_rev": {"kpp": 30.0}}, "leg1_rev: unknown parameter 'kpp' .did you mean 'kp'"),
+        ({"leg1_rev": {"kp": float("inf")}}, "kp needs a finite number"),
+    ],
+)
+def test_a_robot_mapping_built_elsewhere_is_checked_too(robot_overrides, expected):
+    with pytest.raises(GainError, match=expected):
+        resolve(load_description("3dsr").joint_names, {}, "", robot_overrides)

@@ -85,6 +85,9 @@ def resolve(
         parse_joint_overrides(
             cfg.joint_overrides, joint_names, list(JOINT_KEYS), parameter="joint_overrides"
         ),
+        joint_names=joint_names,
+        keys=ESTIMATOR_KEYS,
+        parameter="estimator.joint_overrides",
     )
     for joint, values in over.items():
         for key, v in values.items():

@@ -123,3 +123,11 @@ def test_a_robots_own_overrides_apply_under_the_parameter():
     raw["estimator"] = {"joint_overrides": {"leg2_rev": {"sigma_deg": 0}}}
     with pytest.raises(ValueError, match="sigma_deg must be > 0"):
         FprKalmanFilter(FprModel(parse_description(raw, "x.yaml")), _shipped_config())
+
+
+def test_a_robot_mapping_built_elsewhere_is_checked_too():
+    names = load_description("3dsr").joint_names
+    with pytest.raises(ValueError, match="estimator.joint_overrides: unknown joint 'leg1_u_a'"):
+        noise.resolve(_shipped_config(), names, {"leg1_u_a": {"sigma_deg": 1.0}})
+    with pytest.raises(ValueError, match="unknown parameter 'kp'"):
+        noise.resolve(_shipped_config(), names, {"leg1_rev": {"kp": 1.0}})
