@@ -203,3 +203,22 @@ def test_a_refused_start_then_an_accepted_one_both_answer(ctx):
         assert accepted.success, accepted.message
     finally:
         node.destroy_node()
+
+
+def test_the_robots_own_joint_gains_reach_the_law(ctx):
+    # 6dus.yaml's controller block (K_p 35 on its joints) over the groups (here the node's
+    # defaults, the paper's 7: no parameter file in-process)
+    node = ControllerNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("robot", value="6dus"),
+            Parameter("trajectory", value="generic_short"),
+        ],
+    )
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
+        kp = node.controller.config.gains.kp
+        np.testing.assert_array_equal(kp[6:], 35.0)
+        np.testing.assert_array_equal(kp[:6], 7.0)
+    finally:
+        node.destroy_node()

@@ -543,3 +543,24 @@ def test_pose_topics_to_state_end_to_end(ctx):
     assert np.all(np.isfinite(m.disturbance_acceleration))
     assert mocap.core.published >= 50
     assert est.kf.stats.accepted >= 40  # best effort: the last few may still be in flight
+
+
+def test_the_robots_own_noise_reaches_the_filter(ctx, tmp_path):
+    # a robot file with its own estimator block: the node's filter takes it, the parameter
+    # applies over it
+    import copy
+
+    import yaml
+
+    from fpr_estimator.estimator_node import EstimatorNode
+    from fpr_model.description import load_description
+
+    raw = copy.deepcopy(load_description("3dsr").raw)
+    raw["estimator"] = {"joint_overrides": {"leg2_rev": {"accel_density": 0.3}}}
+    robot = tmp_path / "my_robot.yaml"
+    robot.write_text(yaml.safe_dump(raw))
+    node = EstimatorNode(context=ctx, parameter_overrides=[Parameter("robot", value=str(robot))])
+    try:
+        assert node.kf._qa_model[6 + 1] == pytest.approx(0.09)
+    finally:
+        node.destroy_node()
