@@ -2,7 +2,8 @@
 serves every robot: "leg2_rev: kp=20 kd=6; leg3_rev: ki=12" (the controller's gains,
 fpr_controller.gains) or "leg1_u_a: accel_density=0.1" (the estimator's noise,
 fpr_estimator.noise). Joint coordinate names and keys are checked: an unknown one is refused
-with the closest valid one. Pure Python.
+with the closest valid one. A robot's own overrides live in its description's `controller:` and
+`estimator:` blocks (fpr_model.description) with the same keys. Pure Python.
 """
 
 from __future__ import annotations
@@ -10,6 +11,11 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Sequence
+
+#: the keys a joint override may set: the controller's per-coordinate parameters
+#: (fpr_controller.gains) and the estimator's joint noise (fpr_estimator.noise)
+CONTROLLER_KEYS = ("kp", "kd", "ki", "integral_limit", "disturbance_compensation")
+ESTIMATOR_KEYS = ("accel_density", "cv_accel_density", "sigma_deg")
 
 
 class JointOverrideError(ValueError):
@@ -59,4 +65,31 @@ def parse_joint_overrides(
             if not math.isfinite(x):
                 raise JointOverrideError(f"{parameter}: {name}: {item!r} needs a finite number")
             out.setdefault(name, {})[key] = x
+    return out
+
+
+def merge_overrides(
+    *layers: dict[str, dict[str, float]],
+    joint_names: Sequence[str],
+    keys: Sequence[str],
+    parameter: str = "joint_overrides",
+) -> dict[str, dict[str, float]]:
+    """Per joint and key, the last layer that sets it wins (e.g. the robot description's
+    overrides, then the node parameter's). Every layer's joints and keys are checked (a
+    description's are at its parse already; a mapping built elsewhere is not trusted)."""
+    out: dict[str, dict[str, float]] = {}
+    for layer in layers:
+        for joint, values in (layer or {}).items():
+            if joint not in joint_names:
+                raise JointOverrideError(
+                    f"{parameter}: unknown joint {joint!r}{_hint(joint, joint_names)}"
+                )
+            for key, v in values.items():
+                if key not in keys:
+                    raise JointOverrideError(
+                        f"{parameter}: {joint}: unknown parameter {key!r}{_hint(key, keys)}"
+                    )
+                if not math.isfinite(float(v)):
+                    raise JointOverrideError(f"{parameter}: {joint}: {key} needs a finite number")
+            out.setdefault(joint, {}).update(values)
     return out

@@ -32,12 +32,15 @@ def test_the_flight_graph_gives_the_3dsr_exactly_the_values_it_flew_before_the_g
     )
 
 
-@pytest.mark.parametrize("robot, n_q", [("4dsr", 10), ("6dus", 18)])
-def test_the_same_file_serves_every_shipped_robot(robot, n_q):
+@pytest.mark.parametrize("robot, n_q, kp_joints", [("4dsr", 10, 23.0), ("6dus", 18, 35.0)])
+def test_the_same_file_serves_every_shipped_robot(robot, n_q, kp_joints):
+    # the 6dus's own K_p on its joints comes from its description (6dus.yaml's controller block)
     values, overrides = _graph_parameters()
-    per = resolve(load_description(robot).joint_names, values, overrides)
+    desc = load_description(robot)
+    per = resolve(desc.joint_names, values, overrides, desc.controller_joint_overrides)
     assert {k: v.shape for k, v in per.items()} == {k: (n_q,) for k in gains.PER_COORDINATE}
-    np.testing.assert_array_equal(per["kp"][6:], 23.0)
+    np.testing.assert_array_equal(per["kp"][6:], kp_joints)
+    np.testing.assert_array_equal(per["kp"][:6], [23.5] * 3 + [45.0] * 3)
     assert np.all(per["ki"] < per["kp"] * per["kd"])
 
 
@@ -71,3 +74,34 @@ def test_joint_overrides_by_name_and_defaults():
 def test_bad_group_parameters_name_the_problem(values, overrides, expected):
     with pytest.raises(GainError, match=expected):
         resolve(load_description("3dsr").joint_names, values, overrides)
+
+
+def test_a_robots_own_overrides_apply_over_the_groups_and_under_the_parameter():
+    import copy
+
+    from fpr_model.description import parse_description
+
+    raw = copy.deepcopy(load_description("3dsr").raw)
+    raw["controller"] = {"joint_overrides": {"leg1_rev": {"kp": 30.0}, "leg2_rev": {"kd": 6.0}}}
+    desc = parse_description(raw, "x.yaml")
+    values, overrides = _graph_parameters()
+    per = resolve(desc.joint_names, values, overrides, desc.controller_joint_overrides)
+    np.testing.assert_array_equal(per["kp"][6:], [30.0, 23.0, 23.0])
+    np.testing.assert_array_equal(per["kd"][6:], [7.5, 6.0, 7.5])
+    # the node's joint_overrides (the operator's) has the last word, key by key
+    per = resolve(desc.joint_names, values, "leg1_rev: kp=25", desc.controller_joint_overrides)
+    np.testing.assert_array_equal(per["kp"][6:], [25.0, 23.0, 23.0])
+    np.testing.assert_array_equal(per["kd"][6:], [7.5, 6.0, 7.5])
+
+
+@pytest.mark.parametrize(
+    "robot_overrides, expected",
+    [
+        ({"leg1_u_a": {"kp": 30.0}}, "unknown joint 'leg1_u_a'"),
+        ({"leg1_rev": {"kpp": 30.0}}, "leg1_rev: unknown parameter 'kpp' .did you mean 'kp'"),
+        ({"leg1_rev": {"kp": float("inf")}}, "kp needs a finite number"),
+    ],
+)
+def test_a_robot_mapping_built_elsewhere_is_checked_too(robot_overrides, expected):
+    with pytest.raises(GainError, match=expected):
+        resolve(load_description("3dsr").joint_names, {}, "", robot_overrides)
