@@ -2,8 +2,8 @@
 # The airframe is PX4's 10016 `none_iris` (simulator_mavlink in lockstep); every parameter below
 # is set at PX4's start (PX4_PARAM_<name>, etc/init.d-posix/rcS) over that airframe's defaults.
 # Only values that differ from PX4's (v1.17 defaults or none_iris') are listed, each with its
-# reason. The attitude and rate gains (MC_*) are PX4's defaults, the same the emulated PX4 uses
-# (sim.yaml autopilot:), so neither side is tuned to the other.
+# reason. The attitude and rate gains (MC_*) are the emulated PX4's (sim.yaml autopilot:), which
+# allocates torque as PX4 does: the same numbers are the same inner loop.
 px4_sitl:
   airframe: none_iris
   parameters:
@@ -35,10 +35,25 @@ px4_sitl:
     # Attitude gains: the paper's PX4 (v1.7.3, section 5.2) and the emulated PX4 (sim.yaml) use
     # 6.5 1/s; this PX4's (v1.17) default is 4.0, whose slower attitude response (63 % in
     # ~0.25 s instead of ~0.15 s) left the cascade controller oscillating after the release
-    # (measured: growing 1 Hz roll oscillation within 3 s, flight lost). Rate gains (MC_*RATE_*)
-    # are the same in both PX4 versions and in the emulation.
+    # (measured: growing 1 Hz roll oscillation within 3 s, flight lost).
     MC_ROLL_P: {value: 6.5, why: "the paper's PX4 v1.7.3 default and the emulation's (v1.17: 4.0)"}
     MC_PITCH_P: {value: 6.5, why: "as MC_ROLL_P"}
+    # Rate gains of roll and pitch: this airframe's, sqrt(2) x PX4's defaults (0.15, 0.2, 0.003,
+    # integrator limits 0.3). PX4's allocator moves each motor of a quad X by 1/sqrt(2) of its
+    # range for a unit roll or pitch torque (ControlAllocationPseudoInverse::
+    # updateControlAllocationMatrixScale); with the defaults the rate loop's torque per rate
+    # error is 0.71 x what the cascade controller was tuned on, the drones lag their attitude
+    # set-points and Table 2's errors grow several times (benchmarks/results/
+    # px4_inner_loop.md). The emulated PX4 allocates alike and flies the same values
+    # (sim.yaml autopilot:; test_px4_sitl_backend checks they agree). Yaw keeps PX4's defaults.
+    MC_ROLLRATE_P: {value: 0.212132, why: "sqrt(2) x 0.15: PX4's 1/sqrt(2) roll allocation of a quad X"}
+    MC_ROLLRATE_I: {value: 0.282843, why: "sqrt(2) x 0.2, as MC_ROLLRATE_P"}
+    MC_ROLLRATE_D: {value: 0.004243, why: "sqrt(2) x 0.003, as MC_ROLLRATE_P"}
+    MC_PITCHRATE_P: {value: 0.212132, why: "as MC_ROLLRATE_P"}
+    MC_PITCHRATE_I: {value: 0.282843, why: "as MC_ROLLRATE_I"}
+    MC_PITCHRATE_D: {value: 0.004243, why: "as MC_ROLLRATE_D"}
+    MC_RR_INT_LIM: {value: 0.424264, why: "sqrt(2) x 0.3: the same torque limit as MC_ROLLRATE_I"}
+    MC_PR_INT_LIM: {value: 0.424264, why: "as MC_RR_INT_LIM"}
     # Offboard behaviour the relay requires (fpr_mavlink_bridge relay_core PX4_REQUIREMENTS):
     # set here so that `px4_params: check` passes without writing to PX4.
     COM_OBL_RC_ACT: {value: 4, why: "offboard loss -> AUTO.LAND (PX4's 0: Position, blind without RC)"}

@@ -43,17 +43,24 @@ fpr_sim:
       roll_p: 6.5
       pitch_p: 6.5
       yaw_p: 2.8
-      # Body-rate PID, PX4 MC_*RATE_{P,I,D} defaults, normalized torque per rad/s.
-      rollrate_p: 0.15
-      rollrate_i: 0.2
-      rollrate_d: 0.003
-      pitchrate_p: 0.15
-      pitchrate_i: 0.2
-      pitchrate_d: 0.003
+      # Body-rate PID, normalized torque per rad/s (PX4 MC_*RATE_{P,I,D}). The mixer allocates
+      # as PX4 does (a unit roll/pitch torque moves each motor of this quad X by 1/sqrt(2) of
+      # its range), so roll and pitch are this airframe's tuning: sqrt(2) x PX4's defaults
+      # (0.15, 0.2, 0.003; integrator limit 0.3), the torque per rate error PX4's defaults give
+      # a mixer with the full range. With the defaults the cascade controller loses the paper
+      # profile's Table 2 flight (benchmarks/results/px4_inner_loop.md). PX4 SITL flies
+      # the same values (config/params/px4_sitl.yaml; a test checks they agree). Yaw: defaults.
+      rollrate_p: 0.212132
+      rollrate_i: 0.282843
+      rollrate_d: 0.004243
+      pitchrate_p: 0.212132
+      pitchrate_i: 0.282843
+      pitchrate_d: 0.004243
       yawrate_p: 0.2
       yawrate_i: 0.1
       yawrate_d: 0.0
-      rate_integrator_limit: 0.3     # MC_RR_INT_LIM
+      rate_integrator_limit: 0.424264  # MC_RR_INT_LIM, MC_PR_INT_LIM
+      yaw_rate_integrator_limit: 0.3   # MC_YR_INT_LIM
       max_roll_rate_deg_s: 220.0     # MC_ROLLRATE_MAX
       max_pitch_rate_deg_s: 220.0    # MC_PITCHRATE_MAX
       max_yaw_rate_deg_s: 200.0      # MC_YAWRATE_MAX

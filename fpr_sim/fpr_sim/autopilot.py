@@ -4,7 +4,9 @@ the offboard state machine, as PX4 runs them on each drone's Pixhawk (paper sect
 Inner loop (PX4 mc_att_control + mc_rate_control + quad-X mixer), frames ENU world / FLU body:
   attitude P on the quaternion error  q_e = q^-1 o q_sp,  rate_sp = 2 sign(w_e) K_att eps_e
   body-rate PID (integral clamped, D on the measured rate) -> normalized torques [-1, 1]
-  mixer: motor_i = thrust + roll c_r,i + pitch c_p,i + yaw c_y,i, roll/pitch kept first when a
+  mixer: motor_i = thrust + roll c_r,i + pitch c_p,i + yaw c_y,i with PX4's allocation scale
+  (ControlAllocationPseudoInverse: a quad X's unit roll or pitch torque moves each motor by
+  1/sqrt(2) of its range, a unit yaw torque by all of it), roll/pitch kept first when a
   motor saturates (PX4 "airmode off" desaturation: collective thrust gives way) -> [0, 1]
   motor thrust [N] = (max_thrust_n / 4) * rel(motor_i), with rel() the shared thrust curve of
   fpr_mavlink_bridge.thrust_curve, so a level drone with equal motors gives exactly
@@ -51,16 +53,18 @@ class InnerLoopGains:
     roll_p: float = 6.5  # MC_ROLL_P [1/s]
     pitch_p: float = 6.5  # MC_PITCH_P
     yaw_p: float = 2.8  # MC_YAW_P
-    rollrate_p: float = 0.15  # MC_ROLLRATE_P
-    rollrate_i: float = 0.2  # MC_ROLLRATE_I
-    rollrate_d: float = 0.003  # MC_ROLLRATE_D
-    pitchrate_p: float = 0.15  # MC_PITCHRATE_P
-    pitchrate_i: float = 0.2  # MC_PITCHRATE_I
-    pitchrate_d: float = 0.003  # MC_PITCHRATE_D
+    # roll/pitch rate: sqrt(2) x PX4's defaults, this airframe's tuning (sim.yaml says why)
+    rollrate_p: float = 0.212132  # MC_ROLLRATE_P
+    rollrate_i: float = 0.282843  # MC_ROLLRATE_I
+    rollrate_d: float = 0.004243  # MC_ROLLRATE_D
+    pitchrate_p: float = 0.212132  # MC_PITCHRATE_P
+    pitchrate_i: float = 0.282843  # MC_PITCHRATE_I
+    pitchrate_d: float = 0.004243  # MC_PITCHRATE_D
     yawrate_p: float = 0.2  # MC_YAWRATE_P
     yawrate_i: float = 0.1  # MC_YAWRATE_I
     yawrate_d: float = 0.0  # MC_YAWRATE_D
-    rate_integrator_limit: float = 0.3  # MC_RR_INT_LIM (normalized torque)
+    rate_integrator_limit: float = 0.424264  # MC_RR_INT_LIM, MC_PR_INT_LIM (normalized torque)
+    yaw_rate_integrator_limit: float = 0.3  # MC_YR_INT_LIM
     max_roll_rate_rad_s: float = math.radians(220.0)  # MC_ROLLRATE_MAX
     max_pitch_rate_rad_s: float = math.radians(220.0)  # MC_PITCHRATE_MAX
     max_yaw_rate_rad_s: float = math.radians(200.0)  # MC_YAWRATE_MAX
@@ -114,9 +118,12 @@ class InnerLoop:
         self.motor_max_n = curve.max_thrust_n / 4.0
         # Mixer columns: +roll (about +x FLU) lifts the +y rotors, +pitch (about +y) the -x
         # rotors, +yaw (about +z) speeds up the rotors whose drag moment points +z (spin -1).
-        s = math.sqrt(0.5)
+        # PX4's scale (ControlAllocationPseudoInverse::updateControlAllocationMatrixScale): the
+        # roll and pitch columns of the pseudo-inverse divided by sqrt(|col|^2 / (n / 2)), which
+        # for rotors at 45 + 90 j deg leaves sin / cos of the azimuth (1/sqrt(2)); yaw by its
+        # largest entry (1).
         self.mix = [
-            (math.sin(az) / s, -math.cos(az) / s, -spin)
+            (math.sin(az), -math.cos(az), -spin)
             for az, spin in zip(ROTOR_AZIMUTHS_RAD, ROTOR_SPIN, strict=True)
         ]
         self.arm_length_m = arm_length_m
@@ -167,14 +174,14 @@ class InnerLoop:
         else:
             dx, dy, dz = (wx - prev[0]) / dt_s, (wy - prev[1]) / dt_s, (wz - prev[2]) / dt_s
         self.prev_rates = (wx, wy, wz)
-        lim = g.rate_integrator_limit
+        lim, ylim = g.rate_integrator_limit, g.yaw_rate_integrator_limit
         it = self.integral
         i0 = it[0] + g.rollrate_i * ex * dt_s
         i1 = it[1] + g.pitchrate_i * ey * dt_s
         i2 = it[2] + g.yawrate_i * ez * dt_s
         i0 = lim if i0 > lim else (-lim if i0 < -lim else i0)
         i1 = lim if i1 > lim else (-lim if i1 < -lim else i1)
-        i2 = lim if i2 > lim else (-lim if i2 < -lim else i2)
+        i2 = ylim if i2 > ylim else (-ylim if i2 < -ylim else i2)
         it[0], it[1], it[2] = i0, i1, i2
         tr = g.rollrate_p * ex + i0 - g.rollrate_d * dx
         tp = g.pitchrate_p * ey + i1 - g.pitchrate_d * dy

@@ -30,6 +30,67 @@ def test_rotor_geometry_in_the_parameter_file_is_the_descriptions():
             assert params[f"CA_ROTOR{j}_KM"] == pytest.approx(spin * d.yaw_moment_coefficient_m)
 
 
+#: PX4 parameter -> the emulated inner loop's gain (fpr_sim.autopilot.InnerLoopGains) it sets
+PX4_GAINS = {
+    "MC_ROLL_P": "roll_p",
+    "MC_PITCH_P": "pitch_p",
+    "MC_YAW_P": "yaw_p",
+    "MC_ROLLRATE_P": "rollrate_p",
+    "MC_ROLLRATE_I": "rollrate_i",
+    "MC_ROLLRATE_D": "rollrate_d",
+    "MC_PITCHRATE_P": "pitchrate_p",
+    "MC_PITCHRATE_I": "pitchrate_i",
+    "MC_PITCHRATE_D": "pitchrate_d",
+    "MC_YAWRATE_P": "yawrate_p",
+    "MC_YAWRATE_I": "yawrate_i",
+    "MC_YAWRATE_D": "yawrate_d",
+    "MC_RR_INT_LIM": "rate_integrator_limit",
+    "MC_PR_INT_LIM": "rate_integrator_limit",
+    "MC_YR_INT_LIM": "yaw_rate_integrator_limit",
+}
+#: PX4 v1.17's defaults of those the parameter file leaves alone (PX4's parameter metadata)
+PX4_GAIN_DEFAULTS = {
+    "MC_YAW_P": 2.8,
+    "MC_YAWRATE_P": 0.2,
+    "MC_YAWRATE_I": 0.1,
+    "MC_YAWRATE_D": 0.0,
+    "MC_YR_INT_LIM": 0.3,
+}
+
+
+def test_px4_flies_the_emulated_inner_loops_gains():
+    """PX4 SITL's attitude and rate gains (parameter file over PX4's defaults) are sim.yaml's
+    emulated ones: both allocate torque alike (PX4's 1/sqrt(2) for a quad X's roll and pitch),
+    so the same numbers are the same inner loop."""
+    from fpr_sim.core import load_sim_config
+
+    gains = load_sim_config().gains
+    _, params = sitl.load_px4_parameters()
+    for name, field in PX4_GAINS.items():
+        value = params.get(name, PX4_GAIN_DEFAULTS.get(name))
+        assert value == pytest.approx(getattr(gains, field), rel=1e-6), name
+
+
+def test_the_mixer_allocates_as_px4_does():
+    """A unit roll or pitch torque moves each motor by 1/sqrt(2) of its range, a unit yaw
+    torque by all of it (PX4's ControlAllocationPseudoInverse scale for a quad X)."""
+    from fpr_sim.autopilot import InnerLoop
+    from fpr_sim.core import load_sim_config
+
+    cfg = load_sim_config()
+    loop = InnerLoop(cfg.gains, cfg.thrust_curve, 0.17)
+    for r, p, y in loop.mix:
+        assert abs(r) == pytest.approx(math.sqrt(0.5)) and abs(p) == pytest.approx(math.sqrt(0.5))
+        assert abs(y) == 1.0
+    # the thrust curve is linear enough near 0.5 that the motor split shows the allocation
+    rel = cfg.thrust_curve.relative_thrust
+    fmax = cfg.thrust_curve.max_thrust_n / 4.0
+    motors = loop.mix_motors(0.5, 0.2, 0.0, 0.0)
+    u = sorted(m / fmax for m in motors)
+    assert u[0] == pytest.approx(rel(0.5 - 0.2 * math.sqrt(0.5)), abs=1e-9)
+    assert u[-1] == pytest.approx(rel(0.5 + 0.2 * math.sqrt(0.5)), abs=1e-9)
+
+
 def test_parameter_file_meets_the_relays_requirements():
     """The relays check these at configure (px4_params: check): the file must satisfy them."""
     from fpr_mavlink_bridge.relay_core import (
