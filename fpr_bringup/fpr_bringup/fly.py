@@ -100,11 +100,12 @@ def overrides_from(args: argparse.Namespace) -> dict:
     return out
 
 
-def report_command(out: Path, robot: str, video: bool) -> list[str]:
+def report_command(out: Path, robot: str, video: bool, autopilot: str = "") -> list[str]:
     """fpr_report on the flight in `out`: figures and Table 3 in out/report, and with `video`
-    its video, out/report/flight.mp4."""
+    its video, out/report/flight.mp4; `autopilot` (the graph's variable) named in it."""
     exe = executable_path("fpr_bringup", "fpr_report")
     cmd = [str(exe), str(out / "bag"), "--out", str(out / "report"), "--robot", robot]
+    cmd += ["--autopilot", autopilot] if autopilot else []
     return cmd + (["--video"] if video else [])
 
 
@@ -333,7 +334,10 @@ def _summarise(run, codes: dict, graph, out: Path, args: argparse.Namespace, t0,
     (out / "exit_codes.json").write_text(json.dumps(summary, indent=2))
     if not args.no_report and (out / "bag").exists():
         robot = str(graph.variables.get("robot", "3dsr"))
-        rep = subprocess.run(report_command(out, robot, not args.no_video), env=dict(os.environ))
+        autopilot = str(graph.variables.get("autopilot", ""))
+        rep = subprocess.run(
+            report_command(out, robot, not args.no_video, autopilot), env=dict(os.environ)
+        )
         if rep.returncode != 0:
             print("[fpr_fly] report failed")
             code = code or 1

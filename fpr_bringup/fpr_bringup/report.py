@@ -74,6 +74,11 @@ PAPER_TABLE3: dict[str, tuple[float, float]] = {
     "q2": (4.04, 18.96),
     "q3": (4.04, 15.77),
 }
+#: the flight graph's `autopilot` values (config/graph/flight.yaml) -> what flew the drones
+AUTOPILOTS: dict[str, str] = {
+    "emulated": "fpr_sim's emulated PX4",
+    "px4_sitl": "real PX4 firmware, PX4 SITL in lockstep with fpr_sim",
+}
 #: an interval between two samples longer than this many median intervals counts as a gap
 GAP_FACTOR = 3.0
 
@@ -147,6 +152,8 @@ class FlightReport:
     window_s: tuple[float, float] = (-math.inf, math.inf)
     #: a crashed bag's recovery (fpr_bringup.bag.Recovery.summary()): where its data ends
     recovery: str = ""
+    #: the autopilot the drones flew on (an AUTOPILOTS key; "" when not given: a bag alone)
+    autopilot: str = ""
 
     def _thrust_in(self, a: float, b: float) -> np.ndarray:
         keep = (self.thrust_t_s >= a) & (self.thrust_t_s <= b)
@@ -187,6 +194,7 @@ class FlightReport:
         out: dict[str, Any] = {
             "robot": self.robot,
             "tracked_topic": self.tracked_topic,
+            "autopilot": self.autopilot or None,
             "reference_topic": REFERENCE_TOPIC,
             "orientation_error": ORIENTATION_ERROR_DEFINITION,
             "samples": int(len(self.t_s)),
@@ -242,6 +250,11 @@ class FlightReport:
             f"{ORIENTATION_ERROR_DEFINITION}."
             + (" Paper: Six et al. 2021, Table 3 (real flight)." if paper else ""),
             "",
+            *(
+                [f"Autopilot: `{self.autopilot}` ({AUTOPILOTS[self.autopilot]}).", ""]
+                if self.autopilot
+                else []
+            ),
             *([f"**Incomplete bag**: {self.recovery}.", ""] if self.recovery else []),
             "| coordinate | unit | mean abs error | max abs error |"
             + (" paper mean | paper max |" if paper else ""),
@@ -587,6 +600,13 @@ def main(argv: list[str] | None = None) -> int:
         "auto = ground truth when the bag has it",
     )
     ap.add_argument(
+        "--autopilot",
+        default="",
+        choices=["", *AUTOPILOTS],
+        help="what flew the drones (the flight graph's `autopilot`; tools/fly passes it), "
+        "named in the Markdown and the JSON",
+    )
+    ap.add_argument(
         "--video",
         action="store_true",
         help="also render the flight into <out>/flight.mp4 (fpr_viz.video; tools/fly does)",
@@ -615,6 +635,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if recovered is not None:
         rep.recovery = recovered.summary()
+    rep.autopilot = args.autopilot
     files = write_report(rep, args.out)
     print(rep.to_markdown())
     for w in rep.warnings():

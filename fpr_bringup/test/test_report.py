@@ -413,3 +413,23 @@ def test_a_bag_whose_recorder_was_killed_is_recovered_and_reported(tmp_path, cap
     b = [(m.topic, m.timestamp_ns, bytes(m.data)) for m in whole.messages()]
     assert sorted(a) == sorted(x for x in b if x[1] <= rec.end_ns)
     assert f"the data ends at {rec.end_ns / 1e9:.3f} s" in err
+
+
+def test_the_report_names_its_autopilot(flight_bag, tmp_path, capsys):
+    """tools/fly passes the graph's `autopilot`: the Markdown and the JSON name it; an unknown
+    one is refused; a bag alone names none."""
+    from fpr_bringup.fly import report_command
+
+    out = tmp_path / "px4"
+    assert main([str(flight_bag), "--out", str(out), "--autopilot", "px4_sitl"]) == 0
+    assert json.loads((out / "table3.json").read_text())["autopilot"] == "px4_sitl"
+    assert "Autopilot: `px4_sitl` (real PX4 firmware" in (out / "table3.md").read_text()
+    assert main([str(flight_bag), "--out", str(tmp_path / "bare")]) == 0
+    assert json.loads((tmp_path / "bare" / "table3.json").read_text())["autopilot"] is None
+    assert "Autopilot" not in (tmp_path / "bare" / "table3.md").read_text()
+    with pytest.raises(SystemExit):
+        main([str(flight_bag), "--out", str(tmp_path / "x"), "--autopilot", "ardupilot"])
+    assert "invalid choice: 'ardupilot'" in capsys.readouterr().err
+    cmd = report_command(tmp_path, "3dsr", False, "emulated")
+    assert cmd[cmd.index("--autopilot") + 1] == "emulated"
+    assert "--autopilot" not in report_command(tmp_path, "3dsr", False)
