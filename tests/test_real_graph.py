@@ -156,30 +156,45 @@ def test_systemd_accepts_the_unit(tmp_path):
     assert out.returncode == 0 and not problems, out.stderr
 
 
-def test_the_directors_disarm_attempts_are_spaced():
+def test_the_directors_disarm_attempts_are_spaced(monkeypatch):
     """A refused disarm (a real PX4's land detector still saying "not landed") is tried again
-    after 1 s, then 2 s, not back to back; a disarm that succeeds is not repeated."""
+    after each pause of DISARM_RETRY_PAUSE_S on the graph's clock, not back to back; a disarm
+    that succeeds is not repeated; a drone its autopilot disarmed meanwhile (PX4, once landed)
+    is not asked again."""
+    import threading
+
     from fpr_bringup import director_node
 
+    pauses = (0.1, 0.2, 0.4)
+    monkeypatch.setattr(director_node, "DISARM_RETRY_PAUSE_S", pauses)
     calls: list[tuple[str, float]] = []
 
     def call(srv, name, req, timeout=None):
         calls.append((name, time.monotonic()))
         ok = name == "/relay2/arm"
+        if name == "/relay3/arm":  # PX4 disarms by itself after the first refusal
+            status[3] = SimpleNamespace(armed=False)
         return SimpleNamespace(success=ok, message="" if ok else "not landed")
 
     said: list[str] = []
+    status = {3: SimpleNamespace(armed=True)}
     stub = SimpleNamespace(
         aborted=False,
-        relays=[SimpleNamespace(name="relay1"), SimpleNamespace(name="relay2")],
+        relays=[SimpleNamespace(name=f"relay{k}", drone_index=k) for k in (1, 2, 3)],
         call=call,
         say=said.append,
         graph=SimpleNamespace(lifecycle_nodes=lambda: []),
+        sim_time=time.monotonic,
+        lock=threading.Lock(),
+        status=status,
     )
+    stub.disarmed_within = lambda r, p: director_node.Director.disarmed_within(stub, r, p)
     director_node.Director.land_and_shutdown(stub)
     times = [t for n, t in calls if n == "/relay1/arm"]
-    assert len(times) == 3 and [n for n, _ in calls].count("/relay2/arm") == 1
+    assert len(times) == 4 and [n for n, _ in calls].count("/relay2/arm") == 1
     gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
-    assert gaps[0] >= 1.0 and gaps[1] >= 2.0, gaps
-    assert "warning: relay1: disarm attempt 3 failed: not landed" in said
+    assert all(g >= p for g, p in zip(gaps, pauses, strict=True)), gaps
+    assert "warning: relay1: disarm attempt 4 failed: not landed" in said
     assert "relay2: disarmed" in said
+    assert [n for n, _ in calls].count("/relay3/arm") == 1
+    assert "relay3: disarmed (by its autopilot, landed)" in said

@@ -47,8 +47,12 @@ from fpr_common.node_main import answer_help, interrupt_on_signals, purpose_of
 from fpr_common.ros import refuse_unknown_parameters
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
-#: [s] pauses before the second and third disarm attempt of a relay (they came back to back)
-DISARM_RETRY_PAUSE_S = (1.0, 2.0)
+#: [s] pauses before the second and third disarm attempt of a relay (they came back to back),
+#: in the graph's time (simulated in a lockstep flight): PX4's land detector says "landed" about
+#: 2.5 s of its time after a touchdown (ground contact, maybe landed, landed: LNDMC_TRIG_TIME
+#: 1 s hysteresis chain on low thrust) and refuses a disarm before ("Disarming denied: not
+#: landed"); it then disarms by itself COM_DISARM_LAND (2 s) later, which a retry also sees
+DISARM_RETRY_PAUSE_S = (1.0, 2.0, 4.0)
 
 _TRANSITION_ID = {
     "configure": Transition.TRANSITION_CONFIGURE,
@@ -301,6 +305,19 @@ class Director(Landing, Node):
     def sim_time(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def disarmed_within(self, relay, pause_s: float, wall_limit_s: float = 30.0) -> bool:
+        """Wait `pause_s` of the graph's clock (simulated in a lockstep flight; at most
+        wall_limit_s of wall time, should that clock stop); True as soon as the relay's
+        DroneStatus says its drone is disarmed (PX4 disarms by itself once landed)."""
+        end, wall_end = self.sim_time() + pause_s, time.monotonic() + wall_limit_s
+        while self.sim_time() < end and time.monotonic() < wall_end:
+            with self.lock:
+                s = self.status.get(relay.drone_index)
+            if s is not None and not s.armed:
+                return True
+            time.sleep(0.05)
+        return False
+
     # --------------------------------------------------------------------------------- flight
     def bring_up(self) -> None:
         self.phase = Phase.BRING_UP
@@ -517,9 +534,11 @@ class Director(Landing, Node):
                 self.say(f"warning: {exc}")
         self.phase = Phase.SHUTDOWN
         for r in self.relays:
-            for attempt in range(3):
+            for attempt in range(len(DISARM_RETRY_PAUSE_S) + 1):
                 if attempt:  # PX4's land detector may still say "not landed": give it time
-                    time.sleep(DISARM_RETRY_PAUSE_S[attempt - 1])
+                    if self.disarmed_within(r, DISARM_RETRY_PAUSE_S[attempt - 1]):
+                        self.say(f"{r.name}: disarmed (by its autopilot, landed)")
+                        break
                 try:
                     res = self.call(
                         SetBool, f"/{r.name}/arm", SetBool.Request(data=False), timeout=10.0
