@@ -152,6 +152,68 @@ def fly(
     }
 
 
+def with_emulated_twins(items: list[str]) -> list[str]:
+    """The runs to fly: each `px4_sitl` run preceded by its emulated twin (the same controller,
+    profile and other modes, the emulated PX4), unless listed already, so that every PX4 SITL
+    Table 3 has the emulated one of the same benchmark run beside it."""
+    out: list[str] = []
+    for item in items:
+        controller, profile, *rest = item.split(":")
+        parts = rest[0].split("+") if rest else []
+        if "px4_sitl" in parts:
+            others = [m for m in parts if m != "px4_sitl"]
+            twin = ":".join([controller, profile, *(["+".join(others)] if others else [])])
+            if twin not in items and twin not in out:
+                out.append(twin)
+        if item not in out:
+            out.append(item)
+    return out
+
+
+def twin_of(r: dict, results: list[dict]) -> dict | None:
+    """The emulated run a px4_sitl run `r` is compared with (with_emulated_twins)."""
+    others = [m for m in r["mode"].split("+") if m != "px4_sitl"]
+    mode = "+".join(others) or "lockstep"
+    for e in results:
+        if (e["controller"], e["profile"], e["mode"]) == (r["controller"], r["profile"], mode):
+            return e
+    return None
+
+
+def px4_comparison(results: list[dict]) -> list[str]:
+    """Markdown: each px4_sitl run's Table 3 means beside its emulated twin's, their ratio, and
+    the issue's two targets (PX4 at most half the paper's mean; within 1.5x the emulated)."""
+    md: list[str] = []
+    for r in results:
+        if "px4_sitl" not in r["mode"].split("+"):
+            continue
+        e = twin_of(r, results)
+        if e is None or not r["table3"] or not e["table3"]:
+            continue
+        md += [
+            "",
+            f"Real PX4 SITL against the emulated PX4, the same benchmark run: {label(r)} vs "
+            f"{label(e)}, mean |e| (targets: PX4 at most half the paper's mean, and at most "
+            "1.5x the emulated):",
+            "",
+            "| coordinate | emulated PX4 | PX4 SITL | PX4 / emulated | paper / 2 | both met |",
+            "|---|---|---|---|---|---|",
+        ]
+        for c in COORDS:
+            a, b = e["table3"].get(c), r["table3"].get(c)
+            if a is None or b is None:
+                continue
+            em, pm = a["mean_abs_error"], b["mean_abs_error"]
+            half = b.get("paper_mean_abs_error")
+            half = None if half is None else half / 2.0
+            ok = pm <= 1.5 * em and (half is None or pm <= half)
+            md.append(
+                f"| {c} | {em:.4g} | {pm:.4g} | {pm / em:.2f} | "
+                f"{'—' if half is None else format(half, '.4g')} | {'yes' if ok else '**no**'} |"
+            )
+    return md
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trajectory", default="table2")
@@ -163,7 +225,7 @@ def main() -> None:
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
     results = []
-    for k, item in enumerate(args.runs.split(",")):
+    for k, item in enumerate(with_emulated_twins(args.runs.split(","))):
         controller, profile, *rest = item.split(":")
         mode = rest[0] if rest else "lockstep"
         suffix = "" if mode == "lockstep" else f"_{mode}"
@@ -214,6 +276,7 @@ def main() -> None:
             )
         pm, px = paper.get(c, (None, None))
         md.append(f"| {c} | " + " | ".join(cells) + f" | {pm} ({px}) |")
+    md += px4_comparison(results)
     md += [
         "",
         "Wall time: of the trajectory alone (director, trajectory start to finish; target: no "
