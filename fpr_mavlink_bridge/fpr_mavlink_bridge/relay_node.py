@@ -262,8 +262,13 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
 
-    def _check_px4_params(self, mode: str, timeout_s: float = 5.0) -> list[str]:
-        """Read (and with "set", set) PX4_REQUIREMENTS; the problems left, [] when all good."""
+    def _check_px4_params(
+        self, mode: str, timeout_s: float = 5.0, unheard_limit_s: float = 30.0
+    ) -> list[str]:
+        """Read (and with "set", set) PX4_REQUIREMENTS; the problems left, [] when all good.
+        PX4 gets `timeout_s` from when it is first heard, at most `unheard_limit_s` after the
+        call: a PX4 SITL still booting on the simulator's stand (several seconds under load) is
+        not called unreadable."""
         if mode == "skip":
             return []
         if mode not in ("check", "set"):
@@ -271,12 +276,15 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         core = self._core
         reqs = PX4_REQUIREMENTS + (VISION_REQUIREMENTS if self._p("vision_body") else ())
         names = [r.name for r in reqs]
-        deadline = time.monotonic() + timeout_s
+        start = time.monotonic()
+        deadline = start + timeout_s
         asked_s, set_done = -math.inf, False
         while time.monotonic() < deadline:
             now = time.monotonic()
             with self._lock:
                 core.tick(now)
+                if core.ap_received == 0:  # nothing from PX4 yet: its time starts when it speaks
+                    deadline = min(now + timeout_s, start + unheard_limit_s)
                 missing = [n for n in names if n not in core.px4_params]
                 if missing and now - asked_s > 0.5:
                     core.request_params(missing)
