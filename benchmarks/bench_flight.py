@@ -342,7 +342,13 @@ def main() -> None:
             md.append(f"\n{label(r)}: **{w}**")
         for name, why in r["rt_refused"].items():
             md.append(f"\n{label(r)}: {name} ran on the default policy: {why}")
-    md += ["", f"Load average at the end: {data['machine']['load_avg_1min']:.2f}.", ""]
+    m = data["machine"]
+    md += [
+        "",
+        f"Ended {m['time_utc']} on {m['cpus']} CPUs; load average at the end: "
+        f"{m['load_avg_1min']:.2f} (a shared machine: what else ran is not controlled).",
+        "",
+    ]
     write_results(args.name, data, "\n".join(md))
 
 

@@ -150,6 +150,9 @@ def main() -> None:
     ap.add_argument("--label", action="append", help="a label per run (default: its path)")
     ap.add_argument("--drones", type=int, default=3)
     ap.add_argument("--name", default="px4_inner_loop")
+    ap.add_argument(
+        "--note", action="append", default=[], help="a line for the results' notes (repeatable)"
+    )
     args = ap.parse_args()
     labels = args.label or args.runs
     if len(labels) != len(args.runs):
@@ -190,7 +193,15 @@ def main() -> None:
     for r in results:
         cells = ["—" if c not in r else format(r[c], f) for c, _, f in cols]
         md.append(f"| {r['run']} | {r['drone']} | " + " | ".join(cells) + " |")
-    data = {"benchmark": "px4_inner_loop", "rows": results, "machine": machine()}
+    if args.note:
+        md += ["", "Notes:", "", *(f"- {n}" for n in args.note)]
+    m = machine()
+    md += [
+        "",
+        f"Ended {m['time_utc']} on {m['cpus']} CPUs; load average at the end: "
+        f"{m['load_avg_1min']:.2f} (a shared machine: what else ran is not controlled).",
+    ]
+    data = {"benchmark": "px4_inner_loop", "rows": results, "notes": args.note, "machine": m}
     write_results(args.name, data, "\n".join(md) + "\n")
 
 
