@@ -108,6 +108,8 @@ def test_ci_segment_on_three_px4_sitl_flies_lands_and_tracks(px4_flight):
     assert res.returncode == 0, res.stdout[-3000:]
     assert "flight complete" in res.stdout
     assert "all drones armed in OFFBOARD" in res.stdout
+    for k in (1, 2, 3):  # by the director once PX4 says landed, or by PX4 itself
+        assert f"relay{k}: disarmed" in res.stdout, res.stdout[-3000:]
     # one PX4 per drone, each in its own working dir, its console in logs/px4_<k>.log, connected
     # to the simulator and stopped with it (by PID)
     for k in (1, 2, 3):
@@ -129,6 +131,7 @@ def test_ci_segment_on_three_px4_sitl_flies_lands_and_tracks(px4_flight):
         assert "PX4 parameter" not in relay, relay[-1500:]  # no requirement unmet
     # tracking of the order of the paper's real flight (Table 3), measured from the bag
     t3 = json.loads((out / "report" / "table3.json").read_text())
+    assert t3["autopilot"] == "px4_sitl"  # the report names what flew
     means = {r["coordinate"]: r["mean_abs_error"] for r in t3["table3"]}
     for c, paper in PAPER_MEAN.items():
         assert means[c] < 2.0 * paper, (c, means[c], paper)
@@ -193,3 +196,7 @@ def test_killed_controller_each_px4_failsafe_lands_its_drone(px4_controller_kill
     # the robot came down: the platform near the ground at the end (ground truth)
     z = [s.platform.position.z for s in bag("/fpr/ground_truth/state")]
     assert max(z) > 1.0 and z[-1] < 0.3, (max(z), z[-1])
+    # and the fault ends disarmed, as on the emulated PX4: the director's disarm once PX4's land
+    # detector says landed, or PX4's own disarm after it (COM_DISARM_LAND), whichever comes first
+    for k in (1, 2, 3):
+        assert f"relay{k}: disarmed" in res["director"], res["director"][-2000:]
