@@ -47,7 +47,7 @@ from fpr_common.node_main import answer_help, interrupt_on_signals, purpose_of
 from fpr_common.ros import refuse_unknown_parameters
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
-#: [s] pauses before the second and third disarm attempt of a relay (they came back to back),
+#: [s] pauses before the second, third and fourth disarm attempt of a relay (not back to back),
 #: in the graph's time (simulated in a lockstep flight): PX4's land detector says "landed" about
 #: 2.5 s of its time after a touchdown (ground contact, maybe landed, landed: LNDMC_TRIG_TIME
 #: 1 s hysteresis chain on low thrust) and refuses a disarm before ("Disarming denied: not

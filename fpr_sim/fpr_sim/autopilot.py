@@ -3,7 +3,8 @@ the offboard state machine, as PX4 runs them on each drone's Pixhawk (paper sect
 
 Inner loop (PX4 mc_att_control + mc_rate_control + quad-X mixer), frames ENU world / FLU body:
   attitude P on the quaternion error  q_e = q^-1 o q_sp,  rate_sp = 2 sign(w_e) K_att eps_e
-  body-rate PID (integral clamped, D on the measured rate) -> normalized torques [-1, 1]
+  body-rate PID (integral clamped, D on the measured rate) -> normalized torques (roll, pitch
+  within +-sqrt(2), yaw +-1: no more than the motors' full range; PX4 does not clamp them)
   mixer: motor_i = thrust + roll c_r,i + pitch c_p,i + yaw c_y,i with PX4's allocation scale
   (ControlAllocationPseudoInverse: a quad X's unit roll or pitch torque moves each motor by
   1/sqrt(2) of its range, a unit yaw torque by all of it), roll/pitch kept first when a
@@ -37,6 +38,11 @@ MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_TEMPORARILY_REJECTED = 1
 MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
+
+
+#: |roll|, |pitch| normalized torque that moves a motor by its full range (PX4's allocation gives
+#: a unit torque 1/sqrt(2) of it); beyond it the motors saturate anyway
+ROLL_PITCH_TORQUE_LIMIT = math.sqrt(2.0)
 
 
 class ConfigError(ValueError):
@@ -186,8 +192,9 @@ class InnerLoop:
         tr = g.rollrate_p * ex + i0 - g.rollrate_d * dx
         tp = g.pitchrate_p * ey + i1 - g.pitchrate_d * dy
         ty = g.yawrate_p * ez + i2 - g.yawrate_d * dz
-        tr = 1.0 if tr > 1.0 else (-1.0 if tr < -1.0 else tr)
-        tp = 1.0 if tp > 1.0 else (-1.0 if tp < -1.0 else tp)
+        lt = ROLL_PITCH_TORQUE_LIMIT
+        tr = lt if tr > lt else (-lt if tr < -lt else tr)
+        tp = lt if tp > lt else (-lt if tp < -lt else tp)
         ty = 1.0 if ty > 1.0 else (-1.0 if ty < -1.0 else ty)
         self.torque_normalized = (tr, tp, ty)
         return self.mix_motors(sp.thrust_normalized, tr, tp, ty)
