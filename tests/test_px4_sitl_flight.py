@@ -22,7 +22,17 @@ pytestmark = [pytest.mark.px4_sitl, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[1]
 #: Table 3 of the paper (real flight), mean absolute errors: m and deg
-PAPER_MEAN = {"x": 0.021, "y": 0.0227, "z": 0.039, "roll": 7.25, "pitch": 5.08, "yaw": 7.99}
+PAPER_MEAN = {
+    "x": 0.021,
+    "y": 0.0227,
+    "z": 0.039,
+    "roll": 7.25,
+    "pitch": 5.08,
+    "yaw": 7.99,
+    "leg1_rev": 4.79,
+    "leg2_rev": 4.04,
+    "leg3_rev": 4.04,
+}
 
 
 def _px4_root_and_base(tmp_path_factory) -> tuple[Path, int]:
@@ -129,12 +139,13 @@ def test_ci_segment_on_three_px4_sitl_flies_lands_and_tracks(px4_flight):
     for k in (1, 2, 3):
         relay = (out / "logs" / f"relay{k}.log").read_text()
         assert "PX4 parameter" not in relay, relay[-1500:]  # no requirement unmet
-    # tracking of the order of the paper's real flight (Table 3), measured from the bag
+    # the target, at most half the paper's real flight (Table 3), measured from the bag
+    # (measured on a loaded 2-core machine: 0.37-0.38 x the paper's at most, leg3_rev, in two runs)
     t3 = json.loads((out / "report" / "table3.json").read_text())
     assert t3["autopilot"] == "px4_sitl"  # the report names what flew
     means = {r["coordinate"]: r["mean_abs_error"] for r in t3["table3"]}
     for c, paper in PAPER_MEAN.items():
-        assert means[c] < 2.0 * paper, (c, means[c], paper)
+        assert means[c] <= 0.5 * paper, (c, means[c], paper)
 
 
 @pytest.fixture(scope="module")
