@@ -22,7 +22,17 @@ pytestmark = [pytest.mark.px4_sitl, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[1]
 #: Table 3 of the paper (real flight), mean absolute errors: m and deg
-PAPER_MEAN = {"x": 0.021, "y": 0.0227, "z": 0.039, "roll": 7.25, "pitch": 5.08, "yaw": 7.99}
+PAPER_MEAN = {
+    "x": 0.021,
+    "y": 0.0227,
+    "z": 0.039,
+    "roll": 7.25,
+    "pitch": 5.08,
+    "yaw": 7.99,
+    "leg1_rev": 4.79,
+    "leg2_rev": 4.04,
+    "leg3_rev": 4.04,
+}
 
 
 def _px4_root_and_base(tmp_path_factory) -> tuple[Path, int]:
@@ -108,6 +118,8 @@ def test_ci_segment_on_three_px4_sitl_flies_lands_and_tracks(px4_flight):
     assert res.returncode == 0, res.stdout[-3000:]
     assert "flight complete" in res.stdout
     assert "all drones armed in OFFBOARD" in res.stdout
+    for k in (1, 2, 3):  # by the director once PX4 says landed, or by PX4 itself
+        assert f"relay{k}: disarmed" in res.stdout, res.stdout[-3000:]
     # one PX4 per drone, each in its own working dir, its console in logs/px4_<k>.log, connected
     # to the simulator and stopped with it (by PID)
     for k in (1, 2, 3):
@@ -127,11 +139,13 @@ def test_ci_segment_on_three_px4_sitl_flies_lands_and_tracks(px4_flight):
     for k in (1, 2, 3):
         relay = (out / "logs" / f"relay{k}.log").read_text()
         assert "PX4 parameter" not in relay, relay[-1500:]  # no requirement unmet
-    # tracking of the order of the paper's real flight (Table 3), measured from the bag
+    # the issue's target, at most half the paper's real flight (Table 3), measured from the bag
+    # (measured on a loaded 2-core machine: 0.37-0.38 x the paper's at most, leg3_rev, in two runs)
     t3 = json.loads((out / "report" / "table3.json").read_text())
+    assert t3["autopilot"] == "px4_sitl"  # the report names what flew
     means = {r["coordinate"]: r["mean_abs_error"] for r in t3["table3"]}
     for c, paper in PAPER_MEAN.items():
-        assert means[c] < 2.0 * paper, (c, means[c], paper)
+        assert means[c] <= 0.5 * paper, (c, means[c], paper)
 
 
 @pytest.fixture(scope="module")
@@ -193,3 +207,7 @@ def test_killed_controller_each_px4_failsafe_lands_its_drone(px4_controller_kill
     # the robot came down: the platform near the ground at the end (ground truth)
     z = [s.platform.position.z for s in bag("/fpr/ground_truth/state")]
     assert max(z) > 1.0 and z[-1] < 0.3, (max(z), z[-1])
+    # and the fault ends disarmed, as on the emulated PX4: the director's disarm once PX4's land
+    # detector says landed, or PX4's own disarm after it (COM_DISARM_LAND), whichever comes first
+    for k in (1, 2, 3):
+        assert f"relay{k}: disarmed" in res["director"], res["director"][-2000:]

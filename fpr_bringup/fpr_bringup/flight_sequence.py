@@ -202,8 +202,14 @@ def progress_line(trajectory_time_s: float, wall_s: float, error: list, thrust_n
 # ------------------------------------------------------------------------- the machine
 #: a gap between two checks of the parts longer than this is the director's own stall [s]
 STALL_S = 1.0
-#: [s] pauses before the second and third disarm attempt of a relay (they came back to back)
-DISARM_RETRY_PAUSE_S = (1.0, 2.0)
+#: [s] pauses before the second, third and fourth disarm attempt of a relay (not back to
+#: back), in the graph's time (simulated in a lockstep flight): PX4's land detector says
+#: "landed" about 2.5 s of its time after a touchdown (LNDMC_TRIG_TIME hysteresis chain on low
+#: thrust) and refuses a disarm before ("Disarming denied: not landed"); it then disarms by
+#: itself COM_DISARM_LAND (2 s) later, which a retry also sees
+DISARM_RETRY_PAUSE_S = (1.0, 2.0, 4.0)
+#: [s wall] the longest a disarm pause waits, should the graph's clock stop
+DISARM_PAUSE_WALL_LIMIT_S = 30.0
 #: [s] the pause between two looks while waiting for a condition; in the go gate and in flight
 WAIT_PERIOD_S, WATCH_PERIOD_S = 0.02, 0.05
 #: [s] the pause before OFFBOARD or arming is asked again after a refusal
@@ -651,8 +657,8 @@ class FlightSequence:
             if res.error is not None:
                 self.say(f"warning: {res.error}")
         self.phase = Phase.SHUTDOWN
-        for _i, name in self.config.relays:
-            yield from self._disarm(name)
+        for i, name in self.config.relays:
+            yield from self._disarm(i, name)
         for name in reversed(self.config.lifecycle_nodes):
             res = yield from self._ask(Request(Do.GET_STATE, name, timeout_s=5.0))
             if res.error is None and res.message == "active":
@@ -660,12 +666,18 @@ class FlightSequence:
             if res.error is not None:
                 self.say(f"warning: {res.error}")
 
-    def _disarm(self, name: str) -> _Gen:
-        """Disarm one relay's drone, three attempts (PX4's land detector may still say "not
-        landed": the pauses give it time); no retry where no relay answers."""
-        for attempt in range(3):
+    def _disarm(self, index: int, name: str) -> _Gen:
+        """Disarm one relay's drone, four attempts (PX4's land detector may still say "not
+        landed": the pauses give it time, and PX4 may disarm by itself meanwhile, which ends
+        the attempts); no retry where no relay answers."""
+        for attempt in range(len(DISARM_RETRY_PAUSE_S) + 1):
             if attempt:
-                yield DISARM_RETRY_PAUSE_S[attempt - 1]
+                disarmed = yield from self._disarmed_within(
+                    index, DISARM_RETRY_PAUSE_S[attempt - 1]
+                )
+                if disarmed:
+                    self.say(f"{name}: disarmed (by its autopilot, landed)")
+                    return
             res = yield from self._ask(Request(Do.DISARM, name, timeout_s=10.0))
             if res.error is not None:
                 self.say(f"warning: {name}: disarm: {res.error}")
@@ -676,3 +688,15 @@ class FlightSequence:
                 self.say(f"{name}: disarmed")
                 return
             self.say(f"warning: {name}: disarm attempt {attempt + 1} failed: {res.message}")
+
+    def _disarmed_within(self, index: int, pause_s: float) -> Generator[_Step, Observations, bool]:
+        """Wait pause_s [s] of the graph's clock (at most DISARM_PAUSE_WALL_LIMIT_S of wall
+        time); True as soon as the drone's status says it is disarmed."""
+        end_sim = self.obs.sim_s + pause_s
+        end_wall = self.obs.wall_s + DISARM_PAUSE_WALL_LIMIT_S
+        while self.obs.sim_s < end_sim and self.obs.wall_s < end_wall:
+            d = self.obs.drones.get(index)
+            if d is not None and not d.armed:
+                return True
+            yield WATCH_PERIOD_S
+        return False

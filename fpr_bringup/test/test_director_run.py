@@ -51,12 +51,14 @@ def _stub(world: World, interrupt_on: dict) -> SimpleNamespace:
 def test_the_loop_flies_the_sequence_and_pauses_as_told():
     world = World(arm=False)
     world.answers[(Do.DISARM, "relay1")] = Result(False, "not landed")
+    world.drone(0, armed=True)  # relay1's drone stays armed: every attempt is made
     stub = _stub(world, {})
     assert Director.run(stub) == 0
     assert "flight complete" in stub.said and stub.phase is Phase.DONE
     disarms = [t for r, t in zip(stub.requests, stub.wall, strict=True) if r.do is Do.DISARM]
-    assert len(disarms) == 5  # relay1 three times, then relay2 and relay3
-    assert disarms[1] - disarms[0] >= 1.0 and disarms[2] - disarms[1] >= 2.0
+    assert len(disarms) == 6  # relay1 four times, then relay2 and relay3
+    gaps = [b - a for a, b in zip(disarms[:3], disarms[1:4], strict=True)]
+    assert all(g >= p for g, p in zip(gaps, (1.0, 2.0, 4.0), strict=True)), gaps
 
 
 def test_an_interrupt_is_an_observation_and_a_second_one_in_the_shutdown_is_raised():

@@ -450,19 +450,44 @@ def test_after_an_abort_a_restarted_relay_is_brought_back_before_the_landing():
 
 def test_disarm_attempts_are_spaced_and_a_missing_relay_is_not_retried():
     """A refused disarm (a real PX4's land detector still saying "not landed") is tried again
-    after 1 s, then 2 s, not back to back; a disarm that succeeds is not repeated; a relay
-    that is not there is not asked again."""
+    after 1 s, 2 s, then 4 s of the graph's clock, not back to back; a disarm that succeeds is
+    not repeated; a relay that is not there is not asked again."""
     w = World(arm=False)
     w.answers[(Do.DISARM, "relay1")] = Result(False, "not landed")
     w.answers[(Do.DISARM, "relay3")] = Result(False, error="service /relay3/arm not available")
+    w.drone(0, armed=True)  # relay1: still armed, PX4 has not disarmed it by itself
     w.run()
-    assert w.asked(Do.DISARM) == ["relay1"] * 3 + ["relay2", "relay3"]
-    pauses = [a.sleep_s for a in w.actions if a.phase is Phase.SHUTDOWN and a.sleep_s > 0]
-    assert tuple(pauses) == fs.DISARM_RETRY_PAUSE_S == (1.0, 2.0)
-    assert "warning: relay1: disarm attempt 3 failed: not landed" in w.said
+    assert w.asked(Do.DISARM) == ["relay1"] * 4 + ["relay2", "relay3"]
+    asked_at = [w.sims[k] for k, a in enumerate(w.actions) if a.request is not None]
+    asked_at = [
+        t
+        for t, r in zip(asked_at, w.requests, strict=True)
+        if r.do is Do.DISARM and r.target == "relay1"
+    ]
+    gaps = [b - a for a, b in zip(asked_at, asked_at[1:], strict=False)]
+    assert fs.DISARM_RETRY_PAUSE_S == (1.0, 2.0, 4.0)
+    assert all(g >= p for g, p in zip(gaps, fs.DISARM_RETRY_PAUSE_S, strict=True)), gaps
+    assert all(g < p + 0.5 for g, p in zip(gaps, fs.DISARM_RETRY_PAUSE_S, strict=True)), gaps
+    assert "warning: relay1: disarm attempt 4 failed: not landed" in w.said
     assert "relay2: disarmed" in w.said
     assert "warning: relay3: disarm: service /relay3/arm not available" in w.said
     assert all(r.timeout_s == 10.0 for r in w.requests if r.do is Do.DISARM)
+
+
+def test_a_drone_its_autopilot_disarmed_is_not_asked_again():
+    """PX4 disarms a landed drone by itself (COM_DISARM_LAND) after refusing the director's
+    first disarm: the director sees it in the drone's status and stops asking."""
+    w = World(arm=False)
+
+    def refuse_then_disarm_alone(r):
+        w.drone(0, armed=False)  # relay1, later, by itself
+        return Result(False, "Disarming denied: not landed")
+
+    w.answers[(Do.DISARM, "relay1")] = refuse_then_disarm_alone
+    w.drone(0, armed=True)
+    w.run()
+    assert w.asked(Do.DISARM) == ["relay1", "relay2", "relay3"]
+    assert "relay1: disarmed (by its autopilot, landed)" in w.said
 
 
 def test_a_finished_sequence_takes_no_more_steps():
