@@ -13,13 +13,15 @@ djoints), dv (n_q), db (n_q), dkappa]; after each update the error is injected i
 state with FprModel.integrate and reset to zero (multiplicative form for the orientation).
 
 Prediction over dt: dv_q = M^-1 (J^T f - c) + b (eq. 23) with the latest drone forces f (3n,
-world) - the commanded thrust vectors - then v <- v + a dt, q <- q (+) (v + a dt / 2) dt.
-Transition of the error (the default "kinematic" form):
+world) - the commanded thrust vectors, lagged as the drones apply them (force_input.py) - then
+v <- v + a dt, q <- q (+) (v + a dt / 2) dt.
+Transition of the error (the default "kinematic" form, process_model.py):
   F = [[I + dt [w]x (rotation rows), dt I, dt^2/2 I], [0, I, dt I], [0, 0, I]]
 i.e. the model's acceleration enters as a known input and its own dependence on (q, v) is left
 out of the covariance propagation; `transition="numerical"` adds the finite-difference Jacobian
 of the model's acceleration (2 n_q model evaluations per step) - the benchmark measures both.
-Process noise: continuous white acceleration on v (unmodelled forces) and a random walk on b.
+Process noise (process_model.py): continuous white acceleration on v (unmodelled forces) and a
+random walk on b, plus (disturbance_force_density) b's walk shaped by forces on the drones.
 
 The covariance algebra is filterpy's predict/update (P <- F P F^T + Q; Joseph-form update)
 written out for this filter's structure, since it runs every 5 ms step on the critical path of the
@@ -42,7 +44,6 @@ prediction, the results the same.
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
@@ -58,6 +59,17 @@ from fpr_estimator.filter_config import (  # noqa: F401  (their home was here)
     FilterConfig,
     filter_config_from_parameters,
 )
+from fpr_estimator.force_input import (  # noqa: F401  (their home was here)
+    SAME_TIME_S,
+    ForceInputs,
+    drone_force_from_command,
+    drone_forces_from_commands,
+)
+from fpr_estimator.process_model import (
+    BoundedCache,
+    kinematic_transition,
+    white_acceleration_noise,
+)
 from fpr_model import quaternion as quat
 from fpr_model.forward_terms import (
     force_acceleration_map,
@@ -71,9 +83,9 @@ from fpr_model.model import (
     integrate_configuration,
 )
 
-#: stamps this close [s] to a state's time are that time: float seconds from nanosecond stamps
-#: (and clocks) differ by rounding; fusing "1e-16 s earlier" would rewind a whole step
-_SAME_TIME_S = 5e-10
+#: stamps this close [s] to a state's time are that time (force_input.SAME_TIME_S): fusing
+#: "1e-16 s earlier" would rewind a whole step
+_SAME_TIME_S = SAME_TIME_S
 
 
 #: longest prediction integrated step by step [s]; beyond it the time jumps (see _advance)
@@ -84,44 +96,6 @@ MAX_PREDICTION_S = 2.0
 #: (see _advance)
 MAX_STATE_MAGNITUDE = 1.0e3
 _MAX_STATE_SQ = MAX_STATE_MAGNITUDE**2
-
-
-def _magnitude_direction(f: np.ndarray, held: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Each drone's force f (3n) as |f_i| (n) and unit f_i / |f_i| (3n); a drone without thrust
-    keeps its direction in `held` (zero without one)."""
-    f3 = f.reshape(-1, 3)
-    # scaled by the largest component: a finite absurd force (1e300 N) keeps a finite norm, so
-    # the prediction's divergence check sees it, not a NaN direction
-    s = np.max(np.abs(f3), axis=1)
-    ok = s > 1e-9
-    d = np.zeros_like(f3)
-    a = np.zeros(f3.shape[0])
-    u = f3[ok] / s[ok, None]
-    n = np.linalg.norm(u, axis=1)
-    d[ok] = u / n[:, None]
-    a[ok] = s[ok] * n
-    if held is not None and not ok.all():
-        d[~ok] = held.reshape(-1, 3)[~ok]
-    return a, d.reshape(-1)
-
-
-def _decay(h: float, tau: float) -> tuple[float, float]:
-    """A first-order lag of time constant tau [s] over h [s]: e^(-h/tau) and its mean over
-    [0, h] (both 0 for tau = 0: no lag)."""
-    if tau <= 0.0:
-        return 0.0, 0.0
-    e = math.exp(-h / tau)
-    return e, tau / h * (1.0 - e)
-
-
-def _scaled_unit(a: np.ndarray, x: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """a_i x_i / |x_i| per drone (3n); where x_i vanishes, along `fallback` instead."""
-    x3 = x.reshape(-1, 3)
-    nx = np.linalg.norm(x3, axis=1)
-    ok = nx > 1e-9
-    out = fallback.reshape(-1, 3) * a[:, None]
-    out[ok] = x3[ok] * (a[ok] / nx[ok])[:, None]
-    return out.reshape(-1)
 
 
 def _bounded(x: np.ndarray) -> bool:
@@ -234,16 +208,12 @@ class FprKalmanFilter:
         )
         self._rhs = np.empty((n, self.dim + 1), order="F")
         # F and Q per (dt, force input known): dt is the same every step in a steady flight
-        self._F_cache: dict[tuple[float, bool], np.ndarray] = {}
-        self._Q_cache: dict[tuple[float, bool], np.ndarray] = {}
+        self._F_cache = BoundedCache()
+        self._Q_cache = BoundedCache()
         # the same plus the force-shaped noise at the current G (cleared when G changes)
-        self._Qf_cache: dict[tuple[float, bool], np.ndarray] = {}
-        # inputs by time: the commanded forces, the lag's state at that time (the force the
-        # drones apply then) and the force the prediction uses until the next input
-        self._input_t: list[float] = []
-        self._input_cmd: list[np.ndarray] = []
-        self._input_x: list[np.ndarray] = []
-        self._input_f: list[np.ndarray] = []
+        self._Qf_cache = BoundedCache()
+        # the drone forces by time and their lag (fpr_estimator.force_input)
+        self._inputs = ForceInputs(model.n, self.cfg)
         self._input_fresh = False
         # per coordinate: the group's values, joint_overrides by joint name (fpr_estimator.noise)
         nd = noise.resolve(self.cfg, model.joint_names)
@@ -299,82 +269,10 @@ class FprKalmanFilter:
             return False
         # the pending predictions use the inputs known when they were requested
         self._materialize()
-        i = bisect.bisect_right(self._input_t, t_s)
-        if i > 0 and t_s - self._input_t[i - 1] <= _SAME_TIME_S:
-            # a newer command for the same time supersedes the earlier one (the node sends the
-            # whole force vector on each drone's command: in lockstep, n at one stamp)
-            i -= 1
-            self._input_cmd[i] = self._input_x[i] = self._input_f[i] = f
-        else:
-            self._input_t.insert(i, t_s)
-            self._input_cmd.insert(i, f)
-            self._input_x.insert(i, f)
-            self._input_f.insert(i, f)
-        if self.cfg.input_lag_s > 0.0:
-            for k in range(i, len(self._input_t)):  # usually just the new last one
-                self._lag(k)
+        self._inputs.add(t_s, f)
         # prune inputs older than the history (keep the one active at its start)
-        horizon = (self.t if math.isfinite(self.t) else t_s) - self.cfg.history_s
-        k = bisect.bisect_right(self._input_t, horizon) - 1
-        if k > 0:
-            del self._input_t[:k]
-            del self._input_cmd[:k]
-            del self._input_x[:k]
-            del self._input_f[:k]
+        self._inputs.prune((self.t if math.isfinite(self.t) else t_s) - self.cfg.history_s)
         return True
-
-    def _lag(self, k: int) -> None:
-        """The drones' applied force at input k: x' = (u - x) / tau, u the commanded force held
-        since input k - 1. The prediction uses x's mean over each input's interval: exact for
-        interval k - 1 (now closed by t_k), for interval k as long as the last one (the commands'
-        period) until input k + 1 closes it. Without a recent predecessor x = u.
-
-        input_lag_mode "direction": x is each drone's thrust direction and magnitude instead: the
-        direction lagged by input_lag_s towards the commanded unit vector u_i / |u_i| (held
-        where |u_i| = 0), the magnitude by thrust_lag_s towards |u_i| (at once for 0); the
-        applied force is the magnitude's mean over the interval along the direction's mean,
-        normalised (first order in the tilt, as an attitude P loop)."""
-        tau = self.cfg.input_lag_s
-        u = self._input_cmd[k]
-        h = self._input_t[k] - self._input_t[k - 1] if k > 0 else math.inf
-        fresh = 0.0 < h <= self.cfg.input_timeout_s
-        if self.cfg.input_lag_mode == "vector":
-            if not fresh:
-                self._input_x[k] = self._input_f[k] = u
-                return
-            e = math.exp(-h / tau)
-            m = tau / h * (1.0 - e)  # mean of e^(-s/tau) over s in [0, h]
-            u_prev, x_prev = self._input_cmd[k - 1], self._input_x[k - 1]
-            x = u_prev + (x_prev - u_prev) * e
-            self._input_x[k] = x
-            self._input_f[k - 1] = u_prev + (x_prev - u_prev) * m
-            self._input_f[k] = u + (x - u) * m
-            return
-        a, d = _magnitude_direction(u, None)
-        if not fresh:
-            self._input_x[k] = np.concatenate([d, a])  # [direction 3n, magnitude n]
-            self._input_f[k] = u
-            return
-        n3 = 3 * self.model.n
-        xp = self._input_x[k - 1]
-        dx_prev, ax_prev = xp[:n3], xp[n3:]
-        a_prev, d_prev = _magnitude_direction(self._input_cmd[k - 1], dx_prev)
-        ed, md = _decay(h, tau)
-        ea, ma = _decay(h, self.cfg.thrust_lag_s)
-        dx = d_prev + (dx_prev - d_prev) * ed
-        ax = a_prev + (ax_prev - a_prev) * ea
-        a, d = _magnitude_direction(u, dx)
-        self._input_x[k] = np.concatenate([dx, ax])
-        self._input_f[k - 1] = _scaled_unit(
-            a_prev + (ax_prev - a_prev) * ma, d_prev + (dx_prev - d_prev) * md, d_prev
-        )
-        self._input_f[k] = _scaled_unit(a + (ax - a) * ma, d + (dx - d) * md, d)
-
-    def _input_at(self, t: float) -> np.ndarray | None:
-        i = bisect.bisect_right(self._input_t, t) - 1
-        if i < 0 or t - self._input_t[i] > self.cfg.input_timeout_s:
-            return None
-        return self._input_f[i]
 
     # ------------------------------------------------------------------------- prediction
     def _accel(self, q: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -382,48 +280,35 @@ class FprKalmanFilter:
 
     def _transition(self, dt: float, forced: bool) -> np.ndarray:
         """The kinematic F for dt (cached; the rotation block is refilled by _step)."""
-        key = (dt, forced)
-        F = self._F_cache.get(key)
+        F = self._F_cache.get((dt, forced))
         if F is None:
-            if len(self._F_cache) > 32:
-                self._F_cache.clear()
-            n = self.n_q
-            F = np.eye(self.dim)
-            F[0:n, n : 2 * n] = dt * np.eye(n)
-            if self.with_b and forced:
-                F[0:n, 2 * n : 3 * n] = 0.5 * dt * dt * np.eye(n)
-                F[n : 2 * n, 2 * n : 3 * n] = dt * np.eye(n)
             # with kappa, its column (0.5 dt^2 g, dt g) is written by _step (g changes)
-            self._F_cache[key] = F
+            F = kinematic_transition(self.dim, self.n_q, dt, self.with_b and forced)
+            self._F_cache.put((dt, forced), F)
         return F
 
     def _process_noise(self, dt: float, forced: bool) -> np.ndarray:
-        """Continuous white acceleration: Q = qa [[dt^3/3, dt^2/2], [dt^2/2, dt]] per component,
-        plus the random walk of b (cached per dt)."""
-        key = (dt, forced)
-        Q = self._Q_cache.get(key)
+        """Continuous white acceleration (the model's density with a force input, the constant
+        velocity's without) and the random walks of b and kappa (cached per dt)."""
+        Q = self._Q_cache.get((dt, forced))
         if Q is None:
-            if len(self._Q_cache) > 32:
-                self._Q_cache.clear()
-            n = self.n_q
-            qa = self._qa_model if forced else self._qa_cv
-            Q = np.zeros((self.dim, self.dim))
-            idx = np.arange(n)
-            Q[idx, idx] = qa * dt**3 / 3.0
-            Q[idx, idx + n] = Q[idx + n, idx] = qa * dt**2 / 2.0
-            Q[idx + n, idx + n] = qa * dt
-            if self.with_b:
-                Q[idx + 2 * n, idx + 2 * n] = self.cfg.disturbance_density**2 * dt
-            if self.with_k:
-                Q[self._ik, self._ik] = self.cfg.force_scale_density**2 * dt
-            self._Q_cache[key] = Q
+            c = self.cfg
+            Q = white_acceleration_noise(
+                self.dim,
+                self.n_q,
+                dt,
+                self._qa_model if forced else self._qa_cv,
+                c.disturbance_density if self.with_b else None,
+                c.force_scale_density if self.with_k else None,
+            )
+            self._Q_cache.put((dt, forced), Q)
         return Q
 
     def _step(self, dt: float) -> None:
         """One prediction step of the nominal state and of P over dt [s]."""
         n = self.n_q
         self.stats.prediction_steps += 1
-        f = self._input_at(self._t) if self.cfg.model_based else None
+        f = self._inputs.at(self._t) if self.cfg.model_based else None
         forced = f is not None
         self._input_fresh = forced
         g = None
@@ -488,12 +373,10 @@ class FprKalmanFilter:
         key = (dt, forced)
         Qf = self._Qf_cache.get(key)
         if Qf is None:
-            if len(self._Qf_cache) > 32:
-                self._Qf_cache.clear()
             n = self.n_q
             Qf = Q.copy()
             Qf[2 * n : 3 * n, 2 * n : 3 * n] += (self._qbf * dt) * self._ggt
-            self._Qf_cache[key] = Qf
+            self._Qf_cache.put(key, Qf)
         return Qf
 
     def _accel_jacobian(self, f: np.ndarray, a0: np.ndarray) -> np.ndarray:
@@ -799,23 +682,3 @@ class FprKalmanFilter:
     def disturbance(self) -> np.ndarray:
         """Estimated unmodelled acceleration b (n_q), zeros without the disturbance state."""
         return self.b.copy()
-
-
-def drone_force_from_command(thrust_n: float, attitude_xyzw) -> tuple[float, float, float]:
-    """f_i (world, N) = thrust_i z_i, z_i the body z (FLU) of the attitude (ENU, x y z w; made
-    unit here). Plain floats: the node calls it on every drone command. Raises ValueError for a
-    zero or non-finite quaternion."""
-    t = float(thrust_n)
-    zx, zy, zz = quat.z_axis(attitude_xyzw)
-    return (t * zx, t * zy, t * zz)
-
-
-def drone_forces_from_commands(thrust_n: np.ndarray, attitude_xyzw: np.ndarray) -> np.ndarray:
-    """f (3n, world, N): f_i = thrust_i z_i for every drone (drone_force_from_command; the
-    controller's eq. 31-34 read backwards)."""
-    thrust = np.asarray(thrust_n, dtype=float).reshape(-1)
-    att = np.asarray(attitude_xyzw, dtype=float).reshape(-1, 4)
-    out = np.empty((thrust.size, 3))
-    for i in range(thrust.size):
-        out[i] = drone_force_from_command(thrust[i], att[i])
-    return out.reshape(-1)

@@ -292,30 +292,30 @@ def test_input_lag_follows_a_first_order_response_to_a_force_step():
     for k in range(1, n):
         t0 = k * h  # interval [t0, t0 + h]: f1 + (f0 - f1) tau/h (e^(-t0/tau) - e^(-(t0+h)/tau))
         mean = f1 + (f0 - f1) * tau / h * (math.exp(-t0 / tau) - math.exp(-(t0 + h) / tau))
-        np.testing.assert_allclose(kf._input_at(t0 + 0.5 * h), mean, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(kf._inputs.at(t0 + 0.5 * h), mean, rtol=0, atol=1e-12)
     # the first interval after the step: the lag starts from f0 (mean of the response over it)
     m0 = f1 + (f0 - f1) * tau / h * (1.0 - math.exp(-h / tau))
-    np.testing.assert_allclose(kf._input_at(0.001), m0, atol=1e-12)
+    np.testing.assert_allclose(kf._inputs.at(0.001), m0, atol=1e-12)
     # a late command (at 0.0725 s, inserted between two others) changes every later interval
-    before = kf._input_at(0.1)
+    before = kf._inputs.at(0.1)
     kf.set_input(0.0725, f0)
-    assert not np.allclose(kf._input_at(0.1), before)
+    assert not np.allclose(kf._inputs.at(0.1), before)
     # a second command at the same time supersedes the first (one input, the lag goes on)
     kf2 = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=tau, **vector))
     kf2.set_input(-h, f0)
     kf2.set_input(0.0, f0 + 5.0)
     kf2.set_input(0.0, f1)
-    assert len(kf2._input_t) == 2
-    np.testing.assert_allclose(kf2._input_at(0.001), m0, atol=1e-12)
+    assert len(kf2._inputs.t) == 2
+    np.testing.assert_allclose(kf2._inputs.at(0.001), m0, atol=1e-12)
     # unequal spacing: an interval closed by the next command gets its exact mean
     kf2.set_input(0.002, f1)
     exact = f1 + (f0 - f1) * tau / 0.002 * (1.0 - math.exp(-0.002 / tau))
-    np.testing.assert_allclose(kf2._input_at(0.001), exact, atol=1e-12)
+    np.testing.assert_allclose(kf2._inputs.at(0.001), exact, atol=1e-12)
     # no lag: the commanded force itself
     kf0 = FprKalmanFilter(MODEL, FilterConfig(input_lag_s=0.0))
     kf0.set_input(0.0, f0)
     kf0.set_input(h, f1)
-    assert kf0._input_at(h) is not None and np.array_equal(kf0._input_at(h), f1)
+    assert kf0._inputs.at(h) is not None and np.array_equal(kf0._inputs.at(h), f1)
     with pytest.raises(ValueError, match="input_lag_s"):
         FilterConfig(input_lag_s=-0.1).validate()
 
@@ -353,7 +353,7 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
     kf_dir_only = []
     for i in range(39):
         t0 = i * h
-        f = kf._input_at(t0 + 0.5 * h)
+        f = kf._inputs.at(t0 + 0.5 * h)
         kf_dir_only.append(f)
         np.testing.assert_allclose(np.linalg.norm(f.reshape(-1, 3), axis=1), a1, rtol=1e-12)
         m = tau / h * (math.exp(-t0 / tau) - math.exp(-(t0 + h) / tau))
@@ -363,7 +363,7 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
         tilt = np.arccos(np.clip(np.sum(_unit3(f).reshape(-1, 3) * e1.reshape(-1, 3), 1), -1, 1))
         assert tilt == pytest.approx(np.full(MODEL.n, math.radians(20.0) * m), rel=0.03)
     # the whole vector lagged: the first interval's magnitude is still near the hover's
-    fv = kfv._input_at(0.5 * h).reshape(-1, 3)
+    fv = kfv._inputs.at(0.5 * h).reshape(-1, 3)
     a0 = np.linalg.norm(f0.reshape(-1, 3), axis=1)
     assert np.all(np.linalg.norm(fv, axis=1) < a0 + 0.1 * (a1 - a0))
     # a drone commanded to zero thrust applies none; the others keep their lag
@@ -371,7 +371,7 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
     f2[0:3] = 0.0
     kf.set_input(40 * h, f2)
     kf.set_input(41 * h, f2)
-    f = kf._input_at(40.5 * h)
+    f = kf._inputs.at(40.5 * h)
     assert np.all(np.isfinite(f)) and np.array_equal(f[0:3], np.zeros(3))
     np.testing.assert_allclose(np.linalg.norm(f[3:].reshape(-1, 3), axis=1), a1[1:], rtol=1e-12)
     with pytest.raises(ValueError, match="input_lag_mode"):
@@ -386,7 +386,7 @@ def test_input_lag_direction_applies_the_magnitude_at_once_and_lags_the_directio
         kfm.set_input(i * h, f1)
     for i in range(39):
         t0 = i * h
-        f, fd = kfm._input_at(t0 + 0.5 * h), kf_dir_only[i]
+        f, fd = kfm._inputs.at(t0 + 0.5 * h), kf_dir_only[i]
         ma = tm / h * (math.exp(-t0 / tm) - math.exp(-(t0 + h) / tm))
         a = a1 + (a0 - a1) * ma
         np.testing.assert_allclose(np.linalg.norm(f.reshape(-1, 3), axis=1), a, rtol=1e-12)
