@@ -10,13 +10,13 @@ among those whose ports are free, so two test runs on one machine do not meet.
 from __future__ import annotations
 
 import os
-import signal
-import socket
 import subprocess
-import tarfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from fpr_mavlink_bridge import px4_process
+from fpr_mavlink_bridge.px4_process import unpack  # noqa: F401  (conftest takes it from here)
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_TARBALL = REPO_ROOT.parent / "shared" / "px4-sitl" / "px4-sitl.tar.xz"
@@ -37,31 +37,8 @@ def find_px4() -> tuple[Path | None, str]:
     return None, f"no ${ENV_VAR} and no {DEFAULT_TARBALL}"
 
 
-def unpack(source: Path, into: Path) -> Path:
-    """The px4-sitl directory (bin/px4, etc/): `source` itself, or the tarball unpacked."""
-    if source.is_dir():
-        return source.resolve()
-    with tarfile.open(source) as tar:
-        tar.extractall(into, filter="tar")
-    found = [p.parents[1] for p in into.rglob("bin/px4")]
-    if not found:
-        raise FileNotFoundError(f"{source}: no bin/px4 inside")
-    return found[0].resolve()
-
-
 def _ports(instance: int) -> tuple[int, ...]:
     return (14540 + instance, 14580 + instance, 18570 + instance, 14280 + instance)
-
-
-def _port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 @dataclass
@@ -92,26 +69,8 @@ class Px4Instance:
         return self.workdir / "px4.log"
 
     def start(self, model: str = "sihsim_quadx") -> None:
-        self.workdir.mkdir(parents=True, exist_ok=True)
         env = dict(os.environ, PX4_SIM_MODEL=model)
-        log = open(self.log_path, "wb")  # noqa: SIM115 - owned by the process
-        self.proc = subprocess.Popen(
-            [
-                str(self.root / "bin" / "px4"),
-                "-d",
-                "-i",
-                str(self.instance),
-                "-w",
-                str(self.workdir),
-                str(self.root / "etc"),
-            ],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=env,
-            start_new_session=True,
-        )
-        log.close()
+        self.proc = px4_process.start(self.root, self.instance, self.workdir, self.log_path, env)
 
     def log(self) -> str:
         try:
@@ -132,27 +91,12 @@ class Px4Instance:
 
     def param_set(self, name: str, value: float | int) -> None:
         """Set a parameter with PX4's own px4-param client (while it runs)."""
-        out = subprocess.run(
-            [str(self.root / "bin" / "px4-param"), "--instance", str(self.instance), "set"]
-            + [name, str(value)],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            cwd=self.workdir,
+        px4_process.run_command(
+            self.root, self.instance, ["param", "set", name, str(value)], self.workdir
         )
-        if out.returncode != 0:
-            raise RuntimeError(f"px4-param set {name} {value}: {out.stdout}{out.stderr}")
 
     def stop(self) -> None:
-        p = self.proc
-        if p is None or p.poll() is not None:
-            return
-        os.kill(p.pid, signal.SIGTERM)
-        try:
-            p.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            os.kill(p.pid, signal.SIGKILL)  # PX4 ignores SIGTERM while it waits for a simulator
-            p.wait(timeout=5.0)
+        px4_process.stop(self.proc)
 
 
 class Px4Launcher:
@@ -168,7 +112,7 @@ class Px4Launcher:
         # 1..9: PX4's start-up script sends the onboard link of every instance above 9 to the
         # same port 14549; 0 is left to PX4 run by hand
         for n in range(1, 10):
-            if n not in used and all(_port_free(p) for p in _ports(n)):
+            if n not in used and all(px4_process.port_free(p) for p in _ports(n)):
                 return n
         raise RuntimeError("no free PX4 instance number (ports 14540+I, 14580+I, 18570+I)")
 
@@ -191,15 +135,7 @@ class Px4Launcher:
         """Stop and start again in the same working dir (parameters kept): for parameters PX4
         reads at start only (EKF2's sensor selection). Ready when the start-up script ends (no
         'Ready for takeoff!' without an aiding source yet)."""
-        out = subprocess.run(
-            [str(self.root / "bin" / "px4-param"), "--instance", str(inst.instance), "save"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            cwd=inst.workdir,
-        )
-        if out.returncode != 0:
-            raise RuntimeError(f"px4-param save: {out.stdout}{out.stderr}")
+        px4_process.run_command(self.root, inst.instance, ["param", "save"], inst.workdir)
         inst.stop()
         inst.start()
         inst.wait_ready(text="Startup script returned successfully")

@@ -42,10 +42,8 @@ from __future__ import annotations
 import math
 import os
 import select
-import signal
 import socket
 import subprocess
-import tarfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +53,7 @@ import mujoco
 import numpy as np
 import yaml
 
+from fpr_mavlink_bridge import px4_process
 from fpr_model.description import resolve_config_path
 from fpr_sim.autopilot import ConfigError
 
@@ -150,15 +149,10 @@ def find_px4(given: str = "") -> tuple[Path | None, str]:
 
 def unpack(source: Path, into: Path) -> Path:
     """The px4-sitl directory: `source` itself, or the tarball unpacked under `into`."""
-    if source.is_dir():
-        return source.resolve()
-    into.mkdir(parents=True, exist_ok=True)
-    with tarfile.open(source) as tar:
-        tar.extractall(into, filter="tar")
-    found = sorted(p.parents[1] for p in into.rglob("bin/px4"))
-    if not found:
-        raise Px4SitlError(f"{source}: no bin/px4 inside")
-    return found[0].resolve()
+    try:
+        return px4_process.unpack(source, into)
+    except FileNotFoundError as exc:
+        raise Px4SitlError(str(exc)) from None
 
 
 def instance_ports(instance: int) -> dict[str, int]:
@@ -169,18 +163,6 @@ def instance_ports(instance: int) -> dict[str, int]:
         "onboard UDP (companion)": 14540 + instance,
         "GCS UDP": 18570 + instance,
     }
-
-
-def _udp_free(port: int, kind: int = socket.SOCK_DGRAM) -> bool:
-    """Nothing is bound to 127.0.0.1:port (UDP, or TCP with kind SOCK_STREAM)."""
-    s = socket.socket(socket.AF_INET, kind)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 # -------------------------------------------------------------------------------- sensors
@@ -249,8 +231,7 @@ class Px4Process:
         if self._pending:
             words = self._pending.pop(0).format(onboard=14580 + self.instance).split()
             self._cmd = subprocess.Popen(
-                [str(self.cfg.root / "bin" / f"px4-{words[0]}"), "--instance", str(self.instance)]
-                + words[1:],
+                px4_process.command_line(self.cfg.root, self.instance, words),
                 stdout=subprocess.PIPE,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
@@ -274,23 +255,9 @@ class Px4Process:
         # the airframe's defaults are chosen and before any module reads them
         for name, value in self.cfg.parameters.items():
             env[f"PX4_PARAM_{name}"] = repr(value) if isinstance(value, float) else str(value)
-        with open(self.log_path, "wb") as log:
-            self.proc = subprocess.Popen(
-                [
-                    str(self.cfg.root / "bin" / "px4"),
-                    "-d",
-                    "-i",
-                    str(self.instance),
-                    "-w",
-                    str(self.workdir.resolve()),
-                    str(self.cfg.root / "etc"),
-                ],
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                env=env,
-                start_new_session=True,
-            )
+        self.proc = px4_process.start(
+            self.cfg.root, self.instance, self.workdir, self.log_path, env
+        )
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -305,15 +272,7 @@ class Px4Process:
         if self._cmd is not None and self._cmd.poll() is None:
             self._cmd.kill()
             self._cmd.wait(timeout=5.0)
-        p = self.proc
-        if p is None or p.poll() is not None:
-            return
-        os.kill(p.pid, signal.SIGTERM)
-        try:
-            p.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            os.kill(p.pid, signal.SIGKILL)  # PX4 ignores SIGTERM while it waits for a simulator
-            p.wait(timeout=5.0)
+        px4_process.stop(self.proc)
 
 
 class HilLink:
@@ -428,7 +387,7 @@ class Px4SitlBackend:
                 f"{what} {port}"
                 for what, port in instance_ports(p.instance).items()
                 if what != "simulator TCP" and what != "onboard UDP (companion)"
-                if not _udp_free(port)
+                if not px4_process.port_free(port)
             ]
             if busy:
                 raise Px4SitlError(
@@ -605,8 +564,8 @@ def free_instance_base(n: int, first: int = 0, last: int = 9) -> int | None:
     for b in range(first, last - n + 2):
         ports = [p for i in range(b, b + n) for p in instance_ports(i).values()]
         tcp = [4560 + i for i in range(b, b + n)]
-        udp_ok = all(_udp_free(p) for p in ports if p not in tcp)
-        if udp_ok and all(_udp_free(p, socket.SOCK_STREAM) for p in tcp):
+        udp_ok = all(px4_process.port_free(p) for p in ports if p not in tcp)
+        if udp_ok and all(px4_process.port_free(p, socket.SOCK_STREAM) for p in tcp):
             return b
     return None
 
