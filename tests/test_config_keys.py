@@ -89,7 +89,7 @@ def test_params_file_unknown_key_stops_the_node_naming_file_and_closest(tmp_path
     assert (
         f"{f}: fpr_estimator.ros__parameters.stale_aftr_s: unknown key "
         "(did you mean 'stale_after_s'?)"
-    ) in p.stdout, p.stdout[-2000:]
+    ) in p.stderr, p.stderr[-2000:]
 
 
 def test_lifecycle_nodes_refuse_an_unknown_parameter_at_configure():

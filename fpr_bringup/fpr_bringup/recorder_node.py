@@ -16,17 +16,15 @@ subscribed at once), discovery_period_s (float), duration_s (float, 0 = until st
 from __future__ import annotations
 
 import importlib
+import math
 import sys
 import time
 from typing import Any
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 
 from fpr_bringup.bag import (
     DEFAULT_EXCLUDE,
@@ -43,7 +41,7 @@ from fpr_bringup.bag import (
     select_topics,
 )
 from fpr_common import params
-from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
+from fpr_common.node_main import run_node
 from fpr_common.qos import from_profile, to_profile
 from fpr_common.ros import refuse_unknown_parameters
 
@@ -107,6 +105,7 @@ class RecorderNode(Node):
         self._exclude = [str(t) for t in self.get_parameter("exclude").value]
         self._depth = int(self.get_parameter("depth").value)
         self.duration_s = float(self.get_parameter("duration_s").value)
+        self._end_s: float | None = None
         bad = [t for t in self._topics if not t.startswith("/") and not is_pattern(t)]
         if bad:
             raise ValueError(f"parameter 'topics': names must be absolute ('/...'): {bad}")
@@ -206,6 +205,13 @@ class RecorderNode(Node):
     def recorded_topics(self) -> list[str]:
         return sorted(self._subs)
 
+    def running(self) -> bool:
+        """False once duration_s has passed since the first call (as the node starts spinning:
+        fpr_common.node_main.run_node)."""
+        if self._end_s is None:
+            self._end_s = time.monotonic() + self.duration_s if self.duration_s > 0 else math.inf
+        return time.monotonic() < self._end_s
+
     def close(self) -> None:
         """Close the bag (idempotent) and log what was recorded."""
         if not self.writer.closed:
@@ -222,35 +228,15 @@ def create_node(**node_kwargs: Any) -> RecorderNode:
     return RecorderNode(**node_kwargs)
 
 
-def main(args: list[str] | None = None) -> None:
-    if answer_help(args, "fpr_record", purpose_of(__doc__), params.from_table(PARAMETERS)):
-        return
-    # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = stop_on_signals()
-    try:
-        node = RecorderNode()
-    except (ValueError, ParameterException) as exc:
-        # out-of-range or mistyped parameters come as ParameterException, naming the parameter
-        print(f"fpr_record: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    # the EventsExecutor: ~1/4 of the SingleThreadedExecutor's cost per message, which rebuilds
-    # and walks a wait set of every subscription on each wake-up (~200 us a message, 16 messages
-    # a 5 ms period in a flight). It runs callbacks in arrival order, so a message's receive
-    # time on sim time is the last /clock that arrived before it.
-    executor = EventsExecutor()
-    executor.add_node(node)
-    end = time.monotonic() + node.duration_s if node.duration_s > 0 else float("inf")
-    try:
-        while not stop.is_set() and time.monotonic() < end and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        node.close()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    # run_node's EventsExecutor runs callbacks in arrival order, so a message's receive time on
+    # sim time is the last /clock that arrived before it
+    rows = params.from_table(PARAMETERS)
+    refused = (ValueError, ParameterException)  # a bad parameter, named
+    return run_node(
+        "fpr_record", RecorderNode, args, __doc__, rows, refused=refused, timeout_s=0.05
+    )
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -49,9 +49,39 @@ class ConfigureOrFail:
     `self._configure()`; a ValueError or FileNotFoundError (a bad parameter, a missing file)
     fails the transition with the error's text, any other exception too, named as unexpected
     (rclpy would swallow it). A failure is logged, kept in `last_error`, and `_teardown()` undoes
-    what the configure had made."""
+    what the configure had made; cleanup and shutdown run `_teardown()` too."""
 
     last_error = ""
+
+    def declare_checked_parameters(self, table: dict[str, tuple]) -> None:
+        """Declare the node's parameters from its table (fpr_common.params) and its stamp window
+        (fpr_common.ros). An out-of-range or wrongly typed override, a bad stamp window (then
+        the default 0.5 s) and a misspelt parameter name are kept in `_param_errors`, for
+        `_configure` to refuse: a lifecycle node reports them at configure, not at start."""
+        from fpr_common import params
+        from fpr_common.ros import declare_stamp_window, unknown_parameters
+        from fpr_common.stamp_window import StampWindow
+
+        self._param_errors: list[str] = []
+        params.declare(self, params.from_table(table), errors=self._param_errors)
+        try:
+            self.stamp_window = declare_stamp_window(self)
+        except ValueError as exc:
+            self._param_errors.append(str(exc))
+            self.stamp_window = StampWindow(0.5)
+        self._param_errors += unknown_parameters(self)
+
+    def autostart(self) -> bool:
+        """Configure and activate when the `autostart` parameter asks (False: a transition
+        failed). Called by the node's main (fpr_common.node_main.run_node), or by fpr_container
+        once the node is in its executor."""
+        from rclpy.lifecycle import TransitionCallbackReturn
+
+        if not self.get_parameter("autostart").value:
+            return True
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return False
+        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
 
     def on_configure(self, state: Any):
         from rclpy.lifecycle import TransitionCallbackReturn
@@ -62,6 +92,18 @@ class ConfigureOrFail:
             return self._fail(f"configure failed: {exc}")
         except Exception as exc:  # rclpy would swallow it: say what happened
             return self._fail(f"configure failed unexpectedly: {exc!r}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: Any):
+        from rclpy.lifecycle import TransitionCallbackReturn
+
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: Any):
+        from rclpy.lifecycle import TransitionCallbackReturn
+
+        self._teardown()
         return TransitionCallbackReturn.SUCCESS
 
     def _fail(self, text: str):

@@ -1,5 +1,5 @@
-"""What every node's `main` shares: `--help` without starting anything, and a clean stop on
-SIGINT/SIGTERM.
+"""What every node's `main` shares: `--help` without starting anything, a clean stop on
+SIGINT/SIGTERM, and (run_node) the process around a node spun until then.
 
 The signal handling is our own, not rclpy's: rclpy's handler shuts the context down under a
 running take or publish, which raised RuntimeError/RCLError at exit and made a clean stop exit 1.
@@ -11,7 +11,8 @@ from __future__ import annotations
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from fpr_common.params import Param, help_text
 
@@ -59,3 +60,63 @@ def interrupt_on_signals() -> None:
     initialised with SignalHandlerOptions.NO)."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _interrupt)
+
+
+def run_node(
+    prog: str,
+    make_node: Callable[[], Any],
+    args: Sequence[str] | None,
+    module_doc: str | None,
+    params: list[Param] | None = None,
+    *,
+    refused: tuple[type[BaseException], ...] = (),
+    timeout_s: float = 0.1,
+) -> int:
+    """A node's process, returning its exit code. `--help` is answered (the purpose from
+    module_doc, params) without starting anything. Else rclpy is initialised without its own
+    signal handlers (stop_on_signals) and the node made by make_node(): an exception of
+    `refused` (a bad parameter) is printed as "<prog>: <error>" on stderr, exit 2. The node's
+    optional hooks, as fpr_container calls them: autostart() -> bool (False, a failed
+    configure/activate: exit 1), running() -> bool (False: its work is done), close() (before
+    it is destroyed). It spins until SIGINT/SIGTERM or running() is False (exit 0)."""
+    if answer_help(args, prog, purpose_of(module_doc), params):
+        return 0
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop_on_signals()
+    try:
+        node = make_node()
+    except refused as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    except BaseException:
+        rclpy.try_shutdown()
+        raise
+    # the EventsExecutor: ~1/4 of the SingleThreadedExecutor's cost per message (that one
+    # rebuilds and walks a wait set of every subscription on each wake-up: ~200 us a message in
+    # a flight); callbacks run in arrival order. spin_once in a loop: its spin() busy-waits in
+    # rclpy 7.1.6, and the loop sees the stop event.
+    executor = EventsExecutor()
+    executor.add_node(node)
+    autostart = getattr(node, "autostart", None)
+    running = getattr(node, "running", None)
+    code = 0
+    try:
+        if autostart is not None and not autostart():
+            code = 1
+        while code == 0 and not stop.is_set() and rclpy.ok():
+            if running is not None and not running():
+                break
+            executor.spin_once(timeout_sec=timeout_s)
+    finally:
+        close = getattr(node, "close", None)
+        if close is not None:
+            close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -24,25 +24,21 @@ import sys
 from typing import Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     ParameterType,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
-from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from fpr_common import params
 from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions
-from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
+from fpr_common.node_main import run_node
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
-from fpr_common.ros import declare_stamp_window, publishers_of, unknown_parameters
-from fpr_common.stamp_window import StampWindow
+from fpr_common.ros import publishers_of
 from fpr_controller import gains
 from fpr_controller.config import ConfigurationError, ControllerConfig, make_gains
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
@@ -194,16 +190,7 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         refuse_invalid_transitions(self)  # a wrong-state request: an error, not a crash
-        # an out-of-range or wrongly typed override is reported at configure
-        self._param_errors: list[str] = []
-        params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)
-        try:
-            self.stamp_window = declare_stamp_window(self)
-        except ValueError as exc:  # reported at configure, as the others
-            self._param_errors.append(str(exc))
-            self.stamp_window = StampWindow(0.5)
-        # a misspelt parameter would run on its default: refused at configure, as the others
-        self._param_errors += unknown_parameters(self)
+        self.declare_checked_parameters(PARAMETERS)  # bad ones are refused at configure
         # publishers on /fpr/state, polled off the control path (a graph query is ~100 us)
         self._state_publishers: list[str] = []
         self._pub_timer = self.create_timer(
@@ -343,14 +330,6 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
             self.controller.reset()
         return super().on_deactivate(state)
 
-    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
     def _teardown(self) -> None:
         self._active = False
         if self._timer is not None:
@@ -367,15 +346,6 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
             except Exception:  # already gone at shutdown
                 pass
         self._entities = []
-
-    def autostart(self) -> bool:
-        """Configure and activate when the `autostart` parameter asks (False: a transition
-        failed). Called by main, or by fpr_container once the node is in its executor."""
-        if not self.get_parameter("autostart").value:
-            return True
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            return False
-        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
 
     def close(self) -> None:
         """What the process does before destroying the node (its main, or fpr_container)."""
@@ -552,25 +522,7 @@ def create_node(**node_kwargs: Any) -> ControllerNode:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: `ros2 run fpr_controller fpr_controller --ros-args --params-file ...`."""
-    if answer_help(args, "fpr_controller", purpose_of(__doc__), params.from_table(PARAMETERS)):
-        return 0
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = stop_on_signals()
-    node = ControllerNode()
-    executor = EventsExecutor()  # less overhead per callback than SingleThreadedExecutor
-    executor.add_node(node)
-    code = 0
-    try:
-        if not node.autostart():
-            code = 1
-        while code == 0 and not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        node.close()
-        executor.remove_node(node)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node("fpr_controller", ControllerNode, args, __doc__, params.from_table(PARAMETERS))
 
 
 if __name__ == "__main__":

@@ -10,20 +10,18 @@ estimate is for.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from array import array
 from collections import deque
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 
 from fpr_common import qos
-from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
+from fpr_common.node_main import run_node
 from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters, stamp_window_help
 from fpr_common.stamp_window import stamp_s as stamp_to_s
 from fpr_estimator import params as P
@@ -438,31 +436,12 @@ def create_node(**node_kwargs) -> EstimatorNode:
     return EstimatorNode(**node_kwargs)
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     rows = P.help_params(PARAMETERS) + stamp_window_help()
-    if answer_help(args, "fpr_estimator", purpose_of(__doc__), rows):
-        return
-    # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = stop_on_signals()
-    node = None
-    try:
-        node = EstimatorNode()
-        # the EventsExecutor: less overhead per callback, which was the larger part of this
-        # node's CPU in a lockstep flight
-        executor = EventsExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except P.ParameterError as exc:
-        print(f"fpr_estimator: {exc}")
-        raise SystemExit(2) from exc
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(
+        "fpr_estimator", EstimatorNode, args, __doc__, rows, refused=(P.ParameterError,)
+    )
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -41,18 +41,15 @@ from rclpy.executors import (  # noqa: E402
     ShutdownException,
     SingleThreadedExecutor,
 )
-from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.lifecycle import Node as LifecycleNode  # noqa: E402
 from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_common import params  # noqa: E402
 from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions  # noqa: E402
-from fpr_common.node_main import answer_help, purpose_of, stop_on_signals  # noqa: E402
+from fpr_common.node_main import run_node  # noqa: E402
 from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, SENSOR_QOS, STATUS_QOS  # noqa: E402
-from fpr_common.ros import declare_stamp_window, publishers_of, unknown_parameters  # noqa: E402
-from fpr_common.stamp_window import StampWindow  # noqa: E402
+from fpr_common.ros import publishers_of  # noqa: E402
 from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
 from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
@@ -90,16 +87,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self._param_errors: list[str] = []
-        # an out-of-range or wrongly typed override is reported at configure
-        params.declare(self, params.from_table(PARAMETERS), errors=self._param_errors)
-        try:
-            self.stamp_window = declare_stamp_window(self)
-        except ValueError as exc:  # reported at configure, as the others
-            self._param_errors.append(str(exc))
-            self.stamp_window = StampWindow(0.5)
-        # a misspelt parameter would run on its default: refused at configure, as the others
-        self._param_errors += unknown_parameters(self)
+        self.declare_checked_parameters(PARAMETERS)  # bad ones are refused at configure
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._command_publishers: list[str] = []
         self._core: RelayCore | None = None
@@ -342,14 +330,6 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             return TransitionCallbackReturn.ERROR
         return super().on_deactivate(state)
 
-    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
     def on_error(self, state: State) -> TransitionCallbackReturn:
         self.get_logger().error("error processing: closing the MAVLink link")
         self._teardown()
@@ -446,6 +426,12 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
 
     def _trace_sent(self, stamp_s: float) -> None:
         self._trace_rows.append((stamp_s, time.monotonic_ns()))
+
+    def close(self) -> None:
+        """What the process does before destroying the node: the link closed, the trace
+        written."""
+        self._teardown()
+        self.write_trace()
 
     def write_trace(self) -> None:
         """The set-points sent, as fpr_model.stamp_trace writes them (no fpr_model onboard)."""
@@ -665,29 +651,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: `ros2 run fpr_mavlink_bridge relay --ros-args -p drone_index:=0 ...`."""
-    if answer_help(args, "relay", purpose_of(__doc__), params.from_table(PARAMETERS)):
-        return 0
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = stop_on_signals()
-    node = RelayNode()
-    executor = EventsExecutor()  # spin_once in a loop: its spin() busy-waits in rclpy 7.1.6
-    executor.add_node(node)
-    code = 0
-    try:
-        if node.get_parameter("autostart").value:
-            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                code = 1
-            elif node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-                code = 1
-        while code == 0 and not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        node._teardown()
-        node.write_trace()
-        executor.remove_node(node)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node("relay", RelayNode, args, __doc__, params.from_table(PARAMETERS))
 
 
 if __name__ == "__main__":

@@ -28,20 +28,17 @@ import sys
 from typing import Any
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Point, TransformStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rclpy.signals import SignalHandlerOptions
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
-from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
+from fpr_common.node_main import run_node
 from fpr_common.qos import MARKERS_QOS, TF_QOS, TF_STATIC_QOS
 from fpr_model.description import load_description
 from fpr_msgs.msg import DroneCommand, DroneStatus, Reference, State
@@ -253,39 +250,24 @@ class VizNode(Node):
         self.markers_pub.publish(arr)
         self.markers_count += 1
 
+    def close(self) -> None:
+        """What the process does before destroying the node: log what it published."""
+        self.get_logger().info(
+            f"published {self.tf_count} /tf and {self.markers_count} marker messages"
+        )
+
 
 def create_node(**node_kwargs: Any) -> VizNode:
     """For fpr_container (fpr_bringup.container): the node, built with its own arguments."""
     return VizNode(**node_kwargs)
 
 
-def main(args: list[str] | None = None) -> None:
-    if answer_help(args, "fpr_viz", purpose_of(__doc__)):
-        return
-    # a signal stops the loop, which finishes its callback and leaves (fpr_common.node_main)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = stop_on_signals()
-    try:
-        node = VizNode()
-    except (ValueError, OSError, ParameterException) as exc:
-        print(f"fpr_viz: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    # the EventsExecutor: the cheapest per message (fpr_bringup.recorder_node), and this node
-    # takes ~1000 messages a second to use a few
-    executor = EventsExecutor()
-    executor.add_node(node)
-    try:
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        node.get_logger().info(
-            f"published {node.tf_count} /tf and {node.markers_count} marker messages"
-        )
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    # run_node's EventsExecutor is the cheapest per message: this node takes ~1000 messages a
+    # second to use a few
+    refused = (ValueError, OSError, ParameterException)  # a bad parameter or file, named
+    return run_node("fpr_viz", VizNode, args, __doc__, refused=refused)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
