@@ -98,32 +98,12 @@ class FilterConfig:
     joint_overrides: str = ""
 
     def validate(self) -> None:
-        for name in (
-            "accel_density_linear",
-            "accel_density_angular",
-            "accel_density_joint",
-            "disturbance_density",
-            "disturbance_force_density",
-            "force_scale_density",
-            "cv_accel_density_linear",
-            "cv_accel_density_angular",
-            "cv_accel_density_joint",
-        ):
+        """ValueError naming the first setting out of its range."""
+        for name in DENSITY_FIELDS:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name}: must be finite and >= 0, got {v}")
-        for name in (
-            "sigma_position_m",
-            "sigma_rotation_rad",
-            "sigma_joint_rad",
-            "sigma_velocity0",
-            "sigma_disturbance0",
-            "sigma_force_scale0",
-            "max_dt_s",
-            "history_s",
-            "input_timeout_s",
-            "stale_after_s",
-        ):
+        for name in POSITIVE_FIELDS:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name}: must be finite and > 0, got {v}")
@@ -152,6 +132,17 @@ class FilterConfig:
         if self.transition not in ("kinematic", "numerical"):
             raise ValueError(f"transition: 'kinematic' or 'numerical', got {self.transition!r}")
 
+
+_FIELD_NAMES = tuple(f.name for f in dataclasses.fields(FilterConfig))
+#: the noise densities (every field named *_density*): finite and >= 0 (0: that noise off)
+DENSITY_FIELDS = tuple(n for n in _FIELD_NAMES if "_density" in n)
+#: the sigmas (every field named sigma_*) and the times: finite and > 0
+POSITIVE_FIELDS = tuple(n for n in _FIELD_NAMES if n.startswith("sigma_")) + (
+    "max_dt_s",
+    "history_s",
+    "input_timeout_s",
+    "stale_after_s",
+)
 
 #: the estimator's parameters given in degrees (fpr_estimator node, its params file), and the
 #: FilterConfig field [rad] each one sets

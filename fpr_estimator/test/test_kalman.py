@@ -256,6 +256,25 @@ def test_config_validation_names_the_parameter():
         FilterConfig(accel_density_linear=math.nan).validate()
 
 
+def test_config_validation_checks_every_density_and_sigma_field():
+    """The checked names come from the dataclass: every *_density* field refuses a negative or
+    NaN value, every sigma_* field zero (a new noise setting cannot be left unchecked)."""
+    from fpr_estimator.filter_config import DENSITY_FIELDS, POSITIVE_FIELDS
+
+    names = [f.name for f in dataclasses.fields(FilterConfig)]
+    assert sorted(DENSITY_FIELDS) == sorted(n for n in names if "density" in n)
+    assert len(DENSITY_FIELDS) == 9
+    assert {n for n in names if n.startswith("sigma")} <= set(POSITIVE_FIELDS)
+    FilterConfig(**{n: 0.0 for n in DENSITY_FIELDS}).validate()  # 0: that noise off
+    for name in DENSITY_FIELDS:
+        for bad in (-1e-6, math.nan, math.inf):
+            with pytest.raises(ValueError, match=f"^{name}: must be finite and >= 0"):
+                FilterConfig(**{name: bad}).validate()
+    for name in POSITIVE_FIELDS:
+        with pytest.raises(ValueError, match=f"^{name}: must be finite and > 0"):
+            FilterConfig(**{name: 0.0}).validate()
+
+
 def test_yaml_defaults_are_the_filter_defaults():
     """One source of defaults: config/params/estimator.yaml repeats FilterConfig()'s noise values
     (the node declares FilterConfig()'s and the yaml overrides them)."""
