@@ -144,68 +144,23 @@ def test_the_command_refuses_to_arm_a_px4_whose_offboard_loss_does_not_land():
     assert "--px4-params set" in text
 
 
-def test_the_vision_feed_hands_over_its_bodys_mocap_pose():
-    """--vision-body: the body's pose from fpr_msgs/MocapFrame, with the frame's stamp [ns]."""
+def _fed_poses(body: str | None, msg, topic: str) -> list:
+    """Publish msg on topic (every 0.1 s, 20 s at most) until the calibration's VisionFeed for
+    `body` hands over a pose; what it handed over (empty: nothing came)."""
     import time
 
     import rclpy
-    from geometry_msgs.msg import Pose
     from rclpy.context import Context
 
     from fpr_common.qos import SENSOR_QOS
     from fpr_mavlink_bridge.calibrate_thrust import VisionFeed
-    from fpr_msgs.msg import MocapFrame
 
-    topic = "/fpr_test/calibration_mocap"
-    feed = VisionFeed(topic, "drone2")
+    feed = VisionFeed(topic, body)
     ctx = Context()
     rclpy.init(context=ctx)
-    node = rclpy.create_node("fpr_test_mocap", context=ctx)
+    node = rclpy.create_node("fpr_test_vision_feed", context=ctx)
     try:
-        pub = node.create_publisher(MocapFrame, topic, SENSOR_QOS)
-        frame = MocapFrame(body_names=["drone1", "drone2"], poses=[Pose(), Pose()])
-        frame.poses[1].position.x, frame.poses[1].position.z = 0.5, 1.25
-        frame.poses[1].orientation.w = 1.0
-        frame.header.stamp.sec, frame.header.stamp.nanosec = 12, 500
-        got, end = [], time.monotonic() + 20.0
-        while not got and time.monotonic() < end:
-            pub.publish(frame)
-            time.sleep(0.1)
-            got = feed.drain()
-    finally:
-        feed.close()
-        node.destroy_node()
-        ctx.try_shutdown()
-    assert got, "no pose from the MocapFrame topic in 20 s"
-    p, q, stamp_ns = got[-1]
-    assert p == (0.5, 0.0, 1.25) and q == (0.0, 0.0, 0.0, 1.0)
-    assert stamp_ns == 12_000_000_500
-
-
-def test_the_vision_feed_reads_a_lab_drivers_pose_topic_too():
-    """--vision-pose-topic: a lab driver's geometry_msgs/PoseStamped (real.yaml's pose_topics)."""
-    import time
-
-    import rclpy
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.context import Context
-
-    from fpr_common.qos import SENSOR_QOS
-    from fpr_mavlink_bridge.calibrate_thrust import VisionFeed, parse_args
-
-    with pytest.raises(SystemExit):
-        parse_args(["--connection", "x", "--mass-kg", "1", "--out", "x.yaml", "--vision-body",
-                    "drone2", "--vision-pose-topic", "/mocap/drone2/pose"])  # fmt: skip
-    topic = "/fpr_test/calibration_pose"
-    feed = VisionFeed(topic, None)
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("fpr_test_pose", context=ctx)
-    try:
-        pub = node.create_publisher(PoseStamped, topic, SENSOR_QOS)
-        msg = PoseStamped()
-        msg.pose.position.y, msg.pose.orientation.w = -0.3, 1.0
-        msg.header.stamp.sec = 7
+        pub = node.create_publisher(type(msg), topic, SENSOR_QOS)
         got, end = [], time.monotonic() + 20.0
         while not got and time.monotonic() < end:
             pub.publish(msg)
@@ -215,4 +170,37 @@ def test_the_vision_feed_reads_a_lab_drivers_pose_topic_too():
         feed.close()
         node.destroy_node()
         ctx.try_shutdown()
+    return got
+
+
+def test_the_vision_feed_hands_over_its_bodys_mocap_pose():
+    """--vision-body: the body's pose from fpr_msgs/MocapFrame, with the frame's stamp [ns]."""
+    from geometry_msgs.msg import Pose
+
+    from fpr_msgs.msg import MocapFrame
+
+    frame = MocapFrame(body_names=["drone1", "drone2"], poses=[Pose(), Pose()])
+    frame.poses[1].position.x, frame.poses[1].position.z = 0.5, 1.25
+    frame.poses[1].orientation.w = 1.0
+    frame.header.stamp.sec, frame.header.stamp.nanosec = 12, 500
+    got = _fed_poses("drone2", frame, "/fpr_test/calibration_mocap")
+    assert got, "no pose from the MocapFrame topic in 20 s"
+    p, q, stamp_ns = got[-1]
+    assert p == (0.5, 0.0, 1.25) and q == (0.0, 0.0, 0.0, 1.0)
+    assert stamp_ns == 12_000_000_500
+
+
+def test_the_vision_feed_reads_a_lab_drivers_pose_topic_too():
+    """--vision-pose-topic: a lab driver's geometry_msgs/PoseStamped (real.yaml's pose_topics)."""
+    from geometry_msgs.msg import PoseStamped
+
+    from fpr_mavlink_bridge.calibrate_thrust import parse_args
+
+    with pytest.raises(SystemExit):
+        parse_args(["--connection", "x", "--mass-kg", "1", "--out", "x.yaml", "--vision-body",
+                    "drone2", "--vision-pose-topic", "/mocap/drone2/pose"])  # fmt: skip
+    msg = PoseStamped()
+    msg.pose.position.y, msg.pose.orientation.w = -0.3, 1.0
+    msg.header.stamp.sec = 7
+    got = _fed_poses(None, msg, "/fpr_test/calibration_pose")
     assert got and got[-1] == ((0.0, -0.3, 0.0), (0.0, 0.0, 0.0, 1.0), 7_000_000_000), got

@@ -28,6 +28,7 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     RelayCore,
     relay_health,
 )
+from fpr_mavlink_bridge.test.rotations import q_xyzw_from_rpy  # noqa: E402
 from fpr_mavlink_bridge.thrust_curve import load_thrust_curve  # noqa: E402
 
 pytestmark = [pytest.mark.px4_sitl, pytest.mark.slow]
@@ -35,19 +36,6 @@ pytestmark = [pytest.mark.px4_sitl, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[2]
 CURVE = load_thrust_curve(REPO / "config" / "params" / "thrust_curve.yaml")
 LEVEL = (0.0, 0.0, 0.0, 1.0)
-
-
-def q_from_rpy_xyzw(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """ZYX Euler angles [rad] -> quaternion (x, y, z, w)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
 
 
 def rpy_from_q_wxyz(q) -> tuple[float, float, float]:
@@ -222,7 +210,7 @@ def test_offboard_arm_and_attitude_signs(px4, px4_root):
             ("pitch", (0.0, 10.0, 90.0), (0.0, -10.0, 0.0)),
             ("yaw", (0.0, 0.0, 30.0), (0.0, 0.0, 60.0)),
         ):
-            q = q_from_rpy_xyzw(*(math.radians(a) for a in rpy_enu))
+            q = q_xyzw_from_rpy(*(math.radians(a) for a in rpy_enu))
             relay.run(0.5, hover_cmd(3.0, q))
             echo = relay.core.link.conn.messages.get("ATTITUDE_TARGET")
             seen[name] = (tuple(math.degrees(a) for a in rpy_from_q_wxyz(echo.q)), want)
@@ -399,7 +387,7 @@ def test_vision_fusion_ties_px4s_heading_and_position_to_the_fed_pose(px4, px4_r
         relay.wait_link()
         # the world: PX4's frame turned by 25 deg about down; the drone at rest in it
         yaw_world_ned = yaw0 + math.radians(25.0)
-        q_ned = q_from_rpy_xyzw(roll0, pitch0, yaw_world_ned)  # xyzw, NED/FRD
+        q_ned = q_xyzw_from_rpy(roll0, pitch0, yaw_world_ned)  # xyzw, NED/FRD
         q_world_enu_flu = frames.q_ned_frd_to_enu_flu_xyzw(q_ned)
         p_world_enu = (0.40, -0.25, 0.0)
         start_err = abs(wrap_deg(math.degrees(yaw_world_ned - yaw0)))

@@ -30,24 +30,13 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     read_signing_key,
     validate_command,
 )
+from fpr_mavlink_bridge.test.rotations import q_xyzw_from_rpy  # noqa: E402
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
 
 CURVE = ThrustCurve(hover_thrust_n=10.297, hover_thrust_normalized=0.5961, mdl_fac=0.1)
 CFG = RelayConfig(offboard_min_stream_s=0.3, ack_timeout_s=0.1, max_retries=2)
 P_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 P_FLU_FRD = np.diag([1.0, -1.0, -1.0])
-
-
-def q_xyzw_from_rpy(roll, pitch, yaw):
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
 
 
 Q_TILTED = q_xyzw_from_rpy(math.radians(10), math.radians(-5), math.radians(30))
