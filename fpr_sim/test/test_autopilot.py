@@ -309,6 +309,18 @@ def _armed_offboard(cfg):
     return sm, sp
 
 
+def _taken_off(cfg):
+    """_armed_offboard, then 2 s of OFFBOARD set-points while it climbs to 0.78 m: the state
+    machine and the time [s] of its last update."""
+    sm, _ = _armed_offboard(cfg)
+    for k in range(40):
+        t = 0.6 + k * 0.05
+        sm.on_setpoint(t, Setpoint(0.6, (0.0, 0.0, 0.0, 1.0)))
+        sm.observe_height(t, 0.02 * k)
+        sm.update(t)
+    return sm, t
+
+
 def test_parity_with_px4_disarms_and_modes():
     """What PX4 SITL does (issue 27): disarmed COM_DISARM_PRFLT after arming without a take-off;
     an in-air disarm DENIED unless forced (Commander::disarm, 'Disarming denied: not landed');
@@ -329,23 +341,13 @@ def test_parity_with_px4_disarms_and_modes():
     assert not sm.armed and 10.6 < t < 10.7, t
     assert sm.last_reason == "Disarmed by auto preflight disarming"
     # took off: stays armed; disarm in the air refused unless forced
-    sm, sp = _armed_offboard(cfg)
-    for k in range(40):
-        t = 0.6 + k * 0.05
-        sm.on_setpoint(t, Setpoint(0.6, (0.0, 0.0, 0.0, 1.0)))
-        sm.observe_height(t, 0.02 * k)
-        sm.update(t)
+    sm, t = _taken_off(cfg)
     assert sm.armed and sm.taken_off and sm.in_air
     assert sm.command_arm(t, False) == MAV_RESULT_DENIED
     assert sm.last_reason == "Disarming denied: not landed" and sm.armed
     assert sm.command_arm(t, False, forced=True) == MAV_RESULT_ACCEPTED and not sm.armed
     # offboard loss -> POSCTL (blind descent); touch-down; auto-disarm; OFFBOARD again
-    sm, sp = _armed_offboard(cfg)
-    for k in range(40):
-        t = 0.6 + k * 0.05
-        sm.on_setpoint(t, Setpoint(0.6, (0.0, 0.0, 0.0, 1.0)))
-        sm.observe_height(t, 0.02 * k)
-        sm.update(t)
+    sm, t = _taken_off(cfg)
     modes = []
     while t < 12.0 and sm.armed:
         t += 0.05
