@@ -34,10 +34,11 @@ fpr_controller:
     disturbance_compensation_orientation: [0.5]
     disturbance_compensation_joints: [0.0]
     disturbance_limit: 5.0
-    # Block 3 lead on the force direction (cascade._lead_forces): the emulated PX4's attitude
-    # loop follows its set-point like a first-order lag of 1 / MC_ROLL_P = 0.15 s; commanding
-    # z_i + 0.15 s dz_i/dt undoes it (ideal profile, ci_segment, headless: z 0.38 -> 0.09 cm,
-    # legs 0.6 -> 0.2 deg). The rate is low-passed at 20 ms against the estimate's noise.
+    # Block 3 lead on the force direction (supervisor.Controller._lead_forces): the emulated
+    # PX4's attitude loop follows its set-point like a first-order lag of 1 / MC_ROLL_P =
+    # 0.15 s; commanding z_i + 0.15 s dz_i/dt undoes it (ideal profile, ci_segment, headless:
+    # z 0.38 -> 0.09 cm, legs 0.6 -> 0.2 deg). The rate is low-passed at 20 ms against the
+    # estimate's noise.
     attitude_lead_s: 0.15       # [s], 0: off; set to 1 / MC_ROLL_P of the real drones
     attitude_lead_filter_s: 0.02  # [s]
     # baseline law only: per world axis (1 or 3 values [x, y, z]), a standard position controller

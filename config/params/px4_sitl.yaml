@@ -39,7 +39,7 @@ px4_sitl:
     # are the same in both PX4 versions and in the emulation.
     MC_ROLL_P: {value: 6.5, why: "the paper's PX4 v1.7.3 default and the emulation's (v1.17: 4.0)"}
     MC_PITCH_P: {value: 6.5, why: "as MC_ROLL_P"}
-    # Offboard behaviour the relay requires (fpr_mavlink_bridge relay_core PX4_REQUIREMENTS):
+    # Offboard behaviour the relay requires (fpr_mavlink_bridge px4_params PX4_REQUIREMENTS):
     # set here so that `px4_params: check` passes without writing to PX4.
     COM_OBL_RC_ACT: {value: 4, why: "offboard loss -> AUTO.LAND (PX4's 0: Position, blind without RC)"}
     COM_FAIL_ACT_T: {value: 0.0, why: "the failsafe acts at once (PX4's 5 s hold)"}

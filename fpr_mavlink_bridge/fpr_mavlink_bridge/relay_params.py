@@ -116,7 +116,8 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "px4_params": (
         "check",
         _S,
-        "PX4 parameters the flight depends on (relay_core.PX4_REQUIREMENTS), read at configure: "
+        "PX4 parameters the flight depends on (px4_params.PX4_REQUIREMENTS, with vision_body "
+        "VISION_REQUIREMENTS too), read at configure: "
         '"check" refuses to activate naming each wrong one, "set" sets them, "skip" skips (an '
         "autopilot without the parameter protocol)",
         None,
