@@ -54,7 +54,7 @@ px4_sitl:
     MC_PITCHRATE_D: {value: 0.004243, why: "as MC_ROLLRATE_D"}
     MC_RR_INT_LIM: {value: 0.424264, why: "sqrt(2) x 0.3: the same torque limit as MC_ROLLRATE_I"}
     MC_PR_INT_LIM: {value: 0.424264, why: "as MC_RR_INT_LIM"}
-    # Offboard behaviour the relay requires (fpr_mavlink_bridge relay_core PX4_REQUIREMENTS):
+    # Offboard behaviour the relay requires (fpr_mavlink_bridge px4_params PX4_REQUIREMENTS):
     # set here so that `px4_params: check` passes without writing to PX4.
     COM_OBL_RC_ACT: {value: 4, why: "offboard loss -> AUTO.LAND (PX4's 0: Position, blind without RC)"}
     COM_FAIL_ACT_T: {value: 0.0, why: "the failsafe acts at once (PX4's 5 s hold)"}
