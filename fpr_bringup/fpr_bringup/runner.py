@@ -25,6 +25,27 @@ class RunnerError(RuntimeError):
     pass
 
 
+#: prctl(2) option: the signal a process gets when the thread that started it ends
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_runner(parent_pid: int):
+    """A preexec_fn: the started process gets SIGTERM when the runner dies, even by SIGKILL
+    (PR_SET_PDEATHSIG; each process is in its own session, so nothing else would stop it:
+    orphaned viewers were found running for an hour). libc's prctl is resolved here, before
+    the fork: the child only calls it."""
+    import ctypes
+
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+
+    def arm() -> None:
+        prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != parent_pid:  # the runner died before the prctl: no one will say so
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return arm
+
+
 def executable_path(package: str, executable: str) -> Path:
     """Where `ros2 run <package> <executable>` finds the program (ament index + lib/<pkg>)."""
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
@@ -44,6 +65,23 @@ def command_line(node: NodeSpec | ProcessSpec) -> list[str]:
     if isinstance(node, ProcessSpec):
         return [str(executable_path(node.package, node.executable)), *node.arguments()]
     return [str(executable_path(node.package, node.executable)), *node.ros_args()]
+
+
+#: the graph's DDS transport, unless the environment chooses one: UDPv4 only. With Fast DDS's
+#: shared memory, a process SIGKILLed in flight (a crash) left its ports to the writers, and
+#: every publish to it blocked for the port's health check (healthy_check_timeout_ms, 1 s;
+#: twice): each relay's DroneStatus stopped 2.5 s at once after fpr_viz's SIGKILL, and the
+#: director aborted on "no status" (tests/test_crashes.py)
+DDS_TRANSPORT_ENV = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+
+
+def graph_env(base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment of the graph's processes: `base` (default os.environ) with
+    DDS_TRANSPORT_ENV for what it does not set itself."""
+    env = dict(os.environ if base is None else base)
+    for key, value in DDS_TRANSPORT_ENV.items():
+        env.setdefault(key, value)
+    return env
 
 
 @dataclass
@@ -69,7 +107,7 @@ class GraphRun:
 
     graph: Graph
     log_dir: Path
-    env: dict[str, str] = field(default_factory=lambda: dict(os.environ))
+    env: dict[str, str] = field(default_factory=graph_env)
     stream: set[str] = field(default_factory=set)  # node names whose output goes to stdout too
     host_prefix: dict[str, list[str]] = field(default_factory=dict)  # host -> argv prefix
     procs: list[Proc] = field(default_factory=list)
@@ -128,6 +166,7 @@ class GraphRun:
             stderr=subprocess.STDOUT,
             text=True,
             start_new_session=True,  # our signals only, not the terminal's
+            preexec_fn=_die_with_runner(os.getpid()),
         )
         # right after the exec, before the interpreter has started any thread: the threads
         # rclpy and DDS create later inherit the policy, and so does a program a host prefix
@@ -215,6 +254,15 @@ class GraphRun:
         """Stop every process, in `order` first (node names: a container stops at the place of
         the last of its nodes named, so that it runs as long as any of them should), then the
         rest in reverse start order. Exit codes by process name."""
+        # a second Ctrl-C or a SIGTERM meanwhile must not cut the stop short: the processes
+        # not stopped yet were left running, orphaned (the director landing, then the rest)
+        held = _hold_signals()
+        try:
+            return self._stop(order)
+        finally:
+            held.release()
+
+    def _stop(self, order: list[str] | None) -> dict[str, int]:
         codes: dict[str, int] = {}
         last: dict[int, int] = {}  # index in procs -> last place in `order`
         for place, n in enumerate(order or []):
@@ -239,6 +287,31 @@ class GraphRun:
         self.stop()
 
 
+@dataclass
+class _HeldSignals:
+    """SIGINT and SIGTERM noted instead of acted on, until release()."""
+
+    previous: dict = field(default_factory=dict)
+
+    def release(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
+def _hold_signals() -> _HeldSignals:
+    held = _HeldSignals()
+    if threading.current_thread() is not threading.main_thread():
+        return held  # only the main thread gets (and may set) signal handlers
+
+    def note(signum, frame) -> None:
+        name = signal.Signals(signum).name
+        print(f"[fpr_fly] {name}: already stopping the graph; each process gets its grace")
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        held.previous[sig] = signal.signal(sig, note)
+    return held
+
+
 def clean_exit(code: int) -> bool:
     """rclpy nodes stopped by SIGINT exit 0 (or -2/130 if they did not catch it cleanly)."""
     return code == 0
@@ -252,23 +325,43 @@ def tail(path: Path, n: int = 30) -> str:
 
 
 def stream_lines(p: Proc, prefix: str = "") -> list[str]:
-    """Non-blocking read of whatever a streamed process printed (copied into its log too)."""
+    """Non-blocking read of whatever a streamed process printed (copied into its log too), as
+    whole lines (the rest at its exit). From the pipe's descriptor itself: a select() before a
+    buffered readline() left lines read ahead in the buffer unseen until the process printed
+    again (fpr_fly acted on the director's words seconds late)."""
     import select
 
-    lines = []
+    lines: list[str] = []
     if p.popen.stdout is None:
         return lines
+    fd = p.popen.stdout.fileno()
+    pending = getattr(p, "_pending", b"")
+    eof = False
     while True:
-        r, _, _ = select.select([p.popen.stdout], [], [], 0)
+        r, _, _ = select.select([fd], [], [], 0)
         if not r:
             break
-        line = p.popen.stdout.readline()
-        if not line:
+        chunk = os.read(fd, 65536)
+        if not chunk:
+            eof = True
             break
+        pending += chunk
+    *whole, pending = pending.split(b"\n")
+    if eof and pending:
+        whole, pending = [*whole, pending], b""
+    p._pending = pending  # type: ignore[attr-defined]
+    log = getattr(p, "_log", None)
+    for raw in whole:
+        line = raw.decode(errors="replace") + "\n"
         lines.append(line)
-        log = getattr(p, "_log", None)
         if log is not None:
             log.write(line)
-        sys.stdout.write(prefix + line)
-    sys.stdout.flush()
+        try:
+            sys.stdout.write(prefix + line)
+        except (BrokenPipeError, ValueError):
+            pass  # our reader is gone (the log has it): the graph must still be stopped
+    try:
+        sys.stdout.flush()
+    except (BrokenPipeError, ValueError):
+        pass
     return lines
