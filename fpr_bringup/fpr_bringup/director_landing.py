@@ -11,9 +11,12 @@ import time
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from fpr_bringup.flight_sequence import FlightError, Phase
+from fpr_bringup.flight_sequence import FlightError, Phase, drones_to_land
 from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
 from fpr_msgs.msg import ControllerDiagnostics, State
+
+#: simulated time standing still this long [s, wall]: the simulator is gone
+CLOCK_STOPPED_S = 5.0
 
 
 class Landing:
@@ -55,13 +58,20 @@ class Landing:
         # every autopilot to AUTO.LAND now: left to its offboard-loss failsafe, each would fly
         # the last set-point for COM_OF_LOSS_T more (seen: 18 N on every drone after a link
         # loss, a climb from 1.3 to 3 m, then a fall at 3 m/s)
-        landing = []
+        landing, targets = [], self.landing_targets()
         for r in self.relays:
+            if r.name not in targets:
+                self.say(
+                    f"landing: {r.name}: not asked (its drone disarmed, or its relay not there)"
+                )
+                continue
             try:
                 res = self.call(Trigger, f"/{r.name}/land", Trigger.Request(), timeout=5.0)
                 ok, why = res.success, res.message
             except FlightError as exc:
                 ok, why = False, str(exc)
+                if "not available" in why:
+                    self.unreachable.add(r.name)
             if ok:
                 landing.append(r.name)
             else:
@@ -97,6 +107,17 @@ class Landing:
         if self._wait_sim("every autopilot in its failsafe", none_offboard, 10.0, 120):
             self.say("landing: every autopilot left OFFBOARD (landing)")
         self.wait_touchdown()
+
+    def landing_targets(self) -> list[str]:
+        """The relays whose drone may be in the air (flight_sequence.drones_to_land; a status is
+        fresh within part_timeout_s)."""
+        t_out = float(self.get_parameter("part_timeout_s").value)
+        now = time.monotonic()
+        with self.lock:
+            status = dict(self.status)
+            ages = {i: now - self.status_wall.get(i, -math.inf) for i in status}
+        drones = [(r.drone_index, r.name) for r in self.relays if r.name not in self.unreachable]
+        return drones_to_land(drones, status, ages, t_out, self.arming_began)
 
     def _left_offboard(self, relays) -> bool:
         """Every one of these relays' autopilots reports not being in OFFBOARD. Only fresh
@@ -161,7 +182,12 @@ class Landing:
         if not got_one:
             wait = float(self.get_parameter("landing_wait_s").value)
             end = time.monotonic() + 60.0
+            ticked = (self.sim_time(), time.monotonic())  # the clock's last step
             while self.sim_time() < t0 + wait and time.monotonic() < end:
+                if self.sim_time() != ticked[0]:
+                    ticked = (self.sim_time(), time.monotonic())
+                elif time.monotonic() - ticked[1] > CLOCK_STOPPED_S:
+                    break  # the simulator is gone: its time does not pass, nothing to wait for
                 time.sleep(0.02)
             self.say(
                 f"landing: no fresh state estimate, touchdown not seen: waited "
@@ -171,6 +197,7 @@ class Landing:
         detector = self._touchdown_detector(self.bringup_z_m)
         drones = self._touchdown_detector(0.0)  # offsets: the bring-up is at 0
         lost = [False]
+        seen: list[tuple[int, int] | None] = [None]  # the stamp of the last estimate fed
 
         def at_rest() -> bool:
             m = self._fresh_state()
@@ -178,6 +205,12 @@ class Landing:
                 lost[0] = True
                 offset = mean_offset_m(self._drone_positions(), self.bringup_drone_m)
                 return drones.update(self.sim_time(), offset)
+            stamp = (m.header.stamp.sec, m.header.stamp.nanosec)
+            if stamp == seen[0]:
+                # no new estimate: the same one again would read as at rest (a dead estimator's
+                # last state, still "fresh" for part_timeout_s: touchdown "seen" 0.7 m up)
+                return False
+            seen[0] = stamp
             p = m.platform.position  # world frame [m]
             return detector.update(self.sim_time(), (p.x, p.y, p.z))
 

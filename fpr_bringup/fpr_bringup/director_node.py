@@ -34,6 +34,7 @@ from fpr_bringup.flight_sequence import (
     FlightEvent,
     GoPhase,
     Phase,
+    ProcessLost,
     bring_up_transitions,
     flight_event,
     go_answer,
@@ -152,6 +153,12 @@ class Director(Landing, Node):
         self._checked_wall = -math.inf
         self._resumed_wall = -math.inf
         self.aborted = False
+        #: nodes whose services were not there at all in the landing and shutdown: not asked
+        #: again (each call waited its timeout)
+        self.unreachable: set[str] = set()
+        #: arm_all began (OFFBOARD, then arm): from then on a drone not heard lately may be
+        #: armed, and the landing addresses it (flight_sequence.drones_to_land)
+        self.arming_began = False
         #: the go gate (wait_for_go)
         self.go_phase = GoPhase.BEFORE
         self._go = threading.Event()
@@ -218,7 +225,10 @@ class Director(Landing, Node):
 
     # ------------------------------------------------------------------------------- helpers
     def say(self, text: str) -> None:
-        print(f"[director] {text}", flush=True)
+        try:
+            print(f"[director] {text}", flush=True)
+        except (BrokenPipeError, ValueError):
+            pass  # fpr_fly is gone (its log has the rest): the landing goes on all the same
 
     def call(self, srv_type, name: str, request, timeout: float | None = None, lost=None):
         """Call service `name` and wait for its answer (timeout [s], default step_timeout_s).
@@ -230,8 +240,12 @@ class Director(Landing, Node):
         if cli is None:
             cli = self._service_clients[name] = self.create_client(srv_type, name)
         t = self.timeout if timeout is None else timeout
-        if not cli.wait_for_service(timeout_sec=t):
-            raise FlightError(f"service {name} not available after {t:.0f} s")
+        end = time.monotonic() + t
+        # in short waits: a lost process must abort at once, not after the service's timeout
+        while not cli.wait_for_service(timeout_sec=min(0.1, t)):
+            self.check_executor()
+            if time.monotonic() > end:
+                raise FlightError(f"service {name} not available after {t:.0f} s")
         fut = cli.call_async(request)
         end = time.monotonic() + t
         while not fut.done():
@@ -252,7 +266,7 @@ class Director(Landing, Node):
             raise FlightError("the director's executor thread died (its traceback is above)")
         if PROCESS_LOST.is_set() and not self.phase.landing:
             self.phase = Phase.LANDING
-            raise FlightError("a process of the graph died (fpr_fly names it above)")
+            raise ProcessLost("a process of the graph died (fpr_fly names it above)")
 
     def wait_for(self, what: str, pred, timeout: float | None = None) -> None:
         t = self.timeout if timeout is None else timeout
@@ -294,6 +308,8 @@ class Director(Landing, Node):
         while True:
             try:
                 return self.lifecycle_state(node, timeout=2.0)
+            except ProcessLost:
+                raise
             except FlightError:
                 if time.monotonic() > end:
                     raise
@@ -357,6 +373,7 @@ class Director(Landing, Node):
 
     def arm_all(self) -> None:
         self.phase = Phase.ARMING
+        self.arming_began = True
 
         def streaming():
             with self.lock:
@@ -500,23 +517,37 @@ class Director(Landing, Node):
             raise FlightError(why)
 
     def land_and_shutdown(self) -> None:
-        if self.aborted:
+        # only drones that may be in the air: after an abort in the bring-up nothing is landed
+        # or disarmed (an unreachable relay cost each call its timeout: minutes)
+        targets = self.landing_targets()
+        gone = self.unreachable  # relays found unreachable: not asked again
+        if self.aborted and not targets:
+            self.say("landing: no drone armed (none reported armed, arming not begun): none landed")
+        elif self.aborted:
+            until = time.monotonic() + 20.0  # for a restarted relay; one shared wait, not each
             for r in self.relays:
+                if r.name not in targets:
+                    continue
                 # a relay restarted during the flight comes back unconfigured: configure and
                 # activate it, so that its status and its disarm get through (the relay accepts
                 # arm/disarm only when active; it streams nothing without fresh commands)
                 try:
-                    if self.lifecycle_state_retry(r.name, 20.0) == "unconfigured":
+                    left_s = max(2.0, until - time.monotonic())
+                    if self.lifecycle_state_retry(r.name, left_s) == "unconfigured":
                         self.transition(r.name, "configure")
                         self.transition(r.name, "activate")
                 except FlightError as exc:
                     self.say(f"warning: {exc}")
+                    if "not available" in str(exc):
+                        gone.add(r.name)
             try:
                 self.land()
             except FlightError as exc:
                 self.say(f"warning: {exc}")
         self.phase = Phase.SHUTDOWN
         for r in self.relays:
+            if r.name in gone or (r.name not in targets and not self.arming_began):
+                continue
             for attempt in range(3):
                 if attempt:  # PX4's land detector may still say "not landed": give it time
                     time.sleep(DISARM_RETRY_PAUSE_S[attempt - 1])
@@ -527,6 +558,7 @@ class Director(Landing, Node):
                 except FlightError as exc:
                     self.say(f"warning: {r.name}: disarm: {exc}")
                     if "not available" in str(exc):
+                        gone.add(r.name)
                         break  # no relay answers there (gone, or never started): nothing to retry
                     continue
                 if res.success:
@@ -534,8 +566,10 @@ class Director(Landing, Node):
                     break
                 self.say(f"warning: {r.name}: disarm attempt {attempt + 1} failed: {res.message}")
         for n in reversed(self.graph.lifecycle_nodes()):
-            try:
-                if self.lifecycle_state(n.name, timeout=5.0) == "active":
+            if n.name in gone:
+                continue
+            try:  # a node alive answers in ms (its client matched at the bring-up)
+                if self.lifecycle_state(n.name, timeout=2.0) == "active":
                     self.transition(n.name, "deactivate")
             except FlightError as exc:
                 self.say(f"warning: {exc}")
@@ -600,6 +634,7 @@ def main(args: list[str] | None = None) -> None:
         code = 1
     except KeyboardInterrupt:
         node.say("interrupted (SIGINT/SIGTERM): landing and stopping before leaving")
+        node.aborted = True  # it lands as on an abort: disarmed in the air, a drone falls
         code = 130
     finally:
         node.phase = max(node.phase, Phase.LANDING)
@@ -615,6 +650,9 @@ def main(args: list[str] | None = None) -> None:
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    # a late SIGUSR1 (fpr_fly: another death) ignored: the interpreter's exit puts back the
+    # default action, which would kill us (exit -10) after a clean landing
+    signal.signal(signal.SIGUSR1, signal.SIG_IGN)
     sys.exit(code)
 
 

@@ -60,6 +60,11 @@ class FlightError(RuntimeError):
     """The flight cannot go on: the director lands, then exits 1."""
 
 
+class ProcessLost(FlightError):
+    """fpr_fly said (SIGUSR1) that a process of the graph died: an abort that no retry of a
+    service call may swallow (a retry loop takes a FlightError for a lost answer)."""
+
+
 class Phase(IntEnum):
     """Where the director is, in order; from LANDING on it is landing (or done)."""
 
@@ -176,6 +181,27 @@ def part_lost(
                 f"armed {s.armed}): its failsafe fired"
             )
     return None
+
+
+def drones_to_land(
+    drones: list[tuple[int, str]],
+    statuses: dict,
+    status_ages_s: dict,
+    fresh_s: float,
+    arming_began: bool,
+) -> list[str]:
+    """The relays (names) of `drones` (index, relay name) that the landing and the disarm
+    address: a drone whose last status (DroneStatus-like: armed) said armed, and once the
+    director began arming, one whose state it does not know (no status, or none in fresh_s
+    [s]). A drone known disarmed, or never armed before an abort in the bring-up, is on the
+    ground: its relay is not asked (an unreachable relay cost each of its calls' timeouts)."""
+    out = []
+    for i, name in drones:
+        s = statuses.get(i)
+        unknown = s is None or status_ages_s.get(i, math.inf) > fresh_s
+        if (s is not None and s.armed) or (arming_began and unknown):
+            out.append(name)
+    return out
 
 
 def progress_line(trajectory_time_s: float, wall_s: float, error: list, thrust_n: list) -> str:

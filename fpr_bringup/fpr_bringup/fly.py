@@ -247,11 +247,14 @@ def _fly_graph(graph, out: Path, args: argparse.Namespace, t0: float) -> int:
         director = run.proc(DIRECTOR)
         lost: list[str] = []
         abort, told, spoke = False, -float("inf"), False  # told: last SIGUSR1 [s, monotonic]
+        heard = False  # it said FLIGHT ABORTED: landing, it takes no new abort
         while True:
             said = stream_lines(director)
             spoke = spoke or bool(said)
             if any("FLIGHT ABORTED" in line for line in said):
-                abort = False  # heard: no more signals (at its exit one would kill it)
+                # heard: no more signals, not for a later death either (one at its exit killed
+                # it: exit -10 after a clean landing)
+                abort, heard = False, True
             # SIGUSR1 only once it spoke (its handler is set by then: SIGUSR1's default would kill
             # it), and again every 2 s until it aborts
             exited = run.poll()
@@ -261,7 +264,7 @@ def _fly_graph(graph, out: Path, args: argparse.Namespace, t0: float) -> int:
                     told = time.monotonic()
             # never tear the graph down under flying drones: the director lands first (a crash
             # is an abort to it), the runner waits for it and reads its output to the end
-            if _note_lost(exited, director, lost):
+            if _note_lost(exited, director, lost) and not heard:
                 abort = True
             if director in exited:
                 stream_lines(director)

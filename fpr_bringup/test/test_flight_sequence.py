@@ -77,3 +77,26 @@ def test_progress_line_gives_millimetres_and_newtons():
     assert line == (
         "t =  12.50 s (wall  30.2 s) | e_xyz = +1.0, -2.0, +0.5 mm | thrust = 10.0, 11.2 N"
     )
+
+
+def test_the_landing_addresses_only_drones_that_may_be_in_the_air():
+    from fpr_bringup.flight_sequence import drones_to_land
+
+    drones = [(0, "relay1"), (1, "relay2"), (2, "relay3")]
+    up, down = SimpleNamespace(armed=True), SimpleNamespace(armed=False)
+    ages = {0: 0.1, 1: 0.1, 2: 0.1}
+    # an abort in the bring-up: nobody armed them, nothing to land or disarm
+    assert drones_to_land(drones, {}, {}, 2.0, arming_began=False) == []
+    assert drones_to_land(drones, {0: down, 1: down, 2: down}, ages, 2.0, False) == []
+    # armed by someone else all the same: landed
+    assert drones_to_land(drones, {0: down, 1: up, 2: down}, ages, 2.0, False) == ["relay2"]
+    # in flight: every armed drone, and once arming began every drone not heard lately
+    assert drones_to_land(drones, {0: up, 1: up, 2: up}, ages, 2.0, True) == [
+        "relay1",
+        "relay2",
+        "relay3",
+    ]
+    stale = {0: 0.1, 1: 5.0}
+    assert drones_to_land(drones, {0: down, 1: down}, stale, 2.0, True) == ["relay2", "relay3"]
+    # a stale status that said armed still counts (its relay may be back by the landing)
+    assert drones_to_land(drones, {0: up}, {0: 9.0}, 2.0, False) == ["relay1"]
