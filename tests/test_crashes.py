@@ -7,7 +7,8 @@ Now it says loudly which process died; the flight goes on after the recorder's d
 viewer's the director aborts (fpr_fly's SIGUSR1) and lands as on any abort; the estimator's death
 mid-landing leaves the touchdown to the drones' own estimates; the runner waits for the director,
 reads its output to the end, and exits 1. And the director's own death
-(test_a_dead_director_...): the drones land on their failsafes before the graph stops."""
+(test_a_dead_director_...): the drones land on their failsafes before the graph stops; and
+fpr_fly's own (test_a_dead_fpr_fly_...): no process of its graph is left running."""
 
 from __future__ import annotations
 
@@ -50,20 +51,25 @@ def fly_and_kill(tmp, plan: list[tuple], slot: int) -> dict:
     out = tmp / "out"
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--graph", str(g), "--output", str(out)]
     cmd += ["--mavlink-base-port", str(_port(slot)), "--no-report", "--timeout", "400"]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    text, kills, t_seen = [], [], None
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    text, kills, t_seen, pending = [], [], None, b""
     plan = list(plan)
     end = time.monotonic() + 420
     try:
         while time.monotonic() < end:
             r, _, _ = select.select([p.stdout], [], [], 0.1)
             if r:
-                line = p.stdout.readline()
-                if not line:
+                # whole lines from the descriptor: a buffered readline() after select() left
+                # read-ahead lines unseen until fpr_fly printed again (kills came late)
+                chunk = os.read(p.stdout.fileno(), 65536)
+                if not chunk:
                     break
-                text.append(line)
-                if t_seen is None and plan and plan[0][0] in line:
-                    t_seen = time.monotonic()
+                *lines, pending = (pending + chunk).split(b"\n")
+                for raw in lines:
+                    line = raw.decode(errors="replace") + "\n"
+                    text.append(line)
+                    if t_seen is None and plan and plan[0][0] in line:
+                        t_seen = time.monotonic()
             if t_seen is not None and time.monotonic() >= t_seen + plan[0][1]:
                 _, _, node, *sig = plan.pop(0)
                 t_seen = None
@@ -78,7 +84,7 @@ def fly_and_kill(tmp, plan: list[tuple], slot: int) -> dict:
         p.wait(timeout=60)
     finally:
         if p.poll() is None:
-            # SIGTERM: fpr_fly stops its graph (SIGKILL would leave its processes running)
+            # SIGTERM: fpr_fly stops its graph in order (on SIGKILL each process gets SIGTERM)
             p.terminate()
             try:
                 p.wait(timeout=240)
@@ -98,12 +104,6 @@ def crashed(tmp_path_factory):
     return fly_and_kill(tmp_path_factory.mktemp("crashes"), plan, 4)
 
 
-@pytest.mark.skip(
-    reason="flaky, not counted: 1 of 6 loaded runs after the director's stall fix (2026-12-24, "
-    "load 17-18) aborted right after the recorder's SIGKILL on 'drone 2: no status for 2.0 s' "
-    "with every drone's status ~1-2 s old (ages 0.98, 2.01, 1.00 s): DroneStatus delivery "
-    "itself stalled, cause not found (Fast DDS shared memory and a SIGKILLed reader suspected)"
-)
 def test_a_dying_node_makes_the_director_land_and_the_runner_wait(crashed, tmp_path, capsys):
     res = crashed
     out = res["text"]
@@ -195,10 +195,6 @@ def test_a_dead_director_leaves_the_landing_to_the_failsafes_before_the_graph_st
     assert res["rc"] == 1, (res["rc"], out[-2000:])
 
 
-@pytest.mark.skip(
-    reason="flaky, not counted: 1 of 2 loaded runs with the final fpr_fly (2026-12-24) saw no "
-    "abort from fpr_fly's repeated SIGUSR1 and waited 60 s for an estimate; not understood"
-)
 def test_a_node_dead_at_the_start_gives_the_director_a_clean_abort(tmp_path):
     """fpr_fly's SIGUSR1 for a process that died at once (an unknown parameter) could reach the
     director before its handler: SIGUSR1's default killed it (exit -10, no word said), or the
@@ -218,3 +214,63 @@ def test_a_node_dead_at_the_start_gives_the_director_a_clean_abort(tmp_path):
     # told (SIGUSR1, again every 2 s until it listens), not a wait for the estimate timing out
     assert "[director] FLIGHT ABORTED: a process of the graph died" in text, text[-3000:]
     assert p.returncode == 1, (p.returncode, text[-2000:])
+
+
+def _children(parent: int) -> list[int]:
+    """Pids whose parent is `parent`, from /proc."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = open(f"/proc/{d}/stat").read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == parent:
+                out.append(int(d))
+    return out
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode()[:100]
+    except OSError:
+        return "(gone)"
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and is not a zombie (reparented, it may wait for its reaper)."""
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_dead_fpr_fly_leaves_no_process_of_its_graph_behind(tmp_path):
+    """Issue 26: fpr_fly SIGKILLed with its whole graph up (every part healthy, the director
+    arming). Before, every process of its graph (each in its own session) ran on, orphaned:
+    fpr_viz processes were found an hour after crash flights. Now each gets SIGTERM when fpr_fly
+    dies (the runner's parent-death signal) and leaves."""
+    g = write_graph(tmp_path)
+    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--graph", str(g), "--output"]
+    cmd += [str(tmp_path / "out"), "--mavlink-base-port", str(_port(2)), "--no-report"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    text, end = b"", time.monotonic() + 240
+    try:
+        while b"all parts healthy" not in text and p.poll() is None:
+            assert time.monotonic() < end, text.decode(errors="replace")[-3000:]
+            if select.select([p.stdout], [], [], 0.5)[0]:
+                text += os.read(p.stdout.fileno(), 65536)
+        children = _children(p.pid)
+    finally:
+        p.kill()
+        p.wait()
+    assert len(children) >= 9, (children, text.decode(errors="replace")[-3000:])
+    t_kill = time.monotonic()
+    end = t_kill + 90  # the director tries to land first: what its relays still reach
+    while time.monotonic() < end and any(_alive(c) for c in children):
+        time.sleep(0.2)
+    print(f"{len(children)} processes, gone {time.monotonic() - t_kill:.1f} s after the SIGKILL")
+    left = {c: _cmdline(c) for c in children if _alive(c)}
+    for c in left:  # not left to the next test either
+        os.kill(c, signal.SIGKILL)
+    assert not left, f"left running after fpr_fly's SIGKILL: {left}"

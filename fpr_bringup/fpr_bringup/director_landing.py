@@ -70,7 +70,7 @@ class Landing:
                 ok, why = res.success, res.message
             except FlightError as exc:
                 ok, why = False, str(exc)
-                if "not available" in why:
+                if "not available" in why or self.relay_silent(r):
                     self.unreachable.add(r.name)
             if ok:
                 landing.append(r.name)
@@ -118,6 +118,14 @@ class Landing:
             ages = {i: now - self.status_wall.get(i, -math.inf) for i in status}
         drones = [(r.drone_index, r.name) for r in self.relays if r.name not in self.unreachable]
         return drones_to_land(drones, status, ages, t_out, self.arming_began)
+
+    def relay_silent(self, relay) -> bool:
+        """No status from this relay for part_timeout_s: a call it did not answer means it is
+        gone (a live relay publishes its status at status_rate_hz)."""
+        t_out = float(self.get_parameter("part_timeout_s").value)
+        with self.lock:
+            seen = self.status_wall.get(relay.drone_index, -math.inf)
+        return time.monotonic() - seen > t_out
 
     def _left_offboard(self, relays) -> bool:
         """Every one of these relays' autopilots reports not being in OFFBOARD. Only fresh

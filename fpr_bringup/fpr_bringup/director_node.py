@@ -536,10 +536,9 @@ class Director(Landing, Node):
                     if self.lifecycle_state_retry(r.name, left_s) == "unconfigured":
                         self.transition(r.name, "configure")
                         self.transition(r.name, "activate")
-                except FlightError as exc:
+                except FlightError as exc:  # not even its state within the wait: gone
                     self.say(f"warning: {exc}")
-                    if "not available" in str(exc):
-                        gone.add(r.name)
+                    gone.add(r.name)
             try:
                 self.land()
             except FlightError as exc:
@@ -557,7 +556,7 @@ class Director(Landing, Node):
                     )
                 except FlightError as exc:
                     self.say(f"warning: {r.name}: disarm: {exc}")
-                    if "not available" in str(exc):
+                    if "not available" in str(exc) or self.relay_silent(r):
                         gone.add(r.name)
                         break  # no relay answers there (gone, or never started): nothing to retry
                     continue
