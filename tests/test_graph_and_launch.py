@@ -4,6 +4,7 @@ nodes, parameters and remappings the runner starts."""
 
 from __future__ import annotations
 
+import os
 import runpy
 import sys
 import types
@@ -334,6 +335,9 @@ def test_launch_file_starts_what_the_runner_starts(monkeypatch, tmp_path):
         assert cap.kw["name"] == spec.name
         assert cap.kw["parameters"] == [*spec.params_files, spec.parameters]
         assert cap.kw["remappings"] == list(spec.remappings.items())
+        # the runner's DDS transport (UDPv4 only) unless the environment chose one
+        want = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+        assert cap.kw["additional_env"] == {"FASTDDS_BUILTIN_TRANSPORTS": want}
         if spec.rt_priority:
             rt_exec = executable_path("fpr_bringup", "fpr_rt_exec")
             assert cap.kw["prefix"] == f"{rt_exec} {spec.rt_priority} --"

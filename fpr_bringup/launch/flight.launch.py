@@ -30,7 +30,7 @@ from launch_ros.actions import LifecycleNode, Node
 from fpr_bringup.fly import DIRECTOR, RECORDER, prepare_output
 from fpr_bringup.graph import load_graph, variable_declarations
 from fpr_bringup.keys import prepare_signing_keys
-from fpr_bringup.runner import command_line, executable_path
+from fpr_bringup.runner import DDS_TRANSPORT_ENV, command_line, executable_path, graph_env
 from fpr_model.description import config_dir
 
 
@@ -71,16 +71,17 @@ def _director_exited(event, context):
 
 
 def _process_action(proc):
-    prefix = {}
+    # the runner's DDS transport too, for what the environment does not set (graph_env)
+    extra = {"additional_env": {k: v for k, v in graph_env().items() if k in DDS_TRANSPORT_ENV}}
     if proc.rt_priority:
         # SCHED_FIFO as our runner sets it (fpr_bringup.scheduling); without the privilege
         # fpr_rt_exec warns and the node runs on the default policy
         rt_exec = executable_path("fpr_bringup", "fpr_rt_exec")
-        prefix["prefix"] = f"{rt_exec} {proc.rt_priority} --"
+        extra["prefix"] = f"{rt_exec} {proc.rt_priority} --"
     if proc.composed:
         # launch_ros's Node would append global `--ros-args -r __node:=`, which the container
         # refuses: it takes each node's arguments from its own section
-        return ExecuteProcess(cmd=command_line(proc), name=proc.name, output="screen", **prefix)
+        return ExecuteProcess(cmd=command_line(proc), name=proc.name, output="screen", **extra)
     n = proc.nodes[0]
     kw = {
         "package": n.package,
@@ -90,7 +91,7 @@ def _process_action(proc):
         "parameters": [*n.params_files, n.parameters],
         "remappings": list(n.remappings.items()),
         "output": "screen",
-        **prefix,
+        **extra,
     }
     return LifecycleNode(**kw) if n.lifecycle else Node(**kw)
 
