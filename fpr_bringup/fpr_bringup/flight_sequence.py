@@ -26,7 +26,9 @@ exit) and aborts on: the controller's DESCEND, no controller diagnostics for
 whose status stops for `part_timeout_s` (its relay or link is gone). Abort = land first:
   a. controller in DESCEND (still alive): wait until its controlled descent has reached minimum
      thrust (touchdown), at most `landing_timeout_s` of simulated time;
-  b. otherwise: command every autopilot to AUTO.LAND through its relay (`~/land`), wait until
+  b. otherwise: command every autopilot that may be in the air (`drones_to_land`: its last
+     status armed, or arming begun and its state unknown) to AUTO.LAND through its relay
+     (`~/land`; a relay not there is not asked again in the landing and shutdown), wait until
      those that confirmed it report having left OFFBOARD (at most 3 s simulated), then
      deactivate the controller, so every relay's watchdog stops streaming; a drone whose relay
      or link did not confirm the AUTO.LAND lands on its offboard-loss failsafe (COM_OF_LOSS_T,
