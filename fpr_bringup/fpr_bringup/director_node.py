@@ -40,6 +40,7 @@ from fpr_bringup.flight_sequence import (
     GoPhase,
     Observations,
     Phase,
+    ProcessLost,
     Request,
     Result,
     SequenceConfig,
@@ -148,6 +149,12 @@ class Director(Landing, Node):
         self.status: dict[int, DroneStatus] = {}
         self.status_wall: dict[int, float] = {}
         self.diag_wall = -math.inf
+        #: relays found not there at all in the landing: not asked again (each call waited its
+        #: timeout)
+        self.unreachable: set[str] = set()
+        #: OFFBOARD or arm was asked: from then on a drone not heard lately may be armed, and
+        #: the landing addresses it (flight_sequence.drones_to_land)
+        self.arming_began = False
         #: the go gate (wait_for_go)
         self.go_phase = GoPhase.BEFORE
         self._go = threading.Event()
@@ -214,7 +221,10 @@ class Director(Landing, Node):
 
     # ------------------------------------------------------------------------------- helpers
     def say(self, text: str) -> None:
-        print(f"[director] {text}", flush=True)
+        try:
+            print(f"[director] {text}", flush=True)
+        except (BrokenPipeError, ValueError):
+            pass  # fpr_fly is gone (its log has the rest): the landing goes on all the same
 
     def call(self, srv_type, name: str, request, timeout: float | None = None, lost=None):
         """Call service `name` and wait for its answer (timeout [s], default step_timeout_s).
@@ -226,8 +236,12 @@ class Director(Landing, Node):
         if cli is None:
             cli = self._service_clients[name] = self.create_client(srv_type, name)
         t = self.timeout if timeout is None else timeout
-        if not cli.wait_for_service(timeout_sec=t):
-            raise FlightError(f"service {name} not available after {t:.0f} s")
+        end = time.monotonic() + t
+        # in short waits: a lost process must abort at once, not after the service's timeout
+        while not cli.wait_for_service(timeout_sec=min(0.1, t)):
+            self.check_executor()
+            if time.monotonic() > end:
+                raise FlightError(f"service {name} not available after {t:.0f} s")
         fut = cli.call_async(request)
         end = time.monotonic() + t
         while not fut.done():
@@ -248,7 +262,7 @@ class Director(Landing, Node):
         if self.spin_thread is not None and not self.spin_thread.is_alive():
             raise FlightError(EXECUTOR_DIED)
         if PROCESS_LOST.is_set() and not self.phase.landing:
-            raise FlightError(PROCESS_DIED)
+            raise ProcessLost(PROCESS_DIED)
 
     def transition(self, node: str, label: str) -> None:
         """Lifecycle transition `label` (GOAL_STATE's keys) of `node`; FlightError if refused."""
@@ -281,6 +295,8 @@ class Director(Landing, Node):
         while True:
             try:
                 return self.lifecycle_state(node, timeout=2.0)
+            except ProcessLost:
+                raise  # an abort, not a lost answer
             except FlightError:
                 if time.monotonic() > end:
                     raise
@@ -398,8 +414,10 @@ class Director(Landing, Node):
                 self.transition(r.target, r.transition)
                 return Result(True)
             case Do.SET_OFFBOARD | Do.START_TRAJECTORY:
+                self.arming_began = self.arming_began or r.do is Do.SET_OFFBOARD
                 res = self.call(Trigger, f"{node}/{r.do}", Trigger.Request(), r.timeout_s)
             case Do.ARM | Do.DISARM:
+                self.arming_began = self.arming_began or r.do is Do.ARM
                 req = SetBool.Request(data=r.do is Do.ARM)
                 res = self.call(SetBool, f"{node}/arm", req, r.timeout_s)
             case Do.FEASIBILITY:
@@ -490,6 +508,9 @@ def main(args: list[str] | None = None) -> None:
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    # a late SIGUSR1 (fpr_fly: another death) ignored: the interpreter's exit puts back the
+    # default action, which would kill us (exit -10) after a clean landing
+    signal.signal(signal.SIGUSR1, signal.SIG_IGN)
     sys.exit(code)
 
 

@@ -27,7 +27,9 @@ exit) and aborts on: the controller's DESCEND, no controller diagnostics for
 whose status stops for `part_timeout_s` (its relay or link is gone). Abort = land first:
   a. controller in DESCEND (still alive): wait until its controlled descent has reached minimum
      thrust (touchdown), at most `landing_timeout_s` of simulated time;
-  b. otherwise: command every autopilot to AUTO.LAND through its relay (`~/land`), wait until
+  b. otherwise: command every autopilot that may be in the air (`drones_to_land`: its last
+     status armed, or arming begun and its state unknown) to AUTO.LAND through its relay
+     (`~/land`; a relay not there is not asked again in the landing and shutdown), wait until
      those that confirmed it report having left OFFBOARD (at most 3 s simulated), then
      deactivate the controller, so every relay's watchdog stops streaming; a drone whose relay
      or link did not confirm the AUTO.LAND lands on its offboard-loss failsafe (COM_OF_LOSS_T,
@@ -63,6 +65,11 @@ GOAL_STATE = {"configure": "inactive", "activate": "active", "deactivate": "inac
 
 class FlightError(RuntimeError):
     """The flight cannot go on: the director lands, then exits 1."""
+
+
+class ProcessLost(FlightError):
+    """fpr_fly said (SIGUSR1) that a process of the graph died: an abort that no retry of a
+    service call may swallow (a retry loop takes a FlightError for a lost answer)."""
 
 
 class Phase(IntEnum):
@@ -187,6 +194,27 @@ def part_lost(
                 f"armed {s.armed}): its failsafe fired"
             )
     return None
+
+
+def drones_to_land(
+    drones: list[tuple[int, str]],
+    statuses: dict,
+    status_ages_s: dict,
+    fresh_s: float,
+    arming_began: bool,
+) -> list[str]:
+    """The relays (names) of `drones` (index, relay name) that the landing and the disarm
+    address: a drone whose last status (DroneStatus-like: armed) said armed, and once the
+    director began arming, one whose state it does not know (no status, or none in fresh_s
+    [s]). A drone known disarmed, or never armed before an abort in the bring-up, is on the
+    ground: its relay is not asked (an unreachable relay cost each of its calls' timeouts)."""
+    out = []
+    for i, name in drones:
+        s = statuses.get(i)
+        unknown = s is None or status_ages_s.get(i, math.inf) > fresh_s
+        if (s is not None and s.armed) or (arming_began and unknown):
+            out.append(name)
+    return out
 
 
 def progress_line(trajectory_time_s: float, wall_s: float, error: list, thrust_n: list) -> str:
@@ -368,6 +396,8 @@ class FlightSequence:
         self._go_phase: GoPhase | None = None
         self._gen: _Gen = self._flight()
         self._started = False  # next() has started _gen
+        #: OFFBOARD or arm was asked: a drone not heard lately may then be in the air
+        self._arming_began = False
         self._ending = False
         self._finished = False
         #: the last check of the parts, and the end of the director's last stall (no check for
@@ -405,7 +435,8 @@ class FlightSequence:
         if obs.interrupted:
             self.say("interrupted (SIGINT/SIGTERM): landing and stopping before leaving")
             self.exit_code = 130
-            self._start_ending(aborted=False)
+            # lands as an abort does: a drone disarmed in the air falls
+            self._start_ending(aborted=False, land=self._arming_began)
         elif not obs.executor_alive:
             self._abort(EXECUTOR_DIED)
         elif obs.process_lost and not self.phase.landing:
@@ -416,11 +447,11 @@ class FlightSequence:
         self.exit_code = 1
         self._start_ending(aborted=True)
 
-    def _start_ending(self, aborted: bool) -> None:
+    def _start_ending(self, aborted: bool, land: bool | None = None) -> None:
         self.aborted = aborted
         self.phase = max(self.phase, Phase.LANDING)
         self._gen.close()
-        self._gen = self._end(aborted)
+        self._gen = self._end(aborted if land is None else land)
         self._ending = True
         self._started = False
 
@@ -447,6 +478,7 @@ class FlightSequence:
             self.phase = Phase.DONE
             return Actions(self.phase, said, go_phase=go, exit_code=self.exit_code)
         if isinstance(item, Request):
+            self._arming_began = self._arming_began or item.do in (Do.SET_OFFBOARD, Do.ARM)
             return Actions(self.phase, said, request=item, go_phase=go)
         return Actions(self.phase, said, sleep_s=float(item), go_phase=go)
 
@@ -637,15 +669,28 @@ class FlightSequence:
         if why is not None:
             raise FlightError(why)
 
-    def _end(self, aborted: bool) -> _Gen:
-        """After an abort: bring restarted relays back, land; then in every case disarm every
-        drone and deactivate the lifecycle nodes in reverse order. Failures here are warnings."""
-        if aborted:
+    def _end(self, land: bool) -> _Gen:
+        """After an abort (or an interrupt once arming began): bring restarted relays back,
+        land; then disarm every drone and deactivate the lifecycle nodes in reverse order.
+        Only drones that may be in the air are addressed (drones_to_land); a relay found not
+        there is not asked again. Failures here are warnings."""
+        targets = self._landing_targets()
+        gone: set[str] = set()
+        if land and not targets:
+            self.say(
+                "landing: no drone armed (none reported armed, none unheard since arming "
+                "began): none landed"
+            )
+        elif land:
+            until = self.obs.wall_s + 20.0  # for restarted relays: one shared wait, not each
             for _i, name in self.config.relays:
+                if name not in targets:
+                    continue
                 # a relay restarted during the flight comes back unconfigured: configure and
                 # activate it, so that its status and its disarm get through (the relay accepts
                 # arm/disarm only when active; it streams nothing without fresh commands)
-                res = yield from self._ask(Request(Do.GET_STATE, name, retry_s=20.0))
+                left_s = max(2.0, until - self.obs.wall_s)
+                res = yield from self._ask(Request(Do.GET_STATE, name, retry_s=left_s))
                 if res.error is None and res.message == "unconfigured":
                     for label in ("configure", "activate"):
                         res = yield from self._ask(Request(Do.TRANSITION, name, label))
@@ -653,23 +698,42 @@ class FlightSequence:
                             break
                 if res.error is not None:
                     self.say(f"warning: {res.error}")
+                    gone.add(name)  # not even its state within the wait
             res = yield from self._ask(Request(Do.LAND))
             if res.error is not None:
                 self.say(f"warning: {res.error}")
         self.phase = Phase.SHUTDOWN
         for i, name in self.config.relays:
-            yield from self._disarm(i, name)
+            if name in gone or (name not in targets and not self._arming_began):
+                continue
+            if not (yield from self._disarm(i, name)):
+                gone.add(name)
         for name in reversed(self.config.lifecycle_nodes):
-            res = yield from self._ask(Request(Do.GET_STATE, name, timeout_s=5.0))
+            if name in gone:
+                continue
+            # a node alive answers in ms (its client matched at the bring-up)
+            res = yield from self._ask(Request(Do.GET_STATE, name, timeout_s=2.0))
             if res.error is None and res.message == "active":
                 res = yield from self._ask(Request(Do.TRANSITION, name, "deactivate"))
             if res.error is not None:
                 self.say(f"warning: {res.error}")
 
-    def _disarm(self, index: int, name: str) -> _Gen:
+    def _landing_targets(self) -> list[str]:
+        """The relays whose drone may be in the air (drones_to_land, statuses fresh within
+        part_timeout_s)."""
+        drones = self.obs.drones
+        return drones_to_land(
+            list(self.config.relays),
+            drones,
+            {i: d.age_s for i, d in drones.items()},
+            self.config.part_timeout_s,
+            self._arming_began,
+        )
+
+    def _disarm(self, index: int, name: str) -> Generator[_Step, Observations, bool]:
         """Disarm one relay's drone, four attempts (PX4's land detector may still say "not
         landed": the pauses give it time, and PX4 may disarm by itself meanwhile, which ends
-        the attempts); no retry where no relay answers."""
+        the attempts); no retry where no relay answers (False: it is not there)."""
         for attempt in range(len(DISARM_RETRY_PAUSE_S) + 1):
             if attempt:
                 disarmed = yield from self._disarmed_within(
@@ -677,17 +741,23 @@ class FlightSequence:
                 )
                 if disarmed:
                     self.say(f"{name}: disarmed (by its autopilot, landed)")
-                    return
+                    return True
             res = yield from self._ask(Request(Do.DISARM, name, timeout_s=10.0))
             if res.error is not None:
                 self.say(f"warning: {name}: disarm: {res.error}")
-                if "not available" in res.error:
-                    return  # no relay answers there (gone, or never started): nothing to retry
+                d = self.obs.drones.get(index)
+                if (
+                    "not available" in res.error
+                    or d is None
+                    or d.age_s > self.config.part_timeout_s
+                ):
+                    return False  # no relay answers there (gone, never started): no retry
                 continue
             if res.ok:
                 self.say(f"{name}: disarmed")
-                return
+                return True
             self.say(f"warning: {name}: disarm attempt {attempt + 1} failed: {res.message}")
+        return True
 
     def _disarmed_within(self, index: int, pause_s: float) -> Generator[_Step, Observations, bool]:
         """Wait pause_s [s] of the graph's clock (at most DISARM_PAUSE_WALL_LIMIT_S of wall

@@ -56,7 +56,7 @@ def test_the_loop_flies_the_sequence_and_pauses_as_told():
     assert Director.run(stub) == 0
     assert "flight complete" in stub.said and stub.phase is Phase.DONE
     disarms = [t for r, t in zip(stub.requests, stub.wall, strict=True) if r.do is Do.DISARM]
-    assert len(disarms) == 6  # relay1 four times, then relay2 and relay3
+    assert len(disarms) == 4  # relay1 four times; the others were never armed
     gaps = [b - a for a, b in zip(disarms[:3], disarms[1:4], strict=True)]
     assert all(g >= p for g, p in zip(gaps, (1.0, 2.0, 4.0), strict=True)), gaps
 
@@ -68,10 +68,11 @@ def test_an_interrupt_is_an_observation_and_a_second_one_in_the_shutdown_is_rais
     assert "interrupted (SIGINT/SIGTERM): landing and stopping before leaving" in stub.said
     k = next(k for k, r in enumerate(stub.requests) if r.do is Do.START_TRAJECTORY)
     after = [r.do for r in stub.requests[k + 1 :]]
-    assert Do.LAND not in after and after.count(Do.DISARM) == 3
+    assert after.index(Do.LAND) < after.index(Do.DISARM) and after.count(Do.DISARM) == 3
     assert stub.go_phase is GoPhase.STARTED
 
     world = World(arm=False)
+    world.drone(1, armed=True)  # armed all the same: the director disarms it
     stub = _stub(world, {(Do.DISARM, "relay2"): 1})
     with pytest.raises(KeyboardInterrupt):
         Director.run(stub)

@@ -15,17 +15,28 @@ from tests.helpers.director_world import NODES, RELAYS, TICK_S, World, in_phase,
 
 
 def assert_ended_as_after_an_abort(w: World) -> None:
-    """Exit 1; after the abort: the relays looked at, the landing, every drone disarmed, the
-    lifecycle nodes deactivated in reverse order; no drone armed after it."""
+    """Exit 1; after the abort: only drones that may be in the air are landed (their relays
+    looked at first, drones_to_land), every drone disarmed once arming began and none before,
+    the lifecycle nodes deactivated in reverse order; no drone armed after it."""
     assert w.exit_code == 1
     k = next(n for n, a in enumerate(w.actions) if any("FLIGHT ABORTED" in s for s in a.say))
+    before = [r for a in w.actions[:k] if (r := a.request) is not None]
     after = [r for a in w.actions[k:] if (r := a.request) is not None]
     assert not any(r.do in (Do.ARM, Do.SET_OFFBOARD, Do.START_TRAJECTORY) for r in after)
     kinds = [(r.do, r.target) for r in after]
-    land = kinds.index((Do.LAND, ""))
-    assert [t for d, t in kinds[:land] if d is Do.GET_STATE] == [n for _, n in RELAYS]
-    assert [t for d, t in kinds[land:] if d is Do.DISARM] == [n for _, n in RELAYS]
-    assert w.phases()[-3:] == [Phase.LANDING, Phase.SHUTDOWN, Phase.DONE]
+    names = [n for _, n in RELAYS]
+    if (Do.LAND, "") in kinds:
+        land = kinds.index((Do.LAND, ""))
+        looked = [t for d, t in kinds[:land] if d is Do.GET_STATE]
+        assert looked and looked == [n for n in names if n in looked]
+    else:
+        assert any(s.startswith("landing: no drone armed") for s in w.said), w.said
+    began = any(r.do in (Do.ARM, Do.SET_OFFBOARD) for r in before)
+    assert [t for d, t in kinds if d is Do.DISARM] == (names if began else [])
+    deactivated = [t for d, t in kinds if d is Do.TRANSITION]
+    assert deactivated == [n for n in reversed(NODES) if n in deactivated]
+    assert w.phases()[-2:] == [Phase.SHUTDOWN, Phase.DONE]
+    assert (Phase.LANDING in w.phases()) == ((Do.LAND, "") in kinds)
 
 
 # ------------------------------------------------------------------------- the nominal flight
@@ -103,7 +114,16 @@ def test_arm_false_stops_after_the_health_check_and_arms_nothing():
     assert w.exit_code == 0 and "flight complete" in w.said
     assert Phase.ARMING not in w.phases()
     assert not w.asked(Do.FEASIBILITY) and not w.asked(Do.ARM) and not w.asked(Do.LAND)
-    assert w.asked(Do.DISARM) == ["relay1", "relay2", "relay3"]
+    assert not w.asked(Do.DISARM)  # nothing was armed: nothing to disarm
+
+
+def test_after_arm_false_a_drone_armed_all_the_same_is_disarmed():
+    """Armed by someone else (its status says so) though the director never armed: it is the
+    one disarmed."""
+    w = World(arm=False)
+    w.drone(1, armed=True)
+    w.run()
+    assert w.asked(Do.DISARM) == ["relay2"]
 
 
 def test_progress_is_printed_every_period_and_a_hold_is_said_on_entry_and_exit():
@@ -370,8 +390,11 @@ def test_a_failed_final_landing_is_an_abort_and_lands_again():
 
 
 # --------------------------------------------------------------------------- operator, go gate
-@pytest.mark.parametrize("phase", [Phase.HEALTH, Phase.ARMING, Phase.FLIGHT])
-def test_an_operators_interrupt_disarms_and_deactivates_and_exits_130(phase):
+@pytest.mark.parametrize("phase", [Phase.HEALTH, Phase.GO_GATE, Phase.FLIGHT])
+def test_an_operators_interrupt_lands_what_flies_disarms_and_exits_130(phase):
+    """SIGINT/SIGTERM: no more arming or trajectory; once arming began the drones are landed
+    (AUTO.LAND, as after an abort: a drone disarmed in the air falls), then disarmed; before
+    it nothing is landed or disarmed. Exit 130, not an abort."""
     w = World(trajectory_s=10.0)
     w.hooks.append(when(in_phase(phase), lambda w: w.flags.update(interrupted=True)))
     w.run()
@@ -379,8 +402,12 @@ def test_an_operators_interrupt_disarms_and_deactivates_and_exits_130(phase):
     k = next(n for n, a in enumerate(w.actions) if "interrupted" in " ".join(a.say))
     assert "interrupted (SIGINT/SIGTERM): landing and stopping before leaving" in w.said
     after = [a.request.do for a in w.actions[k:] if a.request is not None]
-    assert Do.ARM not in after and Do.START_TRAJECTORY not in after and Do.LAND not in after
-    assert after.count(Do.DISARM) == 3
+    assert Do.ARM not in after and Do.START_TRAJECTORY not in after
+    flying = phase is not Phase.HEALTH
+    assert (Do.LAND in after) == flying
+    assert after.count(Do.DISARM) == (3 if flying else 0)
+    if flying:
+        assert after.index(Do.LAND) < after.index(Do.DISARM)
     assert not any(s.startswith("FLIGHT ABORTED") for s in w.said)
     assert not w.seq.interruptible  # a second interrupt is the node's to raise
 
@@ -445,7 +472,10 @@ def test_after_an_abort_a_restarted_relay_is_brought_back_before_the_landing():
     back = [(r.target, r.transition) for r in w.requests[:k] if r.do is Do.TRANSITION]
     assert back[-2:] == [("relay2", "configure"), ("relay2", "activate")]
     looks = [r for r in w.requests[:k] if r.do is Do.GET_STATE][-3:]
-    assert [r.retry_s for r in looks] == [20.0, 20.0, 20.0]
+    # one shared 20 s wait for the restarted relays, not 20 s each
+    waits = [r.retry_s for r in looks]
+    assert waits[0] == pytest.approx(20.0, abs=0.2) and waits == sorted(waits, reverse=True)
+    assert all(w_s >= 2.0 for w_s in waits), waits
 
 
 def test_disarm_attempts_are_spaced_and_a_missing_relay_is_not_retried():
@@ -455,7 +485,8 @@ def test_disarm_attempts_are_spaced_and_a_missing_relay_is_not_retried():
     w = World(arm=False)
     w.answers[(Do.DISARM, "relay1")] = Result(False, "not landed")
     w.answers[(Do.DISARM, "relay3")] = Result(False, error="service /relay3/arm not available")
-    w.drone(0, armed=True)  # relay1: still armed, PX4 has not disarmed it by itself
+    for i, _ in RELAYS:  # armed: each relay is asked (relay1's PX4 never disarms by itself)
+        w.drone(i, armed=True)
     w.run()
     assert w.asked(Do.DISARM) == ["relay1"] * 4 + ["relay2", "relay3"]
     asked_at = [w.sims[k] for k, a in enumerate(w.actions) if a.request is not None]
@@ -486,7 +517,7 @@ def test_a_drone_its_autopilot_disarmed_is_not_asked_again():
     w.answers[(Do.DISARM, "relay1")] = refuse_then_disarm_alone
     w.drone(0, armed=True)
     w.run()
-    assert w.asked(Do.DISARM) == ["relay1", "relay2", "relay3"]
+    assert w.asked(Do.DISARM) == ["relay1"]
     assert "relay1: disarmed (by its autopilot, landed)" in w.said
 
 
