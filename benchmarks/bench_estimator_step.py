@@ -9,9 +9,11 @@ before each step: the caches of a node that shares the CPUs with the graph), and
 PRIO`, `warm` again under SCHED_FIFO (needs CAP_SYS_NICE; what the graph's `rt_priority` gives
 its nodes): the wall time without the scheduler's preemptions by other processes. Python's
 garbage collections are counted (gc.callbacks): one inside a step would be the step's cost too.
+`--mocap-covariance`: every update carries its covariance R (the filter's default, as an array),
+as fpr_mocap's configurations do in the flight graph (R's checks are then part of the step).
 
     python benchmarks/bench_estimator_step.py [--before REF] [--duration 20] [--repeats 2]
-        [--fifo 10]
+        [--fifo 10] [--mocap-covariance]
 writes benchmarks/results/bench_estimator_step.{json,md}.
 """
 
@@ -135,12 +137,20 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--fifo", type=int, default=0, help="also under SCHED_FIFO at this priority")
+    ap.add_argument(
+        "--mocap-covariance",
+        action="store_true",
+        help="every update carries a covariance, as fpr_mocap's configurations do",
+    )
     args = ap.parse_args()
     import fpr_estimator.kalman as after
 
     load0 = list(os.getloadavg())
     t_start = time.time()
     model, cfg, calls, flown = record_calls(args.duration)
+    if args.mocap_covariance:
+        R = flown._R_default
+        calls = [c if c[0] != "update" else (*c[:3], R.copy()) for c in calls]
     tmp = Path(tempfile.mkdtemp(prefix="bench_estimator_step_"))
     versions = {"after": after}
     if args.before:
@@ -183,6 +193,7 @@ def main() -> None:
         "benchmark": "bench_estimator_step",
         "command": "python benchmarks/bench_estimator_step.py " + " ".join(sys.argv[1:]),
         "before": args.before or None,
+        "mocap_covariance": args.mocap_covariance,
         "flight": f"Table 2, {args.duration:g} s, fpr_sim paper profile, seed 0, graph settings",
         "results": results,
         "gc_collections_during_replays": gc_counts,
@@ -203,7 +214,8 @@ def main() -> None:
         f"min) {la0[0]:.1f}/{la0[1]:.1f}/{la0[2]:.1f} at the start, "
         f"{la1[0]:.1f}/{la1[1]:.1f}/{la1[2]:.1f} at the end; wall {data['wall_s']:.0f} s. "
         f"{data['flight']}; the flight's calls replayed into both versions in lockstep, "
-        f"{args.repeats} times warm, once cold. `before`: "
+        f"{args.repeats} times warm, once cold"
+        f"{', each update with its covariance R' if args.mocap_covariance else ''}. `before`: "
         f"{args.before or '(none)'}, `after`: this tree. {fifo_note}",
         "",
         "| mode | version | steps | median [us] | p99 [us] | CPU median [us] | CPU p99 [us] |",

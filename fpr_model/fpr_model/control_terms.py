@@ -35,7 +35,7 @@ def control_terms(model: FprModel, q: np.ndarray, v: np.ndarray, dv: np.ndarray)
     (validate_state)."""
     buf = model._buf
     m, d, T, JM, n = buf.model, buf.data, buf.T, buf.JM, buf.n
-    buf.T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T  # T: v_pin = T v_q
+    buf.set_rotation(q[3:7])  # T: v_pin = T v_q
     v_pin = T.dot(v)  # ndarray.dot: less call overhead than @ at this size
     u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
     a_pin = T.dot(dv)

@@ -28,7 +28,7 @@ def _prepare(
     b = -omega_b x v_b)."""
     buf = model._buf
     m, d, T, JM = buf.model, buf.data, buf.T, buf.JM
-    buf.T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T
+    buf.set_rotation(q[3:7])
     v_pin = T.dot(v)  # ndarray.dot: less call overhead than @ at this size
     u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
     pin.computeJointJacobians(m, d, q)

@@ -163,6 +163,7 @@ class _EvalBuffers(NamedTuple):
     tip_rows: list  #: (tip frame id, J's row slice) per drone
     r_index: np.ndarray  #: flat indices in J of xi_i - xi_p: -[xi_i - xi_p]x is J's columns 3-5
     n: int  #: drones
+    T_index: np.ndarray  #: flat indices in T of its two R^T blocks (set_rotation fills both)
 
     @classmethod
     def for_model(
@@ -174,6 +175,7 @@ class _EvalBuffers(NamedTuple):
         T_blocks = np.lib.stride_tricks.as_strided(
             T, shape=(2, 3, 3), strides=(3 * (st0 + st1), st0, st1), writeable=True
         )
+        blocks = [(r, c) for b in (0, 3) for r in range(b, b + 3) for c in range(b, b + 3)]
         lower = np.tril_indices(n_q, -1)
         # entries (1, 2), (2, 0), (0, 1) of each tip's 3 x 3 block -[r]x: r0, r1, r2
         rows = np.arange(n)[:, None] * 3 + np.array([1, 2, 0])
@@ -190,7 +192,31 @@ class _EvalBuffers(NamedTuple):
             tip_rows=[(f, slice(3 * i, 3 * i + 3)) for i, f in enumerate(tip_frames)],
             r_index=(rows * n_q + np.array([5, 3, 4])).ravel(),
             n=n,
+            T_index=np.ravel_multi_index(tuple(np.array(blocks).T), (n_q, n_q)),
         )
+
+    def set_rotation(self, h: np.ndarray) -> None:
+        """T's blocks to R^T, R the rotation of the unit quaternion h (x, y, z, w; world from
+        platform). On floats, in the order of Eigen's Quaternion::toRotationMatrix (equal to it
+        bit for bit, tested): the Pinocchio call and its transpose cost twice as much, and
+        more with cold caches (every estimator and controller step)."""
+        x, y, z, w = h.tolist()
+        tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+        twx, twy, twz = tx * w, ty * w, tz * w
+        txx, txy, txz = tx * x, ty * x, tz * x
+        tyy, tyz, tzz = ty * y, tz * y, tz * z
+        rt = (
+            1.0 - (tyy + tzz),
+            txy + twz,
+            txz - twy,
+            txy - twz,
+            1.0 - (txx + tzz),
+            tyz + twx,
+            txz + twy,
+            tyz - twx,
+            1.0 - (txx + tyy),
+        )
+        self.T.flat[self.T_index] = rt + rt
 
 
 def _add_chain_joint(
@@ -413,8 +439,8 @@ class FprModel:
         Written for speed (the controller calls it every step): preallocated buffers, few numpy
         calls; each Python-level operation costs 0.1-1 us against ~4 us of Pinocchio work.
         """
-        m, d, T, T_blocks, b, JM, n3, M_lower, M_upper, tip_rows, r_index, n = self._buf
-        T_blocks[:] = pin.Quaternion(q[3:7]).toRotationMatrix().T
+        m, d, T, _, b, JM, n3, M_lower, M_upper, tip_rows, r_index, n, _ = self._buf
+        self._buf.set_rotation(q[3:7])
         v_pin = T.dot(v)  # ndarray.dot: ~0.3 us less call overhead than @ at this size
         # b = d(R^T xi_dot)/dt - R^T xi_ddot = -omega_b x v_b (see the module docstring)
         u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()

@@ -87,3 +87,22 @@ def test_force_acceleration_map_is_m_inverse_j_transpose_from_evaluate():
         a0 = forward_acceleration(model, q, v, f0)
         a1 = forward_acceleration(model, q, v, f0 + df)
         np.testing.assert_allclose(a1 - a0, G @ df, atol=1e-9)
+
+
+def test_set_rotation_is_eigens_rotation_matrix_bit_for_bit():
+    """T's R^T blocks from floats equal Pinocchio's (Eigen's) toRotationMatrix().T exactly, for
+    unit and slightly non-unit quaternions (the filter's are unit to rounding)."""
+    import pinocchio as pin
+
+    model = FprModel(load_description("3dsr"))
+    buf = model._buf
+    rng = np.random.default_rng(3)
+    for i in range(2000):
+        h = rng.normal(size=4)
+        h /= np.linalg.norm(h)
+        if i % 2:
+            h *= 1.0 + 1e-6 * rng.normal()
+        buf.set_rotation(h)
+        want = np.eye(model.n_q)
+        want[0:3, 0:3] = want[3:6, 3:6] = pin.Quaternion(h).toRotationMatrix().T
+        assert np.array_equal(buf.T, want), h
