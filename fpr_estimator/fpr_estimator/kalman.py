@@ -210,7 +210,7 @@ class FprKalmanFilter:
         self._qbf = self.cfg.disturbance_force_density**2 if self.with_b else 0.0
         # G G^T of the force-shaped noise and the configuration it was evaluated at
         self._ggt: np.ndarray | None = None
-        self._ggt_q: np.ndarray | None = None
+        self._ggt_q: list[float] | None = None  # orientation and joints (q[3:])
         self.with_k = self.cfg.model_based and self.cfg.force_scale_density > 0.0
         self.dim = (3 * n if self.with_b else 2 * n) + (1 if self.with_k else 0)
         self._ik = self.dim - 1  # kappa's index in the error state (with_k)
@@ -479,11 +479,13 @@ class FprKalmanFilter:
         re-evaluated. `prepared`: this step's forward dynamics ran at that (q, v)
         (fpr_model.forward_terms)."""
         q = self._q
-        q_lin = self._ggt_q
-        if q_lin is None or float(np.abs(q[3:] - q_lin[3:]).max()) > self.force_map_tolerance:
+        # on floats: four numpy calls on a 6-vector cost more than the comparison, every step
+        q_now, q_lin = q[3:].tolist(), self._ggt_q
+        tol = self.force_map_tolerance
+        if q_lin is None or any(abs(a - b) > tol for a, b in zip(q_now, q_lin, strict=True)):
             G = force_acceleration_map(self.model, q, self._v, prepared=prepared)
             self._ggt = G.dot(G.T)
-            self._ggt_q = q
+            self._ggt_q = q_now
             self._Qf_cache.clear()
         key = (dt, forced)
         Qf = self._Qf_cache.get(key)
@@ -781,17 +783,18 @@ class FprKalmanFilter:
     def estimate(self) -> Estimate:
         """The current estimate (call predict_to first for a given time)."""
         n = self.n_q
-        self._materialize()
-        age = self.t - self.t_last_measurement if self.initialized else math.inf
+        self._materialize()  # then t is _t, and q, v, b, P are computed (the attributes)
+        t = self._t
+        age = t - self.t_last_measurement if self.initialized else math.inf
         return Estimate(
-            t_s=self.t,
-            q=self.q.copy(),
-            v=self.v.copy(),
-            covariance=self.P[: 2 * n, : 2 * n].copy(),
+            t_s=t,
+            q=self._q.copy(),
+            v=self._v.copy(),
+            covariance=self._P[: 2 * n, : 2 * n].copy(),
             measurement_age_s=age,
             stale=(not self.initialized) or age > self.cfg.stale_after_s,
             input_fresh=self._input_fresh,
-            disturbance=self.disturbance if self.with_b else np.zeros(0),
+            disturbance=self._b.copy() if self.with_b else np.zeros(0),
             force_scale=self._k,
             force_scale_sigma=math.sqrt(float(self._P[self._ik, self._ik])) if self.with_k else 0.0,
         )
