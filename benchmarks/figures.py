@@ -86,6 +86,7 @@ def estimator_flight(d: dict) -> list[tuple[str, str, str]]:
 def estimator_floor(d: dict) -> list[tuple[str, str, str]]:
     """The best linear estimator of the paper profile's gusts over the tuned CV filter."""
     fl, cv = d["bench"]["floor_gusts"], d["bench_paper_profile"]["cv_tuned"]
+    pp, mp = d["bench_paper_profile"], d["bench_model_plant"]
     graph = next(
         r
         for r in d["bench"]["design_sweep_d_f"].values()
@@ -100,8 +101,27 @@ def estimator_floor(d: dict) -> list[tuple[str, str, str]]:
             + "; the graph's densities "
             + " / ".join(f"{graph['gusts'][g] / cv[g]:.2f}" for g in GROUPS),
             "≤ 0.5 on every group: out of reach",
-        )
+        ),
+        (
+            "the flight graph's filter per group (docs/estimator.md): velocity RMSE / tuned CV "
+            "on the paper profile, its floor, and on the model plant",
+            "; ".join(
+                f"{g}: {filter_choice(d, g)} ({pp['model'][g] / pp['cv_tuned'][g]:.2f}, floor "
+                f"{fl[g] / cv[g]:.2f}; model plant {mp['model'][g] / mp['cv_tuned'][g]:.2f})"
+                for g in GROUPS
+            ),
+            "model below 1 on the paper profile",
+        ),
     ]
+
+
+def filter_choice(d: dict, group: str) -> str:
+    """The filter the flight graph uses on a coordinate group (docs/estimator.md, "Filter per
+    group"): the model filter where, with the graph's settings, its velocity RMSE is below the
+    tuned CV filter's on the paper profile (the plant the graph flies; the model plant has no
+    gusts), else the CV filter."""
+    pp = d["bench_paper_profile"]
+    return "model" if pp["model"][group] < pp["cv_tuned"][group] else "CV"
 
 
 def estimator_step(d: dict) -> list[tuple[str, str, str]]:
