@@ -248,6 +248,10 @@ class FprKalmanFilter:
         # per coordinate: the group's values, joint_overrides by joint name (fpr_estimator.noise)
         nd = noise.resolve(self.cfg, model.joint_names)
         self._R_default = np.diag(nd.measurement_variance)
+        # the last measurement covariance that passed the checks (symmetrised; never written
+        # into) and its input's bytes (_checked)
+        self._R_key: bytes | None = None
+        self._R_checked: np.ndarray | None = None
         self._qa_model = nd.accel_model
         self._qa_cv = nd.accel_cv
 
@@ -690,14 +694,23 @@ class FprKalmanFilter:
             return "non_unit_quaternion"
         if R is not None:
             R = np.asarray(R, dtype=float)
-            # one reduction for NaN or Inf, LAPACK's Cholesky for positive definiteness: the
-            # flight's MOCAP sends R with every configuration, and np.all(np.isfinite()) and
-            # np.linalg.cholesky's Python layer cost ~90 us a measurement with cold caches
-            if R.shape != (n, n) or not math.isfinite(float(R.sum())):
+            if R.shape != (n, n):
                 return "bad_covariance"
-            R = 0.5 * (R + R.T)
-            if dpotrf(R, lower=1, clean=0)[1] != 0:
-                return "bad_covariance"
+            # fpr_mocap sends R with every configuration, the same one until its fit
+            # re-linearises: an R equal byte for byte to the last accepted one is that one
+            key = R.tobytes()
+            if key == self._R_key:
+                R = self._R_checked
+            else:
+                # one reduction for NaN or Inf, LAPACK's Cholesky for positive definiteness
+                # (np.all(np.isfinite()) and np.linalg.cholesky's Python layer cost ~90 us a
+                # measurement with cold caches)
+                if not math.isfinite(float(R.sum())):
+                    return "bad_covariance"
+                R = 0.5 * (R + R.T)
+                if dpotrf(R, lower=1, clean=0)[1] != 0:
+                    return "bad_covariance"
+                self._R_key, self._R_checked = key, R
         q_meas = q_meas.copy()
         q_meas[3:7] /= h_norm
         return q_meas, R

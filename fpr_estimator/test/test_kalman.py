@@ -157,6 +157,30 @@ def _finite(kf: FprKalmanFilter) -> bool:
     )
 
 
+def test_a_repeated_covariance_is_checked_again_when_it_changes():
+    """_checked reuses the last accepted R when the next one has the same bytes (fpr_mocap's R
+    is the same until its fit re-linearises): the result equals a fresh filter's, and an R
+    changed in place to an indefinite or a NaN one is checked again and refused."""
+    q = MODEL.nominal_configuration()
+    R = np.diag(np.full(9, 1e-6))
+    R[0, 1] = R[1, 0] = 2e-7
+    a, b = FprKalmanFilter(MODEL, FilterConfig()), FprKalmanFilter(MODEL, FilterConfig())
+    for k in range(5):
+        t = 0.005 * k
+        for kf in (a, b):
+            kf.predict_to(t)
+        assert a.update(t, q, R).accepted  # the same array every time: reused from the 2nd
+        b._R_key = None  # b checks every R afresh
+        assert b.update(t, q, R.copy()).accepted
+        assert a._R_key is not None
+        assert np.array_equal(a.v, b.v) and np.array_equal(a.P, b.P)
+    R[0, 0] = -1.0  # in place: the same object, other bytes
+    assert a.update(0.025, q, R).reason == "bad_covariance"
+    R[0, 0] = math.nan
+    assert a.update(0.025, q, R).reason == "bad_covariance"
+    assert a.stats.counts["bad_covariance"] == 2
+
+
 def test_bad_input_leaves_state_finite_and_flags_it():
     kf = _running_filter()
     t = kf.t
