@@ -33,26 +33,21 @@ def _stamp_s(st) -> float:
     return st.sec + st.nanosec * 1e-9
 
 
+def _fly_cmd(out: Path, profile: str, port_slot: int, *sets: str) -> list[str]:
+    """fpr_fly on TRAJECTORY without the video (it has its own test, tests/test_viz_video.py),
+    on this run's ports (port_slot 0-7 of them), `--set` each of `sets`."""
+    port = 17000 + (run_slot() % 400) * 8 + port_slot  # per test run, like the ROS domain id
+    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--no-video", "--profile", profile]
+    cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
+    for item in sets:
+        cmd += ["--set", item]
+    return cmd + ["--timeout", "600"]
+
+
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
     out = tmp_path_factory.mktemp("flight")
-    port = 17000 + (run_slot() % 400) * 8  # per test run, like the ROS domain id
-    cmd = [
-        sys.executable,
-        "-m",
-        "fpr_bringup.fly",
-        "--no-video",  # the video has its own test (tests/test_viz_video.py)
-        "--profile",
-        PROFILE,
-        "--trajectory",
-        TRAJECTORY,
-        "--output",
-        str(out),
-        "--mavlink-base-port",
-        str(port),
-        "--timeout",
-        "600",
-    ]
+    cmd = _fly_cmd(out, PROFILE, 0)
     t0 = time.monotonic()
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     wall = time.monotonic() - t0
@@ -452,23 +447,7 @@ def test_replaying_the_mocap_stream_into_the_estimator_reproduces_its_estimates(
 @pytest.fixture(scope="module")
 def paper_flight(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper_flight")
-    port = 17000 + (run_slot() % 400) * 8 + 4
-    cmd = [
-        sys.executable,
-        "-m",
-        "fpr_bringup.fly",
-        "--no-video",  # the video has its own test (tests/test_viz_video.py)
-        "--profile",
-        "paper",
-        "--trajectory",
-        TRAJECTORY,
-        "--output",
-        str(out),
-        "--mavlink-base-port",
-        str(port),
-        "--timeout",
-        "600",
-    ]
+    cmd = _fly_cmd(out, "paper", 4)
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     print(res.stdout[-6000:])
     return {"out": out, "res": res}
@@ -507,11 +486,8 @@ def test_pipelined_lockstep_flight_completes_with_bounded_errors(tmp_path):
     well as the plain lockstep (ideal, measured 2026-12-17: <= 0.5 mm and <= 0.08 deg mean with
     either b of the estimator; the plain lockstep's bounds are 1 mm and 0.1 deg)."""
     out = tmp_path / "pipelined"
-    port = 17000 + (run_slot() % 400) * 8 + 6
-    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--no-video", "--profile", "ideal"]
-    cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
     # on the default scheduling policy, as CI machines may not grant SCHED_FIFO
-    cmd += ["--set", "command_delay_periods=1", "--set", "rt_priority=0", "--timeout", "600"]
+    cmd = _fly_cmd(out, "ideal", 6, "command_delay_periods=1", "rt_priority=0")
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     print(res.stdout[-4000:])
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
@@ -543,11 +519,7 @@ def test_central_process_flies_the_same_flight_in_one_container(flight, tmp_path
     tracks as the separate processes do, and each node still writes its stamp trace, so
     `fpr_bringup.latency` walks the path through the container."""
     out = tmp_path / "central"
-    port = 17000 + (run_slot() % 400) * 8 + 2
-    cmd = [sys.executable, "-m", "fpr_bringup.fly", "--no-video", "--profile", PROFILE]
-    cmd += ["--trajectory", TRAJECTORY, "--output", str(out), "--mavlink-base-port", str(port)]
-    cmd += ["--set", "central_process=fpr_central", "--set", "recorder_process=fpr_central"]
-    cmd += ["--timeout", "600"]
+    cmd = _fly_cmd(out, PROFILE, 2, "central_process=fpr_central", "recorder_process=fpr_central")
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     print(res.stdout[-4000:])
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
