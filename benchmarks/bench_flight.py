@@ -45,7 +45,8 @@ COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_r
 
 def label(r: dict) -> str:
     mode = "" if r.get("mode", "lockstep") == "lockstep" else f" / {r['mode']}"
-    return f"{r['controller']} / {r['profile']}{mode}"
+    again = f" #{r['repeat']}" if r.get("repeat", 1) > 1 else ""
+    return f"{r['controller']} / {r['profile']}{mode}{again}"
 
 
 def fly(
@@ -155,7 +156,8 @@ def fly(
 def with_emulated_twins(items: list[str]) -> list[str]:
     """The runs to fly: each `px4_sitl` run preceded by its emulated twin (the same controller,
     profile and other modes, the emulated PX4), unless listed already, so that every PX4 SITL
-    Table 3 has the emulated one of the same benchmark run beside it."""
+    Table 3 has the emulated one of the same benchmark run beside it. A run listed again flies
+    again (alternating pairs: `a,b,a,b`)."""
     out: list[str] = []
     for item in items:
         controller, profile, *rest = item.split(":")
@@ -165,8 +167,7 @@ def with_emulated_twins(items: list[str]) -> list[str]:
             twin = ":".join([controller, profile, *(["+".join(others)] if others else [])])
             if twin not in items and twin not in out:
                 out.append(twin)
-        if item not in out:
-            out.append(item)
+        out.append(item)
     return out
 
 
@@ -225,17 +226,21 @@ def main() -> None:
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
     results = []
-    for k, item in enumerate(with_emulated_twins(args.runs.split(","))):
+    runs = with_emulated_twins(args.runs.split(","))
+    for k, item in enumerate(runs):
         controller, profile, *rest = item.split(":")
         mode = rest[0] if rest else "lockstep"
         suffix = "" if mode == "lockstep" else f"_{mode}"
-        out = Path(args.out) / f"{controller}_{profile}{suffix}"
+        repeat = runs[: k + 1].count(item)  # 2, 3, ... for a run listed again
+        again = f"_{repeat}" if repeat > 1 else ""
+        out = Path(args.out) / f"{controller}_{profile}{suffix}{again}"
         # this benchmark's own directory: an earlier run's bag and report must not be read as
         # this one's (fpr_fly refuses a directory that holds a flight)
         shutil.rmtree(out, ignore_errors=True)
         out.mkdir(parents=True)
         print(f"[bench_flight] {controller} / {profile} / {mode} -> {out}", flush=True)
         r = fly(controller, profile, args.trajectory, out, 18000 + 10 * k, mode)
+        r["repeat"] = repeat
         print(f"[bench_flight]   exit {r['exit_code']}, wall {r['wall_s']:.0f} s", flush=True)
         results.append(r)
     paper = {}
