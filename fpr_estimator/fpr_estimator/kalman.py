@@ -49,10 +49,11 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg.lapack import dposv, dpotrf
+from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
 from fpr_estimator import noise
+from fpr_estimator.covariance_check import CovarianceCheck
 from fpr_estimator.filter_config import (  # noqa: F401  (their home was here)
     DEGREE_PARAMETERS,
     INPUT_LAG_MODES,
@@ -219,10 +220,7 @@ class FprKalmanFilter:
         # `estimator:` block), joint_overrides by joint name (fpr_estimator.noise)
         nd = noise.resolve(self.cfg, model.joint_names, model.description.estimator_joint_overrides)
         self._R_default = np.diag(nd.measurement_variance)
-        # the last measurement covariance that passed the checks (symmetrised; never written
-        # into) and its input's bytes (_checked)
-        self._R_key: bytes | None = None
-        self._R_checked: np.ndarray | None = None
+        self._covariance = CovarianceCheck()  # a measurement's R (_checked)
         self._qa_model = nd.accel_model
         self._qa_cv = nd.accel_cv
 
@@ -577,24 +575,9 @@ class FprKalmanFilter:
         if abs(h_norm - 1.0) > 0.01:
             return "non_unit_quaternion"
         if R is not None:
-            R = np.asarray(R, dtype=float)
-            if R.shape != (n, n):
+            R = self._covariance.accepted(R, n)
+            if R is None:
                 return "bad_covariance"
-            # fpr_mocap sends R with every configuration, the same one until its fit
-            # re-linearises: an R equal byte for byte to the last accepted one is that one
-            key = R.tobytes()
-            if key == self._R_key:
-                R = self._R_checked
-            else:
-                # one reduction for NaN or Inf, LAPACK's Cholesky for positive definiteness
-                # (np.all(np.isfinite()) and np.linalg.cholesky's Python layer cost ~90 us a
-                # measurement with cold caches)
-                if not math.isfinite(float(R.sum())):
-                    return "bad_covariance"
-                R = 0.5 * (R + R.T)
-                if dpotrf(R, lower=1, clean=0)[1] != 0:
-                    return "bad_covariance"
-                self._R_key, self._R_checked = key, R
         q_meas = q_meas.copy()
         q_meas[3:7] /= h_norm
         return q_meas, R

@@ -170,9 +170,9 @@ def test_a_repeated_covariance_is_checked_again_when_it_changes():
         for kf in (a, b):
             kf.predict_to(t)
         assert a.update(t, q, R).accepted  # the same array every time: reused from the 2nd
-        b._R_key = None  # b checks every R afresh
+        b._covariance.forget()  # b checks every R afresh
         assert b.update(t, q, R.copy()).accepted
-        assert a._R_key is not None
+        assert a._covariance.key is not None
         assert np.array_equal(a.v, b.v) and np.array_equal(a.P, b.P)
     R[0, 0] = -1.0  # in place: the same object, other bytes
     assert a.update(0.025, q, R).reason == "bad_covariance"
