@@ -1,9 +1,6 @@
-# PX4 SITL airframe of the 3dsr's drones (fpr_sim autopilot backend px4_sitl, docs/px4.md).
-# The airframe is PX4's 10016 `none_iris` (simulator_mavlink in lockstep); every parameter below
-# is set at PX4's start (PX4_PARAM_<name>, etc/init.d-posix/rcS) over that airframe's defaults.
-# Only values that differ from PX4's (v1.17 defaults or none_iris') are listed, each with its
-# reason. The attitude and rate gains (MC_*) are the emulated PX4's (sim.yaml autopilot:), which
-# allocates torque as PX4 does: the same numbers are the same inner loop.
+# PX4 SITL airframe of the 3dsr's drones over PX4's 10016 `none_iris`, set at PX4's start: only
+# values that differ from PX4's v1.17 defaults, each with its reason; the MC_* gains are the
+# emulated PX4's (sim.yaml), which allocates torque as PX4 does (docs/px4.md).
 px4_sitl:
   airframe: none_iris
   parameters:

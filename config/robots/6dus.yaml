@@ -1,8 +1,6 @@
-# 6 drones, each leg a universal joint at the platform, one link, a spherical joint at the drone:
-# n_q = 6 + 6 x 2 = 18. The mounts sit in three pairs 20 deg apart and the two legs of a pair
-# swing 40 deg away from each other, like a Gough-Stewart platform's, so that the platform's yaw
-# is controllable and the drones stay 0.83 m apart (docs/robot_description.md, "The shipped
-# robots").
+# 6 drones, each leg a universal joint at the platform, one link, a spherical joint at the drone
+# (n_q = 18); mounts in three pairs, legs of a pair 40 deg apart, Gough-Stewart-like: yaw is
+# controllable, drones 0.83 m apart (docs/robot_description.md, "The shipped robots").
 name: 6dus
 gravity_m_s2: 9.81
 
