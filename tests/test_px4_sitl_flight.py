@@ -172,9 +172,16 @@ def px4_controller_killed(tmp_path_factory, monkeypatch_module):
             "px4_events_file": str(root / "etc" / "extras" / "all_events.json.xz"),
         },
     )
-    res = tf.run_flight(
-        g, tmp / "out", slot=0, events=[("trajectory started", 3.0, tf.kill("fpr_controller"))]
-    )
+    events = [("trajectory started", 3.0, tf.kill("fpr_controller"))]
+    res = tf.run_flight(g, tmp / "out", slot=0, events=events)
+    # Once in a clean-clone CI run (2026-12-24) drone 1's PX4 flipped 2.6 s after its arm, before
+    # the fault (PX4: "Attitude failure detected", then its failsafe disarmed it; the other two
+    # had armed 0.5 s earlier): not the behaviour under test, so that flight is flown once more,
+    # said here. Why it flipped is not known yet (see the notes of issue 28).
+    flipped = [k for k in (1, 2, 3) if "Attitude failure detected" in tf.log_text(res, f"relay{k}")]
+    if flipped:
+        print(f"PX4 of drone(s) {flipped} detected an attitude failure: flying once more")
+        res = tf.run_flight(g, tmp / "out2", slot=0, events=events)
     return res
 
 
