@@ -11,7 +11,7 @@ import time
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from fpr_bringup.flight_sequence import FlightError, Phase, drones_to_land
+from fpr_bringup.flight_sequence import FlightError, Phase
 from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
 from fpr_msgs.msg import ControllerDiagnostics, State
 
@@ -33,8 +33,9 @@ class Landing:
             time.sleep(0.02)
         return True
 
-    def land(self) -> None:
-        """Abort path, before disarming: land first (module docstring, steps a and b)."""
+    def land(self, targets: tuple[str, ...]) -> None:
+        """Abort path, before disarming: land first (module docstring, steps a and b); targets:
+        the relays whose drone may be in the air (the sequence's Request.drones)."""
         self.phase = Phase.LANDING
         ctrl = self.get_parameter("controller_node").value
         with self.lock:
@@ -58,7 +59,7 @@ class Landing:
         # every autopilot to AUTO.LAND now: left to its offboard-loss failsafe, each would fly
         # the last set-point for COM_OF_LOSS_T more (seen: 18 N on every drone after a link
         # loss, a climb from 1.3 to 3 m, then a fall at 3 m/s)
-        landing, targets = [], self.landing_targets()
+        landing = []
         for r in self.relays:
             if r.name not in targets:
                 self.say(
@@ -70,8 +71,6 @@ class Landing:
                 ok, why = res.success, res.message
             except FlightError as exc:
                 ok, why = False, str(exc)
-                if "not available" in why or self.relay_silent(r):
-                    self.unreachable.add(r.name)
             if ok:
                 landing.append(r.name)
             else:
@@ -107,25 +106,6 @@ class Landing:
         if self._wait_sim("every autopilot in its failsafe", none_offboard, 10.0, 120):
             self.say("landing: every autopilot left OFFBOARD (landing)")
         self.wait_touchdown()
-
-    def landing_targets(self) -> list[str]:
-        """The relays whose drone may be in the air (flight_sequence.drones_to_land; a status is
-        fresh within part_timeout_s)."""
-        t_out = float(self.get_parameter("part_timeout_s").value)
-        now = time.monotonic()
-        with self.lock:
-            status = dict(self.status)
-            ages = {i: now - self.status_wall.get(i, -math.inf) for i in status}
-        drones = [(r.drone_index, r.name) for r in self.relays if r.name not in self.unreachable]
-        return drones_to_land(drones, status, ages, t_out, self.arming_began)
-
-    def relay_silent(self, relay) -> bool:
-        """No status from this relay for part_timeout_s: a call it did not answer means it is
-        gone (a live relay publishes its status at status_rate_hz)."""
-        t_out = float(self.get_parameter("part_timeout_s").value)
-        with self.lock:
-            seen = self.status_wall.get(relay.drone_index, -math.inf)
-        return time.monotonic() - seen > t_out
 
     def _left_offboard(self, relays) -> bool:
         """Every one of these relays' autopilots reports not being in OFFBOARD. Only fresh

@@ -149,12 +149,6 @@ class Director(Landing, Node):
         self.status: dict[int, DroneStatus] = {}
         self.status_wall: dict[int, float] = {}
         self.diag_wall = -math.inf
-        #: relays found not there at all in the landing: not asked again (each call waited its
-        #: timeout)
-        self.unreachable: set[str] = set()
-        #: OFFBOARD or arm was asked: from then on a drone not heard lately may be armed, and
-        #: the landing addresses it (flight_sequence.drones_to_land)
-        self.arming_began = False
         #: the go gate (wait_for_go)
         self.go_phase = GoPhase.BEFORE
         self._go = threading.Event()
@@ -414,10 +408,8 @@ class Director(Landing, Node):
                 self.transition(r.target, r.transition)
                 return Result(True)
             case Do.SET_OFFBOARD | Do.START_TRAJECTORY:
-                self.arming_began = self.arming_began or r.do is Do.SET_OFFBOARD
                 res = self.call(Trigger, f"{node}/{r.do}", Trigger.Request(), r.timeout_s)
             case Do.ARM | Do.DISARM:
-                self.arming_began = self.arming_began or r.do is Do.ARM
                 req = SetBool.Request(data=r.do is Do.ARM)
                 res = self.call(SetBool, f"{node}/arm", req, r.timeout_s)
             case Do.FEASIBILITY:
@@ -435,7 +427,7 @@ class Director(Landing, Node):
                 self.bringup_drone_m = self._drone_positions()
                 return Result(True)
             case Do.LAND:
-                self.land()
+                self.land(r.drones)
                 return Result(True)
             case _:
                 raise ValueError(f"unknown request {r.do!r}")

@@ -117,13 +117,15 @@ class Do(StrEnum):
 class Request:
     """One thing for the node to do (a service call, mostly) before it observes again.
     timeout_s: the call's answer timeout [s wall] (None: step_timeout_s); retry_s: GET_STATE
-    asked again for this long [s wall] (None: once)."""
+    asked again for this long [s wall] (None: once); drones: LAND's relays, those whose drone
+    may be in the air (drones_to_land, decided here and nowhere else)."""
 
     do: Do
     target: str = ""
     transition: str | None = None
     timeout_s: float | None = None
     retry_s: float | None = None
+    drones: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -499,7 +501,7 @@ class FlightSequence:
                 raise FlightError("flight did not finish within flight_timeout_s")
             yield WATCH_PERIOD_S
         self.phase = Phase.LANDING
-        yield from self._call(Request(Do.LAND))
+        yield from self._call(Request(Do.LAND, drones=tuple(self._landing_targets())))
 
     def _check_parts(self) -> None:
         """Abort (FlightError) when a part of the flight is gone: see part_lost. A gap of more
@@ -549,7 +551,9 @@ class FlightSequence:
                 if res.error is not None:
                     self.say(f"warning: {res.error}")
                     gone.add(name)  # not even its state within the wait
-            res = yield from self._ask(Request(Do.LAND))
+            # judged on the statuses now: a restarted relay may have reported since
+            land_now = tuple(n for n in self._landing_targets() if n not in gone)
+            res = yield from self._ask(Request(Do.LAND, drones=land_now))
             if res.error is not None:
                 self.say(f"warning: {res.error}")
         self.phase = Phase.SHUTDOWN

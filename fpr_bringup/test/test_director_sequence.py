@@ -270,6 +270,27 @@ def test_a_link_lost_in_flight_aborts_and_lands_everyone():
     assert 2.0 < w.walls[k] - (silent_s[0] - 0.1) <= 2.1 + 1e-9
 
 
+def test_the_landing_names_the_drones_that_may_be_in_the_air_and_no_other():
+    """The machine alone decides which drones the landing addresses (drones_to_land): a drone
+    reported disarmed is not commanded to land; a drone unheard since arming began is, as
+    are the armed ones; the nominal end names every armed drone."""
+    w = World(trajectory_s=10.0)
+
+    def fault(w: World) -> None:
+        w.drone(0, armed=False, offboard_active=False, flight_mode="AUTO.LAND")  # its failsafe
+        w.silent.add(2)  # drone 3 unheard: it may still fly
+
+    w.hooks.append(when(in_phase(Phase.FLIGHT, 1.0), fault))
+    w.run()
+    assert w.aborted_with() is not None
+    lands = [r.drones for r in w.requests if r.do is Do.LAND]
+    assert lands and all(d == ("relay2", "relay3") for d in lands), lands
+    nominal = World().run()
+    assert [r.drones for r in nominal.requests if r.do is Do.LAND] == [
+        ("relay1", "relay2", "relay3")
+    ]
+
+
 def test_a_drone_out_of_offboard_in_flight_is_its_failsafe_firing():
     w = World(trajectory_s=10.0)
     w.hooks.append(

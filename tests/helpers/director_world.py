@@ -93,8 +93,9 @@ class World:
         elif r.do is Do.FEASIBILITY:
             return Result(True, "every thrust within limits, margin 3.1 N")
         elif r.do is Do.LAND:
-            for k, _ in RELAYS:
-                self.drone(k, offboard_active=False, flight_mode="AUTO.LAND")
+            for k, name in RELAYS:
+                if name in r.drones:
+                    self.drone(k, offboard_active=False, flight_mode="AUTO.LAND")
         return Result(True)
 
     def controller(self) -> ControllerObs | None:
