@@ -73,7 +73,20 @@ def prepare_relay_rig() -> None:
 
     sys.path.insert(0, str(REPO / "fpr_mavlink_bridge"))
     os.environ["MAVLINK20"] = "1"
-    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
+    claim_own_domain()
+
+
+def claim_own_domain() -> None:
+    """ROS_DOMAIN_ID (unless the caller set one) from a slot this process holds a lock on, as
+    the tests do (tests/helpers/slot.py): no other run on this machine shares it."""
+    import sys
+
+    if "ROS_DOMAIN_ID" in os.environ:
+        return
+    sys.path.insert(0, str(REPO))
+    from tests.helpers.slot import DOMAIN_BASE, claim_slot
+
+    os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_BASE + claim_slot(os.getpid()))
 
 
 class UdpPeer:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_results  # noqa: E402
+from _common import claim_own_domain, machine, write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_RUNS = (
@@ -224,7 +224,7 @@ def main() -> None:
         "--name", default="bench_flight", help="results file name (benchmarks/results/NAME.*)"
     )
     args = ap.parse_args()
-    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
+    claim_own_domain()
     results = []
     runs = with_emulated_twins(args.runs.split(","))
     for k, item in enumerate(runs):

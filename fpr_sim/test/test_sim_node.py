@@ -19,6 +19,7 @@ from fpr_msgs.msg import DroneCommand, MocapFrame, State
 from fpr_sim.core import Simulator, hover_commands, load_sim_config
 from fpr_sim.realism import load_realism
 from fpr_sim.sim_node import SimNode
+from tests.helpers.slot import run_slot
 
 
 def _pose_tuple(pose) -> tuple[float, ...]:
@@ -156,7 +157,7 @@ def test_pipelined_lockstep_publishes_a_period_only_once_the_last_frame_is_answe
 
     ctx = Context()
     rclpy.init(context=ctx)
-    base_port = 24000 + int(os.environ.get("FPR_TEST_SLOT", os.getpid() % 200)) * 3
+    base_port = 24000 + run_slot() * 3
     node = SimNode(
         context=ctx,
         parameter_overrides=[
