@@ -140,7 +140,7 @@ nodes:
     # or the lockstep sim would wait lockstep_max_wait_s (1 s) for it
     # use_sim_time false: from the frame topic its clock serves only its latency statistic, and
     # off /clock it is not woken at every period's start, just before the frame it must handle
-    # (MOCAP -> relay latency median 2.64 -> 2.43 ms, docs/operations.md)
+    # (docs/operations.md, "Where the latency goes")
     parameters:
       use_sim_time: false
       robot: "${robot}"

@@ -26,19 +26,17 @@ fpr_controller:
     # alpha_dv - W b, W per coordinate in [0, 1], each W b component clamped to
     # disturbance_limit [m/s^2 | rad/s^2]. With fpr_estimator's force-shaped b (estimator.yaml,
     # disturbance_force_density): 1 on x, y, 0.5 on z and the orientation (Table 2, paper,
-    # seed 1, headless: z 1.05 -> 0.73 cm with z, ideal z 0.3 mm), none on the joints (0.25
-    # there: legs 1.49 -> 1.35 deg, roll 1.16 -> 1.20). With the isotropic b (disturbance_density
-    # 0.25) it was x, y only. 0 everywhere: the paper's law (docs/controller.md, "Disturbance
-    # compensation").
+    # headless), none on the joints (compensating them lifts the robot during a MOCAP-dropout
+    # HOLD). 0 everywhere: the paper's law (docs/controller.md, "Disturbance compensation";
+    # the trials: benchmarks/results/controller_tuning_history.md).
     disturbance_compensation_position: [1.0, 1.0, 0.5]
     disturbance_compensation_orientation: [0.5]
     disturbance_compensation_joints: [0.0]
     disturbance_limit: 5.0
     # Block 3 lead on the force direction (supervisor.Controller._lead_forces): the emulated
     # PX4's attitude loop follows its set-point like a first-order lag of 1 / MC_ROLL_P =
-    # 0.15 s; commanding z_i + 0.15 s dz_i/dt undoes it (ideal profile, ci_segment, headless:
-    # z 0.38 -> 0.09 cm, legs 0.6 -> 0.2 deg). The rate is low-passed at 20 ms against the
-    # estimate's noise.
+    # 0.15 s; commanding z_i + 0.15 s dz_i/dt undoes most of it. The rate is low-passed at 20 ms
+    # against the estimate's noise.
     attitude_lead_s: 0.15       # [s], 0: off; set to 1 / MC_ROLL_P of the real drones
     attitude_lead_filter_s: 0.02  # [s]
     # baseline law only: per world axis (1 or 3 values [x, y, z]), a standard position controller

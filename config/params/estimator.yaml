@@ -11,7 +11,7 @@ fpr_estimator:
     accel_density_angular: 0.05    # [rad/s^2/sqrt(Hz)] (0.15 with the isotropic b)
     accel_density_joint: 0.05      # [rad/s^2/sqrt(Hz)] (0.15 with the isotropic b)
     disturbance_density: 0.0       # random walk of the disturbance acceleration b, the same on
-                                   # every coordinate [(m|rad)/s^3/sqrt(Hz)] (0.25 until 2026-12-17)
+                                   # every coordinate [(m|rad)/s^3/sqrt(Hz)] (0: off)
     disturbance_force_density: 0.5 # random walk of forces on the drones, into b by M^-1 J^T
                                    # [N/s/sqrt(Hz)] (0: off; docs/estimator.md). b exists when
                                    # either density is > 0; the controller cancels it

@@ -17,11 +17,11 @@ fpr_mocap:
     sigma_rotation_deg: 0.5
     # Fit q to the platform's pose and every drone's position at once (weighted least squares,
     # fpr_estimator/bodies.py). The drones sit ~1 m out on the legs: on the 3-DSR with the sigmas
-    # above, the platform orientation's noise drops from 0.5 to 0.04-0.08 deg and the legs' from
-    # 0.7 to 0.09 deg (1 sigma; benchmarks/bench_mocap_solver.py). Needs the drone bodies' origins
-    # at the spherical joints, as the description's leg lengths put them (docs/estimator.md, "The
-    # MOCAP fit"). false: the platform from
-    # its own body, each leg from its leg bodies (or its drone when they are not tracked).
+    # above, the platform orientation's and the legs' noise drop several times
+    # (benchmarks/bench_mocap_solver.py, benchmarks/results/bench_mocap_solver.md). Needs the
+    # drone bodies' origins at the spherical joints, as the description's leg lengths put them
+    # (docs/estimator.md, "The MOCAP fit"). false: the platform from its own body, each leg from
+    # its leg bodies (or its drone when they are not tracked).
     fit_platform_and_drones: true
     fit_max_rms_sigma: 2.5       # refuse the fit above this residual rms per redundant degree,
                                  # sqrt(chi^2 / (m - n_q)) [sigma] (honest noise ~1, the largest

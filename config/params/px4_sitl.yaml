@@ -31,8 +31,8 @@ px4_sitl:
         carries a third of the robot, 12.3 N = rel(0.70) x 18 N, not the lone drone's 0.5961
     # Attitude gains: the paper's PX4 (v1.7.3, section 5.2) and the emulated PX4 (sim.yaml) use
     # 6.5 1/s; this PX4's (v1.17) default is 4.0, whose slower attitude response (63 % in
-    # ~0.25 s instead of ~0.15 s) left the cascade controller oscillating after the release
-    # (measured: growing 1 Hz roll oscillation within 3 s, flight lost).
+    # ~0.25 s instead of ~0.15 s) leaves the cascade controller in a growing roll oscillation
+    # after the release.
     MC_ROLL_P: {value: 6.5, why: "the paper's PX4 v1.7.3 default and the emulation's (v1.17: 4.0)"}
     MC_PITCH_P: {value: 6.5, why: "as MC_ROLL_P"}
     # Rate gains of roll and pitch: this airframe's, sqrt(2) x PX4's defaults (0.15, 0.2, 0.003,

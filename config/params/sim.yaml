@@ -8,7 +8,7 @@ fpr_sim:
     realism_profile: ideal           # ideal | paper (see realism.yaml)
     seed: 0                          # seeds every random effect of the profile (reproducible runs)
     thrust_curve_file: thrust_curve.yaml   # shared with fpr_mavlink_bridge (normalized <-> N)
-    # Physics step 1 ms: the brief's 1 kHz; MuJoCo's semi-implicit Euler is stable here.
+    # Physics step 1 ms (1 kHz); MuJoCo's semi-implicit Euler is stable here.
     physics_rate_hz: 1000.0
     # Control period: commands are taken (and, in lockstep, awaited) once per period. 5 ms =
     # the paper's 200 Hz MOCAP/controller rate (section 5.2).
