@@ -53,7 +53,7 @@ fpr_controller:
     max_cond: 10000.0           # cond(J) above this counts as singular (Table 2: 5.7 - 7.0)
     cond_refresh_steps: 200     # exact cond(J) (SVD) in diagnostics every 200 steps (guard: every step)
     heading_offset_deg: 0.0     # drone x along the leg: X-quad arms 45 deg clear of it (+ frame: 45)
-    idle_output: min_thrust     # before start: min_thrust | hover (attitude = hover direction)
+    idle_output: min_thrust     # before start: min_thrust | hover (open loop) | hold (closed loop)
     feasibility_margin_n: 0.0   # refuse to start when any drone needs more than max - margin
     frame_id: world
     autostart: true
