@@ -45,7 +45,7 @@ nominal:
 # a force on one drone moves its two-joint leg 2.4x as much as on the 3-DSR (M^-1 J^T, 0.5 N
 # per drone: 1.69 against 0.71 rad/s^2 rms), so the same unmodelled forces (gusts, mass
 # errors) need a stiffer joint loop; K_p 35 instead of controller.yaml's 23 on every joint
-# coordinate (benchmarks/results/bench_robots_ideal_target.md). The gain proposal's thrust
+# coordinate (benchmarks/results/bench_robots_6dus_joint_kp35.md). The gain proposal's thrust
 # margin allows it (a = 3.65 rad/s on the joints: K_p 40).
 controller:
   joint_overrides:
