@@ -85,3 +85,18 @@ def test_a_topic_outside_the_table_is_refused():
         qos.profile("/no/such/topic")
     assert qos.profile("/fpr/state", depth=7).depth == 7
     assert qos.from_profile(qos.to_profile(INTERFACE_TOPICS["/fpr/state"][1])).depth == 1
+
+
+@pytest.mark.parametrize(
+    "name, topic",
+    [("STATE_READER_QOS", "/fpr/state"), ("COMMAND_READER_QOS", "/fpr/drone2/command")],
+)
+def test_the_readers_of_keep_last_1_topics_keep_a_queue(name, topic):
+    """Issue 26, finding 3: on a keep-last-1 reader a second publisher's message takes the place
+    of the graph's own. The readers keep READER_DEPTH, with the writers' other policies (a
+    reader's depth is its own: it matches a keep-last-1 writer)."""
+    prof, want = getattr(qos, name), contract_for(topic)[1]
+    assert want.depth == 1 and prof.depth == qos.READER_DEPTH >= 10
+    assert prof.history == HistoryPolicy.KEEP_LAST
+    assert qos.from_profile(prof).reliability == want.reliability
+    assert qos.from_profile(prof).durability == want.durability

@@ -47,6 +47,15 @@ SENSOR_QOS = profile("/mocap/frame")
 STATE_QOS = profile("/fpr/state")
 #: /fpr/drone<k>/command: reliable, keep last 1 (only the newest set-point counts)
 COMMAND_QOS = profile("/fpr/drone1/command")
+#: what the readers of /fpr/state and the commands keep: a second publisher's message must not
+#: take the place of the graph's own before the reader takes it (keep last 1 on a topic is one
+#: message from any writer). Each reader judges every message and uses the newest it accepts
+#: (fpr_common.ros.take_queued); the writers keep last 1 (docs/operations.md, "Senders")
+READER_DEPTH = 10
+#: the controller's /fpr/state reader: STATE_QOS with READER_DEPTH
+STATE_READER_QOS = profile("/fpr/state", depth=READER_DEPTH)
+#: the relays' and the estimator's /fpr/drone<k>/command readers: COMMAND_QOS with READER_DEPTH
+COMMAND_READER_QOS = profile("/fpr/drone1/command", depth=READER_DEPTH)
 #: /fpr/drone<k>/status: reliable; the relay keeps the last 5
 STATUS_QOS = profile("/fpr/drone1/status", depth=5)
 #: /diagnostics: reliable, keep last 10 (what diagnostic_aggregator subscribes with)

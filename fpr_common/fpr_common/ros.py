@@ -128,6 +128,19 @@ def publishers_of(node, topic: str) -> list[str]:
     return sorted(out)
 
 
+def take_queued(sub) -> list:
+    """Every message still queued on subscription `sub`, oldest first, taken now (from inside its
+    callback: the executor then finds none left for those). A reader with a queue deeper than one
+    (fpr_common.qos.READER_DEPTH) judges them all with the one it was called with and uses the
+    newest it accepts: what a keep-last-1 reader would have used, without a stranger's message
+    taking the place of the graph's own."""
+    out = []
+    with sub.handle:
+        while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+            out.append(taken[0])
+    return out
+
+
 def integers_as_doubles(node, names) -> None:
     """Let a user type `-p wait_timeout_s:=30` for a double parameter: an integer given for one
     of `names` becomes that float before the node declares it (rclpy would refuse it as the

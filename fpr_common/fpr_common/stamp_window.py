@@ -13,10 +13,12 @@ Two references:
   accepted when s_a - window_s <= s <= s_a + rate_max (t - t_a) + window_s (stamps advance no
   faster than rate_max times the receiver's clock). After `reanchor_after` consecutive
   rejections that are consistent among themselves by the same rule (the stamp clock really
-  jumped or ran faster: a simulator restarted, a long gap), the last of them is accepted and
-  becomes the reference (counted ``stamp_reanchored``); a lone bad stamp between good ones never
-  does. The first `reanchor_after` - 1 messages are rejected (``stamp_no_reference``) for the
-  same reason: a lone first message cannot set the reference.
+  jumped or ran faster: a simulator restarted, a long gap), with nothing accepted for
+  `reanchor_quiet_s` of the receiver's clock, the last of them is accepted and becomes the
+  reference (counted ``stamp_reanchored``); a lone bad stamp between good ones never does, nor
+  a stranger's consistent stream between the good messages of a stream that goes on. The first
+  `reanchor_after` - 1 messages are rejected (``stamp_no_reference``) for the same reason: a
+  lone first message cannot set the reference.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ class StampWindow:
         *,
         rate_max: float = 1.0,
         reanchor_after: int = 5,
+        reanchor_quiet_s: float = 1.0,
     ) -> None:
         if not (math.isfinite(window_s) and window_s > 0.0):
             raise ValueError(f"stamp window_s = {window_s}: must be a positive number of seconds")
@@ -67,10 +70,13 @@ class StampWindow:
             raise ValueError(f"stamp rate_max = {rate_max}: must be positive")
         if reanchor_after < 2:
             raise ValueError(f"stamp reanchor_after = {reanchor_after}: must be >= 2")
+        if not (math.isfinite(reanchor_quiet_s) and reanchor_quiet_s >= 0.0):
+            raise ValueError(f"stamp reanchor_quiet_s = {reanchor_quiet_s}: must be >= 0 s")
         self.window_s = float(window_s)
         self.reference = reference
         self.rate_max = float(rate_max)
         self.reanchor_after = int(reanchor_after)
+        self.reanchor_quiet_s = float(reanchor_quiet_s)
         self.counts: Counter[str] = Counter()
         self.accepted = 0
         self.last_rejection = ""
@@ -85,6 +91,7 @@ class StampWindow:
             self.reference,
             rate_max=self.rate_max,
             reanchor_after=self.reanchor_after,
+            reanchor_quiet_s=self.reanchor_quiet_s,
         )
 
     @property
@@ -143,8 +150,13 @@ class StampWindow:
         self._rejected.append((s, now))
         del self._rejected[: -self.reanchor_after]
         run = self._rejected
-        if len(run) == self.reanchor_after and all(
-            not self._follows(a, b[0], b[1]) for a, b in zip(run, run[1:], strict=False)
+        # the stream judged by the reference must have gone quiet: a stranger's consistent
+        # copies between its messages (5 or more at a high rate) must not take it over
+        quiet = self._anchor is None or now - self._anchor[1] >= self.reanchor_quiet_s
+        if (
+            quiet
+            and len(run) == self.reanchor_after
+            and all(not self._follows(a, b[0], b[1]) for a, b in zip(run, run[1:], strict=False))
         ):
             if self._anchor is not None:
                 self.counts["stamp_reanchored"] += 1

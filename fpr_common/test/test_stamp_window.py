@@ -75,12 +75,35 @@ def test_tracked_interleaved_bad_stream_never_reanchors():
 
 def test_tracked_reanchors_on_a_real_jump_only_after_consistent_run():
     """A simulator restarted (stamps back to 0) or a gap the stamps crossed faster than the
-    wall clock: after reanchor_after consistent messages the new time base is followed."""
+    wall clock: after reanchor_after consistent messages, with nothing accepted for
+    reanchor_quiet_s, the new time base is followed."""
     w = StampWindow(0.05, "tracked", reanchor_after=5)
-    _stream(w, 50.0, 100.0, 10)
-    res = _stream(w, 0.0, 100.3, 8)
-    assert res[:4] == ["stamp_too_old"] * 4 and res[4:] == [""] * 4
+    _stream(w, 50.0, 100.0, 10)  # last accepted at 100.18 s
+    res = _stream(w, 0.0, 100.3, 60)  # the restarted stream, from 100.3 s
+    first = res.index("")
+    assert set(res[:first]) == {"stamp_too_old"} and set(res[first:]) == {""}, res
+    # accepted once 1 s (reanchor_quiet_s) has passed since 100.18 s, not after 5 messages
+    assert 100.3 + first * 0.02 >= 100.18 + 1.0 > 100.3 + (first - 1) * 0.02
     assert w.counts["stamp_reanchored"] == 1
+    quick = StampWindow(0.05, "tracked", reanchor_after=5, reanchor_quiet_s=0.0)
+    _stream(quick, 50.0, 100.0, 10)
+    res = _stream(quick, 0.0, 100.3, 8)
+    assert res[:4] == ["stamp_too_old"] * 4 and res[4:] == [""] * 4
+
+
+def test_tracked_a_strangers_consistent_stream_between_good_messages_never_reanchors():
+    """Issue 26, finding 3: a stranger republishing the flight 1 s late at a high rate puts five
+    or more consistent old stamps between two good messages; the good stream goes on, so it
+    keeps the reference (before reanchor_quiet_s, the stranger's stream took it over and every
+    good message was then rejected as from the future)."""
+    w = StampWindow(0.05, "tracked", reanchor_after=5)
+    _stream(w, 10.0, 100.0, 10)
+    for i in range(10, 300):
+        now = 100.0 + i * 0.02
+        assert w.check(10.0 + i * PERIOD, now) == "", i
+        for j in range(8):  # eight copies of the last good message, 1 s older
+            assert w.check(10.0 + i * PERIOD - 1.0, now + 0.001 * (j + 1)) == "stamp_too_old"
+    assert w.counts["stamp_reanchored"] == 0 and w.counts["stamp_too_old"] == 290 * 8
 
 
 def test_tracked_stamps_faster_than_clock_within_window_between_messages():
@@ -95,6 +118,8 @@ def test_bad_arguments_are_refused():
         StampWindow(0.0)
     with pytest.raises(ValueError, match="reference"):
         StampWindow(0.1, "wall")
+    with pytest.raises(ValueError, match="reanchor_quiet_s"):
+        StampWindow(0.1, "tracked", reanchor_quiet_s=-1.0)
 
 
 class _T:

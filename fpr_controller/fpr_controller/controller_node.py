@@ -37,8 +37,8 @@ from std_srvs.srv import Trigger
 from fpr_common import params
 from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions
 from fpr_common.node_main import run_node
-from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
-from fpr_common.ros import publishers_of
+from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_READER_QOS
+from fpr_common.ros import publishers_of, take_queued
 from fpr_controller import gains
 from fpr_controller.config import ConfigurationError, ControllerConfig, make_gains
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
@@ -199,6 +199,7 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
         self.controller: Controller | None = None
         self.feasibility: FeasibilityReport | None = None
         self._entities: list[Any] = []
+        self._state_sub: Any = None
         self._timer = None
         self._active = False
         self._last_diag_state = -1
@@ -280,9 +281,11 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
         )
         self._diag_pub = self.create_lifecycle_publisher(DiagnosticArray, "/diagnostics", LOG_QOS)
         self._entities = [*self._cmd_pubs, self._ref_pub, self._cdiag_pub, self._diag_pub]
-        self._entities.append(
-            self.create_subscription(StateMsg, "/fpr/state", self._on_state, STATE_QOS)
+        # a queue: a second publisher's state cannot displace the estimator's (_on_state)
+        self._state_sub = self.create_subscription(
+            StateMsg, "/fpr/state", self._on_state, STATE_READER_QOS
         )
+        self._entities.append(self._state_sub)
         self._entities.append(self.create_service(Trigger, "~/start_trajectory", self._on_start))
         self._entities.append(self.create_service(Trigger, "~/stop_trajectory", self._on_stop))
         log.info(
@@ -356,12 +359,24 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
 
     # ---------------------------------------------------------------------------- callbacks
     def _on_state(self, msg: StateMsg) -> None:
+        """Every state queued is judged in order, one step on the newest whose stamp passes (a
+        keep-last-1 reader's state, without a stranger's taking its place)."""
         if self.controller is None:
             return
+        answered = None
+        for m in (msg, *take_queued(self._state_sub)):
+            if self._take_state(m):
+                answered = m.header.stamp
+        if answered is not None and self._active and self._trigger == "state":
+            self._compute_and_publish(self._now(), answered)
+
+    def _take_state(self, msg: StateMsg) -> bool:
+        """Judge one state and cache it if valid; False when its stamp is rejected (no step
+        answers it)."""
         if self.stamp_window.check(_stamp_s(msg.header.stamp), self._now()):
             # never cached, and no step: its commands would carry the bad stamp to the drones
             self.controller.note_rejection(f"state rejected: {self.stamp_window.last_rejection}")
-            return
+            return False
         m = self.model
         q = np.empty(m.nq_config)
         p, o = msg.platform.position, msg.platform.orientation
@@ -386,8 +401,7 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
                 stale=bool(msg.stale),
                 disturbance=msg.disturbance_acceleration,
             )
-        if self._active and self._trigger == "state":
-            self._compute_and_publish(self._now(), msg.header.stamp)
+        return True
 
     def _on_timer(self) -> None:
         if self._active:

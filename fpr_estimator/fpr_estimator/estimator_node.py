@@ -235,7 +235,9 @@ class EstimatorNode(Node):
                 DroneCommand,
                 f"/fpr/drone{k + 1}/command",
                 lambda msg, k=k: self._on_command(k, msg),
-                qos.COMMAND_QOS,
+                # a queue: a stranger's command cannot displace the controller's; each is
+                # judged in order, the newest accepted is the drone's force
+                qos.COMMAND_READER_QOS,
             )
         self._last_update_wall = math.nan
         self._latency_s = math.nan

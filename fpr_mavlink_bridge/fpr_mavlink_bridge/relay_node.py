@@ -48,8 +48,13 @@ from std_srvs.srv import SetBool, Trigger  # noqa: E402
 from fpr_common import params  # noqa: E402
 from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions  # noqa: E402
 from fpr_common.node_main import run_node  # noqa: E402
-from fpr_common.qos import COMMAND_QOS, DIAGNOSTICS_QOS, SENSOR_QOS, STATUS_QOS  # noqa: E402
-from fpr_common.ros import publishers_of  # noqa: E402
+from fpr_common.qos import (  # noqa: E402
+    COMMAND_READER_QOS,
+    DIAGNOSTICS_QOS,
+    SENSOR_QOS,
+    STATUS_QOS,
+)
+from fpr_common.ros import publishers_of, take_queued  # noqa: E402
 from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
 from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
@@ -220,10 +225,13 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         k = index + 1
         self._command_topic = f"/fpr/drone{k}/command"
         self._status_topic = f"/fpr/drone{k}/status"
+        # a queue: a second publisher's command cannot displace the controller's (_on_command)
+        self._command_sub = self.create_subscription(
+            DroneCommand, self._command_topic, self._on_command, COMMAND_READER_QOS
+        )
+        self._forwarded_stamp_s = -math.inf
         self._entities = [
-            self.create_subscription(
-                DroneCommand, self._command_topic, self._on_command, COMMAND_QOS
-            ),
+            self._command_sub,
             self.create_timer(1.0 / cfg.setpoint_rate_hz, self._on_tick, clock=self._steady),
             self.create_timer(
                 1.0 / float(self._p("status_rate_hz")), self._on_status, clock=self._steady
@@ -381,33 +389,51 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         return time.monotonic()
 
     def _on_command(self, msg: DroneCommand) -> None:
+        """Every command queued is judged in order; the newest accepted is forwarded, never one
+        stamped before the last forwarded (a keep-last-1 reader's command, without a stranger's
+        taking its place)."""
+        msgs = [msg, *take_queued(self._command_sub)]
         with self._lock:
-            self._on_command_locked(msg)
+            self._on_commands_locked(msgs)
 
-    def _on_command_locked(self, msg: DroneCommand) -> None:
+    def _on_commands_locked(self, msgs: list[DroneCommand]) -> None:
         core = self._core
         if core is None:
             return
-        q = msg.attitude
-        cmd = Command(
-            int(msg.drone_index),
-            str(msg.drone_name),
-            float(msg.thrust_n),
-            (float(q.x), float(q.y), float(q.z), float(q.w)),
-            int(msg.mode),
-            msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
-        )
-        # every stamp feeds the offset, rejected ones too: a clock beyond the stamp window must
-        # still be reported as the reason; a stranger's far-off stamp can only refuse arming
-        self._clock_offset.add(cmd.stamp_s, time.time())
-        # the stamp against this node's ROS clock (not _now's monotonic one); counted apart too
-        why = self.stamp_window.check(cmd.stamp_s, self.get_clock().now().nanoseconds * 1e-9)
-        if why == "stamp_no_reference":
-            pass  # the first commands of a tracked stream: counted in count_stamp_* only
-        elif why:
-            core.reject_command(self.stamp_window.last_rejection)
-        else:
-            core.on_command(cmd, self._now())
+        newest = None
+        reanchored = self.stamp_window.counts["stamp_reanchored"]
+        for msg in msgs:
+            q = msg.attitude
+            cmd = Command(
+                int(msg.drone_index),
+                str(msg.drone_name),
+                float(msg.thrust_n),
+                (float(q.x), float(q.y), float(q.z), float(q.w)),
+                int(msg.mode),
+                msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+            )
+            # every stamp feeds the offset, rejected ones too: a clock beyond the stamp window
+            # must still be reported as the reason; a stranger's far-off stamp can only refuse
+            # arming
+            self._clock_offset.add(cmd.stamp_s, time.time())
+            # the stamp against this node's ROS clock (not _now's monotonic one); counted apart
+            why = self.stamp_window.check(cmd.stamp_s, self.get_clock().now().nanoseconds * 1e-9)
+            if why == "stamp_no_reference":
+                pass  # the first commands of a tracked stream: counted in count_stamp_* only
+            elif why:
+                core.reject_command(self.stamp_window.last_rejection)
+            elif newest is None or cmd.stamp_s >= newest.stamp_s:
+                newest = cmd
+        if self.stamp_window.counts["stamp_reanchored"] != reanchored:
+            self._forwarded_stamp_s = -math.inf  # a new time base (a restarted simulator)
+        if newest is not None:
+            if newest.stamp_s < self._forwarded_stamp_s:
+                core.reject_command(
+                    f"stamp_out_of_order: stamp {newest.stamp_s:.6f} s is before the last "
+                    f"forwarded command's ({self._forwarded_stamp_s:.6f} s)"
+                )
+            elif core.on_command(newest, self._now()):
+                self._forwarded_stamp_s = newest.stamp_s
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
 
@@ -476,13 +502,15 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         log = self.get_logger()
         for level, text in self._core.drain_events():
             if text.startswith("command rejected"):
-                # A controller gone bad may send hundreds a second: each distinct reason at most
-                # once a second (all are counted in status and diagnostics).
+                # A controller gone bad (or a stranger) may send hundreds a second: each distinct
+                # reason at most once a second (all are counted in status and diagnostics); the
+                # reason is the text up to its numbers ("command rejected: stamp_too_old: ...")
                 now = self._now()
-                if now - self._rejection_logged.get(text, -math.inf) >= 1.0:
+                reason = ":".join(text.split(":")[:2])
+                if now - self._rejection_logged.get(reason, -math.inf) >= 1.0:
                     if len(self._rejection_logged) > 100:
                         self._rejection_logged.clear()
-                    self._rejection_logged[text] = now
+                    self._rejection_logged[reason] = now
                     log.warn(text)
             elif level == "error":
                 log.error(text)
