@@ -39,7 +39,17 @@ CENTRAL_PROCESS = "fpr_central"
 #: `px4_sitl`: three real PX4 SITL in lockstep instead of the emulated PX4s (graph variable
 #: autopilot, docs/px4.md), from $FPR_PX4_SITL (a directory with bin/px4 and etc/)
 #: `unsigned`: MAVLink 2 signing off (the flight graph signs every link by default)
-MODES = ("pipelined", "fifo", "central", "recorder", "px4_sitl", "unsigned")  # or joined by +
+#: `shm`: Fast DDS's default transports (shared memory first) instead of the runner's UDPv4;
+#: `shmhc`: shared memory with a 100 ms port health check (config/dds/fastdds_shm_fast_health.xml)
+MODES = ("pipelined", "fifo", "central", "recorder", "px4_sitl", "unsigned", "shm", "shmhc")
+#: the environment of each transport mode (fpr_bringup.runner.graph_env)
+DDS_PROFILE = REPO / "config" / "dds" / "fastdds_shm_fast_health.xml"
+TRANSPORT_ENV = {
+    "shm": {"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"},
+    "shmhc": {"FASTRTPS_DEFAULT_PROFILES_FILE": str(DDS_PROFILE)},
+}
+#: what the runner gives the graph when neither is set (the default runs)
+TRANSPORT_KEYS = ("FASTDDS_BUILTIN_TRANSPORTS", "FASTRTPS_DEFAULT_PROFILES_FILE")
 COORDS = ["x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev"]
 
 
@@ -96,8 +106,13 @@ def fly(
         cmd += ["--set", f"px4_events_file={root / 'etc' / 'extras' / 'all_events.json.xz'}"]
     if "unsigned" in parts:
         cmd += ["--set", "mavlink_signing_key="]
+    if len(parts & set(TRANSPORT_ENV)) > 1:
+        raise SystemExit(f"run mode {mode!r}: one transport mode at most")
+    env = {k: v for k, v in os.environ.items() if k not in TRANSPORT_KEYS}
+    for p in parts & set(TRANSPORT_ENV):
+        env.update(TRANSPORT_ENV[p])
     t0 = time.monotonic()
-    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=env)
     wall = time.monotonic() - t0
     (out / "fly_stdout.txt").write_text(res.stdout + "\n--- stderr ---\n" + res.stderr)
     table_path = out / "report" / "table3.json"
@@ -264,7 +279,11 @@ def main() -> None:
         f"`recorder`: fpr_record in it too, `--set recorder_process={CENTRAL_PROCESS}`; "
         "`px4_sitl`: three real PX4 SITL in lockstep instead of the emulated PX4s, "
         "`--set autopilot=px4_sitl`, docs/px4.md; "
-        "`unsigned`: MAVLink 2 signing off, `--set mavlink_signing_key=`). "
+        "`unsigned`: MAVLink 2 signing off, `--set mavlink_signing_key=`; "
+        "`shm`: Fast DDS's default transports, shared memory first, "
+        "`FASTDDS_BUILTIN_TRANSPORTS=DEFAULT`, instead of the runner's UDPv4; `shmhc`: shared "
+        "memory with a 100 ms port health check, "
+        "`FASTRTPS_DEFAULT_PROFILES_FILE=config/dds/fastdds_shm_fast_health.xml`). "
         "Mean absolute error "
         "(max in brackets); "
         "orientation as roll/pitch/yaw of the error rotation; joints in degrees.",

@@ -437,3 +437,18 @@ def test_effective_parameters_are_the_params_file_then_the_graph():
     assert p["kp_orientation"] == [45.0]  # config/params/controller.yaml
     assert p["integral_limit_joints"] == [2.0]  # the graph's own value over the file's [0.3]
     assert p["trigger"] == "state"
+
+
+def test_the_graphs_transport_is_udpv4_unless_the_environment_chooses_one():
+    """The runner's DDS transport (fpr_bringup.runner.graph_env): UDPv4 only, unless the
+    environment sets FASTDDS_BUILTIN_TRANSPORTS or names a Fast DDS XML profile file (which
+    chooses the transports itself: UDPv4 added to it would override them)."""
+    from fpr_bringup.runner import graph_env
+
+    assert graph_env({})["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+    assert graph_env({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"})["FASTDDS_BUILTIN_TRANSPORTS"] == (
+        "DEFAULT"
+    )
+    for var in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        env = graph_env({var: "/etc/fpr/fastdds.xml"})
+        assert "FASTDDS_BUILTIN_TRANSPORTS" not in env and env[var] == "/etc/fpr/fastdds.xml"

@@ -73,12 +73,18 @@ def command_line(node: NodeSpec | ProcessSpec) -> list[str]:
 #: twice): each relay's DroneStatus stopped 2.5 s at once after fpr_viz's SIGKILL, and the
 #: director aborted on "no status" (tests/test_crashes.py)
 DDS_TRANSPORT_ENV = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+#: a Fast DDS XML profile file in the environment chooses the transports itself
+#: (FASTRTPS_DEFAULT_PROFILES_FILE: Fast DDS 2.x; FASTDDS_DEFAULT_PROFILES_FILE: 3.x)
+DDS_PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
 def graph_env(base: dict[str, str] | None = None) -> dict[str, str]:
     """The environment of the graph's processes: `base` (default os.environ) with
-    DDS_TRANSPORT_ENV for what it does not set itself."""
+    DDS_TRANSPORT_ENV for what it does not set itself, unless it names a Fast DDS XML profile
+    (DDS_PROFILE_ENV)."""
     env = dict(os.environ if base is None else base)
+    if any(env.get(k) for k in DDS_PROFILE_ENV):
+        return env
     for key, value in DDS_TRANSPORT_ENV.items():
         env.setdefault(key, value)
     return env
