@@ -40,7 +40,7 @@ CENTRAL_PROCESS = "fpr_central"
 #: autopilot, docs/px4.md), from $FPR_PX4_SITL (a directory with bin/px4 and etc/)
 #: `unsigned`: MAVLink 2 signing off (the flight graph signs every link by default)
 #: `shm`: Fast DDS's default transports (shared memory first) instead of the runner's UDPv4;
-#: `shmhc`: shared memory with a 100 ms port health check (config/dds/fastdds_shm_fast_health.xml)
+#: `shmhc`: shared memory with a 250 ms port health check (config/dds/fastdds_shm_fast_health.xml)
 MODES = ("pipelined", "fifo", "central", "recorder", "px4_sitl", "unsigned", "shm", "shmhc")
 #: the environment of each transport mode (fpr_bringup.runner.graph_env)
 DDS_PROFILE = REPO / "config" / "dds" / "fastdds_shm_fast_health.xml"
@@ -282,7 +282,7 @@ def main() -> None:
         "`unsigned`: MAVLink 2 signing off, `--set mavlink_signing_key=`; "
         "`shm`: Fast DDS's default transports, shared memory first, "
         "`FASTDDS_BUILTIN_TRANSPORTS=DEFAULT`, instead of the runner's UDPv4; `shmhc`: shared "
-        "memory with a 100 ms port health check, "
+        "memory with a 250 ms port health check, "
         "`FASTRTPS_DEFAULT_PROFILES_FILE=config/dds/fastdds_shm_fast_health.xml`). "
         "Mean absolute error "
         "(max in brackets); "
