@@ -6,7 +6,9 @@
      a reader's port, each waiting listener of it must wake (every third of the timeout) within
      the timeout, or Fast DDS takes the port for dead and makes a new one
      (SharedMemGlobal::Port::healthy_check, 2.14), on a loaded 2-core computer too.
-     Used with FASTRTPS_DEFAULT_PROFILES_FILE=<this file> (benchmarks/bench_flight.py `shmhc`). -->
+     Used with FASTRTPS_DEFAULT_PROFILES_FILE=<this file> (benchmarks/bench_flight.py `shmhc`).
+     Tried, not kept: the crash flights still saw every relay blocked 1 s after a SIGKILL
+     (benchmarks/results/transport_side_by_side.md); the graph runs on UDPv4. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
