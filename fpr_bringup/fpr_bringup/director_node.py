@@ -364,6 +364,7 @@ class Director(Landing, Node):
                     streaming=bool(s.streaming),
                     flight_mode=s.flight_mode,
                     age_s=now - self.status_wall[i],
+                    ready_to_arm=bool(s.ready_to_arm),
                 )
                 for i, s in self.status.items()
             }

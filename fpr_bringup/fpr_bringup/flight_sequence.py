@@ -10,7 +10,9 @@ Sequence (each step bounded by a wall-clock timeout; any failure lands first, th
   2. wait until every part reports healthy: a fresh, non-stale state estimate and every relay
      linked to its autopilot;
   3. with set-points already streaming (controller active, relays active), switch every
-     autopilot to OFFBOARD, then arm them;
+     autopilot to OFFBOARD; once every autopilot reports its pre-arm checks passing, arm them
+     back to back (all or none: a drone whose arm is still refused ARM_SPREAD_LIMIT_S after
+     the first was armed aborts the flight, which lands the armed ones);
   4. with `wait_for_go`, hover on the trajectory's first sample until `~/go` (std_srvs/Trigger)
      is called: an operator's go, or a test making two graphs overlap; the parts are watched
      meanwhile as in flight. Then start the trajectory; print progress (simulated time,
@@ -92,6 +94,9 @@ DISARM_PAUSE_WALL_LIMIT_S = 30.0
 WAIT_PERIOD_S, WATCH_PERIOD_S = 0.02, 0.05
 #: [s] the pause before OFFBOARD or arming is asked again after a refusal
 RETRY_PAUSE_S = 0.5
+#: [s] of the graph's clock: the longest a drone may stay armed while another's arm is still
+#: refused (all or none, see FlightSequence._arm); then the sequence aborts and lands them
+ARM_SPREAD_LIMIT_S = 1.0
 #: the abort reasons the node's own checks give too (director_node.check_executor)
 EXECUTOR_DIED = "the director's executor thread died (its traceback is above)"
 PROCESS_DIED = "a process of the graph died (fpr_fly names it above)"
@@ -139,7 +144,8 @@ class Result:
 
 @dataclass(frozen=True)
 class DroneObs:
-    """One drone's newest DroneStatus as the director sees it; age_s [s wall] since it came."""
+    """One drone's newest DroneStatus as the director sees it; age_s [s wall] since it came;
+    ready_to_arm: its autopilot's pre-arm checks pass."""
 
     link: int
     armed: bool
@@ -147,6 +153,7 @@ class DroneObs:
     streaming: bool
     flight_mode: str
     age_s: float
+    ready_to_arm: bool = False
 
 
 @dataclass(frozen=True)
@@ -412,18 +419,40 @@ class FlightSequence:
                 if self.obs.wall_s > end:
                     raise FlightError(f"{name}: OFFBOARD refused: {res.message}")
                 yield RETRY_PAUSE_S
+
+        # All or none: PX4 takes the controller's hover-level set-points from the moment it
+        # arms, and its land detector calls it airborne at once (thrust above its minimum), so
+        # a drone armed while another's arm is refused pulls its leg alone (on the robot) or,
+        # held on the simulator's stand, winds up its rate integrators (PX4 SITL: 0.09 of the
+        # 0.42 limit in 0.7 s). No drone is armed before every autopilot reports its pre-arm
+        # checks passing; then all are armed back to back.
+        def ready(o: Observations) -> bool:
+            return all((d := o.drones.get(i)) is not None and d.ready_to_arm for i, _ in relays)
+
+        yield from self._wait_for("every autopilot ready to arm (pre-arm checks)", ready)
+        self.say("every autopilot ready to arm")
+        armed: list[str] = []
+        t_first = math.inf  # graph time of the first accepted arm [s]
         for i, name in relays:
             d = self.obs.drones.get(i)
             why = arm_refusal(d, math.inf if d is None else d.age_s, self.config.part_timeout_s)
             if why is not None:
                 raise FlightError(f"{name}: not armed: {why}")
             # a real PX4 answers TEMPORARILY_REJECTED until its estimator has converged on the
-            # vision it is fed (seconds after boot): retry that within the step timeout
+            # vision it is fed (seconds after boot): retried within the step timeout while no
+            # drone is armed, for ARM_SPREAD_LIMIT_S of the graph's clock once one is
             end = self.obs.wall_s + self.config.step_timeout_s
             while not (res := (yield from self._call(Request(Do.ARM, name)))).ok:
                 if "TEMPORARILY_REJECTED" not in res.message or self.obs.wall_s > end:
                     raise FlightError(f"{name}: arming refused: {res.message}")
-                yield RETRY_PAUSE_S
+                if self.obs.sim_s - t_first > ARM_SPREAD_LIMIT_S:
+                    raise FlightError(
+                        f"{name}: arming refused {self.obs.sim_s - t_first:.1f} s after "
+                        f"{', '.join(armed)} armed (all or none: landing them): {res.message}"
+                    )
+                yield RETRY_PAUSE_S if not armed else WAIT_PERIOD_S
+            armed.append(name)
+            t_first = min(t_first, self.obs.sim_s)
 
         def all_armed(o: Observations) -> bool:
             return all(

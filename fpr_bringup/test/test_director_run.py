@@ -89,6 +89,7 @@ def test_observations_are_the_newest_messages_with_their_ages():
         offboard_active=True,
         streaming=True,
         flight_mode="OFFBOARD",
+        ready_to_arm=True,
     )
     diag = ControllerDiagnostics(
         state=ControllerDiagnostics.STATE_HOLD,
@@ -118,6 +119,7 @@ def test_observations_are_the_newest_messages_with_their_ages():
         True,
         "OFFBOARD",
     )
+    assert d.ready_to_arm
     assert 1.5 <= d.age_s < 1.5 + 5.0  # wall time since it came (a loaded machine is slow)
     c = obs.controller
     assert (c.state, c.trajectory_time_s, c.message) == (2, 4.5, "stale estimate")

@@ -233,6 +233,67 @@ def test_a_refusal_past_its_retries_aborts_and_arms_no_drone_after_it(do, relay,
     assert_ended_as_after_an_abort(w)
 
 
+def test_no_drone_is_armed_before_every_autopilot_reports_it_would_arm():
+    """All or none: drone 2's pre-arm checks fail for a while (PX4 SITL: its EKF not yet
+    converged on the vision); nobody is armed meanwhile, then all three back to back."""
+    w = World()
+    w.drone(1, ready_to_arm=False)
+    w.hooks.append(
+        when(in_phase(Phase.ARMING, after_s=1.5), lambda w: w.drone(1, ready_to_arm=True))
+    )
+    w.run()
+    assert w.exit_code == 0 and w.asked(Do.ARM) == ["relay1", "relay2", "relay3"]
+    k_ready = w.said.index("every autopilot ready to arm")
+    arms = [n for n, a in enumerate(w.actions) if a.request and a.request.do is Do.ARM]
+    ready_k = next(n for n, a in enumerate(w.actions) if "every autopilot ready to arm" in a.say)
+    assert w.walls[arms[0]] - w.walls[ready_k] < 0.2  # at once, once ready
+    assert w.walls[ready_k] - w.walls[0] > 1.5
+    assert w.said.index("all drones armed in OFFBOARD") > k_ready
+    # back to back: the three arms within three steps of the world
+    assert w.walls[arms[-1]] - w.walls[arms[0]] <= 3 * TICK_S + 1e-9
+
+
+def test_an_autopilot_never_ready_to_arm_aborts_with_no_drone_armed():
+    w = World(step_timeout_s=3.0)
+    w.drone(2, ready_to_arm=False)
+    w.run()
+    assert w.aborted_with() == (
+        "timed out after 3 s waiting for every autopilot ready to arm (pre-arm checks)"
+    )
+    assert not w.asked(Do.ARM)
+    assert_ended_as_after_an_abort(w)
+
+
+def test_an_arm_refused_once_others_are_armed_is_asked_again_at_once():
+    """A refusal that raced the readiness (drone 3 after 1 and 2 armed) is asked again without
+    the half-second pause: the armed drones wait on their stand for it."""
+    w = World()
+    w.refuse_first(Do.ARM, "relay3", [Result(False, "TEMPORARILY_REJECTED: not ready")] * 2)
+    w.run()
+    assert w.exit_code == 0 and w.asked(Do.ARM) == ["relay1", "relay2"] + ["relay3"] * 3
+    k = [
+        n
+        for n, a in enumerate(w.actions)
+        if a.request and a.request == fs.Request(Do.ARM, "relay3")
+    ]
+    assert [w.actions[n + 1].sleep_s for n in k[:2]] == [fs.WAIT_PERIOD_S] * 2
+
+
+def test_an_arm_still_refused_past_the_spread_limit_aborts_and_lands_the_armed_drones():
+    w = World()
+    w.answers[(Do.ARM, "relay3")] = Result(False, "TEMPORARILY_REJECTED: not ready")
+    w.run()
+    why = w.aborted_with()
+    assert why.startswith("relay3: arming refused ") and "after relay1, relay2 armed" in why, why
+    assert "(all or none: landing them): TEMPORARILY_REJECTED: not ready" in why
+    arms = [n for n, a in enumerate(w.actions) if a.request and a.request.do is Do.ARM]
+    # relay1 armed at arms[0]; the last refusal came after at most the limit and one more try
+    assert w.sims[arms[-1]] - w.sims[arms[0]] <= fs.ARM_SPREAD_LIMIT_S + 2 * TICK_S
+    assert w.sims[arms[-1]] - w.sims[arms[0]] > fs.ARM_SPREAD_LIMIT_S - 2 * TICK_S
+    assert w.asked(Do.LAND) == [""]  # the armed ones (relay1, relay2) are landed
+    assert_ended_as_after_an_abort(w)
+
+
 def test_a_drone_whose_link_degrades_before_arming_is_not_armed():
     w = World()
     w.hooks.append(

@@ -16,7 +16,8 @@ need to observe the relay from the outside, following PX4's offboard rules where
   first address a datagram came from (or `peer_addr`); datagrams from any other address are
   dropped and counted (foreign_datagrams) until the owner has been silent OWNER_SILENT_S;
 - refusing with TEMPORARILY_REJECTED, says why in an EVENT (PX4's way; id REFUSAL_EVENT_ID),
-  again when asked with MAV_CMD_RUN_PREARM_CHECKS;
+  again when asked with MAV_CMD_RUN_PREARM_CHECKS; SYS_STATUS's pre-arm health bit
+  (MAV_SYS_STATUS_PREARM_CHECK) is set unless it refuses so;
 - answers a TIMESYNC request (tc1 = 0) with tc1 = its boot time [ns] and ts1 echoed (MAVLink
   Time Synchronization Protocol v2, as PX4's Timesync);
 - its estimate can start off the truth by `initial_heading_error_deg` (about down); ODOMETRY
@@ -47,6 +48,8 @@ mavlink = mavutil.mavlink
 #: test can check the reason reaches the relay; the text is in PX4's event metadata
 REFUSAL_EVENT_ID = 0x01797473
 REFUSAL_EVENT_TEXT = "Vehicle is in safety configuration"
+#: SYS_STATUS health bit: the pre-arm checks pass (PX4 sets it when it can arm)
+PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 #: the link's owner may change after this much silence from it [s]: a restarted relay comes from
 #: a new port (the emulated PX4's rule, fpr_sim.mavlink_endpoint.OWNER_SILENT_S)
 OWNER_SILENT_S = 2.0
@@ -242,9 +245,11 @@ class FakePx4:
                         self._boot_ms(), *p_est, *self.local_velocity_ned_m_s
                     )
                 )
+                # PX4's pre-arm health bit: set when an arm would be accepted
+                ready = 0 if self.ack_policy == "temporarily_rejected" else PREARM_CHECK
                 self._send(
                     self.mav.sys_status_encode(
-                        0, 0, 0, 0, self.battery_voltage_mv, -1, 76, 0, 0, 0, 0, 0, 0
+                        0, 0, ready, 0, self.battery_voltage_mv, -1, 76, 0, 0, 0, 0, 0, 0
                     )
                 )
 

@@ -148,6 +148,8 @@ class RelayCore(CommandTransactions):
         self._local_position_s = -math.inf
         self._battery_voltage_v = math.nan
         self._battery_remaining = -1.0
+        #: PX4's pre-arm checks pass (SYS_STATUS health MAV_SYS_STATUS_PREARM_CHECK)
+        self._ready_to_arm = False
         self._link_state = LINK_LOST
         #: the serial device was lost and the autopilot not heard since (reopened or not)
         self._device_lost = False
@@ -450,6 +452,10 @@ class RelayCore(CommandTransactions):
             self._battery_voltage_v = math.nan if mv in (0, 0xFFFF) else mv / 1000.0
             rem = int(msg.battery_remaining)
             self._battery_remaining = -1.0 if rem < 0 else min(rem, 100) / 100.0
+            # PX4 sets this health bit when it can arm in its current mode (streams/SYS_STATUS:
+            # health_report.can_arm_mode_flags for its nav_state)
+            health = int(msg.onboard_control_sensors_health)
+            self._ready_to_arm = bool(health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
         elif kind == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else str(msg.text)
             self._autopilot_says(int(msg.severity), text.rstrip(chr(0)).strip(), False)
@@ -614,6 +620,7 @@ class RelayCore(CommandTransactions):
             flight_mode=self._mode_name(),
             px4_custom_mode=self._custom_mode,
             offboard_active=self._offboard_active(),
+            ready_to_arm=self._ready_to_arm,
             q_enu_flu_xyzw=self._q_enu_flu_xyzw,
             local_position_enu_m=self._local_position_enu_m,
             local_velocity_enu_m_s=self._local_velocity_enu_m_s,

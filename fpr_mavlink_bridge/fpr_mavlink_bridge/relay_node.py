@@ -513,6 +513,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         m.flight_mode = st.flight_mode
         m.px4_custom_mode = st.px4_custom_mode
         m.offboard_active = st.offboard_active
+        m.ready_to_arm = st.ready_to_arm
         m.attitude.x, m.attitude.y, m.attitude.z, m.attitude.w = st.q_enu_flu_xyzw
         p, v = m.local_position_enu_m, m.local_velocity_enu_m_s
         p.x, p.y, p.z = st.local_position_enu_m
@@ -578,6 +579,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             "flight_mode": st.flight_mode,
             "armed": st.armed,
             "offboard_active": st.offboard_active,
+            "ready_to_arm": st.ready_to_arm,
             "streaming": st.streaming,
             "last_command_age_s": st.last_command_age_s,
             "last_thrust_normalized": st.last_thrust_normalized,

@@ -20,6 +20,8 @@ class RelayStatus:
     flight_mode: str
     px4_custom_mode: int
     offboard_active: bool
+    #: PX4 would arm now: its pre-arm checks pass (SYS_STATUS), False before the first one
+    ready_to_arm: bool
     q_enu_flu_xyzw: tuple[float, float, float, float]
     #: the autopilot's LOCAL_POSITION_NED in ENU [m, m/s] (NaN before the first one) and its
     #: age [s] (inf before)

@@ -555,6 +555,20 @@ def test_udpin_relay_talks_once_the_autopilot_speaks_first():
     assert st.packet_loss_percent == pytest.approx(0.0, abs=1.0)
 
 
+@pytest.mark.parametrize(("policy", "ready"), [("accept", True), ("temporarily_rejected", False)])
+def test_ready_to_arm_is_px4s_pre_arm_health_bit_of_sys_status(policy, ready):
+    """DroneStatus.ready_to_arm: SYS_STATUS health MAV_SYS_STATUS_PREARM_CHECK, which PX4 sets
+    when it would arm now (the director arms no drone before every one has it)."""
+    with FakePx4(ack_policy=policy) as fake:
+        core = make_core(f"udpout:{fake.address}")
+        assert not core.status(time.monotonic()).ready_to_arm  # before any SYS_STATUS
+        assert drive(core, 3.0, until=lambda: core.status(time.monotonic()).link == LINK_OK)
+        drive(core, 0.5)  # SYS_STATUS comes at 10 Hz with the attitude: a few of them
+        st = core.status(time.monotonic())
+        core.close()
+    assert st.ready_to_arm is ready
+
+
 def test_setpoint_time_source_command_stamp_puts_the_stamp_on_the_wire():
     """For the lockstep simulation: time_boot_ms carries the command's stamp (sim time), so the
     emulated autopilot knows which control period a set-point answers; re-sends keep it."""

@@ -12,6 +12,10 @@ bool armed
 string flight_mode            # human-readable PX4 mode, e.g. "OFFBOARD", "POSCTL", "LAND"
 uint32 px4_custom_mode        # raw HEARTBEAT.custom_mode
 bool offboard_active          # PX4 main mode 6 (OFFBOARD)
+# PX4's pre-arm checks pass: it would arm in its current mode now (SYS_STATUS health bit
+# MAV_SYS_STATUS_PREARM_CHECK); false before the first SYS_STATUS. The director arms no drone
+# before every drone reports it (docs/operations.md).
+bool ready_to_arm
 
 # Measured attitude: unit quaternion (x, y, z, w) of the drone body (FLU) in the world (ENU).
 geometry_msgs/Quaternion attitude

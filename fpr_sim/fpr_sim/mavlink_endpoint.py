@@ -405,7 +405,11 @@ class MavlinkEndpoint:
     def _send_sys_status(self) -> None:
         v_mv = round(self.sim.cfg.battery_voltage_v * 1000.0)
         sensors = 0
-        self.conn.mav.sys_status_send(sensors, sensors, sensors, 0, v_mv, -1, 100, 0, 0, 0, 0, 0, 0)
+        # PX4's pre-arm health bit (streams/SYS_STATUS): set while an arm would be accepted,
+        # i.e. while the set-points stream (command_arm's one arming check)
+        ready = self.sim.px4[self.index].stream_alive(self.sim.time_s)
+        health = ml.MAV_SYS_STATUS_PREARM_CHECK if ready else 0
+        self.conn.mav.sys_status_send(sensors, sensors, health, 0, v_mv, -1, 100, 0, 0, 0, 0, 0, 0)
 
     def close(self) -> None:
         self.conn.close()

@@ -136,13 +136,19 @@ def test_arming_and_offboard_need_a_setpoint_stream(rig):
     arm = ml.MAV_CMD_COMPONENT_ARM_DISARM
     mode = ml.MAV_CMD_DO_SET_MODE
     custom = ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    prearm = ml.MAV_SYS_STATUS_PREARM_CHECK
+    rig.sim.run(0.6)  # SYS_STATUS at 2 Hz of simulated time
+    # PX4's pre-arm health bit (SYS_STATUS) says what an arm would answer: not yet
+    assert rig.wait(0, "SYS_STATUS", lambda m: not m.onboard_control_sensors_health & prearm)
     assert rig.command(0, arm, 1.0) == ml.MAV_RESULT_TEMPORARILY_REJECTED
     assert rig.command(0, mode, custom, 6) == ml.MAV_RESULT_TEMPORARILY_REJECTED
     assert rig.command(0, 12345) == ml.MAV_RESULT_UNSUPPORTED
     sps, _ = _hover_setpoints(rig.sim)
     rig.fly(0.3, sps)
     assert rig.command(0, mode, custom, 6) == ml.MAV_RESULT_TEMPORARILY_REJECTED  # < 0.5 s
-    rig.fly(0.3, sps)
+    rig.fly(0.5, sps)
+    # streaming (the 1.0 s SYS_STATUS): an arm would be accepted, and the bit says so
+    assert rig.wait(0, "SYS_STATUS", lambda m: m.onboard_control_sensors_health & prearm)
     assert rig.command(0, arm, 1.0) == ml.MAV_RESULT_ACCEPTED
     assert rig.command(0, mode, custom, 6) == ml.MAV_RESULT_ACCEPTED
     rig.fly(1.0, sps)

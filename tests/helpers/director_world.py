@@ -43,6 +43,7 @@ class World:
                 streaming=True,
                 flight_mode="POSCTL",
                 age_s=0.0,
+                ready_to_arm=True,
             )
             for i, _ in RELAYS
         }
