@@ -51,6 +51,11 @@ variables:
     description: >-
       the MOCAP body each relay forwards to its autopilot as external vision ("": none, the
       emulated PX4 reads the truth; PX4 SITL: its drone, ${drone})
+  timesync_clock:
+    default: system
+    description: >-
+      the relays' TIMESYNC clock, that of the vision stamps: system | sim (/clock: PX4 SITL
+      in lockstep runs on simulated time, as the MOCAP frames)
   seed: {default: 1, description: "seed of the simulator's noise, gusts and errors"}
   mavlink_signing_key:
     default: "${output}/keys/drone{k}.key"
@@ -102,6 +107,7 @@ implies:
       relay_link: udpin
       px4_params: check
       vision_body: "${drone}"
+      timesync_clock: sim
       mavlink_signing_key: ""   # no key is set on a fresh PX4 SITL: its links are unsigned
 nodes:
   - name: fpr_sim
@@ -192,6 +198,7 @@ nodes:
       trace_file: "${output}/trace/relay${k}.json"
       px4_params: "${px4_params}"   # skip: the emulated PX4 answers no parameter protocol
       vision_body: "${vision_body}"
+      timesync_clock: "${timesync_clock}"
       px4_events_file: "${px4_events_file}"
       signing_key_file: "${mavlink_signing_key}"   # signed link: unsigned packets dropped
     lifecycle: true

@@ -18,8 +18,9 @@ need to observe the relay from the outside, following PX4's offboard rules where
 - refusing with TEMPORARILY_REJECTED, says why in an EVENT (PX4's way; id REFUSAL_EVENT_ID),
   again when asked with MAV_CMD_RUN_PREARM_CHECKS; SYS_STATUS's pre-arm health bit
   (MAV_SYS_STATUS_PREARM_CHECK) is set unless it refuses so;
-- answers a TIMESYNC request (tc1 = 0) with tc1 = its boot time [ns] and ts1 echoed (MAVLink
-  Time Synchronization Protocol v2, as PX4's Timesync);
+- answers a TIMESYNC request (tc1 = 0) with tc1 = its clock [ns] (its boot time, or a test's
+  clock_ns) and ts1 echoed (MAVLink Time Synchronization Protocol v2, as PX4's Timesync); sends
+  PX4's requests when asked (request_timesync) and keeps the answers;
 - its estimate can start off the truth by `initial_heading_error_deg` (about down); ODOMETRY
   (MAV_FRAME_LOCAL_NED / MAV_FRAME_BODY_FRD) is external vision and pulls the reported heading
   and position to the fed pose, first order with VISION_TIME_CONSTANT_S; without it the error
@@ -161,6 +162,10 @@ class FakePx4:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fake_px4", daemon=True)
         self._t0 = time.monotonic()
+        #: its clock for TIMESYNC [ns]: its boot time; a test gives PX4 SITL's (simulated)
+        self.clock_ns = lambda: time.monotonic_ns() - int(self._t0 * 1e9)
+        #: TIMESYNC answers to its own requests: (ts1 sent, tc1 answered, received) [ns]
+        self.timesync_answers: list[tuple[int, int, int]] = []
 
     # --- lifecycle ------------------------------------------------------------------------------
     def __enter__(self) -> FakePx4:
@@ -288,6 +293,10 @@ class FakePx4:
         )
         self.vision_taken += 1
 
+    def request_timesync(self) -> None:
+        """A TIMESYNC request as PX4 sends them (tc1 = 0, ts1 = its clock [ns])."""
+        self._send(self.mav.timesync_encode(0, self.clock_ns()))
+
     def _boot_ms(self) -> int:
         return int((time.monotonic() - self._t0) * 1000)
 
@@ -349,8 +358,10 @@ class FakePx4:
                         )
                     )
             elif kind == "TIMESYNC" and m.tc1 == 0:
-                boot_ns = time.monotonic_ns() - int(self._t0 * 1e9)
-                self._send(self.mav.timesync_encode(max(boot_ns, 1), m.ts1))
+                self._send(self.mav.timesync_encode(max(self.clock_ns(), 1), m.ts1))
+            elif kind == "TIMESYNC":
+                with self._lock:
+                    self.timesync_answers.append((int(m.ts1), int(m.tc1), self.clock_ns()))
             elif kind == "ODOMETRY":
                 self._on_odometry(m, now)
             elif kind == "COMMAND_LONG":

@@ -169,7 +169,8 @@ class RelayCore(CommandTransactions):
         self._reasons: list[str] = []
         #: PX4 parameters read (PARAM_VALUE), by name
         self.px4_params: dict[str, float] = {}
-        # external vision: our clock for stamps (ROS time on wall clock), PX4's via TIMESYNC
+        # external vision: the clock of the vision stamps [ns] (the system clock; the node
+        # gives /clock with timesync_clock "sim"), PX4's via TIMESYNC; 0 = not known yet
         self.clock_ns: Callable[[], int] = time.time_ns
         self.timesync = TimeSync()
         self._next_timesync_s = now
@@ -351,10 +352,11 @@ class RelayCore(CommandTransactions):
             # 1 ms slack so that a timer firing a hair early does not skip a period.
             if now - self._last_sent_s >= 1.0 / self.cfg.setpoint_rate_hz - 1e-3:
                 self._send_setpoint(self._latest, now)
-        if now >= self._next_timesync_s:
+        if now >= self._next_timesync_s and (t_ns := self.clock_ns()) > 0:
             # 2 Hz until the first answer, then 1 Hz: keeps the offset fresh against drift
+            # (a simulated clock not heard yet reads 0: nothing to sync to)
             self._next_timesync_s = now + (1.0 if self.timesync.synced else 0.5)
-            self.link.send(self.link.conn.mav.timesync_encode(0, self.clock_ns()))
+            self.link.send(self.link.conn.mav.timesync_encode(0, t_ns))
         self._run_transactions(now)
         self._finish_refusal(now)
         self._update_link(now)
@@ -436,8 +438,9 @@ class RelayCore(CommandTransactions):
                 self._local_velocity_enu_m_s = frames.vector_ned_to_enu(v_ned)
                 self._local_position_s = now
         elif kind == "TIMESYNC":
-            if msg.tc1 == 0:  # PX4 syncing to us: answer with our time
-                self.link.send(self.link.conn.mav.timesync_encode(self.clock_ns(), msg.ts1))
+            if msg.tc1 == 0:  # PX4 syncing to us: answer with our time (tc1 > 0, PX4's rule)
+                if (t_ns := self.clock_ns()) > 0:
+                    self.link.send(self.link.conn.mav.timesync_encode(t_ns, msg.ts1))
             else:
                 self.timesync.on_reply(int(msg.tc1), int(msg.ts1), self.clock_ns())
         elif kind == "PARAM_VALUE":

@@ -43,6 +43,8 @@ from rclpy.executors import (  # noqa: E402
 )
 from rclpy.lifecycle import Node as LifecycleNode  # noqa: E402
 from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_common import params  # noqa: E402
@@ -74,6 +76,10 @@ from fpr_mavlink_bridge.relay_params import (  # noqa: E402, F401 (PARAMETERS: t
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
 from fpr_msgs.msg import DroneCommand, DroneStatus, MocapFrame  # noqa: E402
 
+#: timesync_clock's values (relay_params); /clock as rclpy's own TimeSource takes it
+TIMESYNC_CLOCKS = ("system", "sim")
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
 NODE_NAME = "mavlink_relay"
 #: vision_topic_type -> (message type, the callback's name)
 VISION_TOPIC_TYPES = {
@@ -94,6 +100,8 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         self._cfg: RelayConfig | None = None
         self._active = False
         self._entities: list[Any] = []
+        self._timesync_clock = "system"  # timesync_clock, set at configure
+        self._sim_clock_ns = 0  # the newest /clock [ns] (timesync_clock "sim")
         self._status_pub = None
         #: DroneStatus published while active: count, first and last header stamps [ns]
         self._active_statuses = (0, 0, 0)
@@ -176,10 +184,22 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         except ValueError as exc:
             link.close()
             raise ConfigError(f"px4_events_file = {events_file!r}: {exc}") from None
+        timesync_clock = str(self._p("timesync_clock"))
+        if timesync_clock not in TIMESYNC_CLOCKS:
+            link.close()
+            raise ConfigError(
+                f"timesync_clock = {timesync_clock!r}: expected one of {list(TIMESYNC_CLOCKS)}"
+            )
         with self._lock:
             self._core = RelayCore(cfg, curve, link, self._now(), events=catalog)
             if self._trace_file:
                 self._core.on_setpoint_sent = self._trace_sent
+            if timesync_clock == "sim":
+                # TIMESYNC on the simulated time the MOCAP frames are stamped with (and PX4
+                # SITL's clock in lockstep); the node itself stays on the wall clock
+                self._sim_clock_ns = 0
+                self._core.clock_ns = lambda: self._sim_clock_ns
+        self._timesync_clock = timesync_clock
         self._px4_param_problems = self._check_px4_params(str(self._p("px4_params")))
         # a service waits at most for every retry's ACK timeout, and a little more
         self._request_timeout_s = (cfg.max_retries + 1) * cfg.ack_timeout_s + 1.0
@@ -238,6 +258,10 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             ),
             self._service_node.create_service(Trigger, f"{base}/land", self._on_land),
         ]
+        if self._timesync_clock == "sim":
+            self._entities.append(
+                self.create_subscription(ClockMsg, "/clock", self._on_clock, CLOCK_QOS)
+            )
         self._vision_body = str(self._p("vision_body"))
         if self._vision_body:
             kind = str(self._p("vision_topic_type"))
@@ -410,6 +434,9 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             core.on_command(cmd, self._now())
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        self._sim_clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
 
     def _on_mocap(self, msg: MocapFrame) -> None:
         """Forward vision_body's pose; an untracked body (absent or NaN) sends nothing."""

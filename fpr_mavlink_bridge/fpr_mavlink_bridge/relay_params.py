@@ -129,6 +129,15 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "each frame, stamped at exposure in PX4's time via TIMESYNC); empty = off",
         None,
     ),
+    "timesync_clock": (
+        "system",
+        _S,
+        "the clock TIMESYNC runs on, that of the vision stamps: "
+        '"system" (the relay\'s system clock; a lab\'s MOCAP computer synced to it) | "sim" '
+        "(/clock: simulated MOCAP frames carry simulated time, and PX4 SITL in lockstep runs "
+        "on it)",
+        None,
+    ),
     "vision_topic": (
         "/mocap/frame",
         _S,

@@ -569,6 +569,61 @@ def test_ready_to_arm_is_px4s_pre_arm_health_bit_of_sys_status(policy, ready):
     assert st.ready_to_arm is ready
 
 
+def _lockstep_clock(rate: float = 0.3, start_s: float = 7.0):
+    """A simulated clock [ns] running `rate` x the wall clock, as /clock in a lockstep flight."""
+    t0 = time.monotonic()
+    return lambda: int((start_s + rate * (time.monotonic() - t0)) * 1e9)
+
+
+@pytest.mark.parametrize("relay_on_sim_clock", [True, False])
+def test_timesync_on_the_simulated_clock_keeps_px4s_offset_still(relay_on_sim_clock):
+    """PX4 SITL in lockstep runs on the simulator's time, as the MOCAP frames the relay forwards
+    as vision are stamped. With the relay's clock = that time (timesync_clock "sim": the node
+    gives /clock), both offsets stay put and PX4's filter (Timesync.cpp: 100 ms deviation
+    limit) can converge; on the system clock, PX4's offset runs away by the simulator's
+    slowness (0.7 s per wall second here)."""
+    sim_ns = _lockstep_clock()
+    px4_offset_ns = 2_000_000_000  # PX4's clock = simulated time + this
+    with FakePx4() as fake:
+        fake.clock_ns = lambda: sim_ns() + px4_offset_ns
+        core = make_core(f"udpout:{fake.address}")
+        if relay_on_sim_clock:
+            core.clock_ns = sim_ns
+        assert drive(core, 3.0, until=lambda: core.status(time.monotonic()).link == LINK_OK)
+        t_end = time.monotonic() + 1.5
+        while time.monotonic() < t_end:  # PX4's requests, 10 Hz as PX4 sends them
+            fake.request_timesync()
+            drive(core, 0.1)
+        relay_offset_ns = core.timesync.offset_ns if core.timesync.synced else None
+        core.close()
+        answers = list(fake.timesync_answers)
+    # PX4's sample (Timesync::update): offset = (ts1 + now) / 2 - tc1, in its clock
+    offsets_ms = [((ts1 + now) / 2 - tc1) / 1e6 for ts1, tc1, now in answers]
+    assert len(offsets_ms) >= 10, answers
+    spread_ms = max(offsets_ms) - min(offsets_ms)
+    if relay_on_sim_clock:
+        assert all(tc1 > 0 for _, tc1, _ in answers)
+        assert spread_ms < 5.0, offsets_ms  # loopback round trips, 0.3 x in simulated time
+        assert abs(offsets_ms[-1] - px4_offset_ns / 1e6) < 5.0, offsets_ms
+        assert relay_offset_ns == pytest.approx(px4_offset_ns, abs=5e6)
+    else:
+        assert spread_ms > 500.0, offsets_ms  # beyond PX4's 100 ms deviation limit
+
+
+def test_timesync_waits_for_a_simulated_clock_not_heard_yet():
+    """No /clock yet (clock_ns 0): the relay neither sends nor answers TIMESYNC, rather than a
+    zero time (PX4 drops tc1 <= 0) that would seed the offset filters with nonsense."""
+    with FakePx4() as fake:
+        core = make_core(f"udpout:{fake.address}")
+        core.clock_ns = lambda: 0
+        assert drive(core, 3.0, until=lambda: core.status(time.monotonic()).link == LINK_OK)
+        fake.request_timesync()
+        drive(core, 1.2)
+        core.close()
+        sent = fake.messages("TIMESYNC")
+    assert not sent and not fake.timesync_answers and not core.timesync.synced
+
+
 def test_setpoint_time_source_command_stamp_puts_the_stamp_on_the_wire():
     """For the lockstep simulation: time_boot_ms carries the command's stamp (sim time), so the
     emulated autopilot knows which control period a set-point answers; re-sends keep it."""

@@ -211,6 +211,7 @@ def test_bad_commands_rejected_and_services_refused_while_inactive(ros):
         ({"thrust_curve_file": "/nonexistent/tc.yaml"}, "thrust_curve_file"),
         ({"link_lost_after_s": 1.0}, "link_lost_after_s"),  # not above the degraded threshold
         ({"signing_key_file": "/nonexistent/key"}, "signing_key_file"),
+        ({"timesync_clock": "wall"}, "timesync_clock"),
     ],
 )
 def test_bad_parameters_fail_configure_naming_the_parameter(ros, params, name):
@@ -375,3 +376,34 @@ def test_an_unknown_vision_topic_type_fails_configure_naming_it(ros):
             assert "vision_topic_type" in h.relay.last_error
         finally:
             h.close()
+
+
+def test_timesync_clock_sim_answers_px4_on_the_simulated_clock(ros):
+    """timesync_clock "sim": the relay's TIMESYNC runs on /clock (the simulated time of the
+    MOCAP stamps and of PX4 SITL in lockstep), the node's own clock stays the wall clock."""
+    from rosgraph_msgs.msg import Clock
+
+    with FakePx4() as fake:
+        h = Harness("relay_simclock", connection=f"udpout:{fake.address}", timesync_clock="sim")
+        clock_pub = h.helper.create_publisher(Clock, "/clock", 10)
+        sim = {"ns": 0}
+
+        def tick():
+            sim["ns"] += 4_000_000  # 4 ms per publication, slower than the wall clock
+            clock_pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=sim["ns"]).to_msg()))
+
+        h.helper.create_timer(0.01, tick)
+        try:
+            assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert h.relay.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            h.spin()
+            assert h.wait(lambda: h.statuses and h.statuses[-1].link == LINK_OK, 5.0)
+            fake.request_timesync()
+            assert h.wait(lambda: fake.timesync_answers, 5.0)
+            answered_ns, published_ns = fake.timesync_answers[0][1], sim["ns"]
+            assert h.wait(lambda: h.relay._core.timesync.synced, 5.0)
+        finally:
+            h.close()
+    # the answer is /clock's time (within the few publications in flight), not the wall's
+    assert 0 < answered_ns <= published_ns and published_ns - answered_ns < 200_000_000
+    assert abs(h.statuses[-1].header.stamp.sec - time.time()) < 60  # the node: wall clock
