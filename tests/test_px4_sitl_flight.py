@@ -35,11 +35,12 @@ PAPER_MEAN = {
 }
 
 
-def _px4_root_and_base(tmp_path_factory) -> tuple[Path, int]:
-    """The unpacked PX4 SITL (or the test is skipped saying why) and a free instance base."""
+def _px4_root_and_claim(tmp_path_factory):
+    """The unpacked PX4 SITL (or the test is skipped saying why) and three PX4 instances claimed
+    for this flight (tests/helpers/px4_instances.py; release it after the flight)."""
     import importlib.util
 
-    from fpr_sim.autopilots.px4_sitl import free_instance_base
+    from tests.helpers import px4_instances
 
     # the px4_sitl tests' own finder (fpr_mavlink_bridge/test/px4_sitl.py): one rule for all
     spec = importlib.util.spec_from_file_location(
@@ -54,19 +55,20 @@ def _px4_root_and_base(tmp_path_factory) -> tuple[Path, int]:
     if source is None:
         pytest.skip(f"skipped: no PX4 SITL ({where}); build it with PX4's `make px4_sitl_default`")
     root = unpack(source, tmp_path_factory.mktemp("px4_bin"))
-    base = None
+    claim = None
     deadline = time.monotonic() + 120.0
-    while base is None and time.monotonic() < deadline:
-        base = free_instance_base(3)  # other PX4 tests may hold some instances for a while
-        if base is None:
+    while claim is None and time.monotonic() < deadline:
+        claim = px4_instances.claim(3)  # other PX4 tests may hold some instances for a while
+        if claim is None:
             time.sleep(2.0)
-    assert base is not None, "no three free PX4 instance numbers in 0..9 for 120 s"
-    return root, base
+    assert claim is not None, "no three free PX4 instance numbers in 0..9 for 120 s"
+    return root, claim
 
 
 @pytest.fixture(scope="module")
 def px4_flight(tmp_path_factory):
-    root, base = _px4_root_and_base(tmp_path_factory)
+    root, claim = _px4_root_and_claim(tmp_path_factory)
+    base = claim.base
     out = tmp_path_factory.mktemp("px4_flight")
     env = dict(os.environ, FPR_PX4_SITL=str(root))
     cmd = [
@@ -94,7 +96,8 @@ def px4_flight(tmp_path_factory):
         "start_time_s=0.0",  # no 10 s hold on the first sample: it costs ~40 s of wall time
     ]
     t0 = time.monotonic()
-    res = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+    with claim:
+        res = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     print(res.stdout[-5000:], res.stderr[-2000:])
     return {"out": out, "res": res, "wall_s": time.monotonic() - t0, "base": base}
 
@@ -150,12 +153,13 @@ def test_ci_segment_on_three_px4_sitl_flies_lands_and_tracks(px4_flight):
 
 @pytest.fixture(scope="module")
 def px4_controller_killed(tmp_path_factory, monkeypatch_module):
-    """fault_hover on three PX4 SITL; 3 s after the trajectory starts the controller is killed
+    """fault_hover on three PX4 SITL; 5 s into the trajectory the controller is killed
     (SIGKILL): every relay's watchdog stops its stream and each PX4's own offboard-loss failsafe
     (COM_OF_LOSS_T, then COM_OBL_RC_ACT 4: AUTO.LAND) must land its drone."""
     from tests import test_faults as tf
 
-    root, base = _px4_root_and_base(tmp_path_factory)
+    root, claim = _px4_root_and_claim(tmp_path_factory)
+    base = claim.base
     tmp = tmp_path_factory.mktemp("px4_fault_controller_kill")
     monkeypatch_module.setenv("FPR_PX4_SITL", str(root))
     # run_flight sets mavlink_base_port from its slot: the relays must reach PX4's own ports
@@ -172,17 +176,59 @@ def px4_controller_killed(tmp_path_factory, monkeypatch_module):
             "px4_events_file": str(root / "etc" / "extras" / "all_events.json.xz"),
         },
     )
-    events = [("trajectory started", 3.0, tf.kill("fpr_controller"))]
-    res = tf.run_flight(g, tmp / "out", slot=0, events=events)
-    # Once in a clean-clone CI run (2026-12-24) drone 1's PX4 flipped 2.6 s after its arm, before
-    # the fault (PX4: "Attitude failure detected", then its failsafe disarmed it; the other two
-    # had armed 0.5 s earlier): not the behaviour under test, so that flight is flown once more,
-    # said here. Why it flipped is not known yet (see the notes of issue 28).
-    flipped = [k for k in (1, 2, 3) if "Attitude failure detected" in tf.log_text(res, f"relay{k}")]
-    if flipped:
-        print(f"PX4 of drone(s) {flipped} detected an attitude failure: flying once more")
-        res = tf.run_flight(g, tmp / "out2", slot=0, events=events)
-    return res
+    out = tmp / "out"
+    # all or none: drone 3's PX4 refuses to arm (COM_ARMABLE 0, "Vehicle is in safety
+    # configuration") from the bring-up until 2 s after the pre-arm check, as an EKF2 late to
+    # converge does; the director must wait for it before arming anyone
+    events = [
+        ("relay3: activate ok", 0.0, _px4_param(root, base, 3, out, "COM_ARMABLE", 0)),
+        ("pre-arm feasibility", 2.0, _px4_param(root, base, 3, out, "COM_ARMABLE", 1)),
+        # at 5 s of trajectory (the director's progress line), up at 1.3 m: a kill timed on the
+        # wall clock (3 s after the start) found the robot still below 1 m on a loaded machine
+        ("t =   5.0", 0.0, tf.kill("fpr_controller")),
+    ]
+    with claim:
+        return tf.run_flight(g, out, slot=0, events=events)
+
+
+def _px4_param(root: Path, base: int, k: int, out: Path, name: str, value: int):
+    """Action: set a parameter on drone k's running PX4 (PX4's own px4-param client)."""
+    from fpr_mavlink_bridge import px4_process
+
+    def act(run) -> None:
+        wd = out / "px4" / f"wd_{k}"
+        px4_process.run_command(root, base + k - 1, ["param", "set", name, str(value)], wd)
+        run.test_events.append(f"{name} {value}")
+
+    return act
+
+
+def _px4_timesync_ms(out: Path, k: int) -> tuple[list[float], list[float]]:
+    """Drone k's PX4 TIMESYNC filter from its ULog (timesync_status, 1 Hz): the observed and the
+    estimated offset of each logged sample [ms]."""
+    from pyulog import ULog
+
+    (ulg,) = sorted((out / "px4" / f"wd_{k}" / "log").glob("*/*.ulg"))[-1:]
+    data = ULog(str(ulg), ["timesync_status"]).get_dataset("timesync_status").data
+    return list(data["observed_offset"] / 1e3), list(data["estimated_offset"] / 1e3)
+
+
+def _px4_arms(out: Path) -> tuple[list[float], list[tuple[float, str, float]]]:
+    """From the PX4s' ULogs, in PX4's time (simulated) [s]: each drone's first arm
+    (vehicle_status), and drone 3's parameter changes (time, name, value)."""
+    from pyulog import ULog
+
+    times, changed = [], []
+    for k in (1, 2, 3):
+        (ulg,) = sorted((out / "px4" / f"wd_{k}" / "log").glob("*/*.ulg"))[-1:]
+        log = ULog(str(ulg), ["vehicle_status"])
+        status = log.get_dataset("vehicle_status").data
+        armed = status["arming_state"] == 2  # vehicle_status_s::ARMING_STATE_ARMED
+        assert armed.any(), f"PX4 of drone {k} never armed"
+        times.append(float(status["timestamp"][armed.argmax()]) * 1e-6)
+        if k == 3:
+            changed = [(t * 1e-6, name, value) for t, name, value in log.changed_parameters]
+    return times, changed
 
 
 @pytest.fixture(scope="module")
@@ -196,14 +242,36 @@ def test_killed_controller_each_px4_failsafe_lands_its_drone(px4_controller_kill
     from tests import test_faults as tf
 
     res = px4_controller_killed
-    assert res["events"] == ["killed fpr_controller"]
+    assert res["events"] == ["COM_ARMABLE 0", "COM_ARMABLE 1", "killed fpr_controller"]
+    # all or none: nobody armed while drone 3's PX4 refused; then the three back to back, in
+    # PX4's (simulated) time, and none of them flipped after its arm (a drone armed seconds
+    # before another winds up its rate integrators against the stand)
+    assert "every autopilot ready to arm" in res["director"]
+    arms, changed = _px4_arms(res["out"])
+    armable = [(t, v) for t, name, v in changed if name == "COM_ARMABLE"]
+    assert [v for _, v in armable] == [0, 1], changed  # PX4 3 took both, before anyone armed
+    assert min(arms) > armable[-1][0], (arms, armable)
+    assert max(arms) - min(arms) < 1.0, arms  # fpr_bringup.flight_sequence.ARM_SPREAD_LIMIT_S
+    for k in (1, 2, 3):
+        assert "Attitude failure detected" not in tf.log_text(res, f"relay{k}"), k
+    # TIMESYNC on the simulated clock (the relays' timesync_clock: sim): PX4's samples of the
+    # offset stay well inside its filter's 100 ms deviation limit (measured: within 3 ms; on
+    # the wall clock they ran away ~1.8 s per second), and its estimate settles on them
+    for k in (1, 2, 3):
+        observed, estimated = _px4_timesync_ms(res["out"], k)
+        assert len(observed) >= 5, (k, observed)
+        assert max(observed) - min(observed) < 50.0, (k, observed)
+        assert abs(estimated[-1] - observed[-1]) < 50.0, (k, observed, estimated)
     t_kill = res["kill_wall_s"]
     bag = tf.Bag(res["out"] / "bag")
     for k in (1, 2, 3):
         log = tf.log_text(res, f"relay{k}")
         assert "watchdog: no fresh command" in log, k
-        # PX4 switched to AUTO.LAND by itself, before anyone asked it to
-        i_land = log.find("-> AUTO.LAND")
+        # PX4 switched to AUTO.LAND by itself, before anyone asked it to: its own EVENT, or the
+        # mode in its HEARTBEAT (which lags the EVENT by up to a heartbeat of PX4's time: on a
+        # loaded machine the director's request came between the two)
+        marks = [log.find(t) for t in ("Failsafe activated: switching to Land", "-> AUTO.LAND")]
+        i_land = min((i for i in marks if i >= 0), default=-1)
         i_asked = log.find("AUTO.LAND requested")
         assert i_land > log.find("watchdog: no fresh command"), (k, log[-2000:])
         assert i_asked < 0 or i_asked > i_land, (k, log[-2000:])

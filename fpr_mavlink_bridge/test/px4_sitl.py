@@ -3,8 +3,9 @@
 PX4 is found from $FPR_PX4_SITL (a directory holding bin/px4 and etc/, or a px4-sitl tarball),
 else from ../shared/px4-sitl/px4-sitl.tar.xz beside the repository. Each instance runs in its own
 working directory on its own instance number I (MAVLink: onboard link PX4 udp 14580 + I -> 14540
-+ I, GCS link udp 18570 + I, system id 1 + I) and is stopped by its PID. The numbers are picked
-among those whose ports are free, so two test runs on one machine do not meet.
++ I, GCS link udp 18570 + I, system id 1 + I) and is stopped by its PID. The numbers are claimed
+with a lock file each (tests/helpers/px4_instances.py) among those whose ports are free, so two
+test runs on one machine do not meet.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 
 from fpr_mavlink_bridge import px4_process
 from fpr_mavlink_bridge.px4_process import unpack  # noqa: F401  (conftest takes it from here)
+from tests.helpers import px4_instances
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_TARBALL = REPO_ROOT.parent / "shared" / "px4-sitl" / "px4-sitl.tar.xz"
@@ -35,10 +37,6 @@ def find_px4() -> tuple[Path | None, str]:
     if DEFAULT_TARBALL.is_file():
         return DEFAULT_TARBALL, str(DEFAULT_TARBALL)
     return None, f"no ${ENV_VAR} and no {DEFAULT_TARBALL}"
-
-
-def _ports(instance: int) -> tuple[int, ...]:
-    return (14540 + instance, 14580 + instance, 18570 + instance, 14280 + instance)
 
 
 @dataclass
@@ -106,15 +104,21 @@ class Px4Launcher:
         self.root = root
         self.base_dir = base_dir
         self.instances: list[Px4Instance] = []
+        self._claims: list[px4_instances.Claim] = []
 
-    def _free_instance(self) -> int:
-        used = {i.instance for i in self.instances}
+    def _free_instance(self, wait_s: float = 120.0) -> int:
         # 1..9: PX4's start-up script sends the onboard link of every instance above 9 to the
-        # same port 14549; 0 is left to PX4 run by hand
-        for n in range(1, 10):
-            if n not in used and all(px4_process.port_free(p) for p in _ports(n)):
-                return n
-        raise RuntimeError("no free PX4 instance number (ports 14540+I, 14580+I, 18570+I)")
+        # same port 14549; 0 is left to PX4 run by hand. Other runs may hold all for a while.
+        deadline = time.monotonic() + wait_s
+        while (c := px4_instances.claim(1, first=1)) is None:
+            if time.monotonic() > deadline:
+                raise RuntimeError(
+                    f"no PX4 instance number free in 1..9 for {wait_s:.0f} s (claimed by other "
+                    "runs, or ports 4560+I, 14540+I, 14580+I, 18570+I in use)"
+                )
+            time.sleep(1.0)
+        self._claims.append(c)
+        return c.base
 
     def start(self, count: int = 1, params: dict[str, float] | None = None) -> list[Px4Instance]:
         """Start `count` instances at once; wait until each is ready, then set `params`."""
@@ -143,3 +147,6 @@ class Px4Launcher:
     def stop_all(self) -> None:
         for inst in self.instances:
             inst.stop()
+        for c in self._claims:
+            c.release()
+        self._claims = []
