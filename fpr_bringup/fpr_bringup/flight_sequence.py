@@ -429,7 +429,10 @@ class FlightSequence:
         def ready(o: Observations) -> bool:
             return all((d := o.drones.get(i)) is not None and d.ready_to_arm for i, _ in relays)
 
-        yield from self._wait_for("every autopilot ready to arm (pre-arm checks)", ready)
+        # PX4 SITL's EKF2 needs ~5 s of simulated time after boot, a minute of wall time when
+        # the lockstep runs at 0.08 x: step_timeout_s per drone, the arm retries' budget before
+        limit_s = self.config.step_timeout_s * len(relays)
+        yield from self._wait_for("every autopilot ready to arm (pre-arm checks)", ready, limit_s)
         self.say("every autopilot ready to arm")
         armed: list[str] = []
         t_first = math.inf  # graph time of the first accepted arm [s]

@@ -257,8 +257,8 @@ def test_an_autopilot_never_ready_to_arm_aborts_with_no_drone_armed():
     w = World(step_timeout_s=3.0)
     w.drone(2, ready_to_arm=False)
     w.run()
-    assert w.aborted_with() == (
-        "timed out after 3 s waiting for every autopilot ready to arm (pre-arm checks)"
+    assert w.aborted_with() == (  # step_timeout_s for each of the three drones
+        "timed out after 9 s waiting for every autopilot ready to arm (pre-arm checks)"
     )
     assert not w.asked(Do.ARM)
     assert_ended_as_after_an_abort(w)
