@@ -313,7 +313,10 @@ def test_refused_arm_reason_reaches_the_relays_log_and_drone_status(px4, px4_roo
     assert "Vehicle is in safety configuration" in r.message, r.message
     assert "Vehicle is in safety configuration" in log
     assert "no COMMAND_ACK" not in log
-    assert not status.armed and took < 1.5
+    assert not status.ready_to_arm  # PX4's SYS_STATUS pre-arm bit says so before any arm
+    # one attempt and the reasons' wait (REASON_WAIT_S), not ack_timeout_s retries: 1.64 s on
+    # a machine at load average 23, so the bound leaves room
+    assert not status.armed and took < 3.0
 
 
 def test_three_px4_instances_with_three_relays(px4, px4_root):
