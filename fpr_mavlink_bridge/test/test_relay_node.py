@@ -404,6 +404,7 @@ def test_timesync_clock_sim_answers_px4_on_the_simulated_clock(ros):
             assert h.wait(lambda: h.relay._core.timesync.synced, 5.0)
         finally:
             h.close()
-    # the answer is /clock's time (within the few publications in flight), not the wall's
-    assert 0 < answered_ns <= published_ns and published_ns - answered_ns < 200_000_000
+    # the answer is /clock's time (within the publications since, 0.4 x the wall's pace), not
+    # the wall clock's (1.8e18 ns)
+    assert 0 < answered_ns <= published_ns and published_ns - answered_ns < 1_000_000_000
     assert abs(h.statuses[-1].header.stamp.sec - time.time()) < 60  # the node: wall clock
