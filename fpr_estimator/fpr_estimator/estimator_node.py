@@ -25,6 +25,7 @@ from fpr_common.node_main import run_node
 from fpr_common.ros import declare_stamp_window, refuse_unknown_parameters, stamp_window_help
 from fpr_common.stamp_window import stamp_s as stamp_to_s
 from fpr_estimator import params as P
+from fpr_estimator import step_profile
 from fpr_estimator.filter_config import CONFIG_PARAMETERS
 from fpr_estimator.kalman import (
     INPUT_LAG_MODES,
@@ -219,6 +220,10 @@ class EstimatorNode(Node):
             self.kf = FprKalmanFilter(self.model, cfg)
         except ValueError as exc:  # joint_overrides names a joint or key the robot lacks
             raise P.ParameterError(f"parameter {exc}") from exc
+        # FPR_ESTIMATOR_PROFILE=file.json: each step's sections timed (fpr_estimator.step_profile)
+        self._profile = step_profile.from_environment()
+        if self._profile is not None:
+            self._profile.attach(self.kf)
         n = self.model.n
         # the drones' force vector f (3n, world, N) from their latest valid commands
         self._forces = np.zeros(3 * n)
@@ -311,6 +316,10 @@ class EstimatorNode(Node):
             # the clock went back (simulation restarted): start again
             self.get_logger().warn("clock jumped back: re-initialising the filter")
             self.kf = FprKalmanFilter(self.model, self.kf.cfg)
+            if self._profile is not None:
+                self._profile.attach(self.kf)
+        if self._profile is not None:
+            self._profile.begin()
         c0, t0 = time.thread_time(), time.perf_counter()
         res = self.kf.update(t_m, q, R)
         step_s, step_cpu_s = time.perf_counter() - t0, time.thread_time() - c0
@@ -325,6 +334,8 @@ class EstimatorNode(Node):
             step_s, step_cpu_s = step_s + wall_s, step_cpu_s + cpu_s
         self._step_s.append(step_s)
         self._step_cpu_s.append(step_cpu_s)
+        if self._profile is not None:
+            self._profile.end(step_s, step_cpu_s)
 
     def _on_timer(self) -> None:
         if self.kf.initialized:
@@ -429,6 +440,8 @@ class EstimatorNode(Node):
         """What the process does before destroying the node (its main, or fpr_container)."""
         if self._trace is not None:
             self._trace.write()
+        if self._profile is not None:
+            self._profile.write()
 
 
 def create_node(**node_kwargs) -> EstimatorNode:
