@@ -9,6 +9,7 @@ estimate is for.
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -256,6 +257,9 @@ class EstimatorNode(Node):
             refuse_unknown_parameters(self)
         except ValueError as exc:
             raise P.ParameterError(str(exc)) from exc
+        # what exists now lives as long as the node: out of the cyclic GC's scans, whose full
+        # collection of it took ~60 ms inside a step in flight (fpr_estimator.step_profile)
+        gc.freeze()
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
