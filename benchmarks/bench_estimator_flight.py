@@ -6,15 +6,20 @@ thread's CPU time) over its last 1000 measurements on every /diagnostics message
 records them. This reads them from a bag (or flies one first with --fly) and writes the
 median over the flight's reports of each, their maximum, and the last report.
 
-    python benchmarks/bench_estimator_flight.py BAG_OR_OUTPUT_DIR
-    python benchmarks/bench_estimator_flight.py --fly [fpr_fly options...]
-writes benchmarks/results/bench_estimator_flight.{json,md}.
+`--profile` (with --fly) sets FPR_ESTIMATOR_PROFILE for the flight (fpr_estimator.step_profile:
+each step's sections timed, <output>/estimator_profile.json) and adds its summary; a flight
+directory with that file gets it too. `--tag NAME` writes bench_estimator_flight_NAME.*.
+
+    python benchmarks/bench_estimator_flight.py BAG_OR_OUTPUT_DIR [--tag NAME]
+    python benchmarks/bench_estimator_flight.py [--profile] [--tag NAME] --fly [fpr_fly options...]
+writes benchmarks/results/bench_estimator_flight[_NAME].{json,md}.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -32,6 +37,11 @@ KEYS = (
     "filter_step_cpu_us_p99",
 )
 TARGET_P99_US = 200.0
+#: fpr_estimator.step_profile's variable, and the file --profile has it write in the flight's output
+PROFILE_ENV = "FPR_ESTIMATOR_PROFILE"
+PROFILE_FILE = "estimator_profile.json"
+#: the profile's sections in the report, in the step's order
+PROFILE_KEYS = ("cpu", "checked", "step", "accel", "ggt", "correct", "estimate")
 
 
 def find_bag(path: Path) -> Path:
@@ -63,13 +73,24 @@ def estimator_reports(bag: Path) -> list[dict[str, float]]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("path", nargs="?", type=Path, help="a bag or a flight's output directory")
+    ap.add_argument("--profile", action="store_true", help="time the step's sections (--fly)")
+    ap.add_argument("--tag", default="", help="results file suffix")
     ap.add_argument("--fly", nargs=argparse.REMAINDER, help="fly first: fpr_fly's options")
     args = ap.parse_args(argv)
     command = None
     if args.fly is not None:
-        out = Path(f"/tmp/bench_estimator_flight_{time.strftime('%Y%m%d_%H%M%S')}")
-        command = [sys.executable, "-m", "fpr_bringup.fly", "--output", str(out), *args.fly]
-        subprocess.run(command, check=True)
+        fly = list(args.fly)
+        if "--output" in fly:  # the flight's own output directory, when given
+            i = fly.index("--output")
+            out = Path(fly[i + 1])
+            del fly[i : i + 2]
+        else:
+            out = Path(f"/tmp/bench_estimator_flight_{time.strftime('%Y%m%d_%H%M%S')}")
+        command = [sys.executable, "-m", "fpr_bringup.fly", "--output", str(out), *fly]
+        env = dict(os.environ)
+        if args.profile:
+            env[PROFILE_ENV] = str(out / PROFILE_FILE)
+        subprocess.run(command, check=True, env=env)
         path = out
     elif args.path is None:
         ap.error("a bag path or --fly")
@@ -91,9 +112,14 @@ def main(argv: list[str] | None = None) -> int:
         if t3_file
         else None
     )
+    prof_file = path / PROFILE_FILE if path.is_dir() else None
+    profile = (
+        json.loads(prof_file.read_text())["summary"] if prof_file and prof_file.is_file() else None
+    )
     data = {
         "benchmark": "bench_estimator_flight",
         "bag": str(bag),
+        "profile": profile,
         "table3_mean_abs_error": table3,
         "command": " ".join(command) if command else None,
         "reports": len(reports),
@@ -123,13 +149,36 @@ def main(argv: list[str] | None = None) -> int:
         f"{'met' if data['meets_target_median_report'] else 'NOT met'} (median report).",
         "",
     ]
+    if profile:
+        lines += [
+            f"The step's sections ({PROFILE_ENV}, {profile['steps']} steps; thread CPU time, "
+            "the timers add ~1 us a section; `step` is one prediction sub-step, within "
+            "`estimate` when the publication runs it):",
+            "",
+            "| section | median [us] | p99 [us] | calls per step |",
+            "|---|---|---|---|",
+            *(
+                f"| {k} | {profile[k]['median_us']:.0f} | {profile[k]['p99_us']:.0f} | "
+                f"{profile.get(f'calls_per_step_{k}', 1.0):.2f} |"
+                for k in PROFILE_KEYS
+            ),
+            "",
+            "Garbage collections inside steps (generation: count, total us): "
+            + ", ".join(
+                f"{g}: {v['count']}, {v['us_total']:.0f}" for g, v in profile["gc_in_steps"].items()
+            )
+            + f"; involuntary context switches {profile['nivcsw_total']} over the steps (the "
+            "profile's span includes the publication).",
+            "",
+        ]
     if table3:
         lines += [
             "The flight's Table 3, mean |e| (m, deg): "
             + ", ".join(f"{k} {v:.4f}" for k, v in table3.items()),
             "",
         ]
-    write_results("bench_estimator_flight", data, "\n".join(lines))
+    name = "bench_estimator_flight" + (f"_{args.tag}" if args.tag else "")
+    write_results(name, data, "\n".join(lines))
     return 0
 
 

@@ -370,7 +370,14 @@ class FprKalmanFilter:
         # on floats: four numpy calls on a 6-vector cost more than the comparison, every step
         q_now, q_lin = q[3:].tolist(), self._ggt_q
         tol = self.force_map_tolerance
-        if q_lin is None or any(abs(a - b) > tol for a, b in zip(q_now, q_lin, strict=True)):
+        moved = q_lin is None
+        if not moved:
+            # a plain loop: a generator in any() cost ~15 us a step with cold caches (its own code)
+            for a, b in zip(q_now, q_lin, strict=True):
+                if abs(a - b) > tol:
+                    moved = True
+                    break
+        if moved:
             G = force_acceleration_map(self.model, q, self._v, prepared=prepared)
             self._ggt = G.dot(G.T)
             self._ggt_q = q_now
@@ -579,7 +586,10 @@ class FprKalmanFilter:
             if R is None:
                 return "bad_covariance"
         q_meas = q_meas.copy()
-        q_meas[3:7] /= h_norm
+        # the slice's own in-place division is a code path of its own (~10 us with cold caches);
+        # a tuple into the slice is the configuration maps' (fpr_model.model): the same quotients
+        x, y, z, w = h.tolist()
+        q_meas[3:7] = (x / h_norm, y / h_norm, z / h_norm, w / h_norm)
         return q_meas, R
 
     def _save(self) -> tuple:
