@@ -564,3 +564,43 @@ def test_the_robots_own_noise_reaches_the_filter(ctx, tmp_path):
         assert node.kf._qa_model[6 + 1] == pytest.approx(0.09)
     finally:
         node.destroy_node()
+
+
+def test_the_node_freezes_its_objects_and_profiles_its_steps(ctx, tmp_path, monkeypatch):
+    """gc.freeze() once built (a full collection scanned them inside a step); with
+    FPR_ESTIMATOR_PROFILE every measurement's step is timed and written at close()."""
+    import gc
+    import json
+
+    from fpr_estimator.estimator_node import EstimatorNode
+    from fpr_estimator.mocap_node import s_to_stamp
+
+    out = tmp_path / "profile.json"
+    monkeypatch.setenv("FPR_ESTIMATOR_PROFILE", str(out))
+    gc.unfreeze()
+    est = EstimatorNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("use_sim_time", value=True),  # no /clock: the stamps stand in for now
+            Parameter("rate_hz", value=0.0),
+        ],
+    )
+    try:
+        assert gc.get_freeze_count() > 0
+        q = MODEL.nominal_configuration()
+        for k in range(10):
+            m = Configuration()
+            m.header.stamp = s_to_stamp(5.0 + 0.005 * k)
+            p, o = m.platform.position, m.platform.orientation
+            p.x, p.y, p.z = (float(x) for x in q[0:3])
+            o.x, o.y, o.z, o.w = (float(x) for x in q[3:7])
+            m.joint_positions = [float(x) for x in q[7:]]
+            est._on_configuration(m)
+        est.close()
+    finally:
+        est.destroy_node()
+        gc.unfreeze()
+    data = json.loads(out.read_text())
+    assert data["summary"]["steps"] == len(data["rows"]) == 10
+    assert data["summary"]["calls_per_step_correct"] == pytest.approx(0.9)  # the 1st initialises
+    assert all(r["cpu"] > 0.0 for r in data["rows"])
