@@ -152,8 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     if profile:
         lines += [
             f"The step's sections ({PROFILE_ENV}, {profile['steps']} steps; thread CPU time, "
-            "the timers add ~1 us a section; `step` is one prediction sub-step, within "
-            "`estimate` when the publication runs it):",
+            "the timers lengthen the step, ~100 us with cold caches; `step` is one prediction "
+            "sub-step, within `estimate` when the publication runs it):",
             "",
             "| section | median [us] | p99 [us] | calls per step |",
             "|---|---|---|---|",

@@ -6,8 +6,8 @@ Each measurement's step (the node's update + the prediction and estimate it publ
 thread CPU time [us]: the input checks, every prediction sub-step (and inside it the forward
 dynamics and the force-shaped noise's G G^T), the correction, the estimate; the Python garbage
 collections that ran inside it (generation, us) and the thread's minor page faults and context
-switches (getrusage). The wrappers cost ~1 us a section: compare the totals with a flight
-without the profile.
+switches (getrusage). The wrappers cost ~1 us a section warm, far more with cold caches (a
+flight's step measured ~100 us longer with them): compare profiled flights with each other.
 """
 
 from __future__ import annotations
