@@ -21,6 +21,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>fpr_config</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <!-- also needs pymavlink (pip): no rosdep key; installed by tools/bootstrap from requirements.txt (requirements-relay.txt for a relay-only install) -->
 
