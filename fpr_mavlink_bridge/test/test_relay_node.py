@@ -357,7 +357,9 @@ def test_a_lab_drivers_posestamped_reaches_the_vision_path(ros):
                 pub.publish(msg)
                 return fake.vision_taken >= 3
 
-            assert h.wait(sent, 5.0), h.relay._core.last_vision_problem
+            # no vision before a TIMESYNC answer within the relay's round-trip limit: on a
+            # loaded CI machine the first answers can all come back too late (seen once in 5 s)
+            assert h.wait(sent, 20.0), h.relay._core.last_vision_problem
             assert h.relay._core.vision_sent >= 3 and fake.vision_refused == 0
         finally:
             h.close()
