@@ -10,26 +10,16 @@ then copies of a real /fpr/mocap/configuration (+1000 s), /fpr/state (+1e6 s) an
 
 from __future__ import annotations
 
-import copy
 import json
 import time
 
 import numpy as np
 import pytest
 
+from tests.helpers.stamps import diagnostics, shifted
 from tests.test_faults import Bag, _stamp, assert_clean_exits, run_flight, write_graph
 
 pytestmark = pytest.mark.slow
-
-
-def _shift(msg, dt_s: float | None = None, sec: int | None = None):
-    m = copy.deepcopy(msg)
-    if sec is not None:
-        m.header.stamp.sec, m.header.stamp.nanosec = sec, 0
-    else:
-        t = _stamp(m.header.stamp) + dt_s
-        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int(round((t % 1.0) * 1e9)) % 10**9
-    return m
 
 
 def inject_bad_stamps(run) -> None:
@@ -68,14 +58,14 @@ def inject_bad_stamps(run) -> None:
             p.get_subscription_count() == 0 for p in pubs.values()
         ):
             ex.spin_once(timeout_sec=0.05)
-        pubs["/mocap/frame"].publish(_shift(got["/mocap/frame"], 1000.0))
+        pubs["/mocap/frame"].publish(shifted(got["/mocap/frame"], 1000.0))
         run.test_events.append("frame +1000 s")
         time.sleep(1.0)
-        pubs["/fpr/mocap/configuration"].publish(_shift(got["/fpr/mocap/configuration"], 1000.0))
-        pubs["/fpr/state"].publish(_shift(got["/fpr/state"], 1e6))
-        pubs["/fpr/drone1/command"].publish(_shift(got["/fpr/drone1/command"], sec=2_000_000_000))
+        pubs["/fpr/mocap/configuration"].publish(shifted(got["/fpr/mocap/configuration"], 1000.0))
+        pubs["/fpr/state"].publish(shifted(got["/fpr/state"], 1e6))
+        pubs["/fpr/drone1/command"].publish(shifted(got["/fpr/drone1/command"], sec=2_000_000_000))
         time.sleep(0.2)
-        pubs["/fpr/drone1/command"].publish(_shift(got["/fpr/drone1/command"], sec=-5))
+        pubs["/fpr/drone1/command"].publish(shifted(got["/fpr/drone1/command"], sec=-5))
         run.test_events.append("configuration, state, commands")
         time.sleep(2.5)  # seen as a second publisher meanwhile (1 Hz polls)
     finally:
@@ -96,13 +86,9 @@ def injected(tmp_path_factory):
 
 def _diag_values(bag: Bag, name_part: str) -> dict[str, str]:
     """The last /diagnostics status whose name contains name_part, as a dict."""
-    last = {}
-    for arr in bag("/diagnostics"):
-        for st in arr.status:
-            if name_part in st.name:
-                last = {kv.key: kv.value for kv in st.values}
-    assert last, f"no /diagnostics status named *{name_part}*"
-    return last
+    found = diagnostics(bag, name_part)
+    assert found, f"no /diagnostics status named *{name_part}*"
+    return found[-1]
 
 
 def test_far_off_stamps_are_rejected_counted_and_never_flown(injected):

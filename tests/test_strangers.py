@@ -18,6 +18,7 @@ import time
 
 import pytest
 
+from tests.helpers.stamps import diagnostics, shifted
 from tests.test_faults import Bag, _stamp, assert_clean_exits, log_text, run_flight, write_graph
 
 pytestmark = pytest.mark.slow
@@ -48,8 +49,6 @@ class Stranger:
         run.test_events.append("stranger stopped")
 
     def _run(self) -> None:
-        import copy
-
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -83,11 +82,7 @@ class Stranger:
             while not self._stop.is_set():
                 ex.spin_once(timeout_sec=0.0)
                 for name, m in list(got.items()):
-                    c = copy.deepcopy(m)
-                    t = _stamp(c.header.stamp) - STRANGER_AGE_S
-                    c.header.stamp.sec = int(t // 1)
-                    c.header.stamp.nanosec = int(round((t % 1.0) * 1e9)) % 10**9
-                    pubs[name].publish(c)
+                    pubs[name].publish(shifted(m, -STRANGER_AGE_S))
                     self.sent[name] += 1
                 next_t += period
                 time.sleep(max(0.0, next_t - time.monotonic()))
@@ -144,20 +139,10 @@ def test_a_strangers_messages_do_not_displace_the_graphs_own(stranger_flight):
     for k in (1, 2, 3):
         assert "offboard-loss failsafe takes over" not in log_text(res, f"relay{k}"), k
     # every copy was judged and rejected on its stamp, by the relay and the controller
-    relay_diag = [
-        {kv.key: kv.value for kv in st.values}
-        for a in bag("/diagnostics")
-        for st in a.status
-        if "drone1 relay" in st.name
-    ]
+    relay_diag = diagnostics(bag, "drone1 relay")
     assert int(relay_diag[-1].get("count_stamp_too_old", 0)) > 1000, relay_diag[-1]
     assert int(relay_diag[-1].get("count_stamp_reanchored", 0)) == 0, relay_diag[-1]
-    ctl_diag = [
-        {kv.key: kv.value for kv in st.values}
-        for a in bag("/diagnostics")
-        for st in a.status
-        if "controller" in st.name
-    ]
+    ctl_diag = diagnostics(bag, "controller")
     assert int(ctl_diag[-1].get("count_stamp_too_old", 0)) > 1000, ctl_diag[-1]
     # the stranger is reported as a second publisher on both topics
     assert max(st.command_publisher_count for st in bag("/fpr/drone1/status")) >= 2
