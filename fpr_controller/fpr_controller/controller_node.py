@@ -39,6 +39,7 @@ from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions
 from fpr_common.node_main import run_node
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_READER_QOS
 from fpr_common.ros import publishers_of, take_queued
+from fpr_common.stamp_window import stamp_s as _stamp_s
 from fpr_controller import gains
 from fpr_controller.config import ConfigurationError, ControllerConfig, make_gains
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
@@ -178,10 +179,6 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
 def _time_msg(t_s: float) -> Time:
     sec = math.floor(t_s)
     return Time(sec=int(sec), nanosec=min(int(round((t_s - sec) * 1e9)), 999_999_999))
-
-
-def _stamp_s(t: Time) -> float:
-    return t.sec + 1e-9 * t.nanosec
 
 
 class ControllerNode(ConfigureOrFail, LifecycleNode):

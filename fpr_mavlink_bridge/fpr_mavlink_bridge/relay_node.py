@@ -57,6 +57,7 @@ from fpr_common.qos import (  # noqa: E402
     STATUS_QOS,
 )
 from fpr_common.ros import publishers_of, take_queued  # noqa: E402
+from fpr_common.stamp_window import stamp_s  # noqa: E402
 from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
 from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
@@ -434,7 +435,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
                 float(msg.thrust_n),
                 (float(q.x), float(q.y), float(q.z), float(q.w)),
                 int(msg.mode),
-                msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                stamp_s(msg.header.stamp),
             )
             # every stamp feeds the offset, rejected ones too: a clock beyond the stamp window
             # must still be reported as the reason; a stranger's far-off stamp can only refuse
