@@ -56,8 +56,8 @@ READER_DEPTH = 10
 STATE_READER_QOS = profile("/fpr/state", depth=READER_DEPTH)
 #: the relays' and the estimator's /fpr/drone<k>/command readers: COMMAND_QOS with READER_DEPTH
 COMMAND_READER_QOS = profile("/fpr/drone1/command", depth=READER_DEPTH)
-#: /fpr/drone<k>/status: reliable; the relay keeps the last 5
-STATUS_QOS = profile("/fpr/drone1/status", depth=5)
+#: /fpr/drone<k>/status: reliable; the relay keeps the last 50 (5 s at 10 Hz)
+STATUS_QOS = profile("/fpr/drone1/status")
 #: /diagnostics: reliable, keep last 10 (what diagnostic_aggregator subscribes with)
 DIAGNOSTICS_QOS = profile("/diagnostics")
 #: /fpr/reference, /fpr/controller/diagnostics: reliable, keep last 10

@@ -47,9 +47,10 @@ INTERFACE_TOPICS: dict[str, tuple[str, TopicQos]] = {
 INTERFACE_PATTERNS: dict[str, tuple[str, TopicQos]] = {
     "/mocap/*/pose": ("geometry_msgs/msg/PoseStamped", SENSOR),
     "/fpr/drone*/command": ("fpr_msgs/msg/DroneCommand", RELIABLE_1),
-    # reliable: the recorder gets every one (best effort, one was lost in a loaded flight);
-    # the director reads them best effort
-    "/fpr/drone*/status": ("fpr_msgs/msg/DroneStatus", TopicQos("reliable", "volatile", 5)),
+    # reliable, and the writer keeps 5 s at status_rate_hz 10, so the recorder gets every one
+    # through a stall of its own (keeping 5 lost 3 of 239 in a loaded flight); the director
+    # reads them best effort
+    "/fpr/drone*/status": ("fpr_msgs/msg/DroneStatus", TopicQos("reliable", "volatile", 50)),
 }
 
 
