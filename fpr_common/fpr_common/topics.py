@@ -48,8 +48,9 @@ INTERFACE_PATTERNS: dict[str, tuple[str, TopicQos]] = {
     "/mocap/*/pose": ("geometry_msgs/msg/PoseStamped", SENSOR),
     "/fpr/drone*/command": ("fpr_msgs/msg/DroneCommand", RELIABLE_1),
     # reliable, and the writer keeps 5 s at status_rate_hz 10, so the recorder gets every one
-    # through a stall of its own (keeping 5 lost 3 of 239 in a loaded flight); the director
-    # reads them best effort
+    # through a stall of its own or a lost datagram (repaired after the reader hears of it, at
+    # the latest Fast DDS's 3 s heartbeat period); keeping 5 lost 3 of 239 in a loaded flight.
+    # The director reads them best effort
     "/fpr/drone*/status": ("fpr_msgs/msg/DroneStatus", TopicQos("reliable", "volatile", 50)),
 }
 
