@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 import time
 
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from fpr_bringup.flight_sequence import FlightError, Phase
@@ -148,13 +147,14 @@ class Landing:
     def _watch_state(self) -> bool:
         """Subscribe to the state estimate again (the subscription ended after the bring-up, for
         its cost) and wait for a fresh one; False when none comes (1 s simulated, 5 s wall)."""
-        newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        from fpr_bringup.director_node import STATE_READER_QOS
+
         with self.lock:
             self.state, self.state_wall = None, -math.inf
             self._state_needed = True
             if self._state_sub is None:
                 self._state_sub = self.create_subscription(
-                    State, "/fpr/state", self._on_state, newest
+                    State, "/fpr/state", self._on_state, STATE_READER_QOS
                 )
         return self._wait_sim(
             "a fresh state estimate", lambda: self._fresh_state() is not None, 1.0, 5.0

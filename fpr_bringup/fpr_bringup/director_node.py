@@ -50,7 +50,14 @@ from fpr_bringup.flight_sequence import (
 from fpr_bringup.graph import load_graph
 from fpr_common import params
 from fpr_common.node_main import answer_help, interrupt_on_signals, purpose_of
-from fpr_common.ros import refuse_unknown_parameters
+from fpr_common.qos import READER_DEPTH
+from fpr_common.ros import (
+    declare_stamp_window,
+    refuse_unknown_parameters,
+    stamp_window_help,
+    take_queued,
+)
+from fpr_common.stamp_window import newest_accepted, stamp_s
 from fpr_msgs.msg import ControllerDiagnostics, DroneStatus, State
 
 _TRANSITION_ID = {
@@ -121,12 +128,19 @@ PARAMETERS: dict[str, tuple] = {
 }
 
 
+#: the director's /fpr/state reader: best effort (a 20 Hz watcher of a 200 Hz stream), a queue of
+#: READER_DEPTH so that a second publisher's state cannot take the graph's own place unjudged
+STATE_READER_QOS = QoSProfile(depth=READER_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
 class Director(Landing, Node):
     """The flight director node (module docstring); its landing paths are Landing's."""
 
     def __init__(self) -> None:
         super().__init__("fpr_director")
         params.declare(self, params.from_table(PARAMETERS))
+        #: judges the state estimates' stamps (the bring-up height, the touchdown)
+        self.stamp_window = declare_stamp_window(self)
         refuse_unknown_parameters(self)  # ValueError: a misspelt parameter is not ignored
         self.phase = Phase.BRING_UP
         #: one client per service, created at its first call and kept (Director.call)
@@ -160,12 +174,15 @@ class Director(Landing, Node):
         )
         self.relays = [n for n in self.graph.nodes if n.drone_index is not None]
         rel = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-        # the 200 Hz streams: only the newest sample matters to a 20 Hz watcher, and with the
-        # paced spin (spin_paced) the older ones are dropped by DDS, never deserialised here
+        # the controller's 200 Hz diagnostics: only the newest sample matters to a 20 Hz watcher,
+        # and with the paced spin (spin_paced) the older ones are dropped by DDS, never
+        # deserialised here
         newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._state_needed = True
         self.spin_thread: threading.Thread | None = None  # set by main()
-        self._state_sub = self.create_subscription(State, "/fpr/state", self._on_state, newest)
+        self._state_sub = self.create_subscription(
+            State, "/fpr/state", self._on_state, STATE_READER_QOS
+        )
         self.create_subscription(
             ControllerDiagnostics, "/fpr/controller/diagnostics", self._on_diag, newest
         )
@@ -189,8 +206,18 @@ class Director(Landing, Node):
                     self.destroy_subscription(self._state_sub)
                     self._state_sub = None
                 return
-            self.state = m
-            self.state_wall = time.monotonic()
+            # every queued state judged, the newest accepted kept: a stranger's cannot stand in
+            batch = [m, *take_queued(self._state_sub)]
+            now = self.get_clock().now().nanoseconds * 1e-9
+            k = newest_accepted(self.stamp_window, [stamp_s(x.header.stamp) for x in batch], now)
+            if self.stamp_window.new_rejections():
+                self.get_logger().warning(
+                    f"state rejected: {self.stamp_window.last_rejection}",
+                    throttle_duration_sec=1.0,
+                )
+            if k is not None:
+                self.state = batch[k]
+                self.state_wall = time.monotonic()
 
     def _on_diag(self, m: ControllerDiagnostics) -> None:
         with self.lock:
@@ -474,7 +501,8 @@ def spin_paced(ex: SingleThreadedExecutor, period_s: float = SPIN_PERIOD_S) -> N
 
 
 def main(args: list[str] | None = None) -> None:
-    if answer_help(args, "fpr_director", purpose_of(__doc__), params.from_table(PARAMETERS)):
+    rows = params.from_table(PARAMETERS) + stamp_window_help()
+    if answer_help(args, "fpr_director", purpose_of(__doc__), rows):
         return
     # Ctrl-C or SIGTERM unwinds the sequence into the landing below with the context valid
     # (rclpy's own handler invalidated it first: the landing's service calls then failed)

@@ -4,6 +4,7 @@ asks, gives the answers back, pauses as told, and turns SIGINT/SIGTERM into an o
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from types import SimpleNamespace
@@ -131,3 +132,39 @@ def test_observations_are_the_newest_messages_with_their_ages():
     stub._go.set()
     obs = Director.observe(stub, None, interrupted=True)
     assert obs.estimate_ok and obs.go and obs.interrupted and obs.executor_alive
+
+
+def test_a_strangers_late_state_never_stands_in_for_the_graphs_own(monkeypatch):
+    """Every queued /fpr/state is judged on its stamp against the director's clock and the
+    newest accepted kept (the bring-up height, the touchdown): a second publisher's state 1 s
+    late, queued after the graph's own, is counted and not believed."""
+    from fpr_bringup import director_node
+    from fpr_common.stamp_window import StampWindow
+    from fpr_msgs.msg import State
+
+    def state(t_s: float, z_m: float) -> State:
+        m = State()
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t_s), int(round(t_s % 1 * 1e9))
+        m.platform.position.z = z_m
+        return m
+
+    warned = []
+    stub = SimpleNamespace(
+        lock=threading.Lock(),
+        _state_needed=True,
+        _state_sub=object(),
+        stamp_window=StampWindow(0.5),
+        state=None,
+        state_wall=-math.inf,
+        get_clock=lambda: SimpleNamespace(now=lambda: SimpleNamespace(nanoseconds=20_020_000_000)),
+        get_logger=lambda: SimpleNamespace(warning=lambda text, **kw: warned.append(text)),
+    )
+    queued = [state(20.01, 0.81), state(19.01, 3.0)]  # the graph's own, then the stranger's
+    monkeypatch.setattr(director_node, "take_queued", lambda sub: queued)
+    Director._on_state(stub, state(20.0, 0.8))
+    assert stub.state.platform.position.z == 0.81 and stub.state_wall > 0
+    assert stub.stamp_window.counts["stamp_too_old"] == 1
+    assert warned and "stamp_too_old" in warned[0]
+    queued = []
+    Director._on_state(stub, state(18.0, 5.0))  # alone and late: the last good one stays
+    assert stub.state.platform.position.z == 0.81

@@ -195,6 +195,18 @@ class StampWindow:
         return kv
 
 
+def newest_accepted(window: StampWindow, stamps_s: list[float], now_s: float) -> int | None:
+    """Judge every stamp [s] of a reader's queue in order at now_s [s] (each rejection counted
+    by `window`); the index of the last one accepted, None when none is. What a keep-last-1
+    reader would have used, without a stranger's message taking its place
+    (docs/operations.md, "Senders")."""
+    chosen = None
+    for k, s in enumerate(stamps_s):
+        if not window.check(s, now_s):
+            chosen = k
+    return chosen
+
+
 def time_boot_ms(t_s: float) -> int:
     """Seconds -> MAVLink time_boot_ms (uint32 ms). Raises ValueError instead of wrapping: a
     negative, non-finite or >= 2^32 ms value would reach the autopilot as another time."""

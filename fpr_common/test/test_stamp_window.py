@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from fpr_common.stamp_window import StampWindow, stamp_s, time_boot_ms
+from fpr_common.stamp_window import StampWindow, newest_accepted, stamp_s, time_boot_ms
 
 PERIOD = 0.005
 
@@ -135,3 +135,13 @@ def test_stamp_s_and_time_boot_ms_never_wraps():
     for bad in (2e9, -0.01, 4294967.296, math.nan, math.inf):
         with pytest.raises(ValueError, match="time_boot_ms|finite"):
             time_boot_ms(bad)
+
+
+def test_newest_accepted_judges_the_whole_queue_and_keeps_the_last_good_one():
+    w = StampWindow(0.05)
+    # the graph's own at 10.00 and 10.01, a stranger's 1 s late after them, one from the future
+    assert newest_accepted(w, [10.00, 10.01, 9.01, 10.5], 10.02) == 1
+    assert (w.counts["stamp_too_old"], w.counts["stamp_from_future"], w.accepted) == (1, 1, 2)
+    assert newest_accepted(w, [9.0, 11.0], 10.02) is None
+    assert newest_accepted(w, [], 10.02) is None
+    assert w.rejected == 4
