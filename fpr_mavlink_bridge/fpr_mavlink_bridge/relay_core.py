@@ -136,6 +136,8 @@ class RelayCore(CommandTransactions):
         # commands
         self.rejected_command_count = 0
         self.last_rejection = ""
+        #: the stamp of the last command forwarded [s] (on_commands: never one stamped before it)
+        self._forwarded_stamp_s = -math.inf
         self._pending: dict[int, CommandRequest] = {}
         self.last_command_result = ""
         # autopilot state
@@ -219,6 +221,38 @@ class RelayCore(CommandTransactions):
         self.rejected_command_count += 1
         self.last_rejection = why
         self._event("warn", f"command rejected: {why}")
+
+    def on_commands(
+        self, judged: Sequence[tuple[Command, str]], now: float, new_time_base: bool = False
+    ) -> bool:
+        """A batch of commands taken from the node's queue, oldest first, each with the node's
+        stamp check's rejection ("" when its stamp passed). The rejected are counted; of the
+        others, the newest (by stamp) goes to on_command, unless it is stamped before the last
+        command forwarded (stamp_out_of_order: a stranger's late copy, or the graph's own
+        overtaken). A rejected command never moves that order; new_time_base (the node's stamp
+        window re-anchored: a restarted simulator) resets it first. True when one was forwarded."""
+        newest: Command | None = None
+        for cmd, rejection in judged:
+            if not rejection and not math.isfinite(cmd.stamp_s):
+                rejection = f"stamp_not_finite: stamp {cmd.stamp_s} s cannot be ordered"
+            if rejection:
+                self.reject_command(rejection)
+            elif newest is None or cmd.stamp_s >= newest.stamp_s:
+                newest = cmd
+        if new_time_base:
+            self._forwarded_stamp_s = -math.inf
+        if newest is None:
+            return False
+        if newest.stamp_s < self._forwarded_stamp_s:
+            self.reject_command(
+                f"stamp_out_of_order: stamp {newest.stamp_s:.6f} s is before the last "
+                f"forwarded command's ({self._forwarded_stamp_s:.6f} s)"
+            )
+            return False
+        if not self.on_command(newest, now):
+            return False
+        self._forwarded_stamp_s = newest.stamp_s
+        return True
 
     def _compensation_voltage(self) -> float:
         return self._battery_voltage_v if self.curve.battery_compensation else math.nan

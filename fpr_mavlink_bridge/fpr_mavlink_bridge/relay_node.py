@@ -250,7 +250,6 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         self._command_sub = self.create_subscription(
             DroneCommand, self._command_topic, self._on_command, COMMAND_READER_QOS
         )
-        self._forwarded_stamp_s = -math.inf
         self._entities = [
             self._command_sub,
             self.create_timer(1.0 / cfg.setpoint_rate_hz, self._on_tick, clock=self._steady),
@@ -425,7 +424,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         core = self._core
         if core is None:
             return
-        newest = None
+        judged: list[tuple[Command, str]] = []
         reanchored = self.stamp_window.counts["stamp_reanchored"]
         for msg in msgs:
             q = msg.attitude
@@ -443,22 +442,13 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             self._clock_offset.add(cmd.stamp_s, time.time())
             # the stamp against this node's ROS clock (not _now's monotonic one); counted apart
             why = self.stamp_window.check(cmd.stamp_s, self.get_clock().now().nanoseconds * 1e-9)
-            if why == "stamp_no_reference":
-                pass  # the first commands of a tracked stream: counted in count_stamp_* only
-            elif why:
-                core.reject_command(self.stamp_window.last_rejection)
-            elif newest is None or cmd.stamp_s >= newest.stamp_s:
-                newest = cmd
-        if self.stamp_window.counts["stamp_reanchored"] != reanchored:
-            self._forwarded_stamp_s = -math.inf  # a new time base (a restarted simulator)
-        if newest is not None:
-            if newest.stamp_s < self._forwarded_stamp_s:
-                core.reject_command(
-                    f"stamp_out_of_order: stamp {newest.stamp_s:.6f} s is before the last "
-                    f"forwarded command's ({self._forwarded_stamp_s:.6f} s)"
-                )
-            elif core.on_command(newest, self._now()):
-                self._forwarded_stamp_s = newest.stamp_s
+            # the first commands of a tracked stream: counted in count_stamp_* only
+            if why != "stamp_no_reference":
+                judged.append((cmd, self.stamp_window.last_rejection if why else ""))
+        # the newest accepted is forwarded, in order (the core decides; a re-anchored window is
+        # a new time base: a restarted simulator)
+        new_base = self.stamp_window.counts["stamp_reanchored"] != reanchored
+        core.on_commands(judged, self._now(), new_time_base=new_base)
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
 

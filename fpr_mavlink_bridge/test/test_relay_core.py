@@ -231,6 +231,85 @@ def test_the_sent_hook_sees_each_setpoint_sent_with_its_stamp_and_no_refused_one
     assert core.setpoints_sent == 1
 
 
+def _order_core(fake):
+    """A streaming core whose sent set-points' stamps are recorded in core.sent_stamps."""
+    core = make_core(f"udpout:{fake.address}")
+    core.sent_stamps = []
+    core.on_setpoint_sent = core.sent_stamps.append
+    return core
+
+
+def _at(stamp_s, **change):
+    return replace(CMD, stamp_s=stamp_s, **change)
+
+
+def test_a_batch_forwards_its_newest_accepted_command_in_order():
+    with FakePx4() as fake:
+        core = _order_core(fake)
+        now = time.monotonic()
+        assert core.on_commands([(_at(1.00), ""), (_at(1.01), "")], now)
+        # the newest by stamp, not the last taken from the queue
+        assert core.on_commands([(_at(1.03), ""), (_at(1.02), "")], now)
+        assert core.on_commands([(_at(1.03), "")], now)  # the same stamp again: in order
+        assert not core.on_commands([], now)
+        core.close()
+    assert core.sent_stamps == [1.01, 1.03, 1.03]
+    assert core.rejected_command_count == 0
+
+
+def test_a_command_stamped_before_the_last_forwarded_is_rejected_out_of_order():
+    with FakePx4() as fake:
+        core = _order_core(fake)
+        now = time.monotonic()
+        assert core.on_commands([(_at(2.0), "")], now)
+        assert not core.on_commands([(_at(1.0), ""), (_at(1.5), "")], now)
+        rejection = core.last_rejection
+        assert core.on_commands([(_at(2.1), "")], now)
+        core.close()
+    assert core.sent_stamps == [2.0, 2.1]
+    assert core.rejected_command_count == 1  # the batch's newest, once
+    assert rejection.startswith("stamp_out_of_order: stamp 1.500000 s is before"), rejection
+    assert "(2.000000 s)" in rejection
+
+
+def test_a_new_time_base_resets_the_order():
+    with FakePx4() as fake:
+        core = _order_core(fake)
+        now = time.monotonic()
+        assert core.on_commands([(_at(500.0), "")], now)
+        # a restarted simulator: the window re-anchored on its new stamps
+        assert core.on_commands([(_at(0.5), "")], now, new_time_base=True)
+        assert core.on_commands([(_at(0.6), "")], now)
+        assert not core.on_commands([(_at(0.55), "")], now)  # ordered again on the new base
+        core.close()
+    assert core.sent_stamps == [500.0, 0.5, 0.6]
+    assert core.last_rejection.startswith("stamp_out_of_order")
+
+
+def test_a_rejected_command_never_moves_the_order():
+    with FakePx4() as fake:
+        core = _order_core(fake)
+        now = time.monotonic()
+        assert core.on_commands([(_at(3.0), "")], now)
+        # rejected on its stamp by the node's window: counted with the node's reason
+        far = "stamp_from_future: stamp 1000.000000 s is 997 s ahead"
+        assert not core.on_commands([(_at(1000.0), far)], now)
+        assert core.last_rejection == far
+        # rejected on its content by the core (NaN thrust), stamped after the last forwarded
+        assert not core.on_commands([(_at(4.0, thrust_n=math.nan), "")], now)
+        # a stamp that cannot be ordered
+        assert not core.on_commands([(_at(math.nan), "")], now)
+        assert "stamp_not_finite" in core.last_rejection
+        # neither moved the order: the next good command, older than both, is forwarded
+        assert core.on_commands([(_at(3.1), "")], now)
+        # a batch's rejected member does not stand for its newest either
+        assert core.on_commands([(_at(3.2), ""), (_at(9.0), far)], now)
+        assert core.on_commands([(_at(3.3), "")], now)
+        core.close()
+    assert core.sent_stamps == [3.0, 3.1, 3.2, 3.3]
+    assert core.rejected_command_count == 4
+
+
 def test_a_suspended_relay_reads_its_queued_commands_before_the_watchdog_decides():
     # On waking, the executor runs the relay's timers before its command subscription: a
     # relay that was not running itself must not call the commands waiting in its queue stale.
