@@ -100,3 +100,51 @@ def test_the_readers_of_keep_last_1_topics_keep_a_queue(name, topic):
     assert prof.history == HistoryPolicy.KEEP_LAST
     assert qos.from_profile(prof).reliability == want.reliability
     assert qos.from_profile(prof).durability == want.durability
+
+
+def test_the_clock_reader_matches_every_clock_writer():
+    """/clock's writers: fpr_sim (CLOCK_QOS: reliable, keep last 1), fpr_replay (reliable, a
+    queue of 10) and `ros2 bag play --clock` (rclcpp's ClockQoS: best effort, keep last 1). A
+    reliable reader does not match the last; the one reader profile, CLOCK_READER_QOS (the
+    relay's), matches all three."""
+    from rclpy.qos import QoSCompatibility, QoSProfile, qos_check_compatible
+
+    from fpr_bringup.replay_node import CLOCK_PUB_QOS
+
+    bag_play = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    writers = {"fpr_sim": qos.CLOCK_QOS, "fpr_replay": CLOCK_PUB_QOS, "ros2 bag play": bag_play}
+    # (WARNING, not OK: rmw cannot judge liveliness left at the system default)
+    for name, writer in writers.items():
+        compatible, why = qos_check_compatible(writer, qos.CLOCK_READER_QOS)
+        assert compatible != QoSCompatibility.ERROR, (name, why)
+    compatible, why = qos_check_compatible(bag_play, qos.CLOCK_QOS)
+    assert compatible == QoSCompatibility.ERROR and "reliab" in why.lower(), why
+    reader = qos.CLOCK_READER_QOS
+    assert reader.depth == 1 and reader.history == HistoryPolicy.KEEP_LAST
+    assert reader.durability == DurabilityPolicy.VOLATILE
+
+
+def test_the_clock_reader_is_rclpys_time_source():
+    """A node with use_sim_time subscribes to /clock through rclpy's TimeSource with
+    CLOCK_READER_QOS's policies (so a node's own clock and the relay's /clock reader hear the
+    same writers)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = rclpy.create_node(
+            "fpr_clock_qos_probe",
+            context=ctx,
+            parameter_overrides=[Parameter("use_sim_time", value=True)],
+        )
+        infos = node.get_subscriptions_info_by_topic("/clock")
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert len(infos) == 1, infos
+    # the graph carries reliability and durability (not the reader's own queue)
+    got, want = infos[0].qos_profile, qos.CLOCK_READER_QOS
+    assert got.reliability == want.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert got.durability == want.durability == DurabilityPolicy.VOLATILE

@@ -28,7 +28,6 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
@@ -36,10 +35,12 @@ from fpr_bringup.bag import BagError, BagReader, TopicQos, contract_for, playbac
 from fpr_bringup.recorder_node import message_class
 from fpr_common import params
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
-from fpr_common.qos import to_profile
+from fpr_common.qos import profile, to_profile
 from fpr_common.ros import integers_as_doubles
 
 CLOCK_TOPIC = "/clock"
+#: the /clock it publishes: the table's (reliable), with a queue of 10 for bursts
+CLOCK_PUB_QOS = profile(CLOCK_TOPIC, depth=10)
 MIN_PUBLISHER_DEPTH = 100
 
 
@@ -141,11 +142,7 @@ class ReplayNode(Node):
                 raise ValueError(f"parameter 'topics': cannot play {t}: {exc}") from exc
             self._pubs[t] = self.create_publisher(cls, t, to_profile(self._qos_for(t)))
         self._clock_pub = (
-            self.create_publisher(
-                Clock, CLOCK_TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-            )
-            if self.publish_clock
-            else None
+            self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_PUB_QOS) if self.publish_clock else None
         )
         self.published: dict[str, int] = dict.fromkeys(topics, 0)
         self.max_lateness_s = 0.0

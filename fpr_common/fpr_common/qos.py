@@ -64,8 +64,17 @@ DIAGNOSTICS_QOS = profile("/diagnostics")
 LOG_QOS = profile("/fpr/reference")
 #: /fpr/ground_truth/*: reliable, keep last 10 (tests and reports must not miss samples)
 TRUTH_QOS = profile("/fpr/ground_truth/state")
-#: /clock: reliable, keep last 1 (what rclpy's time source subscribes with)
+#: /clock as fpr_sim offers it: reliable, keep last 1
 CLOCK_QOS = profile("/clock")
+#: a /clock reader: best effort, keep last 1, what rclpy's and rclcpp's time sources subscribe
+#: with (rclcpp's ClockQoS); it matches every /clock writer: fpr_sim's and fpr_replay's
+#: reliable ones and `ros2 bag play --clock`'s best-effort one, which a reliable reader does not
+CLOCK_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 #: /tf: reliable, a queue of 100 (tf2's broadcasters and listeners)
 TF_QOS = profile("/tf")
 #: /tf_static: reliable, transient local, keep last 1 (late joiners get it)

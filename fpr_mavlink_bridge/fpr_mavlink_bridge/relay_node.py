@@ -43,7 +43,6 @@ from rclpy.executors import (  # noqa: E402
 )
 from rclpy.lifecycle import Node as LifecycleNode  # noqa: E402
 from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
@@ -51,6 +50,7 @@ from fpr_common import params  # noqa: E402
 from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions  # noqa: E402
 from fpr_common.node_main import run_node  # noqa: E402
 from fpr_common.qos import (  # noqa: E402
+    CLOCK_READER_QOS,
     COMMAND_READER_QOS,
     DIAGNOSTICS_QOS,
     SENSOR_QOS,
@@ -82,9 +82,8 @@ from fpr_mavlink_bridge.relay_params import (  # noqa: E402, F401 (PARAMETERS: t
 from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
 from fpr_msgs.msg import DroneCommand, DroneStatus, MocapFrame  # noqa: E402
 
-#: timesync_clock's values (relay_params); /clock as rclpy's own TimeSource takes it
+#: timesync_clock's values (relay_params)
 TIMESYNC_CLOCKS = ("system", "sim")
-CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 NODE_NAME = "mavlink_relay"
 #: vision_topic_type -> (message type, the callback's name)
@@ -268,7 +267,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         ]
         if self._timesync_clock == "sim":
             self._entities.append(
-                self.create_subscription(ClockMsg, "/clock", self._on_clock, CLOCK_QOS)
+                self.create_subscription(ClockMsg, "/clock", self._on_clock, CLOCK_READER_QOS)
             )
         self._vision_body = str(self._p("vision_body"))
         if self._vision_body:
