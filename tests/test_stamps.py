@@ -16,6 +16,7 @@ import time
 import numpy as np
 import pytest
 
+from tests.helpers.intruder import Intruder
 from tests.helpers.stamps import diagnostics, shifted
 from tests.test_faults import Bag, _stamp, assert_clean_exits, run_flight, write_graph
 
@@ -24,55 +25,21 @@ pytestmark = pytest.mark.slow
 
 def inject_bad_stamps(run) -> None:
     """Action for run_flight: one copy of each real message with a far-off stamp."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from fpr_common.qos import COMMAND_QOS, SENSOR_QOS, STATE_QOS
-    from fpr_msgs.msg import Configuration, DroneCommand, MocapFrame, State
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("fpr_stamp_intruder", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    topics = {
-        "/mocap/frame": (MocapFrame, SENSOR_QOS),
-        "/fpr/mocap/configuration": (Configuration, SENSOR_QOS),
-        "/fpr/state": (State, STATE_QOS),
-        "/fpr/drone1/command": (DroneCommand, COMMAND_QOS),
-    }
-    got: dict = {}
-    subs = [
-        node.create_subscription(t, name, lambda m, n=name: got.__setitem__(n, m), q)
-        for name, (t, q) in topics.items()
-    ]
-    pubs = {name: node.create_publisher(t, name, q) for name, (t, q) in topics.items()}
-    try:
-        end = time.monotonic() + 20.0
-        while len(got) < len(topics) and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-        assert len(got) == len(topics), f"intruder heard only {sorted(got)}"
-        # matched with every reader before publishing (a first message is not lost)
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end and any(
-            p.get_subscription_count() == 0 for p in pubs.values()
-        ):
-            ex.spin_once(timeout_sec=0.05)
-        pubs["/mocap/frame"].publish(shifted(got["/mocap/frame"], 1000.0))
+    topics = ("/mocap/frame", "/fpr/mocap/configuration", "/fpr/state", "/fpr/drone1/command")
+    with Intruder("fpr_stamp_intruder", topics) as it:
+        it.wait_heard(20.0)
+        it.wait_matched(10.0)  # matched with every reader before publishing
+        got = it.newest
+        it.publish("/mocap/frame", shifted(got["/mocap/frame"], 1000.0))
         run.test_events.append("frame +1000 s")
         time.sleep(1.0)
-        pubs["/fpr/mocap/configuration"].publish(shifted(got["/fpr/mocap/configuration"], 1000.0))
-        pubs["/fpr/state"].publish(shifted(got["/fpr/state"], 1e6))
-        pubs["/fpr/drone1/command"].publish(shifted(got["/fpr/drone1/command"], sec=2_000_000_000))
+        it.publish("/fpr/mocap/configuration", shifted(got["/fpr/mocap/configuration"], 1000.0))
+        it.publish("/fpr/state", shifted(got["/fpr/state"], 1e6))
+        it.publish("/fpr/drone1/command", shifted(got["/fpr/drone1/command"], sec=2_000_000_000))
         time.sleep(0.2)
-        pubs["/fpr/drone1/command"].publish(shifted(got["/fpr/drone1/command"], sec=-5))
+        it.publish("/fpr/drone1/command", shifted(got["/fpr/drone1/command"], sec=-5))
         run.test_events.append("configuration, state, commands")
         time.sleep(2.5)  # seen as a second publisher meanwhile (1 Hz polls)
-    finally:
-        del subs
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,7 @@ import time
 
 import pytest
 
+from tests.helpers.intruder import Intruder
 from tests.helpers.stamps import diagnostics, shifted
 from tests.test_faults import Bag, _stamp, assert_clean_exits, log_text, run_flight, write_graph
 
@@ -49,50 +50,20 @@ class Stranger:
         run.test_events.append("stranger stopped")
 
     def _run(self) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        from fpr_common.qos import COMMAND_QOS, STATE_QOS
-        from fpr_msgs.msg import DroneCommand, State
-
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx)
-        node = rclpy.create_node("fpr_stranger", context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        types = {
-            "/fpr/state": (State, STATE_QOS),
-            "/fpr/drone1/command": (DroneCommand, COMMAND_QOS),
-        }
-        got: dict = {}
         try:
-
-            def keep_newest(name, m):
-                # the graph's messages are the newest; its own copies come back to it too
-                if name not in got or _stamp(m.header.stamp) > _stamp(got[name].header.stamp):
-                    got[name] = m
-
-            subs = [
-                node.create_subscription(t, name, lambda m, n=name: keep_newest(n, m), q)
-                for name, (t, q) in types.items()
-            ]
-            pubs = {name: node.create_publisher(t, name, q) for name, (t, q) in types.items()}
-            period = 1.0 / STRANGER_RATE_HZ
-            next_t = time.monotonic()
-            while not self._stop.is_set():
-                ex.spin_once(timeout_sec=0.0)
-                for name, m in list(got.items()):
-                    pubs[name].publish(shifted(m, -STRANGER_AGE_S))
-                    self.sent[name] += 1
-                next_t += period
-                time.sleep(max(0.0, next_t - time.monotonic()))
-            del subs
+            with Intruder("fpr_stranger", TOPICS) as it:
+                period = 1.0 / STRANGER_RATE_HZ
+                next_t = time.monotonic()
+                while not self._stop.is_set():
+                    it.spin_once(0.0)
+                    # the graph's messages are the newest it heard (not its own copies)
+                    for name, m in list(it.newest.items()):
+                        it.publish(name, shifted(m, -STRANGER_AGE_S))
+                        self.sent[name] += 1
+                    next_t += period
+                    time.sleep(max(0.0, next_t - time.monotonic()))
         except BaseException as exc:  # reported by the test, not lost in the thread
             self.error = exc
-        finally:
-            ex.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
 
 
 @pytest.fixture(scope="module")
