@@ -356,24 +356,30 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
 
     # ---------------------------------------------------------------------------- callbacks
     def _on_state(self, msg: StateMsg) -> None:
-        """Every state queued is judged in order, one step on the newest whose stamp passes (a
-        keep-last-1 reader's state, without a stranger's taking its place)."""
+        """Every state queued is judged on its stamp in order (cheap); one step on the newest
+        whose stamp passes (a keep-last-1 reader's state, without a stranger's taking its
+        place). Only that one is converted, an older one only when its content is refused."""
         if self.controller is None:
             return
-        answered = None
+        passed = []
         for m in (msg, *take_queued(self._state_sub)):
+            if self.stamp_window.check(_stamp_s(m.header.stamp), self._now()):
+                # never cached, and no step: its commands would carry the bad stamp to the drones
+                reason = self.stamp_window.last_rejection
+                self.controller.note_rejection(f"state rejected: {reason}")
+            else:
+                passed.append(m)
+        if not passed:
+            return
+        for m in reversed(passed):
             if self._take_state(m):
-                answered = m.header.stamp
-        if answered is not None and self._active and self._trigger == "state":
-            self._compute_and_publish(self._now(), answered)
+                break
+        if self._active and self._trigger == "state":
+            self._compute_and_publish(self._now(), passed[-1].header.stamp)
 
     def _take_state(self, msg: StateMsg) -> bool:
-        """Judge one state and cache it if valid; False when its stamp is rejected (no step
-        answers it)."""
-        if self.stamp_window.check(_stamp_s(msg.header.stamp), self._now()):
-            # never cached, and no step: its commands would carry the bad stamp to the drones
-            self.controller.note_rejection(f"state rejected: {self.stamp_window.last_rejection}")
-            return False
+        """Convert one state whose stamp passed and cache it; False when its content is refused
+        (said in the next step's diagnostics)."""
         m = self.model
         q = np.empty(m.nq_config)
         p, o = msg.platform.position, msg.platform.orientation
@@ -386,19 +392,19 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
                 f"state rejected: {len(msg.joint_positions)} joint positions / "
                 f"{len(msg.joint_velocities)} velocities, robot has {m.n_q - 6} joints"
             )
-        else:
-            q[7:] = msg.joint_positions
-            v[6:] = msg.joint_velocities
-            now = self._now()
-            self.controller.set_state(
-                now,
-                q,
-                v,
-                stamp_s=_stamp_s(msg.header.stamp),
-                stale=bool(msg.stale),
-                disturbance=msg.disturbance_acceleration,
-            )
-        return True
+            return False
+        q[7:] = msg.joint_positions
+        v[6:] = msg.joint_velocities
+        now = self._now()
+        refused = self.controller.set_state(
+            now,
+            q,
+            v,
+            stamp_s=_stamp_s(msg.header.stamp),
+            stale=bool(msg.stale),
+            disturbance=msg.disturbance_acceleration,
+        )
+        return refused is None
 
     def _on_timer(self) -> None:
         if self._active:

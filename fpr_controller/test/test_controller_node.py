@@ -222,3 +222,82 @@ def test_the_robots_own_joint_gains_reach_the_law(ctx):
         np.testing.assert_array_equal(kp[:6], 7.0)
     finally:
         node.destroy_node()
+
+
+def _stamped(q, v, t_s):
+    return _state_msg(q, v, int(t_s // 1), int(round((t_s % 1.0) * 1e9)) % 10**9)
+
+
+def test_queued_states_are_judged_on_their_stamps_and_only_the_newest_converted(ctx, monkeypatch):
+    """A batch of queued states (the one the callback got and those take_queued finds): every
+    stamp is judged in order, the newest that passes is the only one converted and the one the
+    step answers; a stamp-rejected one is counted and said; when the newest's content is
+    refused, the one before it is converted (the state the old conversion of every state
+    left cached)."""
+    import fpr_controller.controller_node as controller_node
+
+    # a window wide enough for a loaded machine's delays, far narrower than the bad stamps
+    window = Parameter("stamp_window_s", value=30.0)
+    node = ControllerNode(
+        context=ctx, parameter_overrides=[Parameter("trigger", value="state"), window]
+    )
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        model = node.model
+        q0 = load_trajectory("table2", model.joint_names).sample(0.0).q
+        v0 = np.zeros(model.n_q)
+        converted, cached, outs, answered = [], [], [], []
+        take, set_state, step = node._take_state, node.controller.set_state, node.controller.step
+        monkeypatch.setattr(node, "_take_state", lambda m: converted.append(m) or take(m))
+
+        def record_set_state(*args, **kw):
+            refused = set_state(*args, **kw)
+            cached.append((kw["stamp_s"], refused))
+            return refused
+
+        monkeypatch.setattr(node.controller, "set_state", record_set_state)
+        monkeypatch.setattr(node.controller, "step", lambda now: outs.append(step(now)) or outs[-1])
+        publish = node._compute_and_publish
+        monkeypatch.setattr(
+            node, "_compute_and_publish", lambda now, st: answered.append(st) or publish(now, st)
+        )
+
+        def batch(*msgs):
+            monkeypatch.setattr(controller_node, "take_queued", lambda sub: list(msgs[1:]))
+            node._on_state(msgs[0])
+
+        t = node._now()
+        m1, m2, m3 = (_stamped(q0, v0, t - dt) for dt in (0.03, 0.02, 0.01))
+        future = _stamped(q0, v0, t + 1000.0)
+        batch(m1, future, m2, m3)
+        assert converted == [m3]
+        assert cached == [(pytest.approx(t - 0.01, abs=1e-6), None)]
+        assert answered == [m3.header.stamp]
+        assert node.stamp_window.counts["stamp_from_future"] == 1
+        assert node.stamp_window.accepted == 3
+        assert "stamp_from_future" in outs[-1].message
+
+        # the newest's content refused (NaN): the one before it is cached, the step answers
+        # the newest stamp that passed, and both refusals are said
+        bad = q0.copy()
+        bad[1] = math.nan
+        converted.clear()
+        cached.clear()
+        t = node._now()
+        m4, m5 = _stamped(q0, v0, t - 0.02), _stamped(bad, v0, t - 0.01)
+        batch(m4, _stamped(q0, v0, t - 100.0), m5)
+        assert converted == [m5, m4]
+        assert [refused is None for _, refused in cached] == [False, True]
+        assert cached[1][0] == pytest.approx(t - 0.02, abs=1e-6)
+        assert answered[-1] == m5.header.stamp
+        assert node.stamp_window.counts["stamp_too_old"] == 1
+        assert "stamp_too_old" in outs[-1].message and "NaN" in outs[-1].message
+
+        # every stamp rejected: nothing converted, no step
+        converted.clear()
+        n_steps = len(outs)
+        batch(_stamped(q0, v0, node._now() + 50.0))
+        assert converted == [] and len(outs) == n_steps
+    finally:
+        node.destroy_node()
