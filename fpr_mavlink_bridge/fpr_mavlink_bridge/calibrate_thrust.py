@@ -56,7 +56,8 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     RelayCore,
     px4_param_problems,
 )
-from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
+from fpr_mavlink_bridge.relay_params import load_relay_thrust_curve  # noqa: E402
+from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
 
 RATE_HZ = 50.0  # set-points [Hz], as the relay's setpoint_rate_hz
 MAX_HEIGHT_ERROR_M = 0.5  # [m] PX4's height this far from the height held: stop, land
@@ -106,14 +107,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def base_curve(path: str) -> ThrustCurve:
-    if path:
-        return load_thrust_curve(path)
-    from fpr_mavlink_bridge.relay_node import default_thrust_curve_file
-
-    found = default_thrust_curve_file()
-    if found is None:
-        raise ConfigError("--curve not given and fpr_config's thrust_curve.yaml is not installed")
-    return load_thrust_curve(found)
+    """The curve to calibrate: --curve's, else fpr_config's installed one (the relay's read)."""
+    return load_relay_thrust_curve(path, "--curve")
 
 
 class Flight:

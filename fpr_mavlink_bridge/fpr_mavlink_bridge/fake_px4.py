@@ -40,7 +40,7 @@ from dataclasses import dataclass
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from fpr_mavlink_bridge import px4  # noqa: E402
+from fpr_mavlink_bridge import frames, px4  # noqa: E402
 from fpr_mavlink_bridge.px4_events import encode_event  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -60,12 +60,6 @@ OWNER_SILENT_S = 2.0
 VISION_TIME_CONSTANT_S = 0.25
 #: a longer gap between two vision poses counts as this much pull [s] (no jump after a pause)
 VISION_MAX_STEP_S = 0.1
-
-
-def _yaw_ned_rad(q_wxyz) -> float:
-    """Heading [rad] about down of a NED/FRD attitude (w, x, y, z)."""
-    w, x, y, z = q_wxyz
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 def _wrap_rad(a: float) -> float:
@@ -283,7 +277,7 @@ class FakePx4:
         dt = min(max(now - self._last_vision_t, 0.0), VISION_MAX_STEP_S)
         self._last_vision_t = now
         gain = 1.0 - math.exp(-dt / VISION_TIME_CONSTANT_S)
-        target = _wrap_rad(_yaw_ned_rad(q) - _yaw_ned_rad(self.q_ned_frd_wxyz))
+        target = _wrap_rad(frames.yaw_ned_frd_rad(q) - frames.yaw_ned_frd_rad(self.q_ned_frd_wxyz))
         self.heading_error_rad = _wrap_rad(
             self.heading_error_rad + gain * _wrap_rad(target - self.heading_error_rad)
         )

@@ -93,6 +93,12 @@ def rotation_matrix_xyzw(q_xyzw: Sequence[float]) -> np.ndarray:
     )
 
 
+def yaw_ned_frd_rad(q_ned_frd_wxyz: Sequence[float]) -> float:
+    """Heading [rad] about NED +z (down) of a NED/FRD attitude (w, x, y, z): PX4's yaw."""
+    w, x, y, z = q_ned_frd_wxyz
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
 def yaw_enu_to_ned_rad(yaw_enu_rad: float) -> float:
     """Heading about ENU +z (from east, anticlockwise) -> about NED +z (from north, clockwise)."""
     return math.remainder(math.pi / 2.0 - yaw_enu_rad, 2.0 * math.pi)

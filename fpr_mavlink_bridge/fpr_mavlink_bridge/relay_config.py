@@ -111,13 +111,14 @@ class RelayConfig:
         )
 
 
-def read_signing_key(path: str | Path) -> bytes:
-    """32-byte MAVLink 2 signing key from a file: 32 raw bytes, or 64 hex digits (text)."""
+def read_signing_key(path: str | Path, parameter: str = "signing_key_file") -> bytes:
+    """32-byte MAVLink 2 signing key from a file: 32 raw bytes, or 64 hex digits (text); the
+    relay's and the emulated PX4's (fpr_sim). ConfigError naming `parameter` and the file."""
     p = Path(path)
     try:
         raw = p.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"signing_key_file = {str(p)!r}: cannot read: {exc}") from None
+        raise ConfigError(f"{parameter} = {str(p)!r}: cannot read: {exc}") from None
     if len(raw) == 32:
         return raw
     text = raw.decode("ascii", errors="replace").strip()
@@ -127,8 +128,7 @@ def read_signing_key(path: str | Path) -> bytes:
         except ValueError:
             pass
     raise ConfigError(
-        f"signing_key_file = {str(p)!r}: expected 32 raw bytes or 64 hex digits, "
-        f"got {len(raw)} bytes"
+        f"{parameter} = {str(p)!r}: expected 32 raw bytes or 64 hex digits, got {len(raw)} bytes"
     )
 
 

@@ -75,11 +75,11 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     read_signing_key,
     relay_health,
 )
-from fpr_mavlink_bridge.relay_params import (  # noqa: E402, F401 (PARAMETERS: tests look it up here)
+from fpr_mavlink_bridge.relay_params import (  # noqa: E402
     PARAMETERS,
-    default_thrust_curve_file,
+    load_relay_thrust_curve,
 )
-from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
+from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
 from fpr_msgs.msg import DroneCommand, DroneStatus, MocapFrame  # noqa: E402
 
 #: timesync_clock's values (relay_params)
@@ -328,19 +328,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         return problems
 
     def _load_curve(self) -> ThrustCurve:
-        path = str(self._p("thrust_curve_file"))
-        if path:
-            try:
-                return load_thrust_curve(path)
-            except ValueError as exc:
-                raise ConfigError(f"thrust_curve_file = {path!r}: {exc}") from None
-        found = default_thrust_curve_file()
-        if found is None:
-            raise ConfigError(
-                "thrust_curve_file = '': fpr_config's params/thrust_curve.yaml is not installed; "
-                "give the path of a thrust curve YAML"
-            )
-        return load_thrust_curve(found)
+        return load_relay_thrust_curve(str(self._p("thrust_curve_file")))
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         if self._px4_param_problems:

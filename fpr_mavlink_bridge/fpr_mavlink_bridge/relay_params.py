@@ -1,12 +1,15 @@
 """The relay node's ROS parameters (name: default, type, description, range) and the
-installed thrust curve's default path; no rclpy."""
+installed thrust curve's default path and read; no rclpy."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rcl_interfaces.msg import ParameterType
+
+if TYPE_CHECKING:
+    from fpr_mavlink_bridge.thrust_curve import ThrustCurve
 
 _F = ParameterType.PARAMETER_DOUBLE
 _I = ParameterType.PARAMETER_INTEGER
@@ -173,3 +176,24 @@ def default_thrust_curve_file() -> Path | None:
     except Exception:
         return None
     return p if p.is_file() else None
+
+
+def load_relay_thrust_curve(path: str, parameter: str = "thrust_curve_file") -> ThrustCurve:
+    """The thrust curve of the YAML at `path`, or fpr_config's installed one when `path` is
+    empty (the relay's thrust_curve_file, fpr_calibrate_thrust's --curve). ConfigError naming
+    `parameter`."""
+    from fpr_mavlink_bridge.relay_config import ConfigError  # pymavlink: only when reading
+    from fpr_mavlink_bridge.thrust_curve import load_thrust_curve
+
+    if path:
+        try:
+            return load_thrust_curve(path)
+        except ValueError as exc:
+            raise ConfigError(f"{parameter} = {path!r}: {exc}") from None
+    found = default_thrust_curve_file()
+    if found is None:
+        raise ConfigError(
+            f"{parameter} = '': fpr_config's params/thrust_curve.yaml is not installed; "
+            "give the path of a thrust curve YAML"
+        )
+    return load_thrust_curve(found)

@@ -39,6 +39,29 @@ def test_yaw_only_maps_to_ned_heading(yaw_enu_deg):
     assert expected == pytest.approx(math.remainder(math.pi / 2 - yaw_enu, 2 * math.pi))
 
 
+def test_yaw_ned_frd_is_the_heading_of_the_attitude_also_tilted():
+    """frames.yaw_ned_frd_rad (the emulated PX4s' heading) against the rotation matrix: the
+    heading of body x projected on the horizontal plane, for tilted attitudes too."""
+    for yaw_enu_deg, tilt_deg in [(0.0, 0.0), (30.0, 10.0), (-120.0, 25.0), (179.0, 5.0)]:
+        q_yaw = quat_from_axis_angle_xyzw((0, 0, 1), math.radians(yaw_enu_deg))
+        q_tilt = quat_from_axis_angle_xyzw((1, 0, 0), math.radians(tilt_deg))
+        x1, y1, z1, w1 = q_yaw
+        x2, y2, z2, w2 = q_tilt  # q_yaw * q_tilt: a roll about body x, then the heading
+        q_enu = (
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        )
+        q_ned = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(q_enu)
+        r = frames.rotation_matrix_xyzw(frames.wxyz_to_xyzw(q_ned))
+        want = math.atan2(r[1, 0], r[0, 0])
+        got = frames.yaw_ned_frd_rad(q_ned)
+        assert math.remainder(got - want, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+        expected = frames.yaw_enu_to_ned_rad(math.radians(yaw_enu_deg))
+        assert math.remainder(got - expected, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
 def test_roll_pitch_yaw_matches_matrix_change_of_frames():
     rng = np.random.default_rng(7)
     for _ in range(50):

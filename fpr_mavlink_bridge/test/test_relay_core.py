@@ -132,6 +132,9 @@ def test_read_signing_key(tmp_path):
         read_signing_key(tmp_path / "short.key")
     with pytest.raises(ConfigError, match="cannot read"):
         read_signing_key(tmp_path / "absent.key")
+    # the emulated PX4's key (fpr_sim) is read by the same function, naming its parameter
+    with pytest.raises(ConfigError, match="^mavlink_signing_key_file = .*expected 32 raw"):
+        read_signing_key(tmp_path / "short.key", "mavlink_signing_key_file")
 
 
 # --- on the wire --------------------------------------------------------------------------------

@@ -97,3 +97,19 @@ def test_bad_file_names_the_file(tmp_path):
         load_thrust_curve(p)
     with pytest.raises(ValueError, match="cannot read"):
         load_thrust_curve(tmp_path / "missing.yaml")
+
+
+def test_the_relays_curve_read_names_the_parameter(tmp_path, monkeypatch):
+    """One read for the relay's thrust_curve_file and fpr_calibrate_thrust's --curve: a given
+    file, else fpr_config's installed one; every failure names the parameter."""
+    from fpr_mavlink_bridge import relay_params
+    from fpr_mavlink_bridge.relay_config import ConfigError
+
+    assert relay_params.load_relay_thrust_curve(str(YAML)) == load_thrust_curve(YAML)
+    with pytest.raises(ConfigError, match=r"^--curve = '.*absent.yaml': cannot read"):
+        relay_params.load_relay_thrust_curve(str(tmp_path / "absent.yaml"), "--curve")
+    monkeypatch.setattr(relay_params, "default_thrust_curve_file", lambda: YAML)
+    assert relay_params.load_relay_thrust_curve("") == load_thrust_curve(YAML)
+    monkeypatch.setattr(relay_params, "default_thrust_curve_file", lambda: None)
+    with pytest.raises(ConfigError, match=r"^thrust_curve_file = '': .* is not installed"):
+        relay_params.load_relay_thrust_curve("")

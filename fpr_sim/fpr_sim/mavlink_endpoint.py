@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 import os
 import time
-from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported, or it speaks MAVLink 1
 
@@ -56,27 +55,6 @@ MASK_PITCH_RATE_IGNORE = 2
 MASK_YAW_RATE_IGNORE = 4
 MASK_THROTTLE_IGNORE = 64
 MASK_ATTITUDE_IGNORE = 128
-
-
-def read_signing_key(path: str | Path) -> bytes:
-    """32-byte MAVLink 2 signing key: a file of 32 raw bytes or 64 hex digits."""
-    raw = Path(path).read_bytes()
-    if len(raw) == 32:
-        return raw
-    text = raw.decode("ascii", errors="replace").strip()
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        key = b""
-    if len(key) != 32:
-        raise ValueError(f"signing key file {path}: expected 32 raw bytes or 64 hex digits")
-    return key
-
-
-def _yaw(q_wxyz) -> float:
-    """Heading about down [rad] of a NED/FRD attitude (w, x, y, z)."""
-    w, x, y, z = q_wxyz
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 class MavlinkEndpoint:
@@ -241,7 +219,9 @@ class MavlinkEndpoint:
             self.vision_refused += 1
             return
         q_true = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(self.sim.drone_state(self.index).quat_xyzw)
-        self.sim.px4[self.index].on_vision_heading(self.sim.time_s, _yaw(q), _yaw(q_true))
+        self.sim.px4[self.index].on_vision_heading(
+            self.sim.time_s, frames.yaw_ned_frd_rad(q), frames.yaw_ned_frd_rad(q_true)
+        )
         self.vision_taken += 1
 
     def _on_attitude_target(self, msg) -> None:

@@ -251,12 +251,15 @@ class SimNode(Node):
                     COMMAND_QOS,
                 )
         else:
-            from fpr_sim.mavlink_endpoint import MavlinkEndpoint, read_signing_key
+            from fpr_mavlink_bridge.relay_config import read_signing_key
+            from fpr_sim.mavlink_endpoint import MavlinkEndpoint
 
             keyfile = params["mavlink_signing_key_file"]
             for k in range(n):
-                # "{k}" in the path: drone k's own key (the flight graph's default)
-                key = read_signing_key(keyfile.replace("{k}", str(k + 1))) if keyfile else None
+                # "{k}" in the path: drone k's own key (the flight graph's default); the relay's
+                # reader: one key file format for both ends
+                path = keyfile.replace("{k}", str(k + 1))
+                key = read_signing_key(path, "mavlink_signing_key_file") if keyfile else None
                 self.endpoints.append(
                     MavlinkEndpoint(
                         self.sim,
