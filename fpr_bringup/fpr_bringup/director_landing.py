@@ -11,7 +11,7 @@ import time
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from fpr_bringup.flight_sequence import FlightError, Phase
+from fpr_bringup.flight_rules import FlightError, Phase
 from fpr_bringup.touchdown import TouchdownDetector, mean_offset_m
 from fpr_msgs.msg import ControllerDiagnostics, State
 

@@ -28,24 +28,26 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import SetBool, Trigger
 
 from fpr_bringup.director_landing import Landing
+from fpr_bringup.flight_rules import (
+    GOAL_STATE,
+    FlightError,
+    GoPhase,
+    Phase,
+    ProcessLost,
+    go_answer,
+    positive_seconds,
+)
 from fpr_bringup.flight_sequence import (
     EXECUTOR_DIED,
-    GOAL_STATE,
     PROCESS_DIED,
     ControllerObs,
     Do,
     DroneObs,
-    FlightError,
     FlightSequence,
-    GoPhase,
     Observations,
-    Phase,
-    ProcessLost,
     Request,
     Result,
     SequenceConfig,
-    go_answer,
-    positive_seconds,
 )
 from fpr_bringup.graph import load_graph
 from fpr_common import params

@@ -57,23 +57,15 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from fpr_bringup.arming import arm_refusal
-
-# the director's rules and phases (flight_rules), re-exported: its users import them from here
-from fpr_bringup.flight_rules import (  # noqa: F401 (re-exported: the director's names)
-    CONTROLLER_DESCEND,
-    CONTROLLER_FINISHED,
+from fpr_bringup.flight_rules import (
     CONTROLLER_HOLD,
-    CONTROLLER_TRACKING,
-    GOAL_STATE,
     FlightError,
     FlightEvent,
     GoPhase,
     Phase,
-    ProcessLost,
     bring_up_transitions,
     drones_to_land,
     flight_event,
-    go_answer,
     part_lost,
     positive_seconds,
     progress_line,

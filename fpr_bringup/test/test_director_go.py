@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from fpr_bringup.flight_sequence import go_answer, positive_seconds
+from fpr_bringup.flight_rules import go_answer, positive_seconds
 
 
 def test_go_is_refused_when_the_director_does_not_wait_for_it():

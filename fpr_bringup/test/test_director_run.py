@@ -11,7 +11,8 @@ from types import SimpleNamespace
 import pytest
 
 from fpr_bringup.director_node import Director
-from fpr_bringup.flight_sequence import Do, GoPhase, Phase, Result
+from fpr_bringup.flight_rules import GoPhase, Phase
+from fpr_bringup.flight_sequence import Do, Result
 from tests.helpers.director_world import World
 
 

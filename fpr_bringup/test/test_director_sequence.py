@@ -10,7 +10,8 @@ import math
 import pytest
 
 import fpr_bringup.flight_sequence as fs
-from fpr_bringup.flight_sequence import Do, GoPhase, Phase, Result
+from fpr_bringup.flight_rules import CONTROLLER_DESCEND, CONTROLLER_HOLD, GoPhase, Phase
+from fpr_bringup.flight_sequence import Do, Result
 from tests.helpers.director_world import NODES, RELAYS, TICK_S, World, in_phase, when
 
 
@@ -131,7 +132,7 @@ def test_progress_is_printed_every_period_and_a_hold_is_said_on_entry_and_exit()
 
     def hold(on: bool):
         def set_state(w: World) -> None:
-            w.controller_state = fs.CONTROLLER_HOLD if on else 0
+            w.controller_state = CONTROLLER_HOLD if on else 0
 
         return set_state
 
@@ -381,7 +382,7 @@ def test_the_controllers_descent_aborts_naming_it():
     w.hooks.append(
         when(
             in_phase(Phase.FLIGHT, 1.0),
-            lambda w: setattr(w, "controller_state", fs.CONTROLLER_DESCEND),
+            lambda w: setattr(w, "controller_state", CONTROLLER_DESCEND),
         )
     )
     w.run()

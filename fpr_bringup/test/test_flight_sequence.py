@@ -4,12 +4,11 @@ from types import SimpleNamespace
 
 import pytest
 
-from fpr_bringup.flight_sequence import (
+from fpr_bringup.flight_rules import (
     CONTROLLER_DESCEND,
     CONTROLLER_FINISHED,
     CONTROLLER_HOLD,
     CONTROLLER_TRACKING,
-    LINK_OK,
     FlightEvent,
     GoPhase,
     Phase,
@@ -18,6 +17,7 @@ from fpr_bringup.flight_sequence import (
     part_lost,
     progress_line,
 )
+from fpr_bringup.flight_sequence import LINK_OK
 
 
 def test_the_controller_states_are_the_message_constants():
@@ -84,7 +84,7 @@ def test_progress_line_gives_millimetres_and_newtons():
 
 
 def test_the_landing_addresses_only_drones_that_may_be_in_the_air():
-    from fpr_bringup.flight_sequence import drones_to_land
+    from fpr_bringup.flight_rules import drones_to_land
 
     drones = [(0, "relay1"), (1, "relay2"), (2, "relay3")]
     up, down = SimpleNamespace(armed=True), SimpleNamespace(armed=False)

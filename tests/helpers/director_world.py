@@ -6,16 +6,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from fpr_bringup.flight_rules import CONTROLLER_FINISHED, CONTROLLER_TRACKING, GOAL_STATE, Phase
 from fpr_bringup.flight_sequence import (
-    CONTROLLER_FINISHED,
-    CONTROLLER_TRACKING,
-    GOAL_STATE,
     ControllerObs,
     Do,
     DroneObs,
     FlightSequence,
     Observations,
-    Phase,
     Request,
     Result,
     SequenceConfig,
