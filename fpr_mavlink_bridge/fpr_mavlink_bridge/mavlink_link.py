@@ -22,6 +22,18 @@ SERIAL_REOPEN_MAX_S = 2.0
 
 
 # --- the MAVLink link -------------------------------------------------------------------------
+def sign_and_refuse_unsigned(conn, signing_key: bytes, parameter: str = "signing_key_file") -> None:
+    """MAVLink 2 signing on pymavlink connection `conn` (the relay's link, the emulated PX4's
+    endpoint): outgoing packets signed, unsigned and badly signed ones refused and counted in
+    conn.mav.signing.reject_count (a callback that refuses everything makes pymavlink count
+    them instead of dropping them silently). ConfigError naming `parameter` for a bad key."""
+    if len(signing_key) != 32:
+        raise ConfigError(f"{parameter}: key must be 32 bytes, got {len(signing_key)}")
+    conn.setup_signing(
+        signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _mav, _id: False
+    )
+
+
 class MavlinkLink:
     """A pymavlink connection polled without blocking, with counters for what went wrong.
 
@@ -56,13 +68,7 @@ class MavlinkLink:
         self.is_udp = isinstance(self.conn, mavutil.mavudp)
         self.signing = signing_key is not None
         if signing_key is not None:
-            if len(signing_key) != 32:
-                raise ConfigError("signing_key_file: key must be 32 bytes")
-            # A callback that refuses everything makes pymavlink count unsigned and badly signed
-            # packets in signing.reject_count instead of dropping them silently.
-            self.conn.setup_signing(
-                signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _mav, _id: False
-            )
+            sign_and_refuse_unsigned(self.conn, signing_key)
         self.unknown_signature_rejected = 0
         self.bad_data_count = 0
         self.last_bad_data_reason = ""

@@ -135,6 +135,9 @@ def test_read_signing_key(tmp_path):
     # the emulated PX4's key (fpr_sim) is read by the same function, naming its parameter
     with pytest.raises(ConfigError, match="^mavlink_signing_key_file = .*expected 32 raw"):
         read_signing_key(tmp_path / "short.key", "mavlink_signing_key_file")
+    # a key of the wrong length never reaches pymavlink's signing (the link's, the sim's setup)
+    with pytest.raises(ConfigError, match="^signing_key_file: key must be 32 bytes, got 31"):
+        MavlinkLink(f"udpout:127.0.0.1:{free_udp_port()}", 1, 191, signing_key=bytes(31))
 
 
 # --- on the wire --------------------------------------------------------------------------------

@@ -37,6 +37,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported, or it s
 from pymavlink import mavutil  # noqa: E402
 
 from fpr_mavlink_bridge import frames, px4  # noqa: E402
+from fpr_mavlink_bridge.mavlink_link import sign_and_refuse_unsigned  # noqa: E402
 from fpr_mavlink_bridge.px4_events import encode_event  # noqa: E402
 from fpr_sim.autopilot import MAV_RESULT_UNSUPPORTED, Setpoint  # noqa: E402
 from fpr_sim.core import Simulator  # noqa: E402
@@ -84,12 +85,8 @@ class MavlinkEndpoint:
             source_component=ml.MAV_COMP_ID_AUTOPILOT1,
         )
         self.signing = signing_key is not None
-        if signing_key is not None:
-            if len(signing_key) != 32:
-                raise ValueError("signing key must be 32 bytes")
-            self.conn.setup_signing(
-                signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _m, _id: False
-            )
+        if signing_key is not None:  # as the relay's link does: rejects counted, not dropped
+            sign_and_refuse_unsigned(self.conn, signing_key, "mavlink_signing_key_file")
         self.port = int(self.conn.port.getsockname()[1])
         self.periods = {
             "heartbeat": 1.0 / heartbeat_rate_hz,
