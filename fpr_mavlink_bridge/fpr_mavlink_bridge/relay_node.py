@@ -43,7 +43,6 @@ from rclpy.executors import (  # noqa: E402
 )
 from rclpy.lifecycle import Node as LifecycleNode  # noqa: E402
 from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
@@ -51,6 +50,7 @@ from fpr_common import params  # noqa: E402
 from fpr_common.lifecycle import ConfigureOrFail, refuse_invalid_transitions  # noqa: E402
 from fpr_common.node_main import run_node  # noqa: E402
 from fpr_common.qos import (  # noqa: E402
+    CLOCK_READER_QOS,
     COMMAND_READER_QOS,
     DIAGNOSTICS_QOS,
     SENSOR_QOS,
@@ -75,16 +75,15 @@ from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     read_signing_key,
     relay_health,
 )
-from fpr_mavlink_bridge.relay_params import (  # noqa: E402, F401 (PARAMETERS: tests look it up here)
+from fpr_mavlink_bridge.relay_params import (  # noqa: E402
     PARAMETERS,
-    default_thrust_curve_file,
+    load_relay_thrust_curve,
 )
-from fpr_mavlink_bridge.thrust_curve import ThrustCurve, load_thrust_curve  # noqa: E402
+from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
 from fpr_msgs.msg import DroneCommand, DroneStatus, MocapFrame  # noqa: E402
 
-#: timesync_clock's values (relay_params); /clock as rclpy's own TimeSource takes it
+#: timesync_clock's values (relay_params)
 TIMESYNC_CLOCKS = ("system", "sim")
-CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 NODE_NAME = "mavlink_relay"
 #: vision_topic_type -> (message type, the callback's name)
@@ -250,7 +249,6 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         self._command_sub = self.create_subscription(
             DroneCommand, self._command_topic, self._on_command, COMMAND_READER_QOS
         )
-        self._forwarded_stamp_s = -math.inf
         self._entities = [
             self._command_sub,
             self.create_timer(1.0 / cfg.setpoint_rate_hz, self._on_tick, clock=self._steady),
@@ -269,7 +267,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         ]
         if self._timesync_clock == "sim":
             self._entities.append(
-                self.create_subscription(ClockMsg, "/clock", self._on_clock, CLOCK_QOS)
+                self.create_subscription(ClockMsg, "/clock", self._on_clock, CLOCK_READER_QOS)
             )
         self._vision_body = str(self._p("vision_body"))
         if self._vision_body:
@@ -330,19 +328,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         return problems
 
     def _load_curve(self) -> ThrustCurve:
-        path = str(self._p("thrust_curve_file"))
-        if path:
-            try:
-                return load_thrust_curve(path)
-            except ValueError as exc:
-                raise ConfigError(f"thrust_curve_file = {path!r}: {exc}") from None
-        found = default_thrust_curve_file()
-        if found is None:
-            raise ConfigError(
-                "thrust_curve_file = '': fpr_config's params/thrust_curve.yaml is not installed; "
-                "give the path of a thrust curve YAML"
-            )
-        return load_thrust_curve(found)
+        return load_relay_thrust_curve(str(self._p("thrust_curve_file")))
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         if self._px4_param_problems:
@@ -425,7 +411,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         core = self._core
         if core is None:
             return
-        newest = None
+        judged: list[tuple[Command, str]] = []
         reanchored = self.stamp_window.counts["stamp_reanchored"]
         for msg in msgs:
             q = msg.attitude
@@ -443,22 +429,13 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             self._clock_offset.add(cmd.stamp_s, time.time())
             # the stamp against this node's ROS clock (not _now's monotonic one); counted apart
             why = self.stamp_window.check(cmd.stamp_s, self.get_clock().now().nanoseconds * 1e-9)
-            if why == "stamp_no_reference":
-                pass  # the first commands of a tracked stream: counted in count_stamp_* only
-            elif why:
-                core.reject_command(self.stamp_window.last_rejection)
-            elif newest is None or cmd.stamp_s >= newest.stamp_s:
-                newest = cmd
-        if self.stamp_window.counts["stamp_reanchored"] != reanchored:
-            self._forwarded_stamp_s = -math.inf  # a new time base (a restarted simulator)
-        if newest is not None:
-            if newest.stamp_s < self._forwarded_stamp_s:
-                core.reject_command(
-                    f"stamp_out_of_order: stamp {newest.stamp_s:.6f} s is before the last "
-                    f"forwarded command's ({self._forwarded_stamp_s:.6f} s)"
-                )
-            elif core.on_command(newest, self._now()):
-                self._forwarded_stamp_s = newest.stamp_s
+            # the first commands of a tracked stream: counted in count_stamp_* only
+            if why != "stamp_no_reference":
+                judged.append((cmd, self.stamp_window.last_rejection if why else ""))
+        # the newest accepted is forwarded, in order (the core decides; a re-anchored window is
+        # a new time base: a restarted simulator)
+        new_base = self.stamp_window.counts["stamp_reanchored"] != reanchored
+        core.on_commands(judged, self._now(), new_time_base=new_base)
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
 

@@ -31,13 +31,13 @@ from __future__ import annotations
 import math
 import os
 import time
-from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported, or it speaks MAVLink 1
 
 from pymavlink import mavutil  # noqa: E402
 
 from fpr_mavlink_bridge import frames, px4  # noqa: E402
+from fpr_mavlink_bridge.mavlink_link import sign_and_refuse_unsigned  # noqa: E402
 from fpr_mavlink_bridge.px4_events import encode_event  # noqa: E402
 from fpr_sim.autopilot import MAV_RESULT_UNSUPPORTED, Setpoint  # noqa: E402
 from fpr_sim.core import Simulator  # noqa: E402
@@ -56,27 +56,6 @@ MASK_PITCH_RATE_IGNORE = 2
 MASK_YAW_RATE_IGNORE = 4
 MASK_THROTTLE_IGNORE = 64
 MASK_ATTITUDE_IGNORE = 128
-
-
-def read_signing_key(path: str | Path) -> bytes:
-    """32-byte MAVLink 2 signing key: a file of 32 raw bytes or 64 hex digits."""
-    raw = Path(path).read_bytes()
-    if len(raw) == 32:
-        return raw
-    text = raw.decode("ascii", errors="replace").strip()
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        key = b""
-    if len(key) != 32:
-        raise ValueError(f"signing key file {path}: expected 32 raw bytes or 64 hex digits")
-    return key
-
-
-def _yaw(q_wxyz) -> float:
-    """Heading about down [rad] of a NED/FRD attitude (w, x, y, z)."""
-    w, x, y, z = q_wxyz
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 class MavlinkEndpoint:
@@ -106,12 +85,8 @@ class MavlinkEndpoint:
             source_component=ml.MAV_COMP_ID_AUTOPILOT1,
         )
         self.signing = signing_key is not None
-        if signing_key is not None:
-            if len(signing_key) != 32:
-                raise ValueError("signing key must be 32 bytes")
-            self.conn.setup_signing(
-                signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _m, _id: False
-            )
+        if signing_key is not None:  # as the relay's link does: rejects counted, not dropped
+            sign_and_refuse_unsigned(self.conn, signing_key, "mavlink_signing_key_file")
         self.port = int(self.conn.port.getsockname()[1])
         self.periods = {
             "heartbeat": 1.0 / heartbeat_rate_hz,
@@ -241,7 +216,9 @@ class MavlinkEndpoint:
             self.vision_refused += 1
             return
         q_true = frames.q_enu_flu_xyzw_to_ned_frd_wxyz(self.sim.drone_state(self.index).quat_xyzw)
-        self.sim.px4[self.index].on_vision_heading(self.sim.time_s, _yaw(q), _yaw(q_true))
+        self.sim.px4[self.index].on_vision_heading(
+            self.sim.time_s, frames.yaw_ned_frd_rad(q), frames.yaw_ned_frd_rad(q_true)
+        )
         self.vision_taken += 1
 
     def _on_attitude_target(self, msg) -> None:
