@@ -23,6 +23,7 @@ USES = {
     "STATE_QOS": ["/fpr/state"],
     "COMMAND_QOS": ["/fpr/drone1/command", "/fpr/drone3/command"],
     "STATUS_QOS": ["/fpr/drone2/status"],
+    "PX4_HOLDS_QOS": ["/fpr/drone2/px4_holds"],
     "DIAGNOSTICS_QOS": ["/diagnostics"],
     "LOG_QOS": ["/fpr/reference", "/fpr/controller/diagnostics"],
     "TRUTH_QOS": ["/fpr/ground_truth/state"],

@@ -56,6 +56,11 @@ variables:
     description: >-
       the relays' TIMESYNC clock, that of the vision stamps: system | sim (/clock: PX4 SITL
       in lockstep runs on simulated time, as the MOCAP frames)
+  px4_setpoint_barrier:
+    default: false
+    description: >-
+      true: each relay follows every set-point with a TIMESYNC marker and reports when PX4 has
+      taken it; fpr_sim's px4_sitl lockstep waits for those reports (docs/px4.md, "Determinism")
   seed: {default: 1, description: "seed of the simulator's noise, gusts and errors"}
   mavlink_signing_key:
     default: "${output}/keys/drone{k}.key"
@@ -108,6 +113,7 @@ implies:
       px4_params: check
       vision_body: "${drone}"
       timesync_clock: sim
+      px4_setpoint_barrier: true
       mavlink_signing_key: ""   # no key is set on a fresh PX4 SITL: its links are unsigned
 nodes:
   - name: fpr_sim
@@ -132,6 +138,7 @@ nodes:
       autopilot_backend: "${autopilot}"
       px4_output_dir: "${output}"   # px4_sitl: px4/wd_<k>/, logs/px4_<k>.log
       px4_instance_base: "${px4_instance_base}"
+      px4_setpoint_barrier: "${px4_setpoint_barrier}"
       mavlink_signing_key_file: "${mavlink_signing_key}"
       latency_file: "${output}/latency.json"   # MOCAP -> SET_ATTITUDE_TARGET, per drone
       trace_file: "${output}/trace/fpr_sim.json"   # each hop's time: fpr_bringup.latency
@@ -199,6 +206,7 @@ nodes:
       px4_params: "${px4_params}"   # skip: the emulated PX4 answers no parameter protocol
       vision_body: "${vision_body}"
       timesync_clock: "${timesync_clock}"
+      px4_setpoint_barrier: "${px4_setpoint_barrier}"
       px4_events_file: "${px4_events_file}"
       signing_key_file: "${mavlink_signing_key}"   # signed link: unsigned packets dropped
     lifecycle: true

@@ -30,6 +30,7 @@
     vision_body: ""                 # MOCAP body forwarded to PX4 as external vision (ODOMETRY); "" = off
     vision_topic: /mocap/frame      # fpr_msgs/MocapFrame source of vision_body
     timesync_clock: system          # TIMESYNC's clock, the vision stamps': system | sim (/clock)
+    px4_setpoint_barrier: false     # TIMESYNC marker after each set-point, PX4's echo on px4_holds (px4_sitl)
     thrust_curve_file: ""           # "" = share/fpr_config/params/thrust_curve.yaml
     autostart: true                 # configure + activate at start (no lifecycle manager here)
     max_clock_offset_s: 0.0         # [s] refuse to arm beyond this clock offset (0: off; relay_real.yaml)

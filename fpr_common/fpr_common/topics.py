@@ -47,6 +47,8 @@ INTERFACE_TOPICS: dict[str, tuple[str, TopicQos]] = {
 INTERFACE_PATTERNS: dict[str, tuple[str, TopicQos]] = {
     "/mocap/*/pose": ("geometry_msgs/msg/PoseStamped", SENSOR),
     "/fpr/drone*/command": ("fpr_msgs/msg/DroneCommand", RELIABLE_1),
+    # px4_setpoint_barrier: the newest command stamp PX4 holds (the relay's; fpr_sim waits on it)
+    "/fpr/drone*/px4_holds": ("std_msgs/msg/Header", RELIABLE_1),
     # reliable, and the writer keeps 5 s at status_rate_hz 10, so the recorder gets every one
     # through a stall of its own (keeping 5 lost 3 of 239 in a loaded flight); the director
     # reads them best effort

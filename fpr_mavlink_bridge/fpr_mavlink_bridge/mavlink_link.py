@@ -105,6 +105,18 @@ class MavlinkLink:
     def mav_loss(self) -> int:
         return int(self.conn.mav_loss)
 
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Until something can be read or `timeout_s` [s] has passed; True when readable."""
+        import select
+
+        fd = getattr(self.conn, "fd", None)
+        if fd is None or self.device_lost:
+            return False
+        try:
+            return bool(select.select([fd], [], [], max(0.0, timeout_s))[0])
+        except (OSError, ValueError):
+            return False
+
     def poll(self, max_datagrams: int = 256) -> list:
         """Read what is waiting (bounded), return the valid messages."""
         out = []

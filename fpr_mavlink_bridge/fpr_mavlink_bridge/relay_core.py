@@ -36,6 +36,7 @@ from fpr_mavlink_bridge.mavlink_link import (  # noqa: E402, F401
     SERIAL_REOPEN_MAX_S,
     MavlinkLink,
 )
+from fpr_mavlink_bridge.px4_barrier import SetpointBarrier  # noqa: E402
 from fpr_mavlink_bridge.px4_events import (  # noqa: E402
     MSG_ID_EVENT,
     EventCatalog,
@@ -177,6 +178,9 @@ class RelayCore(CommandTransactions):
         self.vision_sent = 0
         self.vision_dropped = 0
         self.last_vision_problem = ""
+        #: the set-point barrier (px4_barrier; None: off) and the stamps it reports [ns]
+        self.barrier: SetpointBarrier | None = None
+        self.barrier_reports: list[int] = []
         #: called with (exposure stamp [ns], time sent [ns]) after each ODOMETRY (benchmarks)
         self.on_vision_sent: Callable[[int, int], None] | None = None
 
@@ -333,14 +337,7 @@ class RelayCore(CommandTransactions):
                 f"serial device {self.link.connection} reopened; set-points resume once the "
                 "autopilot's HEARTBEAT arrives",
             )
-        for msg in self.link.poll():
-            if not self.link.signed_if_signing(msg):
-                continue
-            try:
-                self._count_sequence(msg)
-                self._handle(msg, now)
-            except Exception as exc:  # a malformed-but-valid-CRC packet must not stop the relay
-                self._event("warn", f"ignored {msg.get_type()}: {exc!r}")
+        self.receive(now)
         if now >= self._next_heartbeat_s:
             self._send_heartbeat()
             period = 1.0 / self.cfg.heartbeat_rate_hz
@@ -360,6 +357,37 @@ class RelayCore(CommandTransactions):
         self._run_transactions(now)
         self._finish_refusal(now)
         self._update_link(now)
+
+    def receive(self, now: float) -> None:
+        """Handle every message the autopilot has sent (tick's first half; the set-point barrier
+        calls it alone while it waits for PX4's echo)."""
+        for msg in self.link.poll():
+            if not self.link.signed_if_signing(msg):
+                continue
+            try:
+                self._count_sequence(msg)
+                self._handle(msg, now)
+            except Exception as exc:  # a malformed-but-valid-CRC packet must not stop the relay
+                self._event("warn", f"ignored {msg.get_type()}: {exc!r}")
+
+    # --- set-point barrier (px4_barrier) ------------------------------------------------------
+    def send_barrier_marker(self, stamp_ns: int) -> None:
+        """Right after the set-point of the command stamped `stamp_ns` [ns]: a TIMESYNC request
+        PX4 answers once it holds that set-point (px4_barrier); the stamp goes to
+        barrier_reports then."""
+        self.link.send(self.link.conn.mav.timesync_encode(0, self.barrier.marker(stamp_ns)))
+
+    def barrier_unsent(self, stamp_ns: int) -> None:
+        """A command stamped `stamp_ns` [ns] sent PX4 nothing: reported at once, or with the
+        marker still in flight."""
+        r = self.barrier.unsent(stamp_ns)
+        if r is not None:
+            self.barrier_reports.append(r)
+
+    def drain_barrier_reports(self) -> list[int]:
+        """The command stamps [ns] PX4 holds, reported since the last call (oldest first)."""
+        out, self.barrier_reports = self.barrier_reports, []
+        return out
 
     def _count_sequence(self, msg) -> None:
         """Packet loss from the autopilot's own sequence: every message it sends counts, also
@@ -441,6 +469,10 @@ class RelayCore(CommandTransactions):
             if msg.tc1 == 0:  # PX4 syncing to us: answer with our time (tc1 > 0, PX4's rule)
                 if (t_ns := self.clock_ns()) > 0:
                     self.link.send(self.link.conn.mav.timesync_encode(t_ns, msg.ts1))
+            elif self.barrier is not None and self.barrier.is_marker(int(msg.ts1)):
+                r = self.barrier.on_echo(int(msg.ts1))  # our marker: PX4 holds the set-point
+                if r is not None:
+                    self.barrier_reports.append(r)
             else:
                 self.timesync.on_reply(int(msg.tc1), int(msg.ts1), self.clock_ns())
         elif kind == "PARAM_VALUE":

@@ -45,6 +45,7 @@ from rclpy.lifecycle import Node as LifecycleNode  # noqa: E402
 from rclpy.lifecycle import State, TransitionCallbackReturn  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from fpr_common import params  # noqa: E402
@@ -53,12 +54,14 @@ from fpr_common.node_main import run_node  # noqa: E402
 from fpr_common.qos import (  # noqa: E402
     COMMAND_READER_QOS,
     DIAGNOSTICS_QOS,
+    PX4_HOLDS_QOS,
     SENSOR_QOS,
     STATUS_QOS,
 )
 from fpr_common.ros import publishers_of, take_queued  # noqa: E402
 from fpr_common.stamp_window import stamp_s  # noqa: E402
 from fpr_mavlink_bridge.clock_offset import ClockOffsetEstimator, arm_refusal  # noqa: E402
+from fpr_mavlink_bridge.px4_barrier import SetpointBarrier  # noqa: E402
 from fpr_mavlink_bridge.px4_events import EventCatalog  # noqa: E402
 from fpr_mavlink_bridge.relay_core import (  # noqa: E402
     LINK_NAMES,
@@ -85,6 +88,9 @@ from fpr_msgs.msg import DroneCommand, DroneStatus, MocapFrame  # noqa: E402
 #: timesync_clock's values (relay_params); /clock as rclpy's own TimeSource takes it
 TIMESYNC_CLOCKS = ("system", "sim")
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: px4_setpoint_barrier: how long a command's callback waits for PX4's echo of its marker [s]
+#: (PX4's receive thread answers within a millisecond or so; a later echo is read by the tick)
+BARRIER_WAIT_S = 0.05
 
 NODE_NAME = "mavlink_relay"
 #: vision_topic_type -> (message type, the callback's name)
@@ -108,6 +114,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         self._entities: list[Any] = []
         self._timesync_clock = "system"  # timesync_clock, set at configure
         self._sim_clock_ns = 0  # the newest /clock [ns] (timesync_clock "sim")
+        self._holds_pub = None  # px4_setpoint_barrier: /fpr/drone<k>/px4_holds
         self._status_pub = None
         #: DroneStatus published while active: count, first and last header stamps [ns]
         self._active_statuses = (0, 0, 0)
@@ -205,6 +212,8 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
                 # SITL's clock in lockstep); the node itself stays on the wall clock
                 self._sim_clock_ns = 0
                 self._core.clock_ns = lambda: self._sim_clock_ns
+            if self._p("px4_setpoint_barrier"):
+                self._core.barrier = SetpointBarrier()
         self._timesync_clock = timesync_clock
         self._px4_param_problems = self._check_px4_params(str(self._p("px4_params")))
         # a service waits at most for every retry's ACK timeout, and a little more
@@ -281,6 +290,10 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
                 )
             )
         self._status_pub = self.create_publisher(DroneStatus, self._status_topic, STATUS_QOS)
+        if self._core.barrier is not None:
+            self._holds_pub = self.create_publisher(
+                Header, f"/fpr/drone{k}/px4_holds", PX4_HOLDS_QOS
+            )
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
 
     def _check_px4_params(
@@ -400,7 +413,7 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             except Exception as exc:
                 self.get_logger().warn(f"cleanup: {exc!r}")
         self._entities = []
-        for attr in ("_status_pub", "_diag_pub"):
+        for attr in ("_status_pub", "_diag_pub", "_holds_pub"):
             pub = getattr(self, attr, None)
             if pub is not None:
                 self.destroy_publisher(pub)
@@ -419,7 +432,36 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         taking its place)."""
         msgs = [msg, *take_queued(self._command_sub)]
         with self._lock:
+            sent = self._core.setpoints_sent if self._core is not None else 0
             self._on_commands_locked(msgs)
+            if self._core is not None and self._core.barrier is not None:
+                self._barrier_after_commands(msgs, sent)
+
+    def _barrier_after_commands(self, msgs: list[DroneCommand], sent_before: int) -> None:
+        """px4_setpoint_barrier: the commands judged have sent PX4 a set-point (a marker
+        follows it; PX4's echo is awaited here, at most BARRIER_WAIT_S) or nothing (their stamp
+        is reported at once); the stamps PX4 now holds go out on px4_holds."""
+        core = self._core
+        stamp_ns = max(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs)
+        if core.setpoints_sent > sent_before:
+            core.send_barrier_marker(stamp_ns)
+            deadline = time.monotonic() + BARRIER_WAIT_S
+            while core.barrier.pending:
+                left = deadline - time.monotonic()
+                if left <= 0 or not core.link.wait_readable(left):
+                    break
+                core.receive(self._now())
+        else:
+            core.barrier_unsent(stamp_ns)
+        self._publish_holds()
+
+    def _publish_holds(self) -> None:
+        """Each command stamp PX4 holds, reported by the barrier since the last call."""
+        for stamp_ns in self._core.drain_barrier_reports():
+            if self._holds_pub is not None:
+                h = Header()
+                h.stamp.sec, h.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+                self._holds_pub.publish(h)
 
     def _on_commands_locked(self, msgs: list[DroneCommand]) -> None:
         core = self._core
@@ -520,6 +562,8 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
                 return
             try:
                 self._core.tick(self._now())
+                if self._core.barrier is not None:
+                    self._publish_holds()  # an echo later than BARRIER_WAIT_S
             except Exception as exc:  # never let the stream's timer die silently
                 self.get_logger().error(f"tick failed: {exc!r}", throttle_duration_sec=1.0)
             self._log_events()
@@ -603,6 +647,14 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             d = self._diagnostic(st)
             offset_s = self._clock_offset.offset_s(time.time())
             d.values.append(KeyValue(key="clock_offset_s", value=f"{offset_s:.4f}"))
+            b = self._core.barrier
+            if b is not None:  # px4_setpoint_barrier: markers sent, echoes, unanswered now
+                d.values.append(
+                    KeyValue(
+                        key="setpoint_barrier",
+                        value=f"{b.markers_sent} {b.echoes} {b.pending} {b.dropped}",
+                    )
+                )
             n, first, last = self._active_statuses
             d.values.append(KeyValue(key="statuses_published_active", value=str(n)))
             d.values.append(

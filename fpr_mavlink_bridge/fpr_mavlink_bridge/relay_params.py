@@ -138,6 +138,14 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         "on it)",
         None,
     ),
+    "px4_setpoint_barrier": (
+        False,
+        _B,
+        "after each set-point forwarded, a TIMESYNC marker; on PX4's echo (PX4 holds the "
+        "set-point, px4_barrier) publish its command stamp on /fpr/drone<k>/px4_holds, which "
+        "fpr_sim's px4_sitl lockstep waits for; false = off (the real robot, the emulated PX4)",
+        None,
+    ),
     "vision_topic": (
         "/mocap/frame",
         _S,

@@ -24,10 +24,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header
 
 from fpr_common import params
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
-from fpr_common.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, TRUTH_QOS
+from fpr_common.qos import CLOCK_QOS, COMMAND_QOS, PX4_HOLDS_QOS, SENSOR_QOS, TRUTH_QOS
 from fpr_common.ros import refuse_unknown_parameters
 from fpr_common.stamp_window import stamp_s as _stamp_s
 from fpr_model import quaternion as quat
@@ -230,7 +231,17 @@ class SimNode(Node):
         self.endpoints = []
         #: px4_sitl: the newest DroneCommand stamp per drone [s] (the lockstep's answers)
         self._command_stamps: list[float | None] = [None] * n
-        if self.px4_sitl:
+        if self.px4_sitl and params["px4_setpoint_barrier"]:
+            # each relay reports the command stamp PX4 has taken (px4_barrier): the next HIL
+            # step goes out only once every PX4 holds its set-point
+            for k in range(n):
+                self.create_subscription(
+                    Header,
+                    f"/fpr/drone{k + 1}/px4_holds",
+                    lambda msg, k=k: self._command_stamps.__setitem__(k, _stamp_s(msg.stamp)),
+                    PX4_HOLDS_QOS,
+                )
+        elif self.px4_sitl:
             # the controller's commands go to the relays, the relays' set-points to PX4: the
             # lockstep only reads their stamps (the relay forwards within a fraction of a ms)
             for k in range(n):

@@ -52,6 +52,13 @@ PARAMS: dict[str, tuple] = {
         "UDP 14580 + instance, companion side 14540 + instance; simulator TCP 4560 + instance)",
         (0, 9),
     ),
+    "px4_setpoint_barrier": (
+        False,
+        "px4_sitl: the lockstep waits for each relay's /fpr/drone<k>/px4_holds (PX4 holds the "
+        "set-point, the relay's px4_setpoint_barrier) instead of the DroneCommand stamps, so "
+        "that a set-point acts from the same HIL step on every run",
+        None,
+    ),
     "mavlink_base_port": (14600, "drone k listens on UDP base_port + k", (1, 65000)),
     "mavlink_bind_address": ("127.0.0.1", "address the MAVLink endpoints bind", None),
     "mavlink_signing_key_file": (
