@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parents[1]
 COORDS = ("x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_rev")
 
 
-def fly(out: Path, barrier: str, trajectory: str) -> dict:
+def fly(out: Path, barrier: str, trajectory: str, domain: int) -> dict:
     """One PX4 SITL flight into `out`; its wall time and outcome."""
     from fpr_sim.autopilots.px4_sitl import free_instance_base
 
@@ -67,7 +67,9 @@ def fly(out: Path, barrier: str, trajectory: str) -> dict:
     if barrier != "default":
         cmd += ["--set", f"px4_setpoint_barrier={'true' if barrier == 'on' else 'false'}"]
     t0 = time.monotonic()
-    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    # a graph of its own: another flight on the same domain mixes its topics into this one's
+    env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID") or str(domain))
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=env)
     wall = time.monotonic() - t0
     out.mkdir(parents=True, exist_ok=True)
     (out / "fly_stdout.txt").write_text(res.stdout + "\n--- stderr ---\n" + res.stderr)
@@ -79,6 +81,7 @@ def fly(out: Path, barrier: str, trajectory: str) -> dict:
         "wall_s": round(wall, 1),
         "trajectory_wall_s": float(m.group(2)) if m else None,
         "command": " ".join(cmd[1:]),
+        "ros_domain_id": env["ROS_DOMAIN_ID"],
     }
 
 
@@ -89,11 +92,14 @@ def load_run(run: Path) -> dict:
 
     r = BagReader(run / "bag")
     truth: dict[int, np.ndarray] = {}
+    reversals, last = 0, -1
     for m in r.messages(["/fpr/ground_truth/state"]):
         s = r.decode(m)
         t = s.header.stamp.sec * 10**9 + s.header.stamp.nanosec
         p, q = s.platform.position, s.platform.orientation
         truth[t] = np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w, *s.joint_positions])
+        reversals += t <= last  # another graph on the same ROS_DOMAIN_ID: not comparable
+        last = t
     ref = [
         (lambda h: h.sec * 10**9 + h.nanosec)(r.decode(m).header.stamp)
         for m in r.messages(["/fpr/reference"])
@@ -105,6 +111,7 @@ def load_run(run: Path) -> dict:
             row["coordinate"]: row["mean_abs_error"] for row in json.loads(tp.read_text())["table3"]
         }
     return {
+        "truth_stamp_reversals": reversals,
         "truth": truth,
         "ref_ns": (min(ref), max(ref)) if ref else None,
         "table3": table,
@@ -136,8 +143,11 @@ def compare(a: dict, b: dict, start_s: float = 10.0) -> dict:
     def worst(mask: np.ndarray) -> dict:
         if not mask.any():
             return {}
+        first = int(np.flatnonzero(mask)[0])
         return {
             "samples": int(mask.sum()),
+            "position_at_start_m": float(pos[first]),
+            "position_rms_m": float(np.sqrt(np.mean(pos[mask] ** 2))),
             "position_m": float(pos[mask].max()),
             "orientation_deg": float(ang[mask].max()),
             "joint_deg": float(joints[mask].max()),
@@ -173,10 +183,10 @@ def markdown(doc: dict) -> str:
         "10 s to the last /fpr/reference), of the position from the first reference (the "
         "bring-up's hover) and over the whole run; and each coordinate's Table 3 mean.",
         "",
-        "| barrier | runs | first difference [s] | trajectory: position [m] | orientation [deg] "
-        "| joints [deg] | from the bring-up: position [m] | whole run: position [m] "
-        "| Table 3 means: largest difference |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| barrier | runs | first difference [s] | trajectory: position at 10 s [m] | rms [m] "
+        "| max [m] | orientation [deg] | joints [deg] | from the bring-up: position [m] "
+        "| whole run: position [m] | Table 3 means: largest difference |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for p in doc["pairs"]:
         c = p["comparison"]
@@ -185,7 +195,9 @@ def markdown(doc: dict) -> str:
         big = max(t3, key=t3.get) if t3 else None
         lines.append(
             f"| {p['barrier']} | {p['runs'][0]} vs {p['runs'][1]} | "
-            f"{c.get('first_difference_s')} | {tr.get('position_m', float('nan')):.3g} | "
+            f"{c.get('first_difference_s')} | {tr.get('position_at_start_m', float('nan')):.3g} | "
+            f"{tr.get('position_rms_m', float('nan')):.3g} | "
+            f"{tr.get('position_m', float('nan')):.3g} | "
             f"{tr.get('orientation_deg', float('nan')):.3g} | "
             f"{tr.get('joint_deg', float('nan')):.3g} | "
             f"{rr.get('position_m', float('nan')):.3g} | "
@@ -208,6 +220,8 @@ def markdown(doc: dict) -> str:
             + " | ".join(f"{t3[c]:.5g}" if c in t3 else "-" for c in COORDS)
             + " |"
         )
+    if doc.get("note"):
+        lines += ["", doc["note"]]
     m = doc["machine"]
     lines += [
         "",
@@ -229,9 +243,13 @@ def main() -> None:
         help="default: the graph's own (today's main has no such variable)",
     )
     ap.add_argument("--trajectory", default="ci_segment")
+    ap.add_argument(
+        "--domain", type=int, default=7, help="ROS_DOMAIN_ID of the flights when it is unset"
+    )
     ap.add_argument("--out", default="out/px4_determinism", help="run directories go here")
     ap.add_argument("--compare", nargs="+", default=[], help="existing run dirs: compare only")
     ap.add_argument("--name", default="", help="results file suffix")
+    ap.add_argument("--note", default="", help="a paragraph for the results (load, what ran)")
     args = ap.parse_args()
     runs: list[dict] = []
     if args.compare:
@@ -245,13 +263,16 @@ def main() -> None:
             for i in range(args.runs):
                 out = Path(args.out) / f"{barrier}_{i}"
                 print(f"flight {barrier} {i} -> {out}", flush=True)
-                r = fly(out, barrier, args.trajectory)
+                r = fly(out, barrier, args.trajectory, args.domain)
                 (out / "determinism_run.json").write_text(json.dumps(r, indent=2))
                 print(json.dumps(r), flush=True)
                 runs.append(r)
     loaded = [load_run(Path(r["dir"])) for r in runs]
     for r, ld in zip(runs, loaded, strict=True):
         r["table3"] = ld["table3"]
+        r["truth_stamp_reversals"] = ld["truth_stamp_reversals"]
+        if ld["truth_stamp_reversals"]:
+            print(f"warning: {r['dir']}: ground truth from another graph (ROS_DOMAIN_ID)")
     pairs = []
     for i, j in combinations(range(len(runs)), 2):
         if runs[i]["barrier"] != runs[j]["barrier"]:
@@ -268,6 +289,7 @@ def main() -> None:
         "machine": machine(),
         "runs": runs,
         "pairs": pairs,
+        "note": args.note,
     }
     name = "px4_determinism" + (f"_{args.name}" if args.name else "")
     write_results(name, doc, markdown(doc))

@@ -59,8 +59,9 @@ variables:
   px4_setpoint_barrier:
     default: false
     description: >-
-      true: each relay follows every set-point with a TIMESYNC marker and reports when PX4 has
-      taken it; fpr_sim's px4_sitl lockstep waits for those reports (docs/px4.md, "Determinism")
+      px4_sitl, true: each relay follows every set-point with a TIMESYNC marker and reports
+      when PX4 has taken it; fpr_sim's lockstep waits for those reports. Off: two runs still
+      differ by their bring-up (docs/px4.md, "Determinism")
   seed: {default: 1, description: "seed of the simulator's noise, gusts and errors"}
   mavlink_signing_key:
     default: "${output}/keys/drone{k}.key"
@@ -113,7 +114,6 @@ implies:
       px4_params: check
       vision_body: "${drone}"
       timesync_clock: sim
-      px4_setpoint_barrier: true
       mavlink_signing_key: ""   # no key is set on a fresh PX4 SITL: its links are unsigned
 nodes:
   - name: fpr_sim
