@@ -410,3 +410,41 @@ def test_timesync_clock_sim_answers_px4_on_the_simulated_clock(ros):
     # the wall clock's (1.8e18 ns)
     assert 0 < answered_ns <= published_ns and published_ns - answered_ns < 1_000_000_000
     assert abs(h.statuses[-1].header.stamp.sec - time.time()) < 60  # the node: wall clock
+
+
+def test_setpoint_barrier_publishes_the_stamps_px4_has_taken(ros):
+    """px4_setpoint_barrier: every command's stamp comes out on px4_holds: at once while the
+    relay is not active (PX4 got nothing), after PX4's echo of the marker that follows each
+    set-point once it streams."""
+    from std_msgs.msg import Header
+
+    from fpr_common.qos import PX4_HOLDS_QOS
+
+    with FakePx4() as fake:
+        h = Harness("relay_barrier", connection=f"udpout:{fake.address}", px4_setpoint_barrier=True)
+        holds: list[int] = []
+        h.helper.create_subscription(
+            Header,
+            "/fpr/drone1/px4_holds",
+            lambda m: holds.append(m.stamp.sec * 10**9 + m.stamp.nanosec),
+            PX4_HOLDS_QOS,
+        )
+        try:
+            assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            h.spin()
+            h.publishing = True
+            # configured, not active: reported at once, no marker
+            assert h.wait(lambda: len(holds) >= 3, 10.0)
+            assert not [m for m in fake.messages("TIMESYNC") if m.msg.ts1 < 0]
+            assert h.relay.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            n0 = len(holds)
+            assert h.wait(lambda: len(holds) >= n0 + 10, 10.0)
+            h.publishing = False
+            b = h.relay._core.barrier
+            assert h.wait(lambda: b.pending == 0, 5.0)
+            markers = [m for m in fake.messages("TIMESYNC") if m.msg.ts1 < 0]
+        finally:
+            h.close()
+    assert markers and b.echoes > 0 and b.dropped == 0
+    assert holds == sorted(holds)  # stamps in order, none reported twice
+    assert len(set(holds)) == len(holds)
