@@ -12,8 +12,8 @@ Two references:
   simulated stamps). The reference is the last accepted stamp s_a, received at t_a: s is
   accepted when s_a - window_s <= s <= s_a + rate_max (t - t_a) + window_s (stamps advance no
   faster than rate_max times the receiver's clock). After `reanchor_after` consecutive
-  rejections that are consistent among themselves by the same rule (the stamp clock really
-  jumped or ran faster: a simulator restarted, a long gap), with nothing accepted for
+  rejections that advance and are consistent among themselves by the same rule (the stamp
+  clock really jumped or ran faster: a simulator restarted, a long gap), with nothing accepted for
   `reanchor_quiet_s` of the receiver's clock, the last of them is accepted and becomes the
   reference (counted ``stamp_reanchored``); a lone bad stamp between good ones never does, nor
   a stranger's consistent stream between the good messages of a stream that goes on. The first
@@ -153,10 +153,13 @@ class StampWindow:
         # the stream judged by the reference must have gone quiet: a stranger's consistent
         # copies between its messages (5 or more at a high rate) must not take it over
         quiet = self._anchor is None or now - self._anchor[1] >= self.reanchor_quiet_s
+        # ... and the run must advance: a stranger repeating its last copy through a stall of
+        # the graph is no time base, a restarted clock's stamps advance
+        pairs = list(zip(run, run[1:], strict=False))
         if (
             quiet
             and len(run) == self.reanchor_after
-            and all(not self._follows(a, b[0], b[1]) for a, b in zip(run, run[1:], strict=False))
+            and all(b[0] > a[0] and not self._follows(a, b[0], b[1]) for a, b in pairs)
         ):
             if self._anchor is not None:
                 self.counts["stamp_reanchored"] += 1

@@ -106,6 +106,20 @@ def test_tracked_a_strangers_consistent_stream_between_good_messages_never_reanc
     assert w.counts["stamp_reanchored"] == 0 and w.counts["stamp_too_old"] == 290 * 8
 
 
+def test_tracked_a_repeated_stamp_through_a_stall_never_reanchors():
+    """A loaded machine stalls the graph for more than reanchor_quiet_s while a stranger goes on
+    repeating the last message it copied (one stamp, 1 s old, hundreds of times): a repeated
+    stamp is no time base to follow, and the graph's own messages after the stall are still
+    accepted (seen in tests/test_strangers.py at load 22-27: the relay's window was taken over
+    and every good command after the stall rejected as from the future)."""
+    w = StampWindow(0.05, "tracked", reanchor_after=5)
+    _stream(w, 10.0, 100.0, 10)  # last accepted: 10.045 s at 100.18 s
+    for j in range(600):  # 1.5 s of the stranger alone
+        assert w.check(9.045, 100.2 + 0.0025 * j) == "stamp_too_old", j
+    assert w.counts["stamp_reanchored"] == 0
+    assert w.check(10.05, 101.8) == ""  # the graph's next message after the stall
+
+
 def test_tracked_stamps_faster_than_clock_within_window_between_messages():
     """Lockstep faster than real time: each message advances 5 ms of stamps in 3 ms."""
     w = StampWindow(0.02, "tracked")
