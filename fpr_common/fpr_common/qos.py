@@ -50,8 +50,10 @@ COMMAND_QOS = profile("/fpr/drone1/command")
 #: what the readers of /fpr/state and the commands keep: a second publisher's message must not
 #: take the place of the graph's own before the reader takes it (keep last 1 on a topic is one
 #: message from any writer). Each reader judges every message and uses the newest it accepts
-#: (fpr_common.ros.take_queued); the writers keep last 1 (docs/operations.md, "Senders")
-READER_DEPTH = 10
+#: (fpr_common.ros.take_queued); the writers keep last 1 (docs/operations.md, "Senders").
+#: 50: a stranger at 400 Hz fills 10 in the 25 ms a loaded reader may not wake, and pushed the
+#: graph's command out of relay1's queue (tests/test_strangers.py at load 15)
+READER_DEPTH = 50
 #: the controller's /fpr/state reader: STATE_QOS with READER_DEPTH
 STATE_READER_QOS = profile("/fpr/state", depth=READER_DEPTH)
 #: the relays' and the estimator's /fpr/drone<k>/command readers: COMMAND_QOS with READER_DEPTH
