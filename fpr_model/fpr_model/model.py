@@ -80,33 +80,16 @@ class DirectGeometricResult:
     message: str
 
 
-_ADDITIVE: dict[int, np.ndarray] = {}
-
-
-def _additive(n_q: int) -> np.ndarray:
-    """(n_q + 1, n_q) 0/1 matrix placing v_q's position and joint parts on q's slots (rows 3-6,
-    the quaternion, are zero): one product instead of four slice operations."""
-    E = _ADDITIVE.get(n_q)
-    if E is None:
-        E = np.zeros((n_q + 1, n_q))
-        E[0:3, 0:3] = np.eye(3)
-        E[7:, 6:] = np.eye(n_q - 6)
-        _ADDITIVE[n_q] = E
-    return E
-
-
 def integrate_configuration(q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
     """q (+) v_q dt on the configuration manifold (float arrays q (n_q + 1), v_q (n_q)): additive
     for positions and joints; omega_p is world-frame, so the rotation increment multiplies from
-    the left, h <- exp(omega dt) o h (eq. A.6 integrated at constant omega). On Python floats:
-    the estimator calls it twice per measurement, and numpy's per-call cost on 3- and 4-vectors
-    would be most of its time (tested against the quaternion module's exp_map and Hamilton
-    product). Raises ValueError when the result cannot be normalised."""
-    out = _additive(v.size).dot(v)  # v on q's additive slots, 0 on the quaternion's
-    out *= dt
-    out += q
-    r0, r1, r2 = v[3:6].tolist()
-    r0, r1, r2 = r0 * dt, r1 * dt, r2 * dt
+    the left, h <- exp(omega dt) o h (eq. A.6 integrated at constant omega). On Python floats,
+    one array built at the end: the estimator calls it twice per measurement, and each numpy
+    call on these short vectors costs more than its arithmetic, several times more with the
+    caches a shared CPU leaves cold (tested against the quaternion module's exp_map and
+    Hamilton product). Raises ValueError when the result cannot be normalised."""
+    ql, vl = q.tolist(), v.tolist()
+    r0, r1, r2 = vl[3] * dt, vl[4] * dt, vl[5] * dt
     th2 = r0 * r0 + r1 * r1 + r2 * r2
     if th2 < 1e-12:  # Taylor: cos(th/2) and sin(th/2)/th to O(th^4), below rounding here
         c, k = 1.0 - th2 / 8.0, 0.5 - th2 / 48.0
@@ -114,7 +97,7 @@ def integrate_configuration(q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarr
         th = math.sqrt(th2)
         c, k = math.cos(0.5 * th), math.sin(0.5 * th) / th
     x1, y1, z1, w1 = r0 * k, r1 * k, r2 * k, c
-    x2, y2, z2, w2 = q[3:7].tolist()
+    x2, y2, z2, w2 = ql[3:7]
     x = w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2
     y = w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2
     z = w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2
@@ -122,8 +105,11 @@ def integrate_configuration(q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarr
     nrm = math.sqrt(x * x + y * y + z * z + w * w)
     if not (math.isfinite(nrm) and nrm > 1e-12):
         raise ValueError("cannot normalise the integrated quaternion")
-    out[3:7] = (x / nrm, y / nrm, z / nrm, w / nrm)
-    return out
+    out = [ql[0] + vl[0] * dt, ql[1] + vl[1] * dt, ql[2] + vl[2] * dt]
+    out += (x / nrm, y / nrm, z / nrm, w / nrm)
+    for i in range(7, len(ql)):
+        out.append(ql[i] + vl[i - 1] * dt)
+    return np.array(out)
 
 
 def difference_configuration(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
@@ -131,9 +117,9 @@ def difference_configuration(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     rotation vector of h1 o conj(h0) on the short way (angle in [0, pi]), so that
     integrate_configuration(q0, difference_configuration(q0, q1), 1) == q1. On floats (as
     integrate_configuration)."""
-    d = (q1 - q0).dot(_additive(q0.size - 1))  # the quaternion slots are overwritten below
-    x1, y1, z1, w1 = q1[3:7].tolist()
-    x2, y2, z2, w2 = q0[3:7].tolist()
+    a, b = q0.tolist(), q1.tolist()
+    x1, y1, z1, w1 = b[3:7]
+    x2, y2, z2, w2 = a[3:7]
     x2, y2, z2 = -x2, -y2, -z2
     x = w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2
     y = w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2
@@ -143,8 +129,10 @@ def difference_configuration(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
         x, y, z, w = -x, -y, -z, -w
     sn = math.sqrt(x * x + y * y + z * z)
     k = 2.0 if sn < 1e-12 else 2.0 * math.atan2(sn, w) / sn
-    d[3:6] = (x * k, y * k, z * k)
-    return d
+    d = [b[0] - a[0], b[1] - a[1], b[2] - a[2], x * k, y * k, z * k]
+    for i in range(7, len(a)):
+        d.append(b[i] - a[i])
+    return np.array(d)
 
 
 class _EvalBuffers(NamedTuple):
