@@ -21,7 +21,6 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
   <!-- also needs filterpy (pip): no rosdep key; installed by tools/bootstrap from requirements.txt -->
   <!-- also needs qtm-rt (pip): no rosdep key; installed by tools/bootstrap from requirements.txt -->
 

@@ -26,9 +26,8 @@ random walk on b, plus (disturbance_force_density) b's walk shaped by forces on 
 The covariance algebra is filterpy's predict/update (P <- F P F^T + Q; Joseph-form update)
 written out for this filter's structure, since it runs every 5 ms step on the critical path of the
 lockstep flight: H = [I 0 0] makes H P H^T, P H^T and (I - K H) slices of P, and the gain comes
-from one Cholesky solve (no inverse) that also gives the Mahalanobis distance y^T S^-1 y of the
-innovation, gated against a chi-square quantile; both are compiled, one call each
-(kalman_algebra.py, numba). filterpy's generic functions cost more than the
+from one np.linalg.solve (no inverse) that also gives the Mahalanobis distance y^T S^-1 y of the
+innovation, gated against a chi-square quantile. filterpy's generic functions cost more than the
 arithmetic here (identity matrices built per call, inv(S), dense products with H); they stay
 the reference the tests compare with (test_kalman_fast.py). The acceleration of eq. 23 comes
 from one articulated-body pass (fpr_model.forward_terms), equal to evaluate() +
@@ -50,6 +49,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
 from fpr_estimator import noise
@@ -65,13 +65,6 @@ from fpr_estimator.force_input import (  # noqa: F401  (their home was here)
     ForceInputs,
     drone_force_from_command,
     drone_forces_from_commands,
-)
-from fpr_estimator.kalman_algebra import (
-    ACCEPTED,
-    NOT_POSITIVE_DEFINITE,
-    OUTSIDE_GATE,
-    correct_covariance,
-    predict_covariance,
 )
 from fpr_estimator.process_model import (
     BoundedCache,
@@ -214,6 +207,7 @@ class FprKalmanFilter:
         self._rot_index = np.ravel_multi_index(
             ([3, 3, 4, 4, 5, 5], [4, 5, 3, 5, 3, 4]), (self.dim, self.dim)
         )
+        self._rhs = np.empty((n, self.dim + 1), order="F")
         # F and Q per (dt, force input known): dt is the same every step in a steady flight
         self._F_cache = BoundedCache()
         self._Q_cache = BoundedCache()
@@ -349,13 +343,14 @@ class FprKalmanFilter:
             F = F.copy()
             F[n : 2 * n, 0 : 2 * n] += dt * A
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
+        # ndarray.dot rather than @: less call overhead at these sizes (the step runs at 200 Hz)
         Q = self._process_noise(dt, forced)
         if self._qbf:
             # the numerical transition's Jacobian ran the dynamics at perturbed states since
             Q = self._with_force_shaped_noise(
                 Q, dt, forced, prepared=forced and self.cfg.transition != "numerical"
             )
-        self._P = predict_covariance(self._P, F, Q)  # F P F^T + Q, compiled
+        self._P = F.dot(self._P).dot(F.T) + Q
         a *= dt  # the velocity increment from here on
         v0 = self._v
         self._v = v0 + a
@@ -618,16 +613,21 @@ class FprKalmanFilter:
         self, t_fuse: float, t_stamp: float, q_meas: np.ndarray, R: np.ndarray
     ) -> UpdateResult:
         n = self.n_q
+        P = self._P
         y = difference_configuration(self._q, q_meas)
-        # the gain, the Mahalanobis distance and the Joseph-form covariance in one compiled
-        # call (kalman_algebra: ~20 numpy and LAPACK calls' dispatch, each refilled from cold
-        # caches in the flight graph)
-        status, d2, dx, P = correct_covariance(self._P, R, y, self.gate_d2)
-        if status == NOT_POSITIVE_DEFINITE:  # S = H P H^T + R: the covariance has gone wrong
+        S = P[:n, :n] + R  # H P H^T + R, H = [I 0 0]
+        # one Cholesky solve (LAPACK dposv: numpy's solve costs 3x more in call overhead here)
+        # for S^-1 [y, H P]: the Mahalanobis distance and the gain K = P H^T S^-1 = (S^-1 H P)^T
+        rhs = self._rhs
+        rhs[:, 0] = y
+        rhs[:, 1:] = P[:n, :]
+        _, X, info = dposv(S, rhs)
+        if info != 0:  # S not positive definite: the covariance has gone wrong
             return self._reject("numerical")
+        d2 = float(y.dot(X[:, 0]))
         st = self.stats
         st.last_nis = d2
-        if status == OUTSIDE_GATE:
+        if not d2 <= self.gate_d2:
             st.consecutive_rejections += 1
             if st.consecutive_rejections >= self.cfg.gate_max_consecutive:
                 st.counts["reinitialized"] += 1
@@ -638,7 +638,15 @@ class FprKalmanFilter:
             res = self._reject("outlier")
             res.nis, res.innovation = d2, y
             return res
-        if status != ACCEPTED:  # a NaN or Inf in dx or P (the state was finite)
+        K = X[:, 1:].T
+        dx = K.dot(y)
+        # Joseph form (I - K H) P (I - K H)^T + K R K^T with K H = [K 0 0]: with A = (I - K H) P,
+        # A - A H^T K^T + K R K^T = A - (A[:, :n] - K R) K^T (one product fewer)
+        AP = P - K.dot(P[:n, :])
+        P = AP - (AP[:, :n] - K.dot(R)).dot(K.T)
+        # one reduction: a NaN or Inf anywhere makes the sum non-finite (the state was finite,
+        # so a finite correction dx keeps it so; integrate_configuration raises on a bad quaternion)
+        if not math.isfinite(float(dx.sum() + P.sum())):
             return self._reject("numerical")
         try:
             q_new = integrate_configuration(self._q, dx[:n], 1.0)
@@ -650,7 +658,7 @@ class FprKalmanFilter:
             c = self.cfg
             self._k = min(max(self._k + float(dx[self._ik]), c.force_scale_min), c.force_scale_max)
         self._q, self._v, self._b = q_new, v_new, b_new
-        self._P = P  # symmetrised by correct_covariance
+        self._P = 0.5 * (P + P.T)
         self.t_last_measurement = t_stamp
         st.consecutive_rejections = 0
         st.accepted += 1
