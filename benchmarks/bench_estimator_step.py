@@ -39,7 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def load_before(ref: str, tmp: Path):
     """kalman.py and fpr_model/forward_terms.py as of git `ref`, loaded as modules (the kalman
-    importing that forward_terms)."""
+    importing that forward_terms, and that ref's configuration maps from fpr_model/model.py)."""
 
     def show(path: str) -> str:
         return subprocess.run(
@@ -53,6 +53,9 @@ def load_before(ref: str, tmp: Path):
     src = show("fpr_estimator/fpr_estimator/kalman.py").replace(
         "from fpr_model.forward_terms import", "from forward_terms_before import"
     )
+    (tmp / "model_before.py").write_text(show("fpr_model/fpr_model/model.py"))
+    # its globals are looked up at call time: these names, rebound last, are the ref's
+    src += "\nfrom model_before import difference_configuration, integrate_configuration\n"
     (tmp / "kalman_before.py").write_text(src)
     sys.path.insert(0, str(tmp))
     spec = importlib.util.spec_from_file_location("kalman_before", tmp / "kalman_before.py")
