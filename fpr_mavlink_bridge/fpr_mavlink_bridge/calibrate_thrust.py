@@ -61,6 +61,7 @@ from fpr_mavlink_bridge.thrust_curve import ThrustCurve  # noqa: E402
 
 RATE_HZ = 50.0  # set-points [Hz], as the relay's setpoint_rate_hz
 MAX_HEIGHT_ERROR_M = 0.5  # [m] PX4's height this far from the height held: stop, land
+READY_TIMEOUT_S = 30.0  # [s] for PX4's pre-arm checks to pass after OFFBOARD
 
 
 class CalibrationError(RuntimeError):
@@ -286,6 +287,13 @@ def calibrate(args: argparse.Namespace, log=print, vision=None) -> int:
         p0, yaw = _preflight(fl, args, vision is not None, log)
         fl.run(0.7)  # zero thrust, level: the stream PX4 needs before OFFBOARD
         fl.request(core.request_offboard, "OFFBOARD")
+        # PX4's pre-arm checks (SYS_STATUS) pass only once its estimator has converged, which a
+        # position estimate alone does not say: an arm before is TEMPORARILY_REJECTED
+        if not fl.run(READY_TIMEOUT_S, until=lambda: fl.status().ready_to_arm):
+            raise CalibrationError(
+                f"PX4 not ready to arm within {READY_TIMEOUT_S:g} s (its pre-arm checks in "
+                "SYS_STATUS; its reasons are in the log above)"
+            )
         fl.request(lambda now: core.request_arm(True, now), "arm")
         flying = True
         z_top = p0[2] + args.height_m
