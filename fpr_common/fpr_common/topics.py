@@ -52,8 +52,13 @@ INTERFACE_PATTERNS: dict[str, tuple[str, TopicQos]] = {
     # reliable, and the writer keeps 5 s at status_rate_hz 10, so the recorder gets every one
     # through a stall of its own or a lost datagram (repaired after the reader hears of it, at
     # the latest Fast DDS's 3 s heartbeat period); keeping 5 lost 3 of 239 in a loaded flight.
-    # The director reads them best effort
-    "/fpr/drone*/status": ("fpr_msgs/msg/DroneStatus", TopicQos("reliable", "volatile", 50)),
+    # Transient local: a reader matched late (the recorder's discovery of the writer the relay
+    # makes at configure took 1 s once, on a quiet machine) gets them from the writer's history.
+    # The director reads them best effort, volatile
+    "/fpr/drone*/status": (
+        "fpr_msgs/msg/DroneStatus",
+        TopicQos("reliable", "transient_local", 50),
+    ),
 }
 
 
