@@ -92,7 +92,7 @@ def fly(
     if "recorder" in parts:
         cmd += ["--set", f"recorder_process={CENTRAL_PROCESS}"]
     if "px4_sitl" in parts:
-        from fpr_sim.autopilots.px4_sitl import free_instance_base
+        from fpr_sim.autopilots.px4_sitl import fly_set_args, free_instance_base
 
         root = Path(os.environ.get("FPR_PX4_SITL", ""))
         if not (root / "bin" / "px4").is_file():
@@ -100,10 +100,7 @@ def fly(
         base = free_instance_base(3)
         if base is None:
             raise SystemExit("px4_sitl runs: no three free PX4 instance numbers in 0..9")
-        cmd += ["--set", "autopilot=px4_sitl", "--set", f"px4_instance_base={base}"]
-        cmd += ["--set", f"mavlink_base_port={14540 + base}"]
-        cmd += ["--set", f"autopilot_system_base={base + 1}"]
-        cmd += ["--set", f"px4_events_file={root / 'etc' / 'extras' / 'all_events.json.xz'}"]
+        cmd += fly_set_args(base, root)
     if "unsigned" in parts:
         cmd += ["--set", "mavlink_signing_key="]
     if len(parts & set(TRANSPORT_ENV)) > 1:

@@ -34,7 +34,7 @@ COORDS = ("x", "y", "z", "roll", "pitch", "yaw", "leg1_rev", "leg2_rev", "leg3_r
 
 def fly(out: Path, barrier: str, trajectory: str, domain: int) -> dict:
     """One PX4 SITL flight into `out`; its wall time and outcome."""
-    from fpr_sim.autopilots.px4_sitl import free_instance_base
+    from fpr_sim.autopilots.px4_sitl import fly_set_args, free_instance_base
 
     root = Path(os.environ.get("FPR_PX4_SITL", ""))
     if not (root / "bin" / "px4").is_file():
@@ -53,16 +53,7 @@ def fly(out: Path, barrier: str, trajectory: str, domain: int) -> dict:
         str(out),
         "--timeout",
         "900",
-        "--set",
-        "autopilot=px4_sitl",
-        "--set",
-        f"px4_instance_base={base}",
-        "--set",
-        f"mavlink_base_port={14540 + base}",
-        "--set",
-        f"autopilot_system_base={base + 1}",
-        "--set",
-        f"px4_events_file={root / 'etc' / 'extras' / 'all_events.json.xz'}",
+        *fly_set_args(base, root),
     ]
     if barrier != "default":
         cmd += ["--set", f"px4_setpoint_barrier={'true' if barrier == 'on' else 'false'}"]

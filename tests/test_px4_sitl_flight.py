@@ -67,6 +67,8 @@ def _px4_root_and_claim(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def px4_flight(tmp_path_factory):
+    from fpr_sim.autopilots.px4_sitl import fly_set_args
+
     root, claim = _px4_root_and_claim(tmp_path_factory)
     base = claim.base
     out = tmp_path_factory.mktemp("px4_flight")
@@ -82,16 +84,7 @@ def px4_flight(tmp_path_factory):
         str(out),
         "--timeout",
         "600",
-        "--set",
-        "autopilot=px4_sitl",
-        "--set",
-        f"px4_instance_base={base}",
-        "--set",
-        f"mavlink_base_port={14540 + base}",
-        "--set",
-        f"autopilot_system_base={base + 1}",
-        "--set",
-        f"px4_events_file={root / 'etc' / 'extras' / 'all_events.json.xz'}",
+        *fly_set_args(base, root),
         "--set",
         "start_time_s=0.0",  # no 10 s hold on the first sample: it costs ~40 s of wall time
     ]

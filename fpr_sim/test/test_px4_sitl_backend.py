@@ -193,3 +193,19 @@ def test_graph_autopilot_variable():
     )
     with pytest.raises(GraphError):
         load_graph("flight", {"autopilots": "px4_sitl"})
+
+
+def test_fly_set_args_put_each_relay_on_its_instances_port_and_id():
+    """The `--set` pairs of a flight on instances 3..5: relay k listens where instance 3 + k - 1
+    sends (instance_ports) and talks to its system id, as PX4 numbers them."""
+    from fpr_bringup.graph import load_graph
+
+    args = sitl.fly_set_args(3, "/opt/px4")
+    assert args[::2] == ["--set"] * (len(args) // 2)
+    variables = dict(a.split("=", 1) for a in args[1::2])
+    assert variables["px4_events_file"] == "/opt/px4/etc/extras/all_events.json.xz"
+    g = load_graph("flight", {**variables, "output": "/tmp/x"})
+    for k in (1, 2, 3):
+        r = g.node(f"relay{k}").parameters
+        port = sitl.instance_ports(3 + k - 1)["onboard UDP (companion)"]
+        assert (r["connection"], r["target_system"]) == (f"udpin:127.0.0.1:{port}", 3 + k)

@@ -570,6 +570,21 @@ def free_instance_base(n: int, first: int = 0, last: int = 9) -> int | None:
     return None
 
 
+def fly_set_args(base: int, px4_root: str | Path) -> list[str]:
+    """The `fpr_fly --set` arguments of a flight on PX4 SITL instances base .. base + 2 (from
+    free_instance_base): each drone's MAVLink port and system id follow its instance, as PX4's
+    do, and the events come from the build at `px4_root`."""
+    root = Path(px4_root)
+    pairs = {
+        "autopilot": "px4_sitl",
+        "px4_instance_base": base,
+        "mavlink_base_port": 14540 + base,
+        "autopilot_system_base": base + 1,
+        "px4_events_file": root / "etc" / "extras" / "all_events.json.xz",
+    }
+    return [a for k, v in pairs.items() for a in ("--set", f"{k}={v}")]
+
+
 def start_on_stand(sim, params: dict[str, Any], profile, log_info) -> Px4SitlBackend:
     """One PX4 SITL per drone of `sim` (fpr_sim.core.Simulator), connected and in lockstep
     before the first step, from the sim node's px4_* parameters; ConfigError when PX4 is not
