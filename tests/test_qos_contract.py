@@ -90,7 +90,11 @@ def test_a_topic_outside_the_table_is_refused():
 
 @pytest.mark.parametrize(
     "name, topic",
-    [("STATE_READER_QOS", "/fpr/state"), ("COMMAND_READER_QOS", "/fpr/drone2/command")],
+    [
+        ("STATE_READER_QOS", "/fpr/state"),
+        ("COMMAND_READER_QOS", "/fpr/drone2/command"),
+        ("PX4_HOLDS_READER_QOS", "/fpr/drone3/px4_holds"),
+    ],
 )
 def test_the_readers_of_keep_last_1_topics_keep_a_queue(name, topic):
     """Issue 26, finding 3: on a keep-last-1 reader a second publisher's message takes the place

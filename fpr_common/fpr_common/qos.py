@@ -60,6 +60,8 @@ STATE_READER_QOS = profile("/fpr/state", depth=READER_DEPTH)
 COMMAND_READER_QOS = profile("/fpr/drone1/command", depth=READER_DEPTH)
 #: /fpr/drone<k>/px4_holds (the relay's set-point barrier): reliable, keep last 1
 PX4_HOLDS_QOS = profile("/fpr/drone1/px4_holds")
+#: fpr_sim's px4_holds reader: PX4_HOLDS_QOS with READER_DEPTH
+PX4_HOLDS_READER_QOS = profile("/fpr/drone1/px4_holds", depth=READER_DEPTH)
 #: /fpr/drone<k>/status: reliable, transient local; the relay keeps the last 50 (5 s at 10 Hz)
 STATUS_QOS = profile("/fpr/drone1/status")
 #: /diagnostics: reliable, keep last 10 (what diagnostic_aggregator subscribes with)

@@ -28,7 +28,13 @@ from std_msgs.msg import Header
 
 from fpr_common import params
 from fpr_common.node_main import answer_help, purpose_of, stop_on_signals
-from fpr_common.qos import CLOCK_QOS, COMMAND_QOS, PX4_HOLDS_QOS, SENSOR_QOS, TRUTH_QOS
+from fpr_common.qos import (
+    CLOCK_QOS,
+    COMMAND_READER_QOS,
+    PX4_HOLDS_READER_QOS,
+    SENSOR_QOS,
+    TRUTH_QOS,
+)
 from fpr_common.ros import refuse_unknown_parameters
 from fpr_common.stamp_window import stamp_s as _stamp_s
 from fpr_model import quaternion as quat
@@ -227,10 +233,14 @@ class SimNode(Node):
         """DroneCommand subscriptions (direct; px4_sitl: their stamps only) or one emulated
         MAVLink endpoint per drone."""
         n = self.sim.n
-        self.pending: list[DroneCommand | None] = [None] * n
+        #: direct: the DroneCommands queued per drone since the last step, oldest first
+        self.pending: list[list[DroneCommand]] = [[] for _ in range(n)]
         self.endpoints = []
-        #: px4_sitl: the newest DroneCommand stamp per drone [s] (the lockstep's answers)
-        self._command_stamps: list[float | None] = [None] * n
+        #: px4_sitl: the DroneCommand (or px4_holds) stamps per drone since the last step [s]
+        #: (the lockstep's answers)
+        self._command_stamps: list[list[float]] = [[] for _ in range(n)]
+        # readers of READER_DEPTH, each message judged: a second publisher's cannot take the
+        # place of the graph's own before the step reads it (docs/operations.md, "Senders")
         if self.px4_sitl and params["px4_setpoint_barrier"]:
             # each relay reports the command stamp PX4 has taken (px4_barrier): the next HIL
             # step goes out only once every PX4 holds its set-point
@@ -238,8 +248,8 @@ class SimNode(Node):
                 self.create_subscription(
                     Header,
                     f"/fpr/drone{k + 1}/px4_holds",
-                    lambda msg, k=k: self._command_stamps.__setitem__(k, _stamp_s(msg.stamp)),
-                    PX4_HOLDS_QOS,
+                    lambda msg, k=k: self._command_stamps[k].append(_stamp_s(msg.stamp)),
+                    PX4_HOLDS_READER_QOS,
                 )
         elif self.px4_sitl:
             # the controller's commands go to the relays, the relays' set-points to PX4: the
@@ -248,18 +258,16 @@ class SimNode(Node):
                 self.create_subscription(
                     DroneCommand,
                     f"/fpr/drone{k + 1}/command",
-                    lambda msg, k=k: self._command_stamps.__setitem__(
-                        k, _stamp_s(msg.header.stamp)
-                    ),
-                    COMMAND_QOS,
+                    lambda msg, k=k: self._command_stamps[k].append(_stamp_s(msg.header.stamp)),
+                    COMMAND_READER_QOS,
                 )
         elif self.direct:
             for k in range(n):
                 self.create_subscription(
                     DroneCommand,
                     f"/fpr/drone{k + 1}/command",
-                    lambda msg, k=k: self._on_command(k, msg),
-                    COMMAND_QOS,
+                    lambda msg, k=k: self.pending[k].append(msg),
+                    COMMAND_READER_QOS,
                 )
         else:
             from fpr_mavlink_bridge.relay_config import read_signing_key
@@ -312,42 +320,20 @@ class SimNode(Node):
         self._last_setpoint_s = [-math.inf] * n
 
     # -------------------------------------------------------------------------- inputs
-    def _on_command(self, k: int, msg: DroneCommand) -> None:
-        self.pending[k] = msg  # applied at the current simulated time by tick()
-
     def _apply_inputs(self) -> None:
-        for k, stamp_s in enumerate(self._command_stamps):
-            if stamp_s is None:
-                continue
-            self._command_stamps[k] = None
-            if self.gate.on_command(k, stamp_s, self.sim.time_s):
-                if stamp_s > self._last_setpoint_s[k]:
-                    self._last_setpoint_s[k] = stamp_s
-                    self._silent[k] = False  # it streams again: the lockstep waits for it
-            else:
-                self._warn_future(k, stamp_s)
-        for k, msg in enumerate(self.pending):
-            if msg is None:
-                continue
-            self.pending[k] = None
-            a = msg.attitude
-            if self.lockstep and _stamp_s(msg.header.stamp) > self.sim.time_s + self.stamp_window_s:
-                self.rejected += 1  # counted in gate.future_rejected too; never applied
-                self.gate.on_command(k, _stamp_s(msg.header.stamp), self.sim.time_s)
-                self._warn_future(k, _stamp_s(msg.header.stamp))
-            elif self.sim.set_command(k, msg.thrust_n, (a.x, a.y, a.z, a.w)):
-                self.gate.on_command(k, _stamp_s(msg.header.stamp), self.sim.time_s)
-            else:
-                self.rejected += 1
-                # throttled per drone (rclpy throttles per call site: it would hide drone 2's
-                # rejection behind drone 1's)
-                now_w = time.monotonic()
-                if now_w - self._reject_logged.get(k, -math.inf) >= 1.0:
-                    self._reject_logged[k] = now_w
-                    self.get_logger().warning(
-                        f"drone{k + 1}: command rejected (thrust {msg.thrust_n}, attitude "
-                        f"{(a.x, a.y, a.z, a.w)}): non-finite or not a unit quaternion"
-                    )
+        for k, stamps in enumerate(self._command_stamps):
+            for stamp_s in stamps:
+                if self.gate.on_command(k, stamp_s, self.sim.time_s):
+                    if stamp_s > self._last_setpoint_s[k]:
+                        self._last_setpoint_s[k] = stamp_s
+                        self._silent[k] = False  # it streams again: the lockstep waits for it
+                else:
+                    self._warn_future(k, stamp_s)
+            stamps.clear()
+        for k, queued in enumerate(self.pending):
+            if queued:
+                self._apply_command(k, queued)
+                queued.clear()
         for k, ep in enumerate(self.endpoints):
             n_future = ep.future_stamp_count
             ep.poll()
@@ -359,6 +345,37 @@ class SimNode(Node):
                     self._silent[k] = False  # it streams again: the lockstep waits for it
                 self.gate.on_command(k, ep.last_setpoint_stamp_s, self.sim.time_s)
                 self.latency.setpoint(k, ep.last_setpoint_stamp_s, time.monotonic())
+
+    def _apply_command(self, k: int, queued: list[DroneCommand]) -> None:
+        """direct: drone k's queued commands (oldest first) judged as a keep-last-1 reader
+        would use them without a stranger's taking their place: from the future (lockstep)
+        refused, then the newest by stamp acts, an older one only when the newer's content is
+        refused (non-finite, not a unit quaternion); each refusal counted and said."""
+        candidates = []
+        for msg in queued:
+            stamp_s = _stamp_s(msg.header.stamp)
+            if self.lockstep and stamp_s > self.sim.time_s + self.stamp_window_s:
+                self.rejected += 1  # counted in gate.future_rejected too; never applied
+                self.gate.on_command(k, stamp_s, self.sim.time_s)
+                self._warn_future(k, stamp_s)
+            else:
+                candidates.append((stamp_s, msg))
+        # stable: of equal stamps the later received acts, as keep-last-1
+        for stamp_s, msg in sorted(reversed(candidates), key=lambda c: c[0], reverse=True):
+            a = msg.attitude
+            if self.sim.set_command(k, msg.thrust_n, (a.x, a.y, a.z, a.w)):
+                self.gate.on_command(k, stamp_s, self.sim.time_s)
+                return
+            self.rejected += 1
+            # throttled per drone (rclpy throttles per call site: it would hide drone 2's
+            # rejection behind drone 1's)
+            now_w = time.monotonic()
+            if now_w - self._reject_logged.get(k, -math.inf) >= 1.0:
+                self._reject_logged[k] = now_w
+                self.get_logger().warning(
+                    f"drone{k + 1}: command rejected (thrust {msg.thrust_n}, attitude "
+                    f"{(a.x, a.y, a.z, a.w)}): non-finite or not a unit quaternion"
+                )
 
     def _warn_future(self, k: int, stamp_s: float) -> None:
         now_w = time.monotonic()

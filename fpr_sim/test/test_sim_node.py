@@ -147,6 +147,47 @@ def test_bad_parameter_is_rejected_with_its_name():
         rclpy.shutdown(context=ctx)
 
 
+def _command(stamp_s: float, thrust_n: float, w: float = 1.0) -> DroneCommand:
+    c = DroneCommand()
+    c.header.stamp.sec = int(stamp_s)
+    c.header.stamp.nanosec = round((stamp_s - int(stamp_s)) * 1e9)
+    c.thrust_n, c.attitude.w = thrust_n, w
+    return c
+
+
+def test_direct_commands_queued_are_judged_and_a_strangers_copy_does_not_displace():
+    """Direct mode, lockstep: drone 1's queue holds the graph's command (newest stamp) and,
+    received after it, a stranger's copy 1 s old; the graph's acts (a keep-last-1 reader
+    applied the stranger's). One stamped beyond the window is refused and counted; a newest
+    one with a non-unit quaternion is refused and the next newest valid one acts."""
+    from fpr_common.qos import READER_DEPTH
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        sim = SimNode(context=ctx, parameter_overrides=[Parameter("clock_mode", value="lockstep")])
+        subs = [s for s in sim.subscriptions if s.topic_name == "/fpr/drone1/command"]
+        assert len(subs) == 1 and subs[0].qos_profile.depth == READER_DEPTH
+        px4 = sim.sim.px4[0]
+        t = sim.sim.time_s
+        thrust = sim.sim.cfg.thrust_curve.normalized_from_newtons
+        sim.pending[0] += [_command(t, 6.0), _command(t - 1.0, 30.0)]
+        sim._apply_inputs()
+        assert px4.last_setpoint.thrust_normalized == pytest.approx(thrust(6.0)[0])
+        assert sim.rejected == 0 and sim.pending[0] == []
+        sim.pending[0] += [_command(t, 7.0), _command(t + 5.0, 0.0)]
+        sim._apply_inputs()
+        assert px4.last_setpoint.thrust_normalized == pytest.approx(thrust(7.0)[0])
+        assert sim.rejected == 1 and sim.gate.future_rejected == 1
+        sim.pending[0] += [_command(t, 8.0), _command(t, 9.0, w=2.0)]
+        sim._apply_inputs()
+        assert px4.last_setpoint.thrust_normalized == pytest.approx(thrust(8.0)[0])
+        assert sim.rejected == 2
+        sim.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
 def test_pipelined_lockstep_publishes_a_period_only_once_the_last_frame_is_answered():
     """lockstep_command_delay_periods 1: the sim steps the next period at once, but holds its
     /clock (and its frame) back until every drone has answered the period published last, so the
