@@ -416,19 +416,28 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
         """Every command queued is judged in order; the newest accepted is forwarded, never one
         stamped before the last forwarded (a keep-last-1 reader's command, without a stranger's
         taking its place)."""
-        msgs = [msg, *take_queued(self._command_sub)]
+        self._handle_commands([msg, *take_queued(self._command_sub)])
+
+    def _handle_commands(self, msgs: list[DroneCommand]) -> None:
+        """The commands taken from the queue, oldest first: judged, the newest accepted
+        forwarded, and with px4_setpoint_barrier the stamps PX4 holds reported."""
         with self._lock:
             sent = self._core.setpoints_sent if self._core is not None else 0
-            self._on_commands_locked(msgs)
+            passed_ns = self._on_commands_locked(msgs)
             if self._core is not None and self._core.barrier is not None:
-                self._barrier_after_commands(msgs, sent)
+                self._barrier_after_commands(passed_ns, sent)
 
-    def _barrier_after_commands(self, msgs: list[DroneCommand], sent_before: int) -> None:
-        """px4_setpoint_barrier: the commands judged have sent PX4 a set-point (a marker
-        follows it; PX4's echo is awaited here, at most BARRIER_WAIT_S) or nothing (their stamp
-        is reported at once); the stamps PX4 now holds go out on px4_holds."""
+    def _barrier_after_commands(self, passed_ns: list[int], sent_before: int) -> None:
+        """px4_setpoint_barrier: the commands whose stamps [ns] passed the stamp window
+        (`passed_ns`) have sent PX4 a set-point (a marker follows it; PX4's echo is awaited here,
+        at most BARRIER_WAIT_S) or nothing (their stamp is reported at once); the stamps PX4 now
+        holds go out on px4_holds. A rejected stamp (a stranger's, one from the future) is never
+        reported: the lockstep would take it for the graph's answer."""
         core = self._core
-        stamp_ns = max(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs)
+        if not passed_ns:
+            self._publish_holds()
+            return
+        stamp_ns = max(passed_ns)
         if core.setpoints_sent > sent_before:
             core.send_barrier_marker(stamp_ns)
             deadline = time.monotonic() + BARRIER_WAIT_S
@@ -449,11 +458,14 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
                 h.stamp.sec, h.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
                 self._holds_pub.publish(h)
 
-    def _on_commands_locked(self, msgs: list[DroneCommand]) -> None:
+    def _on_commands_locked(self, msgs: list[DroneCommand]) -> list[int]:
+        """Judge and forward (RelayCore.on_commands); the stamps [ns] that passed the stamp
+        window (and a tracked stream's first, which have no reference yet)."""
         core = self._core
         if core is None:
-            return
+            return []
         judged: list[tuple[Command, str]] = []
+        passed_ns: list[int] = []
         reanchored = self.stamp_window.counts["stamp_reanchored"]
         for msg in msgs:
             q = msg.attitude
@@ -474,12 +486,15 @@ class RelayNode(ConfigureOrFail, LifecycleNode):
             # the first commands of a tracked stream: counted in count_stamp_* only
             if why != "stamp_no_reference":
                 judged.append((cmd, self.stamp_window.last_rejection if why else ""))
+            if why in ("", "stamp_no_reference"):
+                passed_ns.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         # the newest accepted is forwarded, in order (the core decides; a re-anchored window is
         # a new time base: a restarted simulator)
         new_base = self.stamp_window.counts["stamp_reanchored"] != reanchored
         core.on_commands(judged, self._now(), new_time_base=new_base)
         # Log from here too, or a stream of rejects would wait a tick to be seen.
         self._log_events()
+        return passed_ns
 
     def _on_clock(self, msg: ClockMsg) -> None:
         self._sim_clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec

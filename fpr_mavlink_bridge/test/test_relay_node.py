@@ -448,3 +448,28 @@ def test_setpoint_barrier_publishes_the_stamps_px4_has_taken(ros):
     assert markers and b.echoes > 0 and b.dropped == 0
     assert holds == sorted(holds)  # stamps in order, none reported twice
     assert len(set(holds)) == len(holds)
+
+
+def test_setpoint_barrier_never_reports_a_rejected_stamp(ros):
+    """px4_setpoint_barrier: of a queue holding the graph's command and a stranger's stamped
+    1000 s ahead (rejected by the stamp window), only the graph's stamp is reported on
+    px4_holds: fpr_sim's lockstep takes a reported stamp for the graph's answer."""
+    with FakePx4() as fake:
+        h = Harness(
+            "relay_barrier_reject", connection=f"udpout:{fake.address}", px4_setpoint_barrier=True
+        )
+        try:
+            assert h.relay.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            now_ns = h.relay.get_clock().now().nanoseconds
+            good, future = DroneCommand(), DroneCommand()
+            for m, t_ns in ((good, now_ns), (future, now_ns + 1000 * 10**9)):
+                m.drone_index, m.drone_name, m.thrust_n, m.attitude.w = 0, "drone1", 10.0, 1.0
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 10**9)
+            b = h.relay._core.barrier
+            h.relay._handle_commands([good, future])
+            assert b.reported_ns == now_ns
+            h.relay._handle_commands([future])
+            assert b.reported_ns == now_ns
+            assert h.relay.stamp_window.counts["stamp_from_future"] >= 2
+        finally:
+            h.close()
