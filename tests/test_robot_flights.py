@@ -33,7 +33,9 @@ def test_shipped_robot_flies_its_ci_segment(tmp_path, robot, given_as, profile, 
     cmd = [sys.executable, "-m", "fpr_bringup.fly", "--set", f"robot={given_as}"]
     cmd += ["--trajectory", "generic_short", "--profile", profile, "--output", str(tmp_path)]
     cmd += ["--mavlink-base-port", str(port), "--timeout", "400"]
-    cmd += [] if report else ["--no-report"]
+    # the report's tables only: its video is tests/test_viz_video.py's (rendering it here cost
+    # about a minute of the two cores)
+    cmd += ["--no-video"] if report else ["--no-report"]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
     print(res.stdout[-4000:], res.stderr[-2000:])
     assert res.returncode == 0
