@@ -191,12 +191,13 @@ class Sections:
 
     def timed(self, what: str, fn):
         def wrapper(*a, **kw):
-            t0 = _ns()
+            t0, c0 = _ns(), time.thread_time_ns()
             try:
                 return fn(*a, **kw)
             finally:
                 t1 = _ns()
                 self.add(what, t1 - t0)
+                self.add(what + "@cpu", time.thread_time_ns() - c0)
                 if self.cur is not None:
                     self.cur[what + "@end"] = t1
 
@@ -226,10 +227,12 @@ def run_controller(args) -> dict:
 
     def on_state(msg):
         sec.cur = {"entry": _ns(), "stamp": _key(msg.header.stamp)}
+        c0 = time.thread_time_ns()
         try:
             inner(msg)
         finally:
             sec.cur["exit"] = _ns()
+            sec.cur["callback@cpu"] = time.thread_time_ns() - c0
             sec.rows.append(sec.cur)
             sec.cur = None
 

@@ -272,6 +272,14 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
             self.create_lifecycle_publisher(DroneCommand, f"/fpr/drone{k + 1}/command", COMMAND_QOS)
             for k in range(model.n)
         ]
+        # one message per drone, built once; a step fills its stamp, thrust, attitude and mode
+        self._cmd_msgs = []
+        for k, name in enumerate(self._names):
+            c = DroneCommand()
+            c.header.frame_id = self._frame
+            c.drone_index = k
+            c.drone_name = name
+            self._cmd_msgs.append(c)
         self._ref_pub = self.create_lifecycle_publisher(Reference, "/fpr/reference", LOG_QOS)
         self._cdiag_pub = self.create_lifecycle_publisher(
             ControllerDiagnostics, "/fpr/controller/diagnostics", LOG_QOS
@@ -361,9 +369,11 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
         place). Only that one is converted, an older one only when its content is refused."""
         if self.controller is None:
             return
+        # one clock read for the callback: its states are judged, received and answered at it
+        now = self._now()
         passed = []
         for m in (msg, *take_queued(self._state_sub)):
-            if self.stamp_window.check(_stamp_s(m.header.stamp), self._now()):
+            if self.stamp_window.check(_stamp_s(m.header.stamp), now):
                 # never cached, and no step: its commands would carry the bad stamp to the drones
                 reason = self.stamp_window.last_rejection
                 self.controller.note_rejection(f"state rejected: {reason}")
@@ -372,14 +382,14 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
         if not passed:
             return
         for m in reversed(passed):
-            if self._take_state(m):
+            if self._take_state(m, now):
                 break
         if self._active and self._trigger == "state":
-            self._compute_and_publish(self._now(), passed[-1].header.stamp)
+            self._compute_and_publish(now, passed[-1].header.stamp)
 
-    def _take_state(self, msg: StateMsg) -> bool:
-        """Convert one state whose stamp passed and cache it; False when its content is refused
-        (said in the next step's diagnostics)."""
+    def _take_state(self, msg: StateMsg, now: float) -> bool:
+        """Convert one state whose stamp passed, received at now [s, this node's clock], and
+        cache it; False when its content is refused (said in the next step's diagnostics)."""
         m = self.model
         q = np.empty(m.nq_config)
         p, o = msg.platform.position, msg.platform.orientation
@@ -395,7 +405,6 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
             return False
         q[7:] = msg.joint_positions
         v[6:] = msg.joint_velocities
-        now = self._now()
         refused = self.controller.set_state(
             now,
             q,
@@ -441,17 +450,21 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
         out = self.controller.step(now)
         if stamp is None:
             stamp = _time_msg(out.stamp_s if math.isfinite(out.stamp_s) else now)
-        for i, pub in enumerate(self._cmd_pubs):
-            c = DroneCommand()
+        # the commands first: everything else this step publishes is for logs
+        mode = out.mode
+        for pub, c, t, h in zip(
+            self._cmd_pubs,
+            self._cmd_msgs,
+            out.thrust_n.tolist(),
+            out.attitude_xyzw.tolist(),
+            strict=True,
+        ):
             c.header.stamp = stamp
-            c.header.frame_id = self._frame
-            c.drone_index = i
-            c.drone_name = self._names[i]
-            c.thrust_n = float(out.thrust_n[i])
-            h = out.attitude_xyzw[i]
-            c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w = (float(x) for x in h)
-            c.mode = out.mode
-            pub.publish(c)
+            c.thrust_n = t
+            a = c.attitude
+            a.x, a.y, a.z, a.w = h
+            c.mode = mode
+            pub.publish(c)  # copied out at the call: the message is refilled next step
         if self._trace is not None:
             self._trace.record(_stamp_s(stamp))
         self._ref_pub.publish(self._reference_msg(out, stamp))

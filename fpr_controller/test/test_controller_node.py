@@ -16,6 +16,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_QOS
+from fpr_common.stamp_window import stamp_s as _stamp_s
 from fpr_controller.controller_node import ControllerNode
 from fpr_model.description import load_description
 from fpr_model.model import FprModel
@@ -249,7 +250,7 @@ def test_queued_states_are_judged_on_their_stamps_and_only_the_newest_converted(
         v0 = np.zeros(model.n_q)
         converted, cached, outs, answered = [], [], [], []
         take, set_state, step = node._take_state, node.controller.set_state, node.controller.step
-        monkeypatch.setattr(node, "_take_state", lambda m: converted.append(m) or take(m))
+        monkeypatch.setattr(node, "_take_state", lambda m, now: converted.append(m) or take(m, now))
 
         def record_set_state(*args, **kw):
             refused = set_state(*args, **kw)
@@ -299,5 +300,60 @@ def test_queued_states_are_judged_on_their_stamps_and_only_the_newest_converted(
         n_steps = len(outs)
         batch(_stamped(q0, v0, node._now() + 50.0))
         assert converted == [] and len(outs) == n_steps
+    finally:
+        node.destroy_node()
+
+
+def test_each_step_publishes_its_own_values_in_each_drones_command(ctx, monkeypatch):
+    """The command messages are built once and refilled every step: what a step publishes
+    (serialized at the publish call, as rclpy copies it) carries that step's stamp, thrust,
+    attitude and mode, and each drone's index and name, never another step's or drone's."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    node = ControllerNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("trigger", value="state"),
+            Parameter("idle_output", value="hover"),
+        ],
+    )
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS, node.last_error
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        sent: list[tuple[int, DroneCommand]] = []
+        for k, pub in enumerate(node._cmd_pubs):
+            monkeypatch.setattr(
+                pub,
+                "publish",
+                lambda m, k=k: sent.append(
+                    (k, deserialize_message(serialize_message(m), DroneCommand))
+                ),
+            )
+        outs = []
+        step = node.controller.step
+        monkeypatch.setattr(node.controller, "step", lambda now: outs.append(step(now)) or outs[-1])
+        model = node.model
+        q0 = load_trajectory("table2", model.joint_names).sample(0.0).q
+        v0 = np.zeros(model.n_q)
+        tilted = q0.copy()
+        tilted[3:7] = (0.0, math.sin(0.1), 0.0, math.cos(0.1))  # 11.5 deg about y
+        t = node._now()
+        node._on_state(_stamped(q0, v0, t - 0.02))
+        assert node.controller.start(node._now())[0]
+        node._on_state(_stamped(tilted, v0, t - 0.01))
+        assert len(sent) == 6 and len(outs) == 2
+        for i, out in enumerate(outs):
+            for k in range(3):
+                kk, c = sent[3 * i + k]
+                assert kk == k and c.drone_index == k and c.drone_name == f"drone{k + 1}"
+                assert c.header.frame_id == "world"
+                assert _stamp_s(c.header.stamp) == pytest.approx(t - 0.02 + 0.01 * i, abs=1e-6)
+                assert c.mode == out.mode
+                assert c.thrust_n == out.thrust_n[k]
+                h = [c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w]
+                assert h == out.attitude_xyzw[k].tolist()
+        # the two steps' commands differ (hover, then tracking a tilted platform)
+        assert sent[0][1].mode != sent[3][1].mode
+        assert [c.thrust_n for _, c in sent[:3]] != [c.thrust_n for _, c in sent[3:]]
     finally:
         node.destroy_node()
