@@ -60,9 +60,12 @@ def graph_without_viz(build: Path, tmp: Path) -> Path:
 
 def fly(build: Path, parts: set[str], trajectory: str, out: Path, port: int, tmp: Path) -> dict:
     args = [
-        "python -m fpr_bringup.fly --no-video --controller cascade --profile paper",
+        "python -m fpr_bringup.fly --controller cascade --profile paper",
         f"--trajectory {trajectory} --output {out} --mavlink-base-port {port} --timeout 600",
     ]
+    fly_py = build / "fpr_bringup" / "fpr_bringup" / "fly.py"
+    if "--no-video" in fly_py.read_text():  # a build from before the video has none to skip
+        args.append("--no-video")
     if "noviz" in parts:
         args.append(f"--graph {graph_without_viz(build, tmp)}")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("FASTDDS", "FASTRTPS"))}
