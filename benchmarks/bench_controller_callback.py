@@ -3,6 +3,7 @@
     python benchmarks/bench_controller_callback.py --states /tmp/states.json --out run.json \
         [--count 3000] [--period-ms 5] [--viz]
     python benchmarks/bench_controller_callback.py --extract <flight dir>/bag --states s.json
+    python benchmarks/bench_controller_callback.py --role micro --count 20000 --out m.json
 
 fpr_controller runs in this process (trigger=state, tracking ci_segment after start, on the
 wall clock) with its callback's sections timed by wrappers (CLOCK_MONOTONIC, ns): the extra
@@ -279,6 +280,74 @@ def run_controller(args) -> dict:
     return {"rows": sec.rows}
 
 
+# ------------------------------------------------------------------------------ micro
+def run_micro(n: int) -> dict:
+    """The callback's Python costs without DDS, interleaved call by call (a load that drifts
+    falls alike on each): three DroneCommands built per step (main's loop) against three
+    refilled (this branch's), one clock read, one take_queued() on an empty queue."""
+    import rclpy
+    from rclpy.qos import QoSProfile
+
+    from fpr_msgs.msg import DroneCommand, State
+
+    rclpy.init()
+    node = rclpy.create_node("bench_micro")
+    sub = node.create_subscription(State, "/bench_micro/state", lambda m: None, QoSProfile(depth=1))
+    thrust = np.array([11.1, 12.2, 13.3])
+    att = np.array([[0.01, 0.02, 0.03, 0.9993], [0.0, 0.1, 0.0, 0.995], [0.1, 0.0, 0.0, 0.995]])
+    att /= np.linalg.norm(att, axis=1)[:, None]
+    stamp = node.get_clock().now().to_msg()
+    names = ["drone1", "drone2", "drone3"]
+    kept = []
+    for k, name in enumerate(names):
+        c = DroneCommand()
+        c.header.frame_id, c.drone_index, c.drone_name = "world", k, name
+        kept.append(c)
+
+    def built():
+        out = []
+        for i in range(3):
+            c = DroneCommand()
+            c.header.stamp = stamp
+            c.header.frame_id = "world"
+            c.drone_index = i
+            c.drone_name = names[i]
+            c.thrust_n = float(thrust[i])
+            h = att[i]
+            c.attitude.x, c.attitude.y, c.attitude.z, c.attitude.w = (float(x) for x in h)
+            c.mode = 0
+            out.append(c)
+        return out
+
+    def refilled():
+        for c, t, h in zip(kept, thrust.tolist(), att.tolist(), strict=True):
+            c.header.stamp = stamp
+            c.thrust_n = t
+            a = c.attitude
+            a.x, a.y, a.z, a.w = h
+            c.mode = 0
+        return kept
+
+    def clock():
+        return node.get_clock().now().nanoseconds * 1e-9
+
+    def take_empty():
+        with sub.handle:
+            return sub.handle.take_message(sub.msg_type, sub.raw)
+
+    fns = {"commands_built": built, "commands_refilled": refilled, "clock_read": clock}
+    fns["take_queued_empty"] = take_empty
+    times: dict[str, list[int]] = {k: [] for k in fns}
+    for _ in range(n):
+        for k, f in fns.items():
+            t0 = time.thread_time_ns()
+            f()
+            times[k].append(time.thread_time_ns() - t0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return {k: _stats(v) for k, v in times.items()}
+
+
 # ------------------------------------------------------------------------------ analysis
 def _stats(v) -> dict:
     a = np.asarray(v, dtype=float) * 1e-3  # ns -> us
@@ -356,13 +425,22 @@ def main() -> int:
     if args.extract:
         extract(args.extract, args.states)
         return 0
-    if args.role != "main":
-        run_reader(args.role, args)
-        return 0
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from _common import claim_own_domain
 
-    claim_own_domain()  # a ROS domain no other run on this machine uses (the readers inherit it)
+    if args.role in ("main", "micro"):
+        claim_own_domain()  # a ROS domain no other run on this machine uses (readers inherit it)
+    if args.role == "micro":
+        res = run_micro(args.count)
+        res["meta"] = {"loadavg_end": os.getloadavg()[0], "count": args.count}
+        Path(args.out).write_text(json.dumps(res, indent=1))
+        for k, v in res.items():
+            if "median_us" in v:
+                print(f"{k:20s} median {v['median_us']:7.2f}  p90 {v['p90_us']:7.2f} us (CPU)")
+        return 0
+    if args.role != "main":
+        run_reader(args.role, args)
+        return 0
     work = Path(args.out).with_suffix(".d")
     work.mkdir(parents=True, exist_ok=True)
     stop = work / "stop"
