@@ -26,6 +26,8 @@ from __future__ import annotations
 import math
 from collections import Counter
 
+from builtin_interfaces.msg import Time
+
 REFERENCES = ("clock", "tracked")
 
 #: every reason StampWindow counts
@@ -45,6 +47,12 @@ TIME_BOOT_MS_MAX = 0xFFFFFFFF
 def stamp_s(stamp) -> float:
     """builtin_interfaces/Time (sec, nanosec) -> seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def time_msg(t_s: float) -> Time:
+    """Seconds -> builtin_interfaces/Time, rounded to the nanosecond (stamp_s's inverse)."""
+    ns = round(t_s * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 class StampWindow:

@@ -159,3 +159,15 @@ def test_newest_accepted_judges_the_whole_queue_and_keeps_the_last_good_one():
     assert newest_accepted(w, [9.0, 11.0], 10.02) is None
     assert newest_accepted(w, [], 10.02) is None
     assert w.rejected == 4
+
+
+def test_time_msg_is_stamp_s_inverse_to_the_nanosecond():
+    from fpr_common.stamp_window import time_msg
+
+    for t in (0.0, 1.5, 1.9999999996, 12.345678901, 1_766_000_000.123456):
+        m = time_msg(t)
+        assert 0 <= m.nanosec < 1_000_000_000
+        assert m.sec * 1_000_000_000 + m.nanosec == round(t * 1e9)
+    m = time_msg(1.9999999996)  # rounds up into the next second, never nanosec 1e9
+    assert (m.sec, m.nanosec) == (2, 0)
+    assert stamp_s(time_msg(12.345678901)) == 12.345678901

@@ -40,6 +40,7 @@ from fpr_common.node_main import run_node
 from fpr_common.qos import COMMAND_QOS, LOG_QOS, STATE_READER_QOS
 from fpr_common.ros import publishers_of, take_queued
 from fpr_common.stamp_window import stamp_s as _stamp_s
+from fpr_common.stamp_window import time_msg
 from fpr_controller import gains
 from fpr_controller.config import ConfigurationError, ControllerConfig, make_gains
 from fpr_controller.feasibility import FeasibilityReport, check_trajectory
@@ -174,11 +175,6 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
         None,
     ),
 }
-
-
-def _time_msg(t_s: float) -> Time:
-    sec = math.floor(t_s)
-    return Time(sec=int(sec), nanosec=min(int(round((t_s - sec) * 1e9)), 999_999_999))
 
 
 class ControllerNode(ConfigureOrFail, LifecycleNode):
@@ -449,7 +445,7 @@ class ControllerNode(ConfigureOrFail, LifecycleNode):
     def _compute_and_publish(self, now: float, stamp: Time | None) -> None:
         out = self.controller.step(now)
         if stamp is None:
-            stamp = _time_msg(out.stamp_s if math.isfinite(out.stamp_s) else now)
+            stamp = time_msg(out.stamp_s if math.isfinite(out.stamp_s) else now)
         # the commands first: everything else this step publishes is for logs
         mode = out.mode
         for pub, c, t, h in zip(

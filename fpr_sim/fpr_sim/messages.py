@@ -6,6 +6,7 @@ from __future__ import annotations
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseStamped, WrenchStamped
 
+from fpr_common.stamp_window import time_msg
 from fpr_msgs.msg import MocapFrame, State
 from fpr_sim.core import DroneTruth
 from fpr_sim.realism import MocapSample
@@ -18,12 +19,6 @@ def pose_msg(position_m, quat_xyzw) -> Pose:
     o = m.orientation
     o.x, o.y, o.z, o.w = (float(x) for x in quat_xyzw)
     return m
-
-
-def time_msg(t_s: float) -> Time:
-    """builtin_interfaces/Time of t_s [s], rounded to the nanosecond."""
-    ns = round(t_s * 1e9)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def mocap_pose_msg(stamp_s: float, position_m, quat_xyzw) -> PoseStamped:

@@ -37,6 +37,7 @@ from fpr_common.qos import (
 )
 from fpr_common.ros import refuse_unknown_parameters
 from fpr_common.stamp_window import stamp_s as _stamp_s
+from fpr_common.stamp_window import time_msg
 from fpr_model import quaternion as quat
 from fpr_model.description import load_description
 from fpr_model.stamp_trace import StampTrace
@@ -392,7 +393,7 @@ class SimNode(Node):
     # ---------------------------------------------------------------------------- outputs
     def _publish_outputs(self, force_truth: bool = False) -> None:
         t = self.sim.time_s
-        stamp = messages.time_msg(t)
+        stamp = time_msg(t)
         self.clock_pub.publish(Clock(clock=stamp))
         # The simulator's own outputs before the frame: the nodes woken by /clock handle it while
         # the truth and telemetry go out, and none of this competes with the frame's path (it
@@ -512,7 +513,7 @@ class SimNode(Node):
         # that a run is reproducible from t = 0
         if now - self._last_hold_pub > 0.1:
             self._last_hold_pub = now
-            self.clock_pub.publish(Clock(clock=messages.time_msg(self.sim.time_s)))
+            self.clock_pub.publish(Clock(clock=time_msg(self.sim.time_s)))
             self._republish_current_poses()
             for ep in self.endpoints:
                 ep.send_due()

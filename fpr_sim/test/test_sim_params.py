@@ -9,10 +9,11 @@ import math
 import numpy as np
 import pytest
 
+from fpr_common.stamp_window import time_msg
 from fpr_sim.autopilot import ConfigError
 from fpr_sim.core import DroneTruth
 from fpr_sim.latency import LatencyLog
-from fpr_sim.messages import drone_wrench_msg, mocap_frames, state_msg, time_msg
+from fpr_sim.messages import drone_wrench_msg, mocap_frames, state_msg
 from fpr_sim.realism import MocapSample
 from fpr_sim.sim_params import CHOICES, PARAMS, autopilot_parameters, check_choices
 
