@@ -31,9 +31,11 @@ def _prepare(
     buf.set_rotation(q[3:7])
     v_pin = T.dot(v)  # ndarray.dot: less call overhead than @ at this size
     u0, u1, u2, w0, w1, w2 = v_pin[0:6].tolist()
-    pin.computeJointJacobians(m, d, q)
+    # each tip's Jacobian from its support's kinematics, one call a tip: one Pinocchio binding
+    # fewer than computeJointJacobians + getFrameJacobian (each binding's first call in a step
+    # refills its caches), the same to rounding
     for fr, rows in buf.tip_rows:
-        JM[rows] = pin.getFrameJacobian(m, d, fr, LWA)[:3]
+        JM[rows] = pin.computeFrameJacobian(m, d, q, fr, LWA)[:3]
     return v_pin, (w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0)
 
 

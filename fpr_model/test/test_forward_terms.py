@@ -106,3 +106,33 @@ def test_set_rotation_is_eigens_rotation_matrix_bit_for_bit():
         want = np.eye(model.n_q)
         want[0:3, 0:3] = want[3:6, 3:6] = pin.Quaternion(h).toRotationMatrix().T
         assert np.array_equal(buf.T, want), h
+
+
+@pytest.mark.parametrize("robot", ROBOTS or ["3dsr"])
+def test_prepared_tip_jacobians_equal_the_joint_jacobian_path(robot):
+    """The tip Jacobians forward_acceleration leaves in the buffers (one computeFrameJacobian a
+    tip) equal J of eq. 9 from computeJointJacobians + getFrameJacobian (FprModel.jacobian) to
+    1e-12, and its acceleration equals ABA fed that J's forces to 1e-12."""
+    import pinocchio as pin
+
+    from fpr_model.model import LWA
+
+    model = FprModel(load_description(robot))
+    buf = model._buf
+    n3 = 3 * model.n
+    for q, v, f, _ in random_states(model, 13, 20):
+        got = forward_acceleration(model, q, v, f)
+        J = model.jacobian(q)
+        np.testing.assert_allclose(buf.JM[:n3].dot(buf.T), J, rtol=0, atol=1e-12)
+        # the same pass on the joint-Jacobian path (the filter's before this was written)
+        pin.computeJointJacobians(buf.model, buf.data, q)
+        jm = np.vstack(
+            [pin.getFrameJacobian(buf.model, buf.data, fr, LWA)[:3] for fr, _ in buf.tip_rows]
+        )
+        buf.set_rotation(q[3:7])
+        v_pin = buf.T.dot(v)
+        a = pin.aba(buf.model, buf.data, q, v_pin, f.dot(jm)).copy()
+        u, w = v_pin[0:3], v_pin[3:6]
+        a[0:3] += np.cross(w, u)
+        want = a.dot(buf.T)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(1.0, np.abs(want).max()))
