@@ -570,27 +570,25 @@ class FprKalmanFilter:
         reason (nan, non_unit_quaternion, bad_covariance)."""
         q_meas = np.asarray(q_meas, dtype=float)
         n = self.n_q
-        # one reduction: a NaN or Inf anywhere makes the sum non-finite
-        if (
-            q_meas.shape != (n + 1,)
-            or not math.isfinite(float(q_meas.sum()))
-            or not math.isfinite(t_s)
-        ):
+        if q_meas.shape != (n + 1,) or not math.isfinite(t_s):
             return "nan"
-        h = q_meas[3:7]
-        h_norm = math.sqrt(float(h.dot(h)))
+        # on Python floats, one array built at the end (as the configuration maps, fpr_model.model):
+        # each numpy call here (sum, slice, dot, copy, slice assignment) cost more than its
+        # arithmetic, several times more with the caches a shared CPU leaves cold
+        ql = q_meas.tolist()
+        # one sum: a NaN or Inf anywhere makes it non-finite
+        if not math.isfinite(sum(ql)):
+            return "nan"
+        x, y, z, w = ql[3:7]
+        h_norm = math.sqrt(x * x + y * y + z * z + w * w)
         if abs(h_norm - 1.0) > 0.01:
             return "non_unit_quaternion"
         if R is not None:
             R = self._covariance.accepted(R, n)
             if R is None:
                 return "bad_covariance"
-        q_meas = q_meas.copy()
-        # the slice's own in-place division is a code path of its own (~10 us with cold caches);
-        # a tuple into the slice is the configuration maps' (fpr_model.model): the same quotients
-        x, y, z, w = h.tolist()
-        q_meas[3:7] = (x / h_norm, y / h_norm, z / h_norm, w / h_norm)
-        return q_meas, R
+        ql[3:7] = (x / h_norm, y / h_norm, z / h_norm, w / h_norm)
+        return np.array(ql), R
 
     def _save(self) -> tuple:
         return (
