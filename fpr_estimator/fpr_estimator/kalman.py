@@ -637,10 +637,12 @@ class FprKalmanFilter:
             res.nis, res.innovation = d2, y
             return res
         K = X[:, 1:].T
-        dx = K.dot(y)
+        # K [y, H P] in one product: the correction dx = K y and K H P
+        KR = K.dot(rhs)
+        dx = KR[:, 0]
         # Joseph form (I - K H) P (I - K H)^T + K R K^T with K H = [K 0 0]: with A = (I - K H) P,
         # A - A H^T K^T + K R K^T = A - (A[:, :n] - K R) K^T (one product fewer)
-        AP = P - K.dot(P[:n, :])
+        AP = P - KR[:, 1:]
         P = AP - (AP[:, :n] - K.dot(R)).dot(K.T)
         # one reduction: a NaN or Inf anywhere makes the sum non-finite (the state was finite,
         # so a finite correction dx keeps it so; integrate_configuration raises on a bad quaternion)
