@@ -150,13 +150,43 @@ class FilterStats:
     accepted: int = 0
     last_nis: float = math.nan
     nis_mean: float = math.nan  # exponential mean over ~100 updates
-    #: exponential mean of the squared innovation per component (its root: innovation_rms)
-    innovation_ms: np.ndarray | None = None
     consecutive_rejections: int = 0
     #: prediction sub-steps computed (re-predictions after a late measurement included)
     prediction_steps: int = 0
     #: rewinds to a snapshot for a late measurement
     rewinds: int = 0
+    _innovation_ms: np.ndarray | None = None
+    #: the accepted innovations not folded into _innovation_ms yet (add_innovation)
+    _innovations: list = field(default_factory=list)
+
+    #: the innovation's exponential mean weight (~100 updates)
+    EMA_WEIGHT = 0.01
+    #: fold the pending innovations when this many have gathered unread
+    _FOLD_AT = 1000
+
+    def add_innovation(self, y: np.ndarray) -> None:
+        """An accepted update's innovation y (never written into afterwards). Kept, and folded
+        into the exponential mean when it is read: the mean is for /diagnostics (1 Hz), and its
+        four numpy calls cost the step ~10 us with cold caches on every measurement."""
+        self._innovations.append(y)
+        if len(self._innovations) >= self._FOLD_AT:
+            self._fold()
+
+    def _fold(self) -> None:
+        a = self.EMA_WEIGHT
+        ms = self._innovation_ms
+        for y in self._innovations:  # in order: the same numbers as folding each at once
+            y2 = y * y
+            ms = y2 if ms is None else (1 - a) * ms + a * y2
+        self._innovation_ms = ms
+        self._innovations.clear()
+
+    @property
+    def innovation_ms(self) -> np.ndarray | None:
+        """Exponential mean of the squared innovation per component (its root: innovation_rms)."""
+        if self._innovations:
+            self._fold()
+        return self._innovation_ms
 
     @property
     def innovation_rms(self) -> np.ndarray | None:
@@ -672,10 +702,9 @@ class FprKalmanFilter:
         self.t_last_measurement = t_stamp
         st.consecutive_rejections = 0
         st.accepted += 1
-        a = 0.01
+        a = st.EMA_WEIGHT
         st.nis_mean = d2 if math.isnan(st.nis_mean) else (1 - a) * st.nis_mean + a * d2
-        y2 = y * y
-        st.innovation_ms = y2 if st.innovation_ms is None else (1 - a) * st.innovation_ms + a * y2
+        st.add_innovation(y)
         self._history[-1] = _Snapshot(self._t, self._q, self._v, self._b, self._P, self._k)
         return UpdateResult(True, "", d2, y)
 

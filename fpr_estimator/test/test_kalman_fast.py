@@ -191,3 +191,27 @@ def test_one_step_late_costs_one_prediction_step_whatever_the_stamp_rounding():
         np.testing.assert_allclose(kf.q, exact.q, rtol=0, atol=1e-13)
         np.testing.assert_allclose(kf.v, exact.v, rtol=0, atol=1e-12)
         np.testing.assert_allclose(kf.P, exact.P, rtol=1e-12, atol=0)
+
+
+def test_innovation_mean_folded_when_read_equals_the_mean_at_each_update():
+    """stats.innovation_ms, folded from the kept innovations when read (or when _FOLD_AT have
+    gathered), is bit for bit the exponential mean updated at every accepted measurement."""
+    rng = np.random.default_rng(5)
+    kf = FprKalmanFilter(MODEL, FilterConfig())
+    kf.stats._FOLD_AT = 7  # folds inside the run too, not only on the reads
+    q0 = MODEL.nominal_configuration()
+    a, want, reads = 0.01, None, 0
+    for k in range(60):
+        q = MODEL.integrate(q0, rng.normal(0.0, 1e-3, MODEL.n_q), 1.0)
+        kf.predict_to(0.005 * k)
+        res = kf.update(0.005 * k, q)
+        assert res.accepted
+        if res.reason != "initialized":
+            y2 = res.innovation * res.innovation
+            want = y2 if want is None else (1 - a) * want + a * y2
+        if k % 11 == 10:
+            np.testing.assert_array_equal(kf.stats.innovation_ms, want)
+            reads += 1
+    np.testing.assert_array_equal(kf.stats.innovation_ms, want)
+    np.testing.assert_array_equal(kf.stats.innovation_rms, np.sqrt(want))
+    assert reads == 5 and not kf.stats._innovations
