@@ -82,7 +82,6 @@ from fpr_model.model import (
     InvalidStateError,
     difference_configuration,
     integrate_configuration,
-    integrate_configuration_floats,
 )
 
 #: stamps this close [s] to a state's time are that time (force_input.SAME_TIME_S): fusing
@@ -351,8 +350,10 @@ class FprKalmanFilter:
                 a, g = forward_acceleration_force_gain(self.model, self._q, self._v, f, self._k)
             else:
                 a = self._accel(self._q, self._v, f)  # a new array
+            if self.with_b:
+                a += self._b
         else:
-            a = None  # constant velocity
+            a = np.zeros(n)
         F = self._transition(dt, forced)
         if self.with_k:
             # kappa's column: d(dv)/d(kappa) = g (zero without a force input)
@@ -363,13 +364,12 @@ class FprKalmanFilter:
                 F[n : 2 * n, ik] = dt * g
                 F[0:n, ik] = (0.5 * dt * dt) * g
         # world-frame rotation error: d(dtheta)/dt = d(omega) + omega x dtheta
-        v0 = self._v.tolist()
-        w0, w1, w2 = v0[3:6]
+        w0, w1, w2 = self._v[3:6].tolist()
         # F[3, 4], F[3, 5], F[4, 3], F[4, 5], F[5, 3], F[5, 4] in one assignment
         F.flat[self._rot_index] = (-dt * w2, dt * w1, dt * w2, -dt * w0, -dt * w1, dt * w0)
         if forced and self.cfg.transition == "numerical":
             fk = f * self._k if self.with_k else f
-            A = self._accel_jacobian(fk, a)
+            A = self._accel_jacobian(fk, a - (self._b if self.with_b else 0.0))
             F = F.copy()
             F[n : 2 * n, 0 : 2 * n] += dt * A
             F[0:n, 0 : 2 * n] += 0.5 * dt * dt * A
@@ -381,20 +381,10 @@ class FprKalmanFilter:
                 Q, dt, forced, prepared=forced and self.cfg.transition != "numerical"
             )
         self._P = F.dot(self._P).dot(F.T) + Q
-        # the nominal state on Python floats (as the configuration maps): v <- v + (a + b) dt,
-        # q <- q (+) (v0 + v) / 2 dt; each numpy call on these short vectors costs more than
-        # its arithmetic
-        if a is None:
-            v1 = v0
-        elif self.with_b:
-            v1 = [
-                v + (x + y) * dt for v, x, y in zip(v0, a.tolist(), self._b.tolist(), strict=True)
-            ]
-        else:
-            v1 = [v + x * dt for v, x in zip(v0, a.tolist(), strict=True)]
-        vm = [0.5 * (x + y) for x, y in zip(v0, v1, strict=True)]
-        self._v = np.array(v1)
-        self._q = np.array(integrate_configuration_floats(self._q.tolist(), vm, dt))
+        a *= dt  # the velocity increment from here on
+        v0 = self._v
+        self._v = v0 + a
+        self._q = integrate_configuration(self._q, 0.5 * (v0 + self._v), dt)
         self._t += dt
 
     def _with_force_shaped_noise(

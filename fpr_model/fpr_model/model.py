@@ -88,12 +88,7 @@ def integrate_configuration(q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarr
     call on these short vectors costs more than its arithmetic, several times more with the
     caches a shared CPU leaves cold (tested against the quaternion module's exp_map and
     Hamilton product). Raises ValueError when the result cannot be normalised."""
-    return np.array(integrate_configuration_floats(q.tolist(), v.tolist(), dt))
-
-
-def integrate_configuration_floats(ql: list[float], vl: list[float], dt: float) -> list[float]:
-    """integrate_configuration on lists of Python floats, for a caller that has them (the
-    estimator's prediction builds its mid-step velocity on floats)."""
+    ql, vl = q.tolist(), v.tolist()
     r0, r1, r2 = vl[3] * dt, vl[4] * dt, vl[5] * dt
     th2 = r0 * r0 + r1 * r1 + r2 * r2
     if th2 < 1e-12:  # Taylor: cos(th/2) and sin(th/2)/th to O(th^4), below rounding here
@@ -114,7 +109,7 @@ def integrate_configuration_floats(ql: list[float], vl: list[float], dt: float) 
     out += (x / nrm, y / nrm, z / nrm, w / nrm)
     for i in range(7, len(ql)):
         out.append(ql[i] + vl[i - 1] * dt)
-    return out
+    return np.array(out)
 
 
 def difference_configuration(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
