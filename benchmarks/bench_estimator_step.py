@@ -37,9 +37,10 @@ from _common import machine, write_results  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 
 
-def load_before(ref: str, tmp: Path):
+def load_before(ref: str, tmp: Path, suffix: str = ""):
     """kalman.py and fpr_model/forward_terms.py as of git `ref`, loaded as modules (the kalman
-    importing that forward_terms, and that ref's configuration maps from fpr_model/model.py)."""
+    importing that forward_terms, and that ref's configuration maps from fpr_model/model.py);
+    `suffix` names the modules apart when several refs are loaded."""
 
     def show(path: str) -> str:
         return subprocess.run(
@@ -49,16 +50,18 @@ def load_before(ref: str, tmp: Path):
             text=True,
         ).stdout
 
-    (tmp / "forward_terms_before.py").write_text(show("fpr_model/fpr_model/forward_terms.py"))
+    ft, mo, ka = (f"{name}_before{suffix}" for name in ("forward_terms", "model", "kalman"))
+    (tmp / f"{ft}.py").write_text(show("fpr_model/fpr_model/forward_terms.py"))
     src = show("fpr_estimator/fpr_estimator/kalman.py").replace(
-        "from fpr_model.forward_terms import", "from forward_terms_before import"
+        "from fpr_model.forward_terms import", f"from {ft} import"
     )
-    (tmp / "model_before.py").write_text(show("fpr_model/fpr_model/model.py"))
+    (tmp / f"{mo}.py").write_text(show("fpr_model/fpr_model/model.py"))
     # its globals are looked up at call time: these names, rebound last, are the ref's
-    src += "\nfrom model_before import difference_configuration, integrate_configuration\n"
-    (tmp / "kalman_before.py").write_text(src)
-    sys.path.insert(0, str(tmp))
-    spec = importlib.util.spec_from_file_location("kalman_before", tmp / "kalman_before.py")
+    src += f"\nfrom {mo} import difference_configuration, integrate_configuration\n"
+    (tmp / f"{ka}.py").write_text(src)
+    if str(tmp) not in sys.path:
+        sys.path.insert(0, str(tmp))
+    spec = importlib.util.spec_from_file_location(ka, tmp / f"{ka}.py")
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # dataclasses look their module up
     spec.loader.exec_module(mod)
@@ -136,7 +139,11 @@ def stats(w: np.ndarray, c: np.ndarray) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--before", default="", help="git ref of the filter to compare with")
+    ap.add_argument(
+        "--before",
+        default="",
+        help="git ref of the filter to compare with (REF1,REF2,...: several, named by ref)",
+    )
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--fifo", type=int, default=0, help="also under SCHED_FIFO at this priority")
@@ -156,8 +163,12 @@ def main() -> None:
         calls = [c if c[0] != "update" else (*c[:3], R.copy()) for c in calls]
     tmp = Path(tempfile.mkdtemp(prefix="bench_estimator_step_"))
     versions = {"after": after}
-    if args.before:
-        versions = {"before": load_before(args.before, tmp), "after": after}
+    refs = [r for r in args.before.split(",") if r]
+    if len(refs) == 1:
+        versions = {"before": load_before(refs[0], tmp), "after": after}
+    elif refs:
+        versions = {r: load_before(r, tmp, f"_{i}") for i, r in enumerate(refs)}
+        versions["after"] = after
     flush = np.ones(4_000_000)  # 32 MB, more than this machine's last-level cache
     gc_counts = {0: 0, 1: 0, 2: 0}
 
