@@ -26,12 +26,12 @@ random walk on b, plus (disturbance_force_density) b's walk shaped by forces on 
 The covariance algebra is filterpy's predict/update (P <- F P F^T + Q; Joseph-form update)
 written out for this filter's structure, since it runs every 5 ms step on the critical path of the
 lockstep flight: H = [I 0 0] makes H P H^T, P H^T and (I - K H) slices of P, and the gain comes
-from one np.linalg.solve (no inverse) that also gives the Mahalanobis distance y^T S^-1 y of the
-innovation, gated against a chi-square quantile. filterpy's generic functions cost more than the
-arithmetic here (identity matrices built per call, inv(S), dense products with H); they stay
-the reference the tests compare with (test_kalman_fast.py). The acceleration of eq. 23 comes
-from one articulated-body pass (fpr_model.forward_terms), equal to evaluate() +
-forward_dynamics() to rounding.
+from one LAPACK Cholesky solve (dposv, no inverse) that also gives the Mahalanobis distance
+y^T S^-1 y of the innovation, gated against a chi-square quantile. filterpy's generic functions
+cost more than the arithmetic here (identity matrices built per call, inv(S), dense products
+with H); they stay the reference the tests compare with (test_kalman_fast.py). The
+acceleration of eq. 23 comes from one articulated-body pass (fpr_model.forward_terms), equal
+to evaluate() + forward_dynamics() to rounding.
 
 Latency: every step stores a snapshot (t, q, v, b, P); a measurement stamped in the past rewinds
 to the last snapshot before its stamp, predicts to the stamp with the inputs that were active
