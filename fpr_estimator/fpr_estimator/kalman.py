@@ -26,12 +26,12 @@ random walk on b, plus (disturbance_force_density) b's walk shaped by forces on 
 The covariance algebra is filterpy's predict/update (P <- F P F^T + Q; Joseph-form update)
 written out for this filter's structure, since it runs every 5 ms step on the critical path of the
 lockstep flight: H = [I 0 0] makes H P H^T, P H^T and (I - K H) slices of P, and the gain comes
-from one np.linalg.solve (no inverse) that also gives the Mahalanobis distance y^T S^-1 y of the
-innovation, gated against a chi-square quantile. filterpy's generic functions cost more than the
-arithmetic here (identity matrices built per call, inv(S), dense products with H); they stay
-the reference the tests compare with (test_kalman_fast.py). The acceleration of eq. 23 comes
-from one articulated-body pass (fpr_model.forward_terms), equal to evaluate() +
-forward_dynamics() to rounding.
+from one LAPACK Cholesky solve (dposv, no inverse) that also gives the Mahalanobis distance
+y^T S^-1 y of the innovation, gated against a chi-square quantile. filterpy's generic functions
+cost more than the arithmetic here (identity matrices built per call, inv(S), dense products
+with H); they stay the reference the tests compare with (test_kalman_fast.py). The
+acceleration of eq. 23 comes from one articulated-body pass (fpr_model.forward_terms), equal
+to evaluate() + forward_dynamics() to rounding.
 
 Latency: every step stores a snapshot (t, q, v, b, P); a measurement stamped in the past rewinds
 to the last snapshot before its stamp, predicts to the stamp with the inputs that were active
@@ -149,13 +149,43 @@ class FilterStats:
     accepted: int = 0
     last_nis: float = math.nan
     nis_mean: float = math.nan  # exponential mean over ~100 updates
-    #: exponential mean of the squared innovation per component (its root: innovation_rms)
-    innovation_ms: np.ndarray | None = None
     consecutive_rejections: int = 0
     #: prediction sub-steps computed (re-predictions after a late measurement included)
     prediction_steps: int = 0
     #: rewinds to a snapshot for a late measurement
     rewinds: int = 0
+    _innovation_ms: np.ndarray | None = None
+    #: the accepted innovations not folded into _innovation_ms yet (add_innovation)
+    _innovations: list = field(default_factory=list)
+
+    #: the innovation's exponential mean weight (~100 updates)
+    EMA_WEIGHT = 0.01
+    #: fold the pending innovations when this many have gathered unread
+    _FOLD_AT = 1000
+
+    def add_innovation(self, y: np.ndarray) -> None:
+        """An accepted update's innovation y (never written into afterwards). Kept, and folded
+        into the exponential mean when it is read: the mean is for /diagnostics (1 Hz), and its
+        four numpy calls cost the step ~10 us with cold caches on every measurement."""
+        self._innovations.append(y)
+        if len(self._innovations) >= self._FOLD_AT:
+            self._fold()
+
+    def _fold(self) -> None:
+        a = self.EMA_WEIGHT
+        ms = self._innovation_ms
+        for y in self._innovations:  # in order: the same numbers as folding each at once
+            y2 = y * y
+            ms = y2 if ms is None else (1 - a) * ms + a * y2
+        self._innovation_ms = ms
+        self._innovations.clear()
+
+    @property
+    def innovation_ms(self) -> np.ndarray | None:
+        """Exponential mean of the squared innovation per component (its root: innovation_rms)."""
+        if self._innovations:
+            self._fold()
+        return self._innovation_ms
 
     @property
     def innovation_rms(self) -> np.ndarray | None:
@@ -570,27 +600,25 @@ class FprKalmanFilter:
         reason (nan, non_unit_quaternion, bad_covariance)."""
         q_meas = np.asarray(q_meas, dtype=float)
         n = self.n_q
-        # one reduction: a NaN or Inf anywhere makes the sum non-finite
-        if (
-            q_meas.shape != (n + 1,)
-            or not math.isfinite(float(q_meas.sum()))
-            or not math.isfinite(t_s)
-        ):
+        if q_meas.shape != (n + 1,) or not math.isfinite(t_s):
             return "nan"
-        h = q_meas[3:7]
-        h_norm = math.sqrt(float(h.dot(h)))
+        # on Python floats, one array built at the end (as the configuration maps, fpr_model.model):
+        # each numpy call here (sum, slice, dot, copy, slice assignment) cost more than its
+        # arithmetic, several times more with the caches a shared CPU leaves cold
+        ql = q_meas.tolist()
+        # one sum: a NaN or Inf anywhere makes it non-finite
+        if not math.isfinite(sum(ql)):
+            return "nan"
+        x, y, z, w = ql[3:7]
+        h_norm = math.sqrt(x * x + y * y + z * z + w * w)
         if abs(h_norm - 1.0) > 0.01:
             return "non_unit_quaternion"
         if R is not None:
             R = self._covariance.accepted(R, n)
             if R is None:
                 return "bad_covariance"
-        q_meas = q_meas.copy()
-        # the slice's own in-place division is a code path of its own (~10 us with cold caches);
-        # a tuple into the slice is the configuration maps' (fpr_model.model): the same quotients
-        x, y, z, w = h.tolist()
-        q_meas[3:7] = (x / h_norm, y / h_norm, z / h_norm, w / h_norm)
-        return q_meas, R
+        ql[3:7] = (x / h_norm, y / h_norm, z / h_norm, w / h_norm)
+        return np.array(ql), R
 
     def _save(self) -> tuple:
         return (
@@ -639,10 +667,12 @@ class FprKalmanFilter:
             res.nis, res.innovation = d2, y
             return res
         K = X[:, 1:].T
-        dx = K.dot(y)
+        # K [y, H P] in one product: the correction dx = K y and K H P
+        KR = K.dot(rhs)
+        dx = KR[:, 0]
         # Joseph form (I - K H) P (I - K H)^T + K R K^T with K H = [K 0 0]: with A = (I - K H) P,
         # A - A H^T K^T + K R K^T = A - (A[:, :n] - K R) K^T (one product fewer)
-        AP = P - K.dot(P[:n, :])
+        AP = P - KR[:, 1:]
         P = AP - (AP[:, :n] - K.dot(R)).dot(K.T)
         # one reduction: a NaN or Inf anywhere makes the sum non-finite (the state was finite,
         # so a finite correction dx keeps it so; integrate_configuration raises on a bad quaternion)
@@ -662,10 +692,9 @@ class FprKalmanFilter:
         self.t_last_measurement = t_stamp
         st.consecutive_rejections = 0
         st.accepted += 1
-        a = 0.01
+        a = st.EMA_WEIGHT
         st.nis_mean = d2 if math.isnan(st.nis_mean) else (1 - a) * st.nis_mean + a * d2
-        y2 = y * y
-        st.innovation_ms = y2 if st.innovation_ms is None else (1 - a) * st.innovation_ms + a * y2
+        st.add_innovation(y)
         self._history[-1] = _Snapshot(self._t, self._q, self._v, self._b, self._P, self._k)
         return UpdateResult(True, "", d2, y)
 
