@@ -622,7 +622,13 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
             logs["central_starved"] = logs["central"].rename(tmp_path / "central_starved.log")
             for name in ("world_mocap", "world_sim"):
                 procs[name].send_signal(2)
-                procs[name].wait(timeout=60)
+                try:
+                    procs[name].wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    # the MOCAP tap's spin loop outlived SIGINT once (CI, its contexts are not
+                    # rclpy's default one): the world goes down either way before it restarts
+                    procs[name].kill()
+                    procs[name].wait(timeout=30)
             start_world()
     finally:
         for name in (
