@@ -487,7 +487,8 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
     3's autopilot unreachable it arms no drone; with drone 3's computer fixed the robot flies.
     On a machine so loaded that the MOCAP samples come further apart than the estimator's
     stale_after_s (0.1 s: seen at load average 26 on 2 cores) the controller descends, as it
-    must; that flight is flown again once, the world back on its stand (the test says so)."""
+    must; that flight is flown again, at most twice, the world back on its stand (the test says
+    so)."""
     reason = _namespaces_allowed()
     if reason is not None:
         pytest.skip(f"network namespaces unavailable, distributed real graph not run: {reason}")
@@ -599,8 +600,8 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
         procs["drone3"].send_signal(15)
         assert procs["drone3"].wait(timeout=60) == 0, logs["drone3"].read_text()[-3000:]
         start_drone(3, drones_dir)
-        for attempt in range(2):
-            flown = out if attempt == 0 else tmp_path / "out_again"
+        for attempt in range(3):
+            flown = out if attempt == 0 else tmp_path / f"out_again{attempt}"
             start("central", "central", [*fly, *central_args, "--output", str(flown)], env)
             # an operator's go, from the central computer, once the robot hovers
             _wait_text(logs["central"], procs["central"], GO_WAIT, 300)
@@ -614,19 +615,22 @@ def test_real_graph_flies_distributed_with_the_simulator_as_the_world(tmp_path):
             assert go.returncode == 0, f"go refused or failed: {go.stdout}{go.stderr}"
             rc = procs["central"].wait(timeout=400)
             text = logs["central"].read_text()
-            if rc == 0 or STARVED not in text or attempt == 1:
+            if rc == 0 or STARVED not in text or attempt == 2:
                 break
             # a machine so loaded that the MOCAP samples came more than stale_after_s apart:
-            # the controller descended, as it must; the world is put back on its stand, once
+            # the controller descended, as it must; the world is put back on its stand (twice
+            # at most: run 20 starved at load 10.7 with nothing else running)
             print(f"flight aborted by stale states (load {os.getloadavg()[0]:.1f}): again")
-            logs["central_starved"] = logs["central"].rename(tmp_path / "central_starved.log")
+            logs[f"central_starved{attempt}"] = logs["central"].rename(
+                tmp_path / f"central_starved{attempt}.log"
+            )
             for name in ("world_mocap", "world_sim"):
                 procs[name].send_signal(2)
                 try:
                     procs[name].wait(timeout=30)
                 except subprocess.TimeoutExpired:
-                    # the MOCAP tap's spin loop outlived SIGINT once (CI, its contexts are not
-                    # rclpy's default one): the world goes down either way before it restarts
+                    # the MOCAP tap outlived SIGINT by 60 s once in CI (load 10.7; it leaves
+                    # within seconds on a quiet machine): the world goes down before it restarts
                     procs[name].kill()
                     procs[name].wait(timeout=30)
             start_world()
